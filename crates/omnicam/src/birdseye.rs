@@ -86,7 +86,7 @@ pub fn birds_eye_view(
             size: view.size_px,
         });
     }
-    if !(view.metres_per_px > 0.0 && view.metres_per_px.is_finite()) {
+    if view.metres_per_px.is_nan() || view.metres_per_px <= 0.0 || view.metres_per_px.is_infinite() {
         return Err(BirdsEyeError::Scale(view.metres_per_px));
     }
     for row in 0..view.size_px {

@@ -97,7 +97,7 @@ impl Omnicam {
 
     /// Image radius (pixels) at which a floor point `distance_m` away is seen.
     pub fn radius_of_floor_distance_px(&self, distance_m: f64) -> Option<f64> {
-        if !(distance_m >= 0.0) {
+        if distance_m.is_nan() || distance_m < 0.0 {
             return None;
         }
         self.model.radius_px((distance_m / self.viewpoint_height_m).atan())

@@ -35,7 +35,7 @@ impl MirrorModel for UnifiedModel {
     }
 
     fn beta_rad(&self, radius_px: f64) -> Option<f64> {
-        if !(radius_px >= 0.0) {
+        if radius_px.is_nan() || radius_px < 0.0 {
             return None;
         }
         let m = radius_px / self.gamma_px;

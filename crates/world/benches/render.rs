@@ -1,1 +1,59 @@
-fn main() {}
+//! Renderer, laser and ray-table benchmarks on the paper worlds.
+#![allow(clippy::expect_used)] // a benchmark of shipped scenarios: failing loudly is right
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+use world::{FrameRenderer, RenderSettings, Simulation, parse_scenario};
+
+const FACTORY: &str = include_str!("../../../scenarios/factory.toml");
+const GRASSMAZE: &str = include_str!("../../../scenarios/grassmaze.toml");
+
+fn simulation(text: &str, name: &str, supersampling: u32) -> Simulation {
+    let mut scenario = parse_scenario(text, name).expect("shipped scenario");
+    scenario.robots[0].camera.supersampling = supersampling;
+    Simulation::new(scenario)
+}
+
+fn render_frames(c: &mut Criterion) {
+    let mut group = c.benchmark_group("render_1024x768");
+    group.sample_size(30);
+    for (name, text) in [("factory", FACTORY), ("grassmaze", GRASSMAZE)] {
+        for ss in [1u32, 2] {
+            let mut sim = simulation(text, name, ss);
+            let g = sim.robots[0].camera().geometry;
+            let mut frame = vec![0u8; g.pixel_count() * 3];
+            let stride = g.width_px as usize * 3;
+            // A frame well into the route (not the start pose).
+            let k = (sim.frame_count / 3).max(1);
+            group.bench_function(format!("{name}/supersampling_{ss}"), |b| {
+                b.iter(|| {
+                    sim.render_frame(0, black_box(k), &mut frame, stride, None)
+                        .expect("render")
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+fn laser_and_tables(c: &mut Criterion) {
+    let mut sim = simulation(FACTORY, "factory", 1);
+    let k = sim.frame_count / 3;
+    c.bench_function("laser_scan_181_beams/factory", |b| {
+        b.iter(|| sim.laser_scan(0, black_box(k)))
+    });
+    let camera = *sim.robots[0].camera();
+    for ss in [1u32, 2] {
+        let settings = RenderSettings {
+            supersampling: ss,
+            azimuth_bins: 2048,
+            pixel_noise_sigma: 2.0,
+        };
+        c.bench_function(&format!("ray_table_1024x768/supersampling_{ss}"), |b| {
+            b.iter(|| FrameRenderer::new(black_box(camera), settings, 1))
+        });
+    }
+}
+
+criterion_group!(benches, render_frames, laser_and_tables);
+criterion_main!(benches);

@@ -1,6 +1,7 @@
 //! 2-D geometry: points, segments, polygons, and the robot pose.
 
 use serde::{Deserialize, Serialize};
+use std::ops::Sub as _;
 
 /// A 2-D point or vector in metres (world frame unless named otherwise).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -15,14 +16,6 @@ impl Vec2 {
     /// A point.
     pub const fn new(x: f64, y: f64) -> Self {
         Self { x, y }
-    }
-    /// Difference `self - other`.
-    pub fn sub(self, other: Self) -> Self {
-        Self::new(self.x - other.x, self.y - other.y)
-    }
-    /// Sum.
-    pub fn add(self, other: Self) -> Self {
-        Self::new(self.x + other.x, self.y + other.y)
     }
     /// Scaled by `k`.
     pub fn scale(self, k: f64) -> Self {
@@ -44,6 +37,20 @@ impl Vec2 {
     pub fn from_angle(angle_rad: f64) -> Self {
         let (s, c) = angle_rad.sin_cos();
         Self::new(c, s)
+    }
+}
+
+impl std::ops::Add for Vec2 {
+    type Output = Self;
+    fn add(self, other: Self) -> Self {
+        Self::new(self.x + other.x, self.y + other.y)
+    }
+}
+
+impl std::ops::Sub for Vec2 {
+    type Output = Self;
+    fn sub(self, other: Self) -> Self {
+        Self::new(self.x - other.x, self.y - other.y)
     }
 }
 

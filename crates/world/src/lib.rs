@@ -213,3 +213,6 @@ impl Simulation {
             .map(|laser| laser.scan(world, pose, seed))
     }
 }
+
+#[cfg(test)]
+mod tests;

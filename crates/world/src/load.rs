@@ -4,6 +4,7 @@ use crate::geometry::{Vec2, first_self_intersection, signed_area};
 use crate::scenario::{LaserBehaviour, MaterialConfig, Role, Scenario};
 use omnicam::{CameraModel, ImageGeometry, MirrorModel, Omnicam};
 use std::fmt::Write as _;
+use std::ops::Sub as _;
 use toml::de::{DeTable, DeValue};
 
 /// Why a scenario file was rejected. Every variant names the file (`origin`) and the line.

@@ -3,6 +3,7 @@
 use crate::geometry::{Pose2, Vec2, wrap_angle};
 use crate::noise::Rng;
 use crate::scenario::OdometryConfig;
+use std::ops::{Add as _, Sub as _};
 
 #[derive(Debug, Clone, Copy)]
 enum Phase {

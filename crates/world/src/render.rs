@@ -7,6 +7,7 @@ use crate::noise::{GaussianTable, Rng, derive_seed};
 use crate::scene::{CastScratch, RayHit};
 use omnicam::{MirrorModel, Omnicam, RGB_BYTES_PER_PIXEL};
 use std::f64::consts::{FRAC_PI_2, TAU};
+use std::ops::Add as _;
 
 /// The true class of a rendered pixel (what a perfect free-space classifier would say).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -3,6 +3,7 @@
 
 use crate::geometry::{Vec2, ray_segment, signed_area};
 use crate::scenario::{LaserBehaviour, MaterialConfig, Rgb, Scenario, WorldConfig};
+use std::ops::{Add as _, Sub as _};
 
 /// An extruded obstacle (a wall polyline or a closed object).
 #[derive(Debug, Clone)]

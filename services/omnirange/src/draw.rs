@@ -38,11 +38,8 @@ impl TopDown {
         for o in &world.scene.obstacles {
             let colour = Rgb(o.material.colour.map(|v| (f64::from(v) * 0.8) as u8));
             if o.closed {
-                let filled = match o.laser {
-                    LaserBehaviour::Transparent => false,
-                    _ => true,
-                };
-                if filled {
+                // Laser-transparent objects are drawn as outlines only.
+                if o.laser != LaserBehaviour::Transparent {
                     view.fill_polygon(&o.points, colour);
                 }
                 let n = o.points.len();
