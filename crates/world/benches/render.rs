@@ -24,7 +24,10 @@ fn render_frames(c: &mut Criterion) {
             let mut frame = vec![0u8; g.pixel_count() * 3];
             let stride = g.width_px as usize * 3;
             // A frame well into the route (not the start pose).
-            let k = (sim.frame_count / 3).max(1);
+            let k = std::env::var("BENCH_FRAME")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or((sim.frame_count / 3).max(1));
             group.bench_function(format!("{name}/supersampling_{ss}"), |b| {
                 b.iter(|| {
                     sim.render_frame(0, black_box(k), &mut frame, stride, None)

@@ -15,13 +15,103 @@ pub struct FloorRaster {
     pub width: usize,
     /// Texels along y.
     pub height: usize,
-    /// RGB8 texels, row y = 0 first.
-    pub rgb: Vec<u8>,
     /// Lit colour used outside the raster.
     pub outside_rgb: [u8; 3],
-    /// Material index per texel (0 = base, i + 1 = region i): the renderer's true labels.
+    /// Material index per texel (0 = base, i + 1 = region i).
     pub region: Vec<u8>,
+    /// The lit floor at 1, 2, 4 … times the texel size (level 0 is the full resolution,
+    /// coarser levels are 2x2 box-filtered), so that a
+    /// far-away floor pixel reads one coarse texel instead of aliasing (and missing the cache)
+    /// in the fine raster.
+    pub mips: Vec<MipLevel>,
+    /// floor(log2(texel size in millimetres)): subtracted from a pixel's footprint level.
+    pub lod_offset: u8,
 }
+
+/// One level of the floor's mip pyramid (row-major RGB8, row y = 0 first).
+#[derive(Debug, Clone)]
+pub struct MipLevel {
+    /// World x of the level's lower-left corner.
+    pub origin_x: f32,
+    /// World y of the level's lower-left corner.
+    pub origin_y: f32,
+    /// Texels per metre.
+    pub inv_texel_m: f32,
+    /// Texels along x.
+    pub width: usize,
+    /// Texels along y.
+    pub height: usize,
+    rgb: Vec<u8>,
+}
+
+impl MipLevel {
+    fn new(origin_x: f32, origin_y: f32, inv_texel_m: f32, width: usize, height: usize) -> Self {
+        Self {
+            origin_x,
+            origin_y,
+            inv_texel_m,
+            width,
+            height,
+            rgb: vec![0; width * height * 3],
+        }
+    }
+
+    #[inline]
+    fn index(&self, x: usize, y: usize) -> usize {
+        (y * self.width + x) * 3
+    }
+
+    /// The texel at (x, y), which must be inside the level.
+    #[inline]
+    pub fn texel(&self, x: usize, y: usize) -> [u8; 3] {
+        let i = self.index(x, y);
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
+
+    fn set(&mut self, x: usize, y: usize, colour: [u8; 3]) {
+        let i = self.index(x, y);
+        self.rgb[i..i + 3].copy_from_slice(&colour);
+    }
+
+    /// Colour at a world point; `outside` beyond the level.
+    #[inline]
+    pub fn colour_at(&self, x_m: f32, y_m: f32, outside: [u8; 3]) -> [u8; 3] {
+        let tx = (x_m - self.origin_x) * self.inv_texel_m;
+        let ty = (y_m - self.origin_y) * self.inv_texel_m;
+        if tx >= 0.0 && ty >= 0.0 && tx < self.width as f32 && ty < self.height as f32 {
+            self.texel(tx as usize, ty as usize)
+        } else {
+            outside
+        }
+    }
+
+    /// The next coarser level (2x2 box filter).
+    fn halve(&self) -> Self {
+        let (width, height) = (self.width.div_ceil(2), self.height.div_ceil(2));
+        let mut next = Self::new(self.origin_x, self.origin_y, self.inv_texel_m / 2.0, width, height);
+        for y in 0..height {
+            for x in 0..width {
+                let mut sum = [0u32; 3];
+                let mut n = 0u32;
+                for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let (sx, sy) = (2 * x + dx, 2 * y + dy);
+                    if sx < self.width && sy < self.height {
+                        let t = self.texel(sx, sy);
+                        for c in 0..3 {
+                            sum[c] += u32::from(t[c]);
+                        }
+                        n += 1;
+                    }
+                }
+                next.set(x, y, sum.map(|v| ((v + n / 2) / n) as u8));
+            }
+        }
+        next
+    }
+}
+
+/// Levels of the mip pyramid (the coarsest texel is 2^(MIP_LEVELS-1) base texels).
+pub const MIP_LEVELS: usize = 10;
 
 /// Light on a horizontal surface.
 pub fn floor_light(lighting: &LightingConfig) -> f64 {
@@ -104,7 +194,7 @@ impl FloorRaster {
             });
         }
         let material_seed = |i: usize| derive_seed(seed, &[0xF100, i as u64]);
-        let mut rgb = vec![0u8; width * height * 3];
+        let mut level0 = MipLevel::new(origin.x as f32, origin.y as f32, (1.0 / texel_m) as f32, width, height);
         for y in 0..height {
             for x in 0..width {
                 let i = y * width + x;
@@ -115,7 +205,7 @@ impl FloorRaster {
                     &floor.regions[r - 1].material
                 };
                 let colour = material_colour(material_seed(r), material, centre(x, y), light * f64::from(dim[i]));
-                rgb[i * 3..i * 3 + 3].copy_from_slice(&colour);
+                level0.set(x, y, colour);
             }
         }
         let outside_rgb = material_colour(
@@ -128,27 +218,27 @@ impl FloorRaster {
             Vec2::default(),
             light,
         );
+        let mut mips = vec![level0];
+        while mips.len() < MIP_LEVELS && mips.last().is_some_and(|m| m.width > 1 || m.height > 1) {
+            let next = mips.last().map(MipLevel::halve);
+            mips.extend(next);
+        }
+        let lod_offset = (texel_m * 1000.0).log2().floor().max(0.0) as u8;
         Self {
             origin,
             texel_m,
             width,
             height,
-            rgb,
             outside_rgb,
             region,
+            mips,
+            lod_offset,
         }
     }
 
-    /// Lit colour at a world point.
-    #[inline]
+    /// Lit colour at a world point (full resolution).
     pub fn colour_at(&self, x_m: f64, y_m: f64) -> [u8; 3] {
-        let tx = ((x_m - self.origin.x) / self.texel_m) as isize;
-        let ty = ((y_m - self.origin.y) / self.texel_m) as isize;
-        if x_m < self.origin.x || y_m < self.origin.y || tx as usize >= self.width || ty as usize >= self.height {
-            return self.outside_rgb;
-        }
-        let i = (ty as usize * self.width + tx as usize) * 3;
-        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+        self.mips[0].colour_at(x_m as f32, y_m as f32, self.outside_rgb)
     }
 }
 

@@ -3,7 +3,7 @@
 
 use crate::SimWorld;
 use crate::geometry::{Pose2, Vec2, point_in_polygon};
-use crate::noise::{GaussianTable, Rng, derive_seed};
+use crate::noise::{GAUSSIAN_TABLE_LEN, GaussianTable, Rng, derive_seed};
 use crate::scene::{CastScratch, RayHit};
 use omnicam::{MirrorModel, Omnicam, RGB_BYTES_PER_PIXEL};
 use std::f64::consts::{FRAC_PI_2, TAU};
@@ -77,6 +77,8 @@ struct PixelRay {
     floor_left_m: f32,
     /// Robot-frame azimuth as a fraction of a turn in 2^32 units.
     azimuth_turns: u32,
+    /// floor(log2(floor footprint of the sample in millimetres)): picks the floor mip level.
+    footprint_lod: u8,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -86,7 +88,7 @@ struct Interval {
     height_m: f32,
     along_m: f32,
     face_rgb: [f32; 3],
-    top_rgb: [f32; 3],
+    top_rgb: [u8; 3],
     texture_amplitude: f32,
     texels_per_m: f32,
 }
@@ -119,7 +121,8 @@ pub struct FrameRenderer {
     rays: Vec<PixelRay>,
     max_cast_m: f64,
     max_rise_per_m: f64,
-    noise: GaussianTable,
+    /// Pixel noise in 8-bit levels (a scaled Gaussian table); empty without noise.
+    noise_levels: Vec<i16>,
     bin_start: Vec<u32>,
     intervals: Vec<Interval>,
     hits: Vec<RayHit>,
@@ -160,7 +163,8 @@ impl FrameRenderer {
                         let polar = g.image_to_polar(su, sv);
                         let radius = polar.radius_px.clamp(g.self_mask_radius_px, g.rim_radius_px);
                         let beta = camera.model.beta_rad(radius).unwrap_or(rim_beta);
-                        rays.push(pixel_ray(beta, polar.azimuth_rad, h));
+                        let footprint_m = floor_footprint_m(&camera, radius, 1.0 / f64::from(ss));
+                        rays.push(pixel_ray(beta, polar.azimuth_rad, h, footprint_m));
                     }
                 }
             }
@@ -183,7 +187,7 @@ impl FrameRenderer {
             rays,
             max_cast_m,
             max_rise_per_m,
-            noise: GaussianTable::new(noise_seed),
+            noise_levels: noise_levels(settings.pixel_noise_sigma, noise_seed),
             bin_start: Vec::new(),
             intervals: Vec::new(),
             hits: Vec::new(),
@@ -249,20 +253,22 @@ impl FrameRenderer {
         let yaw_turns = azimuth_turns(pose.yaw_rad);
         let shift = 32 - self.bins_log2;
         let half_bin = 1u32 << (shift - 1);
-        let sky = world.sky_rgb.map(f32::from);
+        let sky = world.sky_rgb.map(u32::from);
         let floor = &world.floor;
+        let max_level = floor.mips.len() - 1;
         let tile = &world.tile;
         let sub = (self.settings.supersampling.max(1) * self.settings.supersampling.max(1)) as usize;
-        let inv_sub = 1.0 / sub as f32;
-        let sigma = self.settings.pixel_noise_sigma as f32;
+        // Average of `sub` samples as a multiply: (sum * 2^16/sub + 2^15) >> 16.
+        let recip_q16 = (65536 + sub as u32 / 2) / sub as u32;
         let mut rng = Rng::new(frame_seed);
         let mut ray_index = 0;
         let rays = &self.rays;
         let intervals = &self.intervals;
         let bin_start = &self.bin_start;
+        let noise = &self.noise_levels;
 
         // Colour and label of one sub-pixel ray.
-        let shade = |ray: &PixelRay| -> ([f32; 3], PixelLabel) {
+        let shade = |ray: &PixelRay| -> ([u32; 3], PixelLabel) {
             let bin = (ray.azimuth_turns.wrapping_add(yaw_turns).wrapping_add(half_bin) >> shift) as usize;
             for iv in &intervals[bin_start[bin] as usize..bin_start[bin + 1] as usize] {
                 if iv.s_in_m >= ray.d_floor_m {
@@ -272,20 +278,24 @@ impl FrameRenderer {
                 if z <= iv.height_m {
                     let t = tile.at((iv.along_m * iv.texels_per_m) as i64, (z * iv.texels_per_m) as i64);
                     let k = 1.0 + iv.texture_amplitude * t;
-                    return (iv.face_rgb.map(|c| c * k), PixelLabel::Obstacle);
+                    return (
+                        iv.face_rgb.map(|c| (c * k + 0.5).clamp(0.0, 255.0) as u32),
+                        PixelLabel::Obstacle,
+                    );
                 }
                 if ray.cot_beta > 0.0 && iv.height_m < h {
                     let d_top = (h - iv.height_m) / ray.cot_beta;
                     if d_top <= iv.s_out_m {
-                        return (iv.top_rgb, PixelLabel::Obstacle);
+                        return (iv.top_rgb.map(u32::from), PixelLabel::Obstacle);
                     }
                 }
             }
             if ray.d_floor_m.is_finite() {
                 let wx = px + cos_yaw * ray.floor_fwd_m - sin_yaw * ray.floor_left_m;
                 let wy = py + sin_yaw * ray.floor_fwd_m + cos_yaw * ray.floor_left_m;
+                let level = usize::from(ray.footprint_lod.saturating_sub(floor.lod_offset)).min(max_level);
                 (
-                    floor.colour_at(f64::from(wx), f64::from(wy)).map(f32::from),
+                    floor.mips[level].colour_at(wx, wy, floor.outside_rgb).map(u32::from),
                     PixelLabel::Floor,
                 )
             } else {
@@ -298,15 +308,14 @@ impl FrameRenderer {
             let noise_offset = rng.next_u64() as usize;
             for u in 0..width {
                 let out = &mut row[u * 3..u * 3 + 3];
-                let kind = self.kinds[v * width + u];
-                let (rgb, label) = match kind {
+                let (rgb, label) = match self.kinds[v * width + u] {
                     KIND_OUTSIDE => {
                         out.copy_from_slice(&OUTSIDE_RGB);
                         (None, PixelLabel::Outside)
                     }
-                    KIND_MASK => (Some(MASK_RGB.map(f32::from)), PixelLabel::SelfMask),
+                    KIND_MASK => (Some(MASK_RGB.map(u32::from)), PixelLabel::SelfMask),
                     _ => {
-                        let (mut acc, mut floor_count, mut other) = ([0.0f32; 3], 0, PixelLabel::Obstacle);
+                        let (mut acc, mut floor_count, mut other) = ([0u32; 3], 0, PixelLabel::Obstacle);
                         for ray in &rays[ray_index..ray_index + sub] {
                             let (c, l) = shade(ray);
                             acc = [acc[0] + c[0], acc[1] + c[1], acc[2] + c[2]];
@@ -322,17 +331,19 @@ impl FrameRenderer {
                         } else {
                             other
                         };
-                        (Some(acc.map(|c| c * inv_sub)), label)
+                        (Some(acc.map(|c| (c * recip_q16 + 32768) >> 16)), label)
                     }
                 };
                 if let Some(rgb) = rgb {
-                    for c in 0..3 {
-                        let n = if sigma > 0.0 {
-                            sigma * self.noise.at(noise_offset.wrapping_add(u * 3 + c))
-                        } else {
-                            0.0
-                        };
-                        out[c] = (rgb[c] + n + 0.5).clamp(0.0, 255.0) as u8;
+                    if noise.is_empty() {
+                        for c in 0..3 {
+                            out[c] = rgb[c].min(255) as u8;
+                        }
+                    } else {
+                        for c in 0..3 {
+                            let n = i32::from(noise[noise_offset.wrapping_add(u * 3 + c) & (GAUSSIAN_TABLE_LEN - 1)]);
+                            out[c] = (rgb[c] as i32 + n).clamp(0, 255) as u8;
+                        }
                     }
                 }
                 if let Some(l) = labels.as_deref_mut() {
@@ -394,7 +405,9 @@ impl FrameRenderer {
                     height_m: obstacle.height_m as f32,
                     along_m: hit.along_m as f32,
                     face_rgb: m.colour.map(|c| (f64::from(c) * face_light) as f32),
-                    top_rgb: obstacle.top_colour.map(|c| (f64::from(c) * top_light) as f32),
+                    top_rgb: obstacle
+                        .top_colour
+                        .map(|c| (f64::from(c) * top_light).round().clamp(0.0, 255.0) as u8),
                     texture_amplitude: m.noise_amplitude as f32,
                     texels_per_m: crate::noise::NoiseTile::texels_per_m(m.noise_scale_m) as f32,
                 });
@@ -404,7 +417,32 @@ impl FrameRenderer {
     }
 }
 
-fn pixel_ray(beta: f64, azimuth_rad: f64, h: f64) -> PixelRay {
+/// The pixel-noise table in 8-bit levels, or empty when `sigma` is 0.
+fn noise_levels(sigma: f64, seed: u64) -> Vec<i16> {
+    if sigma <= 0.0 {
+        return Vec::new();
+    }
+    let table = GaussianTable::new(seed);
+    (0..GAUSSIAN_TABLE_LEN)
+        .map(|i| (sigma * f64::from(table.at(i))).round() as i16)
+        .collect()
+}
+
+/// Floor footprint (metres) of a sample `step_px` wide at image radius `radius_px`: the
+/// geometric mean of its radial and tangential extent on the floor.
+fn floor_footprint_m(camera: &Omnicam, radius_px: f64, step_px: f64) -> f64 {
+    let (Some(d0), Some(d1)) = (
+        camera.floor_distance_m(radius_px),
+        camera.floor_distance_m(radius_px + step_px),
+    ) else {
+        return f64::INFINITY;
+    };
+    let radial = (d1 - d0).abs();
+    let tangential = d0 * step_px / radius_px.max(1.0);
+    (radial * tangential).sqrt()
+}
+
+fn pixel_ray(beta: f64, azimuth_rad: f64, h: f64, footprint_m: f64) -> PixelRay {
     let (sin_az, cos_az) = azimuth_rad.sin_cos();
     let below = beta < FRAC_PI_2 - 1e-9;
     let d_floor = if below { h * beta.tan() } else { f64::INFINITY };
@@ -414,6 +452,7 @@ fn pixel_ray(beta: f64, azimuth_rad: f64, h: f64) -> PixelRay {
         floor_fwd_m: if below { (d_floor * cos_az) as f32 } else { 0.0 },
         floor_left_m: if below { (d_floor * sin_az) as f32 } else { 0.0 },
         azimuth_turns: azimuth_turns(azimuth_rad),
+        footprint_lod: (footprint_m * 1000.0).max(1.0).log2().floor().min(255.0) as u8,
     }
 }
 
