@@ -1,0 +1,330 @@
+//! Range models (pixel radius -> floor distance) and their calibration from (pixel radius,
+//! laser distance) samples that the trainer collects itself (§3.2.2, §4.3.1).
+
+use serde::{Deserialize, Serialize};
+
+/// One calibration sample: the scanner's hit radius and the laser's distance on that bearing.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationSample {
+    /// Hit radius in pixels from the image centre.
+    pub radius_px: f64,
+    /// Laser distance, metres.
+    pub distance_m: f64,
+}
+
+/// Why a calibration failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    /// Too few usable samples.
+    #[error("{got} usable calibration samples, need at least {need}")]
+    TooFewSamples {
+        /// Usable samples.
+        got: usize,
+        /// Needed.
+        need: usize,
+    },
+    /// The viewpoint height is not a positive finite number.
+    #[error("viewpoint height {0} m must be > 0")]
+    Height(f64),
+}
+
+/// The result of fitting eq. 6.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EquiangularFit {
+    /// alpha of eq. 6, pixels per radian.
+    pub alpha_px_per_rad: f64,
+    /// RMS distance error of the inliers, metres.
+    pub rms_m: f64,
+    /// Samples kept after outlier trimming.
+    pub inliers: usize,
+    /// Samples given.
+    pub samples: usize,
+}
+
+const MIN_SAMPLES: usize = 8;
+
+/// Width of a lookup-table bin, pixels: wide enough to average the half-pixel quantisation of
+/// hit radii, narrow enough that the curve is straight within a bin.
+const KNOT_SPACING_PX: f64 = 4.0;
+
+fn eq6(h: f64, alpha: f64, radius_px: f64) -> f64 {
+    let angle = radius_px / alpha;
+    if angle >= std::f64::consts::FRAC_PI_2 {
+        f64::INFINITY
+    } else {
+        h * angle.tan()
+    }
+}
+
+fn sum_sq(h: f64, alpha: f64, samples: &[CalibrationSample]) -> f64 {
+    samples
+        .iter()
+        .map(|s| (eq6(h, alpha, s.radius_px) - s.distance_m).powi(2))
+        .sum()
+}
+
+/// Fits alpha of eq. 6 (`d = h tan(rho / alpha)`) by minimising the squared error in metres
+/// (a 1-D search: a log-spaced grid, then golden-section refinement), then repeatedly drops the
+/// samples whose residual exceeds max(3 * 1.4826 * MAD, 5 cm) (the laser looking through
+/// objects, misclassified pixels) and refits, until the inlier set is stable.
+pub fn fit_alpha(samples: &[CalibrationSample], viewpoint_height_m: f64) -> Result<EquiangularFit, CalibrationError> {
+    let h = viewpoint_height_m;
+    if !(h.is_finite() && h > 0.0) {
+        return Err(CalibrationError::Height(h));
+    }
+    let usable: Vec<CalibrationSample> = samples
+        .iter()
+        .copied()
+        .filter(|s| s.radius_px.is_finite() && s.radius_px > 0.0 && s.distance_m.is_finite() && s.distance_m > 0.0)
+        .collect();
+    if usable.len() < MIN_SAMPLES {
+        return Err(CalibrationError::TooFewSamples {
+            got: usable.len(),
+            need: MIN_SAMPLES,
+        });
+    }
+    // Fit, trim, refit until the inlier set stops changing.
+    let mut alpha = minimise_alpha(h, &usable);
+    let mut inliers = usable.clone();
+    for _ in 0..8 {
+        let mut residuals: Vec<f64> = inliers
+            .iter()
+            .map(|s| (eq6(h, alpha, s.radius_px) - s.distance_m).abs())
+            .collect();
+        residuals.sort_by(f64::total_cmp);
+        let cut = (3.0 * 1.4826 * residuals[residuals.len() / 2]).max(0.05);
+        let next: Vec<CalibrationSample> = usable
+            .iter()
+            .copied()
+            .filter(|s| (eq6(h, alpha, s.radius_px) - s.distance_m).abs() <= cut)
+            .collect();
+        if next.len() < MIN_SAMPLES {
+            return Err(CalibrationError::TooFewSamples {
+                got: next.len(),
+                need: MIN_SAMPLES,
+            });
+        }
+        let same = next == inliers;
+        inliers = next;
+        alpha = minimise_alpha(h, &inliers);
+        if same {
+            break;
+        }
+    }
+    Ok(EquiangularFit {
+        alpha_px_per_rad: alpha,
+        rms_m: (sum_sq(h, alpha, &inliers) / inliers.len() as f64).sqrt(),
+        inliers: inliers.len(),
+        samples: samples.len(),
+    })
+}
+
+fn minimise_alpha(h: f64, samples: &[CalibrationSample]) -> f64 {
+    let max_radius = samples.iter().map(|s| s.radius_px).fold(0.0, f64::max);
+    // alpha must keep rho / alpha below pi/2 for every sample.
+    let lo = max_radius / std::f64::consts::FRAC_PI_2 * 1.0001;
+    let hi = lo * 50.0;
+    let steps = 400;
+    let at = |i: usize| lo * (hi / lo).powf(i as f64 / steps as f64);
+    let best = (0..=steps)
+        .min_by(|&a, &b| sum_sq(h, at(a), samples).total_cmp(&sum_sq(h, at(b), samples)))
+        .unwrap_or(0);
+    let (mut a, mut b) = (at(best.saturating_sub(1)), at((best + 1).min(steps)));
+    let phi = (5f64.sqrt() - 1.0) / 2.0;
+    for _ in 0..100 {
+        let (c, d) = (b - phi * (b - a), a + phi * (b - a));
+        if sum_sq(h, c, samples) < sum_sq(h, d, samples) {
+            b = d;
+        } else {
+            a = c;
+        }
+    }
+    (a + b) / 2.0
+}
+
+/// A monotone radius -> distance table fitted to calibration samples: mean radius and mean
+/// distance per `KNOT_SPACING_PX` radius bin (of the samples that agree with an eq. 6 fit within
+/// 3 RMS), made non-decreasing by pool-adjacent-violators, interpolated linearly;
+/// outside the sampled radii it follows eq. 6 with the fitted alpha, offset to meet the table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LookupTable {
+    /// Knot radii, pixels, ascending.
+    pub radius_px: Vec<f64>,
+    /// Distance at each knot, metres, non-decreasing.
+    pub distance_m: Vec<f64>,
+    /// Eq. 6 used beyond the knots.
+    pub viewpoint_height_m: f64,
+    /// Eq. 6 alpha used beyond the knots.
+    pub alpha_px_per_rad: f64,
+}
+
+impl LookupTable {
+    /// Fits the table to the inliers of an eq. 6 fit (samples within the fit's trimming cut).
+    pub fn fit(samples: &[CalibrationSample], viewpoint_height_m: f64) -> Result<Self, CalibrationError> {
+        let fit = fit_alpha(samples, viewpoint_height_m)?;
+        let h = viewpoint_height_m;
+        let cut = (3.0 * fit.rms_m).max(0.05);
+        let mut kept: Vec<CalibrationSample> = samples
+            .iter()
+            .copied()
+            .filter(|s| s.radius_px.is_finite() && s.distance_m.is_finite())
+            .filter(|s| (eq6(h, fit.alpha_px_per_rad, s.radius_px) - s.distance_m).abs() <= cut)
+            .collect();
+        kept.sort_by(|a, b| a.radius_px.total_cmp(&b.radius_px));
+        // Mean radius and mean distance per KNOT_SPACING_PX bin: (radius, distance, weight).
+        let mut blocks: Vec<(f64, f64, f64)> = Vec::new();
+        let mut i = 0;
+        while i < kept.len() {
+            let bin = (kept[i].radius_px / KNOT_SPACING_PX).floor();
+            let mut j = i;
+            while j < kept.len() && (kept[j].radius_px / KNOT_SPACING_PX).floor() == bin {
+                j += 1;
+            }
+            let n = (j - i) as f64;
+            let r = kept[i..j].iter().map(|s| s.radius_px).sum::<f64>() / n;
+            let d = kept[i..j].iter().map(|s| s.distance_m).sum::<f64>() / n;
+            blocks.push((r, d, n));
+            i = j;
+        }
+        if blocks.len() < 2 {
+            return Err(CalibrationError::TooFewSamples {
+                got: blocks.len(),
+                need: 2,
+            });
+        }
+        // Pool adjacent violators on the distances (weights = sample counts).
+        let mut pooled: Vec<(f64, f64, f64, usize)> = Vec::new(); // (sum w*d, w, _, n knots)
+        for &(_, d, w) in &blocks {
+            pooled.push((d * w, w, d, 1));
+            while pooled.len() >= 2 {
+                let n = pooled.len();
+                let (a, b) = (pooled[n - 2], pooled[n - 1]);
+                if a.0 / a.1 <= b.0 / b.1 {
+                    break;
+                }
+                pooled.truncate(n - 2);
+                pooled.push((a.0 + b.0, a.1 + b.1, 0.0, a.3 + b.3));
+            }
+        }
+        let mut distance_m = Vec::with_capacity(blocks.len());
+        for p in &pooled {
+            distance_m.extend(std::iter::repeat_n(p.0 / p.1, p.3));
+        }
+        Ok(Self {
+            radius_px: blocks.iter().map(|b| b.0).collect(),
+            distance_m,
+            viewpoint_height_m,
+            alpha_px_per_rad: fit.alpha_px_per_rad,
+        })
+    }
+
+    /// Distance at a radius.
+    pub fn distance_m(&self, radius_px: f64) -> f64 {
+        let (r, d) = (&self.radius_px, &self.distance_m);
+        let n = r.len();
+        let h = self.viewpoint_height_m;
+        let a = self.alpha_px_per_rad;
+        if radius_px <= r[0] {
+            return (d[0] + eq6(h, a, radius_px) - eq6(h, a, r[0])).max(0.0);
+        }
+        if radius_px >= r[n - 1] {
+            return d[n - 1] + eq6(h, a, radius_px) - eq6(h, a, r[n - 1]);
+        }
+        let k = r.partition_point(|&x| x <= radius_px);
+        let t = (radius_px - r[k - 1]) / (r[k] - r[k - 1]);
+        d[k - 1] + t * (d[k] - d[k - 1])
+    }
+}
+
+/// How the rangefinder turns a hit radius into metres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RangeModel {
+    /// The paper's eq. 6: `d = h tan(rho / alpha)`.
+    Equiangular {
+        /// h, metres.
+        viewpoint_height_m: f64,
+        /// alpha, pixels per radian.
+        alpha_px_per_rad: f64,
+    },
+    /// A calibrated monotone lookup table.
+    Lookup(LookupTable),
+}
+
+impl RangeModel {
+    /// Floor distance (metres) of a hit at `radius_px`.
+    pub fn distance_m(&self, radius_px: f64) -> f64 {
+        match self {
+            RangeModel::Equiangular {
+                viewpoint_height_m,
+                alpha_px_per_rad,
+            } => eq6(*viewpoint_height_m, *alpha_px_per_rad, radius_px),
+            RangeModel::Lookup(table) => table.distance_m(radius_px),
+        }
+    }
+
+    /// The radius (pixels) at which the model gives `distance_m` (bisection; the models are
+    /// non-decreasing).
+    pub fn radius_px(&self, distance_m: f64) -> f64 {
+        if let RangeModel::Equiangular {
+            viewpoint_height_m,
+            alpha_px_per_rad,
+        } = self
+        {
+            return alpha_px_per_rad * (distance_m / viewpoint_height_m).atan();
+        }
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        while self.distance_m(hi) < distance_m && hi < 1e6 {
+            hi *= 2.0;
+        }
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if self.distance_m(mid) < distance_m {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eq6_round_trip() {
+        let m = RangeModel::Equiangular {
+            viewpoint_height_m: 0.931,
+            alpha_px_per_rad: 250.0,
+        };
+        for d in [0.3, 1.0, 2.0, 3.8] {
+            let r = m.radius_px(d);
+            assert!((m.distance_m(r) - d).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn fit_recovers_alpha_from_exact_samples_despite_outliers() {
+        let (h, alpha) = (0.931, 260.0);
+        let mut samples: Vec<CalibrationSample> = (20..300)
+            .map(|r| CalibrationSample {
+                radius_px: f64::from(r),
+                distance_m: eq6(h, alpha, f64::from(r)),
+            })
+            .filter(|s| s.distance_m < 4.0)
+            .collect();
+        // The laser looking through a cabinet: far too long.
+        samples.extend((0..10).map(|i| CalibrationSample {
+            radius_px: 150.0 + f64::from(i),
+            distance_m: 6.0,
+        }));
+        let fit = fit_alpha(&samples, h).expect("fit");
+        assert!((fit.alpha_px_per_rad - alpha).abs() / alpha < 1e-4, "{fit:?}");
+        assert_eq!(fit.inliers, samples.len() - 10);
+        let table = LookupTable::fit(&samples, h).expect("table");
+        assert!((table.distance_m(200.5) - eq6(h, alpha, 200.5)).abs() < 0.01);
+        assert!(fit_alpha(&samples[..3], h).is_err());
+    }
+}

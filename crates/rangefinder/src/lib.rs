@@ -1,0 +1,21 @@
+//! The colour-based omnicam rangefinder of Nguyen & Visser: a colour histogram trained from the
+//! laser's free space (§3.1), a polar scanner with false-positive and false-negative filters
+//! (§3.2.1), the distance model (§3.2.2, eq. 6, or a calibrated lookup table) and outlier
+//! rejection (§3.2.3). Pure: frames are `&[u8]` RGB8 buffers, no I/O, no middleware.
+
+pub mod calibration;
+pub mod filters;
+pub mod histogram;
+pub mod scan;
+pub mod scanner;
+pub mod training;
+
+pub use calibration::{CalibrationError, CalibrationSample, EquiangularFit, LookupTable, RangeModel, fit_alpha};
+pub use filters::first_hit;
+pub use histogram::{ColourHistogram, FreeSpaceClassifier, HistogramError, SparseHistogram};
+pub use scan::{BeamFlag, RangeScan, reject_outliers};
+pub use scanner::{PolarScanner, ScanError, ScannerParams};
+pub use training::{LaserScanView, TrainingError, TrainingPixels};
+
+#[cfg(test)]
+mod tests;
