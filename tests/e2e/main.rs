@@ -1,6 +1,7 @@
 //! End-to-end tests: they run the real `omnirange` executable.
 #![allow(clippy::expect_used)] // test helpers: a failed set-up step should fail the test loudly
 
+mod eval_cli;
 mod render_cli;
 
 use std::path::PathBuf;

@@ -1,1 +1,108 @@
-fn main() {}
+//! Rangefinder benchmarks on a rendered factory frame: the polar scanner, histogram training,
+//! and the range-model fits.
+#![allow(clippy::expect_used)] // a benchmark of shipped scenarios: failing loudly is right
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use rangefinder::{
+    CalibrationSample, ColourHistogram, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScannerParams,
+    TrainingPixels, fit_alpha,
+};
+use std::hint::black_box;
+use world::{Simulation, parse_scenario};
+
+const FACTORY: &str = include_str!("../../../scenarios/factory.toml");
+
+fn view(s: &world::LaserScan) -> LaserScanView<'_> {
+    LaserScanView {
+        angle_min_rad: s.angle_min_rad,
+        angle_increment_rad: s.angle_increment_rad,
+        ranges_m: &s.ranges_m,
+        max_range_m: s.max_range_m,
+    }
+}
+
+fn benches(c: &mut Criterion) {
+    let mut sim = Simulation::new(parse_scenario(FACTORY, "factory.toml").expect("scenario"));
+    let camera = *sim.robots[0].camera();
+    let g = camera.geometry;
+    let stride = g.width_px as usize * 3;
+    let mut frames = Vec::new();
+    for k in [20u64, 60, 100] {
+        let mut frame = vec![0u8; g.pixel_count() * 3];
+        sim.render_frame(0, k, &mut frame, stride, None).expect("render");
+        frames.push((frame, sim.laser_scan(0, k).expect("laser")));
+    }
+    let training = TrainingPixels::new(&camera, stride, 3.8);
+    let mut pixels = Vec::new();
+    let n = training
+        .collect(&frames[0].0, &view(&frames[0].1), 0.1, &mut pixels)
+        .expect("collect");
+    let mut group = c.benchmark_group("histogram_training");
+    group.throughput(Throughput::Elements(n as u64));
+    group.bench_function("collect_and_add_one_frame", |b| {
+        b.iter(|| {
+            let mut h = ColourHistogram::new(16).expect("layout");
+            pixels.clear();
+            training
+                .collect(black_box(&frames[0].0), &view(&frames[0].1), 0.1, &mut pixels)
+                .expect("collect");
+            h.add_pixels(pixels.iter().copied());
+            h
+        })
+    });
+    group.finish();
+
+    let mut histogram = ColourHistogram::new(16).expect("layout");
+    histogram.add_pixels(pixels.iter().copied());
+    let classifier = histogram.classifier(0.01).expect("classifier");
+    let model = RangeModel::Equiangular {
+        viewpoint_height_m: 0.931,
+        alpha_px_per_rad: 216.0,
+    };
+    let scanner = PolarScanner::new(g, stride, &model, ScannerParams::default()).expect("scanner");
+    let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
+    c.bench_function("scanner_1024x768_table1", |b| {
+        b.iter(|| {
+            scanner
+                .scan(black_box(&frames[1].0), &classifier, &model, &mut radii, &mut scan)
+                .expect("scan")
+        })
+    });
+
+    // Calibration samples from the three frames (scans to the rim, as the trainer does).
+    let rim = PolarScanner::with_radii(
+        g,
+        stride,
+        ScannerParams::default(),
+        g.self_mask_radius_px + 2.0,
+        g.rim_radius_px,
+    )
+    .expect("scanner");
+    let mut samples = Vec::new();
+    for (frame, laser) in &frames {
+        rim.hit_radii(frame, &classifier, &mut radii).expect("radii");
+        for (beam, &d) in laser.ranges_m.iter().enumerate() {
+            let line = (laser
+                .bearing_rad(beam)
+                .rem_euclid(std::f64::consts::TAU)
+                .to_degrees()
+                .round() as usize)
+                % 360;
+            if let (Some(radius_px), true) = (radii[line], d < 3.8) {
+                samples.push(CalibrationSample {
+                    radius_px,
+                    distance_m: d,
+                });
+            }
+        }
+    }
+    c.bench_function(&format!("fit_alpha_{}_samples", samples.len()), |b| {
+        b.iter(|| fit_alpha(black_box(&samples), 0.931).expect("fit"))
+    });
+    c.bench_function(&format!("fit_lookup_table_{}_samples", samples.len()), |b| {
+        b.iter(|| LookupTable::fit(black_box(&samples), 0.931).expect("fit"))
+    });
+}
+
+criterion_group!(rangefinder_benches, benches);
+criterion_main!(rangefinder_benches);

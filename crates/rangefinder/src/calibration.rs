@@ -43,6 +43,9 @@ pub struct EquiangularFit {
 
 const MIN_SAMPLES: usize = 8;
 
+/// Residual beyond which a sample is an outlier in the robust first fit, metres.
+const ROBUST_CUT_M: f64 = 0.2;
+
 /// Width of a lookup-table bin, pixels: wide enough to average the half-pixel quantisation of
 /// hit radii, narrow enough that the curve is straight within a bin.
 const KNOT_SPACING_PX: f64 = 4.0;
@@ -64,7 +67,8 @@ fn sum_sq(h: f64, alpha: f64, samples: &[CalibrationSample]) -> f64 {
 }
 
 /// Fits alpha of eq. 6 (`d = h tan(rho / alpha)`) by minimising the squared error in metres
-/// (a 1-D search: a log-spaced grid, then golden-section refinement), then repeatedly drops the
+/// (a 1-D search: a log-spaced grid, then golden-section refinement), starting from a robust
+/// fit (squared error truncated at 0.2 m), then repeatedly drops the
 /// samples whose residual exceeds max(3 * 1.4826 * MAD, 5 cm) (the laser looking through
 /// objects, misclassified pixels) and refits, until the inlier set is stable.
 pub fn fit_alpha(samples: &[CalibrationSample], viewpoint_height_m: f64) -> Result<EquiangularFit, CalibrationError> {
@@ -83,9 +87,21 @@ pub fn fit_alpha(samples: &[CalibrationSample], viewpoint_height_m: f64) -> Resu
             need: MIN_SAMPLES,
         });
     }
-    // Fit, trim, refit until the inlier set stops changing.
-    let mut alpha = minimise_alpha(h, &usable);
-    let mut inliers = usable.clone();
+    // A robust start (squared error truncated at ROBUST_CUT_M: up to about half the samples may
+    // be wrong), then fit the inliers, trim, refit until the inlier set stops changing.
+    let start = robust_alpha(h, &usable);
+    let mut inliers: Vec<CalibrationSample> = usable
+        .iter()
+        .copied()
+        .filter(|s| (eq6(h, start, s.radius_px) - s.distance_m).abs() <= ROBUST_CUT_M)
+        .collect();
+    if inliers.len() < MIN_SAMPLES {
+        return Err(CalibrationError::TooFewSamples {
+            got: inliers.len(),
+            need: MIN_SAMPLES,
+        });
+    }
+    let mut alpha = minimise_alpha(h, &inliers);
     for _ in 0..8 {
         let mut residuals: Vec<f64> = inliers
             .iter()
@@ -119,17 +135,41 @@ pub fn fit_alpha(samples: &[CalibrationSample], viewpoint_height_m: f64) -> Resu
     })
 }
 
+const GRID_STEPS: usize = 400;
+
+/// A log-spaced alpha grid from just above `max_radius_px / (pi/2)` (eq. 6 needs
+/// rho / alpha < pi/2) to 50 times that.
+fn alpha_grid(max_radius_px: f64) -> impl Fn(usize) -> f64 {
+    let lo = max_radius_px / std::f64::consts::FRAC_PI_2 * 1.0001;
+    move |i: usize| lo * 50f64.powf(i as f64 / GRID_STEPS as f64)
+}
+
+/// The grid alpha with the least truncated squared error. The grid starts at the 90th
+/// percentile radius so that a few overshooting samples at huge radii cannot exclude the true
+/// alpha; samples whose angle leaves the model's domain cost the truncation constant.
+fn robust_alpha(h: f64, samples: &[CalibrationSample]) -> f64 {
+    let mut radii: Vec<f64> = samples.iter().map(|s| s.radius_px).collect();
+    radii.sort_by(f64::total_cmp);
+    let at = alpha_grid(radii[(radii.len() * 9) / 10]);
+    let cut2 = ROBUST_CUT_M * ROBUST_CUT_M;
+    let cost = |alpha: f64| {
+        samples
+            .iter()
+            .map(|s| (eq6(h, alpha, s.radius_px) - s.distance_m).powi(2).min(cut2))
+            .sum::<f64>()
+    };
+    let best = (0..=GRID_STEPS)
+        .min_by(|&a, &b| cost(at(a)).total_cmp(&cost(at(b))))
+        .unwrap_or(0);
+    at(best)
+}
+
 fn minimise_alpha(h: f64, samples: &[CalibrationSample]) -> f64 {
-    let max_radius = samples.iter().map(|s| s.radius_px).fold(0.0, f64::max);
-    // alpha must keep rho / alpha below pi/2 for every sample.
-    let lo = max_radius / std::f64::consts::FRAC_PI_2 * 1.0001;
-    let hi = lo * 50.0;
-    let steps = 400;
-    let at = |i: usize| lo * (hi / lo).powf(i as f64 / steps as f64);
-    let best = (0..=steps)
+    let at = alpha_grid(samples.iter().map(|s| s.radius_px).fold(0.0, f64::max));
+    let best = (0..=GRID_STEPS)
         .min_by(|&a, &b| sum_sq(h, at(a), samples).total_cmp(&sum_sq(h, at(b), samples)))
         .unwrap_or(0);
-    let (mut a, mut b) = (at(best.saturating_sub(1)), at((best + 1).min(steps)));
+    let (mut a, mut b) = (at(best.saturating_sub(1)), at((best + 1).min(GRID_STEPS)));
     let phi = (5f64.sqrt() - 1.0) / 2.0;
     for _ in 0..100 {
         let (c, d) = (b - phi * (b - a), a + phi * (b - a));

@@ -287,7 +287,33 @@ impl Checker<'_> {
                 );
             }
         }
+        self.rangefinder(&s.rangefinder)?;
         self.floor_size(s)
+    }
+
+    fn rangefinder(&self, r: &crate::scenario::RangefinderConfig) -> Check {
+        let at = |k| [Seg::Key("rangefinder"), Seg::Key(k)];
+        if !(1..=100_000).contains(&r.scanlines) {
+            return self.fail(&at("scanlines"), format!("{}: need 1..=100000", r.scanlines));
+        }
+        if !(1..=1000).contains(&r.nonfree_pixels) {
+            return self.fail(&at("nonfree_pixels"), format!("{}: need 1..=1000", r.nonfree_pixels));
+        }
+        if !(1..=1000).contains(&r.grouped_pixels) {
+            return self.fail(&at("grouped_pixels"), format!("{}: need 1..=1000", r.grouped_pixels));
+        }
+        self.finite_in(&at("probability_threshold"), r.probability_threshold, 0.0, 1.0, "0..=1")?;
+        self.positive(&at("rejection_distance_m"), r.rejection_distance_m)?;
+        if !r.bins_per_channel.is_power_of_two() || !(2..=256).contains(&r.bins_per_channel) {
+            return self.fail(
+                &at("bins_per_channel"),
+                format!("{}: need a power of two in 2..=256", r.bins_per_channel),
+            );
+        }
+        self.positive(&at("max_range_m"), r.max_range_m)?;
+        self.finite_in(&at("min_range_m"), r.min_range_m, 0.0, r.max_range_m, "0..max_range_m")?;
+        self.finite_in(&at("training_margin_m"), r.training_margin_m, 0.0, 2.0, "0..=2 m")?;
+        self.finite_in(&at("training_fraction"), r.training_fraction, 0.01, 1.0, "0.01..=1")
     }
 
     fn robot(&self, s: &Scenario, i: usize) -> Check {

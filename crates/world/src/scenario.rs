@@ -17,6 +17,52 @@ pub struct Scenario {
     pub world: WorldConfig,
     /// The robots, in file order.
     pub robots: Vec<RobotConfig>,
+    /// Rangefinder parameters (paper Table 1) and the training segment of the experiments.
+    #[serde(default)]
+    pub rangefinder: RangefinderConfig,
+}
+
+/// Rangefinder parameters (paper Table 1) and experiment settings.
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RangefinderConfig {
+    /// Scanlines over 360 degrees ("ScanLines").
+    pub scanlines: u32,
+    /// Non-free pixels that confirm a hit ("Nonfreepixels", N).
+    pub nonfree_pixels: u32,
+    /// Free pixels that break a hit sequence ("Groupedpixels", K).
+    pub grouped_pixels: u32,
+    /// Histogram probability threshold theta ("Probabilitythreshold").
+    pub probability_threshold: f64,
+    /// Outlier rejection distance R, metres ("Rejectiondistance").
+    pub rejection_distance_m: f64,
+    /// Colour histogram bins per RGB channel (a power of two, 2..=256).
+    pub bins_per_channel: u32,
+    /// Maximum range, metres.
+    pub max_range_m: f64,
+    /// Minimum range, metres.
+    pub min_range_m: f64,
+    /// Laser free space is shrunk by this margin before training, metres.
+    pub training_margin_m: f64,
+    /// Fraction of the trainer's frames (from the start) used for training and calibration.
+    pub training_fraction: f64,
+}
+
+impl Default for RangefinderConfig {
+    fn default() -> Self {
+        Self {
+            scanlines: 360,
+            nonfree_pixels: 20,
+            grouped_pixels: 2,
+            probability_threshold: 0.075,
+            rejection_distance_m: 1.25,
+            bins_per_channel: 8,
+            max_range_m: 3.8,
+            min_range_m: 0.3,
+            training_margin_m: 0.1,
+            training_fraction: 0.3,
+        }
+    }
 }
 
 /// Timing and randomness of a run.

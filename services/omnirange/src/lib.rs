@@ -2,6 +2,7 @@
 //! library function so that tests can call it in-process.
 
 pub mod draw;
+pub mod eval_cmd;
 pub mod render_cmd;
 pub mod scenario_file;
 
@@ -23,6 +24,9 @@ pub struct Cli {
 pub enum Command {
     /// Render a robot's omnicam frames, bird's-eye views and a top-down world picture to PNG.
     Render(render_cmd::RenderArgs),
+    /// Run one of the paper's experiments on a scenario.
+    #[command(subcommand)]
+    Eval(eval_cmd::EvalCommand),
 }
 
 /// Parses `args` (program name first) and runs the subcommand.
@@ -42,6 +46,7 @@ where
     };
     match cli.command {
         Command::Render(args) => render_cmd::run(&args),
+        Command::Eval(command) => eval_cmd::run(&command),
     }
 }
 

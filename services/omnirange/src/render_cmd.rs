@@ -39,6 +39,10 @@ pub struct RenderArgs {
     /// Top-down picture scale, pixels per metre.
     #[arg(long, default_value_t = 25.0)]
     pub top_px_per_m: f64,
+    /// Also write the three training images of the paper's figure 1 (bird's-eye view cut to
+    /// the laser's field of view, laser free space, their combination); trainers only.
+    #[arg(long)]
+    pub training_images: bool,
 }
 
 /// Runs `omnirange render`.

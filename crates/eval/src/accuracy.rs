@@ -1,0 +1,401 @@
+//! The accuracy experiment (§4.2): the trainer drives its route; on the training segment it
+//! trains the colour histogram and calibrates the range model from its own laser; on every later
+//! frame its omnicam scan is compared beam by beam with its laser (and with the simulator's
+//! ground truth).
+
+use crate::stats::{Classification, DifferenceStats, difference_stats};
+use omnicam::Omnicam;
+use rangefinder::{
+    BeamFlag, CalibrationError, CalibrationSample, ColourHistogram, EquiangularFit, FreeSpaceClassifier,
+    HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, ScannerParams,
+    TrainingError, TrainingPixels, fit_alpha,
+};
+use serde::Serialize;
+use world::scenario::RangefinderConfig;
+use world::scene::CastScratch;
+use world::{LaserScan, PixelLabel, Role, Scenario, Simulation, ground_truth_range};
+
+/// Why the experiment could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum AccuracyError {
+    /// The scenario has no trainer (robot with a laser).
+    #[error("the scenario has no trainer robot (role = \"trainer\" with a laser)")]
+    NoTrainer,
+    /// The named robot does not exist or is not a trainer.
+    #[error("robot '{0}' is not a trainer of this scenario")]
+    NotATrainer(String),
+    /// Too few frames for a training segment and an evaluation segment.
+    #[error("{frames} frames: need at least 2 (one to train, one to evaluate)")]
+    TooFewFrames {
+        /// Frames in the run.
+        frames: u64,
+    },
+    /// Rendering failed.
+    #[error("rendering frame {frame}")]
+    Render {
+        /// Frame.
+        frame: u64,
+        /// Cause.
+        source: world::RenderError,
+    },
+    /// Training failed.
+    #[error("training")]
+    Training(#[from] TrainingError),
+    /// Histogram error.
+    #[error("histogram")]
+    Histogram(#[from] HistogramError),
+    /// Calibration failed.
+    #[error("calibration")]
+    Calibration(#[from] CalibrationError),
+    /// Scanner error.
+    #[error("scanner")]
+    Scan(#[from] ScanError),
+}
+
+/// Figures of one range model against one reference.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelComparison {
+    /// Against the laser (the paper's reference).
+    pub vs_laser: DifferenceStats,
+    /// Against the simulator's ground-truth floor boundary.
+    pub vs_truth: DifferenceStats,
+    /// Beam flags over the evaluated scans: hit, max, min, rejected.
+    pub flags: [u64; 4],
+}
+
+/// Everything the accuracy experiment measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct AccuracyReport {
+    /// World name.
+    pub world: String,
+    /// Trainer robot id.
+    pub robot: String,
+    /// Run seed.
+    pub seed: u64,
+    /// Parameters used (Table 1 and more).
+    pub params: RangefinderConfig,
+    /// Frames in the run.
+    pub frames: u64,
+    /// Frames in the training segment (from the start).
+    pub training_frames: u64,
+    /// Training pixels collected.
+    pub training_pixels: u64,
+    /// Histogram bins classified free at theta.
+    pub free_bins: usize,
+    /// Calibration samples collected.
+    pub calibration_samples: usize,
+    /// Eq. 6 fit.
+    pub alpha_fit: EquiangularFit,
+    /// Lookup table knots.
+    pub lookup_knots: usize,
+    /// Pixel classification against the renderer's labels (floor pixels within max range).
+    pub classification: Classification,
+    /// Eq. 6 (the paper's range model).
+    pub eq6: ModelComparison,
+    /// The calibrated lookup table.
+    pub lookup: ModelComparison,
+    /// (laser range, laser - omnicam) per compared beam with eq. 6 (figures 9 and 10).
+    #[serde(skip)]
+    pub eq6_laser_pairs: Vec<(f64, f64)>,
+    /// The same with the lookup table.
+    #[serde(skip)]
+    pub lookup_laser_pairs: Vec<(f64, f64)>,
+    /// The evaluated frame with the largest mean |laser - omnicam| (eq. 6), for figure 2.
+    pub worst_frame: u64,
+    /// Its mean |difference|, metres.
+    pub worst_frame_mean_abs_m: f64,
+    /// The trained classifier (for pictures).
+    #[serde(skip)]
+    pub trained_classifier: FreeSpaceClassifier,
+    /// The calibrated lookup table (for pictures).
+    #[serde(skip)]
+    pub trained_lookup: LookupTable,
+}
+
+/// The scanner parameters of a rangefinder configuration.
+pub fn scanner_params(c: &RangefinderConfig) -> ScannerParams {
+    ScannerParams {
+        scanlines: c.scanlines,
+        nonfree_run: c.nonfree_pixels,
+        grouped_free: c.grouped_pixels,
+        min_range_m: c.min_range_m,
+        max_range_m: c.max_range_m,
+        rejection_m: Some(c.rejection_distance_m),
+    }
+}
+
+/// A borrowed view of a simulated laser scan.
+pub fn laser_view(scan: &LaserScan) -> LaserScanView<'_> {
+    LaserScanView {
+        angle_min_rad: scan.angle_min_rad,
+        angle_increment_rad: scan.angle_increment_rad,
+        ranges_m: &scan.ranges_m,
+        max_range_m: scan.max_range_m,
+    }
+}
+
+/// Index of the scanline nearest a robot-frame bearing.
+fn scanline_of(bearing_rad: f64, scanlines: usize) -> usize {
+    let step = std::f64::consts::TAU / scanlines as f64;
+    ((bearing_rad.rem_euclid(std::f64::consts::TAU) / step).round() as usize) % scanlines
+}
+
+struct Trainer {
+    index: usize,
+    camera: Omnicam,
+    stride: usize,
+}
+
+fn trainer(sim: &Simulation, robot: Option<&str>) -> Result<Trainer, AccuracyError> {
+    let index = match robot {
+        Some(id) => sim
+            .robot_index(id)
+            .filter(|&i| sim.robots[i].laser.is_some())
+            .ok_or_else(|| AccuracyError::NotATrainer(id.to_owned()))?,
+        None => sim
+            .robots
+            .iter()
+            .position(|r| r.config.role == Role::Trainer && r.laser.is_some())
+            .ok_or(AccuracyError::NoTrainer)?,
+    };
+    let camera = *sim.robots[index].camera();
+    Ok(Trainer {
+        index,
+        camera,
+        stride: camera.geometry.width_px as usize * 3,
+    })
+}
+
+/// The outcome of the training segment: a classifier and both calibrated range models.
+#[derive(Debug)]
+pub struct Trained {
+    /// The histogram.
+    pub histogram: ColourHistogram,
+    /// Its eq. 5 classifier at theta.
+    pub classifier: FreeSpaceClassifier,
+    /// Calibration samples.
+    pub samples: Vec<CalibrationSample>,
+    /// Eq. 6 fit.
+    pub alpha_fit: EquiangularFit,
+    /// Lookup table.
+    pub lookup: LookupTable,
+    /// Training pixels.
+    pub training_pixels: u64,
+}
+
+/// Trains the histogram on frames `0..frames` and calibrates both range models from the same
+/// frames (scanner hit radii against laser distances).
+pub fn train(
+    sim: &mut Simulation,
+    robot: usize,
+    frames: u64,
+    params: &RangefinderConfig,
+) -> Result<Trained, AccuracyError> {
+    let camera = *sim.robots[robot].camera();
+    let stride = camera.geometry.width_px as usize * 3;
+    let training = TrainingPixels::new(&camera, stride, params.max_range_m);
+    let mut histogram = ColourHistogram::new(params.bins_per_channel)?;
+    let mut frame = vec![0u8; camera.geometry.pixel_count() * 3];
+    let mut pixels = Vec::new();
+    let mut training_pixels = 0u64;
+    let mut lasers = Vec::new();
+    for k in 0..frames {
+        sim.render_frame(robot, k, &mut frame, stride, None)
+            .map_err(|source| AccuracyError::Render { frame: k, source })?;
+        let Some(scan) = sim.laser_scan(robot, k) else {
+            return Err(AccuracyError::NoTrainer);
+        };
+        pixels.clear();
+        training_pixels += training.collect(&frame, &laser_view(&scan), params.training_margin_m, &mut pixels)? as u64;
+        histogram.add_pixels(pixels.iter().copied());
+        lasers.push(scan);
+    }
+    let classifier = histogram.classifier(params.probability_threshold)?;
+    // Calibration scans go out to the rim: alpha (and so the max-range radius) is not known yet.
+    let g = camera.geometry;
+    let scanner = PolarScanner::with_radii(
+        g,
+        stride,
+        ScannerParams {
+            rejection_m: None,
+            ..scanner_params(params)
+        },
+        g.self_mask_radius_px + 2.0,
+        g.rim_radius_px,
+    )?;
+    let mut samples = Vec::new();
+    let mut radii = Vec::new();
+    for (k, scan) in (0..frames).zip(&lasers) {
+        sim.render_frame(robot, k, &mut frame, stride, None)
+            .map_err(|source| AccuracyError::Render { frame: k, source })?;
+        scanner.hit_radii(&frame, &classifier, &mut radii)?;
+        for (beam, &d) in scan.ranges_m.iter().enumerate() {
+            if d < params.min_range_m || d > params.max_range_m {
+                continue;
+            }
+            if let Some(radius_px) = radii[scanline_of(scan.bearing_rad(beam), radii.len())] {
+                samples.push(CalibrationSample {
+                    radius_px,
+                    distance_m: d,
+                });
+            }
+        }
+    }
+    let h = camera.viewpoint_height_m;
+    let alpha_fit = fit_alpha(&samples, h)?;
+    let lookup = LookupTable::fit(&samples, h)?;
+    Ok(Trained {
+        histogram,
+        classifier,
+        samples,
+        alpha_fit,
+        lookup,
+        training_pixels,
+    })
+}
+
+/// Runs the experiment on a scenario with its `[rangefinder]` parameters.
+pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyReport, AccuracyError> {
+    let params = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let t = trainer(&sim, robot)?;
+    if sim.frame_count < 2 {
+        return Err(AccuracyError::TooFewFrames {
+            frames: sim.frame_count,
+        });
+    }
+    let training_frames =
+        ((sim.frame_count as f64 * params.training_fraction).round() as u64).clamp(1, sim.frame_count - 1);
+    let trained = train(&mut sim, t.index, training_frames, &params)?;
+    let h = t.camera.viewpoint_height_m;
+    let eq6 = RangeModel::Equiangular {
+        viewpoint_height_m: h,
+        alpha_px_per_rad: trained.alpha_fit.alpha_px_per_rad,
+    };
+    let lookup = RangeModel::Lookup(trained.lookup.clone());
+    let g = t.camera.geometry;
+    let scanner_eq6 = PolarScanner::new(g, t.stride, &eq6, scanner_params(&params))?;
+    let scanner_lut = PolarScanner::new(g, t.stride, &lookup, scanner_params(&params))?;
+    let floor_pixels = floor_pixels_within(&t.camera, params.max_range_m);
+
+    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let mut labels = vec![0u8; g.pixel_count()];
+    let (mut radii, mut scan_eq6, mut scan_lut) = (Vec::new(), RangeScan::default(), RangeScan::default());
+    let mut classification = Classification::default();
+    let mut acc_eq6 = Accumulator::default();
+    let mut acc_lut = Accumulator::default();
+    let (mut scratch, mut hits) = (CastScratch::default(), Vec::new());
+    let mut worst = (0u64, -1.0f64);
+    for k in training_frames..sim.frame_count {
+        let before = (
+            acc_eq6.laser.len(),
+            acc_eq6.laser.iter().map(|(l, o)| (l - o).abs()).sum::<f64>(),
+        );
+        sim.render_frame(t.index, k, &mut frame, t.stride, Some(&mut labels))
+            .map_err(|source| AccuracyError::Render { frame: k, source })?;
+        let Some(laser) = sim.laser_scan(t.index, k) else {
+            return Err(AccuracyError::NoTrainer);
+        };
+        let pose = sim.true_pose(t.index, k);
+        for &p in &floor_pixels {
+            let o = p as usize * 3;
+            let free = trained.classifier.is_free(frame[o], frame[o + 1], frame[o + 2]);
+            let floor = labels[p as usize] == PixelLabel::Floor as u8;
+            match (free, floor) {
+                (true, true) => classification.true_free += 1,
+                (true, false) => classification.false_free += 1,
+                (false, true) => classification.missed_free += 1,
+                (false, false) => classification.true_obstacle += 1,
+            }
+        }
+        scanner_eq6.scan(&frame, &trained.classifier, &eq6, &mut radii, &mut scan_eq6)?;
+        scanner_lut.scan(&frame, &trained.classifier, &lookup, &mut radii, &mut scan_lut)?;
+        for beam in 0..laser.ranges_m.len() {
+            let bearing = laser.bearing_rad(beam);
+            let line = scanline_of(bearing, scan_eq6.len());
+            let truth = ground_truth_range(&sim.world, pose, bearing, 1e3, &mut scratch, &mut hits);
+            let laser_m = (laser.ranges_m[beam] < laser.max_range_m).then_some(laser.ranges_m[beam]);
+            acc_eq6.add(&scan_eq6, line, laser_m, truth);
+            acc_lut.add(&scan_lut, line, laser_m, truth);
+        }
+        let n = acc_eq6.laser.len() - before.0;
+        if n > 0 {
+            let total: f64 = acc_eq6.laser[before.0..].iter().map(|(l, o)| (l - o).abs()).sum();
+            if total / n as f64 > worst.1 {
+                worst = (k, total / n as f64);
+            }
+        }
+    }
+    Ok(AccuracyReport {
+        world: sim.world.name.clone(),
+        robot: sim.robots[t.index].config.id.clone(),
+        seed: sim.scenario.run.seed,
+        params,
+        frames: sim.frame_count,
+        training_frames,
+        training_pixels: trained.training_pixels,
+        free_bins: trained.classifier.free_bins(),
+        calibration_samples: trained.samples.len(),
+        alpha_fit: trained.alpha_fit,
+        lookup_knots: trained.lookup.radius_px.len(),
+        classification,
+        eq6: acc_eq6.comparison(),
+        lookup: acc_lut.comparison(),
+        eq6_laser_pairs: acc_eq6.laser.iter().map(|(r, o)| (*r, r - o)).collect(),
+        lookup_laser_pairs: acc_lut.laser.iter().map(|(r, o)| (*r, r - o)).collect(),
+        worst_frame: worst.0,
+        worst_frame_mean_abs_m: worst.1,
+        trained_classifier: trained.classifier,
+        trained_lookup: trained.lookup,
+    })
+}
+
+#[derive(Default)]
+struct Accumulator {
+    laser: Vec<(f64, f64)>,
+    truth: Vec<(f64, f64)>,
+    flags: [u64; 4],
+}
+
+impl Accumulator {
+    /// Compares one laser beam's scanline: only omnicam hits are measurements; the laser pair
+    /// needs a laser return short of its maximum, the truth pair a boundary at all.
+    fn add(&mut self, scan: &RangeScan, line: usize, laser_m: Option<f64>, truth_m: Option<f64>) {
+        self.flags[scan.flag[line] as usize] += 1;
+        if scan.flag[line] != BeamFlag::Hit {
+            return;
+        }
+        let omni = scan.range_m[line];
+        if let Some(l) = laser_m {
+            self.laser.push((l, omni));
+        }
+        if let Some(t) = truth_m {
+            self.truth.push((t, omni));
+        }
+    }
+
+    fn comparison(&self) -> ModelComparison {
+        ModelComparison {
+            vs_laser: difference_stats(&self.laser),
+            vs_truth: difference_stats(&self.truth),
+            flags: self.flags,
+        }
+    }
+}
+
+/// Pixel indices whose ray would meet the floor within `max_m` (what the scanner looks at).
+pub fn floor_pixels_within(camera: &Omnicam, max_m: f64) -> Vec<u32> {
+    let g = camera.geometry;
+    let mut out = Vec::new();
+    for v in 0..g.height_px {
+        for u in 0..g.width_px {
+            if let Some((beta, _)) = camera.ray_of_pixel(f64::from(u) + 0.5, f64::from(v) + 0.5)
+                && beta < std::f64::consts::FRAC_PI_2
+                && camera.viewpoint_height_m * beta.tan() <= max_m
+            {
+                out.push(v * g.width_px + u);
+            }
+        }
+    }
+    out
+}

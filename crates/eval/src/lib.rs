@@ -1,0 +1,10 @@
+//! The paper's experiments run on the simulator: the rangefinder accuracy test (§4.2) with the
+//! paper's tables and figures. Pure: returns reports and in-memory images; the CLI writes files.
+
+pub mod accuracy;
+pub mod figures;
+pub mod plot;
+pub mod report;
+pub mod stats;
+
+pub use accuracy::{AccuracyError, AccuracyReport, run_accuracy};

@@ -1,0 +1,189 @@
+//! `omnirange eval accuracy`: the paper's accuracy experiment with its tables and figures.
+
+use crate::scenario_file;
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use eval::accuracy::laser_view;
+use eval::figures::{accuracy_figures, figure1};
+use eval::report::{markdown, paper_figures};
+use image::RgbImage;
+use omnicam::BirdsEyeView;
+use std::path::{Path, PathBuf};
+use world::Simulation;
+
+/// The experiments.
+#[derive(Debug, Subcommand)]
+pub enum EvalCommand {
+    /// Rangefinder accuracy against the laser and the ground truth (paper §4.2, Tables 1-4,
+    /// figures 9-10): report.md, report.json and PNGs in --out.
+    Accuracy(AccuracyArgs),
+}
+
+/// Arguments of `omnirange eval accuracy`. Parameter flags override the scenario's
+/// `[rangefinder]` section (whose defaults are the paper's Table 1).
+#[derive(Debug, Args)]
+pub struct AccuracyArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Trainer robot id (default: the first trainer).
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// Histogram probability threshold theta.
+    #[arg(long)]
+    pub theta: Option<f64>,
+    /// Histogram bins per colour channel (power of two).
+    #[arg(long)]
+    pub bins: Option<u32>,
+    /// Non-free pixels that confirm a hit (N).
+    #[arg(long)]
+    pub nonfree: Option<u32>,
+    /// Free pixels that break a hit sequence (K).
+    #[arg(long)]
+    pub grouped: Option<u32>,
+    /// Outlier rejection distance R, metres.
+    #[arg(long)]
+    pub rejection: Option<f64>,
+    /// Fraction of the frames used for training and calibration.
+    #[arg(long)]
+    pub training_fraction: Option<f64>,
+}
+
+/// Runs `omnirange eval …`.
+pub fn run(command: &EvalCommand) -> Result<()> {
+    match command {
+        EvalCommand::Accuracy(args) => accuracy(args),
+    }
+}
+
+fn accuracy(args: &AccuracyArgs) -> Result<()> {
+    let mut scenario = scenario_file::load(&args.scenario)?;
+    let c = &mut scenario.rangefinder;
+    if let Some(v) = args.theta {
+        c.probability_threshold = v;
+    }
+    if let Some(v) = args.bins {
+        c.bins_per_channel = v;
+    }
+    if let Some(v) = args.nonfree {
+        c.nonfree_pixels = v;
+    }
+    if let Some(v) = args.grouped {
+        c.grouped_pixels = v;
+    }
+    if let Some(v) = args.rejection {
+        c.rejection_distance_m = v;
+    }
+    if let Some(v) = args.training_fraction {
+        c.training_fraction = v;
+    }
+    if !(0.0..=1.0).contains(&c.probability_threshold) {
+        bail!("--theta {}: need 0..=1", c.probability_threshold);
+    }
+    if !(c.training_fraction > 0.0 && c.training_fraction < 1.0) {
+        bail!(
+            "--training-fraction {}: need a fraction strictly between 0 and 1",
+            c.training_fraction
+        );
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    tracing::info!(scenario = %args.scenario.display(), "accuracy experiment");
+    let figure1_inputs = scenario.clone();
+    let report = eval::run_accuracy(scenario, args.robot.as_deref()).context("accuracy experiment")?;
+    write_atomic(&args.out.join("report.md"), markdown(&report).as_bytes())?;
+    let json = serde_json::json!({ "report": &report, "paper": paper_figures(&report.world).map(|p| serde_json::json!({
+        "theta": p.theta, "le_minus_1m": p.le_minus_1m, "ge_1m": p.ge_1m, "ge_2_5m_pct": p.ge_2_5m_pct,
+        "skewness_differences": p.skewness_differences, "skewness_laser": p.skewness_laser,
+        "measurements": p.measurements, "mean_abs_m": p.mean_abs_m, "mean_abs_pct": p.mean_abs_pct })) });
+    write_atomic(
+        &args.out.join("report.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    for (name, image) in accuracy_figures(&report) {
+        save(&args.out.join(name), &image)?;
+    }
+    let mut sim = Simulation::new(figure1_inputs);
+    let index = sim.robot_index(&report.robot).context("trainer vanished")?;
+    write_figure1(
+        &mut sim,
+        index,
+        report.training_frames / 2,
+        report.params.training_margin_m,
+        &args.out,
+        "fig1",
+    )?;
+    write_figure2(&mut sim, index, &report, &args.out)?;
+    let s = &report.eq6.vs_laser;
+    let l = &report.lookup.vs_laser;
+    tracing::info!(
+        world = %report.world,
+        eq6_mean_abs_m = s.mean_abs_m,
+        lookup_mean_abs_m = l.mean_abs_m,
+        measurements = s.measurements,
+        out = %args.out.display(),
+        "accuracy report written"
+    );
+    Ok(())
+}
+
+/// Writes figure 1 (three images) for robot `index`'s frame `k` as `<prefix>_a_birdseye_fov.png` …
+pub fn write_figure1(
+    sim: &mut Simulation,
+    index: usize,
+    k: u64,
+    margin_m: f64,
+    out: &Path,
+    prefix: &str,
+) -> Result<()> {
+    let camera = *sim.robots[index].camera();
+    let stride = camera.geometry.width_px as usize * 3;
+    let mut frame = vec![0u8; camera.geometry.pixel_count() * 3];
+    sim.render_frame(index, k, &mut frame, stride, None)?;
+    let scan = sim
+        .laser_scan(index, k)
+        .context("figure 1 needs a robot with a laser (a trainer)")?;
+    let view = BirdsEyeView {
+        size_px: 400,
+        metres_per_px: 0.02,
+    };
+    let fig = figure1(&camera, &frame, stride, &laser_view(&scan), margin_m, view)?;
+    save(&out.join(format!("{prefix}_a_birdseye_fov.png")), &fig.birdseye_fov)?;
+    save(&out.join(format!("{prefix}_b_laser_free.png")), &fig.laser_free)?;
+    save(&out.join(format!("{prefix}_c_training.png")), &fig.combined)
+}
+
+/// Figure 2b for the evaluated frame with the largest mean error.
+fn write_figure2(sim: &mut Simulation, index: usize, report: &eval::AccuracyReport, out: &Path) -> Result<()> {
+    let camera = *sim.robots[index].camera();
+    let g = camera.geometry;
+    let stride = g.width_px as usize * 3;
+    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let k = report.worst_frame;
+    sim.render_frame(index, k, &mut frame, stride, None)?;
+    let laser = sim.laser_scan(index, k).context("figure 2 needs the trainer's laser")?;
+    let model = rangefinder::RangeModel::Lookup(report.trained_lookup.clone());
+    let scanner = rangefinder::PolarScanner::new(g, stride, &model, eval::accuracy::scanner_params(&report.params))?;
+    let (mut radii, mut scan) = (Vec::new(), rangefinder::RangeScan::default());
+    scanner.scan(&frame, &report.trained_classifier, &model, &mut radii, &mut scan)?;
+    save(
+        &out.join("fig2_scanlines_worst_frame.png"),
+        &eval::figures::figure2(&camera, &frame, &scan, &laser_view(&laser), &model),
+    )
+}
+
+fn save(path: &Path, image: &RgbImage) -> Result<()> {
+    let mut bytes = Vec::new();
+    image
+        .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .context("encoding PNG")?;
+    write_atomic(path, &bytes)
+}
+
+/// Writes a file through a temporary name and a rename: never a half-written file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}

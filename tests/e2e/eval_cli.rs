@@ -1,0 +1,82 @@
+//! `omnirange eval accuracy` end to end on a small scenario.
+
+use super::{omnirange, scratch_dir};
+
+#[test]
+fn accuracy_experiment_writes_reports_and_figures_deterministically() {
+    let runs: Vec<std::path::PathBuf> = (0..2).map(|i| scratch_dir(&format!("accuracy{i}"))).collect();
+    for out in &runs {
+        let out_arg = out.to_string_lossy().into_owned();
+        let result = omnirange(&["eval", "accuracy", "tests/data/small_room.toml", "--out", &out_arg]);
+        assert!(
+            result.status.success(),
+            "eval failed: {}",
+            String::from_utf8_lossy(&result.stderr)
+        );
+    }
+    let json: Vec<String> = runs
+        .iter()
+        .map(|d| std::fs::read_to_string(d.join("report.json")).expect("report.json"))
+        .collect();
+    assert_eq!(json[0], json[1], "same seed, different report");
+    let report: serde_json::Value = serde_json::from_str(&json[0]).expect("json");
+    let lookup = &report["report"]["lookup"]["vs_truth"];
+    let measurements = lookup["measurements"].as_u64().expect("measurements");
+    let mean_abs_m = lookup["mean_abs_m"].as_f64().expect("mean");
+    assert!(measurements > 500, "{measurements} measurements");
+    // A real bound: the calibrated rangefinder in a plain room is within 10 cm on average.
+    assert!(
+        mean_abs_m < 0.10,
+        "lookup table mean |error| {mean_abs_m} m against ground truth"
+    );
+    assert_eq!(
+        report["report"]["params"]["bins_per_channel"], 16,
+        "scenario parameters are used"
+    );
+    let md = std::fs::read_to_string(runs[0].join("report.md")).expect("report.md");
+    assert!(md.contains("Table 1") && md.contains("Tables 2–4"), "{md}");
+    for png in [
+        "fig9_histogram_eq6.png",
+        "fig10_difference_vs_distance_lookup.png",
+        "fig1_c_training.png",
+        "fig2_scanlines_worst_frame.png",
+    ] {
+        let image = image::open(runs[0].join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
+        assert!(image.width() > 100, "{png}");
+    }
+    for out in &runs {
+        let _ = std::fs::remove_dir_all(out);
+    }
+}
+
+#[test]
+fn accuracy_rejects_bad_overrides_with_a_clear_error() {
+    let out = scratch_dir("accuracy-bad");
+    let out_arg = out.to_string_lossy().into_owned();
+    let result = omnirange(&[
+        "eval",
+        "accuracy",
+        "tests/data/small_room.toml",
+        "--theta",
+        "1.5",
+        "--out",
+        &out_arg,
+    ]);
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(!result.status.success() && stderr.contains("--theta 1.5"), "{stderr}");
+    let result = omnirange(&[
+        "eval",
+        "accuracy",
+        "tests/data/small_room.toml",
+        "--bins",
+        "12",
+        "--out",
+        &out_arg,
+    ]);
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(
+        !result.status.success() && stderr.contains("12 bins per channel"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
