@@ -11,6 +11,7 @@
 ///
 /// A candidate whose sequence is cut off by the end of the scanline is not a hit (not enough
 /// evidence): the beam reports maximum range.
+#[inline(always)]
 pub fn first_hit(
     len: usize,
     nonfree_run: usize,

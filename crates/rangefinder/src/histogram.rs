@@ -253,7 +253,7 @@ pub struct FreeSpaceClassifier {
 
 impl FreeSpaceClassifier {
     /// True if the colour is classified as free space.
-    #[inline]
+    #[inline(always)]
     pub fn is_free(&self, r: u8, g: u8, b: u8) -> bool {
         let index = ((u32::from(r) >> self.shift) << (2 * self.bits))
             | ((u32::from(g) >> self.shift) << self.bits)
