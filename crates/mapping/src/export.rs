@@ -1,0 +1,185 @@
+//! ROS map_server export: an 8-bit PGM (P5) and its YAML, and a reader for both.
+
+use crate::grid::{CellState, OccupancyGrid};
+
+/// A map as map_server files.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapFiles {
+    /// The PGM image bytes (P5): 0 occupied, 254 free (and cleared), 205 unknown; first row at
+    /// the top (largest y).
+    pub pgm: Vec<u8>,
+    /// The YAML text.
+    pub yaml: String,
+}
+
+/// Why map files could not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExportError {
+    /// The PGM header or size is wrong.
+    #[error("PGM: {0}")]
+    Pgm(String),
+    /// A YAML key is missing or malformed.
+    #[error("YAML: {0}")]
+    Yaml(String),
+}
+
+const OCCUPIED: u8 = 0;
+const FREE: u8 = 254;
+const UNKNOWN: u8 = 205;
+
+/// The grid as map_server files; the YAML names the image `image_name`. The origin is the world
+/// position of the lower-left pixel's corner.
+pub fn to_pgm_yaml(grid: &OccupancyGrid, image_name: &str) -> MapFiles {
+    let (w, h, ox, oy) = grid.extent();
+    let mut pgm = format!("P5\n{w} {h}\n255\n").into_bytes();
+    for row in (0..h).rev() {
+        for col in 0..w {
+            pgm.push(match grid.state(col as i64, row as i64) {
+                CellState::Occupied => OCCUPIED,
+                CellState::Free | CellState::Cleared => FREE,
+                CellState::Unknown => UNKNOWN,
+            });
+        }
+    }
+    let yaml = format!(
+        "image: {image_name}\nresolution: {}\norigin: [{ox}, {oy}, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+        grid.config.resolution_m
+    );
+    MapFiles { pgm, yaml }
+}
+
+/// A map read back: cell states with row 0 at the bottom, and the geometry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReadMap {
+    /// Cells along x.
+    pub width: usize,
+    /// Cells along y.
+    pub height: usize,
+    /// Cell size, metres.
+    pub resolution_m: f64,
+    /// World position of the lower-left corner.
+    pub origin_m: [f64; 2],
+    /// Row-major states, row 0 at the bottom (`Free` for free and cleared).
+    pub cells: Vec<CellState>,
+}
+
+/// Reads map_server files written by [`to_pgm_yaml`] (or any P5 map with the usual thresholds).
+pub fn from_pgm_yaml(files: &MapFiles) -> Result<ReadMap, ExportError> {
+    let value = |key: &str| {
+        files
+            .yaml
+            .lines()
+            .find_map(|l| l.strip_prefix(&format!("{key}:")).map(str::trim))
+            .ok_or_else(|| ExportError::Yaml(format!("missing `{key}`")))
+    };
+    let resolution_m: f64 = value("resolution")?
+        .parse()
+        .map_err(|_| ExportError::Yaml("bad `resolution`".into()))?;
+    let origin: Vec<f64> = value("origin")?
+        .trim_matches(|c| c == '[' || c == ']')
+        .split(',')
+        .map(|s| s.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| ExportError::Yaml("bad `origin`".into()))?;
+    if origin.len() != 3 {
+        return Err(ExportError::Yaml(format!(
+            "`origin` has {} values, need 3",
+            origin.len()
+        )));
+    }
+    let mut fields = Vec::new();
+    let mut pos = 0;
+    let bytes = &files.pgm;
+    while fields.len() < 4 {
+        while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        let start = pos;
+        while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        if start == pos {
+            return Err(ExportError::Pgm("truncated header".into()));
+        }
+        fields.push(String::from_utf8_lossy(&bytes[start..pos]).into_owned());
+    }
+    pos += 1;
+    if fields[0] != "P5" || fields[3] != "255" {
+        return Err(ExportError::Pgm(format!(
+            "not an 8-bit P5 file ({} / {})",
+            fields[0], fields[3]
+        )));
+    }
+    let parse = |s: &str| {
+        s.parse::<usize>()
+            .map_err(|_| ExportError::Pgm(format!("bad size `{s}`")))
+    };
+    let (width, height) = (parse(&fields[1])?, parse(&fields[2])?);
+    let pixels = bytes.get(pos..).unwrap_or_default();
+    if pixels.len() != width * height {
+        return Err(ExportError::Pgm(format!(
+            "{} pixel bytes for {width}x{height}",
+            pixels.len()
+        )));
+    }
+    let mut cells = vec![CellState::Unknown; width * height];
+    for (i, &p) in pixels.iter().enumerate() {
+        let (row_from_top, col) = (i / width, i % width);
+        let occupancy = (255.0 - f64::from(p)) / 255.0;
+        cells[(height - 1 - row_from_top) * width + col] = if occupancy > 0.65 {
+            CellState::Occupied
+        } else if occupancy < 0.196 {
+            CellState::Free
+        } else {
+            CellState::Unknown
+        };
+    }
+    Ok(ReadMap {
+        width,
+        height,
+        resolution_m,
+        origin_m: [origin[0], origin[1]],
+        cells,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::{Beam, BeamKind, GridConfig};
+    use crate::pose::Pose;
+
+    #[test]
+    fn pgm_yaml_round_trip() {
+        let mut grid = OccupancyGrid::new(GridConfig::default());
+        let beams: Vec<Beam> = (0..90)
+            .map(|i| Beam {
+                bearing_rad: f64::from(i) * 0.07,
+                range_m: 2.0 + 0.01 * f64::from(i),
+                kind: if i % 3 == 0 { BeamKind::Max } else { BeamKind::Hit },
+            })
+            .collect();
+        grid.insert(&Pose::new(1.0, -2.0, 0.3), &beams);
+        let files = to_pgm_yaml(&grid, "map.pgm");
+        let read = from_pgm_yaml(&files).expect("read back");
+        let (w, h, ox, oy) = grid.extent();
+        assert_eq!((read.width, read.height), (w, h));
+        assert_eq!(read.origin_m, [ox, oy]);
+        assert_eq!(read.resolution_m, 0.05);
+        for cy in 0..h {
+            for cx in 0..w {
+                let expected = match grid.state(cx as i64, cy as i64) {
+                    CellState::Cleared => CellState::Free,
+                    s => s,
+                };
+                assert_eq!(read.cells[cy * w + cx], expected, "cell ({cx}, {cy})");
+            }
+        }
+        assert!(read.cells.contains(&CellState::Occupied) && read.cells.contains(&CellState::Free));
+        let broken = MapFiles {
+            pgm: files.pgm[..20].to_vec(),
+            yaml: files.yaml.clone(),
+        };
+        assert!(matches!(from_pgm_yaml(&broken), Err(ExportError::Pgm(_))));
+    }
+}

@@ -1,0 +1,387 @@
+//! The occupancy grid: log-odds occupancy plus a "cleared" layer (paper §5.2: space the robot
+//! drove through or measured closely), scan insertion, and the paper-style picture.
+
+use crate::pose::Pose;
+use crate::raster::Raster;
+use image::{Rgb, RgbImage};
+use serde::{Deserialize, Serialize};
+
+/// What a beam contributes to the map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BeamKind {
+    /// An obstacle at the range: free along the beam, occupied at its end.
+    Hit,
+    /// Nothing within the (maximum) range: free along the beam, nothing marked.
+    Max,
+    /// Not to be used (rejected outliers, min-range returns): changes nothing.
+    Ignore,
+}
+
+/// One beam in the robot frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Beam {
+    /// Bearing, radians from forward.
+    pub bearing_rad: f64,
+    /// Range, metres.
+    pub range_m: f64,
+    /// How it is used.
+    pub kind: BeamKind,
+}
+
+/// Grid parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GridConfig {
+    /// Cell size, metres. Default 0.05: the omnicam's range resolution at its 3.8 m limit
+    /// (~5 cm per pixel at 1024x768), so no camera measurement is finer than a cell.
+    pub resolution_m: f64,
+    /// Log-odds added to a cell a beam passes through (negative).
+    pub log_odds_free: f32,
+    /// Log-odds added to a beam's end cell.
+    pub log_odds_occupied: f32,
+    /// Log-odds are clamped to ±this.
+    pub log_odds_limit: f32,
+    /// Log-odds at or above which a cell is drawn occupied.
+    pub occupied_threshold: f32,
+    /// Log-odds at or below which a cell is drawn free.
+    pub free_threshold: f32,
+    /// Free cells measured closer than this become "cleared", metres.
+    pub cleared_range_m: f64,
+    /// Cells within this radius of the robot's position become "cleared", metres.
+    pub robot_radius_m: f64,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        Self {
+            resolution_m: 0.05,
+            log_odds_free: -0.4,
+            log_odds_occupied: 0.85,
+            log_odds_limit: 4.0,
+            occupied_threshold: 0.6,
+            free_threshold: -0.6,
+            cleared_range_m: 1.0,
+            robot_radius_m: 0.25,
+        }
+    }
+}
+
+/// How a cell is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum CellState {
+    /// Never observed, or observations that cancel out.
+    Unknown,
+    /// Seen free from a distance.
+    Free,
+    /// Driven through or seen free up close.
+    Cleared,
+    /// An obstacle.
+    Occupied,
+}
+
+/// A log-odds occupancy grid that grows with the explored area.
+#[derive(Debug, Clone)]
+pub struct OccupancyGrid {
+    /// Its parameters.
+    pub config: GridConfig,
+    log_odds: Raster<f32>,
+    cleared: Raster<bool>,
+}
+
+impl OccupancyGrid {
+    /// An empty grid.
+    pub fn new(config: GridConfig) -> Self {
+        Self {
+            config,
+            log_odds: Raster::new(config.resolution_m, 0.0),
+            cleared: Raster::new(config.resolution_m, false),
+        }
+    }
+
+    /// The log-odds layer.
+    pub fn log_odds(&self) -> &Raster<f32> {
+        &self.log_odds
+    }
+
+    /// State of the cell at integer coordinates.
+    pub fn state(&self, cx: i64, cy: i64) -> CellState {
+        let l = self.log_odds.get(cx, cy);
+        if l >= self.config.occupied_threshold {
+            CellState::Occupied
+        } else if l <= self.config.free_threshold || self.cleared.get(cx, cy) {
+            if self.cleared.get(cx, cy) {
+                CellState::Cleared
+            } else {
+                CellState::Free
+            }
+        } else {
+            CellState::Unknown
+        }
+    }
+
+    /// State of the cell containing a world point.
+    pub fn state_at(&self, x_m: f64, y_m: f64) -> CellState {
+        let (cx, cy) = self.log_odds.cell_of(x_m, y_m);
+        self.state(cx, cy)
+    }
+
+    /// Inserts a scan taken from `pose`. Returns the number of beams used; a non-finite pose or
+    /// beam is skipped (and not counted), never inserted.
+    pub fn insert(&mut self, pose: &Pose, beams: &[Beam]) -> usize {
+        if !pose.is_finite() {
+            return 0;
+        }
+        let (mut x0, mut y0, mut x1, mut y1) = (pose.x_m, pose.y_m, pose.x_m, pose.y_m);
+        for b in beams
+            .iter()
+            .filter(|b| b.kind != BeamKind::Ignore && b.range_m.is_finite() && b.bearing_rad.is_finite())
+        {
+            let (x, y) = pose.apply(b.range_m * b.bearing_rad.cos(), b.range_m * b.bearing_rad.sin());
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+        let r = self.config.robot_radius_m;
+        self.log_odds.ensure(x0 - r, y0 - r, x1 + r, y1 + r);
+        self.cleared.ensure(x0 - r, y0 - r, x1 + r, y1 + r);
+        self.clear_disc(pose.x_m, pose.y_m, r);
+        let mut used = 0;
+        for b in beams {
+            if b.kind == BeamKind::Ignore || !b.range_m.is_finite() || !b.bearing_rad.is_finite() || b.range_m < 0.0 {
+                continue;
+            }
+            self.trace(pose, b);
+            used += 1;
+        }
+        used
+    }
+
+    fn clear_disc(&mut self, x: f64, y: f64, r: f64) {
+        let (cx0, cy0) = self.cleared.cell_of(x - r, y - r);
+        let (cx1, cy1) = self.cleared.cell_of(x + r, y + r);
+        for cy in cy0..=cy1 {
+            for cx in cx0..=cx1 {
+                let (px, py) = self.cleared.centre(cx, cy);
+                if (px - x).hypot(py - y) <= r
+                    && let Some(i) = self.cleared.index(cx, cy)
+                {
+                    self.cleared.cells[i] = true;
+                }
+            }
+        }
+    }
+
+    /// Walks the cells from the robot to the beam's end (Amanatides-Woo), updating log-odds.
+    fn trace(&mut self, pose: &Pose, beam: &Beam) {
+        let c = self.config;
+        let (dx, dy) = (pose.yaw_rad + beam.bearing_rad).sin_cos();
+        let (dir_x, dir_y) = (dy, dx);
+        let g = &self.log_odds;
+        let (mut cx, mut cy) = g.cell_of(pose.x_m, pose.y_m);
+        let (end_x, end_y) = (pose.x_m + dir_x * beam.range_m, pose.y_m + dir_y * beam.range_m);
+        let (ex, ey) = g.cell_of(end_x, end_y);
+        let step_x = if dir_x > 0.0 { 1 } else { -1 };
+        let step_y = if dir_y > 0.0 { 1 } else { -1 };
+        let cell = g.cell_m;
+        let boundary = |i: i64, step: i64, o: f64, p: f64, d: f64| {
+            if d == 0.0 {
+                f64::INFINITY
+            } else {
+                (o + (i + i64::from(step > 0)) as f64 * cell - p) / d
+            }
+        };
+        let mut t_x = boundary(cx, step_x, g.origin_x_m, pose.x_m, dir_x);
+        let mut t_y = boundary(cy, step_y, g.origin_y_m, pose.y_m, dir_y);
+        let dt_x = if dir_x == 0.0 {
+            f64::INFINITY
+        } else {
+            cell / dir_x.abs()
+        };
+        let dt_y = if dir_y == 0.0 {
+            f64::INFINITY
+        } else {
+            cell / dir_y.abs()
+        };
+        let limit = c.log_odds_limit;
+        let steps = ((ex - cx).abs() + (ey - cy).abs()) as usize + 2;
+        for _ in 0..steps {
+            if (cx, cy) == (ex, ey) {
+                break;
+            }
+            let t = t_x.min(t_y);
+            if let Some(i) = self.log_odds.index(cx, cy) {
+                self.log_odds.cells[i] = (self.log_odds.cells[i] + c.log_odds_free).max(-limit);
+                if t <= c.cleared_range_m {
+                    self.cleared.cells[i] = true;
+                }
+            }
+            if t_x < t_y {
+                cx += step_x;
+                t_x += dt_x;
+            } else {
+                cy += step_y;
+                t_y += dt_y;
+            }
+        }
+        if let Some(i) = self.log_odds.index(ex, ey) {
+            let delta = if beam.kind == BeamKind::Hit {
+                c.log_odds_occupied
+            } else {
+                c.log_odds_free
+            };
+            self.log_odds.cells[i] = (self.log_odds.cells[i] + delta).clamp(-limit, limit);
+        }
+    }
+
+    /// Integer bounds of the grid: (width, height) in cells and the world origin.
+    pub fn extent(&self) -> (usize, usize, f64, f64) {
+        (
+            self.log_odds.width,
+            self.log_odds.height,
+            self.log_odds.origin_x_m,
+            self.log_odds.origin_y_m,
+        )
+    }
+
+    /// The paper-style picture: obstacles black, cleared grey, free white, unknown light blue;
+    /// each trajectory drawn as a polyline in its colour. `px_per_cell` >= 1.
+    pub fn render(&self, px_per_cell: u32, trajectories: &[(Rgb<u8>, &[Pose])]) -> RgbImage {
+        let (w, h, ox, oy) = self.extent();
+        let k = px_per_cell.max(1);
+        let mut image = RgbImage::new((w as u32 * k).max(1), (h as u32 * k).max(1));
+        for cy in 0..h {
+            for cx in 0..w {
+                let colour = match self.state(cx as i64, cy as i64) {
+                    CellState::Occupied => Rgb([0, 0, 0]),
+                    CellState::Cleared => Rgb([170, 170, 170]),
+                    CellState::Free => Rgb([255, 255, 255]),
+                    CellState::Unknown => Rgb([205, 215, 232]),
+                };
+                for dy in 0..k {
+                    for dx in 0..k {
+                        image.put_pixel(cx as u32 * k + dx, (h - 1 - cy) as u32 * k + dy, colour);
+                    }
+                }
+            }
+        }
+        let res = self.config.resolution_m;
+        let to_px = |x: f64, y: f64| {
+            (
+                (x - ox) / res * f64::from(k),
+                (h as f64 - (y - oy) / res) * f64::from(k),
+            )
+        };
+        for (colour, poses) in trajectories {
+            for pair in poses.windows(2) {
+                let (a, b) = (to_px(pair[0].x_m, pair[0].y_m), to_px(pair[1].x_m, pair[1].y_m));
+                let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+                for i in 0..=n {
+                    let t = i as f64 / n as f64;
+                    let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+                    if x >= 0.0 && y >= 0.0 && (x as u32) < image.width() && (y as u32) < image.height() {
+                        image.put_pixel(x as u32, y as u32, *colour);
+                    }
+                }
+            }
+        }
+        image
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn count(grid: &OccupancyGrid, state: CellState) -> usize {
+        let (w, h, _, _) = grid.extent();
+        (0..h as i64)
+            .flat_map(|y| (0..w as i64).map(move |x| (x, y)))
+            .filter(|&(x, y)| grid.state(x, y) == state)
+            .count()
+    }
+
+    #[test]
+    fn a_hit_beam_frees_its_cells_and_occupies_its_end() {
+        let config = GridConfig {
+            cleared_range_m: 0.0,
+            robot_radius_m: 0.0,
+            occupied_threshold: 0.5,
+            free_threshold: -0.3,
+            ..GridConfig::default()
+        };
+        let mut grid = OccupancyGrid::new(config);
+        // From the centre of a cell, straight along +x for 1.0 m: cells x+0 .. x+19 free, x+20 hit.
+        let pose = Pose::new(0.025, 0.025, 0.0);
+        let used = grid.insert(
+            &pose,
+            &[Beam {
+                bearing_rad: 0.0,
+                range_m: 1.0,
+                kind: BeamKind::Hit,
+            }],
+        );
+        assert_eq!(used, 1);
+        for i in 0..20 {
+            assert_eq!(
+                grid.state_at(0.025 + 0.05 * f64::from(i), 0.025),
+                CellState::Free,
+                "cell {i}"
+            );
+        }
+        assert_eq!(grid.state_at(1.025, 0.025), CellState::Occupied);
+        assert_eq!(grid.state_at(1.075, 0.025), CellState::Unknown);
+        assert_eq!(grid.state_at(0.025, 0.075), CellState::Unknown);
+        assert_eq!(count(&grid, CellState::Free), 20);
+        assert_eq!(count(&grid, CellState::Occupied), 1);
+    }
+
+    #[test]
+    fn max_range_beams_clear_and_mark_nothing_ignored_beams_change_nothing() {
+        let config = GridConfig {
+            cleared_range_m: 0.0,
+            robot_radius_m: 0.0,
+            free_threshold: -0.3,
+            ..GridConfig::default()
+        };
+        let mut grid = OccupancyGrid::new(config);
+        let pose = Pose::new(0.025, 0.025, std::f64::consts::FRAC_PI_2);
+        let used = grid.insert(
+            &pose,
+            &[
+                Beam {
+                    bearing_rad: 0.0,
+                    range_m: 0.5,
+                    kind: BeamKind::Max,
+                },
+                Beam {
+                    bearing_rad: std::f64::consts::PI,
+                    range_m: 0.5,
+                    kind: BeamKind::Ignore,
+                },
+            ],
+        );
+        assert_eq!(used, 1);
+        // Heading +y: 10 cells along +y free (the end cell too), nothing occupied, nothing along -y.
+        assert_eq!(count(&grid, CellState::Free), 11);
+        assert_eq!(count(&grid, CellState::Occupied), 0);
+        assert_eq!(grid.state_at(0.025, -0.2), CellState::Unknown);
+        assert_eq!(grid.state_at(0.025, 0.525), CellState::Free);
+    }
+
+    #[test]
+    fn the_robot_footprint_and_close_free_space_are_cleared() {
+        let mut grid = OccupancyGrid::new(GridConfig::default());
+        for _ in 0..2 {
+            grid.insert(
+                &Pose::new(0.0, 0.0, 0.0),
+                &[Beam {
+                    bearing_rad: 0.0,
+                    range_m: 3.0,
+                    kind: BeamKind::Hit,
+                }],
+            );
+        }
+        assert_eq!(grid.state_at(0.0, 0.1), CellState::Cleared);
+        assert_eq!(grid.state_at(0.8, 0.0), CellState::Cleared);
+        assert_eq!(grid.state_at(2.0, 0.0), CellState::Free);
+        assert_eq!(grid.state_at(3.0, 0.0), CellState::Occupied);
+        assert_eq!(grid.insert(&Pose::new(f64::NAN, 0.0, 0.0), &[]), 0);
+    }
+}

@@ -1,0 +1,369 @@
+//! A weighted scan matcher against the points accumulated so far (WSM-style, after the paper's
+//! QWSM): a small correlative search around the INS/odometry seed on a likelihood field, then
+//! weighted point-to-point ICP against a hash grid of map points. A poor match says so (and the
+//! caller keeps the seed) instead of returning a wrong confident pose.
+
+use crate::pose::Pose;
+use crate::raster::Raster;
+use serde::{Deserialize, Serialize};
+
+/// Matcher parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MatcherConfig {
+    /// Likelihood-field cell, metres.
+    pub likelihood_cell_m: f64,
+    /// Likelihood-field spread around each map point, metres.
+    pub likelihood_sigma_m: f64,
+    /// Correlative search half-width in x and y around the seed, metres.
+    pub search_xy_m: f64,
+    /// Correlative search step in x and y, metres.
+    pub search_xy_step_m: f64,
+    /// Correlative search half-width in heading, radians.
+    pub search_yaw_rad: f64,
+    /// Correlative search step in heading, radians.
+    pub search_yaw_step_rad: f64,
+    /// ICP iterations at most.
+    pub icp_iterations: u32,
+    /// Cell of the map-point hash grid (also the ICP correspondence reach), metres.
+    pub point_cell_m: f64,
+    /// A point is an inlier if its nearest map point is closer than this, metres.
+    pub inlier_m: f64,
+    /// Fewer scan points than this: no match attempted.
+    pub min_points: usize,
+    /// Weighted inlier fraction below this: a poor match.
+    pub min_inlier_fraction: f64,
+}
+
+impl Default for MatcherConfig {
+    fn default() -> Self {
+        Self {
+            likelihood_cell_m: 0.05,
+            likelihood_sigma_m: 0.1,
+            search_xy_m: 0.4,
+            search_xy_step_m: 0.1,
+            search_yaw_rad: 12f64.to_radians(),
+            search_yaw_step_rad: 3f64.to_radians(),
+            icp_iterations: 15,
+            point_cell_m: 0.15,
+            inlier_m: 0.1,
+            min_points: 15,
+            min_inlier_fraction: 0.5,
+        }
+    }
+}
+
+/// A scan point in the robot frame with its weight (1 / variance of its range).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WeightedPoint {
+    /// Forward, metres.
+    pub x_m: f64,
+    /// Left, metres.
+    pub y_m: f64,
+    /// Weight, > 0.
+    pub weight: f64,
+}
+
+/// The result of matching one scan.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum MatchOutcome {
+    /// Nothing to match against yet.
+    NoMap,
+    /// Too few points in the scan.
+    TooFewPoints(usize),
+    /// A good match.
+    Matched {
+        /// The refined pose.
+        pose: Pose,
+        /// Weighted share of points within `inlier_m` of a map point.
+        inlier_fraction: f64,
+    },
+    /// The best pose found does not explain the scan: keep the seed.
+    Poor {
+        /// The pose the search ended at (not to be used).
+        pose: Pose,
+        /// Its weighted inlier fraction.
+        inlier_fraction: f64,
+    },
+}
+
+/// The matcher's map: a likelihood field and a hash grid of mean map points.
+#[derive(Debug, Clone)]
+pub struct ScanMatcher {
+    /// Parameters.
+    pub config: MatcherConfig,
+    likelihood: Raster<f32>,
+    /// Per cell: sum of x, sum of y, count.
+    points: Raster<[f32; 3]>,
+    point_count: usize,
+}
+
+impl ScanMatcher {
+    /// An empty matcher.
+    pub fn new(config: MatcherConfig) -> Self {
+        Self {
+            config,
+            likelihood: Raster::new(config.likelihood_cell_m, 0.0),
+            points: Raster::new(config.point_cell_m, [0.0; 3]),
+            point_count: 0,
+        }
+    }
+
+    /// Map points added so far.
+    pub fn len(&self) -> usize {
+        self.point_count
+    }
+
+    /// True before the first scan is added.
+    pub fn is_empty(&self) -> bool {
+        self.point_count == 0
+    }
+
+    /// Adds a scan's points, seen from `pose`, to the map.
+    pub fn add(&mut self, pose: &Pose, scan: &[WeightedPoint]) {
+        if !pose.is_finite() {
+            return;
+        }
+        let world: Vec<(f64, f64)> = scan
+            .iter()
+            .filter(|p| p.x_m.is_finite() && p.y_m.is_finite())
+            .map(|p| pose.apply(p.x_m, p.y_m))
+            .collect();
+        let Some(bounds) = bounds(&world) else { return };
+        let reach = 3.0 * self.config.likelihood_sigma_m;
+        self.likelihood
+            .ensure(bounds.0 - reach, bounds.1 - reach, bounds.2 + reach, bounds.3 + reach);
+        self.points.ensure(bounds.0, bounds.1, bounds.2, bounds.3);
+        let cells = (reach / self.likelihood.cell_m).ceil() as i64;
+        let two_sigma2 = 2.0 * self.config.likelihood_sigma_m.powi(2);
+        for &(x, y) in &world {
+            let (cx, cy) = self.likelihood.cell_of(x, y);
+            for dy in -cells..=cells {
+                for dx in -cells..=cells {
+                    let (px, py) = self.likelihood.centre(cx + dx, cy + dy);
+                    let v = (-((px - x).powi(2) + (py - y).powi(2)) / two_sigma2).exp() as f32;
+                    if let Some(i) = self.likelihood.index(cx + dx, cy + dy) {
+                        self.likelihood.cells[i] = self.likelihood.cells[i].max(v);
+                    }
+                }
+            }
+            let (px, py) = self.points.cell_of(x, y);
+            if let Some(i) = self.points.index(px, py) {
+                let c = &mut self.points.cells[i];
+                *c = [c[0] + x as f32, c[1] + y as f32, c[2] + 1.0];
+            }
+            self.point_count += 1;
+        }
+    }
+
+    /// Matches a scan against the map, starting from `seed` (the INS/odometry prediction).
+    pub fn match_scan(&self, seed: &Pose, scan: &[WeightedPoint]) -> MatchOutcome {
+        let scan: Vec<WeightedPoint> = scan
+            .iter()
+            .copied()
+            .filter(|p| p.x_m.is_finite() && p.y_m.is_finite() && p.weight > 0.0)
+            .collect();
+        if self.is_empty() {
+            return MatchOutcome::NoMap;
+        }
+        if scan.len() < self.config.min_points || !seed.is_finite() {
+            return MatchOutcome::TooFewPoints(scan.len());
+        }
+        let start = self.correlative(seed, &scan);
+        let pose = self.icp(start, &scan);
+        let inlier_fraction = self.inlier_fraction(&pose, &scan);
+        if inlier_fraction >= self.config.min_inlier_fraction {
+            MatchOutcome::Matched { pose, inlier_fraction }
+        } else {
+            MatchOutcome::Poor { pose, inlier_fraction }
+        }
+    }
+
+    /// The best pose of a grid around the seed, scored on the likelihood field.
+    fn correlative(&self, seed: &Pose, scan: &[WeightedPoint]) -> Pose {
+        let c = &self.config;
+        let l = &self.likelihood;
+        let n_xy = (c.search_xy_m / c.search_xy_step_m).round() as i64;
+        let n_yaw = (c.search_yaw_rad / c.search_yaw_step_rad).round() as i64;
+        let step_cells = c.search_xy_step_m / l.cell_m;
+        let mut best = (f64::NEG_INFINITY, *seed);
+        let mut rotated: Vec<(f64, f64, f64)> = Vec::with_capacity(scan.len());
+        for k in -n_yaw..=n_yaw {
+            let yaw = seed.yaw_rad + k as f64 * c.search_yaw_step_rad;
+            let base = Pose::new(seed.x_m, seed.y_m, yaw);
+            rotated.clear();
+            // Points in (fractional) likelihood cells at the seed position.
+            rotated.extend(scan.iter().map(|p| {
+                let (x, y) = base.apply(p.x_m, p.y_m);
+                ((x - l.origin_x_m) / l.cell_m, (y - l.origin_y_m) / l.cell_m, p.weight)
+            }));
+            for iy in -n_xy..=n_xy {
+                for ix in -n_xy..=n_xy {
+                    let (ox, oy) = (ix as f64 * step_cells, iy as f64 * step_cells);
+                    let score: f64 = rotated
+                        .iter()
+                        .map(|&(x, y, w)| w * f64::from(l.get((x + ox).floor() as i64, (y + oy).floor() as i64)))
+                        .sum();
+                    if score > best.0 {
+                        best = (
+                            score,
+                            Pose::new(
+                                seed.x_m + ix as f64 * c.search_xy_step_m,
+                                seed.y_m + iy as f64 * c.search_xy_step_m,
+                                yaw,
+                            ),
+                        );
+                    }
+                }
+            }
+        }
+        best.1
+    }
+
+    /// The mean map point nearest to a world point within the 3x3 hash cells around it.
+    fn nearest(&self, x: f64, y: f64) -> Option<(f64, f64, f64)> {
+        let (cx, cy) = self.points.cell_of(x, y);
+        let mut best: Option<(f64, f64, f64)> = None;
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                let [sx, sy, n] = self.points.get(cx + dx, cy + dy);
+                if n > 0.0 {
+                    let (px, py) = (f64::from(sx / n), f64::from(sy / n));
+                    let d2 = (px - x).powi(2) + (py - y).powi(2);
+                    if best.is_none_or(|b| d2 < b.2) {
+                        best = Some((px, py, d2));
+                    }
+                }
+            }
+        }
+        best
+    }
+
+    /// Weighted point-to-point ICP from `start`.
+    fn icp(&self, start: Pose, scan: &[WeightedPoint]) -> Pose {
+        let reach2 = self.config.point_cell_m.powi(2);
+        let mut pose = start;
+        for _ in 0..self.config.icp_iterations {
+            let (mut sw, mut sx, mut sy, mut tx, mut ty) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            let mut pairs = Vec::with_capacity(scan.len());
+            for p in scan {
+                let (x, y) = pose.apply(p.x_m, p.y_m);
+                if let Some((qx, qy, d2)) = self.nearest(x, y)
+                    && d2 <= reach2
+                {
+                    pairs.push((x, y, qx, qy, p.weight));
+                    sw += p.weight;
+                    sx += p.weight * x;
+                    sy += p.weight * y;
+                    tx += p.weight * qx;
+                    ty += p.weight * qy;
+                }
+            }
+            if pairs.len() < self.config.min_points || sw <= 0.0 {
+                break;
+            }
+            let (sx, sy, tx, ty) = (sx / sw, sy / sw, tx / sw, ty / sw);
+            let (mut num, mut den) = (0.0, 0.0);
+            for &(x, y, qx, qy, w) in &pairs {
+                let (ax, ay, bx, by) = (x - sx, y - sy, qx - tx, qy - ty);
+                num += w * (ax * by - ay * bx);
+                den += w * (ax * bx + ay * by);
+            }
+            let dtheta = num.atan2(den);
+            let (s, c) = dtheta.sin_cos();
+            // Rotate about the source centroid, then move it onto the target centroid.
+            let (px, py) = (pose.x_m - sx, pose.y_m - sy);
+            let next = Pose::new(tx + c * px - s * py, ty + s * px + c * py, pose.yaw_rad + dtheta);
+            let moved = (next.x_m - pose.x_m).hypot(next.y_m - pose.y_m) + dtheta.abs();
+            pose = next;
+            if moved < 1e-4 {
+                break;
+            }
+        }
+        pose
+    }
+
+    fn inlier_fraction(&self, pose: &Pose, scan: &[WeightedPoint]) -> f64 {
+        let limit2 = self.config.inlier_m.powi(2);
+        let (mut inside, mut total) = (0.0, 0.0);
+        for p in scan {
+            let (x, y) = pose.apply(p.x_m, p.y_m);
+            total += p.weight;
+            if self.nearest(x, y).is_some_and(|(_, _, d2)| d2 <= limit2) {
+                inside += p.weight;
+            }
+        }
+        if total > 0.0 { inside / total } else { 0.0 }
+    }
+}
+
+fn bounds(points: &[(f64, f64)]) -> Option<(f64, f64, f64, f64)> {
+    let first = points.first()?;
+    Some(points.iter().fold((first.0, first.1, first.0, first.1), |b, &(x, y)| {
+        (b.0.min(x), b.1.min(y), b.2.max(x), b.3.max(y))
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points on the walls of an L-shaped room seen from `pose`, every 2 cm.
+    fn room_scan(pose: &Pose) -> Vec<WeightedPoint> {
+        let walls: [((f64, f64), (f64, f64)); 6] = [
+            ((-2.0, -1.5), (3.0, -1.5)),
+            ((3.0, -1.5), (3.0, 2.0)),
+            ((3.0, 2.0), (0.5, 2.0)),
+            ((0.5, 2.0), (0.5, 1.0)),
+            ((0.5, 1.0), (-2.0, 1.0)),
+            ((-2.0, 1.0), (-2.0, -1.5)),
+        ];
+        let inv = pose.inverse();
+        let mut out = Vec::new();
+        for ((x0, y0), (x1, y1)) in walls {
+            let n = ((x1 - x0).hypot(y1 - y0) / 0.02) as usize;
+            for i in 0..n {
+                let t = i as f64 / n as f64;
+                let (x, y) = inv.apply(x0 + (x1 - x0) * t, y0 + (y1 - y0) * t);
+                out.push(WeightedPoint {
+                    x_m: x,
+                    y_m: y,
+                    weight: 1.0,
+                });
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn recovers_a_known_offset_and_refuses_a_hopeless_seed() {
+        let mut matcher = ScanMatcher::new(MatcherConfig::default());
+        let first = Pose::new(0.0, 0.0, 0.0);
+        matcher.add(&first, &room_scan(&first));
+        let truth = Pose::new(0.3, -0.2, 10f64.to_radians());
+        let scan = room_scan(&truth);
+        match matcher.match_scan(&first, &scan) {
+            MatchOutcome::Matched { pose, inlier_fraction } => {
+                assert!(
+                    (pose.x_m - truth.x_m).abs() < 0.02 && (pose.y_m - truth.y_m).abs() < 0.02,
+                    "{pose:?}"
+                );
+                assert!((pose.yaw_rad - truth.yaw_rad).abs() < 0.5f64.to_radians(), "{pose:?}");
+                assert!(inlier_fraction > 0.9);
+            }
+            other => panic!("expected a match, got {other:?}"),
+        }
+        let hopeless = Pose::new(2.0, 1.5, 1.2);
+        assert!(matches!(
+            matcher.match_scan(&hopeless, &scan),
+            MatchOutcome::Poor { .. }
+        ));
+        assert!(matches!(
+            matcher.match_scan(&first, &scan[..5]),
+            MatchOutcome::TooFewPoints(5)
+        ));
+        assert!(matches!(
+            ScanMatcher::new(MatcherConfig::default()).match_scan(&first, &scan),
+            MatchOutcome::NoMap
+        ));
+    }
+}
