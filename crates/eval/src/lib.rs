@@ -3,8 +3,12 @@
 
 pub mod accuracy;
 pub mod figures;
+pub mod mapping;
 pub mod plot;
 pub mod report;
 pub mod stats;
 
 pub use accuracy::{AccuracyError, AccuracyReport, run_accuracy};
+
+#[cfg(test)]
+mod tests;

@@ -22,6 +22,9 @@ pub struct MatcherConfig {
     pub search_yaw_rad: f64,
     /// Correlative search step in heading, radians.
     pub search_yaw_step_rad: f64,
+    /// Penalty on the mean likelihood (0..1) at the edge of the search window, growing with
+    /// the squared distance from the seed: the odometry prior.
+    pub prior_weight: f64,
     /// ICP iterations at most.
     pub icp_iterations: u32,
     /// Cell of the map-point hash grid (also the ICP correspondence reach), metres.
@@ -43,6 +46,7 @@ impl Default for MatcherConfig {
             search_xy_step_m: 0.1,
             search_yaw_rad: 12f64.to_radians(),
             search_yaw_step_rad: 3f64.to_radians(),
+            prior_weight: 0.05,
             icp_iterations: 15,
             point_cell_m: 0.15,
             inlier_m: 0.1,
@@ -185,6 +189,7 @@ impl ScanMatcher {
         let n_xy = (c.search_xy_m / c.search_xy_step_m).round() as i64;
         let n_yaw = (c.search_yaw_rad / c.search_yaw_step_rad).round() as i64;
         let step_cells = c.search_xy_step_m / l.cell_m;
+        let total_weight: f64 = scan.iter().map(|p| p.weight).sum::<f64>().max(1e-12);
         let mut best = (f64::NEG_INFINITY, *seed);
         let mut rotated: Vec<(f64, f64, f64)> = Vec::with_capacity(scan.len());
         for k in -n_yaw..=n_yaw {
@@ -199,10 +204,17 @@ impl ScanMatcher {
             for iy in -n_xy..=n_xy {
                 for ix in -n_xy..=n_xy {
                     let (ox, oy) = (ix as f64 * step_cells, iy as f64 * step_cells);
-                    let score: f64 = rotated
+                    let likelihood: f64 = rotated
                         .iter()
                         .map(|&(x, y, w)| w * f64::from(l.get((x + ox).floor() as i64, (y + oy).floor() as i64)))
-                        .sum();
+                        .sum::<f64>()
+                        / total_weight;
+                    // The seed is evidence too: where the scan cannot tell candidates apart
+                    // (along a corridor's walls), stay near the INS/odometry prediction.
+                    let prior = c.prior_weight
+                        * ((ix * ix + iy * iy) as f64 / (n_xy * n_xy).max(1) as f64
+                            + (k * k) as f64 / (n_yaw * n_yaw).max(1) as f64);
+                    let score = likelihood - prior;
                     if score > best.0 {
                         best = (
                             score,

@@ -13,13 +13,18 @@ pub struct TruthGrid {
     pub cells: Raster<u8>,
 }
 
+/// A world point, metres.
+pub type Point = (f64, f64);
+/// A wall segment between two world points.
+pub type Segment = (Point, Point);
+
 const TRUTH_FREE: u8 = 0;
 const TRUTH_BOUNDARY: u8 = 1;
 const TRUTH_INTERIOR: u8 = 2;
 
 impl TruthGrid {
     /// Rasterises wall segments and closed polygons (world metres) at `resolution_m`.
-    pub fn new(resolution_m: f64, segments: &[((f64, f64), (f64, f64))], polygons: &[Vec<(f64, f64)>]) -> Self {
+    pub fn new(resolution_m: f64, segments: &[Segment], polygons: &[Vec<Point>]) -> Self {
         let mut cells = Raster::new(resolution_m, TRUTH_FREE);
         let all = segments
             .iter()

@@ -17,6 +17,25 @@ pub enum EvalCommand {
     /// Rangefinder accuracy against the laser and the ground truth (paper §4.2, Tables 1-4,
     /// figures 9-10): report.md, report.json and PNGs in --out.
     Accuracy(AccuracyArgs),
+    /// Map building (paper §4.3): {omnicam, laser} x {ground truth, scan matching + INS}: four
+    /// maps (PNG, PGM + YAML) and their metrics against the ground truth in --out.
+    Mapping(MappingArgs),
+}
+
+/// Arguments of `omnirange eval mapping`.
+#[derive(Debug, Args)]
+pub struct MappingArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Trainer robot id (default: the first trainer).
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// Pixels per map cell in the PNGs.
+    #[arg(long, default_value_t = 2)]
+    pub px_per_cell: u32,
 }
 
 /// Arguments of `omnirange eval accuracy`. Parameter flags override the scenario's
@@ -55,7 +74,49 @@ pub struct AccuracyArgs {
 pub fn run(command: &EvalCommand) -> Result<()> {
     match command {
         EvalCommand::Accuracy(args) => accuracy(args),
+        EvalCommand::Mapping(args) => mapping(args),
     }
+}
+
+fn mapping(args: &MappingArgs) -> Result<()> {
+    use eval::mapping::{Localisation, Sensor, mapping_markdown, run_mapping};
+    let scenario = scenario_file::load(&args.scenario)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    tracing::info!(scenario = %args.scenario.display(), "mapping experiment");
+    let report = run_mapping(scenario, args.robot.as_deref()).context("mapping experiment")?;
+    for run in &report.runs {
+        let name = format!(
+            "map_{}_{}",
+            if run.sensor == Sensor::Omnicam {
+                "omnicam"
+            } else {
+                "laser"
+            },
+            if run.localisation == Localisation::GroundTruth {
+                "ground_truth"
+            } else {
+                "scan_matching"
+            }
+        );
+        let trajectories = [
+            (image::Rgb([0, 170, 0]), report.truth.as_slice()),
+            (image::Rgb([220, 0, 0]), run.estimate.as_slice()),
+        ];
+        save(
+            &args.out.join(format!("{name}.png")),
+            &run.grid.render(args.px_per_cell, &trajectories),
+        )?;
+        let files = mapping::to_pgm_yaml(&run.grid, &format!("{name}.pgm"));
+        write_atomic(&args.out.join(format!("{name}.pgm")), &files.pgm)?;
+        write_atomic(&args.out.join(format!("{name}.yaml")), files.yaml.as_bytes())?;
+        tracing::info!(map = %name, f1 = run.map.occupied_f1, ate_rmse_m = run.trajectory.ate_rmse_m, "map written");
+    }
+    write_atomic(&args.out.join("report.md"), mapping_markdown(&report).as_bytes())?;
+    write_atomic(
+        &args.out.join("report.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    Ok(())
 }
 
 fn accuracy(args: &AccuracyArgs) -> Result<()> {

@@ -1,0 +1,338 @@
+//! The map-building experiment (§4.3, §5.2): {omnicam, laser} x {dead reckoning on ground
+//! truth, scan matching seeded by INS}, each map measured against the ground truth.
+
+use crate::accuracy::{AccuracyError, scanner_params, train};
+use mapping::grid::{Beam, BeamKind, GridConfig, OccupancyGrid};
+use mapping::matcher::{MatchOutcome, MatcherConfig, ScanMatcher, WeightedPoint};
+use mapping::metrics::{MapMetrics, TrajectoryMetrics, TruthGrid, map_metrics, trajectory_metrics};
+use mapping::pose::Pose;
+use rangefinder::{BeamFlag, PolarScanner, RangeModel, RangeScan};
+use serde::Serialize;
+use world::{Role, Scenario, SimWorld, Simulation};
+
+/// Which sensor built a map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sensor {
+    /// The omnicam rangefinder (lookup-table range model).
+    Omnicam,
+    /// The trainer's laser.
+    Laser,
+}
+
+/// How the robot was localised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Localisation {
+    /// Dead reckoning with the ground truth: the map shows the sensor alone.
+    GroundTruth,
+    /// Scan matching against the map so far, seeded by the INS/odometry motion.
+    ScanMatching,
+}
+
+/// One map and its figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct MappingRun {
+    /// Sensor.
+    pub sensor: Sensor,
+    /// Localisation.
+    pub localisation: Localisation,
+    /// Map quality.
+    pub map: MapMetrics,
+    /// Trajectory quality (zero error for ground truth).
+    pub trajectory: TrajectoryMetrics,
+    /// Scans matched well / poorly (kept the INS seed) / not matched (no map or few points).
+    pub matched: usize,
+    /// Poor matches.
+    pub poor: usize,
+    /// Scans not matched.
+    pub unmatched: usize,
+    /// The map.
+    #[serde(skip)]
+    pub grid: OccupancyGrid,
+    /// The estimated trajectory.
+    #[serde(skip)]
+    pub estimate: Vec<Pose>,
+}
+
+/// The whole experiment.
+#[derive(Debug, Clone, Serialize)]
+pub struct MappingReport {
+    /// World name.
+    pub world: String,
+    /// Robot id.
+    pub robot: String,
+    /// Seed.
+    pub seed: u64,
+    /// Frames mapped.
+    pub frames: u64,
+    /// Frames used to train and calibrate first.
+    pub training_frames: u64,
+    /// Grid parameters.
+    pub grid: GridConfig,
+    /// Matcher parameters.
+    pub matcher: MatcherConfig,
+    /// Reach for the metrics (the omnicam's maximum range), metres.
+    pub reach_m: f64,
+    /// The INS/odometry trajectory's own error.
+    pub odometry: TrajectoryMetrics,
+    /// The four maps.
+    pub runs: Vec<MappingRun>,
+    /// Ground-truth trajectory.
+    #[serde(skip)]
+    pub truth: Vec<Pose>,
+}
+
+/// Range standard deviation of the omnicam at a distance: about half a pixel of range, which
+/// grows with the square of the distance (≈1 cm at 1 m, ≈6 cm at 3.8 m at 1024x768).
+pub fn omnicam_sigma_m(range_m: f64) -> f64 {
+    0.01 + 0.004 * range_m * range_m
+}
+
+const LASER_SIGMA_M: f64 = 0.02;
+
+pub(crate) struct ScanData {
+    pub(crate) beams: Vec<Beam>,
+    pub(crate) points: Vec<WeightedPoint>,
+}
+
+pub(crate) fn omnicam_data(scan: &RangeScan) -> ScanData {
+    let mut beams = Vec::with_capacity(scan.len());
+    let mut points = Vec::new();
+    for i in 0..scan.len() {
+        let (b, r) = (scan.bearing_rad[i], scan.range_m[i]);
+        let kind = match scan.flag[i] {
+            BeamFlag::Hit => BeamKind::Hit,
+            BeamFlag::Max => BeamKind::Max,
+            BeamFlag::Min | BeamFlag::Rejected => BeamKind::Ignore,
+        };
+        if kind == BeamKind::Hit {
+            points.push(WeightedPoint {
+                x_m: r * b.cos(),
+                y_m: r * b.sin(),
+                weight: omnicam_sigma_m(r).powi(-2),
+            });
+        }
+        beams.push(Beam {
+            bearing_rad: b,
+            range_m: r,
+            kind,
+        });
+    }
+    ScanData { beams, points }
+}
+
+pub(crate) fn laser_data(scan: &world::LaserScan) -> ScanData {
+    let mut beams = Vec::with_capacity(scan.ranges_m.len());
+    let mut points = Vec::new();
+    for (i, &r) in scan.ranges_m.iter().enumerate() {
+        let b = scan.bearing_rad(i);
+        let kind = if r < scan.max_range_m {
+            BeamKind::Hit
+        } else {
+            BeamKind::Max
+        };
+        if kind == BeamKind::Hit {
+            points.push(WeightedPoint {
+                x_m: r * b.cos(),
+                y_m: r * b.sin(),
+                weight: LASER_SIGMA_M.powi(-2),
+            });
+        }
+        beams.push(Beam {
+            bearing_rad: b,
+            range_m: r,
+            kind,
+        });
+    }
+    ScanData { beams, points }
+}
+
+fn pose_of(p: world::Pose2) -> Pose {
+    Pose::new(p.x_m, p.y_m, p.yaw_rad)
+}
+
+/// The ground truth of a world at `resolution_m`: every wall segment and closed object.
+pub fn truth_grid(world: &SimWorld, resolution_m: f64) -> TruthGrid {
+    let mut segments = Vec::new();
+    let mut polygons = Vec::new();
+    for o in &world.scene.obstacles {
+        let pts: Vec<(f64, f64)> = o.points.iter().map(|p| (p.x, p.y)).collect();
+        if o.closed {
+            polygons.push(pts);
+        } else {
+            segments.extend(pts.windows(2).map(|w| (w[0], w[1])));
+        }
+    }
+    TruthGrid::new(resolution_m, &segments, &polygons)
+}
+
+/// Runs the experiment: trains on the training segment, then maps the whole route four ways.
+pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingReport, AccuracyError> {
+    let params = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let index = match robot {
+        Some(id) => sim
+            .robot_index(id)
+            .filter(|&i| sim.robots[i].laser.is_some())
+            .ok_or_else(|| AccuracyError::NotATrainer(id.to_owned()))?,
+        None => sim
+            .robots
+            .iter()
+            .position(|r| r.config.role == Role::Trainer && r.laser.is_some())
+            .ok_or(AccuracyError::NoTrainer)?,
+    };
+    if sim.frame_count < 2 {
+        return Err(AccuracyError::TooFewFrames {
+            frames: sim.frame_count,
+        });
+    }
+    let training_frames =
+        ((sim.frame_count as f64 * params.training_fraction).round() as u64).clamp(1, sim.frame_count - 1);
+    let trained = train(&mut sim, index, training_frames, &params)?;
+    let camera = *sim.robots[index].camera();
+    let g = camera.geometry;
+    let stride = g.width_px as usize * 3;
+    let model = RangeModel::Lookup(trained.lookup.clone());
+    let scanner = PolarScanner::new(g, stride, &model, scanner_params(&params))?;
+    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
+    let mut omni = Vec::new();
+    let mut laser = Vec::new();
+    let mut truth = Vec::new();
+    let mut odometry = Vec::new();
+    for k in 0..sim.frame_count {
+        sim.render_frame(index, k, &mut frame, stride, None)
+            .map_err(|source| AccuracyError::Render { frame: k, source })?;
+        scanner.scan(&frame, &trained.classifier, &model, &mut radii, &mut scan)?;
+        omni.push(omnicam_data(&scan));
+        let Some(l) = sim.laser_scan(index, k) else {
+            return Err(AccuracyError::NoTrainer);
+        };
+        laser.push(laser_data(&l));
+        truth.push(pose_of(sim.true_pose(index, k)));
+        odometry.push(pose_of(sim.robots[index].odometry[k as usize]));
+    }
+    let grid_config = GridConfig::default();
+    let matcher_config = MatcherConfig::default();
+    let truth_raster = truth_grid(&sim.world, grid_config.resolution_m);
+    let reach_m = params.max_range_m;
+    let mut runs = Vec::new();
+    for sensor in [Sensor::Omnicam, Sensor::Laser] {
+        let data = if sensor == Sensor::Omnicam { &omni } else { &laser };
+        for localisation in [Localisation::GroundTruth, Localisation::ScanMatching] {
+            let mut grid = OccupancyGrid::new(grid_config);
+            let mut matcher = ScanMatcher::new(matcher_config);
+            let mut estimate: Vec<Pose> = Vec::with_capacity(data.len());
+            let (mut matched, mut poor, mut unmatched) = (0, 0, 0);
+            for (k, scan) in data.iter().enumerate() {
+                let pose = match localisation {
+                    Localisation::GroundTruth => truth[k],
+                    Localisation::ScanMatching => {
+                        let predicted = match estimate.last() {
+                            None => truth[0], // known start pose in the common frame
+                            Some(last) => last.compose(&odometry[k - 1].between(&odometry[k])),
+                        };
+                        match matcher.match_scan(&predicted, &scan.points) {
+                            MatchOutcome::Matched { pose, .. } => {
+                                matched += 1;
+                                pose
+                            }
+                            MatchOutcome::Poor { .. } => {
+                                poor += 1;
+                                predicted
+                            }
+                            MatchOutcome::NoMap | MatchOutcome::TooFewPoints(_) => {
+                                unmatched += 1;
+                                predicted
+                            }
+                        }
+                    }
+                };
+                grid.insert(&pose, &scan.beams);
+                if localisation == Localisation::ScanMatching {
+                    matcher.add(&pose, &scan.points);
+                }
+                estimate.push(pose);
+            }
+            runs.push(MappingRun {
+                sensor,
+                localisation,
+                map: map_metrics(&grid, &truth_raster, &truth, reach_m, 2),
+                trajectory: trajectory_metrics(&estimate, &truth),
+                matched,
+                poor,
+                unmatched,
+                grid,
+                estimate,
+            });
+        }
+    }
+    Ok(MappingReport {
+        world: sim.world.name.clone(),
+        robot: sim.robots[index].config.id.clone(),
+        seed: sim.scenario.run.seed,
+        frames: sim.frame_count,
+        training_frames,
+        grid: grid_config,
+        matcher: matcher_config,
+        reach_m,
+        odometry: trajectory_metrics(&odometry, &truth),
+        runs,
+        truth,
+    })
+}
+
+/// The mapping report in Markdown.
+pub fn mapping_markdown(r: &MappingReport) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "# Map building (§4.3): {} — robot `{}`, seed {}\n",
+        r.world, r.robot, r.seed
+    );
+    let _ = writeln!(
+        out,
+        "{} frames mapped; the first {} also trained the histogram and calibrated the lookup table. \
+         Grid {} m; metrics within {} m of the true trajectory, occupied cells matched within {} cells. \
+         The INS/odometry alone ends with ATE RMSE {:.3} m (max {:.3} m) over {:.1} m.\n",
+        r.frames,
+        r.training_frames,
+        r.grid.resolution_m,
+        r.reach_m,
+        r.runs.first().map_or(0, |x| x.map.tolerance_cells),
+        r.odometry.ate_rmse_m,
+        r.odometry.max_error_m,
+        r.odometry.path_m
+    );
+    let _ = writeln!(
+        out,
+        "| sensor | localisation | occupied precision | recall | F1 | free IoU | coverage | ATE RMSE | max error | RPE per m | matched / poor / unmatched |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for run in &r.runs {
+        let _ = writeln!(
+            out,
+            "| {:?} | {:?} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} m | {:.3} m | {:.4} | {} / {} / {} |",
+            run.sensor,
+            run.localisation,
+            run.map.occupied_precision,
+            run.map.occupied_recall,
+            run.map.occupied_f1,
+            run.map.free_iou,
+            run.map.coverage,
+            run.trajectory.ate_rmse_m,
+            run.trajectory.max_error_m,
+            run.trajectory.rpe_per_m,
+            run.matched,
+            run.poor,
+            run.unmatched
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\nMaps: `map_{{omnicam,laser}}_{{ground_truth,scan_matching}}.png` (obstacles black, cleared grey, free white, unknown blue-grey; true trajectory green, estimate red) with `.pgm` + `.yaml` for ROS map_server."
+    );
+    out
+}

@@ -1,0 +1,143 @@
+//! The scan matcher on laser and omnicam scans of a rendered room.
+
+use crate::accuracy::{scanner_params, train};
+use crate::mapping::{laser_data, omnicam_data};
+use mapping::matcher::{MatchOutcome, MatcherConfig, ScanMatcher};
+use mapping::pose::Pose;
+use rangefinder::{PolarScanner, RangeModel, RangeScan};
+use world::{Pose2, Simulation, parse_scenario};
+
+/// An L-shaped 7 m x 6 m room with a few boxes; the trainer drives a loop inside it.
+const ROOM: &str = r#"
+[run]
+seed = 5
+frame_rate_hz = 2.0
+[rangefinder]
+bins_per_channel = 16
+probability_threshold = 0.01
+[world]
+name = "room"
+sky_colour = [90, 90, 95]
+[world.floor.material]
+colour = [128, 127, 123]
+noise_amplitude = 0.08
+noise_scale_m = 0.4
+[[world.walls]]
+points = [[0.0, 0.0], [7.0, 0.0], [7.0, 6.0], [3.0, 6.0], [3.0, 3.5], [0.0, 3.5], [0.0, 0.0]]
+height_m = 2.5
+material = { colour = [100, 122, 170] }
+[[world.objects]]
+polygon = [[1.0, 0.0], [1.8, 0.0], [1.8, 0.6], [1.0, 0.6]]
+height_m = 1.0
+material = { colour = [150, 90, 50] }
+[[world.objects]]
+polygon = [[5.5, 2.0], [6.2, 2.0], [6.2, 2.7], [5.5, 2.7]]
+height_m = 1.2
+material = { colour = [40, 120, 60] }
+[[robots]]
+id = "t"
+role = "trainer"
+start = { x_m = 1.5, y_m = 1.8, yaw_deg = 0.0 }
+route = { waypoints = [[1.5, 1.8], [5.0, 1.8], [5.0, 4.5], [4.0, 4.5], [4.0, 1.2]], speed_m_s = 0.5 }
+[robots.camera]
+model = { unified = { xi = 0.9, gamma_px = 342.0 } }
+width_px = 1024
+height_px = 768
+viewpoint_height_m = 0.931
+rim_beta_deg = 100.0
+self_mask_radius_px = 56.0
+pixel_noise_sigma = 2.0
+[robots.laser]
+"#;
+
+struct Room {
+    sim: Simulation,
+    classifier: rangefinder::FreeSpaceClassifier,
+    scanner: PolarScanner,
+    model: RangeModel,
+}
+
+fn room() -> Room {
+    let scenario = parse_scenario(ROOM, "room.toml").expect("room");
+    let params = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let frames = sim.frame_count;
+    let trained = train(&mut sim, 0, frames, &params).expect("train");
+    let g = sim.robots[0].camera().geometry;
+    let model = RangeModel::Lookup(trained.lookup);
+    let scanner = PolarScanner::new(g, g.width_px as usize * 3, &model, scanner_params(&params)).expect("scanner");
+    Room {
+        sim,
+        classifier: trained.classifier,
+        scanner,
+        model,
+    }
+}
+
+fn omnicam_points(room: &mut Room, pose: Pose2) -> Vec<mapping::matcher::WeightedPoint> {
+    let g = room.sim.robots[0].camera().geometry;
+    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let world = &room.sim.world;
+    room.sim.robots[0]
+        .renderer
+        .render(world, pose, 9, &mut frame, g.width_px as usize * 3, None)
+        .expect("render");
+    let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
+    room.scanner
+        .scan(&frame, &room.classifier, &room.model, &mut radii, &mut scan)
+        .expect("scan");
+    omnicam_data(&scan).points
+}
+
+fn laser_points(room: &mut Room, pose: Pose2) -> Vec<mapping::matcher::WeightedPoint> {
+    let world = &room.sim.world;
+    let scan = room.sim.robots[0].laser.as_mut().expect("laser").scan(world, pose, 3);
+    laser_data(&scan).points
+}
+
+fn check(
+    name: &str,
+    first: Vec<mapping::matcher::WeightedPoint>,
+    second: Vec<mapping::matcher::WeightedPoint>,
+    a: Pose,
+    b: Pose,
+) {
+    let mut matcher = ScanMatcher::new(MatcherConfig::default());
+    matcher.add(&a, &first);
+    // The seed is the first pose: the matcher must find the 0.3 m, 10 degree motion itself.
+    match matcher.match_scan(&a, &second) {
+        MatchOutcome::Matched { pose, inlier_fraction } => {
+            let err = (pose.x_m - b.x_m).hypot(pose.y_m - b.y_m);
+            let yaw_err = (pose.yaw_rad - b.yaw_rad).abs().to_degrees();
+            assert!(
+                err < 0.05 && yaw_err < 1.0,
+                "{name}: {pose:?} vs {b:?} ({err:.3} m, {yaw_err:.2} deg, inliers {inlier_fraction:.2})"
+            );
+        }
+        other => panic!("{name}: expected a match, got {other:?}"),
+    }
+    let hopeless = Pose::new(a.x_m + 1.5, a.y_m - 1.0, a.yaw_rad + 1.5);
+    let outcome = matcher.match_scan(&hopeless, &second);
+    assert!(
+        matches!(outcome, MatchOutcome::Poor { .. }),
+        "{name}: a hopeless seed gave {outcome:?}"
+    );
+}
+
+#[test]
+fn the_matcher_recovers_a_known_offset_for_laser_and_omnicam_scans() {
+    let mut room = room();
+    let a = Pose2::new(2.5, 1.8, 0.2);
+    let b = Pose2::new(2.8, 1.8, 0.2 + 10f64.to_radians());
+    let (pa, pb) = (Pose::new(a.x_m, a.y_m, a.yaw_rad), Pose::new(b.x_m, b.y_m, b.yaw_rad));
+    let (la, lb) = (laser_points(&mut room, a), laser_points(&mut room, b));
+    check("laser", la, lb, pa, pb);
+    let (oa, ob) = (omnicam_points(&mut room, a), omnicam_points(&mut room, b));
+    assert!(
+        oa.len() > 150 && ob.len() > 150,
+        "omnicam hits: {} and {}",
+        oa.len(),
+        ob.len()
+    );
+    check("omnicam", oa, ob, pa, pb);
+}
