@@ -53,6 +53,9 @@ pub struct MappingRun {
     /// The estimated trajectory.
     #[serde(skip)]
     pub estimate: Vec<Pose>,
+    /// Per obstacle the laser cannot see (laser-transparent, or lower than the laser's scan
+    /// plane): the share of its outline cells with an occupied map cell within 2 cells.
+    pub laser_invisible_seen: Vec<(String, f64)>,
 }
 
 /// The whole experiment.
@@ -255,7 +258,12 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
                 }
                 estimate.push(pose);
             }
+            let laser_invisible_seen = laser_invisible(&sim, index)
+                .iter()
+                .map(|o| (o.name.clone(), outline_seen(&grid, o)))
+                .collect();
             runs.push(MappingRun {
+                laser_invisible_seen,
                 sensor,
                 localisation,
                 map: map_metrics(&grid, &truth_raster, &truth, reach_m, 2),
@@ -281,6 +289,43 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
         runs,
         truth,
     })
+}
+
+fn laser_invisible(sim: &Simulation, robot: usize) -> Vec<&world::scene::Obstacle> {
+    let mount = sim.robots[robot]
+        .laser
+        .as_ref()
+        .map_or(0.0, |l| l.config.mount_height_m);
+    sim.world
+        .scene
+        .obstacles
+        .iter()
+        .filter(|o| o.laser == world::scenario::LaserBehaviour::Transparent || o.height_m <= mount)
+        .collect()
+}
+
+/// Share of an obstacle's outline (sampled every 5 cm) with an occupied cell within 2 cells.
+fn outline_seen(grid: &OccupancyGrid, o: &world::scene::Obstacle) -> f64 {
+    let n = o.points.len();
+    let edges = if o.closed { n } else { n - 1 };
+    let (mut seen, mut total) = (0usize, 0usize);
+    let r = grid.config.resolution_m;
+    for e in 0..edges {
+        let (a, b) = (o.points[e], o.points[(e + 1) % n]);
+        let steps = ((b.x - a.x).hypot(b.y - a.y) / 0.05).ceil().max(1.0) as usize;
+        for k in 0..steps {
+            let t = k as f64 / steps as f64;
+            let (x, y) = (a.x + (b.x - a.x) * t, a.y + (b.y - a.y) * t);
+            total += 1;
+            let near = (-2..=2).any(|dy| {
+                (-2..=2).any(|dx| {
+                    grid.state_at(x + f64::from(dx) * r, y + f64::from(dy) * r) == mapping::grid::CellState::Occupied
+                })
+            });
+            seen += usize::from(near);
+        }
+    }
+    seen as f64 / total.max(1) as f64
 }
 
 /// The mapping report in Markdown.
@@ -329,6 +374,33 @@ pub fn mapping_markdown(r: &MappingReport) -> String {
             run.poor,
             run.unmatched
         );
+    }
+    let invisible: Vec<String> = r
+        .runs
+        .first()
+        .map(|x| x.laser_invisible_seen.iter().map(|(n, _)| n.clone()).collect())
+        .unwrap_or_default();
+    if !invisible.is_empty() {
+        let _ = writeln!(
+            out,
+            "\nObstacles the laser cannot see (laser-transparent or below its scan plane): share of each outline present in each map.\n"
+        );
+        let _ = writeln!(out, "| sensor | localisation | {} |", invisible.join(" | "));
+        let _ = writeln!(out, "|---|---|{}", "---|".repeat(invisible.len()));
+        for run in &r.runs {
+            let cells: Vec<String> = run
+                .laser_invisible_seen
+                .iter()
+                .map(|(_, f)| format!("{f:.2}"))
+                .collect();
+            let _ = writeln!(
+                out,
+                "| {:?} | {:?} | {} |",
+                run.sensor,
+                run.localisation,
+                cells.join(" | ")
+            );
+        }
     }
     let _ = writeln!(
         out,
