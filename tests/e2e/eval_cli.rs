@@ -86,7 +86,11 @@ fn mapping_experiment_writes_four_maps_that_match_the_room() {
     let out = scratch_dir("mapping");
     let out_arg = out.to_string_lossy().into_owned();
     let result = omnirange(&["eval", "mapping", "tests/data/small_room.toml", "--out", &out_arg]);
-    assert!(result.status.success(), "eval mapping failed: {}", String::from_utf8_lossy(&result.stderr));
+    assert!(
+        result.status.success(),
+        "eval mapping failed: {}",
+        String::from_utf8_lossy(&result.stderr)
+    );
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).expect("report.json")).expect("json");
     let runs = report["runs"].as_array().expect("runs");
