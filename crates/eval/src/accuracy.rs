@@ -146,18 +146,33 @@ struct Trainer {
     stride: usize,
 }
 
-fn trainer(sim: &Simulation, robot: Option<&str>) -> Result<Trainer, AccuracyError> {
-    let index = match robot {
+/// The robot to train with: `robot` if given (it must carry a laser), else the first trainer.
+pub(crate) fn trainer_index(sim: &Simulation, robot: Option<&str>) -> Result<usize, AccuracyError> {
+    match robot {
         Some(id) => sim
             .robot_index(id)
             .filter(|&i| sim.robots[i].laser.is_some())
-            .ok_or_else(|| AccuracyError::NotATrainer(id.to_owned()))?,
+            .ok_or_else(|| AccuracyError::NotATrainer(id.to_owned())),
         None => sim
             .robots
             .iter()
             .position(|r| r.config.role == Role::Trainer && r.laser.is_some())
-            .ok_or(AccuracyError::NoTrainer)?,
-    };
+            .ok_or(AccuracyError::NoTrainer),
+    }
+}
+
+/// Frames in the training segment: `training_fraction` of the run, at least one, leaving one.
+pub(crate) fn training_frames(sim: &Simulation, params: &RangefinderConfig) -> Result<u64, AccuracyError> {
+    if sim.frame_count < 2 {
+        return Err(AccuracyError::TooFewFrames {
+            frames: sim.frame_count,
+        });
+    }
+    Ok(((sim.frame_count as f64 * params.training_fraction).round() as u64).clamp(1, sim.frame_count - 1))
+}
+
+fn trainer(sim: &Simulation, robot: Option<&str>) -> Result<Trainer, AccuracyError> {
+    let index = trainer_index(sim, robot)?;
     let camera = *sim.robots[index].camera();
     Ok(Trainer {
         index,
@@ -259,13 +274,7 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
     let params = scenario.rangefinder.clone();
     let mut sim = Simulation::new(scenario);
     let t = trainer(&sim, robot)?;
-    if sim.frame_count < 2 {
-        return Err(AccuracyError::TooFewFrames {
-            frames: sim.frame_count,
-        });
-    }
-    let training_frames =
-        ((sim.frame_count as f64 * params.training_fraction).round() as u64).clamp(1, sim.frame_count - 1);
+    let training_frames = training_frames(&sim, &params)?;
     let trained = train(&mut sim, t.index, training_frames, &params)?;
     let h = t.camera.viewpoint_height_m;
     let eq6 = RangeModel::Equiangular {

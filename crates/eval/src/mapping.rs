@@ -1,14 +1,14 @@
 //! The map-building experiment (§4.3, §5.2): {omnicam, laser} x {dead reckoning on ground
 //! truth, scan matching seeded by INS}, each map measured against the ground truth.
 
-use crate::accuracy::{AccuracyError, scanner_params, train};
+use crate::accuracy::{AccuracyError, scanner_params, train, trainer_index, training_frames};
 use mapping::grid::{Beam, BeamKind, GridConfig, OccupancyGrid};
 use mapping::matcher::{MatchOutcome, MatcherConfig, ScanMatcher, WeightedPoint};
 use mapping::metrics::{MapMetrics, TrajectoryMetrics, TruthGrid, map_metrics, trajectory_metrics};
 use mapping::pose::Pose;
 use rangefinder::{BeamFlag, PolarScanner, RangeModel, RangeScan};
 use serde::Serialize;
-use world::{Role, Scenario, SimWorld, Simulation};
+use world::{Scenario, SimWorld, Simulation};
 
 /// Which sensor built a map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -174,24 +174,8 @@ pub fn truth_grid(world: &SimWorld, resolution_m: f64) -> TruthGrid {
 pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingReport, AccuracyError> {
     let params = scenario.rangefinder.clone();
     let mut sim = Simulation::new(scenario);
-    let index = match robot {
-        Some(id) => sim
-            .robot_index(id)
-            .filter(|&i| sim.robots[i].laser.is_some())
-            .ok_or_else(|| AccuracyError::NotATrainer(id.to_owned()))?,
-        None => sim
-            .robots
-            .iter()
-            .position(|r| r.config.role == Role::Trainer && r.laser.is_some())
-            .ok_or(AccuracyError::NoTrainer)?,
-    };
-    if sim.frame_count < 2 {
-        return Err(AccuracyError::TooFewFrames {
-            frames: sim.frame_count,
-        });
-    }
-    let training_frames =
-        ((sim.frame_count as f64 * params.training_fraction).round() as u64).clamp(1, sim.frame_count - 1);
+    let index = trainer_index(&sim, robot)?;
+    let training_frames = training_frames(&sim, &params)?;
     let trained = train(&mut sim, index, training_frames, &params)?;
     let camera = *sim.robots[index].camera();
     let g = camera.geometry;
