@@ -1,0 +1,16 @@
+//! Every omnirange message, defined once; the one codec (`encode` / `decode`); the zenoh key
+//! expressions; and the camera frame header (see `proto/README.md` for the byte layout).
+//!
+//! Call sites never name bincode: they call [`encode`] and [`decode`].
+
+pub mod codec;
+pub mod frame;
+pub mod keys;
+pub mod messages;
+
+pub use codec::{DecodeError, EncodeError, MAX_MESSAGE_BYTES, Message, SCHEMA_VERSION, decode, encode};
+pub use frame::{FrameError, FrameHeader, PIXEL_FORMAT_RGB8};
+pub use messages::{
+    CameraCalibration, ColourSpace, HistogramUpdate, MapSnapshot, MapTile, MapUpdate, Pose2D, RangeModelWire,
+    RangeScan, SensorKind,
+};

@@ -1,0 +1,357 @@
+//! The messages. Every field that carries a unit names it.
+
+use crate::codec::Message;
+use serde::{Deserialize, Serialize};
+
+/// A planar pose in the fleet's common world frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose2D {
+    /// x, metres.
+    pub x_m: f64,
+    /// y, metres.
+    pub y_m: f64,
+    /// Heading, radians, counter-clockwise from x.
+    pub yaw_rad: f64,
+}
+
+impl Pose2D {
+    fn check(&self, field: &str) -> Result<(), (String, String)> {
+        if self.x_m.is_finite() && self.y_m.is_finite() && self.yaw_rad.is_finite() {
+            Ok(())
+        } else {
+            Err((
+                field.to_owned(),
+                format!("pose ({}, {}, {}) is not finite", self.x_m, self.y_m, self.yaw_rad),
+            ))
+        }
+    }
+}
+
+/// Colour space of a histogram's bins.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ColourSpace {
+    /// 8-bit RGB, `bins_per_channel` bins per channel, bin = (r, g, b) most significant first.
+    Rgb,
+}
+
+/// A colour histogram update from a trainer: counts to add (`full = false`) or the whole
+/// histogram (`full = true`, for late joiners).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HistogramUpdate {
+    /// Fleet name.
+    pub fleet: String,
+    /// Trainer robot id.
+    pub trainer_id: String,
+    /// Histogram version after this update (grows by at least one per update).
+    pub version: u64,
+    /// Colour space.
+    pub colour_space: ColourSpace,
+    /// Bins per channel (a power of two, 2..=256).
+    pub bins_per_channel: u32,
+    /// (bin index, count) of every non-empty bin, ascending.
+    pub entries: Vec<(u32, u64)>,
+    /// Sum of the counts.
+    pub total: u64,
+    /// The trainer's probability threshold theta.
+    pub theta: f64,
+    /// True for the whole histogram, false for an increment.
+    pub full: bool,
+}
+
+fn ids_ok(field: &str, id: &str) -> Result<(), (String, String)> {
+    crate::keys::check_id(id).map_err(|reason| (field.to_owned(), reason))
+}
+
+impl Message for HistogramUpdate {
+    const KIND: u8 = 1;
+    const NAME: &'static str = "HistogramUpdate";
+    fn validate(&self) -> Result<(), (String, String)> {
+        ids_ok("fleet", &self.fleet)?;
+        ids_ok("trainer_id", &self.trainer_id)?;
+        let b = self.bins_per_channel;
+        if !b.is_power_of_two() || !(2..=256).contains(&b) {
+            return Err((
+                "bins_per_channel".into(),
+                format!("{b}: need a power of two in 2..=256"),
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.theta) {
+            return Err(("theta".into(), format!("{} is outside [0, 1]", self.theta)));
+        }
+        let bins = u64::from(b).pow(3);
+        let mut sum = 0u64;
+        let mut last: Option<u32> = None;
+        for (i, &(index, count)) in self.entries.iter().enumerate() {
+            if u64::from(index) >= bins {
+                return Err((
+                    format!("entries[{i}]"),
+                    format!("bin index {index} out of range (< {bins})"),
+                ));
+            }
+            if last.is_some_and(|l| index <= l) {
+                return Err((format!("entries[{i}]"), "bin indices must ascend".into()));
+            }
+            last = Some(index);
+            sum = sum
+                .checked_add(count)
+                .ok_or_else(|| (format!("entries[{i}]"), "count overflow".to_owned()))?;
+        }
+        if sum != self.total {
+            return Err((
+                "total".into(),
+                format!("{} disagrees with the sum of the counts {sum}", self.total),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// How a camera turns a hit radius into metres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum RangeModelWire {
+    /// Paper eq. 6: d = h tan(rho / alpha).
+    Equiangular {
+        /// h, metres.
+        viewpoint_height_m: f64,
+        /// alpha, pixels per radian.
+        alpha_px_per_rad: f64,
+    },
+    /// A monotone lookup table with eq. 6 beyond its knots.
+    Lookup {
+        /// Knot radii, pixels, ascending.
+        radius_px: Vec<f64>,
+        /// Distance per knot, metres, non-decreasing.
+        distance_m: Vec<f64>,
+        /// h, metres.
+        viewpoint_height_m: f64,
+        /// alpha, pixels per radian.
+        alpha_px_per_rad: f64,
+    },
+}
+
+/// A camera calibration published for one camera model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraCalibration {
+    /// Fleet name.
+    pub fleet: String,
+    /// Camera model id (robots with the same id share a calibration).
+    pub camera_model_id: String,
+    /// The range model.
+    pub range_model: RangeModelWire,
+}
+
+impl Message for CameraCalibration {
+    const KIND: u8 = 2;
+    const NAME: &'static str = "CameraCalibration";
+    fn validate(&self) -> Result<(), (String, String)> {
+        ids_ok("fleet", &self.fleet)?;
+        ids_ok("camera_model_id", &self.camera_model_id)?;
+        let positive = |field: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((field.to_owned(), format!("{v} must be a finite number > 0")))
+            }
+        };
+        match &self.range_model {
+            RangeModelWire::Equiangular {
+                viewpoint_height_m,
+                alpha_px_per_rad,
+            } => {
+                positive("range_model.viewpoint_height_m", *viewpoint_height_m)?;
+                positive("range_model.alpha_px_per_rad", *alpha_px_per_rad)
+            }
+            RangeModelWire::Lookup {
+                radius_px,
+                distance_m,
+                viewpoint_height_m,
+                alpha_px_per_rad,
+            } => {
+                positive("range_model.viewpoint_height_m", *viewpoint_height_m)?;
+                positive("range_model.alpha_px_per_rad", *alpha_px_per_rad)?;
+                if radius_px.len() != distance_m.len() || radius_px.len() < 2 {
+                    return Err((
+                        "range_model".into(),
+                        format!(
+                            "{} radii and {} distances: need equal lengths >= 2",
+                            radius_px.len(),
+                            distance_m.len()
+                        ),
+                    ));
+                }
+                for i in 1..radius_px.len() {
+                    let ascending = radius_px[i].partial_cmp(&radius_px[i - 1]) == Some(std::cmp::Ordering::Greater);
+                    let not_decreasing = matches!(
+                        distance_m[i].partial_cmp(&distance_m[i - 1]),
+                        Some(std::cmp::Ordering::Greater | std::cmp::Ordering::Equal)
+                    );
+                    if !ascending || !not_decreasing || !distance_m[i].is_finite() {
+                        return Err((
+                            format!("range_model.knots[{i}]"),
+                            "radii must ascend and distances not decrease".into(),
+                        ));
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Which sensor produced a scan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SensorKind {
+    /// The colour rangefinder on an omnicam.
+    Omnicam,
+    /// A laser scanner.
+    Laser,
+}
+
+/// Beam flags (same numbering as `rangefinder::BeamFlag`).
+pub const FLAG_HIT: u8 = 0;
+/// No boundary within the maximum range.
+pub const FLAG_MAX: u8 = 1;
+/// Closer than the minimum range.
+pub const FLAG_MIN: u8 = 2;
+/// Rejected as an outlier.
+pub const FLAG_REJECTED: u8 = 3;
+
+/// One range scan of one robot, in its robot frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RangeScan {
+    /// Robot id.
+    pub robot_id: String,
+    /// Sequence number (per robot and sensor, from 0).
+    pub seq: u64,
+    /// Time of the frame the scan was made from, nanoseconds.
+    pub stamp_ns: u64,
+    /// Sensor.
+    pub sensor: SensorKind,
+    /// Bearing per beam, radians from forward.
+    pub bearings_rad: Vec<f32>,
+    /// Range per beam, metres.
+    pub ranges_m: Vec<f32>,
+    /// Flag per beam (`FLAG_*`).
+    pub flags: Vec<u8>,
+    /// Odometry / INS pose at the frame.
+    pub odometry_pose: Pose2D,
+    /// Ground-truth pose (simulation only).
+    pub ground_truth_pose: Option<Pose2D>,
+    /// Histogram version the scan was made with (0 for a laser).
+    pub histogram_version: u64,
+}
+
+impl Message for RangeScan {
+    const KIND: u8 = 3;
+    const NAME: &'static str = "RangeScan";
+    fn validate(&self) -> Result<(), (String, String)> {
+        ids_ok("robot_id", &self.robot_id)?;
+        let n = self.bearings_rad.len();
+        if self.ranges_m.len() != n || self.flags.len() != n {
+            return Err((
+                "ranges_m".into(),
+                format!(
+                    "{n} bearings, {} ranges, {} flags: need equal lengths",
+                    self.ranges_m.len(),
+                    self.flags.len()
+                ),
+            ));
+        }
+        for i in 0..n {
+            if !self.bearings_rad[i].is_finite() {
+                return Err((
+                    format!("bearings_rad[{i}]"),
+                    format!("{} is not finite", self.bearings_rad[i]),
+                ));
+            }
+            if !(self.ranges_m[i].is_finite() && self.ranges_m[i] >= 0.0) {
+                return Err((
+                    format!("ranges_m[{i}]"),
+                    format!("{} is not a finite range >= 0", self.ranges_m[i]),
+                ));
+            }
+            if self.flags[i] > FLAG_REJECTED {
+                return Err((format!("flags[{i}]"), format!("unknown flag {}", self.flags[i])));
+            }
+        }
+        self.odometry_pose.check("odometry_pose")?;
+        if let Some(p) = &self.ground_truth_pose {
+            p.check("ground_truth_pose")?;
+        }
+        Ok(())
+    }
+}
+
+/// A rectangle of map cells: log-odds quantised to i8 (value / 16 = log-odds).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapTile {
+    /// Cell x of the tile's lower-left cell (world x = cell * resolution).
+    pub x0_cell: i64,
+    /// Cell y of the tile's lower-left cell.
+    pub y0_cell: i64,
+    /// Cells along x.
+    pub width: u32,
+    /// Cells along y.
+    pub height: u32,
+    /// Row-major, bottom row first.
+    pub log_odds_q4: Vec<i8>,
+}
+
+fn check_tiles(resolution_m: f64, tiles: &[MapTile]) -> Result<(), (String, String)> {
+    if !(resolution_m.is_finite() && resolution_m > 0.0) {
+        return Err(("resolution_m".into(), format!("{resolution_m} must be > 0")));
+    }
+    for (i, t) in tiles.iter().enumerate() {
+        if t.log_odds_q4.len() as u64 != u64::from(t.width) * u64::from(t.height) {
+            return Err((
+                format!("tiles[{i}]"),
+                format!("{} cells for {}x{}", t.log_odds_q4.len(), t.width, t.height),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Changed map tiles, published by the aggregator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapUpdate {
+    /// Fleet name.
+    pub fleet: String,
+    /// Update sequence number.
+    pub seq: u64,
+    /// Cell size, metres.
+    pub resolution_m: f64,
+    /// The changed tiles.
+    pub tiles: Vec<MapTile>,
+}
+
+impl Message for MapUpdate {
+    const KIND: u8 = 4;
+    const NAME: &'static str = "MapUpdate";
+    fn validate(&self) -> Result<(), (String, String)> {
+        ids_ok("fleet", &self.fleet)?;
+        check_tiles(self.resolution_m, &self.tiles)
+    }
+}
+
+/// The whole map, answered to snapshot queries.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapSnapshot {
+    /// Fleet name.
+    pub fleet: String,
+    /// Scans merged so far.
+    pub scans_merged: u64,
+    /// Cell size, metres.
+    pub resolution_m: f64,
+    /// The map as one or more tiles.
+    pub tiles: Vec<MapTile>,
+}
+
+impl Message for MapSnapshot {
+    const KIND: u8 = 5;
+    const NAME: &'static str = "MapSnapshot";
+    fn validate(&self) -> Result<(), (String, String)> {
+        ids_ok("fleet", &self.fleet)?;
+        check_tiles(self.resolution_m, &self.tiles)
+    }
+}
