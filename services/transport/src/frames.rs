@@ -1,0 +1,153 @@
+//! Camera frames over iceoryx2: `[u8]` payload (RGB8 pixels) with a `FrameHeader` user header.
+
+use crate::{TransportError, iox};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use proto::FrameHeader;
+
+/// An iceoryx2 node with its own file prefix, so that several runs (and tests) on one machine
+/// never see each other's services.
+#[derive(Debug)]
+pub struct FrameBus {
+    node: Node<ipc::Service>,
+}
+
+impl FrameBus {
+    /// A node whose shared-memory files all start with `prefix` (letters, digits, `_`).
+    pub fn new(prefix: &str) -> Result<Self, TransportError> {
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| iox(format!("prefix '{prefix}'"), e))?;
+        let node = NodeBuilder::new()
+            .config(&config)
+            .create::<ipc::Service>()
+            .map_err(|e| iox("node", e))?;
+        // Remove what crashed processes of this prefix left behind (a restarted ranger rejoins).
+        let cleanup = node.try_cleanup_dead_nodes();
+        tracing::debug!(?cleanup, prefix, "iceoryx2 dead-node cleanup");
+        Ok(Self { node })
+    }
+
+    fn service(
+        &self,
+        name: &str,
+        buffer: usize,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], FrameHeader>,
+        TransportError,
+    > {
+        let service_name: ServiceName = name.try_into().map_err(|e| iox(format!("service name '{name}'"), e))?;
+        self.node
+            .service_builder(&service_name)
+            .publish_subscribe::<[u8]>()
+            .user_header::<FrameHeader>()
+            .subscriber_max_buffer_size(buffer)
+            .history_size(0)
+            .max_publishers(1)
+            .open_or_create()
+            .map_err(|e| iox(format!("service '{name}'"), e))
+    }
+}
+
+/// Publishes one robot's frames.
+#[derive(Debug)]
+pub struct FramePublisher {
+    publisher: Publisher<ipc::Service, [u8], FrameHeader>,
+    frame_bytes: usize,
+}
+
+/// Frames a subscriber may hold before the oldest is dropped.
+pub const FRAME_BUFFER: usize = 4;
+
+impl FramePublisher {
+    /// Opens the frame service of `robot_id` for `width` x `height` RGB8 frames.
+    pub fn open(bus: &FrameBus, fleet: &str, robot_id: &str, width: u32, height: u32) -> Result<Self, TransportError> {
+        let name = proto::keys::frame_service(fleet, robot_id);
+        let frame_bytes = width as usize * height as usize * 3;
+        let publisher = bus
+            .service(&name, FRAME_BUFFER)?
+            .publisher_builder()
+            .initial_max_slice_len(frame_bytes)
+            .allocation_strategy(AllocationStrategy::Static)
+            .create()
+            .map_err(|e| iox(format!("publisher '{name}'"), e))?;
+        Ok(Self { publisher, frame_bytes })
+    }
+
+    /// Loans a frame in shared memory, lets `fill` write the pixels straight into it (tightly
+    /// packed rows), and sends it with `header`. The loan is zero-filled by iceoryx2's safe
+    /// `loan_slice` (no `unsafe` in omnirange); the pixels are never copied.
+    pub fn publish<E: std::fmt::Display>(
+        &self,
+        header: FrameHeader,
+        fill: impl FnOnce(&mut [u8]) -> Result<(), E>,
+    ) -> Result<(), TransportError> {
+        let mut sample = self
+            .publisher
+            .loan_slice(self.frame_bytes)
+            .map_err(|e| iox("loan", e))?;
+        fill(sample.payload_mut()).map_err(|e| TransportError::Fill(e.to_string()))?;
+        *sample.user_header_mut() = header;
+        sample.send().map_err(|e| iox("send", e))?;
+        Ok(())
+    }
+
+    /// Connects subscribers that appeared since the last call (call on long-lived publishers).
+    pub fn update_connections(&self) -> Result<(), TransportError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| iox("update_connections", e))
+    }
+}
+
+/// Receives one robot's frames and checks every header against its payload and the camera.
+#[derive(Debug)]
+pub struct FrameSubscriber {
+    subscriber: Subscriber<ipc::Service, [u8], FrameHeader>,
+    width: u32,
+    height: u32,
+    /// Frames rejected so far.
+    pub rejected: u64,
+}
+
+impl FrameSubscriber {
+    /// Opens (or creates) the frame service of `robot_id`, expecting `width` x `height`.
+    pub fn open(bus: &FrameBus, fleet: &str, robot_id: &str, width: u32, height: u32) -> Result<Self, TransportError> {
+        let name = proto::keys::frame_service(fleet, robot_id);
+        let subscriber = bus
+            .service(&name, FRAME_BUFFER)?
+            .subscriber_builder()
+            .buffer_size(FRAME_BUFFER)
+            .create()
+            .map_err(|e| iox(format!("subscriber '{name}'"), e))?;
+        Ok(Self {
+            subscriber,
+            width,
+            height,
+            rejected: 0,
+        })
+    }
+
+    /// Takes the next frame, if any, and runs `use_frame` on the header and the pixels in shared
+    /// memory (no copy). A frame whose header disagrees with its payload or the camera is counted,
+    /// released and reported as `TransportError::Frame`.
+    pub fn try_receive<R>(
+        &mut self,
+        use_frame: impl FnOnce(&FrameHeader, &[u8]) -> R,
+    ) -> Result<Option<R>, TransportError> {
+        let Some(sample) = self.subscriber.receive().map_err(|e| iox("receive", e))? else {
+            return Ok(None);
+        };
+        let header = *sample.user_header();
+        if let Err(source) = header.check(sample.payload().len(), self.width, self.height) {
+            self.rejected += 1;
+            return Err(TransportError::Frame {
+                robot: header.robot_id(),
+                seq: header.seq,
+                source,
+            });
+        }
+        Ok(Some(use_frame(&header, sample.payload())))
+    }
+}

@@ -1,0 +1,56 @@
+//! Middleware glue for the omnirange services, kept thin: camera frames over iceoryx2 shared
+//! memory (zero-copy: the producer writes into the loaned sample), and typed messages over
+//! zenoh with every decode failure logged (key + reason) and counted, never fatal.
+
+pub mod frames;
+pub mod zenoh_bus;
+
+pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
+pub use zenoh_bus::{DecodeStats, ZenohConfig, open_session, publish, receive};
+
+/// Why a transport operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// iceoryx2 refused (creating a node or service, loaning, sending, receiving).
+    #[error("iceoryx2 {what}: {reason}")]
+    Iceoryx {
+        /// The operation.
+        what: String,
+        /// iceoryx2's words.
+        reason: String,
+    },
+    /// zenoh refused.
+    #[error("zenoh {what}: {reason}")]
+    Zenoh {
+        /// The operation.
+        what: String,
+        /// zenoh's words.
+        reason: String,
+    },
+    /// A frame was rejected (header disagrees with payload or camera).
+    #[error("frame from '{robot}' seq {seq} rejected: {source}")]
+    Frame {
+        /// Robot id in the header.
+        robot: String,
+        /// Sequence in the header.
+        seq: u64,
+        /// Why.
+        source: proto::FrameError,
+    },
+    /// Encoding a message failed.
+    #[error(transparent)]
+    Encode(#[from] proto::EncodeError),
+    /// The producer's fill function failed.
+    #[error("filling a frame: {0}")]
+    Fill(String),
+}
+
+pub(crate) fn iox(what: impl Into<String>, e: impl std::fmt::Debug) -> TransportError {
+    TransportError::Iceoryx {
+        what: what.into(),
+        reason: format!("{e:?}"),
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,120 @@
+//! Real iceoryx2 and zenoh, started by the tests themselves (isolated prefix, loopback only).
+
+use crate::*;
+use proto::{ColourSpace, FrameError, FrameHeader, HistogramUpdate};
+use std::time::Duration;
+use world::{Simulation, parse_scenario};
+
+fn unique(name: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    format!("omnirange_test_{name}_{}_{nanos}_", std::process::id())
+}
+
+const ROOM: &str = include_str!("../../../tests/data/small_room.toml");
+
+#[test]
+fn frames_travel_zero_copy_and_a_lying_header_is_rejected() {
+    let mut sim = Simulation::new(parse_scenario(ROOM, "small_room.toml").expect("scenario"));
+    let g = sim.robots[0].camera().geometry;
+    let (w, h) = (g.width_px, g.height_px);
+    let bus = FrameBus::new(&unique("frames")).expect("bus");
+    let mut subscriber = FrameSubscriber::open(&bus, "fleet1", "t1", w, h).expect("subscriber");
+    let publisher = FramePublisher::open(&bus, "fleet1", "t1", w, h).expect("publisher");
+    for k in 0..3u64 {
+        let header = FrameHeader::rgb8("t1", k, k * 500_000_000, w, h);
+        // The renderer writes straight into the shared-memory loan.
+        publisher
+            .publish(header, |pixels| sim.render_frame(0, k, pixels, w as usize * 3, None))
+            .expect("publish");
+        let mut offline = vec![0u8; g.pixel_count() * 3];
+        sim.render_frame(0, k, &mut offline, w as usize * 3, None)
+            .expect("render");
+        let same = subscriber
+            .try_receive(|header, pixels| (header.seq, pixels == offline.as_slice()))
+            .expect("receive")
+            .expect("a frame");
+        assert_eq!(same, (k, true), "frame {k} differs from the offline render");
+    }
+    assert!(subscriber.try_receive(|_, _| ()).expect("receive").is_none());
+    // A header that claims another camera size is rejected, counted, and not handed out.
+    let lying = FrameHeader::rgb8("t1", 9, 0, w / 2, h);
+    publisher.publish(lying, |_| Ok::<(), String>(())).expect("publish");
+    match subscriber.try_receive(|_, _| ()) {
+        Err(TransportError::Frame {
+            seq: 9,
+            source: FrameError::Geometry { .. },
+            ..
+        }) => {}
+        other => panic!("expected a rejected frame, got {other:?}"),
+    }
+    assert_eq!(subscriber.rejected, 1);
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("addr")
+        .port()
+}
+
+#[test]
+fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("runtime");
+    runtime.block_on(async {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let a = open_session(&ZenohConfig {
+            mode: "peer".into(),
+            listen: vec![endpoint.clone()],
+            connect: vec![],
+        })
+        .await
+        .expect("session a");
+        let b = open_session(&ZenohConfig {
+            mode: "peer".into(),
+            listen: vec![],
+            connect: vec![endpoint],
+        })
+        .await
+        .expect("session b");
+        let key = proto::keys::histogram("fleet1");
+        let subscriber = b.declare_subscriber(&key).await.expect("subscriber");
+        let stats = DecodeStats::default();
+        let update = HistogramUpdate {
+            fleet: "fleet1".into(),
+            trainer_id: "t1".into(),
+            version: 1,
+            colour_space: ColourSpace::Rgb,
+            bins_per_channel: 8,
+            entries: vec![(73, 10)],
+            total: 10,
+            theta: 0.075,
+            full: true,
+        };
+        // Until the sessions have met, puts go nowhere: retry the pair until one arrives.
+        let mut received = None;
+        for _ in 0..50 {
+            a.put(&key, vec![1u8, 2, 3]).await.expect("put garbage");
+            publish(&a, &key, &update).await.expect("publish");
+            if let Ok(Ok(got)) = tokio::time::timeout(
+                Duration::from_millis(100),
+                receive::<HistogramUpdate>(&subscriber, &stats),
+            )
+            .await
+            {
+                received = Some(got);
+                break;
+            }
+        }
+        let (got_key, got) = received.expect("no histogram within 5 s");
+        assert_eq!(got_key, key);
+        assert_eq!(got, update);
+        assert!(stats.rejected() >= 1, "the garbage was not counted");
+    });
+}
