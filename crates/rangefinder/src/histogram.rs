@@ -149,7 +149,8 @@ impl ColourHistogram {
             *slot = slot.checked_add(count).ok_or(HistogramError::Overflow(index))?;
         }
         self.total += update.total;
-        self.version += 1;
+        // Follow the sender's numbering so that every holder of a histogram names it alike.
+        self.version = (self.version + 1).max(update.version);
         Ok(())
     }
 

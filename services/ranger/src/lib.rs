@@ -1,0 +1,153 @@
+//! The ranger's logic, free of middleware so that it runs on frames in shared memory or in a
+//! test alike: it accepts histogram updates and calibrations (as published by the trainer),
+//! and turns each camera frame into a `proto::RangeScan`. Until it has both a histogram and a
+//! calibration it produces nothing (and says why).
+
+pub mod convert;
+
+use omnicam::ImageGeometry;
+use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
+use rangefinder::{
+    ColourHistogram, FreeSpaceClassifier, HistogramError, PolarScanner, RangeModel, RangeScan, ScanError, ScannerParams,
+};
+
+/// Why the ranger refused an input.
+#[derive(Debug, thiserror::Error)]
+pub enum RangerError {
+    /// A histogram update could not be applied.
+    #[error("histogram update version {version}: {source}")]
+    Histogram {
+        /// The update's version.
+        version: u64,
+        /// Why.
+        source: HistogramError,
+    },
+    /// An increment arrived before any full histogram.
+    #[error("histogram increment version {0} before any full histogram: waiting for a full one")]
+    IncrementFirst(u64),
+    /// The scanner could not be built or run.
+    #[error(transparent)]
+    Scan(#[from] ScanError),
+    /// The frame is not from this camera.
+    #[error(transparent)]
+    Frame(#[from] proto::FrameError),
+}
+
+/// What the ranger still waits for before it can publish scans.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Waiting {
+    /// No histogram yet.
+    Histogram,
+    /// No calibration yet.
+    Calibration,
+}
+
+/// The ranger's state.
+#[derive(Debug)]
+pub struct RangerCore {
+    robot_id: String,
+    geometry: ImageGeometry,
+    params: ScannerParams,
+    histogram: Option<ColourHistogram>,
+    theta: f64,
+    classifier: Option<FreeSpaceClassifier>,
+    model: Option<RangeModel>,
+    scanner: Option<PolarScanner>,
+    radii: Vec<Option<f64>>,
+    scan: RangeScan,
+    seq: u64,
+}
+
+impl RangerCore {
+    /// A ranger for a camera geometry (tightly packed RGB8 frames) and scanner parameters.
+    pub fn new(robot_id: &str, geometry: ImageGeometry, params: ScannerParams) -> Self {
+        Self {
+            robot_id: robot_id.to_owned(),
+            geometry,
+            params,
+            histogram: None,
+            theta: 0.0,
+            classifier: None,
+            model: None,
+            scanner: None,
+            radii: Vec::new(),
+            scan: RangeScan::default(),
+            seq: 0,
+        }
+    }
+
+    /// The histogram version in use (0 before any).
+    pub fn histogram_version(&self) -> u64 {
+        self.histogram.as_ref().map_or(0, ColourHistogram::version)
+    }
+
+    /// What the ranger waits for, if anything.
+    pub fn waiting_for(&self) -> Option<Waiting> {
+        if self.classifier.is_none() {
+            Some(Waiting::Histogram)
+        } else if self.scanner.is_none() {
+            Some(Waiting::Calibration)
+        } else {
+            None
+        }
+    }
+
+    /// Applies a histogram update: a full histogram replaces ours if it is newer; an increment
+    /// is added. Nothing changes if the update is invalid.
+    pub fn on_histogram(&mut self, update: &HistogramUpdate) -> Result<(), RangerError> {
+        let sparse = convert::sparse_of(update);
+        let err = |source| RangerError::Histogram {
+            version: update.version,
+            source,
+        };
+        let next = if update.full {
+            if update.version <= self.histogram_version() {
+                return Ok(()); // an older or repeated snapshot: keep ours
+            }
+            ColourHistogram::from_sparse(&sparse).map_err(err)?
+        } else {
+            let Some(current) = &self.histogram else {
+                return Err(RangerError::IncrementFirst(update.version));
+            };
+            let mut next = current.clone();
+            next.apply_update(&sparse).map_err(err)?;
+            next
+        };
+        self.classifier = Some(next.classifier(update.theta).map_err(err)?);
+        self.theta = update.theta;
+        self.histogram = Some(next);
+        Ok(())
+    }
+
+    /// Uses a calibration for this camera: builds the scanner out to the maximum range.
+    pub fn on_calibration(&mut self, calibration: &CameraCalibration) -> Result<(), RangerError> {
+        let model = convert::range_model_of(&calibration.range_model);
+        let scanner = PolarScanner::new(self.geometry, self.geometry.width_px as usize * 3, &model, self.params)?;
+        self.model = Some(model);
+        self.scanner = Some(scanner);
+        Ok(())
+    }
+
+    /// Runs the rangefinder on one frame. `Ok(None)` while waiting for a histogram or a
+    /// calibration (see [`RangerCore::waiting_for`]).
+    pub fn scan_frame(&mut self, header: &FrameHeader, pixels: &[u8]) -> Result<Option<proto::RangeScan>, RangerError> {
+        header.check(pixels.len(), self.geometry.width_px, self.geometry.height_px)?;
+        let (Some(classifier), Some(model), Some(scanner)) = (&self.classifier, &self.model, &self.scanner) else {
+            return Ok(None);
+        };
+        scanner.scan(pixels, classifier, model, &mut self.radii, &mut self.scan)?;
+        let message = convert::scan_message(
+            &self.robot_id,
+            self.seq,
+            header,
+            SensorKind::Omnicam,
+            &self.scan,
+            self.histogram_version(),
+        );
+        self.seq += 1;
+        Ok(Some(message))
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,180 @@
+//! The ranger in lock step with a simulated camera: the trainer's histogram and calibration
+//! arrive over a real zenoh session, frames over real iceoryx2 shared memory, and every scan
+//! equals the offline rangefinder's scan of the same frame.
+
+use crate::convert::{update_of, wire_of};
+use crate::{RangerCore, Waiting};
+use eval::accuracy::{scanner_params, train};
+use proto::{CameraCalibration, FrameHeader, HistogramUpdate};
+use rangefinder::{PolarScanner, RangeModel, RangeScan};
+use std::time::Duration;
+use transport::{DecodeStats, FrameBus, FramePublisher, FrameSubscriber, ZenohConfig, open_session, publish, receive};
+use world::{Simulation, parse_scenario};
+
+const ROOM: &str = include_str!("../../../tests/data/small_room.toml");
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("addr")
+        .port()
+}
+
+#[test]
+fn lock_step_scans_over_zenoh_and_iceoryx2_equal_the_offline_scans() {
+    let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
+    let params = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let trained = train(&mut sim, 0, 6, &params).expect("train");
+    let model = RangeModel::Lookup(trained.lookup.clone());
+    let g = *sim.robots[0].camera();
+    let geometry = g.geometry;
+    let (w, h) = (geometry.width_px, geometry.height_px);
+
+    // The trainer's messages, through a real zenoh session pair on loopback.
+    let histogram = update_of(
+        "fleet1",
+        "t1",
+        &trained.histogram.to_sparse(),
+        params.probability_threshold,
+        true,
+    );
+    let calibration = CameraCalibration {
+        fleet: "fleet1".into(),
+        camera_model_id: "cam640".into(),
+        range_model: wire_of(&model),
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let (got_histogram, got_calibration) = runtime.block_on(async {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let trainer = open_session(&ZenohConfig {
+            mode: "peer".into(),
+            listen: vec![endpoint.clone()],
+            connect: vec![],
+        })
+        .await
+        .expect("trainer");
+        let ranger = open_session(&ZenohConfig {
+            mode: "peer".into(),
+            listen: vec![],
+            connect: vec![endpoint],
+        })
+        .await
+        .expect("ranger");
+        let hist_key = proto::keys::histogram("fleet1");
+        let cal_key = proto::keys::calibration("fleet1", "cam640");
+        let hist_sub = ranger.declare_subscriber(&hist_key).await.expect("sub");
+        let cal_sub = ranger.declare_subscriber(&cal_key).await.expect("sub");
+        let stats = DecodeStats::default();
+        for _ in 0..50 {
+            publish(&trainer, &hist_key, &histogram).await.expect("publish");
+            if let Ok(Ok((_, got))) = tokio::time::timeout(
+                Duration::from_millis(100),
+                receive::<HistogramUpdate>(&hist_sub, &stats),
+            )
+            .await
+            {
+                publish(&trainer, &cal_key, &calibration).await.expect("publish");
+                let (_, cal) =
+                    tokio::time::timeout(Duration::from_secs(5), receive::<CameraCalibration>(&cal_sub, &stats))
+                        .await
+                        .expect("calibration within 5 s")
+                        .expect("calibration");
+                return (got, cal);
+            }
+        }
+        panic!("no histogram within 5 s");
+    });
+
+    let mut ranger = RangerCore::new("r1", geometry, scanner_params(&params));
+    let bus = FrameBus::new(&format!("omnirange_test_ranger_{}_", std::process::id())).expect("bus");
+    let mut frames = FrameSubscriber::open(&bus, "fleet1", "r1", w, h).expect("subscriber");
+    let camera = FramePublisher::open(&bus, "fleet1", "r1", w, h).expect("publisher");
+    let offline = PolarScanner::new(geometry, w as usize * 3, &model, scanner_params(&params)).expect("scanner");
+    let (mut radii, mut expected) = (Vec::new(), RangeScan::default());
+    let mut pixels = vec![0u8; geometry.pixel_count() * 3];
+    for k in 0..sim.frame_count {
+        if k == 2 {
+            // Before the histogram and the calibration, the ranger publishes nothing.
+            assert_eq!(ranger.waiting_for(), Some(Waiting::Histogram));
+            ranger.on_histogram(&got_histogram).expect("histogram");
+            assert_eq!(ranger.waiting_for(), Some(Waiting::Calibration));
+            ranger.on_calibration(&got_calibration).expect("calibration");
+            assert_eq!(ranger.waiting_for(), None);
+        }
+        let mut header = FrameHeader::rgb8("r1", k, k * 500_000_000, w, h);
+        let pose = sim.true_pose(0, k);
+        header.ground_truth_pose = [pose.x_m, pose.y_m, pose.yaw_rad];
+        camera
+            .publish(header, |out| sim.render_frame(0, k, out, w as usize * 3, None))
+            .expect("publish");
+        let scan = frames
+            .try_receive(|header, pixels| ranger.scan_frame(header, pixels))
+            .expect("receive")
+            .expect("frame")
+            .expect("scan");
+        if k < 2 {
+            assert!(scan.is_none(), "frame {k}: scanned without a histogram");
+            continue;
+        }
+        let scan = scan.expect("a scan once trained");
+        sim.render_frame(0, k, &mut pixels, w as usize * 3, None)
+            .expect("render");
+        offline
+            .scan(&pixels, &trained.classifier, &model, &mut radii, &mut expected)
+            .expect("offline scan");
+        let offline_ranges: Vec<f32> = expected.range_m.iter().map(|&r| r as f32).collect();
+        let offline_flags: Vec<u8> = expected.flag.iter().map(|&f| f as u8).collect();
+        assert_eq!(scan.ranges_m, offline_ranges, "frame {k}");
+        assert_eq!(scan.flags, offline_flags, "frame {k}");
+        assert_eq!(scan.seq, k - 2);
+        assert_eq!(scan.histogram_version, trained.histogram.version());
+        assert!(scan.ground_truth_pose.is_some());
+        assert!(proto::decode::<proto::RangeScan>(&proto::encode(&scan).expect("encode")).is_ok());
+    }
+}
+
+#[test]
+fn increments_before_a_full_histogram_and_invalid_updates_are_refused() {
+    let geometry = omnicam::ImageGeometry {
+        width_px: 640,
+        height_px: 480,
+        centre_px: [320.0, 240.0],
+        rim_radius_px: 230.0,
+        self_mask_radius_px: 30.0,
+        flip_lr: false,
+    };
+    let mut ranger = RangerCore::new("r1", geometry, rangefinder::ScannerParams::default());
+    let mut update = HistogramUpdate {
+        fleet: "f".into(),
+        trainer_id: "t".into(),
+        version: 2,
+        colour_space: proto::ColourSpace::Rgb,
+        bins_per_channel: 8,
+        entries: vec![(5, 4)],
+        total: 4,
+        theta: 0.1,
+        full: false,
+    };
+    assert!(matches!(
+        ranger.on_histogram(&update),
+        Err(crate::RangerError::IncrementFirst(2))
+    ));
+    update.full = true;
+    ranger.on_histogram(&update).expect("full");
+    assert_eq!(ranger.histogram_version(), 2);
+    let mut bad = update.clone();
+    bad.full = false;
+    bad.bins_per_channel = 16;
+    assert!(ranger.on_histogram(&bad).is_err());
+    assert_eq!(ranger.histogram_version(), 2, "a refused update changes nothing");
+    let mut increment = update.clone();
+    increment.full = false;
+    ranger.on_histogram(&increment).expect("increment");
+    assert_eq!(ranger.histogram_version(), 3);
+}
