@@ -8,18 +8,10 @@ use eval::accuracy::{scanner_params, train};
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate};
 use rangefinder::{PolarScanner, RangeModel, RangeScan};
 use std::time::Duration;
-use transport::{DecodeStats, FrameBus, FramePublisher, FrameSubscriber, ZenohConfig, open_session, publish, receive};
+use transport::{DecodeStats, FrameBus, FramePublisher, FrameSubscriber, loopback_pair, publish, receive};
 use world::{Simulation, parse_scenario};
 
 const ROOM: &str = include_str!("../../../tests/data/small_room.toml");
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .expect("bind")
-        .local_addr()
-        .expect("addr")
-        .port()
-}
 
 #[test]
 fn lock_step_scans_over_zenoh_and_iceoryx2_equal_the_offline_scans() {
@@ -51,21 +43,7 @@ fn lock_step_scans_over_zenoh_and_iceoryx2_equal_the_offline_scans() {
         .build()
         .expect("runtime");
     let (got_histogram, got_calibration) = runtime.block_on(async {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        let trainer = open_session(&ZenohConfig {
-            mode: "peer".into(),
-            listen: vec![endpoint.clone()],
-            connect: vec![],
-        })
-        .await
-        .expect("trainer");
-        let ranger = open_session(&ZenohConfig {
-            mode: "peer".into(),
-            listen: vec![],
-            connect: vec![endpoint],
-        })
-        .await
-        .expect("ranger");
+        let (trainer, ranger) = loopback_pair().await.expect("loopback sessions");
         let hist_key = proto::keys::histogram("fleet1");
         let cal_key = proto::keys::calibration("fleet1", "cam640");
         let hist_sub = ranger.declare_subscriber(&hist_key).await.expect("sub");

@@ -5,7 +5,7 @@
 
 use proto::FrameHeader;
 use std::time::{Duration, Instant};
-use transport::{FrameBus, FramePublisher, FrameSubscriber, ZenohConfig, open_session};
+use transport::{FrameBus, FramePublisher, FrameSubscriber};
 
 const W: u32 = 1024;
 const H: u32 = 768;
@@ -49,26 +49,7 @@ fn zenoh_rounds() -> Vec<Duration> {
         .build()
         .expect("runtime");
     runtime.block_on(async {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .expect("bind")
-            .local_addr()
-            .expect("addr")
-            .port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let a = open_session(&ZenohConfig {
-            mode: "peer".into(),
-            listen: vec![endpoint.clone()],
-            connect: vec![],
-        })
-        .await
-        .expect("a");
-        let b = open_session(&ZenohConfig {
-            mode: "peer".into(),
-            listen: vec![],
-            connect: vec![endpoint],
-        })
-        .await
-        .expect("b");
+        let (a, b) = transport::loopback_pair().await.expect("loopback sessions");
         let subscriber = b.declare_subscriber("bench/frame").await.expect("subscriber");
         let frame = vec![7u8; (W * H * 3) as usize];
         // Wait until the sessions see each other.

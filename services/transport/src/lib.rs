@@ -6,7 +6,7 @@ pub mod frames;
 pub mod zenoh_bus;
 
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
-pub use zenoh_bus::{DecodeStats, ZenohConfig, open_session, publish, receive};
+pub use zenoh_bus::{DecodeStats, ZenohConfig, free_loopback_port, loopback_pair, open_session, publish, receive};
 
 /// Why a transport operation failed.
 #[derive(Debug, thiserror::Error)]

@@ -52,14 +52,6 @@ fn frames_travel_zero_copy_and_a_lying_header_is_rejected() {
     assert_eq!(subscriber.rejected, 1);
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .expect("bind")
-        .local_addr()
-        .expect("addr")
-        .port()
-}
-
 #[test]
 fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -68,21 +60,7 @@ fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
         .build()
         .expect("runtime");
     runtime.block_on(async {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        let a = open_session(&ZenohConfig {
-            mode: "peer".into(),
-            listen: vec![endpoint.clone()],
-            connect: vec![],
-        })
-        .await
-        .expect("session a");
-        let b = open_session(&ZenohConfig {
-            mode: "peer".into(),
-            listen: vec![],
-            connect: vec![endpoint],
-        })
-        .await
-        .expect("session b");
+        let (a, b) = loopback_pair().await.expect("loopback sessions");
         let key = proto::keys::histogram("fleet1");
         let subscriber = b.declare_subscriber(&key).await.expect("subscriber");
         let stats = DecodeStats::default();

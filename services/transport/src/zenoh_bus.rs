@@ -92,3 +92,27 @@ pub async fn receive<M: Message>(
         }
     }
 }
+
+/// A free TCP port on loopback (bound, read and released; for unique test and run endpoints).
+pub fn free_loopback_port() -> Result<u16, TransportError> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(|e| zerr("bind a free port", e))?;
+    Ok(listener.local_addr().map_err(|e| zerr("read the free port", e))?.port())
+}
+
+/// Two peer sessions on a fresh loopback endpoint: the first listens, the second connects.
+pub async fn loopback_pair() -> Result<(Session, Session), TransportError> {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_loopback_port()?);
+    let listener = open_session(&ZenohConfig {
+        mode: "peer".into(),
+        listen: vec![endpoint.clone()],
+        connect: vec![],
+    })
+    .await?;
+    let connector = open_session(&ZenohConfig {
+        mode: "peer".into(),
+        listen: vec![],
+        connect: vec![endpoint],
+    })
+    .await?;
+    Ok((listener, connector))
+}
