@@ -254,9 +254,10 @@ impl ScanMatcher {
     fn icp(&self, start: Pose, scan: &[WeightedPoint]) -> Pose {
         let reach2 = self.config.point_cell_m.powi(2);
         let mut pose = start;
+        let mut pairs = Vec::with_capacity(scan.len());
         for _ in 0..self.config.icp_iterations {
             let (mut sw, mut sx, mut sy, mut tx, mut ty) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            let mut pairs = Vec::with_capacity(scan.len());
+            pairs.clear();
             for p in scan {
                 let (x, y) = pose.apply(p.x_m, p.y_m);
                 if let Some((qx, qy, d2)) = self.nearest(x, y)

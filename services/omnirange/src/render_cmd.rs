@@ -4,7 +4,7 @@ use crate::draw::TopDown;
 use crate::scenario_file;
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use image::{Rgb, RgbImage};
+use image::Rgb;
 use indicatif::{ProgressBar, ProgressStyle};
 use omnicam::{BirdsEyeView, birds_eye_view};
 use std::path::{Path, PathBuf};
@@ -102,13 +102,13 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         sim.render_frame(index, k, &mut frame, width as usize * 3, None)
             .with_context(|| format!("rendering frame {k} of robot {id}"))?;
         let stem = args.out.join(format!("{id}_{k:05}"));
-        save_rgb(&with_suffix(&stem, "omni.png"), width, height, frame.clone())?;
+        save_rgb(&with_suffix(&stem, "omni.png"), width, height, &frame)?;
         birds_eye_view(&camera, &frame, width as usize * 3, view, &mut birdseye)?;
         save_rgb(
             &with_suffix(&stem, "birdseye.png"),
             view.size_px,
             view.size_px,
-            birdseye.clone(),
+            &birdseye,
         )?;
         let pose = sim.true_pose(index, k);
         let mut top = TopDown::of_world(&sim.world, args.top_px_per_m);
@@ -141,7 +141,7 @@ fn with_suffix(stem: &Path, suffix: &str) -> PathBuf {
     stem.with_file_name(name)
 }
 
-fn save_rgb(path: &Path, width: u32, height: u32, pixels: Vec<u8>) -> Result<()> {
-    let image = RgbImage::from_raw(width, height, pixels).context("image buffer size")?;
-    image.save(path).with_context(|| format!("writing {}", path.display()))
+fn save_rgb(path: &Path, width: u32, height: u32, pixels: &[u8]) -> Result<()> {
+    image::save_buffer(path, pixels, width, height, image::ExtendedColorType::Rgb8)
+        .with_context(|| format!("writing {}", path.display()))
 }
