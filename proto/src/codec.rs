@@ -227,6 +227,7 @@ mod tests {
             },
             ground_truth_pose: None,
             histogram_version: 4,
+            frame_seq: 9,
         }
     }
 

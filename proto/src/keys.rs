@@ -9,6 +9,8 @@
 //! | `omnirange/<fleet>/map` | `MapSnapshot` (queryable) | aggregator | anyone |
 //! | `omnirange/<fleet>/alive/<id>` | liveliness token | every service | aggregator |
 //! | `omnirange/<fleet>/<id>/frame` (iceoryx2) | `[u8]` + `FrameHeader` | sim / camera driver | trainer or ranger on the same host |
+//! | `omnirange/<fleet>/<id>/laser` (iceoryx2) | `[f32]` + `LaserHeader` | sim / laser driver | trainer on the same host |
+//! | `omnirange/<fleet>/<id>/frame_ack` (iceoryx2) | `FrameAck` | trainer or ranger | sim driver (lock-step pacing) |
 
 /// Checks a fleet, robot or camera-model id: 1-64 of `[A-Za-z0-9_-]` (no key-expression
 /// wildcards or separators).
@@ -63,6 +65,16 @@ pub fn alive(fleet: &str, id: &str) -> String {
 /// Every liveliness token of a fleet (subscription).
 pub fn all_alive(fleet: &str) -> String {
     format!("omnirange/{fleet}/alive/*")
+}
+
+/// The iceoryx2 service carrying one robot's laser sweeps.
+pub fn laser_service(fleet: &str, robot_id: &str) -> String {
+    format!("omnirange/{fleet}/{robot_id}/laser")
+}
+
+/// The iceoryx2 service carrying a frame consumer's acknowledgements (lock-step pacing).
+pub fn ack_service(fleet: &str, robot_id: &str) -> String {
+    format!("omnirange/{fleet}/{robot_id}/frame_ack")
 }
 
 /// The iceoryx2 service carrying one robot's camera frames.

@@ -7,6 +7,7 @@ pub mod codec;
 pub mod frame;
 pub mod keys;
 pub mod messages;
+pub mod sensor;
 
 pub use codec::{DecodeError, EncodeError, MAX_MESSAGE_BYTES, Message, SCHEMA_VERSION, decode, encode};
 pub use frame::{FrameError, FrameHeader, PIXEL_FORMAT_RGB8};
@@ -14,3 +15,4 @@ pub use messages::{
     CameraCalibration, ColourSpace, HistogramUpdate, MapSnapshot, MapTile, MapUpdate, Pose2D, RangeModelWire,
     RangeScan, SensorKind,
 };
+pub use sensor::{FrameAck, LaserError, LaserHeader, id_bytes, id_of};

@@ -239,6 +239,8 @@ pub struct RangeScan {
     pub ground_truth_pose: Option<Pose2D>,
     /// Histogram version the scan was made with (0 for a laser).
     pub histogram_version: u64,
+    /// Sequence number of the camera frame (or laser sweep) this scan was computed from.
+    pub frame_seq: u64,
 }
 
 impl Message for RangeScan {

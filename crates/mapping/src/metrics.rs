@@ -3,7 +3,7 @@
 use crate::grid::{CellState, OccupancyGrid};
 use crate::pose::Pose;
 use crate::raster::Raster;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The ground truth at the map's resolution: obstacle boundaries (what a floor-level boundary
 /// sensor sees) and obstacle interiors.
@@ -96,7 +96,7 @@ fn inside(x: f64, y: f64, poly: &[(f64, f64)]) -> bool {
 }
 
 /// Map quality figures.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct MapMetrics {
     /// Share of the map's occupied cells within `tolerance` cells of a true boundary.
     pub occupied_precision: f64,
@@ -211,7 +211,7 @@ pub fn map_metrics(
 }
 
 /// Trajectory error figures.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrajectoryMetrics {
     /// Absolute trajectory error, RMS of position errors, metres.
     pub ate_rmse_m: f64,

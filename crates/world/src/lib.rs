@@ -110,27 +110,23 @@ pub struct Simulation {
 }
 
 impl Simulation {
+    /// Frames per robot a scenario's run has (without building the world).
+    pub fn frame_count_of(scenario: &Scenario) -> u64 {
+        let duration_s = scenario.run.duration_s.unwrap_or_else(|| {
+            scenario
+                .robots
+                .iter()
+                .map(|r| trajectory_of(r).duration_s())
+                .fold(0.0, f64::max)
+        });
+        (duration_s * scenario.run.frame_rate_hz).floor() as u64 + 1
+    }
+
     /// Builds a run from a validated scenario.
     pub fn new(scenario: Scenario) -> Self {
         let world = SimWorld::build(&scenario);
-        let trajectories: Vec<Trajectory> = scenario
-            .robots
-            .iter()
-            .map(|r| {
-                let waypoints: Vec<Vec2> = r.route.waypoints.iter().copied().map(Vec2::from).collect();
-                Trajectory::new(
-                    r.start.yaw_deg.to_radians(),
-                    &waypoints,
-                    r.route.speed_m_s,
-                    r.route.turn_rate_deg_s.to_radians(),
-                )
-            })
-            .collect();
-        let duration_s = scenario
-            .run
-            .duration_s
-            .unwrap_or_else(|| trajectories.iter().map(Trajectory::duration_s).fold(0.0, f64::max));
-        let frame_count = (duration_s * scenario.run.frame_rate_hz).floor() as u64 + 1;
+        let trajectories: Vec<Trajectory> = scenario.robots.iter().map(trajectory_of).collect();
+        let frame_count = Self::frame_count_of(&scenario);
         let seed = scenario.run.seed;
         let robots = scenario
             .robots
@@ -212,6 +208,16 @@ impl Simulation {
             .as_mut()
             .map(|laser| laser.scan(world, pose, seed))
     }
+}
+
+fn trajectory_of(r: &scenario::RobotConfig) -> Trajectory {
+    let waypoints: Vec<Vec2> = r.route.waypoints.iter().copied().map(Vec2::from).collect();
+    Trajectory::new(
+        r.start.yaw_deg.to_radians(),
+        &waypoints,
+        r.route.speed_m_s,
+        r.route.turn_rate_deg_s.to_radians(),
+    )
 }
 
 #[cfg(test)]

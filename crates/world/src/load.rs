@@ -53,6 +53,11 @@ enum Seg {
     Index(usize),
 }
 
+/// 1-64 letters, digits, `_` or `-` (usable in zenoh keys and iceoryx2 service names).
+fn is_id(id: &str) -> bool {
+    !id.is_empty() && id.len() <= 64 && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
 fn path_string(path: &[Seg]) -> String {
     let mut out = String::new();
     for seg in path {
@@ -288,7 +293,42 @@ impl Checker<'_> {
             }
         }
         self.rangefinder(&s.rangefinder)?;
+        self.fleet(&s.fleet)?;
         self.floor_size(s)
+    }
+
+    fn fleet(&self, f: &crate::scenario::FleetConfig) -> Check {
+        let at = |k| [Seg::Key("fleet"), Seg::Key(k)];
+        if !is_id(&f.name) {
+            return self.fail(
+                &at("name"),
+                format!("'{}': need 1-64 letters, digits, '_' or '-'", f.name),
+            );
+        }
+        self.finite_in(
+            &at("map_write_period_s"),
+            f.map_write_period_s,
+            0.1,
+            3600.0,
+            "0.1..=3600 s",
+        )?;
+        self.finite_in(
+            &at("map_update_period_s"),
+            f.map_update_period_s,
+            0.05,
+            3600.0,
+            "0.05..=3600 s",
+        )?;
+        if f.full_histogram_every == 0 {
+            return self.fail(&at("full_histogram_every"), "0: need at least 1");
+        }
+        if f.warmup_frames == 0 {
+            return self.fail(&at("warmup_frames"), "0: need at least 1");
+        }
+        if f.calibration_frames == 0 {
+            return self.fail(&at("calibration_frames"), "0: need at least 1");
+        }
+        Ok(())
     }
 
     fn rangefinder(&self, r: &crate::scenario::RangefinderConfig) -> Check {
@@ -321,13 +361,7 @@ impl Checker<'_> {
         let robot = &s.robots[i];
         let base = [Key("robots"), Index(i)];
         let at = |keys: &[Seg]| [&base[..], keys].concat();
-        let id_ok = !robot.id.is_empty()
-            && robot.id.len() <= 64
-            && robot
-                .id
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-        if !id_ok {
+        if !is_id(&robot.id) {
             return self.fail(
                 &at(&[Key("id")]),
                 format!("'{}' is not a valid id: 1-64 letters, digits, '_' or '-'", robot.id),

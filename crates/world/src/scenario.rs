@@ -20,6 +20,69 @@ pub struct Scenario {
     /// Rangefinder parameters (paper Table 1) and the training segment of the experiments.
     #[serde(default)]
     pub rangefinder: RangefinderConfig,
+    /// How `omnirange run` runs the scenario as a fleet of services.
+    #[serde(default)]
+    pub fleet: FleetConfig,
+}
+
+/// How the aggregator places each robot's scans in the common frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Localisation {
+    /// The simulator's ground-truth pose (dead reckoning on ground truth).
+    GroundTruth,
+    /// The odometry / INS pose alone.
+    Odometry,
+    /// Scan-to-map matching seeded by the odometry increment.
+    ScanMatching,
+}
+
+/// How simulator drivers pace their frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pacing {
+    /// Each frame waits until the robot's consumer has taken the previous one (reproducible).
+    LockStep,
+    /// Frames at the scenario frame rate in wall-clock time; a slow consumer drops frames.
+    RealTime,
+}
+
+/// The fleet settings of a scenario (`[fleet]`).
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FleetConfig {
+    /// Fleet name, the second part of every zenoh key (letters, digits, `_`, `-`).
+    pub name: String,
+    /// How the aggregator localises each robot.
+    pub localisation: Localisation,
+    /// Frame pacing of the simulator drivers.
+    pub pacing: Pacing,
+    /// The aggregator writes its maps every this many seconds (and on shutdown).
+    pub map_write_period_s: f64,
+    /// The aggregator publishes changed map tiles every this many seconds.
+    pub map_update_period_s: f64,
+    /// The trainer publishes the full histogram after every this many increments.
+    pub full_histogram_every: u32,
+    /// Frames the trainer trains on before it publishes its first histogram.
+    pub warmup_frames: u32,
+    /// Trainer frames of calibration samples (after the warm-up) before it publishes its
+    /// camera's calibration.
+    pub calibration_frames: u32,
+}
+
+impl Default for FleetConfig {
+    fn default() -> Self {
+        Self {
+            name: "fleet".into(),
+            localisation: Localisation::GroundTruth,
+            pacing: Pacing::LockStep,
+            map_write_period_s: 5.0,
+            map_update_period_s: 1.0,
+            full_histogram_every: 10,
+            warmup_frames: 6,
+            calibration_frames: 6,
+        }
+    }
 }
 
 /// Rangefinder parameters (paper Table 1) and experiment settings.

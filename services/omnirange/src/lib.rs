@@ -3,6 +3,7 @@
 
 pub mod draw;
 pub mod eval_cmd;
+pub mod fleet_cmd;
 pub mod render_cmd;
 pub mod scenario_file;
 
@@ -27,6 +28,19 @@ pub enum Command {
     /// Run one of the paper's experiments on a scenario.
     #[command(subcommand)]
     Eval(eval_cmd::EvalCommand),
+    /// Run a scenario's whole fleet on this host as real processes (default: scenarios/fleet.toml):
+    /// merged map, per-robot maps and summary.md / summary.json in --out.
+    Run(fleet_cmd::RunArgs),
+    /// Service: one robot's simulator driver (frames and laser over iceoryx2).
+    Sim(fleet_cmd::SimArgs),
+    /// Service: the trainer (histogram and calibration out over zenoh).
+    Trainer(fleet_cmd::TrainerArgs),
+    /// Service: a camera-only robot's rangefinder (scans out over zenoh).
+    Ranger(fleet_cmd::RangerArgs),
+    /// Service: the map aggregator (merged map, map updates and snapshots, map files).
+    Aggregator(fleet_cmd::AggregatorArgs),
+    /// A zenoh router for fleets spread over several hosts.
+    Router(fleet_cmd::RouterArgs),
 }
 
 /// Parses `args` (program name first) and runs the subcommand.
@@ -47,6 +61,12 @@ where
     match cli.command {
         Command::Render(args) => render_cmd::run(&args),
         Command::Eval(command) => eval_cmd::run(&command),
+        Command::Run(args) => fleet_cmd::run(&args),
+        Command::Sim(args) => fleet_cmd::sim(&args),
+        Command::Trainer(args) => fleet_cmd::trainer(&args),
+        Command::Ranger(args) => fleet_cmd::ranger(&args),
+        Command::Aggregator(args) => fleet_cmd::aggregator(&args),
+        Command::Router(args) => fleet_cmd::router(&args),
     }
 }
 

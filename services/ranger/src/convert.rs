@@ -100,5 +100,6 @@ pub fn scan_message(
         odometry_pose: pose(header.odometry_pose),
         ground_truth_pose: truth.iter().all(|v| v.is_finite()).then(|| pose(truth)),
         histogram_version,
+        frame_seq: header.seq,
     }
 }

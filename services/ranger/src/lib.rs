@@ -4,6 +4,9 @@
 //! calibration it produces nothing (and says why).
 
 pub mod convert;
+pub mod trainer;
+
+pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, intrinsic_range_model};
 
 use omnicam::ImageGeometry;
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};

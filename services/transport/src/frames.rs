@@ -29,6 +29,10 @@ impl FrameBus {
         Ok(Self { node })
     }
 
+    pub(crate) fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
     fn service(
         &self,
         name: &str,
@@ -53,6 +57,7 @@ impl FrameBus {
 /// Publishes one robot's frames.
 #[derive(Debug)]
 pub struct FramePublisher {
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], FrameHeader>,
     publisher: Publisher<ipc::Service, [u8], FrameHeader>,
     frame_bytes: usize,
 }
@@ -65,14 +70,23 @@ impl FramePublisher {
     pub fn open(bus: &FrameBus, fleet: &str, robot_id: &str, width: u32, height: u32) -> Result<Self, TransportError> {
         let name = proto::keys::frame_service(fleet, robot_id);
         let frame_bytes = width as usize * height as usize * 3;
-        let publisher = bus
-            .service(&name, FRAME_BUFFER)?
+        let service = bus.service(&name, FRAME_BUFFER)?;
+        let publisher = service
             .publisher_builder()
             .initial_max_slice_len(frame_bytes)
             .allocation_strategy(AllocationStrategy::Static)
             .create()
             .map_err(|e| iox(format!("publisher '{name}'"), e))?;
-        Ok(Self { publisher, frame_bytes })
+        Ok(Self {
+            service,
+            publisher,
+            frame_bytes,
+        })
+    }
+
+    /// Subscribers currently connected to the frame service.
+    pub fn subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
     }
 
     /// Loans a frame in shared memory, lets `fill` write the pixels straight into it (tightly

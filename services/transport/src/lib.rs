@@ -3,10 +3,15 @@
 //! zenoh with every decode failure logged (key + reason) and counted, never fatal.
 
 pub mod frames;
+pub mod sensors;
 pub mod zenoh_bus;
 
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
-pub use zenoh_bus::{DecodeStats, ZenohConfig, free_loopback_port, loopback_pair, open_session, publish, receive};
+pub use sensors::{AckPublisher, AckSubscriber, LaserPublisher, LaserSubscriber};
+pub use zenoh_bus::{
+    DecodeStats, SampleSubscriber, ZenohConfig, decode_sample, free_loopback_port, loopback_pair, open_session,
+    open_session_from_file, publish, query, receive, try_receive,
+};
 
 /// Why a transport operation failed.
 #[derive(Debug, thiserror::Error)]
@@ -36,6 +41,16 @@ pub enum TransportError {
         seq: u64,
         /// Why.
         source: proto::FrameError,
+    },
+    /// A laser sweep was rejected (header disagrees with payload).
+    #[error("laser sweep from '{robot}' seq {seq} rejected: {reason}")]
+    Laser {
+        /// Robot id in the header.
+        robot: String,
+        /// Sequence in the header.
+        seq: u64,
+        /// Why.
+        reason: String,
     },
     /// Encoding a message failed.
     #[error(transparent)]

@@ -74,23 +74,78 @@ impl DecodeStats {
     }
 }
 
-/// Waits for the next sample on `subscriber` that decodes as `M`. Samples that do not decode
-/// are logged with their key and the reason, counted in `stats`, and skipped.
+/// Decodes a sample as `M`; a sample that does not decode is logged with its key and the
+/// reason, counted in `stats`, and dropped (`None`).
+pub fn decode_sample<M: Message>(sample: &zenoh::sample::Sample, stats: &DecodeStats) -> Option<(String, M)> {
+    let key = sample.key_expr().as_str().to_owned();
+    match proto::decode::<M>(&sample.payload().to_bytes()) {
+        Ok(message) => Some((key, message)),
+        Err(err) => {
+            stats.rejected.fetch_add(1, Ordering::Relaxed);
+            tracing::error!(key = %key, error = %err, "rejected a message");
+            None
+        }
+    }
+}
+
+/// Waits for the next sample on `subscriber` that decodes as `M` (see [`decode_sample`]).
 pub async fn receive<M: Message>(
     subscriber: &SampleSubscriber,
     stats: &DecodeStats,
 ) -> Result<(String, M), TransportError> {
     loop {
         let sample = subscriber.recv_async().await.map_err(|e| zerr("receive", e))?;
-        let key = sample.key_expr().as_str().to_owned();
-        match proto::decode::<M>(&sample.payload().to_bytes()) {
-            Ok(message) => return Ok((key, message)),
+        if let Some(decoded) = decode_sample(&sample, stats) {
+            return Ok(decoded);
+        }
+    }
+}
+
+/// The next sample already received that decodes as `M`, without waiting.
+pub fn try_receive<M: Message>(
+    subscriber: &SampleSubscriber,
+    stats: &DecodeStats,
+) -> Result<Option<(String, M)>, TransportError> {
+    while let Some(sample) = subscriber.try_recv().map_err(|e| zerr("receive", e))? {
+        if let Some(decoded) = decode_sample(&sample, stats) {
+            return Ok(Some(decoded));
+        }
+    }
+    Ok(None)
+}
+
+/// Asks the queryables on `key` and returns the first reply that decodes as `M` within
+/// `timeout` (late joiners: the latest histogram, calibration or map).
+pub async fn query<M: Message>(
+    session: &Session,
+    key: &str,
+    timeout: std::time::Duration,
+    stats: &DecodeStats,
+) -> Result<Option<M>, TransportError> {
+    let replies = session
+        .get(key)
+        .timeout(timeout)
+        .await
+        .map_err(|e| zerr(format!("get {key}"), e))?;
+    while let Ok(reply) = replies.recv_async().await {
+        match reply.result() {
+            Ok(sample) => {
+                if let Some((_, message)) = decode_sample(sample, stats) {
+                    return Ok(Some(message));
+                }
+            }
             Err(err) => {
-                stats.rejected.fetch_add(1, Ordering::Relaxed);
-                tracing::error!(key = %key, error = %err, "rejected a message");
+                tracing::warn!(key, error = %err.payload().try_to_string().unwrap_or_default(), "query error reply")
             }
         }
     }
+    Ok(None)
+}
+
+/// Opens a session from a zenoh JSON5 configuration file (see `deploy/zenoh/`).
+pub async fn open_session_from_file(path: &std::path::Path) -> Result<Session, TransportError> {
+    let config = zenoh::Config::from_file(path).map_err(|e| zerr(format!("config file {}", path.display()), e))?;
+    zenoh::open(config).await.map_err(|e| zerr("open", e))
 }
 
 /// A free TCP port on loopback (bound, read and released; for unique test and run endpoints).

@@ -1,0 +1,108 @@
+//! A frame consumer's end of the iceoryx2 frame service: receives frames in shared memory,
+//! drops duplicates, counts gaps, and acknowledges every frame so that a lock-step simulator
+//! knows when to render the next one. While idle it repeats its request, so that a frame lost
+//! before the subscriber was connected (or a consumer restarted after a crash) is sent again.
+
+use proto::{FrameAck, FrameHeader};
+use std::time::{Duration, Instant};
+use transport::{AckPublisher, FrameBus, FrameSubscriber, TransportError};
+
+/// Silence after which the consumer repeats its request.
+pub const REQUEST_REPEAT: Duration = Duration::from_millis(250);
+
+/// What the feed counted.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
+pub struct FeedCounts {
+    /// Frames handed to the consumer.
+    pub frames_used: u64,
+    /// Frames skipped by sequence number (the simulator ran ahead or the buffer overflowed).
+    pub frames_dropped: u64,
+    /// Frames received twice (a repeated request crossed the frame) and ignored.
+    pub frames_duplicate: u64,
+    /// Frames whose header disagreed with the payload or the camera.
+    pub frames_rejected: u64,
+}
+
+/// One robot's frames and the acknowledgements back to its simulator.
+#[derive(Debug)]
+pub struct FrameFeed {
+    frames: FrameSubscriber,
+    acks: AckPublisher,
+    consumer_id: u64,
+    next_seq: u64,
+    last_activity: Instant,
+    /// Counts so far.
+    pub counts: FeedCounts,
+}
+
+impl FrameFeed {
+    /// Subscribes to `robot_id`'s frames (`width` x `height` RGB8) and announces itself.
+    pub fn open(bus: &FrameBus, fleet: &str, robot_id: &str, width: u32, height: u32) -> Result<Self, TransportError> {
+        let frames = FrameSubscriber::open(bus, fleet, robot_id, width, height)?;
+        let acks = AckPublisher::open(bus, fleet, robot_id)?;
+        let consumer_id = crate::now_ns() ^ u64::from(std::process::id()).rotate_left(32);
+        let feed = Self {
+            frames,
+            acks,
+            consumer_id,
+            next_seq: 0,
+            last_activity: Instant::now(),
+            counts: FeedCounts::default(),
+        };
+        feed.request()?;
+        Ok(feed)
+    }
+
+    fn request(&self) -> Result<(), TransportError> {
+        self.acks.send(FrameAck {
+            consumer_id: self.consumer_id,
+            next_seq: self.next_seq,
+        })
+    }
+
+    /// Runs `use_frame` on the next new frame, if any, then acknowledges it. A rejected frame
+    /// is counted, logged and acknowledged (the simulator must not stall on it).
+    pub fn poll<R>(
+        &mut self,
+        use_frame: impl FnOnce(&FrameHeader, &[u8]) -> R,
+    ) -> Result<Option<(FrameHeader, R)>, TransportError> {
+        let (next_seq, fresh) = (self.next_seq, self.counts.frames_used == 0);
+        let received = self.frames.try_receive(|header, pixels| {
+            let result = (fresh || header.seq >= next_seq).then(|| use_frame(header, pixels));
+            (*header, result)
+        });
+        let (header, result) = match received {
+            Ok(None) => {
+                if self.last_activity.elapsed() >= REQUEST_REPEAT {
+                    self.request()?;
+                    self.last_activity = Instant::now();
+                }
+                return Ok(None);
+            }
+            Ok(Some(received)) => received,
+            Err(TransportError::Frame { robot, seq, source }) => {
+                self.counts.frames_rejected = self.frames.rejected;
+                tracing::error!(robot, seq, error = %source, "rejected a frame");
+                self.next_seq = self.next_seq.max(seq.saturating_add(1));
+                self.last_activity = Instant::now();
+                self.request()?;
+                return Ok(None);
+            }
+            Err(e) => return Err(e),
+        };
+        self.last_activity = Instant::now();
+        let Some(result) = result else {
+            self.counts.frames_duplicate += 1;
+            tracing::debug!(seq = header.seq, "duplicate frame ignored");
+            self.request()?;
+            return Ok(None);
+        };
+        if !fresh && header.seq > next_seq {
+            self.counts.frames_dropped += header.seq - next_seq;
+        }
+        self.counts.frames_used += 1;
+        self.next_seq = header.seq.saturating_add(1);
+        self.request()?;
+        Ok(Some((header, result)))
+    }
+}

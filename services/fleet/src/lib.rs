@@ -1,0 +1,101 @@
+//! The omnirange fleet: each service is a library function `run(config, shutdown)` that the
+//! `omnirange` command line wraps in a subcommand, and the supervisor behind `omnirange run`
+//! starts them all as real child processes.
+//!
+//! | service | input | output |
+//! |---|---|---|
+//! | [`sim`] (one per robot) | scenario | frames, laser sweeps (iceoryx2) |
+//! | [`trainer_service`] | its frames + laser (iceoryx2) | histogram, calibration, laser scans (zenoh) |
+//! | [`ranger_service`] | its frames (iceoryx2), histogram + calibration (zenoh) | omnicam scans (zenoh) |
+//! | [`aggregator`] | every scan (zenoh), liveliness | map updates, map snapshots, map files |
+
+pub mod aggregator;
+pub mod aggregator_state;
+pub mod feed;
+pub mod map_files;
+pub mod ranger_service;
+pub mod session;
+pub mod sim;
+pub mod status;
+pub mod summary;
+pub mod supervisor;
+pub mod supervisor_child;
+pub mod trainer_service;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// A stop request shared by a service's loops: set by SIGINT / SIGTERM or by the caller.
+#[derive(Debug, Clone, Default)]
+pub struct Shutdown(Arc<AtomicBool>);
+
+impl Shutdown {
+    /// Not set.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Whether a stop was requested.
+    pub fn is_set(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+
+    /// Requests a stop.
+    pub fn trigger(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    /// A shutdown set by the first SIGINT or SIGTERM this process receives.
+    pub fn on_signals() -> std::io::Result<Self> {
+        let shutdown = Self::new();
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+        let flag = shutdown.clone();
+        std::thread::Builder::new().name("signals".into()).spawn(move || {
+            runtime.block_on(async {
+                use tokio::signal::unix::{SignalKind, signal};
+                let (Ok(mut term), Ok(mut int)) = (signal(SignalKind::terminate()), signal(SignalKind::interrupt()))
+                else {
+                    tracing::error!("cannot install signal handlers");
+                    return;
+                };
+                tokio::select! {
+                    _ = term.recv() => tracing::info!("SIGTERM: stopping"),
+                    _ = int.recv() => tracing::info!("SIGINT: stopping"),
+                }
+                flag.trigger();
+            });
+        })?;
+        Ok(shutdown)
+    }
+}
+
+/// Wall-clock time, nanoseconds since the UNIX epoch (frame stamps; latencies across processes).
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// The id a camera's calibration is published under: two robots with equal rigs share it.
+/// Example: `omni1024x768-u900-g342-h931`.
+pub fn camera_model_id(camera: &omnicam::Omnicam) -> String {
+    let g = camera.geometry;
+    let model = match camera.model {
+        omnicam::CameraModel::Unified(m) => format!("u{:.0}-g{:.0}", m.xi * 1000.0, m.gamma_px),
+        omnicam::CameraModel::Equiangular(m) => format!("e{:.0}", m.alpha_px_per_rad * 10.0),
+    };
+    format!(
+        "omni{}x{}-{model}-h{:.0}",
+        g.width_px,
+        g.height_px,
+        camera.viewpoint_height_m * 1000.0
+    )
+}
+
+/// A tokio runtime for a zenoh service (zenoh needs the multi-thread flavour).
+pub fn service_runtime() -> std::io::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+}

@@ -1,0 +1,71 @@
+//! How a service joins zenoh and where it reports: the options every fleet service shares.
+
+use std::path::{Path, PathBuf};
+use transport::{TransportError, ZenohConfig};
+use zenoh::Session;
+
+/// How to open the zenoh session.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ZenohSetup {
+    /// Explicit mode and endpoints (multicast scouting off).
+    Endpoints(ZenohConfig),
+    /// A zenoh JSON5 configuration file.
+    File(PathBuf),
+}
+
+impl ZenohSetup {
+    /// Opens the session.
+    pub async fn open(&self) -> Result<Session, TransportError> {
+        match self {
+            ZenohSetup::Endpoints(c) => transport::open_session(c).await,
+            ZenohSetup::File(path) => transport::open_session_from_file(path).await,
+        }
+    }
+}
+
+/// Where a service writes its status (while running), its report (at exit) and its ready mark.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReportDir {
+    /// The directory.
+    pub dir: PathBuf,
+    /// The service instance name (file stem), e.g. `ranger-r1`.
+    pub name: String,
+}
+
+impl ReportDir {
+    /// `<dir>/<name>.status.json`: rewritten while the service runs.
+    pub fn status_path(&self) -> PathBuf {
+        self.dir.join(format!("{}.status.json", self.name))
+    }
+
+    /// `<dir>/<name>.report.json`: written once at a clean exit.
+    pub fn report_path(&self) -> PathBuf {
+        self.dir.join(format!("{}.report.json", self.name))
+    }
+
+    /// `<dir>/<name>.ready`: created when the service is connected and listening.
+    pub fn ready_path(&self) -> PathBuf {
+        self.dir.join(format!("{}.ready", self.name))
+    }
+
+    /// Marks the service ready.
+    pub fn mark_ready(&self) -> std::io::Result<()> {
+        crate::status::write_atomic(&self.ready_path(), b"ready\n")
+    }
+
+    /// Writes the status file.
+    pub fn status<T: serde::Serialize>(&self, value: &T) {
+        write_json_logged(&self.status_path(), value);
+    }
+
+    /// Writes the report file.
+    pub fn report<T: serde::Serialize>(&self, value: &T) {
+        write_json_logged(&self.report_path(), value);
+    }
+}
+
+fn write_json_logged<T: serde::Serialize>(path: &Path, value: &T) {
+    if let Err(e) = crate::status::write_json(path, value) {
+        tracing::error!(path = %path.display(), error = %e, "cannot write");
+    }
+}

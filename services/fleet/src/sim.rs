@@ -1,0 +1,229 @@
+//! The simulator driver of one robot: moves it along its route, renders each omnicam frame
+//! straight into an iceoryx2 loan, and publishes the laser sweep (trainers) of the same instant
+//! first. Odometry and (simulation only) ground-truth poses travel in both headers.
+//!
+//! Pacing: `lock_step` sends frame k+1 only after the consumer acknowledged frame k (and sends
+//! a frame again when the consumer repeats its request); `real_time` sends at the scenario
+//! frame rate whatever the consumer does.
+
+use crate::Shutdown;
+use crate::session::ReportDir;
+use anyhow::{Context, Result, bail};
+use proto::{FrameAck, FrameHeader, LaserHeader, id_bytes};
+use std::time::{Duration, Instant};
+use transport::{AckSubscriber, FrameBus, FramePublisher, LaserPublisher};
+use world::scenario::Pacing;
+use world::{Scenario, Simulation};
+
+/// The driver's configuration.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The robot driven.
+    pub robot_id: String,
+    /// iceoryx2 file prefix of the run.
+    pub iox_prefix: String,
+    /// Status and report files.
+    pub report: ReportDir,
+    /// Wait at most this long for the consumer to appear, and for each acknowledgement.
+    pub consumer_timeout: Duration,
+    /// If set, start driving only once this file exists (the supervisor creates it when every
+    /// driver is ready, so that all robots start together).
+    pub start_gate: Option<std::path::PathBuf>,
+}
+
+/// What the driver did (status while running, report at the end).
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct SimReport {
+    /// Robot id.
+    pub robot_id: String,
+    /// Frames in the run.
+    pub frame_count: u64,
+    /// Frames published (each once).
+    pub frames_published: u64,
+    /// Frames sent again because the consumer asked again.
+    pub frames_resent: u64,
+    /// Simulated time of the last frame published, seconds.
+    pub sim_time_s: f64,
+    /// Mean render time, milliseconds.
+    pub render_ms_mean: f64,
+    /// All frames published and (lock step) acknowledged.
+    pub done: bool,
+}
+
+struct Driver {
+    sim: Simulation,
+    index: usize,
+    frames: FramePublisher,
+    laser: Option<LaserPublisher>,
+    acks: AckSubscriber,
+    render_s: f64,
+}
+
+impl Driver {
+    fn publish(&mut self, k: u64) -> Result<()> {
+        let id = self.sim.robots[self.index].config.id.clone();
+        let g = self.sim.robots[self.index].camera().geometry;
+        let truth = self.sim.true_pose(self.index, k);
+        let odo = self.sim.robots[self.index].odometry[k as usize];
+        let stamp_ns = crate::now_ns();
+        let (truth, odo) = ([truth.x_m, truth.y_m, truth.yaw_rad], [odo.x_m, odo.y_m, odo.yaw_rad]);
+        if let Some(laser) = &self.laser
+            && let Some(scan) = self.sim.laser_scan(self.index, k)
+        {
+            let header = LaserHeader {
+                robot_id: id_bytes(&id),
+                seq: k,
+                stamp_ns,
+                angle_min_rad: scan.angle_min_rad,
+                angle_increment_rad: scan.angle_increment_rad,
+                max_range_m: scan.max_range_m,
+                beams: 0,
+                reserved: 0,
+                odometry_pose: odo,
+                ground_truth_pose: truth,
+            };
+            laser.publish(header, &scan.ranges_m)?;
+        }
+        let mut header = FrameHeader::rgb8(&id, k, stamp_ns, g.width_px, g.height_px);
+        header.odometry_pose = odo;
+        header.ground_truth_pose = truth;
+        let started = Instant::now();
+        let (sim, index) = (&mut self.sim, self.index);
+        self.frames.update_connections()?;
+        self.frames
+            .publish(header, |out| {
+                sim.render_frame(index, k, out, g.width_px as usize * 3, None)
+            })
+            .with_context(|| format!("robot '{id}' frame {k}"))?;
+        self.render_s += started.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Waits until the consumer has taken frame `k` (an acknowledgement asking for more);
+    /// sends `k` again when the consumer repeats an older request after a quiet spell.
+    fn await_ack(&mut self, k: u64, shutdown: &Shutdown, timeout: Duration, report: &mut SimReport) -> Result<()> {
+        let mut sent = Instant::now();
+        let mut last_heard = Instant::now();
+        loop {
+            while let Some(FrameAck { next_seq, .. }) = self.acks.try_receive()? {
+                last_heard = Instant::now();
+                if next_seq > k {
+                    return Ok(());
+                }
+                if sent.elapsed() >= crate::feed::REQUEST_REPEAT - Duration::from_millis(50) {
+                    tracing::debug!(frame = k, next_seq, "consumer asks again: resending");
+                    self.publish(k)?;
+                    report.frames_resent += 1;
+                    sent = Instant::now();
+                }
+            }
+            if shutdown.is_set() {
+                return Ok(());
+            }
+            if last_heard.elapsed() > timeout {
+                bail!(
+                    "no acknowledgement of frame {k} for {:.0} s: is the consumer running?",
+                    timeout.as_secs_f64()
+                );
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+}
+
+/// Runs the driver until the route ends or `shutdown`.
+pub fn run(config: SimConfig, shutdown: &Shutdown) -> Result<SimReport> {
+    let pacing = config.scenario.fleet.pacing;
+    let fleet = config.scenario.fleet.name.clone();
+    let sim = Simulation::new(config.scenario);
+    let index = sim
+        .robot_index(&config.robot_id)
+        .with_context(|| format!("robot '{}' is not in the scenario", config.robot_id))?;
+    let robot = &sim.robots[index];
+    let g = robot.camera().geometry;
+    let bus = FrameBus::new(&config.iox_prefix)?;
+    let frames = FramePublisher::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
+    let laser = match &robot.laser {
+        Some(l) => Some(LaserPublisher::open(
+            &bus,
+            &fleet,
+            &config.robot_id,
+            l.config.beams.max(2) as usize,
+        )?),
+        None => None,
+    };
+    let acks = AckSubscriber::open(&bus, &fleet, &config.robot_id)?;
+    let frame_count = sim.frame_count;
+    let frame_period = Duration::from_secs_f64(1.0 / sim.scenario.run.frame_rate_hz);
+    let mut driver = Driver {
+        sim,
+        index,
+        frames,
+        laser,
+        acks,
+        render_s: 0.0,
+    };
+    let mut report = SimReport {
+        robot_id: config.robot_id.clone(),
+        frame_count,
+        ..SimReport::default()
+    };
+    config.report.mark_ready()?;
+    if let Some(gate) = &config.start_gate {
+        while !gate.exists() {
+            if shutdown.is_set() {
+                return Ok(report);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    // Wait for the consumer: frames sent before it subscribes would be lost.
+    let waiting_since = Instant::now();
+    while driver.frames.subscribers() == 0 {
+        if shutdown.is_set() {
+            return Ok(report);
+        }
+        if waiting_since.elapsed() > config.consumer_timeout {
+            bail!(
+                "no consumer subscribed to robot '{}' frames within {:?}",
+                config.robot_id,
+                config.consumer_timeout
+            );
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    tracing::info!(robot = %config.robot_id, frames = frame_count, ?pacing, "consumer connected: driving");
+    let started = Instant::now();
+    let mut last_status = Instant::now();
+    for k in 0..frame_count {
+        if shutdown.is_set() {
+            break;
+        }
+        if pacing == Pacing::RealTime {
+            let due = started + frame_period.mul_f64(k as f64);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+            while driver.acks.try_receive()?.is_some() {}
+        }
+        driver.publish(k)?;
+        report.frames_published = k + 1;
+        report.sim_time_s = driver.sim.frame_time_s(k);
+        if pacing == Pacing::LockStep {
+            driver.await_ack(k, shutdown, config.consumer_timeout, &mut report)?;
+        }
+        if last_status.elapsed() > Duration::from_millis(200) {
+            report.render_ms_mean = 1e3 * driver.render_s / report.frames_published as f64;
+            config.report.status(&report);
+            last_status = Instant::now();
+        }
+    }
+    report.render_ms_mean = 1e3 * driver.render_s / report.frames_published.max(1) as f64;
+    report.done = report.frames_published == frame_count;
+    config.report.status(&report);
+    config.report.report(&report);
+    tracing::info!(robot = %config.robot_id, published = report.frames_published, resent = report.frames_resent, "driver done");
+    Ok(report)
+}

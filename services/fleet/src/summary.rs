@@ -1,0 +1,323 @@
+//! The run's summary (from every service's report) and the progress bar.
+
+use crate::aggregator::{AggregatorReport, LatencyMs};
+use crate::ranger_service::{CalibrationSource, RangerReport};
+use crate::sim::SimReport;
+use crate::status::read_json;
+use crate::supervisor::Restart;
+use crate::trainer_service::TrainerReport;
+use anyhow::Result;
+use mapping::{MapMetrics, TrajectoryMetrics};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use world::{Role, Scenario};
+
+/// One robot in the summary.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct RobotSummary {
+    /// Robot id.
+    pub robot_id: String,
+    /// `trainer` or `ranger`.
+    pub role: String,
+    /// Camera model id.
+    pub camera_model_id: String,
+    /// Calibration source (rangers).
+    pub calibration: Option<CalibrationSource>,
+    /// Frames its driver published.
+    pub frames_published: u64,
+    /// Frames its service used.
+    pub frames_used: u64,
+    /// Frames dropped (sequence gaps) before its service.
+    pub frames_dropped: u64,
+    /// Frames rejected (bad header).
+    pub frames_rejected: u64,
+    /// Frames before a histogram and calibration were in (no scan; rangers).
+    pub frames_waiting: u64,
+    /// Scans published (all instances).
+    pub scans_published: u64,
+    /// Scans the aggregator merged.
+    pub scans_merged: u64,
+    /// Histogram version of the first scan / at the end.
+    pub histogram_versions: (u64, u64),
+    /// Histogram updates applied (rangers) or published (trainer: increments + full).
+    pub histogram_updates: u64,
+    /// Frame stamp to merged, milliseconds.
+    pub latency_ms: LatencyMs,
+    /// Trajectory error of the aggregator's localisation.
+    pub trajectory: Option<TrajectoryMetrics>,
+    /// Its own map against the truth.
+    pub map: Option<MapMetrics>,
+    /// Whether a fault was injected (its published count is then from two instances).
+    pub restarted: bool,
+}
+
+/// The whole run.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct Summary {
+    /// World name.
+    pub world: String,
+    /// Fleet name.
+    pub fleet: String,
+    /// Localisation mode.
+    pub localisation: String,
+    /// Pacing.
+    pub pacing: String,
+    /// Wall time of the run, seconds.
+    pub wall_s: f64,
+    /// Simulated time, seconds.
+    pub sim_s: f64,
+    /// Per robot.
+    pub robots: Vec<RobotSummary>,
+    /// Scans published, all robots.
+    pub scans_published: u64,
+    /// Scans merged, all robots.
+    pub scans_merged: u64,
+    /// Every robot that was not fault-injected has merged == published.
+    pub no_scan_lost: bool,
+    /// Frame stamp to merged over all scans, milliseconds.
+    pub latency_ms: LatencyMs,
+    /// The merged map against the truth.
+    pub merged_map: Option<MapMetrics>,
+    /// Messages that failed to decode at the aggregator.
+    pub decode_rejected: u64,
+    /// Liveliness joins and leaves seen by the aggregator: (id, ms since its start).
+    pub joined: Vec<(String, u64)>,
+    /// Liveliness leaves.
+    pub left: Vec<(String, u64)>,
+    /// Injected faults.
+    pub restarts: Vec<Restart>,
+}
+
+fn report_path(run_dir: &Path, name: &str) -> PathBuf {
+    run_dir.join(format!("{name}.report.json"))
+}
+
+/// Frames the driver of `robot` has published so far (from its status file).
+pub fn driver_frames(run_dir: &Path, robot: &str) -> u64 {
+    read_json::<SimReport>(&run_dir.join(format!("sim-{robot}.status.json"))).map_or(0, |r| r.frames_published)
+}
+
+/// Scans of `robot` merged so far (from the aggregator's status file).
+pub fn merged_of(run_dir: &Path, robot: &str) -> u64 {
+    read_json::<AggregatorReport>(&run_dir.join("aggregator.status.json"))
+        .ok()
+        .and_then(|r| r.merged_by_robot.get(robot).copied())
+        .unwrap_or(0)
+}
+
+/// Builds the summary from the reports in `run_dir`.
+pub fn build_summary(scenario: &Scenario, run_dir: &Path, wall_s: f64, restarts: Vec<Restart>) -> Result<Summary> {
+    let agg: AggregatorReport = read_json(&report_path(run_dir, "aggregator"))?;
+    let mut robots = Vec::new();
+    let mut sim_s: f64 = 0.0;
+    for r in &scenario.robots {
+        let sim: SimReport = read_json(&report_path(run_dir, &format!("sim-{}", r.id)))?;
+        sim_s = sim_s.max(sim.sim_time_s);
+        let restart = restarts.iter().find(|x| x.service == format!("ranger-{}", r.id));
+        let mut s = RobotSummary {
+            robot_id: r.id.clone(),
+            frames_published: sim.frames_published,
+            restarted: restart.is_some(),
+            ..RobotSummary::default()
+        };
+        match r.role {
+            Role::Trainer => {
+                let t: TrainerReport = read_json(&report_path(run_dir, &format!("trainer-{}", r.id)))?;
+                s.role = "trainer".into();
+                s.camera_model_id = t.camera_model_id;
+                s.frames_used = t.feed.frames_used;
+                s.frames_dropped = t.feed.frames_dropped;
+                s.frames_rejected = t.feed.frames_rejected;
+                s.scans_published = t.scans_published;
+                s.histogram_versions = (t.first_histogram_version, t.histogram_version);
+                s.histogram_updates = t.increments_published + t.full_published;
+            }
+            Role::Ranger => {
+                let g: RangerReport = read_json(&report_path(run_dir, &format!("ranger-{}", r.id)))?;
+                s.role = "ranger".into();
+                s.camera_model_id = g.camera_model_id;
+                s.calibration = g.calibration;
+                s.frames_used = g.feed.frames_used;
+                s.frames_dropped = g.feed.frames_dropped;
+                s.frames_rejected = g.feed.frames_rejected;
+                s.frames_waiting = g.frames_waiting;
+                s.scans_published = g.scans_published + restart.map_or(0, |x| x.scans_published_before);
+                s.histogram_versions = (g.first_histogram_version, g.last_histogram_version);
+                s.histogram_updates = g.histogram_updates;
+            }
+        }
+        if let Some(m) = agg.robots.iter().find(|m| m.robot_id == r.id) {
+            s.scans_merged = m.merged;
+            s.latency_ms = m.latency_ms;
+            s.trajectory = m.trajectory;
+            s.map = m.map;
+        }
+        robots.push(s);
+    }
+    let fleet = &scenario.fleet;
+    Ok(Summary {
+        world: scenario.world.name.clone(),
+        fleet: fleet.name.clone(),
+        localisation: format!("{:?}", fleet.localisation),
+        pacing: format!("{:?}", fleet.pacing),
+        wall_s,
+        sim_s,
+        scans_published: robots.iter().map(|r| r.scans_published).sum(),
+        scans_merged: robots.iter().map(|r| r.scans_merged).sum(),
+        no_scan_lost: robots
+            .iter()
+            .filter(|r| !r.restarted)
+            .all(|r| r.scans_merged == r.scans_published),
+        robots,
+        latency_ms: agg.latency_ms,
+        merged_map: agg.merged_map,
+        decode_rejected: agg.decode_rejected,
+        joined: agg.joined,
+        left: agg.left,
+        restarts,
+    })
+}
+
+impl Summary {
+    /// The summary in Markdown.
+    pub fn markdown(&self) -> String {
+        let mut o = String::new();
+        let _ = writeln!(o, "# omnirange run: {} (fleet `{}`)\n", self.world, self.fleet);
+        let _ = writeln!(
+            o,
+            "Localisation {}, pacing {}; {:.1} s simulated in {:.1} s wall time.\n",
+            self.localisation, self.pacing, self.sim_s, self.wall_s
+        );
+        let _ = writeln!(
+            o,
+            "Scans published {}, merged {}: **{}**.\n",
+            self.scans_published,
+            self.scans_merged,
+            if self.no_scan_lost {
+                "no scan lost"
+            } else {
+                "SCANS LOST"
+            }
+        );
+        let _ = writeln!(
+            o,
+            "| robot | role | camera | calib. | frames pub. | used | dropped | rejected | waiting | scans pub. | merged | hist. versions | updates | latency p50 / p90 / p99 / max ms | ATE m | map F1 |"
+        );
+        let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        for r in &self.robots {
+            let l = r.latency_ms;
+            let _ = writeln!(
+                o,
+                "| {}{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}–{} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {} | {} |",
+                r.robot_id,
+                if r.restarted { " (killed, restarted)" } else { "" },
+                r.role,
+                r.camera_model_id,
+                r.calibration
+                    .map_or("–".to_owned(), |c| format!("{c:?}").to_lowercase()),
+                r.frames_published,
+                r.frames_used,
+                r.frames_dropped,
+                r.frames_rejected,
+                r.frames_waiting,
+                r.scans_published,
+                r.scans_merged,
+                r.histogram_versions.0,
+                r.histogram_versions.1,
+                r.histogram_updates,
+                l.p50,
+                l.p90,
+                l.p99,
+                l.max,
+                r.trajectory.map_or("–".into(), |t| format!("{:.2}", t.ate_rmse_m)),
+                r.map.map_or("–".into(), |m| format!("{:.3}", m.occupied_f1)),
+            );
+        }
+        let l = self.latency_ms;
+        let _ = writeln!(
+            o,
+            "\nEnd-to-end latency (frame stamp → scan merged), all scans: p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms.\n",
+            l.p50, l.p90, l.p99, l.max
+        );
+        if let Some(m) = &self.merged_map {
+            let _ = writeln!(
+                o,
+                "Merged map against the ground truth (within {} cells, region within reach of every path): occupied precision {:.3}, recall {:.3}, **F1 {:.3}**, free IoU {:.3}, coverage {:.3}.\n",
+                m.tolerance_cells, m.occupied_precision, m.occupied_recall, m.occupied_f1, m.free_iou, m.coverage
+            );
+        }
+        let _ = writeln!(
+            o,
+            "Undecodable messages at the aggregator: {}. Liveliness: {} joins, {} leaves.\n",
+            self.decode_rejected,
+            self.joined.len(),
+            self.left.len()
+        );
+        for r in &self.restarts {
+            let _ = writeln!(
+                o,
+                "Fault injected: {} killed (SIGKILL) at driver frame {} after {} scans; restarted and ready in {:.1} s (the aggregator had merged {} of its scans by then).\n",
+                r.service, r.at_frame, r.scans_published_before, r.restart_s, r.merged_when_restarted
+            );
+        }
+        let _ = writeln!(
+            o,
+            "Files: `map.png`, `map.pgm` + `map.yaml` (merged), `map_<robot>.*` (per robot), `run/` (logs, status and reports of every service)."
+        );
+        o
+    }
+}
+
+/// The progress bar: simulated time (slowest driver) and scans merged.
+#[derive(Debug)]
+pub struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    run_dir: PathBuf,
+    robots: Vec<String>,
+    frame_rate_hz: f64,
+}
+
+impl Progress {
+    /// A bar over the run's frames (hidden if `show` is false).
+    pub fn new(show: bool, scenario: &Scenario, run_dir: &Path) -> Self {
+        let sim = world::Simulation::frame_count_of(scenario);
+        let bar = show.then(|| {
+            let bar = indicatif::ProgressBar::new(sim);
+            if let Ok(style) = indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {msg}") {
+                bar.set_style(style.progress_chars("=> "));
+            }
+            bar
+        });
+        Self {
+            bar,
+            run_dir: run_dir.to_owned(),
+            robots: scenario.robots.iter().map(|r| r.id.clone()).collect(),
+            frame_rate_hz: scenario.run.frame_rate_hz,
+        }
+    }
+
+    /// Reads the status files and redraws.
+    pub fn update(&self) {
+        let Some(bar) = &self.bar else { return };
+        let frames = self
+            .robots
+            .iter()
+            .map(|r| driver_frames(&self.run_dir, r))
+            .min()
+            .unwrap_or(0);
+        let merged =
+            read_json::<AggregatorReport>(&self.run_dir.join("aggregator.status.json")).map_or(0, |r| r.scans_merged);
+        bar.set_position(frames);
+        bar.set_message(format!(
+            "sim {:.1} s, {merged} scans merged",
+            frames as f64 / self.frame_rate_hz
+        ));
+    }
+
+    /// Removes the bar.
+    pub fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}

@@ -1,0 +1,283 @@
+//! `omnirange run`: starts every service of a scenario as a real child process on this host
+//! and supervises them. zenoh: each service is a peer listening on its own loopback port and
+//! connecting to the services started before it (an explicit full mesh, multicast scouting
+//! off: two runs never see each other). iceoryx2: one file prefix per run.
+//!
+//! Order: aggregator, trainers, rangers (each waits until the previous ones are ready), then
+//! one simulator driver per robot. When every driver has finished, trainers and rangers are
+//! stopped (SIGTERM: they drain the frames already delivered), then the aggregator (it drains
+//! the scans in flight, writes the maps and its report). A child that fails stops the run.
+
+use crate::Shutdown;
+use crate::summary::{Summary, build_summary};
+use crate::supervisor_child::{Child, ChildSpec};
+use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use world::{Role, Scenario};
+
+/// What `omnirange run` is asked to do.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// The scenario text.
+    pub scenario_text: String,
+    /// Where it came from (for error messages).
+    pub scenario_origin: String,
+    /// Output folder.
+    pub out_dir: PathBuf,
+    /// The `omnirange` executable that runs each service.
+    pub exe: PathBuf,
+    /// Fault injection: SIGKILL this ranger once its driver has published this many frames,
+    /// then start it again.
+    pub chaos_kill: Option<(String, u64)>,
+    /// Show a progress bar.
+    pub progress: bool,
+    /// How long a child may take to become ready.
+    pub ready_timeout: Duration,
+}
+
+/// A fault injected by `--chaos-kill` and what followed.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct Restart {
+    /// The service killed.
+    pub service: String,
+    /// Driver frames published when it was killed.
+    pub at_frame: u64,
+    /// Scans the killed instance had published (its last status, up to 200 ms old).
+    pub scans_published_before: u64,
+    /// Scans of that robot the aggregator had merged when the new instance was ready.
+    pub merged_when_restarted: u64,
+    /// Seconds from the kill until the new instance was ready.
+    pub restart_s: f64,
+}
+
+struct Fleet {
+    run_dir: PathBuf,
+    children: Vec<Child>,
+}
+
+impl Fleet {
+    fn start(&mut self, spec: ChildSpec, exe: &Path, timeout: Duration) -> Result<()> {
+        let mut child = Child::spawn(spec, exe, &self.run_dir)?;
+        child.wait_ready(timeout)?;
+        self.children.push(child);
+        Ok(())
+    }
+
+    fn find(&mut self, name: &str) -> Option<&mut Child> {
+        self.children.iter_mut().find(|c| c.spec.name == name)
+    }
+
+    /// Stops every child of `kind` (SIGTERM) and waits; errors if one fails.
+    fn stop_kind(&mut self, kind: &str, timeout: Duration) -> Result<()> {
+        for c in self.children.iter_mut().filter(|c| c.spec.kind == kind) {
+            c.terminate();
+        }
+        for c in self.children.iter_mut().filter(|c| c.spec.kind == kind) {
+            c.wait_exit(timeout)?;
+        }
+        Ok(())
+    }
+
+    fn stop_all(&mut self) {
+        for kind in ["sim", "trainer", "ranger", "aggregator"] {
+            if let Err(e) = self.stop_kind(kind, Duration::from_secs(20)) {
+                tracing::error!(error = %e, "stopping {kind} services");
+            }
+        }
+    }
+
+    /// The first child that exited when it should not have.
+    fn failed(&mut self) -> Option<anyhow::Error> {
+        self.children.iter_mut().find_map(Child::unexpected_exit)
+    }
+}
+
+fn free_port() -> Result<u16> {
+    Ok(transport::free_loopback_port()?)
+}
+
+/// The services of a scenario, in start order, with their zenoh endpoints.
+fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path) -> Result<Vec<ChildSpec>> {
+    let mut specs = Vec::new();
+    let mut listen: Vec<String> = Vec::new();
+    let trainer_models: Vec<String> = scenario
+        .robots
+        .iter()
+        .filter(|r| r.role == Role::Trainer)
+        .map(|r| world::camera_of(&r.camera).map(|c| crate::camera_model_id(&c)))
+        .collect::<Result<_, _>>()?;
+    let mut zenoh_service = |kind: &str, name: String, mut args: Vec<String>| -> Result<ChildSpec> {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+        args.extend(["--listen".into(), endpoint.clone()]);
+        for e in &listen {
+            args.extend(["--connect".into(), e.clone()]);
+        }
+        listen.push(endpoint);
+        Ok(ChildSpec::new(kind, name, args))
+    };
+    let common = |robot: Option<&str>| {
+        let mut a = vec![
+            "--scenario".to_owned(),
+            scenario_path.display().to_string(),
+            "--iox-prefix".into(),
+            prefix.to_owned(),
+        ];
+        if let Some(r) = robot {
+            a.extend(["--robot".into(), r.to_owned()]);
+        }
+        a
+    };
+    let mut agg_args = vec!["aggregator".to_owned()];
+    agg_args.extend(common(None));
+    agg_args.extend(["--out".into(), out_dir.display().to_string(), "--evaluate".into()]);
+    specs.push(zenoh_service("aggregator", "aggregator".into(), agg_args)?);
+    for role in [Role::Trainer, Role::Ranger] {
+        for r in scenario.robots.iter().filter(|r| r.role == role) {
+            let (kind, mut args) = match role {
+                Role::Trainer => ("trainer", vec!["trainer".to_owned()]),
+                Role::Ranger => ("ranger", vec!["ranger".to_owned()]),
+            };
+            args.extend(common(Some(&r.id)));
+            if role == Role::Ranger {
+                let model = crate::camera_model_id(&world::camera_of(&r.camera)?);
+                let source = if trainer_models.contains(&model) {
+                    "published"
+                } else {
+                    "intrinsic"
+                };
+                args.extend(["--calibration".into(), source.into()]);
+            }
+            specs.push(zenoh_service(kind, format!("{kind}-{}", r.id), args)?);
+        }
+    }
+    for r in &scenario.robots {
+        let mut args = vec!["sim".to_owned()];
+        args.extend(common(Some(&r.id)));
+        args.extend([
+            "--start-gate".into(),
+            start_gate(&out_dir.join("run")).display().to_string(),
+        ]);
+        specs.push(ChildSpec::new("sim", format!("sim-{}", r.id), args));
+    }
+    Ok(specs)
+}
+
+/// The file whose creation starts every simulator driver at once.
+fn start_gate(run_dir: &Path) -> PathBuf {
+    run_dir.join("start")
+}
+
+/// A prefix unique to this run (process id and time): letters, digits and `_`.
+fn run_prefix() -> String {
+    format!("omr{}_{:x}_", std::process::id(), crate::now_ns() % 0xFFFF_FFFF)
+}
+
+/// Runs the scenario's fleet; returns the summary (also written to `summary.md` / `.json`).
+pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
+    let scenario = world::parse_scenario(&options.scenario_text, &options.scenario_origin)?;
+    let run_dir = options.out_dir.join("run");
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    for entry in std::fs::read_dir(&run_dir)?.flatten() {
+        // Reports of an earlier run in the same folder must not be mistaken for this run's.
+        let _ = std::fs::remove_file(entry.path());
+    }
+    let scenario_path = run_dir.join("scenario.toml");
+    std::fs::write(&scenario_path, &options.scenario_text)?;
+    let prefix = run_prefix();
+    let specs = plan(&scenario, &scenario_path, &prefix, &options.out_dir)?;
+    let mut fleet = Fleet {
+        run_dir: run_dir.clone(),
+        children: Vec::new(),
+    };
+    let started = Instant::now();
+    let outcome = supervise(options, &scenario, specs, &mut fleet, shutdown);
+    if outcome.is_err() {
+        fleet.stop_all();
+    }
+    let restarts = outcome?;
+    let summary = build_summary(&scenario, &run_dir, started.elapsed().as_secs_f64(), restarts)?;
+    crate::status::write_json(&options.out_dir.join("summary.json"), &summary)?;
+    crate::status::write_atomic(&options.out_dir.join("summary.md"), summary.markdown().as_bytes())?;
+    Ok(summary)
+}
+
+fn supervise(
+    options: &RunOptions,
+    scenario: &Scenario,
+    specs: Vec<ChildSpec>,
+    fleet: &mut Fleet,
+    shutdown: &Shutdown,
+) -> Result<Vec<Restart>> {
+    for spec in specs {
+        if shutdown.is_set() {
+            bail!("interrupted while starting the services");
+        }
+        tracing::info!(service = %spec.name, "starting");
+        fleet.start(spec, &options.exe, options.ready_timeout)?;
+    }
+    crate::status::write_atomic(&start_gate(&fleet.run_dir), b"go\n")?;
+    let progress = crate::summary::Progress::new(options.progress, scenario, &fleet.run_dir);
+    let mut restarts = Vec::new();
+    let mut chaos = options.chaos_kill.clone();
+    loop {
+        if shutdown.is_set() {
+            progress.finish();
+            tracing::warn!("interrupted: stopping every service");
+            fleet.stop_all();
+            bail!("interrupted");
+        }
+        if let Some(e) = fleet.failed() {
+            progress.finish();
+            return Err(e);
+        }
+        let drivers_done = fleet
+            .children
+            .iter_mut()
+            .filter(|c| c.spec.kind == "sim")
+            .all(|c| c.exited_ok());
+        if drivers_done {
+            break;
+        }
+        if let Some((robot, frame)) = chaos.clone() {
+            let frames = crate::summary::driver_frames(&fleet.run_dir, &robot);
+            if frames >= frame {
+                restarts.push(kill_and_restart(fleet, &robot, frames, options)?);
+                chaos = None;
+            }
+        }
+        progress.update();
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    progress.finish();
+    fleet.stop_kind("sim", Duration::from_secs(10))?;
+    fleet.stop_kind("trainer", Duration::from_secs(60))?;
+    fleet.stop_kind("ranger", Duration::from_secs(60))?;
+    fleet.stop_kind("aggregator", Duration::from_secs(120))?;
+    Ok(restarts)
+}
+
+fn kill_and_restart(fleet: &mut Fleet, robot: &str, at_frame: u64, options: &RunOptions) -> Result<Restart> {
+    let name = format!("ranger-{robot}");
+    let run_dir = fleet.run_dir.clone();
+    let child = fleet
+        .find(&name)
+        .with_context(|| format!("--chaos-kill: no ranger service for robot '{robot}'"))?;
+    tracing::warn!(service = %name, at_frame, "chaos: SIGKILL");
+    let killed_at = Instant::now();
+    child.kill()?;
+    let before: crate::ranger_service::RangerReport =
+        crate::status::read_json(&run_dir.join(format!("{name}.status.json"))).unwrap_or_default();
+    let spec = child.spec.clone();
+    fleet.children.retain(|c| c.spec.name != name);
+    let _ = std::fs::remove_file(run_dir.join(format!("{name}.ready")));
+    fleet.start(spec, &options.exe, options.ready_timeout)?;
+    let merged = crate::summary::merged_of(&run_dir, robot);
+    Ok(Restart {
+        service: name,
+        at_frame,
+        scans_published_before: before.scans_published,
+        merged_when_restarted: merged,
+        restart_s: killed_at.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,185 @@
+//! One supervised child process: spawned in its own process group (a Ctrl-C reaches only the
+//! supervisor, which then stops the children in order), stderr to `run/<name>.log`, ready
+//! when it has created `run/<name>.ready`.
+
+use anyhow::{Context, Result, bail};
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// What to start.
+#[derive(Debug, Clone)]
+pub struct ChildSpec {
+    /// `sim`, `trainer`, `ranger` or `aggregator`.
+    pub kind: String,
+    /// Unique name, e.g. `ranger-r1` (file stem of its log, status, report and ready mark).
+    pub name: String,
+    /// `omnirange` arguments.
+    pub args: Vec<String>,
+}
+
+impl ChildSpec {
+    /// A spec; `--run-dir` and `--name` are added at spawn time.
+    pub fn new(kind: &str, name: String, args: Vec<String>) -> Self {
+        Self {
+            kind: kind.to_owned(),
+            name,
+            args,
+        }
+    }
+}
+
+/// A running (or finished) child.
+#[derive(Debug)]
+pub struct Child {
+    /// What it is.
+    pub spec: ChildSpec,
+    process: std::process::Child,
+    log: PathBuf,
+    ready: PathBuf,
+    status: Option<ExitStatus>,
+    stopping: bool,
+}
+
+impl Child {
+    /// Starts `exe` with the spec's arguments.
+    pub fn spawn(spec: ChildSpec, exe: &Path, run_dir: &Path) -> Result<Self> {
+        let log = run_dir.join(format!("{}.log", spec.name));
+        let ready = run_dir.join(format!("{}.ready", spec.name));
+        let stderr = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let process = Command::new(exe)
+            .args(&spec.args)
+            .args(["--run-dir", &run_dir.display().to_string(), "--name", &spec.name])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .process_group(0)
+            .spawn()
+            .with_context(|| format!("starting {} ({})", spec.name, exe.display()))?;
+        Ok(Self {
+            spec,
+            process,
+            log,
+            ready,
+            status: None,
+            stopping: false,
+        })
+    }
+
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.process.id()
+    }
+
+    fn poll(&mut self) -> Option<ExitStatus> {
+        if self.status.is_none() {
+            self.status = self.process.try_wait().ok().flatten();
+        }
+        self.status
+    }
+
+    /// The last lines of its log (for error messages).
+    pub fn log_tail(&self) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(12)..].join("\n")
+    }
+
+    fn failure(&self, status: ExitStatus) -> anyhow::Error {
+        anyhow::anyhow!(
+            "service {} exited with {status}; the end of {}:\n{}",
+            self.spec.name,
+            self.log.display(),
+            self.log_tail()
+        )
+    }
+
+    /// Waits until the child marks itself ready; errors if it exits first or times out.
+    pub fn wait_ready(&mut self, timeout: Duration) -> Result<()> {
+        let start = Instant::now();
+        while !self.ready.exists() {
+            if let Some(status) = self.poll() {
+                return Err(self.failure(status));
+            }
+            if start.elapsed() > timeout {
+                bail!(
+                    "service {} not ready within {timeout:?}; the end of its log:\n{}",
+                    self.spec.name,
+                    self.log_tail()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Ok(())
+    }
+
+    /// Whether it has exited successfully.
+    pub fn exited_ok(&mut self) -> bool {
+        self.poll().is_some_and(|s| s.success())
+    }
+
+    /// An error if it exited when not asked to (simulator drivers may exit successfully).
+    pub fn unexpected_exit(&mut self) -> Option<anyhow::Error> {
+        let status = self.poll()?;
+        if self.stopping || (status.success() && self.spec.kind == "sim") {
+            return None;
+        }
+        Some(self.failure(status))
+    }
+
+    /// Asks it to stop (SIGTERM).
+    pub fn terminate(&mut self) {
+        self.stopping = true;
+        if self.poll().is_some() {
+            return;
+        }
+        let sent = Command::new("kill")
+            .args(["-TERM", &self.pid().to_string()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+        if !sent.is_ok_and(|s| s.success()) {
+            tracing::warn!(service = %self.spec.name, "could not send SIGTERM");
+        }
+    }
+
+    /// Kills it (SIGKILL) and reaps it.
+    pub fn kill(&mut self) -> Result<()> {
+        self.stopping = true;
+        self.process
+            .kill()
+            .with_context(|| format!("killing {}", self.spec.name))?;
+        self.status = Some(self.process.wait()?);
+        Ok(())
+    }
+
+    /// Waits for it to exit after [`Child::terminate`]; errors if it failed or hangs (then it
+    /// is killed).
+    pub fn wait_exit(&mut self, timeout: Duration) -> Result<()> {
+        let start = Instant::now();
+        loop {
+            if let Some(status) = self.poll() {
+                if status.success() {
+                    return Ok(());
+                }
+                return Err(self.failure(status));
+            }
+            if start.elapsed() > timeout {
+                let _ = self.kill();
+                bail!("service {} did not stop within {timeout:?}: killed", self.spec.name);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        // Never leave a child behind (a supervisor error or panic).
+        if self.poll().is_none() {
+            let _ = self.process.kill();
+            let _ = self.process.wait();
+        }
+    }
+}

@@ -1,0 +1,291 @@
+//! The fleet subcommands: `run` (the whole fleet as child processes) and one subcommand per
+//! service (`sim`, `trainer`, `ranger`, `aggregator`, `router`), which is how `run` starts them
+//! and how a robot host or base station runs them (see deploy/).
+
+use crate::scenario_file;
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use fleet::Shutdown;
+use fleet::ranger_service::CalibrationSource;
+use fleet::session::{ReportDir, ZenohSetup};
+use std::path::PathBuf;
+use std::time::Duration;
+use transport::ZenohConfig;
+
+/// The shipped default scenario of `omnirange run`.
+pub const DEFAULT_SCENARIO: &str = include_str!("../../../scenarios/fleet.toml");
+
+/// zenoh options shared by the services.
+#[derive(Debug, Args)]
+pub struct ZenohArgs {
+    /// zenoh mode: peer, client or router.
+    #[arg(long, default_value = "peer")]
+    pub mode: String,
+    /// Endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7447.
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Endpoint to connect to (repeatable).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// A zenoh JSON5 config file instead of --mode/--listen/--connect (deploy/zenoh/).
+    #[arg(long, conflicts_with_all = ["listen", "connect"])]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+impl ZenohArgs {
+    fn setup(&self) -> ZenohSetup {
+        match &self.zenoh_config {
+            Some(path) => ZenohSetup::File(path.clone()),
+            None => ZenohSetup::Endpoints(ZenohConfig {
+                mode: self.mode.clone(),
+                listen: self.listen.clone(),
+                connect: self.connect.clone(),
+            }),
+        }
+    }
+}
+
+/// Options every service shares.
+#[derive(Debug, Args)]
+pub struct ServiceArgs {
+    /// Scenario file (TOML): robots, cameras, rangefinder and fleet settings.
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Folder for the status, report and ready files.
+    #[arg(long, default_value = "run")]
+    pub run_dir: PathBuf,
+    /// Instance name (file stem of those files); default: the subcommand and robot id.
+    #[arg(long)]
+    pub name: Option<String>,
+}
+
+impl ServiceArgs {
+    fn report(&self, default: String) -> Result<ReportDir> {
+        std::fs::create_dir_all(&self.run_dir).with_context(|| format!("creating {}", self.run_dir.display()))?;
+        Ok(ReportDir {
+            dir: self.run_dir.clone(),
+            name: self.name.clone().unwrap_or(default),
+        })
+    }
+}
+
+/// Arguments of `omnirange sim`.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    service: ServiceArgs,
+    /// The robot to drive.
+    #[arg(long)]
+    robot: String,
+    /// iceoryx2 file prefix (letters, digits, `_`), shared by the services of one host.
+    #[arg(long, default_value = "omnirange_")]
+    iox_prefix: String,
+    /// Seconds to wait for the consumer (and for each acknowledgement in lock step).
+    #[arg(long, default_value_t = 120.0)]
+    consumer_timeout_s: f64,
+    /// Start only once this file exists (`omnirange run` starts every robot together).
+    #[arg(long)]
+    start_gate: Option<PathBuf>,
+}
+
+/// Arguments of `omnirange trainer`.
+#[derive(Debug, Args)]
+pub struct TrainerArgs {
+    #[command(flatten)]
+    service: ServiceArgs,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+    /// The trainer robot.
+    #[arg(long)]
+    robot: String,
+    /// iceoryx2 file prefix.
+    #[arg(long, default_value = "omnirange_")]
+    iox_prefix: String,
+}
+
+/// Arguments of `omnirange ranger`.
+#[derive(Debug, Args)]
+pub struct RangerArgs {
+    #[command(flatten)]
+    service: ServiceArgs,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+    /// The camera-only robot.
+    #[arg(long)]
+    robot: String,
+    /// iceoryx2 file prefix.
+    #[arg(long, default_value = "omnirange_")]
+    iox_prefix: String,
+    /// `published` (the trainer's, for the same camera model) or `intrinsic` (this camera's
+    /// own mirror model).
+    #[arg(long, default_value = "published")]
+    calibration: String,
+}
+
+/// Arguments of `omnirange aggregator`.
+#[derive(Debug, Args)]
+pub struct AggregatorArgs {
+    #[command(flatten)]
+    service: ServiceArgs,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+    /// Map output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Unused (accepted so that every service takes the same options).
+    #[arg(long, hide = true)]
+    iox_prefix: Option<String>,
+    /// Compare the final maps with the scenario's ground truth (simulation).
+    #[arg(long)]
+    evaluate: bool,
+}
+
+/// Arguments of `omnirange router`.
+#[derive(Debug, Args)]
+pub struct RouterArgs {
+    /// Endpoint to listen on (repeatable).
+    #[arg(long, default_value = "tcp/0.0.0.0:7447")]
+    listen: Vec<String>,
+    /// A zenoh JSON5 config file instead (deploy/zenoh/router.json5).
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+}
+
+/// Arguments of `omnirange run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Scenario file (default: the shipped scenarios/fleet.toml).
+    pub scenario: Option<PathBuf>,
+    /// Output folder: maps, summary.md / summary.json, run/ (logs and reports).
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    /// Fault injection: SIGKILL the ranger of ROBOT once its driver has published FRAME
+    /// frames, then restart it (ROBOT@FRAME).
+    #[arg(long)]
+    pub chaos_kill: Option<String>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn shutdown() -> Result<Shutdown> {
+    Shutdown::on_signals().context("installing the signal handlers")
+}
+
+/// `omnirange sim`.
+pub fn sim(args: &SimArgs) -> Result<()> {
+    let config = fleet::sim::SimConfig {
+        scenario: scenario_file::load(&args.service.scenario)?,
+        robot_id: args.robot.clone(),
+        iox_prefix: args.iox_prefix.clone(),
+        report: args.service.report(format!("sim-{}", args.robot))?,
+        consumer_timeout: Duration::from_secs_f64(args.consumer_timeout_s),
+        start_gate: args.start_gate.clone(),
+    };
+    fleet::sim::run(config, &shutdown()?).map(|_| ())
+}
+
+/// `omnirange trainer`.
+pub fn trainer(args: &TrainerArgs) -> Result<()> {
+    let config = fleet::trainer_service::TrainerConfig {
+        scenario: scenario_file::load(&args.service.scenario)?,
+        robot_id: args.robot.clone(),
+        iox_prefix: args.iox_prefix.clone(),
+        zenoh: args.zenoh.setup(),
+        report: args.service.report(format!("trainer-{}", args.robot))?,
+    };
+    fleet::trainer_service::run(config, &shutdown()?).map(|_| ())
+}
+
+/// `omnirange ranger`.
+pub fn ranger(args: &RangerArgs) -> Result<()> {
+    let calibration = match args.calibration.as_str() {
+        "published" => CalibrationSource::Published,
+        "intrinsic" => CalibrationSource::Intrinsic,
+        other => bail!("--calibration {other}: expected 'published' or 'intrinsic'"),
+    };
+    let config = fleet::ranger_service::RangerConfig {
+        scenario: scenario_file::load(&args.service.scenario)?,
+        robot_id: args.robot.clone(),
+        calibration,
+        iox_prefix: args.iox_prefix.clone(),
+        zenoh: args.zenoh.setup(),
+        report: args.service.report(format!("ranger-{}", args.robot))?,
+    };
+    fleet::ranger_service::run(config, &shutdown()?).map(|_| ())
+}
+
+/// `omnirange aggregator`.
+pub fn aggregator(args: &AggregatorArgs) -> Result<()> {
+    let config = fleet::aggregator::AggregatorConfig {
+        scenario: scenario_file::load(&args.service.scenario)?,
+        zenoh: args.zenoh.setup(),
+        report: args.service.report("aggregator".into())?,
+        out_dir: args.out.clone(),
+        drain_quiet: Duration::from_millis(750),
+        evaluate: args.evaluate,
+    };
+    fleet::aggregator::run(config, &shutdown()?).map(|_| ())
+}
+
+/// `omnirange router`: a zenoh router for a fleet across hosts (instead of `zenohd`).
+pub fn router(args: &RouterArgs) -> Result<()> {
+    let setup = match &args.zenoh_config {
+        Some(path) => ZenohSetup::File(path.clone()),
+        None => ZenohSetup::Endpoints(ZenohConfig {
+            mode: "router".into(),
+            listen: args.listen.clone(),
+            connect: Vec::new(),
+        }),
+    };
+    let stop = shutdown()?;
+    fleet::service_runtime()?.block_on(async {
+        let session = setup.open().await?;
+        tracing::info!(zid = %session.zid(), "zenoh router running");
+        while !stop.is_set() {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        session.close().await.map_err(|e| anyhow::anyhow!("closing: {e}"))
+    })
+}
+
+/// `omnirange run`.
+pub fn run(args: &RunArgs) -> Result<()> {
+    let (scenario_text, scenario_origin) = match &args.scenario {
+        Some(path) => (
+            std::fs::read_to_string(path).with_context(|| format!("cannot read scenario {}", path.display()))?,
+            path.display().to_string(),
+        ),
+        None => (
+            DEFAULT_SCENARIO.to_owned(),
+            "scenarios/fleet.toml (built in)".to_owned(),
+        ),
+    };
+    let chaos_kill = match &args.chaos_kill {
+        None => None,
+        Some(spec) => {
+            let (robot, frame) = spec
+                .split_once('@')
+                .with_context(|| format!("--chaos-kill {spec}: expected ROBOT@FRAME"))?;
+            let frame = frame
+                .parse()
+                .with_context(|| format!("--chaos-kill {spec}: '{frame}' is not a frame number"))?;
+            Some((robot.to_owned(), frame))
+        }
+    };
+    let options = fleet::supervisor::RunOptions {
+        scenario_text,
+        scenario_origin,
+        out_dir: args.out.clone(),
+        exe: std::env::current_exe().context("locating the omnirange executable")?,
+        chaos_kill,
+        progress: !args.quiet,
+        ready_timeout: Duration::from_secs(120),
+    };
+    let summary = fleet::supervisor::run(&options, &shutdown()?)?;
+    eprintln!("{}", summary.markdown());
+    if !summary.no_scan_lost {
+        bail!("scans were lost: see {}", args.out.join("summary.md").display());
+    }
+    Ok(())
+}

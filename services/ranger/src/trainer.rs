@@ -1,0 +1,244 @@
+//! The trainer's logic, free of middleware: every frame with its laser sweep adds the pixels
+//! inside the laser's free space to the colour histogram (paper §3) and, until the camera is
+//! calibrated, pairs scanner hit radii with laser distances. It says what to publish:
+//! the first histogram in full after a warm-up, then increments (and the full histogram every few increments
+//! for late joiners), and the camera's calibration once enough samples are in.
+
+use crate::convert::{update_of, wire_of};
+use omnicam::Omnicam;
+use proto::{CameraCalibration, HistogramUpdate};
+use rangefinder::{
+    CalibrationError, CalibrationSample, ColourHistogram, HistogramError, LaserScanView, LookupTable, PolarScanner,
+    RangeModel, ScanError, ScannerParams, TrainingError, TrainingPixels, fit_alpha,
+};
+
+/// Why the trainer could not use a frame.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainerError {
+    /// Histogram.
+    #[error(transparent)]
+    Histogram(#[from] HistogramError),
+    /// Training pixels.
+    #[error(transparent)]
+    Training(#[from] TrainingError),
+    /// Scanner.
+    #[error(transparent)]
+    Scan(#[from] ScanError),
+    /// Calibration fit.
+    #[error("calibration: {0}")]
+    Calibration(#[from] CalibrationError),
+}
+
+/// What the trainer is configured with.
+#[derive(Debug, Clone)]
+pub struct TrainerSettings {
+    /// Fleet name.
+    pub fleet: String,
+    /// This robot's id.
+    pub trainer_id: String,
+    /// The id its camera's calibration is published under.
+    pub camera_model_id: String,
+    /// Histogram bins per channel.
+    pub bins_per_channel: u32,
+    /// Probability threshold theta.
+    pub theta: f64,
+    /// Laser free space shrunk by this margin, metres.
+    pub margin_m: f64,
+    /// Scanner parameters (Table 1).
+    pub scanner: ScannerParams,
+    /// Full histogram after every this many increments.
+    pub full_every: u32,
+    /// Frames trained on before the first histogram goes out.
+    pub warmup_frames: u32,
+    /// Frames of calibration samples before the calibration is fitted.
+    pub calibration_frames: u32,
+}
+
+/// What to publish after a frame.
+#[derive(Debug, Default)]
+pub struct TrainerOutput {
+    /// Counts added by this frame (absent for the very first histogram, which goes out full).
+    pub increment: Option<HistogramUpdate>,
+    /// The whole histogram.
+    pub full: Option<HistogramUpdate>,
+    /// The camera calibration, once, when it is fitted.
+    pub calibration: Option<CameraCalibration>,
+}
+
+/// The trainer's state.
+#[derive(Debug)]
+pub struct TrainerCore {
+    settings: TrainerSettings,
+    camera: Omnicam,
+    training: TrainingPixels,
+    histogram: ColourHistogram,
+    published: Option<ColourHistogram>,
+    increments: u32,
+    frames_trained: u32,
+    calibration_scanner: PolarScanner,
+    samples: Vec<CalibrationSample>,
+    calibration_frames_seen: u32,
+    calibration: Option<CameraCalibration>,
+    pixels: Vec<[u8; 3]>,
+    radii: Vec<Option<f64>>,
+}
+
+impl TrainerCore {
+    /// A trainer for a camera (tightly packed RGB8 frames).
+    pub fn new(settings: TrainerSettings, camera: Omnicam) -> Result<Self, TrainerError> {
+        let g = camera.geometry;
+        let stride = g.width_px as usize * 3;
+        // Calibration scans go out to the rim: the range model is not known yet.
+        let calibration_scanner = PolarScanner::with_radii(
+            g,
+            stride,
+            ScannerParams {
+                rejection_m: None,
+                ..settings.scanner
+            },
+            g.self_mask_radius_px + 2.0,
+            g.rim_radius_px,
+        )?;
+        Ok(Self {
+            training: TrainingPixels::new(&camera, stride, settings.scanner.max_range_m),
+            histogram: ColourHistogram::new(settings.bins_per_channel)?,
+            camera,
+            published: None,
+            increments: 0,
+            frames_trained: 0,
+            calibration_scanner,
+            samples: Vec::new(),
+            calibration_frames_seen: 0,
+            calibration: None,
+            pixels: Vec::new(),
+            radii: Vec::new(),
+            settings,
+        })
+    }
+
+    /// The histogram so far.
+    pub fn histogram(&self) -> &ColourHistogram {
+        &self.histogram
+    }
+
+    /// The whole histogram as last published (for a late joiner's query), if any.
+    pub fn latest_full(&self) -> Option<HistogramUpdate> {
+        self.published.as_ref().map(|h| self.message(h, true))
+    }
+
+    /// The calibration, once fitted.
+    pub fn calibration(&self) -> Option<&CameraCalibration> {
+        self.calibration.as_ref()
+    }
+
+    fn message(&self, h: &ColourHistogram, full: bool) -> HistogramUpdate {
+        let s = &self.settings;
+        update_of(&s.fleet, &s.trainer_id, &h.to_sparse(), s.theta, full)
+    }
+
+    /// Trains on one frame and its laser sweep (taken at the same instant).
+    pub fn on_frame(&mut self, frame: &[u8], laser: &LaserScanView<'_>) -> Result<TrainerOutput, TrainerError> {
+        let mut out = TrainerOutput::default();
+        if self.calibration.is_none() && self.published.is_some() {
+            out.calibration = self.calibrate(frame, laser)?;
+        }
+        self.pixels.clear();
+        self.training
+            .collect(frame, laser, self.settings.margin_m, &mut self.pixels)?;
+        if self.pixels.is_empty() {
+            return Ok(out);
+        }
+        self.histogram.add_pixels(self.pixels.iter().copied());
+        self.frames_trained += 1;
+        if self.frames_trained < self.settings.warmup_frames {
+            return Ok(out);
+        }
+        match &self.published {
+            None => out.full = Some(self.message(&self.histogram, true)),
+            Some(published) => {
+                let delta = self.histogram.update_since(published)?;
+                out.increment = Some(update_of(
+                    &self.settings.fleet,
+                    &self.settings.trainer_id,
+                    &delta,
+                    self.settings.theta,
+                    false,
+                ));
+                self.increments += 1;
+                if self.increments.is_multiple_of(self.settings.full_every) {
+                    out.full = Some(self.message(&self.histogram, true));
+                }
+            }
+        }
+        self.published = Some(self.histogram.clone());
+        Ok(out)
+    }
+
+    /// Pairs the scanner's hit radii (the histogram as published) with the laser's distances;
+    /// fits the lookup table after `calibration_frames` frames.
+    fn calibrate(
+        &mut self,
+        frame: &[u8],
+        laser: &LaserScanView<'_>,
+    ) -> Result<Option<CameraCalibration>, TrainerError> {
+        let classifier = self.histogram.classifier(self.settings.theta)?;
+        self.calibration_scanner
+            .hit_radii(frame, &classifier, &mut self.radii)?;
+        let p = &self.settings.scanner;
+        let lines = self.radii.len();
+        for (beam, &d) in laser.ranges_m.iter().enumerate() {
+            if d < p.min_range_m || d > p.max_range_m {
+                continue;
+            }
+            let bearing = laser.angle_min_rad + beam as f64 * laser.angle_increment_rad;
+            if let Some(radius_px) = self.radii[scanline_of(bearing, lines)] {
+                self.samples.push(CalibrationSample {
+                    radius_px,
+                    distance_m: d,
+                });
+            }
+        }
+        self.calibration_frames_seen += 1;
+        if self.calibration_frames_seen < self.settings.calibration_frames {
+            return Ok(None);
+        }
+        let table = LookupTable::fit(&self.samples, self.camera.viewpoint_height_m)?;
+        let calibration = CameraCalibration {
+            fleet: self.settings.fleet.clone(),
+            camera_model_id: self.settings.camera_model_id.clone(),
+            range_model: wire_of(&RangeModel::Lookup(table)),
+        };
+        self.calibration = Some(calibration.clone());
+        Ok(Some(calibration))
+    }
+}
+
+/// Index of the scanline nearest a robot-frame bearing.
+pub fn scanline_of(bearing_rad: f64, scanlines: usize) -> usize {
+    let step = std::f64::consts::TAU / scanlines as f64;
+    ((bearing_rad.rem_euclid(std::f64::consts::TAU) / step).round() as usize) % scanlines
+}
+
+/// A camera's calibration from its own mirror model (what a maker's calibration sheet gives):
+/// a lookup table of the model's floor distance every 4 pixels from the self-mask to the radius
+/// of `max_range_m` (plus margin), eq. 6 fitted to the same points beyond them. For rangers
+/// whose camera no trainer shares.
+pub fn intrinsic_range_model(camera: &Omnicam, max_range_m: f64) -> Result<RangeModel, CalibrationError> {
+    let g = camera.geometry;
+    let mut samples = Vec::new();
+    let mut r = g.self_mask_radius_px + 2.0;
+    while r < g.rim_radius_px {
+        match camera.floor_distance_m(r) {
+            Some(d) if d <= max_range_m * 1.5 => samples.push(CalibrationSample {
+                radius_px: r,
+                distance_m: d,
+            }),
+            _ => break,
+        }
+        r += 1.0;
+    }
+    let fit = fit_alpha(&samples, camera.viewpoint_height_m)?;
+    let mut table = LookupTable::fit(&samples, camera.viewpoint_height_m)?;
+    table.alpha_px_per_rad = fit.alpha_px_per_rad;
+    Ok(RangeModel::Lookup(table))
+}
