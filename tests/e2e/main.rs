@@ -2,6 +2,7 @@
 #![allow(clippy::expect_used)] // test helpers: a failed set-up step should fail the test loudly
 
 mod eval_cli;
+mod fleet_cli;
 mod render_cli;
 
 use std::path::PathBuf;

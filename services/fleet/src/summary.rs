@@ -47,7 +47,8 @@ pub struct RobotSummary {
     pub trajectory: Option<TrajectoryMetrics>,
     /// Its own map against the truth.
     pub map: Option<MapMetrics>,
-    /// Whether a fault was injected (its published count is then from two instances).
+    /// Whether a fault was injected (its frame and scan counts then add two instances, the
+    /// killed one's from its last status file, up to 200 ms old).
     pub restarted: bool,
 }
 
@@ -137,7 +138,7 @@ pub fn build_summary(scenario: &Scenario, run_dir: &Path, wall_s: f64, restarts:
                 s.role = "ranger".into();
                 s.camera_model_id = g.camera_model_id;
                 s.calibration = g.calibration;
-                s.frames_used = g.feed.frames_used;
+                s.frames_used = g.feed.frames_used + restart.map_or(0, |x| x.frames_used_before);
                 s.frames_dropped = g.feed.frames_dropped;
                 s.frames_rejected = g.feed.frames_rejected;
                 s.frames_waiting = g.frames_waiting;
@@ -256,7 +257,7 @@ impl Summary {
         for r in &self.restarts {
             let _ = writeln!(
                 o,
-                "Fault injected: {} killed (SIGKILL) at driver frame {} after {} scans; restarted and ready in {:.1} s (the aggregator had merged {} of its scans by then).\n",
+                "Fault injected: {} killed (SIGKILL) at driver frame {} after {} scans; restarted and ready in {:.2} s (the aggregator had merged {} of its scans by then).\n",
                 r.service, r.at_frame, r.scans_published_before, r.restart_s, r.merged_when_restarted
             );
         }

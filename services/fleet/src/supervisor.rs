@@ -30,6 +30,8 @@ pub struct RunOptions {
     /// Fault injection: SIGKILL this ranger once its driver has published this many frames,
     /// then start it again.
     pub chaos_kill: Option<(String, u64)>,
+    /// Override of the scenario's pacing (passed to every service).
+    pub pacing: Option<world::scenario::Pacing>,
     /// Show a progress bar.
     pub progress: bool,
     /// How long a child may take to become ready.
@@ -45,6 +47,8 @@ pub struct Restart {
     pub at_frame: u64,
     /// Scans the killed instance had published (its last status, up to 200 ms old).
     pub scans_published_before: u64,
+    /// Frames the killed instance had used (same status).
+    pub frames_used_before: u64,
     /// Scans of that robot the aggregator had merged when the new instance was ready.
     pub merged_when_restarted: u64,
     /// Seconds from the kill until the new instance was ready.
@@ -99,6 +103,10 @@ fn free_port() -> Result<u16> {
 
 /// The services of a scenario, in start order, with their zenoh endpoints.
 fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path) -> Result<Vec<ChildSpec>> {
+    let pacing = match scenario.fleet.pacing {
+        world::scenario::Pacing::LockStep => "lock_step",
+        world::scenario::Pacing::RealTime => "real_time",
+    };
     let mut specs = Vec::new();
     let mut listen: Vec<String> = Vec::new();
     let trainer_models: Vec<String> = scenario
@@ -122,6 +130,8 @@ fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path)
             scenario_path.display().to_string(),
             "--iox-prefix".into(),
             prefix.to_owned(),
+            "--pacing".into(),
+            pacing.into(),
         ];
         if let Some(r) = robot {
             a.extend(["--robot".into(), r.to_owned()]);
@@ -175,7 +185,10 @@ fn run_prefix() -> String {
 
 /// Runs the scenario's fleet; returns the summary (also written to `summary.md` / `.json`).
 pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
-    let scenario = world::parse_scenario(&options.scenario_text, &options.scenario_origin)?;
+    let mut scenario = world::parse_scenario(&options.scenario_text, &options.scenario_origin)?;
+    if let Some(pacing) = options.pacing {
+        scenario.fleet.pacing = pacing;
+    }
     let run_dir = options.out_dir.join("run");
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     for entry in std::fs::read_dir(&run_dir)?.flatten() {
@@ -277,6 +290,7 @@ fn kill_and_restart(fleet: &mut Fleet, robot: &str, at_frame: u64, options: &Run
         service: name,
         at_frame,
         scans_published_before: before.scans_published,
+        frames_used_before: before.feed.frames_used,
         merged_when_restarted: merged,
         restart_s: killed_at.elapsed().as_secs_f64(),
     })

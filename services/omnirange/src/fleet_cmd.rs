@@ -11,6 +11,7 @@ use fleet::session::{ReportDir, ZenohSetup};
 use std::path::PathBuf;
 use std::time::Duration;
 use transport::ZenohConfig;
+use world::scenario::Pacing;
 
 /// The shipped default scenario of `omnirange run`.
 pub const DEFAULT_SCENARIO: &str = include_str!("../../../scenarios/fleet.toml");
@@ -57,9 +58,28 @@ pub struct ServiceArgs {
     /// Instance name (file stem of those files); default: the subcommand and robot id.
     #[arg(long)]
     pub name: Option<String>,
+    /// Override the scenario's `fleet.pacing`: lock_step or real_time.
+    #[arg(long, value_parser = parse_pacing)]
+    pub pacing: Option<Pacing>,
+}
+
+fn parse_pacing(text: &str) -> Result<Pacing, String> {
+    match text {
+        "lock_step" => Ok(Pacing::LockStep),
+        "real_time" => Ok(Pacing::RealTime),
+        other => Err(format!("'{other}': expected lock_step or real_time")),
+    }
 }
 
 impl ServiceArgs {
+    fn scenario(&self) -> Result<world::Scenario> {
+        let mut scenario = scenario_file::load(&self.scenario)?;
+        if let Some(pacing) = self.pacing {
+            scenario.fleet.pacing = pacing;
+        }
+        Ok(scenario)
+    }
+
     fn report(&self, default: String) -> Result<ReportDir> {
         std::fs::create_dir_all(&self.run_dir).with_context(|| format!("creating {}", self.run_dir.display()))?;
         Ok(ReportDir {
@@ -166,6 +186,9 @@ pub struct RunArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Override the scenario's `fleet.pacing`: lock_step or real_time.
+    #[arg(long, value_parser = parse_pacing)]
+    pub pacing: Option<Pacing>,
 }
 
 fn shutdown() -> Result<Shutdown> {
@@ -175,7 +198,7 @@ fn shutdown() -> Result<Shutdown> {
 /// `omnirange sim`.
 pub fn sim(args: &SimArgs) -> Result<()> {
     let config = fleet::sim::SimConfig {
-        scenario: scenario_file::load(&args.service.scenario)?,
+        scenario: args.service.scenario()?,
         robot_id: args.robot.clone(),
         iox_prefix: args.iox_prefix.clone(),
         report: args.service.report(format!("sim-{}", args.robot))?,
@@ -188,7 +211,7 @@ pub fn sim(args: &SimArgs) -> Result<()> {
 /// `omnirange trainer`.
 pub fn trainer(args: &TrainerArgs) -> Result<()> {
     let config = fleet::trainer_service::TrainerConfig {
-        scenario: scenario_file::load(&args.service.scenario)?,
+        scenario: args.service.scenario()?,
         robot_id: args.robot.clone(),
         iox_prefix: args.iox_prefix.clone(),
         zenoh: args.zenoh.setup(),
@@ -205,7 +228,7 @@ pub fn ranger(args: &RangerArgs) -> Result<()> {
         other => bail!("--calibration {other}: expected 'published' or 'intrinsic'"),
     };
     let config = fleet::ranger_service::RangerConfig {
-        scenario: scenario_file::load(&args.service.scenario)?,
+        scenario: args.service.scenario()?,
         robot_id: args.robot.clone(),
         calibration,
         iox_prefix: args.iox_prefix.clone(),
@@ -218,7 +241,7 @@ pub fn ranger(args: &RangerArgs) -> Result<()> {
 /// `omnirange aggregator`.
 pub fn aggregator(args: &AggregatorArgs) -> Result<()> {
     let config = fleet::aggregator::AggregatorConfig {
-        scenario: scenario_file::load(&args.service.scenario)?,
+        scenario: args.service.scenario()?,
         zenoh: args.zenoh.setup(),
         report: args.service.report("aggregator".into())?,
         out_dir: args.out.clone(),
@@ -279,6 +302,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         out_dir: args.out.clone(),
         exe: std::env::current_exe().context("locating the omnirange executable")?,
         chaos_kill,
+        pacing: args.pacing,
         progress: !args.quiet,
         ready_timeout: Duration::from_secs(120),
     };

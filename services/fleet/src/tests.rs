@@ -1,0 +1,163 @@
+//! The services in one process, each on its own threads with its own zenoh session and
+//! iceoryx2 node (real middleware: loopback endpoints, multicast off, a per-test iceoryx2
+//! prefix), so that tests can watch what crosses the wire.
+
+use crate::Shutdown;
+use crate::aggregator::{AggregatorConfig, AggregatorReport};
+use crate::ranger_service::{CalibrationSource, RangerConfig, RangerReport};
+use crate::session::{ReportDir, ZenohSetup};
+use crate::sim::SimConfig;
+use crate::trainer_service::{TrainerConfig, TrainerReport};
+use proto::{CameraCalibration, HistogramUpdate, RangeScan, keys};
+use std::path::PathBuf;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+use transport::{DecodeStats, ZenohConfig, decode_sample};
+use world::Scenario;
+
+const SMALL_FLEET: &str = include_str!("../../../tests/data/small_fleet.toml");
+
+fn scenario() -> Scenario {
+    world::parse_scenario(SMALL_FLEET, "small_fleet.toml").expect("scenario")
+}
+
+/// One test's endpoints, prefix and report folder.
+struct Harness {
+    dir: PathBuf,
+    prefix: String,
+    endpoints: Vec<String>,
+    shutdown: Shutdown,
+}
+
+impl Harness {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!(
+            "omnirange-fleet-{name}-{}-{}",
+            std::process::id(),
+            crate::now_ns()
+        ));
+        std::fs::create_dir_all(&dir).expect("dir");
+        Self {
+            dir,
+            prefix: format!("omt{}_{}_", std::process::id(), crate::now_ns() % 1_000_000),
+            endpoints: Vec::new(),
+            shutdown: Shutdown::new(),
+        }
+    }
+
+    /// A new peer: listens on a fresh port and connects to every earlier one.
+    fn zenoh(&mut self) -> ZenohSetup {
+        let endpoint = format!("tcp/127.0.0.1:{}", transport::free_loopback_port().expect("port"));
+        let setup = ZenohSetup::Endpoints(ZenohConfig {
+            mode: "peer".into(),
+            listen: vec![endpoint.clone()],
+            connect: self.endpoints.clone(),
+        });
+        self.endpoints.push(endpoint);
+        setup
+    }
+
+    fn report(&self, name: &str) -> ReportDir {
+        ReportDir {
+            dir: self.dir.clone(),
+            name: name.to_owned(),
+        }
+    }
+
+    fn wait_ready(&self, name: &str) {
+        let start = Instant::now();
+        while !self.report(name).ready_path().exists() {
+            assert!(start.elapsed() < Duration::from_secs(60), "{name} not ready");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    fn sim(&self, robot: &str, shutdown: &Shutdown) -> JoinHandle<crate::sim::SimReport> {
+        let config = SimConfig {
+            scenario: scenario(),
+            robot_id: robot.into(),
+            iox_prefix: self.prefix.clone(),
+            report: self.report(&format!("sim-{robot}")),
+            consumer_timeout: Duration::from_secs(60),
+            start_gate: None,
+        };
+        let shutdown = shutdown.clone();
+        std::thread::spawn(move || crate::sim::run(config, &shutdown).expect("sim driver"))
+    }
+
+    fn trainer(&mut self, robot: &str) -> JoinHandle<TrainerReport> {
+        let config = TrainerConfig {
+            scenario: scenario(),
+            robot_id: robot.into(),
+            iox_prefix: self.prefix.clone(),
+            zenoh: self.zenoh(),
+            report: self.report(&format!("trainer-{robot}")),
+        };
+        let shutdown = self.shutdown.clone();
+        let handle = std::thread::spawn(move || crate::trainer_service::run(config, &shutdown).expect("trainer"));
+        self.wait_ready(&format!("trainer-{robot}"));
+        handle
+    }
+
+    fn ranger(&mut self, robot: &str, calibration: CalibrationSource) -> JoinHandle<RangerReport> {
+        let config = RangerConfig {
+            scenario: scenario(),
+            robot_id: robot.into(),
+            calibration,
+            iox_prefix: self.prefix.clone(),
+            zenoh: self.zenoh(),
+            report: self.report(&format!("ranger-{robot}")),
+        };
+        let shutdown = self.shutdown.clone();
+        let handle = std::thread::spawn(move || crate::ranger_service::run(config, &shutdown).expect("ranger"));
+        self.wait_ready(&format!("ranger-{robot}"));
+        handle
+    }
+
+    fn aggregator(&mut self) -> JoinHandle<AggregatorReport> {
+        let config = AggregatorConfig {
+            scenario: scenario(),
+            zenoh: self.zenoh(),
+            report: self.report("aggregator"),
+            out_dir: self.dir.join("maps"),
+            drain_quiet: Duration::from_millis(300),
+            evaluate: false,
+        };
+        let shutdown = self.shutdown.clone();
+        let handle = std::thread::spawn(move || crate::aggregator::run(config, &shutdown).expect("aggregator"));
+        self.wait_ready("aggregator");
+        handle
+    }
+
+    fn status<T: serde::de::DeserializeOwned + Default>(&self, name: &str) -> T {
+        crate::status::read_json(&self.report(name).status_path()).unwrap_or_default()
+    }
+
+    /// Polls `name`'s status until `done` holds (or fails after `timeout`).
+    fn wait_status<T: serde::de::DeserializeOwned + Default>(
+        &self,
+        name: &str,
+        timeout: Duration,
+        done: impl Fn(&T) -> bool,
+    ) -> T {
+        let start = Instant::now();
+        loop {
+            let status: T = self.status(name);
+            if done(&status) {
+                return status;
+            }
+            assert!(
+                start.elapsed() < timeout,
+                "{name}: condition not reached within {timeout:?}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    crate::service_runtime().expect("runtime")
+}
+
+mod faults;
+mod lock_step;

@@ -1,0 +1,126 @@
+//! Bad input on every key a service subscribes to, and a frame whose header lies: each is
+//! rejected with a logged reason and counted, and the services go on (and still accept good
+//! input afterwards).
+
+use super::*;
+use proto::{FrameHeader, MAX_MESSAGE_BYTES, Pose2D, SensorKind};
+use transport::{FrameBus, FramePublisher};
+
+/// Three bad payloads: junk, a valid message with a wrong schema version, too many bytes.
+fn bad_payloads(valid: Vec<u8>) -> [Vec<u8>; 3] {
+    let mut wrong_version = valid;
+    wrong_version[4] = 99;
+    [
+        b"definitely not an omnirange message".to_vec(),
+        wrong_version,
+        vec![0u8; MAX_MESSAGE_BYTES + 1],
+    ]
+}
+
+fn scan_of(robot: &str) -> RangeScan {
+    RangeScan {
+        robot_id: robot.into(),
+        seq: 0,
+        stamp_ns: crate::now_ns(),
+        sensor: SensorKind::Omnicam,
+        bearings_rad: vec![0.0, 1.0],
+        ranges_m: vec![1.0, 2.0],
+        flags: vec![0, 0],
+        odometry_pose: Pose2D::default(),
+        ground_truth_pose: Some(Pose2D {
+            x_m: 1.0,
+            y_m: 2.0,
+            yaw_rad: 0.0,
+        }),
+        histogram_version: 1,
+        frame_seq: 0,
+    }
+}
+
+#[test]
+fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
+    let mut h = Harness::new("garbage");
+    let rt = runtime();
+    let tester = rt.block_on(h.zenoh().open()).expect("tester session");
+    let aggregator = h.aggregator();
+    let ranger = h.ranger("r2", CalibrationSource::Intrinsic);
+    let s = scenario();
+    let fleet = s.fleet.name.clone();
+    let camera = world::camera_of(&s.robots[2].camera).expect("camera");
+    let model_id = crate::camera_model_id(&camera);
+    let histogram = HistogramUpdate {
+        fleet: fleet.clone(),
+        trainer_id: "t1".into(),
+        version: 3,
+        colour_space: proto::ColourSpace::Rgb,
+        bins_per_channel: 16,
+        entries: vec![(100, 50), (2000, 50)],
+        total: 100,
+        theta: 0.01,
+        full: true,
+    };
+    let calibration = CameraCalibration {
+        fleet: fleet.clone(),
+        camera_model_id: model_id.clone(),
+        range_model: proto::RangeModelWire::Equiangular {
+            viewpoint_height_m: 0.6,
+            alpha_px_per_rad: 60.0,
+        },
+    };
+    let keyed: [(String, Vec<u8>); 3] = [
+        (keys::histogram(&fleet), proto::encode(&histogram).expect("encode")),
+        (
+            keys::calibration(&fleet, &model_id),
+            proto::encode(&calibration).expect("encode"),
+        ),
+        (keys::scan(&fleet, "r2"), proto::encode(&scan_of("r2")).expect("encode")),
+    ];
+    rt.block_on(async {
+        for (key, valid) in &keyed {
+            for bad in bad_payloads(valid.clone()) {
+                tester
+                    .put(key, bad)
+                    .congestion_control(zenoh::qos::CongestionControl::Block)
+                    .await
+                    .expect("put");
+            }
+        }
+        // Then good input on the same keys: one scan, and the histogram the ranger waits for.
+        transport::publish(&tester, &keys::scan(&fleet, "r2"), &scan_of("r2"))
+            .await
+            .expect("scan");
+        transport::publish(&tester, &keys::histogram(&fleet), &histogram)
+            .await
+            .expect("histogram");
+    });
+    let agg: AggregatorReport = h.wait_status("aggregator", Duration::from_secs(30), |a: &AggregatorReport| {
+        a.decode_rejected == 3 && a.scans_merged == 1
+    });
+    assert_eq!(agg.scans_refused, 0);
+    let got: RangerReport = h.wait_status("ranger-r2", Duration::from_secs(30), |r: &RangerReport| {
+        r.decode_rejected == 6 && r.histogram_updates == 1
+    });
+    assert_eq!(got.last_histogram_version, 3);
+
+    // A frame whose header claims a longer stride than its payload holds.
+    let bus = FrameBus::new(&h.prefix).expect("bus");
+    let g = camera.geometry;
+    let frames = FramePublisher::open(&bus, &fleet, "r2", g.width_px, g.height_px).expect("publisher");
+    let mut header = FrameHeader::rgb8("r2", 0, crate::now_ns(), g.width_px, g.height_px);
+    header.stride_bytes += 4;
+    frames.update_connections().expect("connections");
+    frames
+        .publish(header, |_: &mut [u8]| Ok::<(), String>(()))
+        .expect("publish");
+    let got: RangerReport = h.wait_status("ranger-r2", Duration::from_secs(30), |r: &RangerReport| {
+        r.feed.frames_rejected == 1
+    });
+    assert_eq!(got.scans_published, 0, "nothing scanned from a rejected frame");
+
+    h.shutdown.trigger();
+    let ranger = ranger.join().expect("the ranger did not crash");
+    let agg = aggregator.join().expect("the aggregator did not crash");
+    assert_eq!((ranger.decode_rejected, ranger.feed.frames_rejected), (6, 1));
+    assert_eq!((agg.decode_rejected, agg.scans_merged), (3, 1));
+    assert!(h.dir.join("maps/map.png").exists(), "maps written at shutdown");
+}

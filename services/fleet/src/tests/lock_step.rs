@@ -1,0 +1,145 @@
+//! Services in lock step produce exactly the offline rangefinder's scans, and a late joiner
+//! gets the latest histogram at once.
+
+use super::*;
+use rangefinder::{ColourHistogram, PolarScanner};
+use ranger::convert::range_model_of;
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+
+#[derive(Default)]
+struct Seen {
+    histograms: Vec<HistogramUpdate>,
+    calibrations: Vec<CameraCalibration>,
+    scans: Vec<RangeScan>,
+}
+
+#[test]
+fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
+    let mut h = Harness::new("lockstep");
+    let rt = runtime();
+    // The observer: the first peer, so that every service connects to it.
+    let observer_setup = h.zenoh();
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let session = rt.block_on(observer_setup.open()).expect("observer session");
+    let fleet = scenario().fleet.name;
+    let subscribe = |key: String| {
+        rt.block_on(async { session.declare_subscriber(key).await })
+            .expect("subscribe")
+    };
+    let hist_sub = subscribe(keys::histogram(&fleet));
+    let cal_sub = subscribe(keys::all_calibrations(&fleet));
+    let scan_sub = subscribe(keys::scan(&fleet, "r1"));
+    let stats = Arc::new(DecodeStats::default());
+    {
+        let (seen, stats) = (seen.clone(), stats.clone());
+        rt.spawn(async move {
+            loop {
+                tokio::select! {
+                    Ok(s) = hist_sub.recv_async() => {
+                        if let Some((_, m)) = decode_sample::<HistogramUpdate>(&s, &stats) { seen.lock().expect("lock").histograms.push(m); }
+                    }
+                    Ok(s) = cal_sub.recv_async() => {
+                        if let Some((_, m)) = decode_sample::<CameraCalibration>(&s, &stats) { seen.lock().expect("lock").calibrations.push(m); }
+                    }
+                    Ok(s) = scan_sub.recv_async() => {
+                        if let Some((_, m)) = decode_sample::<RangeScan>(&s, &stats) { seen.lock().expect("lock").scans.push(m); }
+                    }
+                }
+            }
+        });
+    }
+    let trainer = h.trainer("t1");
+    let ranger = h.ranger("r1", CalibrationSource::Published);
+    let sims = Shutdown::new();
+    let drivers = [h.sim("t1", &sims), h.sim("r1", &sims)];
+    let driven: Vec<_> = drivers.into_iter().map(|d| d.join().expect("driver")).collect();
+    assert!(driven.iter().all(|d| d.done), "{driven:?}");
+    h.shutdown.trigger();
+    let (trainer, ranger) = (trainer.join().expect("trainer"), ranger.join().expect("ranger"));
+    std::thread::sleep(Duration::from_millis(300));
+    let seen = seen.lock().expect("lock");
+    assert_eq!(stats.rejected(), 0);
+    assert_eq!(ranger.scans_published, seen.scans.len() as u64, "{ranger:?}");
+    assert!(ranger.scans_published > 10, "{ranger:?}");
+    // Lock step: the ranger held its frames until it had both, so it scanned every frame.
+    assert_eq!(ranger.feed.frames_used, driven[1].frame_count);
+    assert_eq!(ranger.frames_waiting, 0);
+    assert_eq!(trainer.scans_published, driven[0].frame_count);
+    assert_eq!(seen.calibrations.len(), 1, "one calibration, published once");
+
+    // Offline: the same frames rendered here, the histogram rebuilt from the updates seen.
+    let mut versions: BTreeMap<u64, ColourHistogram> = BTreeMap::new();
+    let mut current: Option<ColourHistogram> = None;
+    for u in &seen.histograms {
+        let sparse = ranger::convert::sparse_of(u);
+        let next = if u.full {
+            ColourHistogram::from_sparse(&sparse).expect("full")
+        } else {
+            let mut next = current.clone().expect("full before increments");
+            next.apply_update(&sparse).expect("increment");
+            next
+        };
+        versions.insert(next.version(), next.clone());
+        current = Some(next);
+    }
+    let s = scenario();
+    let params = eval::accuracy::scanner_params(&s.rangefinder);
+    let theta = s.rangefinder.probability_threshold;
+    let mut sim = world::Simulation::new(s);
+    let index = sim.robot_index("r1").expect("r1");
+    let g = sim.robots[index].camera().geometry;
+    let model = range_model_of(&seen.calibrations[0].range_model);
+    let scanner = PolarScanner::new(g, g.width_px as usize * 3, &model, params).expect("scanner");
+    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let (mut radii, mut expected) = (Vec::new(), rangefinder::RangeScan::default());
+    for scan in &seen.scans {
+        let histogram = &versions[&scan.histogram_version];
+        let classifier = histogram.classifier(theta).expect("classifier");
+        sim.render_frame(index, scan.frame_seq, &mut frame, g.width_px as usize * 3, None)
+            .expect("render");
+        scanner
+            .scan(&frame, &classifier, &model, &mut radii, &mut expected)
+            .expect("offline scan");
+        let ranges: Vec<f32> = expected.range_m.iter().map(|&r| r as f32).collect();
+        let flags: Vec<u8> = expected.flag.iter().map(|&f| f as u8).collect();
+        assert_eq!(scan.ranges_m, ranges, "frame {}", scan.frame_seq);
+        assert_eq!(scan.flags, flags, "frame {}", scan.frame_seq);
+        let truth = sim.true_pose(index, scan.frame_seq);
+        let got = scan.ground_truth_pose.expect("truth pose");
+        assert_eq!((got.x_m, got.y_m, got.yaw_rad), (truth.x_m, truth.y_m, truth.yaw_rad));
+    }
+    let frame_seqs: Vec<u64> = seen.scans.iter().map(|s| s.frame_seq).collect();
+    assert_eq!(
+        frame_seqs,
+        (0..driven[1].frame_count).collect::<Vec<_>>(),
+        "every frame, in order"
+    );
+}
+
+#[test]
+fn a_ranger_started_after_the_trainer_has_the_latest_histogram_within_a_second() {
+    let mut h = Harness::new("latejoin");
+    let trainer = h.trainer("t1");
+    let sims = Shutdown::new();
+    // Drive the trainer through its whole route: it publishes its last update and stops.
+    let driven = h.sim("t1", &sims).join().expect("driver");
+    let trained: TrainerReport = h.wait_status("trainer-t1", Duration::from_secs(30), |t: &TrainerReport| {
+        t.feed.frames_used == driven.frame_count
+    });
+    assert!(trained.histogram_version > 0);
+    // Nothing is published any more: only the trainer's queryable can serve the newcomer.
+    let ranger = h.ranger("r2", CalibrationSource::Intrinsic);
+    let status: RangerReport = h.wait_status("ranger-r2", Duration::from_secs(10), |r: &RangerReport| {
+        r.first_histogram_after_ms.is_some()
+    });
+    h.shutdown.trigger();
+    let (ranger, trainer) = (ranger.join().expect("ranger"), trainer.join().expect("trainer"));
+    let after_ms = status.first_histogram_after_ms.expect("histogram");
+    assert!(after_ms <= 1000, "first histogram {after_ms} ms after start");
+    assert_eq!(
+        ranger.last_histogram_version, trainer.histogram_version,
+        "the latest version"
+    );
+    assert!(trainer.queries_answered >= 1);
+}

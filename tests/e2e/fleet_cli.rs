@@ -1,0 +1,167 @@
+//! `omnirange run` end to end: every service a real child process, real zenoh on loopback and
+//! real iceoryx2 shared memory.
+
+use super::{scratch_dir, workspace_root};
+use serde_json::Value;
+use std::process::{Child, Command, Stdio};
+
+const SCENARIO: &str = "tests/data/small_fleet.toml";
+
+fn start_run(out: &std::path::Path, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_omnirange"))
+        .args(["run", SCENARIO, "--quiet", "--out"])
+        .arg(out)
+        .args(extra)
+        .current_dir(workspace_root())
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start omnirange run")
+}
+
+fn finish(child: Child, out: &std::path::Path) -> Value {
+    let output = child.wait_with_output().expect("wait for omnirange run");
+    assert!(
+        output.status.success(),
+        "run into {} failed: {}",
+        out.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&text).expect("summary json")
+}
+
+fn robot<'a>(summary: &'a Value, id: &str) -> &'a Value {
+    summary["robots"]
+        .as_array()
+        .expect("robots")
+        .iter()
+        .find(|r| r["robot_id"] == id)
+        .unwrap_or_else(|| panic!("robot {id} in {summary}"))
+}
+
+fn u(v: &Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+fn f1(robot: &Value) -> f64 {
+    robot["map"]["occupied_f1"].as_f64().expect("map F1")
+}
+
+#[test]
+fn two_runs_at_once_each_merge_every_scan_and_match_the_offline_maps() {
+    let outs = [scratch_dir("fleet-a"), scratch_dir("fleet-b")];
+    let children: Vec<Child> = outs.iter().map(|o| start_run(o, &[])).collect();
+    let summaries: Vec<Value> = children.into_iter().zip(&outs).map(|(c, o)| finish(c, o)).collect();
+
+    let scenario = world::parse_scenario(
+        &std::fs::read_to_string(workspace_root().join(SCENARIO)).expect("scenario"),
+        SCENARIO,
+    )
+    .expect("valid scenario");
+    let offline = eval::mapping::run_mapping(scenario, None).expect("offline mapping");
+    let offline_f1 = |sensor: eval::mapping::Sensor| {
+        offline
+            .runs
+            .iter()
+            .find(|r| r.sensor == sensor && r.localisation == eval::mapping::Localisation::GroundTruth)
+            .expect("run")
+            .map
+            .occupied_f1
+    };
+
+    for (summary, out) in summaries.iter().zip(&outs) {
+        assert_eq!(summary["no_scan_lost"], true, "{summary}");
+        // If the two runs saw each other, the merged counts would exceed the published ones.
+        assert_eq!(summary["robots"].as_array().expect("robots").len(), 3);
+        for id in ["t1", "r1", "r2"] {
+            let r = robot(summary, id);
+            assert_eq!(u(&r["scans_merged"]), u(&r["scans_published"]), "{id}: {r}");
+            assert_eq!(u(&r["frames_dropped"]), 0, "{id}: {r}");
+            assert_eq!(
+                u(&r["frames_used"]),
+                u(&r["frames_published"]),
+                "{id}: lock step uses every frame"
+            );
+        }
+        let t1 = robot(summary, "t1");
+        assert_eq!(
+            u(&t1["scans_published"]),
+            u(&t1["frames_published"]),
+            "one laser scan per frame"
+        );
+        assert!(u(&robot(summary, "r1")["scans_published"]) > 10);
+        assert_eq!(robot(summary, "r1")["calibration"], "published");
+        assert_eq!(robot(summary, "r2")["calibration"], "intrinsic");
+        // The trainer's laser map equals the offline laser map (same sweeps, same poses); the
+        // ranger with the trainer's rig on its route is within 0.05 of the offline omnicam map.
+        let laser = offline_f1(eval::mapping::Sensor::Laser);
+        assert!(
+            (f1(t1) - laser).abs() < 0.01,
+            "trainer F1 {} vs offline {laser}",
+            f1(t1)
+        );
+        let omni = offline_f1(eval::mapping::Sensor::Omnicam);
+        let r1 = f1(robot(summary, "r1"));
+        assert!((r1 - omni).abs() < 0.05, "r1 F1 {r1} vs offline omnicam {omni}");
+        let merged = summary["merged_map"]["occupied_f1"].as_f64().expect("merged F1");
+        assert!(merged > 0.85, "merged map F1 {merged}");
+        let p50 = summary["latency_ms"]["p50"].as_f64().expect("latency");
+        assert!(p50 > 0.0, "latency measured");
+        for file in [
+            "map.png",
+            "map.pgm",
+            "map.yaml",
+            "map_r1.png",
+            "map_t1.pgm",
+            "summary.md",
+        ] {
+            assert!(out.join(file).exists(), "{file} in {}", out.display());
+        }
+    }
+}
+
+#[test]
+fn a_killed_ranger_leaves_rejoins_and_its_scans_merge_again() {
+    let out = scratch_dir("fleet-chaos");
+    // Real time (2 frames/s) so that the kill lands mid-route whatever the machine's speed.
+    let summary = finish(
+        start_run(&out, &["--chaos-kill", "r2@8", "--pacing", "real_time"]),
+        &out,
+    );
+    let restarts = summary["restarts"].as_array().expect("restarts");
+    assert_eq!(restarts.len(), 1, "{summary}");
+    let restart = &restarts[0];
+    assert_eq!(restart["service"], "ranger-r2");
+    let ids = |list: &str| -> Vec<String> {
+        summary[list]
+            .as_array()
+            .expect(list)
+            .iter()
+            .map(|e| e[0].as_str().expect("id").to_owned())
+            .collect()
+    };
+    let count = |list: &Vec<String>, id: &str| list.iter().filter(|x| *x == id).count();
+    let (joined, left) = (ids("joined"), ids("left"));
+    assert_eq!(count(&joined, "r2"), 2, "joined twice: {joined:?}");
+    assert_eq!(count(&left, "r2"), 2, "left at the kill and at the end: {left:?}");
+    assert_eq!(count(&left, "aggregator"), 0, "the aggregator kept running");
+    let r2 = robot(&summary, "r2");
+    let merged_before = u(&restart["merged_when_restarted"]);
+    assert!(merged_before > 0, "r2 had merged scans before the kill: {restart}");
+    assert!(
+        u(&r2["scans_merged"]) > merged_before,
+        "r2's scans merge again after the restart: {r2}"
+    );
+    assert_eq!(r2["restarted"], true);
+    assert_eq!(summary["pacing"], "RealTime");
+    assert_eq!(
+        summary["no_scan_lost"], true,
+        "the other robots lost nothing: {summary}"
+    );
+    for id in ["t1", "r1"] {
+        let r = robot(&summary, id);
+        assert_eq!(u(&r["scans_merged"]), u(&r["scans_published"]), "{id}");
+    }
+}
