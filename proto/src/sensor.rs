@@ -4,7 +4,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Header of one laser sweep (136 bytes); the payload is one `f32` range per beam, metres,
+/// Header of one laser sweep (128 bytes); the payload is one `f32` range per beam, metres,
 /// `max_range_m` meaning no return.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("omnirange::LaserHeader")]
@@ -114,7 +114,7 @@ mod tests {
 
     #[test]
     fn layouts_are_fixed() {
-        assert_eq!(size_of::<LaserHeader>(), 136);
+        assert_eq!(size_of::<LaserHeader>(), 128);
         assert_eq!(
             [
                 offset_of!(LaserHeader, seq),

@@ -92,63 +92,65 @@ pub fn omnicam_sigma_m(range_m: f64) -> f64 {
     0.01 + 0.004 * range_m * range_m
 }
 
-const LASER_SIGMA_M: f64 = 0.02;
+/// Range standard deviation of the laser, metres.
+pub const LASER_SIGMA_M: f64 = 0.02;
 
-pub(crate) struct ScanData {
-    pub(crate) beams: Vec<Beam>,
-    pub(crate) points: Vec<WeightedPoint>,
+/// A scan as the grid (beams) and the matcher (weighted hit points, robot frame) use it.
+#[derive(Debug, Clone, Default)]
+pub struct ScanData {
+    /// Every beam.
+    pub beams: Vec<Beam>,
+    /// The hits as matcher points.
+    pub points: Vec<WeightedPoint>,
+}
+
+impl ScanData {
+    /// Adds a beam; a hit also becomes a matcher point weighted 1/σ².
+    pub fn push(&mut self, bearing_rad: f64, range_m: f64, kind: BeamKind, sigma_m: f64) {
+        if kind == BeamKind::Hit {
+            self.points.push(WeightedPoint {
+                x_m: range_m * bearing_rad.cos(),
+                y_m: range_m * bearing_rad.sin(),
+                weight: sigma_m.powi(-2),
+            });
+        }
+        self.beams.push(Beam {
+            bearing_rad,
+            range_m,
+            kind,
+        });
+    }
 }
 
 pub(crate) fn omnicam_data(scan: &RangeScan) -> ScanData {
-    let mut beams = Vec::with_capacity(scan.len());
-    let mut points = Vec::new();
+    let mut data = ScanData::default();
     for i in 0..scan.len() {
-        let (b, r) = (scan.bearing_rad[i], scan.range_m[i]);
         let kind = match scan.flag[i] {
             BeamFlag::Hit => BeamKind::Hit,
             BeamFlag::Max => BeamKind::Max,
             BeamFlag::Min | BeamFlag::Rejected => BeamKind::Ignore,
         };
-        if kind == BeamKind::Hit {
-            points.push(WeightedPoint {
-                x_m: r * b.cos(),
-                y_m: r * b.sin(),
-                weight: omnicam_sigma_m(r).powi(-2),
-            });
-        }
-        beams.push(Beam {
-            bearing_rad: b,
-            range_m: r,
+        data.push(
+            scan.bearing_rad[i],
+            scan.range_m[i],
             kind,
-        });
+            omnicam_sigma_m(scan.range_m[i]),
+        );
     }
-    ScanData { beams, points }
+    data
 }
 
 pub(crate) fn laser_data(scan: &world::LaserScan) -> ScanData {
-    let mut beams = Vec::with_capacity(scan.ranges_m.len());
-    let mut points = Vec::new();
+    let mut data = ScanData::default();
     for (i, &r) in scan.ranges_m.iter().enumerate() {
-        let b = scan.bearing_rad(i);
         let kind = if r < scan.max_range_m {
             BeamKind::Hit
         } else {
             BeamKind::Max
         };
-        if kind == BeamKind::Hit {
-            points.push(WeightedPoint {
-                x_m: r * b.cos(),
-                y_m: r * b.sin(),
-                weight: LASER_SIGMA_M.powi(-2),
-            });
-        }
-        beams.push(Beam {
-            bearing_rad: b,
-            range_m: r,
-            kind,
-        });
+        data.push(scan.bearing_rad(i), r, kind, LASER_SIGMA_M);
     }
-    ScanData { beams, points }
+    data
 }
 
 fn pose_of(p: world::Pose2) -> Pose {

@@ -220,11 +220,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         .declare_queryable(keys::map_snapshot(&fleet))
         .await
         .map_err(|e| zerr("map queryable", e))?;
-    let _token = session
-        .liveliness()
-        .declare_token(keys::alive(&fleet, "aggregator"))
-        .await
-        .map_err(|e| zerr("liveliness token", e))?;
+    let _token = crate::session::declare_alive(&session, &fleet, "aggregator").await?;
     let stats = DecodeStats::default();
     let mut agg = Aggregator {
         state: AggregatorState::new(

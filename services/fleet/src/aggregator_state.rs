@@ -3,9 +3,9 @@
 //! occupancy grid and a grid per robot, tracks which map tiles changed, and keeps the
 //! statistics of the run (scans merged, end-to-end latency).
 
-use eval::mapping::omnicam_sigma_m;
-use mapping::grid::{Beam, BeamKind, GridConfig};
-use mapping::matcher::{MatchOutcome, MatcherConfig, ScanMatcher, WeightedPoint};
+use eval::mapping::{LASER_SIGMA_M, ScanData, omnicam_sigma_m};
+use mapping::grid::{BeamKind, GridConfig};
+use mapping::matcher::{MatchOutcome, MatcherConfig, ScanMatcher};
 use mapping::{OccupancyGrid, Pose};
 use proto::messages::{FLAG_HIT, FLAG_MAX};
 use proto::{MapTile, SensorKind};
@@ -14,8 +14,6 @@ use world::scenario::Localisation;
 
 /// Map tiles are this many cells square.
 pub const TILE_CELLS: i64 = 64;
-
-const LASER_SIGMA_M: f64 = 0.02;
 
 /// Why a scan was not merged.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -78,9 +76,8 @@ fn pose_of(p: &proto::Pose2D) -> Pose {
 }
 
 /// Beams for the grid and weighted points for the matcher.
-fn beams_and_points(scan: &proto::RangeScan) -> (Vec<Beam>, Vec<WeightedPoint>) {
-    let mut beams = Vec::with_capacity(scan.ranges_m.len());
-    let mut points = Vec::new();
+fn scan_data(scan: &proto::RangeScan) -> ScanData {
+    let mut data = ScanData::default();
     for ((&b, &r), &flag) in scan.bearings_rad.iter().zip(&scan.ranges_m).zip(&scan.flags) {
         let (b, r) = (f64::from(b), f64::from(r));
         let kind = match flag {
@@ -88,24 +85,13 @@ fn beams_and_points(scan: &proto::RangeScan) -> (Vec<Beam>, Vec<WeightedPoint>) 
             FLAG_MAX => BeamKind::Max,
             _ => BeamKind::Ignore,
         };
-        if kind == BeamKind::Hit {
-            let sigma = match scan.sensor {
-                SensorKind::Omnicam => omnicam_sigma_m(r),
-                SensorKind::Laser => LASER_SIGMA_M,
-            };
-            points.push(WeightedPoint {
-                x_m: r * b.cos(),
-                y_m: r * b.sin(),
-                weight: sigma.powi(-2),
-            });
-        }
-        beams.push(Beam {
-            bearing_rad: b,
-            range_m: r,
-            kind,
-        });
+        let sigma = match scan.sensor {
+            SensorKind::Omnicam => omnicam_sigma_m(r),
+            SensorKind::Laser => LASER_SIGMA_M,
+        };
+        data.push(b, r, kind, sigma);
     }
-    (beams, points)
+    data
 }
 
 impl AggregatorState {
@@ -154,7 +140,7 @@ impl AggregatorState {
             latencies_ns: Vec::new(),
             outcomes: [0; 3],
         });
-        let (beams, points) = beams_and_points(scan);
+        let ScanData { beams, points } = scan_data(scan);
         let odometry = pose_of(&scan.odometry_pose);
         let pose = match localisation {
             Localisation::GroundTruth => scan.ground_truth_pose.as_ref().map_or(odometry, pose_of),

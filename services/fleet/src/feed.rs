@@ -10,6 +10,19 @@ use transport::{AckPublisher, FrameBus, FrameSubscriber, TransportError};
 /// Silence after which the consumer repeats its request.
 pub const REQUEST_REPEAT: Duration = Duration::from_millis(250);
 
+/// Empty polls in a row after a stop request before a consumer stops (the frames already in
+/// shared memory are drained first).
+pub const IDLE_POLLS_TO_STOP: u32 = 20;
+
+/// Counts an empty poll; true once a stop was requested and the feed has stayed empty for
+/// [`IDLE_POLLS_TO_STOP`] polls.
+pub fn drained(idle_after_shutdown: &mut u32, shutdown: &crate::Shutdown) -> bool {
+    if shutdown.is_set() {
+        *idle_after_shutdown += 1;
+    }
+    *idle_after_shutdown > IDLE_POLLS_TO_STOP
+}
+
 /// What the feed counted.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct FeedCounts {

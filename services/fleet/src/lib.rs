@@ -92,6 +92,19 @@ pub fn camera_model_id(camera: &omnicam::Omnicam) -> String {
     )
 }
 
+/// A robot's camera in a scenario and its camera model id.
+pub fn robot_camera(scenario: &world::Scenario, robot_id: &str) -> anyhow::Result<(omnicam::Omnicam, String)> {
+    use anyhow::Context as _;
+    let robot = scenario
+        .robots
+        .iter()
+        .find(|r| r.id == robot_id)
+        .with_context(|| format!("robot '{robot_id}' is not in the scenario"))?;
+    let camera = world::camera_of(&robot.camera).with_context(|| format!("robot '{robot_id}' camera"))?;
+    let id = camera_model_id(&camera);
+    Ok((camera, id))
+}
+
 /// A tokio runtime for a zenoh service (zenoh needs the multi-thread flavour).
 pub fn service_runtime() -> std::io::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread()

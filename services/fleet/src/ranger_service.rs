@@ -6,11 +6,11 @@
 use crate::Shutdown;
 use crate::feed::{FeedCounts, FrameFeed};
 use crate::session::{ReportDir, ZenohSetup};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use proto::{CameraCalibration, HistogramUpdate, keys};
 use ranger::{RangerCore, Waiting};
 use std::time::{Duration, Instant};
-use transport::{DecodeStats, FrameBus, publish, query, try_receive};
+use transport::{DecodeStats, publish, query, try_receive};
 use world::Scenario;
 
 /// Where the ranger's calibration comes from.
@@ -34,6 +34,8 @@ pub struct RangerConfig {
     pub calibration: CalibrationSource,
     /// iceoryx2 file prefix.
     pub iox_prefix: String,
+    /// iceoryx2 configuration file, if any.
+    pub iox_config: Option<std::path::PathBuf>,
     /// zenoh.
     pub zenoh: ZenohSetup,
     /// Status and report files.
@@ -104,13 +106,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
     let started = Instant::now();
     let s = &config.scenario;
     let fleet = s.fleet.name.clone();
-    let robot = s
-        .robots
-        .iter()
-        .find(|r| r.id == config.robot_id)
-        .with_context(|| format!("robot '{}' is not in the scenario", config.robot_id))?;
-    let camera = world::camera_of(&robot.camera).with_context(|| format!("robot '{}' camera", robot.id))?;
-    let camera_model_id = crate::camera_model_id(&camera);
+    let (camera, camera_model_id) = crate::robot_camera(s, &config.robot_id)?;
     let g = camera.geometry;
     let mut core = RangerCore::new(&config.robot_id, g, eval::accuracy::scanner_params(&s.rangefinder));
     let mut report = RangerReport {
@@ -131,11 +127,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
         );
     }
     let session = config.zenoh.open().await?;
-    let _token = session
-        .liveliness()
-        .declare_token(keys::alive(&fleet, &config.robot_id))
-        .await
-        .map_err(|e| anyhow::anyhow!("liveliness token: {e}"))?;
+    let _token = crate::session::declare_alive(&session, &fleet, &config.robot_id).await?;
     let zerr = |what: &str, e: zenoh::Error| anyhow::anyhow!("{what}: {e}");
     let hist_key = keys::histogram(&fleet);
     let cal_key = keys::calibration(&fleet, &camera_model_id);
@@ -157,7 +149,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
     {
         apply_calibration(&mut core, &c);
     }
-    let bus = FrameBus::new(&config.iox_prefix)?;
+    let bus = crate::session::frame_bus(&config.iox_prefix, config.iox_config.as_deref())?;
     let mut feed = FrameFeed::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
     config.report.mark_ready()?;
     tracing::info!(robot = %config.robot_id, camera = %camera_model_id, calibration = ?config.calibration, "ranger ready");
@@ -223,11 +215,8 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
                 tracing::error!(frame = header.seq, error = %e, "rangefinder failed on a frame");
             }
             None => {
-                if shutdown.is_set() {
-                    idle_after_shutdown += 1;
-                    if idle_after_shutdown > 20 {
-                        break;
-                    }
+                if crate::feed::drained(&mut idle_after_shutdown, shutdown) {
+                    break;
                 }
                 tokio::time::sleep(Duration::from_micros(500)).await;
             }

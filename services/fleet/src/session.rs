@@ -69,3 +69,26 @@ fn write_json_logged<T: serde::Serialize>(path: &Path, value: &T) {
         tracing::error!(path = %path.display(), error = %e, "cannot write");
     }
 }
+
+/// The iceoryx2 node of a service: a per-host (or per-run) file prefix, optionally on top of an
+/// iceoryx2 configuration file.
+pub fn frame_bus(prefix: &str, config_file: Option<&Path>) -> Result<transport::FrameBus, TransportError> {
+    match config_file {
+        Some(path) => transport::FrameBus::from_config_file(path, prefix),
+        None => transport::FrameBus::new(prefix),
+    }
+}
+
+/// Declares this service's liveliness token `omnirange/<fleet>/alive/<id>` (it disappears when
+/// the token is dropped or the process dies).
+pub async fn declare_alive(
+    session: &Session,
+    fleet: &str,
+    id: &str,
+) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+    session
+        .liveliness()
+        .declare_token(proto::keys::alive(fleet, id))
+        .await
+        .map_err(|e| anyhow::anyhow!("liveliness token {}: {e}", proto::keys::alive(fleet, id)))
+}

@@ -11,7 +11,7 @@ use crate::session::ReportDir;
 use anyhow::{Context, Result, bail};
 use proto::{FrameAck, FrameHeader, LaserHeader, id_bytes};
 use std::time::{Duration, Instant};
-use transport::{AckSubscriber, FrameBus, FramePublisher, LaserPublisher};
+use transport::{AckSubscriber, FramePublisher, LaserPublisher};
 use world::scenario::Pacing;
 use world::{Scenario, Simulation};
 
@@ -24,6 +24,8 @@ pub struct SimConfig {
     pub robot_id: String,
     /// iceoryx2 file prefix of the run.
     pub iox_prefix: String,
+    /// iceoryx2 configuration file, if any.
+    pub iox_config: Option<std::path::PathBuf>,
     /// Status and report files.
     pub report: ReportDir,
     /// Wait at most this long for the consumer to appear, and for each acknowledgement.
@@ -48,6 +50,11 @@ pub struct SimReport {
     pub sim_time_s: f64,
     /// Mean render time, milliseconds.
     pub render_ms_mean: f64,
+    /// Wall time from the first frame to the last, seconds.
+    pub driving_s: f64,
+    /// Frames per second achieved (published frames over driving time); in real time below
+    /// the scenario's rate when the driver cannot render in time (it sends late, it never skips).
+    pub achieved_fps: f64,
     /// All frames published and (lock step) acknowledged.
     pub done: bool,
 }
@@ -143,7 +150,7 @@ pub fn run(config: SimConfig, shutdown: &Shutdown) -> Result<SimReport> {
         .with_context(|| format!("robot '{}' is not in the scenario", config.robot_id))?;
     let robot = &sim.robots[index];
     let g = robot.camera().geometry;
-    let bus = FrameBus::new(&config.iox_prefix)?;
+    let bus = crate::session::frame_bus(&config.iox_prefix, config.iox_config.as_deref())?;
     let frames = FramePublisher::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
     let laser = match &robot.laser {
         Some(l) => Some(LaserPublisher::open(
@@ -221,6 +228,10 @@ pub fn run(config: SimConfig, shutdown: &Shutdown) -> Result<SimReport> {
         }
     }
     report.render_ms_mean = 1e3 * driver.render_s / report.frames_published.max(1) as f64;
+    report.driving_s = started.elapsed().as_secs_f64();
+    if report.frames_published > 1 {
+        report.achieved_fps = (report.frames_published - 1) as f64 / report.driving_s.max(1e-9);
+    }
     report.done = report.frames_published == frame_count;
     config.report.status(&report);
     config.report.report(&report);

@@ -25,6 +25,10 @@ pub struct RobotSummary {
     pub calibration: Option<CalibrationSource>,
     /// Frames its driver published.
     pub frames_published: u64,
+    /// Frames per second its driver achieved.
+    pub achieved_fps: f64,
+    /// Its driver's mean render time, milliseconds.
+    pub render_ms_mean: f64,
     /// Frames its service used.
     pub frames_used: u64,
     /// Frames dropped (sequence gaps) before its service.
@@ -118,6 +122,8 @@ pub fn build_summary(scenario: &Scenario, run_dir: &Path, wall_s: f64, restarts:
         let mut s = RobotSummary {
             robot_id: r.id.clone(),
             frames_published: sim.frames_published,
+            achieved_fps: sim.achieved_fps,
+            render_ms_mean: sim.render_ms_mean,
             restarted: restart.is_some(),
             ..RobotSummary::default()
         };
@@ -202,14 +208,17 @@ impl Summary {
         );
         let _ = writeln!(
             o,
-            "| robot | role | camera | calib. | frames pub. | used | dropped | rejected | waiting | scans pub. | merged | hist. versions | updates | latency p50 / p90 / p99 / max ms | ATE m | map F1 |"
+            "| robot | role | camera | calib. | frames pub. | fps | render ms | used | dropped | rejected | waiting | scans pub. | merged | hist. versions | updates | latency p50 / p90 / p99 / max ms | ATE m | map F1 |"
         );
-        let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(
+            o,
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        );
         for r in &self.robots {
             let l = r.latency_ms;
             let _ = writeln!(
                 o,
-                "| {}{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}–{} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {} | {} |",
+                "| {}{} | {} | {} | {} | {} | {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {}–{} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {} | {} |",
                 r.robot_id,
                 if r.restarted { " (killed, restarted)" } else { "" },
                 r.role,
@@ -217,6 +226,8 @@ impl Summary {
                 r.calibration
                     .map_or("–".to_owned(), |c| format!("{c:?}").to_lowercase()),
                 r.frames_published,
+                r.achieved_fps,
+                r.render_ms_mean,
                 r.frames_used,
                 r.frames_dropped,
                 r.frames_rejected,

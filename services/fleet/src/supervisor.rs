@@ -32,6 +32,8 @@ pub struct RunOptions {
     pub chaos_kill: Option<(String, u64)>,
     /// Override of the scenario's pacing (passed to every service).
     pub pacing: Option<world::scenario::Pacing>,
+    /// Override of the scenario's frame rate (passed to every service).
+    pub frame_rate_hz: Option<f64>,
     /// Show a progress bar.
     pub progress: bool,
     /// How long a child may take to become ready.
@@ -132,6 +134,8 @@ fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path)
             prefix.to_owned(),
             "--pacing".into(),
             pacing.into(),
+            "--frame-rate-hz".into(),
+            scenario.run.frame_rate_hz.to_string(),
         ];
         if let Some(r) = robot {
             a.extend(["--robot".into(), r.to_owned()]);
@@ -188,6 +192,9 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     let mut scenario = world::parse_scenario(&options.scenario_text, &options.scenario_origin)?;
     if let Some(pacing) = options.pacing {
         scenario.fleet.pacing = pacing;
+    }
+    if let Some(hz) = options.frame_rate_hz {
+        scenario.run.frame_rate_hz = hz;
     }
     let run_dir = options.out_dir.join("run");
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;

@@ -77,6 +77,7 @@ impl Harness {
             scenario: scenario(),
             robot_id: robot.into(),
             iox_prefix: self.prefix.clone(),
+            iox_config: None,
             report: self.report(&format!("sim-{robot}")),
             consumer_timeout: Duration::from_secs(60),
             start_gate: None,
@@ -90,6 +91,7 @@ impl Harness {
             scenario: scenario(),
             robot_id: robot.into(),
             iox_prefix: self.prefix.clone(),
+            iox_config: None,
             zenoh: self.zenoh(),
             report: self.report(&format!("trainer-{robot}")),
         };
@@ -105,6 +107,7 @@ impl Harness {
             robot_id: robot.into(),
             calibration,
             iox_prefix: self.prefix.clone(),
+            iox_config: None,
             zenoh: self.zenoh(),
             report: self.report(&format!("ranger-{robot}")),
         };

@@ -7,13 +7,13 @@
 use crate::Shutdown;
 use crate::feed::{FeedCounts, FrameFeed};
 use crate::session::{ReportDir, ZenohSetup};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use proto::{CameraCalibration, HistogramUpdate, LaserHeader, Pose2D, SensorKind, keys};
 use rangefinder::LaserScanView;
 use ranger::{TrainerCore, TrainerOutput, TrainerSettings};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
-use transport::{FrameBus, LaserSubscriber, publish};
+use transport::{LaserSubscriber, publish};
 use world::Scenario;
 use zenoh::Session;
 
@@ -26,6 +26,8 @@ pub struct TrainerConfig {
     pub robot_id: String,
     /// iceoryx2 file prefix.
     pub iox_prefix: String,
+    /// iceoryx2 configuration file, if any.
+    pub iox_config: Option<std::path::PathBuf>,
     /// zenoh.
     pub zenoh: ZenohSetup,
     /// Status and report files.
@@ -155,13 +157,7 @@ pub(crate) async fn answer<M: proto::Message>(queryable: &QueryableOf, message: 
 async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<TrainerReport> {
     let s = &config.scenario;
     let fleet = s.fleet.name.clone();
-    let robot = s
-        .robots
-        .iter()
-        .find(|r| r.id == config.robot_id)
-        .with_context(|| format!("robot '{}' is not in the scenario", config.robot_id))?;
-    let camera = world::camera_of(&robot.camera).with_context(|| format!("robot '{}' camera", robot.id))?;
-    let camera_model_id = crate::camera_model_id(&camera);
+    let (camera, camera_model_id) = crate::robot_camera(s, &config.robot_id)?;
     let r = &s.rangefinder;
     let settings = TrainerSettings {
         fleet: fleet.clone(),
@@ -177,11 +173,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
     };
     let core = TrainerCore::new(settings, camera)?;
     let session = config.zenoh.open().await?;
-    let _token = session
-        .liveliness()
-        .declare_token(keys::alive(&fleet, &config.robot_id))
-        .await
-        .map_err(|e| anyhow::anyhow!("liveliness token: {e}"))?;
+    let _token = crate::session::declare_alive(&session, &fleet, &config.robot_id).await?;
     let hist_queryable = session
         .declare_queryable(keys::histogram(&fleet))
         .await
@@ -191,7 +183,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
         .await
         .map_err(|e| anyhow::anyhow!("calibration queryable: {e}"))?;
     let g = camera.geometry;
-    let bus = FrameBus::new(&config.iox_prefix)?;
+    let bus = crate::session::frame_bus(&config.iox_prefix, config.iox_config.as_deref())?;
     let mut lasers = LaserSubscriber::open(&bus, &fleet, &config.robot_id)?;
     let mut feed = FrameFeed::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
     let mut trainer = Trainer {
@@ -251,11 +243,8 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
                 tracing::warn!(frame = header.seq, "no laser sweep for this frame: not trained on");
             }
             None => {
-                if shutdown.is_set() {
-                    idle_after_shutdown += 1;
-                    if idle_after_shutdown > 20 {
-                        break;
-                    }
+                if crate::feed::drained(&mut idle_after_shutdown, shutdown) {
+                    break;
                 }
                 tokio::time::sleep(Duration::from_micros(500)).await;
             }

@@ -61,6 +61,9 @@ pub struct ServiceArgs {
     /// Override the scenario's `fleet.pacing`: lock_step or real_time.
     #[arg(long, value_parser = parse_pacing)]
     pub pacing: Option<Pacing>,
+    /// Override the scenario's `run.frame_rate_hz`.
+    #[arg(long)]
+    pub frame_rate_hz: Option<f64>,
 }
 
 fn parse_pacing(text: &str) -> Result<Pacing, String> {
@@ -77,6 +80,9 @@ impl ServiceArgs {
         if let Some(pacing) = self.pacing {
             scenario.fleet.pacing = pacing;
         }
+        if let Some(hz) = self.frame_rate_hz {
+            scenario.run.frame_rate_hz = check_rate(hz)?;
+        }
         Ok(scenario)
     }
 
@@ -89,17 +95,27 @@ impl ServiceArgs {
     }
 }
 
-/// Arguments of `omnirange sim`.
+/// The robot a service is for, and its host's iceoryx2 settings.
 #[derive(Debug, Args)]
-pub struct SimArgs {
-    #[command(flatten)]
-    service: ServiceArgs,
-    /// The robot to drive.
+pub struct RobotArgs {
+    /// The robot's id in the scenario.
     #[arg(long)]
     robot: String,
     /// iceoryx2 file prefix (letters, digits, `_`), shared by the services of one host.
     #[arg(long, default_value = "omnirange_")]
     iox_prefix: String,
+    /// iceoryx2 configuration file (TOML, deploy/iceoryx2/); --iox-prefix overrides its prefix.
+    #[arg(long)]
+    iox_config: Option<PathBuf>,
+}
+
+/// Arguments of `omnirange sim`.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    service: ServiceArgs,
+    #[command(flatten)]
+    robot: RobotArgs,
     /// Seconds to wait for the consumer (and for each acknowledgement in lock step).
     #[arg(long, default_value_t = 120.0)]
     consumer_timeout_s: f64,
@@ -115,12 +131,8 @@ pub struct TrainerArgs {
     service: ServiceArgs,
     #[command(flatten)]
     zenoh: ZenohArgs,
-    /// The trainer robot.
-    #[arg(long)]
-    robot: String,
-    /// iceoryx2 file prefix.
-    #[arg(long, default_value = "omnirange_")]
-    iox_prefix: String,
+    #[command(flatten)]
+    robot: RobotArgs,
 }
 
 /// Arguments of `omnirange ranger`.
@@ -130,12 +142,8 @@ pub struct RangerArgs {
     service: ServiceArgs,
     #[command(flatten)]
     zenoh: ZenohArgs,
-    /// The camera-only robot.
-    #[arg(long)]
-    robot: String,
-    /// iceoryx2 file prefix.
-    #[arg(long, default_value = "omnirange_")]
-    iox_prefix: String,
+    #[command(flatten)]
+    robot: RobotArgs,
     /// `published` (the trainer's, for the same camera model) or `intrinsic` (this camera's
     /// own mirror model).
     #[arg(long, default_value = "published")]
@@ -189,6 +197,18 @@ pub struct RunArgs {
     /// Override the scenario's `fleet.pacing`: lock_step or real_time.
     #[arg(long, value_parser = parse_pacing)]
     pub pacing: Option<Pacing>,
+    /// Override the scenario's `run.frame_rate_hz` (e.g. to find the highest rate the fleet
+    /// sustains in real time).
+    #[arg(long)]
+    pub frame_rate_hz: Option<f64>,
+}
+
+fn check_rate(hz: f64) -> Result<f64> {
+    if hz.is_finite() && hz > 0.0 && hz <= 1000.0 {
+        Ok(hz)
+    } else {
+        bail!("--frame-rate-hz {hz}: need a number in (0, 1000]")
+    }
 }
 
 fn shutdown() -> Result<Shutdown> {
@@ -199,9 +219,10 @@ fn shutdown() -> Result<Shutdown> {
 pub fn sim(args: &SimArgs) -> Result<()> {
     let config = fleet::sim::SimConfig {
         scenario: args.service.scenario()?,
-        robot_id: args.robot.clone(),
-        iox_prefix: args.iox_prefix.clone(),
-        report: args.service.report(format!("sim-{}", args.robot))?,
+        robot_id: args.robot.robot.clone(),
+        iox_prefix: args.robot.iox_prefix.clone(),
+        iox_config: args.robot.iox_config.clone(),
+        report: args.service.report(format!("sim-{}", args.robot.robot))?,
         consumer_timeout: Duration::from_secs_f64(args.consumer_timeout_s),
         start_gate: args.start_gate.clone(),
     };
@@ -212,10 +233,11 @@ pub fn sim(args: &SimArgs) -> Result<()> {
 pub fn trainer(args: &TrainerArgs) -> Result<()> {
     let config = fleet::trainer_service::TrainerConfig {
         scenario: args.service.scenario()?,
-        robot_id: args.robot.clone(),
-        iox_prefix: args.iox_prefix.clone(),
+        robot_id: args.robot.robot.clone(),
+        iox_prefix: args.robot.iox_prefix.clone(),
+        iox_config: args.robot.iox_config.clone(),
         zenoh: args.zenoh.setup(),
-        report: args.service.report(format!("trainer-{}", args.robot))?,
+        report: args.service.report(format!("trainer-{}", args.robot.robot))?,
     };
     fleet::trainer_service::run(config, &shutdown()?).map(|_| ())
 }
@@ -229,11 +251,12 @@ pub fn ranger(args: &RangerArgs) -> Result<()> {
     };
     let config = fleet::ranger_service::RangerConfig {
         scenario: args.service.scenario()?,
-        robot_id: args.robot.clone(),
+        robot_id: args.robot.robot.clone(),
         calibration,
-        iox_prefix: args.iox_prefix.clone(),
+        iox_prefix: args.robot.iox_prefix.clone(),
+        iox_config: args.robot.iox_config.clone(),
         zenoh: args.zenoh.setup(),
-        report: args.service.report(format!("ranger-{}", args.robot))?,
+        report: args.service.report(format!("ranger-{}", args.robot.robot))?,
     };
     fleet::ranger_service::run(config, &shutdown()?).map(|_| ())
 }
@@ -303,6 +326,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         exe: std::env::current_exe().context("locating the omnirange executable")?,
         chaos_kill,
         pacing: args.pacing,
+        frame_rate_hz: args.frame_rate_hz.map(check_rate).transpose()?,
         progress: !args.quiet,
         ready_timeout: Duration::from_secs(120),
     };

@@ -156,3 +156,38 @@ fn increments_before_a_full_histogram_and_invalid_updates_are_refused() {
     ranger.on_histogram(&increment).expect("increment");
     assert_eq!(ranger.histogram_version(), 3);
 }
+
+#[test]
+fn the_intrinsic_calibration_follows_the_mirror_model_to_the_maximum_range() {
+    for (xi, gamma_px, h, w, hh) in [
+        (1.0, 100.0, 0.6, 320, 240),
+        (0.8, 170.0, 0.6, 640, 480),
+        (0.9, 342.0, 0.931, 1024, 768),
+    ] {
+        let geometry = omnicam::ImageGeometry {
+            width_px: w,
+            height_px: hh,
+            centre_px: [f64::from(w) / 2.0, f64::from(hh) / 2.0],
+            rim_radius_px: f64::from(hh) / 2.0,
+            self_mask_radius_px: 20.0,
+            flip_lr: false,
+        };
+        let camera = omnicam::Omnicam::new(
+            omnicam::CameraModel::Unified(omnicam::UnifiedModel { xi, gamma_px }),
+            geometry,
+            h,
+        )
+        .expect("camera");
+        let model = crate::intrinsic_range_model(&camera, 3.8).expect("model");
+        let mut r = 25.0;
+        while let Some(d) = camera.floor_distance_m(r).filter(|&d| d <= 3.8) {
+            let got = model.distance_m(r);
+            assert!(
+                (got - d).abs() < 0.01 + 0.005 * d,
+                "xi {xi}: radius {r} px: {got} m vs {d} m"
+            );
+            r += 3.0;
+        }
+        assert!(r > 60.0, "xi {xi}: checked out to {r} px");
+    }
+}

@@ -220,9 +220,9 @@ pub fn scanline_of(bearing_rad: f64, scanlines: usize) -> usize {
 }
 
 /// A camera's calibration from its own mirror model (what a maker's calibration sheet gives):
-/// a lookup table of the model's floor distance every 4 pixels from the self-mask to the radius
-/// of `max_range_m` (plus margin), eq. 6 fitted to the same points beyond them. For rangers
-/// whose camera no trainer shares.
+/// a lookup table with a knot every pixel of radius from the self-mask out to 1.5 x
+/// `max_range_m` (exact at the knots, linear between them), eq. 6 fitted to the same points
+/// beyond them. For rangers whose camera no trainer shares.
 pub fn intrinsic_range_model(camera: &Omnicam, max_range_m: f64) -> Result<RangeModel, CalibrationError> {
     let g = camera.geometry;
     let mut samples = Vec::new();
@@ -238,7 +238,10 @@ pub fn intrinsic_range_model(camera: &Omnicam, max_range_m: f64) -> Result<Range
         r += 1.0;
     }
     let fit = fit_alpha(&samples, camera.viewpoint_height_m)?;
-    let mut table = LookupTable::fit(&samples, camera.viewpoint_height_m)?;
-    table.alpha_px_per_rad = fit.alpha_px_per_rad;
-    Ok(RangeModel::Lookup(table))
+    Ok(RangeModel::Lookup(LookupTable {
+        radius_px: samples.iter().map(|s| s.radius_px).collect(),
+        distance_m: samples.iter().map(|s| s.distance_m).collect(),
+        viewpoint_height_m: camera.viewpoint_height_m,
+        alpha_px_per_rad: fit.alpha_px_per_rad,
+    }))
 }

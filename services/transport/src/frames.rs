@@ -17,7 +17,19 @@ pub struct FrameBus {
 impl FrameBus {
     /// A node whose shared-memory files all start with `prefix` (letters, digits, `_`).
     pub fn new(prefix: &str) -> Result<Self, TransportError> {
-        let mut config = Config::default();
+        Self::with_config(Config::default(), prefix)
+    }
+
+    /// As [`FrameBus::new`], starting from an iceoryx2 TOML configuration file (see
+    /// `deploy/iceoryx2/`); `prefix` overrides the file's `global.prefix`.
+    pub fn from_config_file(path: &std::path::Path, prefix: &str) -> Result<Self, TransportError> {
+        let text = path.display().to_string();
+        let file = FilePath::new(text.as_bytes()).map_err(|e| iox(format!("config path '{text}'"), e))?;
+        let config = Config::from_file(&file).map_err(|e| iox(format!("config file '{text}'"), e))?;
+        Self::with_config(config, prefix)
+    }
+
+    fn with_config(mut config: Config, prefix: &str) -> Result<Self, TransportError> {
         config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| iox(format!("prefix '{prefix}'"), e))?;
         let node = NodeBuilder::new()
             .config(&config)

@@ -94,7 +94,7 @@ impl LaserSubscriber {
     }
 
     /// The next valid sweep as (header, ranges in metres), if any; invalid ones are counted and
-    /// reported as errors naming the reason.
+    /// reported as errors naming the reason. Ranges at the maximum are exactly `max_range_m`.
     pub fn try_receive(&mut self) -> Result<Option<(LaserHeader, Vec<f64>)>, TransportError> {
         let Some(sample) = self.subscriber.receive().map_err(|e| iox("laser receive", e))? else {
             return Ok(None);
@@ -108,7 +108,14 @@ impl LaserSubscriber {
                 reason: e.to_string(),
             });
         }
-        Ok(Some((header, sample.payload().iter().map(|&r| f64::from(r)).collect())))
+        // f32 on the wire: a range at the maximum comes back as exactly the maximum (no return).
+        let max_f32 = header.max_range_m as f32;
+        let ranges = sample
+            .payload()
+            .iter()
+            .map(|&r| if r >= max_f32 { header.max_range_m } else { f64::from(r) })
+            .collect();
+        Ok(Some((header, ranges)))
     }
 }
 

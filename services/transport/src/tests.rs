@@ -96,3 +96,37 @@ fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
         assert!(stats.rejected() >= 1, "the garbage was not counted");
     });
 }
+
+#[test]
+fn the_deploy_iceoryx2_config_loads_and_laser_sweeps_are_checked() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let config = root.join("deploy/iceoryx2/iceoryx2.toml");
+    let bus = FrameBus::from_config_file(&config, &unique("cfg")).expect("the shipped config loads");
+    let missing = FrameBus::from_config_file(&root.join("deploy/iceoryx2/missing.toml"), &unique("cfg2"));
+    let err = missing.expect_err("a missing file is an error").to_string();
+    assert!(err.contains("missing.toml"), "{err}");
+    // A laser sweep over the configured node: its header is checked against the payload.
+    let mut subscriber = LaserSubscriber::open(&bus, "fleet1", "t1").expect("subscriber");
+    let publisher = LaserPublisher::open(&bus, "fleet1", "t1", 181).expect("publisher");
+    let header = proto::LaserHeader {
+        seq: 7,
+        angle_min_rad: -1.5,
+        angle_increment_rad: 0.0175,
+        max_range_m: 19.8,
+        ..proto::LaserHeader::default()
+    };
+    publisher.publish(header, &[1.0, 2.5, 19.8]).expect("publish");
+    let (got, ranges) = subscriber.try_receive().expect("receive").expect("a sweep");
+    assert_eq!((got.seq, got.beams), (7, 3));
+    assert_eq!(ranges, vec![1.0, 2.5, 19.8]);
+    let bad = proto::LaserHeader {
+        max_range_m: f64::NAN,
+        ..header
+    };
+    publisher.publish(bad, &[1.0]).expect("publish");
+    assert!(matches!(
+        subscriber.try_receive(),
+        Err(TransportError::Laser { seq: 7, .. })
+    ));
+    assert_eq!(subscriber.rejected, 1);
+}

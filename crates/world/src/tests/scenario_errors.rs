@@ -134,3 +134,31 @@ fn a_camera_model_outside_its_domain_is_rejected() {
     let msg = error_of(&text).to_string();
     assert!(msg.contains("robots[0].camera.model"), "{msg}");
 }
+
+#[test]
+fn bad_fleet_settings_name_the_field_and_its_line() {
+    let base = scenario_text("", "");
+    let text = format!("{base}\n[fleet]\nname = \"two words\"\n");
+    assert_eq!(
+        error_of(&text).to_string(),
+        format!(
+            "bad.toml:{}: fleet.name: 'two words': need 1-64 letters, digits, '_' or '-'",
+            line_containing(&text, "two words")
+        )
+    );
+    let text = format!("{base}\n[fleet]\npacing = \"whenever\"\n");
+    let msg = error_of(&text).to_string();
+    assert!(
+        msg.contains("fleet.pacing") && msg.contains("unknown variant `whenever`"),
+        "{msg}"
+    );
+    let text = format!("{base}\n[fleet]\nwarmup_frames = 0\n");
+    assert!(
+        error_of(&text)
+            .to_string()
+            .contains("fleet.warmup_frames: 0: need at least 1")
+    );
+    let ok = format!("{base}\n[fleet]\nlocalisation = \"scan_matching\"\npacing = \"real_time\"\n");
+    let s = parse_scenario(&ok, "ok.toml").expect("valid fleet section");
+    assert_eq!(s.fleet.localisation, crate::scenario::Localisation::ScanMatching);
+}
