@@ -35,6 +35,10 @@ pub struct MatcherConfig {
     pub min_points: usize,
     /// Weighted inlier fraction below this: a poor match.
     pub min_inlier_fraction: f64,
+    /// Degeneracy guard: where the scan's surfaces constrain one direction less than this
+    /// fraction of the other (a corridor's parallel walls), the match keeps the seed's position
+    /// along the weak direction. 0 disables it.
+    pub degenerate_ratio: f64,
 }
 
 impl Default for MatcherConfig {
@@ -52,6 +56,7 @@ impl Default for MatcherConfig {
             inlier_m: 0.1,
             min_points: 15,
             min_inlier_fraction: 0.5,
+            degenerate_ratio: 0.15,
         }
     }
 }
@@ -173,7 +178,7 @@ impl ScanMatcher {
             return MatchOutcome::TooFewPoints(scan.len());
         }
         let start = self.correlative(seed, &scan);
-        let pose = self.icp(start, &scan);
+        let pose = keep_seed_along_weak_direction(seed, self.icp(start, &scan), &scan, self.config.degenerate_ratio);
         let inlier_fraction = self.inlier_fraction(&pose, &scan);
         if inlier_fraction >= self.config.min_inlier_fraction {
             MatchOutcome::Matched { pose, inlier_fraction }
@@ -316,6 +321,59 @@ fn bounds(points: &[(f64, f64)]) -> Option<(f64, f64, f64, f64)> {
     }))
 }
 
+/// How well a scan's surfaces pin down each translation direction (robot frame): the weighted
+/// sum of n nᵀ over surface normals estimated from neighbouring points (consecutive points
+/// closer than 0.3 m). Returns the weak direction and the ratio of the weak to the strong
+/// eigenvalue (1 for a corner, 0 for one straight wall or two parallel ones).
+pub fn translation_constraint(scan: &[WeightedPoint]) -> Option<((f64, f64), f64)> {
+    let (mut a, mut b, mut c) = (0.0, 0.0, 0.0); // [[a, b], [b, c]]
+    for w in scan.windows(3) {
+        let (dx, dy) = (w[2].x_m - w[0].x_m, w[2].y_m - w[0].y_m);
+        let len = dx.hypot(dy);
+        if !(1e-6..0.3).contains(&len) {
+            continue;
+        }
+        let (nx, ny) = (-dy / len, dx / len);
+        let weight = w[1].weight;
+        a += weight * nx * nx;
+        b += weight * nx * ny;
+        c += weight * ny * ny;
+    }
+    if a + c <= 0.0 {
+        return None;
+    }
+    // Eigenvalues of a symmetric 2x2 matrix.
+    let mean = (a + c) / 2.0;
+    let spread = (((a - c) / 2.0).powi(2) + b * b).sqrt();
+    let (strong, weak) = (mean + spread, mean - spread);
+    // Eigenvector of the weak eigenvalue.
+    let (vx, vy) = if b.abs() > 1e-12 {
+        (weak - c, b)
+    } else if a <= c {
+        (1.0, 0.0)
+    } else {
+        (0.0, 1.0)
+    };
+    let norm = vx.hypot(vy).max(1e-12);
+    Some(((vx / norm, vy / norm), (weak / strong.max(1e-12)).max(0.0)))
+}
+
+/// The matched pose, but with the seed's position along the scan's weak direction when the scan
+/// is degenerate (ratio below `min_ratio`): the matcher cannot observe motion along a corridor.
+fn keep_seed_along_weak_direction(seed: &Pose, matched: Pose, scan: &[WeightedPoint], min_ratio: f64) -> Pose {
+    let Some(((ux, uy), ratio)) = translation_constraint(scan) else {
+        return matched;
+    };
+    if ratio >= min_ratio {
+        return matched;
+    }
+    // The weak direction in the world frame (the scan is in the robot frame at `matched`).
+    let (s, c) = matched.yaw_rad.sin_cos();
+    let (ex, ey) = (c * ux - s * uy, s * ux + c * uy);
+    let along = (seed.x_m - matched.x_m) * ex + (seed.y_m - matched.y_m) * ey;
+    Pose::new(matched.x_m + along * ex, matched.y_m + along * ey, matched.yaw_rad)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -378,5 +436,36 @@ mod tests {
             ScanMatcher::new(MatcherConfig::default()).match_scan(&first, &scan),
             MatchOutcome::NoMap
         ));
+    }
+
+    #[test]
+    fn a_corridor_is_degenerate_along_its_walls_and_a_corner_is_not() {
+        let wall = |y: f64| {
+            (0..60).map(move |i| WeightedPoint {
+                x_m: -3.0 + 0.1 * f64::from(i),
+                y_m: y,
+                weight: 1.0,
+            })
+        };
+        let corridor: Vec<WeightedPoint> = wall(0.8).chain(wall(-0.8)).collect();
+        let ((ux, uy), ratio) = translation_constraint(&corridor).expect("constraint");
+        assert!(ratio < 0.01, "{ratio}");
+        assert!(ux.abs() > 0.99 && uy.abs() < 0.1, "weak direction ({ux}, {uy})");
+        let mut corner: Vec<WeightedPoint> = wall(0.8).collect();
+        corner.extend((0..40).map(|i| WeightedPoint {
+            x_m: 2.0,
+            y_m: 0.8 - 0.1 * f64::from(i),
+            weight: 1.0,
+        }));
+        assert!(translation_constraint(&corner).expect("constraint").1 > 0.3);
+        // A match in a corridor keeps the seed's position along it, whatever the search found.
+        let seed = Pose::new(1.0, 2.0, 0.5);
+        let matched = Pose::new(1.3, 2.05, 0.5);
+        let kept = keep_seed_along_weak_direction(&seed, matched, &corridor, 0.15);
+        let (c, s) = (0.5f64.cos(), 0.5f64.sin());
+        let along = |p: &Pose| p.x_m * c + p.y_m * s;
+        let across = |p: &Pose| -p.x_m * s + p.y_m * c;
+        assert!((along(&kept) - along(&seed)).abs() < 1e-9);
+        assert!((across(&kept) - across(&matched)).abs() < 1e-9);
     }
 }

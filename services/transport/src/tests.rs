@@ -93,7 +93,17 @@ fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
         let (got_key, got) = received.expect("no histogram within 5 s");
         assert_eq!(got_key, key);
         assert_eq!(got, update);
-        assert!(stats.rejected() >= 1, "the garbage was not counted");
+        // Now that the sessions have met, garbage then a good message: in order on one key,
+        // so the garbage was seen (and counted) before the good message arrives.
+        let rejected_before = stats.rejected();
+        a.put(&key, vec![1u8, 2, 3]).await.expect("put garbage");
+        publish(&a, &key, &update).await.expect("publish");
+        let (_, again) = tokio::time::timeout(Duration::from_secs(5), receive::<HistogramUpdate>(&subscriber, &stats))
+            .await
+            .expect("the good message within 5 s")
+            .expect("decodes");
+        assert_eq!(again, update);
+        assert!(stats.rejected() > rejected_before, "the garbage was not counted");
     });
 }
 

@@ -97,6 +97,39 @@ fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
         a.decode_rejected == 3 && a.scans_merged == 1
     });
     assert_eq!(agg.scans_refused, 0);
+    // The merged scan is in the map: a snapshot query answers with it, and tiles were published.
+    let stats = DecodeStats::default();
+    let snapshot = rt
+        .block_on(transport::query::<proto::MapSnapshot>(
+            &tester,
+            &keys::map_snapshot(&fleet),
+            Duration::from_secs(5),
+            &stats,
+        ))
+        .expect("query")
+        .expect("a snapshot");
+    assert_eq!(snapshot.scans_merged, 1);
+    assert!(
+        snapshot.tiles.iter().any(|t| t.log_odds_q4.iter().any(|&v| v > 0)),
+        "an occupied cell"
+    );
+    let updates = rt.block_on(async {
+        let sub = tester
+            .declare_subscriber(keys::map_update(&fleet))
+            .await
+            .expect("subscribe");
+        // One more scan: its tiles go out within the update period (1 s).
+        transport::publish(&tester, &keys::scan(&fleet, "r2"), &scan_of("r2"))
+            .await
+            .expect("scan");
+        tokio::time::timeout(
+            Duration::from_secs(5),
+            transport::receive::<proto::MapUpdate>(&sub, &stats),
+        )
+        .await
+    });
+    let (_, update) = updates.expect("a map update within 5 s").expect("decodes");
+    assert!(!update.tiles.is_empty());
     let got: RangerReport = h.wait_status("ranger-r2", Duration::from_secs(30), |r: &RangerReport| {
         r.decode_rejected == 6 && r.histogram_updates == 1
     });
@@ -121,6 +154,7 @@ fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
     let ranger = ranger.join().expect("the ranger did not crash");
     let agg = aggregator.join().expect("the aggregator did not crash");
     assert_eq!((ranger.decode_rejected, ranger.feed.frames_rejected), (6, 1));
-    assert_eq!((agg.decode_rejected, agg.scans_merged), (3, 1));
+    assert_eq!((agg.decode_rejected, agg.scans_merged), (3, 2));
+    assert!(agg.map_updates_published >= 1 && agg.snapshots_served == 1);
     assert!(h.dir.join("maps/map.png").exists(), "maps written at shutdown");
 }
