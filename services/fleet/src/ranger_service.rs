@@ -67,6 +67,8 @@ pub struct RangerReport {
     pub first_histogram_version: u64,
     /// Histogram version at the end.
     pub last_histogram_version: u64,
+    /// Image radius of the maximum range under the calibration in use, pixels.
+    pub max_range_radius_px: Option<f64>,
     /// Milliseconds from start to the first histogram.
     pub first_histogram_after_ms: Option<u64>,
     /// Messages on our keys that did not decode (logged with key and reason).
@@ -97,7 +99,11 @@ fn apply_histogram(core: &mut RangerCore, update: &HistogramUpdate, report: &mut
 
 fn apply_calibration(core: &mut RangerCore, calibration: &CameraCalibration) {
     match core.on_calibration(calibration) {
-        Ok(()) => tracing::info!(camera = %calibration.camera_model_id, "calibration in use"),
+        Ok(()) => tracing::info!(
+            camera = %calibration.camera_model_id,
+            max_range_radius_px = ?core.max_range_radius_px(),
+            "calibration in use"
+        ),
         Err(e) => tracing::error!(error = %e, "calibration refused"),
     }
 }
@@ -172,6 +178,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
             }
         }
         report.decode_rejected = stats.rejected();
+        report.max_range_radius_px = core.max_range_radius_px();
         let waiting = core.waiting_for();
         if hold_frames && waiting.is_some() {
             // Lock step: leave the frame in shared memory, unacknowledged, so the simulator waits

@@ -23,6 +23,9 @@ pub struct RobotSummary {
     pub camera_model_id: String,
     /// Calibration source (rangers).
     pub calibration: Option<CalibrationSource>,
+    /// Image radius of the maximum range under the ranger's calibration, pixels (a wrong
+    /// calibration shows here first).
+    pub max_range_radius_px: Option<f64>,
     /// Frames its driver published.
     pub frames_published: u64,
     /// Frames per second its driver achieved.
@@ -144,6 +147,7 @@ pub fn build_summary(scenario: &Scenario, run_dir: &Path, wall_s: f64, restarts:
                 s.role = "ranger".into();
                 s.camera_model_id = g.camera_model_id;
                 s.calibration = g.calibration;
+                s.max_range_radius_px = g.max_range_radius_px;
                 s.frames_used = g.feed.frames_used + restart.map_or(0, |x| x.frames_used_before);
                 s.frames_dropped = g.feed.frames_dropped;
                 s.frames_rejected = g.feed.frames_rejected;

@@ -84,6 +84,11 @@ impl RangerCore {
         self.histogram.as_ref().map_or(0, ColourHistogram::version)
     }
 
+    /// Image radius of the maximum range under the calibration in use (where scanlines end).
+    pub fn max_range_radius_px(&self) -> Option<f64> {
+        self.model.as_ref().map(|m| m.radius_px(self.params.max_range_m))
+    }
+
     /// What the ranger waits for, if anything.
     pub fn waiting_for(&self) -> Option<Waiting> {
         if self.classifier.is_none() {
