@@ -8,7 +8,7 @@ use crate::Shutdown;
 use crate::feed::{FeedCounts, FrameFeed};
 use crate::session::{ReportDir, ZenohSetup};
 use anyhow::Result;
-use proto::{CameraCalibration, HistogramUpdate, LaserHeader, Pose2D, SensorKind, keys};
+use proto::{LaserHeader, Pose2D, SensorKind, keys};
 use rangefinder::LaserScanView;
 use ranger::{TrainerCore, TrainerOutput, TrainerSettings};
 use std::collections::BTreeMap;
@@ -139,17 +139,28 @@ impl Trainer {
 
 type QueryableOf = zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>;
 
-/// Answers waiting queries with `message` (if there is one yet).
-pub(crate) async fn answer<M: proto::Message>(queryable: &QueryableOf, message: Option<&M>) -> Result<u64> {
+/// Answers waiting queries with the message `latest` builds (built only when a query waits,
+/// and only if there is one yet).
+pub(crate) async fn answer<M: proto::Message>(
+    queryable: &QueryableOf,
+    latest: impl FnOnce() -> Option<M>,
+) -> Result<u64> {
+    let Ok(Some(first)) = queryable.try_recv() else {
+        return Ok(0);
+    };
+    let Some(message) = latest() else {
+        return Ok(0); // dropping the queries ends them with no reply
+    };
+    let bytes = proto::encode(&message)?;
     let mut answered = 0;
-    while let Ok(Some(query)) = queryable.try_recv() {
-        if let Some(m) = message {
-            query
-                .reply(query.key_expr().clone(), proto::encode(m)?)
-                .await
-                .map_err(|e| anyhow::anyhow!("reply to {}: {e}", query.key_expr()))?;
-            answered += 1;
-        }
+    let mut next = Some(first);
+    while let Some(query) = next {
+        query
+            .reply(query.key_expr().clone(), bytes.clone())
+            .await
+            .map_err(|e| anyhow::anyhow!("reply to {}: {e}", query.key_expr()))?;
+        answered += 1;
+        next = queryable.try_recv().ok().flatten();
     }
     Ok(answered)
 }
@@ -203,10 +214,10 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
     let mut last_status = Instant::now();
     let mut idle_after_shutdown = 0;
     loop {
-        let full: Option<HistogramUpdate> = trainer.core.latest_full();
-        trainer.report.queries_answered += answer(&hist_queryable, full.as_ref()).await?;
-        let calibration: Option<CameraCalibration> = trainer.core.calibration().cloned();
-        trainer.report.queries_answered += answer(&cal_queryable, calibration.as_ref()).await?;
+        let core = &trainer.core;
+        let answered = answer(&hist_queryable, || core.latest_full()).await?
+            + answer(&cal_queryable, || core.calibration().cloned()).await?;
+        trainer.report.queries_answered += answered;
         loop {
             match lasers.try_receive() {
                 Ok(Some((header, ranges))) => {
