@@ -204,7 +204,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
     let update_period = Duration::from_secs_f64(config.scenario.fleet.map_update_period_s);
     let write_period = Duration::from_secs_f64(config.scenario.fleet.map_write_period_s);
     std::fs::create_dir_all(&config.out_dir).with_context(|| format!("creating {}", config.out_dir.display()))?;
-    let session = config.zenoh.open().await?;
+    let (session, listen) = config.zenoh.open_listening().await?;
     let zerr = |what: &str, e: zenoh::Error| anyhow::anyhow!("{what}: {e}");
     let scans = session
         .declare_subscriber(keys::all_scans(&fleet))
@@ -231,7 +231,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         started: Instant::now(),
         config,
     };
-    agg.config.report.mark_ready()?;
+    agg.config.report.mark_ready(&listen)?;
     tracing::info!(fleet, "aggregator ready");
     let (mut last_update, mut last_write, mut last_status) = (Instant::now(), Instant::now(), Instant::now());
     let mut last_scan = Instant::now();

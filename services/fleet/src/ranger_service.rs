@@ -132,7 +132,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
             },
         );
     }
-    let session = config.zenoh.open().await?;
+    let (session, listen) = config.zenoh.open_listening().await?;
     let _token = crate::session::declare_alive(&session, &fleet, &config.robot_id).await?;
     let zerr = |what: &str, e: zenoh::Error| anyhow::anyhow!("{what}: {e}");
     let hist_key = keys::histogram(&fleet);
@@ -157,7 +157,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
     }
     let bus = crate::session::frame_bus(&config.iox_prefix, config.iox_config.as_deref())?;
     let mut feed = FrameFeed::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
-    config.report.mark_ready()?;
+    config.report.mark_ready(&listen)?;
     tracing::info!(robot = %config.robot_id, camera = %camera_model_id, calibration = ?config.calibration, "ranger ready");
     let scan_key = keys::scan(&fleet, &config.robot_id);
     let hold_frames = s.fleet.pacing == world::scenario::Pacing::LockStep;

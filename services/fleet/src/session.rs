@@ -16,9 +16,15 @@ pub enum ZenohSetup {
 impl ZenohSetup {
     /// Opens the session.
     pub async fn open(&self) -> Result<Session, TransportError> {
+        Ok(self.open_listening().await?.0)
+    }
+
+    /// Opens the session; also returns the endpoints it listens on (a `tcp/<ip>:0` endpoint
+    /// resolved to the port it got; none are known for a configuration file).
+    pub async fn open_listening(&self) -> Result<(Session, Vec<String>), TransportError> {
         match self {
-            ZenohSetup::Endpoints(c) => transport::open_session(c).await,
-            ZenohSetup::File(path) => transport::open_session_from_file(path).await,
+            ZenohSetup::Endpoints(c) => transport::open_session_listening(c).await,
+            ZenohSetup::File(path) => Ok((transport::open_session_from_file(path).await?, Vec::new())),
         }
     }
 }
@@ -48,9 +54,14 @@ impl ReportDir {
         self.dir.join(format!("{}.ready", self.name))
     }
 
-    /// Marks the service ready.
-    pub fn mark_ready(&self) -> std::io::Result<()> {
-        crate::status::write_atomic(&self.ready_path(), b"ready\n")
+    /// Marks the service ready, naming the zenoh endpoints it listens on (JSON [`Ready`]).
+    pub fn mark_ready(&self, listen: &[String]) -> std::io::Result<()> {
+        crate::status::write_json(
+            &self.ready_path(),
+            &Ready {
+                listen: listen.to_vec(),
+            },
+        )
     }
 
     /// Writes the status file.
@@ -62,6 +73,18 @@ impl ReportDir {
     pub fn report<T: serde::Serialize>(&self, value: &T) {
         write_json_logged(&self.report_path(), value);
     }
+}
+
+/// The content of a ready mark.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Ready {
+    /// zenoh endpoints the service listens on (empty for a service without zenoh).
+    pub listen: Vec<String>,
+}
+
+/// Reads a ready mark written by [`ReportDir::mark_ready`].
+pub fn read_ready(path: &Path) -> anyhow::Result<Ready> {
+    crate::status::read_json(path).map_err(|e| anyhow::anyhow!("ready mark {}: {e}", path.display()))
 }
 
 fn write_json_logged<T: serde::Serialize>(path: &Path, value: &T) {

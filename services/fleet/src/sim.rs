@@ -177,7 +177,7 @@ pub fn run(config: SimConfig, shutdown: &Shutdown) -> Result<SimReport> {
         frame_count,
         ..SimReport::default()
     };
-    config.report.mark_ready()?;
+    config.report.mark_ready(&[])?;
     if let Some(gate) = &config.start_gate {
         while !gate.exists() {
             if shutdown.is_set() {

@@ -1,7 +1,8 @@
 //! `omnirange run`: starts every service of a scenario as a real child process on this host
-//! and supervises them. zenoh: each service is a peer listening on its own loopback port and
-//! connecting to the services started before it (an explicit full mesh, multicast scouting
-//! off: two runs never see each other). iceoryx2: one file prefix per run.
+//! and supervises them. zenoh: each service is a peer listening on a loopback port it picks itself
+//! (`tcp/127.0.0.1:0`; it names the port in its ready mark) and connecting to the services
+//! running before it (an explicit full mesh, multicast scouting off: two runs never see each
+//! other). iceoryx2: one file prefix per run.
 //!
 //! Order: aggregator, trainers, rangers (each waits until the previous ones are ready), then
 //! one simulator driver per robot. When every driver has finished, trainers and rangers are
@@ -63,8 +64,17 @@ struct Fleet {
 }
 
 impl Fleet {
+    /// Starts a child and waits until it is ready; a zenoh peer listens on a port of its own
+    /// choosing (it names it in its ready mark) and connects to every running peer.
     fn start(&mut self, spec: ChildSpec, exe: &Path, timeout: Duration) -> Result<()> {
-        let mut child = Child::spawn(spec, exe, &self.run_dir)?;
+        let mut extra = Vec::new();
+        if spec.zenoh_peer {
+            extra.extend(["--listen".to_owned(), "tcp/127.0.0.1:0".to_owned()]);
+            for endpoint in self.children.iter().flat_map(|c| &c.listen) {
+                extra.extend(["--connect".to_owned(), endpoint.clone()]);
+            }
+        }
+        let mut child = Child::spawn(spec, &extra, exe, &self.run_dir)?;
         child.wait_ready(timeout)?;
         self.children.push(child);
         Ok(())
@@ -99,33 +109,19 @@ impl Fleet {
     }
 }
 
-fn free_port() -> Result<u16> {
-    Ok(transport::free_loopback_port()?)
-}
-
-/// The services of a scenario, in start order, with their zenoh endpoints.
+/// The services of a scenario, in start order.
 fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path) -> Result<Vec<ChildSpec>> {
     let pacing = match scenario.fleet.pacing {
         world::scenario::Pacing::LockStep => "lock_step",
         world::scenario::Pacing::RealTime => "real_time",
     };
     let mut specs = Vec::new();
-    let mut listen: Vec<String> = Vec::new();
     let trainer_models: Vec<String> = scenario
         .robots
         .iter()
         .filter(|r| r.role == Role::Trainer)
         .map(|r| world::camera_of(&r.camera).map(|c| crate::camera_model_id(&c)))
         .collect::<Result<_, _>>()?;
-    let mut zenoh_service = |kind: &str, name: String, mut args: Vec<String>| -> Result<ChildSpec> {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-        args.extend(["--listen".into(), endpoint.clone()]);
-        for e in &listen {
-            args.extend(["--connect".into(), e.clone()]);
-        }
-        listen.push(endpoint);
-        Ok(ChildSpec::new(kind, name, args))
-    };
     let common = |robot: Option<&str>| {
         let mut a = vec![
             "--scenario".to_owned(),
@@ -145,7 +141,7 @@ fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path)
     let mut agg_args = vec!["aggregator".to_owned()];
     agg_args.extend(common(None));
     agg_args.extend(["--out".into(), out_dir.display().to_string(), "--evaluate".into()]);
-    specs.push(zenoh_service("aggregator", "aggregator".into(), agg_args)?);
+    specs.push(ChildSpec::zenoh_peer("aggregator", "aggregator".into(), agg_args));
     for role in [Role::Trainer, Role::Ranger] {
         for r in scenario.robots.iter().filter(|r| r.role == role) {
             let (kind, mut args) = match role {
@@ -162,7 +158,7 @@ fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path)
                 };
                 args.extend(["--calibration".into(), source.into()]);
             }
-            specs.push(zenoh_service(kind, format!("{kind}-{}", r.id), args)?);
+            specs.push(ChildSpec::zenoh_peer(kind, format!("{kind}-{}", r.id), args));
         }
     }
     for r in &scenario.robots {

@@ -17,6 +17,9 @@ pub struct ChildSpec {
     pub name: String,
     /// `omnirange` arguments.
     pub args: Vec<String>,
+    /// A zenoh peer: started with `--listen tcp/127.0.0.1:0` and `--connect` to the services
+    /// already running (added at spawn time, so a restart connects to the live ones).
+    pub zenoh_peer: bool,
 }
 
 impl ChildSpec {
@@ -26,6 +29,15 @@ impl ChildSpec {
             kind: kind.to_owned(),
             name,
             args,
+            zenoh_peer: false,
+        }
+    }
+
+    /// A zenoh peer's spec (see [`ChildSpec::zenoh_peer`]).
+    pub fn zenoh_peer(kind: &str, name: String, args: Vec<String>) -> Self {
+        Self {
+            zenoh_peer: true,
+            ..Self::new(kind, name, args)
         }
     }
 }
@@ -40,16 +52,19 @@ pub struct Child {
     ready: PathBuf,
     status: Option<ExitStatus>,
     stopping: bool,
+    /// The zenoh endpoints it listens on (from its ready mark).
+    pub listen: Vec<String>,
 }
 
 impl Child {
-    /// Starts `exe` with the spec's arguments.
-    pub fn spawn(spec: ChildSpec, exe: &Path, run_dir: &Path) -> Result<Self> {
+    /// Starts `exe` with the spec's arguments, then `extra_args`.
+    pub fn spawn(spec: ChildSpec, extra_args: &[String], exe: &Path, run_dir: &Path) -> Result<Self> {
         let log = run_dir.join(format!("{}.log", spec.name));
         let ready = run_dir.join(format!("{}.ready", spec.name));
         let stderr = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
         let process = Command::new(exe)
             .args(&spec.args)
+            .args(extra_args)
             .args(["--run-dir", &run_dir.display().to_string(), "--name", &spec.name])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -64,6 +79,7 @@ impl Child {
             ready,
             status: None,
             stopping: false,
+            listen: Vec::new(),
         })
     }
 
@@ -110,6 +126,13 @@ impl Child {
                 );
             }
             std::thread::sleep(Duration::from_millis(20));
+        }
+        self.listen = crate::session::read_ready(&self.ready)?.listen;
+        if self.spec.zenoh_peer && self.listen.is_empty() {
+            bail!(
+                "service {} is ready but names no zenoh endpoint it listens on",
+                self.spec.name
+            );
         }
         Ok(())
     }

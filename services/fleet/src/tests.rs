@@ -45,16 +45,21 @@ impl Harness {
         }
     }
 
-    /// A new peer: listens on a fresh port and connects to every earlier one.
-    fn zenoh(&mut self) -> ZenohSetup {
-        let endpoint = format!("tcp/127.0.0.1:{}", transport::free_loopback_port().expect("port"));
-        let setup = ZenohSetup::Endpoints(ZenohConfig {
+    /// A new peer: listens on a port of its own choosing and connects to every service ready
+    /// so far (their ready marks name their endpoints).
+    fn zenoh(&self) -> ZenohSetup {
+        ZenohSetup::Endpoints(ZenohConfig {
             mode: "peer".into(),
-            listen: vec![endpoint.clone()],
+            listen: vec!["tcp/127.0.0.1:0".into()],
             connect: self.endpoints.clone(),
-        });
-        self.endpoints.push(endpoint);
-        setup
+        })
+    }
+
+    /// A test's own peer (observer, tester): every service started afterwards connects to it.
+    fn open_peer(&mut self, rt: &tokio::runtime::Runtime) -> zenoh::Session {
+        let (session, listen) = rt.block_on(self.zenoh().open_listening()).expect("test peer session");
+        self.endpoints.extend(listen);
+        session
     }
 
     fn report(&self, name: &str) -> ReportDir {
@@ -64,12 +69,16 @@ impl Harness {
         }
     }
 
-    fn wait_ready(&self, name: &str) {
+    fn wait_ready(&mut self, name: &str) {
         let start = Instant::now();
-        while !self.report(name).ready_path().exists() {
+        let path = self.report(name).ready_path();
+        while !path.exists() {
             assert!(start.elapsed() < Duration::from_secs(60), "{name} not ready");
             std::thread::sleep(Duration::from_millis(10));
         }
+        let ready = crate::session::read_ready(&path).expect("ready mark");
+        assert!(!ready.listen.is_empty(), "{name} names no endpoint");
+        self.endpoints.extend(ready.listen);
     }
 
     fn sim(&self, robot: &str, shutdown: &Shutdown) -> JoinHandle<crate::sim::SimReport> {

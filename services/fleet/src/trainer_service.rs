@@ -183,7 +183,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
         calibration_frames: s.fleet.calibration_frames,
     };
     let core = TrainerCore::new(settings, camera)?;
-    let session = config.zenoh.open().await?;
+    let (session, listen) = config.zenoh.open_listening().await?;
     let _token = crate::session::declare_alive(&session, &fleet, &config.robot_id).await?;
     let hist_queryable = session
         .declare_queryable(keys::histogram(&fleet))
@@ -208,7 +208,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
             ..TrainerReport::default()
         },
     };
-    config.report.mark_ready()?;
+    config.report.mark_ready(&listen)?;
     tracing::info!(robot = %config.robot_id, "trainer ready");
     let mut pending: BTreeMap<u64, (LaserHeader, Vec<f64>)> = BTreeMap::new();
     let mut last_status = Instant::now();

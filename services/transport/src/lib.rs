@@ -9,8 +9,8 @@ pub mod zenoh_bus;
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
 pub use sensors::{AckPublisher, AckSubscriber, LaserPublisher, LaserSubscriber};
 pub use zenoh_bus::{
-    DecodeStats, SampleSubscriber, ZenohConfig, decode_sample, free_loopback_port, loopback_pair, open_session,
-    open_session_from_file, publish, query, receive, try_receive,
+    DecodeStats, SampleSubscriber, ZenohConfig, decode_sample, loopback_pair, open_session, open_session_from_file,
+    open_session_listening, publish, query, receive, try_receive,
 };
 
 /// Why a transport operation failed.

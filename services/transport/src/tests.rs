@@ -140,3 +140,55 @@ fn the_deploy_iceoryx2_config_loads_and_laser_sweeps_are_checked() {
     ));
     assert_eq!(subscriber.rejected, 1);
 }
+
+#[test]
+fn a_listen_port_taken_by_another_process_is_replaced_by_a_free_one() {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("runtime");
+    // Another process holds the first port the picker offers (as when an outgoing connection
+    // or another run takes a port between the pick and zenoh's bind).
+    let squatter = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+    let taken = squatter.local_addr().expect("addr").port();
+    let mut offered = Vec::new();
+    let mut picks = 0;
+    let mut pick = |host: &str| {
+        picks += 1;
+        let port = if picks == 1 {
+            taken
+        } else {
+            std::net::TcpListener::bind((host, 0))
+                .expect("bind")
+                .local_addr()
+                .expect("addr")
+                .port()
+        };
+        offered.push(port);
+        Ok(port)
+    };
+    let config = ZenohConfig {
+        mode: "peer".into(),
+        listen: vec!["tcp/127.0.0.1:0".into()],
+        connect: vec![],
+    };
+    let (session, listen) = runtime
+        .block_on(zenoh_bus::open_listening_with(&config, &mut pick))
+        .expect("session");
+    assert_eq!(offered.len(), 2, "one retry after the taken port: {offered:?}");
+    assert_eq!(offered[0], taken);
+    assert_eq!(listen, vec![format!("tcp/127.0.0.1:{}", offered[1])]);
+    // An explicit port that is taken stays an error (a deployment's choice must not move).
+    let explicit = ZenohConfig {
+        listen: vec![format!("tcp/127.0.0.1:{taken}")],
+        ..config
+    };
+    match runtime.block_on(open_session_listening(&explicit)) {
+        Err(TransportError::Zenoh { reason, .. }) => assert!(reason.contains("in use"), "{reason}"),
+        Ok(_) => panic!("an explicit port in use was accepted"),
+        Err(other) => panic!("unexpected error {other}"),
+    }
+    drop(session);
+    drop(squatter);
+}

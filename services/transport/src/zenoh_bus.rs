@@ -32,8 +32,51 @@ fn json_list(items: &[String]) -> String {
 }
 
 /// Opens a session with multicast scouting off and only the given endpoints (so that two runs
-/// on one machine never find each other).
+/// on one machine never find each other). A `tcp/<ip>:0` listen endpoint gets a free port (see
+/// [`open_session_listening`]).
 pub async fn open_session(c: &ZenohConfig) -> Result<Session, TransportError> {
+    Ok(open_session_listening(c).await?.0)
+}
+
+/// How many fresh ports [`open_session_listening`] tries before it gives up.
+const PORT_ATTEMPTS: usize = 8;
+
+/// Opens a session like [`open_session`] and returns the endpoints it listens on. A listen
+/// endpoint with port 0 (`tcp/127.0.0.1:0`) is given a port that was free a moment ago; if
+/// another process takes it first ("address already in use"), it tries again with a new one.
+/// Explicit ports are used as given (a port in use is an error).
+pub async fn open_session_listening(c: &ZenohConfig) -> Result<(Session, Vec<String>), TransportError> {
+    open_listening_with(c, &mut free_port).await
+}
+
+/// [`open_session_listening`] with the port picker given (tests hand it a taken port first).
+pub(crate) async fn open_listening_with(
+    c: &ZenohConfig,
+    pick_port: &mut (dyn FnMut(&str) -> Result<u16, TransportError> + Send),
+) -> Result<(Session, Vec<String>), TransportError> {
+    let auto = c.listen.iter().any(|e| auto_port_host(e).is_some());
+    let mut attempt = 0;
+    loop {
+        attempt += 1;
+        let listen = c
+            .listen
+            .iter()
+            .map(|e| match auto_port_host(e) {
+                Some(host) => Ok(format!("tcp/{host}:{}", pick_port(host)?)),
+                None => Ok(e.clone()),
+            })
+            .collect::<Result<Vec<_>, TransportError>>()?;
+        match zenoh::open(peer_config(c, &listen)?).await {
+            Ok(session) => return Ok((session, listen)),
+            Err(e) if auto && attempt < PORT_ATTEMPTS && address_in_use(&e.to_string()) => {
+                tracing::info!(attempt, error = %e, "listen port taken meanwhile: trying another");
+            }
+            Err(e) => return Err(zerr("open", e)),
+        }
+    }
+}
+
+fn peer_config(c: &ZenohConfig, listen: &[String]) -> Result<zenoh::Config, TransportError> {
     let mut config = zenoh::Config::default();
     let set = |config: &mut zenoh::Config, key: &str, value: String| {
         config
@@ -42,9 +85,26 @@ pub async fn open_session(c: &ZenohConfig) -> Result<Session, TransportError> {
     };
     set(&mut config, "mode", format!("\"{}\"", c.mode))?;
     set(&mut config, "scouting/multicast/enabled", "false".into())?;
-    set(&mut config, "listen/endpoints", json_list(&c.listen))?;
+    set(&mut config, "listen/endpoints", json_list(listen))?;
     set(&mut config, "connect/endpoints", json_list(&c.connect))?;
-    zenoh::open(config).await.map_err(|e| zerr("open", e))
+    Ok(config)
+}
+
+/// The host of a `tcp/<host>:0` endpoint.
+fn auto_port_host(endpoint: &str) -> Option<&str> {
+    endpoint.strip_prefix("tcp/")?.strip_suffix(":0")
+}
+
+/// zenoh reports a taken port in the OS's words (Linux: "Address already in use (os error 98)").
+fn address_in_use(reason: &str) -> bool {
+    reason.contains("Address already in use") || reason.contains("os error 98")
+}
+
+/// A TCP port on `host` that was free when asked (bound, read and released).
+fn free_port(host: &str) -> Result<u16, TransportError> {
+    let listener =
+        std::net::TcpListener::bind((host, 0)).map_err(|e| zerr(format!("bind a free port on {host}"), e))?;
+    Ok(listener.local_addr().map_err(|e| zerr("read the free port", e))?.port())
 }
 
 /// Encodes and puts a message on `key` (congestion control: block, never drop fragments).
@@ -148,25 +208,18 @@ pub async fn open_session_from_file(path: &std::path::Path) -> Result<Session, T
     zenoh::open(config).await.map_err(|e| zerr("open", e))
 }
 
-/// A free TCP port on loopback (bound, read and released; for unique test and run endpoints).
-pub fn free_loopback_port() -> Result<u16, TransportError> {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(|e| zerr("bind a free port", e))?;
-    Ok(listener.local_addr().map_err(|e| zerr("read the free port", e))?.port())
-}
-
 /// Two peer sessions on a fresh loopback endpoint: the first listens, the second connects.
 pub async fn loopback_pair() -> Result<(Session, Session), TransportError> {
-    let endpoint = format!("tcp/127.0.0.1:{}", free_loopback_port()?);
-    let listener = open_session(&ZenohConfig {
+    let (listener, endpoints) = open_session_listening(&ZenohConfig {
         mode: "peer".into(),
-        listen: vec![endpoint.clone()],
+        listen: vec!["tcp/127.0.0.1:0".into()],
         connect: vec![],
     })
     .await?;
     let connector = open_session(&ZenohConfig {
         mode: "peer".into(),
         listen: vec![],
-        connect: vec![endpoint],
+        connect: endpoints,
     })
     .await?;
     Ok((listener, connector))

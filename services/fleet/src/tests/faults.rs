@@ -41,7 +41,7 @@ fn scan_of(robot: &str) -> RangeScan {
 fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
     let mut h = Harness::new("garbage");
     let rt = runtime();
-    let tester = rt.block_on(h.zenoh().open()).expect("tester session");
+    let tester = h.open_peer(&rt);
     let aggregator = h.aggregator();
     let ranger = h.ranger("r2", CalibrationSource::Intrinsic);
     let s = scenario();

@@ -19,9 +19,8 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
     let mut h = Harness::new("lockstep");
     let rt = runtime();
     // The observer: the first peer, so that every service connects to it.
-    let observer_setup = h.zenoh();
+    let session = h.open_peer(&rt);
     let seen = Arc::new(Mutex::new(Seen::default()));
-    let session = rt.block_on(observer_setup.open()).expect("observer session");
     let fleet = scenario().fleet.name;
     let subscribe = |key: String| {
         rt.block_on(async { session.declare_subscriber(key).await })
