@@ -165,3 +165,70 @@ fn a_killed_ranger_leaves_rejoins_and_its_scans_merge_again() {
         assert_eq!(u(&r["scans_merged"]), u(&r["scans_published"]), "{id}");
     }
 }
+
+#[test]
+fn an_interrupted_run_stops_every_child_and_writes_a_partial_summary() {
+    let out = scratch_dir("fleet-interrupt");
+    // Real time (2 frames/s): the interrupt lands mid-route.
+    let child = start_run(&out, &["--pacing", "real_time"]);
+    // Interrupt once r1 (which waits for the trainer's calibration) has had scans merged.
+    let status = out.join("run/aggregator.status.json");
+    let started = std::time::Instant::now();
+    let merged_r1 = || -> u64 {
+        std::fs::read_to_string(&status)
+            .ok()
+            .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+            .and_then(|v| v["merged_by_robot"]["r1"].as_u64())
+            .unwrap_or(0)
+    };
+    while merged_r1() < 2 {
+        assert!(started.elapsed().as_secs() < 120, "no scan of r1 merged within 120 s");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(sent.success());
+    let output = child.wait_with_output().expect("wait for omnirange run");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "an interrupted run exits non-zero");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    // No child outlives the supervisor (each has `--run-dir <out>/run` on its command line).
+    let left = Command::new("pgrep")
+        .args(["-f", &out.join("run").display().to_string()])
+        .output()
+        .expect("pgrep");
+    assert!(
+        left.stdout.is_empty(),
+        "children left behind: {}",
+        String::from_utf8_lossy(&left.stdout)
+    );
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json"))
+            .expect("summary json");
+    assert_eq!(summary["interrupted"], true);
+    assert_eq!(
+        summary["missing_reports"].as_array().map(Vec::len),
+        Some(0),
+        "{summary}"
+    );
+    // Stopped in order, the services drained what was in flight: nothing published was lost.
+    assert_eq!(summary["no_scan_lost"], true, "{summary}");
+    let r1 = robot(&summary, "r1");
+    assert!(u(&r1["scans_merged"]) > 0, "{r1}");
+    let full = world::Simulation::frame_count_of(
+        &world::parse_scenario(
+            &std::fs::read_to_string(workspace_root().join(SCENARIO)).expect("scenario"),
+            SCENARIO,
+        )
+        .expect("valid scenario"),
+    );
+    assert!(
+        u(&r1["frames_published"]) < full,
+        "stopped before the route's end: {r1}"
+    );
+    let md = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
+    assert!(md.contains("**Interrupted**"), "{md}");
+    assert!(out.join("map.png").exists());
+}

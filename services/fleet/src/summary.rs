@@ -94,6 +94,11 @@ pub struct Summary {
     pub left: Vec<(String, u64)>,
     /// Injected faults.
     pub restarts: Vec<Restart>,
+    /// The run was interrupted (Ctrl-C / SIGTERM): the figures cover what it did until then.
+    pub interrupted: bool,
+    /// Services of an interrupted run without a report (never started, or a report that could
+    /// not be read); their figures come from their last status file, or are zero.
+    pub missing_reports: Vec<String>,
 }
 
 fn report_path(run_dir: &Path, name: &str) -> PathBuf {
@@ -113,13 +118,40 @@ pub fn merged_of(run_dir: &Path, robot: &str) -> u64 {
         .unwrap_or(0)
 }
 
-/// Builds the summary from the reports in `run_dir`.
-pub fn build_summary(scenario: &Scenario, run_dir: &Path, wall_s: f64, restarts: Vec<Restart>) -> Result<Summary> {
-    let agg: AggregatorReport = read_json(&report_path(run_dir, "aggregator"))?;
+/// Reads `name`'s report. In a partial summary a missing report falls back to the service's
+/// last status file, then to zeros, and is listed in `missing`; otherwise it is an error.
+fn report_of<T: serde::de::DeserializeOwned + Default>(
+    run_dir: &Path,
+    name: &str,
+    partial: bool,
+    missing: &mut Vec<String>,
+) -> Result<T> {
+    match read_json(&report_path(run_dir, name)) {
+        Ok(report) => Ok(report),
+        Err(e) if partial => {
+            tracing::warn!(service = name, error = %e, "no report: using its last status");
+            missing.push(name.to_owned());
+            Ok(read_json(&run_dir.join(format!("{name}.status.json"))).unwrap_or_default())
+        }
+        Err(e) => Err(e),
+    }
+}
+
+/// Builds the summary from the reports in `run_dir` (`interrupted`: a partial summary, see
+/// [`Summary::missing_reports`]).
+pub fn build_summary(
+    scenario: &Scenario,
+    run_dir: &Path,
+    wall_s: f64,
+    restarts: Vec<Restart>,
+    interrupted: bool,
+) -> Result<Summary> {
+    let mut missing = Vec::new();
+    let agg: AggregatorReport = report_of(run_dir, "aggregator", interrupted, &mut missing)?;
     let mut robots = Vec::new();
     let mut sim_s: f64 = 0.0;
     for r in &scenario.robots {
-        let sim: SimReport = read_json(&report_path(run_dir, &format!("sim-{}", r.id)))?;
+        let sim: SimReport = report_of(run_dir, &format!("sim-{}", r.id), interrupted, &mut missing)?;
         sim_s = sim_s.max(sim.sim_time_s);
         let restart = restarts.iter().find(|x| x.service == format!("ranger-{}", r.id));
         let mut s = RobotSummary {
@@ -132,7 +164,7 @@ pub fn build_summary(scenario: &Scenario, run_dir: &Path, wall_s: f64, restarts:
         };
         match r.role {
             Role::Trainer => {
-                let t: TrainerReport = read_json(&report_path(run_dir, &format!("trainer-{}", r.id)))?;
+                let t: TrainerReport = report_of(run_dir, &format!("trainer-{}", r.id), interrupted, &mut missing)?;
                 s.role = "trainer".into();
                 s.camera_model_id = t.camera_model_id;
                 s.frames_used = t.feed.frames_used;
@@ -143,7 +175,7 @@ pub fn build_summary(scenario: &Scenario, run_dir: &Path, wall_s: f64, restarts:
                 s.histogram_updates = t.increments_published + t.full_published;
             }
             Role::Ranger => {
-                let g: RangerReport = read_json(&report_path(run_dir, &format!("ranger-{}", r.id)))?;
+                let g: RangerReport = report_of(run_dir, &format!("ranger-{}", r.id), interrupted, &mut missing)?;
                 s.role = "ranger".into();
                 s.camera_model_id = g.camera_model_id;
                 s.calibration = g.calibration;
@@ -186,6 +218,8 @@ pub fn build_summary(scenario: &Scenario, run_dir: &Path, wall_s: f64, restarts:
         joined: agg.joined,
         left: agg.left,
         restarts,
+        interrupted,
+        missing_reports: missing,
     })
 }
 
@@ -194,6 +228,20 @@ impl Summary {
     pub fn markdown(&self) -> String {
         let mut o = String::new();
         let _ = writeln!(o, "# omnirange run: {} (fleet `{}`)\n", self.world, self.fleet);
+        if self.interrupted {
+            let _ = writeln!(
+                o,
+                "**Interrupted**: the figures cover the run until it was stopped.{}\n",
+                if self.missing_reports.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " No report from {} (last status used, or zeros).",
+                        self.missing_reports.join(", ")
+                    )
+                }
+            );
+        }
         let _ = writeln!(
             o,
             "Localisation {}, pacing {}; {:.1} s simulated in {:.1} s wall time.\n",

@@ -211,10 +211,31 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     if outcome.is_err() {
         fleet.stop_all();
     }
-    let restarts = outcome?;
-    let summary = build_summary(&scenario, &run_dir, started.elapsed().as_secs_f64(), restarts)?;
+    let (restarts, interrupted) = match outcome {
+        Ok(restarts) => (restarts, false),
+        // Interrupted: every service was stopped in order and wrote its report; say what the
+        // run did so far (a service never started has no report: counted as missing).
+        Err(e) if shutdown.is_set() => {
+            tracing::warn!(error = %e, "interrupted: writing a partial summary");
+            (Vec::new(), true)
+        }
+        Err(e) => return Err(e),
+    };
+    let summary = build_summary(
+        &scenario,
+        &run_dir,
+        started.elapsed().as_secs_f64(),
+        restarts,
+        interrupted,
+    )?;
     crate::status::write_json(&options.out_dir.join("summary.json"), &summary)?;
     crate::status::write_atomic(&options.out_dir.join("summary.md"), summary.markdown().as_bytes())?;
+    if interrupted {
+        bail!(
+            "interrupted; partial summary in {}",
+            options.out_dir.join("summary.md").display()
+        );
+    }
     Ok(summary)
 }
 
