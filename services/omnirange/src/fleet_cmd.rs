@@ -22,7 +22,8 @@ pub struct ZenohArgs {
     /// zenoh mode: peer, client or router.
     #[arg(long, default_value = "peer")]
     pub mode: String,
-    /// Endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7447.
+    /// Endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7447; port 0 picks a free port
+    /// (written to the ready mark).
     #[arg(long)]
     pub listen: Vec<String>,
     /// Endpoint to connect to (repeatable).
