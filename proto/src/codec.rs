@@ -6,7 +6,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 /// The wire schema version; bumped on any incompatible change.
-pub const SCHEMA_VERSION: u16 = 1;
+pub const SCHEMA_VERSION: u16 = 2;
 
 /// The largest message accepted, bytes (a whole-map snapshot fits comfortably).
 pub const MAX_MESSAGE_BYTES: usize = 32 * 1024 * 1024;
@@ -227,6 +227,7 @@ mod tests {
             },
             ground_truth_pose: None,
             histogram_version: 4,
+            calibration_version: 2,
             frame_seq: 9,
         }
     }
@@ -292,8 +293,9 @@ mod tests {
         ));
         let huge = vec![0u8; MAX_MESSAGE_BYTES + 1];
         assert!(matches!(decode::<RangeScan>(&huge), Err(DecodeError::TooLarge { .. })));
+        let [v0, v1] = SCHEMA_VERSION.to_le_bytes();
         let garbage = [
-            b'O', b'M', b'N', b'R', 1, 0, 3, 0, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF,
+            b'O', b'M', b'N', b'R', v0, v1, 3, 0, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF,
         ];
         assert!(matches!(
             decode::<RangeScan>(&garbage),

@@ -136,6 +136,9 @@ pub struct CameraCalibration {
     pub fleet: String,
     /// Camera model id (robots with the same id share a calibration).
     pub camera_model_id: String,
+    /// Calibration version: 1 for the first fit, +1 per re-fit (0: the robot's own, not
+    /// published). A ranger uses the highest it has seen.
+    pub version: u64,
     /// The range model.
     pub range_model: RangeModelWire,
 }
@@ -239,6 +242,8 @@ pub struct RangeScan {
     pub ground_truth_pose: Option<Pose2D>,
     /// Histogram version the scan was made with (0 for a laser).
     pub histogram_version: u64,
+    /// Calibration version the scan was made with (0 for a laser or a robot's own calibration).
+    pub calibration_version: u64,
     /// Sequence number of the camera frame (or laser sweep) this scan was computed from.
     pub frame_seq: u64,
 }

@@ -66,8 +66,11 @@ pub struct FleetConfig {
     /// Frames the trainer trains on before it publishes its first histogram.
     pub warmup_frames: u32,
     /// Trainer frames of calibration samples (after the warm-up) before it publishes its
-    /// camera's calibration.
+    /// camera's calibration (also the window of latest frames a re-fit uses).
     pub calibration_frames: u32,
+    /// The trainer re-fits and re-publishes the calibration every this many frames after the
+    /// first fit, on the latest `calibration_frames` frames' samples (0: fits once).
+    pub recalibrate_every_frames: u32,
 }
 
 impl Default for FleetConfig {
@@ -81,6 +84,7 @@ impl Default for FleetConfig {
             full_histogram_every: 10,
             warmup_frames: 6,
             calibration_frames: 6,
+            recalibrate_every_frames: 20,
         }
     }
 }

@@ -69,6 +69,8 @@ pub struct RangerReport {
     pub last_histogram_version: u64,
     /// Image radius of the maximum range under the calibration in use, pixels.
     pub max_range_radius_px: Option<f64>,
+    /// Calibration version in use at the end (0: its own, or none).
+    pub calibration_version: u64,
     /// Milliseconds from start to the first histogram.
     pub first_histogram_after_ms: Option<u64>,
     /// Messages on our keys that did not decode (logged with key and reason).
@@ -99,11 +101,13 @@ fn apply_histogram(core: &mut RangerCore, update: &HistogramUpdate, report: &mut
 
 fn apply_calibration(core: &mut RangerCore, calibration: &CameraCalibration) {
     match core.on_calibration(calibration) {
-        Ok(()) => tracing::info!(
+        Ok(true) => tracing::info!(
             camera = %calibration.camera_model_id,
+            version = calibration.version,
             max_range_radius_px = ?core.max_range_radius_px(),
             "calibration in use"
         ),
+        Ok(false) => tracing::debug!(version = calibration.version, "older or repeated calibration ignored"),
         Err(e) => tracing::error!(error = %e, "calibration refused"),
     }
 }
@@ -128,6 +132,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
             &CameraCalibration {
                 fleet: fleet.clone(),
                 camera_model_id: camera_model_id.clone(),
+                version: 0,
                 range_model: ranger::convert::wire_of(&model),
             },
         );
@@ -179,6 +184,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
         }
         report.decode_rejected = stats.rejected();
         report.max_range_radius_px = core.max_range_radius_px();
+        report.calibration_version = core.calibration_version();
         let waiting = core.waiting_for();
         if hold_frames && waiting.is_some() {
             // Lock step: leave the frame in shared memory, unacknowledged, so the simulator waits

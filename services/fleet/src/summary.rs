@@ -23,6 +23,9 @@ pub struct RobotSummary {
     pub camera_model_id: String,
     /// Calibration source (rangers).
     pub calibration: Option<CalibrationSource>,
+    /// Calibration version at the end (trainer: the last it published; ranger: the one in
+    /// use, 0 for its own).
+    pub calibration_version: u64,
     /// Image radius of the maximum range under the ranger's calibration, pixels (a wrong
     /// calibration shows here first).
     pub max_range_radius_px: Option<f64>,
@@ -173,6 +176,7 @@ pub fn build_summary(
                 s.scans_published = t.scans_published;
                 s.histogram_versions = (t.first_histogram_version, t.histogram_version);
                 s.histogram_updates = t.increments_published + t.full_published;
+                s.calibration_version = t.calibration_version;
             }
             Role::Ranger => {
                 let g: RangerReport = report_of(run_dir, &format!("ranger-{}", r.id), interrupted, &mut missing)?;
@@ -180,6 +184,7 @@ pub fn build_summary(
                 s.camera_model_id = g.camera_model_id;
                 s.calibration = g.calibration;
                 s.max_range_radius_px = g.max_range_radius_px;
+                s.calibration_version = g.calibration_version;
                 s.frames_used = g.feed.frames_used + restart.map_or(0, |x| x.frames_used_before);
                 s.frames_dropped = g.feed.frames_dropped;
                 s.frames_rejected = g.feed.frames_rejected;
@@ -275,8 +280,11 @@ impl Summary {
                 if r.restarted { " (killed, restarted)" } else { "" },
                 r.role,
                 r.camera_model_id,
-                r.calibration
-                    .map_or("–".to_owned(), |c| format!("{c:?}").to_lowercase()),
+                match r.calibration {
+                    None => format!("v{} (fits)", r.calibration_version),
+                    Some(CalibrationSource::Published) => format!("published v{}", r.calibration_version),
+                    Some(c) => format!("{c:?}").to_lowercase(),
+                },
                 r.frames_published,
                 r.achieved_fps,
                 r.render_ms_mean,

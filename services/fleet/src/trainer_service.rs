@@ -55,8 +55,10 @@ pub struct TrainerReport {
     pub increments_published: u64,
     /// Full histograms published.
     pub full_published: u64,
-    /// Calibration published.
-    pub calibration_published: bool,
+    /// Calibrations published (the first fit and every re-fit).
+    pub calibrations_published: u64,
+    /// Version of the last calibration published.
+    pub calibration_version: u64,
     /// Laser scans published to the map.
     pub scans_published: u64,
     /// Queries answered (late joiners).
@@ -93,8 +95,9 @@ impl Trainer {
         if let Some(calibration) = &out.calibration {
             let key = keys::calibration(&self.fleet, &calibration.camera_model_id);
             publish(&self.session, &key, calibration).await?;
-            self.report.calibration_published = true;
-            tracing::info!(key, "calibration published");
+            self.report.calibrations_published += 1;
+            self.report.calibration_version = calibration.version;
+            tracing::info!(key, version = calibration.version, "calibration published");
         }
         self.report.histogram_version = self.core.histogram().version();
         Ok(())
@@ -129,6 +132,7 @@ impl Trainer {
             odometry_pose: pose(header.odometry_pose),
             ground_truth_pose: truth.iter().all(|v| v.is_finite()).then(|| pose(truth)),
             histogram_version: self.core.histogram().version(),
+            calibration_version: 0,
             frame_seq: header.seq,
         };
         publish(&self.session, &keys::scan(&self.fleet, &self.robot_id), &scan).await?;
@@ -181,6 +185,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
         full_every: s.fleet.full_histogram_every,
         warmup_frames: s.fleet.warmup_frames,
         calibration_frames: s.fleet.calibration_frames,
+        recalibrate_every: s.fleet.recalibrate_every_frames,
     };
     let core = TrainerCore::new(settings, camera)?;
     let (session, listen) = config.zenoh.open_listening().await?;

@@ -87,6 +87,7 @@ pub fn scan_message(
     sensor: SensorKind,
     scan: &RangeScan,
     histogram_version: u64,
+    calibration_version: u64,
 ) -> proto::RangeScan {
     let truth = header.ground_truth_pose;
     proto::RangeScan {
@@ -100,6 +101,7 @@ pub fn scan_message(
         odometry_pose: pose(header.odometry_pose),
         ground_truth_pose: truth.iter().all(|v| v.is_finite()).then(|| pose(truth)),
         histogram_version,
+        calibration_version,
         frame_seq: header.seq,
     }
 }

@@ -55,6 +55,7 @@ pub struct RangerCore {
     theta: f64,
     classifier: Option<FreeSpaceClassifier>,
     model: Option<RangeModel>,
+    calibration_version: u64,
     scanner: Option<PolarScanner>,
     radii: Vec<Option<f64>>,
     scan: RangeScan,
@@ -72,6 +73,7 @@ impl RangerCore {
             theta: 0.0,
             classifier: None,
             model: None,
+            calibration_version: 0,
             scanner: None,
             radii: Vec::new(),
             scan: RangeScan::default(),
@@ -82,6 +84,11 @@ impl RangerCore {
     /// The histogram version in use (0 before any).
     pub fn histogram_version(&self) -> u64 {
         self.histogram.as_ref().map_or(0, ColourHistogram::version)
+    }
+
+    /// The calibration version in use (0: none yet, or the robot's own).
+    pub fn calibration_version(&self) -> u64 {
+        self.calibration_version
     }
 
     /// Image radius of the maximum range under the calibration in use (where scanlines end).
@@ -127,13 +134,19 @@ impl RangerCore {
         Ok(())
     }
 
-    /// Uses a calibration for this camera: builds the scanner out to the maximum range.
-    pub fn on_calibration(&mut self, calibration: &CameraCalibration) -> Result<(), RangerError> {
+    /// Uses a calibration for this camera: builds the scanner out to the maximum range. Returns
+    /// false (and changes nothing) for a version older than or equal to the one in use, once
+    /// there is one (a late query reply, a repeat).
+    pub fn on_calibration(&mut self, calibration: &CameraCalibration) -> Result<bool, RangerError> {
+        if self.scanner.is_some() && calibration.version <= self.calibration_version {
+            return Ok(false);
+        }
         let model = convert::range_model_of(&calibration.range_model);
         let scanner = PolarScanner::new(self.geometry, self.geometry.width_px as usize * 3, &model, self.params)?;
         self.model = Some(model);
         self.scanner = Some(scanner);
-        Ok(())
+        self.calibration_version = calibration.version;
+        Ok(true)
     }
 
     /// Runs the rangefinder on one frame. `Ok(None)` while waiting for a histogram or a
@@ -151,6 +164,7 @@ impl RangerCore {
             SensorKind::Omnicam,
             &self.scan,
             self.histogram_version(),
+            self.calibration_version,
         );
         self.seq += 1;
         Ok(Some(message))

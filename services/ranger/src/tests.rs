@@ -35,6 +35,7 @@ fn lock_step_scans_over_zenoh_and_iceoryx2_equal_the_offline_scans() {
     let calibration = CameraCalibration {
         fleet: "fleet1".into(),
         camera_model_id: "cam640".into(),
+        version: 1,
         range_model: wire_of(&model),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -155,6 +156,28 @@ fn increments_before_a_full_histogram_and_invalid_updates_are_refused() {
     increment.full = false;
     ranger.on_histogram(&increment).expect("increment");
     assert_eq!(ranger.histogram_version(), 3);
+
+    // Calibrations: the newest version wins; an older one (a late query reply) changes nothing.
+    let calibration = |version: u64, alpha_px_per_rad: f64| CameraCalibration {
+        fleet: "f".into(),
+        camera_model_id: "cam".into(),
+        version,
+        range_model: proto::RangeModelWire::Equiangular {
+            viewpoint_height_m: 0.6,
+            alpha_px_per_rad,
+        },
+    };
+    assert!(ranger.on_calibration(&calibration(2, 60.0)).expect("v2"));
+    let radius_v2 = ranger.max_range_radius_px();
+    assert!(!ranger.on_calibration(&calibration(1, 90.0)).expect("v1"));
+    assert!(!ranger.on_calibration(&calibration(2, 90.0)).expect("v2 again"));
+    assert_eq!(
+        (ranger.calibration_version(), ranger.max_range_radius_px()),
+        (2, radius_v2)
+    );
+    assert!(ranger.on_calibration(&calibration(3, 90.0)).expect("v3"));
+    assert_eq!(ranger.calibration_version(), 3);
+    assert_ne!(ranger.max_range_radius_px(), radius_v2);
 }
 
 #[test]

@@ -2,7 +2,8 @@
 //! inside the laser's free space to the colour histogram (paper §3) and, until the camera is
 //! calibrated, pairs scanner hit radii with laser distances. It says what to publish:
 //! the first histogram in full after a warm-up, then increments (and the full histogram every few increments
-//! for late joiners), and the camera's calibration once enough samples are in.
+//! for late joiners), and the camera's calibration once enough samples are in — re-fitted every
+//! few frames on the latest samples if so configured, as the histogram matures.
 
 use crate::convert::{update_of, wire_of};
 use omnicam::Omnicam;
@@ -50,8 +51,11 @@ pub struct TrainerSettings {
     pub full_every: u32,
     /// Frames trained on before the first histogram goes out.
     pub warmup_frames: u32,
-    /// Frames of calibration samples before the calibration is fitted.
+    /// Frames of calibration samples before the calibration is fitted (and the window of the
+    /// latest frames a re-fit uses).
     pub calibration_frames: u32,
+    /// Re-fit the calibration every this many frames after the first fit (0: fit once).
+    pub recalibrate_every: u32,
 }
 
 /// What to publish after a frame.
@@ -61,7 +65,7 @@ pub struct TrainerOutput {
     pub increment: Option<HistogramUpdate>,
     /// The whole histogram.
     pub full: Option<HistogramUpdate>,
-    /// The camera calibration, once, when it is fitted.
+    /// The camera calibration, when it is fitted or re-fitted.
     pub calibration: Option<CameraCalibration>,
 }
 
@@ -76,7 +80,8 @@ pub struct TrainerCore {
     increments: u32,
     frames_trained: u32,
     calibration_scanner: PolarScanner,
-    samples: Vec<CalibrationSample>,
+    /// Calibration samples of the latest `calibration_frames` frames, a batch per frame.
+    samples: std::collections::VecDeque<Vec<CalibrationSample>>,
     calibration_frames_seen: u32,
     calibration: Option<CameraCalibration>,
     pixels: Vec<[u8; 3]>,
@@ -107,7 +112,7 @@ impl TrainerCore {
             increments: 0,
             frames_trained: 0,
             calibration_scanner,
-            samples: Vec::new(),
+            samples: std::collections::VecDeque::new(),
             calibration_frames_seen: 0,
             calibration: None,
             pixels: Vec::new(),
@@ -139,7 +144,7 @@ impl TrainerCore {
     /// Trains on one frame and its laser sweep (taken at the same instant).
     pub fn on_frame(&mut self, frame: &[u8], laser: &LaserScanView<'_>) -> Result<TrainerOutput, TrainerError> {
         let mut out = TrainerOutput::default();
-        if self.calibration.is_none() && self.published.is_some() {
+        if self.published.is_some() && (self.calibration.is_none() || self.settings.recalibrate_every > 0) {
             out.calibration = self.calibrate(frame, laser)?;
         }
         self.pixels.clear();
@@ -175,7 +180,8 @@ impl TrainerCore {
     }
 
     /// Pairs the scanner's hit radii (the histogram as published) with the laser's distances;
-    /// fits the lookup table after `calibration_frames` frames.
+    /// fits the lookup table after `calibration_frames` frames, then every `recalibrate_every`
+    /// frames on the latest `calibration_frames` frames' samples.
     fn calibrate(
         &mut self,
         frame: &[u8],
@@ -186,26 +192,41 @@ impl TrainerCore {
             .hit_radii(frame, &classifier, &mut self.radii)?;
         let p = &self.settings.scanner;
         let lines = self.radii.len();
+        let mut batch = Vec::new();
         for (beam, &d) in laser.ranges_m.iter().enumerate() {
             if d < p.min_range_m || d > p.max_range_m {
                 continue;
             }
             let bearing = laser.angle_min_rad + beam as f64 * laser.angle_increment_rad;
             if let Some(radius_px) = self.radii[scanline_of(bearing, lines)] {
-                self.samples.push(CalibrationSample {
+                batch.push(CalibrationSample {
                     radius_px,
                     distance_m: d,
                 });
             }
         }
+        let window = self.settings.calibration_frames.max(1) as usize;
+        self.samples.push_back(batch);
+        while self.samples.len() > window {
+            self.samples.pop_front();
+        }
         self.calibration_frames_seen += 1;
-        if self.calibration_frames_seen < self.settings.calibration_frames {
+        let seen = self.calibration_frames_seen;
+        let first = self.settings.calibration_frames.max(1);
+        let due = match (seen.checked_sub(first), self.settings.recalibrate_every) {
+            (Some(0), _) => true,
+            (Some(after), every) if every > 0 => after.is_multiple_of(every),
+            _ => false,
+        };
+        if !due {
             return Ok(None);
         }
-        let table = LookupTable::fit(&self.samples, self.camera.viewpoint_height_m)?;
+        let samples: Vec<CalibrationSample> = self.samples.iter().flatten().copied().collect();
+        let table = LookupTable::fit(&samples, self.camera.viewpoint_height_m)?;
         let calibration = CameraCalibration {
             fleet: self.settings.fleet.clone(),
             camera_model_id: self.settings.camera_model_id.clone(),
+            version: self.calibration.as_ref().map_or(1, |c| c.version + 1),
             range_model: wire_of(&RangeModel::Lookup(table)),
         };
         self.calibration = Some(calibration.clone());

@@ -33,6 +33,7 @@ fn scan_of(robot: &str) -> RangeScan {
             yaw_rad: 0.0,
         }),
         histogram_version: 1,
+        calibration_version: 0,
         frame_seq: 0,
     }
 }
@@ -62,6 +63,7 @@ fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
     let calibration = CameraCalibration {
         fleet: fleet.clone(),
         camera_model_id: model_id.clone(),
+        version: 1,
         range_model: proto::RangeModelWire::Equiangular {
             viewpoint_height_m: 0.6,
             alpha_px_per_rad: 60.0,

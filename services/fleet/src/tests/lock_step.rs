@@ -65,7 +65,14 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
     assert_eq!(ranger.feed.frames_used, driven[1].frame_count);
     assert_eq!(ranger.frames_waiting, 0);
     assert_eq!(trainer.scans_published, driven[0].frame_count);
-    assert_eq!(seen.calibrations.len(), 1, "one calibration, published once");
+    // The small fleet re-fits its calibration: versions 1, 2, … each published once.
+    let versions_seen: Vec<u64> = seen.calibrations.iter().map(|c| c.version).collect();
+    assert_eq!(
+        versions_seen,
+        (1..=trainer.calibration_version).collect::<Vec<_>>(),
+        "every calibration once, in order"
+    );
+    assert!(trainer.calibration_version >= 2, "re-fitted: {trainer:?}");
 
     // Offline: the same frames rendered here, the histogram rebuilt from the updates seen.
     let mut versions: BTreeMap<u64, ColourHistogram> = BTreeMap::new();
@@ -88,17 +95,25 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
     let mut sim = world::Simulation::new(s);
     let index = sim.robot_index("r1").expect("r1");
     let g = sim.robots[index].camera().geometry;
-    let model = range_model_of(&seen.calibrations[0].range_model);
-    let scanner = PolarScanner::new(g, g.width_px as usize * 3, &model, params).expect("scanner");
+    let calibrations: BTreeMap<u64, _> = seen
+        .calibrations
+        .iter()
+        .map(|c| {
+            let model = range_model_of(&c.range_model);
+            let scanner = PolarScanner::new(g, g.width_px as usize * 3, &model, params).expect("scanner");
+            (c.version, (model, scanner))
+        })
+        .collect();
     let mut frame = vec![0u8; g.pixel_count() * 3];
     let (mut radii, mut expected) = (Vec::new(), rangefinder::RangeScan::default());
     for scan in &seen.scans {
         let histogram = &versions[&scan.histogram_version];
         let classifier = histogram.classifier(theta).expect("classifier");
+        let (model, scanner) = &calibrations[&scan.calibration_version];
         sim.render_frame(index, scan.frame_seq, &mut frame, g.width_px as usize * 3, None)
             .expect("render");
         scanner
-            .scan(&frame, &classifier, &model, &mut radii, &mut expected)
+            .scan(&frame, &classifier, model, &mut radii, &mut expected)
             .expect("offline scan");
         let ranges: Vec<f32> = expected.range_m.iter().map(|&r| r as f32).collect();
         let flags: Vec<u8> = expected.flag.iter().map(|&f| f as u8).collect();
