@@ -59,6 +59,8 @@ pub struct TrainerReport {
     pub calibrations_published: u64,
     /// Version of the last calibration published.
     pub calibration_version: u64,
+    /// Calibration fits that failed (too few samples, say); training went on.
+    pub calibration_failures: u64,
     /// Laser scans published to the map.
     pub scans_published: u64,
     /// Queries answered (late joiners).
@@ -80,6 +82,10 @@ struct Trainer {
 
 impl Trainer {
     async fn publish_output(&mut self, out: TrainerOutput) -> Result<()> {
+        if let Some(e) = &out.calibration_error {
+            self.report.calibration_failures += 1;
+            tracing::warn!(error = %e, "calibration fit failed: keeping the one in use, trying again later");
+        }
         let hist_key = keys::histogram(&self.fleet);
         if let Some(increment) = &out.increment {
             publish(&self.session, &hist_key, increment).await?;

@@ -214,3 +214,67 @@ fn the_intrinsic_calibration_follows_the_mirror_model_to_the_maximum_range() {
         assert!(r > 60.0, "xi {xi}: checked out to {r} px");
     }
 }
+
+#[test]
+fn the_trainer_refits_its_calibration_and_a_failed_fit_neither_stops_training_nor_drops_the_old_one() {
+    use crate::trainer::{TrainerCore, TrainerSettings};
+    use rangefinder::LaserScanView;
+    let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
+    let r = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let camera = *sim.robots[0].camera();
+    let settings = TrainerSettings {
+        fleet: "f".into(),
+        trainer_id: "t1".into(),
+        camera_model_id: "cam".into(),
+        bins_per_channel: r.bins_per_channel,
+        theta: r.probability_threshold,
+        margin_m: r.training_margin_m,
+        scanner: scanner_params(&r),
+        full_every: 100,
+        warmup_frames: 2,
+        calibration_frames: 2,
+        recalibrate_every: 2,
+    };
+    let mut trainer = TrainerCore::new(settings, camera).expect("trainer");
+    let g = camera.geometry;
+    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let mut versions = Vec::new();
+    for k in 0..8u64 {
+        sim.render_frame(0, k, &mut frame, g.width_px as usize * 3, None)
+            .expect("render");
+        let laser = sim.laser_scan(0, k).expect("laser");
+        // Frames 4 and 5 come with a sweep that hit nothing: no calibration samples at all.
+        let blind = vec![laser.max_range_m; laser.ranges_m.len()];
+        let ranges = if (4..6).contains(&k) { &blind } else { &laser.ranges_m };
+        let view = LaserScanView {
+            angle_min_rad: laser.angle_min_rad,
+            angle_increment_rad: laser.angle_increment_rad,
+            ranges_m: ranges,
+            max_range_m: laser.max_range_m,
+        };
+        let out = trainer.on_frame(&frame, &view).expect("frame");
+        if k >= 2 {
+            assert!(out.increment.is_some(), "frame {k}: the histogram kept training");
+        }
+        if k == 5 {
+            assert!(
+                out.calibration_error.is_some(),
+                "frame 5: a window without samples cannot fit"
+            );
+            assert_eq!(trainer.calibration().map(|c| c.version), Some(1), "the old fit stays");
+        } else {
+            assert!(
+                out.calibration_error.is_none(),
+                "frame {k}: {:?}",
+                out.calibration_error
+            );
+        }
+        if let Some(c) = out.calibration {
+            versions.push((k, c.version));
+        }
+    }
+    // Published at the end of frame 1; first fit after 2 calibration frames (frame 3), then
+    // every 2 frames: frame 5 failed, frame 7 fits version 2 on frames 6–7.
+    assert_eq!(versions, vec![(3, 1), (7, 2)]);
+}

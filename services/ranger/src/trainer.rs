@@ -67,6 +67,9 @@ pub struct TrainerOutput {
     pub full: Option<HistogramUpdate>,
     /// The camera calibration, when it is fitted or re-fitted.
     pub calibration: Option<CameraCalibration>,
+    /// Why this frame's calibration step failed (the frame still trained the histogram; the
+    /// calibration in use, if any, stays; the fit is tried again on a later frame).
+    pub calibration_error: Option<TrainerError>,
 }
 
 /// The trainer's state.
@@ -145,7 +148,10 @@ impl TrainerCore {
     pub fn on_frame(&mut self, frame: &[u8], laser: &LaserScanView<'_>) -> Result<TrainerOutput, TrainerError> {
         let mut out = TrainerOutput::default();
         if self.published.is_some() && (self.calibration.is_none() || self.settings.recalibrate_every > 0) {
-            out.calibration = self.calibrate(frame, laser)?;
+            match self.calibrate(frame, laser) {
+                Ok(calibration) => out.calibration = calibration,
+                Err(e) => out.calibration_error = Some(e),
+            }
         }
         self.pixels.clear();
         self.training
@@ -213,10 +219,12 @@ impl TrainerCore {
         self.calibration_frames_seen += 1;
         let seen = self.calibration_frames_seen;
         let first = self.settings.calibration_frames.max(1);
+        // The first fit once the window is full (again on every frame until one succeeds),
+        // then every `recalibrate_every` frames.
         let due = match (seen.checked_sub(first), self.settings.recalibrate_every) {
-            (Some(0), _) => true,
-            (Some(after), every) if every > 0 => after.is_multiple_of(every),
-            _ => false,
+            (None, _) => false,
+            (Some(_), _) if self.calibration.is_none() => true,
+            (Some(after), every) => every > 0 && after.is_multiple_of(every),
         };
         if !due {
             return Ok(None);
