@@ -12,6 +12,15 @@ fn unique(name: &str) -> String {
     format!("omnirange_test_{name}_{}_{nanos}_", std::process::id())
 }
 
+/// A two-thread tokio runtime for the zenoh tests.
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
 const ROOM: &str = include_str!("../../../tests/data/small_room.toml");
 
 #[test]
@@ -54,11 +63,7 @@ fn frames_travel_zero_copy_and_a_lying_header_is_rejected() {
 
 #[test]
 fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("runtime");
+    let runtime = runtime();
     runtime.block_on(async {
         let (a, b) = loopback_pair().await.expect("loopback sessions");
         let key = proto::keys::histogram("fleet1");
@@ -143,11 +148,7 @@ fn the_deploy_iceoryx2_config_loads_and_laser_sweeps_are_checked() {
 
 #[test]
 fn a_listen_port_taken_by_another_process_is_replaced_by_a_free_one() {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("runtime");
+    let runtime = runtime();
     // Another process holds the first port the picker offers (as when an outgoing connection
     // or another run takes a port between the pick and zenoh's bind).
     let squatter = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
