@@ -2,14 +2,15 @@
 //! (`#[repr(C)]`, little-endian on every supported host) and documented byte by byte in
 //! `proto/README.md` so that a C++ or Python publisher can feed omnirange rangers.
 
+#[cfg(feature = "shm")]
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Pixel format code: 8-bit RGB, 3 bytes per pixel, rows `stride` bytes apart.
 pub const PIXEL_FORMAT_RGB8: u32 = 1;
 
 /// Header of one camera frame (112 bytes), the iceoryx2 user header of the frame service.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("omnirange::FrameHeader")]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("omnirange::FrameHeader"))]
 #[repr(C)]
 pub struct FrameHeader {
     /// Robot id, UTF-8, zero-padded.

@@ -14,6 +14,22 @@ pub struct Pose2D {
     pub yaw_rad: f64,
 }
 
+impl From<Pose2D> for pose::Pose2 {
+    fn from(p: Pose2D) -> Self {
+        pose::Pose2::new(p.x_m, p.y_m, p.yaw_rad)
+    }
+}
+
+impl From<pose::Pose2> for Pose2D {
+    fn from(p: pose::Pose2) -> Self {
+        Self {
+            x_m: p.x_m,
+            y_m: p.y_m,
+            yaw_rad: p.yaw_rad,
+        }
+    }
+}
+
 impl Pose2D {
     fn check(&self, field: &str) -> Result<(), (String, String)> {
         if self.x_m.is_finite() && self.y_m.is_finite() && self.yaw_rad.is_finite() {

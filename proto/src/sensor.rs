@@ -2,12 +2,13 @@
 //! the consumer's frame acknowledgement that paces a lock-step simulator. Both are `#[repr(C)]`
 //! with explicit iceoryx2 type names; layouts in `proto/README.md`.
 
+#[cfg(feature = "shm")]
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Header of one laser sweep (128 bytes); the payload is one `f32` range per beam, metres,
 /// `max_range_m` meaning no return.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("omnirange::LaserHeader")]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("omnirange::LaserHeader"))]
 #[repr(C)]
 pub struct LaserHeader {
     /// Robot id, UTF-8, zero-padded.
@@ -82,8 +83,8 @@ impl LaserHeader {
 
 /// A consumer's acknowledgement (16 bytes): "I have consumed everything before `next_seq`".
 /// A consumer that has seen no frame yet sends `next_seq = 0` ("send me anything").
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("omnirange::FrameAck")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("omnirange::FrameAck"))]
 #[repr(C)]
 pub struct FrameAck {
     /// Random id of the consumer process (a restarted consumer has a new one).

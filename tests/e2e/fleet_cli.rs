@@ -60,12 +60,12 @@ fn two_runs_at_once_each_merge_every_scan_and_match_the_offline_maps() {
         SCENARIO,
     )
     .expect("valid scenario");
-    let offline = eval::mapping::run_mapping(scenario, None).expect("offline mapping");
-    let offline_f1 = |sensor: eval::mapping::Sensor| {
+    let offline = eval::map_building::run_mapping(scenario, None).expect("offline mapping");
+    let offline_f1 = |sensor: eval::map_building::Sensor| {
         offline
             .runs
             .iter()
-            .find(|r| r.sensor == sensor && r.localisation == eval::mapping::Localisation::GroundTruth)
+            .find(|r| r.sensor == sensor && r.localisation == eval::map_building::PoseSource::GroundTruth)
             .expect("run")
             .map
             .occupied_f1
@@ -96,13 +96,13 @@ fn two_runs_at_once_each_merge_every_scan_and_match_the_offline_maps() {
         assert_eq!(robot(summary, "r2")["calibration"], "intrinsic");
         // The trainer's laser map equals the offline laser map (same sweeps, same poses); the
         // ranger with the trainer's rig on its route is within 0.05 of the offline omnicam map.
-        let laser = offline_f1(eval::mapping::Sensor::Laser);
+        let laser = offline_f1(eval::map_building::Sensor::Laser);
         assert!(
             (f1(t1) - laser).abs() < 0.01,
             "trainer F1 {} vs offline {laser}",
             f1(t1)
         );
-        let omni = offline_f1(eval::mapping::Sensor::Omnicam);
+        let omni = offline_f1(eval::map_building::Sensor::Omnicam);
         let r1 = f1(robot(summary, "r1"));
         assert!((r1 - omni).abs() < 0.05, "r1 F1 {r1} vs offline omnicam {omni}");
         let merged = summary["merged_map"]["occupied_f1"].as_f64().expect("merged F1");

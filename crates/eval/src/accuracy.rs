@@ -4,16 +4,17 @@
 //! ground truth).
 
 use crate::stats::{Classification, DifferenceStats, difference_stats};
+use config::RangefinderConfig;
+use config::Role;
 use omnicam::Omnicam;
 use rangefinder::{
     BeamFlag, CalibrationError, CalibrationSample, ColourHistogram, EquiangularFit, FreeSpaceClassifier,
     HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, ScannerParams,
-    TrainingError, TrainingPixels, fit_alpha,
+    TrainingError, TrainingPixels, fit_alpha, pair_calibration_samples, scanline_of,
 };
 use serde::Serialize;
-use world::scenario::RangefinderConfig;
 use world::scene::CastScratch;
-use world::{LaserScan, PixelLabel, Role, Scenario, Simulation, ground_truth_range};
+use world::{LaserScan, PixelLabel, Scenario, Simulation, ground_truth_range};
 
 /// Why the experiment could not run.
 #[derive(Debug, thiserror::Error)]
@@ -112,18 +113,6 @@ pub struct AccuracyReport {
     pub trained_lookup: LookupTable,
 }
 
-/// The scanner parameters of a rangefinder configuration.
-pub fn scanner_params(c: &RangefinderConfig) -> ScannerParams {
-    ScannerParams {
-        scanlines: c.scanlines,
-        nonfree_run: c.nonfree_pixels,
-        grouped_free: c.grouped_pixels,
-        min_range_m: c.min_range_m,
-        max_range_m: c.max_range_m,
-        rejection_m: Some(c.rejection_distance_m),
-    }
-}
-
 /// A borrowed view of a simulated laser scan.
 pub fn laser_view(scan: &LaserScan) -> LaserScanView<'_> {
     LaserScanView {
@@ -132,12 +121,6 @@ pub fn laser_view(scan: &LaserScan) -> LaserScanView<'_> {
         ranges_m: &scan.ranges_m,
         max_range_m: scan.max_range_m,
     }
-}
-
-/// Index of the scanline nearest a robot-frame bearing.
-fn scanline_of(bearing_rad: f64, scanlines: usize) -> usize {
-    let step = std::f64::consts::TAU / scanlines as f64;
-    ((bearing_rad.rem_euclid(std::f64::consts::TAU) / step).round() as usize) % scanlines
 }
 
 struct Trainer {
@@ -177,7 +160,7 @@ fn trainer(sim: &Simulation, robot: Option<&str>) -> Result<Trainer, AccuracyErr
     Ok(Trainer {
         index,
         camera,
-        stride: camera.geometry.width_px as usize * 3,
+        stride: camera.geometry.packed_stride_bytes(),
     })
 }
 
@@ -207,10 +190,10 @@ pub fn train(
     params: &RangefinderConfig,
 ) -> Result<Trained, AccuracyError> {
     let camera = *sim.robots[robot].camera();
-    let stride = camera.geometry.width_px as usize * 3;
+    let stride = camera.geometry.packed_stride_bytes();
     let training = TrainingPixels::new(&camera, stride, params.max_range_m);
     let mut histogram = ColourHistogram::new(params.bins_per_channel)?;
-    let mut frame = vec![0u8; camera.geometry.pixel_count() * 3];
+    let mut frame = vec![0u8; camera.geometry.packed_frame_bytes()];
     let mut pixels = Vec::new();
     let mut training_pixels = 0u64;
     let mut lasers = Vec::new();
@@ -233,7 +216,7 @@ pub fn train(
         stride,
         ScannerParams {
             rejection_m: None,
-            ..scanner_params(params)
+            ..params.scanner_params()
         },
         g.self_mask_radius_px + 2.0,
         g.rim_radius_px,
@@ -244,17 +227,13 @@ pub fn train(
         sim.render_frame(robot, k, &mut frame, stride, None)
             .map_err(|source| AccuracyError::Render { frame: k, source })?;
         scanner.hit_radii(&frame, &classifier, &mut radii)?;
-        for (beam, &d) in scan.ranges_m.iter().enumerate() {
-            if d < params.min_range_m || d > params.max_range_m {
-                continue;
-            }
-            if let Some(radius_px) = radii[scanline_of(scan.bearing_rad(beam), radii.len())] {
-                samples.push(CalibrationSample {
-                    radius_px,
-                    distance_m: d,
-                });
-            }
-        }
+        pair_calibration_samples(
+            &radii,
+            &laser_view(scan),
+            params.min_range_m,
+            params.max_range_m,
+            &mut samples,
+        );
     }
     let h = camera.viewpoint_height_m;
     let alpha_fit = fit_alpha(&samples, h)?;
@@ -283,11 +262,11 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
     };
     let lookup = RangeModel::Lookup(trained.lookup.clone());
     let g = t.camera.geometry;
-    let scanner_eq6 = PolarScanner::new(g, t.stride, &eq6, scanner_params(&params))?;
-    let scanner_lut = PolarScanner::new(g, t.stride, &lookup, scanner_params(&params))?;
+    let scanner_eq6 = PolarScanner::new(g, t.stride, &eq6, params.scanner_params())?;
+    let scanner_lut = PolarScanner::new(g, t.stride, &lookup, params.scanner_params())?;
     let floor_pixels = floor_pixels_within(&t.camera, params.max_range_m);
 
-    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
     let mut labels = vec![0u8; g.pixel_count()];
     let (mut radii, mut scan_eq6, mut scan_lut) = (Vec::new(), RangeScan::default(), RangeScan::default());
     let mut classification = Classification::default();

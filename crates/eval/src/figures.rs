@@ -95,7 +95,7 @@ pub fn figure2(
     model: &rangefinder::RangeModel,
 ) -> RgbImage {
     let g = camera.geometry;
-    let mut image = RgbImage::from_raw(g.width_px, g.height_px, frame[..g.pixel_count() * 3].to_vec())
+    let mut image = RgbImage::from_raw(g.width_px, g.height_px, frame[..g.packed_frame_bytes()].to_vec())
         .unwrap_or_else(|| RgbImage::new(g.width_px, g.height_px));
     let dot = |image: &mut RgbImage, r: f64, bearing: f64, colour: Rgb<u8>, size: i64| {
         let [u, v] = g.polar_to_image(r, bearing);

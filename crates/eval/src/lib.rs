@@ -3,7 +3,8 @@
 
 pub mod accuracy;
 pub mod figures;
-pub mod mapping;
+pub mod fleet_run;
+pub mod map_building;
 pub mod plot;
 pub mod report;
 pub mod stats;

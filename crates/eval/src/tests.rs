@@ -1,11 +1,11 @@
 //! The scan matcher on laser and omnicam scans of a rendered room.
 
-use crate::accuracy::{scanner_params, train};
-use crate::mapping::{laser_data, omnicam_data};
+use crate::accuracy::train;
+use crate::map_building::{laser_data, omnicam_data};
 use mapping::matcher::{MatchOutcome, MatcherConfig, ScanMatcher};
-use mapping::pose::Pose;
+use pose::Pose2;
 use rangefinder::{PolarScanner, RangeModel, RangeScan};
-use world::{Pose2, Simulation, parse_scenario};
+use world::{Simulation, parse_scenario};
 
 /// An L-shaped 7 m x 6 m room with a few boxes; the trainer drives a loop inside it.
 const ROOM: &str = r#"
@@ -65,7 +65,7 @@ fn room() -> Room {
     let trained = train(&mut sim, 0, frames, &params).expect("train");
     let g = sim.robots[0].camera().geometry;
     let model = RangeModel::Lookup(trained.lookup);
-    let scanner = PolarScanner::new(g, g.width_px as usize * 3, &model, scanner_params(&params)).expect("scanner");
+    let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, params.scanner_params()).expect("scanner");
     Room {
         sim,
         classifier: trained.classifier,
@@ -76,11 +76,11 @@ fn room() -> Room {
 
 fn omnicam_points(room: &mut Room, pose: Pose2) -> Vec<mapping::matcher::WeightedPoint> {
     let g = room.sim.robots[0].camera().geometry;
-    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
     let world = &room.sim.world;
     room.sim.robots[0]
         .renderer
-        .render(world, pose, 9, &mut frame, g.width_px as usize * 3, None)
+        .render(world, pose, 9, &mut frame, g.packed_stride_bytes(), None)
         .expect("render");
     let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
     room.scanner
@@ -99,8 +99,8 @@ fn check(
     name: &str,
     first: Vec<mapping::matcher::WeightedPoint>,
     second: Vec<mapping::matcher::WeightedPoint>,
-    a: Pose,
-    b: Pose,
+    a: Pose2,
+    b: Pose2,
 ) {
     let mut matcher = ScanMatcher::new(MatcherConfig::default());
     matcher.add(&a, &first);
@@ -116,7 +116,7 @@ fn check(
         }
         other => panic!("{name}: expected a match, got {other:?}"),
     }
-    let hopeless = Pose::new(a.x_m + 1.5, a.y_m - 1.0, a.yaw_rad + 1.5);
+    let hopeless = Pose2::new(a.x_m + 1.5, a.y_m - 1.0, a.yaw_rad + 1.5);
     let outcome = matcher.match_scan(&hopeless, &second);
     assert!(
         matches!(outcome, MatchOutcome::Poor { .. }),
@@ -129,7 +129,7 @@ fn the_matcher_recovers_a_known_offset_for_laser_and_omnicam_scans() {
     let mut room = room();
     let a = Pose2::new(2.5, 1.8, 0.2);
     let b = Pose2::new(2.8, 1.8, 0.2 + 10f64.to_radians());
-    let (pa, pb) = (Pose::new(a.x_m, a.y_m, a.yaw_rad), Pose::new(b.x_m, b.y_m, b.yaw_rad));
+    let (pa, pb) = (Pose2::new(a.x_m, a.y_m, a.yaw_rad), Pose2::new(b.x_m, b.y_m, b.yaw_rad));
     let (la, lb) = (laser_points(&mut room, a), laser_points(&mut room, b));
     check("laser", la, lb, pa, pb);
     let (oa, ob) = (omnicam_points(&mut room, a), omnicam_points(&mut room, b));

@@ -5,7 +5,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use mapping::grid::{Beam, BeamKind, GridConfig, OccupancyGrid};
 use mapping::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
-use mapping::pose::Pose;
+use pose::Pose2;
 use std::hint::black_box;
 
 const WALLS: [((f64, f64), (f64, f64)); 8] = [
@@ -19,7 +19,7 @@ const WALLS: [((f64, f64), (f64, f64)); 8] = [
     ((0.0, 5.0), (0.0, 0.0)),
 ];
 
-fn cast(pose: &Pose, bearing: f64) -> Option<f64> {
+fn cast(pose: &Pose2, bearing: f64) -> Option<f64> {
     let (dx, dy) = ((pose.yaw_rad + bearing).cos(), (pose.yaw_rad + bearing).sin());
     let mut best: Option<f64> = None;
     for ((ax, ay), (bx, by)) in WALLS {
@@ -38,7 +38,7 @@ fn cast(pose: &Pose, bearing: f64) -> Option<f64> {
     best
 }
 
-fn scan(pose: &Pose) -> (Vec<Beam>, Vec<WeightedPoint>) {
+fn scan(pose: &Pose2) -> (Vec<Beam>, Vec<WeightedPoint>) {
     let mut beams = Vec::new();
     let mut points = Vec::new();
     for i in 0..360 {
@@ -67,12 +67,12 @@ fn scan(pose: &Pose) -> (Vec<Beam>, Vec<WeightedPoint>) {
     (beams, points)
 }
 
-fn route() -> Vec<Pose> {
-    let mut poses: Vec<Pose> = (0..110)
-        .map(|i| Pose::new(1.0 + 0.25 * f64::from(i), 2.5, 0.0))
+fn route() -> Vec<Pose2> {
+    let mut poses: Vec<Pose2> = (0..110)
+        .map(|i| Pose2::new(1.0 + 0.25 * f64::from(i), 2.5, 0.0))
         .collect();
-    poses.extend((0..44).map(|i| Pose::new(28.0, 2.5 + 0.25 * f64::from(i), std::f64::consts::FRAC_PI_2)));
-    poses.extend((0..100).map(|i| Pose::new(28.0 - 0.25 * f64::from(i), 13.5, std::f64::consts::PI)));
+    poses.extend((0..44).map(|i| Pose2::new(28.0, 2.5 + 0.25 * f64::from(i), std::f64::consts::FRAC_PI_2)));
+    poses.extend((0..100).map(|i| Pose2::new(28.0 - 0.25 * f64::from(i), 13.5, std::f64::consts::PI)));
     poses
 }
 
@@ -91,7 +91,7 @@ fn benches(c: &mut Criterion) {
     for (pose, (_, points)) in poses.iter().zip(&scans) {
         matcher.add(pose, points);
     }
-    let seed = Pose::new(poses[k].x_m + 0.15, poses[k].y_m - 0.1, poses[k].yaw_rad + 0.05);
+    let seed = Pose2::new(poses[k].x_m + 0.15, poses[k].y_m - 0.1, poses[k].yaw_rad + 0.05);
     c.bench_function(
         &format!("match_omnicam_scan_against_route_map_{}_points", matcher.len()),
         |b| b.iter(|| matcher.match_scan(black_box(&seed), &scans[k].1)),

@@ -1,6 +1,8 @@
 //! ROS map_server export: an 8-bit PGM (P5) and its YAML, and a reader for both.
 
-use crate::grid::{CellState, OccupancyGrid};
+use crate::grid::{CellMap, CellState, OccupancyGrid};
+use image::Rgb;
+use pose::Pose2;
 
 /// A map as map_server files.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,6 +63,43 @@ pub struct ReadMap {
     pub origin_m: [f64; 2],
     /// Row-major states, row 0 at the bottom (`Free` for free and cleared).
     pub cells: Vec<CellState>,
+}
+
+impl CellMap for ReadMap {
+    fn extent(&self) -> (usize, usize, f64, f64) {
+        (self.width, self.height, self.origin_m[0], self.origin_m[1])
+    }
+    fn resolution_m(&self) -> f64 {
+        self.resolution_m
+    }
+    fn state(&self, cx: i64, cy: i64) -> CellState {
+        let inside = cx >= 0 && cy >= 0 && (cx as usize) < self.width && (cy as usize) < self.height;
+        if inside {
+            self.cells[cy as usize * self.width + cx as usize]
+        } else {
+            CellState::Unknown
+        }
+    }
+}
+
+/// The files of one map as `omnirange` writes it: `<stem>.png` (paper style, `paths` drawn in
+/// their colours, `px_per_cell` pixels per cell), `<stem>.pgm` and `<stem>.yaml` (ROS
+/// map_server). Names and bytes, for the caller to write.
+pub fn map_file_set(
+    grid: &OccupancyGrid,
+    stem: &str,
+    px_per_cell: u32,
+    paths: &[(Rgb<u8>, &[Pose2])],
+) -> Result<Vec<(String, Vec<u8>)>, image::ImageError> {
+    let mut png = Vec::new();
+    grid.render(px_per_cell, paths)
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
+    let files = to_pgm_yaml(grid, &format!("{stem}.pgm"));
+    Ok(vec![
+        (format!("{stem}.png"), png),
+        (format!("{stem}.pgm"), files.pgm),
+        (format!("{stem}.yaml"), files.yaml.into_bytes()),
+    ])
 }
 
 /// Reads map_server files written by [`to_pgm_yaml`] (or any P5 map with the usual thresholds).
@@ -147,7 +186,7 @@ pub fn from_pgm_yaml(files: &MapFiles) -> Result<ReadMap, ExportError> {
 mod tests {
     use super::*;
     use crate::grid::{Beam, BeamKind, GridConfig};
-    use crate::pose::Pose;
+    use pose::Pose2;
 
     #[test]
     fn pgm_yaml_round_trip() {
@@ -159,7 +198,7 @@ mod tests {
                 kind: if i % 3 == 0 { BeamKind::Max } else { BeamKind::Hit },
             })
             .collect();
-        grid.insert(&Pose::new(1.0, -2.0, 0.3), &beams);
+        grid.insert(&Pose2::new(1.0, -2.0, 0.3), &beams);
         let files = to_pgm_yaml(&grid, "map.pgm");
         let read = from_pgm_yaml(&files).expect("read back");
         let (w, h, ox, oy) = grid.extent();

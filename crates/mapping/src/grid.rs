@@ -1,9 +1,9 @@
 //! The occupancy grid: log-odds occupancy plus a "cleared" layer (paper §5.2: space the robot
 //! drove through or measured closely), scan insertion, and the paper-style picture.
 
-use crate::pose::Pose;
 use crate::raster::Raster;
 use image::{Rgb, RgbImage};
+use pose::Pose2;
 use serde::{Deserialize, Serialize};
 
 /// What a beam contributes to the map.
@@ -78,6 +78,39 @@ pub enum CellState {
     Occupied,
 }
 
+/// A map of cell states on a regular grid: an [`OccupancyGrid`] being built, or one read back
+/// from map_server files ([`crate::ReadMap`]). What the map metrics need.
+pub trait CellMap {
+    /// (width, height) in cells and the world position of the lower-left corner.
+    fn extent(&self) -> (usize, usize, f64, f64);
+    /// Cell size, metres.
+    fn resolution_m(&self) -> f64;
+    /// State of the cell at integer coordinates (cell (0, 0) at the lower-left corner;
+    /// `Unknown` outside).
+    fn state(&self, cx: i64, cy: i64) -> CellState;
+    /// State of the cell containing a world point.
+    fn state_at(&self, x_m: f64, y_m: f64) -> CellState {
+        let (_, _, ox, oy) = self.extent();
+        let r = self.resolution_m();
+        self.state(((x_m - ox) / r).floor() as i64, ((y_m - oy) / r).floor() as i64)
+    }
+}
+
+impl CellMap for OccupancyGrid {
+    fn extent(&self) -> (usize, usize, f64, f64) {
+        OccupancyGrid::extent(self)
+    }
+    fn resolution_m(&self) -> f64 {
+        self.config.resolution_m
+    }
+    fn state(&self, cx: i64, cy: i64) -> CellState {
+        OccupancyGrid::state(self, cx, cy)
+    }
+    fn state_at(&self, x_m: f64, y_m: f64) -> CellState {
+        OccupancyGrid::state_at(self, x_m, y_m)
+    }
+}
+
 /// A log-odds occupancy grid that grows with the explored area.
 #[derive(Debug, Clone)]
 pub struct OccupancyGrid {
@@ -126,7 +159,7 @@ impl OccupancyGrid {
 
     /// Inserts a scan taken from `pose`. Returns the number of beams used; a non-finite pose or
     /// beam is skipped (and not counted), never inserted.
-    pub fn insert(&mut self, pose: &Pose, beams: &[Beam]) -> usize {
+    pub fn insert(&mut self, pose: &Pose2, beams: &[Beam]) -> usize {
         if !pose.is_finite() {
             return 0;
         }
@@ -169,7 +202,7 @@ impl OccupancyGrid {
     }
 
     /// Walks the cells from the robot to the beam's end (Amanatides-Woo), updating log-odds.
-    fn trace(&mut self, pose: &Pose, beam: &Beam) {
+    fn trace(&mut self, pose: &Pose2, beam: &Beam) {
         let c = self.config;
         let (dx, dy) = (pose.yaw_rad + beam.bearing_rad).sin_cos();
         let (dir_x, dir_y) = (dy, dx);
@@ -242,7 +275,7 @@ impl OccupancyGrid {
 
     /// The paper-style picture: obstacles black, cleared grey, free white, unknown light blue;
     /// each trajectory drawn as a polyline in its colour. `px_per_cell` >= 1.
-    pub fn render(&self, px_per_cell: u32, trajectories: &[(Rgb<u8>, &[Pose])]) -> RgbImage {
+    pub fn render(&self, px_per_cell: u32, trajectories: &[(Rgb<u8>, &[Pose2])]) -> RgbImage {
         let (w, h, ox, oy) = self.extent();
         let k = px_per_cell.max(1);
         let mut image = RgbImage::new((w as u32 * k).max(1), (h as u32 * k).max(1));
@@ -308,7 +341,7 @@ mod tests {
         };
         let mut grid = OccupancyGrid::new(config);
         // From the centre of a cell, straight along +x for 1.0 m: cells x+0 .. x+19 free, x+20 hit.
-        let pose = Pose::new(0.025, 0.025, 0.0);
+        let pose = Pose2::new(0.025, 0.025, 0.0);
         let used = grid.insert(
             &pose,
             &[Beam {
@@ -341,7 +374,7 @@ mod tests {
             ..GridConfig::default()
         };
         let mut grid = OccupancyGrid::new(config);
-        let pose = Pose::new(0.025, 0.025, std::f64::consts::FRAC_PI_2);
+        let pose = Pose2::new(0.025, 0.025, std::f64::consts::FRAC_PI_2);
         let used = grid.insert(
             &pose,
             &[
@@ -370,7 +403,7 @@ mod tests {
         let mut grid = OccupancyGrid::new(GridConfig::default());
         for _ in 0..2 {
             grid.insert(
-                &Pose::new(0.0, 0.0, 0.0),
+                &Pose2::new(0.0, 0.0, 0.0),
                 &[Beam {
                     bearing_rad: 0.0,
                     range_m: 3.0,
@@ -382,6 +415,6 @@ mod tests {
         assert_eq!(grid.state_at(0.8, 0.0), CellState::Cleared);
         assert_eq!(grid.state_at(2.0, 0.0), CellState::Free);
         assert_eq!(grid.state_at(3.0, 0.0), CellState::Occupied);
-        assert_eq!(grid.insert(&Pose::new(f64::NAN, 0.0, 0.0), &[]), 0);
+        assert_eq!(grid.insert(&Pose2::new(f64::NAN, 0.0, 0.0), &[]), 0);
     }
 }

@@ -4,13 +4,17 @@
 
 pub mod export;
 pub mod grid;
+pub mod localise;
 pub mod matcher;
 pub mod metrics;
-pub mod pose;
 pub mod raster;
+pub mod scan;
+pub mod trajectory;
 
-pub use export::{ExportError, MapFiles, from_pgm_yaml, to_pgm_yaml};
-pub use grid::{Beam, BeamKind, CellState, GridConfig, OccupancyGrid};
+pub use export::{ExportError, MapFiles, ReadMap, from_pgm_yaml, map_file_set, to_pgm_yaml};
+pub use grid::{Beam, BeamKind, CellMap, CellState, GridConfig, OccupancyGrid};
+pub use localise::{MatchCounts, ScanLocaliser};
 pub use matcher::{MatchOutcome, MatcherConfig, ScanMatcher};
 pub use metrics::{MapMetrics, TrajectoryMetrics, map_metrics, trajectory_metrics};
-pub use pose::Pose;
+pub use scan::{LASER_SIGMA_M, RangeSensor, ScanData, omnicam_sigma_m};
+pub use trajectory::{TrajectoryError, TrajectoryRow, parse_trajectory_csv, trajectory_csv};

@@ -3,8 +3,8 @@
 //! weighted point-to-point ICP against a hash grid of map points. A poor match says so (and the
 //! caller keeps the seed) instead of returning a wrong confident pose.
 
-use crate::pose::Pose;
 use crate::raster::Raster;
+use pose::Pose2;
 use serde::{Deserialize, Serialize};
 
 /// Matcher parameters.
@@ -82,14 +82,14 @@ pub enum MatchOutcome {
     /// A good match.
     Matched {
         /// The refined pose.
-        pose: Pose,
+        pose: Pose2,
         /// Weighted share of points within `inlier_m` of a map point.
         inlier_fraction: f64,
     },
     /// The best pose found does not explain the scan: keep the seed.
     Poor {
         /// The pose the search ended at (not to be used).
-        pose: Pose,
+        pose: Pose2,
         /// Its weighted inlier fraction.
         inlier_fraction: f64,
     },
@@ -128,7 +128,7 @@ impl ScanMatcher {
     }
 
     /// Adds a scan's points, seen from `pose`, to the map.
-    pub fn add(&mut self, pose: &Pose, scan: &[WeightedPoint]) {
+    pub fn add(&mut self, pose: &Pose2, scan: &[WeightedPoint]) {
         if !pose.is_finite() {
             return;
         }
@@ -165,7 +165,7 @@ impl ScanMatcher {
     }
 
     /// Matches a scan against the map, starting from `seed` (the INS/odometry prediction).
-    pub fn match_scan(&self, seed: &Pose, scan: &[WeightedPoint]) -> MatchOutcome {
+    pub fn match_scan(&self, seed: &Pose2, scan: &[WeightedPoint]) -> MatchOutcome {
         let scan: Vec<WeightedPoint> = scan
             .iter()
             .copied()
@@ -188,7 +188,7 @@ impl ScanMatcher {
     }
 
     /// The best pose of a grid around the seed, scored on the likelihood field.
-    fn correlative(&self, seed: &Pose, scan: &[WeightedPoint]) -> Pose {
+    fn correlative(&self, seed: &Pose2, scan: &[WeightedPoint]) -> Pose2 {
         let c = &self.config;
         let l = &self.likelihood;
         let n_xy = (c.search_xy_m / c.search_xy_step_m).round() as i64;
@@ -199,7 +199,7 @@ impl ScanMatcher {
         let mut rotated: Vec<(f64, f64, f64)> = Vec::with_capacity(scan.len());
         for k in -n_yaw..=n_yaw {
             let yaw = seed.yaw_rad + k as f64 * c.search_yaw_step_rad;
-            let base = Pose::new(seed.x_m, seed.y_m, yaw);
+            let base = Pose2::new(seed.x_m, seed.y_m, yaw);
             rotated.clear();
             // Points in (fractional) likelihood cells at the seed position.
             rotated.extend(scan.iter().map(|p| {
@@ -223,7 +223,7 @@ impl ScanMatcher {
                     if score > best.0 {
                         best = (
                             score,
-                            Pose::new(
+                            Pose2::new(
                                 seed.x_m + ix as f64 * c.search_xy_step_m,
                                 seed.y_m + iy as f64 * c.search_xy_step_m,
                                 yaw,
@@ -256,7 +256,7 @@ impl ScanMatcher {
     }
 
     /// Weighted point-to-point ICP from `start`.
-    fn icp(&self, start: Pose, scan: &[WeightedPoint]) -> Pose {
+    fn icp(&self, start: Pose2, scan: &[WeightedPoint]) -> Pose2 {
         let reach2 = self.config.point_cell_m.powi(2);
         let mut pose = start;
         let mut pairs = Vec::with_capacity(scan.len());
@@ -290,7 +290,7 @@ impl ScanMatcher {
             let (s, c) = dtheta.sin_cos();
             // Rotate about the source centroid, then move it onto the target centroid.
             let (px, py) = (pose.x_m - sx, pose.y_m - sy);
-            let next = Pose::new(tx + c * px - s * py, ty + s * px + c * py, pose.yaw_rad + dtheta);
+            let next = Pose2::new(tx + c * px - s * py, ty + s * px + c * py, pose.yaw_rad + dtheta);
             let moved = (next.x_m - pose.x_m).hypot(next.y_m - pose.y_m) + dtheta.abs();
             pose = next;
             if moved < 1e-4 {
@@ -300,7 +300,7 @@ impl ScanMatcher {
         pose
     }
 
-    fn inlier_fraction(&self, pose: &Pose, scan: &[WeightedPoint]) -> f64 {
+    fn inlier_fraction(&self, pose: &Pose2, scan: &[WeightedPoint]) -> f64 {
         let limit2 = self.config.inlier_m.powi(2);
         let (mut inside, mut total) = (0.0, 0.0);
         for p in scan {
@@ -360,7 +360,7 @@ pub fn translation_constraint(scan: &[WeightedPoint]) -> Option<((f64, f64), f64
 
 /// The matched pose, but with the seed's position along the scan's weak direction when the scan
 /// is degenerate (ratio below `min_ratio`): the matcher cannot observe motion along a corridor.
-fn keep_seed_along_weak_direction(seed: &Pose, matched: Pose, scan: &[WeightedPoint], min_ratio: f64) -> Pose {
+fn keep_seed_along_weak_direction(seed: &Pose2, matched: Pose2, scan: &[WeightedPoint], min_ratio: f64) -> Pose2 {
     let Some(((ux, uy), ratio)) = translation_constraint(scan) else {
         return matched;
     };
@@ -371,7 +371,7 @@ fn keep_seed_along_weak_direction(seed: &Pose, matched: Pose, scan: &[WeightedPo
     let (s, c) = matched.yaw_rad.sin_cos();
     let (ex, ey) = (c * ux - s * uy, s * ux + c * uy);
     let along = (seed.x_m - matched.x_m) * ex + (seed.y_m - matched.y_m) * ey;
-    Pose::new(matched.x_m + along * ex, matched.y_m + along * ey, matched.yaw_rad)
+    Pose2::new(matched.x_m + along * ex, matched.y_m + along * ey, matched.yaw_rad)
 }
 
 #[cfg(test)]
@@ -379,7 +379,7 @@ mod tests {
     use super::*;
 
     /// Points on the walls of an L-shaped room seen from `pose`, every 2 cm.
-    fn room_scan(pose: &Pose) -> Vec<WeightedPoint> {
+    fn room_scan(pose: &Pose2) -> Vec<WeightedPoint> {
         let walls: [((f64, f64), (f64, f64)); 6] = [
             ((-2.0, -1.5), (3.0, -1.5)),
             ((3.0, -1.5), (3.0, 2.0)),
@@ -408,9 +408,9 @@ mod tests {
     #[test]
     fn recovers_a_known_offset_and_refuses_a_hopeless_seed() {
         let mut matcher = ScanMatcher::new(MatcherConfig::default());
-        let first = Pose::new(0.0, 0.0, 0.0);
+        let first = Pose2::new(0.0, 0.0, 0.0);
         matcher.add(&first, &room_scan(&first));
-        let truth = Pose::new(0.3, -0.2, 10f64.to_radians());
+        let truth = Pose2::new(0.3, -0.2, 10f64.to_radians());
         let scan = room_scan(&truth);
         match matcher.match_scan(&first, &scan) {
             MatchOutcome::Matched { pose, inlier_fraction } => {
@@ -423,7 +423,7 @@ mod tests {
             }
             other => panic!("expected a match, got {other:?}"),
         }
-        let hopeless = Pose::new(2.0, 1.5, 1.2);
+        let hopeless = Pose2::new(2.0, 1.5, 1.2);
         assert!(matches!(
             matcher.match_scan(&hopeless, &scan),
             MatchOutcome::Poor { .. }
@@ -459,12 +459,12 @@ mod tests {
         }));
         assert!(translation_constraint(&corner).expect("constraint").1 > 0.3);
         // A match in a corridor keeps the seed's position along it, whatever the search found.
-        let seed = Pose::new(1.0, 2.0, 0.5);
-        let matched = Pose::new(1.3, 2.05, 0.5);
+        let seed = Pose2::new(1.0, 2.0, 0.5);
+        let matched = Pose2::new(1.3, 2.05, 0.5);
         let kept = keep_seed_along_weak_direction(&seed, matched, &corridor, 0.15);
         let (c, s) = (0.5f64.cos(), 0.5f64.sin());
-        let along = |p: &Pose| p.x_m * c + p.y_m * s;
-        let across = |p: &Pose| -p.x_m * s + p.y_m * c;
+        let along = |p: &Pose2| p.x_m * c + p.y_m * s;
+        let across = |p: &Pose2| -p.x_m * s + p.y_m * c;
         assert!((along(&kept) - along(&seed)).abs() < 1e-9);
         assert!((across(&kept) - across(&matched)).abs() < 1e-9);
     }

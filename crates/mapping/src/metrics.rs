@@ -1,8 +1,8 @@
 //! Map and trajectory quality against the ground truth.
 
-use crate::grid::{CellState, OccupancyGrid};
-use crate::pose::Pose;
+use crate::grid::{CellMap, CellState};
 use crate::raster::Raster;
+use pose::Pose2;
 use serde::{Deserialize, Serialize};
 
 /// The ground truth at the map's resolution: obstacle boundaries (what a floor-level boundary
@@ -120,9 +120,9 @@ pub struct MapMetrics {
 /// Compares a map with the truth. "Within reach" means within `reach_m` of a trajectory pose
 /// (the same region for every sensor, so that maps are compared on equal terms).
 pub fn map_metrics(
-    map: &OccupancyGrid,
+    map: &impl CellMap,
     truth: &TruthGrid,
-    trajectory: &[Pose],
+    trajectory: &[Pose2],
     reach_m: f64,
     tolerance_cells: i64,
 ) -> MapMetrics {
@@ -155,7 +155,7 @@ pub fn map_metrics(
     };
     // Precision over the map's occupied cells.
     let (w, h, ox, oy) = map.extent();
-    let res = map.config.resolution_m;
+    let res = map.resolution_m();
     let (mut map_occ, mut map_occ_ok) = (0usize, 0usize);
     for cy in 0..h as i64 {
         for cx in 0..w as i64 {
@@ -224,7 +224,7 @@ pub struct TrajectoryMetrics {
 }
 
 /// Compares an estimated trajectory with the truth (same length, same frames).
-pub fn trajectory_metrics(estimate: &[Pose], truth: &[Pose]) -> TrajectoryMetrics {
+pub fn trajectory_metrics(estimate: &[Pose2], truth: &[Pose2]) -> TrajectoryMetrics {
     let n = estimate.len().min(truth.len());
     if n == 0 {
         return TrajectoryMetrics::default();
@@ -261,7 +261,7 @@ pub fn trajectory_metrics(estimate: &[Pose], truth: &[Pose]) -> TrajectoryMetric
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::grid::{Beam, BeamKind, GridConfig};
+    use crate::grid::{Beam, BeamKind, GridConfig, OccupancyGrid};
 
     #[test]
     fn truth_raster_matches_hand_computed_cells() {
@@ -301,7 +301,7 @@ mod tests {
         // A wall along x = 2 for y in [-1, 1]; a robot at the origin scanning it.
         let truth = TruthGrid::new(0.05, &[((2.0, -1.0), (2.0, 1.0))], &[]);
         let mut map = OccupancyGrid::new(GridConfig::default());
-        let pose = Pose::new(0.0, 0.0, 0.0);
+        let pose = Pose2::new(0.0, 0.0, 0.0);
         let beams: Vec<Beam> = (-300..=300)
             .map(|i| {
                 let y = f64::from(i) / 300.0;
@@ -326,8 +326,8 @@ mod tests {
 
     #[test]
     fn trajectory_errors() {
-        let truth: Vec<Pose> = (0..50).map(|i| Pose::new(0.1 * f64::from(i), 0.0, 0.0)).collect();
-        let shifted: Vec<Pose> = truth.iter().map(|p| Pose::new(p.x_m, p.y_m + 0.2, 0.0)).collect();
+        let truth: Vec<Pose2> = (0..50).map(|i| Pose2::new(0.1 * f64::from(i), 0.0, 0.0)).collect();
+        let shifted: Vec<Pose2> = truth.iter().map(|p| Pose2::new(p.x_m, p.y_m + 0.2, 0.0)).collect();
         let t = trajectory_metrics(&shifted, &truth);
         assert!((t.ate_rmse_m - 0.2).abs() < 1e-9 && t.rpe_per_m < 1e-9, "{t:?}");
         let same = trajectory_metrics(&truth, &truth);

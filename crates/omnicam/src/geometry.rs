@@ -57,6 +57,24 @@ impl ImageGeometry {
     pub fn pixel_count(&self) -> usize {
         self.width_px as usize * self.height_px as usize
     }
+
+    /// Bytes of one RGB8 row without padding.
+    pub fn packed_stride_bytes(&self) -> usize {
+        self.width_px as usize * crate::RGB_BYTES_PER_PIXEL
+    }
+
+    /// Bytes an RGB8 frame with rows `stride_bytes` apart needs (the last row unpadded).
+    pub fn frame_bytes(&self, stride_bytes: usize) -> usize {
+        match self.height_px {
+            0 => 0,
+            h => stride_bytes * (h as usize - 1) + self.packed_stride_bytes(),
+        }
+    }
+
+    /// Bytes of one tightly packed RGB8 frame.
+    pub fn packed_frame_bytes(&self) -> usize {
+        self.pixel_count() * crate::RGB_BYTES_PER_PIXEL
+    }
 }
 
 #[cfg(test)]

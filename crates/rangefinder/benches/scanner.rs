@@ -25,10 +25,10 @@ fn benches(c: &mut Criterion) {
     let mut sim = Simulation::new(parse_scenario(FACTORY, "factory.toml").expect("scenario"));
     let camera = *sim.robots[0].camera();
     let g = camera.geometry;
-    let stride = g.width_px as usize * 3;
+    let stride = g.packed_stride_bytes();
     let mut frames = Vec::new();
     for k in [20u64, 60, 100] {
-        let mut frame = vec![0u8; g.pixel_count() * 3];
+        let mut frame = vec![0u8; g.packed_frame_bytes()];
         sim.render_frame(0, k, &mut frame, stride, None).expect("render");
         frames.push((frame, sim.laser_scan(0, k).expect("laser")));
     }

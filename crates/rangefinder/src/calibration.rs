@@ -329,6 +329,40 @@ impl RangeModel {
     }
 }
 
+/// Index of the scanline nearest a robot-frame bearing, of `scanlines` evenly spaced from
+/// forward (scanline 0) counter-clockwise.
+pub fn scanline_of(bearing_rad: f64, scanlines: usize) -> usize {
+    let step = std::f64::consts::TAU / scanlines as f64;
+    ((bearing_rad.rem_euclid(std::f64::consts::TAU) / step).round() as usize) % scanlines
+}
+
+/// Calibration samples of one frame: each laser beam whose distance lies in
+/// `min_range_m..=max_range_m` paired with the hit radius of the scanline nearest its bearing
+/// (`radii`, one per scanline, from [`crate::PolarScanner::hit_radii`]), where that scanline
+/// has a hit. Appended to `out`.
+pub fn pair_calibration_samples(
+    radii: &[Option<f64>],
+    laser: &crate::LaserScanView<'_>,
+    min_range_m: f64,
+    max_range_m: f64,
+    out: &mut Vec<CalibrationSample>,
+) {
+    if radii.is_empty() {
+        return;
+    }
+    for (beam, &d) in laser.ranges_m.iter().enumerate() {
+        if d < min_range_m || d > max_range_m {
+            continue;
+        }
+        if let Some(radius_px) = radii[scanline_of(laser.bearing_rad(beam), radii.len())] {
+            out.push(CalibrationSample {
+                radius_px,
+                distance_m: d,
+            });
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

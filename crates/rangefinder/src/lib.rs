@@ -10,7 +10,10 @@ pub mod scan;
 pub mod scanner;
 pub mod training;
 
-pub use calibration::{CalibrationError, CalibrationSample, EquiangularFit, LookupTable, RangeModel, fit_alpha};
+pub use calibration::{
+    CalibrationError, CalibrationSample, EquiangularFit, LookupTable, RangeModel, fit_alpha, pair_calibration_samples,
+    scanline_of,
+};
 pub use filters::first_hit;
 pub use histogram::{ColourHistogram, FreeSpaceClassifier, HistogramError, SparseHistogram};
 pub use scan::{BeamFlag, RangeScan, reject_outliers};

@@ -267,7 +267,7 @@ impl PolarScanner {
 
     fn check_frame(&self, frame: &[u8]) -> Result<(), ScanError> {
         let g = &self.geometry;
-        let needed = self.stride_bytes * (g.height_px as usize - 1) + g.width_px as usize * RGB_BYTES_PER_PIXEL;
+        let needed = g.frame_bytes(self.stride_bytes);
         if frame.len() < needed {
             return Err(ScanError::FrameSize {
                 actual: frame.len(),

@@ -1,7 +1,7 @@
 //! The rangefinder on frames rendered by the simulator.
 
 use crate::*;
-use world::geometry::Pose2;
+use pose::Pose2;
 use world::scene::CastScratch;
 use world::{Simulation, ground_truth_range, parse_scenario};
 
@@ -63,8 +63,8 @@ struct Frame {
 /// ground-truth ranges on the same bearings.
 fn frame(sim: &mut Simulation) -> Frame {
     let g = sim.robots[0].camera().geometry;
-    let mut rgb = vec![0u8; g.pixel_count() * 3];
-    sim.render_frame(0, 0, &mut rgb, g.width_px as usize * 3, None)
+    let mut rgb = vec![0u8; g.packed_frame_bytes()];
+    sim.render_frame(0, 0, &mut rgb, g.packed_stride_bytes(), None)
         .expect("render");
     let scan = sim.laser_scan(0, 0).expect("laser");
     let pose: Pose2 = sim.true_pose(0, 0);
@@ -88,7 +88,7 @@ fn frame(sim: &mut Simulation) -> Frame {
 
 fn trained_classifier(sim: &Simulation, f: &Frame) -> FreeSpaceClassifier {
     let camera = sim.robots[0].camera();
-    let training = TrainingPixels::new(camera, camera.geometry.width_px as usize * 3, 3.8);
+    let training = TrainingPixels::new(camera, camera.geometry.packed_stride_bytes(), 3.8);
     let view = LaserScanView {
         angle_min_rad: 0.0,
         angle_increment_rad: 1f64.to_radians(),
@@ -111,7 +111,7 @@ fn calibration_samples(sim: &Simulation, f: &Frame, classifier: &FreeSpaceClassi
     };
     let scanner = PolarScanner::with_radii(
         g,
-        g.width_px as usize * 3,
+        g.packed_stride_bytes(),
         params,
         g.self_mask_radius_px + 2.0,
         g.rim_radius_px,
@@ -206,7 +206,7 @@ fn scan_of_a_rendered_room_matches_ground_truth_within_the_range_resolution() {
         viewpoint_height_m: 0.931,
         alpha_px_per_rad: 250.0,
     };
-    let scanner = PolarScanner::new(g, g.width_px as usize * 3, &model, ScannerParams::default()).expect("scanner");
+    let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, ScannerParams::default()).expect("scanner");
     let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
     scanner
         .scan(&f.rgb, &classifier, &model, &mut radii, &mut scan)
@@ -248,10 +248,10 @@ fn a_frame_smaller_than_the_scanned_radius_is_a_typed_error() {
     // 3.8 m is at 250 * atan(3.8 / 0.931) = 332 px: more than half of a 600 px high frame.
     g.height_px = 600;
     g.centre_px = [512.0, 300.0];
-    let err = PolarScanner::new(g, g.width_px as usize * 3, &model, ScannerParams::default()).unwrap_err();
+    let err = PolarScanner::new(g, g.packed_stride_bytes(), &model, ScannerParams::default()).unwrap_err();
     assert!(matches!(err, ScanError::RadiusOutsideFrame { .. }), "{err}");
     let g = sim.robots[0].camera().geometry;
-    let scanner = PolarScanner::new(g, g.width_px as usize * 3, &model, ScannerParams::default()).expect("scanner");
+    let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, ScannerParams::default()).expect("scanner");
     let mut h = ColourHistogram::new(8).expect("layout");
     h.add_pixels([[1, 1, 1]]);
     let err = scanner

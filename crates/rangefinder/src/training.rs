@@ -17,6 +17,11 @@ pub struct LaserScanView<'a> {
 }
 
 impl LaserScanView<'_> {
+    /// Bearing of beam `i`, radians from forward (CCW positive).
+    pub fn bearing_rad(&self, i: usize) -> f64 {
+        self.angle_min_rad + i as f64 * self.angle_increment_rad
+    }
+
     /// Whether the floor point at (`distance_m`, `bearing_rad`) is free according to the laser
     /// (closer than the nearest beam's range less `margin_m`); `None` outside its field of view.
     pub fn is_free(&self, distance_m: f64, bearing_rad: f64, margin_m: f64) -> Option<bool> {
@@ -88,7 +93,7 @@ impl TrainingPixels {
                 }
             }
         }
-        let needed_bytes = stride_bytes * (g.height_px as usize - 1) + g.width_px as usize * RGB_BYTES_PER_PIXEL;
+        let needed_bytes = g.frame_bytes(stride_bytes);
         Self { pixels, needed_bytes }
     }
 

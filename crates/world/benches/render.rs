@@ -21,8 +21,8 @@ fn render_frames(c: &mut Criterion) {
         for ss in [1u32, 2] {
             let mut sim = simulation(text, name, ss);
             let g = sim.robots[0].camera().geometry;
-            let mut frame = vec![0u8; g.pixel_count() * 3];
-            let stride = g.width_px as usize * 3;
+            let mut frame = vec![0u8; g.packed_frame_bytes()];
+            let stride = g.packed_stride_bytes();
             // A frame well into the route (not the start pose).
             let k = std::env::var("BENCH_FRAME")
                 .ok()

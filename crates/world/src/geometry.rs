@@ -1,5 +1,6 @@
-//! 2-D geometry: points, segments, polygons, and the robot pose.
+//! 2-D geometry: points, segments, polygons.
 
+use pose::Pose2;
 use serde::{Deserialize, Serialize};
 use std::ops::Sub as _;
 
@@ -60,41 +61,17 @@ impl From<[f64; 2]> for Vec2 {
     }
 }
 
-/// A robot pose in the world frame: position in metres, heading in radians (CCW from +x).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct Pose2 {
-    /// x, metres.
-    pub x_m: f64,
-    /// y, metres.
-    pub y_m: f64,
-    /// Heading, radians, counter-clockwise from the world x axis.
-    pub yaw_rad: f64,
-}
+impl Vec2 {
+    /// The position of a pose.
+    pub fn of_pose(pose: &Pose2) -> Self {
+        Self::new(pose.x_m, pose.y_m)
+    }
 
-impl Pose2 {
-    /// A pose.
-    pub const fn new(x_m: f64, y_m: f64, yaw_rad: f64) -> Self {
-        Self { x_m, y_m, yaw_rad }
+    /// A robot-frame point of `pose` expressed in the world frame.
+    pub fn in_world(pose: &Pose2, robot_point: Vec2) -> Self {
+        let (x, y) = pose.apply(robot_point.x, robot_point.y);
+        Self::new(x, y)
     }
-    /// The position.
-    pub fn position(&self) -> Vec2 {
-        Vec2::new(self.x_m, self.y_m)
-    }
-    /// A robot-frame point expressed in the world frame.
-    pub fn transform(&self, robot_point: Vec2) -> Vec2 {
-        let (s, c) = self.yaw_rad.sin_cos();
-        Vec2::new(
-            self.x_m + c * robot_point.x - s * robot_point.y,
-            self.y_m + s * robot_point.x + c * robot_point.y,
-        )
-    }
-}
-
-/// Wraps an angle to (-pi, pi].
-pub fn wrap_angle(angle_rad: f64) -> f64 {
-    let tau = std::f64::consts::TAU;
-    let a = angle_rad.rem_euclid(tau);
-    if a > std::f64::consts::PI { a - tau } else { a }
 }
 
 /// Distance along the ray `origin + t*dir` (t >= 0, `dir` unit) at which it crosses segment
@@ -210,11 +187,5 @@ mod tests {
         assert_eq!(first_self_intersection(&bowtie), Some((0, 2)));
         assert!(point_in_polygon(Vec2::new(0.5, 0.5), &square));
         assert!(!point_in_polygon(Vec2::new(1.5, 0.5), &square));
-    }
-
-    #[test]
-    fn wrap_angle_range() {
-        assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
-        assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-12);
     }
 }

@@ -1,10 +1,12 @@
 //! The 2-D scanning laser and the ground-truth floor-boundary ranges.
 
 use crate::SimWorld;
-use crate::geometry::{Pose2, Vec2};
+use crate::geometry::Vec2;
 use crate::noise::Rng;
-use crate::scenario::{LaserBehaviour, LaserConfig};
+use crate::scenario::LaserBehaviour;
 use crate::scene::{CastScratch, RayHit};
+use config::LaserConfig;
+use pose::Pose2;
 
 /// One laser scan in the robot frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,7 +73,7 @@ impl Laser {
             let mount = c.mount_height_m;
             let mut blocked_at_m = None;
             world.scene.cast(
-                pose.position(),
+                Vec2::of_pose(&pose),
                 dir,
                 c.max_range_m,
                 &mut self.scratch,
@@ -121,6 +123,8 @@ pub fn ground_truth_range(
     let dir = Vec2::from_angle(pose.yaw_rad + bearing_rad);
     world
         .scene
-        .cast(pose.position(), dir, max_range_m, scratch, hits, |hit| hit.entering);
+        .cast(Vec2::of_pose(&pose), dir, max_range_m, scratch, hits, |hit| {
+            hit.entering
+        });
     hits.last().filter(|h| h.entering).map(|h| h.s_m)
 }

@@ -11,17 +11,19 @@ pub mod render;
 pub mod scenario;
 pub mod scene;
 
-pub use geometry::{Pose2, Vec2};
+pub use geometry::Vec2;
 pub use laser::{Laser, LaserScan, ground_truth_range};
-pub use load::{ScenarioError, camera_of, parse_scenario};
+pub use load::{ScenarioError, parse_scenario};
+use pose::Pose2;
 pub use render::{FrameRenderer, PixelLabel, RenderError, RenderSettings, frame_noise_seed};
-pub use scenario::{Role, Scenario};
+pub use scenario::{Scenario, ScenarioRobot};
 
+use config::camera_of;
 use floor::FloorRaster;
 use motion::Trajectory;
 use noise::{NoiseTile, derive_seed};
 use omnicam::Omnicam;
-use scenario::{LightingConfig, Rgb, RobotConfig};
+use scenario::{LightingConfig, Rgb};
 use scene::Scene;
 
 /// The static world of a scenario, compiled for rendering and ray casting.
@@ -78,7 +80,7 @@ pub struct RobotSim {
     /// Index in the scenario's robot list.
     pub index: usize,
     /// Its scenario section.
-    pub config: RobotConfig,
+    pub config: ScenarioRobot,
     /// Its omnicam renderer (holds the camera).
     pub renderer: FrameRenderer,
     /// Ground-truth motion.
@@ -210,7 +212,7 @@ impl Simulation {
     }
 }
 
-fn trajectory_of(r: &scenario::RobotConfig) -> Trajectory {
+fn trajectory_of(r: &ScenarioRobot) -> Trajectory {
     let waypoints: Vec<Vec2> = r.route.waypoints.iter().copied().map(Vec2::from).collect();
     Trajectory::new(
         r.start.yaw_deg.to_radians(),

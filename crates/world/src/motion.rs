@@ -1,8 +1,9 @@
 //! Robot motion along a route, and the drifting odometry / INS pose.
 
-use crate::geometry::{Pose2, Vec2, wrap_angle};
+use crate::geometry::Vec2;
 use crate::noise::Rng;
-use crate::scenario::OdometryConfig;
+use config::OdometryConfig;
+use pose::{Pose2, wrap_angle};
 use std::ops::{Add as _, Sub as _};
 
 #[derive(Debug, Clone, Copy)]
@@ -138,7 +139,7 @@ pub fn odometry_poses(true_poses: &[Pose2], config: &OdometryConfig, seed: u64) 
             + config.heading_sigma_rad_per_sqrt_m * dist.sqrt() * rng.gaussian()
             + config.rotation_sigma_rad_per_sqrt_rad * dyaw.abs().sqrt() * rng.gaussian()
             + config.heading_bias_rad_per_m * dist;
-        let moved = estimate.transform(Vec2::new(fwd, left));
+        let moved = Vec2::in_world(&estimate, Vec2::new(fwd, left));
         estimate = Pose2::new(moved.x, moved.y, wrap_angle(estimate.yaw_rad + dyaw));
         out.push(estimate);
     }

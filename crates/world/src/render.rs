@@ -2,10 +2,11 @@
 //! then one pass over the pixels writing into a caller-provided buffer.
 
 use crate::SimWorld;
-use crate::geometry::{Pose2, Vec2, point_in_polygon};
+use crate::geometry::{Vec2, point_in_polygon};
 use crate::noise::{GAUSSIAN_TABLE_LEN, GaussianTable, Rng, derive_seed};
 use crate::scene::{CastScratch, RayHit};
 use omnicam::{MirrorModel, Omnicam, RGB_BYTES_PER_PIXEL};
+use pose::Pose2;
 use std::f64::consts::{FRAC_PI_2, TAU};
 use std::ops::Add as _;
 
@@ -202,7 +203,7 @@ impl FrameRenderer {
 
     /// Bytes of one tightly packed frame.
     pub fn frame_bytes(&self) -> usize {
-        self.camera.geometry.pixel_count() * RGB_BYTES_PER_PIXEL
+        self.camera.geometry.packed_frame_bytes()
     }
 
     /// Renders the view from `pose` into `frame` (RGB8 rows of `stride_bytes`), and the true
@@ -358,7 +359,7 @@ impl FrameRenderer {
     /// of that bin tests, in order of distance.
     fn cast_bins(&mut self, world: &SimWorld, pose: Pose2) {
         let bins = 1usize << self.bins_log2;
-        let origin = pose.position();
+        let origin = Vec2::of_pose(&pose);
         let h = self.camera.viewpoint_height_m;
         let rise = self.max_rise_per_m;
         self.bin_start.clear();

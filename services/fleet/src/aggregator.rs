@@ -1,25 +1,28 @@
 //! The map aggregator service: every robot's `RangeScan`s in over zenoh, one merged occupancy
 //! map (and one per robot) out: `MapUpdate`s of the changed tiles every period, `MapSnapshot`s
 //! to whoever asks, PNG + PGM/YAML files every few seconds and at shutdown (written whole, then
-//! renamed). Robots joining and leaving are tracked with zenoh liveliness.
+//! renamed), and each robot's estimated trajectory. Robots joining and leaving are tracked
+//! with zenoh liveliness. It never sees a simulated world: `omnirange run` judges the maps and
+//! trajectories it wrote against the truth afterwards.
 
 use crate::Shutdown;
-use crate::aggregator_state::{AggregatorState, quantile};
-use crate::session::{ReportDir, ZenohSetup};
+use crate::report_dir::{ReportDir, StatusTicker};
 use anyhow::{Context, Result};
-use mapping::{MapMetrics, TrajectoryMetrics};
+use mapping::MatchCounts;
 use proto::{MapSnapshot, MapUpdate, RangeScan, SensorKind, keys};
+use service_cores::AggregatorState;
+use service_cores::aggregator::quantile;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use transport::{DecodeStats, decode_sample, publish};
-use world::Scenario;
+use transport::{DecodeStats, Queryable, SampleSubscriber, ZenohSetup, decode_sample, publish};
+use zenoh::Session;
 use zenoh::sample::SampleKind;
 
 /// The aggregator's configuration.
 #[derive(Debug, Clone)]
 pub struct AggregatorConfig {
-    /// The scenario (fleet settings; in simulation also the truth for the final metrics).
-    pub scenario: Scenario,
+    /// The fleet configuration (fleet name, localisation, map periods, maximum range).
+    pub config: config::Config,
     /// zenoh.
     pub zenoh: ZenohSetup,
     /// Status and report files.
@@ -28,8 +31,6 @@ pub struct AggregatorConfig {
     pub out_dir: PathBuf,
     /// After a stop request, keep merging until no scan came for this long.
     pub drain_quiet: Duration,
-    /// Compare the final maps with the scenario's ground truth.
-    pub evaluate: bool,
 }
 
 /// Latency percentiles, milliseconds.
@@ -70,11 +71,7 @@ pub struct RobotMerge {
     /// Frame stamp to merged, milliseconds.
     pub latency_ms: LatencyMs,
     /// Scan matching: matched, poor (seed kept), nothing to match.
-    pub match_outcomes: [u64; 3],
-    /// Estimated against true trajectory (simulation).
-    pub trajectory: Option<TrajectoryMetrics>,
-    /// This robot's own map against the truth (simulation).
-    pub map: Option<MapMetrics>,
+    pub match_outcomes: MatchCounts,
 }
 
 /// What the aggregator did.
@@ -102,8 +99,6 @@ pub struct AggregatorReport {
     pub map_writes: u64,
     /// Frame stamp to merged over all scans, milliseconds.
     pub latency_ms: LatencyMs,
-    /// The merged map against the truth (simulation).
-    pub merged_map: Option<MapMetrics>,
 }
 
 /// Runs the aggregator until `shutdown`, then drains, writes the maps and the report.
@@ -121,9 +116,24 @@ struct Aggregator {
     state: AggregatorState,
     report: AggregatorReport,
     started: Instant,
+    stats: DecodeStats,
+    update_seq: u64,
+}
+
+/// The aggregator's zenoh declarations.
+struct Endpoints {
+    session: Session,
+    scans: SampleSubscriber,
+    alive: SampleSubscriber,
+    snapshots: Queryable,
+    _token: zenoh::liveliness::LivelinessToken,
 }
 
 impl Aggregator {
+    fn fleet(&self) -> &str {
+        &self.config.config.fleet.name
+    }
+
     fn on_scan(&mut self, key: &str, scan: &RangeScan) {
         match self.state.merge(robot_of_key(key), scan, crate::now_ns()) {
             Ok(_) => self.report.scans_merged += 1,
@@ -151,11 +161,29 @@ impl Aggregator {
 
     fn snapshot(&self) -> MapSnapshot {
         MapSnapshot {
-            fleet: self.config.scenario.fleet.name.clone(),
+            fleet: self.fleet().to_owned(),
             scans_merged: self.state.scans_merged(),
             resolution_m: self.state.merged.config.resolution_m,
             tiles: self.state.all_tiles(),
         }
+    }
+
+    /// Publishes the tiles changed since the last update, if any.
+    async fn publish_update(&mut self, session: &Session) -> Result<()> {
+        let tiles = self.state.take_dirty_tiles();
+        if tiles.is_empty() {
+            return Ok(());
+        }
+        let update = MapUpdate {
+            fleet: self.fleet().to_owned(),
+            seq: self.update_seq,
+            resolution_m: self.state.merged.config.resolution_m,
+            tiles,
+        };
+        publish(session, &keys::map_update(self.fleet()), &update).await?;
+        self.update_seq += 1;
+        self.report.map_updates_published += 1;
+        Ok(())
     }
 
     fn write_maps(&mut self) -> Result<()> {
@@ -164,124 +192,99 @@ impl Aggregator {
         Ok(())
     }
 
+    fn refresh_counts(&mut self) {
+        self.report.decode_rejected = self.stats.rejected();
+        self.report.merged_by_robot = self.state.tracks.iter().map(|(id, t)| (id.clone(), t.merged)).collect();
+    }
+
+    /// Writes the final maps and fills in the per-robot figures.
     fn finish(&mut self) -> Result<()> {
         self.write_maps()?;
-        let truth = if self.config.evaluate {
-            let world = world::SimWorld::build(&self.config.scenario);
-            Some(eval::mapping::truth_grid(&world, self.state.merged.config.resolution_m))
-        } else {
-            None
-        };
-        let reach_m = self.config.scenario.rangefinder.max_range_m;
-        let mut all_truth = Vec::new();
         let mut all_latencies = Vec::new();
         self.report.robots.clear();
         for (id, track) in &mut self.state.tracks {
-            all_truth.extend_from_slice(&track.truth);
             all_latencies.extend_from_slice(&track.latencies_ns);
-            let evaluated = truth.as_ref().filter(|_| track.truth.len() == track.estimate.len());
             self.report.robots.push(RobotMerge {
                 robot_id: id.clone(),
                 sensor: track.sensor,
                 merged: track.merged,
                 latency_ms: LatencyMs::of(&mut track.latencies_ns),
-                match_outcomes: track.outcomes,
-                trajectory: evaluated.map(|_| mapping::trajectory_metrics(&track.estimate, &track.truth)),
-                map: evaluated.map(|t| mapping::map_metrics(&track.grid, t, &track.truth, reach_m, 2)),
+                match_outcomes: track.match_counts(),
             });
         }
         self.report.latency_ms = LatencyMs::of(&mut all_latencies);
-        self.report.merged_by_robot = self.state.tracks.iter().map(|(id, t)| (id.clone(), t.merged)).collect();
-        self.report.merged_map = truth
-            .as_ref()
-            .map(|t| mapping::map_metrics(&self.state.merged, t, &all_truth, reach_m, 2));
+        self.refresh_counts();
         Ok(())
     }
 }
 
-async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorReport> {
-    let fleet = config.scenario.fleet.name.clone();
-    let update_period = Duration::from_secs_f64(config.scenario.fleet.map_update_period_s);
-    let write_period = Duration::from_secs_f64(config.scenario.fleet.map_write_period_s);
-    std::fs::create_dir_all(&config.out_dir).with_context(|| format!("creating {}", config.out_dir.display()))?;
+async fn declare(config: &AggregatorConfig) -> Result<(Endpoints, Vec<String>)> {
+    let fleet = &config.config.fleet.name;
     let (session, listen) = config.zenoh.open_listening().await?;
-    let zerr = |what: &str, e: zenoh::Error| anyhow::anyhow!("{what}: {e}");
-    let scans = session
-        .declare_subscriber(keys::all_scans(&fleet))
-        .await
-        .map_err(|e| zerr("subscribe to scans", e))?;
-    let alive = session
-        .liveliness()
-        .declare_subscriber(keys::all_alive(&fleet))
-        .history(true)
-        .await
-        .map_err(|e| zerr("liveliness subscriber", e))?;
-    let snapshots = session
-        .declare_queryable(keys::map_snapshot(&fleet))
-        .await
-        .map_err(|e| zerr("map queryable", e))?;
-    let _token = crate::session::declare_alive(&session, &fleet, "aggregator").await?;
-    let stats = DecodeStats::default();
+    let scans = transport::subscribe(&session, &keys::all_scans(fleet)).await?;
+    let alive = transport::subscribe_liveliness(&session, &keys::all_alive(fleet)).await?;
+    let snapshots = transport::declare_queryable(&session, &keys::map_snapshot(fleet)).await?;
+    let _token = transport::declare_alive(&session, fleet, "aggregator").await?;
+    let endpoints = Endpoints {
+        session,
+        scans,
+        alive,
+        snapshots,
+        _token,
+    };
+    Ok((endpoints, listen))
+}
+
+async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorReport> {
+    std::fs::create_dir_all(&config.out_dir).with_context(|| format!("creating {}", config.out_dir.display()))?;
+    let (io, listen) = declare(&config).await?;
+    let fleet = &config.config.fleet;
+    let (update_period, write_period) = (
+        Duration::from_secs_f64(fleet.map_update_period_s),
+        Duration::from_secs_f64(fleet.map_write_period_s),
+    );
     let mut agg = Aggregator {
-        state: AggregatorState::new(
-            config.scenario.fleet.localisation,
-            config.scenario.rangefinder.max_range_m,
-        ),
+        state: AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m),
         report: AggregatorReport::default(),
         started: Instant::now(),
+        stats: DecodeStats::default(),
+        update_seq: 0,
         config,
     };
     agg.config.report.mark_ready(&listen)?;
-    tracing::info!(fleet, "aggregator ready");
-    let (mut last_update, mut last_write, mut last_status) = (Instant::now(), Instant::now(), Instant::now());
-    let mut last_scan = Instant::now();
-    let mut update_seq = 0u64;
+    tracing::info!(fleet = agg.fleet(), "aggregator ready");
+    let (mut last_update, mut last_write) = (Instant::now(), Instant::now());
+    let (mut status, mut last_scan) = (StatusTicker::default(), Instant::now());
     loop {
         tokio::select! {
-            sample = scans.recv_async() => {
-                let sample = sample.map_err(|e| zerr("scan subscriber", e))?;
-                if let Some((key, scan)) = decode_sample::<RangeScan>(&sample, &stats) {
+            sample = io.scans.recv_async() => {
+                let sample = sample.map_err(|e| anyhow::anyhow!("scan subscriber: {e}"))?;
+                if let Some((key, scan)) = decode_sample::<RangeScan>(&sample, &agg.stats) {
                     agg.on_scan(&key, &scan);
                 }
                 last_scan = Instant::now();
             }
-            sample = alive.recv_async() => {
-                let sample = sample.map_err(|e| zerr("liveliness subscriber", e))?;
+            sample = io.alive.recv_async() => {
+                let sample = sample.map_err(|e| anyhow::anyhow!("liveliness subscriber: {e}"))?;
                 agg.on_liveliness(sample.key_expr().as_str(), sample.kind());
             }
-            query = snapshots.recv_async() => {
-                let query = query.map_err(|e| zerr("map queryable", e))?;
-                let bytes = proto::encode(&agg.snapshot())?;
-                query.reply(query.key_expr().clone(), bytes).await.map_err(|e| zerr("map reply", e))?;
+            query = io.snapshots.recv_async() => {
+                let query = query.map_err(|e| anyhow::anyhow!("map queryable: {e}"))?;
+                transport::reply(&query, &agg.snapshot()).await?;
                 agg.report.snapshots_served += 1;
             }
             () = tokio::time::sleep(Duration::from_millis(50)) => {}
         }
-        agg.report.decode_rejected = stats.rejected();
         if last_update.elapsed() >= update_period {
-            let tiles = agg.state.take_dirty_tiles();
-            if !tiles.is_empty() {
-                let update = MapUpdate {
-                    fleet: fleet.clone(),
-                    seq: update_seq,
-                    resolution_m: agg.state.merged.config.resolution_m,
-                    tiles,
-                };
-                publish(&session, &keys::map_update(&fleet), &update).await?;
-                update_seq += 1;
-                agg.report.map_updates_published += 1;
-            }
+            agg.publish_update(&io.session).await?;
             last_update = Instant::now();
         }
         if last_write.elapsed() >= write_period {
             agg.write_maps()?;
             last_write = Instant::now();
         }
-        if last_status.elapsed() >= Duration::from_millis(200) {
-            agg.report.merged_by_robot = agg.state.tracks.iter().map(|(id, t)| (id.clone(), t.merged)).collect();
-            agg.config.report.status(&agg.report);
-            last_status = Instant::now();
-        }
+        agg.refresh_counts();
+        status.tick(&agg.config.report, &agg.report);
         if shutdown.is_set() && last_scan.elapsed() >= agg.config.drain_quiet {
             break;
         }
@@ -290,6 +293,6 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
     agg.config.report.status(&agg.report);
     agg.config.report.report(&agg.report);
     tracing::info!(merged = agg.report.scans_merged, "aggregator stopped");
-    session.close().await.map_err(|e| zerr("closing the session", e))?;
+    transport::close(&io.session).await?;
     Ok(agg.report)
 }

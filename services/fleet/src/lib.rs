@@ -1,6 +1,8 @@
 //! The omnirange fleet: each service is a library function `run(config, shutdown)` that the
 //! `omnirange` command line wraps in a subcommand, and the supervisor behind `omnirange run`
-//! starts them all as real child processes.
+//! starts them all as real child processes. A service only moves messages between the
+//! middleware (`transport`) and its middleware-free core (`service_cores`); every service but
+//! the simulator driver runs from a fleet configuration (`config`) with no world.
 //!
 //! | service | input | output |
 //! |---|---|---|
@@ -10,13 +12,12 @@
 //! | [`aggregator`] | every scan (zenoh), liveliness | map updates, map snapshots, map files |
 
 pub mod aggregator;
-pub mod aggregator_state;
 pub mod feed;
+pub mod files;
 pub mod map_files;
 pub mod ranger_service;
-pub mod session;
+pub mod report_dir;
 pub mod sim;
-pub mod status;
 pub mod summary;
 pub mod supervisor;
 pub mod supervisor_child;
@@ -76,32 +77,14 @@ pub fn now_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// The id a camera's calibration is published under: two robots with equal rigs share it.
-/// Example: `omni1024x768-u900-g342-h931`.
-pub fn camera_model_id(camera: &omnicam::Omnicam) -> String {
-    let g = camera.geometry;
-    let model = match camera.model {
-        omnicam::CameraModel::Unified(m) => format!("u{:.0}-g{:.0}", m.xi * 1000.0, m.gamma_px),
-        omnicam::CameraModel::Equiangular(m) => format!("e{:.0}", m.alpha_px_per_rad * 10.0),
-    };
-    format!(
-        "omni{}x{}-{model}-h{:.0}",
-        g.width_px,
-        g.height_px,
-        camera.viewpoint_height_m * 1000.0
-    )
-}
-
-/// A robot's camera in a scenario and its camera model id.
-pub fn robot_camera(scenario: &world::Scenario, robot_id: &str) -> anyhow::Result<(omnicam::Omnicam, String)> {
+/// A robot's camera in a fleet configuration and its camera model id.
+pub fn robot_camera(config: &config::Config, robot_id: &str) -> anyhow::Result<(omnicam::Omnicam, String)> {
     use anyhow::Context as _;
-    let robot = scenario
-        .robots
-        .iter()
-        .find(|r| r.id == robot_id)
-        .with_context(|| format!("robot '{robot_id}' is not in the scenario"))?;
-    let camera = world::camera_of(&robot.camera).with_context(|| format!("robot '{robot_id}' camera"))?;
-    let id = camera_model_id(&camera);
+    let robot = config
+        .robot(robot_id)
+        .with_context(|| format!("robot '{robot_id}' is not in the configuration"))?;
+    let camera = config::camera_of(&robot.camera).with_context(|| format!("robot '{robot_id}' camera"))?;
+    let id = config::camera_model_id(&camera);
     Ok((camera, id))
 }
 

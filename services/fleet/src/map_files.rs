@@ -1,12 +1,14 @@
-//! The aggregator's map files: `map.png` (paper style, every robot's path drawn), `map.pgm` +
-//! `map.yaml` (ROS map_server), and the same per robot as `map_<id>.*`. Each file is written
-//! under a temporary name and renamed, so a reader never sees half a map.
+//! The aggregator's files: `map.png` (paper style, every robot's path drawn), `map.pgm` +
+//! `map.yaml` (ROS map_server), the same per robot as `map_<id>.*`, and each robot's estimated
+//! trajectory `trajectory_<id>.csv` (see `mapping::trajectory`). Each file is written under a
+//! temporary name and renamed, so a reader never sees half a map.
 
-use crate::aggregator_state::AggregatorState;
-use crate::status::write_atomic;
+use crate::files::{write_atomic, write_file_set};
 use anyhow::{Context, Result};
 use image::Rgb;
-use mapping::{OccupancyGrid, Pose, to_pgm_yaml};
+use mapping::{TrajectoryRow, map_file_set, trajectory_csv};
+use pose::Pose2;
+use service_cores::{AggregatorState, Track};
 use std::path::Path;
 
 /// Path colours, one per robot in id order.
@@ -19,35 +21,37 @@ const COLOURS: [[u8; 3]; 6] = [
     [0, 160, 170],
 ];
 
-fn write_grid(dir: &Path, stem: &str, grid: &OccupancyGrid, paths: &[(Rgb<u8>, &[Pose])]) -> Result<()> {
-    let image = grid.render(2, paths);
-    let mut png = Vec::new();
-    image
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .context("encoding the map PNG")?;
-    let files = to_pgm_yaml(grid, &format!("{stem}.pgm"));
-    for (name, bytes) in [
-        (format!("{stem}.png"), png.as_slice()),
-        (format!("{stem}.pgm"), files.pgm.as_slice()),
-        (format!("{stem}.yaml"), files.yaml.as_bytes()),
-    ] {
-        let path = dir.join(&name);
-        write_atomic(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(())
+/// Pixels per map cell in the PNGs.
+const PX_PER_CELL: u32 = 2;
+
+fn trajectory_rows(track: &Track) -> impl Iterator<Item = TrajectoryRow> + '_ {
+    (track.frame_seqs.iter().zip(&track.stamps_ns).zip(&track.estimate)).map(|((&frame_seq, &stamp_ns), &pose)| {
+        TrajectoryRow {
+            frame_seq,
+            stamp_ns,
+            pose,
+        }
+    })
 }
 
-/// Writes the merged map and every robot's map into `dir`.
+/// Writes the merged map, every robot's map and every robot's trajectory into `dir`.
 pub fn write_all(dir: &Path, state: &AggregatorState) -> Result<()> {
-    let paths: Vec<(Rgb<u8>, &[Pose])> = state
+    let paths: Vec<(Rgb<u8>, &[Pose2])> = state
         .tracks
         .values()
         .enumerate()
         .map(|(i, t)| (Rgb(COLOURS[i % COLOURS.len()]), t.estimate.as_slice()))
         .collect();
-    write_grid(dir, "map", &state.merged, &paths)?;
+    let files = map_file_set(&state.merged, "map", PX_PER_CELL, &paths).context("encoding the merged map")?;
+    write_file_set(dir, &files)?;
     for ((id, track), path) in state.tracks.iter().zip(&paths) {
-        write_grid(dir, &format!("map_{id}"), &track.grid, std::slice::from_ref(path))?;
+        let stem = format!("map_{id}");
+        let files =
+            map_file_set(&track.grid, &stem, PX_PER_CELL, std::slice::from_ref(path)).context("encoding a map")?;
+        write_file_set(dir, &files)?;
+        let csv = dir.join(format!("trajectory_{id}.csv"));
+        write_atomic(&csv, trajectory_csv(trajectory_rows(track)).as_bytes())
+            .with_context(|| format!("writing {}", csv.display()))?;
     }
     Ok(())
 }

@@ -5,13 +5,14 @@
 
 use crate::Shutdown;
 use crate::feed::{FeedCounts, FrameFeed};
-use crate::session::{ReportDir, ZenohSetup};
+use crate::report_dir::{ReportDir, StatusTicker};
 use anyhow::Result;
-use proto::{CameraCalibration, HistogramUpdate, keys};
-use ranger::{RangerCore, Waiting};
+use config::Pacing;
+use proto::{CameraCalibration, FrameHeader, HistogramUpdate, RangeScan, keys};
+use service_cores::{RangerCore, RangerError, Waiting};
 use std::time::{Duration, Instant};
-use transport::{DecodeStats, publish, query, try_receive};
-use world::Scenario;
+use transport::{DecodeStats, SampleSubscriber, ZenohSetup, publish, query, try_receive};
+use zenoh::Session;
 
 /// Where the ranger's calibration comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -26,8 +27,8 @@ pub enum CalibrationSource {
 /// The ranger's configuration.
 #[derive(Debug, Clone)]
 pub struct RangerConfig {
-    /// The scenario (robot, camera, rangefinder and fleet settings).
-    pub scenario: Scenario,
+    /// The fleet configuration (this robot's camera, rangefinder and fleet settings).
+    pub config: config::Config,
     /// This robot.
     pub robot_id: String,
     /// Calibration source.
@@ -112,121 +113,198 @@ fn apply_calibration(core: &mut RangerCore, calibration: &CameraCalibration) {
     }
 }
 
-async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerReport> {
-    let started = Instant::now();
-    let s = &config.scenario;
-    let fleet = s.fleet.name.clone();
-    let (camera, camera_model_id) = crate::robot_camera(s, &config.robot_id)?;
-    let g = camera.geometry;
-    let mut core = RangerCore::new(&config.robot_id, g, eval::accuracy::scanner_params(&s.rangefinder));
-    let mut report = RangerReport {
-        robot_id: config.robot_id.clone(),
-        camera_model_id: camera_model_id.clone(),
-        calibration: Some(config.calibration),
-        ..RangerReport::default()
-    };
-    if config.calibration == CalibrationSource::Intrinsic {
-        let model = ranger::intrinsic_range_model(&camera, s.rangefinder.max_range_m)?;
-        apply_calibration(
-            &mut core,
-            &CameraCalibration {
+/// The ranger's zenoh declarations.
+struct Endpoints {
+    session: Session,
+    histograms: SampleSubscriber,
+    calibrations: SampleSubscriber,
+    scan_key: String,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// A running ranger: its core, its inputs and what it did.
+struct Ranger {
+    config: RangerConfig,
+    core: RangerCore,
+    report: RangerReport,
+    stats: DecodeStats,
+    started: Instant,
+    said_waiting: Option<Waiting>,
+}
+
+impl Ranger {
+    /// Setup: the core (with its own calibration if intrinsic), the zenoh declarations, what
+    /// the trainer has published so far (late joiner), the frame feed; then the ready mark.
+    async fn start(config: RangerConfig) -> Result<(Self, Endpoints, FrameFeed)> {
+        let fleet = config.config.fleet.name.clone();
+        let (camera, camera_model_id) = crate::robot_camera(&config.config, &config.robot_id)?;
+        let g = camera.geometry;
+        let rangefinder = config.config.rangefinder.clone();
+        let core = RangerCore::new(&config.robot_id, g, rangefinder.scanner_params());
+        let mut ranger = Ranger {
+            report: RangerReport {
+                robot_id: config.robot_id.clone(),
+                camera_model_id: camera_model_id.clone(),
+                calibration: Some(config.calibration),
+                ..RangerReport::default()
+            },
+            core,
+            stats: DecodeStats::default(),
+            started: Instant::now(),
+            said_waiting: None,
+            config,
+        };
+        if ranger.config.calibration == CalibrationSource::Intrinsic {
+            let model = service_cores::intrinsic_range_model(&camera, rangefinder.max_range_m)?;
+            ranger.calibrate(&CameraCalibration {
                 fleet: fleet.clone(),
                 camera_model_id: camera_model_id.clone(),
                 version: 0,
-                range_model: ranger::convert::wire_of(&model),
-            },
+                range_model: service_cores::convert::wire_of(&model),
+            });
+        }
+        let (session, listen) = ranger.config.zenoh.open_listening().await?;
+        let _token = transport::declare_alive(&session, &fleet, &ranger.config.robot_id).await?;
+        let hist_key = keys::histogram(&fleet);
+        let cal_key = keys::calibration(&fleet, &camera_model_id);
+        let histograms = transport::subscribe(&session, &hist_key).await?;
+        let calibrations = transport::subscribe(&session, &cal_key).await?;
+        // Late joiner: ask the trainer's queryables for what it has published so far.
+        if let Some(update) =
+            query::<HistogramUpdate>(&session, &hist_key, Duration::from_secs(1), &ranger.stats).await?
+        {
+            ranger.apply_histogram(&update);
+        }
+        if ranger.config.calibration == CalibrationSource::Published
+            && let Some(c) =
+                query::<CameraCalibration>(&session, &cal_key, Duration::from_secs(1), &ranger.stats).await?
+        {
+            ranger.calibrate(&c);
+        }
+        let bus = transport::FrameBus::open(&ranger.config.iox_prefix, ranger.config.iox_config.as_deref())?;
+        let feed = FrameFeed::open(&bus, &fleet, &ranger.config.robot_id, g.width_px, g.height_px)?;
+        ranger.config.report.mark_ready(&listen)?;
+        tracing::info!(
+            robot = %ranger.config.robot_id,
+            camera = %camera_model_id,
+            calibration = ?ranger.config.calibration,
+            "ranger ready"
         );
+        let endpoints = Endpoints {
+            scan_key: keys::scan(&fleet, &ranger.config.robot_id),
+            session,
+            histograms,
+            calibrations,
+            _token,
+        };
+        Ok((ranger, endpoints, feed))
     }
-    let (session, listen) = config.zenoh.open_listening().await?;
-    let _token = crate::session::declare_alive(&session, &fleet, &config.robot_id).await?;
-    let zerr = |what: &str, e: zenoh::Error| anyhow::anyhow!("{what}: {e}");
-    let hist_key = keys::histogram(&fleet);
-    let cal_key = keys::calibration(&fleet, &camera_model_id);
-    let hist_sub = session
-        .declare_subscriber(&hist_key)
-        .await
-        .map_err(|e| zerr("subscribe", e))?;
-    let cal_sub = session
-        .declare_subscriber(&cal_key)
-        .await
-        .map_err(|e| zerr("subscribe", e))?;
-    let stats = DecodeStats::default();
-    // Late joiner: ask the trainer's queryables for what it has published so far.
-    if let Some(update) = query::<HistogramUpdate>(&session, &hist_key, Duration::from_secs(1), &stats).await? {
-        apply_histogram(&mut core, &update, &mut report, started);
+
+    fn apply_histogram(&mut self, update: &HistogramUpdate) {
+        apply_histogram(&mut self.core, update, &mut self.report, self.started);
     }
-    if config.calibration == CalibrationSource::Published
-        && let Some(c) = query::<CameraCalibration>(&session, &cal_key, Duration::from_secs(1), &stats).await?
-    {
-        apply_calibration(&mut core, &c);
+
+    fn calibrate(&mut self, calibration: &CameraCalibration) {
+        apply_calibration(&mut self.core, calibration);
     }
-    let bus = crate::session::frame_bus(&config.iox_prefix, config.iox_config.as_deref())?;
-    let mut feed = FrameFeed::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
-    config.report.mark_ready(&listen)?;
-    tracing::info!(robot = %config.robot_id, camera = %camera_model_id, calibration = ?config.calibration, "ranger ready");
-    let scan_key = keys::scan(&fleet, &config.robot_id);
-    let hold_frames = s.fleet.pacing == world::scenario::Pacing::LockStep;
-    let mut said_waiting = None;
-    let mut last_status = Instant::now();
-    let mut idle_after_shutdown = 0;
-    loop {
-        if last_status.elapsed() > Duration::from_millis(200) {
-            config.report.status(&report);
-            last_status = Instant::now();
+
+    /// Applies every histogram update and calibration that arrived.
+    fn take_updates(&mut self, io: &Endpoints) -> Result<()> {
+        while let Some((_, update)) = try_receive::<HistogramUpdate>(&io.histograms, &self.stats)? {
+            self.apply_histogram(&update);
         }
-        while let Some((_, update)) = try_receive::<HistogramUpdate>(&hist_sub, &stats)? {
-            apply_histogram(&mut core, &update, &mut report, started);
-        }
-        while let Some((_, c)) = try_receive::<CameraCalibration>(&cal_sub, &stats)? {
-            if config.calibration == CalibrationSource::Published {
-                apply_calibration(&mut core, &c);
+        while let Some((_, c)) = try_receive::<CameraCalibration>(&io.calibrations, &self.stats)? {
+            if self.config.calibration == CalibrationSource::Published {
+                self.calibrate(&c);
             }
         }
-        report.decode_rejected = stats.rejected();
-        report.max_range_radius_px = core.max_range_radius_px();
-        report.calibration_version = core.calibration_version();
-        let waiting = core.waiting_for();
+        self.report.decode_rejected = self.stats.rejected();
+        self.report.max_range_radius_px = self.core.max_range_radius_px();
+        self.report.calibration_version = self.core.calibration_version();
+        Ok(())
+    }
+
+    /// Says once (per state) what the ranger waits for.
+    fn say_waiting(&mut self, waiting: Option<Waiting>, frame: Option<u64>) {
+        if self.said_waiting == waiting {
+            return;
+        }
+        let what = match waiting {
+            Some(Waiting::Histogram) => "a histogram from the trainer",
+            _ => "a calibration for this camera",
+        };
+        match frame {
+            None => tracing::info!(
+                ?waiting,
+                "holding frames until the trainer's histogram and calibration arrive"
+            ),
+            Some(frame) => tracing::info!(frame, "waiting for {what}: publishing no scans yet"),
+        }
+        self.said_waiting = waiting;
+    }
+
+    /// What became of one polled frame.
+    async fn on_polled(
+        &mut self,
+        io: &Endpoints,
+        header: &FrameHeader,
+        scanned: Result<Option<RangeScan>, RangerError>,
+    ) -> Result<()> {
+        match scanned {
+            Ok(Some(scan)) => {
+                if self.report.scans_published == 0 {
+                    self.report.first_histogram_version = scan.histogram_version;
+                }
+                publish(&io.session, &io.scan_key, &scan).await?;
+                self.report.scans_published += 1;
+            }
+            Ok(None) => {
+                self.report.frames_waiting += 1;
+                self.say_waiting(self.core.waiting_for(), Some(header.seq));
+            }
+            Err(e) => {
+                self.report.frames_failed += 1;
+                tracing::error!(frame = header.seq, error = %e, "rangefinder failed on a frame");
+            }
+        }
+        Ok(())
+    }
+
+    /// Shutdown: the final status and report, then the session closes.
+    async fn stop(mut self, io: Endpoints) -> Result<RangerReport> {
+        self.report.last_histogram_version = self.core.histogram_version();
+        self.config.report.status(&self.report);
+        self.config.report.report(&self.report);
+        tracing::info!(report = ?self.report, "ranger stopped");
+        transport::close(&io.session).await?;
+        Ok(self.report)
+    }
+}
+
+async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerReport> {
+    let (mut ranger, io, mut feed) = Ranger::start(config).await?;
+    let hold_frames = ranger.config.config.fleet.pacing == Pacing::LockStep;
+    let mut status = StatusTicker::default();
+    let mut idle_after_shutdown = 0;
+    loop {
+        status.tick(&ranger.config.report, &ranger.report);
+        ranger.take_updates(&io)?;
+        let waiting = ranger.core.waiting_for();
         if hold_frames && waiting.is_some() {
             // Lock step: leave the frame in shared memory, unacknowledged, so the simulator waits
             // for the histogram and calibration instead of running the route unseen.
-            if said_waiting != waiting {
-                tracing::info!(
-                    ?waiting,
-                    "holding frames until the trainer's histogram and calibration arrive"
-                );
-                said_waiting = waiting;
-            }
+            ranger.say_waiting(waiting, None);
             if shutdown.is_set() {
                 break;
             }
             tokio::time::sleep(Duration::from_millis(2)).await;
             continue;
         }
+        let core = &mut ranger.core;
         let polled = feed.poll(|header, pixels| core.scan_frame(header, pixels))?;
-        report.feed = feed.counts;
+        ranger.report.feed = feed.counts;
         match polled {
-            Some((_, Ok(Some(scan)))) => {
-                if report.scans_published == 0 {
-                    report.first_histogram_version = scan.histogram_version;
-                }
-                publish(&session, &scan_key, &scan).await?;
-                report.scans_published += 1;
-            }
-            Some((header, Ok(None))) => {
-                report.frames_waiting += 1;
-                if said_waiting != waiting {
-                    let what = match waiting {
-                        Some(Waiting::Histogram) => "a histogram from the trainer",
-                        _ => "a calibration for this camera",
-                    };
-                    tracing::info!(frame = header.seq, "waiting for {what}: publishing no scans yet");
-                    said_waiting = waiting;
-                }
-            }
-            Some((header, Err(e))) => {
-                report.frames_failed += 1;
-                tracing::error!(frame = header.seq, error = %e, "rangefinder failed on a frame");
-            }
+            Some((header, scanned)) => ranger.on_polled(&io, &header, scanned).await?,
             None => {
                 if crate::feed::drained(&mut idle_after_shutdown, shutdown) {
                     break;
@@ -235,10 +313,5 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
             }
         }
     }
-    report.last_histogram_version = core.histogram_version();
-    config.report.status(&report);
-    config.report.report(&report);
-    tracing::info!(report = ?report, "ranger stopped");
-    session.close().await.map_err(|e| zerr("closing the session", e))?;
-    Ok(report)
+    ranger.stop(io).await
 }

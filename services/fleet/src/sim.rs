@@ -7,12 +7,12 @@
 //! frame rate whatever the consumer does.
 
 use crate::Shutdown;
-use crate::session::ReportDir;
+use crate::report_dir::{ReportDir, StatusTicker};
 use anyhow::{Context, Result, bail};
+use config::Pacing;
 use proto::{FrameAck, FrameHeader, LaserHeader, id_bytes};
 use std::time::{Duration, Instant};
 use transport::{AckSubscriber, FramePublisher, LaserPublisher};
-use world::scenario::Pacing;
 use world::{Scenario, Simulation};
 
 /// The driver's configuration.
@@ -101,7 +101,7 @@ impl Driver {
         self.frames.update_connections()?;
         self.frames
             .publish(header, |out| {
-                sim.render_frame(index, k, out, g.width_px as usize * 3, None)
+                sim.render_frame(index, k, out, g.packed_stride_bytes(), None)
             })
             .with_context(|| format!("robot '{id}' frame {k}"))?;
         self.render_s += started.elapsed().as_secs_f64();
@@ -140,99 +140,116 @@ impl Driver {
     }
 }
 
-/// Runs the driver until the route ends or `shutdown`.
-pub fn run(config: SimConfig, shutdown: &Shutdown) -> Result<SimReport> {
-    let pacing = config.scenario.fleet.pacing;
-    let fleet = config.scenario.fleet.name.clone();
-    let sim = Simulation::new(config.scenario);
-    let index = sim
-        .robot_index(&config.robot_id)
-        .with_context(|| format!("robot '{}' is not in the scenario", config.robot_id))?;
-    let robot = &sim.robots[index];
-    let g = robot.camera().geometry;
-    let bus = crate::session::frame_bus(&config.iox_prefix, config.iox_config.as_deref())?;
-    let frames = FramePublisher::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
-    let laser = match &robot.laser {
-        Some(l) => Some(LaserPublisher::open(
-            &bus,
-            &fleet,
-            &config.robot_id,
-            l.config.beams.max(2) as usize,
-        )?),
-        None => None,
-    };
-    let acks = AckSubscriber::open(&bus, &fleet, &config.robot_id)?;
-    let frame_count = sim.frame_count;
-    let frame_period = Duration::from_secs_f64(1.0 / sim.scenario.run.frame_rate_hz);
-    let mut driver = Driver {
-        sim,
-        index,
-        frames,
-        laser,
-        acks,
-        render_s: 0.0,
-    };
-    let mut report = SimReport {
-        robot_id: config.robot_id.clone(),
-        frame_count,
-        ..SimReport::default()
-    };
-    config.report.mark_ready(&[])?;
-    if let Some(gate) = &config.start_gate {
-        while !gate.exists() {
+impl Driver {
+    /// Setup: the simulation of the robot and its shared-memory outputs.
+    fn open(config: &SimConfig) -> Result<Self> {
+        let fleet = &config.scenario.fleet.name;
+        let sim = Simulation::new(config.scenario.clone());
+        let index = sim
+            .robot_index(&config.robot_id)
+            .with_context(|| format!("robot '{}' is not in the scenario", config.robot_id))?;
+        let robot = &sim.robots[index];
+        let g = robot.camera().geometry;
+        let bus = transport::FrameBus::open(&config.iox_prefix, config.iox_config.as_deref())?;
+        let frames = FramePublisher::open(&bus, fleet, &config.robot_id, g.width_px, g.height_px)?;
+        let laser = match &robot.laser {
+            Some(l) => Some(LaserPublisher::open(
+                &bus,
+                fleet,
+                &config.robot_id,
+                l.config.beams.max(2) as usize,
+            )?),
+            None => None,
+        };
+        let acks = AckSubscriber::open(&bus, fleet, &config.robot_id)?;
+        Ok(Self {
+            sim,
+            index,
+            frames,
+            laser,
+            acks,
+            render_s: 0.0,
+        })
+    }
+
+    /// Waits for the start gate (if any), then for the consumer: frames sent before it
+    /// subscribes would be lost. `false` if a stop came first.
+    fn wait_for_start(&self, config: &SimConfig, shutdown: &Shutdown) -> Result<bool> {
+        if let Some(gate) = &config.start_gate {
+            while !gate.exists() {
+                if shutdown.is_set() {
+                    return Ok(false);
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        let waiting_since = Instant::now();
+        while self.frames.subscribers() == 0 {
             if shutdown.is_set() {
-                return Ok(report);
+                return Ok(false);
+            }
+            if waiting_since.elapsed() > config.consumer_timeout {
+                bail!(
+                    "no consumer subscribed to robot '{}' frames within {:?}",
+                    config.robot_id,
+                    config.consumer_timeout
+                );
             }
             std::thread::sleep(Duration::from_millis(5));
         }
+        Ok(true)
     }
-    // Wait for the consumer: frames sent before it subscribes would be lost.
-    let waiting_since = Instant::now();
-    while driver.frames.subscribers() == 0 {
-        if shutdown.is_set() {
-            return Ok(report);
-        }
-        if waiting_since.elapsed() > config.consumer_timeout {
-            bail!(
-                "no consumer subscribed to robot '{}' frames within {:?}",
-                config.robot_id,
-                config.consumer_timeout
-            );
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    tracing::info!(robot = %config.robot_id, frames = frame_count, ?pacing, "consumer connected: driving");
-    let started = Instant::now();
-    let mut last_status = Instant::now();
-    for k in 0..frame_count {
-        if shutdown.is_set() {
-            break;
-        }
-        if pacing == Pacing::RealTime {
-            let due = started + frame_period.mul_f64(k as f64);
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
+
+    /// Drives the route: every frame, paced, until the end or `shutdown`.
+    fn drive(&mut self, config: &SimConfig, shutdown: &Shutdown, report: &mut SimReport) -> Result<()> {
+        let pacing = config.scenario.fleet.pacing;
+        let frame_period = Duration::from_secs_f64(1.0 / config.scenario.run.frame_rate_hz);
+        tracing::info!(robot = %config.robot_id, frames = report.frame_count, ?pacing, "consumer connected: driving");
+        let started = Instant::now();
+        let mut status = StatusTicker::default();
+        for k in 0..report.frame_count {
+            if shutdown.is_set() {
+                break;
             }
-            while driver.acks.try_receive()?.is_some() {}
+            if pacing == Pacing::RealTime {
+                let due = started + frame_period.mul_f64(k as f64);
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait);
+                }
+                while self.acks.try_receive()?.is_some() {}
+            }
+            self.publish(k)?;
+            report.frames_published = k + 1;
+            report.sim_time_s = self.sim.frame_time_s(k);
+            if pacing == Pacing::LockStep {
+                self.await_ack(k, shutdown, config.consumer_timeout, report)?;
+            }
+            report.render_ms_mean = 1e3 * self.render_s / report.frames_published as f64;
+            status.tick(&config.report, report);
         }
-        driver.publish(k)?;
-        report.frames_published = k + 1;
-        report.sim_time_s = driver.sim.frame_time_s(k);
-        if pacing == Pacing::LockStep {
-            driver.await_ack(k, shutdown, config.consumer_timeout, &mut report)?;
+        report.render_ms_mean = 1e3 * self.render_s / report.frames_published.max(1) as f64;
+        report.driving_s = started.elapsed().as_secs_f64();
+        if report.frames_published > 1 {
+            report.achieved_fps = (report.frames_published - 1) as f64 / report.driving_s.max(1e-9);
         }
-        if last_status.elapsed() > Duration::from_millis(200) {
-            report.render_ms_mean = 1e3 * driver.render_s / report.frames_published as f64;
-            config.report.status(&report);
-            last_status = Instant::now();
-        }
+        report.done = report.frames_published == report.frame_count;
+        Ok(())
     }
-    report.render_ms_mean = 1e3 * driver.render_s / report.frames_published.max(1) as f64;
-    report.driving_s = started.elapsed().as_secs_f64();
-    if report.frames_published > 1 {
-        report.achieved_fps = (report.frames_published - 1) as f64 / report.driving_s.max(1e-9);
+}
+
+/// Runs the driver until the route ends or `shutdown`.
+pub fn run(config: SimConfig, shutdown: &Shutdown) -> Result<SimReport> {
+    let mut driver = Driver::open(&config)?;
+    let mut report = SimReport {
+        robot_id: config.robot_id.clone(),
+        frame_count: driver.sim.frame_count,
+        ..SimReport::default()
+    };
+    config.report.mark_ready(&[])?;
+    if !driver.wait_for_start(&config, shutdown)? {
+        return Ok(report);
     }
-    report.done = report.frames_published == frame_count;
+    driver.drive(&config, shutdown, &mut report)?;
     config.report.status(&report);
     config.report.report(&report);
     tracing::info!(robot = %config.robot_id, published = report.frames_published, resent = report.frames_resent, "driver done");

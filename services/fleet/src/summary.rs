@@ -1,16 +1,34 @@
-//! The run's summary (from every service's report) and the progress bar.
+//! The run's summary (from every service's report; maps and trajectories against the truth are
+//! added by whoever evaluates them) and the progress bar.
 
 use crate::aggregator::{AggregatorReport, LatencyMs};
+use crate::files::read_json;
 use crate::ranger_service::{CalibrationSource, RangerReport};
 use crate::sim::SimReport;
-use crate::status::read_json;
-use crate::supervisor::Restart;
 use crate::trainer_service::TrainerReport;
 use anyhow::Result;
+use config::Role;
 use mapping::{MapMetrics, TrajectoryMetrics};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use world::{Role, Scenario};
+use world::Scenario;
+
+/// A fault injected by `--chaos-kill` and what followed.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct Restart {
+    /// The service killed.
+    pub service: String,
+    /// Driver frames published when it was killed.
+    pub at_frame: u64,
+    /// Scans the killed instance had published (its last status, up to 200 ms old).
+    pub scans_published_before: u64,
+    /// Frames the killed instance had used (same status).
+    pub frames_used_before: u64,
+    /// Scans of that robot the aggregator had merged when the new instance was ready.
+    pub merged_when_restarted: u64,
+    /// Seconds from the kill until the new instance was ready.
+    pub restart_s: f64,
+}
 
 /// One robot in the summary.
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
@@ -53,9 +71,9 @@ pub struct RobotSummary {
     pub histogram_updates: u64,
     /// Frame stamp to merged, milliseconds.
     pub latency_ms: LatencyMs,
-    /// Trajectory error of the aggregator's localisation.
+    /// Trajectory error of the aggregator's localisation (after the run, simulation only).
     pub trajectory: Option<TrajectoryMetrics>,
-    /// Its own map against the truth.
+    /// Its own map against the truth (after the run, simulation only).
     pub map: Option<MapMetrics>,
     /// Whether a fault was injected (its frame and scan counts then add two instances, the
     /// killed one's from its last status file, up to 200 ms old).
@@ -87,7 +105,7 @@ pub struct Summary {
     pub no_scan_lost: bool,
     /// Frame stamp to merged over all scans, milliseconds.
     pub latency_ms: LatencyMs,
-    /// The merged map against the truth.
+    /// The merged map against the truth (after the run, simulation only).
     pub merged_map: Option<MapMetrics>,
     /// Messages that failed to decode at the aggregator.
     pub decode_rejected: u64,
@@ -197,8 +215,6 @@ pub fn build_summary(
         if let Some(m) = agg.robots.iter().find(|m| m.robot_id == r.id) {
             s.scans_merged = m.merged;
             s.latency_ms = m.latency_ms;
-            s.trajectory = m.trajectory;
-            s.map = m.map;
         }
         robots.push(s);
     }
@@ -218,7 +234,7 @@ pub fn build_summary(
             .all(|r| r.scans_merged == r.scans_published),
         robots,
         latency_ms: agg.latency_ms,
-        merged_map: agg.merged_map,
+        merged_map: None,
         decode_rejected: agg.decode_rejected,
         joined: agg.joined,
         left: agg.left,
@@ -232,19 +248,27 @@ impl Summary {
     /// The summary in Markdown.
     pub fn markdown(&self) -> String {
         let mut o = String::new();
+        self.write_header(&mut o);
+        self.write_robot_table(&mut o);
+        self.write_footer(&mut o);
+        o
+    }
+
+    /// Title, interruption, run settings and the published = merged verdict.
+    fn write_header(&self, o: &mut String) {
         let _ = writeln!(o, "# omnirange run: {} (fleet `{}`)\n", self.world, self.fleet);
         if self.interrupted {
+            let missing = if self.missing_reports.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " No report from {} (last status used, or zeros).",
+                    self.missing_reports.join(", ")
+                )
+            };
             let _ = writeln!(
                 o,
-                "**Interrupted**: the figures cover the run until it was stopped.{}\n",
-                if self.missing_reports.is_empty() {
-                    String::new()
-                } else {
-                    format!(
-                        " No report from {} (last status used, or zeros).",
-                        self.missing_reports.join(", ")
-                    )
-                }
+                "**Interrupted**: the figures cover the run until it was stopped.{missing}\n"
             );
         }
         let _ = writeln!(
@@ -252,39 +276,39 @@ impl Summary {
             "Localisation {}, pacing {}; {:.1} s simulated in {:.1} s wall time.\n",
             self.localisation, self.pacing, self.sim_s, self.wall_s
         );
+        let verdict = if self.no_scan_lost {
+            "no scan lost"
+        } else {
+            "SCANS LOST"
+        };
         let _ = writeln!(
             o,
-            "Scans published {}, merged {}: **{}**.\n",
-            self.scans_published,
-            self.scans_merged,
-            if self.no_scan_lost {
-                "no scan lost"
-            } else {
-                "SCANS LOST"
-            }
+            "Scans published {}, merged {}: **{verdict}**.\n",
+            self.scans_published, self.scans_merged
         );
+    }
+
+    /// One row per robot.
+    fn write_robot_table(&self, o: &mut String) {
         let _ = writeln!(
             o,
             "| robot | role | camera | calib. | frames pub. | fps | render ms | used | dropped | rejected | waiting | scans pub. | merged | hist. versions | updates | latency p50 / p90 / p99 / max ms | ATE m | map F1 |"
         );
-        let _ = writeln!(
-            o,
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
-        );
+        let _ = writeln!(o, "|{}", "---|".repeat(18));
         for r in &self.robots {
             let l = r.latency_ms;
+            let calibration = match r.calibration {
+                None => format!("v{} (fits)", r.calibration_version),
+                Some(CalibrationSource::Published) => format!("published v{}", r.calibration_version),
+                Some(c) => format!("{c:?}").to_lowercase(),
+            };
             let _ = writeln!(
                 o,
-                "| {}{} | {} | {} | {} | {} | {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {}–{} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {} | {} |",
+                "| {}{} | {} | {} | {calibration} | {} | {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {}–{} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {} | {} |",
                 r.robot_id,
                 if r.restarted { " (killed, restarted)" } else { "" },
                 r.role,
                 r.camera_model_id,
-                match r.calibration {
-                    None => format!("v{} (fits)", r.calibration_version),
-                    Some(CalibrationSource::Published) => format!("published v{}", r.calibration_version),
-                    Some(c) => format!("{c:?}").to_lowercase(),
-                },
                 r.frames_published,
                 r.achieved_fps,
                 r.render_ms_mean,
@@ -305,6 +329,10 @@ impl Summary {
                 r.map.map_or("–".into(), |m| format!("{:.3}", m.occupied_f1)),
             );
         }
+    }
+
+    /// Latency, the merged map's figures, messages and liveliness, faults, files.
+    fn write_footer(&self, o: &mut String) {
         let l = self.latency_ms;
         let _ = writeln!(
             o,
@@ -334,9 +362,15 @@ impl Summary {
         }
         let _ = writeln!(
             o,
-            "Files: `map.png`, `map.pgm` + `map.yaml` (merged), `map_<robot>.*` (per robot), `run/` (logs, status and reports of every service)."
+            "Files: `map.png`, `map.pgm` + `map.yaml` (merged), `map_<robot>.*` (per robot), `trajectory_<robot>.csv` (estimated poses), `run/` (logs, status and reports of every service)."
         );
-        o
+    }
+
+    /// Writes `summary.json` and `summary.md` into `out_dir`.
+    pub fn write(&self, out_dir: &Path) -> Result<()> {
+        crate::files::write_json(&out_dir.join("summary.json"), self)?;
+        crate::files::write_atomic(&out_dir.join("summary.md"), self.markdown().as_bytes())?;
+        Ok(())
     }
 }
 

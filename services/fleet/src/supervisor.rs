@@ -10,12 +10,13 @@
 //! the scans in flight, writes the maps and its report). A child that fails stops the run.
 
 use crate::Shutdown;
-use crate::summary::{Summary, build_summary};
+use crate::summary::{Restart, Summary, build_summary};
 use crate::supervisor_child::{Child, ChildSpec};
 use anyhow::{Context, Result, bail};
+use config::{Pacing, Role};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use world::{Role, Scenario};
+use world::Scenario;
 
 /// What `omnirange run` is asked to do.
 #[derive(Debug, Clone)]
@@ -32,30 +33,13 @@ pub struct RunOptions {
     /// then start it again.
     pub chaos_kill: Option<(String, u64)>,
     /// Override of the scenario's pacing (passed to every service).
-    pub pacing: Option<world::scenario::Pacing>,
+    pub pacing: Option<Pacing>,
     /// Override of the scenario's frame rate (passed to every service).
     pub frame_rate_hz: Option<f64>,
     /// Show a progress bar.
     pub progress: bool,
     /// How long a child may take to become ready.
     pub ready_timeout: Duration,
-}
-
-/// A fault injected by `--chaos-kill` and what followed.
-#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
-pub struct Restart {
-    /// The service killed.
-    pub service: String,
-    /// Driver frames published when it was killed.
-    pub at_frame: u64,
-    /// Scans the killed instance had published (its last status, up to 200 ms old).
-    pub scans_published_before: u64,
-    /// Frames the killed instance had used (same status).
-    pub frames_used_before: u64,
-    /// Scans of that robot the aggregator had merged when the new instance was ready.
-    pub merged_when_restarted: u64,
-    /// Seconds from the kill until the new instance was ready.
-    pub restart_s: f64,
 }
 
 struct Fleet {
@@ -112,15 +96,15 @@ impl Fleet {
 /// The services of a scenario, in start order.
 fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path) -> Result<Vec<ChildSpec>> {
     let pacing = match scenario.fleet.pacing {
-        world::scenario::Pacing::LockStep => "lock_step",
-        world::scenario::Pacing::RealTime => "real_time",
+        Pacing::LockStep => "lock_step",
+        Pacing::RealTime => "real_time",
     };
     let mut specs = Vec::new();
     let trainer_models: Vec<String> = scenario
         .robots
         .iter()
         .filter(|r| r.role == Role::Trainer)
-        .map(|r| world::camera_of(&r.camera).map(|c| crate::camera_model_id(&c)))
+        .map(|r| config::camera_of(&r.camera).map(|c| config::camera_model_id(&c)))
         .collect::<Result<_, _>>()?;
     let common = |robot: Option<&str>| {
         let mut a = vec![
@@ -140,7 +124,7 @@ fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path)
     };
     let mut agg_args = vec!["aggregator".to_owned()];
     agg_args.extend(common(None));
-    agg_args.extend(["--out".into(), out_dir.display().to_string(), "--evaluate".into()]);
+    agg_args.extend(["--out".into(), out_dir.display().to_string()]);
     specs.push(ChildSpec::zenoh_peer("aggregator", "aggregator".into(), agg_args));
     for role in [Role::Trainer, Role::Ranger] {
         for r in scenario.robots.iter().filter(|r| r.role == role) {
@@ -150,7 +134,7 @@ fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path)
             };
             args.extend(common(Some(&r.id)));
             if role == Role::Ranger {
-                let model = crate::camera_model_id(&world::camera_of(&r.camera)?);
+                let model = config::camera_model_id(&config::camera_of(&r.camera)?);
                 let source = if trainer_models.contains(&model) {
                     "published"
                 } else {
@@ -183,8 +167,8 @@ fn run_prefix() -> String {
     format!("omr{}_{:x}_", std::process::id(), crate::now_ns() % 0xFFFF_FFFF)
 }
 
-/// Runs the scenario's fleet; returns the summary (also written to `summary.md` / `.json`).
-pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
+/// The scenario as the run's services see it: parsed, with the pacing and frame-rate overrides.
+pub fn scenario_of(options: &RunOptions) -> Result<Scenario> {
     let mut scenario = world::parse_scenario(&options.scenario_text, &options.scenario_origin)?;
     if let Some(pacing) = options.pacing {
         scenario.fleet.pacing = pacing;
@@ -192,6 +176,13 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     if let Some(hz) = options.frame_rate_hz {
         scenario.run.frame_rate_hz = hz;
     }
+    Ok(scenario)
+}
+
+/// Runs the scenario's fleet; returns the summary of the services' reports (an interrupted
+/// run's is marked so). The caller adds the evaluation and writes it ([`Summary::write`]).
+pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
+    let scenario = scenario_of(options)?;
     let run_dir = options.out_dir.join("run");
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     for entry in std::fs::read_dir(&run_dir)?.flatten() {
@@ -221,22 +212,13 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
         }
         Err(e) => return Err(e),
     };
-    let summary = build_summary(
+    build_summary(
         &scenario,
         &run_dir,
         started.elapsed().as_secs_f64(),
         restarts,
         interrupted,
-    )?;
-    crate::status::write_json(&options.out_dir.join("summary.json"), &summary)?;
-    crate::status::write_atomic(&options.out_dir.join("summary.md"), summary.markdown().as_bytes())?;
-    if interrupted {
-        bail!(
-            "interrupted; partial summary in {}",
-            options.out_dir.join("summary.md").display()
-        );
-    }
-    Ok(summary)
+    )
 }
 
 fn supervise(
@@ -253,7 +235,7 @@ fn supervise(
         tracing::info!(service = %spec.name, "starting");
         fleet.start(spec, &options.exe, options.ready_timeout)?;
     }
-    crate::status::write_atomic(&start_gate(&fleet.run_dir), b"go\n")?;
+    crate::files::write_atomic(&start_gate(&fleet.run_dir), b"go\n")?;
     let progress = crate::summary::Progress::new(options.progress, scenario, &fleet.run_dir);
     let mut restarts = Vec::new();
     let mut chaos = options.chaos_kill.clone();
@@ -304,7 +286,7 @@ fn kill_and_restart(fleet: &mut Fleet, robot: &str, at_frame: u64, options: &Run
     let killed_at = Instant::now();
     child.kill()?;
     let before: crate::ranger_service::RangerReport =
-        crate::status::read_json(&run_dir.join(format!("{name}.status.json"))).unwrap_or_default();
+        crate::files::read_json(&run_dir.join(format!("{name}.status.json"))).unwrap_or_default();
     let spec = child.spec.clone();
     fleet.children.retain(|c| c.spec.name != name);
     let _ = std::fs::remove_file(run_dir.join(format!("{name}.ready")));

@@ -5,14 +5,14 @@
 use crate::Shutdown;
 use crate::aggregator::{AggregatorConfig, AggregatorReport};
 use crate::ranger_service::{CalibrationSource, RangerConfig, RangerReport};
-use crate::session::{ReportDir, ZenohSetup};
+use crate::report_dir::ReportDir;
 use crate::sim::SimConfig;
 use crate::trainer_service::{TrainerConfig, TrainerReport};
 use proto::{CameraCalibration, HistogramUpdate, RangeScan, keys};
 use std::path::PathBuf;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-use transport::{DecodeStats, ZenohConfig, decode_sample};
+use transport::{DecodeStats, ZenohConfig, ZenohSetup, decode_sample};
 use world::Scenario;
 
 const SMALL_FLEET: &str = include_str!("../../../tests/data/small_fleet.toml");
@@ -76,7 +76,7 @@ impl Harness {
             assert!(start.elapsed() < Duration::from_secs(60), "{name} not ready");
             std::thread::sleep(Duration::from_millis(10));
         }
-        let ready = crate::session::read_ready(&path).expect("ready mark");
+        let ready = crate::report_dir::read_ready(&path).expect("ready mark");
         assert!(!ready.listen.is_empty(), "{name} names no endpoint");
         self.endpoints.extend(ready.listen);
     }
@@ -97,7 +97,7 @@ impl Harness {
 
     fn trainer(&mut self, robot: &str) -> JoinHandle<TrainerReport> {
         let config = TrainerConfig {
-            scenario: scenario(),
+            config: scenario().config(),
             robot_id: robot.into(),
             iox_prefix: self.prefix.clone(),
             iox_config: None,
@@ -112,7 +112,7 @@ impl Harness {
 
     fn ranger(&mut self, robot: &str, calibration: CalibrationSource) -> JoinHandle<RangerReport> {
         let config = RangerConfig {
-            scenario: scenario(),
+            config: scenario().config(),
             robot_id: robot.into(),
             calibration,
             iox_prefix: self.prefix.clone(),
@@ -128,12 +128,11 @@ impl Harness {
 
     fn aggregator(&mut self) -> JoinHandle<AggregatorReport> {
         let config = AggregatorConfig {
-            scenario: scenario(),
+            config: scenario().config(),
             zenoh: self.zenoh(),
             report: self.report("aggregator"),
             out_dir: self.dir.join("maps"),
             drain_quiet: Duration::from_millis(300),
-            evaluate: false,
         };
         let shutdown = self.shutdown.clone();
         let handle = std::thread::spawn(move || crate::aggregator::run(config, &shutdown).expect("aggregator"));
@@ -142,7 +141,7 @@ impl Harness {
     }
 
     fn status<T: serde::de::DeserializeOwned + Default>(&self, name: &str) -> T {
-        crate::status::read_json(&self.report(name).status_path()).unwrap_or_default()
+        crate::files::read_json(&self.report(name).status_path()).unwrap_or_default()
     }
 
     /// Polls `name`'s status until `done` holds (or fails after `timeout`).

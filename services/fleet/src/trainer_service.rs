@@ -1,27 +1,27 @@
 //! The trainer service: reads its robot's frames and laser sweeps over iceoryx2, trains the
-//! colour histogram and calibrates its camera ([`ranger::TrainerCore`]), and publishes over
+//! colour histogram and calibrates its camera ([`service_cores::TrainerCore`]), and publishes over
 //! zenoh: histogram updates (the first and every few in full), the calibration of its camera
 //! model, and its laser sweeps as `RangeScan`s for the map. Queryables answer late joiners
 //! with the latest full histogram and the calibration.
 
 use crate::Shutdown;
 use crate::feed::{FeedCounts, FrameFeed};
-use crate::session::{ReportDir, ZenohSetup};
+use crate::report_dir::{ReportDir, StatusTicker};
 use anyhow::Result;
-use proto::{LaserHeader, Pose2D, SensorKind, keys};
+use proto::{FrameHeader, LaserHeader, keys};
 use rangefinder::LaserScanView;
-use ranger::{TrainerCore, TrainerOutput, TrainerSettings};
+use service_cores::convert::laser_scan_message;
+use service_cores::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings};
 use std::collections::BTreeMap;
-use std::time::{Duration, Instant};
-use transport::{LaserSubscriber, publish};
-use world::Scenario;
+use std::time::Duration;
+use transport::{LaserSubscriber, Queryable, ZenohSetup, answer_waiting, publish};
 use zenoh::Session;
 
 /// The trainer's configuration.
 #[derive(Debug, Clone)]
 pub struct TrainerConfig {
-    /// The scenario (robot, camera, rangefinder and fleet settings).
-    pub scenario: Scenario,
+    /// The fleet configuration (this robot's camera, rangefinder and fleet settings).
+    pub config: config::Config,
     /// This robot.
     pub robot_id: String,
     /// iceoryx2 file prefix.
@@ -72,15 +72,101 @@ pub fn run(config: TrainerConfig, shutdown: &Shutdown) -> Result<TrainerReport> 
     crate::service_runtime()?.block_on(run_async(config, shutdown))
 }
 
+/// Laser sweeps waiting for the frame of the same instant, by sequence number.
+type PendingSweeps = BTreeMap<u64, (LaserHeader, Vec<f64>)>;
+
 struct Trainer {
     fleet: String,
     robot_id: String,
     core: TrainerCore,
     session: Session,
+    histogram_queries: Queryable,
+    calibration_queries: Queryable,
     report: TrainerReport,
+    _token: zenoh::liveliness::LivelinessToken,
 }
 
 impl Trainer {
+    /// Setup: the core, the zenoh declarations (alive token, the two queryables) and the
+    /// shared-memory inputs; then the ready mark.
+    async fn start(config: &TrainerConfig) -> Result<(Self, LaserSubscriber, FrameFeed)> {
+        let c = &config.config;
+        let fleet = c.fleet.name.clone();
+        let (camera, camera_model_id) = crate::robot_camera(c, &config.robot_id)?;
+        let r = &c.rangefinder;
+        let settings = TrainerSettings {
+            fleet: fleet.clone(),
+            trainer_id: config.robot_id.clone(),
+            camera_model_id: camera_model_id.clone(),
+            bins_per_channel: r.bins_per_channel,
+            theta: r.probability_threshold,
+            margin_m: r.training_margin_m,
+            scanner: r.scanner_params(),
+            full_every: c.fleet.full_histogram_every,
+            warmup_frames: c.fleet.warmup_frames,
+            calibration_frames: c.fleet.calibration_frames,
+            recalibrate_every: c.fleet.recalibrate_every_frames,
+        };
+        let core = TrainerCore::new(settings, camera)?;
+        let (session, listen) = config.zenoh.open_listening().await?;
+        let _token = transport::declare_alive(&session, &fleet, &config.robot_id).await?;
+        let histogram_queries = transport::declare_queryable(&session, &keys::histogram(&fleet)).await?;
+        let calibration_queries =
+            transport::declare_queryable(&session, &keys::calibration(&fleet, &camera_model_id)).await?;
+        let g = camera.geometry;
+        let bus = transport::FrameBus::open(&config.iox_prefix, config.iox_config.as_deref())?;
+        let lasers = LaserSubscriber::open(&bus, &fleet, &config.robot_id)?;
+        let feed = FrameFeed::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
+        config.report.mark_ready(&listen)?;
+        tracing::info!(robot = %config.robot_id, "trainer ready");
+        let trainer = Trainer {
+            fleet,
+            robot_id: config.robot_id.clone(),
+            core,
+            session,
+            histogram_queries,
+            calibration_queries,
+            report: TrainerReport {
+                robot_id: config.robot_id.clone(),
+                camera_model_id,
+                ..TrainerReport::default()
+            },
+            _token,
+        };
+        Ok((trainer, lasers, feed))
+    }
+
+    /// Answers late joiners' queries with the latest full histogram and the calibration.
+    async fn answer_queries(&mut self) -> Result<()> {
+        let core = &self.core;
+        let answered = answer_waiting(&self.histogram_queries, || core.latest_full()).await?
+            + answer_waiting(&self.calibration_queries, || core.calibration().cloned()).await?;
+        self.report.queries_answered += answered;
+        Ok(())
+    }
+
+    /// Trains on one frame with the laser sweep of the same instant.
+    fn train(
+        &mut self,
+        header: &FrameHeader,
+        pixels: &[u8],
+        pending: &mut PendingSweeps,
+    ) -> Option<(Result<TrainerOutput, TrainerError>, LaserHeader, Vec<f64>)> {
+        let (laser_header, ranges) = pending.remove(&header.seq)?;
+        let packed = packed_rows(header);
+        let view = LaserScanView {
+            angle_min_rad: laser_header.angle_min_rad,
+            angle_increment_rad: laser_header.angle_increment_rad,
+            ranges_m: &ranges,
+            max_range_m: laser_header.max_range_m,
+        };
+        let output = match packed {
+            Ok(()) => self.core.on_frame(pixels, &view),
+            Err(e) => Err(e),
+        };
+        Some((output, laser_header, ranges))
+    }
+
     async fn publish_output(&mut self, out: TrainerOutput) -> Result<()> {
         if let Some(e) = &out.calibration_error {
             self.report.calibration_failures += 1;
@@ -110,146 +196,63 @@ impl Trainer {
     }
 
     async fn publish_laser(&mut self, header: &LaserHeader, ranges_m: &[f64]) -> Result<()> {
-        let pose = |p: [f64; 3]| Pose2D {
-            x_m: p[0],
-            y_m: p[1],
-            yaw_rad: p[2],
-        };
-        let truth = header.ground_truth_pose;
-        let scan = proto::RangeScan {
-            robot_id: self.robot_id.clone(),
-            seq: self.report.scans_published,
-            stamp_ns: header.stamp_ns,
-            sensor: SensorKind::Laser,
-            bearings_rad: (0..ranges_m.len())
-                .map(|i| (header.angle_min_rad + i as f64 * header.angle_increment_rad) as f32)
-                .collect(),
-            ranges_m: ranges_m.iter().map(|&r| r as f32).collect(),
-            flags: ranges_m
-                .iter()
-                .map(|&r| {
-                    if r < header.max_range_m {
-                        proto::messages::FLAG_HIT
-                    } else {
-                        proto::messages::FLAG_MAX
-                    }
-                })
-                .collect(),
-            odometry_pose: pose(header.odometry_pose),
-            ground_truth_pose: truth.iter().all(|v| v.is_finite()).then(|| pose(truth)),
-            histogram_version: self.core.histogram().version(),
-            calibration_version: 0,
-            frame_seq: header.seq,
-        };
+        let scan = laser_scan_message(
+            &self.robot_id,
+            self.report.scans_published,
+            header,
+            ranges_m,
+            self.core.histogram().version(),
+        );
         publish(&self.session, &keys::scan(&self.fleet, &self.robot_id), &scan).await?;
         self.report.scans_published += 1;
         Ok(())
     }
+
+    /// Shutdown: the final status and report, then the session closes.
+    async fn stop(self, config: &TrainerConfig) -> Result<TrainerReport> {
+        config.report.status(&self.report);
+        config.report.report(&self.report);
+        tracing::info!(report = ?self.report, "trainer stopped");
+        transport::close(&self.session).await?;
+        Ok(self.report)
+    }
 }
 
-type QueryableOf = zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>;
-
-/// Answers waiting queries with the message `latest` builds (built only when a query waits,
-/// and only if there is one yet).
-pub(crate) async fn answer<M: proto::Message>(
-    queryable: &QueryableOf,
-    latest: impl FnOnce() -> Option<M>,
-) -> Result<u64> {
-    let Ok(Some(first)) = queryable.try_recv() else {
-        return Ok(0);
-    };
-    let Some(message) = latest() else {
-        return Ok(0); // dropping the queries ends them with no reply
-    };
-    let bytes = proto::encode(&message)?;
-    let mut answered = 0;
-    let mut next = Some(first);
-    while let Some(query) = next {
-        query
-            .reply(query.key_expr().clone(), bytes.clone())
-            .await
-            .map_err(|e| anyhow::anyhow!("reply to {}: {e}", query.key_expr()))?;
-        answered += 1;
-        next = queryable.try_recv().ok().flatten();
+/// The trainer reads tightly packed frames only (its own driver's).
+fn packed_rows(header: &FrameHeader) -> Result<(), TrainerError> {
+    let packed_bytes = header.width_px as usize * omnicam::RGB_BYTES_PER_PIXEL;
+    if header.stride_bytes as usize == packed_bytes {
+        Ok(())
+    } else {
+        Err(TrainerError::Stride {
+            stride_bytes: header.stride_bytes as usize,
+            packed_bytes,
+        })
     }
-    Ok(answered)
+}
+
+fn take_sweeps(lasers: &mut LaserSubscriber, pending: &mut PendingSweeps) {
+    loop {
+        match lasers.try_receive() {
+            Ok(Some((header, ranges))) => {
+                pending.insert(header.seq, (header, ranges));
+            }
+            Ok(None) => break,
+            Err(e) => tracing::error!(error = %e, "rejected a laser sweep"),
+        }
+    }
 }
 
 async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<TrainerReport> {
-    let s = &config.scenario;
-    let fleet = s.fleet.name.clone();
-    let (camera, camera_model_id) = crate::robot_camera(s, &config.robot_id)?;
-    let r = &s.rangefinder;
-    let settings = TrainerSettings {
-        fleet: fleet.clone(),
-        trainer_id: config.robot_id.clone(),
-        camera_model_id: camera_model_id.clone(),
-        bins_per_channel: r.bins_per_channel,
-        theta: r.probability_threshold,
-        margin_m: r.training_margin_m,
-        scanner: eval::accuracy::scanner_params(r),
-        full_every: s.fleet.full_histogram_every,
-        warmup_frames: s.fleet.warmup_frames,
-        calibration_frames: s.fleet.calibration_frames,
-        recalibrate_every: s.fleet.recalibrate_every_frames,
-    };
-    let core = TrainerCore::new(settings, camera)?;
-    let (session, listen) = config.zenoh.open_listening().await?;
-    let _token = crate::session::declare_alive(&session, &fleet, &config.robot_id).await?;
-    let hist_queryable = session
-        .declare_queryable(keys::histogram(&fleet))
-        .await
-        .map_err(|e| anyhow::anyhow!("histogram queryable: {e}"))?;
-    let cal_queryable = session
-        .declare_queryable(keys::calibration(&fleet, &camera_model_id))
-        .await
-        .map_err(|e| anyhow::anyhow!("calibration queryable: {e}"))?;
-    let g = camera.geometry;
-    let bus = crate::session::frame_bus(&config.iox_prefix, config.iox_config.as_deref())?;
-    let mut lasers = LaserSubscriber::open(&bus, &fleet, &config.robot_id)?;
-    let mut feed = FrameFeed::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
-    let mut trainer = Trainer {
-        fleet,
-        robot_id: config.robot_id.clone(),
-        core,
-        session,
-        report: TrainerReport {
-            robot_id: config.robot_id.clone(),
-            camera_model_id,
-            ..TrainerReport::default()
-        },
-    };
-    config.report.mark_ready(&listen)?;
-    tracing::info!(robot = %config.robot_id, "trainer ready");
-    let mut pending: BTreeMap<u64, (LaserHeader, Vec<f64>)> = BTreeMap::new();
-    let mut last_status = Instant::now();
+    let (mut trainer, mut lasers, mut feed) = Trainer::start(&config).await?;
+    let mut pending = PendingSweeps::new();
+    let mut status = StatusTicker::default();
     let mut idle_after_shutdown = 0;
     loop {
-        let core = &trainer.core;
-        let answered = answer(&hist_queryable, || core.latest_full()).await?
-            + answer(&cal_queryable, || core.calibration().cloned()).await?;
-        trainer.report.queries_answered += answered;
-        loop {
-            match lasers.try_receive() {
-                Ok(Some((header, ranges))) => {
-                    pending.insert(header.seq, (header, ranges));
-                }
-                Ok(None) => break,
-                Err(e) => tracing::error!(error = %e, "rejected a laser sweep"),
-            }
-        }
+        trainer.answer_queries().await?;
+        take_sweeps(&mut lasers, &mut pending);
         trainer.report.lasers_rejected = lasers.rejected;
-        let core = &mut trainer.core;
-        let polled = feed.poll(|header, pixels| {
-            let (laser_header, ranges) = pending.remove(&header.seq)?;
-            let view = LaserScanView {
-                angle_min_rad: laser_header.angle_min_rad,
-                angle_increment_rad: laser_header.angle_increment_rad,
-                ranges_m: &ranges,
-                max_range_m: laser_header.max_range_m,
-            };
-            Some((core.on_frame(pixels, &view), laser_header, ranges))
-        })?;
+        let polled = feed.poll(|header, pixels| trainer.train(header, pixels, &mut pending))?;
         trainer.report.feed = feed.counts;
         match polled {
             Some((header, Some((output, laser_header, ranges)))) => {
@@ -271,18 +274,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
                 tokio::time::sleep(Duration::from_micros(500)).await;
             }
         }
-        if last_status.elapsed() > Duration::from_millis(200) {
-            config.report.status(&trainer.report);
-            last_status = Instant::now();
-        }
+        status.tick(&config.report, &trainer.report);
     }
-    config.report.status(&trainer.report);
-    config.report.report(&trainer.report);
-    tracing::info!(report = ?trainer.report, "trainer stopped");
-    trainer
-        .session
-        .close()
-        .await
-        .map_err(|e| anyhow::anyhow!("closing the session: {e}"))?;
-    Ok(trainer.report)
+    trainer.stop(&config).await
 }

@@ -1,9 +1,10 @@
 //! Small raster drawing helpers for the top-down pictures (no extra crates).
 
 use image::{Rgb, RgbImage};
+use pose::Pose2;
 use world::geometry::Vec2;
 use world::scenario::LaserBehaviour;
-use world::{LaserScan, Pose2, SimWorld};
+use world::{LaserScan, SimWorld};
 
 /// A top-down view of a world rectangle at a fixed scale; world +y is up in the picture.
 #[derive(Debug)]
@@ -142,23 +143,23 @@ impl TopDown {
 
     /// A robot: a disc with a heading tick.
     pub fn robot(&mut self, pose: Pose2, colour: Rgb<u8>) {
-        let p = pose.position();
+        let p = Vec2::of_pose(&pose);
         self.disc(p, 0.25 * self.px_per_m, colour);
-        self.line(p, pose.transform(Vec2::new(0.5, 0.0)), 2.0, Rgb([0, 0, 0]));
+        self.line(p, Vec2::in_world(&pose, Vec2::new(0.5, 0.0)), 2.0, Rgb([0, 0, 0]));
     }
 
     /// A laser scan from `pose`: thin beams and a dot at each return short of maximum range.
     pub fn laser(&mut self, pose: Pose2, scan: &LaserScan) {
-        let origin = pose.position();
+        let origin = Vec2::of_pose(&pose);
         for (i, &range) in scan.ranges_m.iter().enumerate() {
             let bearing = scan.bearing_rad(i);
-            let end = pose.transform(Vec2::new(range * bearing.cos(), range * bearing.sin()));
+            let end = Vec2::in_world(&pose, Vec2::new(range * bearing.cos(), range * bearing.sin()));
             self.line(origin, end, 0.5, Rgb([255, 170, 170]));
         }
         for (i, &range) in scan.ranges_m.iter().enumerate() {
             if range < scan.max_range_m {
                 let bearing = scan.bearing_rad(i);
-                let end = pose.transform(Vec2::new(range * bearing.cos(), range * bearing.sin()));
+                let end = Vec2::in_world(&pose, Vec2::new(range * bearing.cos(), range * bearing.sin()));
                 self.disc(end, 1.5, Rgb([220, 0, 0]));
             }
         }

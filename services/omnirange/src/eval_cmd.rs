@@ -6,6 +6,7 @@ use clap::{Args, Subcommand};
 use eval::accuracy::laser_view;
 use eval::figures::{accuracy_figures, figure1};
 use eval::report::{markdown, paper_figures};
+use fleet::files::write_file_set;
 use image::RgbImage;
 use omnicam::BirdsEyeView;
 use std::path::{Path, PathBuf};
@@ -79,7 +80,7 @@ pub fn run(command: &EvalCommand) -> Result<()> {
 }
 
 fn mapping(args: &MappingArgs) -> Result<()> {
-    use eval::mapping::{Localisation, Sensor, mapping_markdown, run_mapping};
+    use eval::map_building::{PoseSource, Sensor, mapping_markdown, run_mapping};
     let scenario = scenario_file::load(&args.scenario)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     tracing::info!(scenario = %args.scenario.display(), "mapping experiment");
@@ -92,7 +93,7 @@ fn mapping(args: &MappingArgs) -> Result<()> {
             } else {
                 "laser"
             },
-            if run.localisation == Localisation::GroundTruth {
+            if run.localisation == PoseSource::GroundTruth {
                 "ground_truth"
             } else {
                 "scan_matching"
@@ -102,13 +103,9 @@ fn mapping(args: &MappingArgs) -> Result<()> {
             (image::Rgb([0, 170, 0]), report.truth.as_slice()),
             (image::Rgb([220, 0, 0]), run.estimate.as_slice()),
         ];
-        save(
-            &args.out.join(format!("{name}.png")),
-            &run.grid.render(args.px_per_cell, &trajectories),
-        )?;
-        let files = mapping::to_pgm_yaml(&run.grid, &format!("{name}.pgm"));
-        write_atomic(&args.out.join(format!("{name}.pgm")), &files.pgm)?;
-        write_atomic(&args.out.join(format!("{name}.yaml")), files.yaml.as_bytes())?;
+        let files = mapping::map_file_set(&run.grid, &name, args.px_per_cell, &trajectories)
+            .with_context(|| format!("encoding {name}"))?;
+        write_file_set(&args.out, &files)?;
         tracing::info!(map = %name, f1 = run.map.occupied_f1, ate_rmse_m = run.trajectory.ate_rmse_m, "map written");
     }
     write_atomic(&args.out.join("report.md"), mapping_markdown(&report).as_bytes())?;
@@ -199,8 +196,8 @@ pub fn write_figure1(
     prefix: &str,
 ) -> Result<()> {
     let camera = *sim.robots[index].camera();
-    let stride = camera.geometry.width_px as usize * 3;
-    let mut frame = vec![0u8; camera.geometry.pixel_count() * 3];
+    let stride = camera.geometry.packed_stride_bytes();
+    let mut frame = vec![0u8; camera.geometry.packed_frame_bytes()];
     sim.render_frame(index, k, &mut frame, stride, None)?;
     let scan = sim
         .laser_scan(index, k)
@@ -219,13 +216,13 @@ pub fn write_figure1(
 fn write_figure2(sim: &mut Simulation, index: usize, report: &eval::AccuracyReport, out: &Path) -> Result<()> {
     let camera = *sim.robots[index].camera();
     let g = camera.geometry;
-    let stride = g.width_px as usize * 3;
-    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let stride = g.packed_stride_bytes();
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
     let k = report.worst_frame;
     sim.render_frame(index, k, &mut frame, stride, None)?;
     let laser = sim.laser_scan(index, k).context("figure 2 needs the trainer's laser")?;
     let model = rangefinder::RangeModel::Lookup(report.trained_lookup.clone());
-    let scanner = rangefinder::PolarScanner::new(g, stride, &model, eval::accuracy::scanner_params(&report.params))?;
+    let scanner = rangefinder::PolarScanner::new(g, stride, &model, report.params.scanner_params())?;
     let (mut radii, mut scan) = (Vec::new(), rangefinder::RangeScan::default());
     scanner.scan(&frame, &report.trained_classifier, &model, &mut radii, &mut scan)?;
     save(
@@ -242,9 +239,7 @@ fn save(path: &Path, image: &RgbImage) -> Result<()> {
     write_atomic(path, &bytes)
 }
 
-/// Writes a file through a temporary name and a rename: never a half-written file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+/// Writes a file whole or not at all ([`fleet::files::write_atomic`]).
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    fleet::files::write_atomic(path, bytes).with_context(|| format!("writing {}", path.display()))
 }

@@ -5,13 +5,13 @@
 use crate::scenario_file;
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use config::Pacing;
 use fleet::Shutdown;
 use fleet::ranger_service::CalibrationSource;
-use fleet::session::{ReportDir, ZenohSetup};
+use fleet::report_dir::ReportDir;
 use std::path::PathBuf;
 use std::time::Duration;
-use transport::ZenohConfig;
-use world::scenario::Pacing;
+use transport::{ZenohConfig, ZenohSetup};
 
 /// The shipped default scenario of `omnirange run`.
 pub const DEFAULT_SCENARIO: &str = include_str!("../../../scenarios/fleet.toml");
@@ -49,10 +49,15 @@ impl ZenohArgs {
 
 /// Options every service shares.
 #[derive(Debug, Args)]
+#[group(id = "source", required = true, multiple = false, args = ["scenario", "config"])]
 pub struct ServiceArgs {
-    /// Scenario file (TOML): robots, cameras, rangefinder and fleet settings.
+    /// Scenario file (TOML, scenarios/): a fleet configuration plus a simulated world and routes.
     #[arg(long)]
-    pub scenario: PathBuf,
+    pub scenario: Option<PathBuf>,
+    /// Fleet configuration file (TOML, no world; deploy/fleet.toml): fleet settings,
+    /// rangefinder parameters, robot rigs. Not for `sim`, which needs a world.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Folder for the status, report and ready files.
     #[arg(long, default_value = "run")]
     pub run_dir: PathBuf,
@@ -76,8 +81,12 @@ fn parse_pacing(text: &str) -> Result<Pacing, String> {
 }
 
 impl ServiceArgs {
+    /// The simulation scenario (`sim` only), with the overrides.
     fn scenario(&self) -> Result<world::Scenario> {
-        let mut scenario = scenario_file::load(&self.scenario)?;
+        let Some(path) = &self.scenario else {
+            bail!("the simulator needs a world: give --scenario, not --config");
+        };
+        let mut scenario = scenario_file::load(path)?;
         if let Some(pacing) = self.pacing {
             scenario.fleet.pacing = pacing;
         }
@@ -85,6 +94,19 @@ impl ServiceArgs {
             scenario.run.frame_rate_hz = check_rate(hz)?;
         }
         Ok(scenario)
+    }
+
+    /// The fleet configuration: the --config file, or the --scenario's robots and settings.
+    fn fleet_config(&self) -> Result<config::Config> {
+        let mut config = match (&self.config, &self.scenario) {
+            (Some(path), _) => scenario_file::load_config(path)?,
+            (None, Some(path)) => scenario_file::load(path)?.config(),
+            (None, None) => bail!("give --config (a fleet configuration) or --scenario"),
+        };
+        if let Some(pacing) = self.pacing {
+            config.fleet.pacing = pacing;
+        }
+        Ok(config)
     }
 
     fn report(&self, default: String) -> Result<ReportDir> {
@@ -99,7 +121,7 @@ impl ServiceArgs {
 /// The robot a service is for, and its host's iceoryx2 settings.
 #[derive(Debug, Args)]
 pub struct RobotArgs {
-    /// The robot's id in the scenario.
+    /// The robot's id in the configuration (or scenario).
     #[arg(long)]
     robot: String,
     /// iceoryx2 file prefix (letters, digits, `_`), shared by the services of one host.
@@ -164,9 +186,6 @@ pub struct AggregatorArgs {
     /// Unused (accepted so that every service takes the same options).
     #[arg(long, hide = true)]
     iox_prefix: Option<String>,
-    /// Compare the final maps with the scenario's ground truth (simulation).
-    #[arg(long)]
-    evaluate: bool,
 }
 
 /// Arguments of `omnirange router`.
@@ -233,7 +252,7 @@ pub fn sim(args: &SimArgs) -> Result<()> {
 /// `omnirange trainer`.
 pub fn trainer(args: &TrainerArgs) -> Result<()> {
     let config = fleet::trainer_service::TrainerConfig {
-        scenario: args.service.scenario()?,
+        config: args.service.fleet_config()?,
         robot_id: args.robot.robot.clone(),
         iox_prefix: args.robot.iox_prefix.clone(),
         iox_config: args.robot.iox_config.clone(),
@@ -251,7 +270,7 @@ pub fn ranger(args: &RangerArgs) -> Result<()> {
         other => bail!("--calibration {other}: expected 'published' or 'intrinsic'"),
     };
     let config = fleet::ranger_service::RangerConfig {
-        scenario: args.service.scenario()?,
+        config: args.service.fleet_config()?,
         robot_id: args.robot.robot.clone(),
         calibration,
         iox_prefix: args.robot.iox_prefix.clone(),
@@ -265,12 +284,11 @@ pub fn ranger(args: &RangerArgs) -> Result<()> {
 /// `omnirange aggregator`.
 pub fn aggregator(args: &AggregatorArgs) -> Result<()> {
     let config = fleet::aggregator::AggregatorConfig {
-        scenario: args.service.scenario()?,
+        config: args.service.fleet_config()?,
         zenoh: args.zenoh.setup(),
         report: args.service.report("aggregator".into())?,
         out_dir: args.out.clone(),
         drain_quiet: Duration::from_millis(750),
-        evaluate: args.evaluate,
     };
     fleet::aggregator::run(config, &shutdown()?).map(|_| ())
 }
@@ -292,7 +310,7 @@ pub fn router(args: &RouterArgs) -> Result<()> {
         while !stop.is_set() {
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
-        session.close().await.map_err(|e| anyhow::anyhow!("closing: {e}"))
+        Ok(transport::close(&session).await?)
     })
 }
 
@@ -331,10 +349,21 @@ pub fn run(args: &RunArgs) -> Result<()> {
         progress: !args.quiet,
         ready_timeout: Duration::from_secs(120),
     };
-    let summary = fleet::supervisor::run(&options, &shutdown()?)?;
+    let mut summary = fleet::supervisor::run(&options, &shutdown()?)?;
+    let scenario = fleet::supervisor::scenario_of(&options)?;
+    match crate::run_eval::evaluate(scenario, &args.out) {
+        Ok(evaluation) => crate::run_eval::attach(&mut summary, &evaluation),
+        Err(e) if summary.interrupted => tracing::warn!(error = %format!("{e:#}"), "no evaluation of the partial run"),
+        Err(e) => return Err(e.context("evaluating the run's maps against the truth")),
+    }
+    summary.write(&args.out)?;
     eprintln!("{}", summary.markdown());
+    let summary_md = args.out.join("summary.md");
+    if summary.interrupted {
+        bail!("interrupted; partial summary in {}", summary_md.display());
+    }
     if !summary.no_scan_lost {
-        bail!("scans were lost: see {}", args.out.join("summary.md").display());
+        bail!("scans were lost: see {}", summary_md.display());
     }
     Ok(())
 }

@@ -80,8 +80,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let camera = *sim.robots[index].camera();
-    let (width, height) = (camera.geometry.width_px, camera.geometry.height_px);
-    let mut frame = vec![0u8; width as usize * height as usize * 3];
+    let stride = camera.geometry.packed_stride_bytes();
+    let mut frame = vec![0u8; camera.geometry.packed_frame_bytes()];
     let view = BirdsEyeView {
         size_px: args.birdseye_px,
         metres_per_px: args.birdseye_m_per_px,
@@ -99,11 +99,12 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     };
     let id = sim.robots[index].config.id.clone();
     for k in first..=last {
-        sim.render_frame(index, k, &mut frame, width as usize * 3, None)
+        sim.render_frame(index, k, &mut frame, stride, None)
             .with_context(|| format!("rendering frame {k} of robot {id}"))?;
         let stem = args.out.join(format!("{id}_{k:05}"));
-        save_rgb(&with_suffix(&stem, "omni.png"), width, height, &frame)?;
-        birds_eye_view(&camera, &frame, width as usize * 3, view, &mut birdseye)?;
+        let g = camera.geometry;
+        save_rgb(&with_suffix(&stem, "omni.png"), g.width_px, g.height_px, &frame)?;
+        birds_eye_view(&camera, &frame, stride, view, &mut birdseye)?;
         save_rgb(
             &with_suffix(&stem, "birdseye.png"),
             view.size_px,

@@ -20,6 +20,15 @@ impl FrameBus {
         Self::with_config(Config::default(), prefix)
     }
 
+    /// A node with `prefix`, on top of an iceoryx2 configuration file if one is given (see
+    /// [`FrameBus::from_config_file`]).
+    pub fn open(prefix: &str, config_file: Option<&std::path::Path>) -> Result<Self, TransportError> {
+        match config_file {
+            Some(path) => Self::from_config_file(path, prefix),
+            None => Self::new(prefix),
+        }
+    }
+
     /// As [`FrameBus::new`], starting from an iceoryx2 TOML configuration file (see
     /// `deploy/iceoryx2/`); `prefix` overrides the file's `global.prefix`.
     pub fn from_config_file(path: &std::path::Path, prefix: &str) -> Result<Self, TransportError> {
@@ -81,7 +90,7 @@ impl FramePublisher {
     /// Opens the frame service of `robot_id` for `width` x `height` RGB8 frames.
     pub fn open(bus: &FrameBus, fleet: &str, robot_id: &str, width: u32, height: u32) -> Result<Self, TransportError> {
         let name = proto::keys::frame_service(fleet, robot_id);
-        let frame_bytes = width as usize * height as usize * 3;
+        let frame_bytes = width as usize * height as usize * omnicam::RGB_BYTES_PER_PIXEL;
         let service = bus.service(&name, FRAME_BUFFER)?;
         let publisher = service
             .publisher_builder()

@@ -2,10 +2,15 @@
 //! memory (zero-copy: the producer writes into the loaned sample), and typed messages over
 //! zenoh with every decode failure logged (key + reason) and counted, never fatal.
 
+pub mod declare;
 pub mod frames;
 pub mod sensors;
 pub mod zenoh_bus;
 
+pub use declare::{
+    Queryable, ZenohSetup, answer_waiting, close, declare_alive, declare_queryable, reply, subscribe,
+    subscribe_liveliness,
+};
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
 pub use sensors::{AckPublisher, AckSubscriber, LaserPublisher, LaserSubscriber};
 pub use zenoh_bus::{
@@ -17,20 +22,20 @@ pub use zenoh_bus::{
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
     /// iceoryx2 refused (creating a node or service, loaning, sending, receiving).
-    #[error("iceoryx2 {what}: {reason}")]
+    #[error("iceoryx2 {what}: {source}")]
     Iceoryx {
         /// The operation.
         what: String,
-        /// iceoryx2's words.
-        reason: String,
+        /// iceoryx2's error.
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// zenoh refused.
-    #[error("zenoh {what}: {reason}")]
+    #[error("zenoh {what}: {source}")]
     Zenoh {
         /// The operation.
         what: String,
-        /// zenoh's words.
-        reason: String,
+        /// zenoh's error.
+        source: zenoh::Error,
     },
     /// A frame was rejected (header disagrees with payload or camera).
     #[error("frame from '{robot}' seq {seq} rejected: {source}")]
@@ -60,10 +65,10 @@ pub enum TransportError {
     Fill(String),
 }
 
-pub(crate) fn iox(what: impl Into<String>, e: impl std::fmt::Debug) -> TransportError {
+pub(crate) fn iox(what: impl Into<String>, e: impl std::error::Error + Send + Sync + 'static) -> TransportError {
     TransportError::Iceoryx {
         what: what.into(),
-        reason: format!("{e:?}"),
+        source: Box::new(e),
     }
 }
 

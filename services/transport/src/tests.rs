@@ -37,7 +37,7 @@ fn frames_travel_zero_copy_and_a_lying_header_is_rejected() {
         publisher
             .publish(header, |pixels| sim.render_frame(0, k, pixels, w as usize * 3, None))
             .expect("publish");
-        let mut offline = vec![0u8; g.pixel_count() * 3];
+        let mut offline = vec![0u8; g.packed_frame_bytes()];
         sim.render_frame(0, k, &mut offline, w as usize * 3, None)
             .expect("render");
         let same = subscriber
@@ -186,7 +186,7 @@ fn a_listen_port_taken_by_another_process_is_replaced_by_a_free_one() {
         ..config
     };
     match runtime.block_on(open_session_listening(&explicit)) {
-        Err(TransportError::Zenoh { reason, .. }) => assert!(reason.contains("in use"), "{reason}"),
+        Err(TransportError::Zenoh { source, .. }) => assert!(source.to_string().contains("in use"), "{source}"),
         Ok(_) => panic!("an explicit port in use was accepted"),
         Err(other) => panic!("unexpected error {other}"),
     }

@@ -17,10 +17,10 @@ pub struct ZenohConfig {
     pub connect: Vec<String>,
 }
 
-fn zerr(what: impl Into<String>, e: impl std::fmt::Display) -> TransportError {
+pub(crate) fn zerr(what: impl Into<String>, e: impl Into<zenoh::Error>) -> TransportError {
     TransportError::Zenoh {
         what: what.into(),
-        reason: e.to_string(),
+        source: e.into(),
     }
 }
 

@@ -172,7 +172,7 @@ fn birds_eye_view_of_a_painted_grid_has_straight_evenly_spaced_lines() {
         metres_per_px: 0.02,
     };
     let mut out = vec![0u8; 300 * 300 * 3];
-    birds_eye_view(&camera, &rgb, camera.geometry.width_px as usize * 3, view, &mut out).expect("bev");
+    birds_eye_view(&camera, &rgb, camera.geometry.packed_stride_bytes(), view, &mut out).expect("bev");
     // Lines of constant x are rows of the view (forward is up). Measure line centres in several
     // columns away from the self-mask.
     let mut per_column = Vec::new();

@@ -3,8 +3,9 @@
 use super::{render, scenario};
 use crate::scenario::Scenario;
 use crate::scene::CastScratch;
-use crate::{PixelLabel, Pose2, Simulation, ground_truth_range};
+use crate::{PixelLabel, Simulation, ground_truth_range};
 use omnicam::MirrorModel;
+use pose::Pose2;
 
 /// Index of the laser beam pointing forward (181 beams over 180 degrees).
 const FORWARD_BEAM: usize = 90;

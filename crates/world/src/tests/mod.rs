@@ -65,9 +65,9 @@ pub fn scenario(world_extra: &str) -> Scenario {
 /// Renders frame 0 of robot 0, returning (rgb, labels).
 pub fn render(sim: &mut Simulation) -> (Vec<u8>, Vec<u8>) {
     let g = sim.robots[0].camera().geometry;
-    let mut rgb = vec![0u8; g.pixel_count() * 3];
+    let mut rgb = vec![0u8; g.packed_frame_bytes()];
     let mut labels = vec![0u8; g.pixel_count()];
-    sim.render_frame(0, 0, &mut rgb, g.width_px as usize * 3, Some(&mut labels))
+    sim.render_frame(0, 0, &mut rgb, g.packed_stride_bytes(), Some(&mut labels))
         .expect("render");
     (rgb, labels)
 }

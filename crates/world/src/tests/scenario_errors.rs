@@ -160,5 +160,5 @@ fn bad_fleet_settings_name_the_field_and_its_line() {
     );
     let ok = format!("{base}\n[fleet]\nlocalisation = \"scan_matching\"\npacing = \"real_time\"\n");
     let s = parse_scenario(&ok, "ok.toml").expect("valid fleet section");
-    assert_eq!(s.fleet.localisation, crate::scenario::Localisation::ScanMatching);
+    assert_eq!(s.fleet.localisation, config::Localisation::ScanMatching);
 }

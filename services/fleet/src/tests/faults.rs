@@ -47,8 +47,8 @@ fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
     let ranger = h.ranger("r2", CalibrationSource::Intrinsic);
     let s = scenario();
     let fleet = s.fleet.name.clone();
-    let camera = world::camera_of(&s.robots[2].camera).expect("camera");
-    let model_id = crate::camera_model_id(&camera);
+    let camera = config::camera_of(&s.robots[2].camera).expect("camera");
+    let model_id = config::camera_model_id(&camera);
     let histogram = HistogramUpdate {
         fleet: fleet.clone(),
         trainer_id: "t1".into(),

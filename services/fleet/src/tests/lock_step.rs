@@ -3,7 +3,7 @@
 
 use super::*;
 use rangefinder::{ColourHistogram, PolarScanner};
-use ranger::convert::range_model_of;
+use service_cores::convert::{range_model_of, sparse_of};
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
@@ -78,7 +78,7 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
     let mut versions: BTreeMap<u64, ColourHistogram> = BTreeMap::new();
     let mut current: Option<ColourHistogram> = None;
     for u in &seen.histograms {
-        let sparse = ranger::convert::sparse_of(u);
+        let sparse = sparse_of(u);
         let next = if u.full {
             ColourHistogram::from_sparse(&sparse).expect("full")
         } else {
@@ -90,7 +90,7 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
         current = Some(next);
     }
     let s = scenario();
-    let params = eval::accuracy::scanner_params(&s.rangefinder);
+    let params = s.rangefinder.scanner_params();
     let theta = s.rangefinder.probability_threshold;
     let mut sim = world::Simulation::new(s);
     let index = sim.robot_index("r1").expect("r1");
@@ -100,17 +100,17 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
         .iter()
         .map(|c| {
             let model = range_model_of(&c.range_model);
-            let scanner = PolarScanner::new(g, g.width_px as usize * 3, &model, params).expect("scanner");
+            let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, params).expect("scanner");
             (c.version, (model, scanner))
         })
         .collect();
-    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
     let (mut radii, mut expected) = (Vec::new(), rangefinder::RangeScan::default());
     for scan in &seen.scans {
         let histogram = &versions[&scan.histogram_version];
         let classifier = histogram.classifier(theta).expect("classifier");
         let (model, scanner) = &calibrations[&scan.calibration_version];
-        sim.render_frame(index, scan.frame_seq, &mut frame, g.width_px as usize * 3, None)
+        sim.render_frame(index, scan.frame_seq, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
         scanner
             .scan(&frame, &classifier, model, &mut radii, &mut expected)

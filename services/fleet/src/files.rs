@@ -1,5 +1,6 @@
 //! Files written whole or not at all: write to a temporary name in the same directory, then
-//! rename over the target (readers never see half a map or half a report).
+//! rename over the target (readers never see half a map or half a report). Every file
+//! omnirange writes goes through [`write_atomic`].
 
 use std::io::Write as _;
 use std::path::Path;
@@ -17,6 +18,15 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         f.write_all(bytes)?;
     }
     std::fs::rename(&tmp, path)
+}
+
+/// Writes each (name, bytes) into `dir` atomically (a map's PNG, PGM and YAML, say).
+pub fn write_file_set(dir: &Path, files: &[(String, Vec<u8>)]) -> anyhow::Result<()> {
+    for (name, bytes) in files {
+        let path = dir.join(name);
+        write_atomic(&path, bytes).map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// Writes `value` as pretty JSON to `path` atomically.

@@ -1,16 +1,17 @@
 //! The aggregator's logic, free of middleware: localises each robot's scans (ground truth,
 //! odometry, or scan matching seeded by the odometry increment), merges them into one
 //! occupancy grid and a grid per robot, tracks which map tiles changed, and keeps the
-//! statistics of the run (scans merged, end-to-end latency).
+//! statistics of the run (scans merged, end-to-end latency). It never sees the simulator's
+//! world: maps and trajectories are judged against the truth after the run (`eval`).
 
-use eval::mapping::{LASER_SIGMA_M, ScanData, omnicam_sigma_m};
+use config::Localisation;
 use mapping::grid::{BeamKind, GridConfig};
-use mapping::matcher::{MatchOutcome, MatcherConfig, ScanMatcher};
-use mapping::{OccupancyGrid, Pose};
+use mapping::matcher::MatcherConfig;
+use mapping::{MatchCounts, OccupancyGrid, RangeSensor, ScanData, ScanLocaliser};
+use pose::Pose2;
 use proto::messages::{FLAG_HIT, FLAG_MAX};
 use proto::{MapTile, SensorKind};
 use std::collections::{BTreeMap, BTreeSet};
-use world::scenario::Localisation;
 
 /// Map tiles are this many cells square.
 pub const TILE_CELLS: i64 = 64;
@@ -43,18 +44,24 @@ pub struct Track {
     pub sensor: SensorKind,
     /// Its own map.
     pub grid: OccupancyGrid,
-    matcher: Option<ScanMatcher>,
-    last_odometry: Option<Pose>,
+    localiser: Option<ScanLocaliser>,
     /// Estimated poses, one per merged scan.
-    pub estimate: Vec<Pose>,
-    /// Ground-truth poses (simulation), one per merged scan that had one.
-    pub truth: Vec<Pose>,
+    pub estimate: Vec<Pose2>,
+    /// The frame sequence number (`RangeScan::frame_seq`) of each merged scan.
+    pub frame_seqs: Vec<u64>,
+    /// The frame stamp of each merged scan, nanoseconds.
+    pub stamps_ns: Vec<u64>,
     /// Scans merged.
     pub merged: u64,
     /// Frame stamp to merge, nanoseconds, per merged scan.
     pub latencies_ns: Vec<u64>,
-    /// Scan-matching outcomes: matched, poor, no map or too few points.
-    pub outcomes: [u64; 3],
+}
+
+impl Track {
+    /// Scan-matching outcomes so far (all zero unless localising by scan matching).
+    pub fn match_counts(&self) -> MatchCounts {
+        self.localiser.as_ref().map(|l| l.counts).unwrap_or_default()
+    }
 }
 
 /// Everything merged so far.
@@ -71,27 +78,20 @@ pub struct AggregatorState {
     reach_m: f64,
 }
 
-fn pose_of(p: &proto::Pose2D) -> Pose {
-    Pose::new(p.x_m, p.y_m, p.yaw_rad)
-}
-
 /// Beams for the grid and weighted points for the matcher.
 fn scan_data(scan: &proto::RangeScan) -> ScanData {
-    let mut data = ScanData::default();
-    for ((&b, &r), &flag) in scan.bearings_rad.iter().zip(&scan.ranges_m).zip(&scan.flags) {
-        let (b, r) = (f64::from(b), f64::from(r));
-        let kind = match flag {
-            FLAG_HIT => BeamKind::Hit,
-            FLAG_MAX => BeamKind::Max,
-            _ => BeamKind::Ignore,
-        };
-        let sigma = match scan.sensor {
-            SensorKind::Omnicam => omnicam_sigma_m(r),
-            SensorKind::Laser => LASER_SIGMA_M,
-        };
-        data.push(b, r, kind, sigma);
-    }
-    data
+    let sensor = match scan.sensor {
+        SensorKind::Omnicam => RangeSensor::Omnicam,
+        SensorKind::Laser => RangeSensor::Laser,
+    };
+    let kind = |flag| match flag {
+        FLAG_HIT => BeamKind::Hit,
+        FLAG_MAX => BeamKind::Max,
+        _ => BeamKind::Ignore,
+    };
+    let beams = (scan.bearings_rad.iter().zip(&scan.ranges_m).zip(&scan.flags))
+        .map(|((&b, &r), &flag)| (f64::from(b), f64::from(r), kind(flag)));
+    ScanData::of_beams(sensor, beams)
 }
 
 impl AggregatorState {
@@ -115,7 +115,7 @@ impl AggregatorState {
     }
 
     /// Localises and merges one scan that arrived on `key_robot`'s key at `now_ns`.
-    pub fn merge(&mut self, key_robot: &str, scan: &proto::RangeScan, now_ns: u64) -> Result<Pose, MergeError> {
+    pub fn merge(&mut self, key_robot: &str, scan: &proto::RangeScan, now_ns: u64) -> Result<Pose2, MergeError> {
         if key_robot != scan.robot_id {
             return Err(MergeError::WrongKey {
                 key: key_robot.to_owned(),
@@ -132,50 +132,25 @@ impl AggregatorState {
         let track = self.tracks.entry(scan.robot_id.clone()).or_insert_with(|| Track {
             sensor: scan.sensor,
             grid: OccupancyGrid::new(grid_config),
-            matcher: (localisation == Localisation::ScanMatching).then(|| ScanMatcher::new(matcher_config)),
-            last_odometry: None,
+            // The first scan sits at the robot's known start (its odometry origin).
+            localiser: (localisation == Localisation::ScanMatching).then(|| ScanLocaliser::new(matcher_config, None)),
             estimate: Vec::new(),
-            truth: Vec::new(),
+            frame_seqs: Vec::new(),
+            stamps_ns: Vec::new(),
             merged: 0,
             latencies_ns: Vec::new(),
-            outcomes: [0; 3],
         });
         let ScanData { beams, points } = scan_data(scan);
-        let odometry = pose_of(&scan.odometry_pose);
-        let pose = match localisation {
-            Localisation::GroundTruth => scan.ground_truth_pose.as_ref().map_or(odometry, pose_of),
-            Localisation::Odometry => odometry,
-            Localisation::ScanMatching => {
-                // The first scan sits at the robot's known start (its odometry origin).
-                let predicted = match (track.estimate.last(), track.last_odometry) {
-                    (Some(last), Some(odo)) => last.compose(&odo.between(&odometry)),
-                    _ => odometry,
-                };
-                let matcher = track.matcher.get_or_insert_with(|| ScanMatcher::new(matcher_config));
-                let pose = match matcher.match_scan(&predicted, &points) {
-                    MatchOutcome::Matched { pose, .. } => {
-                        track.outcomes[0] += 1;
-                        pose
-                    }
-                    MatchOutcome::Poor { .. } => {
-                        track.outcomes[1] += 1;
-                        predicted
-                    }
-                    MatchOutcome::NoMap | MatchOutcome::TooFewPoints(_) => {
-                        track.outcomes[2] += 1;
-                        predicted
-                    }
-                };
-                matcher.add(&pose, &points);
-                pose
-            }
+        let odometry = Pose2::from(scan.odometry_pose);
+        let pose = match (localisation, &mut track.localiser) {
+            (Localisation::GroundTruth, _) => scan.ground_truth_pose.map_or(odometry, Pose2::from),
+            (Localisation::ScanMatching, Some(localiser)) => localiser.localise(odometry, &points),
+            (Localisation::Odometry | Localisation::ScanMatching, _) => odometry,
         };
-        track.last_odometry = Some(odometry);
         track.grid.insert(&pose, &beams);
         track.estimate.push(pose);
-        if let Some(t) = &scan.ground_truth_pose {
-            track.truth.push(pose_of(t));
-        }
+        track.frame_seqs.push(scan.frame_seq);
+        track.stamps_ns.push(scan.stamp_ns);
         track.merged += 1;
         track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
         self.merged.insert(&pose, &beams);
@@ -183,7 +158,7 @@ impl AggregatorState {
         Ok(pose)
     }
 
-    fn mark_dirty(&mut self, pose: &Pose) {
+    fn mark_dirty(&mut self, pose: &Pose2) {
         let r = self.reach_m + 0.5;
         let cell = self.grid_config.resolution_m * TILE_CELLS as f64;
         let tile = |v: f64| (v / cell).floor() as i64;

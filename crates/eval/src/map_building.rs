@@ -1,11 +1,12 @@
 //! The map-building experiment (§4.3, §5.2): {omnicam, laser} x {dead reckoning on ground
 //! truth, scan matching seeded by INS}, each map measured against the ground truth.
 
-use crate::accuracy::{AccuracyError, scanner_params, train, trainer_index, training_frames};
-use mapping::grid::{Beam, BeamKind, GridConfig, OccupancyGrid};
-use mapping::matcher::{MatchOutcome, MatcherConfig, ScanMatcher, WeightedPoint};
+use crate::accuracy::{AccuracyError, train, trainer_index, training_frames};
+use mapping::grid::{BeamKind, GridConfig, OccupancyGrid};
+use mapping::matcher::MatcherConfig;
 use mapping::metrics::{MapMetrics, TrajectoryMetrics, TruthGrid, map_metrics, trajectory_metrics};
-use mapping::pose::Pose;
+use mapping::{RangeSensor, ScanData, ScanLocaliser};
+use pose::Pose2;
 use rangefinder::{BeamFlag, PolarScanner, RangeModel, RangeScan};
 use serde::Serialize;
 use world::{Scenario, SimWorld, Simulation};
@@ -23,7 +24,7 @@ pub enum Sensor {
 /// How the robot was localised.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Localisation {
+pub enum PoseSource {
     /// Dead reckoning with the ground truth: the map shows the sensor alone.
     GroundTruth,
     /// Scan matching against the map so far, seeded by the INS/odometry motion.
@@ -35,8 +36,8 @@ pub enum Localisation {
 pub struct MappingRun {
     /// Sensor.
     pub sensor: Sensor,
-    /// Localisation.
-    pub localisation: Localisation,
+    /// PoseSource.
+    pub localisation: PoseSource,
     /// Map quality.
     pub map: MapMetrics,
     /// Trajectory quality (zero error for ground truth).
@@ -52,7 +53,7 @@ pub struct MappingRun {
     pub grid: OccupancyGrid,
     /// The estimated trajectory.
     #[serde(skip)]
-    pub estimate: Vec<Pose>,
+    pub estimate: Vec<Pose2>,
     /// Per obstacle the laser cannot see (laser-transparent, or lower than the laser's scan
     /// plane): the share of its outline cells with an occupied map cell within 2 cells.
     pub laser_invisible_seen: Vec<(String, f64)>,
@@ -83,78 +84,36 @@ pub struct MappingReport {
     pub runs: Vec<MappingRun>,
     /// Ground-truth trajectory.
     #[serde(skip)]
-    pub truth: Vec<Pose>,
-}
-
-/// Range standard deviation of the omnicam at a distance: about half a pixel of range, which
-/// grows with the square of the distance (≈1 cm at 1 m, ≈6 cm at 3.8 m at 1024x768).
-pub fn omnicam_sigma_m(range_m: f64) -> f64 {
-    0.01 + 0.004 * range_m * range_m
-}
-
-/// Range standard deviation of the laser, metres.
-pub const LASER_SIGMA_M: f64 = 0.02;
-
-/// A scan as the grid (beams) and the matcher (weighted hit points, robot frame) use it.
-#[derive(Debug, Clone, Default)]
-pub struct ScanData {
-    /// Every beam.
-    pub beams: Vec<Beam>,
-    /// The hits as matcher points.
-    pub points: Vec<WeightedPoint>,
-}
-
-impl ScanData {
-    /// Adds a beam; a hit also becomes a matcher point weighted 1/σ².
-    pub fn push(&mut self, bearing_rad: f64, range_m: f64, kind: BeamKind, sigma_m: f64) {
-        if kind == BeamKind::Hit {
-            self.points.push(WeightedPoint {
-                x_m: range_m * bearing_rad.cos(),
-                y_m: range_m * bearing_rad.sin(),
-                weight: sigma_m.powi(-2),
-            });
-        }
-        self.beams.push(Beam {
-            bearing_rad,
-            range_m,
-            kind,
-        });
-    }
+    pub truth: Vec<Pose2>,
 }
 
 pub(crate) fn omnicam_data(scan: &RangeScan) -> ScanData {
-    let mut data = ScanData::default();
-    for i in 0..scan.len() {
-        let kind = match scan.flag[i] {
-            BeamFlag::Hit => BeamKind::Hit,
-            BeamFlag::Max => BeamKind::Max,
-            BeamFlag::Min | BeamFlag::Rejected => BeamKind::Ignore,
-        };
-        data.push(
-            scan.bearing_rad[i],
-            scan.range_m[i],
-            kind,
-            omnicam_sigma_m(scan.range_m[i]),
-        );
-    }
-    data
+    let kind = |flag| match flag {
+        BeamFlag::Hit => BeamKind::Hit,
+        BeamFlag::Max => BeamKind::Max,
+        BeamFlag::Min | BeamFlag::Rejected => BeamKind::Ignore,
+    };
+    ScanData::of_beams(
+        RangeSensor::Omnicam,
+        (0..scan.len()).map(|i| (scan.bearing_rad[i], scan.range_m[i], kind(scan.flag[i]))),
+    )
 }
 
 pub(crate) fn laser_data(scan: &world::LaserScan) -> ScanData {
-    let mut data = ScanData::default();
-    for (i, &r) in scan.ranges_m.iter().enumerate() {
-        let kind = if r < scan.max_range_m {
+    let kind = |r| {
+        if r < scan.max_range_m {
             BeamKind::Hit
         } else {
             BeamKind::Max
-        };
-        data.push(scan.bearing_rad(i), r, kind, LASER_SIGMA_M);
-    }
-    data
-}
-
-fn pose_of(p: world::Pose2) -> Pose {
-    Pose::new(p.x_m, p.y_m, p.yaw_rad)
+        }
+    };
+    ScanData::of_beams(
+        RangeSensor::Laser,
+        scan.ranges_m
+            .iter()
+            .enumerate()
+            .map(|(i, &r)| (scan.bearing_rad(i), r, kind(r))),
+    )
 }
 
 /// The ground truth of a world at `resolution_m`: every wall segment and closed object.
@@ -181,10 +140,10 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
     let trained = train(&mut sim, index, training_frames, &params)?;
     let camera = *sim.robots[index].camera();
     let g = camera.geometry;
-    let stride = g.width_px as usize * 3;
+    let stride = g.packed_stride_bytes();
     let model = RangeModel::Lookup(trained.lookup.clone());
-    let scanner = PolarScanner::new(g, stride, &model, scanner_params(&params))?;
-    let mut frame = vec![0u8; g.pixel_count() * 3];
+    let scanner = PolarScanner::new(g, stride, &model, params.scanner_params())?;
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
     let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
     let mut omni = Vec::new();
     let mut laser = Vec::new();
@@ -199,8 +158,8 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
             return Err(AccuracyError::NoTrainer);
         };
         laser.push(laser_data(&l));
-        truth.push(pose_of(sim.true_pose(index, k)));
-        odometry.push(pose_of(sim.robots[index].odometry[k as usize]));
+        truth.push(sim.true_pose(index, k));
+        odometry.push(sim.robots[index].odometry[k as usize]);
     }
     let grid_config = GridConfig::default();
     let matcher_config = MatcherConfig::default();
@@ -209,41 +168,20 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
     let mut runs = Vec::new();
     for sensor in [Sensor::Omnicam, Sensor::Laser] {
         let data = if sensor == Sensor::Omnicam { &omni } else { &laser };
-        for localisation in [Localisation::GroundTruth, Localisation::ScanMatching] {
+        for localisation in [PoseSource::GroundTruth, PoseSource::ScanMatching] {
             let mut grid = OccupancyGrid::new(grid_config);
-            let mut matcher = ScanMatcher::new(matcher_config);
-            let mut estimate: Vec<Pose> = Vec::with_capacity(data.len());
-            let (mut matched, mut poor, mut unmatched) = (0, 0, 0);
+            // The known start pose in the common frame.
+            let mut localiser = ScanLocaliser::new(matcher_config, Some(truth[0]));
+            let mut estimate: Vec<Pose2> = Vec::with_capacity(data.len());
             for (k, scan) in data.iter().enumerate() {
                 let pose = match localisation {
-                    Localisation::GroundTruth => truth[k],
-                    Localisation::ScanMatching => {
-                        let predicted = match estimate.last() {
-                            None => truth[0], // known start pose in the common frame
-                            Some(last) => last.compose(&odometry[k - 1].between(&odometry[k])),
-                        };
-                        match matcher.match_scan(&predicted, &scan.points) {
-                            MatchOutcome::Matched { pose, .. } => {
-                                matched += 1;
-                                pose
-                            }
-                            MatchOutcome::Poor { .. } => {
-                                poor += 1;
-                                predicted
-                            }
-                            MatchOutcome::NoMap | MatchOutcome::TooFewPoints(_) => {
-                                unmatched += 1;
-                                predicted
-                            }
-                        }
-                    }
+                    PoseSource::GroundTruth => truth[k],
+                    PoseSource::ScanMatching => localiser.localise(odometry[k], &scan.points),
                 };
                 grid.insert(&pose, &scan.beams);
-                if localisation == Localisation::ScanMatching {
-                    matcher.add(&pose, &scan.points);
-                }
                 estimate.push(pose);
             }
+            let counts = localiser.counts;
             let laser_invisible_seen = laser_invisible(&sim, index)
                 .iter()
                 .map(|o| (o.name.clone(), outline_seen(&grid, o)))
@@ -254,9 +192,9 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
                 localisation,
                 map: map_metrics(&grid, &truth_raster, &truth, reach_m, 2),
                 trajectory: trajectory_metrics(&estimate, &truth),
-                matched,
-                poor,
-                unmatched,
+                matched: counts.matched as usize,
+                poor: counts.poor as usize,
+                unmatched: counts.unmatched as usize,
                 grid,
                 estimate,
             });

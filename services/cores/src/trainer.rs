@@ -10,7 +10,7 @@ use omnicam::Omnicam;
 use proto::{CameraCalibration, HistogramUpdate};
 use rangefinder::{
     CalibrationError, CalibrationSample, ColourHistogram, HistogramError, LaserScanView, LookupTable, PolarScanner,
-    RangeModel, ScanError, ScannerParams, TrainingError, TrainingPixels, fit_alpha,
+    RangeModel, ScanError, ScannerParams, TrainingError, TrainingPixels, fit_alpha, pair_calibration_samples,
 };
 
 /// Why the trainer could not use a frame.
@@ -28,6 +28,14 @@ pub enum TrainerError {
     /// Calibration fit.
     #[error("calibration: {0}")]
     Calibration(#[from] CalibrationError),
+    /// The frame's rows are padded; the trainer reads tightly packed frames only.
+    #[error("frame rows are {stride_bytes} bytes apart; the trainer needs packed rows of {packed_bytes}")]
+    Stride {
+        /// The frame's row stride.
+        stride_bytes: usize,
+        /// Bytes of one packed row.
+        packed_bytes: usize,
+    },
 }
 
 /// What the trainer is configured with.
@@ -92,10 +100,11 @@ pub struct TrainerCore {
 }
 
 impl TrainerCore {
-    /// A trainer for a camera (tightly packed RGB8 frames).
+    /// A trainer for a camera (tightly packed RGB8 frames: the trainer's own simulator or
+    /// driver; [`TrainerCore::on_frame`] rejects another size).
     pub fn new(settings: TrainerSettings, camera: Omnicam) -> Result<Self, TrainerError> {
         let g = camera.geometry;
-        let stride = g.width_px as usize * 3;
+        let stride = g.packed_stride_bytes();
         // Calibration scans go out to the rim: the range model is not known yet.
         let calibration_scanner = PolarScanner::with_radii(
             g,
@@ -197,20 +206,8 @@ impl TrainerCore {
         self.calibration_scanner
             .hit_radii(frame, &classifier, &mut self.radii)?;
         let p = &self.settings.scanner;
-        let lines = self.radii.len();
         let mut batch = Vec::new();
-        for (beam, &d) in laser.ranges_m.iter().enumerate() {
-            if d < p.min_range_m || d > p.max_range_m {
-                continue;
-            }
-            let bearing = laser.angle_min_rad + beam as f64 * laser.angle_increment_rad;
-            if let Some(radius_px) = self.radii[scanline_of(bearing, lines)] {
-                batch.push(CalibrationSample {
-                    radius_px,
-                    distance_m: d,
-                });
-            }
-        }
+        pair_calibration_samples(&self.radii, laser, p.min_range_m, p.max_range_m, &mut batch);
         let window = self.settings.calibration_frames.max(1) as usize;
         self.samples.push_back(batch);
         while self.samples.len() > window {
@@ -240,12 +237,6 @@ impl TrainerCore {
         self.calibration = Some(calibration.clone());
         Ok(Some(calibration))
     }
-}
-
-/// Index of the scanline nearest a robot-frame bearing.
-pub fn scanline_of(bearing_rad: f64, scanlines: usize) -> usize {
-    let step = std::f64::consts::TAU / scanlines as f64;
-    ((bearing_rad.rem_euclid(std::f64::consts::TAU) / step).round() as usize) % scanlines
 }
 
 /// A camera's calibration from its own mirror model (what a maker's calibration sheet gives):

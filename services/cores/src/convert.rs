@@ -1,6 +1,7 @@
 //! Between wire types (`proto`) and the rangefinder's types.
 
-use proto::{FrameHeader, HistogramUpdate, Pose2D, RangeModelWire, SensorKind};
+use proto::messages::{FLAG_HIT, FLAG_MAX};
+use proto::{FrameHeader, HistogramUpdate, LaserHeader, Pose2D, RangeModelWire, SensorKind};
 use rangefinder::{LookupTable, RangeModel, RangeScan, SparseHistogram};
 
 /// The sparse histogram of an update.
@@ -79,6 +80,11 @@ fn pose(p: [f64; 3]) -> Pose2D {
     }
 }
 
+/// A header's ground-truth pose, if it has one (a real robot's headers carry NaN there).
+fn truth(p: [f64; 3]) -> Option<Pose2D> {
+    p.iter().all(|v| v.is_finite()).then(|| pose(p))
+}
+
 /// A `RangeScan` message from a rangefinder scan of the frame with `header`.
 pub fn scan_message(
     robot_id: &str,
@@ -89,7 +95,6 @@ pub fn scan_message(
     histogram_version: u64,
     calibration_version: u64,
 ) -> proto::RangeScan {
-    let truth = header.ground_truth_pose;
     proto::RangeScan {
         robot_id: robot_id.to_owned(),
         seq,
@@ -99,9 +104,39 @@ pub fn scan_message(
         ranges_m: scan.range_m.iter().map(|&r| r as f32).collect(),
         flags: scan.flag.iter().map(|&f| f as u8).collect(),
         odometry_pose: pose(header.odometry_pose),
-        ground_truth_pose: truth.iter().all(|v| v.is_finite()).then(|| pose(truth)),
+        ground_truth_pose: truth(header.ground_truth_pose),
         histogram_version,
         calibration_version,
+        frame_seq: header.seq,
+    }
+}
+
+/// A `RangeScan` message from a laser sweep (`ranges_m`, one per beam, with `header`): a range
+/// below the laser's maximum is a hit, the maximum means no return.
+pub fn laser_scan_message(
+    robot_id: &str,
+    seq: u64,
+    header: &LaserHeader,
+    ranges_m: &[f64],
+    histogram_version: u64,
+) -> proto::RangeScan {
+    proto::RangeScan {
+        robot_id: robot_id.to_owned(),
+        seq,
+        stamp_ns: header.stamp_ns,
+        sensor: SensorKind::Laser,
+        bearings_rad: (0..ranges_m.len())
+            .map(|i| (header.angle_min_rad + i as f64 * header.angle_increment_rad) as f32)
+            .collect(),
+        ranges_m: ranges_m.iter().map(|&r| r as f32).collect(),
+        flags: ranges_m
+            .iter()
+            .map(|&r| if r < header.max_range_m { FLAG_HIT } else { FLAG_MAX })
+            .collect(),
+        odometry_pose: pose(header.odometry_pose),
+        ground_truth_pose: truth(header.ground_truth_pose),
+        histogram_version,
+        calibration_version: 0,
         frame_seq: header.seq,
     }
 }

@@ -1,13 +1,8 @@
-//! The ranger's logic, free of middleware so that it runs on frames in shared memory or in a
-//! test alike: it accepts histogram updates and calibrations (as published by the trainer),
-//! and turns each camera frame into a `proto::RangeScan`. Until it has both a histogram and a
-//! calibration it produces nothing (and says why).
+//! The ranger's logic: it accepts histogram updates and calibrations (as published by the
+//! trainer), and turns each camera frame into a `proto::RangeScan`. Until it has both a
+//! histogram and a calibration it produces nothing (and says why).
 
-pub mod convert;
-pub mod trainer;
-
-pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, intrinsic_range_model};
-
+use crate::convert;
 use omnicam::ImageGeometry;
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
 use rangefinder::{
@@ -57,13 +52,16 @@ pub struct RangerCore {
     model: Option<RangeModel>,
     calibration_version: u64,
     scanner: Option<PolarScanner>,
+    /// Row stride the scanner was built for (frames with another stride rebuild it).
+    scanner_stride_bytes: usize,
     radii: Vec<Option<f64>>,
     scan: RangeScan,
     seq: u64,
 }
 
 impl RangerCore {
-    /// A ranger for a camera geometry (tightly packed RGB8 frames) and scanner parameters.
+    /// A ranger for a camera geometry and scanner parameters. Frames may have any row stride
+    /// their header names (the scanner is rebuilt when it changes).
     pub fn new(robot_id: &str, geometry: ImageGeometry, params: ScannerParams) -> Self {
         Self {
             robot_id: robot_id.to_owned(),
@@ -75,6 +73,7 @@ impl RangerCore {
             model: None,
             calibration_version: 0,
             scanner: None,
+            scanner_stride_bytes: geometry.packed_stride_bytes(),
             radii: Vec::new(),
             scan: RangeScan::default(),
             seq: 0,
@@ -142,7 +141,7 @@ impl RangerCore {
             return Ok(false);
         }
         let model = convert::range_model_of(&calibration.range_model);
-        let scanner = PolarScanner::new(self.geometry, self.geometry.width_px as usize * 3, &model, self.params)?;
+        let scanner = PolarScanner::new(self.geometry, self.scanner_stride_bytes, &model, self.params)?;
         self.model = Some(model);
         self.scanner = Some(scanner);
         self.calibration_version = calibration.version;
@@ -153,6 +152,14 @@ impl RangerCore {
     /// calibration (see [`RangerCore::waiting_for`]).
     pub fn scan_frame(&mut self, header: &FrameHeader, pixels: &[u8]) -> Result<Option<proto::RangeScan>, RangerError> {
         header.check(pixels.len(), self.geometry.width_px, self.geometry.height_px)?;
+        let stride_bytes = header.stride_bytes as usize;
+        if stride_bytes != self.scanner_stride_bytes
+            && let Some(model) = &self.model
+        {
+            // A camera driver with padded rows (checked against the payload above).
+            self.scanner = Some(PolarScanner::new(self.geometry, stride_bytes, model, self.params)?);
+            self.scanner_stride_bytes = stride_bytes;
+        }
         let (Some(classifier), Some(model), Some(scanner)) = (&self.classifier, &self.model, &self.scanner) else {
             return Ok(None);
         };
@@ -170,6 +177,3 @@ impl RangerCore {
         Ok(Some(message))
     }
 }
-
-#[cfg(test)]
-mod tests;

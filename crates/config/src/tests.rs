@@ -1,0 +1,103 @@
+//! The configuration on its own: the shipped example loads; bad files are rejected with the
+//! file, line and field; a scenario's world is not part of it.
+
+use crate::{ConfigError, Role, camera_model_id, camera_of, parse_config};
+
+const EXAMPLE: &str = include_str!("../../../deploy/fleet.toml");
+
+fn error_of(text: &str) -> String {
+    match parse_config(text, "robot.toml") {
+        Ok(_) => panic!("configuration was accepted"),
+        Err(err) => err.to_string(),
+    }
+}
+
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines().position(|l| l.contains(needle)).expect("needle in text") + 1
+}
+
+#[test]
+fn the_shipped_example_loads_with_every_robot_and_its_rig() {
+    let config = parse_config(EXAMPLE, "deploy/fleet.toml").expect("example parses");
+    assert_eq!(config.fleet.name, "plant");
+    let ids: Vec<&str> = config.robots.iter().map(|r| r.id.as_str()).collect();
+    assert_eq!(ids, ["t1", "r1", "r2"]);
+    assert_eq!(config.robot("t1").map(|r| r.role), Some(Role::Trainer));
+    let r2 = config.robot("r2").expect("r2");
+    assert!(r2.laser.is_none());
+    let camera = camera_of(&r2.camera).expect("camera");
+    assert_eq!(camera_model_id(&camera), "omni640x480-u800-g170-h600");
+    // r1 has the trainer's rig, so it shares the trainer's calibration id.
+    let id = |r: &str| camera_model_id(&camera_of(&config.robot(r).expect("robot").camera).expect("camera"));
+    assert_eq!(id("r1"), id("t1"));
+}
+
+#[test]
+fn scanner_parameters_come_from_the_rangefinder_section() {
+    let text = EXAMPLE.replace("nonfree_pixels = 20", "nonfree_pixels = 11");
+    let config = parse_config(&text, "x").expect("parses");
+    let p = config.rangefinder.scanner_params();
+    assert_eq!(p.nonfree_run, 11);
+    assert_eq!(p.scanlines, 360);
+    assert_eq!(p.rejection_m, Some(1.25));
+    assert!((p.max_range_m - 3.8).abs() < 1e-12);
+}
+
+#[test]
+fn a_world_section_is_not_part_of_a_configuration() {
+    let text = format!("[world]\nname = \"x\"\n{EXAMPLE}");
+    let msg = error_of(&text);
+    assert!(msg.starts_with("robot.toml:1:"), "{msg}");
+    assert!(msg.contains("unknown field `world`"), "{msg}");
+}
+
+#[test]
+fn a_trainer_without_a_laser_names_its_role_line() {
+    let start = EXAMPLE.find("[robots.laser]").expect("laser section");
+    let end = EXAMPLE.find("[robots.odometry]").expect("odometry section");
+    let text = format!("{}{}", &EXAMPLE[..start], &EXAMPLE[end..]);
+    let msg = error_of(&text);
+    assert_eq!(
+        msg,
+        format!(
+            "robot.toml:{}: robots[0].role: a trainer needs a [robots.laser] section",
+            line_of(&text, "role = \"trainer\"")
+        )
+    );
+}
+
+#[test]
+fn a_bad_camera_value_names_the_field_and_line() {
+    let text = EXAMPLE.replace("width_px = 640", "width_px = 8");
+    let msg = error_of(&text);
+    assert_eq!(
+        msg,
+        format!(
+            "robot.toml:{}: robots[2].camera.width_px: 8: need 16..=8192",
+            line_of(&text, "width_px = 8")
+        )
+    );
+}
+
+#[test]
+fn duplicate_ids_and_bad_fleet_names_are_rejected() {
+    let text = EXAMPLE.replace("id = \"r2\"", "id = \"r1\"");
+    assert!(error_of(&text).contains("robots[2].id: duplicate robot id 'r1' (also robots[1])"));
+    let text = EXAMPLE.replace("name = \"plant\"", "name = \"two words\"");
+    let msg = error_of(&text);
+    assert!(msg.contains("fleet.name: 'two words'"), "{msg}");
+    assert!(
+        msg.starts_with(&format!("robot.toml:{}:", line_of(&text, "two words"))),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_syntax_error_and_a_missing_robot_list_are_errors_not_panics() {
+    assert!(matches!(
+        parse_config("[fleet\nname = 1", "x"),
+        Err(ConfigError::Syntax { line: 1, .. })
+    ));
+    assert!(error_of("[fleet]\nname = \"a\"\n").contains("missing field `robots`"));
+    assert!(error_of("robots = []\n").contains("robots: need at least one robot"));
+}

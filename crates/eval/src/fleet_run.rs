@@ -1,0 +1,78 @@
+//! A fleet run judged against the simulator's truth after it ended: the maps the aggregator
+//! wrote (read back from their map_server files) and each robot's estimated trajectory (its
+//! `trajectory_<id>.csv`, each row paired with the true pose of that frame). The aggregator
+//! itself never sees the world.
+
+use crate::map_building::truth_grid;
+use mapping::{MapMetrics, ReadMap, TrajectoryMetrics, TrajectoryRow, map_metrics, trajectory_metrics};
+use pose::Pose2;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use world::Simulation;
+
+/// What the aggregator wrote for one robot.
+#[derive(Debug, Clone)]
+pub struct RobotOutput {
+    /// Robot id.
+    pub robot_id: String,
+    /// Its own map.
+    pub map: ReadMap,
+    /// Its estimated trajectory.
+    pub trajectory: Vec<TrajectoryRow>,
+}
+
+/// One robot against the truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobotEvaluation {
+    /// Estimated against true trajectory.
+    pub trajectory: TrajectoryMetrics,
+    /// Its own map against the truth.
+    pub map: MapMetrics,
+}
+
+/// The run against the truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunEvaluation {
+    /// The merged map, over the region within reach of every robot's true path.
+    pub merged_map: MapMetrics,
+    /// Per robot id; a robot with a row whose frame is not in the simulation is left out.
+    pub robots: BTreeMap<String, RobotEvaluation>,
+}
+
+/// Judges the merged map and every robot's map and trajectory. `reach_m` (the omnicam's
+/// maximum range) bounds the region a map is judged on around the true paths; occupied cells
+/// count within 2 cells of a true boundary.
+pub fn evaluate_run(sim: &Simulation, merged: &ReadMap, robots: &[RobotOutput], reach_m: f64) -> RunEvaluation {
+    let truth_raster = truth_grid(&sim.world, merged.resolution_m);
+    let mut sorted: Vec<&RobotOutput> = robots.iter().collect();
+    sorted.sort_by(|a, b| a.robot_id.cmp(&b.robot_id));
+    let mut all_truth: Vec<Pose2> = Vec::new();
+    let mut evaluations = BTreeMap::new();
+    for robot in sorted {
+        let Some(index) = sim.robot_index(&robot.robot_id) else {
+            continue;
+        };
+        let truth: Vec<Pose2> = robot
+            .trajectory
+            .iter()
+            .filter(|row| row.frame_seq < sim.frame_count)
+            .map(|row| sim.true_pose(index, row.frame_seq))
+            .collect();
+        all_truth.extend_from_slice(&truth);
+        if truth.len() != robot.trajectory.len() {
+            continue;
+        }
+        let estimate: Vec<Pose2> = robot.trajectory.iter().map(|row| row.pose).collect();
+        evaluations.insert(
+            robot.robot_id.clone(),
+            RobotEvaluation {
+                trajectory: trajectory_metrics(&estimate, &truth),
+                map: map_metrics(&robot.map, &truth_raster, &truth, reach_m, 2),
+            },
+        );
+    }
+    RunEvaluation {
+        merged_map: map_metrics(merged, &truth_raster, &all_truth, reach_m, 2),
+        robots: evaluations,
+    }
+}

@@ -1,0 +1,22 @@
+//! The services' logic, free of middleware (no zenoh, iceoryx2 or tokio, not even in tests) so
+//! that it runs on frames in shared memory, in a test or in a replay alike. Each core takes
+//! `proto` messages and plain buffers in and gives `proto` messages out; the services in
+//! `fleet` only move them between the middleware and these cores.
+//!
+//! | core | in | out |
+//! |---|---|---|
+//! | [`RangerCore`] | histogram updates, calibrations, camera frames | `RangeScan` per frame |
+//! | [`TrainerCore`] | camera frames with laser sweeps | histogram updates, calibrations |
+//! | [`AggregatorState`] | every robot's `RangeScan`s | localised poses, merged and per-robot maps, map tiles |
+
+pub mod aggregator;
+pub mod convert;
+pub mod ranger;
+pub mod trainer;
+
+pub use aggregator::{AggregatorState, MergeError, TILE_CELLS, Track};
+pub use ranger::{RangerCore, RangerError, Waiting};
+pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, intrinsic_range_model};
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,301 @@
+//! The cores on rendered frames and hand-made messages, without any middleware.
+
+use crate::convert::{laser_scan_message, wire_of};
+use crate::{RangerCore, TrainerCore, TrainerSettings, Waiting, intrinsic_range_model};
+use proto::{CameraCalibration, FrameHeader, HistogramUpdate, LaserHeader};
+use rangefinder::{LaserScanView, PolarScanner, RangeScan};
+use world::{Simulation, parse_scenario};
+
+const ROOM: &str = include_str!("../../../tests/data/small_room.toml");
+
+/// The small room's trainer settings for a test.
+fn settings(r: &config::RangefinderConfig, warmup_frames: u32, recalibrate_every: u32) -> TrainerSettings {
+    TrainerSettings {
+        fleet: "f".into(),
+        trainer_id: "t1".into(),
+        camera_model_id: "cam".into(),
+        bins_per_channel: r.bins_per_channel,
+        theta: r.probability_threshold,
+        margin_m: r.training_margin_m,
+        scanner: r.scanner_params(),
+        full_every: 100,
+        warmup_frames,
+        calibration_frames: 2,
+        recalibrate_every,
+    }
+}
+
+fn view(laser: &world::LaserScan) -> LaserScanView<'_> {
+    LaserScanView {
+        angle_min_rad: laser.angle_min_rad,
+        angle_increment_rad: laser.angle_increment_rad,
+        ranges_m: &laser.ranges_m,
+        max_range_m: laser.max_range_m,
+    }
+}
+
+#[test]
+fn a_ranger_fed_the_trainers_messages_scans_like_the_offline_rangefinder_at_any_row_stride() {
+    let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
+    let r = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let camera = *sim.robots[0].camera();
+    let g = camera.geometry;
+    let mut trainer = TrainerCore::new(settings(&r, 4, 0), camera).expect("trainer");
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    let mut full = None;
+    for k in 0..4 {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let laser = sim.laser_scan(0, k).expect("laser");
+        full = trainer.on_frame(&frame, &view(&laser)).expect("train").full.or(full);
+    }
+    let full = full.expect("a full histogram after the warm-up");
+    let model = intrinsic_range_model(&camera, r.max_range_m).expect("model");
+    let calibration = CameraCalibration {
+        fleet: "f".into(),
+        camera_model_id: "cam".into(),
+        version: 1,
+        range_model: wire_of(&model),
+    };
+    let mut ranger = RangerCore::new("r1", g, r.scanner_params());
+    let header = |k: u64, stride: u32| {
+        let mut h = FrameHeader::rgb8("r1", k, k, g.width_px, g.height_px);
+        h.stride_bytes = stride;
+        h
+    };
+    let packed = g.packed_stride_bytes() as u32;
+    assert_eq!(
+        ranger
+            .scan_frame(&header(0, packed), &frame)
+            .expect("frame")
+            .map(|_| ()),
+        None
+    );
+    assert_eq!(ranger.waiting_for(), Some(Waiting::Histogram));
+    ranger.on_histogram(&full).expect("histogram");
+    ranger.on_calibration(&calibration).expect("calibration");
+    assert_eq!(ranger.waiting_for(), None);
+
+    let classifier = trainer
+        .histogram()
+        .classifier(r.probability_threshold)
+        .expect("classifier");
+    let offline = PolarScanner::new(g, g.packed_stride_bytes(), &model, r.scanner_params()).expect("scanner");
+    let (mut radii, mut expected) = (Vec::new(), RangeScan::default());
+    for k in 4..6u64 {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        offline
+            .scan(&frame, &classifier, &model, &mut radii, &mut expected)
+            .expect("offline scan");
+        let want: Vec<f32> = expected.range_m.iter().map(|&v| v as f32).collect();
+        assert!(
+            expected.flag.contains(&rangefinder::BeamFlag::Hit),
+            "frame {k}: no hits"
+        );
+        let scan = ranger
+            .scan_frame(&header(k, packed), &frame)
+            .expect("scan")
+            .expect("a scan");
+        assert_eq!(scan.ranges_m, want, "frame {k}, packed rows");
+        assert_eq!(scan.histogram_version, full.version);
+        // The same image with 64 bytes of padding after every row (a foreign camera driver).
+        let padded_stride = g.packed_stride_bytes() + 64;
+        let mut padded = vec![0u8; g.frame_bytes(padded_stride)];
+        for (row, src) in frame.chunks(g.packed_stride_bytes()).enumerate() {
+            padded[row * padded_stride..row * padded_stride + src.len()].copy_from_slice(src);
+        }
+        let scan = ranger
+            .scan_frame(&header(k, padded_stride as u32), &padded)
+            .expect("padded scan")
+            .expect("a scan");
+        assert_eq!(scan.ranges_m, want, "frame {k}, padded rows");
+        // A header that claims more padding than the payload has is refused, not read past.
+        assert!(
+            ranger
+                .scan_frame(&header(k, padded_stride as u32 + 8), &padded)
+                .is_err()
+        );
+    }
+}
+
+#[test]
+fn a_laser_sweep_becomes_a_scan_with_hits_below_the_maximum_range() {
+    let header = LaserHeader {
+        seq: 7,
+        stamp_ns: 99,
+        angle_min_rad: -1.0,
+        angle_increment_rad: 0.5,
+        max_range_m: 10.0,
+        odometry_pose: [1.0, 2.0, 0.3],
+        ground_truth_pose: [f64::NAN; 3],
+        ..LaserHeader::default()
+    };
+    let scan = laser_scan_message("t1", 3, &header, &[2.0, 10.0, 9.5], 12);
+    assert_eq!(scan.bearings_rad, vec![-1.0, -0.5, 0.0]);
+    assert_eq!(
+        scan.flags,
+        vec![
+            proto::messages::FLAG_HIT,
+            proto::messages::FLAG_MAX,
+            proto::messages::FLAG_HIT
+        ]
+    );
+    assert_eq!(
+        (scan.seq, scan.frame_seq, scan.stamp_ns, scan.histogram_version),
+        (3, 7, 99, 12)
+    );
+    assert_eq!(scan.sensor, proto::SensorKind::Laser);
+    assert!(
+        scan.ground_truth_pose.is_none(),
+        "a NaN truth (a real robot) is no truth"
+    );
+    assert_eq!(pose::Pose2::from(scan.odometry_pose), pose::Pose2::new(1.0, 2.0, 0.3));
+}
+
+#[test]
+fn increments_before_a_full_histogram_and_invalid_updates_are_refused() {
+    let geometry = omnicam::ImageGeometry {
+        width_px: 640,
+        height_px: 480,
+        centre_px: [320.0, 240.0],
+        rim_radius_px: 230.0,
+        self_mask_radius_px: 30.0,
+        flip_lr: false,
+    };
+    let mut ranger = RangerCore::new("r1", geometry, rangefinder::ScannerParams::default());
+    let mut update = HistogramUpdate {
+        fleet: "f".into(),
+        trainer_id: "t".into(),
+        version: 2,
+        colour_space: proto::ColourSpace::Rgb,
+        bins_per_channel: 8,
+        entries: vec![(5, 4)],
+        total: 4,
+        theta: 0.1,
+        full: false,
+    };
+    assert!(matches!(
+        ranger.on_histogram(&update),
+        Err(crate::RangerError::IncrementFirst(2))
+    ));
+    update.full = true;
+    ranger.on_histogram(&update).expect("full");
+    assert_eq!(ranger.histogram_version(), 2);
+    let mut bad = update.clone();
+    bad.full = false;
+    bad.bins_per_channel = 16;
+    assert!(ranger.on_histogram(&bad).is_err());
+    assert_eq!(ranger.histogram_version(), 2, "a refused update changes nothing");
+    let mut increment = update.clone();
+    increment.full = false;
+    ranger.on_histogram(&increment).expect("increment");
+    assert_eq!(ranger.histogram_version(), 3);
+
+    // Calibrations: the newest version wins; an older one (a late query reply) changes nothing.
+    let calibration = |version: u64, alpha_px_per_rad: f64| CameraCalibration {
+        fleet: "f".into(),
+        camera_model_id: "cam".into(),
+        version,
+        range_model: proto::RangeModelWire::Equiangular {
+            viewpoint_height_m: 0.6,
+            alpha_px_per_rad,
+        },
+    };
+    assert!(ranger.on_calibration(&calibration(2, 60.0)).expect("v2"));
+    let radius_v2 = ranger.max_range_radius_px();
+    assert!(!ranger.on_calibration(&calibration(1, 90.0)).expect("v1"));
+    assert!(!ranger.on_calibration(&calibration(2, 90.0)).expect("v2 again"));
+    assert_eq!(
+        (ranger.calibration_version(), ranger.max_range_radius_px()),
+        (2, radius_v2)
+    );
+    assert!(ranger.on_calibration(&calibration(3, 90.0)).expect("v3"));
+    assert_eq!(ranger.calibration_version(), 3);
+    assert_ne!(ranger.max_range_radius_px(), radius_v2);
+}
+
+#[test]
+fn the_intrinsic_calibration_follows_the_mirror_model_to_the_maximum_range() {
+    for (xi, gamma_px, h, w, hh) in [
+        (1.0, 100.0, 0.6, 320, 240),
+        (0.8, 170.0, 0.6, 640, 480),
+        (0.9, 342.0, 0.931, 1024, 768),
+    ] {
+        let geometry = omnicam::ImageGeometry {
+            width_px: w,
+            height_px: hh,
+            centre_px: [f64::from(w) / 2.0, f64::from(hh) / 2.0],
+            rim_radius_px: f64::from(hh) / 2.0,
+            self_mask_radius_px: 20.0,
+            flip_lr: false,
+        };
+        let camera = omnicam::Omnicam::new(
+            omnicam::CameraModel::Unified(omnicam::UnifiedModel { xi, gamma_px }),
+            geometry,
+            h,
+        )
+        .expect("camera");
+        let model = intrinsic_range_model(&camera, 3.8).expect("model");
+        let mut r = 25.0;
+        while let Some(d) = camera.floor_distance_m(r).filter(|&d| d <= 3.8) {
+            let got = model.distance_m(r);
+            assert!(
+                (got - d).abs() < 0.01 + 0.005 * d,
+                "xi {xi}: radius {r} px: {got} m vs {d} m"
+            );
+            r += 3.0;
+        }
+        assert!(r > 60.0, "xi {xi}: checked out to {r} px");
+    }
+}
+
+#[test]
+fn the_trainer_refits_its_calibration_and_a_failed_fit_neither_stops_training_nor_drops_the_old_one() {
+    let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
+    let r = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let camera = *sim.robots[0].camera();
+    let mut trainer = TrainerCore::new(settings(&r, 2, 2), camera).expect("trainer");
+    let g = camera.geometry;
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    let mut versions = Vec::new();
+    for k in 0..8u64 {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let laser = sim.laser_scan(0, k).expect("laser");
+        // Frames 4 and 5 come with a sweep that hit nothing: no calibration samples at all.
+        let blind = vec![laser.max_range_m; laser.ranges_m.len()];
+        let ranges = if (4..6).contains(&k) { &blind } else { &laser.ranges_m };
+        let view = LaserScanView {
+            angle_min_rad: laser.angle_min_rad,
+            angle_increment_rad: laser.angle_increment_rad,
+            ranges_m: ranges,
+            max_range_m: laser.max_range_m,
+        };
+        let out = trainer.on_frame(&frame, &view).expect("frame");
+        if k >= 2 {
+            assert!(out.increment.is_some(), "frame {k}: the histogram kept training");
+        }
+        if k == 5 {
+            assert!(
+                out.calibration_error.is_some(),
+                "frame 5: a window without samples cannot fit"
+            );
+            assert_eq!(trainer.calibration().map(|c| c.version), Some(1), "the old fit stays");
+        } else {
+            assert!(
+                out.calibration_error.is_none(),
+                "frame {k}: {:?}",
+                out.calibration_error
+            );
+        }
+        if let Some(c) = out.calibration {
+            versions.push((k, c.version));
+        }
+    }
+    // Published at the end of frame 1; first fit after 2 calibration frames (frame 3), then
+    // every 2 frames: frame 5 failed, frame 7 fits version 2 on frames 6–7.
+    assert_eq!(versions, vec![(3, 1), (7, 2)]);
+}

@@ -1,0 +1,52 @@
+//! After `omnirange run`: the maps and trajectories the aggregator wrote, judged against the
+//! simulator's truth (`eval::fleet_run`), and the figures put into the run's summary.
+
+use anyhow::{Context, Result};
+use eval::fleet_run::{RobotOutput, RunEvaluation, evaluate_run};
+use fleet::summary::Summary;
+use mapping::{MapFiles, ReadMap, from_pgm_yaml, parse_trajectory_csv};
+use std::path::Path;
+use world::{Scenario, Simulation};
+
+fn read_map(dir: &Path, stem: &str) -> Result<ReadMap> {
+    let pgm_path = dir.join(format!("{stem}.pgm"));
+    let yaml_path = dir.join(format!("{stem}.yaml"));
+    let files = MapFiles {
+        pgm: std::fs::read(&pgm_path).with_context(|| format!("reading {}", pgm_path.display()))?,
+        yaml: std::fs::read_to_string(&yaml_path).with_context(|| format!("reading {}", yaml_path.display()))?,
+    };
+    from_pgm_yaml(&files).with_context(|| format!("{stem}.pgm / .yaml in {}", dir.display()))
+}
+
+/// Reads what the aggregator wrote into `out_dir` and judges it. A robot the aggregator wrote
+/// nothing for (no scan merged) is left out.
+pub fn evaluate(scenario: Scenario, out_dir: &Path) -> Result<RunEvaluation> {
+    let merged = read_map(out_dir, "map")?;
+    let mut robots = Vec::new();
+    for robot in &scenario.robots {
+        let csv = out_dir.join(format!("trajectory_{}.csv", robot.id));
+        if !csv.exists() {
+            continue;
+        }
+        let text = std::fs::read_to_string(&csv).with_context(|| format!("reading {}", csv.display()))?;
+        robots.push(RobotOutput {
+            robot_id: robot.id.clone(),
+            map: read_map(out_dir, &format!("map_{}", robot.id))?,
+            trajectory: parse_trajectory_csv(&text).with_context(|| csv.display().to_string())?,
+        });
+    }
+    let reach_m = scenario.rangefinder.max_range_m;
+    let sim = Simulation::new(scenario);
+    Ok(evaluate_run(&sim, &merged, &robots, reach_m))
+}
+
+/// Puts the evaluation's figures into the summary.
+pub fn attach(summary: &mut Summary, evaluation: &RunEvaluation) {
+    summary.merged_map = Some(evaluation.merged_map);
+    for robot in &mut summary.robots {
+        if let Some(e) = evaluation.robots.get(&robot.robot_id) {
+            robot.trajectory = Some(e.trajectory);
+            robot.map = Some(e.map);
+        }
+    }
+}

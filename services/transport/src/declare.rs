@@ -1,0 +1,120 @@
+//! Every zenoh declaration a service makes, so that no service names zenoh's builders: how a
+//! session is opened (explicit endpoints or a configuration file), subscribers, queryables and
+//! their replies, liveliness tokens and the liveliness subscriber.
+
+use crate::TransportError;
+use crate::zenoh_bus::{SampleSubscriber, ZenohConfig, open_session_from_file, open_session_listening, zerr};
+use proto::Message;
+use std::path::PathBuf;
+use zenoh::Session;
+use zenoh::handlers::FifoChannelHandler;
+
+/// How to open a service's zenoh session.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ZenohSetup {
+    /// Explicit mode and endpoints (multicast scouting off).
+    Endpoints(ZenohConfig),
+    /// A zenoh JSON5 configuration file.
+    File(PathBuf),
+}
+
+impl ZenohSetup {
+    /// Opens the session.
+    pub async fn open(&self) -> Result<Session, TransportError> {
+        Ok(self.open_listening().await?.0)
+    }
+
+    /// Opens the session; also returns the endpoints it listens on (a `tcp/<ip>:0` endpoint
+    /// resolved to the port it got; none are known for a configuration file).
+    pub async fn open_listening(&self) -> Result<(Session, Vec<String>), TransportError> {
+        match self {
+            ZenohSetup::Endpoints(c) => open_session_listening(c).await,
+            ZenohSetup::File(path) => Ok((open_session_from_file(path).await?, Vec::new())),
+        }
+    }
+}
+
+/// Subscribes to `key` (a key expression; wildcards allowed).
+pub async fn subscribe(session: &Session, key: &str) -> Result<SampleSubscriber, TransportError> {
+    session
+        .declare_subscriber(key)
+        .await
+        .map_err(|e| zerr(format!("subscribe to {key}"), e))
+}
+
+/// A queryable with zenoh's default FIFO handler.
+pub type Queryable = zenoh::query::Queryable<FifoChannelHandler<zenoh::query::Query>>;
+
+/// Declares a queryable on `key` (late joiners ask it for the latest state).
+pub async fn declare_queryable(session: &Session, key: &str) -> Result<Queryable, TransportError> {
+    session
+        .declare_queryable(key)
+        .await
+        .map_err(|e| zerr(format!("queryable {key}"), e))
+}
+
+/// Replies to one query with `message`.
+pub async fn reply<M: Message>(query: &zenoh::query::Query, message: &M) -> Result<(), TransportError> {
+    let bytes = proto::encode(message)?;
+    query
+        .reply(query.key_expr().clone(), bytes)
+        .await
+        .map_err(|e| zerr(format!("reply to {}", query.key_expr()), e))
+}
+
+/// Answers the queries waiting on `queryable` with the message `latest` builds (built only when
+/// a query waits, and only if there is one yet: without one the queries end with no reply).
+/// Returns how many it answered.
+pub async fn answer_waiting<M: Message>(
+    queryable: &Queryable,
+    latest: impl FnOnce() -> Option<M>,
+) -> Result<u64, TransportError> {
+    let Ok(Some(first)) = queryable.try_recv() else {
+        return Ok(0);
+    };
+    let Some(message) = latest() else {
+        return Ok(0); // dropping the queries ends them with no reply
+    };
+    let bytes = proto::encode(&message)?;
+    let mut answered = 0;
+    let mut next = Some(first);
+    while let Some(query) = next {
+        query
+            .reply(query.key_expr().clone(), bytes.clone())
+            .await
+            .map_err(|e| zerr(format!("reply to {}", query.key_expr()), e))?;
+        answered += 1;
+        next = queryable.try_recv().ok().flatten();
+    }
+    Ok(answered)
+}
+
+/// Declares this service's liveliness token `omnirange/<fleet>/alive/<id>` (it disappears when
+/// the token is dropped or the process dies).
+pub async fn declare_alive(
+    session: &Session,
+    fleet: &str,
+    id: &str,
+) -> Result<zenoh::liveliness::LivelinessToken, TransportError> {
+    let key = proto::keys::alive(fleet, id);
+    session
+        .liveliness()
+        .declare_token(&key)
+        .await
+        .map_err(|e| zerr(format!("liveliness token {key}"), e))
+}
+
+/// Subscribes to the liveliness tokens matching `key`, the ones already alive included.
+pub async fn subscribe_liveliness(session: &Session, key: &str) -> Result<SampleSubscriber, TransportError> {
+    session
+        .liveliness()
+        .declare_subscriber(key)
+        .history(true)
+        .await
+        .map_err(|e| zerr(format!("liveliness subscriber {key}"), e))
+}
+
+/// Closes a session.
+pub async fn close(session: &Session) -> Result<(), TransportError> {
+    session.close().await.map_err(|e| zerr("closing the session", e))
+}
