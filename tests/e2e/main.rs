@@ -4,6 +4,7 @@
 mod eval_cli;
 mod fleet_cli;
 mod render_cli;
+mod robot_config_cli;
 
 use std::path::PathBuf;
 use std::process::{Command, Output};

@@ -77,9 +77,20 @@ fn stats_rows(out: &mut String, name: &str, s: &DifferenceStats) {
 
 /// The Markdown report.
 pub fn markdown(r: &AccuracyReport) -> String {
-    let p = paper_figures(&r.world);
-    let c = &r.params;
     let mut out = String::new();
+    write_intro(&mut out, r);
+    write_table1(&mut out, r);
+    write_calibration(&mut out, r);
+    write_tables_2_to_4(&mut out, r);
+    write_all_statistics(&mut out, r);
+    write_classification(&mut out, r);
+    write_figure_list(&mut out);
+    out
+}
+
+/// Title and what was trained, calibrated and evaluated.
+fn write_intro(out: &mut String, r: &AccuracyReport) {
+    let c = &r.params;
     let _ = writeln!(
         out,
         "# Accuracy experiment (§4.2): {} — robot `{}`, seed {}\n",
@@ -100,6 +111,12 @@ pub fn markdown(r: &AccuracyReport) -> String {
         r.calibration_samples,
         r.frames - r.training_frames
     );
+}
+
+/// Table 1: the parameters, ours and the paper's.
+fn write_table1(out: &mut String, r: &AccuracyReport) {
+    let p = paper_figures(&r.world);
+    let c = &r.params;
     let _ = writeln!(out, "## Table 1 — parameters\n");
     let _ = writeln!(
         out,
@@ -124,14 +141,21 @@ pub fn markdown(r: &AccuracyReport) -> String {
         "| paper | 360 | 20 | 2 | {} | 1.25 m | – | 3.8 m | – | – |\n",
         paper(p, |p| p.theta)
     );
+}
 
+/// The eq. 6 fit and the lookup table.
+fn write_calibration(out: &mut String, r: &AccuracyReport) {
     let _ = writeln!(out, "## Calibration\n");
     let _ = writeln!(
         out,
         "Eq. 6 fit: α = {:.2} px/rad, RMS {:.4} m over {} of {} samples (outliers trimmed). Lookup table: {} knots.\n",
         r.alpha_fit.alpha_px_per_rad, r.alpha_fit.rms_m, r.alpha_fit.inliers, r.alpha_fit.samples, r.lookup_knots
     );
+}
 
+/// Tables 2–4 against the laser, for each range model, with the paper's row.
+fn write_tables_2_to_4(out: &mut String, r: &AccuracyReport) {
+    let p = paper_figures(&r.world);
     for (title, model) in [
         ("eq. 6 (the paper's range model)", &r.eq6),
         ("calibrated lookup table", &r.lookup),
@@ -173,7 +197,10 @@ pub fn markdown(r: &AccuracyReport) -> String {
             "Beam flags on the compared bearings: {hit} hit, {max} max range, {min} min range, {rejected} rejected.\n"
         );
     }
+}
 
+/// Every statistic against the laser and against the ground truth.
+fn write_all_statistics(out: &mut String, r: &AccuracyReport) {
     let _ = writeln!(
         out,
         "## All statistics, against the laser and against the ground truth\n"
@@ -187,10 +214,15 @@ pub fn markdown(r: &AccuracyReport) -> String {
         "| model vs reference | measurements | avg abs | avg % | median abs | mean (bias) | trimmed n | trimmed avg abs | trimmed avg % |"
     );
     let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
-    stats_rows(&mut out, "eq. 6 vs laser", &r.eq6.vs_laser);
-    stats_rows(&mut out, "eq. 6 vs truth", &r.eq6.vs_truth);
-    stats_rows(&mut out, "lookup vs laser", &r.lookup.vs_laser);
-    stats_rows(&mut out, "lookup vs truth", &r.lookup.vs_truth);
+    stats_rows(out, "eq. 6 vs laser", &r.eq6.vs_laser);
+    stats_rows(out, "eq. 6 vs truth", &r.eq6.vs_truth);
+    stats_rows(out, "lookup vs laser", &r.lookup.vs_laser);
+    stats_rows(out, "lookup vs truth", &r.lookup.vs_truth);
+}
+
+/// Pixel classification against the renderer's labels.
+fn write_classification(out: &mut String, r: &AccuracyReport) {
+    let c = &r.params;
     let cl = &r.classification;
     let _ = writeln!(
         out,
@@ -209,6 +241,10 @@ pub fn markdown(r: &AccuracyReport) -> String {
         cl.missed_free,
         cl.true_obstacle
     );
+}
+
+/// The list of figures written beside the report.
+fn write_figure_list(out: &mut String) {
     let _ = writeln!(out, "## Figures\n");
     let _ = writeln!(
         out,
@@ -222,5 +258,4 @@ pub fn markdown(r: &AccuracyReport) -> String {
         out,
         "- `fig1_{{a_birdseye_fov,b_laser_free,c_training}}.png`: figure 1 for the middle training frame."
     );
-    out
 }

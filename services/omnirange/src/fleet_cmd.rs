@@ -49,14 +49,13 @@ impl ZenohArgs {
 
 /// Options every service shares.
 #[derive(Debug, Args)]
-#[group(id = "source", required = true, multiple = false, args = ["scenario", "config"])]
 pub struct ServiceArgs {
     /// Scenario file (TOML, scenarios/): a fleet configuration plus a simulated world and routes.
-    #[arg(long)]
+    #[arg(long, required_unless_present = "config")]
     pub scenario: Option<PathBuf>,
     /// Fleet configuration file (TOML, no world; deploy/fleet.toml): fleet settings,
     /// rangefinder parameters, robot rigs. Not for `sim`, which needs a world.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "scenario")]
     pub config: Option<PathBuf>,
     /// Folder for the status, report and ready files.
     #[arg(long, default_value = "run")]

@@ -1,0 +1,104 @@
+//! A service on a real robot starts from a fleet configuration with no world
+//! (`deploy/fleet.toml`): it reaches ready, stops cleanly on SIGTERM, and bad files or a
+//! simulator without a world are refused with the file, line and field.
+
+use super::{omnirange, scratch_dir, workspace_root};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const CONFIG: &str = "deploy/fleet.toml";
+
+#[test]
+fn a_ranger_starts_from_the_example_robot_configuration_and_stops_on_sigterm() {
+    let run_dir = scratch_dir("robot-config");
+    let prefix = format!("omre2e{}_", std::process::id());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_omnirange"))
+        .args([
+            "ranger",
+            "--config",
+            CONFIG,
+            "--robot",
+            "r2",
+            "--calibration",
+            "intrinsic",
+        ])
+        .args(["--listen", "tcp/127.0.0.1:0", "--iox-prefix", &prefix, "--run-dir"])
+        .arg(&run_dir)
+        .current_dir(workspace_root())
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the ranger");
+    let ready = run_dir.join("ranger-r2.ready");
+    let started = Instant::now();
+    while !ready.exists() {
+        if let Some(status) = child.try_wait().expect("poll") {
+            let out = child.wait_with_output().expect("output");
+            panic!("ranger exited ({status}): {}", String::from_utf8_lossy(&out.stderr));
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "not ready within 60 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mark: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&ready).expect("ready mark")).expect("json");
+    let listen = mark["listen"].as_array().expect("listen");
+    assert!(
+        listen.iter().any(|e| e
+            .as_str()
+            .is_some_and(|e| e.starts_with("tcp/127.0.0.1:") && !e.ends_with(":0"))),
+        "{mark}"
+    );
+    let sent = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(sent.success());
+    let out = child.wait_with_output().expect("wait");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("ranger-r2.report.json")).expect("report"))
+            .expect("report json");
+    // The rig comes from the configuration: r2's own camera, calibrated from its mirror model.
+    assert_eq!(report["camera_model_id"], "omni640x480-u800-g170-h600", "{report}");
+    assert_eq!(report["calibration"], "intrinsic", "{report}");
+    assert_eq!(report["scans_published"], 0, "no camera, no scans: {report}");
+}
+
+#[test]
+fn a_bad_configuration_and_a_simulator_without_a_world_are_refused_with_where_and_why() {
+    let dir = scratch_dir("robot-config-bad");
+    let text = std::fs::read_to_string(workspace_root().join(CONFIG)).expect("config");
+    let bad = text.replace("viewpoint_height_m = 0.6", "viewpoint_height_m = -0.6");
+    let line = bad.lines().position(|l| l.contains("= -0.6")).expect("line") + 1;
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, bad).expect("write");
+    let run_dir = dir.join("run");
+    let path_text = path.display().to_string();
+    let run_text = run_dir.display().to_string();
+    let out = omnirange(&[
+        "ranger",
+        "--config",
+        &path_text,
+        "--robot",
+        "r2",
+        "--run-dir",
+        &run_text,
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!(
+            "bad.toml:{line}: robots[2].camera.viewpoint_height_m: -0.6 must be a finite number > 0"
+        )),
+        "{err}"
+    );
+    let out = omnirange(&["sim", "--config", CONFIG, "--robot", "r1", "--run-dir", &run_text]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("the simulator needs a world"), "{err}");
+    let out = omnirange(&["ranger", "--config", CONFIG, "--robot", "r9", "--run-dir", &run_text]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("robot 'r9' is not in the configuration"), "{err}");
+}
