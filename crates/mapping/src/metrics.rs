@@ -117,16 +117,9 @@ pub struct MapMetrics {
     pub tolerance_cells: i64,
 }
 
-/// Compares a map with the truth. "Within reach" means within `reach_m` of a trajectory pose
-/// (the same region for every sensor, so that maps are compared on equal terms).
-pub fn map_metrics(
-    map: &impl CellMap,
-    truth: &TruthGrid,
-    trajectory: &[Pose2],
-    reach_m: f64,
-    tolerance_cells: i64,
-) -> MapMetrics {
-    let t = &truth.cells;
+/// The cells within `reach_m` of a trajectory pose (poses closer than 0.1 m to the last one
+/// marked are skipped), on the truth raster's geometry.
+fn reach_raster(t: &Raster<u8>, trajectory: &[Pose2], reach_m: f64) -> Raster<bool> {
     let mut reach = Raster::like(t, false);
     // Every few centimetres along the trajectory, mark the disc of radius reach_m.
     let r_cells = (reach_m / t.cell_m).ceil() as i64;
@@ -147,6 +140,20 @@ pub fn map_metrics(
             }
         }
     }
+    reach
+}
+
+/// Compares a map with the truth. "Within reach" means within `reach_m` of a trajectory pose
+/// (the same region for every sensor, so that maps are compared on equal terms).
+pub fn map_metrics(
+    map: &impl CellMap,
+    truth: &TruthGrid,
+    trajectory: &[Pose2],
+    reach_m: f64,
+    tolerance_cells: i64,
+) -> MapMetrics {
+    let t = &truth.cells;
+    let reach = reach_raster(t, trajectory, reach_m);
     let map_state = |x: f64, y: f64| map.state_at(x, y);
     let near = |x: f64, y: f64, pred: &dyn Fn(f64, f64) -> bool| {
         (-tolerance_cells..=tolerance_cells).any(|dy| {

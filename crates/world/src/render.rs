@@ -5,7 +5,7 @@ use crate::SimWorld;
 use crate::geometry::{Vec2, point_in_polygon};
 use crate::noise::{GAUSSIAN_TABLE_LEN, GaussianTable, Rng, derive_seed};
 use crate::scene::{CastScratch, RayHit};
-use omnicam::{MirrorModel, Omnicam, RGB_BYTES_PER_PIXEL};
+use omnicam::{MirrorModel, Omnicam};
 use pose::Pose2;
 use std::f64::consts::{FRAC_PI_2, TAU};
 use std::ops::Add as _;
@@ -206,20 +206,17 @@ impl FrameRenderer {
         self.camera.geometry.packed_frame_bytes()
     }
 
-    /// Renders the view from `pose` into `frame` (RGB8 rows of `stride_bytes`), and the true
-    /// pixel classes into `labels` if given. `frame_seed` fixes the pixel noise of this frame.
-    pub fn render(
-        &mut self,
-        world: &SimWorld,
+    /// Checks the output buffers and the pose before rendering.
+    fn check_inputs(
+        &self,
         pose: Pose2,
-        frame_seed: u64,
-        frame: &mut [u8],
+        frame: &[u8],
         stride_bytes: usize,
-        mut labels: Option<&mut [u8]>,
+        labels: Option<&[u8]>,
     ) -> Result<(), RenderError> {
         let g = self.camera.geometry;
         let (width, height) = (g.width_px as usize, g.height_px as usize);
-        let min_stride = width * RGB_BYTES_PER_PIXEL;
+        let min_stride = g.packed_stride_bytes();
         let needed = stride_bytes.saturating_mul(height - 1) + min_stride;
         if stride_bytes < min_stride || frame.len() < needed {
             return Err(RenderError::FrameSize {
@@ -231,7 +228,7 @@ impl FrameRenderer {
                 height: g.height_px,
             });
         }
-        if let Some(l) = labels.as_deref()
+        if let Some(l) = labels
             && l.len() != width * height
         {
             return Err(RenderError::LabelSize {
@@ -246,64 +243,33 @@ impl FrameRenderer {
                 yaw_rad: pose.yaw_rad,
             });
         }
-        self.cast_bins(world, pose);
+        Ok(())
+    }
 
-        let h = self.camera.viewpoint_height_m as f32;
-        let (sin_yaw, cos_yaw) = (pose.yaw_rad.sin() as f32, pose.yaw_rad.cos() as f32);
-        let (px, py) = (pose.x_m as f32, pose.y_m as f32);
-        let yaw_turns = azimuth_turns(pose.yaw_rad);
-        let shift = 32 - self.bins_log2;
-        let half_bin = 1u32 << (shift - 1);
-        let sky = world.sky_rgb.map(u32::from);
-        let floor = &world.floor;
-        let max_level = floor.mips.len() - 1;
-        let tile = &world.tile;
+    /// Renders the view from `pose` into `frame` (RGB8 rows of `stride_bytes`), and the true
+    /// pixel classes into `labels` if given. `frame_seed` fixes the pixel noise of this frame.
+    pub fn render(
+        &mut self,
+        world: &SimWorld,
+        pose: Pose2,
+        frame_seed: u64,
+        frame: &mut [u8],
+        stride_bytes: usize,
+        mut labels: Option<&mut [u8]>,
+    ) -> Result<(), RenderError> {
+        self.check_inputs(pose, frame, stride_bytes, labels.as_deref())?;
+        self.cast_bins(world, pose);
+        let g = self.camera.geometry;
+        let (width, height) = (g.width_px as usize, g.height_px as usize);
+        let min_stride = g.packed_stride_bytes();
+        let shader = Shader::new(self, world, pose);
         let sub = (self.settings.supersampling.max(1) * self.settings.supersampling.max(1)) as usize;
         // Average of `sub` samples as a multiply: (sum * 2^16/sub + 2^15) >> 16.
         let recip_q16 = (65536 + sub as u32 / 2) / sub as u32;
         let mut rng = Rng::new(frame_seed);
         let mut ray_index = 0;
         let rays = &self.rays;
-        let intervals = &self.intervals;
-        let bin_start = &self.bin_start;
         let noise = &self.noise_levels;
-
-        // Colour and label of one sub-pixel ray.
-        let shade = |ray: &PixelRay| -> ([u32; 3], PixelLabel) {
-            let bin = (ray.azimuth_turns.wrapping_add(yaw_turns).wrapping_add(half_bin) >> shift) as usize;
-            for iv in &intervals[bin_start[bin] as usize..bin_start[bin + 1] as usize] {
-                if iv.s_in_m >= ray.d_floor_m {
-                    break;
-                }
-                let z = h - iv.s_in_m * ray.cot_beta;
-                if z <= iv.height_m {
-                    let t = tile.at((iv.along_m * iv.texels_per_m) as i64, (z * iv.texels_per_m) as i64);
-                    let k = 1.0 + iv.texture_amplitude * t;
-                    return (
-                        iv.face_rgb.map(|c| (c * k + 0.5).clamp(0.0, 255.0) as u32),
-                        PixelLabel::Obstacle,
-                    );
-                }
-                if ray.cot_beta > 0.0 && iv.height_m < h {
-                    let d_top = (h - iv.height_m) / ray.cot_beta;
-                    if d_top <= iv.s_out_m {
-                        return (iv.top_rgb.map(u32::from), PixelLabel::Obstacle);
-                    }
-                }
-            }
-            if ray.d_floor_m.is_finite() {
-                let wx = px + cos_yaw * ray.floor_fwd_m - sin_yaw * ray.floor_left_m;
-                let wy = py + sin_yaw * ray.floor_fwd_m + cos_yaw * ray.floor_left_m;
-                let level = usize::from(ray.footprint_lod.saturating_sub(floor.lod_offset)).min(max_level);
-                (
-                    floor.mips[level].colour_at(wx, wy, floor.outside_rgb).map(u32::from),
-                    PixelLabel::Floor,
-                )
-            } else {
-                (sky, PixelLabel::Sky)
-            }
-        };
-
         for v in 0..height {
             let row = &mut frame[v * stride_bytes..v * stride_bytes + min_stride];
             let noise_offset = rng.next_u64() as usize;
@@ -316,36 +282,13 @@ impl FrameRenderer {
                     }
                     KIND_MASK => (Some(MASK_RGB.map(u32::from)), PixelLabel::SelfMask),
                     _ => {
-                        let (mut acc, mut floor_count, mut other) = ([0u32; 3], 0, PixelLabel::Obstacle);
-                        for ray in &rays[ray_index..ray_index + sub] {
-                            let (c, l) = shade(ray);
-                            acc = [acc[0] + c[0], acc[1] + c[1], acc[2] + c[2]];
-                            if l == PixelLabel::Floor {
-                                floor_count += 1;
-                            } else {
-                                other = l;
-                            }
-                        }
+                        let pixel = shader.pixel(&rays[ray_index..ray_index + sub], recip_q16);
                         ray_index += sub;
-                        let label = if 2 * floor_count > sub {
-                            PixelLabel::Floor
-                        } else {
-                            other
-                        };
-                        (Some(acc.map(|c| (c * recip_q16 + 32768) >> 16)), label)
+                        (Some(pixel.0), pixel.1)
                     }
                 };
                 if let Some(rgb) = rgb {
-                    if noise.is_empty() {
-                        for c in 0..3 {
-                            out[c] = rgb[c].min(255) as u8;
-                        }
-                    } else {
-                        for c in 0..3 {
-                            let n = i32::from(noise[noise_offset.wrapping_add(u * 3 + c) & (GAUSSIAN_TABLE_LEN - 1)]);
-                            out[c] = (rgb[c] as i32 + n).clamp(0, 255) as u8;
-                        }
-                    }
+                    write_with_noise(out, rgb, noise, noise_offset.wrapping_add(u * 3));
                 }
                 if let Some(l) = labels.as_deref_mut() {
                     l[v * width + u] = label as u8;
@@ -471,4 +414,129 @@ impl SimWorld {
 /// Per-frame seed of the pixel noise of one robot's camera.
 pub fn frame_noise_seed(seed: u64, robot_index: usize, frame: u64) -> u64 {
     derive_seed(seed, &[0xCA3, robot_index as u64, frame])
+}
+
+/// Writes a pixel's colour plus its noise (`noise[offset + c]` per channel, wrapping in the
+/// table; no noise table: the colour as is).
+#[inline]
+fn write_with_noise(out: &mut [u8], rgb: [u32; 3], noise: &[i16], offset: usize) {
+    if noise.is_empty() {
+        for c in 0..3 {
+            out[c] = rgb[c].min(255) as u8;
+        }
+    } else {
+        for c in 0..3 {
+            let n = i32::from(noise[offset.wrapping_add(c) & (GAUSSIAN_TABLE_LEN - 1)]);
+            out[c] = (rgb[c] as i32 + n).clamp(0, 255) as u8;
+        }
+    }
+}
+
+/// The per-frame state of shading one ray: the camera pose, the world and the frame's cast.
+struct Shader<'a> {
+    h: f32,
+    sin_yaw: f32,
+    cos_yaw: f32,
+    px: f32,
+    py: f32,
+    yaw_turns: u32,
+    shift: u32,
+    half_bin: u32,
+    sky: [u32; 3],
+    floor: &'a crate::floor::FloorRaster,
+    max_level: usize,
+    tile: &'a crate::noise::NoiseTile,
+    intervals: &'a [Interval],
+    bin_start: &'a [u32],
+}
+
+impl<'a> Shader<'a> {
+    fn new(renderer: &'a FrameRenderer, world: &'a SimWorld, pose: Pose2) -> Self {
+        let shift = 32 - renderer.bins_log2;
+        Self {
+            h: renderer.camera.viewpoint_height_m as f32,
+            sin_yaw: pose.yaw_rad.sin() as f32,
+            cos_yaw: pose.yaw_rad.cos() as f32,
+            px: pose.x_m as f32,
+            py: pose.y_m as f32,
+            yaw_turns: azimuth_turns(pose.yaw_rad),
+            shift,
+            half_bin: 1u32 << (shift - 1),
+            sky: world.sky_rgb.map(u32::from),
+            floor: &world.floor,
+            max_level: world.floor.mips.len() - 1,
+            tile: &world.tile,
+            intervals: &renderer.intervals,
+            bin_start: &renderer.bin_start,
+        }
+    }
+
+    /// Colour and label of one scene pixel from its sub-pixel rays: the mean colour (`recip_q16`
+    /// is 2^16 / the ray count) and the majority label (floor if most rays meet the floor).
+    #[inline]
+    fn pixel(&self, rays: &[PixelRay], recip_q16: u32) -> ([u32; 3], PixelLabel) {
+        let (mut acc, mut floor_count, mut other) = ([0u32; 3], 0, PixelLabel::Obstacle);
+        for ray in rays {
+            let (c, l) = self.shade(ray);
+            acc = [acc[0] + c[0], acc[1] + c[1], acc[2] + c[2]];
+            if l == PixelLabel::Floor {
+                floor_count += 1;
+            } else {
+                other = l;
+            }
+        }
+        let label = if 2 * floor_count > rays.len() {
+            PixelLabel::Floor
+        } else {
+            other
+        };
+        (acc.map(|c| (c * recip_q16 + 32768) >> 16), label)
+    }
+
+    /// Colour and label of one sub-pixel ray: the first obstacle face or top it meets in its
+    /// azimuth bin, else the floor (one texel of the mip level of its footprint), else the sky.
+    #[inline]
+    fn shade(&self, ray: &PixelRay) -> ([u32; 3], PixelLabel) {
+        let bin = (ray
+            .azimuth_turns
+            .wrapping_add(self.yaw_turns)
+            .wrapping_add(self.half_bin)
+            >> self.shift) as usize;
+        let h = self.h;
+        for iv in &self.intervals[self.bin_start[bin] as usize..self.bin_start[bin + 1] as usize] {
+            if iv.s_in_m >= ray.d_floor_m {
+                break;
+            }
+            let z = h - iv.s_in_m * ray.cot_beta;
+            if z <= iv.height_m {
+                let t = self
+                    .tile
+                    .at((iv.along_m * iv.texels_per_m) as i64, (z * iv.texels_per_m) as i64);
+                let k = 1.0 + iv.texture_amplitude * t;
+                return (
+                    iv.face_rgb.map(|c| (c * k + 0.5).clamp(0.0, 255.0) as u32),
+                    PixelLabel::Obstacle,
+                );
+            }
+            if ray.cot_beta > 0.0 && iv.height_m < h {
+                let d_top = (h - iv.height_m) / ray.cot_beta;
+                if d_top <= iv.s_out_m {
+                    return (iv.top_rgb.map(u32::from), PixelLabel::Obstacle);
+                }
+            }
+        }
+        if ray.d_floor_m.is_finite() {
+            let (c, s) = (self.cos_yaw, self.sin_yaw);
+            let wx = self.px + c * ray.floor_fwd_m - s * ray.floor_left_m;
+            let wy = self.py + s * ray.floor_fwd_m + c * ray.floor_left_m;
+            let floor = self.floor;
+            let level = usize::from(ray.footprint_lod.saturating_sub(floor.lod_offset)).min(self.max_level);
+            (
+                floor.mips[level].colour_at(wx, wy, floor.outside_rgb).map(u32::from),
+                PixelLabel::Floor,
+            )
+        } else {
+            (self.sky, PixelLabel::Sky)
+        }
+    }
 }

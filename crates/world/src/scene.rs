@@ -196,72 +196,19 @@ impl Scene {
         mut blocks: impl FnMut(&RayHit) -> bool,
     ) {
         hits.clear();
-        if scratch.stamps.len() != self.segments.len() {
-            scratch.stamps = vec![0; self.segments.len()];
-            scratch.epoch = 0;
-        }
-        scratch.epoch = scratch.epoch.wrapping_add(1);
-        if scratch.epoch == 0 {
-            scratch.stamps.fill(0);
-            scratch.epoch = 1;
-        }
-        let g = &self.grid;
-        let Some((t_start, t_end)) = g.clip(origin, dir) else {
+        scratch.next_epoch(self.segments.len());
+        let Some((t_start, t_end)) = self.grid.clip(origin, dir) else {
             return;
         };
         let t_end = t_end.min(max_s_m);
         if t_start > t_end {
             return;
         }
-        let start = origin.add(dir.scale(t_start + 1e-9));
-        let mut ix = (((start.x - g.origin.x) / g.cell_m).floor() as isize).clamp(0, g.nx as isize - 1);
-        let mut iy = (((start.y - g.origin.y) / g.cell_m).floor() as isize).clamp(0, g.ny as isize - 1);
-        let (step_x, step_y) = (if dir.x > 0.0 { 1 } else { -1 }, if dir.y > 0.0 { 1 } else { -1 });
-        let next_boundary = |i: isize, step: isize, o: f64, p: f64, d: f64| {
-            if d == 0.0 {
-                f64::INFINITY
-            } else {
-                let edge = o + (i + isize::from(step > 0)) as f64 * g.cell_m;
-                (edge - p) / d
-            }
-        };
-        let mut t_max_x = next_boundary(ix, step_x, g.origin.x, origin.x, dir.x);
-        let mut t_max_y = next_boundary(iy, step_y, g.origin.y, origin.y, dir.y);
-        let t_delta_x = if dir.x == 0.0 {
-            f64::INFINITY
-        } else {
-            g.cell_m / dir.x.abs()
-        };
-        let t_delta_y = if dir.y == 0.0 {
-            f64::INFINITY
-        } else {
-            g.cell_m / dir.y.abs()
-        };
+        let mut walk = GridWalk::new(&self.grid, origin, dir, t_start);
         let mut done = 0;
         loop {
-            let cell = iy as usize * g.nx + ix as usize;
-            let items = &g.items[g.cell_start[cell] as usize..g.cell_start[cell + 1] as usize];
-            for &seg_index in items {
-                let stamp = &mut scratch.stamps[seg_index as usize];
-                if *stamp == scratch.epoch {
-                    continue;
-                }
-                *stamp = scratch.epoch;
-                let seg = &self.segments[seg_index as usize];
-                if let Some((s, u)) = ray_segment(origin, dir, seg.a, seg.b)
-                    && s <= max_s_m
-                {
-                    let obstacle = &self.obstacles[seg.obstacle as usize];
-                    hits.push(RayHit {
-                        s_m: s,
-                        segment: seg_index,
-                        obstacle: seg.obstacle,
-                        entering: !obstacle.closed || seg.normal.dot(dir) < 0.0,
-                        along_m: seg.along_start_m + u * seg.b.sub(seg.a).norm(),
-                    });
-                }
-            }
-            let cell_exit = t_max_x.min(t_max_y);
+            self.collect_hits(walk.cell(), origin, dir, max_s_m, scratch, hits);
+            let cell_exit = walk.t_max_x.min(walk.t_max_y);
             hits[done..].sort_unstable_by(|a, b| a.s_m.total_cmp(&b.s_m));
             while done < hits.len() && hits[done].s_m <= cell_exit {
                 if blocks(&hits[done]) {
@@ -270,17 +217,7 @@ impl Scene {
                 }
                 done += 1;
             }
-            if cell_exit > t_end {
-                break;
-            }
-            if t_max_x < t_max_y {
-                ix += step_x;
-                t_max_x += t_delta_x;
-            } else {
-                iy += step_y;
-                t_max_y += t_delta_y;
-            }
-            if ix < 0 || iy < 0 || ix >= g.nx as isize || iy >= g.ny as isize {
+            if cell_exit > t_end || !walk.step() {
                 break;
             }
         }
@@ -291,6 +228,117 @@ impl Scene {
             }
             done += 1;
         }
+    }
+
+    /// Adds the crossings of the ray with the segments of grid cell `cell` not seen yet in this
+    /// cast.
+    fn collect_hits(
+        &self,
+        cell: usize,
+        origin: Vec2,
+        dir: Vec2,
+        max_s_m: f64,
+        scratch: &mut CastScratch,
+        hits: &mut Vec<RayHit>,
+    ) {
+        let g = &self.grid;
+        for &seg_index in &g.items[g.cell_start[cell] as usize..g.cell_start[cell + 1] as usize] {
+            let stamp = &mut scratch.stamps[seg_index as usize];
+            if *stamp == scratch.epoch {
+                continue;
+            }
+            *stamp = scratch.epoch;
+            let seg = &self.segments[seg_index as usize];
+            if let Some((s, u)) = ray_segment(origin, dir, seg.a, seg.b)
+                && s <= max_s_m
+            {
+                let obstacle = &self.obstacles[seg.obstacle as usize];
+                hits.push(RayHit {
+                    s_m: s,
+                    segment: seg_index,
+                    obstacle: seg.obstacle,
+                    entering: !obstacle.closed || seg.normal.dot(dir) < 0.0,
+                    along_m: seg.along_start_m + u * seg.b.sub(seg.a).norm(),
+                });
+            }
+        }
+    }
+}
+
+impl CastScratch {
+    /// A new cast over `segments` segments: every segment unseen (the stamps reset only when the
+    /// epoch wraps or the scene changed).
+    fn next_epoch(&mut self, segments: usize) {
+        if self.stamps.len() != segments {
+            self.stamps = vec![0; segments];
+            self.epoch = 0;
+        }
+        self.epoch = self.epoch.wrapping_add(1);
+        if self.epoch == 0 {
+            self.stamps.fill(0);
+            self.epoch = 1;
+        }
+    }
+}
+
+/// A ray's walk through the grid cells it crosses (Amanatides–Woo).
+struct GridWalk<'g> {
+    grid: &'g Grid,
+    ix: isize,
+    iy: isize,
+    step_x: isize,
+    step_y: isize,
+    t_max_x: f64,
+    t_max_y: f64,
+    t_delta_x: f64,
+    t_delta_y: f64,
+}
+
+impl<'g> GridWalk<'g> {
+    /// The walk from the cell the ray enters at `t_start`.
+    fn new(g: &'g Grid, origin: Vec2, dir: Vec2, t_start: f64) -> Self {
+        let start = origin.add(dir.scale(t_start + 1e-9));
+        let ix = (((start.x - g.origin.x) / g.cell_m).floor() as isize).clamp(0, g.nx as isize - 1);
+        let iy = (((start.y - g.origin.y) / g.cell_m).floor() as isize).clamp(0, g.ny as isize - 1);
+        let (step_x, step_y) = (if dir.x > 0.0 { 1 } else { -1 }, if dir.y > 0.0 { 1 } else { -1 });
+        let next_boundary = |i: isize, step: isize, o: f64, p: f64, d: f64| {
+            if d == 0.0 {
+                f64::INFINITY
+            } else {
+                let edge = o + (i + isize::from(step > 0)) as f64 * g.cell_m;
+                (edge - p) / d
+            }
+        };
+        let delta = |d: f64| if d == 0.0 { f64::INFINITY } else { g.cell_m / d.abs() };
+        Self {
+            grid: g,
+            ix,
+            iy,
+            step_x,
+            step_y,
+            t_max_x: next_boundary(ix, step_x, g.origin.x, origin.x, dir.x),
+            t_max_y: next_boundary(iy, step_y, g.origin.y, origin.y, dir.y),
+            t_delta_x: delta(dir.x),
+            t_delta_y: delta(dir.y),
+        }
+    }
+
+    /// Index of the current cell.
+    fn cell(&self) -> usize {
+        self.iy as usize * self.grid.nx + self.ix as usize
+    }
+
+    /// Moves to the next cell; `false` once the ray leaves the grid.
+    fn step(&mut self) -> bool {
+        if self.t_max_x < self.t_max_y {
+            self.ix += self.step_x;
+            self.t_max_x += self.t_delta_x;
+        } else {
+            self.iy += self.step_y;
+            self.t_max_y += self.t_delta_y;
+        }
+        let g = self.grid;
+        self.ix >= 0 && self.iy >= 0 && self.ix < g.nx as isize && self.iy < g.ny as isize
     }
 }
 
