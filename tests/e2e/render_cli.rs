@@ -13,6 +13,7 @@ fn render_writes_omnicam_birdseye_and_top_down_pictures() {
         "3",
         "--frames",
         "2",
+        "--training-images",
         "--out",
         &out_arg,
     ]);
@@ -34,6 +35,11 @@ fn render_writes_omnicam_birdseye_and_top_down_pictures() {
         let bev = image::open(out.join(format!("omnip2dx_{frame}_birdseye.png"))).expect("bev png");
         assert_eq!((bev.width(), bev.height()), (400, 400));
         assert!(out.join(format!("omnip2dx_{frame}_top.png")).exists());
+        // --training-images: figure 1 of each frame (the grass maze's robot is a trainer).
+        for part in ["a_birdseye_fov", "b_laser_free", "c_training"] {
+            let fig = out.join(format!("omnip2dx_{frame}_fig1_{part}.png"));
+            assert!(image::open(&fig).is_ok(), "{}", fig.display());
+        }
     }
     let _ = std::fs::remove_dir_all(&out);
 }

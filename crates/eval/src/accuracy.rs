@@ -275,27 +275,14 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
     let (mut scratch, mut hits) = (CastScratch::default(), Vec::new());
     let mut worst = (0u64, -1.0f64);
     for k in training_frames..sim.frame_count {
-        let before = (
-            acc_eq6.laser.len(),
-            acc_eq6.laser.iter().map(|(l, o)| (l - o).abs()).sum::<f64>(),
-        );
+        let before = acc_eq6.laser.len();
         sim.render_frame(t.index, k, &mut frame, t.stride, Some(&mut labels))
             .map_err(|source| AccuracyError::Render { frame: k, source })?;
         let Some(laser) = sim.laser_scan(t.index, k) else {
             return Err(AccuracyError::NoTrainer);
         };
         let pose = sim.true_pose(t.index, k);
-        for &p in &floor_pixels {
-            let o = p as usize * 3;
-            let free = trained.classifier.is_free(frame[o], frame[o + 1], frame[o + 2]);
-            let floor = labels[p as usize] == PixelLabel::Floor as u8;
-            match (free, floor) {
-                (true, true) => classification.true_free += 1,
-                (true, false) => classification.false_free += 1,
-                (false, true) => classification.missed_free += 1,
-                (false, false) => classification.true_obstacle += 1,
-            }
-        }
+        count_classification(&mut classification, &trained.classifier, &frame, &labels, &floor_pixels);
         scanner_eq6.scan(&frame, &trained.classifier, &eq6, &mut radii, &mut scan_eq6)?;
         scanner_lut.scan(&frame, &trained.classifier, &lookup, &mut radii, &mut scan_lut)?;
         for beam in 0..laser.ranges_m.len() {
@@ -306,11 +293,11 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
             acc_eq6.add(&scan_eq6, line, laser_m, truth);
             acc_lut.add(&scan_lut, line, laser_m, truth);
         }
-        let n = acc_eq6.laser.len() - before.0;
-        if n > 0 {
-            let total: f64 = acc_eq6.laser[before.0..].iter().map(|(l, o)| (l - o).abs()).sum();
-            if total / n as f64 > worst.1 {
-                worst = (k, total / n as f64);
+        let frame_pairs = &acc_eq6.laser[before..];
+        if !frame_pairs.is_empty() {
+            let mean = frame_pairs.iter().map(|(l, o)| (l - o).abs()).sum::<f64>() / frame_pairs.len() as f64;
+            if mean > worst.1 {
+                worst = (k, mean);
             }
         }
     }
@@ -336,6 +323,28 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         trained_classifier: trained.classifier,
         trained_lookup: trained.lookup,
     })
+}
+
+/// Counts one frame's pixel classification (`floor_pixels`: pixel indices whose ray meets the
+/// floor within range) against the renderer's labels.
+fn count_classification(
+    counts: &mut Classification,
+    classifier: &FreeSpaceClassifier,
+    frame: &[u8],
+    labels: &[u8],
+    floor_pixels: &[u32],
+) {
+    for &p in floor_pixels {
+        let o = p as usize * omnicam::RGB_BYTES_PER_PIXEL;
+        let free = classifier.is_free(frame[o], frame[o + 1], frame[o + 2]);
+        let floor = labels[p as usize] == PixelLabel::Floor as u8;
+        match (free, floor) {
+            (true, true) => counts.true_free += 1,
+            (true, false) => counts.false_free += 1,
+            (false, true) => counts.missed_free += 1,
+            (false, false) => counts.true_obstacle += 1,
+        }
+    }
 }
 
 #[derive(Default)]

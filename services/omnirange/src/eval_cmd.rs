@@ -1,5 +1,6 @@
 //! `omnirange eval accuracy`: the paper's accuracy experiment with its tables and figures.
 
+use crate::output::{save_png, write_atomic};
 use crate::scenario_file;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
@@ -7,7 +8,6 @@ use eval::accuracy::laser_view;
 use eval::figures::{accuracy_figures, figure1};
 use eval::report::{markdown, paper_figures};
 use fleet::files::write_file_set;
-use image::RgbImage;
 use omnicam::BirdsEyeView;
 use std::path::{Path, PathBuf};
 use world::Simulation;
@@ -160,7 +160,7 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
     for (name, image) in accuracy_figures(&report) {
-        save(&args.out.join(name), &image)?;
+        save_png(&args.out.join(name), &image)?;
     }
     let mut sim = Simulation::new(figure1_inputs);
     let index = sim.robot_index(&report.robot).context("trainer vanished")?;
@@ -207,9 +207,9 @@ pub fn write_figure1(
         metres_per_px: 0.02,
     };
     let fig = figure1(&camera, &frame, stride, &laser_view(&scan), margin_m, view)?;
-    save(&out.join(format!("{prefix}_a_birdseye_fov.png")), &fig.birdseye_fov)?;
-    save(&out.join(format!("{prefix}_b_laser_free.png")), &fig.laser_free)?;
-    save(&out.join(format!("{prefix}_c_training.png")), &fig.combined)
+    save_png(&out.join(format!("{prefix}_a_birdseye_fov.png")), &fig.birdseye_fov)?;
+    save_png(&out.join(format!("{prefix}_b_laser_free.png")), &fig.laser_free)?;
+    save_png(&out.join(format!("{prefix}_c_training.png")), &fig.combined)
 }
 
 /// Figure 2b for the evaluated frame with the largest mean error.
@@ -225,21 +225,8 @@ fn write_figure2(sim: &mut Simulation, index: usize, report: &eval::AccuracyRepo
     let scanner = rangefinder::PolarScanner::new(g, stride, &model, report.params.scanner_params())?;
     let (mut radii, mut scan) = (Vec::new(), rangefinder::RangeScan::default());
     scanner.scan(&frame, &report.trained_classifier, &model, &mut radii, &mut scan)?;
-    save(
+    save_png(
         &out.join("fig2_scanlines_worst_frame.png"),
         &eval::figures::figure2(&camera, &frame, &scan, &laser_view(&laser), &model),
     )
-}
-
-fn save(path: &Path, image: &RgbImage) -> Result<()> {
-    let mut bytes = Vec::new();
-    image
-        .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .context("encoding PNG")?;
-    write_atomic(path, &bytes)
-}
-
-/// Writes a file whole or not at all ([`fleet::files::write_atomic`]).
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    fleet::files::write_atomic(path, bytes).with_context(|| format!("writing {}", path.display()))
 }

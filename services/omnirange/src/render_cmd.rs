@@ -1,6 +1,7 @@
 //! `omnirange render`: omnicam frames, bird's-eye views and top-down pictures to PNG.
 
 use crate::draw::TopDown;
+use crate::output::{save_png, save_rgb};
 use crate::scenario_file;
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -45,21 +46,21 @@ pub struct RenderArgs {
     pub training_images: bool,
 }
 
-/// Runs `omnirange render`.
-pub fn run(args: &RenderArgs) -> Result<()> {
-    let scenario = scenario_file::load(&args.scenario)?;
-    let mut sim = Simulation::new(scenario);
-    let index = match &args.robot {
-        Some(id) => sim.robot_index(id).with_context(|| {
-            let ids: Vec<&str> = sim.robots.iter().map(|r| r.config.id.as_str()).collect();
-            format!(
-                "no robot '{id}' in {} (robots: {})",
-                args.scenario.display(),
-                ids.join(", ")
-            )
-        })?,
-        None => 0,
-    };
+/// The robot to render: `--robot`, or the first.
+fn robot_index(args: &RenderArgs, sim: &Simulation) -> Result<usize> {
+    let Some(id) = &args.robot else { return Ok(0) };
+    sim.robot_index(id).with_context(|| {
+        let ids: Vec<&str> = sim.robots.iter().map(|r| r.config.id.as_str()).collect();
+        format!(
+            "no robot '{id}' in {} (robots: {})",
+            args.scenario.display(),
+            ids.join(", ")
+        )
+    })
+}
+
+/// The first and last frame to render.
+fn frame_range(args: &RenderArgs, sim: &Simulation) -> Result<(u64, u64)> {
     let fps = sim.scenario.run.frame_rate_hz;
     let first = match (args.at, args.frame) {
         (Some(t), _) if !(t.is_finite() && t >= 0.0) => bail!("--at {t}: need a time >= 0"),
@@ -78,31 +79,66 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             sim.frame_count as f64 / fps
         );
     }
+    Ok((first, last))
+}
+
+/// The top-down picture of frame `k`: the world, every route, the robot and its laser.
+fn top_picture(sim: &mut Simulation, index: usize, k: u64, px_per_m: f64) -> TopDown {
+    let pose = sim.true_pose(index, k);
+    let mut top = TopDown::of_world(&sim.world, px_per_m);
+    if let Some(scan) = sim.laser_scan(index, k) {
+        top.laser(pose, &scan);
+    }
+    for (j, robot) in sim.robots.iter().enumerate() {
+        let colour = if j == index {
+            Rgb([30, 60, 220])
+        } else {
+            Rgb([120, 120, 200])
+        };
+        top.route(&robot.config.route.waypoints, colour);
+    }
+    top.robot(pose, Rgb([30, 60, 220]));
+    top
+}
+
+fn progress_bar(frames: u64) -> ProgressBar {
+    if frames <= 1 {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(frames);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed}/{eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// Runs `omnirange render`.
+pub fn run(args: &RenderArgs) -> Result<()> {
+    let scenario = scenario_file::load(&args.scenario)?;
+    let margin_m = scenario.rangefinder.training_margin_m;
+    let mut sim = Simulation::new(scenario);
+    let index = robot_index(args, &sim)?;
+    let (first, last) = frame_range(args, &sim)?;
+    if args.training_images && sim.robots[index].laser.is_none() {
+        bail!("--training-images needs a trainer (a robot with a laser)");
+    }
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let camera = *sim.robots[index].camera();
-    let stride = camera.geometry.packed_stride_bytes();
-    let mut frame = vec![0u8; camera.geometry.packed_frame_bytes()];
+    let g = camera.geometry;
+    let stride = g.packed_stride_bytes();
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
     let view = BirdsEyeView {
         size_px: args.birdseye_px,
         metres_per_px: args.birdseye_m_per_px,
     };
-    let mut birdseye = vec![0u8; view.size_px as usize * view.size_px as usize * 3];
-    let progress = if args.frames > 1 {
-        let bar = ProgressBar::new(args.frames);
-        bar.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed}/{eta}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        bar
-    } else {
-        ProgressBar::hidden()
-    };
+    let mut birdseye = vec![0u8; view.size_px as usize * view.size_px as usize * omnicam::RGB_BYTES_PER_PIXEL];
+    let progress = progress_bar(args.frames);
     let id = sim.robots[index].config.id.clone();
     for k in first..=last {
         sim.render_frame(index, k, &mut frame, stride, None)
             .with_context(|| format!("rendering frame {k} of robot {id}"))?;
         let stem = args.out.join(format!("{id}_{k:05}"));
-        let g = camera.geometry;
         save_rgb(&with_suffix(&stem, "omni.png"), g.width_px, g.height_px, &frame)?;
         birds_eye_view(&camera, &frame, stride, view, &mut birdseye)?;
         save_rgb(
@@ -111,23 +147,11 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             view.size_px,
             &birdseye,
         )?;
-        let pose = sim.true_pose(index, k);
-        let mut top = TopDown::of_world(&sim.world, args.top_px_per_m);
-        if let Some(scan) = sim.laser_scan(index, k) {
-            top.laser(pose, &scan);
+        let top = top_picture(&mut sim, index, k, args.top_px_per_m);
+        save_png(&with_suffix(&stem, "top.png"), &top.image)?;
+        if args.training_images {
+            crate::eval_cmd::write_figure1(&mut sim, index, k, margin_m, &args.out, &format!("{id}_{k:05}_fig1"))?;
         }
-        for (j, robot) in sim.robots.iter().enumerate() {
-            let colour = if j == index {
-                Rgb([30, 60, 220])
-            } else {
-                Rgb([120, 120, 200])
-            };
-            top.route(&robot.config.route.waypoints, colour);
-        }
-        top.robot(pose, Rgb([30, 60, 220]));
-        top.image
-            .save(with_suffix(&stem, "top.png"))
-            .context("writing top-down picture")?;
         progress.inc(1);
     }
     progress.finish_and_clear();
@@ -140,9 +164,4 @@ fn with_suffix(stem: &Path, suffix: &str) -> PathBuf {
     name.push("_");
     name.push(suffix);
     stem.with_file_name(name)
-}
-
-fn save_rgb(path: &Path, width: u32, height: u32, pixels: &[u8]) -> Result<()> {
-    image::save_buffer(path, pixels, width, height, image::ExtendedColorType::Rgb8)
-        .with_context(|| format!("writing {}", path.display()))
 }
