@@ -126,7 +126,7 @@ struct Endpoints {
     scans: SampleSubscriber,
     alive: SampleSubscriber,
     snapshots: Queryable,
-    _token: zenoh::liveliness::LivelinessToken,
+    _token: transport::AliveToken,
 }
 
 impl Aggregator {

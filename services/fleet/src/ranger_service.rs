@@ -119,7 +119,7 @@ struct Endpoints {
     histograms: SampleSubscriber,
     calibrations: SampleSubscriber,
     scan_key: String,
-    _token: zenoh::liveliness::LivelinessToken,
+    _token: transport::AliveToken,
 }
 
 /// A running ranger: its core, its inputs and what it did.

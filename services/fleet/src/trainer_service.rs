@@ -83,7 +83,7 @@ struct Trainer {
     histogram_queries: Queryable,
     calibration_queries: Queryable,
     report: TrainerReport,
-    _token: zenoh::liveliness::LivelinessToken,
+    _token: transport::AliveToken,
 }
 
 impl Trainer {

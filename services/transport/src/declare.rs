@@ -89,13 +89,12 @@ pub async fn answer_waiting<M: Message>(
     Ok(answered)
 }
 
+/// A liveliness token: the service is alive while it is held.
+pub type AliveToken = zenoh::liveliness::LivelinessToken;
+
 /// Declares this service's liveliness token `omnirange/<fleet>/alive/<id>` (it disappears when
 /// the token is dropped or the process dies).
-pub async fn declare_alive(
-    session: &Session,
-    fleet: &str,
-    id: &str,
-) -> Result<zenoh::liveliness::LivelinessToken, TransportError> {
+pub async fn declare_alive(session: &Session, fleet: &str, id: &str) -> Result<AliveToken, TransportError> {
     let key = proto::keys::alive(fleet, id);
     session
         .liveliness()

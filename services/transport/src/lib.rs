@@ -8,7 +8,7 @@ pub mod sensors;
 pub mod zenoh_bus;
 
 pub use declare::{
-    Queryable, ZenohSetup, answer_waiting, close, declare_alive, declare_queryable, reply, subscribe,
+    AliveToken, Queryable, ZenohSetup, answer_waiting, close, declare_alive, declare_queryable, reply, subscribe,
     subscribe_liveliness,
 };
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
