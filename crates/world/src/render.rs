@@ -418,7 +418,7 @@ pub fn frame_noise_seed(seed: u64, robot_index: usize, frame: u64) -> u64 {
 
 /// Writes a pixel's colour plus its noise (`noise[offset + c]` per channel, wrapping in the
 /// table; no noise table: the colour as is).
-#[inline]
+#[inline(always)]
 fn write_with_noise(out: &mut [u8], rgb: [u32; 3], noise: &[i16], offset: usize) {
     if noise.is_empty() {
         for c in 0..3 {
@@ -433,6 +433,7 @@ fn write_with_noise(out: &mut [u8], rgb: [u32; 3], noise: &[i16], offset: usize)
 }
 
 /// The per-frame state of shading one ray: the camera pose, the world and the frame's cast.
+#[derive(Clone, Copy)]
 struct Shader<'a> {
     h: f32,
     sin_yaw: f32,
@@ -473,8 +474,8 @@ impl<'a> Shader<'a> {
 
     /// Colour and label of one scene pixel from its sub-pixel rays: the mean colour (`recip_q16`
     /// is 2^16 / the ray count) and the majority label (floor if most rays meet the floor).
-    #[inline]
-    fn pixel(&self, rays: &[PixelRay], recip_q16: u32) -> ([u32; 3], PixelLabel) {
+    #[inline(always)]
+    fn pixel(self, rays: &[PixelRay], recip_q16: u32) -> ([u32; 3], PixelLabel) {
         let (mut acc, mut floor_count, mut other) = ([0u32; 3], 0, PixelLabel::Obstacle);
         for ray in rays {
             let (c, l) = self.shade(ray);
@@ -495,8 +496,8 @@ impl<'a> Shader<'a> {
 
     /// Colour and label of one sub-pixel ray: the first obstacle face or top it meets in its
     /// azimuth bin, else the floor (one texel of the mip level of its footprint), else the sky.
-    #[inline]
-    fn shade(&self, ray: &PixelRay) -> ([u32; 3], PixelLabel) {
+    #[inline(always)]
+    fn shade(self, ray: &PixelRay) -> ([u32; 3], PixelLabel) {
         let bin = (ray
             .azimuth_turns
             .wrapping_add(self.yaw_turns)
