@@ -83,36 +83,6 @@ pub fn run(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerReport> {
     crate::service_runtime()?.block_on(run_async(config, shutdown))
 }
 
-fn apply_histogram(core: &mut RangerCore, update: &HistogramUpdate, report: &mut RangerReport, started: Instant) {
-    match core.on_histogram(update) {
-        Ok(()) => {
-            report.histogram_updates += 1;
-            report.last_histogram_version = core.histogram_version();
-            if report.first_histogram_after_ms.is_none() && core.histogram_version() > 0 {
-                report.first_histogram_after_ms = Some(started.elapsed().as_millis() as u64);
-                tracing::info!(version = core.histogram_version(), "first histogram");
-            }
-        }
-        Err(e) => {
-            report.histogram_refused += 1;
-            tracing::warn!(error = %e, "histogram update refused");
-        }
-    }
-}
-
-fn apply_calibration(core: &mut RangerCore, calibration: &CameraCalibration) {
-    match core.on_calibration(calibration) {
-        Ok(true) => tracing::info!(
-            camera = %calibration.camera_model_id,
-            version = calibration.version,
-            max_range_radius_px = ?core.max_range_radius_px(),
-            "calibration in use"
-        ),
-        Ok(false) => tracing::debug!(version = calibration.version, "older or repeated calibration ignored"),
-        Err(e) => tracing::error!(error = %e, "calibration refused"),
-    }
-}
-
 /// The ranger's zenoh declarations.
 struct Endpoints {
     session: Session,
@@ -200,12 +170,38 @@ impl Ranger {
         Ok((ranger, endpoints, feed))
     }
 
+    /// Applies a histogram update (counted; a refused one is logged and counted).
     fn apply_histogram(&mut self, update: &HistogramUpdate) {
-        apply_histogram(&mut self.core, update, &mut self.report, self.started);
+        let (core, report, started) = (&mut self.core, &mut self.report, self.started);
+        match core.on_histogram(update) {
+            Ok(()) => {
+                report.histogram_updates += 1;
+                report.last_histogram_version = core.histogram_version();
+                if report.first_histogram_after_ms.is_none() && core.histogram_version() > 0 {
+                    report.first_histogram_after_ms = Some(started.elapsed().as_millis() as u64);
+                    tracing::info!(version = core.histogram_version(), "first histogram");
+                }
+            }
+            Err(e) => {
+                report.histogram_refused += 1;
+                tracing::warn!(error = %e, "histogram update refused");
+            }
+        }
     }
 
+    /// Uses a calibration if it is newer than the one in use.
     fn calibrate(&mut self, calibration: &CameraCalibration) {
-        apply_calibration(&mut self.core, calibration);
+        let core = &mut self.core;
+        match core.on_calibration(calibration) {
+            Ok(true) => tracing::info!(
+                camera = %calibration.camera_model_id,
+                version = calibration.version,
+                max_range_radius_px = ?core.max_range_radius_px(),
+                "calibration in use"
+            ),
+            Ok(false) => tracing::debug!(version = calibration.version, "older or repeated calibration ignored"),
+            Err(e) => tracing::error!(error = %e, "calibration refused"),
+        }
     }
 
     /// Applies every histogram update and calibration that arrived.
