@@ -48,6 +48,13 @@ impl Pose2D {
 pub enum ColourSpace {
     /// 8-bit RGB, `bins_per_channel` bins per channel, bin = (r, g, b) most significant first.
     Rgb,
+    /// Normalised chromaticity: bin = (r-bin · b + g-bin) · 4 + brightness level (see
+    /// `rangefinder::colour`, where every layout is defined).
+    Chromaticity,
+    /// HSV: bin = (hue-bin · b + saturation-bin) · 4 + value level.
+    Hsv,
+    /// The c1c2c3 angles: bin = (c1, c2, c3 bins most significant first) · 2 + dark flag.
+    C1c2c3,
 }
 
 /// A colour histogram update from a trainer: counts to add (`full = false`) or the whole

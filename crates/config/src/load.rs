@@ -160,7 +160,11 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
     c.count_in(&at("grouped_pixels"), r.grouped_pixels, 1, 1000)?;
     c.finite_in(&at("probability_threshold"), r.probability_threshold, 0.0, 1.0, "0..=1")?;
     c.positive(&at("rejection_distance_m"), r.rejection_distance_m)?;
-    c.power_of_two_in(&at("bins_per_channel"), r.bins_per_channel, 2, 256)?;
+    let max_bins = match r.colour_space {
+        rangefinder::ColourSpace::Rgb => 256,
+        _ => rangefinder::histogram::MAX_FEATURE_BINS,
+    };
+    c.power_of_two_in(&at("bins_per_channel"), r.bins_per_channel, 2, max_bins)?;
     c.positive(&at("max_range_m"), r.max_range_m)?;
     c.finite_in(&at("min_range_m"), r.min_range_m, 0.0, r.max_range_m, "0..max_range_m")?;
     c.finite_in(&at("training_margin_m"), r.training_margin_m, 0.0, 2.0, "0..=2 m")?;

@@ -38,6 +38,14 @@ pub fn camera_model_id(camera: &Omnicam) -> String {
 }
 
 impl RangefinderConfig {
+    /// The colour histogram's bin layout.
+    pub fn colour_layout(&self) -> rangefinder::ColourLayout {
+        rangefinder::ColourLayout {
+            space: self.colour_space,
+            bins_per_channel: self.bins_per_channel,
+        }
+    }
+
     /// The polar scanner's parameters (paper Table 1).
     pub fn scanner_params(&self) -> ScannerParams {
         ScannerParams {

@@ -123,7 +123,10 @@ pub struct RangefinderConfig {
     pub probability_threshold: f64,
     /// Outlier rejection distance R, metres ("Rejectiondistance").
     pub rejection_distance_m: f64,
-    /// Colour histogram bins per RGB channel (a power of two, 2..=256).
+    /// The colour space of the histogram's bins (`rgb`, the paper's; `chromaticity`, `hsv`,
+    /// `c1c2c3`; see `rangefinder::colour`).
+    pub colour_space: rangefinder::ColourSpace,
+    /// Colour histogram bins per colour axis (a power of two, 2..=256; 2..=64 outside RGB).
     pub bins_per_channel: u32,
     /// Maximum range, metres.
     pub max_range_m: f64,
@@ -143,6 +146,7 @@ impl Default for RangefinderConfig {
             grouped_pixels: 2,
             probability_threshold: 0.075,
             rejection_distance_m: 1.25,
+            colour_space: rangefinder::ColourSpace::Rgb,
             bins_per_channel: 8,
             max_range_m: 3.8,
             min_range_m: 0.3,

@@ -101,3 +101,33 @@ fn a_syntax_error_and_a_missing_robot_list_are_errors_not_panics() {
     assert!(error_of("[fleet]\nname = \"a\"\n").contains("missing field `robots`"));
     assert!(error_of("robots = []\n").contains("robots: need at least one robot"));
 }
+
+#[test]
+fn the_colour_space_is_chosen_and_checked_with_its_line() {
+    let text = EXAMPLE.replace(
+        "bins_per_channel = 8",
+        "colour_space = \"c1c2c3\"\nbins_per_channel = 8",
+    );
+    let config = parse_config(&text, "x").expect("parses");
+    assert_eq!(config.rangefinder.colour_space, rangefinder::ColourSpace::C1c2c3);
+    assert_eq!(config.rangefinder.colour_layout().bins(), 8 * 8 * 8 * 2);
+    let text = EXAMPLE.replace("bins_per_channel = 8", "colour_space = \"hsv\"\nbins_per_channel = 128");
+    let msg = error_of(&text);
+    assert_eq!(
+        msg,
+        format!(
+            "robot.toml:{}: rangefinder.bins_per_channel: 128: need a power of two in 2..=64",
+            line_of(&text, "bins_per_channel = 128")
+        )
+    );
+    let text = EXAMPLE.replace("bins_per_channel = 8", "colour_space = \"lab\"\nbins_per_channel = 8");
+    let msg = error_of(&text);
+    assert!(
+        msg.starts_with(&format!("robot.toml:{}:", line_of(&text, "\"lab\""))),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("rangefinder.colour_space") && msg.contains("unknown variant `lab`"),
+        "{msg}"
+    );
+}

@@ -192,7 +192,7 @@ pub fn train(
     let camera = *sim.robots[robot].camera();
     let stride = camera.geometry.packed_stride_bytes();
     let training = TrainingPixels::new(&camera, stride, params.max_range_m);
-    let mut histogram = ColourHistogram::new(params.bins_per_channel)?;
+    let mut histogram = ColourHistogram::with_layout(params.colour_layout())?;
     let mut frame = vec![0u8; camera.geometry.packed_frame_bytes()];
     let mut pixels = Vec::new();
     let mut training_pixels = 0u64;

@@ -1,13 +1,21 @@
-//! The colour histogram of §3.1.2: counts per RGB bin, `P(rgb) = c[bin] / T` (eq. 4), free if
-//! `P >= theta` (eq. 5).
+//! The colour histogram of §3.1.2: counts per colour bin (RGB, the paper's, or another colour
+//! space, see [`crate::colour`]), `P(rgb) = c[bin] / T` (eq. 4), free if `P >= theta` (eq. 5).
 
+use crate::colour::{ColourLayout, ColourSpace};
 use serde::{Deserialize, Serialize};
+
+/// Bits per channel of the RGB lookup table a classifier of a non-RGB space is built on (64
+/// levels per channel: 2¹⁸ entries).
+const LUT_BITS: u32 = 6;
+
+/// The largest `bins_per_channel` of a non-RGB space (its bins grow as b³ · 2 at most).
+pub const MAX_FEATURE_BINS: u32 = 64;
 
 /// Why a histogram operation failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum HistogramError {
-    /// Bins per channel must be a power of two from 2 to 256.
-    #[error("{0} bins per channel: need a power of two from 2 to 256")]
+    /// Bins per channel must be a power of two from 2 to 256 (to 64 outside RGB).
+    #[error("{0} bins per channel: need a power of two from 2 to 256 (to 64 outside RGB)")]
     BinCount(u32),
     /// The probability threshold is outside [0, 1] (or NaN).
     #[error("probability threshold {0} is outside [0, 1]")]
@@ -16,12 +24,15 @@ pub enum HistogramError {
     #[error("the histogram has no training pixels (total count 0)")]
     Empty,
     /// Two histograms (or an update) with different bin layouts.
-    #[error("bin layout mismatch: {ours} bins per channel here, {theirs} in the other histogram")]
+    #[error(
+        "bin layout mismatch: {} with {} bins per channel here, {} with {} in the other histogram",
+        ours.space.name(), ours.bins_per_channel, theirs.space.name(), theirs.bins_per_channel
+    )]
     Layout {
-        /// Our bins per channel.
-        ours: u32,
+        /// Our layout.
+        ours: ColourLayout,
         /// The other's.
-        theirs: u32,
+        theirs: ColourLayout,
     },
     /// A sparse entry names a bin that does not exist.
     #[error("bin index {index} out of range (the layout has {bins} bins)")]
@@ -44,11 +55,10 @@ pub enum HistogramError {
     Overflow(u32),
 }
 
-/// A colour histogram over RGB8 with `bins_per_channel`^3 bins.
+/// A colour histogram over RGB8 pixels, binned by a [`ColourLayout`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ColourHistogram {
-    bins_per_channel: u32,
-    shift: u32,
+    layout: ColourLayout,
     counts: Vec<u64>,
     total: u64,
     version: u64,
@@ -57,6 +67,8 @@ pub struct ColourHistogram {
 /// The compact form of a histogram: only non-empty bins. This is what travels over the network.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SparseHistogram {
+    /// The colour space of the bins.
+    pub colour_space: ColourSpace,
     /// Bins per channel.
     pub bins_per_channel: u32,
     /// (bin index, count) for every non-empty bin, bin index ascending.
@@ -68,16 +80,25 @@ pub struct SparseHistogram {
 }
 
 impl ColourHistogram {
-    /// An empty histogram.
+    /// An empty RGB histogram (the paper's) with `bins_per_channel` bins per channel.
     pub fn new(bins_per_channel: u32) -> Result<Self, HistogramError> {
-        if !bins_per_channel.is_power_of_two() || !(2..=256).contains(&bins_per_channel) {
-            return Err(HistogramError::BinCount(bins_per_channel));
+        Self::with_layout(ColourLayout::rgb(bins_per_channel))
+    }
+
+    /// An empty histogram with a layout.
+    pub fn with_layout(layout: ColourLayout) -> Result<Self, HistogramError> {
+        let b = layout.bins_per_channel;
+        let max = if layout.space == ColourSpace::Rgb {
+            256
+        } else {
+            MAX_FEATURE_BINS
+        };
+        if !b.is_power_of_two() || !(2..=max).contains(&b) {
+            return Err(HistogramError::BinCount(b));
         }
-        let bins = (bins_per_channel as usize).pow(3);
         Ok(Self {
-            bins_per_channel,
-            shift: 8 - bins_per_channel.trailing_zeros(),
-            counts: vec![0; bins],
+            layout,
+            counts: vec![0; layout.bins()],
             total: 0,
             version: 0,
         })
@@ -85,7 +106,12 @@ impl ColourHistogram {
 
     /// Bins per channel.
     pub fn bins_per_channel(&self) -> u32 {
-        self.bins_per_channel
+        self.layout.bins_per_channel
+    }
+
+    /// The bin layout.
+    pub fn layout(&self) -> ColourLayout {
+        self.layout
     }
 
     /// Total count T_c.
@@ -101,9 +127,18 @@ impl ColourHistogram {
     /// Bin index of a colour.
     #[inline]
     pub fn bin(&self, rgb: [u8; 3]) -> usize {
-        let k = self.bins_per_channel.trailing_zeros();
-        let [r, g, b] = rgb.map(|c| u32::from(c) >> self.shift);
-        ((r << (2 * k)) | (g << k) | b) as usize
+        self.layout.bin(rgb)
+    }
+
+    fn same_layout(&self, theirs: ColourLayout) -> Result<(), HistogramError> {
+        if theirs == self.layout {
+            Ok(())
+        } else {
+            Err(HistogramError::Layout {
+                ours: self.layout,
+                theirs,
+            })
+        }
     }
 
     /// Adds training pixels (RGB8 triples) and bumps the version.
@@ -126,12 +161,7 @@ impl ColourHistogram {
 
     /// Adds another histogram's counts (same layout) and bumps the version.
     pub fn merge(&mut self, other: &ColourHistogram) -> Result<(), HistogramError> {
-        if other.bins_per_channel != self.bins_per_channel {
-            return Err(HistogramError::Layout {
-                ours: self.bins_per_channel,
-                theirs: other.bins_per_channel,
-            });
-        }
+        self.same_layout(other.layout)?;
         for (mine, theirs) in self.counts.iter_mut().zip(&other.counts) {
             *mine += theirs;
         }
@@ -155,12 +185,7 @@ impl ColourHistogram {
     }
 
     fn check_sparse(&self, s: &SparseHistogram) -> Result<(), HistogramError> {
-        if s.bins_per_channel != self.bins_per_channel {
-            return Err(HistogramError::Layout {
-                ours: self.bins_per_channel,
-                theirs: s.bins_per_channel,
-            });
-        }
+        self.same_layout(s.layout())?;
         let bins = self.counts.len() as u32;
         let mut sum = 0u64;
         for &(index, count) in &s.entries {
@@ -178,7 +203,8 @@ impl ColourHistogram {
     /// The whole histogram in sparse form.
     pub fn to_sparse(&self) -> SparseHistogram {
         SparseHistogram {
-            bins_per_channel: self.bins_per_channel,
+            colour_space: self.layout.space,
+            bins_per_channel: self.layout.bins_per_channel,
             entries: self
                 .counts
                 .iter()
@@ -193,7 +219,7 @@ impl ColourHistogram {
 
     /// A histogram from its sparse form (validated).
     pub fn from_sparse(s: &SparseHistogram) -> Result<Self, HistogramError> {
-        let mut h = Self::new(s.bins_per_channel)?;
+        let mut h = Self::with_layout(s.layout())?;
         h.check_sparse(s)?;
         for &(index, count) in &s.entries {
             h.counts[index as usize] = count;
@@ -206,12 +232,7 @@ impl ColourHistogram {
     /// The difference `self - older` as a sparse update (for incremental publishing). `older`
     /// must be an earlier state of this histogram (every count no larger).
     pub fn update_since(&self, older: &ColourHistogram) -> Result<SparseHistogram, HistogramError> {
-        if older.bins_per_channel != self.bins_per_channel {
-            return Err(HistogramError::Layout {
-                ours: self.bins_per_channel,
-                theirs: older.bins_per_channel,
-            });
-        }
+        self.same_layout(older.layout)?;
         let mut entries = Vec::new();
         for (i, (now, then)) in self.counts.iter().zip(&older.counts).enumerate() {
             let delta = now.checked_sub(*then).ok_or(HistogramError::Overflow(i as u32))?;
@@ -220,7 +241,8 @@ impl ColourHistogram {
             }
         }
         Ok(SparseHistogram {
-            bins_per_channel: self.bins_per_channel,
+            colour_space: self.layout.space,
+            bins_per_channel: self.layout.bins_per_channel,
             total: entries.iter().map(|e| e.1).sum(),
             entries,
             version: self.version,
@@ -236,11 +258,40 @@ impl ColourHistogram {
             return Err(HistogramError::Empty);
         }
         let min_count = theta * self.total as f64;
-        Ok(FreeSpaceClassifier {
-            bits: self.bins_per_channel.trailing_zeros(),
-            shift: self.shift,
-            free: self.counts.iter().map(|&c| c as f64 >= min_count && c > 0).collect(),
-        })
+        let free_bin: Vec<bool> = self.counts.iter().map(|&c| c as f64 >= min_count && c > 0).collect();
+        if self.layout.space == ColourSpace::Rgb {
+            // The table is the bins themselves.
+            let bits = self.layout.bins_per_channel.trailing_zeros();
+            return Ok(FreeSpaceClassifier {
+                bits,
+                shift: 8 - bits,
+                free: free_bin,
+            });
+        }
+        // Another space: a table over RGB at LUT_BITS per channel, each entry the decision of
+        // the bin its cell's centre falls in, so that classifying a pixel stays one lookup.
+        let (bits, shift) = (LUT_BITS, 8 - LUT_BITS);
+        let levels = 1u32 << bits;
+        let centre = |q: u32| ((q << shift) + (1 << (shift - 1))) as u8;
+        let mut free = Vec::with_capacity(1 << (3 * bits));
+        for r in 0..levels {
+            for g in 0..levels {
+                for b in 0..levels {
+                    free.push(free_bin[self.layout.bin([centre(r), centre(g), centre(b)])]);
+                }
+            }
+        }
+        Ok(FreeSpaceClassifier { bits, shift, free })
+    }
+}
+
+impl SparseHistogram {
+    /// Its bin layout.
+    pub fn layout(&self) -> ColourLayout {
+        ColourLayout {
+            space: self.colour_space,
+            bins_per_channel: self.bins_per_channel,
+        }
     }
 }
 
@@ -286,6 +337,54 @@ mod tests {
     }
 
     #[test]
+    fn a_classifier_outside_rgb_decides_like_the_bins_and_lets_a_dimmer_floor_through() {
+        let layout = ColourLayout {
+            space: ColourSpace::C1c2c3,
+            bins_per_channel: 8,
+        };
+        let mut h = ColourHistogram::with_layout(layout).expect("layout");
+        // Concrete under full light only.
+        let floor = [[128u8, 127, 123], [124, 124, 120], [131, 128, 126]];
+        h.add_pixels(floor.iter().copied().cycle().take(300));
+        h.add_pixels(std::iter::repeat_n([200u8, 60, 20], 10));
+        let c = h.classifier(0.05).expect("classifier");
+        for [r, g, b] in floor {
+            assert!(c.is_free(r, g, b));
+            // The same concrete at 0.75 of the light (a dim bay): still floor.
+            let [r2, g2, b2] = [r, g, b].map(|v| (f32::from(v) * 0.75) as u8);
+            assert!(c.is_free(r2, g2, b2), "{r2} {g2} {b2}");
+        }
+        // Orange (3 % of the pixels) is below θ; black and a green are not floor.
+        assert!(!c.is_free(200, 60, 20) && !c.is_free(5, 5, 5) && !c.is_free(40, 160, 60));
+        // The table agrees with the bins wherever a colour sits at its cell's centre.
+        let free_bin =
+            |rgb: [u8; 3]| h.counts[h.bin(rgb)] as f64 >= 0.05 * h.total() as f64 && h.counts[h.bin(rgb)] > 0;
+        for r in (2..=254u8).step_by(12) {
+            for g in (2..=254u8).step_by(12) {
+                for b in (2..=254u8).step_by(12) {
+                    assert_eq!(c.is_free(r, g, b), free_bin([r, g, b]), "{r} {g} {b}");
+                }
+            }
+        }
+        // Sparse form keeps the space; another layout is refused.
+        let sparse = h.to_sparse();
+        assert_eq!(sparse.colour_space, ColourSpace::C1c2c3);
+        assert_eq!(
+            ColourHistogram::from_sparse(&sparse).expect("round trip").to_sparse(),
+            sparse
+        );
+        let mut rgb = ColourHistogram::new(8).expect("rgb");
+        assert!(matches!(rgb.apply_update(&sparse), Err(HistogramError::Layout { .. })));
+        assert_eq!(
+            ColourHistogram::with_layout(ColourLayout {
+                space: ColourSpace::Hsv,
+                bins_per_channel: 128
+            }),
+            Err(HistogramError::BinCount(128))
+        );
+    }
+
+    #[test]
     fn errors_are_typed() {
         assert_eq!(ColourHistogram::new(12), Err(HistogramError::BinCount(12)));
         let mut h = ColourHistogram::new(4).expect("layout");
@@ -295,8 +394,15 @@ mod tests {
         assert_eq!(h.classifier(1.5), Err(HistogramError::Threshold(1.5)));
         assert!(matches!(h.classifier(f64::NAN), Err(HistogramError::Threshold(_))));
         let other = ColourHistogram::new(8).expect("layout");
-        assert_eq!(h.merge(&other), Err(HistogramError::Layout { ours: 4, theirs: 8 }));
+        assert_eq!(
+            h.merge(&other),
+            Err(HistogramError::Layout {
+                ours: ColourLayout::rgb(4),
+                theirs: ColourLayout::rgb(8)
+            })
+        );
         let bad = SparseHistogram {
+            colour_space: ColourSpace::Rgb,
             bins_per_channel: 4,
             entries: vec![(64, 1)],
             total: 1,
@@ -307,6 +413,7 @@ mod tests {
             Err(HistogramError::BinIndex { index: 64, bins: 64 })
         );
         let bad = SparseHistogram {
+            colour_space: ColourSpace::Rgb,
             bins_per_channel: 4,
             entries: vec![(3, 1), (5, 2)],
             total: 4,

@@ -4,6 +4,7 @@
 //! rejection (§3.2.3). Pure: frames are `&[u8]` RGB8 buffers, no I/O, no middleware.
 
 pub mod calibration;
+pub mod colour;
 pub mod filters;
 pub mod histogram;
 pub mod scan;
@@ -14,6 +15,7 @@ pub use calibration::{
     CalibrationError, CalibrationSample, EquiangularFit, LookupTable, RangeModel, fit_alpha, pair_calibration_samples,
     scanline_of,
 };
+pub use colour::{ColourLayout, ColourSpace};
 pub use filters::first_hit;
 pub use histogram::{ColourHistogram, FreeSpaceClassifier, HistogramError, SparseHistogram};
 pub use scan::{BeamFlag, RangeScan, reject_outliers};

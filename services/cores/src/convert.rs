@@ -2,11 +2,17 @@
 
 use proto::messages::{FLAG_HIT, FLAG_MAX};
 use proto::{FrameHeader, HistogramUpdate, LaserHeader, Pose2D, RangeModelWire, SensorKind};
-use rangefinder::{LookupTable, RangeModel, RangeScan, SparseHistogram};
+use rangefinder::{ColourSpace, LookupTable, RangeModel, RangeScan, SparseHistogram};
 
 /// The sparse histogram of an update.
 pub fn sparse_of(update: &HistogramUpdate) -> SparseHistogram {
     SparseHistogram {
+        colour_space: match update.colour_space {
+            proto::ColourSpace::Rgb => ColourSpace::Rgb,
+            proto::ColourSpace::Chromaticity => ColourSpace::Chromaticity,
+            proto::ColourSpace::Hsv => ColourSpace::Hsv,
+            proto::ColourSpace::C1c2c3 => ColourSpace::C1c2c3,
+        },
         bins_per_channel: update.bins_per_channel,
         entries: update.entries.clone(),
         total: update.total,
@@ -20,7 +26,12 @@ pub fn update_of(fleet: &str, trainer_id: &str, sparse: &SparseHistogram, theta:
         fleet: fleet.to_owned(),
         trainer_id: trainer_id.to_owned(),
         version: sparse.version,
-        colour_space: proto::ColourSpace::Rgb,
+        colour_space: match sparse.colour_space {
+            ColourSpace::Rgb => proto::ColourSpace::Rgb,
+            ColourSpace::Chromaticity => proto::ColourSpace::Chromaticity,
+            ColourSpace::Hsv => proto::ColourSpace::Hsv,
+            ColourSpace::C1c2c3 => proto::ColourSpace::C1c2c3,
+        },
         bins_per_channel: sparse.bins_per_channel,
         entries: sparse.entries.clone(),
         total: sparse.total,

@@ -14,7 +14,7 @@ fn settings(r: &config::RangefinderConfig, warmup_frames: u32, recalibrate_every
         fleet: "f".into(),
         trainer_id: "t1".into(),
         camera_model_id: "cam".into(),
-        bins_per_channel: r.bins_per_channel,
+        colour_layout: r.colour_layout(),
         theta: r.probability_threshold,
         margin_m: r.training_margin_m,
         scanner: r.scanner_params(),

@@ -47,8 +47,8 @@ pub struct TrainerSettings {
     pub trainer_id: String,
     /// The id its camera's calibration is published under.
     pub camera_model_id: String,
-    /// Histogram bins per channel.
-    pub bins_per_channel: u32,
+    /// The histogram's bin layout (colour space, bins per axis).
+    pub colour_layout: rangefinder::ColourLayout,
     /// Probability threshold theta.
     pub theta: f64,
     /// Laser free space shrunk by this margin, metres.
@@ -118,7 +118,7 @@ impl TrainerCore {
         )?;
         Ok(Self {
             training: TrainingPixels::new(&camera, stride, settings.scanner.max_range_m),
-            histogram: ColourHistogram::new(settings.bins_per_channel)?,
+            histogram: ColourHistogram::with_layout(settings.colour_layout)?,
             camera,
             published: None,
             increments: 0,

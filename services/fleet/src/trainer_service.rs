@@ -98,7 +98,7 @@ impl Trainer {
             fleet: fleet.clone(),
             trainer_id: config.robot_id.clone(),
             camera_model_id: camera_model_id.clone(),
-            bins_per_channel: r.bins_per_channel,
+            colour_layout: r.colour_layout(),
             theta: r.probability_threshold,
             margin_m: r.training_margin_m,
             scanner: r.scanner_params(),

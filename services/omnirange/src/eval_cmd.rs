@@ -54,9 +54,12 @@ pub struct AccuracyArgs {
     /// Histogram probability threshold theta.
     #[arg(long)]
     pub theta: Option<f64>,
-    /// Histogram bins per colour channel (power of two).
+    /// Histogram bins per colour axis (power of two).
     #[arg(long)]
     pub bins: Option<u32>,
+    /// Colour space of the histogram: rgb (the paper's), chromaticity, hsv or c1c2c3.
+    #[arg(long, value_parser = parse_colour_space)]
+    pub colour_space: Option<rangefinder::ColourSpace>,
     /// Non-free pixels that confirm a hit (N).
     #[arg(long)]
     pub nonfree: Option<u32>,
@@ -69,6 +72,13 @@ pub struct AccuracyArgs {
     /// Fraction of the frames used for training and calibration.
     #[arg(long)]
     pub training_fraction: Option<f64>,
+}
+
+fn parse_colour_space(text: &str) -> Result<rangefinder::ColourSpace, String> {
+    rangefinder::ColourSpace::ALL
+        .into_iter()
+        .find(|s| s.name() == text)
+        .ok_or_else(|| format!("'{text}': expected rgb, chromaticity, hsv or c1c2c3"))
 }
 
 /// Runs `omnirange eval …`.
@@ -124,6 +134,9 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
     }
     if let Some(v) = args.bins {
         c.bins_per_channel = v;
+    }
+    if let Some(v) = args.colour_space {
+        c.colour_space = v;
     }
     if let Some(v) = args.nonfree {
         c.nonfree_pixels = v;
