@@ -15,7 +15,7 @@ pub use load::{
 };
 pub use rig::{camera_model_id, camera_of};
 pub use schema::{
-    CameraConfig, Config, FleetConfig, LaserConfig, Localisation, OdometryConfig, Pacing, RangefinderConfig,
+    CameraConfig, Config, Decision, FleetConfig, LaserConfig, Localisation, OdometryConfig, Pacing, RangefinderConfig,
     RobotConfig, Role,
 };
 pub use toml_check::{ConfigError, parse_checked};

@@ -160,6 +160,13 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
     c.count_in(&at("grouped_pixels"), r.grouped_pixels, 1, 1000)?;
     c.finite_in(&at("probability_threshold"), r.probability_threshold, 0.0, 1.0, "0..=1")?;
     c.positive(&at("rejection_distance_m"), r.rejection_distance_m)?;
+    c.finite_in(
+        &at("obstacle_prior_ratio"),
+        r.obstacle_prior_ratio,
+        1e-3,
+        1e3,
+        "1e-3..=1e3",
+    )?;
     let max_bins = match r.colour_space {
         rangefinder::ColourSpace::Rgb => 256,
         _ => rangefinder::histogram::MAX_FEATURE_BINS,

@@ -121,6 +121,15 @@ pub struct RangefinderConfig {
     pub grouped_pixels: u32,
     /// Histogram probability threshold theta ("Probabilitythreshold").
     pub probability_threshold: f64,
+    /// How a colour is judged free: the paper's one-class rule (`P ≥ θ`) or the two-class
+    /// (Bayes) rule against an obstacle histogram.
+    pub decision: Decision,
+    /// Two-class rule: the prior odds of an obstacle (a colour is free where its floor
+    /// likelihood is at least this times its obstacle likelihood).
+    pub obstacle_prior_ratio: f64,
+    /// Two-class rule: fewer obstacle pixels than this and the one-class rule is used (and the
+    /// report says so).
+    pub min_obstacle_pixels: u64,
     /// Outlier rejection distance R, metres ("Rejectiondistance").
     pub rejection_distance_m: f64,
     /// The colour space of the histogram's bins (`rgb`, the paper's; `chromaticity`, `hsv`,
@@ -145,6 +154,9 @@ impl Default for RangefinderConfig {
             nonfree_pixels: 20,
             grouped_pixels: 2,
             probability_threshold: 0.075,
+            decision: Decision::OneClass,
+            obstacle_prior_ratio: 1.0,
+            min_obstacle_pixels: 5000,
             rejection_distance_m: 1.25,
             colour_space: rangefinder::ColourSpace::Rgb,
             bins_per_channel: 8,
@@ -154,6 +166,17 @@ impl Default for RangefinderConfig {
             training_fraction: 0.3,
         }
     }
+}
+
+/// How the rangefinder decides that a colour is free floor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Decision {
+    /// The paper's rule: free where the floor histogram's share is at least θ (eq. 5).
+    OneClass,
+    /// Free where the floor likelihood beats the obstacle likelihood (pixels behind the laser's
+    /// returns) by the prior odds; experiments (`eval accuracy`) only so far.
+    TwoClass,
 }
 
 /// What a robot does in the fleet.

@@ -4,8 +4,8 @@
 //! ground truth).
 
 use crate::stats::{Classification, DifferenceStats, difference_stats};
-use config::RangefinderConfig;
 use config::Role;
+use config::{Decision, RangefinderConfig};
 use omnicam::Omnicam;
 use rangefinder::{
     BeamFlag, CalibrationError, CalibrationSample, ColourHistogram, EquiangularFit, FreeSpaceClassifier,
@@ -79,6 +79,10 @@ pub struct AccuracyReport {
     pub frames: u64,
     /// Frames in the training segment (from the start).
     pub training_frames: u64,
+    /// The free-space rule used (`two_class` asked for but too few obstacle pixels: `one_class`).
+    pub decision_used: Decision,
+    /// Obstacle pixels collected (two-class rule).
+    pub obstacle_pixels: u64,
     /// Training pixels collected.
     pub training_pixels: u64,
     /// Histogram bins classified free at theta.
@@ -179,6 +183,11 @@ pub struct Trained {
     pub lookup: LookupTable,
     /// Training pixels.
     pub training_pixels: u64,
+    /// Obstacle pixels (behind the laser's returns) of the two-class rule.
+    pub obstacle_pixels: u64,
+    /// The rule the classifier uses (the two-class rule falls back to the one-class rule with
+    /// too few obstacle pixels).
+    pub decision_used: Decision,
 }
 
 /// Trains the histogram on frames `0..frames` and calibrates both range models from the same
@@ -193,6 +202,7 @@ pub fn train(
     let stride = camera.geometry.packed_stride_bytes();
     let training = TrainingPixels::new(&camera, stride, params.max_range_m);
     let mut histogram = ColourHistogram::with_layout(params.colour_layout())?;
+    let mut obstacles = ColourHistogram::with_layout(params.colour_layout())?;
     let mut frame = vec![0u8; camera.geometry.packed_frame_bytes()];
     let mut pixels = Vec::new();
     let mut training_pixels = 0u64;
@@ -206,9 +216,19 @@ pub fn train(
         pixels.clear();
         training_pixels += training.collect(&frame, &laser_view(&scan), params.training_margin_m, &mut pixels)? as u64;
         histogram.add_pixels(pixels.iter().copied());
+        if params.decision == Decision::TwoClass {
+            pixels.clear();
+            training.collect_obstacles(&frame, &laser_view(&scan), params.training_margin_m, &mut pixels)?;
+            obstacles.add_pixels(pixels.iter().copied());
+        }
         lasers.push(scan);
     }
-    let classifier = histogram.classifier(params.probability_threshold)?;
+    let two_class = params.decision == Decision::TwoClass && obstacles.total() >= params.min_obstacle_pixels;
+    let classifier = if two_class {
+        histogram.two_class_classifier(&obstacles, params.obstacle_prior_ratio, TWO_CLASS_MIN_FREE_SHARE)?
+    } else {
+        histogram.classifier(params.probability_threshold)?
+    };
     // Calibration scans go out to the rim: alpha (and so the max-range radius) is not known yet.
     let g = camera.geometry;
     let scanner = PolarScanner::with_radii(
@@ -245,8 +265,17 @@ pub fn train(
         alpha_fit,
         lookup,
         training_pixels,
+        obstacle_pixels: obstacles.total(),
+        decision_used: if two_class {
+            Decision::TwoClass
+        } else {
+            Decision::OneClass
+        },
     })
 }
+
+/// Two-class rule: the least share of the floor's pixels a free colour has.
+pub const TWO_CLASS_MIN_FREE_SHARE: f64 = 0.001;
 
 /// Runs the experiment on a scenario with its `[rangefinder]` parameters.
 pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyReport, AccuracyError> {
@@ -309,6 +338,8 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         frames: sim.frame_count,
         training_frames,
         training_pixels: trained.training_pixels,
+        decision_used: trained.decision_used,
+        obstacle_pixels: trained.obstacle_pixels,
         free_bins: trained.classifier.free_bins(),
         calibration_samples: trained.samples.len(),
         alpha_fit: trained.alpha_fit,

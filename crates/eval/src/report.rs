@@ -151,6 +151,26 @@ fn write_calibration(out: &mut String, r: &AccuracyReport) {
         "Eq. 6 fit: α = {:.2} px/rad, RMS {:.4} m over {} of {} samples (outliers trimmed). Lookup table: {} knots.\n",
         r.alpha_fit.alpha_px_per_rad, r.alpha_fit.rms_m, r.alpha_fit.inliers, r.alpha_fit.samples, r.lookup_knots
     );
+    let asked = r.params.decision;
+    let _ = writeln!(
+        out,
+        "Free-space rule: {}{}.\n",
+        match r.decision_used {
+            config::Decision::OneClass => "one-class (P = c / T ≥ θ, eq. 5)".to_owned(),
+            config::Decision::TwoClass => format!(
+                "two-class (floor likelihood ≥ {} × obstacle likelihood, {} obstacle pixels)",
+                r.params.obstacle_prior_ratio, r.obstacle_pixels
+            ),
+        },
+        if asked != r.decision_used {
+            format!(
+                " — the two-class rule was asked for, but only {} obstacle pixels were collected (fewer than {}): fell back to the one-class rule",
+                r.obstacle_pixels, r.params.min_obstacle_pixels
+            )
+        } else {
+            String::new()
+        }
+    );
 }
 
 /// Tables 2–4 against the laser, for each range model, with the paper's row.

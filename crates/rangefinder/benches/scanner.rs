@@ -4,8 +4,8 @@
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rangefinder::{
-    CalibrationSample, ColourHistogram, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScannerParams,
-    TrainingPixels, fit_alpha,
+    CalibrationSample, ColourHistogram, ColourLayout, ColourSpace, LaserScanView, LookupTable, PolarScanner,
+    RangeModel, RangeScan, ScannerParams, TrainingPixels, fit_alpha,
 };
 use std::hint::black_box;
 use world::{Simulation, parse_scenario};
@@ -68,6 +68,26 @@ fn benches(c: &mut Criterion) {
                 .expect("scan")
         })
     });
+    // The same scan with every other colour space's classifier (a 2^18-entry RGB table).
+    for space in [ColourSpace::Chromaticity, ColourSpace::Hsv, ColourSpace::C1c2c3] {
+        let mut h = ColourHistogram::with_layout(ColourLayout {
+            space,
+            bins_per_channel: 8,
+        })
+        .expect("layout");
+        h.add_pixels(pixels.iter().copied());
+        let other = h.classifier(0.01).expect("classifier");
+        c.bench_function(&format!("scanner_1024x768_table1/{}", space.name()), |b| {
+            b.iter(|| {
+                scanner
+                    .scan(black_box(&frames[1].0), &other, &model, &mut radii, &mut scan)
+                    .expect("scan")
+            })
+        });
+        c.bench_function(&format!("classifier_build/{}", space.name()), |b| {
+            b.iter(|| h.classifier(black_box(0.01)).expect("classifier"))
+        });
+    }
 
     // Calibration samples from the three frames (scans to the rim, as the trainer does).
     let rim = PolarScanner::with_radii(

@@ -259,14 +259,54 @@ impl ColourHistogram {
         }
         let min_count = theta * self.total as f64;
         let free_bin: Vec<bool> = self.counts.iter().map(|&c| c as f64 >= min_count && c > 0).collect();
+        Ok(self.table_of(free_bin))
+    }
+
+    /// The two-class (Bayes) classifier: a colour is free where its likelihood under the free
+    /// floor, `(c_free + 1) / (T_free + B)`, is at least `ratio` times its likelihood under the
+    /// obstacles, `(c_obst + 1) / (T_obst + B)` (Laplace-smoothed over the B bins; `ratio` is the
+    /// prior odds of an obstacle), and the floor has seen it at least `min_free_share` of the
+    /// time (so that a colour seen once on the floor and never on an obstacle is not free).
+    pub fn two_class_classifier(
+        &self,
+        obstacles: &ColourHistogram,
+        ratio: f64,
+        min_free_share: f64,
+    ) -> Result<FreeSpaceClassifier, HistogramError> {
+        self.same_layout(obstacles.layout)?;
+        if !(ratio.is_finite() && ratio > 0.0) {
+            return Err(HistogramError::Threshold(ratio));
+        }
+        if min_free_share.is_nan() || !(0.0..=1.0).contains(&min_free_share) {
+            return Err(HistogramError::Threshold(min_free_share));
+        }
+        if self.total == 0 {
+            return Err(HistogramError::Empty);
+        }
+        let bins = self.counts.len() as f64;
+        let free_norm = self.total as f64 + bins;
+        let obstacle_norm = obstacles.total as f64 + bins;
+        let min_count = min_free_share * self.total as f64;
+        let free_bin = (self.counts.iter().zip(&obstacles.counts))
+            .map(|(&f, &o)| {
+                f > 0
+                    && f as f64 >= min_count
+                    && (f as f64 + 1.0) / free_norm >= ratio * (o as f64 + 1.0) / obstacle_norm
+            })
+            .collect();
+        Ok(self.table_of(free_bin))
+    }
+
+    /// The pixel lookup table of a per-bin decision.
+    fn table_of(&self, free_bin: Vec<bool>) -> FreeSpaceClassifier {
         if self.layout.space == ColourSpace::Rgb {
             // The table is the bins themselves.
             let bits = self.layout.bins_per_channel.trailing_zeros();
-            return Ok(FreeSpaceClassifier {
+            return FreeSpaceClassifier {
                 bits,
                 shift: 8 - bits,
                 free: free_bin,
-            });
+            };
         }
         // Another space: a table over RGB at LUT_BITS per channel, each entry the decision of
         // the bin its cell's centre falls in, so that classifying a pixel stays one lookup.
@@ -281,7 +321,7 @@ impl ColourHistogram {
                 }
             }
         }
-        Ok(FreeSpaceClassifier { bits, shift, free })
+        FreeSpaceClassifier { bits, shift, free }
     }
 }
 
@@ -382,6 +422,34 @@ mod tests {
             }),
             Err(HistogramError::BinCount(128))
         );
+    }
+
+    #[test]
+    fn the_two_class_rule_frees_what_the_floor_shows_more_often_than_the_obstacles() {
+        let mut floor = ColourHistogram::new(8).expect("layout");
+        let mut obstacles = ColourHistogram::new(8).expect("layout");
+        // Grey floor, a little of it dark grey; the wall is dark grey too, and orange.
+        floor.add_pixels(std::iter::repeat_n([128u8, 128, 128], 900).chain(std::iter::repeat_n([70, 70, 70], 100)));
+        obstacles.add_pixels(std::iter::repeat_n([70u8, 70, 70], 500).chain(std::iter::repeat_n([230, 110, 20], 500)));
+        let c = floor.two_class_classifier(&obstacles, 1.0, 0.001).expect("classifier");
+        assert!(c.is_free(128, 128, 128));
+        // Dark grey: 10 % of the floor, 50 % of the obstacles: an obstacle colour.
+        assert!(!c.is_free(70, 70, 70));
+        assert!(!c.is_free(230, 110, 20) && !c.is_free(0, 255, 0));
+        // The one-class rule at θ = 0.05 calls dark grey free.
+        assert!(floor.classifier(0.05).expect("one class").is_free(70, 70, 70));
+        // Low prior odds of an obstacle let it through.
+        assert!(
+            floor
+                .two_class_classifier(&obstacles, 0.1, 0.001)
+                .expect("c")
+                .is_free(70, 70, 70)
+        );
+        assert!(matches!(
+            floor.two_class_classifier(&ColourHistogram::new(16).expect("l"), 1.0, 0.001),
+            Err(HistogramError::Layout { .. })
+        ));
+        assert!(floor.two_class_classifier(&obstacles, 0.0, 0.001).is_err());
     }
 
     #[test]

@@ -259,3 +259,33 @@ fn a_frame_smaller_than_the_scanned_radius_is_a_typed_error() {
         .unwrap_err();
     assert!(matches!(err, ScanError::FrameSize { actual: 100, .. }), "{err}");
 }
+
+#[test]
+fn obstacle_pixels_behind_the_laser_returns_show_the_walls_and_train_the_two_class_rule() {
+    // The robot near a wall: the floor within 3.8 m reaches past it on that side.
+    let mut sim = room(UNIFIED, 1.5, 0.0);
+    let f = frame(&mut sim);
+    let camera = sim.robots[0].camera();
+    let training = TrainingPixels::new(camera, camera.geometry.packed_stride_bytes(), 3.8);
+    let view = LaserScanView {
+        angle_min_rad: 0.0,
+        angle_increment_rad: 1f64.to_radians(),
+        ranges_m: &f.laser,
+        max_range_m: 19.8,
+    };
+    let (mut floor, mut walls) = (Vec::new(), Vec::new());
+    training.collect(&f.rgb, &view, 0.1, &mut floor).expect("floor");
+    let n = training
+        .collect_obstacles(&f.rgb, &view, 0.1, &mut walls)
+        .expect("obstacles");
+    assert!(n > 1_000, "only {n} obstacle pixels");
+    // The walls are red, the floor grey: most obstacle pixels are red.
+    let red = walls.iter().filter(|p| p[0] > 120 && p[1] < 80).count();
+    assert!(red * 10 > n * 8, "{red} of {n} obstacle pixels are wall-red");
+    let mut free = ColourHistogram::new(16).expect("layout");
+    free.add_pixels(floor);
+    let mut obstacles = ColourHistogram::new(16).expect("layout");
+    obstacles.add_pixels(walls);
+    let c = free.two_class_classifier(&obstacles, 1.0, 0.001).expect("classifier");
+    assert!(c.is_free(110, 110, 110) && !c.is_free(180, 40, 40));
+}

@@ -32,6 +32,19 @@ impl LaserScanView<'_> {
         let range = self.ranges_m[index as usize];
         Some(range.is_finite() && distance_m < range - margin_m)
     }
+
+    /// Whether the floor point at (`distance_m`, `bearing_rad`) lies behind the laser's return
+    /// on the nearest beam (farther than its range plus `margin_m`, on a beam that hit
+    /// something): its pixel shows the obstacle the beam hit (or what is beyond it), not the
+    /// floor. `None` outside the field of view.
+    pub fn is_behind_return(&self, distance_m: f64, bearing_rad: f64, margin_m: f64) -> Option<bool> {
+        let index = ((bearing_rad - self.angle_min_rad) / self.angle_increment_rad).round();
+        if !(index >= 0.0 && (index as usize) < self.ranges_m.len()) {
+            return None;
+        }
+        let range = self.ranges_m[index as usize];
+        Some(range.is_finite() && range < self.max_range_m && distance_m > range + margin_m)
+    }
 }
 
 /// Why training pixels could not be collected.
@@ -121,6 +134,32 @@ impl TrainingPixels {
         let before = out.len();
         for p in &self.pixels {
             if laser.is_free(f64::from(p.distance_m), f64::from(p.bearing_rad), margin_m) == Some(true) {
+                let o = p.offset as usize;
+                out.push([frame[o], frame[o + 1], frame[o + 2]]);
+            }
+        }
+        Ok(out.len() - before)
+    }
+
+    /// Appends to `out` the colours of the frame's pixels behind the laser's returns (see
+    /// [`LaserScanView::is_behind_return`]): the obstacle samples of the two-class rule.
+    /// Returns how many were added.
+    pub fn collect_obstacles(
+        &self,
+        frame: &[u8],
+        laser: &LaserScanView<'_>,
+        margin_m: f64,
+        out: &mut Vec<[u8; 3]>,
+    ) -> Result<usize, TrainingError> {
+        if frame.len() < self.needed_bytes {
+            return Err(TrainingError::FrameSize {
+                actual: frame.len(),
+                needed: self.needed_bytes,
+            });
+        }
+        let before = out.len();
+        for p in &self.pixels {
+            if laser.is_behind_return(f64::from(p.distance_m), f64::from(p.bearing_rad), margin_m) == Some(true) {
                 let o = p.offset as usize;
                 out.push([frame[o], frame[o + 1], frame[o + 2]]);
             }

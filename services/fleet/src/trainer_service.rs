@@ -94,6 +94,9 @@ impl Trainer {
         let fleet = c.fleet.name.clone();
         let (camera, camera_model_id) = crate::robot_camera(c, &config.robot_id)?;
         let r = &c.rangefinder;
+        if r.decision == config::Decision::TwoClass {
+            return Err(TrainerError::TwoClassInFleet.into());
+        }
         let settings = TrainerSettings {
             fleet: fleet.clone(),
             trainer_id: config.robot_id.clone(),

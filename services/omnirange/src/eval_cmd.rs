@@ -57,6 +57,10 @@ pub struct AccuracyArgs {
     /// Histogram bins per colour axis (power of two).
     #[arg(long)]
     pub bins: Option<u32>,
+    /// Free-space rule: one_class (the paper's, P >= theta) or two_class (against an obstacle
+    /// histogram).
+    #[arg(long, value_parser = parse_decision)]
+    pub decision: Option<config::Decision>,
     /// Colour space of the histogram: rgb (the paper's), chromaticity, hsv or c1c2c3.
     #[arg(long, value_parser = parse_colour_space)]
     pub colour_space: Option<rangefinder::ColourSpace>,
@@ -72,6 +76,14 @@ pub struct AccuracyArgs {
     /// Fraction of the frames used for training and calibration.
     #[arg(long)]
     pub training_fraction: Option<f64>,
+}
+
+fn parse_decision(text: &str) -> Result<config::Decision, String> {
+    match text {
+        "one_class" => Ok(config::Decision::OneClass),
+        "two_class" => Ok(config::Decision::TwoClass),
+        other => Err(format!("'{other}': expected one_class or two_class")),
+    }
 }
 
 fn parse_colour_space(text: &str) -> Result<rangefinder::ColourSpace, String> {
@@ -137,6 +149,9 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
     }
     if let Some(v) = args.colour_space {
         c.colour_space = v;
+    }
+    if let Some(v) = args.decision {
+        c.decision = v;
     }
     if let Some(v) = args.nonfree {
         c.nonfree_pixels = v;
