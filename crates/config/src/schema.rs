@@ -130,6 +130,10 @@ pub struct RangefinderConfig {
     /// Two-class rule: fewer obstacle pixels than this and the one-class rule is used (and the
     /// report says so).
     pub min_obstacle_pixels: u64,
+    /// Automatic parameters: choose the colour space, the rule and θ by agreement with the
+    /// trainer's laser on held-back frames (`eval accuracy` only so far; the fleet's trainer
+    /// refuses it).
+    pub auto_select: bool,
     /// Outlier rejection distance R, metres ("Rejectiondistance").
     pub rejection_distance_m: f64,
     /// The colour space of the histogram's bins (`rgb`, the paper's; `chromaticity`, `hsv`,
@@ -157,6 +161,7 @@ impl Default for RangefinderConfig {
             decision: Decision::OneClass,
             obstacle_prior_ratio: 1.0,
             min_obstacle_pixels: 5000,
+            auto_select: false,
             rejection_distance_m: 1.25,
             colour_space: rangefinder::ColourSpace::Rgb,
             bins_per_channel: 8,

@@ -25,6 +25,9 @@ pub enum AccuracyError {
     /// The named robot does not exist or is not a trainer.
     #[error("robot '{0}' is not a trainer of this scenario")]
     NotATrainer(String),
+    /// The automatic selection found no candidate that calibrates.
+    #[error("automatic parameters: no colour space, rule and θ could be calibrated on the held-back frames")]
+    NoCandidate,
     /// Too few frames for a training segment and an evaluation segment.
     #[error("{frames} frames: need at least 2 (one to train, one to evaluate)")]
     TooFewFrames {
@@ -81,6 +84,9 @@ pub struct AccuracyReport {
     pub training_frames: u64,
     /// The free-space rule used (`two_class` asked for but too few obstacle pixels: `one_class`).
     pub decision_used: Decision,
+    /// The automatic choice of colour space, rule and θ (`auto_select`), with every
+    /// candidate's score; `params` holds what it chose.
+    pub auto: Option<crate::auto_select::AutoChoice>,
     /// Obstacle pixels collected (two-class rule).
     pub obstacle_pixels: u64,
     /// Training pixels collected.
@@ -279,10 +285,19 @@ pub const TWO_CLASS_MIN_FREE_SHARE: f64 = 0.001;
 
 /// Runs the experiment on a scenario with its `[rangefinder]` parameters.
 pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyReport, AccuracyError> {
-    let params = scenario.rangefinder.clone();
+    let mut params = scenario.rangefinder.clone();
     let mut sim = Simulation::new(scenario);
     let t = trainer(&sim, robot)?;
     let training_frames = training_frames(&sim, &params)?;
+    let auto = if params.auto_select {
+        let choice = crate::auto_select::choose(&mut sim, t.index, training_frames, &params)?;
+        params.colour_space = choice.chosen.colour_space;
+        params.decision = choice.chosen.decision;
+        params.probability_threshold = choice.chosen.theta;
+        Some(choice)
+    } else {
+        None
+    };
     let trained = train(&mut sim, t.index, training_frames, &params)?;
     let h = t.camera.viewpoint_height_m;
     let eq6 = RangeModel::Equiangular {
@@ -340,6 +355,7 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         training_pixels: trained.training_pixels,
         decision_used: trained.decision_used,
         obstacle_pixels: trained.obstacle_pixels,
+        auto,
         free_bins: trained.classifier.free_bins(),
         calibration_samples: trained.samples.len(),
         alpha_fit: trained.alpha_fit,

@@ -2,6 +2,7 @@
 //! paper's tables and figures. Pure: returns reports and in-memory images; the CLI writes files.
 
 pub mod accuracy;
+pub mod auto_select;
 pub mod figures;
 pub mod fleet_run;
 pub mod map_building;

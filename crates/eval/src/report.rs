@@ -81,6 +81,7 @@ pub fn markdown(r: &AccuracyReport) -> String {
     write_intro(&mut out, r);
     write_table1(&mut out, r);
     write_calibration(&mut out, r);
+    write_auto_choice(&mut out, r);
     write_tables_2_to_4(&mut out, r);
     write_all_statistics(&mut out, r);
     write_classification(&mut out, r);
@@ -171,6 +172,32 @@ fn write_calibration(out: &mut String, r: &AccuracyReport) {
             String::new()
         }
     );
+}
+
+/// The automatic choice of colour space, rule and θ, with every candidate's score.
+fn write_auto_choice(out: &mut String, r: &AccuracyReport) {
+    let Some(auto) = &r.auto else { return };
+    let name = |c: &crate::auto_select::Candidate| match c.decision {
+        config::Decision::OneClass => format!("{} one-class θ = {}", c.colour_space.name(), c.theta),
+        config::Decision::TwoClass => format!("{} two-class", c.colour_space.name()),
+    };
+    let _ = writeln!(
+        out,
+        "## Automatic parameters\n\nChosen on {} held-back training frames (mean range error against the laser, misses and inventions counted): **{}**, {:.2} cm.\n",
+        auto.held_back_frames,
+        name(&auto.chosen),
+        auto.score_m * 100.0
+    );
+    let _ = writeln!(out, "| candidate | score |\n|---|---|");
+    for c in &auto.candidates {
+        let score = match (&c.score_m, &c.failure) {
+            (Some(m), _) => format!("{:.2} cm", m * 100.0),
+            (None, Some(why)) => format!("out: {why}"),
+            (None, None) => "out".to_owned(),
+        };
+        let _ = writeln!(out, "| {} | {score} |", name(&c.candidate));
+    }
+    let _ = writeln!(out);
 }
 
 /// Tables 2–4 against the laser, for each range model, with the paper's row.

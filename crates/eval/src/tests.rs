@@ -141,3 +141,35 @@ fn the_matcher_recovers_a_known_offset_for_laser_and_omnicam_scans() {
     );
     check("omnicam", oa, ob, pa, pb);
 }
+
+#[test]
+fn automatic_parameters_score_every_candidate_and_pick_the_best_that_calibrates() {
+    let mut scenario = parse_scenario(ROOM, "room.toml").expect("room");
+    scenario.rangefinder.bins_per_channel = 8;
+    scenario.rangefinder.min_obstacle_pixels = 1000;
+    let params = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let choice = crate::auto_select::choose(&mut sim, 0, 8, &params).expect("a choice");
+    assert_eq!(choice.held_back_frames, 2, "frames 3 and 7 of 0..8");
+    // Five thresholds per space, and the two-class rule where obstacle pixels suffice.
+    let one_class = choice
+        .candidates
+        .iter()
+        .filter(|c| c.candidate.decision == config::Decision::OneClass)
+        .count();
+    assert_eq!(one_class, 4 * crate::auto_select::THETAS.len());
+    let scores: Vec<f64> = choice.candidates.iter().filter_map(|c| c.score_m).collect();
+    assert!(!scores.is_empty());
+    assert!(
+        scores.iter().all(|&s| s >= choice.score_m),
+        "the chosen score is the lowest"
+    );
+    assert!(
+        choice.score_m < 0.5,
+        "the best candidate is within 50 cm on average: {}",
+        choice.score_m
+    );
+    for c in &choice.candidates {
+        assert_eq!(c.score_m.is_none(), c.failure.is_some(), "{c:?}");
+    }
+}

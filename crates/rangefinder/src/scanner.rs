@@ -91,6 +91,11 @@ pub struct PolarScanner {
 }
 
 impl PolarScanner {
+    /// The image geometry it scans.
+    pub fn geometry(&self) -> ImageGeometry {
+        self.geometry
+    }
+
     /// Scanlines from just outside the self-mask to the radius of `params.max_range_m` under
     /// `model` (or the rim, whichever is nearer).
     pub fn new(

@@ -28,11 +28,9 @@ pub enum TrainerError {
     /// Calibration fit.
     #[error("calibration: {0}")]
     Calibration(#[from] CalibrationError),
-    /// The fleet's trainer implements the paper's one-class rule only so far.
-    #[error(
-        "[rangefinder] decision = \"two_class\" is implemented in `eval accuracy` only; the fleet's trainer publishes one-class histograms"
-    )]
-    TwoClassInFleet,
+    /// A `[rangefinder]` setting the experiments have and the fleet's trainer not yet.
+    #[error("[rangefinder] {0} is implemented in `eval accuracy` only so far, not in the fleet's trainer")]
+    NotInFleet(&'static str),
     /// The frame's rows are padded; the trainer reads tightly packed frames only.
     #[error("frame rows are {stride_bytes} bytes apart; the trainer needs packed rows of {packed_bytes}")]
     Stride {

@@ -95,7 +95,10 @@ impl Trainer {
         let (camera, camera_model_id) = crate::robot_camera(c, &config.robot_id)?;
         let r = &c.rangefinder;
         if r.decision == config::Decision::TwoClass {
-            return Err(TrainerError::TwoClassInFleet.into());
+            return Err(TrainerError::NotInFleet("decision = \"two_class\"").into());
+        }
+        if r.auto_select {
+            return Err(TrainerError::NotInFleet("auto_select = true").into());
         }
         let settings = TrainerSettings {
             fleet: fleet.clone(),

@@ -61,6 +61,10 @@ pub struct AccuracyArgs {
     /// histogram).
     #[arg(long, value_parser = parse_decision)]
     pub decision: Option<config::Decision>,
+    /// Automatic parameters: choose colour space, rule and theta on held-back training frames
+    /// (overrides --colour-space, --decision and --theta).
+    #[arg(long)]
+    pub auto: bool,
     /// Colour space of the histogram: rgb (the paper's), chromaticity, hsv or c1c2c3.
     #[arg(long, value_parser = parse_colour_space)]
     pub colour_space: Option<rangefinder::ColourSpace>,
@@ -152,6 +156,9 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
     }
     if let Some(v) = args.decision {
         c.decision = v;
+    }
+    if args.auto {
+        c.auto_select = true;
     }
     if let Some(v) = args.nonfree {
         c.nonfree_pixels = v;
