@@ -15,8 +15,8 @@ pub use load::{
 };
 pub use rig::{camera_model_id, camera_of};
 pub use schema::{
-    CameraConfig, Config, Decision, FleetConfig, LaserConfig, Localisation, OdometryConfig, Pacing, RangefinderConfig,
-    RobotConfig, Role,
+    CameraConfig, Config, Decision, FleetConfig, LaserConfig, Localisation, OdometryConfig, Pacing, Protocol,
+    RangefinderConfig, RobotConfig, Role,
 };
 pub use toml_check::{ConfigError, parse_checked};
 

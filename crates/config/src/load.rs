@@ -167,6 +167,13 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
         1e3,
         "1e-3..=1e3",
     )?;
+    c.finite_in(
+        &at("half_life_frames"),
+        r.half_life_frames,
+        0.0,
+        1e6,
+        "0 (never forget) ..=1e6 frames",
+    )?;
     let max_bins = match r.colour_space {
         rangefinder::ColourSpace::Rgb => 256,
         _ => rangefinder::histogram::MAX_FEATURE_BINS,

@@ -130,6 +130,13 @@ pub struct RangefinderConfig {
     /// Two-class rule: fewer obstacle pixels than this and the one-class rule is used (and the
     /// report says so).
     pub min_obstacle_pixels: u64,
+    /// The accuracy experiment's protocol: `paper` (train on the first `training_fraction` of
+    /// the frames, then test) or `online` (keep learning: each frame is scanned with the model
+    /// learned from the frames before it). Experiments only.
+    pub protocol: Protocol,
+    /// Forgetting: the floor histogram's half-life in frames (0: never forget). `online`
+    /// protocol only so far.
+    pub half_life_frames: f64,
     /// Automatic parameters: choose the colour space, the rule and θ by agreement with the
     /// trainer's laser on held-back frames (`eval accuracy` only so far; the fleet's trainer
     /// refuses it).
@@ -162,6 +169,8 @@ impl Default for RangefinderConfig {
             obstacle_prior_ratio: 1.0,
             min_obstacle_pixels: 5000,
             auto_select: false,
+            protocol: Protocol::Paper,
+            half_life_frames: 0.0,
             rejection_distance_m: 1.25,
             colour_space: rangefinder::ColourSpace::Rgb,
             bins_per_channel: 8,
@@ -171,6 +180,16 @@ impl Default for RangefinderConfig {
             training_fraction: 0.3,
         }
     }
+}
+
+/// The accuracy experiment's protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Protocol {
+    /// Train on the first frames, then test (the paper's; comparable with its tables).
+    Paper,
+    /// Learning never stops: every frame is scanned with the model of the frames before it.
+    Online,
 }
 
 /// How the rangefinder decides that a colour is free floor.

@@ -5,7 +5,7 @@
 
 use crate::stats::{Classification, DifferenceStats, difference_stats};
 use config::Role;
-use config::{Decision, RangefinderConfig};
+use config::{Decision, Protocol, RangefinderConfig};
 use omnicam::Omnicam;
 use rangefinder::{
     BeamFlag, CalibrationError, CalibrationSample, ColourHistogram, EquiangularFit, FreeSpaceClassifier,
@@ -191,6 +191,8 @@ pub struct Trained {
     pub training_pixels: u64,
     /// Obstacle pixels (behind the laser's returns) of the two-class rule.
     pub obstacle_pixels: u64,
+    /// The obstacle histogram (empty unless the two-class rule is asked for).
+    pub obstacles: ColourHistogram,
     /// The rule the classifier uses (the two-class rule falls back to the one-class rule with
     /// too few obstacle pixels).
     pub decision_used: Decision,
@@ -272,6 +274,7 @@ pub fn train(
         lookup,
         training_pixels,
         obstacle_pixels: obstacles.total(),
+        obstacles,
         decision_used: if two_class {
             Decision::TwoClass
         } else {
@@ -299,6 +302,8 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         None
     };
     let trained = train(&mut sim, t.index, training_frames, &params)?;
+    let mut learner = OnlineLearner::new(&t.camera, &params, &trained);
+    let mut classifier = trained.classifier.clone();
     let h = t.camera.viewpoint_height_m;
     let eq6 = RangeModel::Equiangular {
         viewpoint_height_m: h,
@@ -326,9 +331,13 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
             return Err(AccuracyError::NoTrainer);
         };
         let pose = sim.true_pose(t.index, k);
-        count_classification(&mut classification, &trained.classifier, &frame, &labels, &floor_pixels);
-        scanner_eq6.scan(&frame, &trained.classifier, &eq6, &mut radii, &mut scan_eq6)?;
-        scanner_lut.scan(&frame, &trained.classifier, &lookup, &mut radii, &mut scan_lut)?;
+        count_classification(&mut classification, &classifier, &frame, &labels, &floor_pixels);
+        scanner_eq6.scan(&frame, &classifier, &eq6, &mut radii, &mut scan_eq6)?;
+        scanner_lut.scan(&frame, &classifier, &lookup, &mut radii, &mut scan_lut)?;
+        if params.protocol == Protocol::Online {
+            // Learning never stops: this frame trains the model the next frame is scanned with.
+            classifier = learner.learn(&frame, &laser)?;
+        }
         for beam in 0..laser.ranges_m.len() {
             let bearing = laser.bearing_rad(beam);
             let line = scanline_of(bearing, scan_eq6.len());
@@ -356,7 +365,7 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         decision_used: trained.decision_used,
         obstacle_pixels: trained.obstacle_pixels,
         auto,
-        free_bins: trained.classifier.free_bins(),
+        free_bins: classifier.free_bins(),
         calibration_samples: trained.samples.len(),
         alpha_fit: trained.alpha_fit,
         lookup_knots: trained.lookup.radius_px.len(),
@@ -367,9 +376,64 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         lookup_laser_pairs: acc_lut.laser.iter().map(|(r, o)| (*r, r - o)).collect(),
         worst_frame: worst.0,
         worst_frame_mean_abs_m: worst.1,
-        trained_classifier: trained.classifier,
+        trained_classifier: classifier,
         trained_lookup: trained.lookup,
     })
+}
+
+/// The `online` protocol's learner: after each evaluated frame, the floor (and obstacle)
+/// histogram forgets (the half-life) and learns that frame's pixels, and the classifier is
+/// rebuilt with the rule the training segment chose.
+pub(crate) struct OnlineLearner<'p> {
+    params: &'p RangefinderConfig,
+    training: TrainingPixels,
+    floor: ColourHistogram,
+    obstacles: ColourHistogram,
+    two_class: bool,
+    decay: f64,
+    pixels: Vec<[u8; 3]>,
+}
+
+impl<'p> OnlineLearner<'p> {
+    pub(crate) fn new(camera: &Omnicam, params: &'p RangefinderConfig, trained: &Trained) -> Self {
+        let half_life = params.half_life_frames;
+        Self {
+            params,
+            training: TrainingPixels::new(camera, camera.geometry.packed_stride_bytes(), params.max_range_m),
+            floor: trained.histogram.clone(),
+            obstacles: trained.obstacles.clone(),
+            two_class: trained.decision_used == Decision::TwoClass,
+            decay: if half_life > 0.0 {
+                0.5f64.powf(1.0 / half_life)
+            } else {
+                1.0
+            },
+            pixels: Vec::new(),
+        }
+    }
+
+    pub(crate) fn learn(&mut self, frame: &[u8], laser: &LaserScan) -> Result<FreeSpaceClassifier, AccuracyError> {
+        let p = self.params;
+        if self.decay < 1.0 {
+            self.floor.scale(self.decay);
+            self.obstacles.scale(self.decay);
+        }
+        self.pixels.clear();
+        self.training
+            .collect(frame, &laser_view(laser), p.training_margin_m, &mut self.pixels)?;
+        self.floor.add_pixels(self.pixels.iter().copied());
+        if self.two_class {
+            self.pixels.clear();
+            self.training
+                .collect_obstacles(frame, &laser_view(laser), p.training_margin_m, &mut self.pixels)?;
+            self.obstacles.add_pixels(self.pixels.iter().copied());
+            Ok(self
+                .floor
+                .two_class_classifier(&self.obstacles, p.obstacle_prior_ratio, TWO_CLASS_MIN_FREE_SHARE)?)
+        } else {
+            Ok(self.floor.classifier(p.probability_threshold)?)
+        }
+    }
 }
 
 /// Counts one frame's pixel classification (`floor_pixels`: pixel indices whose ray meets the

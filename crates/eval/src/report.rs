@@ -152,6 +152,20 @@ fn write_calibration(out: &mut String, r: &AccuracyReport) {
         "Eq. 6 fit: α = {:.2} px/rad, RMS {:.4} m over {} of {} samples (outliers trimmed). Lookup table: {} knots.\n",
         r.alpha_fit.alpha_px_per_rad, r.alpha_fit.rms_m, r.alpha_fit.inliers, r.alpha_fit.samples, r.lookup_knots
     );
+    let _ = writeln!(
+        out,
+        "Protocol: {}.\n",
+        match (r.params.protocol, r.params.half_life_frames) {
+            (config::Protocol::Paper, _) =>
+                "paper (train on the training segment, then test every later frame)".to_owned(),
+            (config::Protocol::Online, h) if h > 0.0 => format!(
+                "online (every later frame scanned with the model learned from all the frames before it; the histogram's half-life {h} frames)"
+            ),
+            (config::Protocol::Online, _) =>
+                "online (every later frame scanned with the model learned from all the frames before it; no forgetting)"
+                    .to_owned(),
+        }
+    );
     let asked = r.params.decision;
     let _ = writeln!(
         out,

@@ -173,3 +173,52 @@ fn automatic_parameters_score_every_candidate_and_pick_the_best_that_calibrates(
         assert_eq!(c.score_m.is_none(), c.failure.is_some(), "{c:?}");
     }
 }
+
+#[test]
+fn the_online_learner_learns_a_new_floor_and_forgets_the_old_one() {
+    // Trained on the room's bare floor; then the same route over a floor coated green-grey.
+    let coated = ROOM.replace("colour = [128, 127, 123]", "colour = [96, 128, 112]");
+    let mut bare = Simulation::new(parse_scenario(ROOM, "room.toml").expect("room"));
+    let mut params = bare.scenario.rangefinder.clone();
+    params.probability_threshold = 0.05;
+    params.half_life_frames = 2.0;
+    let trained = train(&mut bare, 0, 3, &params).expect("train");
+    let mut sim = Simulation::new(parse_scenario(&coated, "coated.toml").expect("coated"));
+    let camera = *sim.robots[0].camera();
+    let g = camera.geometry;
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    // The floors' colours as the camera sees them (lit): the mean of frame 0's floor pixels.
+    let mut floor_colour = |sim: &mut Simulation| {
+        sim.render_frame(0, 0, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let laser = sim.laser_scan(0, 0).expect("laser");
+        let training = rangefinder::TrainingPixels::new(&camera, g.packed_stride_bytes(), 3.8);
+        let mut pixels = Vec::new();
+        training
+            .collect(&frame, &crate::accuracy::laser_view(&laser), 0.1, &mut pixels)
+            .expect("pixels");
+        let n = pixels.len() as f64;
+        let mean = |c: usize| (pixels.iter().map(|p| f64::from(p[c])).sum::<f64>() / n).round() as u8;
+        [mean(0), mean(1), mean(2)]
+    };
+    let (bare_rgb, coated_rgb) = (floor_colour(&mut bare), floor_colour(&mut sim));
+    let free = |c: &rangefinder::FreeSpaceClassifier, [r, g, b]: [u8; 3]| c.is_free(r, g, b);
+    assert!(
+        free(&trained.classifier, bare_rgb) && !free(&trained.classifier, coated_rgb),
+        "bare {bare_rgb:?}, coated {coated_rgb:?}"
+    );
+    let mut learner = crate::accuracy::OnlineLearner::new(&camera, &params, &trained);
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    let mut classifier = trained.classifier.clone();
+    for k in 0..8 {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let laser = sim.laser_scan(0, k).expect("laser");
+        classifier = learner.learn(&frame, &laser).expect("learn");
+    }
+    assert!(free(&classifier, coated_rgb), "the coating is learned");
+    assert!(
+        !free(&classifier, bare_rgb),
+        "a half-life of 2 frames forgot the bare floor in 8"
+    );
+}

@@ -159,6 +159,19 @@ impl ColourHistogram {
         Ok(self.counts[self.bin(rgb)] as f64 / self.total as f64)
     }
 
+    /// Multiplies every count by `factor` (0..=1, rounded to the nearest count) and bumps the
+    /// version: forgetting, e.g. `0.5^(1/h)` per frame for a half-life of `h` frames.
+    pub fn scale(&mut self, factor: f64) {
+        let factor = factor.clamp(0.0, 1.0);
+        let mut total = 0;
+        for c in &mut self.counts {
+            *c = (*c as f64 * factor).round() as u64;
+            total += *c;
+        }
+        self.total = total;
+        self.version += 1;
+    }
+
     /// Adds another histogram's counts (same layout) and bumps the version.
     pub fn merge(&mut self, other: &ColourHistogram) -> Result<(), HistogramError> {
         self.same_layout(other.layout)?;
@@ -450,6 +463,19 @@ mod tests {
             Err(HistogramError::Layout { .. })
         ));
         assert!(floor.two_class_classifier(&obstacles, 0.0, 0.001).is_err());
+    }
+
+    #[test]
+    fn scaling_forgets_counts_and_keeps_the_total_consistent() {
+        let mut h = ColourHistogram::new(8).expect("layout");
+        h.add_pixels(std::iter::repeat_n([100u8, 100, 100], 1000).chain(std::iter::repeat_n([10, 200, 30], 3)));
+        let v = h.version();
+        h.scale(0.5);
+        assert_eq!(h.total(), 500 + 2, "1000 → 500, 3 → 1.5 → 2");
+        assert!(h.version() > v);
+        assert_eq!(h.to_sparse().entries.iter().map(|e| e.1).sum::<u64>(), h.total());
+        h.scale(0.0);
+        assert_eq!(h.total(), 0);
     }
 
     #[test]

@@ -97,6 +97,9 @@ impl Trainer {
         if r.decision == config::Decision::TwoClass {
             return Err(TrainerError::NotInFleet("decision = \"two_class\"").into());
         }
+        if r.half_life_frames > 0.0 {
+            return Err(TrainerError::NotInFleet("half_life_frames > 0").into());
+        }
         if r.auto_select {
             return Err(TrainerError::NotInFleet("auto_select = true").into());
         }

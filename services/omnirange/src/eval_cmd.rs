@@ -61,6 +61,13 @@ pub struct AccuracyArgs {
     /// histogram).
     #[arg(long, value_parser = parse_decision)]
     pub decision: Option<config::Decision>,
+    /// Protocol: paper (train on the first frames, then test; the default) or online (every
+    /// frame scanned with the model learned from the frames before it).
+    #[arg(long, value_parser = parse_protocol)]
+    pub protocol: Option<config::Protocol>,
+    /// Forgetting (online protocol): the histogram's half-life in frames (0: never forget).
+    #[arg(long)]
+    pub half_life_frames: Option<f64>,
     /// Automatic parameters: choose colour space, rule and theta on held-back training frames
     /// (overrides --colour-space, --decision and --theta).
     #[arg(long)]
@@ -80,6 +87,14 @@ pub struct AccuracyArgs {
     /// Fraction of the frames used for training and calibration.
     #[arg(long)]
     pub training_fraction: Option<f64>,
+}
+
+fn parse_protocol(text: &str) -> Result<config::Protocol, String> {
+    match text {
+        "paper" => Ok(config::Protocol::Paper),
+        "online" => Ok(config::Protocol::Online),
+        other => Err(format!("'{other}': expected paper or online")),
+    }
 }
 
 fn parse_decision(text: &str) -> Result<config::Decision, String> {
@@ -159,6 +174,15 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
     }
     if args.auto {
         c.auto_select = true;
+    }
+    if let Some(v) = args.protocol {
+        c.protocol = v;
+    }
+    if let Some(v) = args.half_life_frames {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("--half-life-frames {v}: need a number of frames >= 0 (0: never forget)");
+        }
+        c.half_life_frames = v;
     }
     if let Some(v) = args.nonfree {
         c.nonfree_pixels = v;
