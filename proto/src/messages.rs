@@ -57,6 +57,19 @@ pub enum ColourSpace {
     C1c2c3,
 }
 
+impl ColourSpace {
+    /// Bins of this space's layout with `bins_per_channel` bins per colour axis (the layouts
+    /// are defined in `rangefinder::colour`; a test in `service_cores` checks that they agree).
+    pub fn bins(self, bins_per_channel: u32) -> u64 {
+        let b = u64::from(bins_per_channel);
+        match self {
+            ColourSpace::Rgb => b * b * b,
+            ColourSpace::Chromaticity | ColourSpace::Hsv => b * b * 4,
+            ColourSpace::C1c2c3 => b * b * b * 2,
+        }
+    }
+}
+
 /// A colour histogram update from a trainer: counts to add (`full = false`) or the whole
 /// histogram (`full = true`, for late joiners).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -101,7 +114,7 @@ impl Message for HistogramUpdate {
         if !(0.0..=1.0).contains(&self.theta) {
             return Err(("theta".into(), format!("{} is outside [0, 1]", self.theta)));
         }
-        let bins = u64::from(b).pow(3);
+        let bins = self.colour_space.bins(b);
         let mut sum = 0u64;
         let mut last: Option<u32> = None;
         for (i, &(index, count)) in self.entries.iter().enumerate() {

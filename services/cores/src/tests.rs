@@ -299,3 +299,38 @@ fn the_trainer_refits_its_calibration_and_a_failed_fit_neither_stops_training_no
     // every 2 frames: frame 5 failed, frame 7 fits version 2 on frames 6–7.
     assert_eq!(versions, vec![(3, 1), (7, 2)]);
 }
+
+#[test]
+fn the_wire_and_the_rangefinder_agree_on_every_layout_and_an_update_in_any_space_applies() {
+    use rangefinder::{ColourHistogram, ColourLayout, ColourSpace};
+    for space in ColourSpace::ALL {
+        for bins_per_channel in [2, 8, 64] {
+            let layout = ColourLayout {
+                space,
+                bins_per_channel,
+            };
+            let mut h = ColourHistogram::with_layout(layout).expect("layout");
+            // Colours spread over the whole cube, so that the highest bins are used too.
+            h.add_pixels((0..4096u32).map(|i| [(i * 37 % 256) as u8, (i * 101 % 256) as u8, (i * 13 % 256) as u8]));
+            let update = crate::convert::update_of("f", "t1", &h.to_sparse(), 0.05, true);
+            assert_eq!(
+                update.colour_space.bins(bins_per_channel),
+                layout.bins() as u64,
+                "{space:?}/{bins_per_channel}"
+            );
+            let bytes = proto::encode(&update).expect("a valid update encodes");
+            let back: HistogramUpdate = proto::decode(&bytes).expect("decodes");
+            let g = omnicam::ImageGeometry {
+                width_px: 64,
+                height_px: 64,
+                centre_px: [32.0, 32.0],
+                rim_radius_px: 30.0,
+                self_mask_radius_px: 4.0,
+                flip_lr: false,
+            };
+            let mut ranger = RangerCore::new("r1", g, rangefinder::ScannerParams::default());
+            ranger.on_histogram(&back).expect("a ranger applies it");
+            assert_eq!(ranger.histogram_version(), h.version());
+        }
+    }
+}
