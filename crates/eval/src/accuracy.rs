@@ -294,9 +294,7 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
     let training_frames = training_frames(&sim, &params)?;
     let auto = if params.auto_select {
         let choice = crate::auto_select::choose(&mut sim, t.index, training_frames, &params)?;
-        params.colour_space = choice.chosen.colour_space;
-        params.decision = choice.chosen.decision;
-        params.probability_threshold = choice.chosen.theta;
+        params = choice.applied_to(&params);
         Some(choice)
     } else {
         None

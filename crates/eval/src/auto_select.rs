@@ -56,6 +56,18 @@ pub struct AutoChoice {
     pub candidates: Vec<Scored>,
 }
 
+impl AutoChoice {
+    /// `params` with the chosen colour space, rule and θ.
+    pub fn applied_to(&self, params: &RangefinderConfig) -> RangefinderConfig {
+        RangefinderConfig {
+            colour_space: self.chosen.colour_space,
+            decision: self.chosen.decision,
+            probability_threshold: self.chosen.theta,
+            ..params.clone()
+        }
+    }
+}
+
 struct Frames {
     rgb: Vec<Vec<u8>>,
     lasers: Vec<LaserScan>,

@@ -133,10 +133,14 @@ pub fn truth_grid(world: &SimWorld, resolution_m: f64) -> TruthGrid {
 
 /// Runs the experiment: trains on the training segment, then maps the whole route four ways.
 pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingReport, AccuracyError> {
-    let params = scenario.rangefinder.clone();
+    let mut params = scenario.rangefinder.clone();
     let mut sim = Simulation::new(scenario);
     let index = trainer_index(&sim, robot)?;
     let training_frames = training_frames(&sim, &params)?;
+    if params.auto_select {
+        let choice = crate::auto_select::choose(&mut sim, index, training_frames, &params)?;
+        params = choice.applied_to(&params);
+    }
     let trained = train(&mut sim, index, training_frames, &params)?;
     let camera = *sim.robots[index].camera();
     let g = camera.geometry;
