@@ -9,8 +9,8 @@ use config::{Decision, Protocol, RangefinderConfig};
 use omnicam::Omnicam;
 use rangefinder::{
     BeamFlag, CalibrationError, CalibrationSample, ColourHistogram, EquiangularFit, FreeSpaceClassifier,
-    HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, ScannerParams,
-    TrainingError, TrainingPixels, fit_alpha, pair_calibration_samples, scanline_of,
+    HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, TrainingError,
+    TrainingPixels, fit_alpha, pair_calibration_samples, scanline_of,
 };
 use serde::Serialize;
 use world::scene::CastScratch;
@@ -239,16 +239,7 @@ pub fn train(
     };
     // Calibration scans go out to the rim: alpha (and so the max-range radius) is not known yet.
     let g = camera.geometry;
-    let scanner = PolarScanner::with_radii(
-        g,
-        stride,
-        ScannerParams {
-            rejection_m: None,
-            ..params.scanner_params()
-        },
-        g.self_mask_radius_px + 2.0,
-        g.rim_radius_px,
-    )?;
+    let scanner = PolarScanner::to_rim(g, stride, params.scanner_params())?;
     let mut samples = Vec::new();
     let mut radii = Vec::new();
     for (k, scan) in (0..frames).zip(&lasers) {

@@ -13,7 +13,7 @@ use crate::accuracy::{AccuracyError, TWO_CLASS_MIN_FREE_SHARE, laser_view};
 use config::{Decision, RangefinderConfig};
 use rangefinder::{
     BeamFlag, ColourHistogram, ColourLayout, ColourSpace, FreeSpaceClassifier, LookupTable, PolarScanner, RangeModel,
-    RangeScan, ScannerParams, TrainingPixels, pair_calibration_samples, scanline_of,
+    RangeScan, TrainingPixels, pair_calibration_samples, scanline_of,
 };
 use serde::Serialize;
 use world::{LaserScan, Simulation};
@@ -101,16 +101,7 @@ pub fn choose(
             .push(sim.laser_scan(robot, k).ok_or(AccuracyError::NoTrainer)?);
     }
     let training = TrainingPixels::new(&camera, stride, params.max_range_m);
-    let rim_scanner = PolarScanner::with_radii(
-        g,
-        stride,
-        ScannerParams {
-            rejection_m: None,
-            ..params.scanner_params()
-        },
-        g.self_mask_radius_px + 2.0,
-        g.rim_radius_px,
-    )?;
+    let rim_scanner = PolarScanner::to_rim(g, stride, params.scanner_params())?;
     let mut scored = Vec::new();
     for colour_space in ColourSpace::ALL {
         let layout = ColourLayout {

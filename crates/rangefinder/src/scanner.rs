@@ -91,6 +91,21 @@ pub struct PolarScanner {
 }
 
 impl PolarScanner {
+    /// The calibration scanner: scanlines from just outside the self-mask to the mirror rim
+    /// (the range model is not known yet), no outlier rejection.
+    pub fn to_rim(geometry: ImageGeometry, stride_bytes: usize, params: ScannerParams) -> Result<Self, ScanError> {
+        Self::with_radii(
+            geometry,
+            stride_bytes,
+            ScannerParams {
+                rejection_m: None,
+                ..params
+            },
+            geometry.self_mask_radius_px + 2.0,
+            geometry.rim_radius_px,
+        )
+    }
+
     /// The image geometry it scans.
     pub fn geometry(&self) -> ImageGeometry {
         self.geometry

@@ -22,14 +22,16 @@ impl LaserScanView<'_> {
         self.angle_min_rad + i as f64 * self.angle_increment_rad
     }
 
+    /// The range of the beam nearest `bearing_rad`; `None` outside the field of view.
+    fn nearest_range(&self, bearing_rad: f64) -> Option<f64> {
+        let index = ((bearing_rad - self.angle_min_rad) / self.angle_increment_rad).round();
+        (index >= 0.0 && (index as usize) < self.ranges_m.len()).then(|| self.ranges_m[index as usize])
+    }
+
     /// Whether the floor point at (`distance_m`, `bearing_rad`) is free according to the laser
     /// (closer than the nearest beam's range less `margin_m`); `None` outside its field of view.
     pub fn is_free(&self, distance_m: f64, bearing_rad: f64, margin_m: f64) -> Option<bool> {
-        let index = ((bearing_rad - self.angle_min_rad) / self.angle_increment_rad).round();
-        if !(index >= 0.0 && (index as usize) < self.ranges_m.len()) {
-            return None;
-        }
-        let range = self.ranges_m[index as usize];
+        let range = self.nearest_range(bearing_rad)?;
         Some(range.is_finite() && distance_m < range - margin_m)
     }
 
@@ -38,11 +40,7 @@ impl LaserScanView<'_> {
     /// something): its pixel shows the obstacle the beam hit (or what is beyond it), not the
     /// floor. `None` outside the field of view.
     pub fn is_behind_return(&self, distance_m: f64, bearing_rad: f64, margin_m: f64) -> Option<bool> {
-        let index = ((bearing_rad - self.angle_min_rad) / self.angle_increment_rad).round();
-        if !(index >= 0.0 && (index as usize) < self.ranges_m.len()) {
-            return None;
-        }
-        let range = self.ranges_m[index as usize];
+        let range = self.nearest_range(bearing_rad)?;
         Some(range.is_finite() && range < self.max_range_m && distance_m > range + margin_m)
     }
 }
@@ -119,6 +117,30 @@ impl TrainingPixels {
         margin_m: f64,
         out: &mut Vec<[u8; 3]>,
     ) -> Result<usize, TrainingError> {
+        self.collect_where(frame, laser, out, |d, b| laser.is_free(d, b, margin_m))
+    }
+
+    /// Appends to `out` the colours of the frame's pixels behind the laser's returns (see
+    /// [`LaserScanView::is_behind_return`]): the obstacle samples of the two-class rule.
+    /// Returns how many were added.
+    pub fn collect_obstacles(
+        &self,
+        frame: &[u8],
+        laser: &LaserScanView<'_>,
+        margin_m: f64,
+        out: &mut Vec<[u8; 3]>,
+    ) -> Result<usize, TrainingError> {
+        self.collect_where(frame, laser, out, |d, b| laser.is_behind_return(d, b, margin_m))
+    }
+
+    /// The colours of the candidate pixels whose floor point (distance, bearing) `keep` accepts.
+    fn collect_where(
+        &self,
+        frame: &[u8],
+        laser: &LaserScanView<'_>,
+        out: &mut Vec<[u8; 3]>,
+        keep: impl Fn(f64, f64) -> Option<bool>,
+    ) -> Result<usize, TrainingError> {
         if frame.len() < self.needed_bytes {
             return Err(TrainingError::FrameSize {
                 actual: frame.len(),
@@ -133,33 +155,7 @@ impl TrainingPixels {
         }
         let before = out.len();
         for p in &self.pixels {
-            if laser.is_free(f64::from(p.distance_m), f64::from(p.bearing_rad), margin_m) == Some(true) {
-                let o = p.offset as usize;
-                out.push([frame[o], frame[o + 1], frame[o + 2]]);
-            }
-        }
-        Ok(out.len() - before)
-    }
-
-    /// Appends to `out` the colours of the frame's pixels behind the laser's returns (see
-    /// [`LaserScanView::is_behind_return`]): the obstacle samples of the two-class rule.
-    /// Returns how many were added.
-    pub fn collect_obstacles(
-        &self,
-        frame: &[u8],
-        laser: &LaserScanView<'_>,
-        margin_m: f64,
-        out: &mut Vec<[u8; 3]>,
-    ) -> Result<usize, TrainingError> {
-        if frame.len() < self.needed_bytes {
-            return Err(TrainingError::FrameSize {
-                actual: frame.len(),
-                needed: self.needed_bytes,
-            });
-        }
-        let before = out.len();
-        for p in &self.pixels {
-            if laser.is_behind_return(f64::from(p.distance_m), f64::from(p.bearing_rad), margin_m) == Some(true) {
+            if keep(f64::from(p.distance_m), f64::from(p.bearing_rad)) == Some(true) {
                 let o = p.offset as usize;
                 out.push([frame[o], frame[o + 1], frame[o + 2]]);
             }

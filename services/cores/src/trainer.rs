@@ -109,16 +109,7 @@ impl TrainerCore {
         let g = camera.geometry;
         let stride = g.packed_stride_bytes();
         // Calibration scans go out to the rim: the range model is not known yet.
-        let calibration_scanner = PolarScanner::with_radii(
-            g,
-            stride,
-            ScannerParams {
-                rejection_m: None,
-                ..settings.scanner
-            },
-            g.self_mask_radius_px + 2.0,
-            g.rim_radius_px,
-        )?;
+        let calibration_scanner = PolarScanner::to_rim(g, stride, settings.scanner)?;
         Ok(Self {
             training: TrainingPixels::new(&camera, stride, settings.scanner.max_range_m),
             histogram: ColourHistogram::with_layout(settings.colour_layout)?,
