@@ -86,15 +86,22 @@ fn frame(sim: &mut Simulation) -> Frame {
     Frame { rgb, laser, truth }
 }
 
+impl Frame {
+    /// The frame's laser sweep (beam i at i degrees, 360 beams) as the rangefinder sees it.
+    fn laser_view(&self) -> LaserScanView<'_> {
+        LaserScanView {
+            angle_min_rad: 0.0,
+            angle_increment_rad: 1f64.to_radians(),
+            ranges_m: &self.laser,
+            max_range_m: 19.8,
+        }
+    }
+}
+
 fn trained_classifier(sim: &Simulation, f: &Frame) -> FreeSpaceClassifier {
     let camera = sim.robots[0].camera();
     let training = TrainingPixels::new(camera, camera.geometry.packed_stride_bytes(), 3.8);
-    let view = LaserScanView {
-        angle_min_rad: 0.0,
-        angle_increment_rad: 1f64.to_radians(),
-        ranges_m: &f.laser,
-        max_range_m: 19.8,
-    };
+    let view = f.laser_view();
     let mut pixels = Vec::new();
     let n = training.collect(&f.rgb, &view, 0.1, &mut pixels).expect("collect");
     assert!(n > 10_000, "only {n} training pixels");
@@ -267,12 +274,7 @@ fn obstacle_pixels_behind_the_laser_returns_show_the_walls_and_train_the_two_cla
     let f = frame(&mut sim);
     let camera = sim.robots[0].camera();
     let training = TrainingPixels::new(camera, camera.geometry.packed_stride_bytes(), 3.8);
-    let view = LaserScanView {
-        angle_min_rad: 0.0,
-        angle_increment_rad: 1f64.to_radians(),
-        ranges_m: &f.laser,
-        max_range_m: 19.8,
-    };
+    let view = f.laser_view();
     let (mut floor, mut walls) = (Vec::new(), Vec::new());
     training.collect(&f.rgb, &view, 0.1, &mut floor).expect("floor");
     let n = training
