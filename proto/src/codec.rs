@@ -6,7 +6,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 /// The wire schema version; bumped on any incompatible change.
-pub const SCHEMA_VERSION: u16 = 2;
+pub const SCHEMA_VERSION: u16 = 3;
 
 /// The largest message accepted, bytes (a whole-map snapshot fits comfortably).
 pub const MAX_MESSAGE_BYTES: usize = 32 * 1024 * 1024;
@@ -241,7 +241,15 @@ mod tests {
             bins_per_channel: 8,
             entries: vec![(3, 10), (100, 5)],
             total: 15,
-            theta: 0.075,
+            obstacle_entries: vec![(7, 4)],
+            obstacle_total: 4,
+            rule: FreeSpaceRuleWire::TwoClass {
+                prior_ratio: 1.0,
+                min_free_share: 0.001,
+            },
+            decay: 0.98,
+            nonfree_pixels: 20,
+            grouped_pixels: 2,
             full: true,
         }
     }
@@ -329,5 +337,27 @@ mod tests {
                 .to_string()
                 .contains("entries[1]: bin index 512 out of range")
         );
+        let mut h = histogram();
+        h.obstacle_total = 5;
+        assert!(
+            encode(&h)
+                .unwrap_err()
+                .to_string()
+                .contains("obstacle_total: 5 disagrees")
+        );
+        for (decay, ok) in [(1.0, true), (0.5, true), (0.0, false), (1.5, false), (f64::NAN, false)] {
+            let h = HistogramUpdate { decay, ..histogram() };
+            assert_eq!(encode(&h).is_ok(), ok, "decay {decay}");
+        }
+        let h = HistogramUpdate {
+            rule: FreeSpaceRuleWire::OneClass { theta: 1.5 },
+            ..histogram()
+        };
+        assert!(encode(&h).unwrap_err().to_string().contains("rule.theta"));
+        let h = HistogramUpdate {
+            nonfree_pixels: 0,
+            ..histogram()
+        };
+        assert!(encode(&h).unwrap_err().to_string().contains("nonfree_pixels"));
     }
 }

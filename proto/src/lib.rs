@@ -12,7 +12,7 @@ pub mod sensor;
 pub use codec::{DecodeError, EncodeError, MAX_MESSAGE_BYTES, Message, SCHEMA_VERSION, decode, encode};
 pub use frame::{FrameError, FrameHeader, PIXEL_FORMAT_RGB8};
 pub use messages::{
-    CameraCalibration, ColourSpace, HistogramUpdate, MapSnapshot, MapTile, MapUpdate, Pose2D, RangeModelWire,
-    RangeScan, SensorKind,
+    CameraCalibration, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MapSnapshot, MapTile, MapUpdate, Pose2D,
+    RangeModelWire, RangeScan, SensorKind,
 };
 pub use sensor::{FrameAck, LaserError, LaserHeader, id_bytes, id_of};

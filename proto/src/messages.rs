@@ -70,8 +70,30 @@ impl ColourSpace {
     }
 }
 
-/// A colour histogram update from a trainer: counts to add (`full = false`) or the whole
-/// histogram (`full = true`, for late joiners).
+/// How a colour is judged free floor (the trainer's choice, published with its histograms).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum FreeSpaceRuleWire {
+    /// The paper's rule: free where the floor histogram's share `count / total ≥ theta`.
+    OneClass {
+        /// θ in [0, 1].
+        theta: f64,
+    },
+    /// The Bayes rule: free where `(f + 1) / (F + B) ≥ prior_ratio · (o + 1) / (O + B)` and
+    /// `f ≥ min_free_share · F` (f, o: the colour's floor and obstacle counts; F, O: the
+    /// totals; B: the layout's bin count).
+    TwoClass {
+        /// Prior odds of an obstacle, finite and > 0.
+        prior_ratio: f64,
+        /// Least floor share of a free colour, in [0, 1].
+        min_free_share: f64,
+    },
+}
+
+/// A colour model update from a trainer: counts to add (`full = false`) or the whole model
+/// (`full = true`, for late joiners and after a change of layout). An increment is applied as:
+/// every count already held (floor and obstacle) becomes `floor(count · decay + 0.5)` (IEEE
+/// double arithmetic; nothing changes when `decay` is 1), the totals become the sums of the new
+/// counts, then the entries are added.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HistogramUpdate {
     /// Fleet name.
@@ -84,14 +106,54 @@ pub struct HistogramUpdate {
     pub colour_space: ColourSpace,
     /// Bins per channel (a power of two, 2..=256).
     pub bins_per_channel: u32,
-    /// (bin index, count) of every non-empty bin, ascending.
+    /// Free-floor histogram: (bin index, count) of every non-empty bin, ascending.
     pub entries: Vec<(u32, u64)>,
-    /// Sum of the counts.
+    /// Sum of the floor counts.
     pub total: u64,
-    /// The trainer's probability threshold theta.
-    pub theta: f64,
-    /// True for the whole histogram, false for an increment.
+    /// Obstacle histogram (empty unless the rule is `TwoClass`), like `entries`.
+    pub obstacle_entries: Vec<(u32, u64)>,
+    /// Sum of the obstacle counts.
+    pub obstacle_total: u64,
+    /// The free-space rule.
+    pub rule: FreeSpaceRuleWire,
+    /// Forgetting factor in (0, 1] applied before an increment's counts are added (1 on a full
+    /// model).
+    pub decay: f64,
+    /// The scanner's N ("Nonfreepixels") the trainer calibrated with, ≥ 1.
+    pub nonfree_pixels: u32,
+    /// The scanner's K ("Groupedpixels"), ≥ 1.
+    pub grouped_pixels: u32,
+    /// True for the whole model, false for an increment.
     pub full: bool,
+}
+
+/// Checks a sparse histogram's entries against a layout of `bins` bins and their total.
+fn check_entries(field: &str, entries: &[(u32, u64)], total: u64, bins: u64) -> Result<(), (String, String)> {
+    let mut sum = 0u64;
+    let mut last: Option<u32> = None;
+    for (i, &(index, count)) in entries.iter().enumerate() {
+        if u64::from(index) >= bins {
+            return Err((
+                format!("{field}[{i}]"),
+                format!("bin index {index} out of range (< {bins})"),
+            ));
+        }
+        if last.is_some_and(|l| index <= l) {
+            return Err((format!("{field}[{i}]"), "bin indices must ascend".into()));
+        }
+        last = Some(index);
+        sum = sum
+            .checked_add(count)
+            .ok_or_else(|| (format!("{field}[{i}]"), "count overflow".to_owned()))?;
+    }
+    if sum != total {
+        let total_field = if field == "entries" { "total" } else { "obstacle_total" };
+        return Err((
+            total_field.into(),
+            format!("{total} disagrees with the sum of the counts {sum}"),
+        ));
+    }
+    Ok(())
 }
 
 fn ids_ok(field: &str, id: &str) -> Result<(), (String, String)> {
@@ -111,34 +173,41 @@ impl Message for HistogramUpdate {
                 format!("{b}: need a power of two in 2..=256"),
             ));
         }
-        if !(0.0..=1.0).contains(&self.theta) {
-            return Err(("theta".into(), format!("{} is outside [0, 1]", self.theta)));
+        match self.rule {
+            FreeSpaceRuleWire::OneClass { theta } if !(0.0..=1.0).contains(&theta) => {
+                return Err(("rule.theta".into(), format!("{theta} is outside [0, 1]")));
+            }
+            FreeSpaceRuleWire::TwoClass {
+                prior_ratio,
+                min_free_share,
+            } => {
+                if !(prior_ratio.is_finite() && prior_ratio > 0.0) {
+                    return Err((
+                        "rule.prior_ratio".into(),
+                        format!("{prior_ratio}: need a finite ratio > 0"),
+                    ));
+                }
+                if !(0.0..=1.0).contains(&min_free_share) {
+                    return Err((
+                        "rule.min_free_share".into(),
+                        format!("{min_free_share} is outside [0, 1]"),
+                    ));
+                }
+            }
+            FreeSpaceRuleWire::OneClass { .. } => {}
+        }
+        if !(self.decay > 0.0 && self.decay <= 1.0) {
+            return Err(("decay".into(), format!("{} is outside (0, 1]", self.decay)));
+        }
+        if self.nonfree_pixels == 0 {
+            return Err(("nonfree_pixels".into(), "0: need at least 1".into()));
+        }
+        if self.grouped_pixels == 0 {
+            return Err(("grouped_pixels".into(), "0: need at least 1".into()));
         }
         let bins = self.colour_space.bins(b);
-        let mut sum = 0u64;
-        let mut last: Option<u32> = None;
-        for (i, &(index, count)) in self.entries.iter().enumerate() {
-            if u64::from(index) >= bins {
-                return Err((
-                    format!("entries[{i}]"),
-                    format!("bin index {index} out of range (< {bins})"),
-                ));
-            }
-            if last.is_some_and(|l| index <= l) {
-                return Err((format!("entries[{i}]"), "bin indices must ascend".into()));
-            }
-            last = Some(index);
-            sum = sum
-                .checked_add(count)
-                .ok_or_else(|| (format!("entries[{i}]"), "count overflow".to_owned()))?;
-        }
-        if sum != self.total {
-            return Err((
-                "total".into(),
-                format!("{} disagrees with the sum of the counts {sum}", self.total),
-            ));
-        }
-        Ok(())
+        check_entries("entries", &self.entries, self.total, bins)?;
+        check_entries("obstacle_entries", &self.obstacle_entries, self.obstacle_total, bins)
     }
 }
 

@@ -8,6 +8,7 @@
 mod load;
 mod rig;
 mod schema;
+mod threshold;
 pub mod toml_check;
 
 pub use load::{
@@ -18,6 +19,7 @@ pub use schema::{
     CameraConfig, Config, Decision, FleetConfig, LaserConfig, Localisation, OdometryConfig, Pacing, Protocol,
     RangefinderConfig, RobotConfig, Role,
 };
+pub use threshold::{TABLE_1_THETA, Threshold};
 pub use toml_check::{ConfigError, parse_checked};
 
 #[cfg(test)]

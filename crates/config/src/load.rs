@@ -3,6 +3,7 @@
 
 use crate::rig::camera_of;
 use crate::schema::{CameraConfig, Config, FleetConfig, RangefinderConfig, RobotConfig, Role};
+use crate::threshold::Threshold;
 use crate::toml_check::{Check, Checker, ConfigError, Seg, join, parse_checked};
 use omnicam::{CameraModel, MirrorModel};
 
@@ -158,7 +159,9 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
     c.count_in(&at("scanlines"), r.scanlines, 1, 100_000)?;
     c.count_in(&at("nonfree_pixels"), r.nonfree_pixels, 1, 1000)?;
     c.count_in(&at("grouped_pixels"), r.grouped_pixels, 1, 1000)?;
-    c.finite_in(&at("probability_threshold"), r.probability_threshold, 0.0, 1.0, "0..=1")?;
+    if let Threshold::Fixed(theta) = r.probability_threshold {
+        c.finite_in(&at("probability_threshold"), theta, 0.0, 1.0, "0..=1 or \"auto\"")?;
+    }
     c.positive(&at("rejection_distance_m"), r.rejection_distance_m)?;
     c.finite_in(
         &at("obstacle_prior_ratio"),
@@ -174,8 +177,9 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
         1e6,
         "0 (never forget) ..=1e6 frames",
     )?;
-    let max_bins = match r.colour_space {
-        rangefinder::ColourSpace::Rgb => 256,
+    // "auto" without a pinned space tries every space: the tightest limit holds.
+    let max_bins = match (r.colour_space, r.probability_threshold) {
+        (Some(rangefinder::ColourSpace::Rgb), _) | (None, Threshold::Fixed(_)) => 256,
         _ => rangefinder::histogram::MAX_FEATURE_BINS,
     };
     c.power_of_two_in(&at("bins_per_channel"), r.bins_per_channel, 2, max_bins)?;

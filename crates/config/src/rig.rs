@@ -1,7 +1,8 @@
 //! From configuration to the algorithms' types: a camera section to an [`Omnicam`], a camera to
 //! the id its calibration is published under, the rangefinder section to scanner parameters.
 
-use crate::schema::{CameraConfig, RangefinderConfig};
+use crate::schema::{CameraConfig, Decision, RangefinderConfig};
+use crate::threshold::{TABLE_1_THETA, Threshold};
 use omnicam::{CameraModel, ImageGeometry, MirrorModel, Omnicam};
 use rangefinder::ScannerParams;
 
@@ -38,10 +39,63 @@ pub fn camera_model_id(camera: &Omnicam) -> String {
 }
 
 impl RangefinderConfig {
+    /// Whether the trainer chooses the parameters (`probability_threshold = "auto"`).
+    pub fn is_auto(&self) -> bool {
+        self.probability_threshold == Threshold::Auto
+    }
+
+    /// The fixed θ; under `"auto"` (before a selection is applied) Table 1's factory θ.
+    pub fn theta(&self) -> f64 {
+        match self.probability_threshold {
+            Threshold::Fixed(theta) => theta,
+            Threshold::Auto => TABLE_1_THETA,
+        }
+    }
+
+    /// The free-space rule of a fixed configuration.
+    pub fn rule(&self) -> rangefinder::FreeSpaceRule {
+        match self.decision {
+            Decision::OneClass => rangefinder::FreeSpaceRule::OneClass { theta: self.theta() },
+            Decision::TwoClass => rangefinder::FreeSpaceRule::two_class(self.obstacle_prior_ratio),
+        }
+    }
+
+    /// What `"auto"` searches: the pinned colour space or all four, N and K around ours.
+    pub fn selection_settings(&self) -> rangefinder::selection::SelectionSettings {
+        rangefinder::selection::SelectionSettings {
+            spaces: match self.colour_space {
+                Some(space) => vec![space],
+                None => rangefinder::ColourSpace::ALL.to_vec(),
+            },
+            bins_per_channel: self.bins_per_channel,
+            prior_ratio: self.obstacle_prior_ratio,
+            min_obstacle_pixels: self.min_obstacle_pixels,
+            margin_m: self.training_margin_m,
+            scanner: self.scanner_params(),
+            tune_scanner: true,
+        }
+    }
+
+    /// This configuration with a selection's choices fixed in it.
+    pub fn with_choice(&self, chosen: &rangefinder::selection::Candidate) -> RangefinderConfig {
+        let (decision, theta) = match chosen.rule {
+            rangefinder::FreeSpaceRule::OneClass { theta } => (Decision::OneClass, theta),
+            rangefinder::FreeSpaceRule::TwoClass { .. } => (Decision::TwoClass, self.theta()),
+        };
+        RangefinderConfig {
+            colour_space: Some(chosen.colour_space),
+            decision,
+            probability_threshold: Threshold::Fixed(theta),
+            nonfree_pixels: chosen.nonfree_run,
+            grouped_pixels: chosen.grouped_free,
+            ..self.clone()
+        }
+    }
+
     /// The colour histogram's bin layout.
     pub fn colour_layout(&self) -> rangefinder::ColourLayout {
         rangefinder::ColourLayout {
-            space: self.colour_space,
+            space: self.colour_space.unwrap_or(rangefinder::ColourSpace::Rgb),
             bins_per_channel: self.bins_per_channel,
         }
     }

@@ -3,6 +3,7 @@
 //! simulation scenario, in `scenarios/README.md`). Parsing and validation live in
 //! [`crate::load`].
 
+use crate::threshold::Threshold;
 use omnicam::CameraModel;
 use serde::Deserialize;
 
@@ -119,8 +120,10 @@ pub struct RangefinderConfig {
     pub nonfree_pixels: u32,
     /// Free pixels that break a hit sequence ("Groupedpixels", K).
     pub grouped_pixels: u32,
-    /// Histogram probability threshold theta ("Probabilitythreshold").
-    pub probability_threshold: f64,
+    /// Histogram probability threshold θ ("Probabilitythreshold"): a number, or `"auto"` (the
+    /// default): the trainer chooses the colour space (unless `colour_space` pins one), the
+    /// rule, θ, N and K by agreement with its laser on held-back frames.
+    pub probability_threshold: Threshold,
     /// How a colour is judged free: the paper's one-class rule (`P ≥ θ`) or the two-class
     /// (Bayes) rule against an obstacle histogram.
     pub decision: Decision,
@@ -134,18 +137,15 @@ pub struct RangefinderConfig {
     /// the frames, then test) or `online` (keep learning: each frame is scanned with the model
     /// learned from the frames before it). Experiments only.
     pub protocol: Protocol,
-    /// Forgetting: the floor histogram's half-life in frames (0: never forget). `online`
-    /// protocol only so far.
+    /// Forgetting: the histograms' half-life in frames (0: never forget); the fleet's trainer
+    /// and the `online` protocol.
     pub half_life_frames: f64,
-    /// Automatic parameters: choose the colour space, the rule and θ by agreement with the
-    /// trainer's laser on held-back frames (`eval accuracy` only so far; the fleet's trainer
-    /// refuses it).
-    pub auto_select: bool,
     /// Outlier rejection distance R, metres ("Rejectiondistance").
     pub rejection_distance_m: f64,
     /// The colour space of the histogram's bins (`rgb`, the paper's; `chromaticity`, `hsv`,
-    /// `c1c2c3`; see `rangefinder::colour`).
-    pub colour_space: rangefinder::ColourSpace,
+    /// `c1c2c3`; see `rangefinder::colour`). Unset: RGB with a fixed θ, every space with
+    /// `"auto"`.
+    pub colour_space: Option<rangefinder::ColourSpace>,
     /// Colour histogram bins per colour axis (a power of two, 2..=256; 2..=64 outside RGB).
     pub bins_per_channel: u32,
     /// Maximum range, metres.
@@ -164,15 +164,14 @@ impl Default for RangefinderConfig {
             scanlines: 360,
             nonfree_pixels: 20,
             grouped_pixels: 2,
-            probability_threshold: 0.075,
+            probability_threshold: Threshold::Auto,
             decision: Decision::OneClass,
             obstacle_prior_ratio: 1.0,
             min_obstacle_pixels: 5000,
-            auto_select: false,
             protocol: Protocol::Paper,
             half_life_frames: 0.0,
             rejection_distance_m: 1.25,
-            colour_space: rangefinder::ColourSpace::Rgb,
+            colour_space: None,
             bins_per_channel: 8,
             max_range_m: 3.8,
             min_range_m: 0.3,
@@ -199,7 +198,7 @@ pub enum Decision {
     /// The paper's rule: free where the floor histogram's share is at least θ (eq. 5).
     OneClass,
     /// Free where the floor likelihood beats the obstacle likelihood (pixels behind the laser's
-    /// returns) by the prior odds; experiments (`eval accuracy`) only so far.
+    /// returns) by the prior odds.
     TwoClass,
 }
 

@@ -109,7 +109,7 @@ fn the_colour_space_is_chosen_and_checked_with_its_line() {
         "colour_space = \"c1c2c3\"\nbins_per_channel = 8",
     );
     let config = parse_config(&text, "x").expect("parses");
-    assert_eq!(config.rangefinder.colour_space, rangefinder::ColourSpace::C1c2c3);
+    assert_eq!(config.rangefinder.colour_space, Some(rangefinder::ColourSpace::C1c2c3));
     assert_eq!(config.rangefinder.colour_layout().bins(), 8 * 8 * 8 * 2);
     let text = EXAMPLE.replace("bins_per_channel = 8", "colour_space = \"hsv\"\nbins_per_channel = 128");
     let msg = error_of(&text);
@@ -130,4 +130,52 @@ fn the_colour_space_is_chosen_and_checked_with_its_line() {
         msg.contains("rangefinder.colour_space") && msg.contains("unknown variant `lab`"),
         "{msg}"
     );
+}
+
+#[test]
+fn the_threshold_is_a_number_or_auto_and_auto_is_the_default() {
+    let plain = EXAMPLE
+        .lines()
+        .filter(|l| !l.starts_with("probability_threshold"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let config = parse_config(&plain, "x").expect("parses");
+    assert!(config.rangefinder.is_auto(), "no probability_threshold: auto");
+    assert_eq!(config.rangefinder.selection_settings().spaces.len(), 4, "every space");
+    let text = plain.replace(
+        "bins_per_channel = 8",
+        "probability_threshold = 0.05\nbins_per_channel = 8",
+    );
+    let config = parse_config(&text, "x").expect("parses");
+    assert_eq!(config.rangefinder.probability_threshold, crate::Threshold::Fixed(0.05));
+    assert_eq!(config.rangefinder.theta(), 0.05);
+    let text = plain.replace(
+        "bins_per_channel = 8",
+        "probability_threshold = \"auto\"\ncolour_space = \"hsv\"\nbins_per_channel = 8",
+    );
+    let config = parse_config(&text, "x").expect("parses");
+    assert!(config.rangefinder.is_auto());
+    assert_eq!(
+        config.rangefinder.selection_settings().spaces,
+        vec![rangefinder::ColourSpace::Hsv],
+        "a pinned space is the only one searched"
+    );
+    for (value, needle) in [
+        ("\"automatic\"", "a number in 0..=1 or \"auto\""),
+        ("1.5", "1.5 is out of range: 0..=1 or \"auto\""),
+    ] {
+        let text = plain.replace(
+            "bins_per_channel = 8",
+            &format!("probability_threshold = {value}\nbins_per_channel = 8"),
+        );
+        let msg = error_of(&text);
+        assert!(
+            msg.starts_with(&format!("robot.toml:{}:", line_of(&text, "probability_threshold"))),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("rangefinder.probability_threshold") && msg.contains(needle),
+            "{msg}"
+        );
+    }
 }

@@ -8,9 +8,9 @@ use config::Role;
 use config::{Decision, Protocol, RangefinderConfig};
 use omnicam::Omnicam;
 use rangefinder::{
-    BeamFlag, CalibrationError, CalibrationSample, ColourHistogram, EquiangularFit, FreeSpaceClassifier,
+    BeamFlag, CalibrationError, CalibrationSample, ColourModel, EquiangularFit, FreeSpaceClassifier, FreeSpaceRule,
     HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, TrainingError,
-    TrainingPixels, fit_alpha, pair_calibration_samples, scanline_of,
+    TrainingPixels, decay_per_frame, fit_alpha, pair_calibration_samples, scanline_of,
 };
 use serde::Serialize;
 use world::scene::CastScratch;
@@ -177,9 +177,10 @@ fn trainer(sim: &Simulation, robot: Option<&str>) -> Result<Trainer, AccuracyErr
 /// The outcome of the training segment: a classifier and both calibrated range models.
 #[derive(Debug)]
 pub struct Trained {
-    /// The histogram.
-    pub histogram: ColourHistogram,
-    /// Its eq. 5 classifier at theta.
+    /// The floor and obstacle histograms and the rule used (the two-class rule falls back to
+    /// the one-class rule with too few obstacle pixels).
+    pub model: ColourModel,
+    /// Its classifier.
     pub classifier: FreeSpaceClassifier,
     /// Calibration samples.
     pub samples: Vec<CalibrationSample>,
@@ -189,13 +190,17 @@ pub struct Trained {
     pub lookup: LookupTable,
     /// Training pixels.
     pub training_pixels: u64,
-    /// Obstacle pixels (behind the laser's returns) of the two-class rule.
-    pub obstacle_pixels: u64,
-    /// The obstacle histogram (empty unless the two-class rule is asked for).
-    pub obstacles: ColourHistogram,
-    /// The rule the classifier uses (the two-class rule falls back to the one-class rule with
-    /// too few obstacle pixels).
-    pub decision_used: Decision,
+}
+
+impl Trained {
+    /// The rule the classifier uses.
+    pub fn decision_used(&self) -> Decision {
+        if self.model.uses_obstacles() {
+            Decision::TwoClass
+        } else {
+            Decision::OneClass
+        }
+    }
 }
 
 /// Trains the histogram on frames `0..frames` and calibrates both range models from the same
@@ -209,8 +214,7 @@ pub fn train(
     let camera = *sim.robots[robot].camera();
     let stride = camera.geometry.packed_stride_bytes();
     let training = TrainingPixels::new(&camera, stride, params.max_range_m);
-    let mut histogram = ColourHistogram::with_layout(params.colour_layout())?;
-    let mut obstacles = ColourHistogram::with_layout(params.colour_layout())?;
+    let mut model = ColourModel::new(params.colour_layout(), params.rule())?;
     let mut frame = vec![0u8; camera.geometry.packed_frame_bytes()];
     let mut pixels = Vec::new();
     let mut training_pixels = 0u64;
@@ -223,20 +227,18 @@ pub fn train(
         };
         pixels.clear();
         training_pixels += training.collect(&frame, &laser_view(&scan), params.training_margin_m, &mut pixels)? as u64;
-        histogram.add_pixels(pixels.iter().copied());
-        if params.decision == Decision::TwoClass {
+        model.floor.add_pixels(pixels.iter().copied());
+        if model.uses_obstacles() {
             pixels.clear();
             training.collect_obstacles(&frame, &laser_view(&scan), params.training_margin_m, &mut pixels)?;
-            obstacles.add_pixels(pixels.iter().copied());
+            model.obstacles.add_pixels(pixels.iter().copied());
         }
         lasers.push(scan);
     }
-    let two_class = params.decision == Decision::TwoClass && obstacles.total() >= params.min_obstacle_pixels;
-    let classifier = if two_class {
-        histogram.two_class_classifier(&obstacles, params.obstacle_prior_ratio, TWO_CLASS_MIN_FREE_SHARE)?
-    } else {
-        histogram.classifier(params.probability_threshold)?
-    };
+    if model.uses_obstacles() && model.obstacles.total() < params.min_obstacle_pixels {
+        model.rule = FreeSpaceRule::OneClass { theta: params.theta() };
+    }
+    let classifier = model.classifier()?;
     // Calibration scans go out to the rim: alpha (and so the max-range radius) is not known yet.
     let g = camera.geometry;
     let scanner = PolarScanner::to_rim(g, stride, params.scanner_params())?;
@@ -258,24 +260,14 @@ pub fn train(
     let alpha_fit = fit_alpha(&samples, h)?;
     let lookup = LookupTable::fit(&samples, h)?;
     Ok(Trained {
-        histogram,
+        model,
         classifier,
         samples,
         alpha_fit,
         lookup,
         training_pixels,
-        obstacle_pixels: obstacles.total(),
-        obstacles,
-        decision_used: if two_class {
-            Decision::TwoClass
-        } else {
-            Decision::OneClass
-        },
     })
 }
-
-/// Two-class rule: the least share of the floor's pixels a free colour has.
-pub const TWO_CLASS_MIN_FREE_SHARE: f64 = 0.001;
 
 /// Runs the experiment on a scenario with its `[rangefinder]` parameters.
 pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyReport, AccuracyError> {
@@ -283,7 +275,7 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
     let mut sim = Simulation::new(scenario);
     let t = trainer(&sim, robot)?;
     let training_frames = training_frames(&sim, &params)?;
-    let auto = if params.auto_select {
+    let auto = if params.is_auto() {
         let choice = crate::auto_select::choose(&mut sim, t.index, training_frames, &params)?;
         params = choice.applied_to(&params);
         Some(choice)
@@ -351,8 +343,8 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         frames: sim.frame_count,
         training_frames,
         training_pixels: trained.training_pixels,
-        decision_used: trained.decision_used,
-        obstacle_pixels: trained.obstacle_pixels,
+        decision_used: trained.decision_used(),
+        obstacle_pixels: trained.model.obstacles.total(),
         auto,
         free_bins: classifier.free_bins(),
         calibration_samples: trained.samples.len(),
@@ -376,52 +368,36 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
 pub(crate) struct OnlineLearner<'p> {
     params: &'p RangefinderConfig,
     training: TrainingPixels,
-    floor: ColourHistogram,
-    obstacles: ColourHistogram,
-    two_class: bool,
+    model: ColourModel,
     decay: f64,
     pixels: Vec<[u8; 3]>,
 }
 
 impl<'p> OnlineLearner<'p> {
     pub(crate) fn new(camera: &Omnicam, params: &'p RangefinderConfig, trained: &Trained) -> Self {
-        let half_life = params.half_life_frames;
         Self {
             params,
             training: TrainingPixels::new(camera, camera.geometry.packed_stride_bytes(), params.max_range_m),
-            floor: trained.histogram.clone(),
-            obstacles: trained.obstacles.clone(),
-            two_class: trained.decision_used == Decision::TwoClass,
-            decay: if half_life > 0.0 {
-                0.5f64.powf(1.0 / half_life)
-            } else {
-                1.0
-            },
+            model: trained.model.clone(),
+            decay: decay_per_frame(params.half_life_frames),
             pixels: Vec::new(),
         }
     }
 
     pub(crate) fn learn(&mut self, frame: &[u8], laser: &LaserScan) -> Result<FreeSpaceClassifier, AccuracyError> {
-        let p = self.params;
-        if self.decay < 1.0 {
-            self.floor.scale(self.decay);
-            self.obstacles.scale(self.decay);
-        }
+        let margin_m = self.params.training_margin_m;
+        self.model.decay(self.decay);
         self.pixels.clear();
         self.training
-            .collect(frame, &laser_view(laser), p.training_margin_m, &mut self.pixels)?;
-        self.floor.add_pixels(self.pixels.iter().copied());
-        if self.two_class {
+            .collect(frame, &laser_view(laser), margin_m, &mut self.pixels)?;
+        self.model.floor.add_pixels(self.pixels.iter().copied());
+        if self.model.uses_obstacles() {
             self.pixels.clear();
             self.training
-                .collect_obstacles(frame, &laser_view(laser), p.training_margin_m, &mut self.pixels)?;
-            self.obstacles.add_pixels(self.pixels.iter().copied());
-            Ok(self
-                .floor
-                .two_class_classifier(&self.obstacles, p.obstacle_prior_ratio, TWO_CLASS_MIN_FREE_SHARE)?)
-        } else {
-            Ok(self.floor.classifier(p.probability_threshold)?)
+                .collect_obstacles(frame, &laser_view(laser), margin_m, &mut self.pixels)?;
+            self.model.obstacles.add_pixels(self.pixels.iter().copied());
         }
+        Ok(self.model.classifier()?)
     }
 }
 

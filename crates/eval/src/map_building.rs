@@ -137,7 +137,7 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
     let mut sim = Simulation::new(scenario);
     let index = trainer_index(&sim, robot)?;
     let training_frames = training_frames(&sim, &params)?;
-    if params.auto_select {
+    if params.is_auto() {
         let choice = crate::auto_select::choose(&mut sim, index, training_frames, &params)?;
         params = choice.applied_to(&params);
     }

@@ -130,7 +130,7 @@ fn write_table1(out: &mut String, r: &AccuracyReport) {
         c.scanlines,
         c.nonfree_pixels,
         c.grouped_pixels,
-        c.probability_threshold,
+        c.theta(),
         c.rejection_distance_m,
         c.bins_per_channel,
         c.max_range_m,
@@ -191,10 +191,7 @@ fn write_calibration(out: &mut String, r: &AccuracyReport) {
 /// The automatic choice of colour space, rule and θ, with every candidate's score.
 fn write_auto_choice(out: &mut String, r: &AccuracyReport) {
     let Some(auto) = &r.auto else { return };
-    let name = |c: &crate::auto_select::Candidate| match c.decision {
-        config::Decision::OneClass => format!("{} one-class θ = {}", c.colour_space.name(), c.theta),
-        config::Decision::TwoClass => format!("{} two-class", c.colour_space.name()),
-    };
+    let name = rangefinder::selection::Candidate::describe;
     let _ = writeln!(
         out,
         "## Automatic parameters\n\nChosen on {} held-back training frames (mean range error against the laser, misses and inventions counted): **{}**, {:.2} cm.\n",
@@ -288,7 +285,7 @@ fn write_classification(out: &mut String, r: &AccuracyReport) {
     let _ = writeln!(
         out,
         "\n## Pixel classification (θ = {}) against the renderer's labels\n",
-        c.probability_threshold
+        c.theta()
     );
     let _ = writeln!(
         out,

@@ -151,13 +151,24 @@ fn automatic_parameters_score_every_candidate_and_pick_the_best_that_calibrates(
     let mut sim = Simulation::new(scenario);
     let choice = crate::auto_select::choose(&mut sim, 0, 8, &params).expect("a choice");
     assert_eq!(choice.held_back_frames, 2, "frames 3 and 7 of 0..8");
-    // Five thresholds per space, and the two-class rule where obstacle pixels suffice.
-    let one_class = choice
+    // Five thresholds per space, and the two-class rule where obstacle pixels suffice, at the
+    // configured N and K; then the eight other (N, K) pairs for the winner.
+    let (n, k) = (params.nonfree_pixels, params.grouped_pixels);
+    let first_stage: Vec<_> = choice
         .candidates
         .iter()
-        .filter(|c| c.candidate.decision == config::Decision::OneClass)
+        .filter(|c| (c.candidate.nonfree_run, c.candidate.grouped_free) == (n, k))
+        .collect();
+    let one_class = first_stage
+        .iter()
+        .filter(|c| matches!(c.candidate.rule, rangefinder::FreeSpaceRule::OneClass { .. }))
         .count();
-    assert_eq!(one_class, 4 * crate::auto_select::THETAS.len());
+    assert_eq!(one_class, 4 * rangefinder::selection::THETAS.len());
+    let second_stage = choice.candidates.len() - first_stage.len();
+    assert_eq!(
+        second_stage,
+        rangefinder::selection::NONFREE_RUNS.len() * rangefinder::selection::GROUPED_FREE.len() - 1
+    );
     let scores: Vec<f64> = choice.candidates.iter().filter_map(|c| c.score_m).collect();
     assert!(!scores.is_empty());
     assert!(
@@ -180,7 +191,7 @@ fn the_online_learner_learns_a_new_floor_and_forgets_the_old_one() {
     let coated = ROOM.replace("colour = [128, 127, 123]", "colour = [96, 128, 112]");
     let mut bare = Simulation::new(parse_scenario(ROOM, "room.toml").expect("room"));
     let mut params = bare.scenario.rangefinder.clone();
-    params.probability_threshold = 0.05;
+    params.probability_threshold = config::Threshold::Fixed(0.05);
     params.half_life_frames = 2.0;
     let trained = train(&mut bare, 0, 3, &params).expect("train");
     let mut sim = Simulation::new(parse_scenario(&coated, "coated.toml").expect("coated"));

@@ -7,8 +7,10 @@ pub mod calibration;
 pub mod colour;
 pub mod filters;
 pub mod histogram;
+pub mod model;
 pub mod scan;
 pub mod scanner;
+pub mod selection;
 pub mod training;
 
 pub use calibration::{
@@ -18,6 +20,7 @@ pub use calibration::{
 pub use colour::{ColourLayout, ColourSpace};
 pub use filters::first_hit;
 pub use histogram::{ColourHistogram, FreeSpaceClassifier, HistogramError, SparseHistogram};
+pub use model::{ColourModel, FreeSpaceRule, TWO_CLASS_MIN_FREE_SHARE, decay_per_frame};
 pub use scan::{BeamFlag, RangeScan, reject_outliers};
 pub use scanner::{PolarScanner, ScanError, ScannerParams};
 pub use training::{LaserScanView, TrainingError, TrainingPixels};

@@ -1,42 +1,107 @@
 //! Between wire types (`proto`) and the rangefinder's types.
 
 use proto::messages::{FLAG_HIT, FLAG_MAX};
-use proto::{FrameHeader, HistogramUpdate, LaserHeader, Pose2D, RangeModelWire, SensorKind};
-use rangefinder::{ColourSpace, LookupTable, RangeModel, RangeScan, SparseHistogram};
+use proto::{FrameHeader, FreeSpaceRuleWire, HistogramUpdate, LaserHeader, Pose2D, RangeModelWire, SensorKind};
+use rangefinder::{ColourSpace, FreeSpaceRule, LookupTable, RangeModel, RangeScan, SparseHistogram};
 
-/// The sparse histogram of an update.
-pub fn sparse_of(update: &HistogramUpdate) -> SparseHistogram {
-    SparseHistogram {
-        colour_space: match update.colour_space {
-            proto::ColourSpace::Rgb => ColourSpace::Rgb,
-            proto::ColourSpace::Chromaticity => ColourSpace::Chromaticity,
-            proto::ColourSpace::Hsv => ColourSpace::Hsv,
-            proto::ColourSpace::C1c2c3 => ColourSpace::C1c2c3,
-        },
-        bins_per_channel: update.bins_per_channel,
-        entries: update.entries.clone(),
-        total: update.total,
-        version: update.version,
+/// The rangefinder's colour space of a wire one.
+pub fn colour_space_of(wire: proto::ColourSpace) -> ColourSpace {
+    match wire {
+        proto::ColourSpace::Rgb => ColourSpace::Rgb,
+        proto::ColourSpace::Chromaticity => ColourSpace::Chromaticity,
+        proto::ColourSpace::Hsv => ColourSpace::Hsv,
+        proto::ColourSpace::C1c2c3 => ColourSpace::C1c2c3,
     }
 }
 
-/// A histogram update message from a histogram (full or increment).
-pub fn update_of(fleet: &str, trainer_id: &str, sparse: &SparseHistogram, theta: f64, full: bool) -> HistogramUpdate {
-    HistogramUpdate {
-        fleet: fleet.to_owned(),
-        trainer_id: trainer_id.to_owned(),
-        version: sparse.version,
-        colour_space: match sparse.colour_space {
-            ColourSpace::Rgb => proto::ColourSpace::Rgb,
-            ColourSpace::Chromaticity => proto::ColourSpace::Chromaticity,
-            ColourSpace::Hsv => proto::ColourSpace::Hsv,
-            ColourSpace::C1c2c3 => proto::ColourSpace::C1c2c3,
+/// The wire colour space of the rangefinder's.
+pub fn wire_colour_space(space: ColourSpace) -> proto::ColourSpace {
+    match space {
+        ColourSpace::Rgb => proto::ColourSpace::Rgb,
+        ColourSpace::Chromaticity => proto::ColourSpace::Chromaticity,
+        ColourSpace::Hsv => proto::ColourSpace::Hsv,
+        ColourSpace::C1c2c3 => proto::ColourSpace::C1c2c3,
+    }
+}
+
+/// The rangefinder's rule of a wire one.
+pub fn rule_of(wire: FreeSpaceRuleWire) -> FreeSpaceRule {
+    match wire {
+        FreeSpaceRuleWire::OneClass { theta } => FreeSpaceRule::OneClass { theta },
+        FreeSpaceRuleWire::TwoClass {
+            prior_ratio,
+            min_free_share,
+        } => FreeSpaceRule::TwoClass {
+            prior_ratio,
+            min_free_share,
         },
-        bins_per_channel: sparse.bins_per_channel,
-        entries: sparse.entries.clone(),
-        total: sparse.total,
-        theta,
-        full,
+    }
+}
+
+/// The wire rule of the rangefinder's.
+pub fn wire_rule(rule: FreeSpaceRule) -> FreeSpaceRuleWire {
+    match rule {
+        FreeSpaceRule::OneClass { theta } => FreeSpaceRuleWire::OneClass { theta },
+        FreeSpaceRule::TwoClass {
+            prior_ratio,
+            min_free_share,
+        } => FreeSpaceRuleWire::TwoClass {
+            prior_ratio,
+            min_free_share,
+        },
+    }
+}
+
+/// The floor and obstacle histograms of an update, as sparse histograms.
+pub fn sparse_of(update: &HistogramUpdate) -> (SparseHistogram, SparseHistogram) {
+    let sparse = |entries: &Vec<(u32, u64)>, total| SparseHistogram {
+        colour_space: colour_space_of(update.colour_space),
+        bins_per_channel: update.bins_per_channel,
+        entries: entries.clone(),
+        total,
+        version: update.version,
+    };
+    (
+        sparse(&update.entries, update.total),
+        sparse(&update.obstacle_entries, update.obstacle_total),
+    )
+}
+
+/// What a model update says besides its counts.
+#[derive(Debug, Clone, Copy)]
+pub struct UpdateMeta<'a> {
+    /// Fleet name.
+    pub fleet: &'a str,
+    /// Trainer id.
+    pub trainer_id: &'a str,
+    /// The rule.
+    pub rule: FreeSpaceRule,
+    /// Decay before the counts are added (1 for a full model).
+    pub decay: f64,
+    /// The scanner's N and K.
+    pub nonfree_grouped: (u32, u32),
+    /// Whole model or increment.
+    pub full: bool,
+}
+
+/// A model update message from floor and obstacle counts (a whole model or an increment);
+/// the version is the floor's.
+pub fn update_of(meta: UpdateMeta<'_>, floor: &SparseHistogram, obstacles: &SparseHistogram) -> HistogramUpdate {
+    HistogramUpdate {
+        fleet: meta.fleet.to_owned(),
+        trainer_id: meta.trainer_id.to_owned(),
+        version: floor.version,
+        colour_space: wire_colour_space(floor.colour_space),
+        bins_per_channel: floor.bins_per_channel,
+        entries: floor.entries.clone(),
+        total: floor.total,
+        obstacle_entries: obstacles.entries.clone(),
+        obstacle_total: obstacles.total,
+        rule: wire_rule(meta.rule),
+        decay: meta.decay,
+        nonfree_pixels: meta.nonfree_grouped.0,
+        grouped_pixels: meta.nonfree_grouped.1,
+        full: meta.full,
     }
 }
 

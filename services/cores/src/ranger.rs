@@ -6,7 +6,8 @@ use crate::convert;
 use omnicam::ImageGeometry;
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
 use rangefinder::{
-    ColourHistogram, FreeSpaceClassifier, HistogramError, PolarScanner, RangeModel, RangeScan, ScanError, ScannerParams,
+    ColourHistogram, ColourModel, FreeSpaceClassifier, HistogramError, PolarScanner, RangeModel, RangeScan, ScanError,
+    ScannerParams,
 };
 
 /// Why the ranger refused an input.
@@ -46,10 +47,9 @@ pub struct RangerCore {
     robot_id: String,
     geometry: ImageGeometry,
     params: ScannerParams,
-    histogram: Option<ColourHistogram>,
-    theta: f64,
+    model: Option<ColourModel>,
     classifier: Option<FreeSpaceClassifier>,
-    model: Option<RangeModel>,
+    model_range: Option<RangeModel>,
     calibration_version: u64,
     scanner: Option<PolarScanner>,
     /// Row stride the scanner was built for (frames with another stride rebuild it).
@@ -67,10 +67,9 @@ impl RangerCore {
             robot_id: robot_id.to_owned(),
             geometry,
             params,
-            histogram: None,
-            theta: 0.0,
-            classifier: None,
             model: None,
+            classifier: None,
+            model_range: None,
             calibration_version: 0,
             scanner: None,
             scanner_stride_bytes: geometry.packed_stride_bytes(),
@@ -82,7 +81,7 @@ impl RangerCore {
 
     /// The histogram version in use (0 before any).
     pub fn histogram_version(&self) -> u64 {
-        self.histogram.as_ref().map_or(0, ColourHistogram::version)
+        self.model.as_ref().map_or(0, |m| m.floor.version())
     }
 
     /// The calibration version in use (0: none yet, or the robot's own).
@@ -92,7 +91,7 @@ impl RangerCore {
 
     /// Image radius of the maximum range under the calibration in use (where scanlines end).
     pub fn max_range_radius_px(&self) -> Option<f64> {
-        self.model.as_ref().map(|m| m.radius_px(self.params.max_range_m))
+        self.model_range.as_ref().map(|m| m.radius_px(self.params.max_range_m))
     }
 
     /// What the ranger waits for, if anything.
@@ -106,30 +105,65 @@ impl RangerCore {
         }
     }
 
-    /// Applies a histogram update: a full histogram replaces ours if it is newer; an increment
-    /// is added. Nothing changes if the update is invalid.
+    /// The colour model in use, if any.
+    pub fn model(&self) -> Option<&ColourModel> {
+        self.model.as_ref()
+    }
+
+    /// The scanner parameters in use (N and K as the trainer last published them).
+    pub fn scanner_params(&self) -> ScannerParams {
+        self.params
+    }
+
+    /// Applies a model update: a full model replaces ours if it is newer; an increment decays
+    /// ours and adds its counts. The rule and the scanner's N and K become the update's.
+    /// Nothing changes if the update is invalid.
     pub fn on_histogram(&mut self, update: &HistogramUpdate) -> Result<(), RangerError> {
-        let sparse = convert::sparse_of(update);
+        let (floor, obstacles) = convert::sparse_of(update);
         let err = |source| RangerError::Histogram {
             version: update.version,
             source,
         };
+        let rule = convert::rule_of(update.rule);
         let next = if update.full {
             if update.version <= self.histogram_version() {
                 return Ok(()); // an older or repeated snapshot: keep ours
             }
-            ColourHistogram::from_sparse(&sparse).map_err(err)?
+            ColourModel {
+                floor: ColourHistogram::from_sparse(&floor).map_err(err)?,
+                obstacles: ColourHistogram::from_sparse(&obstacles).map_err(err)?,
+                rule,
+            }
         } else {
-            let Some(current) = &self.histogram else {
+            let Some(current) = &self.model else {
                 return Err(RangerError::IncrementFirst(update.version));
             };
             let mut next = current.clone();
-            next.apply_update(&sparse).map_err(err)?;
+            next.decay(update.decay);
+            next.floor.apply_update(&floor).map_err(err)?;
+            next.obstacles.apply_update(&obstacles).map_err(err)?;
+            next.rule = rule;
             next
         };
-        self.classifier = Some(next.classifier(update.theta).map_err(err)?);
-        self.theta = update.theta;
-        self.histogram = Some(next);
+        let classifier = next.classifier().map_err(err)?;
+        let params = ScannerParams {
+            nonfree_run: update.nonfree_pixels,
+            grouped_free: update.grouped_pixels,
+            ..self.params
+        };
+        if params != self.params
+            && let Some(model) = &self.model_range
+        {
+            self.scanner = Some(PolarScanner::new(
+                self.geometry,
+                self.scanner_stride_bytes,
+                model,
+                params,
+            )?);
+        }
+        self.params = params;
+        self.classifier = Some(classifier);
+        self.model = Some(next);
         Ok(())
     }
 
@@ -142,7 +176,7 @@ impl RangerCore {
         }
         let model = convert::range_model_of(&calibration.range_model);
         let scanner = PolarScanner::new(self.geometry, self.scanner_stride_bytes, &model, self.params)?;
-        self.model = Some(model);
+        self.model_range = Some(model);
         self.scanner = Some(scanner);
         self.calibration_version = calibration.version;
         Ok(true)
@@ -154,13 +188,14 @@ impl RangerCore {
         header.check(pixels.len(), self.geometry.width_px, self.geometry.height_px)?;
         let stride_bytes = header.stride_bytes as usize;
         if stride_bytes != self.scanner_stride_bytes
-            && let Some(model) = &self.model
+            && let Some(model) = &self.model_range
         {
             // A camera driver with padded rows (checked against the payload above).
             self.scanner = Some(PolarScanner::new(self.geometry, stride_bytes, model, self.params)?);
             self.scanner_stride_bytes = stride_bytes;
         }
-        let (Some(classifier), Some(model), Some(scanner)) = (&self.classifier, &self.model, &self.scanner) else {
+        let (Some(classifier), Some(model), Some(scanner)) = (&self.classifier, &self.model_range, &self.scanner)
+        else {
             return Ok(None);
         };
         scanner.scan(pixels, classifier, model, &mut self.radii, &mut self.scan)?;

@@ -15,7 +15,11 @@ fn settings(r: &config::RangefinderConfig, warmup_frames: u32, recalibrate_every
         trainer_id: "t1".into(),
         camera_model_id: "cam".into(),
         colour_layout: r.colour_layout(),
-        theta: r.probability_threshold,
+        rule: r.rule(),
+        min_obstacle_pixels: r.min_obstacle_pixels,
+        fallback_theta: r.theta(),
+        auto: None,
+        decay_per_frame: 1.0,
         margin_m: r.training_margin_m,
         scanner: r.scanner_params(),
         full_every: 100,
@@ -77,10 +81,7 @@ fn a_ranger_fed_the_trainers_messages_scans_like_the_offline_rangefinder_at_any_
     ranger.on_calibration(&calibration).expect("calibration");
     assert_eq!(ranger.waiting_for(), None);
 
-    let classifier = trainer
-        .histogram()
-        .classifier(r.probability_threshold)
-        .expect("classifier");
+    let classifier = trainer.histogram().classifier(r.theta()).expect("classifier");
     let offline = PolarScanner::new(g, g.packed_stride_bytes(), &model, r.scanner_params()).expect("scanner");
     let (mut radii, mut expected) = (Vec::new(), RangeScan::default());
     for k in 4..6u64 {
@@ -173,7 +174,12 @@ fn increments_before_a_full_histogram_and_invalid_updates_are_refused() {
         bins_per_channel: 8,
         entries: vec![(5, 4)],
         total: 4,
-        theta: 0.1,
+        obstacle_entries: Vec::new(),
+        obstacle_total: 0,
+        rule: proto::FreeSpaceRuleWire::OneClass { theta: 0.1 },
+        decay: 1.0,
+        nonfree_pixels: 20,
+        grouped_pixels: 2,
         full: false,
     };
     assert!(matches!(
@@ -312,7 +318,15 @@ fn the_wire_and_the_rangefinder_agree_on_every_layout_and_an_update_in_any_space
             let mut h = ColourHistogram::with_layout(layout).expect("layout");
             // Colours spread over the whole cube, so that the highest bins are used too.
             h.add_pixels((0..4096u32).map(|i| [(i * 37 % 256) as u8, (i * 101 % 256) as u8, (i * 13 % 256) as u8]));
-            let update = crate::convert::update_of("f", "t1", &h.to_sparse(), 0.05, true);
+            let meta = crate::convert::UpdateMeta {
+                fleet: "f",
+                trainer_id: "t1",
+                rule: rangefinder::FreeSpaceRule::two_class(1.0),
+                decay: 1.0,
+                nonfree_grouped: (20, 2),
+                full: true,
+            };
+            let update = crate::convert::update_of(meta, &h.to_sparse(), &h.to_sparse());
             assert_eq!(
                 update.colour_space.bins(bins_per_channel),
                 layout.bins() as u64,
@@ -333,4 +347,86 @@ fn the_wire_and_the_rangefinder_agree_on_every_layout_and_an_update_in_any_space
             assert_eq!(ranger.histogram_version(), h.version());
         }
     }
+}
+
+#[test]
+fn an_automatic_forgetting_trainer_and_a_ranger_that_applies_its_updates_hold_the_same_model() {
+    let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
+    let mut r = scenario.rangefinder.clone();
+    r.probability_threshold = config::Threshold::Auto;
+    r.min_obstacle_pixels = 1000;
+    let mut sim = Simulation::new(scenario);
+    let camera = *sim.robots[0].camera();
+    let g = camera.geometry;
+    let mut s = settings(&r, 8, 3);
+    s.auto = Some(r.selection_settings());
+    s.decay_per_frame = rangefinder::decay_per_frame(2.0);
+    let mut trainer = TrainerCore::new(s, camera).expect("trainer");
+    let mut ranger = RangerCore::new("r1", g, r.scanner_params());
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    let (mut increments, mut decays, mut sent_total) = (0, Vec::new(), 0u64);
+    for k in 0..14 {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let laser = sim.laser_scan(0, k).expect("laser");
+        let out = trainer.on_frame(&frame, &view(&laser)).expect("train");
+        if k < 7 {
+            assert!(
+                out.full.is_none() && out.selection.is_none(),
+                "frame {k}: still keeping frames"
+            );
+            continue;
+        }
+        if k == 7 {
+            let selection = out.selection.as_ref().expect("the selection runs on the 8th frame");
+            let chosen = selection.as_ref().expect("a choice");
+            assert_eq!(trainer.model().rule, chosen.chosen.rule);
+            assert_eq!(trainer.model().layout().space, chosen.chosen.colour_space);
+            assert!(out.full.is_some(), "the chosen model goes out at once");
+            assert_eq!(
+                out.calibration.as_ref().map(|c| c.version),
+                Some(1),
+                "and its calibration"
+            );
+        }
+        for update in out.increment.iter().chain(&out.full) {
+            let back: HistogramUpdate = proto::decode(&proto::encode(update).expect("encode")).expect("decode");
+            if !back.full {
+                increments += 1;
+                decays.push(back.decay);
+                sent_total += back.total;
+            } else if k == 7 {
+                sent_total += back.total;
+            }
+            ranger.on_histogram(&back).expect("applies");
+        }
+        let (mine, theirs) = (trainer.model(), ranger.model().expect("a model"));
+        assert_eq!(
+            mine.floor.to_sparse().entries,
+            theirs.floor.to_sparse().entries,
+            "frame {k}"
+        );
+        assert_eq!(mine.floor.total(), theirs.floor.total(), "frame {k}");
+        assert_eq!(
+            mine.obstacles.to_sparse().entries,
+            theirs.obstacles.to_sparse().entries,
+            "frame {k}"
+        );
+        assert_eq!(trainer.rule_published(), theirs.rule, "frame {k}");
+        assert_eq!(ranger.histogram_version(), trainer.histogram().version(), "frame {k}");
+        assert_eq!(
+            ranger.scanner_params(),
+            trainer.scanner_params(),
+            "N and K follow the trainer"
+        );
+    }
+    assert_eq!(increments, 6, "frames 8..14");
+    let half = 0.5f64.powf(0.5);
+    assert!(decays.iter().all(|&d| (d - half).abs() < 1e-12), "{decays:?}");
+    // Forgetting is real: without it the total would be every count ever sent.
+    assert!(
+        (trainer.histogram().total() as f64) < 0.6 * sent_total as f64,
+        "total {} of {sent_total} sent",
+        trainer.histogram().total()
+    );
 }

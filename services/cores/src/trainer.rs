@@ -4,13 +4,22 @@
 //! the first histogram in full after a warm-up, then increments (and the full histogram every few increments
 //! for late joiners), and the camera's calibration once enough samples are in — re-fitted every
 //! few frames on the latest samples if so configured, as the histogram matures.
+//!
+//! With automatic parameters the trainer keeps its first `warmup_frames` frames, runs
+//! [`rangefinder::selection::select`] on them (colour space, rule, θ, N, K), trains the chosen
+//! model on all of them, fits its calibration at once and publishes both. Every trained frame
+//! first decays the model (the half-life) and then adds its pixels; an increment carries the
+//! decay factor and that frame's counts, so a ranger that applies them holds the trainer's model
+//! bin for bin.
 
-use crate::convert::{update_of, wire_of};
+use crate::convert::{UpdateMeta, update_of, wire_of};
 use omnicam::Omnicam;
 use proto::{CameraCalibration, HistogramUpdate};
+use rangefinder::selection::{Selection, SelectionError, SelectionFrame, SelectionSettings, select};
 use rangefinder::{
-    CalibrationError, CalibrationSample, ColourHistogram, HistogramError, LaserScanView, LookupTable, PolarScanner,
-    RangeModel, ScanError, ScannerParams, TrainingError, TrainingPixels, fit_alpha, pair_calibration_samples,
+    CalibrationError, CalibrationSample, ColourHistogram, ColourLayout, ColourModel, FreeSpaceRule, HistogramError,
+    LaserScanView, LookupTable, PolarScanner, RangeModel, ScanError, ScannerParams, TrainingError, TrainingPixels,
+    fit_alpha, pair_calibration_samples,
 };
 
 /// Why the trainer could not use a frame.
@@ -28,9 +37,9 @@ pub enum TrainerError {
     /// Calibration fit.
     #[error("calibration: {0}")]
     Calibration(#[from] CalibrationError),
-    /// A `[rangefinder]` setting the experiments have and the fleet's trainer not yet.
-    #[error("[rangefinder] {0} is implemented in `eval accuracy` only so far, not in the fleet's trainer")]
-    NotInFleet(&'static str),
+    /// The automatic selection.
+    #[error("automatic parameters: {0}")]
+    Selection(#[from] SelectionError),
     /// The frame's rows are padded; the trainer reads tightly packed frames only.
     #[error("frame rows are {stride_bytes} bytes apart; the trainer needs packed rows of {packed_bytes}")]
     Stride {
@@ -50,10 +59,21 @@ pub struct TrainerSettings {
     pub trainer_id: String,
     /// The id its camera's calibration is published under.
     pub camera_model_id: String,
-    /// The histogram's bin layout (colour space, bins per axis).
-    pub colour_layout: rangefinder::ColourLayout,
-    /// Probability threshold theta.
-    pub theta: f64,
+    /// The histogram's bin layout (colour space, bins per axis) when the parameters are fixed.
+    pub colour_layout: ColourLayout,
+    /// The free-space rule when the parameters are fixed.
+    pub rule: FreeSpaceRule,
+    /// The two-class rule is published only once the obstacle histogram holds this many
+    /// pixels; before, the one-class rule at `fallback_theta`.
+    pub min_obstacle_pixels: u64,
+    /// θ of that fallback (and of a failed selection).
+    pub fallback_theta: f64,
+    /// Automatic parameters: what to search on the first `warmup_frames` frames (`None`: the
+    /// fixed layout and rule above).
+    pub auto: Option<SelectionSettings>,
+    /// Forgetting: the model is scaled by this before every trained frame adds its pixels
+    /// (1: never forget).
+    pub decay_per_frame: f64,
     /// Laser free space shrunk by this margin, metres.
     pub margin_m: f64,
     /// Scanner parameters (Table 1).
@@ -81,6 +101,9 @@ pub struct TrainerOutput {
     /// Why this frame's calibration step failed (the frame still trained the histogram; the
     /// calibration in use, if any, stays; the fit is tried again on a later frame).
     pub calibration_error: Option<TrainerError>,
+    /// The automatic selection, on the frame it ran: what it chose, or why it failed (then the
+    /// fixed layout and rule are used).
+    pub selection: Option<Result<Selection, TrainerError>>,
 }
 
 /// The trainer's state.
@@ -89,8 +112,10 @@ pub struct TrainerCore {
     settings: TrainerSettings,
     camera: Omnicam,
     training: TrainingPixels,
-    histogram: ColourHistogram,
-    published: Option<ColourHistogram>,
+    model: ColourModel,
+    published: Option<ColourModel>,
+    /// Frames (and laser sweeps) kept for the automatic selection, until it runs.
+    kept: Option<Vec<(Vec<u8>, KeptLaser)>>,
     increments: u32,
     frames_trained: u32,
     calibration_scanner: PolarScanner,
@@ -99,7 +124,37 @@ pub struct TrainerCore {
     calibration_frames_seen: u32,
     calibration: Option<CameraCalibration>,
     pixels: Vec<[u8; 3]>,
+    obstacle_pixels: Vec<[u8; 3]>,
     radii: Vec<Option<f64>>,
+}
+
+/// A laser sweep kept with its frame.
+#[derive(Debug, Clone)]
+struct KeptLaser {
+    angle_min_rad: f64,
+    angle_increment_rad: f64,
+    ranges_m: Vec<f64>,
+    max_range_m: f64,
+}
+
+impl KeptLaser {
+    fn of(l: &LaserScanView<'_>) -> Self {
+        Self {
+            angle_min_rad: l.angle_min_rad,
+            angle_increment_rad: l.angle_increment_rad,
+            ranges_m: l.ranges_m.to_vec(),
+            max_range_m: l.max_range_m,
+        }
+    }
+
+    fn view(&self) -> LaserScanView<'_> {
+        LaserScanView {
+            angle_min_rad: self.angle_min_rad,
+            angle_increment_rad: self.angle_increment_rad,
+            ranges_m: &self.ranges_m,
+            max_range_m: self.max_range_m,
+        }
+    }
 }
 
 impl TrainerCore {
@@ -112,9 +167,10 @@ impl TrainerCore {
         let calibration_scanner = PolarScanner::to_rim(g, stride, settings.scanner)?;
         Ok(Self {
             training: TrainingPixels::new(&camera, stride, settings.scanner.max_range_m),
-            histogram: ColourHistogram::with_layout(settings.colour_layout)?,
+            model: ColourModel::new(settings.colour_layout, settings.rule)?,
             camera,
             published: None,
+            kept: settings.auto.is_some().then(Vec::new),
             increments: 0,
             frames_trained: 0,
             calibration_scanner,
@@ -122,19 +178,43 @@ impl TrainerCore {
             calibration_frames_seen: 0,
             calibration: None,
             pixels: Vec::new(),
+            obstacle_pixels: Vec::new(),
             radii: Vec::new(),
             settings,
         })
     }
 
-    /// The histogram so far.
+    /// The floor histogram so far.
     pub fn histogram(&self) -> &ColourHistogram {
-        &self.histogram
+        &self.model.floor
     }
 
-    /// The whole histogram as last published (for a late joiner's query), if any.
+    /// The model so far (histograms and the configured or chosen rule).
+    pub fn model(&self) -> &ColourModel {
+        &self.model
+    }
+
+    /// The rule published: the model's, or the one-class fallback while a two-class model has
+    /// too few obstacle pixels.
+    pub fn rule_published(&self) -> FreeSpaceRule {
+        let s = &self.settings;
+        if self.model.uses_obstacles() && self.model.obstacles.total() < s.min_obstacle_pixels {
+            FreeSpaceRule::OneClass {
+                theta: s.fallback_theta,
+            }
+        } else {
+            self.model.rule
+        }
+    }
+
+    /// The scanner's parameters (N and K chosen by the selection, if it ran).
+    pub fn scanner_params(&self) -> ScannerParams {
+        self.settings.scanner
+    }
+
+    /// The whole model as last published (for a late joiner's query), if any.
     pub fn latest_full(&self) -> Option<HistogramUpdate> {
-        self.published.as_ref().map(|h| self.message(h, true))
+        self.published.as_ref().map(|m| self.full_message(m))
     }
 
     /// The calibration, once fitted.
@@ -142,49 +222,145 @@ impl TrainerCore {
         self.calibration.as_ref()
     }
 
-    fn message(&self, h: &ColourHistogram, full: bool) -> HistogramUpdate {
+    fn meta(&self, decay: f64, full: bool) -> UpdateMeta<'_> {
         let s = &self.settings;
-        update_of(&s.fleet, &s.trainer_id, &h.to_sparse(), s.theta, full)
+        UpdateMeta {
+            fleet: &s.fleet,
+            trainer_id: &s.trainer_id,
+            rule: self.rule_published(),
+            decay,
+            nonfree_grouped: (s.scanner.nonfree_run, s.scanner.grouped_free),
+            full,
+        }
+    }
+
+    fn full_message(&self, m: &ColourModel) -> HistogramUpdate {
+        update_of(self.meta(1.0, true), &m.floor.to_sparse(), &m.obstacles.to_sparse())
     }
 
     /// Trains on one frame and its laser sweep (taken at the same instant).
     pub fn on_frame(&mut self, frame: &[u8], laser: &LaserScanView<'_>) -> Result<TrainerOutput, TrainerError> {
         let mut out = TrainerOutput::default();
+        if self.kept.is_some() {
+            self.check_packed(frame)?;
+        }
+        if let Some(kept) = &mut self.kept {
+            kept.push((frame.to_vec(), KeptLaser::of(laser)));
+            if kept.len() < self.settings.warmup_frames.max(4) as usize {
+                return Ok(out);
+            }
+            return self.select_and_publish(out);
+        }
         if self.published.is_some() && (self.calibration.is_none() || self.settings.recalibrate_every > 0) {
             match self.calibrate(frame, laser) {
                 Ok(calibration) => out.calibration = calibration,
                 Err(e) => out.calibration_error = Some(e),
             }
         }
-        self.pixels.clear();
-        self.training
-            .collect(frame, laser, self.settings.margin_m, &mut self.pixels)?;
-        if self.pixels.is_empty() {
+        if !self.collect(frame, laser)? {
             return Ok(out);
         }
-        self.histogram.add_pixels(self.pixels.iter().copied());
+        let decay = self.settings.decay_per_frame;
+        self.model.decay(decay);
+        let layout = self.model.layout();
+        let mut floor_delta = ColourHistogram::with_layout(layout)?;
+        floor_delta.add_pixels(self.pixels.iter().copied());
+        let mut obstacle_delta = ColourHistogram::with_layout(layout)?;
+        obstacle_delta.add_pixels(self.obstacle_pixels.iter().copied());
+        self.model.floor.merge(&floor_delta)?;
+        self.model.obstacles.merge(&obstacle_delta)?;
         self.frames_trained += 1;
         if self.frames_trained < self.settings.warmup_frames {
             return Ok(out);
         }
-        match &self.published {
-            None => out.full = Some(self.message(&self.histogram, true)),
-            Some(published) => {
-                let delta = self.histogram.update_since(published)?;
-                out.increment = Some(update_of(
-                    &self.settings.fleet,
-                    &self.settings.trainer_id,
-                    &delta,
-                    self.settings.theta,
-                    false,
-                ));
-                self.increments += 1;
-                if self.increments.is_multiple_of(self.settings.full_every) {
-                    out.full = Some(self.message(&self.histogram, true));
-                }
+        if self.published.is_none() {
+            out.full = Some(self.full_message(&self.model));
+        } else {
+            let mut floor = floor_delta.to_sparse();
+            floor.version = self.model.floor.version();
+            out.increment = Some(update_of(self.meta(decay, false), &floor, &obstacle_delta.to_sparse()));
+            self.increments += 1;
+            if self.increments.is_multiple_of(self.settings.full_every) {
+                out.full = Some(self.full_message(&self.model));
             }
         }
-        self.published = Some(self.histogram.clone());
+        self.published = Some(self.model.clone());
+        Ok(out)
+    }
+
+    fn check_packed(&self, frame: &[u8]) -> Result<(), TrainerError> {
+        let g = self.camera.geometry;
+        if frame.len() != g.packed_frame_bytes() {
+            return Err(TrainerError::Stride {
+                stride_bytes: frame.len() / g.height_px.max(1) as usize,
+                packed_bytes: g.packed_stride_bytes(),
+            });
+        }
+        Ok(())
+    }
+
+    /// This frame's floor (and, for a two-class model, obstacle) pixels; false if there are
+    /// no floor pixels.
+    fn collect(&mut self, frame: &[u8], laser: &LaserScanView<'_>) -> Result<bool, TrainerError> {
+        let margin_m = self.settings.margin_m;
+        self.pixels.clear();
+        self.obstacle_pixels.clear();
+        self.training.collect(frame, laser, margin_m, &mut self.pixels)?;
+        if self.pixels.is_empty() {
+            return Ok(false);
+        }
+        if self.model.uses_obstacles() {
+            self.training
+                .collect_obstacles(frame, laser, margin_m, &mut self.obstacle_pixels)?;
+        }
+        Ok(true)
+    }
+
+    /// Runs the selection on the kept frames, trains the chosen model on all of them, fits the
+    /// calibration, and publishes both. A failed selection keeps the fixed layout and rule.
+    fn select_and_publish(&mut self, mut out: TrainerOutput) -> Result<TrainerOutput, TrainerError> {
+        let (Some(kept), Some(auto)) = (self.kept.take(), self.settings.auto.clone()) else {
+            return Ok(out);
+        };
+        let frames: Vec<SelectionFrame<'_>> = kept
+            .iter()
+            .map(|(rgb, laser)| SelectionFrame {
+                rgb,
+                laser: laser.view(),
+            })
+            .collect();
+        match select(&self.camera, &frames, &auto) {
+            Ok(selection) => {
+                self.model = ColourModel::new(selection.model.layout(), selection.chosen.rule)?;
+                self.settings.scanner.nonfree_run = selection.chosen.nonfree_run;
+                self.settings.scanner.grouped_free = selection.chosen.grouped_free;
+                let g = self.camera.geometry;
+                self.calibration_scanner = PolarScanner::to_rim(g, g.packed_stride_bytes(), self.settings.scanner)?;
+                out.selection = Some(Ok(selection));
+            }
+            Err(e) => out.selection = Some(Err(e.into())),
+        }
+        for (rgb, laser) in &kept {
+            if self.collect(rgb, &laser.view())? {
+                self.model.floor.add_pixels(self.pixels.iter().copied());
+                self.model.obstacles.add_pixels(self.obstacle_pixels.iter().copied());
+                self.frames_trained += 1;
+            }
+        }
+        if self.model.floor.total() == 0 {
+            return Ok(out);
+        }
+        out.full = Some(self.full_message(&self.model));
+        self.published = Some(self.model.clone());
+        // The calibration of the chosen model on the latest kept frames, at once.
+        let window = self.settings.calibration_frames.max(1) as usize;
+        for (rgb, laser) in kept.iter().skip(kept.len().saturating_sub(window)) {
+            self.add_samples(rgb, &laser.view())?;
+        }
+        match self.fit() {
+            Ok(c) => out.calibration = Some(c),
+            Err(e) => out.calibration_error = Some(e),
+        }
         Ok(out)
     }
 
@@ -196,18 +372,7 @@ impl TrainerCore {
         frame: &[u8],
         laser: &LaserScanView<'_>,
     ) -> Result<Option<CameraCalibration>, TrainerError> {
-        let classifier = self.histogram.classifier(self.settings.theta)?;
-        self.calibration_scanner
-            .hit_radii(frame, &classifier, &mut self.radii)?;
-        let p = &self.settings.scanner;
-        let mut batch = Vec::new();
-        pair_calibration_samples(&self.radii, laser, p.min_range_m, p.max_range_m, &mut batch);
-        let window = self.settings.calibration_frames.max(1) as usize;
-        self.samples.push_back(batch);
-        while self.samples.len() > window {
-            self.samples.pop_front();
-        }
-        self.calibration_frames_seen += 1;
+        self.add_samples(frame, laser)?;
         let seen = self.calibration_frames_seen;
         let first = self.settings.calibration_frames.max(1);
         // The first fit once the window is full (again on every frame until one succeeds),
@@ -220,6 +385,32 @@ impl TrainerCore {
         if !due {
             return Ok(None);
         }
+        self.fit().map(Some)
+    }
+
+    /// One frame's calibration samples (the model as published) into the window.
+    fn add_samples(&mut self, frame: &[u8], laser: &LaserScanView<'_>) -> Result<(), TrainerError> {
+        let classifier = ColourModel {
+            rule: self.rule_published(),
+            ..self.model.clone()
+        }
+        .classifier()?;
+        self.calibration_scanner
+            .hit_radii(frame, &classifier, &mut self.radii)?;
+        let p = &self.settings.scanner;
+        let mut batch = Vec::new();
+        pair_calibration_samples(&self.radii, laser, p.min_range_m, p.max_range_m, &mut batch);
+        let window = self.settings.calibration_frames.max(1) as usize;
+        self.samples.push_back(batch);
+        while self.samples.len() > window {
+            self.samples.pop_front();
+        }
+        self.calibration_frames_seen += 1;
+        Ok(())
+    }
+
+    /// Fits the lookup table on the window's samples: the next calibration version.
+    fn fit(&mut self) -> Result<CameraCalibration, TrainerError> {
         let samples: Vec<CalibrationSample> = self.samples.iter().flatten().copied().collect();
         let table = LookupTable::fit(&samples, self.camera.viewpoint_height_m)?;
         let calibration = CameraCalibration {
@@ -229,7 +420,7 @@ impl TrainerCore {
             range_model: wire_of(&RangeModel::Lookup(table)),
         };
         self.calibration = Some(calibration.clone());
-        Ok(Some(calibration))
+        Ok(calibration)
     }
 }
 

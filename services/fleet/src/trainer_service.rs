@@ -65,6 +65,16 @@ pub struct TrainerReport {
     pub scans_published: u64,
     /// Queries answered (late joiners).
     pub queries_answered: u64,
+    /// What the automatic parameters chose (colour space, rule, N, K), if they ran.
+    pub selected: Option<String>,
+    /// Its held-back score, metres.
+    pub selection_score_m: Option<f64>,
+    /// Why the automatic parameters failed, if they did.
+    pub selection_error: Option<String>,
+    /// The free-space rule last published.
+    pub rule_published: String,
+    /// Bytes of histogram messages published (increments and full models, encoded).
+    pub histogram_bytes_published: u64,
 }
 
 /// Runs the trainer until `shutdown` (then drains the frames already delivered).
@@ -94,21 +104,16 @@ impl Trainer {
         let fleet = c.fleet.name.clone();
         let (camera, camera_model_id) = crate::robot_camera(c, &config.robot_id)?;
         let r = &c.rangefinder;
-        if r.decision == config::Decision::TwoClass {
-            return Err(TrainerError::NotInFleet("decision = \"two_class\"").into());
-        }
-        if r.half_life_frames > 0.0 {
-            return Err(TrainerError::NotInFleet("half_life_frames > 0").into());
-        }
-        if r.auto_select {
-            return Err(TrainerError::NotInFleet("auto_select = true").into());
-        }
         let settings = TrainerSettings {
             fleet: fleet.clone(),
             trainer_id: config.robot_id.clone(),
             camera_model_id: camera_model_id.clone(),
             colour_layout: r.colour_layout(),
-            theta: r.probability_threshold,
+            rule: r.rule(),
+            min_obstacle_pixels: r.min_obstacle_pixels,
+            fallback_theta: r.theta(),
+            auto: r.is_auto().then(|| r.selection_settings()),
+            decay_per_frame: rangefinder::decay_per_frame(r.half_life_frames),
             margin_m: r.training_margin_m,
             scanner: r.scanner_params(),
             full_every: c.fleet.full_histogram_every,
@@ -181,16 +186,44 @@ impl Trainer {
             self.report.calibration_failures += 1;
             tracing::warn!(error = %e, "calibration fit failed: keeping the one in use, trying again later");
         }
+        match &out.selection {
+            Some(Ok(selection)) => {
+                let chosen = selection.chosen.describe();
+                tracing::info!(
+                    chosen,
+                    score_cm = selection.score_m * 100.0,
+                    "automatic parameters chosen"
+                );
+                self.report.selected = Some(chosen);
+                self.report.selection_score_m = Some(selection.score_m);
+            }
+            Some(Err(e)) => {
+                tracing::warn!(error = %e, "automatic parameters failed: using the configured colour space and θ");
+                self.report.selection_error = Some(e.to_string());
+            }
+            None => {}
+        }
+        let rule = self.core.rule_published().describe();
+        if self.report.rule_published != rule {
+            if self.core.model().uses_obstacles() && !self.core.rule_published().eq(&self.core.model().rule) {
+                tracing::warn!(
+                    obstacle_pixels = self.core.model().obstacles.total(),
+                    "two-class rule: too few obstacle pixels so far, publishing the one-class rule"
+                );
+            }
+            tracing::info!(rule, "free-space rule published");
+            self.report.rule_published = rule;
+        }
         let hist_key = keys::histogram(&self.fleet);
         if let Some(increment) = &out.increment {
-            publish(&self.session, &hist_key, increment).await?;
+            self.report.histogram_bytes_published += publish(&self.session, &hist_key, increment).await? as u64;
             self.report.increments_published += 1;
         }
         if let Some(full) = &out.full {
             if self.report.full_published == 0 {
                 self.report.first_histogram_version = full.version;
             }
-            publish(&self.session, &hist_key, full).await?;
+            self.report.histogram_bytes_published += publish(&self.session, &hist_key, full).await? as u64;
             self.report.full_published += 1;
         }
         if let Some(calibration) = &out.calibration {

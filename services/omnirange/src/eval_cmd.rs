@@ -52,8 +52,8 @@ pub struct AccuracyArgs {
     #[arg(long)]
     pub robot: Option<String>,
     /// Histogram probability threshold theta.
-    #[arg(long)]
-    pub theta: Option<f64>,
+    #[arg(long, value_parser = parse_theta)]
+    pub theta: Option<config::Threshold>,
     /// Histogram bins per colour axis (power of two).
     #[arg(long)]
     pub bins: Option<u32>,
@@ -68,8 +68,9 @@ pub struct AccuracyArgs {
     /// Forgetting (online protocol): the histogram's half-life in frames (0: never forget).
     #[arg(long)]
     pub half_life_frames: Option<f64>,
-    /// Automatic parameters: choose colour space, rule and theta on held-back training frames
-    /// (overrides --colour-space, --decision and --theta).
+    /// Automatic parameters (the default unless the scenario fixes θ): choose colour space, rule,
+    /// theta, N and K on held-back training frames (the same as --theta auto; --colour-space pins
+    /// the space searched).
     #[arg(long)]
     pub auto: bool,
     /// Colour space of the histogram: rgb (the paper's), chromaticity, hsv or c1c2c3.
@@ -87,6 +88,16 @@ pub struct AccuracyArgs {
     /// Fraction of the frames used for training and calibration.
     #[arg(long)]
     pub training_fraction: Option<f64>,
+}
+
+fn parse_theta(text: &str) -> Result<config::Threshold, String> {
+    match text {
+        "auto" => Ok(config::Threshold::Auto),
+        number => match number.parse::<f64>() {
+            Ok(theta) if (0.0..=1.0).contains(&theta) => Ok(config::Threshold::Fixed(theta)),
+            _ => Err(format!("'{number}': expected a number in 0..=1 or auto")),
+        },
+    }
 }
 
 fn parse_protocol(text: &str) -> Result<config::Protocol, String> {
@@ -167,13 +178,13 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
         c.bins_per_channel = v;
     }
     if let Some(v) = args.colour_space {
-        c.colour_space = v;
+        c.colour_space = Some(v);
     }
     if let Some(v) = args.decision {
         c.decision = v;
     }
     if args.auto {
-        c.auto_select = true;
+        c.probability_threshold = config::Threshold::Auto;
     }
     if let Some(v) = args.protocol {
         c.protocol = v;
@@ -195,9 +206,6 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
     }
     if let Some(v) = args.training_fraction {
         c.training_fraction = v;
-    }
-    if !(0.0..=1.0).contains(&c.probability_threshold) {
-        bail!("--theta {}: need 0..=1", c.probability_threshold);
     }
     if !(c.training_fraction > 0.0 && c.training_fraction < 1.0) {
         bail!(

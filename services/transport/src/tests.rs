@@ -77,7 +77,12 @@ fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
             bins_per_channel: 8,
             entries: vec![(73, 10)],
             total: 10,
-            theta: 0.075,
+            obstacle_entries: Vec::new(),
+            obstacle_total: 0,
+            rule: proto::FreeSpaceRuleWire::OneClass { theta: 0.075 },
+            decay: 1.0,
+            nonfree_pixels: 20,
+            grouped_pixels: 2,
             full: true,
         };
         // Until the sessions have met, puts go nowhere: retry the pair until one arrives.

@@ -108,13 +108,15 @@ fn free_port(host: &str) -> Result<u16, TransportError> {
 }
 
 /// Encodes and puts a message on `key` (congestion control: block, never drop fragments).
-pub async fn publish<M: Message>(session: &Session, key: &str, message: &M) -> Result<(), TransportError> {
+pub async fn publish<M: Message>(session: &Session, key: &str, message: &M) -> Result<usize, TransportError> {
     let bytes = proto::encode(message)?;
+    let len = bytes.len();
     session
         .put(key, bytes)
         .congestion_control(CongestionControl::Block)
         .await
-        .map_err(|e| zerr(format!("put {key}"), e))
+        .map_err(|e| zerr(format!("put {key}"), e))?;
+    Ok(len)
 }
 
 /// A subscriber with zenoh's default FIFO handler.

@@ -57,7 +57,12 @@ fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
         bins_per_channel: 16,
         entries: vec![(100, 50), (2000, 50)],
         total: 100,
-        theta: 0.01,
+        obstacle_entries: Vec::new(),
+        obstacle_total: 0,
+        rule: proto::FreeSpaceRuleWire::OneClass { theta: 0.01 },
+        decay: 1.0,
+        nonfree_pixels: 20,
+        grouped_pixels: 2,
         full: true,
     };
     let calibration = CameraCalibration {

@@ -2,8 +2,8 @@
 //! gets the latest histogram at once.
 
 use super::*;
-use rangefinder::{ColourHistogram, PolarScanner};
-use service_cores::convert::{range_model_of, sparse_of};
+use rangefinder::{ColourHistogram, ColourModel, PolarScanner};
+use service_cores::convert::{range_model_of, rule_of, sparse_of};
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
@@ -75,23 +75,31 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
     assert!(trainer.calibration_version >= 2, "re-fitted: {trainer:?}");
 
     // Offline: the same frames rendered here, the histogram rebuilt from the updates seen.
-    let mut versions: BTreeMap<u64, ColourHistogram> = BTreeMap::new();
-    let mut current: Option<ColourHistogram> = None;
+    // An increment: every count decays, then its counts are added (proto's HistogramUpdate).
+    let mut versions: BTreeMap<u64, ColourModel> = BTreeMap::new();
+    let mut current: Option<ColourModel> = None;
     for u in &seen.histograms {
-        let sparse = sparse_of(u);
+        let (floor, obstacles) = sparse_of(u);
+        let rule = rule_of(u.rule);
         let next = if u.full {
-            ColourHistogram::from_sparse(&sparse).expect("full")
+            ColourModel {
+                floor: ColourHistogram::from_sparse(&floor).expect("full"),
+                obstacles: ColourHistogram::from_sparse(&obstacles).expect("full"),
+                rule,
+            }
         } else {
             let mut next = current.clone().expect("full before increments");
-            next.apply_update(&sparse).expect("increment");
+            next.decay(u.decay);
+            next.floor.apply_update(&floor).expect("increment");
+            next.obstacles.apply_update(&obstacles).expect("increment");
+            next.rule = rule;
             next
         };
-        versions.insert(next.version(), next.clone());
+        versions.insert(next.floor.version(), next.clone());
         current = Some(next);
     }
     let s = scenario();
     let params = s.rangefinder.scanner_params();
-    let theta = s.rangefinder.probability_threshold;
     let mut sim = world::Simulation::new(s);
     let index = sim.robot_index("r1").expect("r1");
     let g = sim.robots[index].camera().geometry;
@@ -108,7 +116,7 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
     let (mut radii, mut expected) = (Vec::new(), rangefinder::RangeScan::default());
     for scan in &seen.scans {
         let histogram = &versions[&scan.histogram_version];
-        let classifier = histogram.classifier(theta).expect("classifier");
+        let classifier = histogram.classifier().expect("classifier");
         let (model, scanner) = &calibrations[&scan.calibration_version];
         sim.render_frame(index, scan.frame_seq, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");

@@ -1,0 +1,109 @@
+//! The colour model a rangefinder classifies with: the free-floor histogram, the obstacle
+//! histogram (pixels beyond the laser's returns) and the rule that turns them into a free/not
+//! free decision per colour. One type for the trainer, the rangers and the experiments, so that
+//! all of them decide, forget and fall back alike.
+
+use crate::{ColourHistogram, ColourLayout, FreeSpaceClassifier, HistogramError};
+use serde::{Deserialize, Serialize};
+
+/// Two-class rule: the least share of the floor's pixels a free colour has (a colour seen once
+/// on the floor and never on an obstacle is not free).
+pub const TWO_CLASS_MIN_FREE_SHARE: f64 = 0.001;
+
+/// How a colour is judged free.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum FreeSpaceRule {
+    /// The paper's rule (eq. 5): free where the floor histogram's share `c / T ≥ theta`.
+    OneClass {
+        /// Probability threshold θ.
+        theta: f64,
+    },
+    /// The Bayes rule against the obstacle histogram (see
+    /// [`ColourHistogram::two_class_classifier`]).
+    TwoClass {
+        /// Prior odds of an obstacle.
+        prior_ratio: f64,
+        /// Least floor share of a free colour.
+        min_free_share: f64,
+    },
+}
+
+impl FreeSpaceRule {
+    /// The two-class rule with the given prior odds and the default floor share.
+    pub fn two_class(prior_ratio: f64) -> Self {
+        Self::TwoClass {
+            prior_ratio,
+            min_free_share: TWO_CLASS_MIN_FREE_SHARE,
+        }
+    }
+
+    /// A short name: `one-class θ = 0.05` or `two-class`.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::OneClass { theta } => format!("one-class θ = {theta}"),
+            Self::TwoClass { .. } => "two-class".into(),
+        }
+    }
+}
+
+/// Floor and obstacle histograms with their rule.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ColourModel {
+    /// Free-floor pixels (the laser's free space).
+    pub floor: ColourHistogram,
+    /// Obstacle pixels (from each laser return outwards).
+    pub obstacles: ColourHistogram,
+    /// The decision rule.
+    pub rule: FreeSpaceRule,
+}
+
+impl ColourModel {
+    /// An empty model.
+    pub fn new(layout: ColourLayout, rule: FreeSpaceRule) -> Result<Self, HistogramError> {
+        Ok(Self {
+            floor: ColourHistogram::with_layout(layout)?,
+            obstacles: ColourHistogram::with_layout(layout)?,
+            rule,
+        })
+    }
+
+    /// The bin layout of both histograms.
+    pub fn layout(&self) -> ColourLayout {
+        self.floor.layout()
+    }
+
+    /// Whether the rule needs the obstacle histogram.
+    pub fn uses_obstacles(&self) -> bool {
+        matches!(self.rule, FreeSpaceRule::TwoClass { .. })
+    }
+
+    /// The classifier of the rule.
+    pub fn classifier(&self) -> Result<FreeSpaceClassifier, HistogramError> {
+        match self.rule {
+            FreeSpaceRule::OneClass { theta } => self.floor.classifier(theta),
+            FreeSpaceRule::TwoClass {
+                prior_ratio,
+                min_free_share,
+            } => self
+                .floor
+                .two_class_classifier(&self.obstacles, prior_ratio, min_free_share),
+        }
+    }
+
+    /// Forgets: both histograms are scaled by `factor` (in 0..=1; 1 changes nothing).
+    pub fn decay(&mut self, factor: f64) {
+        if factor < 1.0 {
+            self.floor.scale(factor);
+            self.obstacles.scale(factor);
+        }
+    }
+}
+
+/// The per-frame decay factor of a half-life in frames (0 or less: never forget).
+pub fn decay_per_frame(half_life_frames: f64) -> f64 {
+    if half_life_frames > 0.0 {
+        0.5f64.powf(1.0 / half_life_frames)
+    } else {
+        1.0
+    }
+}
