@@ -94,6 +94,13 @@ pub fn check_camera(c: &Checker<'_>, base: &[Seg], cam: &CameraConfig) -> Check 
     c.positive(&at("viewpoint_height_m"), cam.viewpoint_height_m)?;
     c.finite_in(&at("rim_beta_deg"), cam.rim_beta_deg, 10.0, 170.0, "10..=170 degrees")?;
     c.finite_in(&at("pixel_noise_sigma"), cam.pixel_noise_sigma, 0.0, 64.0, "0..=64")?;
+    let response = &cam.colour_response;
+    let r = |k| join(base, &[Seg::Key("colour_response"), Seg::Key(k)]);
+    c.finite_in(&r("gain"), response.gain, 0.05, 20.0, "0.05..=20")?;
+    c.finite_in(&r("gamma"), response.gamma, 0.2, 5.0, "0.2..=5")?;
+    for w in response.white_balance {
+        c.finite_in(&r("white_balance"), w, 0.05, 20.0, "0.05..=20 per channel")?;
+    }
     c.count_in(&at("supersampling"), cam.supersampling, 1, 4)?;
     c.power_of_two_in(&at("azimuth_bins"), cam.azimuth_bins, 256, 16384)?;
     let model_ok = match cam.model {
@@ -178,6 +185,28 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
         "0 (never forget) ..=1e6 frames",
     )?;
     // "auto" without a pinned space tries every space: the tightest limit holds.
+    c.finite_in(
+        &at("self_supervision_max_share"),
+        r.self_supervision_max_share,
+        0.0,
+        0.9,
+        "0..=0.9",
+    )?;
+    c.finite_in(
+        &at("self_supervision_min_age_m"),
+        r.self_supervision_min_age_m,
+        0.0,
+        10.0,
+        "0..=10 m",
+    )?;
+    c.finite_in(
+        &at("self_supervision_half_life_frames"),
+        r.self_supervision_half_life_frames,
+        0.0,
+        1e6,
+        "0 (never forget) ..=1e6 frames",
+    )?;
+    c.finite_in(&at("footprint_radius_m"), r.footprint_radius_m, 0.01, 2.0, "0.01..=2 m")?;
     let max_bins = match (r.colour_space, r.probability_threshold) {
         (Some(rangefinder::ColourSpace::Rgb), _) | (None, Threshold::Fixed(_)) => 256,
         _ => rangefinder::histogram::MAX_FEATURE_BINS,

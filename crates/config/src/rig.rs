@@ -76,6 +76,22 @@ impl RangefinderConfig {
         }
     }
 
+    /// The rangers' self-supervision, if enabled.
+    pub fn self_supervision(&self) -> Option<rangefinder::self_supervision::SelfSupervisionSettings> {
+        self.self_supervised
+            .then_some(rangefinder::self_supervision::SelfSupervisionSettings {
+                footprint: rangefinder::footprint::FootprintSettings {
+                    min_age_m: self.self_supervision_min_age_m,
+                    max_age_m: 2.0 * self.max_range_m + self.self_supervision_min_age_m,
+                    radius_m: self.footprint_radius_m,
+                },
+                max_share: self.self_supervision_max_share,
+                half_life_frames: self.self_supervision_half_life_frames,
+                accept_factor: 0.5,
+                refresh_every: 4,
+            })
+    }
+
     /// This configuration with a selection's choices fixed in it.
     pub fn with_choice(&self, chosen: &rangefinder::selection::Candidate) -> RangefinderConfig {
         let (decision, theta) = match chosen.rule {

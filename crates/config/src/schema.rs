@@ -140,6 +140,20 @@ pub struct RangefinderConfig {
     /// Forgetting: the histograms' half-life in frames (0: never forget); the fleet's trainer
     /// and the `online` protocol.
     pub half_life_frames: f64,
+    /// Self-supervision (rangers): also learn from the floor the robot itself drove over (see
+    /// `rangefinder::self_supervision`).
+    pub self_supervised: bool,
+    /// Self-supervision: most of the fused floor histogram the robot's own counts may make up.
+    pub self_supervision_max_share: f64,
+    /// Self-supervision: only footprints at least this far back along the path, metres.
+    pub self_supervision_min_age_m: f64,
+    /// Self-supervision: the local histogram's half-life, frames (0: never forget).
+    pub self_supervision_half_life_frames: f64,
+    /// Self-supervision: the robot's footprint radius, metres.
+    pub footprint_radius_m: f64,
+    /// Rangers map their camera's colours to the trainer camera's with both cameras'
+    /// `colour_response` before classifying (nothing to do when they are equal).
+    pub colour_transfer: bool,
     /// Outlier rejection distance R, metres ("Rejectiondistance").
     pub rejection_distance_m: f64,
     /// The colour space of the histogram's bins (`rgb`, the paper's; `chromaticity`, `hsv`,
@@ -170,6 +184,12 @@ impl Default for RangefinderConfig {
             min_obstacle_pixels: 5000,
             protocol: Protocol::Paper,
             half_life_frames: 0.0,
+            self_supervised: false,
+            self_supervision_max_share: 0.3,
+            self_supervision_min_age_m: 0.6,
+            self_supervision_half_life_frames: 20.0,
+            footprint_radius_m: 0.2,
+            colour_transfer: true,
             rejection_distance_m: 1.25,
             colour_space: None,
             bins_per_channel: 8,
@@ -234,6 +254,11 @@ pub struct CameraConfig {
     /// Mirror the image left-right.
     #[serde(default)]
     pub flip_lr: bool,
+    /// The camera's colour response (gain, white balance, gamma; default neutral): the
+    /// simulator renders through it, and a ranger maps its colours to the trainer's camera's
+    /// with it (see `omnicam::ColourResponse`).
+    #[serde(default)]
+    pub colour_response: omnicam::ColourResponse,
     /// Gaussian pixel noise, standard deviation in 8-bit levels, 0..=64.
     #[serde(default)]
     pub pixel_noise_sigma: f64,

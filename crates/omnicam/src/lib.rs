@@ -14,11 +14,13 @@ mod birdseye;
 mod camera;
 mod geometry;
 mod model;
+mod response;
 
 pub use birdseye::{BirdsEyeError, BirdsEyeView, birds_eye_view};
 pub use camera::{CameraError, Omnicam};
 pub use geometry::{ImageGeometry, PixelPolar};
 pub use model::{CameraModel, EquiangularModel, MirrorModel, UnifiedModel};
+pub use response::ColourResponse;
 
 /// Bytes per pixel of the RGB8 frames used throughout omnirange.
 pub const RGB_BYTES_PER_PIXEL: usize = 3;

@@ -55,6 +55,10 @@ pub enum HistogramError {
     Overflow(u32),
 }
 
+/// A colour transfer per channel: `t[c][v]` is the value channel `c` of another camera
+/// records where this one records `v`.
+pub type ChannelTransfer = [[u8; 256]; 3];
+
 /// A colour histogram over RGB8 pixels, binned by a [`ColourLayout`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ColourHistogram {
@@ -264,6 +268,11 @@ impl ColourHistogram {
 
     /// The eq. 5 classifier for a threshold.
     pub fn classifier(&self, theta: f64) -> Result<FreeSpaceClassifier, HistogramError> {
+        Ok(self.table_of(self.one_class_bins(theta)?, None))
+    }
+
+    /// The eq. 5 decision per bin.
+    pub fn one_class_bins(&self, theta: f64) -> Result<Vec<bool>, HistogramError> {
         if theta.is_nan() || !(0.0..=1.0).contains(&theta) {
             return Err(HistogramError::Threshold(theta));
         }
@@ -271,8 +280,7 @@ impl ColourHistogram {
             return Err(HistogramError::Empty);
         }
         let min_count = theta * self.total as f64;
-        let free_bin: Vec<bool> = self.counts.iter().map(|&c| c as f64 >= min_count && c > 0).collect();
-        Ok(self.table_of(free_bin))
+        Ok(self.counts.iter().map(|&c| c as f64 >= min_count && c > 0).collect())
     }
 
     /// The two-class (Bayes) classifier: a colour is free where its likelihood under the free
@@ -286,6 +294,16 @@ impl ColourHistogram {
         ratio: f64,
         min_free_share: f64,
     ) -> Result<FreeSpaceClassifier, HistogramError> {
+        Ok(self.table_of(self.two_class_bins(obstacles, ratio, min_free_share)?, None))
+    }
+
+    /// The two-class decision per bin (see [`ColourHistogram::two_class_classifier`]).
+    pub fn two_class_bins(
+        &self,
+        obstacles: &ColourHistogram,
+        ratio: f64,
+        min_free_share: f64,
+    ) -> Result<Vec<bool>, HistogramError> {
         self.same_layout(obstacles.layout)?;
         if !(ratio.is_finite() && ratio > 0.0) {
             return Err(HistogramError::Threshold(ratio));
@@ -300,19 +318,21 @@ impl ColourHistogram {
         let free_norm = self.total as f64 + bins;
         let obstacle_norm = obstacles.total as f64 + bins;
         let min_count = min_free_share * self.total as f64;
-        let free_bin = (self.counts.iter().zip(&obstacles.counts))
+        Ok((self.counts.iter().zip(&obstacles.counts))
             .map(|(&f, &o)| {
                 f > 0
                     && f as f64 >= min_count
                     && (f as f64 + 1.0) / free_norm >= ratio * (o as f64 + 1.0) / obstacle_norm
             })
-            .collect();
-        Ok(self.table_of(free_bin))
+            .collect())
     }
 
-    /// The pixel lookup table of a per-bin decision.
-    fn table_of(&self, free_bin: Vec<bool>) -> FreeSpaceClassifier {
-        if self.layout.space == ColourSpace::Rgb {
+    /// The pixel lookup table of a per-bin decision (one of this layout's bins per entry).
+    /// With a colour transfer (per channel: the colour this camera records → the colour the
+    /// histogram's camera would have), each table cell is judged by the bin its transferred
+    /// colour falls in; the table is then always the 2^(3·LUT_BITS)-cell one.
+    pub fn table_of(&self, free_bin: Vec<bool>, transfer: Option<&ChannelTransfer>) -> FreeSpaceClassifier {
+        if self.layout.space == ColourSpace::Rgb && transfer.is_none() {
             // The table is the bins themselves.
             let bits = self.layout.bins_per_channel.trailing_zeros();
             return FreeSpaceClassifier {
@@ -325,12 +345,15 @@ impl ColourHistogram {
         // the bin its cell's centre falls in, so that classifying a pixel stays one lookup.
         let (bits, shift) = (LUT_BITS, 8 - LUT_BITS);
         let levels = 1u32 << bits;
-        let centre = |q: u32| ((q << shift) + (1 << (shift - 1))) as u8;
+        let centre = |c: usize, q: u32| {
+            let v = ((q << shift) + (1 << (shift - 1))) as u8;
+            transfer.map_or(v, |t| t[c][usize::from(v)])
+        };
         let mut free = Vec::with_capacity(1 << (3 * bits));
         for r in 0..levels {
             for g in 0..levels {
                 for b in 0..levels {
-                    free.push(free_bin[self.layout.bin([centre(r), centre(g), centre(b)])]);
+                    free.push(free_bin[self.layout.bin([centre(0, r), centre(1, g), centre(2, b)])]);
                 }
             }
         }

@@ -6,11 +6,13 @@
 pub mod calibration;
 pub mod colour;
 pub mod filters;
+pub mod footprint;
 pub mod histogram;
 pub mod model;
 pub mod scan;
 pub mod scanner;
 pub mod selection;
+pub mod self_supervision;
 pub mod training;
 
 pub use calibration::{
@@ -19,8 +21,8 @@ pub use calibration::{
 };
 pub use colour::{ColourLayout, ColourSpace};
 pub use filters::first_hit;
-pub use histogram::{ColourHistogram, FreeSpaceClassifier, HistogramError, SparseHistogram};
-pub use model::{ColourModel, FreeSpaceRule, TWO_CLASS_MIN_FREE_SHARE, decay_per_frame};
+pub use histogram::{ChannelTransfer, ColourHistogram, FreeSpaceClassifier, HistogramError, SparseHistogram};
+pub use model::{ColourModel, FreeSpaceRule, TWO_CLASS_MIN_FREE_SHARE, channel_transfer, decay_per_frame};
 pub use scan::{BeamFlag, RangeScan, reject_outliers};
 pub use scanner::{PolarScanner, ScanError, ScannerParams};
 pub use training::{LaserScanView, TrainingError, TrainingPixels};

@@ -3,6 +3,7 @@
 //! free decision per colour. One type for the trainer, the rangers and the experiments, so that
 //! all of them decide, forget and fall back alike.
 
+use crate::histogram::ChannelTransfer;
 use crate::{ColourHistogram, ColourLayout, FreeSpaceClassifier, HistogramError};
 use serde::{Deserialize, Serialize};
 
@@ -79,15 +80,58 @@ impl ColourModel {
 
     /// The classifier of the rule.
     pub fn classifier(&self) -> Result<FreeSpaceClassifier, HistogramError> {
-        match self.rule {
-            FreeSpaceRule::OneClass { theta } => self.floor.classifier(theta),
+        self.classifier_through(None)
+    }
+
+    /// The classifier of the rule for a camera whose colours `transfer` maps to those of the
+    /// camera the histograms were learned through (`None`: the same camera).
+    pub fn classifier_through(
+        &self,
+        transfer: Option<&ChannelTransfer>,
+    ) -> Result<FreeSpaceClassifier, HistogramError> {
+        let free_bin = match self.rule {
+            FreeSpaceRule::OneClass { theta } => self.floor.one_class_bins(theta)?,
             FreeSpaceRule::TwoClass {
                 prior_ratio,
                 min_free_share,
             } => self
                 .floor
-                .two_class_classifier(&self.obstacles, prior_ratio, min_free_share),
+                .two_class_bins(&self.obstacles, prior_ratio, min_free_share)?,
+        };
+        Ok(self.floor.table_of(free_bin, transfer))
+    }
+
+    /// The same histograms under a rule `factor` times as lenient (θ or the prior odds times
+    /// `factor`, e.g. 0.5: "half-accepts").
+    pub fn relaxed(&self, factor: f64) -> ColourModel {
+        let rule = match self.rule {
+            FreeSpaceRule::OneClass { theta } => FreeSpaceRule::OneClass { theta: theta * factor },
+            FreeSpaceRule::TwoClass {
+                prior_ratio,
+                min_free_share,
+            } => FreeSpaceRule::TwoClass {
+                prior_ratio: prior_ratio * factor,
+                min_free_share: min_free_share * factor,
+            },
+        };
+        ColourModel { rule, ..self.clone() }
+    }
+
+    /// This model with `local` floor counts added, scaled so that they make at most
+    /// `max_share` of the fused floor histogram's total (same layout, or an error).
+    pub fn fused_with(&self, local: &ColourHistogram, max_share: f64) -> Result<ColourModel, HistogramError> {
+        let mut fused = self.clone();
+        if local.total() == 0 || max_share <= 0.0 {
+            return Ok(fused);
         }
+        let share = max_share.min(0.99);
+        let allowed = share / (1.0 - share) * self.floor.total() as f64;
+        let mut scaled = local.clone();
+        if local.total() as f64 > allowed {
+            scaled.scale(allowed / local.total() as f64);
+        }
+        fused.floor.merge(&scaled)?;
+        Ok(fused)
     }
 
     /// Forgets: both histograms are scaled by `factor` (in 0..=1; 1 changes nothing).
@@ -106,4 +150,19 @@ pub fn decay_per_frame(half_life_frames: f64) -> f64 {
     } else {
         1.0
     }
+}
+
+/// The per-channel transfer from camera `own`'s colours to camera `reference`'s (both
+/// responses known, e.g. from their calibration sheets); `None` when they are equal.
+pub fn channel_transfer(own: &omnicam::ColourResponse, reference: &omnicam::ColourResponse) -> Option<ChannelTransfer> {
+    if own == reference {
+        return None;
+    }
+    let mut t = [[0u8; 256]; 3];
+    for (c, row) in t.iter_mut().enumerate() {
+        for (v, out) in row.iter_mut().enumerate() {
+            *out = reference.apply(c, own.invert(c, v as f64)).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    Some(t)
 }

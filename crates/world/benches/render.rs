@@ -51,6 +51,7 @@ fn laser_and_tables(c: &mut Criterion) {
             supersampling: ss,
             azimuth_bins: 2048,
             pixel_noise_sigma: 2.0,
+            colour_response: omnicam::ColourResponse::NEUTRAL,
         };
         c.bench_function(&format!("ray_table_1024x768/supersampling_{ss}"), |b| {
             b.iter(|| FrameRenderer::new(black_box(camera), settings, 1))

@@ -144,6 +144,7 @@ impl Simulation {
                     supersampling: c.supersampling,
                     azimuth_bins: c.azimuth_bins,
                     pixel_noise_sigma: c.pixel_noise_sigma,
+                    colour_response: c.colour_response,
                 };
                 let renderer = FrameRenderer::new(camera, settings, derive_seed(seed, &[0x7AB, index as u64]));
                 let poses: Vec<Pose2> = (0..frame_count)

@@ -109,7 +109,12 @@ pub struct RenderSettings {
     pub azimuth_bins: u32,
     /// Gaussian pixel noise, 8-bit levels.
     pub pixel_noise_sigma: f64,
+    /// The camera's colour response (applied to the radiance before the pixel noise).
+    pub colour_response: omnicam::ColourResponse,
 }
+
+/// Radiance values (8-bit units) the response table covers; brighter saturates.
+const RESPONSE_TABLE_LEN: usize = 1024;
 
 /// Renders frames of one camera. Holds the camera's ray table and per-frame scratch space, so
 /// that rendering a frame allocates nothing.
@@ -124,6 +129,8 @@ pub struct FrameRenderer {
     max_rise_per_m: f64,
     /// Pixel noise in 8-bit levels (a scaled Gaussian table); empty without noise.
     noise_levels: Vec<i16>,
+    /// The colour response per channel by radiance; `None` for the neutral response.
+    response: Option<[Vec<u16>; 3]>,
     bin_start: Vec<u32>,
     intervals: Vec<Interval>,
     hits: Vec<RayHit>,
@@ -189,6 +196,8 @@ impl FrameRenderer {
             max_cast_m,
             max_rise_per_m,
             noise_levels: noise_levels(settings.pixel_noise_sigma, noise_seed),
+            response: (!settings.colour_response.is_neutral())
+                .then(|| settings.colour_response.table(RESPONSE_TABLE_LEN)),
             bin_start: Vec::new(),
             intervals: Vec::new(),
             hits: Vec::new(),
@@ -270,6 +279,7 @@ impl FrameRenderer {
         let mut ray_index = 0;
         let rays = &self.rays;
         let noise = &self.noise_levels;
+        let response = self.response.as_ref();
         for v in 0..height {
             let row = &mut frame[v * stride_bytes..v * stride_bytes + min_stride];
             let noise_offset = rng.next_u64() as usize;
@@ -287,7 +297,11 @@ impl FrameRenderer {
                         (Some(pixel.0), pixel.1)
                     }
                 };
-                if let Some(rgb) = rgb {
+                if let Some(mut rgb) = rgb {
+                    if let Some(table) = response {
+                        rgb =
+                            std::array::from_fn(|c| u32::from(table[c][(rgb[c] as usize).min(RESPONSE_TABLE_LEN - 1)]));
+                    }
                     write_with_noise(out, rgb, noise, noise_offset.wrapping_add(u * 3));
                 }
                 if let Some(l) = labels.as_deref_mut() {

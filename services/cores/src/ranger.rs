@@ -5,9 +5,11 @@
 use crate::convert;
 use omnicam::ImageGeometry;
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
+use rangefinder::footprint::FloorPixelTable;
+use rangefinder::self_supervision::{SelfSupervisedLearner, SelfSupervisionSettings};
 use rangefinder::{
-    ColourHistogram, ColourModel, FreeSpaceClassifier, HistogramError, PolarScanner, RangeModel, RangeScan, ScanError,
-    ScannerParams,
+    ChannelTransfer, ColourHistogram, ColourModel, FreeSpaceClassifier, HistogramError, PolarScanner, RangeModel,
+    RangeScan, ScanError, ScannerParams,
 };
 
 /// Why the ranger refused an input.
@@ -57,7 +59,17 @@ pub struct RangerCore {
     radii: Vec<Option<f64>>,
     scan: RangeScan,
     seq: u64,
+    /// This camera's colours → the trainer camera's (`None`: the same).
+    transfer: Option<ChannelTransfer>,
+    /// Self-supervision, if enabled, with the classifier that decides what it may learn.
+    learner: Option<SelfSupervisedLearner>,
+    gatekeeper: Option<FreeSpaceClassifier>,
+    /// Frames self-supervision could not learn from (the scan still went out).
+    pub learn_failures: u64,
 }
+
+/// Floor pixels of the self-supervision table: every this many pixels per axis.
+const SELF_SUPERVISION_PIXEL_STEP: u32 = 2;
 
 impl RangerCore {
     /// A ranger for a camera geometry and scanner parameters. Frames may have any row stride
@@ -76,7 +88,80 @@ impl RangerCore {
             radii: Vec::new(),
             scan: RangeScan::default(),
             seq: 0,
+            transfer: None,
+            learner: None,
+            gatekeeper: None,
+            learn_failures: 0,
         }
+    }
+
+    /// Maps this camera's colours to those of the camera the histograms are learned through
+    /// before classifying (`None`: the same colours).
+    pub fn set_colour_transfer(&mut self, transfer: Option<ChannelTransfer>) -> Result<(), RangerError> {
+        self.transfer = transfer;
+        if let Some(l) = &mut self.learner {
+            l.set_transfer(transfer);
+        }
+        self.rebuild_classifiers()
+    }
+
+    /// Also learns from the floor this robot drives over (see
+    /// `rangefinder::self_supervision`).
+    pub fn enable_self_supervision(&mut self, settings: SelfSupervisionSettings) -> Result<(), RangerError> {
+        let mut learner = SelfSupervisedLearner::new(settings);
+        learner.set_transfer(self.transfer);
+        self.learner = Some(learner);
+        self.rebuild_floor_pixels();
+        self.rebuild_classifiers()
+    }
+
+    /// Pixels self-supervision has learned (0 without it).
+    pub fn pixels_self_learned(&self) -> u64 {
+        self.learner.as_ref().map_or(0, |l| l.pixels_learned)
+    }
+
+    fn rebuild_floor_pixels(&mut self) {
+        if let (Some(learner), Some(model)) = (&mut self.learner, &self.model_range) {
+            let table = FloorPixelTable::new(
+                self.geometry,
+                self.scanner_stride_bytes,
+                model,
+                self.params.max_range_m,
+                SELF_SUPERVISION_PIXEL_STEP,
+            );
+            learner.set_floor_pixels(table, self.params.max_range_m);
+        }
+    }
+
+    /// The classifier (and self-supervision's gatekeeper) of a model, fused with what this
+    /// robot learned itself.
+    fn classifiers_of(
+        &mut self,
+        model: &ColourModel,
+    ) -> Result<(FreeSpaceClassifier, Option<FreeSpaceClassifier>), HistogramError> {
+        match &mut self.learner {
+            Some(l) => {
+                let fused = l.fused(model)?;
+                Ok((
+                    fused.classifier_through(self.transfer.as_ref())?,
+                    Some(l.gatekeeper(&fused)?),
+                ))
+            }
+            None => Ok((model.classifier_through(self.transfer.as_ref())?, None)),
+        }
+    }
+
+    fn rebuild_classifiers(&mut self) -> Result<(), RangerError> {
+        let Some(model) = self.model.clone() else {
+            return Ok(());
+        };
+        let (classifier, gatekeeper) = self.classifiers_of(&model).map_err(|source| RangerError::Histogram {
+            version: model.floor.version(),
+            source,
+        })?;
+        self.classifier = Some(classifier);
+        self.gatekeeper = gatekeeper;
+        Ok(())
     }
 
     /// The histogram version in use (0 before any).
@@ -145,7 +230,7 @@ impl RangerCore {
             next.rule = rule;
             next
         };
-        let classifier = next.classifier().map_err(err)?;
+        let (classifier, gatekeeper) = self.classifiers_of(&next).map_err(err)?;
         let params = ScannerParams {
             nonfree_run: update.nonfree_pixels,
             grouped_free: update.grouped_pixels,
@@ -163,6 +248,7 @@ impl RangerCore {
         }
         self.params = params;
         self.classifier = Some(classifier);
+        self.gatekeeper = gatekeeper;
         self.model = Some(next);
         Ok(())
     }
@@ -179,6 +265,7 @@ impl RangerCore {
         self.model_range = Some(model);
         self.scanner = Some(scanner);
         self.calibration_version = calibration.version;
+        self.rebuild_floor_pixels();
         Ok(true)
     }
 
@@ -193,6 +280,7 @@ impl RangerCore {
             // A camera driver with padded rows (checked against the payload above).
             self.scanner = Some(PolarScanner::new(self.geometry, stride_bytes, model, self.params)?);
             self.scanner_stride_bytes = stride_bytes;
+            self.rebuild_floor_pixels();
         }
         let (Some(classifier), Some(model), Some(scanner)) = (&self.classifier, &self.model_range, &self.scanner)
         else {
@@ -209,6 +297,24 @@ impl RangerCore {
             self.calibration_version,
         );
         self.seq += 1;
+        self.learn_from(header, pixels);
         Ok(Some(message))
+    }
+
+    /// Self-supervision's step after a scan: learn this frame's footprint pixels; rebuild
+    /// the classifiers when due. A failure is counted, never fatal (the scan went out).
+    fn learn_from(&mut self, header: &FrameHeader, pixels: &[u8]) {
+        let (Some(learner), Some(gatekeeper), Some(model)) = (&mut self.learner, &self.gatekeeper, &self.model) else {
+            return;
+        };
+        if learner
+            .learn(pixels, header.odometry_pose, gatekeeper, model.layout())
+            .is_err()
+        {
+            self.learn_failures += 1;
+        }
+        if learner.refresh_due() && self.rebuild_classifiers().is_err() {
+            self.learn_failures += 1;
+        }
     }
 }

@@ -430,3 +430,153 @@ fn an_automatic_forgetting_trainer_and_a_ranger_that_applies_its_updates_hold_th
         trainer.histogram().total()
     );
 }
+
+/// The room's trainer after `frames` frames, its full model and a calibration from its mirror.
+fn trained_room(frames: u64) -> (RangerInputs, Simulation) {
+    let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
+    let r = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let camera = *sim.robots[0].camera();
+    let g = camera.geometry;
+    let mut trainer = TrainerCore::new(settings(&r, frames as u32, 0), camera).expect("trainer");
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    for k in 0..frames {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let laser = sim.laser_scan(0, k).expect("laser");
+        trainer.on_frame(&frame, &view(&laser)).expect("train");
+    }
+    let model = intrinsic_range_model(&camera, r.max_range_m).expect("model");
+    let inputs = RangerInputs {
+        full: trainer.latest_full().expect("a full model"),
+        calibration: CameraCalibration {
+            fleet: "f".into(),
+            camera_model_id: "cam".into(),
+            version: 1,
+            range_model: wire_of(&model),
+        },
+        params: r.scanner_params(),
+        rangefinder: r,
+    };
+    (inputs, sim)
+}
+
+struct RangerInputs {
+    full: HistogramUpdate,
+    calibration: CameraCalibration,
+    params: rangefinder::ScannerParams,
+    rangefinder: config::RangefinderConfig,
+}
+
+impl RangerInputs {
+    fn ranger(&self, g: omnicam::ImageGeometry) -> RangerCore {
+        let mut ranger = RangerCore::new("r1", g, self.params);
+        ranger.on_histogram(&self.full).expect("histogram");
+        ranger.on_calibration(&self.calibration).expect("calibration");
+        ranger
+    }
+}
+
+/// Hit ranges of one scan (NaN where not a hit).
+fn hit_ranges(scan: &proto::RangeScan) -> Vec<f32> {
+    scan.ranges_m
+        .iter()
+        .zip(&scan.flags)
+        .map(|(&r, &f)| if f == proto::messages::FLAG_HIT { r } else { f32::NAN })
+        .collect()
+}
+
+#[test]
+fn a_colour_transfer_makes_another_cameras_frames_classify_like_the_trainers() {
+    let (inputs, mut neutral_sim) = trained_room(4);
+    let warm_response = omnicam::ColourResponse {
+        gain: 1.35,
+        white_balance: [1.15, 1.0, 0.75],
+        gamma: 1.3,
+    };
+    let warm_text = ROOM.replacen(
+        "pixel_noise_sigma = 2.0",
+        "pixel_noise_sigma = 2.0\ncolour_response = { gain = 1.35, white_balance = [1.15, 1.0, 0.75], gamma = 1.3 }",
+        1,
+    );
+    let mut warm_sim = Simulation::new(parse_scenario(&warm_text, "warm.toml").expect("warm"));
+    let g = warm_sim.robots[0].camera().geometry;
+    let mut plain = inputs.ranger(g);
+    let mut transferred = inputs.ranger(g);
+    transferred
+        .set_colour_transfer(rangefinder::channel_transfer(
+            &warm_response,
+            &omnicam::ColourResponse::NEUTRAL,
+        ))
+        .expect("transfer");
+    let mut reference = inputs.ranger(g);
+    let (mut frame, mut warm) = (vec![0u8; g.packed_frame_bytes()], vec![0u8; g.packed_frame_bytes()]);
+    let (mut agree_plain, mut agree_transferred, mut lines) = (0usize, 0usize, 0usize);
+    for k in 4..10u64 {
+        neutral_sim
+            .render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        warm_sim
+            .render_frame(0, k, &mut warm, g.packed_stride_bytes(), None)
+            .expect("render");
+        assert_ne!(frame, warm, "the warm camera records other colours");
+        let header = FrameHeader::rgb8("r1", k, k, g.width_px, g.height_px);
+        let want = hit_ranges(&reference.scan_frame(&header, &frame).expect("scan").expect("a scan"));
+        let got_plain = hit_ranges(&plain.scan_frame(&header, &warm).expect("scan").expect("a scan"));
+        let got_t = hit_ranges(&transferred.scan_frame(&header, &warm).expect("scan").expect("a scan"));
+        let same = |a: f32, b: f32| (a.is_nan() && b.is_nan()) || (a - b).abs() < 0.1;
+        for i in 0..want.len() {
+            lines += 1;
+            agree_plain += usize::from(same(want[i], got_plain[i]));
+            agree_transferred += usize::from(same(want[i], got_t[i]));
+        }
+    }
+    let (p, t) = (
+        agree_plain as f64 / lines as f64,
+        agree_transferred as f64 / lines as f64,
+    );
+    assert!(
+        t > 0.9,
+        "with the transfer {t:.3} of scanlines agree with the trainer's camera"
+    );
+    assert!(t > p + 0.05, "the transfer helps: {t:.3} against {p:.3} without");
+}
+
+#[test]
+fn self_supervision_learns_only_after_driving_and_a_zero_share_changes_no_scan() {
+    let (inputs, mut sim) = trained_room(4);
+    let g = sim.robots[0].camera().geometry;
+    let mut r = inputs.rangefinder.clone();
+    r.self_supervised = true;
+    let mut learning = inputs.ranger(g);
+    learning
+        .enable_self_supervision(r.self_supervision().expect("on"))
+        .expect("on");
+    r.self_supervision_max_share = 0.0;
+    let mut capped = inputs.ranger(g);
+    capped
+        .enable_self_supervision(r.self_supervision().expect("on"))
+        .expect("on");
+    let mut plain = inputs.ranger(g);
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    let mut learned_at = None;
+    for k in 0..12u64 {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let pose = sim.true_pose(0, k);
+        let mut header = FrameHeader::rgb8("r1", k, k, g.width_px, g.height_px);
+        header.odometry_pose = [pose.x_m, pose.y_m, pose.yaw_rad];
+        learning.scan_frame(&header, &frame).expect("scan");
+        let a = capped.scan_frame(&header, &frame).expect("scan").expect("a scan");
+        let b = plain.scan_frame(&header, &frame).expect("scan").expect("a scan");
+        assert_eq!(a.ranges_m, b.ranges_m, "frame {k}: a zero local share changes nothing");
+        let start = sim.true_pose(0, 0);
+        let driven_m = (pose.x_m - start.x_m).hypot(pose.y_m - start.y_m);
+        if learning.pixels_self_learned() > 0 && learned_at.is_none() {
+            learned_at = Some(driven_m);
+        }
+    }
+    let at = learned_at.expect("it learned once it had driven");
+    assert!(at >= r.self_supervision_min_age_m, "learned after {at} m");
+    assert_eq!(learning.learn_failures, 0);
+}

@@ -76,6 +76,10 @@ pub struct RangerReport {
     pub first_histogram_after_ms: Option<u64>,
     /// Messages on our keys that did not decode (logged with key and reason).
     pub decode_rejected: u64,
+    /// Pixels self-supervision learned from the robot's own path (0 when off).
+    pub pixels_self_learned: u64,
+    /// Frames self-supervision could not learn from.
+    pub self_learn_failures: u64,
 }
 
 /// Runs the ranger until `shutdown` (then drains the frames already delivered).
@@ -100,6 +104,8 @@ struct Ranger {
     stats: DecodeStats,
     started: Instant,
     said_waiting: Option<Waiting>,
+    /// The trainer whose camera the colour transfer maps to, once an update named one.
+    transfer_to: Option<String>,
 }
 
 impl Ranger {
@@ -110,7 +116,11 @@ impl Ranger {
         let (camera, camera_model_id) = crate::robot_camera(&config.config, &config.robot_id)?;
         let g = camera.geometry;
         let rangefinder = config.config.rangefinder.clone();
-        let core = RangerCore::new(&config.robot_id, g, rangefinder.scanner_params());
+        let mut core = RangerCore::new(&config.robot_id, g, rangefinder.scanner_params());
+        if let Some(settings) = rangefinder.self_supervision() {
+            core.enable_self_supervision(settings)?;
+            tracing::info!(?settings, "self-supervision on");
+        }
         let mut ranger = Ranger {
             report: RangerReport {
                 robot_id: config.robot_id.clone(),
@@ -122,6 +132,7 @@ impl Ranger {
             stats: DecodeStats::default(),
             started: Instant::now(),
             said_waiting: None,
+            transfer_to: None,
             config,
         };
         if ranger.config.calibration == CalibrationSource::Intrinsic {
@@ -170,8 +181,31 @@ impl Ranger {
         Ok((ranger, endpoints, feed))
     }
 
+    /// The colour transfer from this robot's camera to the camera of the trainer that sent
+    /// `update` (both `colour_response`s from the configuration), set when the trainer changes.
+    fn follow_trainer_camera(&mut self, update: &HistogramUpdate) {
+        let c = &self.config.config;
+        if !c.rangefinder.colour_transfer || self.transfer_to.as_deref() == Some(update.trainer_id.as_str()) {
+            return;
+        }
+        let (Some(own), Some(trainer)) = (c.robot(&self.config.robot_id), c.robot(&update.trainer_id)) else {
+            tracing::warn!(trainer = %update.trainer_id, "trainer not in the configuration: no colour transfer");
+            self.transfer_to = Some(update.trainer_id.clone());
+            return;
+        };
+        let transfer = rangefinder::channel_transfer(&own.camera.colour_response, &trainer.camera.colour_response);
+        if transfer.is_some() {
+            tracing::info!(trainer = %update.trainer_id, "colour transfer to the trainer's camera on");
+        }
+        if let Err(e) = self.core.set_colour_transfer(transfer) {
+            tracing::warn!(error = %e, "colour transfer: classifier not rebuilt");
+        }
+        self.transfer_to = Some(update.trainer_id.clone());
+    }
+
     /// Applies a histogram update (counted; a refused one is logged and counted).
     fn apply_histogram(&mut self, update: &HistogramUpdate) {
+        self.follow_trainer_camera(update);
         let (core, report, started) = (&mut self.core, &mut self.report, self.started);
         match core.on_histogram(update) {
             Ok(()) => {
@@ -253,6 +287,8 @@ impl Ranger {
                 }
                 publish(&io.session, &io.scan_key, &scan).await?;
                 self.report.scans_published += 1;
+                self.report.pixels_self_learned = self.core.pixels_self_learned();
+                self.report.self_learn_failures = self.core.learn_failures;
             }
             Ok(None) => {
                 self.report.frames_waiting += 1;

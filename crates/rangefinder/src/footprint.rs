@@ -1,0 +1,239 @@
+//! Self-supervision (beyond the paper): the floor a camera-only robot has itself driven over was
+//! free. Its recent path, kept from its odometry, is drawn into a small grid in the robot's
+//! current frame (a disc of the robot's radius at every pose at least `min_age_m` of driving
+//! ago, so that the robot's own body and what is just ahead of it are never taken); the frame's
+//! floor pixels whose floor point falls in that grid are floor samples of its own camera.
+
+use crate::{RangeModel, TrainingError};
+use omnicam::{ImageGeometry, RGB_BYTES_PER_PIXEL};
+use std::collections::VecDeque;
+
+/// What of the path is used.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FootprintSettings {
+    /// Only poses at least this far back along the path, metres.
+    pub min_age_m: f64,
+    /// Poses further back than this are forgotten, metres.
+    pub max_age_m: f64,
+    /// Radius of the robot's footprint, metres.
+    pub radius_m: f64,
+}
+
+/// The robot's recent path (odometry poses, oldest first) and the path length at each.
+#[derive(Debug, Clone)]
+pub struct PathFootprint {
+    settings: FootprintSettings,
+    poses: VecDeque<([f64; 3], f64)>,
+    path_m: f64,
+    cells: Vec<bool>,
+}
+
+/// Cells of the footprint grid, metres.
+const CELL_M: f64 = 0.05;
+
+impl PathFootprint {
+    /// An empty path.
+    pub fn new(settings: FootprintSettings) -> Self {
+        Self {
+            settings,
+            poses: VecDeque::new(),
+            path_m: 0.0,
+            cells: Vec::new(),
+        }
+    }
+
+    /// Adds the pose of the current frame (x m, y m, yaw rad); a non-finite pose is ignored.
+    pub fn push(&mut self, pose: [f64; 3]) {
+        if !pose.iter().all(|v| v.is_finite()) {
+            return;
+        }
+        if let Some((last, _)) = self.poses.back() {
+            self.path_m += (pose[0] - last[0]).hypot(pose[1] - last[1]);
+        }
+        self.poses.push_back((pose, self.path_m));
+        while self
+            .poses
+            .front()
+            .is_some_and(|(_, at)| self.path_m - at > self.settings.max_age_m)
+        {
+            self.poses.pop_front();
+        }
+    }
+
+    /// Whether any pose is old enough to be used.
+    pub fn has_footprint(&self) -> bool {
+        self.poses
+            .front()
+            .is_some_and(|(_, at)| self.path_m - at >= self.settings.min_age_m)
+    }
+
+    /// Draws the grid of old-enough footprints in the frame of the latest pose, out to
+    /// `half_extent_m` each way; then [`FootprintMask::contains`] answers per floor point.
+    pub fn mask(&mut self, half_extent_m: f64) -> FootprintMask<'_> {
+        let side = (2.0 * half_extent_m / CELL_M).ceil() as usize + 1;
+        self.cells.clear();
+        self.cells.resize(side * side, false);
+        let Some(&(now, _)) = self.poses.back() else {
+            return FootprintMask {
+                cells: &self.cells,
+                side,
+                half_extent_m,
+            };
+        };
+        let (sin, cos) = now[2].sin_cos();
+        let r = self.settings.radius_m;
+        let r_cells = (r / CELL_M).ceil() as i64;
+        for (pose, at) in &self.poses {
+            if self.path_m - at < self.settings.min_age_m {
+                break;
+            }
+            // The old pose in the current robot frame.
+            let (dx, dy) = (pose[0] - now[0], pose[1] - now[1]);
+            let (x, y) = (cos * dx + sin * dy, -sin * dx + cos * dy);
+            let (cx, cy) = (
+                ((x + half_extent_m) / CELL_M).floor() as i64,
+                ((y + half_extent_m) / CELL_M).floor() as i64,
+            );
+            for j in cy - r_cells..=cy + r_cells {
+                for i in cx - r_cells..=cx + r_cells {
+                    if i < 0 || j < 0 || i >= side as i64 || j >= side as i64 {
+                        continue;
+                    }
+                    let (px, py) = (
+                        (i as f64 + 0.5) * CELL_M - half_extent_m,
+                        (j as f64 + 0.5) * CELL_M - half_extent_m,
+                    );
+                    if (px - x).hypot(py - y) <= r {
+                        self.cells[j as usize * side + i as usize] = true;
+                    }
+                }
+            }
+        }
+        FootprintMask {
+            cells: &self.cells,
+            side,
+            half_extent_m,
+        }
+    }
+}
+
+/// The drawn footprint grid.
+#[derive(Debug, Clone, Copy)]
+pub struct FootprintMask<'a> {
+    cells: &'a [bool],
+    side: usize,
+    half_extent_m: f64,
+}
+
+impl FootprintMask<'_> {
+    /// Whether the floor point (`x_m` forward, `y_m` left, robot frame) lies in the footprint.
+    pub fn contains(&self, x_m: f64, y_m: f64) -> bool {
+        let i = ((x_m + self.half_extent_m) / CELL_M).floor();
+        let j = ((y_m + self.half_extent_m) / CELL_M).floor();
+        if i < 0.0 || j < 0.0 || i >= self.side as f64 || j >= self.side as f64 {
+            return false;
+        }
+        self.cells[j as usize * self.side + i as usize]
+    }
+}
+
+/// A camera's floor pixels under a range model (a ranger has its calibration, not the mirror):
+/// every `step`-th scene pixel whose radius maps to a floor distance within `max_distance_m`.
+#[derive(Debug, Clone)]
+pub struct FloorPixelTable {
+    /// (byte offset, x m forward, y m left) per pixel.
+    pixels: Vec<(u32, f32, f32)>,
+    needed_bytes: usize,
+}
+
+impl FloorPixelTable {
+    /// The table for a geometry, row stride and range model.
+    pub fn new(
+        geometry: ImageGeometry,
+        stride_bytes: usize,
+        model: &RangeModel,
+        max_distance_m: f64,
+        step: u32,
+    ) -> Self {
+        let g = geometry;
+        let max_radius = model.radius_px(max_distance_m).min(g.rim_radius_px);
+        let mut pixels = Vec::new();
+        let step = step.max(1);
+        for v in (0..g.height_px).step_by(step as usize) {
+            for u in (0..g.width_px).step_by(step as usize) {
+                let p = g.image_to_polar(f64::from(u) + 0.5, f64::from(v) + 0.5);
+                if p.radius_px <= g.self_mask_radius_px || p.radius_px > max_radius {
+                    continue;
+                }
+                let d = model.distance_m(p.radius_px);
+                if !(d.is_finite() && d > 0.0 && d <= max_distance_m) {
+                    continue;
+                }
+                let (sin, cos) = p.azimuth_rad.sin_cos();
+                pixels.push((
+                    (v as usize * stride_bytes + u as usize * RGB_BYTES_PER_PIXEL) as u32,
+                    (d * cos) as f32,
+                    (d * sin) as f32,
+                ));
+            }
+        }
+        Self {
+            pixels,
+            needed_bytes: g.frame_bytes(stride_bytes),
+        }
+    }
+
+    /// Appends the colours of the pixels whose floor point `mask` contains and `keep` accepts.
+    pub fn collect(
+        &self,
+        frame: &[u8],
+        mask: &FootprintMask<'_>,
+        keep: impl Fn([u8; 3]) -> bool,
+        out: &mut Vec<[u8; 3]>,
+    ) -> Result<usize, TrainingError> {
+        if frame.len() < self.needed_bytes {
+            return Err(TrainingError::FrameSize {
+                actual: frame.len(),
+                needed: self.needed_bytes,
+            });
+        }
+        let before = out.len();
+        for &(offset, x, y) in &self.pixels {
+            if mask.contains(f64::from(x), f64::from(y)) {
+                let o = offset as usize;
+                let rgb = [frame[o], frame[o + 1], frame[o + 2]];
+                if keep(rgb) {
+                    out.push(rgb);
+                }
+            }
+        }
+        Ok(out.len() - before)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_footprint_lies_behind_a_robot_driving_forward_and_not_under_it() {
+        let mut path = PathFootprint::new(FootprintSettings {
+            min_age_m: 0.5,
+            max_age_m: 3.0,
+            radius_m: 0.25,
+        });
+        // Driving along +y (yaw 90°) in 10 cm steps to (0, 2).
+        for k in 0..=20 {
+            path.push([0.0, f64::from(k) * 0.1, std::f64::consts::FRAC_PI_2]);
+        }
+        assert!(path.has_footprint());
+        let mask = path.mask(4.0);
+        // Behind the robot (negative x in its frame), from 0.5 m on; never ahead or under it.
+        assert!(mask.contains(-1.0, 0.0));
+        assert!(mask.contains(-0.6, 0.1));
+        assert!(!mask.contains(0.0, 0.0), "under the robot: too recent");
+        assert!(!mask.contains(0.5, 0.0), "ahead");
+        assert!(!mask.contains(-1.0, 0.5), "beside the path");
+        assert!(!mask.contains(-3.5, 0.0), "older than max_age_m");
+    }
+}

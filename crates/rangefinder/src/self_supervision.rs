@@ -1,0 +1,151 @@
+//! A camera-only robot's own floor histogram (beyond the paper): every frame, the pixels of the
+//! floor it has itself driven over (see [`crate::footprint`]) that the fused model already
+//! half-accepts are added to a local histogram, which forgets with a half-life; the classifier
+//! the robot scans with is the trainer's model fused with it (the local share capped).
+//!
+//! Guards against learning an obstacle as floor: only footprints at least `min_age_m` behind
+//! (an obstacle that appeared there since would have had to move in behind the robot), only
+//! pixels the fused model accepts under a rule `accept_factor` times as lenient (a colour the
+//! model has never seen as floor is never learned), and at most `max_share` of the fused floor
+//! counts from the robot itself (the trainer's laser-checked model always dominates).
+
+use crate::footprint::{FloorPixelTable, FootprintSettings, PathFootprint};
+use crate::histogram::ChannelTransfer;
+use crate::{ColourHistogram, ColourLayout, ColourModel, FreeSpaceClassifier, HistogramError, TrainingError};
+
+/// How a ranger learns from its own path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SelfSupervisionSettings {
+    /// Which part of the path.
+    pub footprint: FootprintSettings,
+    /// Most of the fused floor histogram the local counts may make up.
+    pub max_share: f64,
+    /// The local histogram's half-life in frames (0: never forget).
+    pub half_life_frames: f64,
+    /// A pixel is learned only if the model accepts it with θ (or the prior odds) times this.
+    pub accept_factor: f64,
+    /// The fused classifier is rebuilt every this many frames.
+    pub refresh_every: u32,
+}
+
+/// The local histogram and the path it is learned from.
+#[derive(Debug, Clone)]
+pub struct SelfSupervisedLearner {
+    settings: SelfSupervisionSettings,
+    path: PathFootprint,
+    table: Option<FloorPixelTable>,
+    transfer: Option<ChannelTransfer>,
+    max_distance_m: f64,
+    local: Option<ColourHistogram>,
+    pixels: Vec<[u8; 3]>,
+    frames: u32,
+    /// Pixels learned so far (before forgetting).
+    pub pixels_learned: u64,
+}
+
+impl SelfSupervisedLearner {
+    /// A learner with nothing learned.
+    pub fn new(settings: SelfSupervisionSettings) -> Self {
+        Self {
+            settings,
+            path: PathFootprint::new(settings.footprint),
+            table: None,
+            transfer: None,
+            max_distance_m: 0.0,
+            local: None,
+            pixels: Vec::new(),
+            frames: 0,
+            pixels_learned: 0,
+        }
+    }
+
+    /// The camera's floor pixels (from its calibration) out to `max_distance_m`; nothing is
+    /// learned before this is set.
+    pub fn set_floor_pixels(&mut self, table: FloorPixelTable, max_distance_m: f64) {
+        self.table = Some(table);
+        self.max_distance_m = max_distance_m;
+    }
+
+    /// The colour transfer from this camera to the trainer's (`None`: the same colours).
+    pub fn set_transfer(&mut self, transfer: Option<ChannelTransfer>) {
+        self.transfer = transfer;
+    }
+
+    /// The local histogram, if any pixel was learned (in the trainer camera's colours).
+    pub fn local(&self) -> Option<&ColourHistogram> {
+        self.local.as_ref()
+    }
+
+    /// The trainer's model fused with the local histogram (a local histogram of another
+    /// layout, from before a change of layout, is dropped).
+    pub fn fused(&mut self, model: &ColourModel) -> Result<ColourModel, HistogramError> {
+        if self.local.as_ref().is_some_and(|l| l.layout() != model.layout()) {
+            self.local = None;
+        }
+        match &self.local {
+            Some(local) => model.fused_with(local, self.settings.max_share),
+            None => Ok(model.clone()),
+        }
+    }
+
+    /// The classifier that decides what may be learned: the fused model, relaxed.
+    pub fn gatekeeper(&self, fused: &ColourModel) -> Result<FreeSpaceClassifier, HistogramError> {
+        fused
+            .relaxed(self.settings.accept_factor)
+            .classifier_through(self.transfer.as_ref())
+    }
+
+    /// Whether the fused classifier is due for a rebuild after this frame.
+    pub fn refresh_due(&self) -> bool {
+        self.frames.is_multiple_of(self.settings.refresh_every.max(1))
+    }
+
+    /// Learns from one frame taken at odometry pose `pose` (x m, y m, yaw rad): decays the
+    /// local histogram and adds the footprint pixels `gatekeeper` accepts (mapped to the
+    /// trainer camera's colours by the transfer). Returns the pixels added.
+    pub fn learn(
+        &mut self,
+        frame: &[u8],
+        pose: [f64; 3],
+        gatekeeper: &FreeSpaceClassifier,
+        layout: ColourLayout,
+    ) -> Result<usize, LearnError> {
+        self.frames += 1;
+        self.path.push(pose);
+        let Some(table) = &self.table else {
+            return Ok(0);
+        };
+        if !self.path.has_footprint() {
+            return Ok(0);
+        }
+        self.pixels.clear();
+        let mask = self.path.mask(self.max_distance_m);
+        table.collect(frame, &mask, |p| gatekeeper.is_free(p[0], p[1], p[2]), &mut self.pixels)?;
+        let local = match &mut self.local {
+            Some(l) if l.layout() == layout => l,
+            slot => slot.insert(ColourHistogram::with_layout(layout)?),
+        };
+        local.scale(crate::decay_per_frame(self.settings.half_life_frames));
+        match &self.transfer {
+            Some(t) => local.add_pixels(
+                self.pixels
+                    .iter()
+                    .map(|p| [t[0][p[0] as usize], t[1][p[1] as usize], t[2][p[2] as usize]]),
+            ),
+            None => local.add_pixels(self.pixels.iter().copied()),
+        }
+        self.pixels_learned += self.pixels.len() as u64;
+        Ok(self.pixels.len())
+    }
+}
+
+/// Why a frame could not be learned from.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// The frame.
+    #[error(transparent)]
+    Frame(#[from] TrainingError),
+    /// The histogram.
+    #[error(transparent)]
+    Histogram(#[from] HistogramError),
+}
