@@ -206,6 +206,13 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
         1e6,
         "0 (never forget) ..=1e6 frames",
     )?;
+    c.finite_in(
+        &at("self_supervision_accept_factor"),
+        r.self_supervision_accept_factor,
+        0.0,
+        1.0,
+        "0 (every footprint pixel) ..=1",
+    )?;
     c.finite_in(&at("footprint_radius_m"), r.footprint_radius_m, 0.01, 2.0, "0.01..=2 m")?;
     let max_bins = match (r.colour_space, r.probability_threshold) {
         (Some(rangefinder::ColourSpace::Rgb), _) | (None, Threshold::Fixed(_)) => 256,

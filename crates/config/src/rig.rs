@@ -87,7 +87,7 @@ impl RangefinderConfig {
                 },
                 max_share: self.self_supervision_max_share,
                 half_life_frames: self.self_supervision_half_life_frames,
-                accept_factor: 0.5,
+                accept_factor: self.self_supervision_accept_factor,
                 refresh_every: 4,
             })
     }

@@ -149,6 +149,9 @@ pub struct RangefinderConfig {
     pub self_supervision_min_age_m: f64,
     /// Self-supervision: the local histogram's half-life, frames (0: never forget).
     pub self_supervision_half_life_frames: f64,
+    /// Self-supervision: a footprint pixel is learned only if the fused model accepts it with θ
+    /// (or the prior odds) times this; 0 learns every footprint pixel.
+    pub self_supervision_accept_factor: f64,
     /// Self-supervision: the robot's footprint radius, metres.
     pub footprint_radius_m: f64,
     /// Rangers map their camera's colours to the trainer camera's with both cameras'
@@ -188,6 +191,7 @@ impl Default for RangefinderConfig {
             self_supervision_max_share: 0.3,
             self_supervision_min_age_m: 0.6,
             self_supervision_half_life_frames: 20.0,
+            self_supervision_accept_factor: 0.5,
             footprint_radius_m: 0.2,
             colour_transfer: true,
             rejection_distance_m: 1.25,

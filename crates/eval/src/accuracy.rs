@@ -12,6 +12,8 @@ use rangefinder::{
     HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, TrainingError,
     TrainingPixels, decay_per_frame, fit_alpha, pair_calibration_samples, scanline_of,
 };
+use rangefinder::footprint::FloorPixelTable;
+use rangefinder::self_supervision::SelfSupervisedLearner;
 use serde::Serialize;
 use world::scene::CastScratch;
 use world::{LaserScan, PixelLabel, Scenario, Simulation, ground_truth_range};
@@ -54,6 +56,9 @@ pub enum AccuracyError {
     /// Scanner error.
     #[error("scanner")]
     Scan(#[from] ScanError),
+    /// Self-supervision.
+    #[error("self-supervision")]
+    SelfSupervision(#[from] rangefinder::self_supervision::LearnError),
 }
 
 /// Figures of one range model against one reference.
@@ -89,6 +94,8 @@ pub struct AccuracyReport {
     pub auto: Option<crate::auto_select::AutoChoice>,
     /// Obstacle pixels collected (two-class rule).
     pub obstacle_pixels: u64,
+    /// Pixels self-supervision learned from the robot's own path (0 when off).
+    pub pixels_self_learned: u64,
     /// Training pixels collected.
     pub training_pixels: u64,
     /// Histogram bins classified free at theta.
@@ -295,6 +302,18 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
     let scanner_eq6 = PolarScanner::new(g, t.stride, &eq6, params.scanner_params())?;
     let scanner_lut = PolarScanner::new(g, t.stride, &lookup, params.scanner_params())?;
     let floor_pixels = floor_pixels_within(&t.camera, params.max_range_m);
+    // Self-supervision: after the training segment the robot also learns from its own path
+    // (odometry poses), as a camera-only robot would.
+    let mut own = params.self_supervision().map(|settings| {
+        let mut l = SelfSupervisedLearner::new(settings);
+        let table = FloorPixelTable::new(g, t.stride, &lookup, params.max_range_m, 2);
+        l.set_floor_pixels(table, params.max_range_m);
+        l
+    });
+    let mut gatekeeper = match &own {
+        Some(l) => Some(l.gatekeeper(&trained.model)?),
+        None => None,
+    };
 
     let mut frame = vec![0u8; g.packed_frame_bytes()];
     let mut labels = vec![0u8; g.pixel_count()];
@@ -317,7 +336,24 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         scanner_lut.scan(&frame, &classifier, &lookup, &mut radii, &mut scan_lut)?;
         if params.protocol == Protocol::Online {
             // Learning never stops: this frame trains the model the next frame is scanned with.
-            classifier = learner.learn(&frame, &laser)?;
+            let learned = learner.learn(&frame, &laser)?;
+            if own.is_none() {
+                classifier = learned;
+            }
+        }
+        if let (Some(l), Some(gate)) = (&mut own, &gatekeeper) {
+            let odometry = sim.robots[t.index].odometry[k as usize];
+            let layout = trained.model.layout();
+            l.learn(&frame, [odometry.x_m, odometry.y_m, odometry.yaw_rad], gate, layout)?;
+            if l.refresh_due() {
+                let base = match params.protocol {
+                    Protocol::Online => learner.model(),
+                    Protocol::Paper => &trained.model,
+                };
+                let fused = l.fused(base)?;
+                classifier = fused.classifier()?;
+                gatekeeper = Some(l.gatekeeper(&fused)?);
+            }
         }
         for beam in 0..laser.ranges_m.len() {
             let bearing = laser.bearing_rad(beam);
@@ -345,6 +381,7 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         training_pixels: trained.training_pixels,
         decision_used: trained.decision_used(),
         obstacle_pixels: trained.model.obstacles.total(),
+        pixels_self_learned: own.as_ref().map_or(0, |l| l.pixels_learned),
         auto,
         free_bins: classifier.free_bins(),
         calibration_samples: trained.samples.len(),
@@ -382,6 +419,10 @@ impl<'p> OnlineLearner<'p> {
             decay: decay_per_frame(params.half_life_frames),
             pixels: Vec::new(),
         }
+    }
+
+    pub(crate) fn model(&self) -> &ColourModel {
+        &self.model
     }
 
     pub(crate) fn learn(&mut self, frame: &[u8], laser: &LaserScan) -> Result<FreeSpaceClassifier, AccuracyError> {

@@ -335,11 +335,7 @@ impl ColourHistogram {
         if self.layout.space == ColourSpace::Rgb && transfer.is_none() {
             // The table is the bins themselves.
             let bits = self.layout.bins_per_channel.trailing_zeros();
-            return FreeSpaceClassifier {
-                bits,
-                shift: 8 - bits,
-                free: free_bin,
-            };
+            return FreeSpaceClassifier::new(bits, free_bin.into_iter());
         }
         // Another space: a table over RGB at LUT_BITS per channel, each entry the decision of
         // the bin its cell's centre falls in, so that classifying a pixel stays one lookup.
@@ -349,15 +345,10 @@ impl ColourHistogram {
             let v = ((q << shift) + (1 << (shift - 1))) as u8;
             transfer.map_or(v, |t| t[c][usize::from(v)])
         };
-        let mut free = Vec::with_capacity(1 << (3 * bits));
-        for r in 0..levels {
-            for g in 0..levels {
-                for b in 0..levels {
-                    free.push(free_bin[self.layout.bin([centre(0, r), centre(1, g), centre(2, b)])]);
-                }
-            }
-        }
-        FreeSpaceClassifier { bits, shift, free }
+        let cells = (0..levels).flat_map(|r| {
+            (0..levels).flat_map(move |g| (0..levels).map(move |b| [centre(0, r), centre(1, g), centre(2, b)]))
+        });
+        FreeSpaceClassifier::new(bits, cells.map(|rgb| free_bin[self.layout.bin(rgb)]))
     }
 }
 
@@ -376,7 +367,8 @@ impl SparseHistogram {
 pub struct FreeSpaceClassifier {
     bits: u32,
     shift: u32,
-    free: Vec<bool>,
+    /// One bit per table cell (a 2^18-cell table is 32 KiB: it stays in the L1 cache).
+    free: Vec<u64>,
 }
 
 impl FreeSpaceClassifier {
@@ -386,12 +378,31 @@ impl FreeSpaceClassifier {
         let index = ((u32::from(r) >> self.shift) << (2 * self.bits))
             | ((u32::from(g) >> self.shift) << self.bits)
             | (u32::from(b) >> self.shift);
-        self.free[index as usize]
+        (self.free[(index >> 6) as usize] >> (index & 63)) & 1 == 1
     }
 
-    /// Number of bins classified free.
+    /// Number of table cells classified free.
     pub fn free_bins(&self) -> usize {
-        self.free.iter().filter(|&&f| f).count()
+        self.free.iter().map(|w| w.count_ones() as usize).sum()
+    }
+
+    /// A classifier that calls every colour free.
+    pub fn all_free() -> Self {
+        Self::new(1, std::iter::repeat_n(true, 8))
+    }
+
+    fn new(bits: u32, cells: impl Iterator<Item = bool>) -> Self {
+        let mut free = vec![0u64; (1usize << (3 * bits)).div_ceil(64)];
+        for (i, f) in cells.enumerate() {
+            if f {
+                free[i >> 6] |= 1 << (i & 63);
+            }
+        }
+        Self {
+            bits,
+            shift: 8 - bits,
+            free,
+        }
     }
 }
 

@@ -22,7 +22,8 @@ pub struct SelfSupervisionSettings {
     pub max_share: f64,
     /// The local histogram's half-life in frames (0: never forget).
     pub half_life_frames: f64,
-    /// A pixel is learned only if the model accepts it with θ (or the prior odds) times this.
+    /// A pixel is learned only if the model accepts it with θ (or the prior odds) times this
+    /// (0: every footprint pixel is learned).
     pub accept_factor: f64,
     /// The fused classifier is rebuilt every this many frames.
     pub refresh_every: u32,
@@ -90,6 +91,9 @@ impl SelfSupervisedLearner {
 
     /// The classifier that decides what may be learned: the fused model, relaxed.
     pub fn gatekeeper(&self, fused: &ColourModel) -> Result<FreeSpaceClassifier, HistogramError> {
+        if self.settings.accept_factor <= 0.0 {
+            return Ok(FreeSpaceClassifier::all_free());
+        }
         fused
             .relaxed(self.settings.accept_factor)
             .classifier_through(self.transfer.as_ref())

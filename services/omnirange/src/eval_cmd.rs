@@ -73,6 +73,14 @@ pub struct AccuracyArgs {
     /// the space searched).
     #[arg(long)]
     pub auto: bool,
+    /// Self-supervision: after the training segment the robot also learns from the floor it
+    /// drove over (the rangers' rule; see rangefinder::self_supervision).
+    #[arg(long)]
+    pub self_supervised: bool,
+    /// Self-supervision: learn a footprint pixel only if the model accepts it with theta (or
+    /// the prior odds) times this (0: every footprint pixel).
+    #[arg(long)]
+    pub accept_factor: Option<f64>,
     /// Colour space of the histogram: rgb (the paper's), chromaticity, hsv or c1c2c3.
     #[arg(long, value_parser = parse_colour_space)]
     pub colour_space: Option<rangefinder::ColourSpace>,
@@ -188,6 +196,15 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
     }
     if let Some(v) = args.protocol {
         c.protocol = v;
+    }
+    if args.self_supervised {
+        c.self_supervised = true;
+    }
+    if let Some(v) = args.accept_factor {
+        if !(0.0..=1.0).contains(&v) {
+            bail!("--accept-factor {v}: need 0..=1");
+        }
+        c.self_supervision_accept_factor = v;
     }
     if let Some(v) = args.half_life_frames {
         if !(v.is_finite() && v >= 0.0) {
