@@ -213,6 +213,15 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
         1.0,
         "0 (every footprint pixel) ..=1",
     )?;
+    if r.auto_colour_spaces.is_empty() {
+        return c.fail(&at("auto_colour_spaces"), "need at least one colour space");
+    }
+    if r.auto_light_factors.is_empty() {
+        return c.fail(&at("auto_light_factors"), "need at least one factor (1.0: as recorded)");
+    }
+    for &f in &r.auto_light_factors {
+        c.finite_in(&at("auto_light_factors"), f, 0.1, 10.0, "0.1..=10 each")?;
+    }
     c.finite_in(&at("footprint_radius_m"), r.footprint_radius_m, 0.01, 2.0, "0.01..=2 m")?;
     let max_bins = match (r.colour_space, r.probability_threshold) {
         (Some(rangefinder::ColourSpace::Rgb), _) | (None, Threshold::Fixed(_)) => 256,

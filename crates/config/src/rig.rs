@@ -60,12 +60,12 @@ impl RangefinderConfig {
         }
     }
 
-    /// What `"auto"` searches: the pinned colour space or all four, N and K around ours.
+    /// What `"auto"` searches: the pinned colour space or `auto_colour_spaces`, N and K.
     pub fn selection_settings(&self) -> rangefinder::selection::SelectionSettings {
         rangefinder::selection::SelectionSettings {
             spaces: match self.colour_space {
                 Some(space) => vec![space],
-                None => rangefinder::ColourSpace::ALL.to_vec(),
+                None => self.auto_colour_spaces.clone(),
             },
             bins_per_channel: self.bins_per_channel,
             prior_ratio: self.obstacle_prior_ratio,
@@ -73,6 +73,7 @@ impl RangefinderConfig {
             margin_m: self.training_margin_m,
             scanner: self.scanner_params(),
             tune_scanner: true,
+            light_factors: self.auto_light_factors.clone(),
         }
     }
 

@@ -157,6 +157,12 @@ pub struct RangefinderConfig {
     /// Rangers map their camera's colours to the trainer camera's with both cameras'
     /// `colour_response` before classifying (nothing to do when they are equal).
     pub colour_transfer: bool,
+    /// `"auto"` without a pinned `colour_space`: the spaces searched (c1c2c3 is left out by
+    /// default: its maps were measured worse than HSV's at an equal held-back score).
+    pub auto_colour_spaces: Vec<rangefinder::ColourSpace>,
+    /// `"auto"`: the held-back frames are also judged with their pixels scaled by these
+    /// factors (light that changes; see `rangefinder::selection`).
+    pub auto_light_factors: Vec<f64>,
     /// Outlier rejection distance R, metres ("Rejectiondistance").
     pub rejection_distance_m: f64,
     /// The colour space of the histogram's bins (`rgb`, the paper's; `chromaticity`, `hsv`,
@@ -194,6 +200,12 @@ impl Default for RangefinderConfig {
             self_supervision_accept_factor: 0.5,
             footprint_radius_m: 0.2,
             colour_transfer: true,
+            auto_light_factors: vec![1.0, 0.7, 1.3],
+            auto_colour_spaces: vec![
+                rangefinder::ColourSpace::Rgb,
+                rangefinder::ColourSpace::Chromaticity,
+                rangefinder::ColourSpace::Hsv,
+            ],
             rejection_distance_m: 1.25,
             colour_space: None,
             bins_per_channel: 8,

@@ -141,7 +141,11 @@ fn the_threshold_is_a_number_or_auto_and_auto_is_the_default() {
         .join("\n");
     let config = parse_config(&plain, "x").expect("parses");
     assert!(config.rangefinder.is_auto(), "no probability_threshold: auto");
-    assert_eq!(config.rangefinder.selection_settings().spaces.len(), 4, "every space");
+    assert_eq!(
+        config.rangefinder.selection_settings().spaces,
+        config.rangefinder.auto_colour_spaces,
+        "the listed spaces"
+    );
     let text = plain.replace(
         "bins_per_channel = 8",
         "probability_threshold = 0.05\nbins_per_channel = 8",

@@ -89,6 +89,43 @@ fn benches(c: &mut Criterion) {
         });
     }
 
+    // The paper's defaults (RGB, 8 bins, θ 0.075) against what "auto" chooses in the factory
+    // (c1c2c3, two-class, N 20, K 4): the default's scanner cost before and after.
+    let mut rgb8 = ColourHistogram::new(8).expect("layout");
+    rgb8.add_pixels(pixels.iter().copied());
+    let paper = rgb8.classifier(0.075).expect("classifier");
+    c.bench_function("scanner_1024x768_default/paper_rgb8", |b| {
+        b.iter(|| {
+            scanner
+                .scan(black_box(&frames[1].0), &paper, &model, &mut radii, &mut scan)
+                .expect("scan")
+        })
+    });
+    let layout = ColourLayout {
+        space: ColourSpace::C1c2c3,
+        bins_per_channel: 8,
+    };
+    let mut auto = rangefinder::ColourModel::new(layout, rangefinder::FreeSpaceRule::two_class(1.0)).expect("layout");
+    auto.floor.add_pixels(pixels.iter().copied());
+    let mut obstacles = Vec::new();
+    training
+        .collect_obstacles(&frames[0].0, &view(&frames[0].1), 0.1, &mut obstacles)
+        .expect("collect");
+    auto.obstacles.add_pixels(obstacles.iter().copied());
+    let auto_classifier = auto.classifier().expect("classifier");
+    let auto_params = ScannerParams {
+        grouped_free: 4,
+        ..ScannerParams::default()
+    };
+    let auto_scanner = PolarScanner::new(g, stride, &model, auto_params).expect("scanner");
+    c.bench_function("scanner_1024x768_default/auto_factory_c1c2c3_two_class_k4", |b| {
+        b.iter(|| {
+            auto_scanner
+                .scan(black_box(&frames[1].0), &auto_classifier, &model, &mut radii, &mut scan)
+                .expect("scan")
+        })
+    });
+
     // Calibration samples from the three frames (scans to the rim, as the trainer does).
     let rim = PolarScanner::with_radii(
         g,

@@ -117,18 +117,25 @@ impl ColourModel {
         ColourModel { rule, ..self.clone() }
     }
 
-    /// This model with `local` floor counts added, scaled so that they make at most
-    /// `max_share` of the fused floor histogram's total (same layout, or an error).
+    /// This model's floor fused with `local` floor counts (same layout, or an error): the
+    /// local counts make `max_share` of the fused floor histogram once they hold at least
+    /// [`FULL_SHARE_PIXELS`] pixels, proportionally less below. Whichever side is heavier is
+    /// scaled down, so that a robot's few pixels of its own floor weigh against the trainer's
+    /// many; the obstacle histogram stays the trainer's.
     pub fn fused_with(&self, local: &ColourHistogram, max_share: f64) -> Result<ColourModel, HistogramError> {
         let mut fused = self.clone();
-        if local.total() == 0 || max_share <= 0.0 {
+        let (f, l) = (self.floor.total() as f64, local.total() as f64);
+        if l == 0.0 || max_share <= 0.0 || f == 0.0 {
             return Ok(fused);
         }
-        let share = max_share.min(0.99);
-        let allowed = share / (1.0 - share) * self.floor.total() as f64;
+        let share = max_share.min(0.9) * (l / FULL_SHARE_PIXELS).min(1.0);
+        // Local mass wanted beside a floor of total f: l' / (f + l') = share.
+        let wanted = share / (1.0 - share) * f;
         let mut scaled = local.clone();
-        if local.total() as f64 > allowed {
-            scaled.scale(allowed / local.total() as f64);
+        if l > wanted {
+            scaled.scale(wanted / l);
+        } else {
+            fused.floor.scale(l / wanted);
         }
         fused.floor.merge(&scaled)?;
         Ok(fused)
@@ -142,6 +149,9 @@ impl ColourModel {
         }
     }
 }
+
+/// Local pixels at which self-supervision reaches its full share.
+pub const FULL_SHARE_PIXELS: f64 = 20_000.0;
 
 /// The per-frame decay factor of a half-life in frames (0 or less: never forget).
 pub fn decay_per_frame(half_life_frames: f64) -> f64 {

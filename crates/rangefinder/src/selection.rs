@@ -5,11 +5,18 @@
 //! Every fourth frame is held back; the others train a floor and an obstacle histogram per
 //! colour space. Each candidate calibrates its lookup table on the training frames and scans the
 //! held-back ones; its score is the mean range error over every laser beam of those frames
-//! inside the omnicam's range band: |laser − omnicam| where both see a boundary, the distance it
-//! missed where only the laser does (a `Max`, `Min` or rejected beam), and the distance it
-//! invented where only the omnicam does. A candidate that cannot calibrate (too few samples, a
-//! table that leaves the image) is out. The lowest score wins; then N ("Nonfreepixels") and K
+//! inside the omnicam's range band: |laser − omnicam| where both see a boundary,
+//! [`MISS_COST_M`] where only the laser does (a `Max`, `Min` or rejected beam), and the distance
+//! it invented where only the omnicam does. A candidate that cannot calibrate (too few samples, a
+//! table that leaves the image) is out. The winner: of the candidates within
+//! [`LIGHT_TOLERANCE`] of the best score, those within [`SCORE_TOLERANCE`] of the best score
+//! under other light (below), the one with the most good hits; then N ("Nonfreepixels") and K
 //! ("Groupedpixels") are chosen the same way for the winner (a second, smaller search).
+//!
+//! The light a fleet meets is not the light of the trainer's first frames: each held-back
+//! frame is also judged with its pixels scaled by `light_factors` (e.g. × 0.7 and × 1.3). A
+//! colour space that holds only under the light it was trained in loses to one that holds under
+//! all of them, unless it is much better (more than [`LIGHT_TOLERANCE`]) under the light seen.
 
 use crate::{
     BeamFlag, ColourLayout, ColourModel, ColourSpace, FreeSpaceClassifier, FreeSpaceRule, HistogramError,
@@ -21,6 +28,10 @@ use serde::Serialize;
 
 /// The thresholds θ of the one-class rule tried.
 pub const THETAS: [f64; 5] = [0.01, 0.025, 0.05, 0.075, 0.1];
+/// What a boundary the laser sees and the omnicam misses costs in the score: a map loses the
+/// cell either way, so a miss counts as a 1 m error (the reports' "beams ≥ 1 m off") whatever
+/// the distance.
+pub const MISS_COST_M: f64 = 1.0;
 /// N ("Nonfreepixels") values tried.
 pub const NONFREE_RUNS: [u32; 3] = [10, 20, 30];
 /// K ("Groupedpixels") values tried.
@@ -43,6 +54,10 @@ pub struct SelectionSettings {
     pub scanner: ScannerParams,
     /// Search N and K too.
     pub tune_scanner: bool,
+    /// The held-back frames are judged as recorded and with every pixel scaled by each of
+    /// these factors (light that changes: a dimmer bay, a brighter one; see the module docs).
+    /// `[1.0]`: as recorded only.
+    pub light_factors: Vec<f64>,
 }
 
 /// One set of choices.
@@ -78,6 +93,11 @@ pub struct Scored {
     pub candidate: Candidate,
     /// Mean range error over the held-back beams, metres; `None`: it could not calibrate.
     pub score_m: Option<f64>,
+    /// The same under the other light levels (`light_factors`).
+    pub relit_score_m: Option<f64>,
+    /// Good hits (within [`GOOD_HIT_M`] of the laser) on the held-back frames, every light
+    /// level.
+    pub hits: Option<usize>,
     /// Why it is out, if it is.
     pub failure: Option<String>,
 }
@@ -145,13 +165,16 @@ pub fn select(
     let stride = g.packed_stride_bytes();
     let training = TrainingPixels::new(camera, stride, settings.scanner.max_range_m);
     let rim_scanner = PolarScanner::to_rim(g, stride, settings.scanner)?;
+    let relit = relit_held_back(frames, &settings.light_factors);
     let judge = Judge {
         frames,
+        relit: &relit,
         viewpoint_height_m: camera.viewpoint_height_m,
         rim_scanner: &rim_scanner,
     };
     let mut scored = Vec::new();
-    let mut best: Option<(f64, ColourModel, LookupTable)> = None;
+    // Stage 1: colour space and rule at the configured N and K.
+    let mut stage: Vec<(Outcome, ColourModel, Candidate)> = Vec::new();
     for &space in &settings.spaces {
         let layout = ColourLayout {
             space,
@@ -170,27 +193,21 @@ pub fn select(
                 nonfree_run: settings.scanner.nonfree_run,
                 grouped_free: settings.scanner.grouped_free,
             };
-            let classifier = model.classifier()?;
-            let outcome = judge.score(&classifier, settings.scanner);
-            if let Ok((s, table)) = &outcome
-                && best.as_ref().is_none_or(|b| *s < b.0)
-            {
-                best = Some((*s, model.clone(), table.clone()));
+            let outcome = judge.score(&model.classifier()?, settings.scanner);
+            scored.push(Scored::of(candidate, &outcome));
+            if let Ok(o) = outcome {
+                stage.push((o, model.clone(), candidate));
             }
-            scored.push(Scored::of(candidate, outcome.map(|o| o.0)));
         }
     }
-    let Some((mut score_m, model, mut table)) = best else {
+    let Some(i) = pick(stage.iter().map(|s| &s.0)) else {
         return Err(SelectionError::NoCandidate);
     };
-    let mut chosen = Candidate {
-        colour_space: model.layout().space,
-        rule: model.rule,
-        nonfree_run: settings.scanner.nonfree_run,
-        grouped_free: settings.scanner.grouped_free,
-    };
+    let (mut outcome, model, mut chosen) = stage.swap_remove(i);
+    // Stage 2: N and K for the winner.
     if settings.tune_scanner {
         let classifier = model.classifier()?;
+        let mut stage = vec![(outcome.clone(), chosen)];
         for n in NONFREE_RUNS {
             for k in GROUPED_FREE {
                 if (n, k) == (chosen.nonfree_run, chosen.grouped_free) {
@@ -207,43 +224,86 @@ pub fn select(
                     ..chosen
                 };
                 let rim_scanner = PolarScanner::to_rim(g, stride, params)?;
-                let outcome = Judge {
+                let o = Judge {
                     rim_scanner: &rim_scanner,
                     ..judge
                 }
                 .score(&classifier, params);
-                if let Ok((s, t)) = &outcome
-                    && *s < score_m
-                {
-                    (score_m, table) = (*s, t.clone());
-                    chosen = candidate;
+                scored.push(Scored::of(candidate, &o));
+                if let Ok(o) = o {
+                    stage.push((o, candidate));
                 }
-                scored.push(Scored::of(candidate, outcome.map(|o| o.0)));
             }
+        }
+        if let Some(i) = pick(stage.iter().map(|s| &s.0)) {
+            (outcome, chosen) = stage.swap_remove(i);
         }
     }
     Ok(Selection {
         chosen,
-        score_m,
+        score_m: outcome.score_m,
         held_back_frames: (0..frames.len()).filter(|&k| held_back(k)).count(),
         candidates: scored,
         model,
-        table,
+        table: outcome.table,
     })
 }
 
+/// A candidate may score this fraction worse than the best on the frames as recorded and
+/// still win, if it holds better under the other light levels.
+pub const LIGHT_TOLERANCE: f64 = 0.5;
+/// Candidates within this fraction of the best score under other light are equally good:
+/// among them the one with the most good hits wins (a map is built from hits; more of them at
+/// the same accuracy is more map).
+pub const SCORE_TOLERANCE: f64 = 0.05;
+/// A hit within this of the laser is a good hit.
+pub const GOOD_HIT_M: f64 = 0.25;
+
+/// The winner among outcomes: of those within [`LIGHT_TOLERANCE`] of the best score as
+/// recorded, those within [`SCORE_TOLERANCE`] of the best score under other light, the one with
+/// the most good hits (then the lower score).
+fn pick<'o>(outcomes: impl Iterator<Item = &'o Outcome> + Clone) -> Option<usize> {
+    let best = outcomes.clone().map(|o| o.score_m).min_by(f64::total_cmp)?;
+    let eligible = |o: &Outcome| o.score_m <= best * (1.0 + LIGHT_TOLERANCE);
+    let best_relit = outcomes
+        .clone()
+        .filter(|o| eligible(o))
+        .map(|o| o.relit_m)
+        .min_by(f64::total_cmp)?;
+    outcomes
+        .enumerate()
+        .filter(|(_, o)| eligible(o) && o.relit_m <= best_relit * (1.0 + SCORE_TOLERANCE))
+        .max_by(|(_, a), (_, b)| a.hits.cmp(&b.hits).then(b.score_m.total_cmp(&a.score_m)))
+        .map(|(i, _)| i)
+}
+
+/// How a candidate did on the held-back frames.
+#[derive(Debug, Clone)]
+struct Outcome {
+    /// Mean error on the held-back frames as recorded.
+    score_m: f64,
+    /// Mean error on them under the other light levels (the recorded score without any).
+    relit_m: f64,
+    hits: usize,
+    table: LookupTable,
+}
+
 impl Scored {
-    fn of(candidate: Candidate, outcome: Result<f64, String>) -> Self {
+    fn of(candidate: Candidate, outcome: &Result<Outcome, String>) -> Self {
         match outcome {
-            Ok(s) => Self {
+            Ok(o) => Self {
                 candidate,
-                score_m: Some(s),
+                score_m: Some(o.score_m),
+                relit_score_m: Some(o.relit_m),
+                hits: Some(o.hits),
                 failure: None,
             },
             Err(e) => Self {
                 candidate,
                 score_m: None,
-                failure: Some(e),
+                relit_score_m: None,
+                hits: None,
+                failure: Some(e.clone()),
             },
         }
     }
@@ -272,9 +332,30 @@ fn trained_model(
     Ok(model)
 }
 
+/// Each held-back frame's pixels scaled by each light factor other than 1: per factor, the
+/// (frame index, pixels) pairs.
+type Relit = Vec<Vec<(usize, Vec<u8>)>>;
+
+fn relit_held_back(frames: &[SelectionFrame<'_>], factors: &[f64]) -> Relit {
+    factors
+        .iter()
+        .filter(|&&f| f != 1.0)
+        .map(|&factor| {
+            let table: Vec<u8> = (0..=255u32)
+                .map(|v| (f64::from(v) * factor).round().clamp(0.0, 255.0) as u8)
+                .collect();
+            (0..frames.len())
+                .filter(|&k| held_back(k))
+                .map(|k| (k, frames[k].rgb.iter().map(|&v| table[usize::from(v)]).collect()))
+                .collect()
+        })
+        .collect()
+}
+
 #[derive(Clone, Copy)]
 struct Judge<'f, 'a> {
     frames: &'f [SelectionFrame<'a>],
+    relit: &'f Relit,
     viewpoint_height_m: f64,
     rim_scanner: &'f PolarScanner,
 }
@@ -282,7 +363,7 @@ struct Judge<'f, 'a> {
 impl Judge<'_, '_> {
     /// A classifier's mean range error on the held-back frames (see the module docs) and its
     /// table, or why it cannot be calibrated.
-    fn score(&self, classifier: &FreeSpaceClassifier, p: ScannerParams) -> Result<(f64, LookupTable), String> {
+    fn score(&self, classifier: &FreeSpaceClassifier, p: ScannerParams) -> Result<Outcome, String> {
         let mut samples = Vec::new();
         let mut radii = Vec::new();
         for (k, f) in self.frames.iter().enumerate() {
@@ -298,32 +379,59 @@ impl Judge<'_, '_> {
         let model = RangeModel::Lookup(table.clone());
         let g = self.rim_scanner.geometry();
         let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, p).map_err(|e| e.to_string())?;
-        let (mut scan, mut error_m, mut beams) = (RangeScan::default(), 0.0, 0usize);
-        for (k, f) in self.frames.iter().enumerate() {
-            if !held_back(k) {
-                continue;
-            }
+        let mut scan = RangeScan::default();
+        let mut judge = |rgb: &[u8], laser: &LaserScanView<'_>, sum: &mut Sum| -> Result<(), String> {
             scanner
-                .scan(f.rgb, classifier, &model, &mut radii, &mut scan)
+                .scan(rgb, classifier, &model, &mut radii, &mut scan)
                 .map_err(|e| e.to_string())?;
-            for (beam, &laser_m) in f.laser.ranges_m.iter().enumerate() {
-                let line = scanline_of(f.laser.bearing_rad(beam), scan.len());
+            for (beam, &laser_m) in laser.ranges_m.iter().enumerate() {
+                let line = scanline_of(laser.bearing_rad(beam), scan.len());
                 let omni_m = scan.range_m[line];
                 let laser_sees = laser_m >= p.min_range_m && laser_m <= p.max_range_m;
                 let e = match (laser_sees, scan.flag[line]) {
-                    (true, BeamFlag::Hit) => (laser_m - omni_m).abs(),
-                    (true, BeamFlag::Max) => p.max_range_m - laser_m,
-                    (true, BeamFlag::Min | BeamFlag::Rejected) => laser_m - p.min_range_m,
+                    (true, BeamFlag::Hit) => {
+                        let e = (laser_m - omni_m).abs();
+                        sum.hits += usize::from(e <= GOOD_HIT_M);
+                        e
+                    }
+                    (true, BeamFlag::Max | BeamFlag::Min | BeamFlag::Rejected) => MISS_COST_M,
                     (false, BeamFlag::Hit) if laser_m > p.max_range_m => p.max_range_m - omni_m,
                     (false, _) => continue,
                 };
-                error_m += e;
-                beams += 1;
+                sum.error_m += e;
+                sum.beams += 1;
             }
+            Ok(())
+        };
+        let (mut recorded, mut relit) = (Sum::default(), Sum::default());
+        for (_, f) in self.frames.iter().enumerate().filter(|(k, _)| held_back(*k)) {
+            judge(f.rgb, &f.laser, &mut recorded)?;
         }
-        if beams == 0 {
+        for (k, rgb) in self.relit.iter().flatten() {
+            judge(rgb, &self.frames[*k].laser, &mut relit)?;
+        }
+        let Some(score_m) = recorded.mean() else {
             return Err("no held-back beam to judge it on".into());
-        }
-        Ok((error_m / beams as f64, table))
+        };
+        Ok(Outcome {
+            score_m,
+            relit_m: relit.mean().unwrap_or(score_m),
+            hits: recorded.hits + relit.hits,
+            table,
+        })
+    }
+}
+
+/// Errors and hits summed over frames.
+#[derive(Default)]
+struct Sum {
+    error_m: f64,
+    beams: usize,
+    hits: usize,
+}
+
+impl Sum {
+    fn mean(&self) -> Option<f64> {
+        (self.beams > 0).then(|| self.error_m / self.beams as f64)
     }
 }
