@@ -90,7 +90,7 @@ fn benches(c: &mut Criterion) {
     }
 
     // The paper's defaults (RGB, 8 bins, θ 0.075) against what "auto" chooses in the factory
-    // (c1c2c3, two-class, N 20, K 4): the default's scanner cost before and after.
+    // (HSV, one-class θ 0.025, N 30, K 2): the default's scanner cost before and after.
     let mut rgb8 = ColourHistogram::new(8).expect("layout");
     rgb8.add_pixels(pixels.iter().copied());
     let paper = rgb8.classifier(0.075).expect("classifier");
@@ -101,24 +101,19 @@ fn benches(c: &mut Criterion) {
                 .expect("scan")
         })
     });
-    let layout = ColourLayout {
-        space: ColourSpace::C1c2c3,
+    let mut hsv = ColourHistogram::with_layout(ColourLayout {
+        space: ColourSpace::Hsv,
         bins_per_channel: 8,
-    };
-    let mut auto = rangefinder::ColourModel::new(layout, rangefinder::FreeSpaceRule::two_class(1.0)).expect("layout");
-    auto.floor.add_pixels(pixels.iter().copied());
-    let mut obstacles = Vec::new();
-    training
-        .collect_obstacles(&frames[0].0, &view(&frames[0].1), 0.1, &mut obstacles)
-        .expect("collect");
-    auto.obstacles.add_pixels(obstacles.iter().copied());
-    let auto_classifier = auto.classifier().expect("classifier");
+    })
+    .expect("layout");
+    hsv.add_pixels(pixels.iter().copied());
+    let auto_classifier = hsv.classifier(0.025).expect("classifier");
     let auto_params = ScannerParams {
-        grouped_free: 4,
+        nonfree_run: 30,
         ..ScannerParams::default()
     };
     let auto_scanner = PolarScanner::new(g, stride, &model, auto_params).expect("scanner");
-    c.bench_function("scanner_1024x768_default/auto_factory_c1c2c3_two_class_k4", |b| {
+    c.bench_function("scanner_1024x768_default/auto_factory_hsv_n30", |b| {
         b.iter(|| {
             auto_scanner
                 .scan(black_box(&frames[1].0), &auto_classifier, &model, &mut radii, &mut scan)
