@@ -7,13 +7,13 @@ use crate::stats::{Classification, DifferenceStats, difference_stats};
 use config::Role;
 use config::{Decision, Protocol, RangefinderConfig};
 use omnicam::Omnicam;
+use rangefinder::footprint::FloorPixelTable;
+use rangefinder::self_supervision::SelfSupervisedLearner;
 use rangefinder::{
     BeamFlag, CalibrationError, CalibrationSample, ColourModel, EquiangularFit, FreeSpaceClassifier, FreeSpaceRule,
     HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, TrainingError,
     TrainingPixels, decay_per_frame, fit_alpha, pair_calibration_samples, scanline_of,
 };
-use rangefinder::footprint::FloorPixelTable;
-use rangefinder::self_supervision::SelfSupervisedLearner;
 use serde::Serialize;
 use world::scene::CastScratch;
 use world::{LaserScan, PixelLabel, Scenario, Simulation, ground_truth_range};

@@ -199,14 +199,19 @@ fn write_auto_choice(out: &mut String, r: &AccuracyReport) {
         name(&auto.chosen),
         auto.score_m * 100.0
     );
-    let _ = writeln!(out, "| candidate | score | under other light | hits |\n|---|---|---|---|");
+    let _ = writeln!(
+        out,
+        "| candidate | score | under other light | hits |\n|---|---|---|---|"
+    );
     for c in &auto.candidates {
         let score = match (&c.score_m, &c.failure) {
             (Some(m), _) => format!("{:.2} cm", m * 100.0),
             (None, Some(why)) => format!("out: {why}"),
             (None, None) => "out".to_owned(),
         };
-        let relit = c.relit_score_m.map_or("–".to_owned(), |m| format!("{:.2} cm", m * 100.0));
+        let relit = c
+            .relit_score_m
+            .map_or("–".to_owned(), |m| format!("{:.2} cm", m * 100.0));
         let hits = c.hits.map_or("–".to_owned(), |h| h.to_string());
         let _ = writeln!(out, "| {} | {score} | {relit} | {hits} |", name(&c.candidate));
     }

@@ -163,7 +163,10 @@ fn automatic_parameters_score_every_candidate_and_pick_the_best_that_calibrates(
         .iter()
         .filter(|c| matches!(c.candidate.rule, rangefinder::FreeSpaceRule::OneClass { .. }))
         .count();
-    assert_eq!(one_class, params.auto_colour_spaces.len() * rangefinder::selection::THETAS.len());
+    assert_eq!(
+        one_class,
+        params.auto_colour_spaces.len() * rangefinder::selection::THETAS.len()
+    );
     let second_stage = choice.candidates.len() - first_stage.len();
     assert_eq!(
         second_stage,
