@@ -63,7 +63,10 @@ fn accuracy_rejects_bad_overrides_with_a_clear_error() {
         &out_arg,
     ]);
     let stderr = String::from_utf8_lossy(&result.stderr);
-    assert!(!result.status.success() && stderr.contains("--theta 1.5"), "{stderr}");
+    assert!(
+        !result.status.success() && stderr.contains("'1.5' for '--theta") && stderr.contains("0..=1 or auto"),
+        "{stderr}"
+    );
     let result = omnirange(&[
         "eval",
         "accuracy",
