@@ -183,3 +183,33 @@ fn the_threshold_is_a_number_or_auto_and_auto_is_the_default() {
         );
     }
 }
+
+#[test]
+fn a_cameras_colour_response_is_read_and_checked_with_its_line() {
+    let text = EXAMPLE.replacen(
+        "[robots.camera]",
+        "[robots.camera]\ncolour_response = { gain = 1.2, white_balance = [1.1, 1.0, 0.9], gamma = 1.3 }",
+        1,
+    );
+    let config = parse_config(&text, "x").expect("parses");
+    let r = config.robots[0].camera.colour_response;
+    assert_eq!((r.gain, r.white_balance, r.gamma), (1.2, [1.1, 1.0, 0.9], 1.3));
+    assert!(
+        config.robots[1].camera.colour_response.is_neutral(),
+        "neutral by default"
+    );
+    let text = EXAMPLE.replacen(
+        "[robots.camera]",
+        "[robots.camera]\ncolour_response = { gamma = 0.0 }",
+        1,
+    );
+    let msg = error_of(&text);
+    assert!(
+        msg.starts_with(&format!("robot.toml:{}:", line_of(&text, "gamma = 0.0"))),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("colour_response.gamma") && msg.contains("0.2..=5"),
+        "{msg}"
+    );
+}
