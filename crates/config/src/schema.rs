@@ -192,7 +192,7 @@ impl Default for RangefinderConfig {
             obstacle_prior_ratio: 1.0,
             min_obstacle_pixels: 5000,
             protocol: Protocol::Paper,
-            half_life_frames: 0.0,
+            half_life_frames: 40.0,
             self_supervised: false,
             self_supervision_max_share: 0.3,
             self_supervision_min_age_m: 0.6,

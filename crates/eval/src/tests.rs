@@ -151,22 +151,27 @@ fn automatic_parameters_score_every_candidate_and_pick_the_best_that_calibrates(
     let mut sim = Simulation::new(scenario);
     let choice = crate::auto_select::choose(&mut sim, 0, 8, &params).expect("a choice");
     assert_eq!(choice.held_back_frames, 2, "frames 3 and 7 of 0..8");
-    // Five thresholds per space, and the two-class rule where obstacle pixels suffice, at the
-    // configured N and K; then the eight other (N, K) pairs for the winner.
+    // Per space at the configured N and K: the two-class rule where obstacle pixels suffice,
+    // else the five one-class thresholds; then the eight other (N, K) pairs for the winner.
     let (n, k) = (params.nonfree_pixels, params.grouped_pixels);
     let first_stage: Vec<_> = choice
         .candidates
         .iter()
         .filter(|c| (c.candidate.nonfree_run, c.candidate.grouped_free) == (n, k))
         .collect();
-    let one_class = first_stage
-        .iter()
-        .filter(|c| matches!(c.candidate.rule, rangefinder::FreeSpaceRule::OneClass { .. }))
-        .count();
-    assert_eq!(
-        one_class,
-        params.auto_colour_spaces.len() * rangefinder::selection::THETAS.len()
-    );
+    for space in &params.auto_colour_spaces {
+        let rules: Vec<_> = first_stage
+            .iter()
+            .filter(|c| c.candidate.colour_space == *space)
+            .map(|c| c.candidate.rule)
+            .collect();
+        let two_class = matches!(rules.as_slice(), [rangefinder::FreeSpaceRule::TwoClass { .. }]);
+        let one_class = rules.len() == rangefinder::selection::THETAS.len()
+            && rules
+                .iter()
+                .all(|r| matches!(r, rangefinder::FreeSpaceRule::OneClass { .. }));
+        assert!(two_class || one_class, "{space:?}: {rules:?}");
+    }
     let second_stage = choice.candidates.len() - first_stage.len();
     assert_eq!(
         second_stage,

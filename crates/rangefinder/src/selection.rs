@@ -3,7 +3,8 @@
 //! held back from training.
 //!
 //! Every fourth frame is held back; the others train a floor and an obstacle histogram per
-//! colour space. Each candidate calibrates its lookup table on the training frames and scans the
+//! colour space. The rule is the two-class one where the obstacle histogram holds
+//! `min_obstacle_pixels`, else the one-class rule at each θ of [`THETAS`]. Each candidate calibrates its lookup table on the training frames and scans the
 //! held-back ones; its score is the mean range error over every laser beam of those frames
 //! inside the omnicam's range band: |laser − omnicam| where both see a boundary,
 //! [`MISS_COST_M`] where only the laser does (a `Max`, `Min` or rejected beam), and the distance
@@ -11,7 +12,8 @@
 //! table that leaves the image) is out. The winner: of the candidates within
 //! [`LIGHT_TOLERANCE`] of the best score, those within [`SCORE_TOLERANCE`] of the best score
 //! under other light (below), the one with the most good hits; then N ("Nonfreepixels") and K
-//! ("Groupedpixels") are chosen the same way for the winner (a second, smaller search).
+//! ("Groupedpixels") for the winner (a second, smaller search): the configured pair stays unless
+//! another is better by more than [`SCORE_TOLERANCE`] both as recorded and under other light.
 //!
 //! The light a fleet meets is not the light of the trainer's first frames: each held-back
 //! frame is also judged with its pixels scaled by `light_factors` (e.g. × 0.7 and × 1.3). A
@@ -181,10 +183,14 @@ pub fn select(
             bins_per_channel: settings.bins_per_channel,
         };
         let mut model = trained_model(frames, &training, layout, settings.margin_m)?;
-        let mut rules: Vec<FreeSpaceRule> = THETAS.iter().map(|&theta| FreeSpaceRule::OneClass { theta }).collect();
-        if model.obstacles.total() >= settings.min_obstacle_pixels {
-            rules.push(FreeSpaceRule::two_class(settings.prior_ratio));
-        }
+        // The two-class rule wherever there are obstacle pixels enough: measured better than or
+        // equal to the one-class rule in every world, colour space and protocol (BENCHMARKS.md,
+        // "The full comparison"); the one-class θ only as its fall-back.
+        let rules: Vec<FreeSpaceRule> = if model.obstacles.total() >= settings.min_obstacle_pixels {
+            vec![FreeSpaceRule::two_class(settings.prior_ratio)]
+        } else {
+            THETAS.iter().map(|&theta| FreeSpaceRule::OneClass { theta }).collect()
+        };
         for rule in rules {
             model.rule = rule;
             let candidate = Candidate {
@@ -207,7 +213,7 @@ pub fn select(
     // Stage 2: N and K for the winner.
     if settings.tune_scanner {
         let classifier = model.classifier()?;
-        let mut stage = vec![(outcome.clone(), chosen)];
+        let mut stage = Vec::new();
         for n in NONFREE_RUNS {
             for k in GROUPED_FREE {
                 if (n, k) == (chosen.nonfree_run, chosen.grouped_free) {
@@ -235,6 +241,13 @@ pub fn select(
                 }
             }
         }
+        // The configured N and K stay unless another pair is clearly better (by more than
+        // SCORE_TOLERANCE as recorded and under other light): no change without evidence.
+        let incumbent = outcome.clone();
+        let clearly_better = |o: &Outcome| {
+            o.score_m < incumbent.score_m * (1.0 - SCORE_TOLERANCE) && o.relit_m < incumbent.relit_m * (1.0 - SCORE_TOLERANCE)
+        };
+        stage.retain(|s| clearly_better(&s.0));
         if let Some(i) = pick(stage.iter().map(|s| &s.0)) {
             (outcome, chosen) = stage.swap_remove(i);
         }
