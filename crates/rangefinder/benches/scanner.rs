@@ -90,7 +90,7 @@ fn benches(c: &mut Criterion) {
     }
 
     // The paper's defaults (RGB, 8 bins, θ 0.075) against what "auto" chooses in the factory
-    // (HSV, one-class θ 0.025, N 30, K 2): the default's scanner cost before and after.
+    // (HSV, two-class, N 20, K 2): the default's scanner cost before and after.
     let mut rgb8 = ColourHistogram::new(8).expect("layout");
     rgb8.add_pixels(pixels.iter().copied());
     let paper = rgb8.classifier(0.075).expect("classifier");
@@ -101,19 +101,20 @@ fn benches(c: &mut Criterion) {
                 .expect("scan")
         })
     });
-    let mut hsv = ColourHistogram::with_layout(ColourLayout {
+    let layout = ColourLayout {
         space: ColourSpace::Hsv,
         bins_per_channel: 8,
-    })
-    .expect("layout");
-    hsv.add_pixels(pixels.iter().copied());
-    let auto_classifier = hsv.classifier(0.025).expect("classifier");
-    let auto_params = ScannerParams {
-        nonfree_run: 30,
-        ..ScannerParams::default()
     };
-    let auto_scanner = PolarScanner::new(g, stride, &model, auto_params).expect("scanner");
-    c.bench_function("scanner_1024x768_default/auto_factory_hsv_n30", |b| {
+    let mut hsv = rangefinder::ColourModel::new(layout, rangefinder::FreeSpaceRule::two_class(1.0)).expect("layout");
+    hsv.floor.add_pixels(pixels.iter().copied());
+    let mut obstacles = Vec::new();
+    training
+        .collect_obstacles(&frames[0].0, &view(&frames[0].1), 0.1, &mut obstacles)
+        .expect("collect");
+    hsv.obstacles.add_pixels(obstacles.iter().copied());
+    let auto_classifier = hsv.classifier().expect("classifier");
+    let auto_scanner = PolarScanner::new(g, stride, &model, ScannerParams::default()).expect("scanner");
+    c.bench_function("scanner_1024x768_default/auto_factory_hsv_two_class", |b| {
         b.iter(|| {
             auto_scanner
                 .scan(black_box(&frames[1].0), &auto_classifier, &model, &mut radii, &mut scan)

@@ -184,8 +184,8 @@ pub fn select(
         };
         let mut model = trained_model(frames, &training, layout, settings.margin_m)?;
         // The two-class rule wherever there are obstacle pixels enough: measured better than or
-        // equal to the one-class rule in every world, colour space and protocol (BENCHMARKS.md,
-        // "The full comparison"); the one-class θ only as its fall-back.
+        // equal to the one-class rule (θ 0.025) in every world, colour space and protocol
+        // (BENCHMARKS.md, "The full comparison"); the one-class θ only as its fall-back.
         let rules: Vec<FreeSpaceRule> = if model.obstacles.total() >= settings.min_obstacle_pixels {
             vec![FreeSpaceRule::two_class(settings.prior_ratio)]
         } else {
@@ -245,7 +245,8 @@ pub fn select(
         // SCORE_TOLERANCE as recorded and under other light): no change without evidence.
         let incumbent = outcome.clone();
         let clearly_better = |o: &Outcome| {
-            o.score_m < incumbent.score_m * (1.0 - SCORE_TOLERANCE) && o.relit_m < incumbent.relit_m * (1.0 - SCORE_TOLERANCE)
+            o.score_m < incumbent.score_m * (1.0 - SCORE_TOLERANCE)
+                && o.relit_m < incumbent.relit_m * (1.0 - SCORE_TOLERANCE)
         };
         stage.retain(|s| clearly_better(&s.0));
         if let Some(i) = pick(stage.iter().map(|s| &s.0)) {
