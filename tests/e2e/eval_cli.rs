@@ -117,3 +117,72 @@ fn mapping_experiment_writes_four_maps_that_match_the_room() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn the_fleet_harness_runs_every_seed_and_mode_and_tabulates_them() {
+    let out = scratch_dir("fleet_eval");
+    let out_arg = out.to_string_lossy().into_owned();
+    let result = omnirange(&[
+        "eval",
+        "fleet",
+        "tests/data/small_fleet.toml",
+        "--seeds",
+        "1-2",
+        "--localisation",
+        "ground_truth,odometry",
+        "--out",
+        &out_arg,
+    ]);
+    assert!(result.status.success(), "{}", String::from_utf8_lossy(&result.stderr));
+    let runs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("fleet_eval.json")).expect("json")).expect("parses");
+    let runs = runs.as_array().expect("a run per seed and mode");
+    assert_eq!(runs.len(), 4);
+    let seeds: Vec<(String, u64)> = runs
+        .iter()
+        .map(|r| {
+            (
+                r["mode"].as_str().expect("mode").to_owned(),
+                r["seed"].as_u64().expect("seed"),
+            )
+        })
+        .collect();
+    assert_eq!(
+        seeds,
+        [
+            ("ground_truth", 1),
+            ("ground_truth", 2),
+            ("odometry", 1),
+            ("odometry", 2)
+        ]
+        .map(|(m, s)| (m.to_owned(), s))
+    );
+    let ates = |r: &serde_json::Value| -> Vec<f64> {
+        r["ate_m"]
+            .as_object()
+            .expect("per robot")
+            .values()
+            .map(|v| v.as_f64().expect("an ATE"))
+            .collect()
+    };
+    for r in runs {
+        assert_eq!(r["no_scan_lost"], true, "{r}");
+        assert!(r["merged_f1"].as_f64().expect("F1") > 0.5, "{r}");
+        let a = ates(r);
+        assert_eq!(a.len(), 3, "every robot: {r}");
+        if r["mode"] == "ground_truth" {
+            assert!(a.iter().all(|&x| x < 1e-9), "placed at the truth: {r}");
+        } else {
+            // Odometry drifts: the seeds differ and some robot is off its true path.
+            assert!(a.iter().any(|&x| x > 0.005), "{r}");
+        }
+    }
+    assert_ne!(ates(&runs[2]), ates(&runs[3]), "another seed, another drift");
+    let md = std::fs::read_to_string(out.join("fleet_eval.md")).expect("md");
+    assert!(
+        md.contains("## Median and worst over the seeds") && md.contains("| odometry | 2 |"),
+        "{md}"
+    );
+    assert!(out.join("odometry/seed_2/map.png").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}

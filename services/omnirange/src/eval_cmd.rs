@@ -21,6 +21,9 @@ pub enum EvalCommand {
     /// Map building (paper §4.3): {omnicam, laser} x {ground truth, scan matching + INS}: four
     /// maps (PNG, PGM + YAML) and their metrics against the ground truth in --out.
     Mapping(MappingArgs),
+    /// The fleet run per seed and localisation mode, judged against the truth: per robot ATE,
+    /// merged F1 and free IoU with median and worst over the seeds (fleet_eval.md / .json).
+    Fleet(crate::fleet_eval::FleetEvalArgs),
 }
 
 /// Arguments of `omnirange eval mapping`.
@@ -136,6 +139,7 @@ pub fn run(command: &EvalCommand) -> Result<()> {
     match command {
         EvalCommand::Accuracy(args) => accuracy(args),
         EvalCommand::Mapping(args) => mapping(args),
+        EvalCommand::Fleet(args) => crate::fleet_eval::run(args),
     }
 }
 

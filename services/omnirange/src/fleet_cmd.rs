@@ -313,6 +313,25 @@ pub fn router(args: &RouterArgs) -> Result<()> {
     })
 }
 
+/// Runs the fleet, judges the maps and trajectories it wrote against the truth, and writes the
+/// summary into the run's folder.
+pub fn run_and_judge(options: &fleet::supervisor::RunOptions, shutdown: &Shutdown) -> Result<fleet::summary::Summary> {
+    let mut summary = fleet::supervisor::run(options, shutdown)?;
+    let scenario = fleet::supervisor::scenario_of(options)?;
+    match crate::run_eval::evaluate(scenario, &options.out_dir) {
+        Ok(evaluation) => crate::run_eval::attach(&mut summary, &evaluation),
+        Err(e) if summary.interrupted => tracing::warn!(error = %format!("{e:#}"), "no evaluation of the partial run"),
+        Err(e) => return Err(e.context("evaluating the run's maps against the truth")),
+    }
+    summary.write(&options.out_dir)?;
+    Ok(summary)
+}
+
+/// The signal handlers every command installs.
+pub fn signals() -> Result<Shutdown> {
+    shutdown()
+}
+
 /// `omnirange run`.
 pub fn run(args: &RunArgs) -> Result<()> {
     let (scenario_text, scenario_origin) = match &args.scenario {
@@ -348,14 +367,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         progress: !args.quiet,
         ready_timeout: Duration::from_secs(120),
     };
-    let mut summary = fleet::supervisor::run(&options, &shutdown()?)?;
-    let scenario = fleet::supervisor::scenario_of(&options)?;
-    match crate::run_eval::evaluate(scenario, &args.out) {
-        Ok(evaluation) => crate::run_eval::attach(&mut summary, &evaluation),
-        Err(e) if summary.interrupted => tracing::warn!(error = %format!("{e:#}"), "no evaluation of the partial run"),
-        Err(e) => return Err(e.context("evaluating the run's maps against the truth")),
-    }
-    summary.write(&args.out)?;
+    let summary = run_and_judge(&options, &shutdown()?)?;
     eprintln!("{}", summary.markdown());
     let summary_md = args.out.join("summary.md");
     if summary.interrupted {

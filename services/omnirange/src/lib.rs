@@ -4,6 +4,7 @@
 pub mod draw;
 pub mod eval_cmd;
 pub mod fleet_cmd;
+pub mod fleet_eval;
 pub mod output;
 pub mod render_cmd;
 pub mod run_eval;
