@@ -54,8 +54,11 @@ pub enum Localisation {
     GroundTruth,
     /// The odometry / INS pose alone.
     Odometry,
-    /// Scan-to-map matching seeded by the odometry increment.
+    /// Scan-to-map matching seeded by the odometry increment, each robot against its own map.
     ScanMatching,
+    /// The same against the fleet's map: every robot's scans (the laser trainer's included) go
+    /// into one matcher map that every robot matches against.
+    CooperativeScanMatching,
 }
 
 /// How simulator drivers pace their frames.

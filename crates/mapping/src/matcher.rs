@@ -375,11 +375,11 @@ fn keep_seed_along_weak_direction(seed: &Pose2, matched: Pose2, scan: &[Weighted
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// Points on the walls of an L-shaped room seen from `pose`, every 2 cm.
-    fn room_scan(pose: &Pose2) -> Vec<WeightedPoint> {
+    pub(crate) fn room_scan(pose: &Pose2) -> Vec<WeightedPoint> {
         let walls: [((f64, f64), (f64, f64)); 6] = [
             ((-2.0, -1.5), (3.0, -1.5)),
             ((3.0, -1.5), (3.0, 2.0)),

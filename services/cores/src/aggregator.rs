@@ -6,7 +6,7 @@
 
 use config::Localisation;
 use mapping::grid::{BeamKind, GridConfig};
-use mapping::matcher::MatcherConfig;
+use mapping::matcher::{MatcherConfig, ScanMatcher};
 use mapping::{MatchCounts, OccupancyGrid, RangeSensor, ScanData, ScanLocaliser};
 use pose::Pose2;
 use proto::messages::{FLAG_HIT, FLAG_MAX};
@@ -72,6 +72,8 @@ pub struct AggregatorState {
     matcher_config: MatcherConfig,
     /// The merged map.
     pub merged: OccupancyGrid,
+    /// The matcher map every robot's scans join (`cooperative_scan_matching` only).
+    fleet_matcher: ScanMatcher,
     /// Per-robot tracks by id.
     pub tracks: BTreeMap<String, Track>,
     dirty: BTreeSet<(i64, i64)>,
@@ -103,6 +105,7 @@ impl AggregatorState {
             grid_config,
             matcher_config: MatcherConfig::default(),
             merged: OccupancyGrid::new(grid_config),
+            fleet_matcher: ScanMatcher::new(MatcherConfig::default()),
             tracks: BTreeMap::new(),
             dirty: BTreeSet::new(),
             reach_m,
@@ -133,7 +136,11 @@ impl AggregatorState {
             sensor: scan.sensor,
             grid: OccupancyGrid::new(grid_config),
             // The first scan sits at the robot's known start (its odometry origin).
-            localiser: (localisation == Localisation::ScanMatching).then(|| ScanLocaliser::new(matcher_config, None)),
+            localiser: matches!(
+                localisation,
+                Localisation::ScanMatching | Localisation::CooperativeScanMatching
+            )
+            .then(|| ScanLocaliser::new(matcher_config, None)),
             estimate: Vec::new(),
             frame_seqs: Vec::new(),
             stamps_ns: Vec::new(),
@@ -145,7 +152,12 @@ impl AggregatorState {
         let pose = match (localisation, &mut track.localiser) {
             (Localisation::GroundTruth, _) => scan.ground_truth_pose.map_or(odometry, Pose2::from),
             (Localisation::ScanMatching, Some(localiser)) => localiser.localise(odometry, &points),
-            (Localisation::Odometry | Localisation::ScanMatching, _) => odometry,
+            (Localisation::CooperativeScanMatching, Some(localiser)) => {
+                localiser.localise_on(&mut self.fleet_matcher, odometry, &points)
+            }
+            (Localisation::Odometry | Localisation::ScanMatching | Localisation::CooperativeScanMatching, _) => {
+                odometry
+            }
         };
         track.grid.insert(&pose, &beams);
         track.estimate.push(pose);

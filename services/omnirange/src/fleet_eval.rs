@@ -24,12 +24,13 @@ pub struct FleetEvalArgs {
     /// Seeds: a range `1-5` or a list `1,7,9` (each replaces `[run] seed`).
     #[arg(long, default_value = "1-5")]
     pub seeds: String,
-    /// Localisation modes: `all` or a list of ground_truth, odometry, scan_matching.
+    /// Localisation modes: `all` or a list of ground_truth, odometry, scan_matching,
+    /// cooperative_scan_matching.
     #[arg(long, default_value = "all")]
     pub localisation: String,
 }
 
-const MODES: [&str; 3] = ["ground_truth", "odometry", "scan_matching"];
+const MODES: [&str; 4] = ["ground_truth", "odometry", "scan_matching", "cooperative_scan_matching"];
 
 fn parse_seeds(text: &str) -> Result<Vec<u64>> {
     let bad = || format!("--seeds {text}: expected a range like 1-5 or a list like 1,7,9");
@@ -277,7 +278,7 @@ mod tests {
         assert_eq!(parse_seeds("4,9").expect("list"), vec![4, 9]);
         assert!(parse_seeds("5-1").is_err());
         assert!(format!("{:#}", parse_seeds("x").unwrap_err()).contains("--seeds x"));
-        assert_eq!(parse_modes("all").expect("all").len(), 3);
+        assert_eq!(parse_modes("all").expect("all").len(), MODES.len());
         assert!(format!("{:#}", parse_modes("gps").unwrap_err()).contains("--localisation gps"));
     }
 }
