@@ -17,9 +17,9 @@ use omnicam::Omnicam;
 use proto::{CameraCalibration, HistogramUpdate};
 use rangefinder::selection::{Selection, SelectionError, SelectionFrame, SelectionSettings, select};
 use rangefinder::{
-    CalibrationError, CalibrationSample, ColourHistogram, ColourLayout, ColourModel, FreeSpaceRule, HistogramError,
-    LaserScanView, LookupTable, PolarScanner, RangeModel, ScanError, ScannerParams, TrainingError, TrainingPixels,
-    fit_alpha, pair_calibration_samples,
+    CalibrationError, CalibrationSample, ColourHistogram, ColourLayout, ColourModel, FreeSpaceClassifier,
+    FreeSpaceRule, HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, ScanError, ScannerParams,
+    TrainingError, TrainingPixels, fit_alpha, pair_calibration_samples,
 };
 
 /// Why the trainer could not use a frame.
@@ -354,8 +354,9 @@ impl TrainerCore {
         self.published = Some(self.model.clone());
         // The calibration of the chosen model on the latest kept frames, at once.
         let window = self.settings.calibration_frames.max(1) as usize;
+        let classifier = self.published_classifier()?;
         for (rgb, laser) in kept.iter().skip(kept.len().saturating_sub(window)) {
-            self.add_samples(rgb, &laser.view())?;
+            self.add_samples(rgb, &laser.view(), &classifier)?;
         }
         match self.fit() {
             Ok(c) => out.calibration = Some(c),
@@ -372,7 +373,8 @@ impl TrainerCore {
         frame: &[u8],
         laser: &LaserScanView<'_>,
     ) -> Result<Option<CameraCalibration>, TrainerError> {
-        self.add_samples(frame, laser)?;
+        let classifier = self.published_classifier()?;
+        self.add_samples(frame, laser, &classifier)?;
         let seen = self.calibration_frames_seen;
         let first = self.settings.calibration_frames.max(1);
         // The first fit once the window is full (again on every frame until one succeeds),
@@ -388,15 +390,23 @@ impl TrainerCore {
         self.fit().map(Some)
     }
 
-    /// One frame's calibration samples (the model as published) into the window.
-    fn add_samples(&mut self, frame: &[u8], laser: &LaserScanView<'_>) -> Result<(), TrainerError> {
-        let classifier = ColourModel {
+    /// The classifier of the model as published (its rule may be the one-class fall-back).
+    fn published_classifier(&self) -> Result<FreeSpaceClassifier, TrainerError> {
+        Ok(ColourModel {
             rule: self.rule_published(),
             ..self.model.clone()
         }
-        .classifier()?;
-        self.calibration_scanner
-            .hit_radii(frame, &classifier, &mut self.radii)?;
+        .classifier()?)
+    }
+
+    /// One frame's calibration samples under `classifier` into the window.
+    fn add_samples(
+        &mut self,
+        frame: &[u8],
+        laser: &LaserScanView<'_>,
+        classifier: &FreeSpaceClassifier,
+    ) -> Result<(), TrainerError> {
+        self.calibration_scanner.hit_radii(frame, classifier, &mut self.radii)?;
         let p = &self.settings.scanner;
         let mut batch = Vec::new();
         pair_calibration_samples(&self.radii, laser, p.min_range_m, p.max_range_m, &mut batch);
