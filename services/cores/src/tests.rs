@@ -368,7 +368,12 @@ fn an_automatic_forgetting_trainer_and_a_ranger_that_applies_its_updates_hold_th
     for k in 0..14 {
         sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
-        let laser = sim.laser_scan(0, k).expect("laser");
+        let mut laser = sim.laser_scan(0, k).expect("laser");
+        if k == 2 || k == 5 {
+            // Sweeps that see nothing free (a door in its face): these frames train nothing, so
+            // the selection has trained fewer than warmup_frames frames when it publishes.
+            laser.ranges_m.iter_mut().for_each(|r| *r = 0.0);
+        }
         let out = trainer.on_frame(&frame, &view(&laser)).expect("train");
         if k < 7 {
             assert!(

@@ -270,7 +270,9 @@ impl TrainerCore {
         self.model.floor.merge(&floor_delta)?;
         self.model.obstacles.merge(&obstacle_delta)?;
         self.frames_trained += 1;
-        if self.frames_trained < self.settings.warmup_frames {
+        // The warm-up holds back only the first model: once one is out, every trained frame
+        // is published (a ranger that missed one would hold another model).
+        if self.published.is_none() && self.frames_trained < self.settings.warmup_frames {
             return Ok(out);
         }
         if self.published.is_none() {
