@@ -10,9 +10,9 @@ use omnicam::Omnicam;
 use rangefinder::footprint::FloorPixelTable;
 use rangefinder::self_supervision::SelfSupervisedLearner;
 use rangefinder::{
-    BeamFlag, CalibrationError, CalibrationSample, ColourModel, EquiangularFit, FreeSpaceClassifier, FreeSpaceRule,
-    HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, TrainingError,
-    TrainingPixels, decay_per_frame, fit_alpha, pair_calibration_samples, scanline_of,
+    BeamFlag, CalibrationError, CalibrationSample, ColourModel, EquiangularFit, FreeSpaceClassifier, HistogramError,
+    LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, TrainingError, TrainingPixels,
+    decay_per_frame, fit_alpha, pair_calibration_samples, scanline_of,
 };
 use serde::Serialize;
 use world::scene::CastScratch;
@@ -242,9 +242,7 @@ pub fn train(
         }
         lasers.push(scan);
     }
-    if model.uses_obstacles() && model.obstacles.total() < params.min_obstacle_pixels {
-        model.rule = FreeSpaceRule::OneClass { theta: params.theta() };
-    }
+    model.rule = model.rule_or_fallback(params.min_obstacle_pixels, params.theta());
     let classifier = model.classifier()?;
     // Calibration scans go out to the rim: alpha (and so the max-range radius) is not known yet.
     let g = camera.geometry;

@@ -78,6 +78,16 @@ impl ColourModel {
         matches!(self.rule, FreeSpaceRule::TwoClass { .. })
     }
 
+    /// The rule to classify with: the model's, or the one-class rule at `fallback_theta` while a
+    /// two-class model has fewer than `min_obstacle_pixels` obstacle pixels.
+    pub fn rule_or_fallback(&self, min_obstacle_pixels: u64, fallback_theta: f64) -> FreeSpaceRule {
+        if self.uses_obstacles() && self.obstacles.total() < min_obstacle_pixels {
+            FreeSpaceRule::OneClass { theta: fallback_theta }
+        } else {
+            self.rule
+        }
+    }
+
     /// The classifier of the rule.
     pub fn classifier(&self) -> Result<FreeSpaceClassifier, HistogramError> {
         self.classifier_through(None)

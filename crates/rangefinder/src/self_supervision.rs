@@ -72,11 +72,6 @@ impl SelfSupervisedLearner {
         self.transfer = transfer;
     }
 
-    /// The local histogram, if any pixel was learned (in the trainer camera's colours).
-    pub fn local(&self) -> Option<&ColourHistogram> {
-        self.local.as_ref()
-    }
-
     /// The trainer's model fused with the local histogram (a local histogram of another
     /// layout, from before a change of layout, is dropped).
     pub fn fused(&mut self, model: &ColourModel) -> Result<ColourModel, HistogramError> {

@@ -198,13 +198,7 @@ impl TrainerCore {
     /// too few obstacle pixels.
     pub fn rule_published(&self) -> FreeSpaceRule {
         let s = &self.settings;
-        if self.model.uses_obstacles() && self.model.obstacles.total() < s.min_obstacle_pixels {
-            FreeSpaceRule::OneClass {
-                theta: s.fallback_theta,
-            }
-        } else {
-            self.model.rule
-        }
+        self.model.rule_or_fallback(s.min_obstacle_pixels, s.fallback_theta)
     }
 
     /// The scanner's parameters (N and K chosen by the selection, if it ran).
