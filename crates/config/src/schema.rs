@@ -56,8 +56,10 @@ pub enum Localisation {
     Odometry,
     /// Scan-to-map matching seeded by the odometry increment, each robot against its own map.
     ScanMatching,
-    /// The same against the fleet's map: every robot's scans (the laser trainer's included) go
-    /// into one matcher map that every robot matches against.
+    /// The default: every robot matches against the laser robots' scans (wherever they cover
+    /// its view) and its own, through its sensor's robust kernel, and fuses each match with its
+    /// odometry by their covariances (directions a scan cannot observe follow the odometry).
+    /// Needs no ground truth.
     CooperativeScanMatching,
 }
 
@@ -101,7 +103,7 @@ impl Default for FleetConfig {
     fn default() -> Self {
         Self {
             name: "fleet".into(),
-            localisation: Localisation::GroundTruth,
+            localisation: Localisation::CooperativeScanMatching,
             pacing: Pacing::LockStep,
             map_write_period_s: 5.0,
             map_update_period_s: 1.0,

@@ -21,6 +21,16 @@ pub enum Sensor {
     Laser,
 }
 
+impl Sensor {
+    /// The range noise model of its scans.
+    pub fn range_sensor(self) -> mapping::RangeSensor {
+        match self {
+            Sensor::Omnicam => mapping::RangeSensor::Omnicam,
+            Sensor::Laser => mapping::RangeSensor::Laser,
+        }
+    }
+}
+
 /// How the robot was localised.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -29,6 +39,20 @@ pub enum PoseSource {
     GroundTruth,
     /// Scan matching against the map so far, seeded by the INS/odometry motion.
     ScanMatching,
+    /// The same, each match fused with the odometry prediction by their covariances
+    /// (`mapping::PoseFilter`; the fleet's `cooperative_scan_matching` localises this way).
+    FusedScanMatching,
+}
+
+impl PoseSource {
+    /// Its name in file names and reports.
+    pub fn file_name(self) -> &'static str {
+        match self {
+            PoseSource::GroundTruth => "ground_truth",
+            PoseSource::ScanMatching => "scan_matching",
+            PoseSource::FusedScanMatching => "fused_scan_matching",
+        }
+    }
 }
 
 /// One map and its figures.
@@ -172,15 +196,32 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
     let mut runs = Vec::new();
     for sensor in [Sensor::Omnicam, Sensor::Laser] {
         let data = if sensor == Sensor::Omnicam { &omni } else { &laser };
-        for localisation in [PoseSource::GroundTruth, PoseSource::ScanMatching] {
+        for localisation in [
+            PoseSource::GroundTruth,
+            PoseSource::ScanMatching,
+            PoseSource::FusedScanMatching,
+        ] {
             let mut grid = OccupancyGrid::new(grid_config);
             // The known start pose in the common frame.
-            let mut localiser = ScanLocaliser::new(matcher_config, Some(truth[0]));
+            let mut localiser = if localisation == PoseSource::FusedScanMatching {
+                let matcher = MatcherConfig::fusing(sensor.range_sensor());
+                let o = &sim.robots[index].config.odometry;
+                let noise = mapping::OdometryNoise::from_sigmas(
+                    o.translation_sigma_m_per_sqrt_m,
+                    o.heading_sigma_rad_per_sqrt_m,
+                    o.rotation_sigma_rad_per_sqrt_rad,
+                );
+                ScanLocaliser::fusing(matcher, noise, Some(truth[0]))
+            } else {
+                ScanLocaliser::new(matcher_config, Some(truth[0]))
+            };
             let mut estimate: Vec<Pose2> = Vec::with_capacity(data.len());
             for (k, scan) in data.iter().enumerate() {
                 let pose = match localisation {
                     PoseSource::GroundTruth => truth[k],
-                    PoseSource::ScanMatching => localiser.localise(odometry[k], &scan.points),
+                    PoseSource::ScanMatching | PoseSource::FusedScanMatching => {
+                        localiser.localise(odometry[k], &scan.points)
+                    }
                 };
                 grid.insert(&pose, &scan.beams);
                 estimate.push(pose);
@@ -332,7 +373,7 @@ pub fn mapping_markdown(r: &MappingReport) -> String {
     }
     let _ = writeln!(
         out,
-        "\nMaps: `map_{{omnicam,laser}}_{{ground_truth,scan_matching}}.png` (obstacles black, cleared grey, free white, unknown blue-grey; true trajectory green, estimate red) with `.pgm` + `.yaml` for ROS map_server."
+        "\nMaps: `map_{{omnicam,laser}}_{{ground_truth,scan_matching,fused_scan_matching}}.png` (obstacles black, cleared grey, free white, unknown blue-grey; true trajectory green, estimate red) with `.pgm` + `.yaml` for ROS map_server."
     );
     out
 }

@@ -1,8 +1,10 @@
 //! "Localise this scan": one robot's pose for each of its scans, from its odometry alone or by
-//! scan-to-map matching seeded by the odometry increment. Used by the map-building experiment
-//! and the fleet's aggregator alike.
+//! scan-to-map matching seeded by the odometry increment — either taking a good match as it is,
+//! or fusing it with the odometry prediction by their covariances ([`PoseFilter`]). Used by the
+//! map-building experiment and the fleet's aggregator alike.
 
 use crate::matcher::{MatchOutcome, MatcherConfig, ScanMatcher, WeightedPoint};
+use crate::pose_filter::{OdometryNoise, PoseFilter};
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
 
@@ -23,8 +25,16 @@ pub struct ScanLocaliser {
     matcher: ScanMatcher,
     start: Option<Pose2>,
     last: Option<(Pose2, Pose2)>,
+    /// The odometry noise model when matches are fused with the prediction.
+    fusion: Option<Fusion>,
     /// What the matcher did with each scan.
     pub counts: MatchCounts,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Fusion {
+    noise: OdometryNoise,
+    filter: Option<PoseFilter>,
 }
 
 impl ScanLocaliser {
@@ -35,8 +45,37 @@ impl ScanLocaliser {
             matcher: ScanMatcher::new(config),
             start,
             last: None,
+            fusion: None,
             counts: MatchCounts::default(),
         }
+    }
+
+    /// A localiser that fuses each match with the odometry prediction by their covariances
+    /// (the odometry's from `noise`, the match's from the scan's information), so that
+    /// directions a scan cannot observe follow the odometry.
+    pub fn fusing(config: MatcherConfig, noise: OdometryNoise, start: Option<Pose2>) -> Self {
+        let mut localiser = Self::new(config, start);
+        localiser.fusion = Some(Fusion { noise, filter: None });
+        localiser
+    }
+
+    /// Adds another robot's scan, seen from `pose`, to the map this robot matches against.
+    pub fn add_reference(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
+        self.matcher.add(pose, points);
+    }
+
+    /// The map this robot matches against.
+    pub fn matcher(&self) -> &ScanMatcher {
+        &self.matcher
+    }
+
+    /// A localiser whose map starts as a copy of `reference`'s points (another robot's scans;
+    /// this localiser's matcher settings stay).
+    pub fn with_reference(mut self, reference: &ScanMatcher) -> Self {
+        let config = self.matcher.config;
+        self.matcher = reference.clone();
+        self.matcher.config = config;
+        self
     }
 
     /// The pose of a scan taken where the odometry says `odometry`: the last estimate moved by
@@ -48,15 +87,13 @@ impl ScanLocaliser {
             matcher,
             start,
             last,
+            fusion,
             counts,
         } = self;
-        step(matcher, *start, last, counts, odometry, points)
-    }
-
-    /// [`ScanLocaliser::localise`] against a map shared with other robots (`shared`; this
-    /// localiser's own map stays unused).
-    pub fn localise_on(&mut self, shared: &mut ScanMatcher, odometry: Pose2, points: &[WeightedPoint]) -> Pose2 {
-        step(shared, self.start, &mut self.last, &mut self.counts, odometry, points)
+        match fusion {
+            Some(fusion) => fused_step(matcher, *start, last, fusion, counts, odometry, points),
+            None => step(matcher, *start, last, counts, odometry, points),
+        }
     }
 }
 
@@ -91,6 +128,36 @@ fn step(
     pose
 }
 
+fn fused_step(
+    matcher: &mut ScanMatcher,
+    start: Option<Pose2>,
+    last: &mut Option<(Pose2, Pose2)>,
+    fusion: &mut Fusion,
+    counts: &mut MatchCounts,
+    odometry: Pose2,
+    points: &[WeightedPoint],
+) -> Pose2 {
+    let filter = match (fusion.filter.as_mut(), *last) {
+        (Some(filter), Some((_, last_odometry))) => {
+            filter.predict(&last_odometry.between(&odometry), &fusion.noise);
+            filter
+        }
+        _ => fusion.filter.insert(PoseFilter::at(start.unwrap_or(odometry))),
+    };
+    match matcher.match_scan(&filter.pose, points) {
+        MatchOutcome::Matched { pose, information, .. } => {
+            counts.matched += 1;
+            filter.correct(&pose, &information);
+        }
+        MatchOutcome::Poor { .. } => counts.poor += 1,
+        MatchOutcome::NoMap | MatchOutcome::TooFewPoints(_) => counts.unmatched += 1,
+    }
+    let pose = filter.pose;
+    matcher.add(&pose, points);
+    *last = Some((pose, odometry));
+    pose
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -100,22 +167,56 @@ mod tests {
     fn a_robot_localises_on_a_map_another_robot_built() {
         // Robot A maps the room from the origin; robot B's odometry puts its first scan 25 cm
         // and 6° off. On its own (empty) map B keeps the error; on A's map it is corrected.
-        let mut shared = ScanMatcher::new(MatcherConfig::default());
-        let mut a = ScanLocaliser::new(MatcherConfig::default(), None);
         let origin = Pose2::new(0.0, 0.0, 0.0);
-        a.localise_on(&mut shared, origin, &room_scan(&origin));
+        let mut reference = ScanMatcher::new(MatcherConfig::default());
+        reference.add(&origin, &room_scan(&origin));
         let truth = Pose2::new(0.5, 0.3, 0.0);
         let odometry = Pose2::new(0.7, 0.45, 6f64.to_radians());
         let mut alone = ScanLocaliser::new(MatcherConfig::default(), None);
         assert_eq!(alone.localise(odometry, &room_scan(&truth)), odometry);
         assert_eq!(alone.counts.unmatched, 1);
-        let mut b = ScanLocaliser::new(MatcherConfig::default(), None);
-        let pose = b.localise_on(&mut shared, odometry, &room_scan(&truth));
-        assert_eq!(b.counts.matched, 1, "{:?}", b.counts);
-        assert!(
-            (pose.x_m - truth.x_m).abs() < 0.03 && (pose.y_m - truth.y_m).abs() < 0.03,
-            "{pose:?}"
-        );
-        assert!((pose.yaw_rad - truth.yaw_rad).abs() < 1f64.to_radians(), "{pose:?}");
+        // (A fusing localiser holds its first pose: it is the robot's known start.)
+        {
+            let mut b = ScanLocaliser::new(MatcherConfig::default(), None).with_reference(&reference);
+            let pose = b.localise(odometry, &room_scan(&truth));
+            assert_eq!(b.counts.matched, 1, "{:?}", b.counts);
+            assert!(
+                (pose.x_m - truth.x_m).abs() < 0.03 && (pose.y_m - truth.y_m).abs() < 0.03,
+                "{pose:?}"
+            );
+            assert!((pose.yaw_rad - truth.yaw_rad).abs() < 1f64.to_radians(), "{pose:?}");
+        }
+    }
+
+    #[test]
+    fn in_a_corridor_the_fused_pose_follows_the_odometry_along_it_and_the_walls_across_it() {
+        // Two parallel walls 1.6 m apart along x: a match cannot tell where along x the robot
+        // is. The odometry says it drove 0.5 m and drifted 10 cm towards a wall; the truth drove
+        // 0.5 m along the middle. Fused: x from the odometry, y from the walls.
+        let walls = |pose: &Pose2| -> Vec<WeightedPoint> {
+            let inv = pose.inverse();
+            (0..2)
+                .flat_map(|side| {
+                    (0..300).map(move |i| (-3.0 + 0.02 * f64::from(i), if side == 0 { 0.8 } else { -0.8 }))
+                })
+                .map(|(x, y)| {
+                    let (x, y) = inv.apply(x, y);
+                    WeightedPoint {
+                        x_m: x,
+                        y_m: y,
+                        weight: 400.0,
+                    }
+                })
+                .collect()
+        };
+        let start = Pose2::new(0.0, 0.0, 0.0);
+        let config = MatcherConfig::fusing(crate::RangeSensor::Omnicam);
+        let mut localiser = ScanLocaliser::fusing(config, OdometryNoise::default(), Some(start));
+        localiser.localise(start, &walls(&start));
+        let truth = Pose2::new(0.5, 0.0, 0.0);
+        let pose = localiser.localise(Pose2::new(0.5, 0.1, 0.0), &walls(&truth));
+        assert_eq!(localiser.counts.matched, 1, "{:?}", localiser.counts);
+        assert!((pose.x_m - 0.5).abs() < 0.02, "along the corridor: {pose:?}");
+        assert!(pose.y_m.abs() < 0.02, "across the corridor: {pose:?}");
     }
 }

@@ -3,7 +3,9 @@
 //! weighted point-to-point ICP against a hash grid of map points. A poor match says so (and the
 //! caller keeps the seed) instead of returning a wrong confident pose.
 
+use crate::pose_filter::Mat3;
 use crate::raster::Raster;
+use crate::scan::RangeSensor;
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
 
@@ -39,6 +41,18 @@ pub struct MatcherConfig {
     /// fraction of the other (a corridor's parallel walls), the match keeps the seed's position
     /// along the weak direction. 0 disables it.
     pub degenerate_ratio: f64,
+    /// Scale of the Cauchy kernel on ICP pairs, metres: a pair `d` apart keeps `c² / (c² + d²)`
+    /// of its weight (misclassified points pull less). 0: no kernel.
+    #[serde(default)]
+    pub cauchy_m: f64,
+    /// Share of the match's information matrix Σ w J Jᵀ that is believed (neighbouring points
+    /// of one surface are not independent measurements).
+    #[serde(default = "default_information_scale")]
+    pub information_scale: f64,
+}
+
+fn default_information_scale() -> f64 {
+    0.1
 }
 
 impl Default for MatcherConfig {
@@ -57,6 +71,31 @@ impl Default for MatcherConfig {
             min_points: 15,
             min_inlier_fraction: 0.5,
             degenerate_ratio: 0.15,
+            cauchy_m: 0.0,
+            information_scale: default_information_scale(),
+        }
+    }
+}
+
+impl MatcherConfig {
+    /// The settings for matches fused with the odometry ([`crate::PoseFilter`]): no yes/no
+    /// degeneracy guard (the fusion weighs each direction), the sensor's robust kernel.
+    pub fn fusing(sensor: RangeSensor) -> Self {
+        // Measured over five seeds of the default fleet (BENCHMARKS.md, "Cooperative matching"):
+        // the omnicam's points through a 2 cm Cauchy kernel and its match believed at 10× the
+        // point sum (few, noisy points: the kernel takes the outliers' pull, the scale lets the
+        // inliers beat the odometry prior); the laser's 181 points at 0.1×.
+        match sensor {
+            RangeSensor::Omnicam => Self {
+                degenerate_ratio: 0.0,
+                cauchy_m: 0.02,
+                information_scale: 10.0,
+                ..Self::default()
+            },
+            RangeSensor::Laser => Self {
+                degenerate_ratio: 0.0,
+                ..Self::default()
+            },
         }
     }
 }
@@ -85,6 +124,9 @@ pub enum MatchOutcome {
         pose: Pose2,
         /// Weighted share of points within `inlier_m` of a map point.
         inlier_fraction: f64,
+        /// What the scan's surfaces say about the pose (x, y, yaw; world frame): inverse
+        /// covariance of the match, near zero along directions the scan cannot observe.
+        information: Mat3,
     },
     /// The best pose found does not explain the scan: keep the seed.
     Poor {
@@ -181,7 +223,12 @@ impl ScanMatcher {
         let pose = keep_seed_along_weak_direction(seed, self.icp(start, &scan), &scan, self.config.degenerate_ratio);
         let inlier_fraction = self.inlier_fraction(&pose, &scan);
         if inlier_fraction >= self.config.min_inlier_fraction {
-            MatchOutcome::Matched { pose, inlier_fraction }
+            let information = self.information(&pose, &scan);
+            MatchOutcome::Matched {
+                pose,
+                inlier_fraction,
+                information,
+            }
         } else {
             MatchOutcome::Poor { pose, inlier_fraction }
         }
@@ -268,12 +315,13 @@ impl ScanMatcher {
                 if let Some((qx, qy, d2)) = self.nearest(x, y)
                     && d2 <= reach2
                 {
-                    pairs.push((x, y, qx, qy, p.weight));
-                    sw += p.weight;
-                    sx += p.weight * x;
-                    sy += p.weight * y;
-                    tx += p.weight * qx;
-                    ty += p.weight * qy;
+                    let w = p.weight * self.kernel(d2);
+                    pairs.push((x, y, qx, qy, w));
+                    sw += w;
+                    sx += w * x;
+                    sy += w * y;
+                    tx += w * qx;
+                    ty += w * qy;
                 }
             }
             if pairs.len() < self.config.min_points || sw <= 0.0 {
@@ -300,6 +348,82 @@ impl ScanMatcher {
         pose
     }
 
+    /// The share of a pair's weight the robust kernel keeps at squared distance `d2`.
+    fn kernel(&self, d2: f64) -> f64 {
+        let c2 = self.config.cauchy_m.powi(2);
+        if c2 > 0.0 { c2 / (c2 + d2) } else { 1.0 }
+    }
+
+    /// The match's information matrix at `pose`: Σ w J Jᵀ over the inlier points, J the
+    /// derivative in (x, y, yaw) of the point's distance to the map's surface (its normal from
+    /// the map points around it: averaged, so a noisy scan does not invent constraints), w the
+    /// point's weight through the robust kernel; times `information_scale`.
+    fn information(&self, pose: &Pose2, scan: &[WeightedPoint]) -> Mat3 {
+        let limit2 = self.config.inlier_m.powi(2);
+        let mut h = [[0.0; 3]; 3];
+        for p in scan {
+            let (x, y) = pose.apply(p.x_m, p.y_m);
+            let Some((_, _, d2)) = self.nearest(x, y).filter(|n| n.2 <= limit2) else {
+                continue;
+            };
+            let Some((wx, wy)) = self.map_normal(x, y) else {
+                continue;
+            };
+            // The point relative to the robot (for the yaw derivative).
+            let (rx, ry) = (x - pose.x_m, y - pose.y_m);
+            let j = [wx, wy, wx * -ry + wy * rx];
+            let weight = p.weight * self.kernel(d2) * self.config.information_scale;
+            for (a, row) in h.iter_mut().enumerate() {
+                for (b, v) in row.iter_mut().enumerate() {
+                    *v += weight * j[a] * j[b];
+                }
+            }
+        }
+        h
+    }
+
+    /// The normal of the map's surface at a world point: the weakest principal direction of the
+    /// mean map points within 0.3 m, if they lie along a line (none at a corner or a blob).
+    fn map_normal(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        let (cx, cy) = self.points.cell_of(x, y);
+        let reach2 = 0.3f64.powi(2);
+        let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for dy in -2..=2 {
+            for dx in -2..=2 {
+                let [px, py, count] = self.points.get(cx + dx, cy + dy);
+                if count > 0.0 {
+                    let (px, py) = (f64::from(px / count) - x, f64::from(py / count) - y);
+                    if px * px + py * py <= reach2 {
+                        n += 1.0;
+                        (sx, sy) = (sx + px, sy + py);
+                        (sxx, sxy, syy) = (sxx + px * px, sxy + px * py, syy + py * py);
+                    }
+                }
+            }
+        }
+        if n < 3.0 {
+            return None;
+        }
+        let (mx, my) = (sx / n, sy / n);
+        let (a, b, c) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
+        let mean = (a + c) / 2.0;
+        let spread = (((a - c) / 2.0).powi(2) + b * b).sqrt();
+        let (strong, weak) = (mean + spread, mean - spread);
+        if strong <= 0.0 || weak > 0.1 * strong {
+            return None;
+        }
+        // Eigenvector of the weak eigenvalue: the normal.
+        let (vx, vy) = if b.abs() > 1e-12 {
+            (weak - c, b)
+        } else if a <= c {
+            (1.0, 0.0)
+        } else {
+            (0.0, 1.0)
+        };
+        let norm = vx.hypot(vy);
+        (norm > 1e-12).then(|| (vx / norm, vy / norm))
+    }
+
     fn inlier_fraction(&self, pose: &Pose2, scan: &[WeightedPoint]) -> f64 {
         let limit2 = self.config.inlier_m.powi(2);
         let (mut inside, mut total) = (0.0, 0.0);
@@ -321,6 +445,13 @@ fn bounds(points: &[(f64, f64)]) -> Option<(f64, f64, f64, f64)> {
     }))
 }
 
+/// The unit normal of the surface through two neighbouring scan points (closer than 0.3 m).
+fn surface_normal(a: &WeightedPoint, b: &WeightedPoint) -> Option<(f64, f64)> {
+    let (dx, dy) = (b.x_m - a.x_m, b.y_m - a.y_m);
+    let len = dx.hypot(dy);
+    (1e-6..0.3).contains(&len).then(|| (-dy / len, dx / len))
+}
+
 /// How well a scan's surfaces pin down each translation direction (robot frame): the weighted
 /// sum of n nᵀ over surface normals estimated from neighbouring points (consecutive points
 /// closer than 0.3 m). Returns the weak direction and the ratio of the weak to the strong
@@ -328,12 +459,9 @@ fn bounds(points: &[(f64, f64)]) -> Option<(f64, f64, f64, f64)> {
 pub fn translation_constraint(scan: &[WeightedPoint]) -> Option<((f64, f64), f64)> {
     let (mut a, mut b, mut c) = (0.0, 0.0, 0.0); // [[a, b], [b, c]]
     for w in scan.windows(3) {
-        let (dx, dy) = (w[2].x_m - w[0].x_m, w[2].y_m - w[0].y_m);
-        let len = dx.hypot(dy);
-        if !(1e-6..0.3).contains(&len) {
+        let Some((nx, ny)) = surface_normal(&w[0], &w[2]) else {
             continue;
-        }
-        let (nx, ny) = (-dy / len, dx / len);
+        };
         let weight = w[1].weight;
         a += weight * nx * nx;
         b += weight * nx * ny;
@@ -413,7 +541,16 @@ pub(crate) mod tests {
         let truth = Pose2::new(0.3, -0.2, 10f64.to_radians());
         let scan = room_scan(&truth);
         match matcher.match_scan(&first, &scan) {
-            MatchOutcome::Matched { pose, inlier_fraction } => {
+            MatchOutcome::Matched {
+                pose,
+                inlier_fraction,
+                information,
+            } => {
+                // Corners pin every direction.
+                assert!(
+                    information[0][0] > 10.0 && information[1][1] > 10.0 && information[2][2] > 10.0,
+                    "{information:?}"
+                );
                 assert!(
                     (pose.x_m - truth.x_m).abs() < 0.02 && (pose.y_m - truth.y_m).abs() < 0.02,
                     "{pose:?}"
@@ -436,6 +573,27 @@ pub(crate) mod tests {
             ScanMatcher::new(MatcherConfig::default()).match_scan(&first, &scan),
             MatchOutcome::NoMap
         ));
+    }
+
+    #[test]
+    fn a_corridor_match_carries_information_across_the_walls_and_almost_none_along_them() {
+        let wall = |y: f64| {
+            (0..120).map(move |i| WeightedPoint {
+                x_m: -3.0 + 0.05 * f64::from(i),
+                y_m: y,
+                weight: 400.0,
+            })
+        };
+        let corridor: Vec<WeightedPoint> = wall(0.8).chain(wall(-0.8)).collect();
+        let mut matcher = ScanMatcher::new(MatcherConfig::fusing(RangeSensor::Omnicam));
+        let pose = Pose2::new(0.0, 0.0, 0.0);
+        matcher.add(&pose, &corridor);
+        let MatchOutcome::Matched { information, .. } = matcher.match_scan(&pose, &corridor) else {
+            panic!("expected a match");
+        };
+        assert!(information[1][1] > 1e5, "across: {information:?}");
+        assert!(information[0][0] < 1e-3 * information[1][1], "along: {information:?}");
+        assert!(information[2][2] > 1e4, "heading: {information:?}");
     }
 
     #[test]

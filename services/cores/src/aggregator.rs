@@ -7,7 +7,7 @@
 use config::Localisation;
 use mapping::grid::{BeamKind, GridConfig};
 use mapping::matcher::{MatcherConfig, ScanMatcher};
-use mapping::{MatchCounts, OccupancyGrid, RangeSensor, ScanData, ScanLocaliser};
+use mapping::{MatchCounts, OccupancyGrid, OdometryNoise, RangeSensor, ScanData, ScanLocaliser};
 use pose::Pose2;
 use proto::messages::{FLAG_HIT, FLAG_MAX};
 use proto::{MapTile, SensorKind};
@@ -72,20 +72,27 @@ pub struct AggregatorState {
     matcher_config: MatcherConfig,
     /// The merged map.
     pub merged: OccupancyGrid,
-    /// The matcher map every robot's scans join (`cooperative_scan_matching` only).
-    fleet_matcher: ScanMatcher,
+    /// Every laser robot's scans at their estimated poses: the map a robot that joins starts
+    /// matching against (`cooperative_scan_matching` only).
+    laser_reference: ScanMatcher,
+    /// Each robot's odometry noise model (robots not named: the default).
+    odometry_noise: BTreeMap<String, OdometryNoise>,
     /// Per-robot tracks by id.
     pub tracks: BTreeMap<String, Track>,
     dirty: BTreeSet<(i64, i64)>,
     reach_m: f64,
 }
 
-/// Beams for the grid and weighted points for the matcher.
-fn scan_data(scan: &proto::RangeScan) -> ScanData {
-    let sensor = match scan.sensor {
+fn range_sensor(sensor: SensorKind) -> RangeSensor {
+    match sensor {
         SensorKind::Omnicam => RangeSensor::Omnicam,
         SensorKind::Laser => RangeSensor::Laser,
-    };
+    }
+}
+
+/// Beams for the grid and weighted points for the matcher.
+fn scan_data(scan: &proto::RangeScan) -> ScanData {
+    let sensor = range_sensor(scan.sensor);
     let kind = |flag| match flag {
         FLAG_HIT => BeamKind::Hit,
         FLAG_MAX => BeamKind::Max,
@@ -105,11 +112,18 @@ impl AggregatorState {
             grid_config,
             matcher_config: MatcherConfig::default(),
             merged: OccupancyGrid::new(grid_config),
-            fleet_matcher: ScanMatcher::new(MatcherConfig::default()),
+            laser_reference: ScanMatcher::new(MatcherConfig::default()),
+            odometry_noise: BTreeMap::new(),
             tracks: BTreeMap::new(),
             dirty: BTreeSet::new(),
             reach_m,
         }
+    }
+
+    /// Tells the localiser each robot's odometry noise (from the scenario's `[robots.odometry]`).
+    pub fn with_odometry_noise(mut self, noise: BTreeMap<String, OdometryNoise>) -> Self {
+        self.odometry_noise = noise;
+        self
     }
 
     /// Scans merged over all robots.
@@ -131,34 +145,27 @@ impl AggregatorState {
                 seq: scan.seq,
             });
         }
-        let (grid_config, matcher_config, localisation) = (self.grid_config, self.matcher_config, self.localisation);
-        let track = self.tracks.entry(scan.robot_id.clone()).or_insert_with(|| Track {
-            sensor: scan.sensor,
-            grid: OccupancyGrid::new(grid_config),
-            // The first scan sits at the robot's known start (its odometry origin).
-            localiser: matches!(
-                localisation,
-                Localisation::ScanMatching | Localisation::CooperativeScanMatching
-            )
-            .then(|| ScanLocaliser::new(matcher_config, None)),
-            estimate: Vec::new(),
-            frame_seqs: Vec::new(),
-            stamps_ns: Vec::new(),
-            merged: 0,
-            latencies_ns: Vec::new(),
-        });
+        let localisation = self.localisation;
+        if !self.tracks.contains_key(&scan.robot_id) {
+            let track = self.new_track(&scan.robot_id, scan.sensor);
+            self.tracks.insert(scan.robot_id.clone(), track);
+        }
         let ScanData { beams, points } = scan_data(scan);
         let odometry = Pose2::from(scan.odometry_pose);
+        let track = self.tracks.get_mut(&scan.robot_id).expect("inserted above");
         let pose = match (localisation, &mut track.localiser) {
             (Localisation::GroundTruth, _) => scan.ground_truth_pose.map_or(odometry, Pose2::from),
-            (Localisation::ScanMatching, Some(localiser)) => localiser.localise(odometry, &points),
-            (Localisation::CooperativeScanMatching, Some(localiser)) => {
-                localiser.localise_on(&mut self.fleet_matcher, odometry, &points)
+            (Localisation::ScanMatching | Localisation::CooperativeScanMatching, Some(localiser)) => {
+                localiser.localise(odometry, &points)
             }
             (Localisation::Odometry | Localisation::ScanMatching | Localisation::CooperativeScanMatching, _) => {
                 odometry
             }
         };
+        if localisation == Localisation::CooperativeScanMatching && scan.sensor == SensorKind::Laser {
+            self.share_laser_scan(&scan.robot_id, &pose, &points);
+        }
+        let track = self.tracks.get_mut(&scan.robot_id).expect("inserted above");
         track.grid.insert(&pose, &beams);
         track.estimate.push(pose);
         track.frame_seqs.push(scan.frame_seq);
@@ -168,6 +175,43 @@ impl AggregatorState {
         self.merged.insert(&pose, &beams);
         self.mark_dirty(&pose);
         Ok(pose)
+    }
+
+    /// A robot seen for the first time. Its first scan sits at its known start (its odometry
+    /// origin); in `cooperative_scan_matching` it matches against the laser robots' scans so far
+    /// and its own, fusing each match with its odometry.
+    fn new_track(&self, robot: &str, sensor: SensorKind) -> Track {
+        let noise = self.odometry_noise.get(robot).copied().unwrap_or_default();
+        let localiser = match self.localisation {
+            Localisation::ScanMatching => Some(ScanLocaliser::new(self.matcher_config, None)),
+            Localisation::CooperativeScanMatching => {
+                let config = MatcherConfig::fusing(range_sensor(sensor));
+                Some(ScanLocaliser::fusing(config, noise, None).with_reference(&self.laser_reference))
+            }
+            Localisation::GroundTruth | Localisation::Odometry => None,
+        };
+        Track {
+            sensor,
+            grid: OccupancyGrid::new(self.grid_config),
+            localiser,
+            estimate: Vec::new(),
+            frame_seqs: Vec::new(),
+            stamps_ns: Vec::new(),
+            merged: 0,
+            latencies_ns: Vec::new(),
+        }
+    }
+
+    /// A laser robot's localised scan joins the reference every other robot matches against.
+    fn share_laser_scan(&mut self, robot: &str, pose: &Pose2, points: &[mapping::matcher::WeightedPoint]) {
+        self.laser_reference.add(pose, points);
+        for (id, track) in &mut self.tracks {
+            if id != robot
+                && let Some(localiser) = &mut track.localiser
+            {
+                localiser.add_reference(pose, points);
+            }
+        }
     }
 
     fn mark_dirty(&mut self, pose: &Pose2) {

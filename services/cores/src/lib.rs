@@ -19,4 +19,6 @@ pub use ranger::{RangerCore, RangerError, Waiting};
 pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, intrinsic_range_model};
 
 #[cfg(test)]
+mod aggregator_tests;
+#[cfg(test)]
 mod tests;

@@ -12,6 +12,7 @@ use mapping::MatchCounts;
 use proto::{MapSnapshot, MapUpdate, RangeScan, SensorKind, keys};
 use service_cores::AggregatorState;
 use service_cores::aggregator::quantile;
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use transport::{DecodeStats, Queryable, SampleSubscriber, ZenohSetup, decode_sample, publish};
@@ -99,6 +100,9 @@ pub struct AggregatorReport {
     pub map_writes: u64,
     /// Frame stamp to merged over all scans, milliseconds.
     pub latency_ms: LatencyMs,
+    /// The aggregator's own cost per scan (localise + merge into both maps), milliseconds.
+    #[serde(default)]
+    pub merge_cost_ms: LatencyMs,
 }
 
 /// Runs the aggregator until `shutdown`, then drains, writes the maps and the report.
@@ -118,6 +122,8 @@ struct Aggregator {
     started: Instant,
     stats: DecodeStats,
     update_seq: u64,
+    /// Wall time of each `merge` call, nanoseconds.
+    merge_cost_ns: Vec<u64>,
 }
 
 /// The aggregator's zenoh declarations.
@@ -135,7 +141,10 @@ impl Aggregator {
     }
 
     fn on_scan(&mut self, key: &str, scan: &RangeScan) {
-        match self.state.merge(robot_of_key(key), scan, crate::now_ns()) {
+        let started = Instant::now();
+        let merged = self.state.merge(robot_of_key(key), scan, crate::now_ns());
+        self.merge_cost_ns.push(started.elapsed().as_nanos() as u64);
+        match merged {
             Ok(_) => self.report.scans_merged += 1,
             Err(e) => {
                 self.report.scans_refused += 1;
@@ -213,6 +222,7 @@ impl Aggregator {
             });
         }
         self.report.latency_ms = LatencyMs::of(&mut all_latencies);
+        self.report.merge_cost_ms = LatencyMs::of(&mut self.merge_cost_ns);
         self.refresh_counts();
         Ok(())
     }
@@ -235,6 +245,23 @@ async fn declare(config: &AggregatorConfig) -> Result<(Endpoints, Vec<String>)> 
     Ok((endpoints, listen))
 }
 
+/// Each robot's odometry noise model, as its scenario states it.
+fn odometry_noise(config: &config::Config) -> BTreeMap<String, mapping::OdometryNoise> {
+    config
+        .robots
+        .iter()
+        .map(|robot| {
+            let o = &robot.odometry;
+            let noise = mapping::OdometryNoise::from_sigmas(
+                o.translation_sigma_m_per_sqrt_m,
+                o.heading_sigma_rad_per_sqrt_m,
+                o.rotation_sigma_rad_per_sqrt_rad,
+            );
+            (robot.id.clone(), noise)
+        })
+        .collect()
+}
+
 async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorReport> {
     std::fs::create_dir_all(&config.out_dir).with_context(|| format!("creating {}", config.out_dir.display()))?;
     let (io, listen) = declare(&config).await?;
@@ -244,11 +271,13 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         Duration::from_secs_f64(fleet.map_write_period_s),
     );
     let mut agg = Aggregator {
-        state: AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m),
+        state: AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m)
+            .with_odometry_noise(odometry_noise(&config.config)),
         report: AggregatorReport::default(),
         started: Instant::now(),
         stats: DecodeStats::default(),
         update_seq: 0,
+        merge_cost_ns: Vec::new(),
         config,
     };
     agg.config.report.mark_ready(&listen)?;

@@ -105,6 +105,8 @@ pub struct Summary {
     pub no_scan_lost: bool,
     /// Frame stamp to merged over all scans, milliseconds.
     pub latency_ms: LatencyMs,
+    /// The aggregator's cost per scan (localise + merge), milliseconds.
+    pub merge_cost_ms: LatencyMs,
     /// The merged map against the truth (after the run, simulation only).
     pub merged_map: Option<MapMetrics>,
     /// Messages that failed to decode at the aggregator.
@@ -234,6 +236,7 @@ pub fn build_summary(
             .all(|r| r.scans_merged == r.scans_published),
         robots,
         latency_ms: agg.latency_ms,
+        merge_cost_ms: agg.merge_cost_ms,
         merged_map: None,
         decode_rejected: agg.decode_rejected,
         joined: agg.joined,
@@ -338,6 +341,12 @@ impl Summary {
             o,
             "\nEnd-to-end latency (frame stamp → scan merged), all scans: p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms.\n",
             l.p50, l.p90, l.p99, l.max
+        );
+        let c = self.merge_cost_ms;
+        let _ = writeln!(
+            o,
+            "Aggregator cost per scan (localise + merge, {}): p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms.\n",
+            self.localisation, c.p50, c.p90, c.p99, c.max
         );
         if let Some(m) = &self.merged_map {
             let _ = writeln!(

@@ -144,7 +144,7 @@ pub fn run(command: &EvalCommand) -> Result<()> {
 }
 
 fn mapping(args: &MappingArgs) -> Result<()> {
-    use eval::map_building::{PoseSource, Sensor, mapping_markdown, run_mapping};
+    use eval::map_building::{Sensor, mapping_markdown, run_mapping};
     let scenario = scenario_file::load(&args.scenario)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     tracing::info!(scenario = %args.scenario.display(), "mapping experiment");
@@ -157,11 +157,7 @@ fn mapping(args: &MappingArgs) -> Result<()> {
             } else {
                 "laser"
             },
-            if run.localisation == PoseSource::GroundTruth {
-                "ground_truth"
-            } else {
-                "scan_matching"
-            }
+            run.localisation.file_name()
         );
         let trajectories = [
             (image::Rgb([0, 170, 0]), report.truth.as_slice()),

@@ -1,0 +1,114 @@
+//! The aggregator's localisation on hand-made scans of a box room: no ground truth anywhere.
+
+use crate::AggregatorState;
+use config::Localisation;
+use pose::Pose2;
+use proto::messages::{FLAG_HIT, FLAG_MAX};
+use proto::{RangeScan, SensorKind};
+
+/// The walls of a 10 m × 6 m room with a 0.5 m pillar at (3, 2).
+const WALLS: [((f64, f64), (f64, f64)); 8] = [
+    ((0.0, 0.0), (10.0, 0.0)),
+    ((10.0, 0.0), (10.0, 6.0)),
+    ((10.0, 6.0), (0.0, 6.0)),
+    ((0.0, 6.0), (0.0, 0.0)),
+    ((3.0, 2.0), (3.5, 2.0)),
+    ((3.5, 2.0), (3.5, 2.5)),
+    ((3.5, 2.5), (3.0, 2.5)),
+    ((3.0, 2.5), (3.0, 2.0)),
+];
+
+/// The range along a world ray to the nearest wall, if any.
+fn cast(x: f64, y: f64, yaw: f64) -> Option<f64> {
+    let (dx, dy) = (yaw.cos(), yaw.sin());
+    WALLS
+        .iter()
+        .filter_map(|&((x0, y0), (x1, y1))| {
+            let (ex, ey) = (x1 - x0, y1 - y0);
+            let den = dx * ey - dy * ex;
+            if den.abs() < 1e-12 {
+                return None;
+            }
+            let t = ((x0 - x) * ey - (y0 - y) * ex) / den;
+            let u = ((x0 - x) * dy - (y0 - y) * dx) / den;
+            (t > 0.0 && (0.0..=1.0).contains(&u)).then_some(t)
+        })
+        .min_by(f64::total_cmp)
+}
+
+/// A scan seen from `truth` by a sensor of `max_range_m`, reported at `odometry`, without a
+/// ground-truth pose (as a real robot sends it).
+fn scan(robot: &str, sensor: SensorKind, seq: u64, truth: Pose2, odometry: Pose2, max_range_m: f64) -> RangeScan {
+    let beams = 360;
+    let (mut bearings_rad, mut ranges_m, mut flags) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..beams {
+        let bearing = -std::f64::consts::PI + std::f64::consts::TAU * f64::from(i) / f64::from(beams);
+        let range = cast(truth.x_m, truth.y_m, truth.yaw_rad + bearing).filter(|&r| r < max_range_m);
+        bearings_rad.push(bearing as f32);
+        ranges_m.push(range.unwrap_or(max_range_m) as f32);
+        flags.push(if range.is_some() { FLAG_HIT } else { FLAG_MAX });
+    }
+    RangeScan {
+        robot_id: robot.to_owned(),
+        seq,
+        stamp_ns: seq * 100_000_000,
+        sensor,
+        bearings_rad,
+        ranges_m,
+        flags,
+        odometry_pose: odometry.into(),
+        ground_truth_pose: None,
+        histogram_version: 0,
+        calibration_version: 0,
+        frame_seq: seq,
+    }
+}
+
+/// The laser robot t1 maps the room from (1, 1) first; the camera robot r1 (3.8 m range) then
+/// drives from (5, 3) along x while its odometry drifts 2 cm sideways and 0.4° per step. Returns
+/// r1's final position error.
+fn camera_robot_error(localisation: Localisation) -> f64 {
+    let mut state = AggregatorState::new(localisation, 3.8);
+    for k in 0..5u32 {
+        let pose = Pose2::new(1.0 + 0.3 * f64::from(k), 1.0, 0.0);
+        let laser = scan("t1", SensorKind::Laser, u64::from(k), pose, pose, 19.8);
+        state.merge("t1", &laser, 0).expect("merged");
+    }
+    let mut error = 0.0;
+    for k in 0..12u32 {
+        let truth = Pose2::new(5.0 + 0.25 * f64::from(k), 3.0, 0.0);
+        let drift = f64::from(k);
+        let odometry = Pose2::new(truth.x_m, truth.y_m + 0.02 * drift, (0.4 * drift).to_radians());
+        let scan = scan("r1", SensorKind::Omnicam, u64::from(k), truth, odometry, 3.8);
+        let pose = state.merge("r1", &scan, 0).expect("a scan without ground truth merges");
+        error = (pose.x_m - truth.x_m).hypot(pose.y_m - truth.y_m);
+    }
+    error
+}
+
+#[test]
+fn a_camera_robot_without_ground_truth_localises_on_the_laser_robots_map() {
+    let odometry = camera_robot_error(Localisation::Odometry);
+    let cooperative = camera_robot_error(Localisation::CooperativeScanMatching);
+    assert!(odometry > 0.2, "the odometry alone drifts: {odometry}");
+    assert!(
+        cooperative < 0.05,
+        "on the laser map: {cooperative} (odometry alone {odometry})"
+    );
+}
+
+#[test]
+fn ground_truth_localisation_refuses_a_scan_without_truth_and_the_default_does_not() {
+    let pose = Pose2::new(2.0, 2.0, 0.0);
+    let laser = scan("t1", SensorKind::Laser, 0, pose, pose, 19.8);
+    let mut truth_only = AggregatorState::new(Localisation::GroundTruth, 3.8);
+    assert!(truth_only.merge("t1", &laser, 0).is_err());
+    let default = config::FleetConfig::default().localisation;
+    assert_ne!(
+        default,
+        Localisation::GroundTruth,
+        "the default must not need the simulator's truth"
+    );
+    let mut state = AggregatorState::new(default, 3.8);
+    assert_eq!(state.merge("t1", &laser, 0).expect("merged"), pose);
+}
