@@ -406,22 +406,8 @@ impl ScanMatcher {
         }
         let (mx, my) = (sx / n, sy / n);
         let (a, b, c) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
-        let mean = (a + c) / 2.0;
-        let spread = (((a - c) / 2.0).powi(2) + b * b).sqrt();
-        let (strong, weak) = (mean + spread, mean - spread);
-        if strong <= 0.0 || weak > 0.1 * strong {
-            return None;
-        }
-        // Eigenvector of the weak eigenvalue: the normal.
-        let (vx, vy) = if b.abs() > 1e-12 {
-            (weak - c, b)
-        } else if a <= c {
-            (1.0, 0.0)
-        } else {
-            (0.0, 1.0)
-        };
-        let norm = vx.hypot(vy);
-        (norm > 1e-12).then(|| (vx / norm, vy / norm))
+        let (normal, strong, weak) = weak_direction(a, b, c);
+        (strong > 0.0 && weak <= 0.1 * strong).then_some(normal)
     }
 
     fn inlier_fraction(&self, pose: &Pose2, scan: &[WeightedPoint]) -> f64 {
@@ -470,11 +456,16 @@ pub fn translation_constraint(scan: &[WeightedPoint]) -> Option<((f64, f64), f64
     if a + c <= 0.0 {
         return None;
     }
-    // Eigenvalues of a symmetric 2x2 matrix.
+    let (direction, strong, weak) = weak_direction(a, b, c);
+    Some((direction, (weak / strong.max(1e-12)).max(0.0)))
+}
+
+/// Of the symmetric 2×2 matrix [[a, b], [b, c]]: the unit eigenvector of the smaller
+/// eigenvalue, the larger eigenvalue and the smaller.
+fn weak_direction(a: f64, b: f64, c: f64) -> ((f64, f64), f64, f64) {
     let mean = (a + c) / 2.0;
     let spread = (((a - c) / 2.0).powi(2) + b * b).sqrt();
     let (strong, weak) = (mean + spread, mean - spread);
-    // Eigenvector of the weak eigenvalue.
     let (vx, vy) = if b.abs() > 1e-12 {
         (weak - c, b)
     } else if a <= c {
@@ -483,7 +474,7 @@ pub fn translation_constraint(scan: &[WeightedPoint]) -> Option<((f64, f64), f64
         (0.0, 1.0)
     };
     let norm = vx.hypot(vy).max(1e-12);
-    Some(((vx / norm, vy / norm), (weak / strong.max(1e-12)).max(0.0)))
+    ((vx / norm, vy / norm), strong, weak)
 }
 
 /// The matched pose, but with the seed's position along the scan's weak direction when the scan
@@ -575,16 +566,20 @@ pub(crate) mod tests {
         ));
     }
 
+    /// A wall at `y_m` from x = -3 m, `n` points `step_m` apart, each of `weight`.
+    pub(crate) fn wall(y_m: f64, n: u32, step_m: f64, weight: f64) -> impl Iterator<Item = WeightedPoint> {
+        (0..n).map(move |i| WeightedPoint {
+            x_m: -3.0 + step_m * f64::from(i),
+            y_m,
+            weight,
+        })
+    }
+
     #[test]
     fn a_corridor_match_carries_information_across_the_walls_and_almost_none_along_them() {
-        let wall = |y: f64| {
-            (0..120).map(move |i| WeightedPoint {
-                x_m: -3.0 + 0.05 * f64::from(i),
-                y_m: y,
-                weight: 400.0,
-            })
-        };
-        let corridor: Vec<WeightedPoint> = wall(0.8).chain(wall(-0.8)).collect();
+        let corridor: Vec<WeightedPoint> = wall(0.8, 120, 0.05, 400.0)
+            .chain(wall(-0.8, 120, 0.05, 400.0))
+            .collect();
         let mut matcher = ScanMatcher::new(MatcherConfig::fusing(RangeSensor::Omnicam));
         let pose = Pose2::new(0.0, 0.0, 0.0);
         matcher.add(&pose, &corridor);
@@ -598,18 +593,11 @@ pub(crate) mod tests {
 
     #[test]
     fn a_corridor_is_degenerate_along_its_walls_and_a_corner_is_not() {
-        let wall = |y: f64| {
-            (0..60).map(move |i| WeightedPoint {
-                x_m: -3.0 + 0.1 * f64::from(i),
-                y_m: y,
-                weight: 1.0,
-            })
-        };
-        let corridor: Vec<WeightedPoint> = wall(0.8).chain(wall(-0.8)).collect();
+        let corridor: Vec<WeightedPoint> = wall(0.8, 60, 0.1, 1.0).chain(wall(-0.8, 60, 0.1, 1.0)).collect();
         let ((ux, uy), ratio) = translation_constraint(&corridor).expect("constraint");
         assert!(ratio < 0.01, "{ratio}");
         assert!(ux.abs() > 0.99 && uy.abs() < 0.1, "weak direction ({ux}, {uy})");
-        let mut corner: Vec<WeightedPoint> = wall(0.8).collect();
+        let mut corner: Vec<WeightedPoint> = wall(0.8, 60, 0.1, 1.0).collect();
         corner.extend((0..40).map(|i| WeightedPoint {
             x_m: 2.0,
             y_m: 0.8 - 0.1 * f64::from(i),

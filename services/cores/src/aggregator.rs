@@ -146,13 +146,13 @@ impl AggregatorState {
             });
         }
         let localisation = self.localisation;
-        if !self.tracks.contains_key(&scan.robot_id) {
-            let track = self.new_track(&scan.robot_id, scan.sensor);
-            self.tracks.insert(scan.robot_id.clone(), track);
-        }
+        // Out of the map while it is localised, so the laser robots' scans can go to the others.
+        let mut track = match self.tracks.remove(&scan.robot_id) {
+            Some(track) => track,
+            None => self.new_track(&scan.robot_id, scan.sensor),
+        };
         let ScanData { beams, points } = scan_data(scan);
         let odometry = Pose2::from(scan.odometry_pose);
-        let track = self.tracks.get_mut(&scan.robot_id).expect("inserted above");
         let pose = match (localisation, &mut track.localiser) {
             (Localisation::GroundTruth, _) => scan.ground_truth_pose.map_or(odometry, Pose2::from),
             (Localisation::ScanMatching | Localisation::CooperativeScanMatching, Some(localiser)) => {
@@ -163,15 +163,15 @@ impl AggregatorState {
             }
         };
         if localisation == Localisation::CooperativeScanMatching && scan.sensor == SensorKind::Laser {
-            self.share_laser_scan(&scan.robot_id, &pose, &points);
+            self.share_laser_scan(&pose, &points);
         }
-        let track = self.tracks.get_mut(&scan.robot_id).expect("inserted above");
         track.grid.insert(&pose, &beams);
         track.estimate.push(pose);
         track.frame_seqs.push(scan.frame_seq);
         track.stamps_ns.push(scan.stamp_ns);
         track.merged += 1;
         track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
+        self.tracks.insert(scan.robot_id.clone(), track);
         self.merged.insert(&pose, &beams);
         self.mark_dirty(&pose);
         Ok(pose)
@@ -202,15 +202,12 @@ impl AggregatorState {
         }
     }
 
-    /// A laser robot's localised scan joins the reference every other robot matches against.
-    fn share_laser_scan(&mut self, robot: &str, pose: &Pose2, points: &[mapping::matcher::WeightedPoint]) {
+    /// A laser robot's localised scan joins the reference every other robot (all of
+    /// `self.tracks` while its own track is out) matches against.
+    fn share_laser_scan(&mut self, pose: &Pose2, points: &[mapping::matcher::WeightedPoint]) {
         self.laser_reference.add(pose, points);
-        for (id, track) in &mut self.tracks {
-            if id != robot
-                && let Some(localiser) = &mut track.localiser
-            {
-                localiser.add_reference(pose, points);
-            }
+        for localiser in self.tracks.values_mut().filter_map(|t| t.localiser.as_mut()) {
+            localiser.add_reference(pose, points);
         }
     }
 
