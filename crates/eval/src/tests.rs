@@ -106,7 +106,9 @@ fn check(
     matcher.add(&a, &first);
     // The seed is the first pose: the matcher must find the 0.3 m, 10 degree motion itself.
     match matcher.match_scan(&a, &second) {
-        MatchOutcome::Matched { pose, inlier_fraction, .. } => {
+        MatchOutcome::Matched {
+            pose, inlier_fraction, ..
+        } => {
             let err = (pose.x_m - b.x_m).hypot(pose.y_m - b.y_m);
             let yaw_err = (pose.yaw_rad - b.yaw_rad).abs().to_degrees();
             assert!(
