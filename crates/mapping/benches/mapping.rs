@@ -96,6 +96,14 @@ fn benches(c: &mut Criterion) {
         &format!("match_omnicam_scan_against_route_map_{}_points", matcher.len()),
         |b| b.iter(|| matcher.match_scan(black_box(&seed), &scans[k].1)),
     );
+    // The fleet default's omnicam settings (Cauchy kernel, information matrix).
+    matcher.config = MatcherConfig::fusing(mapping::RangeSensor::Omnicam);
+    c.bench_function("match_fused_omnicam_scan_against_route_map", |b| {
+        b.iter(|| matcher.match_scan(black_box(&seed), &scans[k].1))
+    });
+    c.bench_function("add_omnicam_scan_to_matcher_map", |b| {
+        b.iter(|| matcher.add(black_box(&poses[k]), &scans[k].1))
+    });
 }
 
 criterion_group!(mapping_benches, benches);

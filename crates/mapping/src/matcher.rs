@@ -186,13 +186,24 @@ impl ScanMatcher {
         self.points.ensure(bounds.0, bounds.1, bounds.2, bounds.3);
         let cells = (reach / self.likelihood.cell_m).ceil() as i64;
         let two_sigma2 = 2.0 * self.config.likelihood_sigma_m.powi(2);
+        let span = (2 * cells + 1) as usize;
+        let (mut along_x, mut along_y) = (vec![0.0; span], vec![0.0; span]);
         for &(x, y) in &world {
             let (cx, cy) = self.likelihood.cell_of(x, y);
-            for dy in -cells..=cells {
-                for dx in -cells..=cells {
-                    let (px, py) = self.likelihood.centre(cx + dx, cy + dy);
-                    let v = (-((px - x).powi(2) + (py - y).powi(2)) / two_sigma2).exp() as f32;
-                    if let Some(i) = self.likelihood.index(cx + dx, cy + dy) {
+            // The Gaussian is separable: one exp per column and per row, not per cell.
+            for (k, d) in (-cells..=cells).enumerate() {
+                let (px, py) = self.likelihood.centre(cx + d, cy + d);
+                along_x[k] = (-(px - x).powi(2) / two_sigma2).exp();
+                along_y[k] = (-(py - y).powi(2) / two_sigma2).exp();
+            }
+            for (ky, dy) in (-cells..=cells).enumerate() {
+                let row_y = cy + dy;
+                if row_y < 0 || row_y as usize >= self.likelihood.height {
+                    continue;
+                }
+                for (kx, dx) in (-cells..=cells).enumerate() {
+                    if let Some(i) = self.likelihood.index(cx + dx, row_y) {
+                        let v = (along_x[kx] * along_y[ky]) as f32;
                         self.likelihood.cells[i] = self.likelihood.cells[i].max(v);
                     }
                 }
@@ -244,6 +255,7 @@ impl ScanMatcher {
         let total_weight: f64 = scan.iter().map(|p| p.weight).sum::<f64>().max(1e-12);
         let mut best = (f64::NEG_INFINITY, *seed);
         let mut rotated: Vec<(f64, f64, f64)> = Vec::with_capacity(scan.len());
+        let mut floored: Vec<(i64, i64, f64)> = Vec::with_capacity(scan.len());
         for k in -n_yaw..=n_yaw {
             let yaw = seed.yaw_rad + k as f64 * c.search_yaw_step_rad;
             let base = Pose2::new(seed.x_m, seed.y_m, yaw);
@@ -253,14 +265,25 @@ impl ScanMatcher {
                 let (x, y) = base.apply(p.x_m, p.y_m);
                 ((x - l.origin_x_m) / l.cell_m, (y - l.origin_y_m) / l.cell_m, p.weight)
             }));
+            // A step of whole cells (the default: 0.1 m on 0.05 m cells) moves every point by
+            // whole cells: floor once per heading, then add integers.
+            let whole_step = (step_cells.fract() == 0.0).then_some(step_cells as i64);
+            floored.clear();
+            floored.extend(rotated.iter().map(|&(x, y, w)| (x.floor() as i64, y.floor() as i64, w)));
             for iy in -n_xy..=n_xy {
                 for ix in -n_xy..=n_xy {
                     let (ox, oy) = (ix as f64 * step_cells, iy as f64 * step_cells);
-                    let likelihood: f64 = rotated
-                        .iter()
-                        .map(|&(x, y, w)| w * f64::from(l.get((x + ox).floor() as i64, (y + oy).floor() as i64)))
-                        .sum::<f64>()
-                        / total_weight;
+                    let sum: f64 = match whole_step {
+                        Some(s) => floored
+                            .iter()
+                            .map(|&(x, y, w)| w * f64::from(l.get(x + ix * s, y + iy * s)))
+                            .sum(),
+                        None => rotated
+                            .iter()
+                            .map(|&(x, y, w)| w * f64::from(l.get((x + ox).floor() as i64, (y + oy).floor() as i64)))
+                            .sum(),
+                    };
+                    let likelihood = sum / total_weight;
                     // The seed is evidence too: where the scan cannot tell candidates apart
                     // (along a corridor's walls), stay near the INS/odometry prediction.
                     let prior = c.prior_weight
