@@ -182,8 +182,8 @@ impl ScanMatcher {
         let Some(bounds) = bounds(&world) else { return };
         let reach = 3.0 * self.config.likelihood_sigma_m;
         self.likelihood
-            .ensure(bounds.0 - reach, bounds.1 - reach, bounds.2 + reach, bounds.3 + reach);
-        self.points.ensure(bounds.0, bounds.1, bounds.2, bounds.3);
+            .ensure_amortised(bounds.0 - reach, bounds.1 - reach, bounds.2 + reach, bounds.3 + reach);
+        self.points.ensure_amortised(bounds.0, bounds.1, bounds.2, bounds.3);
         let cells = (reach / self.likelihood.cell_m).ceil() as i64;
         let two_sigma2 = 2.0 * self.config.likelihood_sigma_m.powi(2);
         let span = (2 * cells + 1) as usize;

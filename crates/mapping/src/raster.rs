@@ -80,6 +80,18 @@ impl<T: Copy + PartialEq> Raster<T> {
 
     /// Grows (never shrinks) so that the world box [x0, x1] x [y0, y1] is inside.
     pub fn ensure(&mut self, x0: f64, y0: f64, x1: f64, y1: f64) {
+        self.ensure_with_margin(x0, y0, x1, y1, GROW_MARGIN_M);
+    }
+
+    /// [`Raster::ensure`], growing by at least half the current size when it grows, so a map
+    /// that keeps growing is copied O(log size) times, not every few metres (for rasters no one
+    /// looks at, e.g. the scan matcher's).
+    pub fn ensure_amortised(&mut self, x0: f64, y0: f64, x1: f64, y1: f64) {
+        let half_m = 0.5 * self.width.max(self.height) as f64 * self.cell_m;
+        self.ensure_with_margin(x0, y0, x1, y1, half_m.max(GROW_MARGIN_M));
+    }
+
+    fn ensure_with_margin(&mut self, x0: f64, y0: f64, x1: f64, y1: f64, margin_m: f64) {
         if self.width > 0 {
             let (cx0, cy0) = self.cell_of(x0, y0);
             let (cx1, cy1) = self.cell_of(x1, y1);
@@ -93,12 +105,7 @@ impl<T: Copy + PartialEq> Raster<T> {
                 return;
             }
         }
-        let (mut nx0, mut ny0, mut nx1, mut ny1) = (
-            x0 - GROW_MARGIN_M,
-            y0 - GROW_MARGIN_M,
-            x1 + GROW_MARGIN_M,
-            y1 + GROW_MARGIN_M,
-        );
+        let (mut nx0, mut ny0, mut nx1, mut ny1) = (x0 - margin_m, y0 - margin_m, x1 + margin_m, y1 + margin_m);
         if self.width > 0 {
             nx0 = nx0.min(self.origin_x_m);
             ny0 = ny0.min(self.origin_y_m);

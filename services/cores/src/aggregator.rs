@@ -55,6 +55,8 @@ pub struct Track {
     pub merged: u64,
     /// Frame stamp to merge, nanoseconds, per merged scan.
     pub latencies_ns: Vec<u64>,
+    /// Wall time the aggregator spent on each merged scan (localise + both maps), nanoseconds.
+    pub merge_cost_ns: Vec<u64>,
 }
 
 impl Track {
@@ -145,6 +147,7 @@ impl AggregatorState {
                 seq: scan.seq,
             });
         }
+        let started = std::time::Instant::now();
         let localisation = self.localisation;
         // Out of the map while it is localised, so the laser robots' scans can go to the others.
         let mut track = match self.tracks.remove(&scan.robot_id) {
@@ -171,9 +174,10 @@ impl AggregatorState {
         track.stamps_ns.push(scan.stamp_ns);
         track.merged += 1;
         track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
-        self.tracks.insert(scan.robot_id.clone(), track);
         self.merged.insert(&pose, &beams);
         self.mark_dirty(&pose);
+        track.merge_cost_ns.push(started.elapsed().as_nanos() as u64);
+        self.tracks.insert(scan.robot_id.clone(), track);
         Ok(pose)
     }
 
@@ -199,6 +203,7 @@ impl AggregatorState {
             stamps_ns: Vec::new(),
             merged: 0,
             latencies_ns: Vec::new(),
+            merge_cost_ns: Vec::new(),
         }
     }
 

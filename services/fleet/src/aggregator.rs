@@ -71,6 +71,9 @@ pub struct RobotMerge {
     pub merged: u64,
     /// Frame stamp to merged, milliseconds.
     pub latency_ms: LatencyMs,
+    /// The aggregator's cost per scan of this robot (localise + merge), milliseconds.
+    #[serde(default)]
+    pub merge_cost_ms: LatencyMs,
     /// Scan matching: matched, poor (seed kept), nothing to match.
     pub match_outcomes: MatchCounts,
 }
@@ -122,8 +125,6 @@ struct Aggregator {
     started: Instant,
     stats: DecodeStats,
     update_seq: u64,
-    /// Wall time of each `merge` call, nanoseconds.
-    merge_cost_ns: Vec<u64>,
 }
 
 /// The aggregator's zenoh declarations.
@@ -141,10 +142,7 @@ impl Aggregator {
     }
 
     fn on_scan(&mut self, key: &str, scan: &RangeScan) {
-        let started = Instant::now();
-        let merged = self.state.merge(robot_of_key(key), scan, crate::now_ns());
-        self.merge_cost_ns.push(started.elapsed().as_nanos() as u64);
-        match merged {
+        match self.state.merge(robot_of_key(key), scan, crate::now_ns()) {
             Ok(_) => self.report.scans_merged += 1,
             Err(e) => {
                 self.report.scans_refused += 1;
@@ -209,20 +207,22 @@ impl Aggregator {
     /// Writes the final maps and fills in the per-robot figures.
     fn finish(&mut self) -> Result<()> {
         self.write_maps()?;
-        let mut all_latencies = Vec::new();
+        let (mut all_latencies, mut all_costs) = (Vec::new(), Vec::new());
         self.report.robots.clear();
         for (id, track) in &mut self.state.tracks {
             all_latencies.extend_from_slice(&track.latencies_ns);
+            all_costs.extend_from_slice(&track.merge_cost_ns);
             self.report.robots.push(RobotMerge {
                 robot_id: id.clone(),
                 sensor: track.sensor,
                 merged: track.merged,
                 latency_ms: LatencyMs::of(&mut track.latencies_ns),
+                merge_cost_ms: LatencyMs::of(&mut track.merge_cost_ns),
                 match_outcomes: track.match_counts(),
             });
         }
         self.report.latency_ms = LatencyMs::of(&mut all_latencies);
-        self.report.merge_cost_ms = LatencyMs::of(&mut self.merge_cost_ns);
+        self.report.merge_cost_ms = LatencyMs::of(&mut all_costs);
         self.refresh_counts();
         Ok(())
     }
@@ -277,7 +277,6 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         started: Instant::now(),
         stats: DecodeStats::default(),
         update_seq: 0,
-        merge_cost_ns: Vec::new(),
         config,
     };
     agg.config.report.mark_ready(&listen)?;

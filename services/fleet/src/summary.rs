@@ -71,6 +71,9 @@ pub struct RobotSummary {
     pub histogram_updates: u64,
     /// Frame stamp to merged, milliseconds.
     pub latency_ms: LatencyMs,
+    /// The aggregator's cost per scan of this robot, milliseconds.
+    #[serde(default)]
+    pub merge_cost_ms: LatencyMs,
     /// Trajectory error of the aggregator's localisation (after the run, simulation only).
     pub trajectory: Option<TrajectoryMetrics>,
     /// Its own map against the truth (after the run, simulation only).
@@ -217,6 +220,7 @@ pub fn build_summary(
         if let Some(m) = agg.robots.iter().find(|m| m.robot_id == r.id) {
             s.scans_merged = m.merged;
             s.latency_ms = m.latency_ms;
+            s.merge_cost_ms = m.merge_cost_ms;
         }
         robots.push(s);
     }
@@ -345,8 +349,17 @@ impl Summary {
         let c = self.merge_cost_ms;
         let _ = writeln!(
             o,
-            "Aggregator cost per scan (localise + merge, {}): p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms.\n",
-            self.localisation, c.p50, c.p90, c.p99, c.max
+            "Aggregator cost per scan (localise + merge, {}): p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms; p50 / p99 per robot: {}.\n",
+            self.localisation,
+            c.p50,
+            c.p90,
+            c.p99,
+            c.max,
+            self.robots
+                .iter()
+                .map(|r| format!("{} {:.2} / {:.2}", r.robot_id, r.merge_cost_ms.p50, r.merge_cost_ms.p99))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
         if let Some(m) = &self.merged_map {
             let _ = writeln!(
