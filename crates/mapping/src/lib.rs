@@ -10,6 +10,7 @@ pub mod metrics;
 pub mod pose_filter;
 pub mod raster;
 pub mod scan;
+pub mod structure;
 pub mod trajectory;
 
 pub use export::{ExportError, MapFiles, ReadMap, from_pgm_yaml, map_file_set, to_pgm_yaml};

@@ -64,11 +64,6 @@ impl ScanLocaliser {
         self.matcher.add(pose, points);
     }
 
-    /// The map this robot matches against.
-    pub fn matcher(&self) -> &ScanMatcher {
-        &self.matcher
-    }
-
     /// A localiser whose map starts as a copy of `reference`'s points (another robot's scans;
     /// this localiser's matcher settings stay).
     pub fn with_reference(mut self, reference: &ScanMatcher) -> Self {
