@@ -19,6 +19,26 @@ pub struct MatchCounts {
     pub unmatched: u64,
 }
 
+impl MatchCounts {
+    /// Counts an outcome; a good match's pose and information, if it was one.
+    fn record(&mut self, outcome: &MatchOutcome) -> Option<(Pose2, crate::pose_filter::Mat3)> {
+        match *outcome {
+            MatchOutcome::Matched { pose, information, .. } => {
+                self.matched += 1;
+                Some((pose, information))
+            }
+            MatchOutcome::Poor { .. } => {
+                self.poor += 1;
+                None
+            }
+            MatchOutcome::NoMap | MatchOutcome::TooFewPoints(_) => {
+                self.unmatched += 1;
+                None
+            }
+        }
+    }
+}
+
 /// Localises one robot's scans by matching each against the map of its earlier scans.
 #[derive(Debug)]
 pub struct ScanLocaliser {
@@ -104,20 +124,9 @@ fn step(
         Some((estimate, last_odometry)) => estimate.compose(&last_odometry.between(&odometry)),
         None => start.unwrap_or(odometry),
     };
-    let pose = match matcher.match_scan(&predicted, points) {
-        MatchOutcome::Matched { pose, .. } => {
-            counts.matched += 1;
-            pose
-        }
-        MatchOutcome::Poor { .. } => {
-            counts.poor += 1;
-            predicted
-        }
-        MatchOutcome::NoMap | MatchOutcome::TooFewPoints(_) => {
-            counts.unmatched += 1;
-            predicted
-        }
-    };
+    let pose = counts
+        .record(&matcher.match_scan(&predicted, points))
+        .map_or(predicted, |(pose, _)| pose);
     matcher.add(&pose, points);
     *last = Some((pose, odometry));
     pose
@@ -139,13 +148,8 @@ fn fused_step(
         }
         _ => fusion.filter.insert(PoseFilter::at(start.unwrap_or(odometry))),
     };
-    match matcher.match_scan(&filter.pose, points) {
-        MatchOutcome::Matched { pose, information, .. } => {
-            counts.matched += 1;
-            filter.correct(&pose, &information);
-        }
-        MatchOutcome::Poor { .. } => counts.poor += 1,
-        MatchOutcome::NoMap | MatchOutcome::TooFewPoints(_) => counts.unmatched += 1,
+    if let Some((pose, information)) = counts.record(&matcher.match_scan(&filter.pose, points)) {
+        filter.correct(&pose, &information);
     }
     let pose = filter.pose;
     matcher.add(&pose, points);
@@ -171,16 +175,14 @@ mod tests {
         assert_eq!(alone.localise(odometry, &room_scan(&truth)), odometry);
         assert_eq!(alone.counts.unmatched, 1);
         // (A fusing localiser holds its first pose: it is the robot's known start.)
-        {
-            let mut b = ScanLocaliser::new(MatcherConfig::default(), None).with_reference(&reference);
-            let pose = b.localise(odometry, &room_scan(&truth));
-            assert_eq!(b.counts.matched, 1, "{:?}", b.counts);
-            assert!(
-                (pose.x_m - truth.x_m).abs() < 0.03 && (pose.y_m - truth.y_m).abs() < 0.03,
-                "{pose:?}"
-            );
-            assert!((pose.yaw_rad - truth.yaw_rad).abs() < 1f64.to_radians(), "{pose:?}");
-        }
+        let mut b = ScanLocaliser::new(MatcherConfig::default(), None).with_reference(&reference);
+        let pose = b.localise(odometry, &room_scan(&truth));
+        assert_eq!(b.counts.matched, 1, "{:?}", b.counts);
+        assert!(
+            (pose.x_m - truth.x_m).abs() < 0.03 && (pose.y_m - truth.y_m).abs() < 0.03,
+            "{pose:?}"
+        );
+        assert!((pose.yaw_rad - truth.yaw_rad).abs() < 1f64.to_radians(), "{pose:?}");
     }
 
     #[test]
