@@ -8,6 +8,7 @@ pub mod localise;
 pub mod matcher;
 pub mod metrics;
 pub mod pose_filter;
+pub mod pose_graph;
 pub mod raster;
 pub mod scan;
 pub mod structure;
