@@ -3,6 +3,7 @@
 //! ROS map_server export. Pure: no I/O (PGM/YAML are produced and parsed as bytes/text).
 
 pub mod export;
+pub mod graph_localise;
 pub mod grid;
 pub mod localise;
 pub mod matcher;
@@ -15,6 +16,7 @@ pub mod structure;
 pub mod trajectory;
 
 pub use export::{ExportError, MapFiles, ReadMap, from_pgm_yaml, map_file_set, to_pgm_yaml};
+pub use graph_localise::{ClosureCounts, GraphConfig, GraphLocaliser};
 pub use grid::{Beam, BeamKind, CellMap, CellState, GridConfig, OccupancyGrid};
 pub use localise::{MatchCounts, ScanLocaliser};
 pub use matcher::{MatchOutcome, MatcherConfig, ScanMatcher};

@@ -93,6 +93,21 @@ impl ScanLocaliser {
         self
     }
 
+    /// After a back end moved the scans: `map` (the reference and the robot's scans at their
+    /// corrected poses; this localiser's matcher settings stay) to match against from now on,
+    /// and the corrected pose of the last scan.
+    pub fn rebase(&mut self, map: ScanMatcher, last_pose: Pose2) {
+        let config = self.matcher.config;
+        self.matcher = map;
+        self.matcher.config = config;
+        if let Some((pose, _)) = self.last.as_mut() {
+            *pose = last_pose;
+        }
+        if let Some(filter) = self.fusion.as_mut().and_then(|f| f.filter.as_mut()) {
+            filter.pose = last_pose;
+        }
+    }
+
     /// The pose of a scan taken where the odometry says `odometry`: the last estimate moved by
     /// the odometry increment since the last scan, refined by matching `points` against the
     /// map so far (kept as predicted when the match is poor or impossible); then the scan joins

@@ -1,0 +1,101 @@
+use super::*;
+
+/// A 14 × 10 m hall with a 6 × 2 m block in the middle and boxes along the walls.
+fn hall() -> Vec<[(f64, f64); 2]> {
+    let rect = |x0: f64, y0: f64, x1: f64, y1: f64| {
+        [
+            [(x0, y0), (x1, y0)],
+            [(x1, y0), (x1, y1)],
+            [(x1, y1), (x0, y1)],
+            [(x0, y1), (x0, y0)],
+        ]
+    };
+    let mut walls = Vec::new();
+    walls.extend(rect(0.0, 0.0, 14.0, 10.0));
+    walls.extend(rect(4.0, 4.0, 10.0, 6.0));
+    for (x, y) in [(2.0, 0.6), (7.0, 0.4), (12.5, 1.2), (13.2, 5.0), (11.0, 9.3), (6.0, 9.5), (1.5, 8.8), (0.5, 5.5)] {
+        walls.extend(rect(x - 0.3, y - 0.3, x + 0.3, y + 0.3));
+    }
+    walls
+}
+
+/// 180 beams to 3.5 m, hits only, in the robot's frame (σ 5 cm: weight 400).
+fn scan(walls: &[[(f64, f64); 2]], pose: &Pose2) -> Vec<WeightedPoint> {
+    let mut points = Vec::new();
+    for i in 0..180 {
+        let bearing = f64::from(i) * 2f64.to_radians();
+        let (dy, dx) = (pose.yaw_rad + bearing).sin_cos();
+        let mut nearest = 3.5f64;
+        for [(ax, ay), (bx, by)] in walls {
+            let (ex, ey) = (bx - ax, by - ay);
+            let det = dx * (-ey) - dy * (-ex);
+            if det.abs() < 1e-12 {
+                continue;
+            }
+            let (rx, ry) = (ax - pose.x_m, ay - pose.y_m);
+            let t = (rx * (-ey) - ry * (-ex)) / det;
+            let u = (dx * ry - dy * rx) / det;
+            if t > 0.0 && (0.0..=1.0).contains(&u) {
+                nearest = nearest.min(t);
+            }
+        }
+        if nearest < 3.5 {
+            let (x_m, y_m) = (nearest * bearing.cos(), nearest * bearing.sin());
+            points.push(WeightedPoint { x_m, y_m, weight: 400.0 });
+        }
+    }
+    points
+}
+
+/// Two laps around the block at 0.1 m per step (true poses), and the odometry that drifts
+/// 0.4° per metre to the left and overestimates distance by 1 %.
+fn laps() -> (Vec<Pose2>, Vec<Pose2>) {
+    let corners: [(f64, f64); 4] = [(2.0, 2.0), (12.0, 2.0), (12.0, 8.0), (2.0, 8.0)];
+    let mut truth = Vec::new();
+    for lap in 0..2 {
+        for i in 0..4 {
+            let (a, b) = (corners[i], corners[(i + 1) % 4]);
+            let yaw = (b.1 - a.1).atan2(b.0 - a.0);
+            let n = ((b.0 - a.0).hypot(b.1 - a.1) / 0.1).round() as usize;
+            for k in 0..n {
+                let t = k as f64 / n as f64;
+                truth.push(Pose2::new(a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t, yaw));
+            }
+        }
+        let _ = lap;
+    }
+    let mut odometry = vec![truth[0]];
+    for w in truth.windows(2) {
+        let step = w[0].between(&w[1]);
+        let d = step.x_m.hypot(step.y_m);
+        let noisy = Pose2::new(step.x_m * 1.01, step.y_m, step.yaw_rad + 0.4f64.to_radians() * d);
+        let last = *odometry.last().expect("non-empty");
+        odometry.push(last.compose(&noisy));
+    }
+    (truth, odometry)
+}
+
+fn rms_m(a: &[Pose2], b: &[Pose2]) -> f64 {
+    let sum: f64 = a.iter().zip(b).map(|(p, q)| (p.x_m - q.x_m).powi(2) + (p.y_m - q.y_m).powi(2)).sum();
+    (sum / a.len() as f64).sqrt()
+}
+
+#[test]
+fn revisits_close_loops_and_the_corrected_trajectory_beats_the_front_end_alone() {
+    let walls = hall();
+    let (truth, odometry) = laps();
+    let config = MatcherConfig::fusing(crate::RangeSensor::Laser);
+    let noise = OdometryNoise::default();
+    let mut front = ScanLocaliser::fusing(config, noise, Some(truth[0]));
+    let mut graph = GraphLocaliser::new(config, noise, GraphConfig::default(), Some(truth[0]), None);
+    let mut front_poses = Vec::new();
+    for (t, o) in truth.iter().zip(&odometry) {
+        let points = scan(&walls, t);
+        front_poses.push(front.localise(*o, &points));
+        graph.localise(*o, &points);
+    }
+    let (odo, alone, with_graph) = (rms_m(&odometry, &truth), rms_m(&front_poses, &truth), rms_m(&graph.poses(), &truth));
+    eprintln!("odometry {odo:.3} m, front end {alone:.3} m, graph {with_graph:.3} m, {:?}", graph.closures);
+    assert!(graph.closures.accepted >= 1, "{:?}", graph.closures);
+    assert!(with_graph < 0.5 * alone, "odometry {odo:.3} m, front end {alone:.3} m, graph {with_graph:.3} m");
+}
