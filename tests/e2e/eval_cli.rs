@@ -97,14 +97,19 @@ fn mapping_experiment_writes_six_maps_that_match_the_room() {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).expect("report.json")).expect("json");
     let runs = report["runs"].as_array().expect("runs");
-    assert_eq!(runs.len(), 6);
+    assert_eq!(runs.len(), 8);
     for run in runs {
         let f1 = run["map"]["occupied_f1"].as_f64().expect("f1");
         // A plain room mapped with a good rangefinder: most true walls are in every map.
         assert!(f1 > 0.8, "{}/{}: F1 {f1}", run["sensor"], run["localisation"]);
     }
     for sensor in ["omnicam", "laser"] {
-        for mode in ["ground_truth", "scan_matching", "fused_scan_matching"] {
+        for mode in [
+            "ground_truth",
+            "scan_matching",
+            "fused_scan_matching",
+            "graph_scan_matching",
+        ] {
             let name = format!("map_{sensor}_{mode}");
             let files = mapping::MapFiles {
                 pgm: std::fs::read(out.join(format!("{name}.pgm"))).expect("pgm"),

@@ -61,6 +61,11 @@ pub enum Localisation {
     /// odometry by their covariances (directions a scan cannot observe follow the odometry).
     /// Needs no ground truth.
     CooperativeScanMatching,
+    /// Cooperative scan matching with a pose-graph back end per robot: submaps of its scans,
+    /// loop closures where it revisits a place or re-enters the laser robots' map, checked by
+    /// the graph; the maps are redrawn (beside the merging) from the corrected poses. Needs no
+    /// ground truth.
+    PoseGraph,
 }
 
 /// How simulator drivers pace their frames.

@@ -42,6 +42,9 @@ pub enum PoseSource {
     /// The same, each match fused with the odometry prediction by their covariances
     /// (`mapping::PoseFilter`; the fleet's `cooperative_scan_matching` localises this way).
     FusedScanMatching,
+    /// The fused front end with a pose-graph back end: submaps, verified loop closures at
+    /// revisits, the map drawn at the optimised poses (`mapping::GraphLocaliser`).
+    GraphScanMatching,
 }
 
 impl PoseSource {
@@ -51,6 +54,7 @@ impl PoseSource {
             PoseSource::GroundTruth => "ground_truth",
             PoseSource::ScanMatching => "scan_matching",
             PoseSource::FusedScanMatching => "fused_scan_matching",
+            PoseSource::GraphScanMatching => "graph_scan_matching",
         }
     }
 }
@@ -200,33 +204,20 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
             PoseSource::GroundTruth,
             PoseSource::ScanMatching,
             PoseSource::FusedScanMatching,
+            PoseSource::GraphScanMatching,
         ] {
+            let o = &sim.robots[index].config.odometry;
+            let noise = mapping::OdometryNoise::from_sigmas(
+                o.translation_sigma_m_per_sqrt_m,
+                o.heading_sigma_rad_per_sqrt_m,
+                o.rotation_sigma_rad_per_sqrt_rad,
+            );
+            let (estimate, counts) = localise(localisation, sensor.range_sensor(), noise, data, &odometry, &truth);
+            // Drawn at the final poses (the graph moves earlier scans).
             let mut grid = OccupancyGrid::new(grid_config);
-            // The known start pose in the common frame.
-            let mut localiser = if localisation == PoseSource::FusedScanMatching {
-                let matcher = MatcherConfig::fusing(sensor.range_sensor());
-                let o = &sim.robots[index].config.odometry;
-                let noise = mapping::OdometryNoise::from_sigmas(
-                    o.translation_sigma_m_per_sqrt_m,
-                    o.heading_sigma_rad_per_sqrt_m,
-                    o.rotation_sigma_rad_per_sqrt_rad,
-                );
-                ScanLocaliser::fusing(matcher, noise, Some(truth[0]))
-            } else {
-                ScanLocaliser::new(matcher_config, Some(truth[0]))
-            };
-            let mut estimate: Vec<Pose2> = Vec::with_capacity(data.len());
-            for (k, scan) in data.iter().enumerate() {
-                let pose = match localisation {
-                    PoseSource::GroundTruth => truth[k],
-                    PoseSource::ScanMatching | PoseSource::FusedScanMatching => {
-                        localiser.localise(odometry[k], &scan.points)
-                    }
-                };
-                grid.insert(&pose, &scan.beams);
-                estimate.push(pose);
+            for (pose, scan) in estimate.iter().zip(data) {
+                grid.insert(pose, &scan.beams);
             }
-            let counts = localiser.counts;
             let laser_invisible_seen = laser_invisible(&sim, index)
                 .iter()
                 .map(|o| (o.name.clone(), outline_seen(&grid, o)))
@@ -258,6 +249,43 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
         runs,
         truth,
     })
+}
+
+/// Every scan's final pose by one localisation (the robot's known start: `truth[0]`), and the
+/// scan matcher's outcomes.
+fn localise(
+    localisation: PoseSource,
+    sensor: mapping::RangeSensor,
+    noise: mapping::OdometryNoise,
+    data: &[ScanData],
+    odometry: &[Pose2],
+    truth: &[Pose2],
+) -> (Vec<Pose2>, mapping::MatchCounts) {
+    let start = Some(truth[0]);
+    let fused = MatcherConfig::fusing(sensor);
+    match localisation {
+        PoseSource::GroundTruth => (truth.to_vec(), mapping::MatchCounts::default()),
+        PoseSource::GraphScanMatching => {
+            let mut graph = mapping::GraphLocaliser::new(fused, noise, mapping::GraphConfig::default(), start, None);
+            for (scan, o) in data.iter().zip(odometry) {
+                graph.localise(*o, &scan.points);
+            }
+            (graph.poses(), graph.counts())
+        }
+        PoseSource::ScanMatching | PoseSource::FusedScanMatching => {
+            let mut localiser = if localisation == PoseSource::FusedScanMatching {
+                ScanLocaliser::fusing(fused, noise, start)
+            } else {
+                ScanLocaliser::new(MatcherConfig::default(), start)
+            };
+            let poses = data
+                .iter()
+                .zip(odometry)
+                .map(|(scan, o)| localiser.localise(*o, &scan.points))
+                .collect();
+            (poses, localiser.counts)
+        }
+    }
 }
 
 fn laser_invisible(sim: &Simulation, robot: usize) -> Vec<&world::scene::Obstacle> {

@@ -161,7 +161,9 @@ impl GraphLocaliser {
     pub fn add_reference(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
         self.front.add_reference(pose, points);
         let config = self.closure_config();
-        self.reference.get_or_insert_with(|| ScanMatcher::new(config)).add(pose, points);
+        self.reference
+            .get_or_insert_with(|| ScanMatcher::new(config))
+            .add(pose, points);
     }
 
     /// Every scan's pose so far, corrected by the graph.
@@ -331,7 +333,10 @@ impl GraphLocaliser {
                 scan.pose = delta.compose(&scan.pose);
             }
         }
-        let mut map = self.reference.clone().unwrap_or_else(|| ScanMatcher::new(self.front_config));
+        let mut map = self
+            .reference
+            .clone()
+            .unwrap_or_else(|| ScanMatcher::new(self.front_config));
         map.config = self.front_config;
         for scan in &self.scans {
             map.add(&scan.pose, &scan.points);

@@ -176,7 +176,10 @@ impl PoseGraph {
 
     /// χ² of the active edges.
     pub fn chi2(&self) -> f64 {
-        (0..self.edges.len()).filter(|&i| self.active[i]).map(|i| self.edge_chi2(i)).sum()
+        (0..self.edges.len())
+            .filter(|&i| self.active[i])
+            .map(|i| self.edge_chi2(i))
+            .sum()
     }
 
     /// Optimises, then tests each checked edge not yet verified: how much lower the graph's χ²
@@ -309,7 +312,11 @@ mod tests {
             } else {
                 Pose2::new(0.4, 0.0, 0.0)
             };
-            let noisy = Pose2::new(step.x_m, step.y_m + 0.02, step.yaw_rad + if corner { 0.05 } else { 0.0 });
+            let noisy = Pose2::new(
+                step.x_m,
+                step.y_m + 0.02,
+                step.yaw_rad + if corner { 0.05 } else { 0.0 },
+            );
             truth.push(truth[k - 1].compose(&step));
             odometry.push(odometry[k - 1].compose(&noisy));
         }
@@ -318,7 +325,11 @@ mod tests {
 
     /// RMS position error.
     fn error_m(a: &[Pose2], b: &[Pose2]) -> f64 {
-        let sum: f64 = a.iter().zip(b).map(|(p, q)| (p.x_m - q.x_m).powi(2) + (p.y_m - q.y_m).powi(2)).sum();
+        let sum: f64 = a
+            .iter()
+            .zip(b)
+            .map(|(p, q)| (p.x_m - q.x_m).powi(2) + (p.y_m - q.y_m).powi(2))
+            .sum();
         (sum / a.len() as f64).sqrt()
     }
 
@@ -360,9 +371,15 @@ mod tests {
         // A constant sideways drift leaves a bow between the closed ends: about half stays.
         assert!(after < 0.6 * before, "RMS before {before:.3} m, after {after:.3} m");
         let end = &graph.poses[39];
-        assert!((end.x_m - truth[39].x_m).hypot(end.y_m - truth[39].y_m) < 0.05, "{end:?}");
+        assert!(
+            (end.x_m - truth[39].x_m).hypot(end.y_m - truth[39].y_m) < 0.05,
+            "{end:?}"
+        );
         assert!(result.chi2_after < result.chi2_before, "{result:?}");
-        assert!(result.rejected.is_empty() && graph.active[39], "a consistent closure stays: {result:?}");
+        assert!(
+            result.rejected.is_empty() && graph.active[39],
+            "a consistent closure stays: {result:?}"
+        );
     }
 
     #[test]
@@ -408,6 +425,9 @@ mod tests {
         let (_, odometry) = square_loop();
         let mut graph = odometry_graph(&odometry);
         let result = graph.optimise(5);
-        assert!(result.chi2_before < 1e-12 && error_m(&graph.poses, &odometry) < 1e-9, "{result:?}");
+        assert!(
+            result.chi2_before < 1e-12 && error_m(&graph.poses, &odometry) < 1e-9,
+            "{result:?}"
+        );
     }
 }

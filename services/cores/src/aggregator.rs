@@ -4,14 +4,19 @@
 //! statistics of the run (scans merged, end-to-end latency). It never sees the simulator's
 //! world: maps and trajectories are judged against the truth after the run (`eval`).
 
+use crate::redraw::{Drawn, Redraw, Scans};
 use config::Localisation;
-use mapping::grid::{BeamKind, GridConfig};
-use mapping::matcher::{MatcherConfig, ScanMatcher};
-use mapping::{MatchCounts, OccupancyGrid, OdometryNoise, RangeSensor, ScanData, ScanLocaliser};
+use mapping::grid::{Beam, BeamKind, GridConfig};
+use mapping::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
+use mapping::{
+    ClosureCounts, GraphConfig, GraphLocaliser, MatchCounts, OccupancyGrid, OdometryNoise, RangeSensor, ScanData,
+    ScanLocaliser,
+};
 use pose::Pose2;
 use proto::messages::{FLAG_HIT, FLAG_MAX};
 use proto::{MapTile, SensorKind};
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
 
 /// Map tiles are this many cells square.
 pub const TILE_CELLS: i64 = 64;
@@ -37,6 +42,24 @@ pub enum MergeError {
     },
 }
 
+/// How one robot's scans are localised by matching.
+#[derive(Debug)]
+enum Localiser {
+    /// Scan by scan (`scan_matching`, `cooperative_scan_matching`).
+    Step(ScanLocaliser),
+    /// With a pose-graph back end (`pose_graph`).
+    Graph(Box<GraphLocaliser>),
+}
+
+impl Localiser {
+    fn add_reference(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
+        match self {
+            Localiser::Step(l) => l.add_reference(pose, points),
+            Localiser::Graph(l) => l.add_reference(pose, points),
+        }
+    }
+}
+
 /// One robot as the aggregator sees it.
 #[derive(Debug)]
 pub struct Track {
@@ -44,7 +67,9 @@ pub struct Track {
     pub sensor: SensorKind,
     /// Its own map.
     pub grid: OccupancyGrid,
-    localiser: Option<ScanLocaliser>,
+    localiser: Option<Localiser>,
+    /// The beams of each merged scan (to redraw the maps when a pose graph moves the poses).
+    beams: Vec<Arc<[Beam]>>,
     /// Estimated poses, one per merged scan.
     pub estimate: Vec<Pose2>,
     /// The frame sequence number (`RangeScan::frame_seq`) of each merged scan.
@@ -62,7 +87,19 @@ pub struct Track {
 impl Track {
     /// Scan-matching outcomes so far (all zero unless localising by scan matching).
     pub fn match_counts(&self) -> MatchCounts {
-        self.localiser.as_ref().map(|l| l.counts).unwrap_or_default()
+        match &self.localiser {
+            Some(Localiser::Step(l)) => l.counts,
+            Some(Localiser::Graph(l)) => l.counts(),
+            None => MatchCounts::default(),
+        }
+    }
+
+    /// What the pose graph did (all zero unless `pose_graph`).
+    pub fn closures(&self) -> ClosureCounts {
+        match &self.localiser {
+            Some(Localiser::Graph(l)) => l.closures,
+            _ => ClosureCounts::default(),
+        }
     }
 }
 
@@ -83,6 +120,7 @@ pub struct AggregatorState {
     pub tracks: BTreeMap<String, Track>,
     dirty: BTreeSet<(i64, i64)>,
     reach_m: f64,
+    redraw: Redraw,
 }
 
 fn range_sensor(sensor: SensorKind) -> RangeSensor {
@@ -93,7 +131,7 @@ fn range_sensor(sensor: SensorKind) -> RangeSensor {
 }
 
 /// Beams for the grid and weighted points for the matcher.
-fn scan_data(scan: &proto::RangeScan) -> ScanData {
+pub(crate) fn scan_data(scan: &proto::RangeScan) -> ScanData {
     let sensor = range_sensor(scan.sensor);
     let kind = |flag| match flag {
         FLAG_HIT => BeamKind::Hit,
@@ -119,6 +157,7 @@ impl AggregatorState {
             tracks: BTreeMap::new(),
             dirty: BTreeSet::new(),
             reach_m,
+            redraw: Redraw::default(),
         }
     }
 
@@ -158,17 +197,29 @@ impl AggregatorState {
         let odometry = Pose2::from(scan.odometry_pose);
         let pose = match (localisation, &mut track.localiser) {
             (Localisation::GroundTruth, _) => scan.ground_truth_pose.map_or(odometry, Pose2::from),
-            (Localisation::ScanMatching | Localisation::CooperativeScanMatching, Some(localiser)) => {
-                localiser.localise(odometry, &points)
+            (_, Some(Localiser::Step(localiser))) => localiser.localise(odometry, &points),
+            (_, Some(Localiser::Graph(localiser))) => {
+                let (pose, moved) = localiser.localise(odometry, &points);
+                if moved {
+                    let poses = localiser.poses();
+                    let n = track.estimate.len();
+                    track.estimate.clone_from_slice(&poses[..n]);
+                    self.redraw.wanted = true;
+                }
+                pose
             }
-            (Localisation::Odometry | Localisation::ScanMatching | Localisation::CooperativeScanMatching, _) => {
-                odometry
-            }
+            (_, None) => odometry,
         };
-        if localisation == Localisation::CooperativeScanMatching && scan.sensor == SensorKind::Laser {
+        if matches!(
+            localisation,
+            Localisation::CooperativeScanMatching | Localisation::PoseGraph
+        ) && scan.sensor == SensorKind::Laser
+        {
             self.share_laser_scan(&pose, &points);
         }
         track.grid.insert(&pose, &beams);
+        let beams: Arc<[Beam]> = beams.into();
+        track.beams.push(Arc::clone(&beams));
         track.estimate.push(pose);
         track.frame_seqs.push(scan.frame_seq);
         track.stamps_ns.push(scan.stamp_ns);
@@ -176,9 +227,61 @@ impl AggregatorState {
         track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
         self.merged.insert(&pose, &beams);
         self.mark_dirty(&pose);
-        track.merge_cost_ns.push(started.elapsed().as_nanos() as u64);
         self.tracks.insert(scan.robot_id.clone(), track);
+        self.redraw_beside(false);
+        if let Some(track) = self.tracks.get_mut(&scan.robot_id) {
+            track.merge_cost_ns.push(started.elapsed().as_nanos() as u64);
+        }
         Ok(pose)
+    }
+
+    /// Brings the maps up to date with every pose correction so far: waits for a redraw in
+    /// progress and draws one more if poses moved since it started. Call before the final maps.
+    pub fn settle(&mut self) {
+        self.redraw_beside(true);
+        if self.redraw.wanted {
+            self.redraw_beside(false);
+            self.redraw_beside(true);
+        }
+    }
+
+    /// Redraws finished so far (pose corrections drawn into the maps).
+    pub fn redraws(&self) -> u64 {
+        self.redraw.finished
+    }
+
+    /// Takes a finished redraw (waiting for it if `wait`), then starts the next if wanted.
+    fn redraw_beside(&mut self, wait: bool) {
+        if let Some(drawn) = self.redraw.take_finished(wait) {
+            self.apply_redraw(drawn);
+        }
+        let tracks = &self.tracks;
+        self.redraw.start_if_wanted(self.grid_config, || {
+            tracks
+                .iter()
+                .map(|(id, t)| (id.clone(), (t.estimate.clone(), t.beams.clone()) as Scans))
+                .collect()
+        });
+    }
+
+    /// Replaces the maps by a redraw, drawing on top the scans merged since its snapshot.
+    fn apply_redraw(&mut self, drawn: Drawn) {
+        let Drawn { mut merged, mut robots } = drawn;
+        for (id, track) in &mut self.tracks {
+            let (mut grid, drawn_scans) = robots
+                .remove(id)
+                .unwrap_or_else(|| (OccupancyGrid::new(self.grid_config), 0));
+            for (pose, beams) in track.estimate.iter().zip(&track.beams).skip(drawn_scans) {
+                grid.insert(pose, beams);
+                merged.insert(pose, beams);
+            }
+            track.grid = grid;
+        }
+        self.merged = merged;
+        let poses: Vec<Pose2> = self.tracks.values().flat_map(|t| t.estimate.iter().copied()).collect();
+        for pose in &poses {
+            self.mark_dirty(pose);
+        }
     }
 
     /// A robot seen for the first time. Its first scan sits at its known start (its odometry
@@ -186,11 +289,16 @@ impl AggregatorState {
     /// and its own, fusing each match with its odometry.
     fn new_track(&self, robot: &str, sensor: SensorKind) -> Track {
         let noise = self.odometry_noise.get(robot).copied().unwrap_or_default();
+        let fused = MatcherConfig::fusing(range_sensor(sensor));
         let localiser = match self.localisation {
-            Localisation::ScanMatching => Some(ScanLocaliser::new(self.matcher_config, None)),
-            Localisation::CooperativeScanMatching => {
-                let config = MatcherConfig::fusing(range_sensor(sensor));
-                Some(ScanLocaliser::fusing(config, noise, None).with_reference(&self.laser_reference))
+            Localisation::ScanMatching => Some(Localiser::Step(ScanLocaliser::new(self.matcher_config, None))),
+            Localisation::CooperativeScanMatching => Some(Localiser::Step(
+                ScanLocaliser::fusing(fused, noise, None).with_reference(&self.laser_reference),
+            )),
+            Localisation::PoseGraph => {
+                let reference = (!self.laser_reference.is_empty()).then_some(&self.laser_reference);
+                let graph = GraphLocaliser::new(fused, noise, GraphConfig::default(), None, reference);
+                Some(Localiser::Graph(Box::new(graph)))
             }
             Localisation::GroundTruth | Localisation::Odometry => None,
         };
@@ -198,6 +306,7 @@ impl AggregatorState {
             sensor,
             grid: OccupancyGrid::new(self.grid_config),
             localiser,
+            beams: Vec::new(),
             estimate: Vec::new(),
             frame_seqs: Vec::new(),
             stamps_ns: Vec::new(),
@@ -209,7 +318,7 @@ impl AggregatorState {
 
     /// A laser robot's localised scan joins the reference every other robot (all of
     /// `self.tracks` while its own track is out) matches against.
-    fn share_laser_scan(&mut self, pose: &Pose2, points: &[mapping::matcher::WeightedPoint]) {
+    fn share_laser_scan(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
         self.laser_reference.add(pose, points);
         for localiser in self.tracks.values_mut().filter_map(|t| t.localiser.as_mut()) {
             localiser.add_reference(pose, points);

@@ -112,3 +112,73 @@ fn ground_truth_localisation_refuses_a_scan_without_truth_and_the_default_does_n
     let mut state = AggregatorState::new(default, 3.8);
     assert_eq!(state.merge("t1", &laser, 0).expect("merged"), pose);
 }
+
+/// Camera robot r1 alone drives two laps of a rectangle around the pillar, its odometry turning
+/// 0.8° per metre too far. Returns the state and r1's true poses.
+fn two_laps(localisation: Localisation) -> (AggregatorState, Vec<Pose2>) {
+    let corners: [(f64, f64); 4] = [(1.5, 1.2), (8.5, 1.2), (8.5, 4.8), (1.5, 4.8)];
+    let mut truth = Vec::new();
+    for _lap in 0..2 {
+        for i in 0..4 {
+            let (a, b) = (corners[i], corners[(i + 1) % 4]);
+            let yaw = (b.1 - a.1).atan2(b.0 - a.0);
+            let n = ((b.0 - a.0).hypot(b.1 - a.1) / 0.2).round() as u32;
+            truth.extend((0..n).map(|k| {
+                let t = f64::from(k) / f64::from(n);
+                Pose2::new(a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t, yaw)
+            }));
+        }
+    }
+    let mut state = AggregatorState::new(localisation, 3.8);
+    for scan in lap_scans(&truth) {
+        state.merge("r1", &scan, 0).expect("merged");
+    }
+    state.settle();
+    (state, truth)
+}
+
+/// r1's scans along `truth`, reported at an odometry that turns 0.8° per metre too far.
+fn lap_scans(truth: &[Pose2]) -> Vec<RangeScan> {
+    let mut odometry = truth[0];
+    (truth.iter().enumerate())
+        .map(|(k, t)| {
+            if k > 0 {
+                let step = truth[k - 1].between(t);
+                let d = step.x_m.hypot(step.y_m);
+                odometry = odometry.compose(&Pose2::new(step.x_m, step.y_m, step.yaw_rad + 0.8f64.to_radians() * d));
+            }
+            scan("r1", SensorKind::Omnicam, k as u64, *t, odometry, 3.8)
+        })
+        .collect()
+}
+
+fn rms_m(estimate: &[Pose2], truth: &[Pose2]) -> f64 {
+    let sum: f64 = (estimate.iter().zip(truth))
+        .map(|(e, t)| (e.x_m - t.x_m).powi(2) + (e.y_m - t.y_m).powi(2))
+        .sum();
+    (sum / truth.len() as f64).sqrt()
+}
+
+#[test]
+fn the_pose_graph_closes_the_second_lap_and_the_maps_are_redrawn_at_the_corrected_poses() {
+    let (cooperative, truth) = two_laps(Localisation::CooperativeScanMatching);
+    let (graph, _) = two_laps(Localisation::PoseGraph);
+    let (c, g) = (&cooperative.tracks["r1"], &graph.tracks["r1"]);
+    let (error_c, error_g) = (rms_m(&c.estimate, &truth), rms_m(&g.estimate, &truth));
+    assert!(g.closures().accepted >= 1, "{:?}", g.closures());
+    assert!(
+        error_g < error_c,
+        "RMS: pose graph {error_g:.3} m, cooperative {error_c:.3} m"
+    );
+    assert!(graph.redraws() >= 1, "the corrections reach the maps");
+    // The merged map is exactly the scans drawn at the final estimate.
+    let mut expected = mapping::OccupancyGrid::new(mapping::GridConfig::default());
+    for (scan, pose) in lap_scans(&truth).iter().zip(&g.estimate) {
+        expected.insert(pose, &crate::aggregator::scan_data(scan).beams);
+    }
+    assert_eq!(graph.merged.extent(), expected.extent());
+    assert!(
+        graph.merged.log_odds().cells == expected.log_odds().cells,
+        "redrawn map differs"
+    );
+}

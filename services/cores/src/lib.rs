@@ -12,6 +12,7 @@
 pub mod aggregator;
 pub mod convert;
 pub mod ranger;
+pub mod redraw;
 pub mod trainer;
 
 pub use aggregator::{AggregatorState, MergeError, TILE_CELLS, Track};

@@ -76,6 +76,9 @@ pub struct RobotMerge {
     pub merge_cost_ms: LatencyMs,
     /// Scan matching: matched, poor (seed kept), nothing to match.
     pub match_outcomes: MatchCounts,
+    /// The pose graph's loop closures and optimisations (`pose_graph` only).
+    #[serde(default)]
+    pub closures: mapping::ClosureCounts,
 }
 
 /// What the aggregator did.
@@ -106,6 +109,9 @@ pub struct AggregatorReport {
     /// The aggregator's own cost per scan (localise + merge into both maps), milliseconds.
     #[serde(default)]
     pub merge_cost_ms: LatencyMs,
+    /// Times the maps were redrawn from pose-graph-corrected poses (`pose_graph` only).
+    #[serde(default)]
+    pub map_redraws: u64,
 }
 
 /// Runs the aggregator until `shutdown`, then drains, writes the maps and the report.
@@ -206,6 +212,8 @@ impl Aggregator {
 
     /// Writes the final maps and fills in the per-robot figures.
     fn finish(&mut self) -> Result<()> {
+        self.state.settle();
+        self.report.map_redraws = self.state.redraws();
         self.write_maps()?;
         let (mut all_latencies, mut all_costs) = (Vec::new(), Vec::new());
         self.report.robots.clear();
@@ -219,6 +227,7 @@ impl Aggregator {
                 latency_ms: LatencyMs::of(&mut track.latencies_ns),
                 merge_cost_ms: LatencyMs::of(&mut track.merge_cost_ns),
                 match_outcomes: track.match_counts(),
+                closures: track.closures(),
             });
         }
         self.report.latency_ms = LatencyMs::of(&mut all_latencies);

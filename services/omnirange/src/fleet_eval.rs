@@ -25,12 +25,18 @@ pub struct FleetEvalArgs {
     #[arg(long, default_value = "1-5")]
     pub seeds: String,
     /// Localisation modes: `all` or a list of ground_truth, odometry, scan_matching,
-    /// cooperative_scan_matching.
+    /// cooperative_scan_matching, pose_graph.
     #[arg(long, default_value = "all")]
     pub localisation: String,
 }
 
-const MODES: [&str; 4] = ["ground_truth", "odometry", "scan_matching", "cooperative_scan_matching"];
+const MODES: [&str; 5] = [
+    "ground_truth",
+    "odometry",
+    "scan_matching",
+    "cooperative_scan_matching",
+    "pose_graph",
+];
 
 fn parse_seeds(text: &str) -> Result<Vec<u64>> {
     let bad = || format!("--seeds {text}: expected a range like 1-5 or a list like 1,7,9");

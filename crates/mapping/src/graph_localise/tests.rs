@@ -13,7 +13,16 @@ fn hall() -> Vec<[(f64, f64); 2]> {
     let mut walls = Vec::new();
     walls.extend(rect(0.0, 0.0, 14.0, 10.0));
     walls.extend(rect(4.0, 4.0, 10.0, 6.0));
-    for (x, y) in [(2.0, 0.6), (7.0, 0.4), (12.5, 1.2), (13.2, 5.0), (11.0, 9.3), (6.0, 9.5), (1.5, 8.8), (0.5, 5.5)] {
+    for (x, y) in [
+        (2.0, 0.6),
+        (7.0, 0.4),
+        (12.5, 1.2),
+        (13.2, 5.0),
+        (11.0, 9.3),
+        (6.0, 9.5),
+        (1.5, 8.8),
+        (0.5, 5.5),
+    ] {
         walls.extend(rect(x - 0.3, y - 0.3, x + 0.3, y + 0.3));
     }
     walls
@@ -41,7 +50,11 @@ fn scan(walls: &[[(f64, f64); 2]], pose: &Pose2) -> Vec<WeightedPoint> {
         }
         if nearest < 3.5 {
             let (x_m, y_m) = (nearest * bearing.cos(), nearest * bearing.sin());
-            points.push(WeightedPoint { x_m, y_m, weight: 400.0 });
+            points.push(WeightedPoint {
+                x_m,
+                y_m,
+                weight: 400.0,
+            });
         }
     }
     points
@@ -76,7 +89,11 @@ fn laps() -> (Vec<Pose2>, Vec<Pose2>) {
 }
 
 fn rms_m(a: &[Pose2], b: &[Pose2]) -> f64 {
-    let sum: f64 = a.iter().zip(b).map(|(p, q)| (p.x_m - q.x_m).powi(2) + (p.y_m - q.y_m).powi(2)).sum();
+    let sum: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| (p.x_m - q.x_m).powi(2) + (p.y_m - q.y_m).powi(2))
+        .sum();
     (sum / a.len() as f64).sqrt()
 }
 
@@ -94,8 +111,18 @@ fn revisits_close_loops_and_the_corrected_trajectory_beats_the_front_end_alone()
         front_poses.push(front.localise(*o, &points));
         graph.localise(*o, &points);
     }
-    let (odo, alone, with_graph) = (rms_m(&odometry, &truth), rms_m(&front_poses, &truth), rms_m(&graph.poses(), &truth));
-    eprintln!("odometry {odo:.3} m, front end {alone:.3} m, graph {with_graph:.3} m, {:?}", graph.closures);
+    let (odo, alone, with_graph) = (
+        rms_m(&odometry, &truth),
+        rms_m(&front_poses, &truth),
+        rms_m(&graph.poses(), &truth),
+    );
+    eprintln!(
+        "odometry {odo:.3} m, front end {alone:.3} m, graph {with_graph:.3} m, {:?}",
+        graph.closures
+    );
     assert!(graph.closures.accepted >= 1, "{:?}", graph.closures);
-    assert!(with_graph < 0.5 * alone, "odometry {odo:.3} m, front end {alone:.3} m, graph {with_graph:.3} m");
+    assert!(
+        with_graph < 0.5 * alone,
+        "odometry {odo:.3} m, front end {alone:.3} m, graph {with_graph:.3} m"
+    );
 }
