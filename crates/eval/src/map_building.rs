@@ -76,6 +76,8 @@ pub struct MappingRun {
     pub poor: usize,
     /// Scans not matched.
     pub unmatched: usize,
+    /// Loop closures tried / kept / refused by the match or by the graph (`graph_scan_matching`).
+    pub closures: mapping::ClosureCounts,
     /// The map.
     #[serde(skip)]
     pub grid: OccupancyGrid,
@@ -212,7 +214,8 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
                 o.heading_sigma_rad_per_sqrt_m,
                 o.rotation_sigma_rad_per_sqrt_rad,
             );
-            let (estimate, counts) = localise(localisation, sensor.range_sensor(), noise, data, &odometry, &truth);
+            let (estimate, counts, closures) =
+                localise(localisation, sensor.range_sensor(), noise, data, &odometry, &truth);
             // Drawn at the final poses (the graph moves earlier scans).
             let mut grid = OccupancyGrid::new(grid_config);
             for (pose, scan) in estimate.iter().zip(data) {
@@ -231,6 +234,7 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
                 matched: counts.matched as usize,
                 poor: counts.poor as usize,
                 unmatched: counts.unmatched as usize,
+                closures,
                 grid,
                 estimate,
             });
@@ -251,8 +255,8 @@ pub fn run_mapping(scenario: Scenario, robot: Option<&str>) -> Result<MappingRep
     })
 }
 
-/// Every scan's final pose by one localisation (the robot's known start: `truth[0]`), and the
-/// scan matcher's outcomes.
+/// Every scan's final pose by one localisation (the robot's known start: `truth[0]`), the scan
+/// matcher's outcomes and the pose graph's closures.
 fn localise(
     localisation: PoseSource,
     sensor: mapping::RangeSensor,
@@ -260,17 +264,17 @@ fn localise(
     data: &[ScanData],
     odometry: &[Pose2],
     truth: &[Pose2],
-) -> (Vec<Pose2>, mapping::MatchCounts) {
+) -> (Vec<Pose2>, mapping::MatchCounts, mapping::ClosureCounts) {
     let start = Some(truth[0]);
     let fused = MatcherConfig::fusing(sensor);
     match localisation {
-        PoseSource::GroundTruth => (truth.to_vec(), mapping::MatchCounts::default()),
+        PoseSource::GroundTruth => (truth.to_vec(), Default::default(), Default::default()),
         PoseSource::GraphScanMatching => {
             let mut graph = mapping::GraphLocaliser::new(fused, noise, mapping::GraphConfig::default(), start, None);
             for (scan, o) in data.iter().zip(odometry) {
-                graph.localise(*o, &scan.points);
+                graph.localise(*o, &scan.points, None);
             }
-            (graph.poses(), graph.counts())
+            (graph.poses(), graph.counts(), graph.closures)
         }
         PoseSource::ScanMatching | PoseSource::FusedScanMatching => {
             let mut localiser = if localisation == PoseSource::FusedScanMatching {
@@ -283,7 +287,7 @@ fn localise(
                 .zip(odometry)
                 .map(|(scan, o)| localiser.localise(*o, &scan.points))
                 .collect();
-            (poses, localiser.counts)
+            (poses, localiser.counts, Default::default())
         }
     }
 }
@@ -350,13 +354,13 @@ pub fn mapping_markdown(r: &MappingReport) -> String {
     );
     let _ = writeln!(
         out,
-        "| sensor | localisation | occupied precision | recall | F1 | free IoU | coverage | ATE RMSE | max error | RPE per m | matched / poor / unmatched |"
+        "| sensor | localisation | occupied precision | recall | F1 | free IoU | coverage | ATE RMSE | max error | RPE per m | matched / poor / unmatched | closures kept / tried |"
     );
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for run in &r.runs {
         let _ = writeln!(
             out,
-            "| {:?} | {:?} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} m | {:.3} m | {:.4} | {} / {} / {} |",
+            "| {:?} | {:?} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} m | {:.3} m | {:.4} | {} / {} / {} | {} / {} |",
             run.sensor,
             run.localisation,
             run.map.occupied_precision,
@@ -369,7 +373,9 @@ pub fn mapping_markdown(r: &MappingReport) -> String {
             run.trajectory.rpe_per_m,
             run.matched,
             run.poor,
-            run.unmatched
+            run.unmatched,
+            run.closures.accepted,
+            run.closures.tried
         );
     }
     let invisible: Vec<String> = r
@@ -401,7 +407,7 @@ pub fn mapping_markdown(r: &MappingReport) -> String {
     }
     let _ = writeln!(
         out,
-        "\nMaps: `map_{{omnicam,laser}}_{{ground_truth,scan_matching,fused_scan_matching}}.png` (obstacles black, cleared grey, free white, unknown blue-grey; true trajectory green, estimate red) with `.pgm` + `.yaml` for ROS map_server."
+        "\nMaps: `map_{{omnicam,laser}}_{{ground_truth,scan_matching,fused_scan_matching,graph_scan_matching}}.png` (obstacles black, cleared grey, free white, unknown blue-grey; true trajectory green, estimate red) with `.pgm` + `.yaml` for ROS map_server."
     );
     out
 }

@@ -33,6 +33,11 @@ pub struct GraphConfig {
     pub closure_information_scale: f64,
     /// χ² gate of the graph's consistency check (3 degrees of freedom).
     pub closure_chi2_gate: f64,
+    /// The front end's relative pose between two submaps is believed this share of the
+    /// odometry's covariance where every scan between them matched (the unmatched share keeps
+    /// the odometry's): scan-to-map matching drifts far less than the odometry, and a chain
+    /// as loose as the odometry lets a wrong closure bend it unnoticed.
+    pub matched_covariance_share: f64,
 }
 
 impl Default for GraphConfig {
@@ -46,6 +51,7 @@ impl Default for GraphConfig {
             closure_search_yaw_rad: 10f64.to_radians(),
             closure_information_scale: 0.1,
             closure_chi2_gate: 16.3,
+            matched_covariance_share: 0.05,
         }
     }
 }
@@ -65,6 +71,9 @@ pub struct ClosureCounts {
     pub optimisations: u64,
 }
 
+/// A closure match uses at most this many of a submap's points.
+const CLOSURE_POINTS: usize = 600;
+
 struct Submap {
     node: usize,
     first_scan: usize,
@@ -75,6 +84,8 @@ struct Submap {
 struct StoredScan {
     pose: Pose2,
     odometry: Pose2,
+    /// The front end matched it.
+    matched: bool,
     points: Vec<WeightedPoint>,
 }
 
@@ -89,7 +100,6 @@ pub struct GraphLocaliser {
     world: usize,
     submaps: Vec<Submap>,
     scans: Vec<StoredScan>,
-    reference: Option<ScanMatcher>,
     /// What the back end did.
     pub closures: ClosureCounts,
 }
@@ -117,9 +127,45 @@ fn scaled(m: &Mat3, s: f64) -> Mat3 {
     std::array::from_fn(|i| std::array::from_fn(|j| s * m[i][j]))
 }
 
+/// A closure match, verified: the same points matched again from seeds half a search window
+/// away on each side must land on the same pose (5 cm, 1°). A place that looks alike at two
+/// offsets (the two sides of a hedge, a row of equal shelves) fails this and is refused as
+/// [`MatchOutcome::Poor`].
+fn verified_match(
+    matcher: &ScanMatcher,
+    search: &MatcherConfig,
+    seed: &Pose2,
+    points: &[WeightedPoint],
+    config: &GraphConfig,
+) -> MatchOutcome {
+    let outcome = matcher.match_scan_with(search, seed, points);
+    let MatchOutcome::Matched {
+        pose, inlier_fraction, ..
+    } = outcome
+    else {
+        return outcome;
+    };
+    let d = 0.5 * config.closure_search_m;
+    let agrees = [(d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d)].iter().all(|&(dx, dy)| {
+        let shifted = seed.compose(&Pose2::new(dx, dy, 0.0));
+        match matcher.match_scan_with(search, &shifted, points) {
+            MatchOutcome::Matched { pose: other, .. } => {
+                let diff = pose.between(&other);
+                diff.x_m.hypot(diff.y_m) <= 0.05 && diff.yaw_rad.abs() <= 1f64.to_radians()
+            }
+            _ => false,
+        }
+    });
+    if agrees {
+        outcome
+    } else {
+        MatchOutcome::Poor { pose, inlier_fraction }
+    }
+}
+
 impl GraphLocaliser {
     /// A localiser whose first scan sits at `start` (`None`: at its odometry pose); `reference`:
-    /// other robots' scans in the common frame, matched against by the front end and by closures.
+    /// other robots' scans in the common frame so far, which the front end matches against.
     pub fn new(
         front_config: MatcherConfig,
         noise: OdometryNoise,
@@ -133,7 +179,7 @@ impl GraphLocaliser {
         }
         let mut graph = PoseGraph::default();
         let world = graph.add_node(Pose2::new(0.0, 0.0, 0.0), true);
-        let mut localiser = Self {
+        Self {
             front,
             front_config,
             noise,
@@ -142,14 +188,8 @@ impl GraphLocaliser {
             world,
             submaps: Vec::new(),
             scans: Vec::new(),
-            reference: reference.cloned(),
             closures: ClosureCounts::default(),
-        };
-        let closure_config = localiser.closure_config();
-        if let Some(reference) = localiser.reference.as_mut() {
-            reference.config = closure_config;
         }
-        localiser
     }
 
     /// The front end's match outcomes.
@@ -157,13 +197,9 @@ impl GraphLocaliser {
         self.front.counts
     }
 
-    /// Adds another robot's scan to the reference (front end and closures).
+    /// Adds another robot's scan to the map the front end matches against.
     pub fn add_reference(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
         self.front.add_reference(pose, points);
-        let config = self.closure_config();
-        self.reference
-            .get_or_insert_with(|| ScanMatcher::new(config))
-            .add(pose, points);
     }
 
     /// Every scan's pose so far, corrected by the graph.
@@ -172,19 +208,28 @@ impl GraphLocaliser {
     }
 
     /// Localises one scan (see [`ScanLocaliser::localise`]); returns its pose and whether the
-    /// graph moved earlier scans (then [`Self::poses`] has their corrected poses).
-    pub fn localise(&mut self, odometry: Pose2, points: &[WeightedPoint]) -> (Pose2, bool) {
+    /// graph moved earlier scans (then [`Self::poses`] has their corrected poses). `reference`:
+    /// the other robots' scans (as added by [`Self::add_reference`]), for closures where the
+    /// robot re-enters their map.
+    pub fn localise(
+        &mut self,
+        odometry: Pose2,
+        points: &[WeightedPoint],
+        reference: Option<&ScanMatcher>,
+    ) -> (Pose2, bool) {
+        let matched_before = self.front.counts.matched;
         let pose = self.front.localise(odometry, points);
         let k = self.scans.len();
         self.scans.push(StoredScan {
             pose,
             odometry,
+            matched: self.front.counts.matched > matched_before,
             points: points.to_vec(),
         });
         let mut corrected = false;
         if k % self.config.submap_scans.max(1) == 0 {
             if !self.submaps.is_empty() {
-                corrected = self.close_last_submap();
+                corrected = self.close_last_submap(reference);
             }
             self.open_submap(k);
         }
@@ -207,7 +252,7 @@ impl GraphLocaliser {
         } else if let Some(previous) = self.submaps.last() {
             let from = previous.node;
             let measured = self.graph.poses[from].between(&pose);
-            let covariance = self.odometry_covariance(previous.first_scan, first_scan);
+            let covariance = self.chain_covariance(previous.first_scan, first_scan);
             if let Some(information) = inverse(&covariance) {
                 self.graph.add_edge(Edge {
                     from,
@@ -225,18 +270,22 @@ impl GraphLocaliser {
         });
     }
 
-    /// The odometry's covariance of scan `to`'s pose in scan `from`'s frame.
-    fn odometry_covariance(&self, from: usize, to: usize) -> Mat3 {
+    /// The covariance of scan `to`'s pose in scan `from`'s frame as the front end found it:
+    /// the odometry's, shrunk where the scans between matched.
+    fn chain_covariance(&self, from: usize, to: usize) -> Mat3 {
         let mut filter = PoseFilter::at(Pose2::new(0.0, 0.0, 0.0));
-        for w in self.scans[from..=to].windows(2) {
+        let span = &self.scans[from..=to];
+        for w in span.windows(2) {
             filter.predict(&w[0].odometry.between(&w[1].odometry), &self.noise);
         }
-        filter.covariance
+        let unmatched = span[1..].iter().filter(|s| !s.matched).count() as f64 / (span.len() - 1).max(1) as f64;
+        let share = self.config.matched_covariance_share;
+        scaled(&filter.covariance, share + (1.0 - share) * unmatched)
     }
 
     /// Closes the last submap (all scans but the newest), looks for closures, optimises if it
     /// found one and applies the correction. True if poses moved.
-    fn close_last_submap(&mut self) -> bool {
+    fn close_last_submap(&mut self, reference: Option<&ScanMatcher>) -> bool {
         let last = self.submaps.len() - 1;
         let origin = self.graph.poses[self.submaps[last].node];
         let end = self.scans.len() - 1;
@@ -246,10 +295,16 @@ impl GraphLocaliser {
             .collect();
         let mut matcher = ScanMatcher::new(self.closure_config());
         matcher.add(&Pose2::new(0.0, 0.0, 0.0), &points);
-        let mut added = self.revisit_closures(last, &points);
-        added |= self.reference_closure(last, &points);
+        // Matched with at most CLOSURE_POINTS of its points (the cost of a closure match grows
+        // with them; the map side keeps all).
+        let step = points.len().div_ceil(CLOSURE_POINTS).max(1);
+        let sample: Vec<WeightedPoint> = points.iter().step_by(step).copied().collect();
+        let mut added = self.revisit_closures(last, &sample);
+        if let Some(reference) = reference.filter(|r| !r.is_empty()) {
+            added |= self.reference_closure(last, &sample, reference);
+        }
         self.submaps[last].closed = Some((points, matcher));
-        added && self.optimise()
+        added && self.optimise(reference)
     }
 
     fn closure_config(&self) -> MatcherConfig {
@@ -274,19 +329,17 @@ impl GraphLocaliser {
                 continue;
             };
             let seed = origin_s.between(&origin_c);
-            let outcome = matcher.match_scan(&seed, points);
+            let outcome = verified_match(matcher, &matcher.config, &seed, points, &self.config);
             added |= self.add_closure(node_s, node_c, &outcome);
         }
         added
     }
 
-    /// Matches submap `c`'s points against the other robots' reference map, if it covers them.
-    fn reference_closure(&mut self, c: usize, points: &[WeightedPoint]) -> bool {
+    /// Matches submap `c`'s points against the other robots' reference map.
+    fn reference_closure(&mut self, c: usize, points: &[WeightedPoint], reference: &ScanMatcher) -> bool {
         let node_c = self.submaps[c].node;
-        let Some(reference) = self.reference.as_ref() else {
-            return false;
-        };
-        let outcome = reference.match_scan(&self.graph.poses[node_c], points);
+        let search = self.closure_config();
+        let outcome = verified_match(reference, &search, &self.graph.poses[node_c], points, &self.config);
         self.add_closure(self.world, node_c, &outcome)
     }
 
@@ -318,8 +371,9 @@ impl GraphLocaliser {
     }
 
     /// Optimises the graph and moves every scan with its submap's origin; rebuilds the front
-    /// end's map. True if poses moved.
-    fn optimise(&mut self) -> bool {
+    /// end's map (the reference and the robot's scans) if a scan moved by more than 1 cm or
+    /// 0.2°. True if poses moved.
+    fn optimise(&mut self, reference: Option<&ScanMatcher>) -> bool {
         let before: Vec<Pose2> = self.submaps.iter().map(|s| self.graph.poses[s.node]).collect();
         let result = self.graph.optimise(10);
         self.closures.optimisations += 1;
@@ -327,23 +381,29 @@ impl GraphLocaliser {
         self.closures.refused_by_graph += result.rejected.len() as u64;
         let mut bounds: Vec<usize> = self.submaps.iter().map(|s| s.first_scan).collect();
         bounds.push(self.scans.len());
+        let mut moved = false;
         for (i, submap) in self.submaps.iter().enumerate() {
             let delta = self.graph.poses[submap.node].compose(&before[i].inverse());
             for scan in &mut self.scans[bounds[i]..bounds[i + 1]] {
-                scan.pose = delta.compose(&scan.pose);
+                let corrected = delta.compose(&scan.pose);
+                let step = scan.pose.between(&corrected);
+                moved |= step.x_m.hypot(step.y_m) > 0.01 || step.yaw_rad.abs() > 0.2f64.to_radians();
+                scan.pose = corrected;
             }
         }
-        let mut map = self
-            .reference
-            .clone()
-            .unwrap_or_else(|| ScanMatcher::new(self.front_config));
-        map.config = self.front_config;
-        for scan in &self.scans {
-            map.add(&scan.pose, &scan.points);
-        }
         let last = self.scans.last().map_or(Pose2::new(0.0, 0.0, 0.0), |s| s.pose);
-        self.front.rebase(map, last);
-        true
+        if moved {
+            let mut map = reference
+                .cloned()
+                .unwrap_or_else(|| ScanMatcher::new(self.front_config));
+            for scan in &self.scans {
+                map.add(&scan.pose, &scan.points);
+            }
+            self.front.rebase(Some(map), last);
+        } else {
+            self.front.rebase(None, last);
+        }
+        moved
     }
 }
 

@@ -93,13 +93,15 @@ impl ScanLocaliser {
         self
     }
 
-    /// After a back end moved the scans: `map` (the reference and the robot's scans at their
-    /// corrected poses; this localiser's matcher settings stay) to match against from now on,
-    /// and the corrected pose of the last scan.
-    pub fn rebase(&mut self, map: ScanMatcher, last_pose: Pose2) {
-        let config = self.matcher.config;
-        self.matcher = map;
-        self.matcher.config = config;
+    /// After a back end moved the scans: the corrected pose of the last scan, and (if given)
+    /// `map` — the reference and the robot's scans at their corrected poses; this localiser's
+    /// matcher settings stay — to match against from now on.
+    pub fn rebase(&mut self, map: Option<ScanMatcher>, last_pose: Pose2) {
+        if let Some(map) = map {
+            let config = self.matcher.config;
+            self.matcher = map;
+            self.matcher.config = config;
+        }
         if let Some((pose, _)) = self.last.as_mut() {
             *pose = last_pose;
         }

@@ -220,6 +220,12 @@ impl ScanMatcher {
 
     /// Matches a scan against the map, starting from `seed` (the INS/odometry prediction).
     pub fn match_scan(&self, seed: &Pose2, scan: &[WeightedPoint]) -> MatchOutcome {
+        self.match_scan_with(&self.config, seed, scan)
+    }
+
+    /// The same with other search settings (window, kernel, thresholds; the map's own cell
+    /// sizes and spread stay those it was built with).
+    pub fn match_scan_with(&self, c: &MatcherConfig, seed: &Pose2, scan: &[WeightedPoint]) -> MatchOutcome {
         let scan: Vec<WeightedPoint> = scan
             .iter()
             .copied()
@@ -228,14 +234,14 @@ impl ScanMatcher {
         if self.is_empty() {
             return MatchOutcome::NoMap;
         }
-        if scan.len() < self.config.min_points || !seed.is_finite() {
+        if scan.len() < c.min_points || !seed.is_finite() {
             return MatchOutcome::TooFewPoints(scan.len());
         }
-        let start = self.correlative(seed, &scan);
-        let pose = keep_seed_along_weak_direction(seed, self.icp(start, &scan), &scan, self.config.degenerate_ratio);
-        let inlier_fraction = self.inlier_fraction(&pose, &scan);
-        if inlier_fraction >= self.config.min_inlier_fraction {
-            let information = self.information(&pose, &scan);
+        let start = self.correlative(c, seed, &scan);
+        let pose = keep_seed_along_weak_direction(seed, self.icp(c, start, &scan), &scan, c.degenerate_ratio);
+        let inlier_fraction = self.inlier_fraction(c, &pose, &scan);
+        if inlier_fraction >= c.min_inlier_fraction {
+            let information = self.information(c, &pose, &scan);
             MatchOutcome::Matched {
                 pose,
                 inlier_fraction,
@@ -247,8 +253,7 @@ impl ScanMatcher {
     }
 
     /// The best pose of a grid around the seed, scored on the likelihood field.
-    fn correlative(&self, seed: &Pose2, scan: &[WeightedPoint]) -> Pose2 {
-        let c = &self.config;
+    fn correlative(&self, c: &MatcherConfig, seed: &Pose2, scan: &[WeightedPoint]) -> Pose2 {
         let l = &self.likelihood;
         let n_xy = (c.search_xy_m / c.search_xy_step_m).round() as i64;
         let n_yaw = (c.search_yaw_rad / c.search_yaw_step_rad).round() as i64;
@@ -327,11 +332,11 @@ impl ScanMatcher {
     }
 
     /// Weighted point-to-point ICP from `start`.
-    fn icp(&self, start: Pose2, scan: &[WeightedPoint]) -> Pose2 {
-        let reach2 = self.config.point_cell_m.powi(2);
+    fn icp(&self, c: &MatcherConfig, start: Pose2, scan: &[WeightedPoint]) -> Pose2 {
+        let reach2 = c.point_cell_m.powi(2);
         let mut pose = start;
         let mut pairs = Vec::with_capacity(scan.len());
-        for _ in 0..self.config.icp_iterations {
+        for _ in 0..c.icp_iterations {
             let (mut sw, mut sx, mut sy, mut tx, mut ty) = (0.0, 0.0, 0.0, 0.0, 0.0);
             pairs.clear();
             for p in scan {
@@ -339,7 +344,7 @@ impl ScanMatcher {
                 if let Some((qx, qy, d2)) = self.nearest(x, y)
                     && d2 <= reach2
                 {
-                    let w = p.weight * self.kernel(d2);
+                    let w = p.weight * Self::kernel(c, d2);
                     pairs.push((x, y, qx, qy, w));
                     sw += w;
                     sx += w * x;
@@ -348,7 +353,7 @@ impl ScanMatcher {
                     ty += w * qy;
                 }
             }
-            if pairs.len() < self.config.min_points || sw <= 0.0 {
+            if pairs.len() < c.min_points || sw <= 0.0 {
                 break;
             }
             let (sx, sy, tx, ty) = (sx / sw, sy / sw, tx / sw, ty / sw);
@@ -373,8 +378,8 @@ impl ScanMatcher {
     }
 
     /// The share of a pair's weight the robust kernel keeps at squared distance `d2`.
-    fn kernel(&self, d2: f64) -> f64 {
-        let c2 = self.config.cauchy_m.powi(2);
+    fn kernel(c: &MatcherConfig, d2: f64) -> f64 {
+        let c2 = c.cauchy_m.powi(2);
         if c2 > 0.0 { c2 / (c2 + d2) } else { 1.0 }
     }
 
@@ -382,8 +387,8 @@ impl ScanMatcher {
     /// derivative in (x, y, yaw) of the point's distance to the map's surface (its normal from
     /// the map points around it: averaged, so a noisy scan does not invent constraints), w the
     /// point's weight through the robust kernel; times `information_scale`.
-    fn information(&self, pose: &Pose2, scan: &[WeightedPoint]) -> Mat3 {
-        let limit2 = self.config.inlier_m.powi(2);
+    fn information(&self, c: &MatcherConfig, pose: &Pose2, scan: &[WeightedPoint]) -> Mat3 {
+        let limit2 = c.inlier_m.powi(2);
         let mut h = [[0.0; 3]; 3];
         for p in scan {
             let (x, y) = pose.apply(p.x_m, p.y_m);
@@ -396,7 +401,7 @@ impl ScanMatcher {
             // The point relative to the robot (for the yaw derivative).
             let (rx, ry) = (x - pose.x_m, y - pose.y_m);
             let j = [wx, wy, wx * -ry + wy * rx];
-            let weight = p.weight * self.kernel(d2) * self.config.information_scale;
+            let weight = p.weight * Self::kernel(c, d2) * c.information_scale;
             for (a, row) in h.iter_mut().enumerate() {
                 for (b, v) in row.iter_mut().enumerate() {
                     *v += weight * j[a] * j[b];
@@ -434,8 +439,8 @@ impl ScanMatcher {
         (strong > 0.0 && weak <= 0.1 * strong).then_some(normal)
     }
 
-    fn inlier_fraction(&self, pose: &Pose2, scan: &[WeightedPoint]) -> f64 {
-        let limit2 = self.config.inlier_m.powi(2);
+    fn inlier_fraction(&self, c: &MatcherConfig, pose: &Pose2, scan: &[WeightedPoint]) -> f64 {
+        let limit2 = c.inlier_m.powi(2);
         let (mut inside, mut total) = (0.0, 0.0);
         for p in scan {
             let (x, y) = pose.apply(p.x_m, p.y_m);

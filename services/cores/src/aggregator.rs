@@ -199,7 +199,8 @@ impl AggregatorState {
             (Localisation::GroundTruth, _) => scan.ground_truth_pose.map_or(odometry, Pose2::from),
             (_, Some(Localiser::Step(localiser))) => localiser.localise(odometry, &points),
             (_, Some(Localiser::Graph(localiser))) => {
-                let (pose, moved) = localiser.localise(odometry, &points);
+                let reference = Some(&self.laser_reference);
+                let (pose, moved) = localiser.localise(odometry, &points, reference);
                 if moved {
                     let poses = localiser.poses();
                     let n = track.estimate.len();
