@@ -272,7 +272,7 @@ fn localise(
         PoseSource::GraphScanMatching => {
             let mut graph = mapping::GraphLocaliser::new(fused, noise, mapping::GraphConfig::default(), start, None);
             for (scan, o) in data.iter().zip(odometry) {
-                graph.localise(*o, &scan.points, None);
+                graph.localise_and_close(*o, &scan.points, None);
             }
             (graph.poses(), graph.counts(), graph.closures)
         }

@@ -13,6 +13,7 @@ use crate::pose_filter::{Mat3, OdometryNoise, PoseFilter, inverse};
 use crate::pose_graph::{Edge, Kernel, PoseGraph};
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// The back end's settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -78,7 +79,7 @@ struct Submap {
     node: usize,
     first_scan: usize,
     /// Its scans' points in its origin's frame, and a matcher over them (once closed).
-    closed: Option<(Vec<WeightedPoint>, ScanMatcher)>,
+    closed: Option<(Arc<Vec<WeightedPoint>>, Arc<ScanMatcher>)>,
 }
 
 struct StoredScan {
@@ -86,7 +87,7 @@ struct StoredScan {
     odometry: Pose2,
     /// The front end matched it.
     matched: bool,
-    points: Vec<WeightedPoint>,
+    points: Arc<Vec<WeightedPoint>>,
 }
 
 /// One robot's localiser: fused front end, submaps, pose graph.
@@ -100,6 +101,10 @@ pub struct GraphLocaliser {
     world: usize,
     submaps: Vec<Submap>,
     scans: Vec<StoredScan>,
+    /// Closed submaps whose closure search has not run yet.
+    pending: Vec<usize>,
+    /// A job's result is awaited.
+    job_out: bool,
     /// What the back end did.
     pub closures: ClosureCounts,
 }
@@ -188,6 +193,8 @@ impl GraphLocaliser {
             world,
             submaps: Vec::new(),
             scans: Vec::new(),
+            pending: Vec::new(),
+            job_out: false,
             closures: ClosureCounts::default(),
         }
     }
@@ -207,16 +214,9 @@ impl GraphLocaliser {
         self.scans.iter().map(|s| s.pose).collect()
     }
 
-    /// Localises one scan (see [`ScanLocaliser::localise`]); returns its pose and whether the
-    /// graph moved earlier scans (then [`Self::poses`] has their corrected poses). `reference`:
-    /// the other robots' scans (as added by [`Self::add_reference`]), for closures where the
-    /// robot re-enters their map.
-    pub fn localise(
-        &mut self,
-        odometry: Pose2,
-        points: &[WeightedPoint],
-        reference: Option<&ScanMatcher>,
-    ) -> (Pose2, bool) {
+    /// Localises one scan with the front end (see [`ScanLocaliser::localise`]) and keeps it in
+    /// its submap; a submap that fills up waits for the next [`Self::closure_job`].
+    pub fn localise(&mut self, odometry: Pose2, points: &[WeightedPoint]) -> Pose2 {
         let matched_before = self.front.counts.matched;
         let pose = self.front.localise(odometry, points);
         let k = self.scans.len();
@@ -224,16 +224,15 @@ impl GraphLocaliser {
             pose,
             odometry,
             matched: self.front.counts.matched > matched_before,
-            points: points.to_vec(),
+            points: Arc::new(points.to_vec()),
         });
-        let mut corrected = false;
         if k % self.config.submap_scans.max(1) == 0 {
             if !self.submaps.is_empty() {
-                corrected = self.close_last_submap(reference);
+                self.close_last_submap();
             }
             self.open_submap(k);
         }
-        (self.scans[k].pose, corrected)
+        pose
     }
 
     fn open_submap(&mut self, first_scan: usize) {
@@ -283,9 +282,9 @@ impl GraphLocaliser {
         scaled(&filter.covariance, share + (1.0 - share) * unmatched)
     }
 
-    /// Closes the last submap (all scans but the newest), looks for closures, optimises if it
-    /// found one and applies the correction. True if poses moved.
-    fn close_last_submap(&mut self, reference: Option<&ScanMatcher>) -> bool {
+    /// Closes the last submap (all scans but the newest): its points in its origin's frame and
+    /// a matcher over them; its closure search waits for the next job.
+    fn close_last_submap(&mut self) {
         let last = self.submaps.len() - 1;
         let origin = self.graph.poses[self.submaps[last].node];
         let end = self.scans.len() - 1;
@@ -295,16 +294,8 @@ impl GraphLocaliser {
             .collect();
         let mut matcher = ScanMatcher::new(self.closure_config());
         matcher.add(&Pose2::new(0.0, 0.0, 0.0), &points);
-        // Matched with at most CLOSURE_POINTS of its points (the cost of a closure match grows
-        // with them; the map side keeps all).
-        let step = points.len().div_ceil(CLOSURE_POINTS).max(1);
-        let sample: Vec<WeightedPoint> = points.iter().step_by(step).copied().collect();
-        let mut added = self.revisit_closures(last, &sample);
-        if let Some(reference) = reference.filter(|r| !r.is_empty()) {
-            added |= self.reference_closure(last, &sample, reference);
-        }
-        self.submaps[last].closed = Some((points, matcher));
-        added && self.optimise(reference)
+        self.submaps[last].closed = Some((Arc::new(points), Arc::new(matcher)));
+        self.pending.push(last);
     }
 
     fn closure_config(&self) -> MatcherConfig {
@@ -316,94 +307,267 @@ impl GraphLocaliser {
         }
     }
 
-    /// Matches submap `c`'s points against each older submap near it; adds the good matches.
-    fn revisit_closures(&mut self, c: usize, points: &[WeightedPoint]) -> bool {
-        let node_c = self.submaps[c].node;
-        let origin_c = self.graph.poses[node_c];
-        let mut added = false;
-        for s in 0..c.saturating_sub(self.config.closure_min_gap.max(1) - 1) {
-            let node_s = self.submaps[s].node;
-            let origin_s = self.graph.poses[node_s];
-            let near = (origin_s.x_m - origin_c.x_m).hypot(origin_s.y_m - origin_c.y_m) <= self.config.closure_radius_m;
-            let Some((_, matcher)) = self.submaps[s].closed.as_ref().filter(|_| near) else {
+    /// The closure search for the submaps closed since the last job, with a snapshot of the
+    /// graph and the scans — or `None` if there is nothing to search or a job is out (its
+    /// result not yet applied). `reference`: the other robots' scans, for closures where the
+    /// robot re-enters their map (copied into the job). Run it anywhere ([`ClosureJob::run`]),
+    /// then [`Self::apply`] its result.
+    pub fn closure_job(&mut self, reference: Option<&ScanMatcher>) -> Option<ClosureJob> {
+        if self.job_out || self.pending.is_empty() {
+            return None;
+        }
+        let mut closing = Vec::new();
+        for c in std::mem::take(&mut self.pending) {
+            let node = self.submaps[c].node;
+            let origin = self.graph.poses[node];
+            let Some((points, _)) = self.submaps[c].closed.as_ref() else {
                 continue;
             };
-            let seed = origin_s.between(&origin_c);
-            let outcome = verified_match(matcher, &matcher.config, &seed, points, &self.config);
-            added |= self.add_closure(node_s, node_c, &outcome);
+            // Matched with at most CLOSURE_POINTS of its points (a closure match costs in
+            // proportion to them; the map side keeps all).
+            let step = points.len().div_ceil(CLOSURE_POINTS).max(1);
+            let sample: Vec<WeightedPoint> = points.iter().step_by(step).copied().collect();
+            let candidates = (0..c.saturating_sub(self.config.closure_min_gap.max(1) - 1))
+                .filter_map(|s| {
+                    let o = self.graph.poses[self.submaps[s].node];
+                    let near = (o.x_m - origin.x_m).hypot(o.y_m - origin.y_m) <= self.config.closure_radius_m;
+                    let (_, matcher) = self.submaps[s].closed.as_ref().filter(|_| near)?;
+                    Some((self.submaps[s].node, Arc::clone(matcher)))
+                })
+                .collect();
+            closing.push(Closing {
+                node,
+                sample,
+                candidates,
+            });
         }
-        added
+        self.job_out = true;
+        let node_of_scan = self.node_of_scan();
+        Some(ClosureJob {
+            graph: self.graph.clone(),
+            world: self.world,
+            closing,
+            reference: reference.filter(|r| !r.is_empty()).cloned(),
+            scans: (self.scans.iter().zip(node_of_scan))
+                .map(|(s, node)| (s.pose, Arc::clone(&s.points), node))
+                .collect(),
+            config: self.config,
+            search: self.closure_config(),
+            front_config: self.front_config,
+        })
     }
 
-    /// Matches submap `c`'s points against the other robots' reference map.
-    fn reference_closure(&mut self, c: usize, points: &[WeightedPoint], reference: &ScanMatcher) -> bool {
-        let node_c = self.submaps[c].node;
-        let search = self.closure_config();
-        let outcome = verified_match(reference, &search, &self.graph.poses[node_c], points, &self.config);
-        self.add_closure(self.world, node_c, &outcome)
-    }
-
-    fn add_closure(&mut self, from: usize, to: usize, outcome: &MatchOutcome) -> bool {
-        self.closures.tried += 1;
-        match *outcome {
-            MatchOutcome::Matched {
-                pose,
-                inlier_fraction,
-                information,
-            } if inlier_fraction >= self.config.closure_min_inlier_fraction => {
-                self.graph.add_edge(Edge {
-                    from,
-                    to,
-                    measured: pose,
-                    information: scaled(&information, self.config.closure_information_scale),
-                    kernel: Kernel::Checked {
-                        chi2_gate: self.config.closure_chi2_gate,
-                    },
-                });
-                self.closures.accepted += 1;
-                true
-            }
-            _ => {
-                self.closures.refused_by_match += 1;
-                false
-            }
-        }
-    }
-
-    /// Optimises the graph and moves every scan with its submap's origin; rebuilds the front
-    /// end's map (the reference and the robot's scans) if a scan moved by more than 1 cm or
-    /// 0.2°. True if poses moved.
-    fn optimise(&mut self, reference: Option<&ScanMatcher>) -> bool {
-        let before: Vec<Pose2> = self.submaps.iter().map(|s| self.graph.poses[s.node]).collect();
-        let result = self.graph.optimise(10);
-        self.closures.optimisations += 1;
-        self.closures.accepted -= result.rejected.len() as u64;
-        self.closures.refused_by_graph += result.rejected.len() as u64;
-        let mut bounds: Vec<usize> = self.submaps.iter().map(|s| s.first_scan).collect();
-        bounds.push(self.scans.len());
-        let mut moved = false;
+    /// Each scan's submap origin node.
+    fn node_of_scan(&self) -> Vec<usize> {
+        let mut nodes = Vec::with_capacity(self.scans.len());
         for (i, submap) in self.submaps.iter().enumerate() {
-            let delta = self.graph.poses[submap.node].compose(&before[i].inverse());
-            for scan in &mut self.scans[bounds[i]..bounds[i + 1]] {
-                let corrected = delta.compose(&scan.pose);
-                let step = scan.pose.between(&corrected);
-                moved |= step.x_m.hypot(step.y_m) > 0.01 || step.yaw_rad.abs() > 0.2f64.to_radians();
-                scan.pose = corrected;
-            }
+            let end = self.submaps.get(i + 1).map_or(self.scans.len(), |n| n.first_scan);
+            nodes.extend(std::iter::repeat_n(submap.node, end - submap.first_scan));
+        }
+        nodes
+    }
+
+    /// Applies a job's result: its closures and optimised poses join the graph (nodes added
+    /// since its snapshot follow the newest snapshot node), every scan moves with its submap's
+    /// origin and the front end matches against the rebuilt map from now on. True if scans
+    /// moved (then [`Self::poses`] has their corrected poses).
+    pub fn apply(&mut self, result: ClosureResult) -> bool {
+        self.job_out = false;
+        let ClosureResult {
+            graph,
+            before,
+            counts,
+            front_map,
+            snapshot_scans,
+            snapshot_edges,
+        } = result;
+        self.closures.tried += counts.tried;
+        self.closures.accepted += counts.accepted;
+        self.closures.refused_by_match += counts.refused_by_match;
+        self.closures.refused_by_graph += counts.refused_by_graph;
+        self.closures.optimisations += counts.optimisations;
+        if counts.optimisations == 0 {
+            return false;
+        }
+        let deltas: Vec<Pose2> = (graph.poses.iter().zip(&before))
+            .map(|(after, b)| after.compose(&b.inverse()))
+            .collect();
+        let newest = deltas.last().copied().unwrap_or(Pose2::new(0.0, 0.0, 0.0));
+        let node_of_scan = self.node_of_scan();
+        self.graph = self.graph.rebased_on(graph, before.len(), snapshot_edges, &newest);
+        for (scan, node) in self.scans.iter_mut().zip(node_of_scan) {
+            scan.pose = deltas.get(node).unwrap_or(&newest).compose(&scan.pose);
         }
         let last = self.scans.last().map_or(Pose2::new(0.0, 0.0, 0.0), |s| s.pose);
-        if moved {
-            let mut map = reference
-                .cloned()
-                .unwrap_or_else(|| ScanMatcher::new(self.front_config));
-            for scan in &self.scans {
+        let map = front_map.map(|mut map| {
+            for scan in &self.scans[snapshot_scans..] {
                 map.add(&scan.pose, &scan.points);
             }
-            self.front.rebase(Some(map), last);
-        } else {
-            self.front.rebase(None, last);
-        }
+            map
+        });
+        let moved = map.is_some();
+        self.front.rebase(map, last);
         moved
+    }
+
+    /// Forgets a job whose result will never come (its thread failed); its submaps are not
+    /// searched again.
+    pub fn abandon_job(&mut self) {
+        self.job_out = false;
+    }
+
+    /// Localises one scan and runs any closure search at once (no thread: the map-building
+    /// experiment and tests); returns the pose and whether earlier scans moved.
+    pub fn localise_and_close(
+        &mut self,
+        odometry: Pose2,
+        points: &[WeightedPoint],
+        reference: Option<&ScanMatcher>,
+    ) -> (Pose2, bool) {
+        let pose = self.localise(odometry, points);
+        let moved = self.closure_job(reference).is_some_and(|job| self.apply(job.run()));
+        (self.scans.last().map_or(pose, |s| s.pose), moved)
+    }
+}
+
+/// One submap's closure search.
+struct Closing {
+    node: usize,
+    sample: Vec<WeightedPoint>,
+    /// Older submaps near it: their origin node and matcher.
+    candidates: Vec<(usize, Arc<ScanMatcher>)>,
+}
+
+/// A closure search with what it needs, detached from the localiser so that it can run on
+/// another thread while the robot's scans go on merging.
+pub struct ClosureJob {
+    graph: PoseGraph,
+    world: usize,
+    closing: Vec<Closing>,
+    reference: Option<ScanMatcher>,
+    /// Every scan: pose, points, its submap's origin node.
+    scans: Vec<(Pose2, Arc<Vec<WeightedPoint>>, usize)>,
+    config: GraphConfig,
+    search: MatcherConfig,
+    front_config: MatcherConfig,
+}
+
+impl std::fmt::Debug for ClosureJob {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ClosureJob")
+            .field("submaps", &self.closing.len())
+            .field("scans", &self.scans.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// What a closure search found, for [`GraphLocaliser::apply`].
+#[derive(Debug)]
+pub struct ClosureResult {
+    graph: PoseGraph,
+    /// The snapshot's node poses before the optimisation.
+    before: Vec<Pose2>,
+    counts: ClosureCounts,
+    /// The front end's map rebuilt at the corrected poses, if any scan moved.
+    front_map: Option<ScanMatcher>,
+    snapshot_scans: usize,
+    snapshot_edges: usize,
+}
+
+impl ClosureJob {
+    /// Matches each closed submap against the older submaps near it and the reference, adds
+    /// the verified matches as checked edges, optimises if it added any and rebuilds the front
+    /// end's map if a scan moved by more than 1 cm or 0.2°.
+    pub fn run(self) -> ClosureResult {
+        let Self {
+            mut graph,
+            world,
+            closing,
+            reference,
+            scans,
+            config,
+            search,
+            front_config,
+        } = self;
+        let before = graph.poses.clone();
+        let snapshot_edges = graph.edges.len();
+        let mut counts = ClosureCounts::default();
+        let mut added = false;
+        for c in &closing {
+            let origin_c = graph.poses[c.node];
+            for (node_s, matcher) in &c.candidates {
+                let seed = graph.poses[*node_s].between(&origin_c);
+                let outcome = verified_match(matcher, &matcher.config, &seed, &c.sample, &config);
+                added |= add_closure(&mut graph, &mut counts, &config, *node_s, c.node, &outcome);
+            }
+            if let Some(reference) = &reference {
+                let outcome = verified_match(reference, &search, &origin_c, &c.sample, &config);
+                added |= add_closure(&mut graph, &mut counts, &config, world, c.node, &outcome);
+            }
+        }
+        let mut front_map = None;
+        if added {
+            let result = graph.optimise(10);
+            counts.optimisations += 1;
+            counts.accepted -= result.rejected.len() as u64;
+            counts.refused_by_graph += result.rejected.len() as u64;
+            let corrected: Vec<Pose2> = (scans.iter())
+                .map(|(pose, _, node)| graph.poses[*node].compose(&before[*node].inverse()).compose(pose))
+                .collect();
+            let moved = scans.iter().zip(&corrected).any(|((pose, _, _), c)| {
+                let step = pose.between(c);
+                step.x_m.hypot(step.y_m) > 0.01 || step.yaw_rad.abs() > 0.2f64.to_radians()
+            });
+            if moved {
+                let mut map = reference.unwrap_or_else(|| ScanMatcher::new(front_config));
+                for ((_, points, _), pose) in scans.iter().zip(&corrected) {
+                    map.add(pose, points);
+                }
+                front_map = Some(map);
+            }
+        }
+        ClosureResult {
+            graph,
+            before,
+            counts,
+            front_map,
+            snapshot_scans: scans.len(),
+            snapshot_edges,
+        }
+    }
+}
+
+fn add_closure(
+    graph: &mut PoseGraph,
+    counts: &mut ClosureCounts,
+    config: &GraphConfig,
+    from: usize,
+    to: usize,
+    outcome: &MatchOutcome,
+) -> bool {
+    counts.tried += 1;
+    match *outcome {
+        MatchOutcome::Matched {
+            pose,
+            inlier_fraction,
+            information,
+        } if inlier_fraction >= config.closure_min_inlier_fraction => {
+            graph.add_edge(Edge {
+                from,
+                to,
+                measured: pose,
+                information: scaled(&information, config.closure_information_scale),
+                kernel: Kernel::Checked {
+                    chi2_gate: config.closure_chi2_gate,
+                },
+            });
+            counts.accepted += 1;
+            true
+        }
+        _ => {
+            counts.refused_by_match += 1;
+            false
+        }
     }
 }
 

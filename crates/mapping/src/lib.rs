@@ -16,7 +16,7 @@ pub mod structure;
 pub mod trajectory;
 
 pub use export::{ExportError, MapFiles, ReadMap, from_pgm_yaml, map_file_set, to_pgm_yaml};
-pub use graph_localise::{ClosureCounts, GraphConfig, GraphLocaliser};
+pub use graph_localise::{ClosureCounts, ClosureJob, ClosureResult, GraphConfig, GraphLocaliser};
 pub use grid::{Beam, BeamKind, CellMap, CellState, GridConfig, OccupancyGrid};
 pub use localise::{MatchCounts, ScanLocaliser};
 pub use matcher::{MatchOutcome, MatcherConfig, ScanMatcher};

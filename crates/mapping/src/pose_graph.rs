@@ -168,6 +168,22 @@ impl PoseGraph {
         self.active.push(true);
     }
 
+    /// `optimised` (a copy of this graph's first `nodes` nodes and `edges` edges, optimised
+    /// and with edges added) followed by this graph's later nodes, moved by `moved_by` (world
+    /// frame, applied on the left), and its later edges.
+    pub fn rebased_on(&self, mut optimised: PoseGraph, nodes: usize, edges: usize, moved_by: &Pose2) -> PoseGraph {
+        for i in nodes..self.poses.len() {
+            optimised.poses.push(moved_by.compose(&self.poses[i]));
+            optimised.fixed.push(self.fixed[i]);
+        }
+        for i in edges..self.edges.len() {
+            optimised.edges.push(self.edges[i]);
+            optimised.active.push(self.active[i]);
+            optimised.verified.push(self.verified[i]);
+        }
+        optimised
+    }
+
     /// Edge `i`'s χ² at the current poses.
     pub fn edge_chi2(&self, i: usize) -> f64 {
         let e = &self.edges[i];

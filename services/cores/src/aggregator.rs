@@ -70,6 +70,8 @@ pub struct Track {
     localiser: Option<Localiser>,
     /// The beams of each merged scan (to redraw the maps when a pose graph moves the poses).
     beams: Vec<Arc<[Beam]>>,
+    /// The pose graph's closure search in progress.
+    closure_job: Option<std::thread::JoinHandle<mapping::ClosureResult>>,
     /// Estimated poses, one per merged scan.
     pub estimate: Vec<Pose2>,
     /// The frame sequence number (`RangeScan::frame_seq`) of each merged scan.
@@ -198,17 +200,7 @@ impl AggregatorState {
         let pose = match (localisation, &mut track.localiser) {
             (Localisation::GroundTruth, _) => scan.ground_truth_pose.map_or(odometry, Pose2::from),
             (_, Some(Localiser::Step(localiser))) => localiser.localise(odometry, &points),
-            (_, Some(Localiser::Graph(localiser))) => {
-                let reference = Some(&self.laser_reference);
-                let (pose, moved) = localiser.localise(odometry, &points, reference);
-                if moved {
-                    let poses = localiser.poses();
-                    let n = track.estimate.len();
-                    track.estimate.clone_from_slice(&poses[..n]);
-                    self.redraw.wanted = true;
-                }
-                pose
-            }
+            (_, Some(Localiser::Graph(localiser))) => localiser.localise(odometry, &points),
             (_, None) => odometry,
         };
         if matches!(
@@ -228,6 +220,7 @@ impl AggregatorState {
         track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
         self.merged.insert(&pose, &beams);
         self.mark_dirty(&pose);
+        self.back_end(&mut track, false);
         self.tracks.insert(scan.robot_id.clone(), track);
         self.redraw_beside(false);
         if let Some(track) = self.tracks.get_mut(&scan.robot_id) {
@@ -236,12 +229,44 @@ impl AggregatorState {
         Ok(pose)
     }
 
-    /// Brings the maps up to date with every pose correction so far: waits for a redraw in
-    /// progress and draws one more if poses moved since it started. Call before the final maps.
+    /// A pose-graph track's closure search runs on its own thread: applies a finished one
+    /// (waiting for it if `wait`) and starts the next if submaps are waiting for one. A laser
+    /// robot searches only its own revisits (the laser reference is mostly its own scans).
+    fn back_end(&mut self, track: &mut Track, wait: bool) {
+        let Some(Localiser::Graph(graph)) = track.localiser.as_mut() else {
+            return;
+        };
+        if let Some(job) = track.closure_job.take_if(|job| wait || job.is_finished()) {
+            match job.join() {
+                Ok(result) => {
+                    if graph.apply(result) {
+                        track.estimate.copy_from_slice(&graph.poses());
+                        self.redraw.wanted = true;
+                    }
+                }
+                Err(_) => graph.abandon_job(),
+            }
+        }
+        if track.closure_job.is_none() {
+            let reference = (track.sensor != SensorKind::Laser).then_some(&self.laser_reference);
+            if let Some(job) = graph.closure_job(reference) {
+                track.closure_job = Some(std::thread::spawn(move || job.run()));
+            }
+        }
+    }
+
+    /// Brings the maps up to date with every pose correction so far: finishes every closure
+    /// search, waits for a redraw in progress and draws one more if poses moved since it
+    /// started. Call before the final maps.
     pub fn settle(&mut self) {
-        self.redraw_beside(true);
-        if self.redraw.wanted {
-            self.redraw_beside(false);
+        let mut tracks = std::mem::take(&mut self.tracks);
+        for track in tracks.values_mut() {
+            while track.closure_job.is_some() {
+                self.back_end(track, true);
+            }
+        }
+        self.tracks = tracks;
+        while self.redraw.busy() {
             self.redraw_beside(true);
         }
     }
@@ -308,6 +333,7 @@ impl AggregatorState {
             grid: OccupancyGrid::new(self.grid_config),
             localiser,
             beams: Vec::new(),
+            closure_job: None,
             estimate: Vec::new(),
             frame_seqs: Vec::new(),
             stamps_ns: Vec::new(),

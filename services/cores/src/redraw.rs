@@ -47,6 +47,11 @@ pub struct Redraw {
 }
 
 impl Redraw {
+    /// A redraw runs or is wanted.
+    pub fn busy(&self) -> bool {
+        self.wanted || self.running.is_some()
+    }
+
     /// Starts a redraw from `snapshot` if one is wanted and none runs.
     pub fn start_if_wanted(&mut self, config: GridConfig, snapshot: impl FnOnce() -> BTreeMap<String, Scans>) {
         if self.wanted && self.running.is_none() {

@@ -74,6 +74,9 @@ pub struct RobotSummary {
     /// The aggregator's cost per scan of this robot, milliseconds.
     #[serde(default)]
     pub merge_cost_ms: LatencyMs,
+    /// The pose graph's loop closures for this robot (`pose_graph` only).
+    #[serde(default)]
+    pub closures: mapping::ClosureCounts,
     /// Trajectory error of the aggregator's localisation (after the run, simulation only).
     pub trajectory: Option<TrajectoryMetrics>,
     /// Its own map against the truth (after the run, simulation only).
@@ -110,6 +113,9 @@ pub struct Summary {
     pub latency_ms: LatencyMs,
     /// The aggregator's cost per scan (localise + merge), milliseconds.
     pub merge_cost_ms: LatencyMs,
+    /// Times the maps were redrawn from pose-graph-corrected poses.
+    #[serde(default)]
+    pub map_redraws: u64,
     /// The merged map against the truth (after the run, simulation only).
     pub merged_map: Option<MapMetrics>,
     /// Messages that failed to decode at the aggregator.
@@ -221,6 +227,7 @@ pub fn build_summary(
             s.scans_merged = m.merged;
             s.latency_ms = m.latency_ms;
             s.merge_cost_ms = m.merge_cost_ms;
+            s.closures = m.closures;
         }
         robots.push(s);
     }
@@ -241,6 +248,7 @@ pub fn build_summary(
         robots,
         latency_ms: agg.latency_ms,
         merge_cost_ms: agg.merge_cost_ms,
+        map_redraws: agg.map_redraws,
         merged_map: None,
         decode_rejected: agg.decode_rejected,
         joined: agg.joined,
@@ -361,6 +369,24 @@ impl Summary {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+        if self.robots.iter().any(|r| r.closures.tried > 0) {
+            let _ = writeln!(
+                o,
+                "Pose graph: loop closures kept / tried (refused by the match, by the graph) per robot: {}; the maps were redrawn {} times from the corrected poses.\n",
+                self.robots
+                    .iter()
+                    .map(|r| {
+                        let c = r.closures;
+                        format!(
+                            "{} {} / {} ({}, {})",
+                            r.robot_id, c.accepted, c.tried, c.refused_by_match, c.refused_by_graph
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                self.map_redraws
+            );
+        }
         if let Some(m) = &self.merged_map {
             let _ = writeln!(
                 o,

@@ -109,7 +109,7 @@ fn revisits_close_loops_and_the_corrected_trajectory_beats_the_front_end_alone()
     for (t, o) in truth.iter().zip(&odometry) {
         let points = scan(&walls, t);
         front_poses.push(front.localise(*o, &points));
-        graph.localise(*o, &points, None);
+        graph.localise_and_close(*o, &points, None);
     }
     let (odo, alone, with_graph) = (
         rms_m(&odometry, &truth),
