@@ -56,12 +56,12 @@ pub enum Localisation {
     Odometry,
     /// Scan-to-map matching seeded by the odometry increment, each robot against its own map.
     ScanMatching,
-    /// The default: every robot matches against the laser robots' scans (wherever they cover
+    /// Every robot matches against the laser robots' scans (wherever they cover
     /// its view) and its own, through its sensor's robust kernel, and fuses each match with its
     /// odometry by their covariances (directions a scan cannot observe follow the odometry).
     /// Needs no ground truth.
     CooperativeScanMatching,
-    /// Cooperative scan matching with a pose-graph back end per robot: submaps of its scans,
+    /// The default: cooperative scan matching with a pose-graph back end per robot: submaps of its scans,
     /// loop closures where it revisits a place or re-enters the laser robots' map, checked by
     /// the graph; the maps are redrawn (beside the merging) from the corrected poses. Needs no
     /// ground truth.
@@ -108,7 +108,7 @@ impl Default for FleetConfig {
     fn default() -> Self {
         Self {
             name: "fleet".into(),
-            localisation: Localisation::CooperativeScanMatching,
+            localisation: Localisation::PoseGraph,
             pacing: Pacing::LockStep,
             map_write_period_s: 5.0,
             map_update_period_s: 1.0,

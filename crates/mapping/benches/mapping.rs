@@ -104,6 +104,73 @@ fn benches(c: &mut Criterion) {
     c.bench_function("add_omnicam_scan_to_matcher_map", |b| {
         b.iter(|| matcher.add(black_box(&poses[k]), &scans[k].1))
     });
+    closure_benches(c, &poses, &scans);
+}
+
+/// The pose graph's two costs: one closure match (a verified closure takes five), and an
+/// optimisation of a robot's graph.
+fn closure_benches(c: &mut Criterion, poses: &[Pose2], scans: &[(Vec<Beam>, Vec<WeightedPoint>)]) {
+    let graph_config = mapping::GraphConfig::default();
+    let search = MatcherConfig {
+        search_xy_m: graph_config.closure_search_m,
+        search_yaw_rad: graph_config.closure_search_yaw_rad,
+        ..MatcherConfig::fusing(mapping::RangeSensor::Omnicam)
+    };
+    // A submap: ten scans around scan 60 in its first scan's frame; its 600-point sample.
+    let origin = poses[60];
+    let mut submap = ScanMatcher::new(search);
+    let mut points = Vec::new();
+    for (pose, (_, scan)) in poses[60..70].iter().zip(&scans[60..70]) {
+        let rel = origin.between(pose);
+        submap.add(&rel, scan);
+        points.extend(scan.iter().map(|p| {
+            let (x_m, y_m) = rel.apply(p.x_m, p.y_m);
+            WeightedPoint { x_m, y_m, ..*p }
+        }));
+    }
+    let step = points.len().div_ceil(600);
+    let sample: Vec<WeightedPoint> = points.iter().step_by(step).copied().collect();
+    let seed = Pose2::new(0.2, -0.15, 0.04);
+    c.bench_function("closure_match_600_points_0.6m_window", |b| {
+        b.iter(|| submap.match_scan_with(&search, black_box(&seed), &sample))
+    });
+    // 100 nodes around a loop, ten closures across it.
+    let mut graph = mapping::pose_graph::PoseGraph::default();
+    for i in 0..100 {
+        let a = f64::from(i) * std::f64::consts::TAU / 100.0;
+        let node = graph.add_node(
+            Pose2::new(5.0 * a.cos() + 0.002 * f64::from(i), 5.0 * a.sin(), a + 1.5),
+            i == 0,
+        );
+        if i > 0 {
+            let truth_step = Pose2::new(5.0 * (a - 0.0628).cos(), 5.0 * (a - 0.0628).sin(), a - 0.0628 + 1.5)
+                .between(&Pose2::new(5.0 * a.cos(), 5.0 * a.sin(), a + 1.5));
+            graph.add_edge(mapping::pose_graph::Edge {
+                from: node - 1,
+                to: node,
+                measured: truth_step,
+                information: [[1e4, 0.0, 0.0], [0.0, 1e4, 0.0], [0.0, 0.0, 1e4]],
+                kernel: mapping::pose_graph::Kernel::Trusted,
+            });
+        }
+    }
+    for j in 0..10 {
+        let (from, to) = (j * 5, 50 + j * 5);
+        let pose = |i: usize| {
+            let a = i as f64 * std::f64::consts::TAU / 100.0;
+            Pose2::new(5.0 * a.cos(), 5.0 * a.sin(), a + 1.5)
+        };
+        graph.add_edge(mapping::pose_graph::Edge {
+            from,
+            to,
+            measured: pose(from).between(&pose(to)),
+            information: [[1e3, 0.0, 0.0], [0.0, 1e3, 0.0], [0.0, 0.0, 1e3]],
+            kernel: mapping::pose_graph::Kernel::Checked { chi2_gate: 16.3 },
+        });
+    }
+    c.bench_function("pose_graph_optimise_100_nodes_10_closures", |b| {
+        b.iter(|| black_box(graph.clone()).optimise(10))
+    });
 }
 
 criterion_group!(mapping_benches, benches);

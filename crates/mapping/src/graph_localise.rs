@@ -34,6 +34,11 @@ pub struct GraphConfig {
     pub closure_information_scale: f64,
     /// χ² gate of the graph's consistency check (3 degrees of freedom).
     pub closure_chi2_gate: f64,
+    /// A closure's weakest direction must carry this share of the information of its
+    /// strongest (structure across both axes, not one wall).
+    pub closure_min_information_ratio: f64,
+    /// A submap with fewer hit points than this searches no closure (an open hall).
+    pub closure_min_points: usize,
     /// The front end's relative pose between two submaps is believed this share of the
     /// odometry's covariance where every scan between them matched (the unmatched share keeps
     /// the odometry's): scan-to-map matching drifts far less than the odometry, and a chain
@@ -52,6 +57,8 @@ impl Default for GraphConfig {
             closure_search_yaw_rad: 10f64.to_radians(),
             closure_information_scale: 0.1,
             closure_chi2_gate: 16.3,
+            closure_min_information_ratio: 0.05,
+            closure_min_points: 150,
             matched_covariance_share: 0.05,
         }
     }
@@ -325,6 +332,9 @@ impl GraphLocaliser {
             };
             // Matched with at most CLOSURE_POINTS of its points (a closure match costs in
             // proportion to them; the map side keeps all).
+            if points.len() < self.config.closure_min_points {
+                continue;
+            }
             let step = points.len().div_ceil(CLOSURE_POINTS).max(1);
             let sample: Vec<WeightedPoint> = points.iter().step_by(step).copied().collect();
             let candidates = (0..c.saturating_sub(self.config.closure_min_gap.max(1) - 1))
@@ -537,6 +547,16 @@ impl ClosureJob {
     }
 }
 
+/// Whether a closure's information pins the position in every direction: its weakest direction
+/// carries at least `closure_min_information_ratio` of its strongest. A submap that sees one
+/// wall (or one side of a box in an open hall) cannot say where along it the robot is.
+fn pins_every_direction(information: &Mat3, config: &GraphConfig) -> bool {
+    let (a, b, d) = (information[0][0], information[0][1], information[1][1]);
+    let spread = (0.25 * (a - d).powi(2) + b * b).sqrt();
+    let (weakest, strongest) = (0.5 * (a + d) - spread, 0.5 * (a + d) + spread);
+    strongest > 0.0 && weakest >= config.closure_min_information_ratio * strongest
+}
+
 fn add_closure(
     graph: &mut PoseGraph,
     counts: &mut ClosureCounts,
@@ -551,7 +571,7 @@ fn add_closure(
             pose,
             inlier_fraction,
             information,
-        } if inlier_fraction >= config.closure_min_inlier_fraction => {
+        } if inlier_fraction >= config.closure_min_inlier_fraction && pins_every_direction(&information, config) => {
             graph.add_edge(Edge {
                 from,
                 to,

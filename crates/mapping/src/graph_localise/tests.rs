@@ -126,3 +126,43 @@ fn revisits_close_loops_and_the_corrected_trajectory_beats_the_front_end_alone()
         "odometry {odo:.3} m, front end {alone:.3} m, graph {with_graph:.3} m"
     );
 }
+
+#[test]
+fn a_closure_result_applied_scans_later_corrects_as_much_as_one_applied_at_once() {
+    // As in the aggregator: the search runs while the robot drives on; its result is applied
+    // seven scans after its snapshot, and the scans localised meanwhile follow the correction.
+    let walls = hall();
+    let (truth, odometry) = laps();
+    let config = MatcherConfig::fusing(crate::RangeSensor::Laser);
+    let noise = OdometryNoise::default();
+    let mut at_once = GraphLocaliser::new(config, noise, GraphConfig::default(), Some(truth[0]), None);
+    let mut later = GraphLocaliser::new(config, noise, GraphConfig::default(), Some(truth[0]), None);
+    let mut running: Option<(usize, ClosureJob)> = None;
+    for (k, (t, o)) in truth.iter().zip(&odometry).enumerate() {
+        let points = scan(&walls, t);
+        at_once.localise_and_close(*o, &points, None);
+        later.localise(*o, &points);
+        if running.as_ref().is_some_and(|(started, _)| k >= started + 7) {
+            let (_, job) = running.take().expect("a job runs");
+            later.apply(job.run());
+        }
+        if running.is_none() {
+            running = later.closure_job(None).map(|job| (k, job));
+        }
+    }
+    if let Some((_, job)) = running {
+        later.apply(job.run());
+    }
+    let (a, l) = (rms_m(&at_once.poses(), &truth), rms_m(&later.poses(), &truth));
+    assert!(later.closures.accepted >= 1, "{:?}", later.closures);
+    assert!(
+        l < 0.15 && l < 2.0 * a.max(0.02),
+        "applied later {l:.3} m, at once {a:.3} m"
+    );
+    // No scan jumps against its neighbours: consecutive poses stay within a step of each other.
+    let poses = later.poses();
+    for w in poses.windows(2) {
+        let step = w[0].between(&w[1]);
+        assert!(step.x_m.hypot(step.y_m) < 0.3, "a jump of {step:?}");
+    }
+}
