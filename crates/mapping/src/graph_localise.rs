@@ -233,7 +233,7 @@ impl GraphLocaliser {
             matched: self.front.counts.matched > matched_before,
             points: Arc::new(points.to_vec()),
         });
-        if k % self.config.submap_scans.max(1) == 0 {
+        if k.is_multiple_of(self.config.submap_scans.max(1)) {
             if !self.submaps.is_empty() {
                 self.close_last_submap();
             }

@@ -321,8 +321,8 @@ mod tests {
     fn square_loop() -> (Vec<Pose2>, Vec<Pose2>) {
         let mut truth = vec![Pose2::new(0.0, 0.0, 0.0)];
         let mut odometry = vec![Pose2::new(0.0, 0.0, 0.0)];
-        for k in 1..40 {
-            let corner = k % 10 == 0;
+        for k in 1..40usize {
+            let corner = k.is_multiple_of(10);
             let step = if corner {
                 Pose2::new(0.4, 0.0, std::f64::consts::FRAC_PI_2)
             } else {
@@ -339,14 +339,20 @@ mod tests {
         (truth, odometry)
     }
 
+    /// A checked closure edge, σ 1 cm / 0.6°.
+    fn closure(from: usize, to: usize, measured: Pose2) -> Edge {
+        Edge {
+            from,
+            to,
+            measured,
+            information: diag(1e4, 1e4, 1e4),
+            kernel: Kernel::Checked { chi2_gate: 16.3 },
+        }
+    }
+
     /// RMS position error.
     fn error_m(a: &[Pose2], b: &[Pose2]) -> f64 {
-        let sum: f64 = a
-            .iter()
-            .zip(b)
-            .map(|(p, q)| (p.x_m - q.x_m).powi(2) + (p.y_m - q.y_m).powi(2))
-            .sum();
-        (sum / a.len() as f64).sqrt()
+        crate::trajectory_metrics(a, b).ate_rmse_m
     }
 
     fn odometry_graph(odometry: &[Pose2]) -> PoseGraph {
@@ -355,7 +361,7 @@ mod tests {
             graph.add_node(*p, k == 0);
             if k > 0 {
                 // σ 5 mm along, 2 cm across, yaw 0.6° (2.9° at a corner).
-                let yaw_sigma = if k % 10 == 0 { 0.05 } else { 0.01 };
+                let yaw_sigma = if k.is_multiple_of(10) { 0.05 } else { 0.01 };
                 graph.add_edge(Edge {
                     from: k - 1,
                     to: k,
@@ -374,13 +380,7 @@ mod tests {
         let mut graph = odometry_graph(&odometry);
         let before = error_m(&graph.poses, &truth);
         // The robot recognises where it started: node 39 seen from node 0, as it truly is.
-        graph.add_edge(Edge {
-            from: 0,
-            to: 39,
-            measured: truth[0].between(&truth[39]),
-            information: diag(1e4, 1e4, 1e4),
-            kernel: Kernel::Checked { chi2_gate: 16.3 },
-        });
+        graph.add_edge(closure(0, 39, truth[0].between(&truth[39])));
         let result = graph.optimise(20);
         let after = error_m(&graph.poses, &truth);
         assert!(before > 0.3, "the odometry drifts: {before}");
@@ -403,21 +403,9 @@ mod tests {
         let (truth, odometry) = square_loop();
         let mut graph = odometry_graph(&odometry);
         // A true closure, and a false one: node 25 "recognised" 2 m from where it is.
-        graph.add_edge(Edge {
-            from: 0,
-            to: 39,
-            measured: truth[0].between(&truth[39]),
-            information: diag(1e4, 1e4, 1e4),
-            kernel: Kernel::Checked { chi2_gate: 16.3 },
-        });
+        graph.add_edge(closure(0, 39, truth[0].between(&truth[39])));
         let wrong = truth[5].between(&truth[25]).compose(&Pose2::new(2.0, 0.0, 0.3));
-        graph.add_edge(Edge {
-            from: 5,
-            to: 25,
-            measured: wrong,
-            information: diag(1e4, 1e4, 1e4),
-            kernel: Kernel::Checked { chi2_gate: 16.3 },
-        });
+        graph.add_edge(closure(5, 25, wrong));
         let result = graph.optimise(30);
         let after = error_m(&graph.poses, &truth);
         assert_eq!(result.rejected, vec![40], "{result:?}");

@@ -46,7 +46,7 @@ pub enum MergeError {
 #[derive(Debug)]
 enum Localiser {
     /// Scan by scan (`scan_matching`, `cooperative_scan_matching`).
-    Step(ScanLocaliser),
+    Step(Box<ScanLocaliser>),
     /// With a pose-graph back end (`pose_graph`).
     Graph(Box<GraphLocaliser>),
 }
@@ -317,10 +317,12 @@ impl AggregatorState {
         let noise = self.odometry_noise.get(robot).copied().unwrap_or_default();
         let fused = MatcherConfig::fusing(range_sensor(sensor));
         let localiser = match self.localisation {
-            Localisation::ScanMatching => Some(Localiser::Step(ScanLocaliser::new(self.matcher_config, None))),
-            Localisation::CooperativeScanMatching => Some(Localiser::Step(
+            Localisation::ScanMatching => {
+                Some(Localiser::Step(Box::new(ScanLocaliser::new(self.matcher_config, None))))
+            }
+            Localisation::CooperativeScanMatching => Some(Localiser::Step(Box::new(
                 ScanLocaliser::fusing(fused, noise, None).with_reference(&self.laser_reference),
-            )),
+            ))),
             Localisation::PoseGraph => {
                 let reference = (!self.laser_reference.is_empty()).then_some(&self.laser_reference);
                 let graph = GraphLocaliser::new(fused, noise, GraphConfig::default(), None, reference);

@@ -153,10 +153,7 @@ fn lap_scans(truth: &[Pose2]) -> Vec<RangeScan> {
 }
 
 fn rms_m(estimate: &[Pose2], truth: &[Pose2]) -> f64 {
-    let sum: f64 = (estimate.iter().zip(truth))
-        .map(|(e, t)| (e.x_m - t.x_m).powi(2) + (e.y_m - t.y_m).powi(2))
-        .sum();
-    (sum / truth.len() as f64).sqrt()
+    mapping::trajectory_metrics(estimate, truth).ate_rmse_m
 }
 
 #[test]

@@ -65,7 +65,7 @@ fn scan(walls: &[[(f64, f64); 2]], pose: &Pose2) -> Vec<WeightedPoint> {
 fn laps() -> (Vec<Pose2>, Vec<Pose2>) {
     let corners: [(f64, f64); 4] = [(2.0, 2.0), (12.0, 2.0), (12.0, 8.0), (2.0, 8.0)];
     let mut truth = Vec::new();
-    for lap in 0..2 {
+    for _lap in 0..2 {
         for i in 0..4 {
             let (a, b) = (corners[i], corners[(i + 1) % 4]);
             let yaw = (b.1 - a.1).atan2(b.0 - a.0);
@@ -75,7 +75,6 @@ fn laps() -> (Vec<Pose2>, Vec<Pose2>) {
                 truth.push(Pose2::new(a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t, yaw));
             }
         }
-        let _ = lap;
     }
     let mut odometry = vec![truth[0]];
     for w in truth.windows(2) {
@@ -89,12 +88,7 @@ fn laps() -> (Vec<Pose2>, Vec<Pose2>) {
 }
 
 fn rms_m(a: &[Pose2], b: &[Pose2]) -> f64 {
-    let sum: f64 = a
-        .iter()
-        .zip(b)
-        .map(|(p, q)| (p.x_m - q.x_m).powi(2) + (p.y_m - q.y_m).powi(2))
-        .sum();
-    (sum / a.len() as f64).sqrt()
+    crate::trajectory_metrics(a, b).ate_rmse_m
 }
 
 #[test]
