@@ -8,18 +8,21 @@
 //! - Image: `u` to the right, `v` down. Forward is up in the image (smaller `v`), left is left
 //!   (smaller `u`), unless the geometry is flipped left-right (as a raw mirror image is).
 //!
-//! This crate is pure: no I/O, no middleware. Frames are plain `&[u8]` RGB8 buffers with a stride.
+//! This crate is pure: no I/O, no middleware. Frames are plain `&[u8]` buffers with a stride:
+//! RGB8 here; the scanner also reads the layouts of [`PixelFormat`] in place.
 
 mod birdseye;
 mod camera;
 mod geometry;
 mod model;
+pub mod pixel;
 mod response;
 
 pub use birdseye::{BirdsEyeError, BirdsEyeView, birds_eye_view};
 pub use camera::{CameraError, Omnicam};
 pub use geometry::{ImageGeometry, PixelPolar};
 pub use model::{CameraModel, EquiangularModel, MirrorModel, UnifiedModel};
+pub use pixel::PixelFormat;
 pub use response::ColourResponse;
 
 /// Bytes per pixel of the RGB8 frames used throughout omnirange.

@@ -6,7 +6,7 @@ use crate::calibration::RangeModel;
 use crate::filters::first_hit;
 use crate::histogram::FreeSpaceClassifier;
 use crate::scan::{BeamFlag, RangeScan, reject_outliers};
-use omnicam::{ImageGeometry, RGB_BYTES_PER_PIXEL};
+use omnicam::{ImageGeometry, PixelFormat};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
@@ -44,8 +44,10 @@ impl Default for ScannerParams {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ScanError {
     /// The frame buffer does not match the geometry the scanner was built for.
-    #[error("frame of {actual} bytes with stride {stride}: the scanner needs {width}x{height} RGB8 ({needed} bytes)")]
+    #[error("frame of {actual} bytes with stride {stride}: the scanner needs {width}x{height} {format:?} ({needed} bytes)")]
     FrameSize {
+        /// Pixel format the scanner was built for.
+        format: PixelFormat,
         /// Bytes given.
         actual: usize,
         /// Bytes needed.
@@ -76,13 +78,15 @@ pub enum ScanError {
     },
 }
 
-/// Precomputed scanlines for one camera geometry and frame stride.
+/// Precomputed scanlines for one camera geometry, frame stride and pixel format.
 #[derive(Debug, Clone)]
 pub struct PolarScanner {
     params: ScannerParams,
     geometry: ImageGeometry,
     stride_bytes: usize,
+    format: PixelFormat,
     start_radius_px: f64,
+    end_radius_px: f64,
     /// Byte offset of every scanline sample, scanline after scanline.
     offsets: Vec<u32>,
     /// Start of each scanline in `offsets` (len = scanlines + 1).
@@ -145,10 +149,44 @@ impl PolarScanner {
     }
 
     /// Scanlines over explicit radii (calibration scans to the rim before alpha is known);
-    /// scanlines end where the image clips the mirror circle.
+    /// scanlines end where the image clips the mirror circle. Frames are RGB8.
     pub fn with_radii(
         geometry: ImageGeometry,
         stride_bytes: usize,
+        params: ScannerParams,
+        start_radius_px: f64,
+        end_radius_px: f64,
+    ) -> Result<Self, ScanError> {
+        Self::laid_out(geometry, stride_bytes, PixelFormat::Rgb8, params, start_radius_px, end_radius_px)
+    }
+
+    /// The same scanlines over frames with rows `stride_bytes` apart in `format`: the pixels
+    /// are read in place through the layout (no conversion, no copy).
+    pub fn relaid(&self, stride_bytes: usize, format: PixelFormat) -> Result<Self, ScanError> {
+        Self::laid_out(
+            self.geometry,
+            stride_bytes,
+            format,
+            self.params,
+            self.start_radius_px,
+            self.end_radius_px,
+        )
+    }
+
+    /// The pixel format it reads.
+    pub fn format(&self) -> PixelFormat {
+        self.format
+    }
+
+    /// The row stride it reads, bytes.
+    pub fn stride_bytes(&self) -> usize {
+        self.stride_bytes
+    }
+
+    fn laid_out(
+        geometry: ImageGeometry,
+        stride_bytes: usize,
+        format: PixelFormat,
         params: ScannerParams,
         start_radius_px: f64,
         end_radius_px: f64,
@@ -165,9 +203,16 @@ impl PolarScanner {
                 params.min_range_m, params.max_range_m
             )));
         }
-        if stride_bytes < geometry.width_px as usize * RGB_BYTES_PER_PIXEL {
+        if stride_bytes < format.row_bytes(geometry.width_px) {
             return Err(ScanError::Params(format!(
-                "stride {stride_bytes} is shorter than a row"
+                "stride {stride_bytes} is shorter than a {format:?} row of {} pixels",
+                geometry.width_px
+            )));
+        }
+        if format == PixelFormat::Yuyv && geometry.width_px % 2 == 1 {
+            return Err(ScanError::Params(format!(
+                "YUYV needs an even width, not {}",
+                geometry.width_px
             )));
         }
         let end = end_radius_px.min(geometry.rim_radius_px);
@@ -195,7 +240,7 @@ impl PolarScanner {
                 if u < 0.0 || v < 0.0 || u >= w || v >= h {
                     break; // the mirror circle is clipped by the image here
                 }
-                offsets.push((v as usize * stride_bytes + u as usize * RGB_BYTES_PER_PIXEL) as u32);
+                offsets.push(format.offset(u as usize, v as usize, stride_bytes));
                 r += 1.0;
             }
         }
@@ -204,7 +249,9 @@ impl PolarScanner {
             params,
             geometry,
             stride_bytes,
+            format,
             start_radius_px,
+            end_radius_px,
             offsets,
             line_start,
             bearings_rad,
@@ -230,18 +277,35 @@ impl PolarScanner {
     ) -> Result<(), ScanError> {
         self.check_frame(frame)?;
         out.clear();
+        // One monomorphised loop per layout: the format is not matched per pixel.
+        match self.format {
+            PixelFormat::Rgb8 => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Rgb8.rgb(f, o)),
+            PixelFormat::Bgr8 => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Bgr8.rgb(f, o)),
+            PixelFormat::Rgba8 => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Rgba8.rgb(f, o)),
+            PixelFormat::Bgra8 => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Bgra8.rgb(f, o)),
+            PixelFormat::Yuyv => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Yuyv.rgb(f, o)),
+        }
+        Ok(())
+    }
+
+    fn hits_in(
+        &self,
+        frame: &[u8],
+        classifier: &FreeSpaceClassifier,
+        out: &mut Vec<Option<f64>>,
+        rgb: impl Fn(&[u8], u32) -> (u8, u8, u8),
+    ) {
         let (n, k) = (self.params.nonfree_run as usize, self.params.grouped_free as usize);
         for line in 0..self.bearings_rad.len() {
             let offsets = &self.offsets[self.line_start[line] as usize..self.line_start[line + 1] as usize];
             let is_free = |i: usize| {
-                let o = offsets[i] as usize;
-                classifier.is_free(frame[o], frame[o + 1], frame[o + 2])
+                let (r, g, b) = rgb(frame, offsets[i]);
+                classifier.is_free(r, g, b)
             };
             // The sample at index i lies at radius start + i; a boundary between samples i-1 and
             // i is on average half a step before sample i.
             out.push(first_hit(offsets.len(), n, k, is_free).map(|i| self.start_radius_px + i as f64 - 0.5));
         }
-        Ok(())
     }
 
     /// A full scan: hits, distances by `model`, min/max flags, then outlier rejection.
@@ -287,9 +351,10 @@ impl PolarScanner {
 
     fn check_frame(&self, frame: &[u8]) -> Result<(), ScanError> {
         let g = &self.geometry;
-        let needed = g.frame_bytes(self.stride_bytes);
+        let needed = self.format.frame_bytes(g.width_px, g.height_px, self.stride_bytes);
         if frame.len() < needed {
             return Err(ScanError::FrameSize {
+                format: self.format,
                 actual: frame.len(),
                 needed,
                 stride: self.stride_bytes,

@@ -291,3 +291,60 @@ fn obstacle_pixels_behind_the_laser_returns_show_the_walls_and_train_the_two_cla
     let c = free.two_class_classifier(&obstacles, 1.0, 0.001).expect("classifier");
     assert!(c.is_free(110, 110, 110) && !c.is_free(180, 40, 40));
 }
+
+#[test]
+fn every_pixel_format_and_padded_stride_gives_the_scan_of_packed_rgb8() {
+    let mut sim = room(EQUIANGULAR, 0.3, -0.2);
+    let f = frame(&mut sim);
+    let classifier = trained_classifier(&sim, &f);
+    let g = sim.robots[0].camera().geometry;
+    let model = RangeModel::Equiangular {
+        viewpoint_height_m: 0.931,
+        alpha_px_per_rad: 250.0,
+    };
+    let packed = PolarScanner::new(g, g.packed_stride_bytes(), &model, ScannerParams::default()).expect("scanner");
+    let scan_of = |scanner: &PolarScanner, pixels: &[u8]| {
+        let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
+        scanner.scan(pixels, &classifier, &model, &mut radii, &mut scan).expect("scan");
+        scan
+    };
+    let reference = scan_of(&packed, &f.rgb);
+    assert!(reference.flag.iter().filter(|&&b| b == BeamFlag::Hit).count() > 100, "a scan with hits");
+    use omnicam::pixel::{from_rgb8, to_rgb8};
+    use omnicam::PixelFormat;
+    for format in [
+        PixelFormat::Rgb8,
+        PixelFormat::Bgr8,
+        PixelFormat::Rgba8,
+        PixelFormat::Bgra8,
+        PixelFormat::Yuyv,
+    ] {
+        // Packed, 64-byte aligned rows, and rows with an odd 7-byte pad.
+        let row = format.row_bytes(g.width_px);
+        for stride in [row, row.div_ceil(64) * 64, row + 7] {
+            let pixels = from_rgb8(&f.rgb, g.width_px, g.height_px, format, stride);
+            let scanner = packed.relaid(stride, format).expect("relaid");
+            let scan = scan_of(&scanner, &pixels);
+            // YUYV shares chroma between two pixels: the same scan as an RGB8 camera sending
+            // what the YUYV frame holds.
+            let expected = if format == PixelFormat::Yuyv {
+                scan_of(&packed, &to_rgb8(&pixels, g.width_px, g.height_px, format, stride))
+            } else {
+                reference.clone()
+            };
+            // (Bit for bit: a beam without a hit has a NaN radius, which `==` never equals.)
+            let bits = |s: &RangeScan| s.hit_radius_px.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
+            assert!(
+                scan.range_m == expected.range_m && scan.flag == expected.flag && bits(&scan) == bits(&expected),
+                "{format:?}, stride {stride}: the scan differs"
+            );
+        }
+    }
+    // A stride shorter than a row, and a frame shorter than its layout needs, are errors that
+    // name the format.
+    let err = packed.relaid(g.packed_stride_bytes(), PixelFormat::Bgra8).unwrap_err();
+    assert!(err.to_string().contains("Bgra8"), "{err}");
+    let short = packed.relaid(PixelFormat::Bgra8.row_bytes(g.width_px) + 7, PixelFormat::Bgra8).expect("relaid");
+    let err = short.scan(&f.rgb, &classifier, &model, &mut Vec::new(), &mut RangeScan::default());
+    assert!(matches!(err, Err(ScanError::FrameSize { format: PixelFormat::Bgra8, .. })), "{err:?}");
+}
