@@ -5,8 +5,27 @@
 #[cfg(feature = "shm")]
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Pixel format code: 8-bit RGB, 3 bytes per pixel, rows `stride` bytes apart.
+/// Pixel format code: 8-bit R, G, B, 3 bytes per pixel, rows `stride` bytes apart.
 pub const PIXEL_FORMAT_RGB8: u32 = 1;
+/// Pixel format code: B, G, R (OpenCV's default), 3 bytes per pixel.
+pub const PIXEL_FORMAT_BGR8: u32 = 2;
+/// Pixel format code: R, G, B, A, 4 bytes per pixel (alpha ignored).
+pub const PIXEL_FORMAT_RGBA8: u32 = 3;
+/// Pixel format code: B, G, R, A, 4 bytes per pixel (alpha ignored).
+pub const PIXEL_FORMAT_BGRA8: u32 = 4;
+/// Pixel format code: YUYV 4:2:2 (`Y0 U Y1 V` per pixel pair, BT.601 limited range), 2 bytes
+/// per pixel, even widths only.
+pub const PIXEL_FORMAT_YUYV: u32 = 5;
+
+/// Bytes per pixel of a pixel format code, or `None` for a code not defined.
+pub fn bytes_per_pixel(pixel_format: u32) -> Option<u32> {
+    match pixel_format {
+        PIXEL_FORMAT_RGB8 | PIXEL_FORMAT_BGR8 => Some(3),
+        PIXEL_FORMAT_RGBA8 | PIXEL_FORMAT_BGRA8 => Some(4),
+        PIXEL_FORMAT_YUYV => Some(2),
+        _ => None,
+    }
+}
 
 /// Header of one camera frame (112 bytes), the iceoryx2 user header of the frame service.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -23,9 +42,9 @@ pub struct FrameHeader {
     pub width_px: u32,
     /// Height, pixels.
     pub height_px: u32,
-    /// Bytes from one row to the next (>= 3 * width for RGB8).
+    /// Bytes from one row to the next (>= width × bytes per pixel; any padding).
     pub stride_bytes: u32,
-    /// `PIXEL_FORMAT_RGB8`.
+    /// One of the `PIXEL_FORMAT_*` codes (1 RGB8, 2 BGR8, 3 RGBA8, 4 BGRA8, 5 YUYV).
     pub pixel_format: u32,
     /// Odometry / INS pose at capture: x m, y m, yaw rad.
     pub odometry_pose: [f64; 3],
@@ -37,16 +56,21 @@ pub struct FrameHeader {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FrameError {
     /// Pixel format not supported.
-    #[error("pixel format {0} is not supported (RGB8 = 1)")]
+    #[error("pixel format {0} is not supported (1 RGB8, 2 BGR8, 3 RGBA8, 4 BGRA8, 5 YUYV)")]
     PixelFormat(u32),
     /// The stride cannot hold a row.
-    #[error("stride {stride} bytes is shorter than a {width}-pixel RGB8 row")]
+    #[error("stride {stride} bytes is shorter than a {width}-pixel row of pixel format {pixel_format}")]
     Stride {
         /// Stride.
         stride: u32,
         /// Width.
         width: u32,
+        /// Pixel format code.
+        pixel_format: u32,
     },
+    /// YUYV pairs pixels.
+    #[error("a YUYV frame needs an even width, not {0}")]
+    OddYuyvWidth(u32),
     /// The payload length disagrees with the header.
     #[error("payload of {actual} bytes, the header's {width}x{height} stride {stride} frame needs {needed}")]
     PayloadSize {
@@ -100,7 +124,8 @@ impl FrameHeader {
         if self.height_px == 0 {
             return 0;
         }
-        self.stride_bytes as usize * (self.height_px as usize - 1) + self.width_px as usize * 3
+        let bpp = bytes_per_pixel(self.pixel_format).unwrap_or(3) as usize;
+        self.stride_bytes as usize * (self.height_px as usize - 1) + self.width_px as usize * bpp
     }
 
     /// The robot id as text (up to the first zero byte).
@@ -111,14 +136,18 @@ impl FrameHeader {
 
     /// Checks the header against the payload received and the camera expected.
     pub fn check(&self, payload_len: usize, expected_width: u32, expected_height: u32) -> Result<(), FrameError> {
-        if self.pixel_format != PIXEL_FORMAT_RGB8 {
+        let Some(bpp) = bytes_per_pixel(self.pixel_format) else {
             return Err(FrameError::PixelFormat(self.pixel_format));
-        }
-        if u64::from(self.stride_bytes) < u64::from(self.width_px) * 3 {
+        };
+        if u64::from(self.stride_bytes) < u64::from(self.width_px) * u64::from(bpp) {
             return Err(FrameError::Stride {
                 stride: self.stride_bytes,
                 width: self.width_px,
+                pixel_format: self.pixel_format,
             });
+        }
+        if self.pixel_format == PIXEL_FORMAT_YUYV && self.width_px % 2 == 1 {
+            return Err(FrameError::OddYuyvWidth(self.width_px));
         }
         if (self.width_px, self.height_px) != (expected_width, expected_height) {
             return Err(FrameError::Geometry {
@@ -186,5 +215,44 @@ mod tests {
         ));
         let bad = FrameHeader { pixel_format: 7, ..h };
         assert_eq!(bad.check(640 * 480 * 3, 640, 480), Err(FrameError::PixelFormat(7)));
+    }
+
+    #[test]
+    fn every_pixel_format_checks_its_own_row_size() {
+        let h = FrameHeader::rgb8("r1", 0, 0, 640, 480);
+        for (format, bpp) in [
+            (PIXEL_FORMAT_RGB8, 3),
+            (PIXEL_FORMAT_BGR8, 3),
+            (PIXEL_FORMAT_RGBA8, 4),
+            (PIXEL_FORMAT_BGRA8, 4),
+            (PIXEL_FORMAT_YUYV, 2),
+        ] {
+            // 64-byte aligned rows: the last row needs no padding.
+            let stride = (640 * bpp as u32).div_ceil(64) * 64 + 64;
+            let padded = FrameHeader {
+                pixel_format: format,
+                stride_bytes: stride,
+                ..h
+            };
+            let needed = stride as usize * 479 + 640 * bpp;
+            assert_eq!(padded.payload_bytes(), needed);
+            assert!(padded.check(needed, 640, 480).is_ok(), "format {format}");
+            assert!(padded.check(needed - 1, 640, 480).is_err(), "format {format}");
+            let short = FrameHeader {
+                stride_bytes: 640 * bpp as u32 - 1,
+                ..padded
+            };
+            assert!(matches!(
+                short.check(usize::MAX, 640, 480),
+                Err(FrameError::Stride { .. })
+            ));
+        }
+        let odd = FrameHeader {
+            pixel_format: PIXEL_FORMAT_YUYV,
+            width_px: 641,
+            stride_bytes: 1282,
+            ..h
+        };
+        assert_eq!(odd.check(usize::MAX, 641, 480), Err(FrameError::OddYuyvWidth(641)));
     }
 }

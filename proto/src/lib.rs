@@ -10,7 +10,10 @@ pub mod messages;
 pub mod sensor;
 
 pub use codec::{DecodeError, EncodeError, MAX_MESSAGE_BYTES, Message, SCHEMA_VERSION, decode, encode};
-pub use frame::{FrameError, FrameHeader, PIXEL_FORMAT_RGB8};
+pub use frame::{
+    FrameError, FrameHeader, PIXEL_FORMAT_BGR8, PIXEL_FORMAT_BGRA8, PIXEL_FORMAT_RGB8, PIXEL_FORMAT_RGBA8,
+    PIXEL_FORMAT_YUYV, bytes_per_pixel,
+};
 pub use messages::{
     CameraCalibration, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MapSnapshot, MapTile, MapUpdate, Pose2D,
     RangeModelWire, RangeScan, SensorKind,

@@ -150,7 +150,12 @@ mod tests {
     fn every_format_reads_back_the_rgb_it_was_made_from() {
         let (w, h) = (6u32, 3u32);
         let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect();
-        for format in [PixelFormat::Rgb8, PixelFormat::Bgr8, PixelFormat::Rgba8, PixelFormat::Bgra8] {
+        for format in [
+            PixelFormat::Rgb8,
+            PixelFormat::Bgr8,
+            PixelFormat::Rgba8,
+            PixelFormat::Bgra8,
+        ] {
             for stride in [format.row_bytes(w), format.row_bytes(w) + 13] {
                 let frame = from_rgb8(&rgb, w, h, format, stride);
                 assert_eq!(to_rgb8(&frame, w, h, format, stride), rgb, "{format:?} stride {stride}");

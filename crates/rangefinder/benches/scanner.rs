@@ -68,6 +68,24 @@ fn benches(c: &mut Criterion) {
                 .expect("scan")
         })
     });
+    // The same frame in other layouts, read in place (issue 12: within 10 % of packed RGB8).
+    for (name, format, pad) in [
+        ("bgr8", omnicam::PixelFormat::Bgr8, 0),
+        ("rgb8_padded64", omnicam::PixelFormat::Rgb8, 64),
+        ("bgr8_padded64", omnicam::PixelFormat::Bgr8, 64),
+        ("bgra8", omnicam::PixelFormat::Bgra8, 0),
+        ("yuyv", omnicam::PixelFormat::Yuyv, 0),
+    ] {
+        let stride_in = format.row_bytes(g.width_px) + pad;
+        let pixels = omnicam::pixel::from_rgb8(&frames[1].0, g.width_px, g.height_px, format, stride_in);
+        let laid = scanner.relaid(stride_in, format).expect("relaid");
+        c.bench_function(&format!("scanner_1024x768_table1/{name}"), |b| {
+            b.iter(|| {
+                laid.scan(black_box(&pixels), &classifier, &model, &mut radii, &mut scan)
+                    .expect("scan")
+            })
+        });
+    }
     // The same scan with every other colour space's classifier (a 2^18-entry RGB table).
     for space in [ColourSpace::Chromaticity, ColourSpace::Hsv, ColourSpace::C1c2c3] {
         let mut h = ColourHistogram::with_layout(ColourLayout {

@@ -44,7 +44,9 @@ impl Default for ScannerParams {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ScanError {
     /// The frame buffer does not match the geometry the scanner was built for.
-    #[error("frame of {actual} bytes with stride {stride}: the scanner needs {width}x{height} {format:?} ({needed} bytes)")]
+    #[error(
+        "frame of {actual} bytes with stride {stride}: the scanner needs {width}x{height} {format:?} ({needed} bytes)"
+    )]
     FrameSize {
         /// Pixel format the scanner was built for.
         format: PixelFormat,
@@ -157,7 +159,14 @@ impl PolarScanner {
         start_radius_px: f64,
         end_radius_px: f64,
     ) -> Result<Self, ScanError> {
-        Self::laid_out(geometry, stride_bytes, PixelFormat::Rgb8, params, start_radius_px, end_radius_px)
+        Self::laid_out(
+            geometry,
+            stride_bytes,
+            PixelFormat::Rgb8,
+            params,
+            start_radius_px,
+            end_radius_px,
+        )
     }
 
     /// The same scanlines over frames with rows `stride_bytes` apart in `format`: the pixels

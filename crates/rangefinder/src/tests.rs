@@ -305,13 +305,18 @@ fn every_pixel_format_and_padded_stride_gives_the_scan_of_packed_rgb8() {
     let packed = PolarScanner::new(g, g.packed_stride_bytes(), &model, ScannerParams::default()).expect("scanner");
     let scan_of = |scanner: &PolarScanner, pixels: &[u8]| {
         let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
-        scanner.scan(pixels, &classifier, &model, &mut radii, &mut scan).expect("scan");
+        scanner
+            .scan(pixels, &classifier, &model, &mut radii, &mut scan)
+            .expect("scan");
         scan
     };
     let reference = scan_of(&packed, &f.rgb);
-    assert!(reference.flag.iter().filter(|&&b| b == BeamFlag::Hit).count() > 100, "a scan with hits");
-    use omnicam::pixel::{from_rgb8, to_rgb8};
+    assert!(
+        reference.flag.iter().filter(|&&b| b == BeamFlag::Hit).count() > 100,
+        "a scan with hits"
+    );
     use omnicam::PixelFormat;
+    use omnicam::pixel::{from_rgb8, to_rgb8};
     for format in [
         PixelFormat::Rgb8,
         PixelFormat::Bgr8,
@@ -344,7 +349,18 @@ fn every_pixel_format_and_padded_stride_gives_the_scan_of_packed_rgb8() {
     // name the format.
     let err = packed.relaid(g.packed_stride_bytes(), PixelFormat::Bgra8).unwrap_err();
     assert!(err.to_string().contains("Bgra8"), "{err}");
-    let short = packed.relaid(PixelFormat::Bgra8.row_bytes(g.width_px) + 7, PixelFormat::Bgra8).expect("relaid");
+    let short = packed
+        .relaid(PixelFormat::Bgra8.row_bytes(g.width_px) + 7, PixelFormat::Bgra8)
+        .expect("relaid");
     let err = short.scan(&f.rgb, &classifier, &model, &mut Vec::new(), &mut RangeScan::default());
-    assert!(matches!(err, Err(ScanError::FrameSize { format: PixelFormat::Bgra8, .. })), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            Err(ScanError::FrameSize {
+                format: PixelFormat::Bgra8,
+                ..
+            })
+        ),
+        "{err:?}"
+    );
 }

@@ -3,7 +3,7 @@
 //! histogram and a calibration it produces nothing (and says why).
 
 use crate::convert;
-use omnicam::ImageGeometry;
+use omnicam::{ImageGeometry, PixelFormat};
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
 use rangefinder::footprint::FloorPixelTable;
 use rangefinder::self_supervision::{SelfSupervisedLearner, SelfSupervisionSettings};
@@ -56,6 +56,8 @@ pub struct RangerCore {
     scanner: Option<PolarScanner>,
     /// Row stride the scanner was built for (frames with another stride rebuild it).
     scanner_stride_bytes: usize,
+    /// Pixel format the scanner reads (frames in another format rebuild it).
+    scanner_format: PixelFormat,
     radii: Vec<Option<f64>>,
     scan: RangeScan,
     seq: u64,
@@ -71,9 +73,22 @@ pub struct RangerCore {
 /// Floor pixels of the self-supervision table: every this many pixels per axis.
 const SELF_SUPERVISION_PIXEL_STEP: u32 = 2;
 
+/// The pixel layout of a frame header's `pixel_format` code.
+pub fn pixel_format_of(code: u32) -> Result<PixelFormat, proto::FrameError> {
+    match code {
+        proto::PIXEL_FORMAT_RGB8 => Ok(PixelFormat::Rgb8),
+        proto::PIXEL_FORMAT_BGR8 => Ok(PixelFormat::Bgr8),
+        proto::PIXEL_FORMAT_RGBA8 => Ok(PixelFormat::Rgba8),
+        proto::PIXEL_FORMAT_BGRA8 => Ok(PixelFormat::Bgra8),
+        proto::PIXEL_FORMAT_YUYV => Ok(PixelFormat::Yuyv),
+        other => Err(proto::FrameError::PixelFormat(other)),
+    }
+}
+
 impl RangerCore {
     /// A ranger for a camera geometry and scanner parameters. Frames may have any row stride
-    /// their header names (the scanner is rebuilt when it changes).
+    /// and pixel format their header names (the scanner is rebuilt when they change; it reads
+    /// the pixels in place).
     pub fn new(robot_id: &str, geometry: ImageGeometry, params: ScannerParams) -> Self {
         Self {
             robot_id: robot_id.to_owned(),
@@ -85,6 +100,7 @@ impl RangerCore {
             calibration_version: 0,
             scanner: None,
             scanner_stride_bytes: geometry.packed_stride_bytes(),
+            scanner_format: PixelFormat::Rgb8,
             radii: Vec::new(),
             scan: RangeScan::default(),
             seq: 0,
@@ -239,12 +255,7 @@ impl RangerCore {
         if params != self.params
             && let Some(model) = &self.model_range
         {
-            self.scanner = Some(PolarScanner::new(
-                self.geometry,
-                self.scanner_stride_bytes,
-                model,
-                params,
-            )?);
+            self.scanner = Some(self.build_scanner(model, params)?);
         }
         self.params = params;
         self.classifier = Some(classifier);
@@ -261,7 +272,7 @@ impl RangerCore {
             return Ok(false);
         }
         let model = convert::range_model_of(&calibration.range_model);
-        let scanner = PolarScanner::new(self.geometry, self.scanner_stride_bytes, &model, self.params)?;
+        let scanner = self.build_scanner(&model, self.params)?;
         self.model_range = Some(model);
         self.scanner = Some(scanner);
         self.calibration_version = calibration.version;
@@ -274,12 +285,15 @@ impl RangerCore {
     pub fn scan_frame(&mut self, header: &FrameHeader, pixels: &[u8]) -> Result<Option<proto::RangeScan>, RangerError> {
         header.check(pixels.len(), self.geometry.width_px, self.geometry.height_px)?;
         let stride_bytes = header.stride_bytes as usize;
-        if stride_bytes != self.scanner_stride_bytes
-            && let Some(model) = &self.model_range
-        {
-            // A camera driver with padded rows (checked against the payload above).
-            self.scanner = Some(PolarScanner::new(self.geometry, stride_bytes, model, self.params)?);
+        let format = pixel_format_of(header.pixel_format)?;
+        if (stride_bytes, format) != (self.scanner_stride_bytes, self.scanner_format) {
+            // A camera driver with padded rows or another layout (checked against the payload
+            // above).
             self.scanner_stride_bytes = stride_bytes;
+            self.scanner_format = format;
+            if let Some(model) = &self.model_range {
+                self.scanner = Some(self.build_scanner(model, self.params)?);
+            }
             self.rebuild_floor_pixels();
         }
         let (Some(classifier), Some(model), Some(scanner)) = (&self.classifier, &self.model_range, &self.scanner)
@@ -303,10 +317,24 @@ impl RangerCore {
 
     /// Self-supervision's step after a scan: learn this frame's footprint pixels; rebuild
     /// the classifiers when due. A failure is counted, never fatal (the scan went out).
+    /// The scanner for the current frame layout.
+    fn build_scanner(&self, model: &RangeModel, params: ScannerParams) -> Result<PolarScanner, RangerError> {
+        let packed = PolarScanner::new(self.geometry, self.geometry.packed_stride_bytes(), model, params)?;
+        if (self.scanner_stride_bytes, self.scanner_format) == (packed.stride_bytes(), PixelFormat::Rgb8) {
+            return Ok(packed);
+        }
+        Ok(packed.relaid(self.scanner_stride_bytes, self.scanner_format)?)
+    }
+
     fn learn_from(&mut self, header: &FrameHeader, pixels: &[u8]) {
         let (Some(learner), Some(gatekeeper), Some(model)) = (&mut self.learner, &self.gatekeeper, &self.model) else {
             return;
         };
+        if self.scanner_format != PixelFormat::Rgb8 {
+            // Self-supervision reads RGB8 only: another layout's frame is counted, not learned.
+            self.learn_failures += 1;
+            return;
+        }
         if learner
             .learn(pixels, header.odometry_pose, gatekeeper, model.layout())
             .is_err()

@@ -118,7 +118,27 @@ fn a_ranger_fed_the_trainers_messages_scans_like_the_offline_rangefinder_at_any_
                 .scan_frame(&header(k, padded_stride as u32 + 8), &padded)
                 .is_err()
         );
+        // OpenCV's BGR8 with 64-byte aligned rows, and BGRA8: read in place, the same scan.
+        for (code, format) in [
+            (proto::PIXEL_FORMAT_BGR8, omnicam::PixelFormat::Bgr8),
+            (proto::PIXEL_FORMAT_BGRA8, omnicam::PixelFormat::Bgra8),
+        ] {
+            let stride = format.row_bytes(g.width_px).div_ceil(64) * 64;
+            let pixels = omnicam::pixel::from_rgb8(&frame, g.width_px, g.height_px, format, stride);
+            let h = FrameHeader {
+                pixel_format: code,
+                ..header(k, stride as u32)
+            };
+            let scan = ranger.scan_frame(&h, &pixels).expect("scan").expect("a scan");
+            assert_eq!(scan.ranges_m, want, "frame {k}, {format:?} stride {stride}");
+        }
     }
+    // An unknown pixel format is refused with its code.
+    let h = FrameHeader {
+        pixel_format: 9,
+        ..header(6, packed)
+    };
+    assert!(ranger.scan_frame(&h, &frame).is_err());
 }
 
 #[test]
