@@ -203,8 +203,17 @@ fn lookup_table_recovers_a_unified_camera_within_a_pixel_of_range() {
     );
 }
 
-#[test]
-fn scan_of_a_rendered_room_matches_ground_truth_within_the_range_resolution() {
+/// A rendered frame of the room (equiangular mirror, α 250 px/rad), a classifier trained on it
+/// and the packed-RGB8 scanner.
+struct Setup {
+    f: Frame,
+    classifier: FreeSpaceClassifier,
+    g: omnicam::ImageGeometry,
+    model: RangeModel,
+    scanner: PolarScanner,
+}
+
+fn equiangular_room() -> Setup {
     let mut sim = room(EQUIANGULAR, 0.3, -0.2);
     let f = frame(&mut sim);
     let classifier = trained_classifier(&sim, &f);
@@ -214,6 +223,24 @@ fn scan_of_a_rendered_room_matches_ground_truth_within_the_range_resolution() {
         alpha_px_per_rad: 250.0,
     };
     let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, ScannerParams::default()).expect("scanner");
+    Setup {
+        f,
+        classifier,
+        g,
+        model,
+        scanner,
+    }
+}
+
+#[test]
+fn scan_of_a_rendered_room_matches_ground_truth_within_the_range_resolution() {
+    let Setup {
+        f,
+        classifier,
+        model,
+        scanner,
+        ..
+    } = equiangular_room();
     let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
     scanner
         .scan(&f.rgb, &classifier, &model, &mut radii, &mut scan)
@@ -294,15 +321,13 @@ fn obstacle_pixels_behind_the_laser_returns_show_the_walls_and_train_the_two_cla
 
 #[test]
 fn every_pixel_format_and_padded_stride_gives_the_scan_of_packed_rgb8() {
-    let mut sim = room(EQUIANGULAR, 0.3, -0.2);
-    let f = frame(&mut sim);
-    let classifier = trained_classifier(&sim, &f);
-    let g = sim.robots[0].camera().geometry;
-    let model = RangeModel::Equiangular {
-        viewpoint_height_m: 0.931,
-        alpha_px_per_rad: 250.0,
-    };
-    let packed = PolarScanner::new(g, g.packed_stride_bytes(), &model, ScannerParams::default()).expect("scanner");
+    let Setup {
+        f,
+        classifier,
+        g,
+        model,
+        scanner: packed,
+    } = equiangular_room();
     let scan_of = |scanner: &PolarScanner, pixels: &[u8]| {
         let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
         scanner
