@@ -112,6 +112,8 @@ pub struct GraphLocaliser {
     pending: Vec<usize>,
     /// A job's result is awaited.
     job_out: bool,
+    /// Other robots' scans added since the job's snapshot (its rebuilt map lacks them).
+    reference_since_job: Vec<(Pose2, Vec<WeightedPoint>)>,
     /// What the back end did.
     pub closures: ClosureCounts,
 }
@@ -202,6 +204,7 @@ impl GraphLocaliser {
             scans: Vec::new(),
             pending: Vec::new(),
             job_out: false,
+            reference_since_job: Vec::new(),
             closures: ClosureCounts::default(),
         }
     }
@@ -214,6 +217,9 @@ impl GraphLocaliser {
     /// Adds another robot's scan to the map the front end matches against.
     pub fn add_reference(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
         self.front.add_reference(pose, points);
+        if self.job_out {
+            self.reference_since_job.push((*pose, points.to_vec()));
+        }
     }
 
     /// Every scan's pose so far, corrected by the graph.
@@ -383,6 +389,7 @@ impl GraphLocaliser {
     /// moved (then [`Self::poses`] has their corrected poses).
     pub fn apply(&mut self, result: ClosureResult) -> bool {
         self.job_out = false;
+        let reference_since_job = std::mem::take(&mut self.reference_since_job);
         let ClosureResult {
             graph,
             before,
@@ -410,6 +417,9 @@ impl GraphLocaliser {
         }
         let last = self.scans.last().map_or(Pose2::new(0.0, 0.0, 0.0), |s| s.pose);
         let map = front_map.map(|mut map| {
+            for (pose, points) in &reference_since_job {
+                map.add(pose, points);
+            }
             for scan in &self.scans[snapshot_scans..] {
                 map.add(&scan.pose, &scan.points);
             }
@@ -424,6 +434,7 @@ impl GraphLocaliser {
     /// searched again.
     pub fn abandon_job(&mut self) {
         self.job_out = false;
+        self.reference_since_job.clear();
     }
 
     /// Localises one scan and runs any closure search at once (no thread: the map-building
