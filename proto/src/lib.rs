@@ -8,6 +8,8 @@ pub mod frame;
 pub mod keys;
 pub mod messages;
 pub mod sensor;
+#[cfg(test)]
+mod wire_tests;
 
 pub use codec::{DecodeError, EncodeError, MAX_MESSAGE_BYTES, Message, SCHEMA_VERSION, decode, encode};
 pub use frame::{
