@@ -1,7 +1,9 @@
 //! zenoh sessions and typed messages.
 
 use crate::TransportError;
+use crate::log_limit::LogLimiter;
 use proto::Message;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use zenoh::Session;
 use zenoh::qos::CongestionControl;
@@ -122,11 +124,21 @@ pub async fn publish<M: Message>(session: &Session, key: &str, message: &M) -> R
 /// A subscriber with zenoh's default FIFO handler.
 pub type SampleSubscriber = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
 
-/// Counts of what a subscriber threw away.
-#[derive(Debug, Default)]
+/// Counts of what a subscriber threw away, and the limit on logging it.
+#[derive(Debug)]
 pub struct DecodeStats {
     /// Payloads that failed to decode.
     pub rejected: AtomicU64,
+    log: Mutex<LogLimiter>,
+}
+
+impl Default for DecodeStats {
+    fn default() -> Self {
+        Self {
+            rejected: AtomicU64::new(0),
+            log: Mutex::new(LogLimiter::new(std::time::Duration::from_secs(1))),
+        }
+    }
 }
 
 impl DecodeStats {
@@ -136,15 +148,22 @@ impl DecodeStats {
     }
 }
 
-/// Decodes a sample as `M`; a sample that does not decode is logged with its key and the
-/// reason, counted in `stats`, and dropped (`None`).
+/// Decodes a sample as `M`; a sample that does not decode is counted in `stats` and dropped
+/// (`None`), and logged with its key and the reason at most once per key per second (with the
+/// count held back since the last line).
 pub fn decode_sample<M: Message>(sample: &zenoh::sample::Sample, stats: &DecodeStats) -> Option<(String, M)> {
     let key = sample.key_expr().as_str().to_owned();
     match proto::decode::<M>(&sample.payload().to_bytes()) {
         Ok(message) => Some((key, message)),
         Err(err) => {
             stats.rejected.fetch_add(1, Ordering::Relaxed);
-            tracing::error!(key = %key, error = %err, "rejected a message");
+            let allowed = stats
+                .log
+                .lock()
+                .map_or(Some(0), |mut log| log.allow(&key, std::time::Instant::now()));
+            if let Some(held_back) = allowed {
+                tracing::error!(key = %key, error = %err, more_rejected_since_last_line = held_back, "rejected a message");
+            }
             None
         }
     }
