@@ -8,7 +8,7 @@
 //! corrected scans.
 
 use crate::localise::{MatchCounts, ScanLocaliser};
-use crate::matcher::{MatchOutcome, MatcherConfig, ScanMatcher, WeightedPoint};
+use crate::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
 use crate::pose_filter::{Mat3, OdometryNoise, PoseFilter, inverse};
 use crate::pose_graph::{Edge, Kernel, PoseGraph};
 use pose::Pose2;
@@ -139,42 +139,6 @@ fn relative_points(origin: &Pose2, pose: &Pose2, points: &[WeightedPoint]) -> im
 
 fn scaled(m: &Mat3, s: f64) -> Mat3 {
     std::array::from_fn(|i| std::array::from_fn(|j| s * m[i][j]))
-}
-
-/// A closure match, verified: the same points matched again from seeds half a search window
-/// away on each side must land on the same pose (5 cm, 1°). A place that looks alike at two
-/// offsets (the two sides of a hedge, a row of equal shelves) fails this and is refused as
-/// [`MatchOutcome::Poor`].
-fn verified_match(
-    matcher: &ScanMatcher,
-    search: &MatcherConfig,
-    seed: &Pose2,
-    points: &[WeightedPoint],
-    config: &GraphConfig,
-) -> MatchOutcome {
-    let outcome = matcher.match_scan_with(search, seed, points);
-    let MatchOutcome::Matched {
-        pose, inlier_fraction, ..
-    } = outcome
-    else {
-        return outcome;
-    };
-    let d = 0.5 * config.closure_search_m;
-    let agrees = [(d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d)].iter().all(|&(dx, dy)| {
-        let shifted = seed.compose(&Pose2::new(dx, dy, 0.0));
-        match matcher.match_scan_with(search, &shifted, points) {
-            MatchOutcome::Matched { pose: other, .. } => {
-                let diff = pose.between(&other);
-                diff.x_m.hypot(diff.y_m) <= 0.05 && diff.yaw_rad.abs() <= 1f64.to_radians()
-            }
-            _ => false,
-        }
-    });
-    if agrees {
-        outcome
-    } else {
-        MatchOutcome::Poor { pose, inlier_fraction }
-    }
 }
 
 impl GraphLocaliser {
@@ -451,156 +415,9 @@ impl GraphLocaliser {
     }
 }
 
-/// One submap's closure search.
-struct Closing {
-    node: usize,
-    sample: Vec<WeightedPoint>,
-    /// Older submaps near it: their origin node and matcher.
-    candidates: Vec<(usize, Arc<ScanMatcher>)>,
-}
-
-/// A closure search with what it needs, detached from the localiser so that it can run on
-/// another thread while the robot's scans go on merging.
-pub struct ClosureJob {
-    graph: PoseGraph,
-    world: usize,
-    closing: Vec<Closing>,
-    reference: Option<ScanMatcher>,
-    /// Every scan: pose, points, its submap's origin node.
-    scans: Vec<(Pose2, Arc<Vec<WeightedPoint>>, usize)>,
-    config: GraphConfig,
-    search: MatcherConfig,
-    front_config: MatcherConfig,
-}
-
-impl std::fmt::Debug for ClosureJob {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ClosureJob")
-            .field("submaps", &self.closing.len())
-            .field("scans", &self.scans.len())
-            .finish_non_exhaustive()
-    }
-}
-
-/// What a closure search found, for [`GraphLocaliser::apply`].
-#[derive(Debug)]
-pub struct ClosureResult {
-    graph: PoseGraph,
-    /// The snapshot's node poses before the optimisation.
-    before: Vec<Pose2>,
-    counts: ClosureCounts,
-    /// The front end's map rebuilt at the corrected poses, if any scan moved.
-    front_map: Option<ScanMatcher>,
-    snapshot_scans: usize,
-    snapshot_edges: usize,
-}
-
-impl ClosureJob {
-    /// Matches each closed submap against the older submaps near it and the reference, adds
-    /// the verified matches as checked edges, optimises if it added any and rebuilds the front
-    /// end's map if a scan moved by more than 1 cm or 0.2°.
-    pub fn run(self) -> ClosureResult {
-        let Self {
-            mut graph,
-            world,
-            closing,
-            reference,
-            scans,
-            config,
-            search,
-            front_config,
-        } = self;
-        let before = graph.poses.clone();
-        let snapshot_edges = graph.edges.len();
-        let mut counts = ClosureCounts::default();
-        let mut added = false;
-        for c in &closing {
-            let origin_c = graph.poses[c.node];
-            for (node_s, matcher) in &c.candidates {
-                let seed = graph.poses[*node_s].between(&origin_c);
-                let outcome = verified_match(matcher, &matcher.config, &seed, &c.sample, &config);
-                added |= add_closure(&mut graph, &mut counts, &config, *node_s, c.node, &outcome);
-            }
-            if let Some(reference) = &reference {
-                let outcome = verified_match(reference, &search, &origin_c, &c.sample, &config);
-                added |= add_closure(&mut graph, &mut counts, &config, world, c.node, &outcome);
-            }
-        }
-        let mut front_map = None;
-        if added {
-            let result = graph.optimise(10);
-            counts.optimisations += 1;
-            counts.accepted -= result.rejected.len() as u64;
-            counts.refused_by_graph += result.rejected.len() as u64;
-            let corrected: Vec<Pose2> = (scans.iter())
-                .map(|(pose, _, node)| graph.poses[*node].compose(&before[*node].inverse()).compose(pose))
-                .collect();
-            let moved = scans.iter().zip(&corrected).any(|((pose, _, _), c)| {
-                let step = pose.between(c);
-                step.x_m.hypot(step.y_m) > 0.01 || step.yaw_rad.abs() > 0.2f64.to_radians()
-            });
-            if moved {
-                let mut map = reference.unwrap_or_else(|| ScanMatcher::new(front_config));
-                for ((_, points, _), pose) in scans.iter().zip(&corrected) {
-                    map.add(pose, points);
-                }
-                front_map = Some(map);
-            }
-        }
-        ClosureResult {
-            graph,
-            before,
-            counts,
-            front_map,
-            snapshot_scans: scans.len(),
-            snapshot_edges,
-        }
-    }
-}
-
-/// Whether a closure's information pins the position in every direction: its weakest direction
-/// carries at least `closure_min_information_ratio` of its strongest. A submap that sees one
-/// wall (or one side of a box in an open hall) cannot say where along it the robot is.
-fn pins_every_direction(information: &Mat3, config: &GraphConfig) -> bool {
-    let (a, b, d) = (information[0][0], information[0][1], information[1][1]);
-    let spread = (0.25 * (a - d).powi(2) + b * b).sqrt();
-    let (weakest, strongest) = (0.5 * (a + d) - spread, 0.5 * (a + d) + spread);
-    strongest > 0.0 && weakest >= config.closure_min_information_ratio * strongest
-}
-
-fn add_closure(
-    graph: &mut PoseGraph,
-    counts: &mut ClosureCounts,
-    config: &GraphConfig,
-    from: usize,
-    to: usize,
-    outcome: &MatchOutcome,
-) -> bool {
-    counts.tried += 1;
-    match *outcome {
-        MatchOutcome::Matched {
-            pose,
-            inlier_fraction,
-            information,
-        } if inlier_fraction >= config.closure_min_inlier_fraction && pins_every_direction(&information, config) => {
-            graph.add_edge(Edge {
-                from,
-                to,
-                measured: pose,
-                information: scaled(&information, config.closure_information_scale),
-                kernel: Kernel::Checked {
-                    chi2_gate: config.closure_chi2_gate,
-                },
-            });
-            counts.accepted += 1;
-            true
-        }
-        _ => {
-            counts.refused_by_match += 1;
-            false
-        }
-    }
-}
+mod back_end;
+use back_end::Closing;
+pub use back_end::{ClosureJob, ClosureResult};
 
 #[cfg(test)]
 mod tests;
