@@ -321,6 +321,10 @@ impl GraphLocaliser {
                 candidates,
             });
         }
+        if closing.is_empty() {
+            // Every closed submap was too sparse to search: no snapshot, no thread.
+            return None;
+        }
         self.job_out = true;
         let node_of_scan = self.node_of_scan();
         Some(ClosureJob {

@@ -114,7 +114,8 @@ pub struct AggregatorState {
     /// The merged map.
     pub merged: OccupancyGrid,
     /// Every laser robot's scans at their estimated poses: the map a robot that joins starts
-    /// matching against (`cooperative_scan_matching` only).
+    /// matching against, and the map camera robots' closures are searched in
+    /// (`cooperative_scan_matching`, `pose_graph`).
     laser_reference: ScanMatcher,
     /// Each robot's odometry noise model (robots not named: the default).
     odometry_noise: BTreeMap<String, OdometryNoise>,
