@@ -10,8 +10,8 @@ use crate::report_dir::{ReportDir, StatusTicker};
 use anyhow::{Context, Result};
 use mapping::MatchCounts;
 use proto::{MapSnapshot, MapUpdate, RangeScan, SensorKind, keys};
-use service_cores::AggregatorState;
 use service_cores::aggregator::quantile;
+use service_cores::{AggregatorState, MergeError};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -90,6 +90,9 @@ pub struct AggregatorReport {
     pub merged_by_robot: std::collections::BTreeMap<String, u64>,
     /// Scans decoded but refused (wrong key, missing pose).
     pub scans_refused: u64,
+    /// The first refusal of each robot's scans (a configuration error; at most 64).
+    #[serde(default)]
+    pub errors: Vec<RobotError>,
     /// Messages that did not decode (logged with key and reason).
     pub decode_rejected: u64,
     /// Per robot.
@@ -117,6 +120,18 @@ pub struct AggregatorReport {
 /// Runs the aggregator until `shutdown`, then drains, writes the maps and the report.
 pub fn run(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorReport> {
     crate::service_runtime()?.block_on(run_async(config, shutdown))
+}
+
+/// Refusal messages kept for the report.
+const MAX_ERRORS_KEPT: usize = 64;
+
+/// Why a robot's scans were refused (its first refusal).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RobotError {
+    /// Robot (from the key).
+    pub robot_id: String,
+    /// What was wrong and what to do.
+    pub message: String,
 }
 
 fn robot_of_key(key: &str) -> &str {
@@ -148,11 +163,34 @@ impl Aggregator {
     }
 
     fn on_scan(&mut self, key: &str, scan: &RangeScan) {
-        match self.state.merge(robot_of_key(key), scan, crate::now_ns()) {
+        let robot = robot_of_key(key);
+        match self.state.merge(robot, scan, crate::now_ns()) {
             Ok(_) => self.report.scans_merged += 1,
             Err(e) => {
                 self.report.scans_refused += 1;
-                tracing::error!(key, error = %e, "refused a scan");
+                let first = !self.report.errors.iter().any(|x| x.robot_id == robot);
+                if first && self.report.errors.len() < MAX_ERRORS_KEPT {
+                    // A refusal is a configuration error (a robot without ground truth under
+                    // `ground_truth`, a key of the wrong robot): said once per robot, in full,
+                    // and carried to the summary, which makes `omnirange run` fail.
+                    let message = match e {
+                        MergeError::NoGroundTruth { .. } => format!(
+                            "{e}: a real robot (or an external camera) sends NaN there; `ground_truth` \
+                             needs the simulator's truth, the other localisation modes do not"
+                        ),
+                        MergeError::WrongKey { .. } => e.to_string(),
+                    };
+                    tracing::error!(
+                        key,
+                        "refused a scan (later ones of this robot are counted, not logged): {message}"
+                    );
+                    self.report.errors.push(RobotError {
+                        robot_id: robot.to_owned(),
+                        message,
+                    });
+                } else {
+                    tracing::debug!(key, error = %e, "refused a scan");
+                }
             }
         }
     }

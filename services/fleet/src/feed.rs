@@ -10,6 +10,9 @@ use transport::{AckPublisher, FrameBus, FrameSubscriber, TransportError};
 /// Silence after which the consumer repeats its request.
 pub const REQUEST_REPEAT: Duration = Duration::from_millis(250);
 
+/// Silence after which a consumer says once where it listens (re-armed by the next frame).
+pub const NO_FRAME_WARNING: Duration = Duration::from_secs(5);
+
 /// Empty polls in a row after a stop request before a consumer stops (the frames already in
 /// shared memory are drained first).
 pub const IDLE_POLLS_TO_STOP: u32 = 20;
@@ -44,6 +47,9 @@ pub struct FrameFeed {
     consumer_id: u64,
     next_seq: u64,
     last_activity: Instant,
+    last_frame: Instant,
+    said_no_frame: bool,
+    prefix: String,
     /// Counts so far.
     pub counts: FeedCounts,
 }
@@ -60,10 +66,31 @@ impl FrameFeed {
             consumer_id,
             next_seq: 0,
             last_activity: Instant::now(),
+            last_frame: Instant::now(),
+            said_no_frame: false,
+            prefix: bus.prefix().to_owned(),
             counts: FeedCounts::default(),
         };
         feed.request()?;
         Ok(feed)
+    }
+
+    /// After [`NO_FRAME_WARNING`] without a frame, says once which service and prefix this
+    /// consumer listens on and how many publishers are connected (a wrong prefix or fleet name
+    /// shows as 0).
+    fn say_if_silent(&mut self) {
+        if self.said_no_frame || self.last_frame.elapsed() < NO_FRAME_WARNING {
+            return;
+        }
+        self.said_no_frame = true;
+        tracing::warn!(
+            service = self.frames.service_name(),
+            iox_prefix = %self.prefix,
+            publishers_connected = self.frames.publishers(),
+            frames_so_far = self.counts.frames_used,
+            "no frame for {} s",
+            NO_FRAME_WARNING.as_secs()
+        );
     }
 
     fn request(&self) -> Result<(), TransportError> {
@@ -86,6 +113,7 @@ impl FrameFeed {
         });
         let (header, result) = match received {
             Ok(None) => {
+                self.say_if_silent();
                 if self.last_activity.elapsed() >= REQUEST_REPEAT {
                     self.request()?;
                     self.last_activity = Instant::now();
@@ -98,12 +126,15 @@ impl FrameFeed {
                 tracing::error!(robot, seq, error = %source, "rejected a frame");
                 self.next_seq = self.next_seq.max(seq.saturating_add(1));
                 self.last_activity = Instant::now();
+                self.last_frame = self.last_activity;
                 self.request()?;
                 return Ok(None);
             }
             Err(e) => return Err(e),
         };
         self.last_activity = Instant::now();
+        self.last_frame = self.last_activity;
+        self.said_no_frame = false;
         let Some(result) = result else {
             self.counts.frames_duplicate += 1;
             tracing::debug!(seq = header.seq, "duplicate frame ignored");

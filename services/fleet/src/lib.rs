@@ -14,6 +14,7 @@
 pub mod aggregator;
 pub mod feed;
 pub mod files;
+pub mod join;
 pub mod map_files;
 pub mod ranger_service;
 pub mod report_dir;

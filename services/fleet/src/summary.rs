@@ -47,8 +47,12 @@ pub struct RobotSummary {
     /// Image radius of the maximum range under the ranger's calibration, pixels (a wrong
     /// calibration shows here first).
     pub max_range_radius_px: Option<f64>,
-    /// Frames its driver published.
+    /// Frames its driver published. For an external camera (no driver of ours): the frames its
+    /// service received or found missing by sequence number.
     pub frames_published: u64,
+    /// Its frames came from an outside process (`omnirange run --external-camera`).
+    #[serde(default)]
+    pub external_camera: bool,
     /// Frames per second its driver achieved.
     pub achieved_fps: f64,
     /// Its driver's mean render time, milliseconds.
@@ -126,6 +130,11 @@ pub struct Summary {
     pub left: Vec<(String, u64)>,
     /// Injected faults.
     pub restarts: Vec<Restart>,
+    /// Configuration errors: the first refusal of each robot's scans by the aggregator (e.g.
+    /// no ground truth under `localisation = ground_truth`) and robots with rejected frames.
+    /// `omnirange run` fails if any.
+    #[serde(default)]
+    pub errors: Vec<crate::aggregator::RobotError>,
     /// The run was interrupted (Ctrl-C / SIGTERM): the figures cover what it did until then.
     pub interrupted: bool,
     /// Services of an interrupted run without a report (never started, or a report that could
@@ -177,13 +186,19 @@ pub fn build_summary(
     wall_s: f64,
     restarts: Vec<Restart>,
     interrupted: bool,
+    external_cameras: &[String],
 ) -> Result<Summary> {
     let mut missing = Vec::new();
     let agg: AggregatorReport = report_of(run_dir, "aggregator", interrupted, &mut missing)?;
     let mut robots = Vec::new();
     let mut sim_s: f64 = 0.0;
     for r in &scenario.robots {
-        let sim: SimReport = report_of(run_dir, &format!("sim-{}", r.id), interrupted, &mut missing)?;
+        let external = external_cameras.contains(&r.id);
+        let sim: SimReport = if external {
+            SimReport::default()
+        } else {
+            report_of(run_dir, &format!("sim-{}", r.id), interrupted, &mut missing)?
+        };
         sim_s = sim_s.max(sim.sim_time_s);
         let restart = restarts.iter().find(|x| x.service == format!("ranger-{}", r.id));
         let mut s = RobotSummary {
@@ -192,6 +207,7 @@ pub fn build_summary(
             achieved_fps: sim.achieved_fps,
             render_ms_mean: sim.render_ms_mean,
             restarted: restart.is_some(),
+            external_camera: external,
             ..RobotSummary::default()
         };
         match r.role {
@@ -223,6 +239,10 @@ pub fn build_summary(
                 s.histogram_updates = g.histogram_updates;
             }
         }
+        if external {
+            // No driver of ours: what its service saw (received, or skipped by sequence number).
+            s.frames_published = s.frames_used + s.frames_rejected + s.frames_dropped;
+        }
         if let Some(m) = agg.robots.iter().find(|m| m.robot_id == r.id) {
             s.scans_merged = m.merged;
             s.latency_ms = m.latency_ms;
@@ -230,6 +250,18 @@ pub fn build_summary(
             s.closures = m.closures;
         }
         robots.push(s);
+    }
+    let mut errors = agg.errors;
+    for r in robots.iter().filter(|r| r.frames_rejected > 0) {
+        // A camera driver whose frames do not match the camera is a defect to fix, not noise.
+        errors.push(crate::aggregator::RobotError {
+            robot_id: r.robot_id.clone(),
+            message: format!(
+                "{} of its frames were rejected (header disagrees with the payload or the camera; \
+                 the reason is in run/{}-{}.log)",
+                r.frames_rejected, r.role, r.robot_id
+            ),
+        });
     }
     let fleet = &scenario.fleet;
     Ok(Summary {
@@ -254,6 +286,7 @@ pub fn build_summary(
         joined: agg.joined,
         left: agg.left,
         restarts,
+        errors,
         interrupted,
         missing_reports: missing,
     })
@@ -301,13 +334,16 @@ impl Summary {
             "Scans published {}, merged {}: **{verdict}**.\n",
             self.scans_published, self.scans_merged
         );
+        for e in &self.errors {
+            let _ = writeln!(o, "**Error**, robot {}: {}\n", e.robot_id, e.message);
+        }
     }
 
     /// One row per robot.
     fn write_robot_table(&self, o: &mut String) {
         let _ = writeln!(
             o,
-            "| robot | role | camera | calib. | frames pub. | fps | render ms | used | dropped | rejected | waiting | scans pub. | merged | hist. versions | updates | latency p50 / p90 / p99 / max ms | ATE m | map F1 |"
+            "| robot | role | camera | calib. | frames pub. | fps | render ms | used | dropped | rejected | no model yet | scans pub. | merged | hist. versions | updates | latency p50 / p90 / p99 / max ms | ATE m | map F1 |"
         );
         let _ = writeln!(o, "|{}", "---|".repeat(18));
         for r in &self.robots {
@@ -321,7 +357,11 @@ impl Summary {
                 o,
                 "| {}{} | {} | {} | {calibration} | {} | {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {}–{} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {} | {} |",
                 r.robot_id,
-                if r.restarted { " (killed, restarted)" } else { "" },
+                match (r.restarted, r.external_camera) {
+                    (true, _) => " (killed, restarted)",
+                    (false, true) => " (external camera)",
+                    _ => "",
+                },
                 r.role,
                 r.camera_model_id,
                 r.frames_published,

@@ -5,11 +5,13 @@
 //! other). iceoryx2: one file prefix per run.
 //!
 //! Order: aggregator, trainers, rangers (each waits until the previous ones are ready), then
-//! one simulator driver per robot. When every driver has finished, trainers and rangers are
+//! one simulator driver per robot (none for an external camera: `join`). When every driver has
+//! finished and every external camera has been quiet for a while, trainers and rangers are
 //! stopped (SIGTERM: they drain the frames already delivered), then the aggregator (it drains
 //! the scans in flight, writes the maps and its report). A child that fails stops the run.
 
 use crate::Shutdown;
+use crate::join::{Endpoints, ExternalWatch, JoinOptions};
 use crate::summary::{Restart, Summary, build_summary};
 use crate::supervisor_child::{Child, ChildSpec};
 use anyhow::{Context, Result, bail};
@@ -40,6 +42,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// How long a child may take to become ready.
     pub ready_timeout: Duration,
+    /// External cameras, a fixed iceoryx2 prefix, public zenoh endpoints.
+    pub join: JoinOptions,
 }
 
 struct Fleet {
@@ -53,8 +57,13 @@ impl Fleet {
     fn start(&mut self, spec: ChildSpec, exe: &Path, timeout: Duration) -> Result<()> {
         let mut extra = Vec::new();
         if spec.zenoh_peer {
+            // The loopback port first: the others connect to each child's first endpoint only
+            // (a public one may be a wildcard address, `tcp/0.0.0.0:7447`).
             extra.extend(["--listen".to_owned(), "tcp/127.0.0.1:0".to_owned()]);
-            for endpoint in self.children.iter().flat_map(|c| &c.listen) {
+            for endpoint in &spec.public_listen {
+                extra.extend(["--listen".to_owned(), endpoint.clone()]);
+            }
+            for endpoint in self.children.iter().filter_map(|c| c.listen.first()) {
                 extra.extend(["--connect".to_owned(), endpoint.clone()]);
             }
         }
@@ -93,8 +102,14 @@ impl Fleet {
     }
 }
 
-/// The services of a scenario, in start order.
-fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path) -> Result<Vec<ChildSpec>> {
+/// The services of a scenario, in start order (no simulator driver for an external camera).
+fn plan(
+    scenario: &Scenario,
+    scenario_path: &Path,
+    prefix: &str,
+    out_dir: &Path,
+    join: &JoinOptions,
+) -> Result<Vec<ChildSpec>> {
     let pacing = match scenario.fleet.pacing {
         Pacing::LockStep => "lock_step",
         Pacing::RealTime => "real_time",
@@ -125,7 +140,9 @@ fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path)
     let mut agg_args = vec!["aggregator".to_owned()];
     agg_args.extend(common(None));
     agg_args.extend(["--out".into(), out_dir.display().to_string()]);
-    specs.push(ChildSpec::zenoh_peer("aggregator", "aggregator".into(), agg_args));
+    let mut aggregator = ChildSpec::zenoh_peer("aggregator", "aggregator".into(), agg_args);
+    aggregator.public_listen = join.listen.clone();
+    specs.push(aggregator);
     for role in [Role::Trainer, Role::Ranger] {
         for r in scenario.robots.iter().filter(|r| r.role == role) {
             let (kind, mut args) = match role {
@@ -145,7 +162,7 @@ fn plan(scenario: &Scenario, scenario_path: &Path, prefix: &str, out_dir: &Path)
             specs.push(ChildSpec::zenoh_peer(kind, format!("{kind}-{}", r.id), args));
         }
     }
-    for r in &scenario.robots {
+    for r in scenario.robots.iter().filter(|r| !join.is_external(&r.id)) {
         let mut args = vec!["sim".to_owned()];
         args.extend(common(Some(&r.id)));
         args.extend([
@@ -191,14 +208,15 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     }
     let scenario_path = run_dir.join("scenario.toml");
     std::fs::write(&scenario_path, &options.scenario_text)?;
-    let prefix = run_prefix();
-    let specs = plan(&scenario, &scenario_path, &prefix, &options.out_dir)?;
+    options.join.check(&scenario)?;
+    let prefix = options.join.iox_prefix.clone().unwrap_or_else(run_prefix);
+    let specs = plan(&scenario, &scenario_path, &prefix, &options.out_dir, &options.join)?;
     let mut fleet = Fleet {
         run_dir: run_dir.clone(),
         children: Vec::new(),
     };
     let started = Instant::now();
-    let outcome = supervise(options, &scenario, specs, &mut fleet, shutdown);
+    let outcome = supervise(options, &scenario, &prefix, specs, &mut fleet, shutdown);
     if outcome.is_err() {
         fleet.stop_all();
     }
@@ -218,12 +236,14 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
         started.elapsed().as_secs_f64(),
         restarts,
         interrupted,
+        &options.join.external_cameras,
     )
 }
 
 fn supervise(
     options: &RunOptions,
     scenario: &Scenario,
+    prefix: &str,
     specs: Vec<ChildSpec>,
     fleet: &mut Fleet,
     shutdown: &Shutdown,
@@ -235,6 +255,22 @@ fn supervise(
         tracing::info!(service = %spec.name, "starting");
         fleet.start(spec, &options.exe, options.ready_timeout)?;
     }
+    let services = fleet
+        .children
+        .iter()
+        .filter_map(|c| Some((c.spec.name.clone(), c.listen.first()?.clone())))
+        .collect();
+    Endpoints::of(scenario, &options.join, prefix, services).write(&fleet.run_dir)?;
+    let external_services = scenario
+        .robots
+        .iter()
+        .filter(|r| options.join.is_external(&r.id))
+        .map(|r| match r.role {
+            Role::Trainer => format!("trainer-{}", r.id),
+            Role::Ranger => format!("ranger-{}", r.id),
+        })
+        .collect();
+    let mut external = ExternalWatch::new(external_services, options.join.external_idle);
     crate::files::write_atomic(&start_gate(&fleet.run_dir), b"go\n")?;
     let progress = crate::summary::Progress::new(options.progress, scenario, &fleet.run_dir);
     let mut restarts = Vec::new();
@@ -255,7 +291,7 @@ fn supervise(
             .iter_mut()
             .filter(|c| c.spec.kind == "sim")
             .all(|c| c.exited_ok());
-        if drivers_done {
+        if drivers_done && external.all_quiet(&fleet.run_dir) {
             break;
         }
         if let Some((robot, frame)) = chaos.clone() {

@@ -20,6 +20,8 @@ pub struct ChildSpec {
     /// A zenoh peer: started with `--listen tcp/127.0.0.1:0` and `--connect` to the services
     /// already running (added at spawn time, so a restart connects to the live ones).
     pub zenoh_peer: bool,
+    /// Public zenoh endpoints it listens on besides its loopback port (`--listen` of `run`).
+    pub public_listen: Vec<String>,
 }
 
 impl ChildSpec {
@@ -30,6 +32,7 @@ impl ChildSpec {
             name,
             args,
             zenoh_peer: false,
+            public_listen: Vec::new(),
         }
     }
 

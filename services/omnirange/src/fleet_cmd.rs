@@ -220,6 +220,21 @@ pub struct RunArgs {
     /// sustains in real time).
     #[arg(long)]
     pub frame_rate_hz: Option<f64>,
+    /// This robot's frames (and laser, for a trainer) come from another process on the run's
+    /// iceoryx2 prefix, not from the simulator (repeatable). See README, "Joining a run".
+    #[arg(long = "external-camera", value_name = "ROBOT")]
+    pub external_cameras: Vec<String>,
+    /// The run's iceoryx2 prefix (letters, digits, `_`); default: one unique to the run.
+    #[arg(long, value_name = "NAME")]
+    pub iox_prefix: Option<String>,
+    /// A public zenoh endpoint of the run (repeatable), e.g. tcp/127.0.0.1:7447: outside
+    /// clients and peers connect there and reach every key.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// With external cameras, the run ends once the simulated robots are done and every
+    /// external camera has sent nothing for this many seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub external_idle_s: f64,
 }
 
 fn check_rate(hz: f64) -> Result<f64> {
@@ -366,12 +381,34 @@ pub fn run(args: &RunArgs) -> Result<()> {
         frame_rate_hz: args.frame_rate_hz.map(check_rate).transpose()?,
         progress: !args.quiet,
         ready_timeout: Duration::from_secs(120),
+        join: fleet::join::JoinOptions {
+            external_cameras: args.external_cameras.clone(),
+            iox_prefix: args.iox_prefix.clone(),
+            listen: args.listen.clone(),
+            external_idle: Duration::try_from_secs_f64(args.external_idle_s)
+                .ok()
+                .filter(|d| !d.is_zero())
+                .with_context(|| {
+                    format!(
+                        "--external-idle-s {}: need a number of seconds > 0",
+                        args.external_idle_s
+                    )
+                })?,
+        },
     };
     let summary = run_and_judge(&options, &shutdown()?)?;
     eprintln!("{}", summary.markdown());
     let summary_md = args.out.join("summary.md");
     if summary.interrupted {
         bail!("interrupted; partial summary in {}", summary_md.display());
+    }
+    if let Some(e) = summary.errors.first() {
+        bail!(
+            "robot {}: {} (see {})",
+            e.robot_id,
+            e.message,
+            summary_md.display()
+        );
     }
     if !summary.no_scan_lost {
         bail!("scans were lost: see {}", summary_md.display());

@@ -244,6 +244,7 @@ pub fn run(args: &FleetEvalArgs) -> Result<()> {
                 frame_rate_hz: None,
                 progress: false,
                 ready_timeout: Duration::from_secs(120),
+                join: fleet::join::JoinOptions::default(),
             };
             let summary = run_and_judge(&options, &stop)?;
             if summary.interrupted {

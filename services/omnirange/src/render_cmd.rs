@@ -26,8 +26,15 @@ pub struct RenderArgs {
     #[arg(long)]
     pub frame: Option<u64>,
     /// Number of frames to render.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, conflicts_with = "all_frames")]
     pub frames: u64,
+    /// Render every frame of the run from the first one asked for.
+    #[arg(long)]
+    pub all_frames: bool,
+    /// Only the omnicam frames (`<robot>_<frame>_omni.png`), e.g. to feed a camera publisher
+    /// (clients/python/examples/publish_frames.py); `<robot>_poses.csv` is written either way.
+    #[arg(long)]
+    pub camera_only: bool,
     /// Output folder (created if missing).
     #[arg(long)]
     pub out: PathBuf,
@@ -70,6 +77,9 @@ fn frame_range(args: &RenderArgs, sim: &Simulation) -> Result<(u64, u64)> {
     };
     if args.frames == 0 {
         bail!("--frames 0: nothing to render");
+    }
+    if args.all_frames && first < sim.frame_count {
+        return Ok((first, sim.frame_count - 1));
     }
     let last = first + args.frames - 1;
     if last >= sim.frame_count {
@@ -133,13 +143,19 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         metres_per_px: args.birdseye_m_per_px,
     };
     let mut birdseye = vec![0u8; view.size_px as usize * view.size_px as usize * omnicam::RGB_BYTES_PER_PIXEL];
-    let progress = progress_bar(args.frames);
+    let progress = progress_bar(last - first + 1);
     let id = sim.robots[index].config.id.clone();
+    let mut poses = String::from(POSES_CSV_HEADER);
     for k in first..=last {
         sim.render_frame(index, k, &mut frame, stride, None)
             .with_context(|| format!("rendering frame {k} of robot {id}"))?;
         let stem = args.out.join(format!("{id}_{k:05}"));
         save_rgb(&with_suffix(&stem, "omni.png"), g.width_px, g.height_px, &frame)?;
+        poses.push_str(&pose_row(&sim, index, k));
+        if args.camera_only {
+            progress.inc(1);
+            continue;
+        }
         birds_eye_view(&camera, &frame, stride, view, &mut birdseye)?;
         save_rgb(
             &with_suffix(&stem, "birdseye.png"),
@@ -155,8 +171,24 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         progress.inc(1);
     }
     progress.finish_and_clear();
+    let poses_path = args.out.join(format!("{id}_poses.csv"));
+    std::fs::write(&poses_path, poses).with_context(|| format!("writing {}", poses_path.display()))?;
     tracing::info!(robot_id = %id, first, last, out = %args.out.display(), "rendered");
     Ok(())
+}
+
+/// The columns of `<robot>_poses.csv`: one row per rendered frame.
+const POSES_CSV_HEADER: &str =
+    "seq,odometry_x_m,odometry_y_m,odometry_yaw_rad,ground_truth_x_m,ground_truth_y_m,ground_truth_yaw_rad\n";
+
+/// Frame `k`'s row of `<robot>_poses.csv` (the poses a frame header carries).
+fn pose_row(sim: &Simulation, index: usize, k: u64) -> String {
+    let odo = sim.robots[index].odometry[k as usize];
+    let truth = sim.true_pose(index, k);
+    format!(
+        "{k},{},{},{},{},{},{}\n",
+        odo.x_m, odo.y_m, odo.yaw_rad, truth.x_m, truth.y_m, truth.yaw_rad
+    )
 }
 
 fn with_suffix(stem: &Path, suffix: &str) -> PathBuf {

@@ -12,6 +12,7 @@ use proto::FrameHeader;
 #[derive(Debug)]
 pub struct FrameBus {
     node: Node<ipc::Service>,
+    prefix: String,
 }
 
 impl FrameBus {
@@ -47,7 +48,15 @@ impl FrameBus {
         // Remove what crashed processes of this prefix left behind (a restarted ranger rejoins).
         let cleanup = node.try_cleanup_dead_nodes();
         tracing::debug!(?cleanup, prefix, "iceoryx2 dead-node cleanup");
-        Ok(Self { node })
+        Ok(Self {
+            node,
+            prefix: prefix.to_owned(),
+        })
+    }
+
+    /// The file prefix of this node's services.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
     }
 
     pub(crate) fn node(&self) -> &Node<ipc::Service> {
@@ -139,7 +148,9 @@ impl FramePublisher {
 /// Receives one robot's frames and checks every header against its payload and the camera.
 #[derive(Debug)]
 pub struct FrameSubscriber {
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], FrameHeader>,
     subscriber: Subscriber<ipc::Service, [u8], FrameHeader>,
+    name: String,
     width: u32,
     height: u32,
     /// Frames rejected so far.
@@ -150,18 +161,30 @@ impl FrameSubscriber {
     /// Opens (or creates) the frame service of `robot_id`, expecting `width` x `height`.
     pub fn open(bus: &FrameBus, fleet: &str, robot_id: &str, width: u32, height: u32) -> Result<Self, TransportError> {
         let name = proto::keys::frame_service(fleet, robot_id);
-        let subscriber = bus
-            .service(&name, FRAME_BUFFER)?
+        let service = bus.service(&name, FRAME_BUFFER)?;
+        let subscriber = service
             .subscriber_builder()
             .buffer_size(FRAME_BUFFER)
             .create()
             .map_err(|e| iox(format!("subscriber '{name}'"), e))?;
         Ok(Self {
+            service,
             subscriber,
+            name,
             width,
             height,
             rejected: 0,
         })
+    }
+
+    /// The service's name.
+    pub fn service_name(&self) -> &str {
+        &self.name
+    }
+
+    /// Publishers currently connected to the frame service (a camera driver, the simulator).
+    pub fn publishers(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
     }
 
     /// Takes the next frame, if any, and runs `use_frame` on the header and the pixels in shared

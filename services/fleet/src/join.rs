@@ -1,0 +1,228 @@
+//! What lets processes that are not ours join `omnirange run`: external cameras (a robot whose
+//! frames come from another process on the run's iceoryx2 prefix instead of a simulator
+//! driver), a fixed iceoryx2 prefix, public zenoh endpoints, and `run/endpoints.json`, which
+//! names all of them (README, "Joining a run").
+
+use anyhow::{Result, bail};
+use std::path::Path;
+use std::time::{Duration, Instant};
+use world::Scenario;
+
+/// How outside processes join a run.
+#[derive(Debug, Clone)]
+pub struct JoinOptions {
+    /// Robots whose camera (and laser, for a trainer) is an outside process: no simulator
+    /// driver is started for them.
+    pub external_cameras: Vec<String>,
+    /// The run's iceoryx2 prefix (default: one unique to the run).
+    pub iox_prefix: Option<String>,
+    /// Public zenoh endpoints (the aggregator listens on them besides its loopback port).
+    pub listen: Vec<String>,
+    /// The run ends once the simulated drivers are done and every external camera has been
+    /// quiet this long after its last frame.
+    pub external_idle: Duration,
+}
+
+impl Default for JoinOptions {
+    fn default() -> Self {
+        Self {
+            external_cameras: Vec::new(),
+            iox_prefix: None,
+            listen: Vec::new(),
+            external_idle: Duration::from_secs(5),
+        }
+    }
+}
+
+impl JoinOptions {
+    /// Checks the options against the scenario: every external camera is one of its robots
+    /// (named once), the prefix is letters, digits and `_`, every endpoint is `<proto>/<address>`.
+    pub fn check(&self, scenario: &Scenario) -> Result<()> {
+        for (i, id) in self.external_cameras.iter().enumerate() {
+            if !scenario.robots.iter().any(|r| &r.id == id) {
+                let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
+                bail!("--external-camera {id}: no such robot (robots: {})", ids.join(", "));
+            }
+            if self.external_cameras[..i].contains(id) {
+                bail!("--external-camera {id}: given twice");
+            }
+        }
+        if let Some(prefix) = &self.iox_prefix {
+            let ok = !prefix.is_empty() && prefix.len() <= 64;
+            if !ok || !prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+                bail!("--iox-prefix '{prefix}': need 1-64 letters, digits or '_'");
+            }
+        }
+        for endpoint in &self.listen {
+            match endpoint.split_once('/') {
+                Some((proto, address)) if !proto.is_empty() && address.contains(':') => {}
+                _ => bail!("--listen '{endpoint}': expected <protocol>/<host>:<port>, e.g. tcp/127.0.0.1:7447"),
+            }
+        }
+        if self.external_idle.is_zero() {
+            bail!("--external-idle-s must be > 0");
+        }
+        Ok(())
+    }
+
+    /// Whether `robot` has an external camera.
+    pub fn is_external(&self, robot: &str) -> bool {
+        self.external_cameras.iter().any(|id| id == robot)
+    }
+}
+
+/// One external camera in `endpoints.json`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct ExternalCamera {
+    /// Robot id.
+    pub robot_id: String,
+    /// Its role: `ranger` or `trainer` (a trainer's laser is external too).
+    pub role: String,
+    /// The iceoryx2 frame service to publish to.
+    pub frame_service: String,
+    /// The acknowledgements of its consumer (lock-step pacing).
+    pub frame_ack_service: String,
+    /// The laser service (trainers only).
+    pub laser_service: Option<String>,
+    /// The frame size its service expects.
+    pub width_px: u32,
+    /// The frame size its service expects.
+    pub height_px: u32,
+}
+
+/// `run/endpoints.json`: everything an outside process needs to join the run.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Endpoints {
+    /// The fleet name (the second part of every key, e.g. `omnirange/<fleet>/map`).
+    pub fleet: String,
+    /// The run's iceoryx2 prefix (every shared-memory service of the run).
+    pub iox_prefix: String,
+    /// The public zenoh endpoints given with `--listen` (connect to one as a zenoh client).
+    pub listen: Vec<String>,
+    /// Every service's loopback zenoh endpoint (peers on this host may connect to these).
+    pub services: Vec<(String, String)>,
+    /// The fleet's pacing: `lock_step` (an external camera should wait for its consumer's
+    /// acknowledgement before the next frame) or `real_time`.
+    pub pacing: String,
+    /// External cameras.
+    pub external_cameras: Vec<ExternalCamera>,
+    /// Robot ids and roles.
+    pub robots: Vec<(String, String)>,
+}
+
+impl Endpoints {
+    /// The run's endpoints, for the services now running.
+    pub fn of(scenario: &Scenario, join: &JoinOptions, iox_prefix: &str, services: Vec<(String, String)>) -> Self {
+        let fleet = scenario.fleet.name.clone();
+        let role = |r: &config::Role| match r {
+            config::Role::Trainer => "trainer",
+            config::Role::Ranger => "ranger",
+        };
+        let external_cameras = scenario
+            .robots
+            .iter()
+            .filter(|r| join.is_external(&r.id))
+            .map(|r| ExternalCamera {
+                robot_id: r.id.clone(),
+                role: role(&r.role).into(),
+                frame_service: proto::keys::frame_service(&fleet, &r.id),
+                frame_ack_service: proto::keys::ack_service(&fleet, &r.id),
+                laser_service: (r.role == config::Role::Trainer).then(|| proto::keys::laser_service(&fleet, &r.id)),
+                width_px: r.camera.width_px,
+                height_px: r.camera.height_px,
+            })
+            .collect();
+        Self {
+            pacing: match scenario.fleet.pacing {
+                config::Pacing::LockStep => "lock_step".into(),
+                config::Pacing::RealTime => "real_time".into(),
+            },
+            robots: scenario
+                .robots
+                .iter()
+                .map(|r| (r.id.clone(), role(&r.role).into()))
+                .collect(),
+            fleet,
+            iox_prefix: iox_prefix.to_owned(),
+            listen: join.listen.clone(),
+            services,
+            external_cameras,
+        }
+    }
+
+    /// Writes `run_dir/endpoints.json` (atomically: a reader never sees half of it).
+    pub fn write(&self, run_dir: &Path) -> Result<()> {
+        crate::files::write_json(&run_dir.join("endpoints.json"), self)?;
+        Ok(())
+    }
+}
+
+/// Watches the external cameras' services: frames seen, and since when none came.
+#[derive(Debug)]
+pub struct ExternalWatch {
+    cameras: Vec<Watched>,
+    idle: Duration,
+    last_said: Instant,
+}
+
+#[derive(Debug)]
+struct Watched {
+    service: String,
+    frames_seen: u64,
+    last_change: Instant,
+}
+
+impl ExternalWatch {
+    /// Watches the services of these robots (`ranger-<id>` or `trainer-<id>`).
+    pub fn new(services: Vec<String>, idle: Duration) -> Self {
+        let now = Instant::now();
+        Self {
+            cameras: services
+                .into_iter()
+                .map(|service| Watched {
+                    service,
+                    frames_seen: 0,
+                    last_change: now,
+                })
+                .collect(),
+            idle,
+            last_said: now,
+        }
+    }
+
+    /// Reads the services' status files; true when every external camera has sent at least one
+    /// frame and none has sent another for the idle time. A camera that has sent nothing yet is
+    /// waited for (logged every 10 s).
+    pub fn all_quiet(&mut self, run_dir: &Path) -> bool {
+        let now = Instant::now();
+        let mut waiting_first = Vec::new();
+        for c in &mut self.cameras {
+            let seen = frames_seen(run_dir, &c.service);
+            if seen != c.frames_seen {
+                c.frames_seen = seen;
+                c.last_change = now;
+            }
+            if c.frames_seen == 0 {
+                waiting_first.push(c.service.as_str());
+            }
+        }
+        if !waiting_first.is_empty() && self.last_said.elapsed() >= Duration::from_secs(10) {
+            tracing::info!(services = ?waiting_first, "waiting for the first frame of external cameras");
+            self.last_said = now;
+        }
+        waiting_first.is_empty() && self.cameras.iter().all(|c| c.last_change.elapsed() >= self.idle)
+    }
+}
+
+/// Frames a service has received so far (used, rejected, duplicate or skipped by sequence
+/// number), from its status file's `feed` counts.
+fn frames_seen(run_dir: &Path, service: &str) -> u64 {
+    let Ok(status) = crate::files::read_json::<serde_json::Value>(&run_dir.join(format!("{service}.status.json")))
+    else {
+        return 0;
+    };
+    ["frames_used", "frames_rejected", "frames_duplicate", "frames_dropped"]
+        .iter()
+        .filter_map(|k| status["feed"][k].as_u64())
+        .sum()
+}
