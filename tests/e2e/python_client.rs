@@ -1,0 +1,267 @@
+//! The Python client (clients/python) against a real `omnirange run`: a Python camera driver
+//! publishes one robot's frames over iceoryx2 (BGR8, 64-byte aligned rows), a Python zenoh
+//! client decodes that robot's scans through the run's public endpoint, and the wire test
+//! vectors are decoded by Python too. The venv (eclipse-zenoh, iceoryx2, numpy, OpenCV from
+//! PyPI, pinned in clients/python/requirements.txt) is made once under target/tmp.
+
+use super::{scratch_dir, workspace_root};
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+const SCENARIO: &str = "tests/data/small_fleet.toml";
+const CLIENT: &str = "clients/python";
+
+/// The venv's python, made (or brought up to date with requirements.txt) on first use.
+fn python() -> PathBuf {
+    static MADE: Mutex<Option<PathBuf>> = Mutex::new(None);
+    let mut made = MADE.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(p) = made.as_ref() {
+        return p.clone();
+    }
+    let requirements = workspace_root().join(CLIENT).join("requirements.txt");
+    let wanted = std::fs::read_to_string(&requirements).expect("clients/python/requirements.txt");
+    let venv = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("pyvenv");
+    let python = venv.join("bin/python");
+    let stamp = venv.join("requirements.installed");
+    if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
+        let _ = std::fs::remove_dir_all(&venv);
+        run_ok(Command::new("python3").args(["-m", "venv"]).arg(&venv), "python3 -m venv");
+        run_ok(
+            Command::new(&python)
+                .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"])
+                .arg(&requirements),
+            "pip install -r clients/python/requirements.txt",
+        );
+        std::fs::write(&stamp, &wanted).expect("venv stamp");
+    }
+    *made = Some(python.clone());
+    python
+}
+
+fn run_ok(command: &mut Command, what: &str) -> Output {
+    let output = command.output().unwrap_or_else(|e| panic!("{what}: {e}"));
+    assert!(
+        output.status.success(),
+        "{what} failed:\n{}\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    output
+}
+
+fn example(name: &str) -> PathBuf {
+    workspace_root().join(CLIENT).join("examples").join(name)
+}
+
+fn free_port() -> u16 {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind a free port");
+    listener.local_addr().expect("port").port()
+}
+
+fn wait_for_file(path: &Path, run: &mut Child, timeout: Duration) {
+    let start = Instant::now();
+    while !path.exists() {
+        if let Ok(Some(status)) = run.try_wait() {
+            panic!("the run exited ({status}) before writing {}", path.display());
+        }
+        assert!(start.elapsed() < timeout, "no {} after {timeout:?}", path.display());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Starts `omnirange run` on the small fleet with r1's camera external.
+fn start_run(scenario: &Path, out: &Path, prefix: &str, port: u16, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_omnirange"))
+        .arg("run")
+        .arg(scenario)
+        .args(["--quiet", "--external-camera", "r1", "--iox-prefix", prefix])
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}"), "--out"])
+        .arg(out)
+        .args(extra)
+        .current_dir(workspace_root())
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start omnirange run")
+}
+
+/// r1's frames and poses, rendered by the simulator into a folder (what a camera would give).
+fn render_r1(dir: &Path) {
+    run_ok(
+        Command::new(env!("CARGO_BIN_EXE_omnirange"))
+            .args(["render", SCENARIO, "--robot", "r1", "--all-frames", "--camera-only", "--out"])
+            .arg(dir)
+            .current_dir(workspace_root()),
+        "omnirange render",
+    );
+}
+
+/// The Python scan subscriber, started and subscribed (it says so on its first line).
+fn start_subscriber(port: u16, json_out: &Path) -> Child {
+    let mut child = Command::new(python())
+        .arg(example("subscribe_scans.py"))
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}"), "--fleet", "small", "--robot", "r1"])
+        .args(["--quiet", "--max-s", "600", "--json-out"])
+        .arg(json_out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start subscribe_scans.py");
+    let mut first = String::new();
+    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+    stdout.read_line(&mut first).expect("subscriber output");
+    assert!(first.starts_with("subscribed"), "subscriber said {first:?}");
+    // Keep reading: a closed pipe would fail its last print.
+    std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
+    child
+}
+
+fn stop_subscriber(mut child: Child, json_out: &Path) -> Value {
+    let _ = Command::new("kill").args(["-INT", &child.id().to_string()]).status();
+    let status = child.wait().expect("subscriber exit");
+    assert!(status.success(), "subscriber exited with {status}");
+    serde_json::from_str(&std::fs::read_to_string(json_out).expect("subscriber json")).expect("json")
+}
+
+fn robot<'a>(summary: &'a Value, id: &str) -> &'a Value {
+    summary["robots"]
+        .as_array()
+        .expect("robots")
+        .iter()
+        .find(|r| r["robot_id"] == id)
+        .unwrap_or_else(|| panic!("robot {id} in {summary}"))
+}
+
+fn u(v: &Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+#[test]
+fn python_client_decodes_and_reencodes_every_wire_test_vector() {
+    run_ok(
+        Command::new(python())
+            .args(["-m", "unittest", "discover", "-s", "tests", "-v"])
+            .current_dir(workspace_root().join(CLIENT)),
+        "python -m unittest (clients/python/tests)",
+    );
+}
+
+#[test]
+fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_client_decodes_every_scan() {
+    let dir = scratch_dir("python-camera");
+    let frames = dir.join("frames");
+    render_r1(&frames);
+    let rendered = std::fs::read_dir(&frames)
+        .expect("frames")
+        .filter(|e| e.as_ref().is_ok_and(|e| e.file_name().to_string_lossy().ends_with("_omni.png")))
+        .count() as u64;
+    let (out, port) = (dir.join("out"), free_port());
+    let prefix = format!("omrpy{}_", std::process::id());
+    let mut run = start_run(&workspace_root().join(SCENARIO), &out, &prefix, port, &[]);
+    let endpoints_path = out.join("run/endpoints.json");
+    wait_for_file(&endpoints_path, &mut run, Duration::from_secs(180));
+    let endpoints: Value = serde_json::from_str(&std::fs::read_to_string(&endpoints_path).expect("endpoints")).expect("json");
+    assert_eq!(endpoints["fleet"], "small");
+    assert_eq!(endpoints["iox_prefix"], prefix.as_str());
+    assert_eq!(endpoints["external_cameras"][0]["frame_service"], "omnirange/small/r1/frame");
+
+    let sub_json = dir.join("scans.json");
+    let subscriber = start_subscriber(port, &sub_json);
+    let published = run_ok(
+        Command::new(python())
+            .arg(example("publish_frames.py"))
+            .arg("--endpoints")
+            .arg(&endpoints_path)
+            .args(["--robot", "r1", "--format", "bgr8", "--align", "64", "--images"])
+            .arg(&frames),
+        "publish_frames.py",
+    );
+    let published: Value = serde_json::from_slice(&published.stdout).expect("publisher's JSON line");
+    let frames_published = u(&published["frames_published"]);
+    assert_eq!(frames_published, rendered, "{published}");
+
+    let output = run.wait_with_output().expect("run exit");
+    assert!(
+        output.status.success(),
+        "run failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    let r1 = robot(&summary, "r1");
+    assert_eq!(r1["external_camera"], true);
+    for field in ["frames_used", "scans_published", "scans_merged"] {
+        assert_eq!(u(&r1[field]), frames_published, "r1 {field}: {r1}");
+    }
+    assert_eq!(u(&r1["frames_rejected"]), 0, "{r1}");
+    // The same frames from the simulator driver give r1 a map F1 of 0.94 (BENCHMARKS.md).
+    let f1 = r1["map"]["occupied_f1"].as_f64().expect("F1");
+    assert!(f1 > 0.90, "r1's map F1 {f1} with its frames from Python");
+
+    let scans = stop_subscriber(subscriber, &sub_json);
+    assert_eq!(scans["decode_errors"].as_array().map(Vec::len), Some(0), "{scans}");
+    let mut seqs: Vec<u64> = scans["robots"]["r1"]["seqs"]
+        .as_array()
+        .expect("r1 seqs")
+        .iter()
+        .map(u)
+        .collect();
+    seqs.sort_unstable();
+    assert_eq!(seqs, (0..frames_published).collect::<Vec<_>>(), "every r1 scan decoded once");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_external_camera_without_ground_truth_fails_a_ground_truth_run_and_every_frame_is_accounted_for() {
+    let dir = scratch_dir("python-no-truth");
+    let frames = dir.join("frames");
+    render_r1(&frames);
+    std::fs::remove_file(frames.join("r1_poses.csv")).expect("poses csv");
+    let text = std::fs::read_to_string(workspace_root().join(SCENARIO)).expect("scenario");
+    let scenario = dir.join("ground_truth.toml");
+    std::fs::write(
+        &scenario,
+        text.replacen("[fleet]\n", "[fleet]\nlocalisation = \"ground_truth\"\n", 1),
+    )
+    .expect("scenario variant");
+    let (out, port) = (dir.join("out"), free_port());
+    let prefix = format!("omrpt{}_", std::process::id());
+    let mut run = start_run(&scenario, &out, &prefix, port, &["--pacing", "real_time"]);
+    let endpoints_path = out.join("run/endpoints.json");
+    wait_for_file(&endpoints_path, &mut run, Duration::from_secs(180));
+    // A real camera: its own rate (the scenario's, so it starts with the trainer, seconds
+    // before the first histogram), no poses (odometry 0, ground truth NaN).
+    run_ok(
+        Command::new(python())
+            .arg(example("publish_frames.py"))
+            .arg("--endpoints")
+            .arg(&endpoints_path)
+            .args(["--robot", "r1", "--rate-hz", "2", "--images"])
+            .arg(&frames),
+        "publish_frames.py",
+    );
+    let sent = std::fs::read_dir(&frames).expect("frames").count() as u64;
+    let output = run.wait_with_output().expect("run exit");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "a ground-truth run without truth must fail: {stderr}");
+    assert!(stderr.contains("no ground-truth pose"), "{stderr}");
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    assert_eq!(summary["errors"][0]["robot_id"], "r1", "{}", summary["errors"]);
+    let r1 = robot(&summary, "r1");
+    // Never silently lost: every frame was scanned or counted as arriving before the model.
+    assert_eq!(u(&r1["frames_used"]) + u(&r1["frames_dropped"]), sent, "{r1}");
+    assert_eq!(
+        u(&r1["frames_used"]),
+        u(&r1["scans_published"]) + u(&r1["frames_waiting"]),
+        "{r1}"
+    );
+    assert!(u(&r1["frames_waiting"]) > 0 && u(&r1["scans_published"]) > 0, "{r1}");
+    assert_eq!(u(&r1["scans_merged"]), 0, "{r1}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
