@@ -29,7 +29,10 @@ fn python() -> PathBuf {
     let stamp = venv.join("requirements.installed");
     if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
         let _ = std::fs::remove_dir_all(&venv);
-        run_ok(Command::new("python3").args(["-m", "venv"]).arg(&venv), "python3 -m venv");
+        run_ok(
+            Command::new("python3").args(["-m", "venv"]).arg(&venv),
+            "python3 -m venv",
+        );
         run_ok(
             Command::new(&python)
                 .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"])
@@ -94,7 +97,15 @@ fn start_run(scenario: &Path, out: &Path, prefix: &str, port: u16, extra: &[&str
 fn render_r1(dir: &Path) {
     run_ok(
         Command::new(env!("CARGO_BIN_EXE_omnirange"))
-            .args(["render", SCENARIO, "--robot", "r1", "--all-frames", "--camera-only", "--out"])
+            .args([
+                "render",
+                SCENARIO,
+                "--robot",
+                "r1",
+                "--all-frames",
+                "--camera-only",
+                "--out",
+            ])
             .arg(dir)
             .current_dir(workspace_root()),
         "omnirange render",
@@ -105,7 +116,14 @@ fn render_r1(dir: &Path) {
 fn start_subscriber(port: u16, json_out: &Path) -> Child {
     let mut child = Command::new(python())
         .arg(example("subscribe_scans.py"))
-        .args(["--connect", &format!("tcp/127.0.0.1:{port}"), "--fleet", "small", "--robot", "r1"])
+        .args([
+            "--connect",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--fleet",
+            "small",
+            "--robot",
+            "r1",
+        ])
         .args(["--quiet", "--max-s", "600", "--json-out"])
         .arg(json_out)
         .stdout(Stdio::piped())
@@ -158,17 +176,24 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
     render_r1(&frames);
     let rendered = std::fs::read_dir(&frames)
         .expect("frames")
-        .filter(|e| e.as_ref().is_ok_and(|e| e.file_name().to_string_lossy().ends_with("_omni.png")))
+        .filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.file_name().to_string_lossy().ends_with("_omni.png"))
+        })
         .count() as u64;
     let (out, port) = (dir.join("out"), free_port());
     let prefix = format!("omrpy{}_", std::process::id());
     let mut run = start_run(&workspace_root().join(SCENARIO), &out, &prefix, port, &[]);
     let endpoints_path = out.join("run/endpoints.json");
     wait_for_file(&endpoints_path, &mut run, Duration::from_secs(180));
-    let endpoints: Value = serde_json::from_str(&std::fs::read_to_string(&endpoints_path).expect("endpoints")).expect("json");
+    let endpoints: Value =
+        serde_json::from_str(&std::fs::read_to_string(&endpoints_path).expect("endpoints")).expect("json");
     assert_eq!(endpoints["fleet"], "small");
     assert_eq!(endpoints["iox_prefix"], prefix.as_str());
-    assert_eq!(endpoints["external_cameras"][0]["frame_service"], "omnirange/small/r1/frame");
+    assert_eq!(
+        endpoints["external_cameras"][0]["frame_service"],
+        "omnirange/small/r1/frame"
+    );
 
     let sub_json = dir.join("scans.json");
     let subscriber = start_subscriber(port, &sub_json);
@@ -212,7 +237,11 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
         .map(u)
         .collect();
     seqs.sort_unstable();
-    assert_eq!(seqs, (0..frames_published).collect::<Vec<_>>(), "every r1 scan decoded once");
+    assert_eq!(
+        seqs,
+        (0..frames_published).collect::<Vec<_>>(),
+        "every r1 scan decoded once"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -248,7 +277,10 @@ fn an_external_camera_without_ground_truth_fails_a_ground_truth_run_and_every_fr
     let sent = std::fs::read_dir(&frames).expect("frames").count() as u64;
     let output = run.wait_with_output().expect("run exit");
     let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(!output.status.success(), "a ground-truth run without truth must fail: {stderr}");
+    assert!(
+        !output.status.success(),
+        "a ground-truth run without truth must fail: {stderr}"
+    );
     assert!(stderr.contains("no ground-truth pose"), "{stderr}");
     let summary: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");

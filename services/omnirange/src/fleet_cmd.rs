@@ -403,12 +403,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         bail!("interrupted; partial summary in {}", summary_md.display());
     }
     if let Some(e) = summary.errors.first() {
-        bail!(
-            "robot {}: {} (see {})",
-            e.robot_id,
-            e.message,
-            summary_md.display()
-        );
+        bail!("robot {}: {} (see {})", e.robot_id, e.message, summary_md.display());
     }
     if !summary.no_scan_lost {
         bail!("scans were lost: see {}", summary_md.display());

@@ -5,6 +5,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeCreateError, PublishSubscribeOpenError};
 use proto::FrameHeader;
 
 /// An iceoryx2 node with its own file prefix, so that several runs (and tests) on one machine
@@ -72,15 +73,25 @@ impl FrameBus {
         TransportError,
     > {
         let service_name: ServiceName = name.try_into().map_err(|e| iox(format!("service name '{name}'"), e))?;
-        self.node
-            .service_builder(&service_name)
-            .publish_subscribe::<[u8]>()
-            .user_header::<FrameHeader>()
-            .subscriber_max_buffer_size(buffer)
-            .history_size(0)
-            .max_publishers(1)
-            .open_or_create()
-            .map_err(|e| iox(format!("service '{name}'"), e))
+        let builder = || {
+            self.node
+                .service_builder(&service_name)
+                .publish_subscribe::<[u8]>()
+                .user_header::<FrameHeader>()
+        };
+        crate::lenient::open_or_create(
+            name,
+            || builder().open(),
+            || {
+                builder()
+                    .subscriber_max_buffer_size(buffer)
+                    .history_size(0)
+                    .max_publishers(1)
+                    .create()
+            },
+            |e| *e == PublishSubscribeOpenError::DoesNotExist,
+            |e| *e == PublishSubscribeCreateError::AlreadyExists,
+        )
     }
 }
 
@@ -162,9 +173,11 @@ impl FrameSubscriber {
     pub fn open(bus: &FrameBus, fleet: &str, robot_id: &str, width: u32, height: u32) -> Result<Self, TransportError> {
         let name = proto::keys::frame_service(fleet, robot_id);
         let service = bus.service(&name, FRAME_BUFFER)?;
+        // A service a camera driver created with a smaller buffer is used with its buffer.
+        let buffer = FRAME_BUFFER.min(service.static_config().subscriber_max_buffer_size());
         let subscriber = service
             .subscriber_builder()
-            .buffer_size(FRAME_BUFFER)
+            .buffer_size(buffer)
             .create()
             .map_err(|e| iox(format!("subscriber '{name}'"), e))?;
         Ok(Self {

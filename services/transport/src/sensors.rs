@@ -5,6 +5,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeCreateError, PublishSubscribeOpenError};
 use proto::{FrameAck, LaserHeader};
 
 /// Sweeps a subscriber may hold before the oldest is dropped.
@@ -37,15 +38,26 @@ fn laser_service(
     TransportError,
 > {
     let name = proto::keys::laser_service(fleet, robot_id);
-    bus.node()
-        .service_builder(&service_name(&name)?)
-        .publish_subscribe::<[f32]>()
-        .user_header::<LaserHeader>()
-        .subscriber_max_buffer_size(LASER_BUFFER)
-        .history_size(0)
-        .max_publishers(1)
-        .open_or_create()
-        .map_err(|e| iox(format!("service '{name}'"), e))
+    let service_name = service_name(&name)?;
+    let builder = || {
+        bus.node()
+            .service_builder(&service_name)
+            .publish_subscribe::<[f32]>()
+            .user_header::<LaserHeader>()
+    };
+    crate::lenient::open_or_create(
+        &name,
+        || builder().open(),
+        || {
+            builder()
+                .subscriber_max_buffer_size(LASER_BUFFER)
+                .history_size(0)
+                .max_publishers(1)
+                .create()
+        },
+        |e| *e == PublishSubscribeOpenError::DoesNotExist,
+        |e| *e == PublishSubscribeCreateError::AlreadyExists,
+    )
 }
 
 impl LaserPublisher {
@@ -82,9 +94,11 @@ impl LaserPublisher {
 impl LaserSubscriber {
     /// Opens (or creates) the laser service of `robot_id`.
     pub fn open(bus: &FrameBus, fleet: &str, robot_id: &str) -> Result<Self, TransportError> {
-        let subscriber = laser_service(bus, fleet, robot_id)?
+        let service = laser_service(bus, fleet, robot_id)?;
+        let buffer = LASER_BUFFER.min(service.static_config().subscriber_max_buffer_size());
+        let subscriber = service
             .subscriber_builder()
-            .buffer_size(LASER_BUFFER)
+            .buffer_size(buffer)
             .create()
             .map_err(|e| iox("laser subscriber", e))?;
         Ok(Self {

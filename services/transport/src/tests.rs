@@ -198,3 +198,44 @@ fn a_listen_port_taken_by_another_process_is_replaced_by_a_free_one() {
     drop(session);
     drop(squatter);
 }
+
+#[test]
+fn a_frame_service_created_first_by_a_foreign_process_with_other_settings_is_used_as_it_is() {
+    use iceoryx2::prelude::*;
+    let prefix = unique("foreign");
+    let bus = FrameBus::new(&prefix).expect("bus");
+    // A camera driver's own node creates the service first: buffer 2 (< omnirange's 4), two
+    // publishers, a history of 1.
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(prefix.as_bytes()).expect("prefix");
+    let driver = NodeBuilder::new()
+        .config(&config)
+        .create::<ipc::Service>()
+        .expect("node");
+    let name = proto::keys::frame_service("fleet1", "r9");
+    let service_name: ServiceName = name.as_str().try_into().expect("name");
+    let service = driver
+        .service_builder(&service_name)
+        .publish_subscribe::<[u8]>()
+        .user_header::<FrameHeader>()
+        .subscriber_max_buffer_size(2)
+        .max_publishers(2)
+        .history_size(1)
+        .create()
+        .expect("foreign service");
+    let (w, h) = (8, 4);
+    let mut subscriber = FrameSubscriber::open(&bus, "fleet1", "r9", w, h).expect("subscriber on the foreign service");
+    assert_eq!(subscriber.publishers(), 0);
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(w as usize * h as usize * 3)
+        .create()
+        .expect("foreign publisher");
+    assert_eq!(subscriber.publishers(), 1, "the foreign publisher is seen");
+    let mut sample = publisher.loan_slice(w as usize * h as usize * 3).expect("loan");
+    *sample.user_header_mut() = FrameHeader::rgb8("r9", 0, 1, w, h);
+    sample.send().expect("send");
+    let seq = subscriber.try_receive(|header, _| header.seq).expect("receive");
+    assert_eq!(seq, Some(0));
+    assert_eq!(subscriber.service_name(), name);
+}
