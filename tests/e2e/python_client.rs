@@ -183,7 +183,14 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
         .count() as u64;
     let (out, port) = (dir.join("out"), free_port());
     let prefix = format!("omrpy{}_", std::process::id());
-    let mut run = start_run(&workspace_root().join(SCENARIO), &out, &prefix, port, &[]);
+    // Idle time to query the map after the last frame, before the run ends.
+    let mut run = start_run(
+        &workspace_root().join(SCENARIO),
+        &out,
+        &prefix,
+        port,
+        &["--external-idle-s", "15"],
+    );
     let endpoints_path = out.join("run/endpoints.json");
     wait_for_file(&endpoints_path, &mut run, Duration::from_secs(180));
     let endpoints: Value =
@@ -209,6 +216,25 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
     let published: Value = serde_json::from_slice(&published.stdout).expect("publisher's JSON line");
     let frames_published = u(&published["frames_published"]);
     assert_eq!(frames_published, rendered, "{published}");
+    let map_png = dir.join("map.png");
+    let saved = run_ok(
+        Command::new(python())
+            .arg(example("save_map.py"))
+            .args([
+                "--connect",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--fleet",
+                "small",
+                "--out",
+            ])
+            .arg(&map_png),
+        "save_map.py",
+    );
+    let said = String::from_utf8_lossy(&saved.stdout);
+    assert!(said.contains("scans merged") && !said.contains(" 0 occupied"), "{said}");
+    let map = image::open(&map_png).expect("the map PNG").to_luma8();
+    let occupied = map.pixels().filter(|p| p.0[0] == 0).count();
+    assert!(occupied > 300, "{occupied} occupied cells in the Python client's map");
 
     let output = run.wait_with_output().expect("run exit");
     assert!(

@@ -50,6 +50,7 @@ pub struct FrameFeed {
     last_frame: Instant,
     said_no_frame: bool,
     prefix: String,
+    rejections_log: transport::log_limit::LogLimiter,
     /// Counts so far.
     pub counts: FeedCounts,
 }
@@ -69,6 +70,7 @@ impl FrameFeed {
             last_frame: Instant::now(),
             said_no_frame: false,
             prefix: bus.prefix().to_owned(),
+            rejections_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
             counts: FeedCounts::default(),
         };
         feed.request()?;
@@ -123,7 +125,10 @@ impl FrameFeed {
             Ok(Some(received)) => received,
             Err(TransportError::Frame { robot, seq, source }) => {
                 self.counts.frames_rejected = self.frames.rejected;
-                tracing::error!(robot, seq, error = %source, "rejected a frame");
+                // At most one line a second: a misconfigured driver sends every frame wrong.
+                if let Some(held_back) = self.rejections_log.allow("frame", Instant::now()) {
+                    tracing::error!(robot, seq, error = %source, more_rejected_since_last_line = held_back, "rejected a frame");
+                }
                 self.next_seq = self.next_seq.max(seq.saturating_add(1));
                 self.last_activity = Instant::now();
                 self.last_frame = self.last_activity;
