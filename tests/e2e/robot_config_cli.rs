@@ -8,17 +8,18 @@ use std::time::{Duration, Instant};
 
 const CONFIG: &str = "deploy/fleet.toml";
 
-#[test]
-fn a_ranger_starts_from_the_example_robot_configuration_and_stops_on_sigterm() {
+/// Starts a ranger from `config` for `robot` (intrinsic calibration, no camera), waits until it
+/// is ready, stops it with SIGTERM and returns its report.
+fn ranger_until_sigterm(config: &str, robot: &str) -> serde_json::Value {
     let run_dir = scratch_dir("robot-config");
     let prefix = format!("omre2e{}_", std::process::id());
     let mut child = Command::new(env!("CARGO_BIN_EXE_omnirange"))
         .args([
             "ranger",
             "--config",
-            CONFIG,
+            config,
             "--robot",
-            "r2",
+            robot,
             "--calibration",
             "intrinsic",
         ])
@@ -30,7 +31,7 @@ fn a_ranger_starts_from_the_example_robot_configuration_and_stops_on_sigterm() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("start the ranger");
-    let ready = run_dir.join("ranger-r2.ready");
+    let ready = run_dir.join(format!("ranger-{robot}.ready"));
     let started = Instant::now();
     while !ready.exists() {
         if let Some(status) = child.try_wait().expect("poll") {
@@ -56,13 +57,32 @@ fn a_ranger_starts_from_the_example_robot_configuration_and_stops_on_sigterm() {
     assert!(sent.success());
     let out = child.wait_with_output().expect("wait");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("ranger-r2.report.json")).expect("report"))
-            .expect("report json");
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run_dir.join(format!("ranger-{robot}.report.json"))).expect("report"),
+    )
+    .expect("report json");
+    let _ = std::fs::remove_dir_all(&run_dir);
+    report
+}
+
+#[test]
+fn a_ranger_starts_from_the_example_robot_configuration_and_stops_on_sigterm() {
+    let report = ranger_until_sigterm(CONFIG, "r2");
     // The rig comes from the configuration: r2's own camera, calibrated from its mirror model.
     assert_eq!(report["camera_model_id"], "omni640x480-u800-g170-h600", "{report}");
     assert_eq!(report["calibration"], "intrinsic", "{report}");
     assert_eq!(report["scans_published"], 0, "no camera, no scans: {report}");
+}
+
+#[test]
+fn the_real_robot_example_configures_its_measured_camera() {
+    let report = ranger_until_sigterm("deploy/robot-r1.toml", "r1");
+    assert_eq!(report["camera_model_id"], "omni1280x960-u850-g420-h740", "{report}");
+    assert_eq!(report["calibration"], "intrinsic", "{report}");
+    assert!(
+        report["max_range_radius_px"].as_f64().is_some_and(|r| r > 100.0),
+        "{report}"
+    );
 }
 
 #[test]

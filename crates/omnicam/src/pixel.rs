@@ -132,14 +132,28 @@ pub fn from_rgb8(rgb: &[u8], width_px: u32, height_px: u32, format: PixelFormat,
 /// The RGB8 frame a scanner sees in `frame` (any format and stride), packed: what an RGB8
 /// camera would have to send for the same scan.
 pub fn to_rgb8(frame: &[u8], width_px: u32, height_px: u32, format: PixelFormat, stride_bytes: usize) -> Vec<u8> {
-    let mut out = Vec::with_capacity(width_px as usize * height_px as usize * 3);
+    let mut out = Vec::new();
+    to_rgb8_into(frame, width_px, height_px, format, stride_bytes, &mut out);
+    out
+}
+
+/// [`to_rgb8`] into a buffer the caller keeps (no allocation once it is large enough).
+pub fn to_rgb8_into(
+    frame: &[u8],
+    width_px: u32,
+    height_px: u32,
+    format: PixelFormat,
+    stride_bytes: usize,
+    out: &mut Vec<u8>,
+) {
+    out.clear();
+    out.reserve(width_px as usize * height_px as usize * 3);
     for v in 0..height_px as usize {
         for u in 0..width_px as usize {
             let (r, g, b) = format.rgb(frame, format.offset(u, v, stride_bytes));
             out.extend_from_slice(&[r, g, b]);
         }
     }
-    out
 }
 
 #[cfg(test)]

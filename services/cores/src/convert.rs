@@ -216,3 +216,34 @@ pub fn laser_scan_message(
         frame_seq: header.seq,
     }
 }
+
+/// A frame (already checked against its payload) as tightly packed RGB8: the payload itself
+/// when it is, else converted into `scratch` (one copy into a buffer the caller keeps). For the
+/// trainer and self-supervision, which read packed RGB8; the scanner reads every layout in place.
+pub fn packed_rgb8<'a>(
+    header: &FrameHeader,
+    pixels: &'a [u8],
+    scratch: &'a mut Vec<u8>,
+) -> Result<&'a [u8], proto::FrameError> {
+    let format = crate::ranger::pixel_format_of(header.pixel_format)?;
+    let packed_bytes = header.width_px as usize * header.height_px as usize * omnicam::RGB_BYTES_PER_PIXEL;
+    let packed_stride = header.width_px as usize * omnicam::RGB_BYTES_PER_PIXEL;
+    if format == omnicam::pixel::PixelFormat::Rgb8 && header.stride_bytes as usize == packed_stride {
+        return pixels.get(..packed_bytes).ok_or(proto::FrameError::PayloadSize {
+            actual: pixels.len(),
+            needed: packed_bytes,
+            width: header.width_px,
+            height: header.height_px,
+            stride: header.stride_bytes,
+        });
+    }
+    omnicam::pixel::to_rgb8_into(
+        pixels,
+        header.width_px,
+        header.height_px,
+        format,
+        header.stride_bytes as usize,
+        scratch,
+    );
+    Ok(scratch)
+}

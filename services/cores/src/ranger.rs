@@ -68,6 +68,8 @@ pub struct RangerCore {
     gatekeeper: Option<FreeSpaceClassifier>,
     /// Frames self-supervision could not learn from (the scan still went out).
     pub learn_failures: u64,
+    /// A frame of another layout as packed RGB8, for self-supervision (reused).
+    rgb_scratch: Vec<u8>,
 }
 
 /// Floor pixels of the self-supervision table: every this many pixels per axis.
@@ -108,6 +110,7 @@ impl RangerCore {
             learner: None,
             gatekeeper: None,
             learn_failures: 0,
+            rgb_scratch: Vec::new(),
         }
     }
 
@@ -138,9 +141,10 @@ impl RangerCore {
 
     fn rebuild_floor_pixels(&mut self) {
         if let (Some(learner), Some(model)) = (&mut self.learner, &self.model_range) {
+            // Self-supervision reads packed RGB8 (any other layout is converted first).
             let table = FloorPixelTable::new(
                 self.geometry,
-                self.scanner_stride_bytes,
+                self.geometry.packed_stride_bytes(),
                 model,
                 self.params.max_range_m,
                 SELF_SUPERVISION_PIXEL_STEP,
@@ -294,7 +298,6 @@ impl RangerCore {
             if let Some(model) = &self.model_range {
                 self.scanner = Some(self.build_scanner(model, self.params)?);
             }
-            self.rebuild_floor_pixels();
         }
         let (Some(classifier), Some(model), Some(scanner)) = (&self.classifier, &self.model_range, &self.scanner)
         else {
@@ -330,15 +333,15 @@ impl RangerCore {
         let (Some(learner), Some(gatekeeper), Some(model)) = (&mut self.learner, &self.gatekeeper, &self.model) else {
             return;
         };
-        if self.scanner_format != PixelFormat::Rgb8 {
-            // Self-supervision reads RGB8 only: another layout's frame is counted, not learned.
-            self.learn_failures += 1;
-            return;
-        }
-        if learner
-            .learn(pixels, header.odometry_pose, gatekeeper, model.layout())
-            .is_err()
-        {
+        // Self-supervision reads packed RGB8: another layout is converted first (one copy).
+        let learned = convert::packed_rgb8(header, pixels, &mut self.rgb_scratch)
+            .ok()
+            .and_then(|rgb| {
+                learner
+                    .learn(rgb, header.odometry_pose, gatekeeper, model.layout())
+                    .ok()
+            });
+        if learned.is_none() {
             self.learn_failures += 1;
         }
         if learner.refresh_due() && self.rebuild_classifiers().is_err() {

@@ -605,3 +605,40 @@ fn self_supervision_learns_only_after_driving_and_a_zero_share_changes_no_scan()
     assert!(at >= r.self_supervision_min_age_m, "learned after {at} m");
     assert_eq!(learning.learn_failures, 0);
 }
+
+#[test]
+fn self_supervision_and_the_trainer_read_any_pixel_format_and_stride_as_packed_rgb8() {
+    use omnicam::pixel::{PixelFormat, from_rgb8};
+    let (inputs, mut sim) = trained_room(4);
+    let g = sim.robots[0].camera().geometry;
+    let mut r = inputs.rangefinder.clone();
+    r.self_supervised = true;
+    let settings = r.self_supervision().expect("on");
+    let mut packed = inputs.ranger(g);
+    packed.enable_self_supervision(settings).expect("on");
+    let mut bgr = inputs.ranger(g);
+    bgr.enable_self_supervision(settings).expect("on");
+    let stride = (g.width_px as usize * 3).div_ceil(64) * 64 + 64;
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    let mut scratch = Vec::new();
+    for k in 0..12u64 {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let pose = sim.true_pose(0, k);
+        let mut header = FrameHeader::rgb8("r1", k, k, g.width_px, g.height_px);
+        header.odometry_pose = [pose.x_m, pose.y_m, pose.yaw_rad];
+        let a = packed.scan_frame(&header, &frame).expect("scan").expect("a scan");
+        let padded_bgr = from_rgb8(&frame, g.width_px, g.height_px, PixelFormat::Bgr8, stride);
+        let mut h2 = header;
+        h2.stride_bytes = stride as u32;
+        h2.pixel_format = proto::PIXEL_FORMAT_BGR8;
+        // What the trainer and self-supervision read: the packed RGB8 frame, byte for byte.
+        let rgb = crate::convert::packed_rgb8(&h2, &padded_bgr, &mut scratch).expect("convert");
+        assert_eq!(rgb, frame.as_slice(), "frame {k}");
+        let b = bgr.scan_frame(&h2, &padded_bgr).expect("scan").expect("a scan");
+        assert_eq!(a.ranges_m, b.ranges_m, "frame {k}: same scan from padded BGR8");
+    }
+    assert!(packed.pixels_self_learned() > 0, "it learned");
+    assert_eq!(bgr.pixels_self_learned(), packed.pixels_self_learned());
+    assert_eq!((bgr.learn_failures, packed.learn_failures), (0, 0));
+}

@@ -40,7 +40,11 @@ pub enum TrainerError {
     /// The automatic selection.
     #[error("automatic parameters: {0}")]
     Selection(#[from] SelectionError),
-    /// The frame's rows are padded; the trainer reads tightly packed frames only.
+    /// The frame's layout cannot be read.
+    #[error("frame: {0}")]
+    Frame(#[from] proto::FrameError),
+    /// The frame's rows are padded; [`TrainerCore::on_frame`] reads tightly packed RGB8 only
+    /// (`convert::packed_rgb8` turns any layout into that).
     #[error("frame rows are {stride_bytes} bytes apart; the trainer needs packed rows of {packed_bytes}")]
     Stride {
         /// The frame's row stride.

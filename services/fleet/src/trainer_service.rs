@@ -89,6 +89,8 @@ struct Trainer {
     fleet: String,
     robot_id: String,
     core: TrainerCore,
+    /// A frame of another layout than packed RGB8, converted for training (reused).
+    rgb_scratch: Vec<u8>,
     session: Session,
     histogram_queries: Queryable,
     calibration_queries: Queryable,
@@ -137,6 +139,7 @@ impl Trainer {
             fleet,
             robot_id: config.robot_id.clone(),
             core,
+            rgb_scratch: Vec::new(),
             session,
             histogram_queries,
             calibration_queries,
@@ -167,16 +170,16 @@ impl Trainer {
         pending: &mut PendingSweeps,
     ) -> Option<(Result<TrainerOutput, TrainerError>, LaserHeader, Vec<f64>)> {
         let (laser_header, ranges) = pending.remove(&header.seq)?;
-        let packed = packed_rows(header);
         let view = LaserScanView {
             angle_min_rad: laser_header.angle_min_rad,
             angle_increment_rad: laser_header.angle_increment_rad,
             ranges_m: &ranges,
             max_range_m: laser_header.max_range_m,
         };
-        let output = match packed {
-            Ok(()) => self.core.on_frame(pixels, &view),
-            Err(e) => Err(e),
+        // The trainer reads packed RGB8: a camera driver's other layout is converted (one copy).
+        let output = match service_cores::convert::packed_rgb8(header, pixels, &mut self.rgb_scratch) {
+            Ok(rgb) => self.core.on_frame(rgb, &view),
+            Err(e) => Err(TrainerError::Frame(e)),
         };
         Some((output, laser_header, ranges))
     }
@@ -261,18 +264,6 @@ impl Trainer {
 }
 
 /// The trainer reads tightly packed frames only (its own driver's).
-fn packed_rows(header: &FrameHeader) -> Result<(), TrainerError> {
-    let packed_bytes = header.width_px as usize * omnicam::RGB_BYTES_PER_PIXEL;
-    if header.stride_bytes as usize == packed_bytes {
-        Ok(())
-    } else {
-        Err(TrainerError::Stride {
-            stride_bytes: header.stride_bytes as usize,
-            packed_bytes,
-        })
-    }
-}
-
 fn take_sweeps(lasers: &mut LaserSubscriber, pending: &mut PendingSweeps) {
     loop {
         match lasers.try_receive() {
