@@ -226,3 +226,100 @@ fn frames_seen(run_dir: &Path, service: &str) -> u64 {
         .filter_map(|k| status["feed"][k].as_u64())
         .sum()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small_fleet() -> Scenario {
+        world::parse_scenario(include_str!("../../../tests/data/small_fleet.toml"), "small_fleet.toml")
+            .expect("scenario")
+    }
+
+    #[test]
+    fn join_options_name_what_is_wrong() {
+        let scenario = small_fleet();
+        let check = |join: JoinOptions| join.check(&scenario).map_err(|e| e.to_string());
+        let ok = JoinOptions {
+            external_cameras: vec!["r1".into(), "t1".into()],
+            iox_prefix: Some("demo_1".into()),
+            listen: vec!["tcp/0.0.0.0:7447".into()],
+            ..JoinOptions::default()
+        };
+        assert_eq!(check(ok.clone()), Ok(()));
+        let unknown = check(JoinOptions {
+            external_cameras: vec!["r7".into()],
+            ..JoinOptions::default()
+        });
+        assert!(
+            unknown
+                .as_ref()
+                .is_err_and(|e| e.contains("r7") && e.contains("t1, r1, r2")),
+            "{unknown:?}"
+        );
+        let twice = check(JoinOptions {
+            external_cameras: vec!["r1".into(), "r1".into()],
+            ..JoinOptions::default()
+        });
+        assert!(twice.is_err_and(|e| e.contains("twice")));
+        let prefix = check(JoinOptions {
+            iox_prefix: Some("a/b".into()),
+            ..JoinOptions::default()
+        });
+        assert!(prefix.is_err_and(|e| e.contains("'a/b'")));
+        let endpoint = check(JoinOptions {
+            listen: vec!["7447".into()],
+            ..JoinOptions::default()
+        });
+        assert!(endpoint.is_err_and(|e| e.contains("<protocol>/<host>:<port>")));
+        let idle = check(JoinOptions {
+            external_idle: Duration::ZERO,
+            ..ok
+        });
+        assert!(idle.is_err());
+    }
+
+    #[test]
+    fn endpoints_name_the_external_cameras_services_and_the_trainers_laser() {
+        let scenario = small_fleet();
+        let join = JoinOptions {
+            external_cameras: vec!["t1".into()],
+            ..JoinOptions::default()
+        };
+        let e = Endpoints::of(
+            &scenario,
+            &join,
+            "p_",
+            vec![("aggregator".into(), "tcp/127.0.0.1:1".into())],
+        );
+        assert_eq!((e.fleet.as_str(), e.iox_prefix.as_str()), ("small", "p_"));
+        let t1 = &e.external_cameras[0];
+        assert_eq!(t1.frame_service, "omnirange/small/t1/frame");
+        assert_eq!(t1.laser_service.as_deref(), Some("omnirange/small/t1/laser"));
+        assert_eq!((t1.width_px, t1.height_px), (640, 480));
+        assert_eq!(e.robots.len(), 3);
+    }
+
+    #[test]
+    fn a_camera_is_quiet_only_after_its_first_frame_and_the_idle_time() {
+        let dir = std::env::temp_dir().join(format!("omr-join-{}-{}", std::process::id(), crate::now_ns()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let mut watch = ExternalWatch::new(vec!["ranger-r1".into()], Duration::from_millis(100));
+        std::thread::sleep(Duration::from_millis(150));
+        assert!(!watch.all_quiet(&dir), "no frame yet: waited for");
+        let status = |n: u64| {
+            crate::files::write_json(
+                &dir.join("ranger-r1.status.json"),
+                &serde_json::json!({"feed": {"frames_used": n, "frames_rejected": 0}}),
+            )
+            .expect("status")
+        };
+        status(3);
+        assert!(!watch.all_quiet(&dir), "a frame just came");
+        std::thread::sleep(Duration::from_millis(150));
+        assert!(watch.all_quiet(&dir), "quiet for the idle time after its last frame");
+        status(4);
+        assert!(!watch.all_quiet(&dir));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
