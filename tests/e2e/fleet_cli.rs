@@ -1,23 +1,14 @@
 //! `omnirange run` end to end: every service a real child process, real zenoh on loopback and
 //! real iceoryx2 shared memory.
 
-use super::{scratch_dir, workspace_root};
+use super::{robot, scratch_dir, u, workspace_root};
 use serde_json::Value;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 
 const SCENARIO: &str = "tests/data/small_fleet.toml";
 
 fn start_run(out: &std::path::Path, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_omnirange"))
-        .args(["run", SCENARIO, "--quiet", "--out"])
-        .arg(out)
-        .args(extra)
-        .current_dir(workspace_root())
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start omnirange run")
+    super::spawn_run(std::path::Path::new(SCENARIO), out, extra)
 }
 
 fn finish(child: Child, out: &std::path::Path) -> Value {
@@ -30,19 +21,6 @@ fn finish(child: Child, out: &std::path::Path) -> Value {
     );
     let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
     serde_json::from_str(&text).expect("summary json")
-}
-
-fn robot<'a>(summary: &'a Value, id: &str) -> &'a Value {
-    summary["robots"]
-        .as_array()
-        .expect("robots")
-        .iter()
-        .find(|r| r["robot_id"] == id)
-        .unwrap_or_else(|| panic!("robot {id} in {summary}"))
-}
-
-fn u(v: &Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
 }
 
 fn f1(robot: &Value) -> f64 {

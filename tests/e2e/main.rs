@@ -34,3 +34,34 @@ pub fn omnirange(args: &[&str]) -> Output {
         .output()
         .expect("start omnirange")
 }
+
+/// Robot `id`'s entry in a run's `summary.json`.
+pub fn robot<'a>(summary: &'a serde_json::Value, id: &str) -> &'a serde_json::Value {
+    summary["robots"]
+        .as_array()
+        .expect("robots")
+        .iter()
+        .find(|r| r["robot_id"] == id)
+        .unwrap_or_else(|| panic!("robot {id} in {summary}"))
+}
+
+/// A count in a JSON report.
+pub fn u(v: &serde_json::Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+/// Starts `omnirange run SCENARIO --quiet --out OUT EXTRA…` from the workspace root (stderr piped).
+pub fn spawn_run(scenario: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_omnirange"))
+        .arg("run")
+        .arg(scenario)
+        .args(["--quiet", "--out"])
+        .arg(out)
+        .args(extra)
+        .current_dir(workspace_root())
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start omnirange run")
+}

@@ -4,7 +4,7 @@
 //! vectors are decoded by Python too. The venv (eclipse-zenoh, iceoryx2, numpy, OpenCV from
 //! PyPI, pinned in clients/python/requirements.txt) is made once under target/tmp.
 
-use super::{scratch_dir, workspace_root};
+use super::{robot, scratch_dir, u, workspace_root};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -78,19 +78,10 @@ fn wait_for_file(path: &Path, run: &mut Child, timeout: Duration) {
 
 /// Starts `omnirange run` on the small fleet with r1's camera external.
 fn start_run(scenario: &Path, out: &Path, prefix: &str, port: u16, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_omnirange"))
-        .arg("run")
-        .arg(scenario)
-        .args(["--quiet", "--external-camera", "r1", "--iox-prefix", prefix])
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}"), "--out"])
-        .arg(out)
-        .args(extra)
-        .current_dir(workspace_root())
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start omnirange run")
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let mut args = vec!["--external-camera", "r1", "--iox-prefix", prefix, "--listen", &listen];
+    args.extend_from_slice(extra);
+    super::spawn_run(scenario, out, &args)
 }
 
 /// r1's frames and poses, rendered by the simulator into a folder (what a camera would give).
@@ -144,19 +135,6 @@ fn stop_subscriber(mut child: Child, json_out: &Path) -> Value {
     let status = child.wait().expect("subscriber exit");
     assert!(status.success(), "subscriber exited with {status}");
     serde_json::from_str(&std::fs::read_to_string(json_out).expect("subscriber json")).expect("json")
-}
-
-fn robot<'a>(summary: &'a Value, id: &str) -> &'a Value {
-    summary["robots"]
-        .as_array()
-        .expect("robots")
-        .iter()
-        .find(|r| r["robot_id"] == id)
-        .unwrap_or_else(|| panic!("robot {id} in {summary}"))
-}
-
-fn u(v: &Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
 }
 
 #[test]

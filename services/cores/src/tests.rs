@@ -500,6 +500,15 @@ impl RangerInputs {
         ranger.on_calibration(&self.calibration).expect("calibration");
         ranger
     }
+
+    /// [`RangerInputs::ranger`] learning from its own path with `r`'s settings.
+    fn self_supervised(&self, g: omnicam::ImageGeometry, r: &config::RangefinderConfig) -> RangerCore {
+        let mut ranger = self.ranger(g);
+        ranger
+            .enable_self_supervision(r.self_supervision().expect("on"))
+            .expect("on");
+        ranger
+    }
 }
 
 /// Hit ranges of one scan (NaN where not a hit).
@@ -573,15 +582,9 @@ fn self_supervision_learns_only_after_driving_and_a_zero_share_changes_no_scan()
     let g = sim.robots[0].camera().geometry;
     let mut r = inputs.rangefinder.clone();
     r.self_supervised = true;
-    let mut learning = inputs.ranger(g);
-    learning
-        .enable_self_supervision(r.self_supervision().expect("on"))
-        .expect("on");
+    let mut learning = inputs.self_supervised(g, &r);
     r.self_supervision_max_share = 0.0;
-    let mut capped = inputs.ranger(g);
-    capped
-        .enable_self_supervision(r.self_supervision().expect("on"))
-        .expect("on");
+    let mut capped = inputs.self_supervised(g, &r);
     let mut plain = inputs.ranger(g);
     let mut frame = vec![0u8; g.packed_frame_bytes()];
     let mut learned_at = None;
@@ -613,11 +616,8 @@ fn self_supervision_and_the_trainer_read_any_pixel_format_and_stride_as_packed_r
     let g = sim.robots[0].camera().geometry;
     let mut r = inputs.rangefinder.clone();
     r.self_supervised = true;
-    let settings = r.self_supervision().expect("on");
-    let mut packed = inputs.ranger(g);
-    packed.enable_self_supervision(settings).expect("on");
-    let mut bgr = inputs.ranger(g);
-    bgr.enable_self_supervision(settings).expect("on");
+    let mut packed = inputs.self_supervised(g, &r);
+    let mut bgr = inputs.self_supervised(g, &r);
     let stride = (g.width_px as usize * 3).div_ceil(64) * 64 + 64;
     let mut frame = vec![0u8; g.packed_frame_bytes()];
     let mut scratch = Vec::new();
