@@ -214,6 +214,18 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
     let occupied = map.pixels().filter(|p| p.0[0] == 0).count();
     assert!(occupied > 300, "{occupied} occupied cells in the Python client's map");
 
+    // Strays from outside the fleet: a robot not in it, and r1's scan on r2's key.
+    let connect = format!("tcp/127.0.0.1:{port}");
+    for (robot_id, key_robot, count) in [("x9", "x9", "5"), ("r1", "r2", "1")] {
+        run_ok(
+            Command::new(python())
+                .arg(example("publish_scans.py"))
+                .args(["--connect", &connect, "--fleet", "small", "--robot", robot_id])
+                .args(["--key-robot", key_robot, "--count", count]),
+            "publish_scans.py",
+        );
+    }
+
     let output = run.wait_with_output().expect("run exit");
     assert!(
         output.status.success(),
@@ -222,6 +234,17 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
     );
     let summary: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    assert_eq!(
+        summary["refused_by_reason"]["unknown_robot"], 5,
+        "{}",
+        summary["refused_by_reason"]
+    );
+    assert_eq!(
+        summary["refused_by_reason"]["wrong_key"], 1,
+        "{}",
+        summary["refused_by_reason"]
+    );
+    assert_eq!((u(&summary["scans_lost"]), u(&summary["unexpected_extra"])), (0, 0));
     let r1 = robot(&summary, "r1");
     assert_eq!(r1["external_camera"], true);
     for field in ["frames_used", "scans_published", "scans_merged"] {

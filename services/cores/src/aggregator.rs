@@ -22,25 +22,7 @@ use std::sync::Arc;
 pub const TILE_CELLS: i64 = 64;
 
 /// Why a scan was not merged.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum MergeError {
-    /// The key names another robot than the message.
-    #[error("scan of robot '{message}' arrived on the key of robot '{key}'")]
-    WrongKey {
-        /// Robot in the key.
-        key: String,
-        /// Robot in the message.
-        message: String,
-    },
-    /// Ground-truth localisation needs a ground-truth pose.
-    #[error("scan {seq} of robot '{robot}' has no ground-truth pose (localisation = ground_truth)")]
-    NoGroundTruth {
-        /// Robot.
-        robot: String,
-        /// Scan sequence.
-        seq: u64,
-    },
-}
+pub use crate::admission::MergeError;
 
 /// How one robot's scans are localised by matching.
 #[derive(Debug)]
@@ -124,6 +106,8 @@ pub struct AggregatorState {
     dirty: BTreeSet<(i64, i64)>,
     reach_m: f64,
     redraw: Redraw,
+    /// The robots of the fleet configuration (`None`: any robot is merged).
+    fleet_robots: Option<BTreeSet<String>>,
 }
 
 fn range_sensor(sensor: SensorKind) -> RangeSensor {
@@ -161,7 +145,14 @@ impl AggregatorState {
             dirty: BTreeSet::new(),
             reach_m,
             redraw: Redraw::default(),
+            fleet_robots: None,
         }
+    }
+
+    /// Merges only these robots' scans (the fleet configuration's); others are refused.
+    pub fn with_fleet_robots(mut self, ids: impl IntoIterator<Item = String>) -> Self {
+        self.fleet_robots = Some(ids.into_iter().collect());
+        self
     }
 
     /// Tells the localiser each robot's odometry noise (from the scenario's `[robots.odometry]`).
@@ -177,18 +168,13 @@ impl AggregatorState {
 
     /// Localises and merges one scan that arrived on `key_robot`'s key at `now_ns`.
     pub fn merge(&mut self, key_robot: &str, scan: &proto::RangeScan, now_ns: u64) -> Result<Pose2, MergeError> {
-        if key_robot != scan.robot_id {
-            return Err(MergeError::WrongKey {
-                key: key_robot.to_owned(),
-                message: scan.robot_id.clone(),
-            });
-        }
-        if self.localisation == Localisation::GroundTruth && scan.ground_truth_pose.is_none() {
-            return Err(MergeError::NoGroundTruth {
-                robot: scan.robot_id.clone(),
-                seq: scan.seq,
-            });
-        }
+        crate::admission::admit(
+            scan,
+            key_robot,
+            self.fleet_robots.as_ref(),
+            self.tracks.get(&scan.robot_id),
+            self.localisation,
+        )?;
         let started = std::time::Instant::now();
         let localisation = self.localisation;
         // Out of the map while it is localised, so the laser robots' scans can go to the others.

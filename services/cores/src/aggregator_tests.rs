@@ -179,3 +179,37 @@ fn the_pose_graph_closes_the_second_lap_and_the_maps_are_redrawn_at_the_correcte
         "redrawn map differs"
     );
 }
+
+#[test]
+fn strays_resends_replays_and_wrong_keys_are_refused_by_reason_and_a_restart_is_not() {
+    use crate::MergeError;
+    let mut state = AggregatorState::new(Localisation::Odometry, 3.8).with_fleet_robots(["r1".to_owned()]);
+    let at = Pose2::new(2.0, 3.0, 0.0);
+    let reason = |r: Result<Pose2, MergeError>| r.map(|_| ()).map_err(|e| e.reason());
+    for seq in 0..3 {
+        let s = scan("r1", SensorKind::Omnicam, seq, at, at, 3.8);
+        assert_eq!(reason(state.merge("r1", &s, 0)), Ok(()), "scan {seq}");
+    }
+    let stray = scan("x9", SensorKind::Omnicam, 3, at, at, 3.8);
+    assert_eq!(reason(state.merge("x9", &stray, 0)), Err("unknown_robot"));
+    let resent = scan("r1", SensorKind::Omnicam, 1, at, at, 3.8);
+    assert_eq!(reason(state.merge("r1", &resent, 0)), Err("duplicate"), "frame 1 again");
+    let mut late = scan("r1", SensorKind::Omnicam, 7, at, at, 3.8);
+    late.stamp_ns = 150_000_000;
+    assert_eq!(
+        reason(state.merge("r1", &late, 0)),
+        Err("out_of_order"),
+        "taken before frame 2"
+    );
+    let last = scan("r1", SensorKind::Omnicam, 2, at, at, 3.8);
+    assert_eq!(reason(state.merge("r2", &last, 0)), Err("wrong_key"));
+    // A restarted camera driver counts from 0 again; its clock goes on: merged.
+    let mut restarted = scan("r1", SensorKind::Omnicam, 0, at, at, 3.8);
+    restarted.stamp_ns = 10_000_000_000;
+    assert_eq!(reason(state.merge("r1", &restarted, 0)), Ok(()));
+    assert_eq!(state.tracks["r1"].merged, 4);
+    assert!(
+        !state.tracks.contains_key("x9"),
+        "no track for a robot outside the fleet"
+    );
+}

@@ -9,6 +9,7 @@
 //! | [`TrainerCore`] | camera frames with laser sweeps | histogram updates, calibrations |
 //! | [`AggregatorState`] | every robot's `RangeScan`s | localised poses, merged and per-robot maps, map tiles |
 
+pub mod admission;
 pub mod aggregator;
 pub mod convert;
 pub mod ranger;

@@ -10,8 +10,8 @@ use crate::report_dir::{ReportDir, StatusTicker};
 use anyhow::{Context, Result};
 use mapping::MatchCounts;
 use proto::{MapSnapshot, MapUpdate, RangeScan, SensorKind, keys};
+use service_cores::AggregatorState;
 use service_cores::aggregator::quantile;
-use service_cores::{AggregatorState, MergeError};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -88,8 +88,15 @@ pub struct AggregatorReport {
     pub scans_merged: u64,
     /// Scans merged per robot (kept current while running).
     pub merged_by_robot: std::collections::BTreeMap<String, u64>,
-    /// Scans decoded but refused (wrong key, missing pose).
+    /// Scans decoded but refused (see `service_cores::admission`).
     pub scans_refused: u64,
+    /// Refused scans by reason (`unknown_robot`, `wrong_key`, `duplicate`, `out_of_order`,
+    /// `no_ground_truth`).
+    #[serde(default)]
+    pub refused_by_reason: BTreeMap<String, u64>,
+    /// Refused scans by the robot of their key (at most 64 robots, the rest as `(others)`).
+    #[serde(default)]
+    pub refused_by_robot: BTreeMap<String, u64>,
     /// The first refusal of each robot's scans (a configuration error; at most 64).
     #[serde(default)]
     pub errors: Vec<RobotError>,
@@ -125,6 +132,9 @@ pub fn run(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorRe
 /// Refusal messages kept for the report.
 const MAX_ERRORS_KEPT: usize = 64;
 
+/// Robots counted one by one in `refused_by_robot`.
+const MAX_REFUSING_ROBOTS: usize = 64;
+
 /// Why a robot's scans were refused (its first refusal).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RobotError {
@@ -146,6 +156,7 @@ struct Aggregator {
     started: Instant,
     stats: DecodeStats,
     update_seq: u64,
+    refusal_log: transport::log_limit::LogLimiter,
 }
 
 /// The aggregator's zenoh declarations.
@@ -164,34 +175,43 @@ impl Aggregator {
 
     fn on_scan(&mut self, key: &str, scan: &RangeScan) {
         let robot = robot_of_key(key);
-        match self.state.merge(robot, scan, crate::now_ns()) {
-            Ok(_) => self.report.scans_merged += 1,
-            Err(e) => {
-                self.report.scans_refused += 1;
-                let first = !self.report.errors.iter().any(|x| x.robot_id == robot);
-                if first && self.report.errors.len() < MAX_ERRORS_KEPT {
-                    // A refusal is a configuration error (a robot without ground truth under
-                    // `ground_truth`, a key of the wrong robot): said once per robot, in full,
-                    // and carried to the summary, which makes `omnirange run` fail.
-                    let message = match e {
-                        MergeError::NoGroundTruth { .. } => format!(
-                            "{e}: a real robot (or an external camera) sends NaN there; `ground_truth` \
-                             needs the simulator's truth, the other localisation modes do not"
-                        ),
-                        MergeError::WrongKey { .. } => e.to_string(),
-                    };
-                    tracing::error!(
-                        key,
-                        "refused a scan (later ones of this robot are counted, not logged): {message}"
-                    );
-                    self.report.errors.push(RobotError {
-                        robot_id: robot.to_owned(),
-                        message,
-                    });
-                } else {
-                    tracing::debug!(key, error = %e, "refused a scan");
-                }
+        let e = match self.state.merge(robot, scan, crate::now_ns()) {
+            Ok(_) => {
+                self.report.scans_merged += 1;
+                return;
             }
+            Err(e) => e,
+        };
+        self.report.scans_refused += 1;
+        *self.report.refused_by_reason.entry(e.reason().to_owned()).or_default() += 1;
+        let by_robot = &mut self.report.refused_by_robot;
+        if by_robot.contains_key(robot) || by_robot.len() < MAX_REFUSING_ROBOTS {
+            *by_robot.entry(robot.to_owned()).or_default() += 1;
+        } else {
+            *by_robot.entry("(others)".to_owned()).or_default() += 1;
+        }
+        let first = !self.report.errors.iter().any(|x| x.robot_id == robot);
+        if e.is_configuration_error() && first && self.report.errors.len() < MAX_ERRORS_KEPT {
+            // A configuration error (a robot without ground truth under `ground_truth`): said
+            // once per robot, in full, and carried to the summary, which makes `run` fail.
+            let message = format!(
+                "{e}: a real robot (or an external camera) sends NaN there; `ground_truth` \
+                 needs the simulator's truth, the other localisation modes do not"
+            );
+            tracing::error!(
+                key,
+                "refused a scan (later ones of this robot are counted, not logged): {message}"
+            );
+            self.report.errors.push(RobotError {
+                robot_id: robot.to_owned(),
+                message,
+            });
+        } else if let Some(held_back) = self
+            .refusal_log
+            .allow(&format!("{}/{robot}", e.reason()), Instant::now())
+        {
+            // Resends, strays and forgeries: counted per reason, logged at most once a second.
+            tracing::warn!(key, error = %e, more_refused_since_last_line = held_back, "refused a scan");
         }
     }
 
@@ -319,11 +339,13 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
     );
     let mut agg = Aggregator {
         state: AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m)
-            .with_odometry_noise(odometry_noise(&config.config)),
+            .with_odometry_noise(odometry_noise(&config.config))
+            .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone())),
         report: AggregatorReport::default(),
         started: Instant::now(),
         stats: DecodeStats::default(),
         update_seq: 0,
+        refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
         config,
     };
     agg.config.report.mark_ready(&listen)?;

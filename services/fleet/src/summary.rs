@@ -9,6 +9,7 @@ use crate::trainer_service::TrainerReport;
 use anyhow::Result;
 use config::Role;
 use mapping::{MapMetrics, TrajectoryMetrics};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use world::Scenario;
@@ -111,8 +112,21 @@ pub struct Summary {
     pub scans_published: u64,
     /// Scans merged, all robots.
     pub scans_merged: u64,
-    /// Every robot that was not fault-injected has merged == published.
+    /// Every robot that was not fault-injected had every published scan merged.
     pub no_scan_lost: bool,
+    /// Published but not merged, over the robots not fault-injected.
+    #[serde(default)]
+    pub scans_lost: u64,
+    /// Merged beyond what the robot's own services published (scans from outside the run on a
+    /// fleet robot's key: forged, or a second publisher), over the robots not fault-injected.
+    #[serde(default)]
+    pub unexpected_extra: u64,
+    /// Scans the aggregator refused, by reason (`service_cores::admission`).
+    #[serde(default)]
+    pub refused_by_reason: BTreeMap<String, u64>,
+    /// Scans the aggregator refused, by the robot of their key (robots outside the fleet too).
+    #[serde(default)]
+    pub refused_by_robot: BTreeMap<String, u64>,
     /// Frame stamp to merged over all scans, milliseconds.
     pub latency_ms: LatencyMs,
     /// The aggregator's cost per scan (localise + merge), milliseconds.
@@ -276,7 +290,19 @@ pub fn build_summary(
         no_scan_lost: robots
             .iter()
             .filter(|r| !r.restarted)
-            .all(|r| r.scans_merged == r.scans_published),
+            .all(|r| r.scans_merged >= r.scans_published),
+        scans_lost: robots
+            .iter()
+            .filter(|r| !r.restarted)
+            .map(|r| r.scans_published.saturating_sub(r.scans_merged))
+            .sum(),
+        unexpected_extra: robots
+            .iter()
+            .filter(|r| !r.restarted)
+            .map(|r| r.scans_merged.saturating_sub(r.scans_published))
+            .sum(),
+        refused_by_reason: agg.refused_by_reason.clone(),
+        refused_by_robot: agg.refused_by_robot.clone(),
         robots,
         latency_ms: agg.latency_ms,
         merge_cost_ms: agg.merge_cost_ms,
@@ -325,15 +351,29 @@ impl Summary {
             self.localisation, self.pacing, self.sim_s, self.wall_s
         );
         let verdict = if self.no_scan_lost {
-            "no scan lost"
+            "no scan lost".to_owned()
         } else {
-            "SCANS LOST"
+            format!("{} SCANS LOST", self.scans_lost)
+        };
+        let extra = match self.unexpected_extra {
+            0 => String::new(),
+            n => format!(", and {n} unexpected extra (merged on a fleet robot's key but not published by its service)"),
         };
         let _ = writeln!(
             o,
-            "Scans published {}, merged {}: **{verdict}**.\n",
+            "Scans published {}, merged {}: **{verdict}**{extra}.\n",
             self.scans_published, self.scans_merged
         );
+        if !self.refused_by_reason.is_empty() {
+            let list =
+                |m: &BTreeMap<String, u64>| m.iter().map(|(k, n)| format!("{k} {n}")).collect::<Vec<_>>().join(", ");
+            let _ = writeln!(
+                o,
+                "Refused by the aggregator: {} (by robot: {}).\n",
+                list(&self.refused_by_reason),
+                list(&self.refused_by_robot)
+            );
+        }
         for e in &self.errors {
             let _ = writeln!(o, "**Error**, robot {}: {}\n", e.robot_id, e.message);
         }
