@@ -112,7 +112,7 @@ impl FrameHeader {
             stamp_ns,
             width_px,
             height_px,
-            stride_bytes: width_px * 3,
+            stride_bytes: width_px.saturating_mul(3),
             pixel_format: PIXEL_FORMAT_RGB8,
             odometry_pose: [0.0; 3],
             ground_truth_pose: [f64::NAN; 3],
@@ -125,7 +125,10 @@ impl FrameHeader {
             return 0;
         }
         let bpp = bytes_per_pixel(self.pixel_format).unwrap_or(3) as usize;
-        self.stride_bytes as usize * (self.height_px as usize - 1) + self.width_px as usize * bpp
+        // Saturating: a forged header's u32 fields must not overflow (it is refused as too big).
+        (self.stride_bytes as usize)
+            .saturating_mul(self.height_px as usize - 1)
+            .saturating_add((self.width_px as usize).saturating_mul(bpp))
     }
 
     /// The robot id as text (up to the first zero byte).

@@ -5,6 +5,7 @@
 
 pub mod codec;
 pub mod frame;
+pub mod fuzz;
 pub mod keys;
 pub mod messages;
 pub mod sensor;

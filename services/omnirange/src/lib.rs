@@ -5,6 +5,7 @@ pub mod draw;
 pub mod eval_cmd;
 pub mod fleet_cmd;
 pub mod fleet_eval;
+pub mod fuzz_cmd;
 pub mod output;
 pub mod render_cmd;
 pub mod run_eval;
@@ -44,6 +45,8 @@ pub enum Command {
     Aggregator(fleet_cmd::AggregatorArgs),
     /// A zenoh router for fleets spread over several hosts.
     Router(fleet_cmd::RouterArgs),
+    /// Fuzz the decoders, header checks and configuration loaders (seeded; a panic fails).
+    Fuzz(fuzz_cmd::FuzzArgs),
 }
 
 /// Parses `args` (program name first) and runs the subcommand.
@@ -70,6 +73,7 @@ where
         Command::Ranger(args) => fleet_cmd::ranger(&args),
         Command::Aggregator(args) => fleet_cmd::aggregator(&args),
         Command::Router(args) => fleet_cmd::router(&args),
+        Command::Fuzz(args) => fuzz_cmd::run(&args),
     }
 }
 
