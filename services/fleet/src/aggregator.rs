@@ -162,7 +162,7 @@ struct Aggregator {
 /// The aggregator's zenoh declarations.
 struct Endpoints {
     session: Session,
-    scans: SampleSubscriber,
+    scans: transport::reliable::RecoveringSubscriber,
     alive: SampleSubscriber,
     snapshots: Queryable,
     _token: transport::AliveToken,
@@ -298,7 +298,7 @@ impl Aggregator {
 async fn declare(config: &AggregatorConfig) -> Result<(Endpoints, Vec<String>)> {
     let fleet = &config.config.fleet.name;
     let (session, listen) = config.zenoh.open_listening().await?;
-    let scans = transport::subscribe(&session, &keys::all_scans(fleet)).await?;
+    let scans = transport::reliable::subscribe_recovering(&session, &keys::all_scans(fleet)).await?;
     let alive = transport::subscribe_liveliness(&session, &keys::all_alive(fleet)).await?;
     let snapshots = transport::declare_queryable(&session, &keys::map_snapshot(fleet)).await?;
     let _token = transport::declare_alive(&session, fleet, "aggregator").await?;

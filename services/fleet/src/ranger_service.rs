@@ -11,7 +11,7 @@ use config::Pacing;
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, RangeScan, keys};
 use service_cores::{RangerCore, RangerError, Waiting};
 use std::time::{Duration, Instant};
-use transport::{DecodeStats, SampleSubscriber, ZenohSetup, publish, query, try_receive};
+use transport::{DecodeStats, SampleSubscriber, ZenohSetup, query, try_receive};
 use zenoh::Session;
 
 /// Where the ranger's calibration comes from.
@@ -92,7 +92,8 @@ struct Endpoints {
     session: Session,
     histograms: SampleSubscriber,
     calibrations: SampleSubscriber,
-    scan_key: String,
+    /// Scans out, cached for a restarted aggregator (`transport::reliable`).
+    scans: transport::reliable::CachedPublisher,
     _token: transport::AliveToken,
 }
 
@@ -164,6 +165,8 @@ impl Ranger {
         }
         let bus = transport::FrameBus::open(&ranger.config.iox_prefix, ranger.config.iox_config.as_deref())?;
         let feed = FrameFeed::open(&bus, &fleet, &ranger.config.robot_id, g.width_px, g.height_px)?;
+        let scan_key = keys::scan(&fleet, &ranger.config.robot_id);
+        let scans = transport::reliable::declare_cached_publisher(&session, &scan_key).await?;
         ranger.config.report.mark_ready(&listen)?;
         tracing::info!(
             robot = %ranger.config.robot_id,
@@ -172,7 +175,7 @@ impl Ranger {
             "ranger ready"
         );
         let endpoints = Endpoints {
-            scan_key: keys::scan(&fleet, &ranger.config.robot_id),
+            scans,
             session,
             histograms,
             calibrations,
@@ -285,7 +288,7 @@ impl Ranger {
                 if self.report.scans_published == 0 {
                     self.report.first_histogram_version = scan.histogram_version;
                 }
-                publish(&io.session, &io.scan_key, &scan).await?;
+                transport::reliable::publish_cached(&io.scans, &scan).await?;
                 self.report.scans_published += 1;
                 self.report.pixels_self_learned = self.core.pixels_self_learned();
                 self.report.self_learn_failures = self.core.learn_failures;

@@ -91,6 +91,8 @@ struct Trainer {
     core: TrainerCore,
     /// A frame of another layout than packed RGB8, converted for training (reused).
     rgb_scratch: Vec<u8>,
+    /// Laser scans out, cached for a restarted aggregator (`transport::reliable`).
+    scans: transport::reliable::CachedPublisher,
     session: Session,
     histogram_queries: Queryable,
     calibration_queries: Queryable,
@@ -133,6 +135,8 @@ impl Trainer {
         let bus = transport::FrameBus::open(&config.iox_prefix, config.iox_config.as_deref())?;
         let lasers = LaserSubscriber::open(&bus, &fleet, &config.robot_id)?;
         let feed = FrameFeed::open(&bus, &fleet, &config.robot_id, g.width_px, g.height_px)?;
+        let scans =
+            transport::reliable::declare_cached_publisher(&session, &keys::scan(&fleet, &config.robot_id)).await?;
         config.report.mark_ready(&listen)?;
         tracing::info!(robot = %config.robot_id, "trainer ready");
         let trainer = Trainer {
@@ -140,6 +144,7 @@ impl Trainer {
             robot_id: config.robot_id.clone(),
             core,
             rgb_scratch: Vec::new(),
+            scans,
             session,
             histogram_queries,
             calibration_queries,
@@ -248,7 +253,7 @@ impl Trainer {
             ranges_m,
             self.core.histogram().version(),
         );
-        publish(&self.session, &keys::scan(&self.fleet, &self.robot_id), &scan).await?;
+        transport::reliable::publish_cached(&self.scans, &scan).await?;
         self.report.scans_published += 1;
         Ok(())
     }

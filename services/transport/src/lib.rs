@@ -6,6 +6,7 @@ pub mod declare;
 pub mod frames;
 mod lenient;
 pub mod log_limit;
+pub mod reliable;
 pub mod sensors;
 pub mod zenoh_bus;
 

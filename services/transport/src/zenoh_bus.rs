@@ -122,7 +122,9 @@ pub async fn publish<M: Message>(session: &Session, key: &str, message: &M) -> R
 }
 
 /// A subscriber with zenoh's default FIFO handler.
-pub type SampleSubscriber = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+pub type SampleSubscriber = zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>;
+
+use zenoh::handlers::FifoChannelHandler;
 
 /// Counts of what a subscriber threw away, and the limit on logging it.
 #[derive(Debug)]
@@ -171,7 +173,7 @@ pub fn decode_sample<M: Message>(sample: &zenoh::sample::Sample, stats: &DecodeS
 
 /// Waits for the next sample on `subscriber` that decodes as `M` (see [`decode_sample`]).
 pub async fn receive<M: Message>(
-    subscriber: &SampleSubscriber,
+    subscriber: &FifoChannelHandler<zenoh::sample::Sample>,
     stats: &DecodeStats,
 ) -> Result<(String, M), TransportError> {
     loop {
@@ -184,7 +186,7 @@ pub async fn receive<M: Message>(
 
 /// The next sample already received that decodes as `M`, without waiting.
 pub fn try_receive<M: Message>(
-    subscriber: &SampleSubscriber,
+    subscriber: &FifoChannelHandler<zenoh::sample::Sample>,
     stats: &DecodeStats,
 ) -> Result<Option<(String, M)>, TransportError> {
     while let Some(sample) = subscriber.try_recv().map_err(|e| zerr("receive", e))? {
