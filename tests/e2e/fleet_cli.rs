@@ -210,3 +210,53 @@ fn an_interrupted_run_stops_every_child_and_writes_a_partial_summary() {
     assert!(md.contains("**Interrupted**"), "{md}");
     assert!(out.join("map.png").exists());
 }
+
+#[test]
+fn a_killed_aggregator_replays_its_log_recovers_what_it_missed_and_loses_nothing() {
+    let (plain_out, chaos_out) = (scratch_dir("fleet-agg-plain"), scratch_dir("fleet-agg-chaos"));
+    // Real time, so that the kill lands mid-route and scans are published while it is down.
+    let plain = start_run(&plain_out, &["--pacing", "real_time"]);
+    let chaos = start_run(&chaos_out, &["--chaos-kill", "aggregator@10", "--pacing", "real_time"]);
+    let (plain, summary) = (finish(plain, &plain_out), finish(chaos, &chaos_out));
+    assert_eq!(summary["restarts"][0]["service"], "aggregator", "{summary}");
+    assert!(
+        u(&summary["restarts"][0]["merged_when_restarted"]) > 0,
+        "it had merged scans: {summary}"
+    );
+    assert!(
+        u(&summary["aggregator_replayed"]) > 0,
+        "the new instance replayed the log: {summary}"
+    );
+    for id in ["t1", "r1", "r2"] {
+        let r = robot(&summary, id);
+        assert_eq!(
+            u(&r["scans_merged"]),
+            u(&r["scans_published"]),
+            "{id}: every scan exactly once"
+        );
+        assert_eq!(r["restarted"], false, "{id}");
+    }
+    assert_eq!((u(&summary["scans_lost"]), u(&summary["unexpected_extra"])), (0, 0));
+    let f1 = |s: &Value| s["merged_map"]["occupied_f1"].as_f64().expect("F1");
+    assert!(
+        (f1(&summary) - f1(&plain)).abs() <= 0.005,
+        "merged map F1 {} with the kill, {} without",
+        f1(&summary),
+        f1(&plain)
+    );
+}
+
+#[test]
+fn a_chaos_target_that_is_no_service_of_the_fleet_is_refused_at_start() {
+    let out = scratch_dir("fleet-chaos-bad");
+    let output = start_run(&out, &["--chaos-kill", "r9@3"])
+        .wait_with_output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(
+        stderr.contains("r9") && stderr.contains("aggregator or a robot: t1, r1, r2"),
+        "{stderr}"
+    );
+    assert!(!out.join("run/aggregator.ready").exists(), "nothing was started");
+}

@@ -168,6 +168,16 @@ impl AggregatorState {
 
     /// Localises and merges one scan that arrived on `key_robot`'s key at `now_ns`.
     pub fn merge(&mut self, key_robot: &str, scan: &proto::RangeScan, now_ns: u64) -> Result<Pose2, MergeError> {
+        self.merge_at(key_robot, scan, Some(now_ns))
+    }
+
+    /// Merges a scan again from the aggregator's log after a restart: the same checks and
+    /// localisation, but no latency or cost is recorded (they were, the first time).
+    pub fn merge_replayed(&mut self, scan: &proto::RangeScan) -> Result<Pose2, MergeError> {
+        self.merge_at(&scan.robot_id.clone(), scan, None)
+    }
+
+    fn merge_at(&mut self, key_robot: &str, scan: &proto::RangeScan, now_ns: Option<u64>) -> Result<Pose2, MergeError> {
         crate::admission::admit(
             scan,
             key_robot,
@@ -204,13 +214,17 @@ impl AggregatorState {
         track.frame_seqs.push(scan.frame_seq);
         track.stamps_ns.push(scan.stamp_ns);
         track.merged += 1;
-        track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
+        if let Some(now_ns) = now_ns {
+            track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
+        }
         self.merged.insert(&pose, &beams);
         self.mark_dirty(&pose);
         self.back_end(&mut track, false);
         self.tracks.insert(scan.robot_id.clone(), track);
         self.redraw_beside(false);
-        if let Some(track) = self.tracks.get_mut(&scan.robot_id) {
+        if let Some(track) = self.tracks.get_mut(&scan.robot_id)
+            && now_ns.is_some()
+        {
             track.merge_cost_ns.push(started.elapsed().as_nanos() as u64);
         }
         Ok(pose)

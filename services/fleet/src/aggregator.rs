@@ -7,6 +7,7 @@
 
 use crate::Shutdown;
 use crate::report_dir::{ReportDir, StatusTicker};
+use crate::scan_log::ScanLog;
 use anyhow::{Context, Result};
 use mapping::MatchCounts;
 use proto::{MapSnapshot, MapUpdate, RangeScan, SensorKind, keys};
@@ -90,6 +91,18 @@ pub struct AggregatorReport {
     pub merged_by_robot: std::collections::BTreeMap<String, u64>,
     /// Scans decoded but refused (see `service_cores::admission`).
     pub scans_refused: u64,
+    /// Scans replayed from the scan log at start (an earlier instance's).
+    #[serde(default)]
+    pub replayed_from_log: u64,
+    /// Milliseconds the replay took.
+    #[serde(default)]
+    pub replay_ms: u64,
+    /// Bytes of a torn log tail cut at start.
+    #[serde(default)]
+    pub log_cut_bytes: u64,
+    /// Scans the log could not take.
+    #[serde(default)]
+    pub log_errors: u64,
     /// Refused scans by reason (`unknown_robot`, `wrong_key`, `duplicate`, `out_of_order`,
     /// `no_ground_truth`).
     #[serde(default)]
@@ -129,6 +142,9 @@ pub fn run(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorRe
     crate::service_runtime()?.block_on(run_async(config, shutdown))
 }
 
+/// The aggregator's state folder under its output folder (the scan log).
+pub const STATE_DIR: &str = "state";
+
 /// Refusal messages kept for the report.
 const MAX_ERRORS_KEPT: usize = 64;
 
@@ -157,6 +173,8 @@ struct Aggregator {
     stats: DecodeStats,
     update_seq: u64,
     refusal_log: transport::log_limit::LogLimiter,
+    /// Every merged scan, for a restart (`scan_log`).
+    log: Option<ScanLog>,
 }
 
 /// The aggregator's zenoh declarations.
@@ -173,11 +191,42 @@ impl Aggregator {
         &self.config.config.fleet.name
     }
 
+    /// Replays the scan log of an earlier instance (a restart) and keeps appending to it.
+    fn recover(&mut self) -> Result<()> {
+        let dir = self.config.out_dir.join(STATE_DIR);
+        let started = Instant::now();
+        let (log, recovered) = ScanLog::open(&dir)?;
+        for scan in &recovered.scans {
+            match self.state.merge_replayed(scan) {
+                Ok(_) => self.report.scans_merged += 1,
+                Err(e) => tracing::warn!(error = %e, "scan log: a logged scan was refused on replay"),
+            }
+        }
+        self.report.replayed_from_log = recovered.scans.len() as u64;
+        self.report.log_cut_bytes = recovered.cut_bytes;
+        if !recovered.scans.is_empty() {
+            self.report.replay_ms = started.elapsed().as_millis() as u64;
+            tracing::info!(
+                scans = recovered.scans.len(),
+                ms = self.report.replay_ms,
+                "restarted: the scan log replayed"
+            );
+        }
+        self.log = Some(log);
+        Ok(())
+    }
+
     fn on_scan(&mut self, key: &str, scan: &RangeScan) {
         let robot = robot_of_key(key);
         let e = match self.state.merge(robot, scan, crate::now_ns()) {
             Ok(_) => {
                 self.report.scans_merged += 1;
+                if let Some(log) = &mut self.log
+                    && let Err(e) = log.append(scan)
+                {
+                    tracing::error!(error = %format!("{e:#}"), "scan log: cannot append (a restart would lose this scan)");
+                    self.report.log_errors += 1;
+                }
                 return;
             }
             Err(e) => e,
@@ -331,7 +380,6 @@ fn odometry_noise(config: &config::Config) -> BTreeMap<String, mapping::Odometry
 
 async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorReport> {
     std::fs::create_dir_all(&config.out_dir).with_context(|| format!("creating {}", config.out_dir.display()))?;
-    let (io, listen) = declare(&config).await?;
     let fleet = &config.config.fleet;
     let (update_period, write_period) = (
         Duration::from_secs_f64(fleet.map_update_period_s),
@@ -346,8 +394,13 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         stats: DecodeStats::default(),
         update_seq: 0,
         refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
+        log: None,
         config,
     };
+    // The log first, the recovering subscriber after: what the publishers' caches send again
+    // is then refused as already merged.
+    agg.recover()?;
+    let (io, listen) = declare(&agg.config).await?;
     agg.config.report.mark_ready(&listen)?;
     tracing::info!(fleet = agg.fleet(), "aggregator ready");
     let (mut last_update, mut last_write) = (Instant::now(), Instant::now());
@@ -381,10 +434,16 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
             last_write = Instant::now();
         }
         agg.refresh_counts();
+        if let Some(log) = &mut agg.log {
+            log.sync_if_due()?;
+        }
         status.tick(&agg.config.report, &agg.report);
         if shutdown.is_set() && last_scan.elapsed() >= agg.config.drain_quiet {
             break;
         }
+    }
+    if let Some(log) = &mut agg.log {
+        log.sync()?;
     }
     agg.finish()?;
     agg.config.report.status(&agg.report);

@@ -18,6 +18,7 @@ pub mod join;
 pub mod map_files;
 pub mod ranger_service;
 pub mod report_dir;
+pub mod scan_log;
 pub mod sim;
 pub mod summary;
 pub mod supervisor;

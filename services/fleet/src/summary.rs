@@ -121,6 +121,12 @@ pub struct Summary {
     /// fleet robot's key: forged, or a second publisher), over the robots not fault-injected.
     #[serde(default)]
     pub unexpected_extra: u64,
+    /// Scans the last aggregator instance replayed from its log at start (after a restart).
+    #[serde(default)]
+    pub aggregator_replayed: u64,
+    /// Milliseconds that replay took.
+    #[serde(default)]
+    pub aggregator_replay_ms: u64,
     /// Scans the aggregator refused, by reason (`service_cores::admission`).
     #[serde(default)]
     pub refused_by_reason: BTreeMap<String, u64>,
@@ -214,7 +220,9 @@ pub fn build_summary(
             report_of(run_dir, &format!("sim-{}", r.id), interrupted, &mut missing)?
         };
         sim_s = sim_s.max(sim.sim_time_s);
-        let restart = restarts.iter().find(|x| x.service == format!("ranger-{}", r.id));
+        let restart = restarts
+            .iter()
+            .find(|x| [format!("ranger-{}", r.id), format!("trainer-{}", r.id)].contains(&x.service));
         let mut s = RobotSummary {
             robot_id: r.id.clone(),
             frames_published: sim.frames_published,
@@ -229,10 +237,10 @@ pub fn build_summary(
                 let t: TrainerReport = report_of(run_dir, &format!("trainer-{}", r.id), interrupted, &mut missing)?;
                 s.role = "trainer".into();
                 s.camera_model_id = t.camera_model_id;
-                s.frames_used = t.feed.frames_used;
+                s.frames_used = t.feed.frames_used + restart.map_or(0, |x| x.frames_used_before);
                 s.frames_dropped = t.feed.frames_dropped;
                 s.frames_rejected = t.feed.frames_rejected;
-                s.scans_published = t.scans_published;
+                s.scans_published = t.scans_published + restart.map_or(0, |x| x.scans_published_before);
                 s.histogram_versions = (t.first_histogram_version, t.histogram_version);
                 s.histogram_updates = t.increments_published + t.full_published;
                 s.calibration_version = t.calibration_version;
@@ -301,6 +309,8 @@ pub fn build_summary(
             .filter(|r| !r.restarted)
             .map(|r| r.scans_merged.saturating_sub(r.scans_published))
             .sum(),
+        aggregator_replayed: agg.replayed_from_log,
+        aggregator_replay_ms: agg.replay_ms,
         refused_by_reason: agg.refused_by_reason.clone(),
         refused_by_robot: agg.refused_by_robot.clone(),
         robots,
@@ -481,7 +491,19 @@ impl Summary {
             self.joined.len(),
             self.left.len()
         );
-        for r in &self.restarts {
+        for r in self.restarts.iter().filter(|r| r.service == "aggregator") {
+            let _ = writeln!(
+                o,
+                "Fault injected: the aggregator killed (SIGKILL) at driver frame {} of the first robot, having merged {} scans (its last status); restarted and ready in {:.2} s. It replayed {} scans from its log in {} ms; the publishers' caches sent {} again (refused as duplicates).\n",
+                r.at_frame,
+                r.merged_when_restarted,
+                r.restart_s,
+                self.aggregator_replayed,
+                self.aggregator_replay_ms,
+                self.refused_by_reason.get("duplicate").copied().unwrap_or(0)
+            );
+        }
+        for r in self.restarts.iter().filter(|r| r.service != "aggregator") {
             let _ = writeln!(
                 o,
                 "Fault injected: {} killed (SIGKILL) at driver frame {} after {} scans; restarted and ready in {:.2} s (the aggregator had merged {} of its scans by then).\n",

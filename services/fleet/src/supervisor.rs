@@ -31,8 +31,9 @@ pub struct RunOptions {
     pub out_dir: PathBuf,
     /// The `omnirange` executable that runs each service.
     pub exe: PathBuf,
-    /// Fault injection: SIGKILL this ranger once its driver has published this many frames,
-    /// then start it again.
+    /// Fault injection: SIGKILL this service (`aggregator`, or a robot id: its trainer or
+    /// ranger) once the robot's driver (the aggregator: the first robot's) has published this
+    /// many frames, then start it again.
     pub chaos_kill: Option<(String, u64)>,
     /// Override of the scenario's pacing (passed to every service).
     pub pacing: Option<Pacing>,
@@ -206,9 +207,18 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
         // Reports of an earlier run in the same folder must not be mistaken for this run's.
         let _ = std::fs::remove_file(entry.path());
     }
+    // A fresh run starts from an empty map: the scan log of an earlier run in this folder is
+    // not this run's (a restarted aggregator of *this* run replays it).
+    let state_dir = options.out_dir.join(crate::aggregator::STATE_DIR);
+    if state_dir.exists() {
+        std::fs::remove_dir_all(&state_dir).with_context(|| format!("clearing {}", state_dir.display()))?;
+    }
     let scenario_path = run_dir.join("scenario.toml");
     std::fs::write(&scenario_path, &options.scenario_text)?;
     options.join.check(&scenario)?;
+    if let Some((target, _)) = &options.chaos_kill {
+        chaos_service(&scenario, target)?;
+    }
     let prefix = options.join.iox_prefix.clone().unwrap_or_else(run_prefix);
     let specs = plan(&scenario, &scenario_path, &prefix, &options.out_dir, &options.join)?;
     let mut fleet = Fleet {
@@ -294,10 +304,10 @@ fn supervise(
         if drivers_done && external.all_quiet(&fleet.run_dir) {
             break;
         }
-        if let Some((robot, frame)) = chaos.clone() {
-            let frames = crate::summary::driver_frames(&fleet.run_dir, &robot);
+        if let Some((target, frame)) = chaos.clone() {
+            let frames = chaos_frames(&fleet.run_dir, scenario, &target);
             if frames >= frame {
-                restarts.push(kill_and_restart(fleet, &robot, frames, options)?);
+                restarts.push(kill_and_restart(fleet, scenario, &target, frames, options)?);
                 chaos = None;
             }
         }
@@ -312,27 +322,67 @@ fn supervise(
     Ok(restarts)
 }
 
-fn kill_and_restart(fleet: &mut Fleet, robot: &str, at_frame: u64, options: &RunOptions) -> Result<Restart> {
-    let name = format!("ranger-{robot}");
+/// The service `--chaos-kill TARGET@N` kills: `aggregator`, or the trainer or ranger of robot
+/// TARGET; an error naming the choices if the fleet has no such service.
+fn chaos_service(scenario: &Scenario, target: &str) -> Result<String> {
+    if target == "aggregator" {
+        return Ok("aggregator".into());
+    }
+    match scenario.robots.iter().find(|r| r.id == target) {
+        Some(r) if r.role == Role::Trainer => Ok(format!("trainer-{target}")),
+        Some(_) => Ok(format!("ranger-{target}")),
+        None => {
+            let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
+            bail!(
+                "--chaos-kill {target}@…: no such service in this fleet (aggregator or a robot: {})",
+                ids.join(", ")
+            )
+        }
+    }
+}
+
+/// Frames that count for `--chaos-kill TARGET@N`: the robot's own driver's, or (aggregator) the
+/// fleet's first robot's.
+fn chaos_frames(run_dir: &Path, scenario: &Scenario, target: &str) -> u64 {
+    let robot = if target == "aggregator" {
+        scenario.robots.first().map_or("", |r| r.id.as_str())
+    } else {
+        target
+    };
+    crate::summary::driver_frames(run_dir, robot)
+}
+
+fn kill_and_restart(
+    fleet: &mut Fleet,
+    scenario: &Scenario,
+    target: &str,
+    at_frame: u64,
+    options: &RunOptions,
+) -> Result<Restart> {
+    let name = chaos_service(scenario, target)?;
     let run_dir = fleet.run_dir.clone();
     let child = fleet
         .find(&name)
-        .with_context(|| format!("--chaos-kill: no ranger service for robot '{robot}'"))?;
+        .with_context(|| format!("--chaos-kill: service {name} is not running"))?;
     tracing::warn!(service = %name, at_frame, "chaos: SIGKILL");
     let killed_at = Instant::now();
     child.kill()?;
-    let before: crate::ranger_service::RangerReport =
+    let before: serde_json::Value =
         crate::files::read_json(&run_dir.join(format!("{name}.status.json"))).unwrap_or_default();
     let spec = child.spec.clone();
     fleet.children.retain(|c| c.spec.name != name);
     let _ = std::fs::remove_file(run_dir.join(format!("{name}.ready")));
     fleet.start(spec, &options.exe, options.ready_timeout)?;
-    let merged = crate::summary::merged_of(&run_dir, robot);
+    let merged = if target == "aggregator" {
+        before["scans_merged"].as_u64().unwrap_or(0)
+    } else {
+        crate::summary::merged_of(&run_dir, target)
+    };
     Ok(Restart {
         service: name,
         at_frame,
-        scans_published_before: before.scans_published,
-        frames_used_before: before.feed.frames_used,
+        scans_published_before: before["scans_published"].as_u64().unwrap_or(0),
+        frames_used_before: before["feed"]["frames_used"].as_u64().unwrap_or(0),
         merged_when_restarted: merged,
         restart_s: killed_at.elapsed().as_secs_f64(),
     })

@@ -206,9 +206,10 @@ pub struct RunArgs {
     /// Output folder: maps, summary.md / summary.json, run/ (logs and reports).
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
-    /// Fault injection: SIGKILL the ranger of ROBOT once its driver has published FRAME
-    /// frames, then restart it (ROBOT@FRAME).
-    #[arg(long)]
+    /// Fault injection: SIGKILL a service once FRAME frames were published, then restart it
+    /// (TARGET@FRAME; TARGET: `aggregator` (counts the first robot's frames), or a robot id:
+    /// its ranger or trainer (counts its own frames)).
+    #[arg(long, value_name = "TARGET@FRAME")]
     pub chaos_kill: Option<String>,
     /// No progress bar.
     #[arg(long)]
