@@ -260,3 +260,33 @@ fn a_chaos_target_that_is_no_service_of_the_fleet_is_refused_at_start() {
     );
     assert!(!out.join("run/aggregator.ready").exists(), "nothing was started");
 }
+
+#[test]
+fn a_killed_trainer_goes_on_from_its_saved_model_and_the_rangers_follow_it() {
+    let out = scratch_dir("fleet-trainer-chaos");
+    let summary = finish(
+        start_run(&out, &["--chaos-kill", "t1@10", "--pacing", "real_time"]),
+        &out,
+    );
+    assert_eq!(summary["restarts"][0]["service"], "trainer-t1", "{summary}");
+    let read = |name: &str| -> Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join(format!("run/{name}.report.json"))).expect(name))
+            .expect("json")
+    };
+    let trainer = read("trainer-t1");
+    let restored = u(&trainer["restored_histogram_version"]);
+    assert!(restored > 0, "the new instance went on from the saved model: {trainer}");
+    let last = u(&trainer["histogram_version"]);
+    assert!(last > restored, "and its versions kept increasing: {restored} → {last}");
+    for id in ["r1", "r2"] {
+        let ranger = read(&format!("ranger-{id}"));
+        assert_eq!(
+            u(&ranger["last_histogram_version"]),
+            last,
+            "{id} follows the restarted trainer"
+        );
+        assert_eq!(u(&ranger["histogram_refused"]), 0, "{id}: {ranger}");
+        let r = robot(&summary, id);
+        assert_eq!(u(&r["scans_merged"]), u(&r["scans_published"]), "{id}");
+    }
+}

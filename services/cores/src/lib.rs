@@ -18,7 +18,7 @@ pub mod trainer;
 
 pub use aggregator::{AggregatorState, MergeError, TILE_CELLS, Track};
 pub use ranger::{RangerCore, RangerError, Waiting};
-pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, intrinsic_range_model};
+pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, TrainerState, intrinsic_range_model};
 
 #[cfg(test)]
 mod aggregator_tests;

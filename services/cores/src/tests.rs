@@ -642,3 +642,46 @@ fn self_supervision_and_the_trainer_read_any_pixel_format_and_stride_as_packed_r
     assert_eq!(bgr.pixels_self_learned(), packed.pixels_self_learned());
     assert_eq!((bgr.learn_failures, packed.learn_failures), (0, 0));
 }
+
+#[test]
+fn a_restored_trainer_publishes_what_the_one_it_replaces_would_have() {
+    let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
+    let r = scenario.rangefinder.clone();
+    let mut sim = Simulation::new(scenario);
+    let camera = *sim.robots[0].camera();
+    let g = camera.geometry;
+    let mut original = TrainerCore::new(settings(&r, 3, 2), camera).expect("trainer");
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    let mut render = |sim: &mut Simulation, k: u64, frame: &mut Vec<u8>| {
+        sim.render_frame(0, k, frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        sim.laser_scan(0, k).expect("laser")
+    };
+    for k in 0..6 {
+        let laser = render(&mut sim, k, &mut frame);
+        original.on_frame(&frame, &view(&laser)).expect("train");
+    }
+    let state = original.saved_state().expect("published by now");
+    let mut restored = TrainerCore::new(settings(&r, 3, 2), camera).expect("trainer");
+    restored.restore(&state).expect("restore");
+    assert_eq!(restored.latest_full(), original.latest_full());
+    assert_eq!(restored.calibration(), original.calibration());
+    // The histogram goes on exactly. The calibration's sample window is not saved: the restored
+    // trainer refits once it has a new window, with the next version number.
+    let saved_calibration = state.calibration.as_ref().map_or(0, |c| c.version);
+    let mut refitted = None;
+    for k in 6..14 {
+        let laser = render(&mut sim, k, &mut frame);
+        let a = original.on_frame(&frame, &view(&laser)).expect("train");
+        let b = restored.on_frame(&frame, &view(&laser)).expect("train");
+        assert_eq!(a.increment, b.increment, "frame {k}");
+        assert_eq!(a.full, b.full, "frame {k}");
+        refitted = refitted.or(b.calibration.map(|c| c.version));
+    }
+    assert!(restored.histogram().version() > state.published.version);
+    assert_eq!(
+        refitted,
+        Some(saved_calibration + 1),
+        "the restored trainer refits, numbering on"
+    );
+}

@@ -110,6 +110,17 @@ pub struct TrainerOutput {
     pub selection: Option<Result<Selection, TrainerError>>,
 }
 
+/// A trainer's state as it persists it ([`TrainerCore::saved_state`], [`TrainerCore::restore`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainerState {
+    /// The model as last published, as a full update (its version included).
+    pub published: HistogramUpdate,
+    /// The model's own rule.
+    pub rule: proto::FreeSpaceRuleWire,
+    /// The calibration in use, if fitted.
+    pub calibration: Option<CameraCalibration>,
+}
+
 /// The trainer's state.
 #[derive(Debug)]
 pub struct TrainerCore {
@@ -186,6 +197,39 @@ impl TrainerCore {
             radii: Vec::new(),
             settings,
         })
+    }
+
+    /// What a restarted trainer needs to go on where this one stopped: the model as last
+    /// published (with its version), the model's own rule (the published one may be the
+    /// one-class fallback) and the calibration. `None` before the first publication.
+    pub fn saved_state(&self) -> Option<TrainerState> {
+        Some(TrainerState {
+            published: self.latest_full()?,
+            rule: crate::convert::wire_rule(self.published.as_ref()?.rule),
+            calibration: self.calibration.clone(),
+        })
+    }
+
+    /// Goes on from a saved state (a restarted trainer): the published model with its version,
+    /// its rule and scanner parameters, and the calibration with its version. No warm-up and no
+    /// selection run again; the next update is an increment on the restored version.
+    pub fn restore(&mut self, state: &TrainerState) -> Result<(), TrainerError> {
+        let full = &state.published;
+        let (floor, obstacles) = crate::convert::sparse_of(full);
+        let model = ColourModel {
+            floor: ColourHistogram::from_sparse(&floor)?,
+            obstacles: ColourHistogram::from_sparse(&obstacles)?,
+            rule: crate::convert::rule_of(state.rule),
+        };
+        self.settings.scanner.nonfree_run = full.nonfree_pixels;
+        self.settings.scanner.grouped_free = full.grouped_pixels;
+        let g = self.camera.geometry;
+        self.calibration_scanner = PolarScanner::to_rim(g, g.packed_stride_bytes(), self.settings.scanner)?;
+        self.published = Some(model.clone());
+        self.model = model;
+        self.kept = None;
+        self.calibration = state.calibration.clone();
+        Ok(())
     }
 
     /// The floor histogram so far.

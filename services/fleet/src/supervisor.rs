@@ -151,6 +151,10 @@ fn plan(
                 Role::Ranger => ("ranger", vec!["ranger".to_owned()]),
             };
             args.extend(common(Some(&r.id)));
+            if role == Role::Trainer {
+                let state_dir = out_dir.join(crate::aggregator::STATE_DIR);
+                args.extend(["--state-dir".into(), state_dir.display().to_string()]);
+            }
             if role == Role::Ranger {
                 let model = config::camera_model_id(&config::camera_of(&r.camera)?);
                 let source = if trainer_models.contains(&model) {

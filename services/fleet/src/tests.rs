@@ -103,6 +103,7 @@ impl Harness {
             iox_config: None,
             zenoh: self.zenoh(),
             report: self.report(&format!("trainer-{robot}")),
+            state_dir: self.dir.join("state"),
         };
         let shutdown = self.shutdown.clone();
         let handle = std::thread::spawn(move || crate::trainer_service::run(config, &shutdown).expect("trainer"));

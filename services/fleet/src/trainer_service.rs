@@ -32,6 +32,9 @@ pub struct TrainerConfig {
     pub zenoh: ZenohSetup,
     /// Status and report files.
     pub report: ReportDir,
+    /// Where the trainer keeps its model between runs of the process (`trainer-<id>.json`):
+    /// written before every publication, read at start (a restart goes on from it).
+    pub state_dir: std::path::PathBuf,
 }
 
 /// What the trainer did.
@@ -39,6 +42,12 @@ pub struct TrainerConfig {
 pub struct TrainerReport {
     /// Robot id.
     pub robot_id: String,
+    /// The histogram version a restart went on from (0: started afresh).
+    #[serde(default)]
+    pub restored_histogram_version: u64,
+    /// Times the state could not be saved.
+    #[serde(default)]
+    pub state_write_errors: u64,
     /// Its camera model id.
     pub camera_model_id: String,
     /// Frame feed counts.
@@ -93,6 +102,8 @@ struct Trainer {
     rgb_scratch: Vec<u8>,
     /// Laser scans out, cached for a restarted aggregator (`transport::reliable`).
     scans: transport::reliable::CachedPublisher,
+    /// The persisted state ([`TrainerConfig::state_dir`]).
+    state_path: std::path::PathBuf,
     session: Session,
     histogram_queries: Queryable,
     calibration_queries: Queryable,
@@ -125,7 +136,9 @@ impl Trainer {
             calibration_frames: c.fleet.calibration_frames,
             recalibrate_every: c.fleet.recalibrate_every_frames,
         };
-        let core = TrainerCore::new(settings, camera)?;
+        let mut core = TrainerCore::new(settings, camera)?;
+        let state_path = config.state_dir.join(format!("trainer-{}.json", config.robot_id));
+        let restored = restore(&mut core, &state_path)?;
         let (session, listen) = config.zenoh.open_listening().await?;
         let _token = transport::declare_alive(&session, &fleet, &config.robot_id).await?;
         let histogram_queries = transport::declare_queryable(&session, &keys::histogram(&fleet)).await?;
@@ -151,8 +164,10 @@ impl Trainer {
             report: TrainerReport {
                 robot_id: config.robot_id.clone(),
                 camera_model_id,
+                restored_histogram_version: restored,
                 ..TrainerReport::default()
             },
+            state_path,
             _token,
         };
         Ok((trainer, lasers, feed))
@@ -222,6 +237,10 @@ impl Trainer {
             tracing::info!(rule, "free-space rule published");
             self.report.rule_published = rule;
         }
+        if out.increment.is_some() || out.full.is_some() || out.calibration.is_some() {
+            // Written before it goes out: a restart never goes on from less than the rangers have.
+            self.save_state();
+        }
         let hist_key = keys::histogram(&self.fleet);
         if let Some(increment) = &out.increment {
             self.report.histogram_bytes_published += publish(&self.session, &hist_key, increment).await? as u64;
@@ -243,6 +262,14 @@ impl Trainer {
         }
         self.report.histogram_version = self.core.histogram().version();
         Ok(())
+    }
+
+    fn save_state(&mut self) {
+        let Some(state) = self.core.saved_state() else { return };
+        if let Err(e) = crate::files::write_json(&self.state_path, &state) {
+            self.report.state_write_errors += 1;
+            tracing::error!(path = %self.state_path.display(), error = %e, "cannot save the trainer's state");
+        }
     }
 
     async fn publish_laser(&mut self, header: &LaserHeader, ranges_m: &[f64]) -> Result<()> {
@@ -315,4 +342,23 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
         status.tick(&config.report, &trainer.report);
     }
     trainer.stop(&config).await
+}
+
+/// Goes on from the state an earlier process saved, if any; returns the histogram version
+/// restored (0 if none). A state that does not read is an error naming the file: a trainer must
+/// not silently start over below the version the rangers already have.
+fn restore(core: &mut TrainerCore, path: &std::path::Path) -> Result<u64> {
+    if !path.exists() {
+        return Ok(0);
+    }
+    let state: service_cores::TrainerState = crate::files::read_json(path)
+        .map_err(|e| anyhow::anyhow!("trainer state {}: {e} (remove it to start afresh)", path.display()))?;
+    core.restore(&state)
+        .map_err(|e| anyhow::anyhow!("trainer state {}: {e} (remove it to start afresh)", path.display()))?;
+    tracing::info!(
+        histogram_version = state.published.version,
+        calibration_version = state.calibration.as_ref().map_or(0, |c| c.version),
+        "restarted: going on from the saved state"
+    );
+    Ok(state.published.version)
 }

@@ -155,6 +155,10 @@ pub struct TrainerArgs {
     zenoh: ZenohArgs,
     #[command(flatten)]
     robot: RobotArgs,
+    /// Where the trainer keeps its model and calibration across restarts (default:
+    /// RUN_DIR/state); a restarted trainer goes on from `trainer-<id>.json` there.
+    #[arg(long)]
+    state_dir: Option<PathBuf>,
 }
 
 /// Arguments of `omnirange ranger`.
@@ -273,6 +277,10 @@ pub fn trainer(args: &TrainerArgs) -> Result<()> {
         iox_config: args.robot.iox_config.clone(),
         zenoh: args.zenoh.setup(),
         report: args.service.report(format!("trainer-{}", args.robot.robot))?,
+        state_dir: args
+            .state_dir
+            .clone()
+            .unwrap_or_else(|| args.service.run_dir.join("state")),
     };
     fleet::trainer_service::run(config, &shutdown()?).map(|_| ())
 }
