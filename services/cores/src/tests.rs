@@ -652,7 +652,7 @@ fn a_restored_trainer_publishes_what_the_one_it_replaces_would_have() {
     let g = camera.geometry;
     let mut original = TrainerCore::new(settings(&r, 3, 2), camera).expect("trainer");
     let mut frame = vec![0u8; g.packed_frame_bytes()];
-    let mut render = |sim: &mut Simulation, k: u64, frame: &mut Vec<u8>| {
+    let render = |sim: &mut Simulation, k: u64, frame: &mut Vec<u8>| {
         sim.render_frame(0, k, frame, g.packed_stride_bytes(), None)
             .expect("render");
         sim.laser_scan(0, k).expect("laser")
