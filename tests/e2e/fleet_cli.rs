@@ -290,3 +290,46 @@ fn a_killed_trainer_goes_on_from_its_saved_model_and_the_rangers_follow_it() {
         assert_eq!(u(&r["scans_merged"]), u(&r["scans_published"]), "{id}");
     }
 }
+
+fn shm_files_of(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+#[test]
+fn every_child_sigkilled_leaves_no_shared_memory_and_the_next_run_on_the_prefix_works() {
+    let prefix = format!("omrkill{}_", std::process::id());
+    let (first, second) = (scratch_dir("fleet-killall-1"), scratch_dir("fleet-killall-2"));
+    let mut run = start_run(&first, &["--iox-prefix", &prefix, "--pacing", "real_time"]);
+    let endpoints = first.join("run/endpoints.json");
+    let started = std::time::Instant::now();
+    while !endpoints.exists() {
+        assert!(run.try_wait().expect("poll").is_none(), "the run ended early");
+        assert!(started.elapsed().as_secs() < 120, "not ready");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    assert!(!shm_files_of(&prefix).is_empty(), "the run has shared memory");
+    // Every child (they, not the supervisor, carry --name), at once.
+    let killed = Command::new("pkill")
+        .args(["-KILL", "-f", &format!("iox-prefix {prefix}.*--name ")])
+        .status()
+        .expect("pkill");
+    assert!(killed.success());
+    let output = run.wait_with_output().expect("run");
+    assert!(!output.status.success(), "a run whose children were killed fails");
+    assert_eq!(
+        shm_files_of(&prefix),
+        Vec::<String>::new(),
+        "the failed run removed its files"
+    );
+    let summary = finish(start_run(&second, &["--iox-prefix", &prefix]), &second);
+    assert_eq!(summary["no_scan_lost"], true);
+    assert_eq!(shm_files_of(&prefix), Vec::<String>::new(), "and so did the next one");
+}

@@ -234,6 +234,11 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     if outcome.is_err() {
         fleet.stop_all();
     }
+    // Every child has exited: nothing of this run's shared memory stays behind.
+    match transport::FrameBus::remove_prefix(&prefix) {
+        Ok(files) => tracing::debug!(prefix, files, "iceoryx2 prefix removed"),
+        Err(e) => tracing::warn!(prefix, error = %e, "could not remove the run's iceoryx2 files"),
+    }
     let (restarts, interrupted) = match outcome {
         Ok(restarts) => (restarts, false),
         // Interrupted: every service was stopped in order and wrote its report; say what the

@@ -60,6 +60,24 @@ impl FrameBus {
         &self.prefix
     }
 
+    /// Removes what every node of `prefix` left behind, once none of them runs any more (the end
+    /// of `omnirange run`): the resources of dead nodes (iceoryx2's own cleanup, through a node
+    /// of that prefix), then the prefix's remaining files in `/dev/shm`. Returns the files removed.
+    pub fn remove_prefix(prefix: &str) -> Result<usize, TransportError> {
+        drop(Self::new(prefix)?); // cleans the dead nodes' resources
+        let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+            return Ok(0);
+        };
+        let mut removed = 0;
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if of_prefix(&name, prefix) && std::fs::remove_file(entry.path()).is_ok() {
+                removed += 1;
+            }
+        }
+        Ok(removed)
+    }
+
     pub(crate) fn node(&self) -> &Node<ipc::Service> {
         &self.node
     }
@@ -93,6 +111,14 @@ impl FrameBus {
             |e| *e == PublishSubscribeCreateError::AlreadyExists,
         )
     }
+}
+
+/// Whether an iceoryx2 file name belongs to `prefix`: the prefix, then iceoryx2's 40-hex-digit
+/// hash (so that prefix `omnirange_` does not match `omnirange_test_…`).
+fn of_prefix(name: &str, prefix: &str) -> bool {
+    name.strip_prefix(prefix).is_some_and(|rest| {
+        rest.len() > 40 && rest.as_bytes()[..40].iter().all(u8::is_ascii_hexdigit) && rest.as_bytes()[40] == b'_'
+    })
 }
 
 /// Publishes one robot's frames.
