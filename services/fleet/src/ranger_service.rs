@@ -290,6 +290,9 @@ impl Ranger {
                 }
                 transport::reliable::publish_cached(&io.scans, &scan).await?;
                 self.report.scans_published += 1;
+                // Right away, not at the next tick: a killed ranger's count is then exact for
+                // the summary (fault injection).
+                self.config.report.status(&self.report);
                 self.report.pixels_self_learned = self.core.pixels_self_learned();
                 self.report.self_learn_failures = self.core.learn_failures;
             }

@@ -33,6 +33,8 @@ pub struct SimConfig {
     /// If set, start driving only once this file exists (the supervisor creates it when every
     /// driver is ready, so that all robots start together).
     pub start_gate: Option<std::path::PathBuf>,
+    /// Start at this frame (a restarted driver goes on where the killed one stopped).
+    pub first_frame: u64,
 }
 
 /// What the driver did (status while running, report at the end).
@@ -42,7 +44,7 @@ pub struct SimReport {
     pub robot_id: String,
     /// Frames in the run.
     pub frame_count: u64,
-    /// Frames published (each once).
+    /// Frames published (each once); a driver started at `first_frame` counts from there.
     pub frames_published: u64,
     /// Frames sent again because the consumer asked again.
     pub frames_resent: u64,
@@ -207,12 +209,13 @@ impl Driver {
         tracing::info!(robot = %config.robot_id, frames = report.frame_count, ?pacing, "consumer connected: driving");
         let started = Instant::now();
         let mut status = StatusTicker::default();
-        for k in 0..report.frame_count {
+        let first = config.first_frame.min(report.frame_count);
+        for k in first..report.frame_count {
             if shutdown.is_set() {
                 break;
             }
             if pacing == Pacing::RealTime {
-                let due = started + frame_period.mul_f64(k as f64);
+                let due = started + frame_period.mul_f64((k - first) as f64);
                 if let Some(wait) = due.checked_duration_since(Instant::now()) {
                     std::thread::sleep(wait);
                 }
@@ -224,13 +227,15 @@ impl Driver {
             if pacing == Pacing::LockStep {
                 self.await_ack(k, shutdown, config.consumer_timeout, report)?;
             }
-            report.render_ms_mean = 1e3 * self.render_s / report.frames_published as f64;
+            let rendered = (k + 1 - first) as f64;
+            report.render_ms_mean = 1e3 * self.render_s / rendered;
             status.tick(&config.report, report);
         }
-        report.render_ms_mean = 1e3 * self.render_s / report.frames_published.max(1) as f64;
+        let rendered = report.frames_published.saturating_sub(first);
+        report.render_ms_mean = 1e3 * self.render_s / rendered.max(1) as f64;
         report.driving_s = started.elapsed().as_secs_f64();
-        if report.frames_published > 1 {
-            report.achieved_fps = (report.frames_published - 1) as f64 / report.driving_s.max(1e-9);
+        if rendered > 1 {
+            report.achieved_fps = (rendered - 1) as f64 / report.driving_s.max(1e-9);
         }
         report.done = report.frames_published == report.frame_count;
         Ok(())
@@ -243,6 +248,7 @@ pub fn run(config: SimConfig, shutdown: &Shutdown) -> Result<SimReport> {
     let mut report = SimReport {
         robot_id: config.robot_id.clone(),
         frame_count: driver.sim.frame_count,
+        frames_published: config.first_frame.min(driver.sim.frame_count),
         ..SimReport::default()
     };
     config.report.mark_ready(&[])?;

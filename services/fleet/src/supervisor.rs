@@ -11,6 +11,7 @@
 //! the scans in flight, writes the maps and its report). A child that fails stops the run.
 
 use crate::Shutdown;
+use crate::chaos::ChaosKill;
 use crate::join::{Endpoints, ExternalWatch, JoinOptions};
 use crate::summary::{Restart, Summary, build_summary};
 use crate::supervisor_child::{Child, ChildSpec};
@@ -31,10 +32,8 @@ pub struct RunOptions {
     pub out_dir: PathBuf,
     /// The `omnirange` executable that runs each service.
     pub exe: PathBuf,
-    /// Fault injection: SIGKILL this service (`aggregator`, or a robot id: its trainer or
-    /// ranger) once the robot's driver (the aggregator: the first robot's) has published this
-    /// many frames, then start it again.
-    pub chaos_kill: Option<(String, u64)>,
+    /// Fault injection: services to SIGKILL and start again, and when (`chaos`).
+    pub chaos: Vec<ChaosKill>,
     /// Override of the scenario's pacing (passed to every service).
     pub pacing: Option<Pacing>,
     /// Override of the scenario's frame rate (passed to every service).
@@ -220,8 +219,8 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     let scenario_path = run_dir.join("scenario.toml");
     std::fs::write(&scenario_path, &options.scenario_text)?;
     options.join.check(&scenario)?;
-    if let Some((target, _)) = &options.chaos_kill {
-        chaos_service(&scenario, target)?;
+    for kill in &options.chaos {
+        crate::chaos::service_of(&scenario, &options.join.external_cameras, &kill.target)?;
     }
     let prefix = options.join.iox_prefix.clone().unwrap_or_else(run_prefix);
     let specs = plan(&scenario, &scenario_path, &prefix, &options.out_dir, &options.join)?;
@@ -293,7 +292,7 @@ fn supervise(
     crate::files::write_atomic(&start_gate(&fleet.run_dir), b"go\n")?;
     let progress = crate::summary::Progress::new(options.progress, scenario, &fleet.run_dir);
     let mut restarts = Vec::new();
-    let mut chaos = options.chaos_kill.clone();
+    let mut chaos = options.chaos.clone();
     loop {
         if shutdown.is_set() {
             progress.finish();
@@ -313,12 +312,11 @@ fn supervise(
         if drivers_done && external.all_quiet(&fleet.run_dir) {
             break;
         }
-        if let Some((target, frame)) = chaos.clone() {
-            let frames = chaos_frames(&fleet.run_dir, scenario, &target);
-            if frames >= frame {
-                restarts.push(kill_and_restart(fleet, scenario, &target, frames, options)?);
-                chaos = None;
-            }
+        if let Some(kill) = chaos.first().cloned()
+            && let Some(frames) = crate::chaos::due(&kill, &fleet.run_dir, scenario)
+        {
+            restarts.push(kill_and_restart(fleet, scenario, &kill.target, frames, options)?);
+            chaos.remove(0);
         }
         progress.update();
         std::thread::sleep(Duration::from_millis(100));
@@ -331,36 +329,6 @@ fn supervise(
     Ok(restarts)
 }
 
-/// The service `--chaos-kill TARGET@N` kills: `aggregator`, or the trainer or ranger of robot
-/// TARGET; an error naming the choices if the fleet has no such service.
-fn chaos_service(scenario: &Scenario, target: &str) -> Result<String> {
-    if target == "aggregator" {
-        return Ok("aggregator".into());
-    }
-    match scenario.robots.iter().find(|r| r.id == target) {
-        Some(r) if r.role == Role::Trainer => Ok(format!("trainer-{target}")),
-        Some(_) => Ok(format!("ranger-{target}")),
-        None => {
-            let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
-            bail!(
-                "--chaos-kill {target}@…: no such service in this fleet (aggregator or a robot: {})",
-                ids.join(", ")
-            )
-        }
-    }
-}
-
-/// Frames that count for `--chaos-kill TARGET@N`: the robot's own driver's, or (aggregator) the
-/// fleet's first robot's.
-fn chaos_frames(run_dir: &Path, scenario: &Scenario, target: &str) -> u64 {
-    let robot = if target == "aggregator" {
-        scenario.robots.first().map_or("", |r| r.id.as_str())
-    } else {
-        target
-    };
-    crate::summary::driver_frames(run_dir, robot)
-}
-
 fn kill_and_restart(
     fleet: &mut Fleet,
     scenario: &Scenario,
@@ -368,7 +336,7 @@ fn kill_and_restart(
     at_frame: u64,
     options: &RunOptions,
 ) -> Result<Restart> {
-    let name = chaos_service(scenario, target)?;
+    let name = crate::chaos::service_of(scenario, &options.join.external_cameras, target)?;
     let run_dir = fleet.run_dir.clone();
     let child = fleet
         .find(&name)
@@ -378,14 +346,22 @@ fn kill_and_restart(
     child.kill()?;
     let before: serde_json::Value =
         crate::files::read_json(&run_dir.join(format!("{name}.status.json"))).unwrap_or_default();
-    let spec = child.spec.clone();
+    let mut spec = child.spec.clone();
+    if spec.kind == "sim" {
+        // A driver goes on where the killed one stopped (its last status, up to 200 ms old:
+        // a frame sent twice is dropped as a duplicate by its consumer).
+        let first = before["frames_published"].as_u64().unwrap_or(0);
+        if let Some(i) = spec.args.iter().position(|a| a == "--first-frame") {
+            spec.args.drain(i..i + 2);
+        }
+        spec.args.extend(["--first-frame".to_owned(), first.to_string()]);
+    }
     fleet.children.retain(|c| c.spec.name != name);
     let _ = std::fs::remove_file(run_dir.join(format!("{name}.ready")));
     fleet.start(spec, &options.exe, options.ready_timeout)?;
-    let merged = if target == "aggregator" {
-        before["scans_merged"].as_u64().unwrap_or(0)
-    } else {
-        crate::summary::merged_of(&run_dir, target)
+    let merged = match target {
+        "aggregator" => before["scans_merged"].as_u64().unwrap_or(0),
+        t => crate::summary::merged_of(&run_dir, t.strip_prefix("sim-").unwrap_or(t)),
     };
     Ok(Restart {
         service: name,

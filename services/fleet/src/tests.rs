@@ -90,6 +90,7 @@ impl Harness {
             report: self.report(&format!("sim-{robot}")),
             consumer_timeout: Duration::from_secs(60),
             start_gate: None,
+            first_frame: 0,
         };
         let shutdown = shutdown.clone();
         std::thread::spawn(move || crate::sim::run(config, &shutdown).expect("sim driver"))

@@ -327,6 +327,9 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
                     Err(e) => tracing::error!(frame = header.seq, error = %e, "training on a frame failed"),
                 }
                 trainer.publish_laser(&laser_header, &ranges).await?;
+                // Right away, not at the next tick: a killed trainer's count is then exact for
+                // the summary (fault injection).
+                config.report.status(&trainer.report);
             }
             Some((header, None)) => {
                 trainer.report.frames_without_laser += 1;

@@ -144,6 +144,9 @@ pub struct SimArgs {
     /// Start only once this file exists (`omnirange run` starts every robot together).
     #[arg(long)]
     start_gate: Option<PathBuf>,
+    /// Start at this frame of the route (a restarted driver goes on where it stopped).
+    #[arg(long, default_value_t = 0)]
+    first_frame: u64,
 }
 
 /// Arguments of `omnirange trainer`.
@@ -214,7 +217,12 @@ pub struct RunArgs {
     /// (TARGET@FRAME; TARGET: `aggregator` (counts the first robot's frames), or a robot id:
     /// its ranger or trainer (counts its own frames)).
     #[arg(long, value_name = "TARGET@FRAME")]
-    pub chaos_kill: Option<String>,
+    pub chaos_kill: Vec<String>,
+    /// Fault injection: `random:K[:SEED]` SIGKILLs K services of any kind (aggregator, trainer,
+    /// rangers, simulator drivers) at random moments between 10 % and 80 % of the first
+    /// robot's route, and restarts each.
+    #[arg(long, value_name = "random:K[:SEED]")]
+    pub chaos: Option<String>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -264,6 +272,7 @@ pub fn sim(args: &SimArgs) -> Result<()> {
         report: args.service.report(format!("sim-{}", args.robot.robot))?,
         consumer_timeout: Duration::from_secs_f64(args.consumer_timeout_s),
         start_gate: args.start_gate.clone(),
+        first_frame: args.first_frame,
     };
     fleet::sim::run(config, &shutdown()?).map(|_| ())
 }
@@ -368,24 +377,21 @@ pub fn run(args: &RunArgs) -> Result<()> {
             "scenarios/fleet.toml (built in)".to_owned(),
         ),
     };
-    let chaos_kill = match &args.chaos_kill {
-        None => None,
-        Some(spec) => {
-            let (robot, frame) = spec
-                .split_once('@')
-                .with_context(|| format!("--chaos-kill {spec}: expected ROBOT@FRAME"))?;
-            let frame = frame
-                .parse()
-                .with_context(|| format!("--chaos-kill {spec}: '{frame}' is not a frame number"))?;
-            Some((robot.to_owned(), frame))
-        }
-    };
+    let mut chaos = args
+        .chaos_kill
+        .iter()
+        .map(|spec| fleet::chaos::parse_kill(spec))
+        .collect::<Result<Vec<_>>>()?;
+    if let Some(spec) = &args.chaos {
+        let scenario = world::parse_scenario(&scenario_text, &scenario_origin)?;
+        chaos.extend(fleet::chaos::random_plan(spec, &scenario, &args.external_cameras)?);
+    }
     let options = fleet::supervisor::RunOptions {
         scenario_text,
         scenario_origin,
         out_dir: args.out.clone(),
         exe: std::env::current_exe().context("locating the omnirange executable")?,
-        chaos_kill,
+        chaos,
         pacing: args.pacing,
         frame_rate_hz: args.frame_rate_hz.map(check_rate).transpose()?,
         progress: !args.quiet,

@@ -239,7 +239,7 @@ pub fn run(args: &FleetEvalArgs) -> Result<()> {
                 scenario_origin: format!("{origin} (seed {seed}, {mode})"),
                 out_dir,
                 exe: exe.clone(),
-                chaos_kill: None,
+                chaos: Vec::new(),
                 pacing: None,
                 frame_rate_hz: None,
                 progress: false,
