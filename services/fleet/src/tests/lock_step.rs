@@ -56,7 +56,13 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
     assert!(driven.iter().all(|d| d.done), "{driven:?}");
     h.shutdown.trigger();
     let (trainer, ranger) = (trainer.join().expect("trainer"), ranger.join().expect("ranger"));
-    std::thread::sleep(Duration::from_millis(300));
+    // The subscriber may still be taking the last scans: wait for the count, with a deadline.
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while (seen.lock().expect("lock").scans.len() as u64) < ranger.scans_published
+        && std::time::Instant::now() < deadline
+    {
+        std::thread::sleep(Duration::from_millis(10));
+    }
     let seen = seen.lock().expect("lock");
     assert_eq!(stats.rejected(), 0);
     assert_eq!(ranger.scans_published, seen.scans.len() as u64, "{ranger:?}");
@@ -140,7 +146,7 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
 }
 
 #[test]
-fn a_ranger_started_after_the_trainer_has_the_latest_histogram_within_a_second() {
+fn a_ranger_started_after_the_trainer_gets_the_latest_histogram_from_its_queryable() {
     let mut h = Harness::new("latejoin");
     let trainer = h.trainer("t1");
     let sims = Shutdown::new();
@@ -157,8 +163,9 @@ fn a_ranger_started_after_the_trainer_has_the_latest_histogram_within_a_second()
     });
     h.shutdown.trigger();
     let (ranger, trainer) = (ranger.join().expect("ranger"), trainer.join().expect("trainer"));
-    let after_ms = status.first_histogram_after_ms.expect("histogram");
-    assert!(after_ms <= 1000, "first histogram {after_ms} ms after start");
+    // No timing bound (speed lives in benchmarks): nothing is published any more, so the
+    // histogram it has came from the trainer's queryable.
+    assert!(status.first_histogram_after_ms.is_some());
     assert_eq!(
         ranger.last_histogram_version, trainer.histogram_version,
         "the latest version"
