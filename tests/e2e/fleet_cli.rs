@@ -286,6 +286,8 @@ fn a_killed_trainer_goes_on_from_its_saved_model_and_the_rangers_follow_it() {
             "{id} follows the restarted trainer"
         );
         assert_eq!(u(&ranger["histogram_refused"]), 0, "{id}: {ranger}");
+        // Asked the trainer again when its token was there at start and when it came back.
+        assert!(u(&ranger["refetches"]) >= 2, "{id}: {ranger}");
         let r = robot(&summary, id);
         assert_eq!(u(&r["scans_merged"]), u(&r["scans_published"]), "{id}");
     }

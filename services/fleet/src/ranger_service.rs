@@ -58,6 +58,9 @@ pub struct RangerReport {
     pub frames_waiting: u64,
     /// Frames the rangefinder failed on.
     pub frames_failed: u64,
+    /// Times a trainer's liveliness appeared and its latest model was asked for again.
+    #[serde(default)]
+    pub refetches: u64,
     /// Scans published.
     pub scans_published: u64,
     /// Histogram updates applied.
@@ -94,6 +97,8 @@ struct Endpoints {
     calibrations: SampleSubscriber,
     /// Scans out, cached for a restarted aggregator (`transport::reliable`).
     scans: transport::reliable::CachedPublisher,
+    /// Liveliness of the fleet: a trainer that (re)appears is asked for its latest model.
+    alive: SampleSubscriber,
     _token: transport::AliveToken,
 }
 
@@ -151,6 +156,7 @@ impl Ranger {
         let cal_key = keys::calibration(&fleet, &camera_model_id);
         let histograms = transport::subscribe(&session, &hist_key).await?;
         let calibrations = transport::subscribe(&session, &cal_key).await?;
+        let alive = transport::subscribe_liveliness(&session, &keys::all_alive(&fleet)).await?;
         // Late joiner: ask the trainer's queryables for what it has published so far.
         if let Some(update) =
             query::<HistogramUpdate>(&session, &hist_key, Duration::from_secs(1), &ranger.stats).await?
@@ -178,6 +184,7 @@ impl Ranger {
             scans,
             session,
             histograms,
+            alive,
             calibrations,
             _token,
         };
@@ -239,6 +246,44 @@ impl Ranger {
             Ok(false) => tracing::debug!(version = calibration.version, "older or repeated calibration ignored"),
             Err(e) => tracing::error!(error = %e, "calibration refused"),
         }
+    }
+
+    /// When a trainer's liveliness token appears (it restarted, or its link came back after a
+    /// lease expired), asks its queryables for the latest model and calibration: updates
+    /// published while this ranger could not hear them are then not missed for good.
+    async fn refetch_on_rejoin(&mut self, io: &Endpoints) -> Result<()> {
+        let mut trainer_back = false;
+        while let Some(sample) = io.alive.try_recv().map_err(|e| anyhow::anyhow!("liveliness: {e}"))? {
+            let id = sample.key_expr().as_str().rsplit('/').next().unwrap_or("");
+            let is_trainer = self
+                .config
+                .config
+                .robot(id)
+                .is_some_and(|r| r.role == config::Role::Trainer);
+            trainer_back |= is_trainer && sample.kind() == zenoh::sample::SampleKind::Put;
+        }
+        if !trainer_back {
+            return Ok(());
+        }
+        self.report.refetches += 1;
+        let fleet = self.config.config.fleet.name.clone();
+        if let Some(update) = query::<HistogramUpdate>(
+            &io.session,
+            &keys::histogram(&fleet),
+            Duration::from_secs(1),
+            &self.stats,
+        )
+        .await?
+        {
+            self.apply_histogram(&update);
+        }
+        if self.config.calibration == CalibrationSource::Published {
+            let key = keys::calibration(&fleet, &self.report.camera_model_id);
+            if let Some(c) = query::<CameraCalibration>(&io.session, &key, Duration::from_secs(1), &self.stats).await? {
+                self.calibrate(&c);
+            }
+        }
+        Ok(())
     }
 
     /// Applies every histogram update and calibration that arrived.
@@ -326,6 +371,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
     let mut idle_after_shutdown = 0;
     loop {
         status.tick(&ranger.config.report, &ranger.report);
+        ranger.refetch_on_rejoin(&io).await?;
         ranger.take_updates(&io)?;
         let waiting = ranger.core.waiting_for();
         if hold_frames && waiting.is_some() {
