@@ -26,11 +26,52 @@ impl ZenohSetup {
 
     /// Opens the session; also returns the endpoints it listens on (a `tcp/<ip>:0` endpoint
     /// resolved to the port it got; none are known for a configuration file).
+    ///
+    /// A session configured to connect somewhere returns only once it is connected to at least
+    /// one router or peer (within [`CONNECT_TIMEOUT`], else an error naming the endpoints): a
+    /// service's ready mark means it can be heard.
     pub async fn open_listening(&self) -> Result<(Session, Vec<String>), TransportError> {
-        match self {
-            ZenohSetup::Endpoints(c) => open_session_listening(c).await,
-            ZenohSetup::File(path) => Ok((open_session_from_file(path).await?, Vec::new())),
+        let (session, listen, connect) = match self {
+            ZenohSetup::Endpoints(c) => {
+                let (session, listen) = open_session_listening(c).await?;
+                (session, listen, c.connect.clone())
+            }
+            ZenohSetup::File(path) => {
+                let connect = crate::zenoh_bus::connect_endpoints_of_file(path)?;
+                (open_session_from_file(path).await?, Vec::new(), connect)
+            }
+        };
+        if !connect.is_empty() {
+            wait_connected(&session, &connect, CONNECT_TIMEOUT).await?;
         }
+        Ok((session, listen))
+    }
+}
+
+/// How long a session may take to reach one of the endpoints it connects to.
+pub const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
+
+/// Waits until `session` is linked to at least one router or peer; an error naming `connect`
+/// after `timeout`.
+pub async fn wait_connected(
+    session: &Session,
+    connect: &[String],
+    timeout: std::time::Duration,
+) -> Result<(), TransportError> {
+    let started = std::time::Instant::now();
+    loop {
+        let info = session.info();
+        let linked = info.routers_zid().await.count() + info.peers_zid().await.count();
+        if linked > 0 {
+            return Ok(());
+        }
+        if started.elapsed() > timeout {
+            return Err(TransportError::NotConnected {
+                endpoints: connect.join(", "),
+                waited_s: timeout.as_secs(),
+            });
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
 }
 

@@ -12,7 +12,7 @@ pub mod zenoh_bus;
 
 pub use declare::{
     AliveToken, Queryable, ZenohSetup, answer_waiting, close, declare_alive, declare_queryable, reply, subscribe,
-    subscribe_liveliness,
+    subscribe_liveliness, wait_connected,
 };
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
 pub use sensors::{AckPublisher, AckSubscriber, LaserPublisher, LaserSubscriber};
@@ -24,6 +24,14 @@ pub use zenoh_bus::{
 /// Why a transport operation failed.
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
+    /// A session configured to connect reached none of its endpoints in time.
+    #[error("zenoh: connected to none of {endpoints} within {waited_s} s (is the router or peer up and reachable?)")]
+    NotConnected {
+        /// The endpoints tried.
+        endpoints: String,
+        /// How long it waited.
+        waited_s: u64,
+    },
     /// iceoryx2 refused (creating a node or service, loaning, sending, receiving).
     #[error("iceoryx2 {what}: {source}")]
     Iceoryx {

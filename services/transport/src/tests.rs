@@ -239,3 +239,30 @@ fn a_frame_service_created_first_by_a_foreign_process_with_other_settings_is_use
     assert_eq!(seq, Some(0));
     assert_eq!(subscriber.service_name(), name);
 }
+
+#[test]
+fn a_session_that_reaches_none_of_its_endpoints_is_not_ready() {
+    runtime().block_on(async {
+        let unused = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+        let port = unused.local_addr().expect("port").port();
+        drop(unused);
+        let nowhere = vec![format!("tcp/127.0.0.1:{port}")];
+        let config = ZenohConfig {
+            mode: "peer".into(),
+            listen: vec![],
+            connect: nowhere.clone(),
+        };
+        let lonely = open_session(&config).await.expect("open");
+        let e = wait_connected(&lonely, &nowhere, Duration::from_millis(300))
+            .await
+            .expect_err("nobody there");
+        assert!(e.to_string().contains(&nowhere[0]), "{e}");
+        let (a, b) = loopback_pair().await.expect("pair");
+        wait_connected(&b, &["the pair".into()], Duration::from_secs(10))
+            .await
+            .expect("linked");
+        for s in [lonely, a, b] {
+            close(&s).await.expect("close");
+        }
+    });
+}

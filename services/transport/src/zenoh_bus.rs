@@ -225,6 +225,25 @@ pub async fn query<M: Message>(
     Ok(None)
 }
 
+/// The endpoints a zenoh configuration file connects to (`connect/endpoints`: a list, or one
+/// list per mode; all of them).
+pub(crate) fn connect_endpoints_of_file(path: &std::path::Path) -> Result<Vec<String>, TransportError> {
+    let config = zenoh::Config::from_file(path).map_err(|e| zerr(format!("config file {}", path.display()), e))?;
+    let json = config.get_json("connect/endpoints").unwrap_or_default();
+    let value: serde_json::Value = serde_json::from_str(&json).unwrap_or_default();
+    let mut out = Vec::new();
+    let mut push = |v: &serde_json::Value| {
+        if let Some(list) = v.as_array() {
+            out.extend(list.iter().filter_map(|e| e.as_str().map(str::to_owned)));
+        }
+    };
+    match &value {
+        serde_json::Value::Object(per_mode) => per_mode.values().for_each(&mut push),
+        other => push(other),
+    }
+    Ok(out)
+}
+
 /// Opens a session from a zenoh JSON5 configuration file (see `deploy/zenoh/`).
 pub async fn open_session_from_file(path: &std::path::Path) -> Result<Session, TransportError> {
     let config = zenoh::Config::from_file(path).map_err(|e| zerr(format!("config file {}", path.display()), e))?;
