@@ -156,13 +156,21 @@ fn a_ranger_started_after_the_trainer_gets_the_latest_histogram_from_its_queryab
         t.feed.frames_used == driven.frame_count
     });
     assert!(trained.histogram_version > 0);
-    // Nothing is published any more: only the trainer's queryable can serve the newcomer.
+    // Nothing is published any more: only the trainer's queryables can serve the newcomers.
     let ranger = h.ranger("r2", CalibrationSource::Intrinsic);
+    let same_rig = h.ranger("r1", CalibrationSource::Published);
     let status: RangerReport = h.wait_status("ranger-r2", Duration::from_secs(10), |r: &RangerReport| {
         r.first_histogram_after_ms.is_some()
     });
+    let r1: RangerReport = h.wait_status("ranger-r1", Duration::from_secs(10), |r: &RangerReport| {
+        r.calibration_version > 0
+    });
     h.shutdown.trigger();
     let (ranger, trainer) = (ranger.join().expect("ranger"), trainer.join().expect("trainer"));
+    let same_rig = same_rig.join().expect("ranger r1");
+    // The trainer's rig: its published calibration, from the calibration queryable.
+    assert_eq!(r1.calibration_version, trainer.calibration_version);
+    assert_eq!(same_rig.last_histogram_version, trainer.histogram_version);
     // No timing bound (speed lives in benchmarks): nothing is published any more, so the
     // histogram it has came from the trainer's queryable.
     assert!(status.first_histogram_after_ms.is_some());
