@@ -220,9 +220,14 @@ pub fn build_summary(
             report_of(run_dir, &format!("sim-{}", r.id), interrupted, &mut missing)?
         };
         sim_s = sim_s.max(sim.sim_time_s);
-        let restart = restarts
+        // Every killed instance of this robot's service (a chaos run may kill one twice).
+        let killed: Vec<&Restart> = restarts
             .iter()
-            .find(|x| [format!("ranger-{}", r.id), format!("trainer-{}", r.id)].contains(&x.service));
+            .filter(|x| [format!("ranger-{}", r.id), format!("trainer-{}", r.id)].contains(&x.service))
+            .collect();
+        let restart = killed.first().copied();
+        let used_before: u64 = killed.iter().map(|x| x.frames_used_before).sum();
+        let published_before: u64 = killed.iter().map(|x| x.scans_published_before).sum();
         let mut s = RobotSummary {
             robot_id: r.id.clone(),
             frames_published: sim.frames_published,
@@ -237,10 +242,10 @@ pub fn build_summary(
                 let t: TrainerReport = report_of(run_dir, &format!("trainer-{}", r.id), interrupted, &mut missing)?;
                 s.role = "trainer".into();
                 s.camera_model_id = t.camera_model_id;
-                s.frames_used = t.feed.frames_used + restart.map_or(0, |x| x.frames_used_before);
+                s.frames_used = t.feed.frames_used + used_before;
                 s.frames_dropped = t.feed.frames_dropped;
                 s.frames_rejected = t.feed.frames_rejected;
-                s.scans_published = t.scans_published + restart.map_or(0, |x| x.scans_published_before);
+                s.scans_published = t.scans_published + published_before;
                 s.histogram_versions = (t.first_histogram_version, t.histogram_version);
                 s.histogram_updates = t.increments_published + t.full_published;
                 s.calibration_version = t.calibration_version;
@@ -252,11 +257,11 @@ pub fn build_summary(
                 s.calibration = g.calibration;
                 s.max_range_radius_px = g.max_range_radius_px;
                 s.calibration_version = g.calibration_version;
-                s.frames_used = g.feed.frames_used + restart.map_or(0, |x| x.frames_used_before);
+                s.frames_used = g.feed.frames_used + used_before;
                 s.frames_dropped = g.feed.frames_dropped;
                 s.frames_rejected = g.feed.frames_rejected;
                 s.frames_waiting = g.frames_waiting;
-                s.scans_published = g.scans_published + restart.map_or(0, |x| x.scans_published_before);
+                s.scans_published = g.scans_published + published_before;
                 s.histogram_versions = (g.first_histogram_version, g.last_histogram_version);
                 s.histogram_updates = g.histogram_updates;
             }
