@@ -266,3 +266,48 @@ fn a_session_that_reaches_none_of_its_endpoints_is_not_ready() {
         }
     });
 }
+
+#[test]
+fn the_deploy_zenoh_configs_route_every_robot_through_the_router_only() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("port")
+        .port();
+    let dir = std::env::temp_dir().join(unique("zenoh-deploy"));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let write = |name: &str, from: &str, to: &str| {
+        let text = std::fs::read_to_string(root.join("deploy/zenoh").join(name)).expect(name);
+        assert!(text.contains(from), "{name} names {from}");
+        let path = dir.join(name);
+        std::fs::write(&path, text.replace(from, to)).expect("write");
+        path
+    };
+    let router = write("router.json5", "tcp/0.0.0.0:7447", &format!("tcp/127.0.0.1:{port}"));
+    let robot = write("robot.json5", "BASE_STATION:7447", &format!("127.0.0.1:{port}"));
+    runtime().block_on(async {
+        let router = ZenohSetup::File(router).open().await.expect("router");
+        let a = ZenohSetup::File(robot.clone())
+            .open()
+            .await
+            .expect("robot a: ready means linked");
+        let b = ZenohSetup::File(robot).open().await.expect("robot b");
+        let sub = subscribe(&b, "omnirange/f/robot/r1/scan").await.expect("subscribe");
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        a.put("omnirange/f/robot/r1/scan", b"x".to_vec()).await.expect("put");
+        let got = tokio::time::timeout(Duration::from_secs(5), sub.recv_async()).await;
+        assert!(
+            got.is_ok_and(|s| s.is_ok()),
+            "a robot's message reaches the other through the router"
+        );
+        for s in [&a, &b] {
+            assert_eq!(s.info().peers_zid().await.count(), 0, "no direct robot-to-robot link");
+            assert_eq!(s.info().routers_zid().await.count(), 1, "one link: the router");
+        }
+        for s in [a, b, router] {
+            close(&s).await.expect("close");
+        }
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+}
