@@ -267,25 +267,31 @@ fn a_session_that_reaches_none_of_its_endpoints_is_not_ready() {
     });
 }
 
-#[test]
-fn the_deploy_zenoh_configs_route_every_robot_through_the_router_only() {
+/// deploy/zenoh's router and robot configs, on a free loopback port, in a fresh folder.
+fn deploy_zenoh_configs(name: &str) -> (std::path::PathBuf, std::path::PathBuf, std::path::PathBuf) {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .expect("bind")
         .local_addr()
         .expect("port")
         .port();
-    let dir = std::env::temp_dir().join(unique("zenoh-deploy"));
+    let dir = std::env::temp_dir().join(unique(name));
     std::fs::create_dir_all(&dir).expect("dir");
-    let write = |name: &str, from: &str, to: &str| {
-        let text = std::fs::read_to_string(root.join("deploy/zenoh").join(name)).expect(name);
-        assert!(text.contains(from), "{name} names {from}");
-        let path = dir.join(name);
+    let write = |file: &str, from: &str, to: &str| {
+        let text = std::fs::read_to_string(root.join("deploy/zenoh").join(file)).expect(file);
+        assert!(text.contains(from), "{file} names {from}");
+        let path = dir.join(file);
         std::fs::write(&path, text.replace(from, to)).expect("write");
         path
     };
     let router = write("router.json5", "tcp/0.0.0.0:7447", &format!("tcp/127.0.0.1:{port}"));
     let robot = write("robot.json5", "BASE_STATION:7447", &format!("127.0.0.1:{port}"));
+    (router, robot, dir)
+}
+
+#[test]
+fn the_deploy_zenoh_configs_route_every_robot_through_the_router_only() {
+    let (router, robot, dir) = deploy_zenoh_configs("zenoh-deploy");
     runtime().block_on(async {
         let router = ZenohSetup::File(router).open().await.expect("router");
         let a = ZenohSetup::File(robot.clone())
@@ -306,6 +312,59 @@ fn the_deploy_zenoh_configs_route_every_robot_through_the_router_only() {
             assert_eq!(s.info().routers_zid().await.count(), 1, "one link: the router");
         }
         for s in [a, b, router] {
+            close(&s).await.expect("close");
+        }
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_aggregator_started_late_behind_the_router_gets_every_cached_scan() {
+    use proto::{Pose2D, RangeScan, SensorKind};
+    let (router, robot, dir) = deploy_zenoh_configs("zenoh-recover");
+    runtime().block_on(async {
+        let router = ZenohSetup::File(router).open().await.expect("router");
+        let ranger = ZenohSetup::File(robot.clone()).open().await.expect("ranger");
+        let key = "omnirange/f/robot/r1/scan";
+        let publisher = reliable::declare_cached_publisher(&ranger, key)
+            .await
+            .expect("publisher");
+        for seq in 0..5u64 {
+            let scan = RangeScan {
+                robot_id: "r1".into(),
+                seq,
+                stamp_ns: seq,
+                sensor: SensorKind::Omnicam,
+                bearings_rad: vec![0.0],
+                ranges_m: vec![1.0],
+                flags: vec![0],
+                odometry_pose: Pose2D {
+                    x_m: 0.0,
+                    y_m: 0.0,
+                    yaw_rad: 0.0,
+                },
+                ground_truth_pose: None,
+                histogram_version: 1,
+                calibration_version: 0,
+                frame_seq: seq,
+            };
+            reliable::publish_cached(&publisher, &scan).await.expect("publish");
+        }
+        // Nobody listened. The aggregator (a client too) starts now and asks for the cache.
+        let aggregator = ZenohSetup::File(robot).open().await.expect("aggregator");
+        let scans = reliable::subscribe_recovering(&aggregator, "omnirange/f/robot/*/scan")
+            .await
+            .expect("subscribe");
+        let stats = DecodeStats::default();
+        let mut seqs = Vec::new();
+        while seqs.len() < 5 {
+            match tokio::time::timeout(Duration::from_secs(10), receive::<RangeScan>(&scans, &stats)).await {
+                Ok(Ok((_, scan))) => seqs.push(scan.seq),
+                other => panic!("after {seqs:?}: {other:?}"),
+            }
+        }
+        assert_eq!(seqs, vec![0, 1, 2, 3, 4], "the cache, in order");
+        for s in [ranger, aggregator, router] {
             close(&s).await.expect("close");
         }
     });
