@@ -219,7 +219,9 @@ impl AggregatorState {
         }
         self.merged.insert(&pose, &beams);
         self.mark_dirty(&pose);
-        self.back_end(&mut track, false);
+        // A replay merges hundreds of scans a second: waiting for each closure search keeps the
+        // searches in step with the scans, as they were when the scans first came.
+        self.back_end(&mut track, now_ns.is_none());
         self.tracks.insert(scan.robot_id.clone(), track);
         self.redraw_beside(false);
         if let Some(track) = self.tracks.get_mut(&scan.robot_id)
