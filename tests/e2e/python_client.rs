@@ -324,3 +324,76 @@ fn an_external_camera_without_ground_truth_fails_a_ground_truth_run_and_every_fr
     assert_eq!(u(&r1["scans_merged"]), 0, "{r1}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_secure_run_lets_no_one_in_without_a_certificate_and_a_rangers_certificate_cannot_teach() {
+    let dir = scratch_dir("python-secure");
+    let frames = dir.join("frames");
+    render_r1(&frames);
+    let (out, port) = (dir.join("out"), free_port());
+    let prefix = format!("omrsec{}_", std::process::id());
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    // r1's camera is external: the run waits for it while the probe tries the fleet.
+    let mut run = super::spawn_run(
+        &workspace_root().join(SCENARIO),
+        &out,
+        &[
+            "--secure",
+            "--external-camera",
+            "r1",
+            "--iox-prefix",
+            &prefix,
+            "--listen",
+            &endpoint,
+        ],
+    );
+    let endpoints_path = out.join("run/endpoints.json");
+    wait_for_file(&endpoints_path, &mut run, Duration::from_secs(180));
+    let certs = out.join("run/certs");
+    let probe = run_ok(
+        Command::new(python())
+            .arg(workspace_root().join(CLIENT).join("tests/secure_probe.py"))
+            .arg(&endpoint)
+            .arg(&certs)
+            .arg("small"),
+        "secure_probe.py",
+    );
+    let probe: Value = serde_json::from_slice(&probe.stdout).expect("probe JSON");
+    assert_eq!(probe["no_certificate_connected"], false, "{probe}");
+    assert_eq!(
+        probe["observer_map_replies"], 1,
+        "the observer certificate may query the map: {probe}"
+    );
+    run_ok(
+        Command::new(python())
+            .arg(example("publish_frames.py"))
+            .arg("--endpoints")
+            .arg(&endpoints_path)
+            .args(["--robot", "r1", "--format", "bgr8", "--align", "64", "--images"])
+            .arg(&frames),
+        "publish_frames.py",
+    );
+    let output = run.wait_with_output().expect("run exit");
+    assert!(
+        output.status.success(),
+        "secure run failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    assert_eq!(summary["no_scan_lost"], true, "{summary}");
+    let read = |name: &str| -> Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join(format!("run/{name}.report.json"))).expect(name))
+            .expect("json")
+    };
+    let trainer = read("trainer-t1");
+    for id in ["r1", "r2"] {
+        let ranger = read(&format!("ranger-{id}"));
+        assert_eq!(
+            ranger["last_histogram_version"], trainer["histogram_version"],
+            "{id} never adopted the forged histogram: {ranger}"
+        );
+        assert!(u(&ranger["scans_published"]) > 0, "{id}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

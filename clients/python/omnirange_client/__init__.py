@@ -26,9 +26,11 @@ def endpoints(run_dir: str) -> dict:
         return json.load(f)
 
 
-def zenoh_config(connect, mode: str = "client"):
+def zenoh_config(connect, mode: str = "client", tls_dir: str = None, tls_name: str = "client"):
     """A zenoh.Config that connects to `connect` (one endpoint or a list) with multicast
-    scouting off, as omnirange's own services do."""
+    scouting off, as omnirange's own services do. For a `--secure` fleet give `tls_dir` (the
+    folder `omnirange certs` wrote, e.g. `out/run/certs`) and the certificate to use
+    (`client`: an observer that may read scans, map updates and models and query the map)."""
     import zenoh
 
     if isinstance(connect, str):
@@ -37,6 +39,13 @@ def zenoh_config(connect, mode: str = "client"):
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     config.insert_json5("scouting/multicast/enabled", "false")
+    if tls_dir:
+        cert, key = os.path.join(tls_dir, tls_name + ".pem"), os.path.join(tls_dir, tls_name + ".key")
+        config.insert_json5("transport/link/tls", json.dumps({
+            "root_ca_certificate": os.path.join(tls_dir, "ca.pem"), "enable_mtls": True,
+            "connect_certificate": cert, "connect_private_key": key,
+            "listen_certificate": cert, "listen_private_key": key,
+        }))
     return config
 
 

@@ -20,6 +20,7 @@ pub mod map_files;
 pub mod ranger_service;
 pub mod report_dir;
 pub mod scan_log;
+pub mod security;
 pub mod sim;
 pub mod summary;
 pub mod supervisor;

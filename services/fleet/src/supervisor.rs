@@ -44,11 +44,16 @@ pub struct RunOptions {
     pub ready_timeout: Duration,
     /// External cameras, a fixed iceoryx2 prefix, public zenoh endpoints.
     pub join: JoinOptions,
+    /// zenoh over TLS with mutual authentication and default-deny access control: certificates
+    /// and `acl.json` are made in `run/certs/` (`security`).
+    pub secure: bool,
 }
 
 struct Fleet {
     run_dir: PathBuf,
     children: Vec<Child>,
+    /// `run/certs` when the run is secure.
+    certs: Option<PathBuf>,
 }
 
 impl Fleet {
@@ -59,7 +64,18 @@ impl Fleet {
         if spec.zenoh_peer {
             // The loopback port first: the others connect to each child's first endpoint only
             // (a public one may be a wildcard address, `tcp/0.0.0.0:7447`).
-            extra.extend(["--listen".to_owned(), "tcp/127.0.0.1:0".to_owned()]);
+            let proto = if self.certs.is_some() { "tls" } else { "tcp" };
+            extra.extend(["--listen".to_owned(), format!("{proto}/127.0.0.1:0")]);
+            if let Some(certs) = &self.certs {
+                extra.extend([
+                    "--tls-dir".to_owned(),
+                    certs.display().to_string(),
+                    "--tls-name".to_owned(),
+                    spec.name.clone(),
+                    "--acl".to_owned(),
+                    certs.join("acl.json").display().to_string(),
+                ]);
+            }
             for endpoint in &spec.public_listen {
                 extra.extend(["--listen".to_owned(), endpoint.clone()]);
             }
@@ -224,9 +240,21 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     }
     let prefix = options.join.iox_prefix.clone().unwrap_or_else(run_prefix);
     let specs = plan(&scenario, &scenario_path, &prefix, &options.out_dir, &options.join)?;
+    let certs = if options.secure {
+        let dir = run_dir.join("certs");
+        let config = scenario.config();
+        let names = crate::security::service_names(&config);
+        crate::security::write_certs(&dir, &names, &[])?;
+        let acl = crate::security::access_control(&config.fleet.name, &names);
+        crate::files::write_json(&dir.join("acl.json"), &acl)?;
+        Some(dir)
+    } else {
+        None
+    };
     let mut fleet = Fleet {
         run_dir: run_dir.clone(),
         children: Vec::new(),
+        certs,
     };
     let started = Instant::now();
     let outcome = supervise(options, &scenario, &prefix, specs, &mut fleet, shutdown);

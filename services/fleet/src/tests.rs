@@ -52,6 +52,7 @@ impl Harness {
             mode: "peer".into(),
             listen: vec!["tcp/127.0.0.1:0".into()],
             connect: self.endpoints.clone(),
+            security: None,
         })
     }
 

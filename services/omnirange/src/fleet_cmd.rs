@@ -32,18 +32,42 @@ pub struct ZenohArgs {
     /// A zenoh JSON5 config file instead of --mode/--listen/--connect (deploy/zenoh/).
     #[arg(long, conflicts_with_all = ["listen", "connect"])]
     pub zenoh_config: Option<PathBuf>,
+    /// TLS with mutual authentication: the folder `omnirange certs` wrote (ca.pem, NAME.pem,
+    /// NAME.key); endpoints are then `tls/…`.
+    #[arg(long, requires = "tls_name")]
+    pub tls_dir: Option<PathBuf>,
+    /// This service's certificate name in --tls-dir (its common name in the access rules).
+    #[arg(long, requires = "tls_dir")]
+    pub tls_name: Option<String>,
+    /// zenoh access control (JSON, `acl.json` from `omnirange certs`); needs --tls-dir.
+    #[arg(long, requires = "tls_dir")]
+    pub acl: Option<PathBuf>,
 }
 
 impl ZenohArgs {
-    fn setup(&self) -> ZenohSetup {
-        match &self.zenoh_config {
+    fn setup(&self) -> Result<ZenohSetup> {
+        let security = match (&self.tls_dir, &self.tls_name) {
+            (Some(dir), Some(name)) => Some(transport::Security {
+                ca_pem: dir.join("ca.pem"),
+                cert_pem: dir.join(format!("{name}.pem")),
+                key_pem: dir.join(format!("{name}.key")),
+                access_control_json: self
+                    .acl
+                    .as_ref()
+                    .map(|p| std::fs::read_to_string(p).with_context(|| format!("--acl {}", p.display())))
+                    .transpose()?,
+            }),
+            _ => None,
+        };
+        Ok(match &self.zenoh_config {
             Some(path) => ZenohSetup::File(path.clone()),
             None => ZenohSetup::Endpoints(ZenohConfig {
                 mode: self.mode.clone(),
                 listen: self.listen.clone(),
                 connect: self.connect.clone(),
+                security,
             }),
-        }
+        })
     }
 }
 
@@ -203,6 +227,13 @@ pub struct RouterArgs {
     /// A zenoh JSON5 config file instead (deploy/zenoh/router.json5).
     #[arg(long)]
     zenoh_config: Option<PathBuf>,
+    /// TLS with mutual authentication (`omnirange certs` output); the router's certificate is
+    /// `router`. With --acl the router enforces the fleet's access control on every link.
+    #[arg(long)]
+    tls_dir: Option<PathBuf>,
+    /// The fleet's access control (acl.json from `omnirange certs`); needs --tls-dir.
+    #[arg(long, requires = "tls_dir")]
+    acl: Option<PathBuf>,
 }
 
 /// Arguments of `omnirange run`.
@@ -248,6 +279,10 @@ pub struct RunArgs {
     /// external camera has sent nothing for this many seconds.
     #[arg(long, default_value_t = 5.0)]
     pub external_idle_s: f64,
+    /// zenoh over TLS with mutual authentication and default-deny access control per service
+    /// (certificates and acl.json in OUT/run/certs; public --listen endpoints must be tls/…).
+    #[arg(long)]
+    pub secure: bool,
 }
 
 fn check_rate(hz: f64) -> Result<f64> {
@@ -284,7 +319,7 @@ pub fn trainer(args: &TrainerArgs) -> Result<()> {
         robot_id: args.robot.robot.clone(),
         iox_prefix: args.robot.iox_prefix.clone(),
         iox_config: args.robot.iox_config.clone(),
-        zenoh: args.zenoh.setup(),
+        zenoh: args.zenoh.setup()?,
         report: args.service.report(format!("trainer-{}", args.robot.robot))?,
         state_dir: args
             .state_dir
@@ -307,7 +342,7 @@ pub fn ranger(args: &RangerArgs) -> Result<()> {
         calibration,
         iox_prefix: args.robot.iox_prefix.clone(),
         iox_config: args.robot.iox_config.clone(),
-        zenoh: args.zenoh.setup(),
+        zenoh: args.zenoh.setup()?,
         report: args.service.report(format!("ranger-{}", args.robot.robot))?,
     };
     fleet::ranger_service::run(config, &shutdown()?).map(|_| ())
@@ -317,7 +352,7 @@ pub fn ranger(args: &RangerArgs) -> Result<()> {
 pub fn aggregator(args: &AggregatorArgs) -> Result<()> {
     let config = fleet::aggregator::AggregatorConfig {
         config: args.service.fleet_config()?,
-        zenoh: args.zenoh.setup(),
+        zenoh: args.zenoh.setup()?,
         report: args.service.report("aggregator".into())?,
         out_dir: args.out.clone(),
         drain_quiet: Duration::from_millis(750),
@@ -333,6 +368,19 @@ pub fn router(args: &RouterArgs) -> Result<()> {
             mode: "router".into(),
             listen: args.listen.clone(),
             connect: Vec::new(),
+            security: match &args.tls_dir {
+                Some(dir) => Some(transport::Security {
+                    ca_pem: dir.join("ca.pem"),
+                    cert_pem: dir.join("router.pem"),
+                    key_pem: dir.join("router.key"),
+                    access_control_json: args
+                        .acl
+                        .as_ref()
+                        .map(|p| std::fs::read_to_string(p).with_context(|| format!("--acl {}", p.display())))
+                        .transpose()?,
+                }),
+                None => None,
+            },
         }),
     };
     let stop = shutdown()?;
@@ -410,6 +458,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
                     )
                 })?,
         },
+        secure: args.secure,
     };
     let summary = run_and_judge(&options, &shutdown()?)?;
     eprintln!("{}", summary.markdown());
@@ -423,5 +472,44 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if !summary.no_scan_lost {
         bail!("scans were lost: see {}", summary_md.display());
     }
+    Ok(())
+}
+
+/// Arguments of `omnirange certs`.
+#[derive(Debug, Args)]
+pub struct CertsArgs {
+    /// The fleet configuration (deploy/fleet.toml) or a scenario: its services get certificates.
+    #[arg(long, conflicts_with = "scenario")]
+    pub config: Option<PathBuf>,
+    /// A scenario instead of a configuration.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Output folder: ca.pem, <service>.pem + .key, acl.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Host names or addresses the certificates are valid for besides localhost and 127.0.0.1
+    /// (repeatable: the base station's and the robots' addresses).
+    #[arg(long)]
+    pub host: Vec<String>,
+}
+
+/// `omnirange certs`: a fleet CA, one certificate per service (and `client`, an observer), and
+/// the fleet's access control (`fleet::security`).
+pub fn certs(args: &CertsArgs) -> Result<()> {
+    let config = match (&args.config, &args.scenario) {
+        (Some(path), _) => scenario_file::load_config(path)?,
+        (None, Some(path)) => scenario_file::load(path)?.config(),
+        (None, None) => bail!("give --config (a fleet configuration) or --scenario"),
+    };
+    let names = fleet::security::service_names(&config);
+    fleet::security::write_certs(&args.out, &names, &args.host)?;
+    let acl = fleet::security::access_control(&config.fleet.name, &names);
+    fleet::files::write_json(&args.out.join("acl.json"), &acl)?;
+    eprintln!(
+        "wrote {}: ca.pem, {} certificates ({}), acl.json",
+        args.out.display(),
+        names.len(),
+        names.join(", ")
+    );
     Ok(())
 }

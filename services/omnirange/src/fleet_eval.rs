@@ -245,6 +245,7 @@ pub fn run(args: &FleetEvalArgs) -> Result<()> {
                 progress: false,
                 ready_timeout: Duration::from_secs(120),
                 join: fleet::join::JoinOptions::default(),
+                secure: false,
             };
             let summary = run_and_judge(&options, &stop)?;
             if summary.interrupted {

@@ -47,6 +47,8 @@ pub enum Command {
     Router(fleet_cmd::RouterArgs),
     /// Fuzz the decoders, header checks and configuration loaders (seeded; a panic fails).
     Fuzz(fuzz_cmd::FuzzArgs),
+    /// A fleet CA, one TLS certificate per service and the fleet's access control (acl.json).
+    Certs(fleet_cmd::CertsArgs),
 }
 
 /// Parses `args` (program name first) and runs the subcommand.
@@ -74,6 +76,7 @@ where
         Command::Aggregator(args) => fleet_cmd::aggregator(&args),
         Command::Router(args) => fleet_cmd::router(&args),
         Command::Fuzz(args) => fuzz_cmd::run(&args),
+        Command::Certs(args) => fleet_cmd::certs(&args),
     }
 }
 

@@ -17,8 +17,8 @@ pub use declare::{
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
 pub use sensors::{AckPublisher, AckSubscriber, LaserPublisher, LaserSubscriber};
 pub use zenoh_bus::{
-    DecodeStats, SampleSubscriber, ZenohConfig, decode_sample, loopback_pair, open_session, open_session_from_file,
-    open_session_listening, publish, query, receive, try_receive,
+    DecodeStats, SampleSubscriber, Security, ZenohConfig, decode_sample, loopback_pair, open_session,
+    open_session_from_file, open_session_listening, publish, query, receive, try_receive,
 };
 
 /// Why a transport operation failed.

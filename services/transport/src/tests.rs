@@ -178,6 +178,7 @@ fn a_listen_port_taken_by_another_process_is_replaced_by_a_free_one() {
         mode: "peer".into(),
         listen: vec!["tcp/127.0.0.1:0".into()],
         connect: vec![],
+        security: None,
     };
     let (session, listen) = runtime
         .block_on(zenoh_bus::open_listening_with(&config, &mut pick))
@@ -251,6 +252,7 @@ fn a_session_that_reaches_none_of_its_endpoints_is_not_ready() {
             mode: "peer".into(),
             listen: vec![],
             connect: nowhere.clone(),
+            security: None,
         };
         let lonely = open_session(&config).await.expect("open");
         let e = wait_connected(&lonely, &nowhere, Duration::from_millis(300))

@@ -17,6 +17,21 @@ pub struct ZenohConfig {
     pub listen: Vec<String>,
     /// Endpoints to connect to.
     pub connect: Vec<String>,
+    /// TLS with mutual authentication and access control (`--secure`); `None`: plain TCP.
+    pub security: Option<Security>,
+}
+
+/// A service's TLS identity and the fleet's access control (issue 13).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Security {
+    /// The fleet CA (PEM): a peer's certificate must be signed by it.
+    pub ca_pem: std::path::PathBuf,
+    /// This service's certificate (PEM); its common name is its name in the access rules.
+    pub cert_pem: std::path::PathBuf,
+    /// Its private key (PEM).
+    pub key_pem: std::path::PathBuf,
+    /// zenoh's `access_control` section (JSON), if any: default deny, rules per service.
+    pub access_control_json: Option<String>,
 }
 
 pub(crate) fn zerr(what: impl Into<String>, e: impl Into<zenoh::Error>) -> TransportError {
@@ -64,7 +79,7 @@ pub(crate) async fn open_listening_with(
             .listen
             .iter()
             .map(|e| match auto_port_host(e) {
-                Some(host) => Ok(format!("tcp/{host}:{}", pick_port(host)?)),
+                Some((proto, host)) => Ok(format!("{proto}/{host}:{}", pick_port(host)?)),
                 None => Ok(e.clone()),
             })
             .collect::<Result<Vec<_>, TransportError>>()?;
@@ -89,12 +104,27 @@ fn peer_config(c: &ZenohConfig, listen: &[String]) -> Result<zenoh::Config, Tran
     set(&mut config, "scouting/multicast/enabled", "false".into())?;
     set(&mut config, "listen/endpoints", json_list(listen))?;
     set(&mut config, "connect/endpoints", json_list(&c.connect))?;
+    if let Some(sec) = &c.security {
+        let tls = serde_json::json!({
+            "root_ca_certificate": sec.ca_pem,
+            "listen_certificate": sec.cert_pem,
+            "listen_private_key": sec.key_pem,
+            "connect_certificate": sec.cert_pem,
+            "connect_private_key": sec.key_pem,
+            "enable_mtls": true,
+        });
+        set(&mut config, "transport/link/tls", tls.to_string())?;
+        if let Some(acl) = &sec.access_control_json {
+            set(&mut config, "access_control", acl.clone())?;
+        }
+    }
     Ok(config)
 }
 
 /// The host of a `tcp/<host>:0` endpoint.
-fn auto_port_host(endpoint: &str) -> Option<&str> {
-    endpoint.strip_prefix("tcp/")?.strip_suffix(":0")
+fn auto_port_host(endpoint: &str) -> Option<(&str, &str)> {
+    let (proto, rest) = endpoint.split_once('/')?;
+    matches!(proto, "tcp" | "tls").then_some((proto, rest.strip_suffix(":0")?))
 }
 
 /// zenoh reports a taken port in the OS's words (Linux: "Address already in use (os error 98)").
@@ -256,12 +286,14 @@ pub async fn loopback_pair() -> Result<(Session, Session), TransportError> {
         mode: "peer".into(),
         listen: vec!["tcp/127.0.0.1:0".into()],
         connect: vec![],
+        security: None,
     })
     .await?;
     let connector = open_session(&ZenohConfig {
         mode: "peer".into(),
         listen: vec![],
         connect: endpoints,
+        security: None,
     })
     .await?;
     Ok((listener, connector))

@@ -1,0 +1,203 @@
+//! Who may join a fleet and what each may do (issue 13): a fleet CA and one certificate per
+//! service (zenoh over TLS with mutual authentication: a process without a certificate signed
+//! by the CA cannot connect at all), and zenoh access control with default deny, naming each
+//! service by its certificate's common name.
+//!
+//! Every node enforces the same policy on its links to the others. On node X, for a remote
+//! service S: S may *write* a key (X takes its puts, and tells S where X subscribes), *read* it
+//! (X sends S the puts, and takes S's subscriptions), *serve* it (a queryable: X sends S queries
+//! and takes its replies) or *query* it. The roles:
+//!
+//! | service | writes | serves | reads / queries |
+//! |---|---|---|---|
+//! | `trainer-<id>` | `histogram`, `calibration/**`, `robot/<id>/scan` | `histogram`, `calibration/**` | — |
+//! | `ranger-<id>` | `robot/<id>/scan` | — | `histogram`, `calibration/**` |
+//! | `aggregator` | `map/update` | `map` | `robot/*/scan` |
+//! | `client` (an observer) | — | — | `robot/*/scan`, `map/update`, `histogram`, `calibration/**`, queries `map` |
+//!
+//! (keys under `omnirange/<fleet>/`). A node tells a writer about all its subscriptions (they
+//! are often wildcards, and reveal no data). Every fleet service also holds its liveliness token
+//! `alive/<id>`, may watch `alive/*`, and may use zenoh-ext's `@adv/**` keys (the scan caches).
+
+use anyhow::{Context, Result};
+use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair, SanType};
+use serde_json::{Value, json};
+use std::path::Path;
+
+/// Every message kind zenoh's access control knows.
+const ALL_MESSAGES: [&str; 9] = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
+/// The name of the observer certificate `omnirange certs` also writes (for outside clients).
+pub const CLIENT: &str = "client";
+
+/// The services of a fleet, by the names their certificates carry.
+pub fn service_names(config: &config::Config) -> Vec<String> {
+    let mut names = vec!["aggregator".to_owned()];
+    names.extend(config.robots.iter().map(|r| match r.role {
+        config::Role::Trainer => format!("trainer-{}", r.id),
+        config::Role::Ranger => format!("ranger-{}", r.id),
+    }));
+    names.push(CLIENT.to_owned());
+    names.push(ROUTER.to_owned());
+    names
+}
+
+/// The base station's router certificate: across hosts every service's traffic comes through
+/// it, so the router is where the per-service rules apply, and the services allow the router.
+pub const ROUTER: &str = "router";
+
+/// Writes `dir/ca.pem` (the fleet CA; its key is not kept) and, for every name,
+/// `dir/<name>.pem` + `dir/<name>.key`, valid for `hosts` (DNS names or IP addresses) plus
+/// `localhost` and `127.0.0.1`.
+pub fn write_certs(dir: &Path, names: &[String], hosts: &[String]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let ca_key = KeyPair::generate().context("CA key")?;
+    let mut ca = CertificateParams::new(Vec::<String>::new()).context("CA")?;
+    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca.distinguished_name.push(DnType::CommonName, "omnirange fleet CA");
+    let ca_cert = ca.self_signed(&ca_key).context("signing the CA")?;
+    crate::files::write_atomic(&dir.join("ca.pem"), ca_cert.pem().as_bytes())?;
+    let issuer = Issuer::new(ca, ca_key);
+    let mut sans: Vec<String> = vec!["localhost".into()];
+    sans.extend(hosts.iter().filter(|h| h.parse::<std::net::IpAddr>().is_err()).cloned());
+    for name in names {
+        let key = KeyPair::generate().with_context(|| format!("{name}'s key"))?;
+        let mut params = CertificateParams::new(sans.clone()).with_context(|| format!("{name}'s certificate"))?;
+        let ips = hosts.iter().filter_map(|h| h.parse::<std::net::IpAddr>().ok());
+        for ip in std::iter::once(std::net::IpAddr::from([127, 0, 0, 1])).chain(ips) {
+            params.subject_alt_names.push(SanType::IpAddress(ip));
+        }
+        params.distinguished_name.push(DnType::CommonName, name.as_str());
+        let cert = params
+            .signed_by(&key, &issuer)
+            .with_context(|| format!("signing {name}"))?;
+        crate::files::write_atomic(&dir.join(format!("{name}.pem")), cert.pem().as_bytes())?;
+        let key_path = dir.join(format!("{name}.key"));
+        crate::files::write_atomic(&key_path, key.serialize_pem().as_bytes())?;
+        use std::os::unix::fs::PermissionsExt as _;
+        std::fs::set_permissions(&key_path, std::fs::Permissions::from_mode(0o600))
+            .with_context(|| format!("restricting {}", key_path.display()))?;
+    }
+    Ok(())
+}
+
+/// What one service may do, as key expressions (already under `omnirange/<fleet>/`).
+#[derive(Default)]
+struct Grants {
+    writes: Vec<String>,
+    serves: Vec<String>,
+    reads: Vec<String>,
+    queries: Vec<String>,
+    fleet_member: bool,
+    token: Option<String>,
+}
+
+fn grants_of(name: &str, fleet: &str) -> Grants {
+    let k = |s: &str| format!("omnirange/{fleet}/{s}");
+    let robot = |prefix: &str| name.strip_prefix(prefix).map(str::to_owned);
+    if let Some(id) = robot("trainer-") {
+        Grants {
+            writes: vec![k("histogram"), k("calibration/**"), k(&format!("robot/{id}/scan"))],
+            serves: vec![k("histogram"), k("calibration/**")],
+            fleet_member: true,
+            token: Some(k(&format!("alive/{id}"))),
+            ..Grants::default()
+        }
+    } else if let Some(id) = robot("ranger-") {
+        Grants {
+            writes: vec![k(&format!("robot/{id}/scan"))],
+            reads: vec![k("histogram"), k("calibration/**")],
+            queries: vec![k("histogram"), k("calibration/**")],
+            fleet_member: true,
+            token: Some(k(&format!("alive/{id}"))),
+            ..Grants::default()
+        }
+    } else if name == "aggregator" {
+        Grants {
+            writes: vec![k("map/update")],
+            serves: vec![k("map")],
+            reads: vec![k("robot/*/scan")],
+            fleet_member: true,
+            token: Some(k("alive/aggregator")),
+            ..Grants::default()
+        }
+    } else {
+        Grants {
+            reads: vec![k("robot/*/scan"), k("map/update"), k("histogram"), k("calibration/**")],
+            queries: vec![k("map")],
+            ..Grants::default()
+        }
+    }
+}
+
+/// zenoh's `access_control` section for a fleet of these services: default deny; per service
+/// the rules of the module doc.
+pub fn access_control(fleet: &str, names: &[String]) -> Value {
+    let mut rules = Vec::new();
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    for (n, name) in names.iter().enumerate() {
+        let g = grants_of(name, fleet);
+        let mut ids = Vec::new();
+        let mut rule = |flows: &[&str], messages: &[&str], keys: &[String]| {
+            if keys.is_empty() {
+                return;
+            }
+            let id = format!("s{n}_r{}", ids.len());
+            rules.push(
+                json!({"id": id, "permission": "allow", "flows": flows, "messages": messages, "key_exprs": keys}),
+            );
+            ids.push(id);
+        };
+        rule(&["ingress"], &["put", "delete"], &g.writes);
+        // Telling S where this node subscribes leaks no data, and a subscription is often a
+        // wildcard (`robot/*/scan`) that no single write key contains.
+        if !g.writes.is_empty() {
+            rule(&["egress"], &["declare_subscriber"], &[format!("omnirange/{fleet}/**")]);
+        }
+        rule(&["ingress"], &["declare_queryable", "reply"], &g.serves);
+        rule(&["egress"], &["query"], &g.serves);
+        rule(&["egress"], &["put", "delete"], &g.reads);
+        rule(&["ingress"], &["declare_subscriber"], &g.reads);
+        rule(&["ingress"], &["query"], &g.queries);
+        rule(&["egress"], &["declare_queryable", "reply"], &g.queries);
+        if let Some(token) = &g.token {
+            rule(&["ingress"], &["liveliness_token"], std::slice::from_ref(token));
+        }
+        if name == ROUTER {
+            rule(&["ingress", "egress"], &ALL_MESSAGES, &["**".to_owned()]);
+        }
+        if g.fleet_member {
+            let alive = vec![format!("omnirange/{fleet}/alive/*")];
+            rule(&["egress"], &["liveliness_token"], &alive);
+            rule(
+                &["ingress"],
+                &["declare_liveliness_subscriber", "liveliness_query"],
+                &alive,
+            );
+            rule(&["egress"], &["reply"], &alive);
+            let adv = vec!["@adv/**".to_owned()];
+            rule(&["ingress", "egress"], &ALL_MESSAGES, &adv);
+        }
+        let subject = format!("s{n}");
+        subjects.push(json!({"id": subject, "cert_common_names": [name]}));
+        policies.push(json!({"id": format!("p{n}"), "rules": ids, "subjects": [subject]}));
+    }
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+}
