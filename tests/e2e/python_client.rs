@@ -137,6 +137,18 @@ fn stop_subscriber(mut child: Child, json_out: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(json_out).expect("subscriber json")).expect("json")
 }
 
+/// Waits for a run that must succeed; its summary.
+fn succeeded(run: Child, out: &Path) -> Value {
+    let output = run.wait_with_output().expect("run exit");
+    assert!(
+        output.status.success(),
+        "run into {} failed: {}",
+        out.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json")
+}
+
 #[test]
 fn python_client_decodes_and_reencodes_every_wire_test_vector() {
     run_ok(
@@ -226,14 +238,7 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
         );
     }
 
-    let output = run.wait_with_output().expect("run exit");
-    assert!(
-        output.status.success(),
-        "run failed: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let summary: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    let summary = succeeded(run, &out);
     assert_eq!(
         summary["refused_by_reason"]["unknown_robot"], 5,
         "{}",
@@ -373,14 +378,7 @@ fn a_secure_run_lets_no_one_in_without_a_certificate_and_a_rangers_certificate_c
             .arg(&frames),
         "publish_frames.py",
     );
-    let output = run.wait_with_output().expect("run exit");
-    assert!(
-        output.status.success(),
-        "secure run failed: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let summary: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    let summary = succeeded(run, &out);
     assert_eq!(summary["no_scan_lost"], true, "{summary}");
     let read = |name: &str| -> Value {
         serde_json::from_str(&std::fs::read_to_string(out.join(format!("run/{name}.report.json"))).expect(name))
