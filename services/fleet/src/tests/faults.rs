@@ -165,3 +165,53 @@ fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
     assert!(agg.map_updates_published >= 1 && agg.snapshots_served == 1);
     assert!(h.dir.join("maps/map.png").exists(), "maps written at shutdown");
 }
+
+#[test]
+fn a_consumer_that_dies_holding_a_frame_gets_it_again_from_a_lock_step_driver() {
+    let h = Harness::new("resend");
+    let scenario = scenario();
+    let robot = scenario.robots.iter().find(|r| r.id == "r2").expect("r2");
+    let (w, hgt) = (robot.camera.width_px, robot.camera.height_px);
+    let sims = Shutdown::new();
+    let driver = h.sim("r2", &sims);
+    let bus = FrameBus::new(&h.prefix).expect("bus");
+    let mut used = 0u64;
+    let mut first = crate::feed::FrameFeed::open(&bus, "small", "r2", w, hgt).expect("first consumer");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while used < 5 {
+        assert!(Instant::now() < deadline, "no frames");
+        if first.poll(|_, _| ()).expect("poll").is_some() {
+            used += 1;
+        }
+    }
+    // It acknowledged frame 4, so the driver sends frame 5 (a 320x240 render: milliseconds)
+    // into its buffer, and it dies holding it. Had frame 5 gone out after the second consumer
+    // connected, the test would see no resend and fail; 300 ms is a wide margin for that.
+    std::thread::sleep(Duration::from_millis(300));
+    drop(first);
+    let mut second = crate::feed::FrameFeed::open(&bus, "small", "r2", w, hgt).expect("second consumer");
+    let mut seqs = Vec::new();
+    while !driver.is_finished() || seqs.is_empty() {
+        assert!(Instant::now() < deadline, "the driver stalled after {seqs:?}");
+        if let Some((header, ())) = second.poll(|_, _| ()).expect("poll") {
+            seqs.push(header.seq);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let report = driver.join().expect("driver");
+    assert!(report.done, "{report:?}");
+    assert!(
+        report.frames_resent >= 1,
+        "the frame it waited on went out again: {report:?}"
+    );
+    assert_eq!(
+        seqs.first(),
+        Some(&5),
+        "the new consumer starts with the frame the dead one held"
+    );
+    assert_eq!(
+        used + seqs.len() as u64,
+        report.frame_count,
+        "every frame used exactly once: {seqs:?}"
+    );
+}
