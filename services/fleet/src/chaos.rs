@@ -4,7 +4,6 @@
 //! `aggregator`, a robot id (its trainer or ranger) or `sim-<robot>` (its simulator driver).
 
 use anyhow::{Context, Result, bail};
-use config::Role;
 use proto::fuzz::Rng;
 use std::path::Path;
 use world::Scenario;
@@ -111,8 +110,7 @@ pub fn service_of(scenario: &Scenario, external: &[String], target: &str) -> Res
             bail!("chaos target {target}: robot {robot}'s camera is external, it has no simulator driver")
         }
         Some(_) if sim => Ok(format!("sim-{robot}")),
-        Some(r) if r.role == Role::Trainer => Ok(format!("trainer-{robot}")),
-        Some(_) => Ok(format!("ranger-{robot}")),
+        Some(r) => Ok(crate::robot_service(r.role, robot)),
         None => bail!(
             "chaos target {target}: no such service in this fleet (aggregator or a robot: {}; sim-<robot> for a driver)",
             scenario

@@ -114,17 +114,13 @@ impl Endpoints {
     /// The run's endpoints, for the services now running.
     pub fn of(scenario: &Scenario, join: &JoinOptions, iox_prefix: &str, services: Vec<(String, String)>) -> Self {
         let fleet = scenario.fleet.name.clone();
-        let role = |r: &config::Role| match r {
-            config::Role::Trainer => "trainer",
-            config::Role::Ranger => "ranger",
-        };
         let external_cameras = scenario
             .robots
             .iter()
             .filter(|r| join.is_external(&r.id))
             .map(|r| ExternalCamera {
                 robot_id: r.id.clone(),
-                role: role(&r.role).into(),
+                role: crate::role_name(r.role).into(),
                 frame_service: proto::keys::frame_service(&fleet, &r.id),
                 frame_ack_service: proto::keys::ack_service(&fleet, &r.id),
                 laser_service: (r.role == config::Role::Trainer).then(|| proto::keys::laser_service(&fleet, &r.id)),
@@ -140,7 +136,7 @@ impl Endpoints {
             robots: scenario
                 .robots
                 .iter()
-                .map(|r| (r.id.clone(), role(&r.role).into()))
+                .map(|r| (r.id.clone(), crate::role_name(r.role).into()))
                 .collect(),
             fleet,
             iox_prefix: iox_prefix.to_owned(),

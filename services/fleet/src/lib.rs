@@ -81,6 +81,20 @@ pub fn now_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+/// The kind of a robot's consumer service: `trainer` or `ranger`.
+pub fn role_name(role: config::Role) -> &'static str {
+    match role {
+        config::Role::Trainer => "trainer",
+        config::Role::Ranger => "ranger",
+    }
+}
+
+/// The name of a robot's consumer service (`trainer-<id>` or `ranger-<id>`): its report files'
+/// stem, its certificate's common name, a chaos target's service.
+pub fn robot_service(role: config::Role, robot_id: &str) -> String {
+    format!("{}-{robot_id}", role_name(role))
+}
+
 /// A robot's camera in a fleet configuration and its camera model id.
 pub fn robot_camera(config: &config::Config, robot_id: &str) -> anyhow::Result<(omnicam::Omnicam, String)> {
     use anyhow::Context as _;

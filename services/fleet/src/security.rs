@@ -43,10 +43,7 @@ pub const CLIENT: &str = "client";
 /// The services of a fleet, by the names their certificates carry.
 pub fn service_names(config: &config::Config) -> Vec<String> {
     let mut names = vec!["aggregator".to_owned()];
-    names.extend(config.robots.iter().map(|r| match r.role {
-        config::Role::Trainer => format!("trainer-{}", r.id),
-        config::Role::Ranger => format!("ranger-{}", r.id),
-    }));
+    names.extend(config.robots.iter().map(|r| crate::robot_service(r.role, &r.id)));
     names.push(CLIENT.to_owned());
     names.push(ROUTER.to_owned());
     names

@@ -223,7 +223,7 @@ pub fn build_summary(
         // Every killed instance of this robot's service (a chaos run may kill one twice).
         let killed: Vec<&Restart> = restarts
             .iter()
-            .filter(|x| [format!("ranger-{}", r.id), format!("trainer-{}", r.id)].contains(&x.service))
+            .filter(|x| x.service == crate::robot_service(r.role, &r.id))
             .collect();
         let restart = killed.first().copied();
         let used_before: u64 = killed.iter().map(|x| x.frames_used_before).sum();

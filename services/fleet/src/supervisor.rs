@@ -311,10 +311,7 @@ fn supervise(
         .robots
         .iter()
         .filter(|r| options.join.is_external(&r.id))
-        .map(|r| match r.role {
-            Role::Trainer => format!("trainer-{}", r.id),
-            Role::Ranger => format!("ranger-{}", r.id),
-        })
+        .map(|r| crate::robot_service(r.role, &r.id))
         .collect();
     let mut external = ExternalWatch::new(external_services, options.join.external_idle);
     crate::files::write_atomic(&start_gate(&fleet.run_dir), b"go\n")?;
