@@ -97,6 +97,33 @@ fn two_runs_at_once_each_merge_every_scan_and_match_the_offline_maps() {
         ] {
             assert!(out.join(file).exists(), "{file} in {}", out.display());
         }
+        // The plots (issue 15): drawn, linked from the summary, and fed by one line per merge.
+        let md = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
+        for plot in [
+            "latency_stages.png",
+            "merged_over_time.png",
+            "histogram_versions.png",
+            "position_error.png",
+        ] {
+            let image = image::open(out.join(plot)).unwrap_or_else(|e| panic!("{plot}: {e}"));
+            assert!(image.width() > 400 && image.height() > 300, "{plot}");
+            assert!(md.contains(&format!("]({plot})")), "{plot} not linked from summary.md");
+        }
+        let (rows, torn) = fleet::merge_log::read_merges(&out.join("run").join("merges.csv")).expect("merges.csv");
+        assert_eq!(torn, 0);
+        assert_eq!(
+            rows.len() as u64,
+            u(&summary["scans_merged"]),
+            "one line per merged scan"
+        );
+        let timed = rows
+            .iter()
+            .filter(|r| r.robot_id == "r1" && r.published_ns >= r.received_ns && r.received_ns > 0);
+        assert_eq!(
+            timed.count() as u64,
+            u(&robot(summary, "r1")["scans_merged"]),
+            "every r1 scan carries its stage timing"
+        );
     }
 }
 

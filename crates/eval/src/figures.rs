@@ -2,7 +2,7 @@
 //! differences), figure 10 (difference against reference distance).
 
 use crate::AccuracyReport;
-use crate::plot::{heatmap, histogram};
+use crate::plot::{Labels, PlotError, heatmap, histogram};
 use image::{Rgb, RgbImage};
 use omnicam::{BirdsEyeError, BirdsEyeView, Omnicam, birds_eye_view};
 use rangefinder::LaserScanView;
@@ -59,30 +59,56 @@ pub fn figure1(
 }
 
 /// Figure 9: histogram of laser - omnicam differences within ±1 m (2 cm bins).
-pub fn figure9(pairs: &[(f64, f64)]) -> RgbImage {
+pub fn figure9(pairs: &[(f64, f64)], model: &str) -> Result<RgbImage, PlotError> {
     let diffs: Vec<f64> = pairs.iter().map(|p| p.1).collect();
-    histogram(&diffs, -1.0, 1.0, 0.02)
+    let title = format!("Fig. 9: laser − omnicam distance ({model} range model)");
+    histogram(
+        Labels {
+            title: &title,
+            x: "laser − omnicam distance (m)",
+            y: "beams per 2 cm bin",
+        },
+        &diffs,
+        -1.0,
+        1.0,
+        0.02,
+    )
 }
 
 /// Figure 10: laser - omnicam difference (y, -1..2.5 m) against the laser distance (x, 0..4 m).
-pub fn figure10(pairs: &[(f64, f64)]) -> RgbImage {
-    heatmap(pairs, (0.0, 4.0), (-1.0, 2.5), (0.05, 0.025))
+pub fn figure10(pairs: &[(f64, f64)], model: &str) -> Result<RgbImage, PlotError> {
+    let title = format!("Fig. 10: difference against distance ({model} range model)");
+    heatmap(
+        Labels {
+            title: &title,
+            x: "laser distance (m)",
+            y: "laser − omnicam distance (m)",
+        },
+        pairs,
+        (0.0, 4.0),
+        (-1.0, 2.5),
+        (0.05, 0.025),
+        "beams",
+    )
 }
 
-/// Both figures for both range models of a report: (name, image).
-pub fn accuracy_figures(report: &AccuracyReport) -> Vec<(&'static str, RgbImage)> {
-    vec![
-        ("fig9_histogram_eq6.png", figure9(&report.eq6_laser_pairs)),
-        ("fig9_histogram_lookup.png", figure9(&report.lookup_laser_pairs)),
+/// Both figures for both range models of a report: (file name, image).
+pub fn accuracy_figures(report: &AccuracyReport) -> Result<Vec<(&'static str, RgbImage)>, PlotError> {
+    Ok(vec![
+        ("fig9_histogram_eq6.png", figure9(&report.eq6_laser_pairs, "eq. 6")?),
+        (
+            "fig9_histogram_lookup.png",
+            figure9(&report.lookup_laser_pairs, "lookup table")?,
+        ),
         (
             "fig10_difference_vs_distance_eq6.png",
-            figure10(&report.eq6_laser_pairs),
+            figure10(&report.eq6_laser_pairs, "eq. 6")?,
         ),
         (
             "fig10_difference_vs_distance_lookup.png",
-            figure10(&report.lookup_laser_pairs),
+            figure10(&report.lookup_laser_pairs, "lookup table")?,
         ),
-    ]
+    ])
 }
 
 /// Figure 2b: the omnicam frame with its scanlines (thin, up to the hit), the hits (red), and

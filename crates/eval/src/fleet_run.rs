@@ -28,6 +28,10 @@ pub struct RobotEvaluation {
     pub trajectory: TrajectoryMetrics,
     /// Its own map against the truth.
     pub map: MapMetrics,
+    /// (frame stamp ns, distance of the estimated position from the true one, m) per row of
+    /// its trajectory, for the ATE-over-time plot.
+    #[serde(skip)]
+    pub position_error_m: Vec<(u64, f64)>,
 }
 
 /// The run against the truth.
@@ -63,11 +67,18 @@ pub fn evaluate_run(sim: &Simulation, merged: &ReadMap, robots: &[RobotOutput], 
             continue;
         }
         let estimate: Vec<Pose2> = robot.trajectory.iter().map(|row| row.pose).collect();
+        let position_error_m = robot
+            .trajectory
+            .iter()
+            .zip(&truth)
+            .map(|(row, t)| (row.stamp_ns, (row.pose.x_m - t.x_m).hypot(row.pose.y_m - t.y_m)))
+            .collect();
         evaluations.insert(
             robot.robot_id.clone(),
             RobotEvaluation {
                 trajectory: trajectory_metrics(&estimate, &truth),
                 map: map_metrics(&robot.map, &truth_raster, &truth, reach_m, 2),
+                position_error_m,
             },
         );
     }

@@ -7,6 +7,8 @@ pub mod figures;
 pub mod fleet_run;
 pub mod map_building;
 pub mod plot;
+#[cfg(test)]
+mod plot_tests;
 pub mod report;
 pub mod stats;
 

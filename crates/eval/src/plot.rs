@@ -1,172 +1,279 @@
-//! Small PNG plots (figures 9 and 10) drawn without a plotting library: bars, a 2-D histogram,
-//! axes and numeric tick labels in a built-in 5x7 font. Titles and axis names go in the report.
+//! PNG plots drawn with `plotters` (bitmap backend) in DejaVu Sans, shipped in `assets/` so a
+//! machine without fonts draws the same text. Every plot carries a title, axis titles with
+//! units and, where colours mean something, a legend.
 
-use image::{Rgb, RgbImage};
+use image::RgbImage;
+use plotters::coord::Shift;
+use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
+use plotters::prelude::*;
+use std::ops::Range;
+use std::sync::OnceLock;
 
-const WIDTH: u32 = 720;
-const HEIGHT: u32 = 440;
-const LEFT: u32 = 70;
-const RIGHT: u32 = 20;
-const TOP: u32 = 20;
-const BOTTOM: u32 = 50;
+/// Width of every plot, pixels.
+pub const WIDTH_PX: u32 = 900;
+/// Height of every plot, pixels.
+pub const HEIGHT_PX: u32 = 540;
 
-fn glyph(c: char) -> [u8; 7] {
-    match c {
-        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
-        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
-        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
-        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
-        '4' => [0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02],
-        '5' => [0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E],
-        '6' => [0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E],
-        '7' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
-        '8' => [0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E],
-        '9' => [0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C],
-        '.' => [0, 0, 0, 0, 0, 0x0C, 0x0C],
-        '-' => [0, 0, 0, 0x1F, 0, 0, 0],
-        'm' => [0, 0, 0x1A, 0x15, 0x15, 0x11, 0x11],
-        _ => [0; 7],
-    }
+const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Ten distinguishable colours (matplotlib's "tab10"), series `i` takes `PALETTE[i % 10]`.
+pub const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+/// A plot could not be drawn.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("plot `{title}`: {message}")]
+pub struct PlotError {
+    /// The plot's title.
+    pub title: String,
+    /// What went wrong.
+    pub message: String,
 }
 
-/// Draws `text` with its top-left corner at (x, y), `scale` pixels per font pixel.
-pub fn draw_text(image: &mut RgbImage, x: i64, y: i64, text: &str, scale: u32, colour: Rgb<u8>) {
-    for (k, c) in text.chars().enumerate() {
-        let rows = glyph(c);
-        for (row, bits) in rows.iter().enumerate() {
-            for col in 0..5 {
-                if bits & (0x10 >> col) == 0 {
-                    continue;
-                }
-                for dy in 0..scale {
-                    for dx in 0..scale {
-                        let px = x + (k as i64 * 6 + col) * i64::from(scale) + i64::from(dx);
-                        let py = y + row as i64 * i64::from(scale) + i64::from(dy);
-                        if px >= 0 && py >= 0 && (px as u32) < image.width() && (py as u32) < image.height() {
-                            image.put_pixel(px as u32, py as u32, colour);
-                        }
-                    }
-                }
-            }
+/// Title and axis titles (with units) of a plot.
+#[derive(Debug, Clone, Copy)]
+pub struct Labels<'a> {
+    /// Above the plot.
+    pub title: &'a str,
+    /// Under the x axis, with its unit: "time since the first merge (s)".
+    pub x: &'a str,
+    /// Beside the y axis, with its unit.
+    pub y: &'a str,
+}
+
+/// One named line.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// Its legend entry.
+    pub name: String,
+    /// (x, y) in drawing order.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The x axis of a line plot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum XAxis {
+    /// Linear over the data.
+    Linear,
+    /// Logarithmic over the data (values ≤ 0 are left out).
+    Log,
+}
+
+fn font_ready() -> Result<(), String> {
+    static READY: OnceLock<Result<(), String>> = OnceLock::new();
+    READY
+        .get_or_init(|| {
+            // Registered as the default family, so every text plotters draws uses it.
+            plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+                .map_err(|_| "the shipped DejaVu Sans does not load".to_owned())
+        })
+        .clone()
+}
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+/// Draws into a white RGB canvas of the plot size.
+fn canvas(title: &str, draw: impl FnOnce(&Area<'_>) -> Result<(), String>) -> Result<RgbImage, PlotError> {
+    let error = |message: String| PlotError {
+        title: title.to_owned(),
+        message,
+    };
+    font_ready().map_err(error)?;
+    let mut pixels = vec![255u8; WIDTH_PX as usize * HEIGHT_PX as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (WIDTH_PX, HEIGHT_PX)).into_drawing_area();
+        draw(&root).map_err(error)?;
+        root.present().map_err(|e| error(e.to_string()))?;
+    }
+    RgbImage::from_raw(WIDTH_PX, HEIGHT_PX, pixels).ok_or_else(|| error("canvas size".to_owned()))
+}
+
+fn text<T, E: std::fmt::Display>(r: Result<T, E>) -> Result<T, String> {
+    r.map_err(|e| e.to_string())
+}
+
+/// The range of `values` widened by 5 % (and to a unit span if they are all equal).
+fn padded(lo: f64, hi: f64) -> Range<f64> {
+    if !(lo.is_finite() && hi.is_finite()) {
+        return 0.0..1.0;
+    }
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    (lo - 0.05 * span)..(hi + 0.05 * span)
+}
+
+fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+}
+
+/// Where a line plot's legend goes: the corner its data leaves emptiest.
+pub use plotters::chart::SeriesLabelPosition as LegendAt;
+
+/// Lines, one colour and legend entry per series. `y_range`: `None` for the data's.
+pub fn lines(
+    labels: Labels<'_>,
+    series: &[Series],
+    x_axis: XAxis,
+    y_range: Option<Range<f64>>,
+    legend: LegendAt,
+) -> Result<RgbImage, PlotError> {
+    let finite = |s: &Series| -> Vec<(f64, f64)> {
+        s.points
+            .iter()
+            .copied()
+            .filter(|(x, y)| x.is_finite() && y.is_finite() && (x_axis == XAxis::Linear || *x > 0.0))
+            .collect()
+    };
+    let kept: Vec<(String, Vec<(f64, f64)>)> = series.iter().map(|s| (s.name.clone(), finite(s))).collect();
+    let (x_lo, x_hi) = bounds(kept.iter().flat_map(|s| s.1.iter().map(|p| p.0)));
+    let y = y_range.unwrap_or_else(|| {
+        let (lo, hi) = bounds(kept.iter().flat_map(|s| s.1.iter().map(|p| p.1)));
+        padded(lo.min(0.0), hi)
+    });
+    canvas(labels.title, |root| match x_axis {
+        XAxis::Linear => line_chart(root, labels, padded(x_lo, x_hi), y, &kept, legend),
+        XAxis::Log => {
+            let (lo, hi) = if x_lo.is_finite() {
+                (x_lo, x_hi.max(x_lo * 10.0))
+            } else {
+                (0.1, 10.0)
+            };
+            line_chart(root, labels, (lo / 1.2..hi * 1.2).log_scale(), y, &kept, legend)
         }
-    }
+    })
 }
 
-struct Frame {
-    x0: f64,
-    x1: f64,
-    y0: f64,
-    y1: f64,
+fn line_chart<X>(
+    root: &Area<'_>,
+    labels: Labels<'_>,
+    x: X,
+    y: Range<f64>,
+    series: &[(String, Vec<(f64, f64)>)],
+    legend: LegendAt,
+) -> Result<(), String>
+where
+    X: AsRangedCoord<Value = f64>,
+    X::CoordDescType: ValueFormatter<f64>,
+{
+    text(root.fill(&WHITE))?;
+    let mut chart = text(
+        ChartBuilder::on(root)
+            .caption(labels.title, ("sans-serif", 22))
+            .margin(14)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x, y),
+    )?;
+    text(
+        chart
+            .configure_mesh()
+            .x_desc(labels.x)
+            .y_desc(labels.y)
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 16))
+            .draw(),
+    )?;
+    for (i, (name, points)) in series.iter().enumerate() {
+        let colour = PALETTE[i % PALETTE.len()];
+        text(chart.draw_series(LineSeries::new(points.iter().copied(), colour.stroke_width(2))))?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], colour.stroke_width(3)));
+    }
+    if !series.is_empty() {
+        text(
+            chart
+                .configure_series_labels()
+                .position(legend)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .draw(),
+        )?;
+    }
+    Ok(())
 }
 
-impl Frame {
-    fn px(&self, x: f64) -> f64 {
-        f64::from(LEFT) + (x - self.x0) / (self.x1 - self.x0) * f64::from(WIDTH - LEFT - RIGHT)
-    }
-    fn py(&self, y: f64) -> f64 {
-        f64::from(HEIGHT - BOTTOM) - (y - self.y0) / (self.y1 - self.y0) * f64::from(HEIGHT - TOP - BOTTOM)
-    }
-}
-
-fn label(value: f64) -> String {
-    if value.abs() >= 100.0 || value.fract() == 0.0 {
-        format!("{value:.0}")
-    } else {
-        format!("{value:.2}")
-    }
-}
-
-fn axes(image: &mut RgbImage, f: &Frame, x_ticks: &[f64], y_ticks: &[f64]) {
-    let black = Rgb([0, 0, 0]);
-    let grey = Rgb([215, 215, 215]);
-    for &t in y_ticks {
-        let y = f.py(t).round() as u32;
-        for x in LEFT..WIDTH - RIGHT {
-            image.put_pixel(x, y.min(HEIGHT - 1), grey);
-        }
-        let text = label(t);
-        draw_text(
-            image,
-            i64::from(LEFT) - 8 - 12 * text.len() as i64,
-            i64::from(y) - 7,
-            &text,
-            2,
-            black,
-        );
-    }
-    for &t in x_ticks {
-        let x = f.px(t).round() as u32;
-        for y in TOP..HEIGHT - BOTTOM {
-            image.put_pixel(x.min(WIDTH - 1), y, grey);
-        }
-        let text = label(t);
-        draw_text(
-            image,
-            i64::from(x) - 6 * text.len() as i64,
-            i64::from(HEIGHT - BOTTOM) + 10,
-            &text,
-            2,
-            black,
-        );
-    }
-    for x in LEFT..WIDTH - RIGHT {
-        image.put_pixel(x, HEIGHT - BOTTOM, black);
-    }
-    for y in TOP..=HEIGHT - BOTTOM {
-        image.put_pixel(LEFT, y, black);
-    }
-}
-
-fn ticks(lo: f64, hi: f64, count: usize) -> Vec<f64> {
-    let raw = (hi - lo) / count as f64;
-    let magnitude = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 2.5, 5.0, 10.0]
-        .iter()
-        .map(|m| m * magnitude)
-        .find(|s| *s >= raw)
-        .unwrap_or(raw);
-    let mut t = (lo / step).ceil() * step;
-    let mut out = Vec::new();
-    while t <= hi + 1e-9 {
-        out.push(if t.abs() < 1e-12 { 0.0 } else { t });
-        t += step;
-    }
-    out
-}
-
-/// Figure 9: a histogram of `values` over [lo, hi) in bins of `bin_width` (values outside are
-/// left out, as the paper does beyond ±1 m).
-pub fn histogram(values: &[f64], lo: f64, hi: f64, bin_width: f64) -> RgbImage {
+/// A histogram of `values` over [lo, hi) in bins of `bin_width` (values outside are left out
+/// and counted in the legend).
+pub fn histogram(labels: Labels<'_>, values: &[f64], lo: f64, hi: f64, bin_width: f64) -> Result<RgbImage, PlotError> {
     let bins = ((hi - lo) / bin_width).round().max(1.0) as usize;
     let mut counts = vec![0u64; bins];
-    for v in values {
-        if *v >= lo && *v < hi {
-            counts[(((v - lo) / bin_width) as usize).min(bins - 1)] += 1;
-        }
+    for v in values.iter().filter(|v| **v >= lo && **v < hi) {
+        counts[(((v - lo) / bin_width) as usize).min(bins - 1)] += 1;
     }
+    let inside: u64 = counts.iter().sum();
     let max = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
-    let f = Frame {
-        x0: lo,
-        x1: hi,
-        y0: 0.0,
-        y1: max * 1.05,
-    };
-    let mut image = RgbImage::from_pixel(WIDTH, HEIGHT, Rgb([255, 255, 255]));
-    axes(&mut image, &f, &ticks(lo, hi, 8), &ticks(0.0, max * 1.05, 5));
-    for (i, &c) in counts.iter().enumerate() {
-        let (x0, x1) = (f.px(lo + i as f64 * bin_width), f.px(lo + (i + 1) as f64 * bin_width));
-        let y = f.py(c as f64);
-        for x in (x0.round() as u32 + 1)..(x1.round() as u32).max(x0.round() as u32 + 2) {
-            for yy in (y.round() as u32)..(HEIGHT - BOTTOM) {
-                image.put_pixel(x.min(WIDTH - 1), yy, Rgb([40, 90, 180]));
-            }
-        }
-    }
-    image
+    let legend = format!("{inside} of {} within [{lo}, {hi}), bins of {bin_width}", values.len());
+    canvas(labels.title, |root| {
+        text(root.fill(&WHITE))?;
+        let mut chart = text(
+            ChartBuilder::on(root)
+                .caption(labels.title, ("sans-serif", 22))
+                .margin(14)
+                .x_label_area_size(50)
+                .y_label_area_size(70)
+                .build_cartesian_2d(lo..hi, 0.0..max * 1.08),
+        )?;
+        text(
+            chart
+                .configure_mesh()
+                .x_desc(labels.x)
+                .y_desc(labels.y)
+                .label_style(("sans-serif", 14))
+                .axis_desc_style(("sans-serif", 16))
+                .draw(),
+        )?;
+        let colour = PALETTE[0];
+        let bars = counts.iter().enumerate().map(|(i, &c)| {
+            let x0 = lo + i as f64 * bin_width;
+            Rectangle::new([(x0, 0.0), (x0 + bin_width, c as f64)], colour.filled())
+        });
+        text(chart.draw_series(bars))?
+            .label(legend.as_str())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 14, y + 6)], colour.filled()));
+        text(
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .draw(),
+        )
+    })
 }
 
-/// Figure 10: a 2-D histogram of points (x, y), darker = more (log scale).
-pub fn heatmap(points: &[(f64, f64)], x_range: (f64, f64), y_range: (f64, f64), cell: (f64, f64)) -> RgbImage {
+/// The colour of a heat-map cell holding `count` of at most `max` points (log scale).
+fn heat(count: u64, max: u64) -> RGBColor {
+    let t = ((count as f64).ln_1p() / (max as f64).ln_1p().max(1e-9)).clamp(0.0, 1.0);
+    RGBColor(
+        (230.0 * (1.0 - t)) as u8,
+        (230.0 * (1.0 - t) + 10.0) as u8,
+        (255.0 - 120.0 * t) as u8,
+    )
+}
+
+/// A 2-D histogram of points (x, y) in cells of `cell`: darker = more, on a log scale whose
+/// key is the legend (`unit`: what a cell counts, "pairs").
+pub fn heatmap(
+    labels: Labels<'_>,
+    points: &[(f64, f64)],
+    x_range: (f64, f64),
+    y_range: (f64, f64),
+    cell: (f64, f64),
+    unit: &str,
+) -> Result<RgbImage, PlotError> {
     let nx = ((x_range.1 - x_range.0) / cell.0).round().max(1.0) as usize;
     let ny = ((y_range.1 - y_range.0) / cell.1).round().max(1.0) as usize;
     let mut counts = vec![0u64; nx * ny];
@@ -177,46 +284,69 @@ pub fn heatmap(points: &[(f64, f64)], x_range: (f64, f64), y_range: (f64, f64), 
             counts[j * nx + i] += 1;
         }
     }
-    let max = (counts.iter().copied().max().unwrap_or(0) as f64 + 1.0).ln().max(1e-9);
-    let f = Frame {
-        x0: x_range.0,
-        x1: x_range.1,
-        y0: y_range.0,
-        y1: y_range.1,
-    };
-    let mut image = RgbImage::from_pixel(WIDTH, HEIGHT, Rgb([255, 255, 255]));
-    axes(
-        &mut image,
-        &f,
-        &ticks(x_range.0, x_range.1, 8),
-        &ticks(y_range.0, y_range.1, 6),
-    );
-    for j in 0..ny {
-        for i in 0..nx {
+    let max = counts.iter().copied().max().unwrap_or(0).max(1);
+    let mut keys: Vec<u64> = [1, 10, 100, 1000, 10_000].into_iter().filter(|k| *k < max).collect();
+    keys.push(max);
+    canvas(labels.title, |root| {
+        text(root.fill(&WHITE))?;
+        let mut chart = text(
+            ChartBuilder::on(root)
+                .caption(labels.title, ("sans-serif", 22))
+                .margin(14)
+                .x_label_area_size(50)
+                .y_label_area_size(70)
+                .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1),
+        )?;
+        text(
+            chart
+                .configure_mesh()
+                .x_desc(labels.x)
+                .y_desc(labels.y)
+                .label_style(("sans-serif", 14))
+                .axis_desc_style(("sans-serif", 16))
+                .draw(),
+        )?;
+        let cells = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j))).filter_map(|(i, j)| {
             let c = counts[j * nx + i];
-            if c == 0 {
-                continue;
-            }
-            let t = (c as f64 + 1.0).ln() / max;
-            let colour = Rgb([
-                (230.0 * (1.0 - t)) as u8,
-                (230.0 * (1.0 - t) + 10.0) as u8,
-                (255.0 - 120.0 * t) as u8,
-            ]);
-            let (x0, x1) = (
-                f.px(x_range.0 + i as f64 * cell.0),
-                f.px(x_range.0 + (i + 1) as f64 * cell.0),
-            );
-            let (y1, y0) = (
-                f.py(y_range.0 + j as f64 * cell.1),
-                f.py(y_range.0 + (j + 1) as f64 * cell.1),
-            );
-            for x in x0.round() as u32..x1.round() as u32 {
-                for y in y0.round() as u32..y1.round() as u32 {
-                    image.put_pixel(x.min(WIDTH - 1), y.min(HEIGHT - 1), colour);
-                }
-            }
+            let x0 = x_range.0 + i as f64 * cell.0;
+            let y0 = y_range.0 + j as f64 * cell.1;
+            (c > 0).then(|| Rectangle::new([(x0, y0), (x0 + cell.0, y0 + cell.1)], heat(c, max).filled()))
+        });
+        text(chart.draw_series(cells))?;
+        for key in keys {
+            let colour = heat(key, max);
+            let name = format!("{unit} per cell: {key}");
+            text(chart.draw_series(std::iter::empty::<Rectangle<(f64, f64)>>()))?
+                .label(name)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 14, y + 6)], colour.filled()));
         }
+        text(
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.9))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .draw(),
+        )
+    })
+}
+
+/// The empirical CDF of `samples` (non-finite ones left out): (value, fraction ≤ value), at
+/// most `max_points` points plus the last.
+pub fn cdf(mut samples: Vec<f64>, max_points: usize) -> Vec<(f64, f64)> {
+    samples.retain(|v| v.is_finite());
+    samples.sort_unstable_by(f64::total_cmp);
+    let n = samples.len();
+    let step = n.div_ceil(max_points.max(1)).max(1);
+    let mut out: Vec<(f64, f64)> = (0..n)
+        .step_by(step)
+        .map(|i| (samples[i], (i + 1) as f64 / n as f64))
+        .collect();
+    if let Some(&last) = samples.last()
+        && out.last().map(|p| p.1) != Some(1.0)
+    {
+        out.push((last, 1.0));
     }
-    image
+    out
 }

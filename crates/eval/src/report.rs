@@ -317,7 +317,7 @@ fn write_figure_list(out: &mut String) {
     );
     let _ = writeln!(
         out,
-        "- `fig10_difference_vs_distance_{{eq6,lookup}}.png`: 2-D histogram, x = laser distance 0–4 m, y = laser − omnicam −1…2.5 m, darker = more (log scale)."
+        "- `fig10_difference_vs_distance_{{eq6,lookup}}.png`: 2-D histogram, x = laser distance 0–4 m, y = laser − omnicam −1…2.5 m, darker = more beams (log scale, key in the legend)."
     );
     let _ = writeln!(
         out,

@@ -6,6 +6,7 @@
 //! trajectories it wrote against the truth afterwards.
 
 use crate::Shutdown;
+use crate::merge_log::{MergeLog, MergeRow};
 use crate::report_dir::{ReportDir, StatusTicker};
 use crate::scan_log::ScanLog;
 use anyhow::{Context, Result};
@@ -190,6 +191,8 @@ struct Aggregator {
     stages_ns: BTreeMap<String, (Vec<u64>, Vec<u64>)>,
     /// The periodic map write running beside the merging, if any.
     map_writer: Option<std::thread::JoinHandle<Result<()>>>,
+    /// One line per live merge, for the summary's plots (`merge_log`); `None` after an error.
+    merges: Option<MergeLog>,
 }
 
 /// The aggregator's zenoh declarations.
@@ -233,11 +236,13 @@ impl Aggregator {
 
     fn on_scan(&mut self, key: &str, scan: &RangeScan, timing: Option<transport::reliable::Timing>) {
         let robot = robot_of_key(key);
+        let cost = Instant::now();
         let e = match self.state.merge(robot, scan, crate::now_ns()) {
             Ok(_) => {
                 self.report.scans_merged += 1;
+                let now = crate::now_ns();
+                self.record_merge(robot, scan, timing, now, cost.elapsed().as_nanos() as u64);
                 if let Some(t) = timing {
-                    let now = crate::now_ns();
                     let (published, received) = self.stages_ns.entry(robot.to_owned()).or_default();
                     if published.len() < crate::ranger_service::MAX_STAGE_SAMPLES {
                         published.push(now.saturating_sub(t.published_ns));
@@ -284,6 +289,35 @@ impl Aggregator {
         {
             // Resends, strays and forgeries: counted per reason, logged at most once a second.
             tracing::warn!(key, error = %e, more_refused_since_last_line = held_back, "refused a scan");
+        }
+    }
+
+    /// The merge's line in `merges.csv`; an error there is said once and stops the file (the
+    /// maps and the scan log go on).
+    fn record_merge(
+        &mut self,
+        robot: &str,
+        scan: &RangeScan,
+        timing: Option<transport::reliable::Timing>,
+        merged_ns: u64,
+        merge_cost_ns: u64,
+    ) {
+        let Some(merges) = &mut self.merges else {
+            return;
+        };
+        let row = MergeRow {
+            robot_id: robot.to_owned(),
+            frame_seq: scan.frame_seq,
+            stamp_ns: scan.stamp_ns,
+            merged_ns,
+            histogram_version: scan.histogram_version,
+            received_ns: timing.map_or(0, |t| t.received_ns),
+            published_ns: timing.map_or(0, |t| t.published_ns),
+            merge_cost_ns,
+        };
+        if let Err(e) = merges.append(&row) {
+            tracing::error!(error = %format!("{e:#}"), "merges.csv: cannot append; the summary's plots stop here");
+            self.merges = None;
         }
     }
 
@@ -450,8 +484,13 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         log: None,
         stages_ns: BTreeMap::new(),
         map_writer: None,
+        merges: None,
         config,
     };
+    match MergeLog::open(&agg.config.report.dir) {
+        Ok(log) => agg.merges = Some(log),
+        Err(e) => tracing::error!(error = %format!("{e:#}"), "merges.csv: cannot open; the summary will have no plots"),
+    }
     // The log first, the recovering subscriber after: what the publishers' caches send again
     // is then refused as already merged.
     agg.recover()?;
@@ -499,6 +538,11 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
     }
     if let Some(log) = &mut agg.log {
         log.sync()?;
+    }
+    if let Some(merges) = &mut agg.merges
+        && let Err(e) = merges.flush()
+    {
+        tracing::error!(error = %format!("{e:#}"), "merges.csv: the last lines are lost");
     }
     agg.finish()?;
     agg.config.report.status(&agg.report);

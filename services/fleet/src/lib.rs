@@ -17,6 +17,7 @@ pub mod feed;
 pub mod files;
 pub mod join;
 pub mod map_files;
+pub mod merge_log;
 pub mod observe;
 pub mod outbox;
 pub mod progress;

@@ -172,6 +172,9 @@ pub struct Summary {
     pub errors: Vec<crate::aggregator::RobotError>,
     /// The run was interrupted (Ctrl-C / SIGTERM): the figures cover what it did until then.
     pub interrupted: bool,
+    /// The plots drawn beside the summary (file name, caption), linked from `summary.md`.
+    #[serde(default)]
+    pub plots: Vec<(String, String)>,
     /// Services of an interrupted run without a report (never started, or a report that could
     /// not be read); their figures come from their last status file, or are zero.
     pub missing_reports: Vec<String>,
@@ -375,6 +378,7 @@ pub fn build_summary(
         restarts,
         errors,
         interrupted,
+        plots: Vec::new(),
         missing_reports: missing,
     })
 }
@@ -565,6 +569,12 @@ impl Summary {
                 "Fault injected: {} killed (SIGKILL) at driver frame {} after {} scans; restarted and ready in {:.2} s (the aggregator had merged {} of its scans by then).\n",
                 r.service, r.at_frame, r.scans_published_before, r.restart_s, r.merged_when_restarted
             );
+        }
+        if !self.plots.is_empty() {
+            let _ = writeln!(o, "## Plots\n");
+            for (file, caption) in &self.plots {
+                let _ = writeln!(o, "![{caption}]({file})\n");
+            }
         }
         let _ = writeln!(
             o,

@@ -243,7 +243,7 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
         &args.out.join("report.json"),
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
-    for (name, image) in accuracy_figures(&report) {
+    for (name, image) in accuracy_figures(&report)? {
         save_png(&args.out.join(name), &image)?;
     }
     let mut sim = Simulation::new(figure1_inputs);

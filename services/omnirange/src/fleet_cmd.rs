@@ -415,10 +415,21 @@ pub fn router(args: &RouterArgs) -> Result<()> {
 pub fn run_and_judge(options: &fleet::supervisor::RunOptions, shutdown: &Shutdown) -> Result<fleet::summary::Summary> {
     let mut summary = fleet::supervisor::run(options, shutdown)?;
     let scenario = fleet::supervisor::scenario_of(options)?;
-    match crate::run_eval::evaluate(scenario, &options.out_dir) {
-        Ok(evaluation) => crate::run_eval::attach(&mut summary, &evaluation),
-        Err(e) if summary.interrupted => tracing::warn!(error = %format!("{e:#}"), "no evaluation of the partial run"),
+    let evaluation = match crate::run_eval::evaluate(scenario, &options.out_dir) {
+        Ok(evaluation) => {
+            crate::run_eval::attach(&mut summary, &evaluation);
+            Some(evaluation)
+        }
+        Err(e) if summary.interrupted => {
+            tracing::warn!(error = %format!("{e:#}"), "no evaluation of the partial run");
+            None
+        }
         Err(e) => return Err(e.context("evaluating the run's maps against the truth")),
+    };
+    let run_dir = options.out_dir.join("run");
+    if let Err(e) = crate::summary_plots::draw(&mut summary, &[run_dir], &options.out_dir, evaluation.as_ref()) {
+        // The summary is written without them: its figures matter more than its pictures.
+        tracing::error!(error = %format!("{e:#}"), "the summary's plots could not be drawn");
     }
     summary.write(&options.out_dir)?;
     Ok(summary)

@@ -12,6 +12,7 @@ pub mod render_cmd;
 pub mod run_eval;
 pub mod scenario_file;
 pub mod summarize_cmd;
+pub mod summary_plots;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};

@@ -41,9 +41,18 @@ pub fn run(args: &SummarizeArgs) -> Result<()> {
     }
     let mut summary = fleet::summary::build_summary(&scenario, &args.run_dirs, 0.0, Vec::new(), args.partial, &[])
         .context("reading the services' reports")?;
-    if let Some(maps) = &args.maps {
-        let evaluation = run_eval::evaluate(scenario, maps)?;
-        run_eval::attach(&mut summary, &evaluation);
+    let evaluation = match &args.maps {
+        Some(maps) => {
+            let evaluation = run_eval::evaluate(scenario, maps)?;
+            run_eval::attach(&mut summary, &evaluation);
+            Some(evaluation)
+        }
+        None => None,
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    if let Err(e) = crate::summary_plots::draw(&mut summary, &args.run_dirs, &args.out, evaluation.as_ref()) {
+        // The summary is written without them: its figures matter more than its pictures.
+        tracing::error!(error = %format!("{e:#}"), "the summary's plots could not be drawn");
     }
     summary.write(&args.out)?;
     eprintln!("{}", summary.markdown());

@@ -1,0 +1,197 @@
+//! `run/merges.csv`: one line per live scan the aggregator merged, with the timing of each
+//! stage, for the summary's plots (latency per stage, scans merged over time, histogram
+//! versions over time). Scans replayed from the scan log after a restart are not in it again.
+//!
+//! Appended by every aggregator instance (a restarted one goes on after the killed one's last
+//! whole line); flushed once a second and at the end, so a kill loses at most the last
+//! second of lines, never a merged scan (those are in the scan log). A torn last line is
+//! skipped when read.
+
+use anyhow::{Context, Result, bail};
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The file's name in a run folder.
+pub const MERGES_CSV: &str = "merges.csv";
+
+/// Its first line.
+pub const MERGES_CSV_HEADER: &str =
+    "robot_id,frame_seq,stamp_ns,merged_ns,histogram_version,received_ns,published_ns,merge_cost_ns";
+
+const FLUSH_PERIOD: Duration = Duration::from_secs(1);
+
+/// One merged scan. Times are nanoseconds since the UNIX epoch: `stamp_ns` and the robot's
+/// stages on the robot's clock, `merged_ns` on the aggregator's.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MergeRow {
+    /// Robot id (from the key).
+    pub robot_id: String,
+    /// The frame the scan came from.
+    pub frame_seq: u64,
+    /// The frame's capture stamp.
+    pub stamp_ns: u64,
+    /// When the aggregator had merged it.
+    pub merged_ns: u64,
+    /// The colour model version the scan was made with.
+    pub histogram_version: u64,
+    /// The robot took the frame out of shared memory (our timing attachment; 0 without one).
+    pub received_ns: u64,
+    /// The robot put the scan (0 without a timing attachment).
+    pub published_ns: u64,
+    /// The aggregator's localise + merge time.
+    pub merge_cost_ns: u64,
+}
+
+impl MergeRow {
+    fn line(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{}\n",
+            self.robot_id,
+            self.frame_seq,
+            self.stamp_ns,
+            self.merged_ns,
+            self.histogram_version,
+            self.received_ns,
+            self.published_ns,
+            self.merge_cost_ns
+        )
+    }
+
+    fn parse(line: &str) -> Option<Self> {
+        let mut fields = line.split(',');
+        let robot_id = fields.next()?.to_owned();
+        let mut number = || fields.next()?.trim().parse::<u64>().ok();
+        let row = Self {
+            robot_id,
+            frame_seq: number()?,
+            stamp_ns: number()?,
+            merged_ns: number()?,
+            histogram_version: number()?,
+            received_ns: number()?,
+            published_ns: number()?,
+            merge_cost_ns: number()?,
+        };
+        (fields.next().is_none() && !row.robot_id.is_empty()).then_some(row)
+    }
+}
+
+/// The aggregator's appending writer.
+#[derive(Debug)]
+pub struct MergeLog {
+    path: PathBuf,
+    out: BufWriter<File>,
+    last_flush: Instant,
+}
+
+impl MergeLog {
+    /// Opens (or creates, with its header) `dir/merges.csv` for appending.
+    pub fn open(dir: &Path) -> Result<Self> {
+        let path = dir.join(MERGES_CSV);
+        let mut file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        let length = file
+            .metadata()
+            .with_context(|| format!("reading {}", path.display()))?
+            .len();
+        if length == 0 {
+            writeln!(file, "{MERGES_CSV_HEADER}").with_context(|| format!("writing {}", path.display()))?;
+        } else {
+            // A killed instance may have left half a line: start on a fresh one.
+            file.write_all(b"\n")
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        Ok(Self {
+            path,
+            out: BufWriter::new(file),
+            last_flush: Instant::now(),
+        })
+    }
+
+    /// Adds a row; flushes if a second has passed since the last flush.
+    pub fn append(&mut self, row: &MergeRow) -> Result<()> {
+        self.out
+            .write_all(row.line().as_bytes())
+            .with_context(|| format!("writing {}", self.path.display()))?;
+        if self.last_flush.elapsed() >= FLUSH_PERIOD {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Writes everything buffered.
+    pub fn flush(&mut self) -> Result<()> {
+        self.last_flush = Instant::now();
+        self.out
+            .flush()
+            .with_context(|| format!("writing {}", self.path.display()))
+    }
+}
+
+/// The rows of a merges file. Blank and torn lines (a killed aggregator's last) are skipped
+/// and counted in the second value; a file whose header is not [`MERGES_CSV_HEADER`] is an
+/// error naming it.
+pub fn read_merges(path: &Path) -> Result<(Vec<MergeRow>, usize)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    if lines.next().map(str::trim) != Some(MERGES_CSV_HEADER) {
+        bail!("{}: line 1 is not the header `{MERGES_CSV_HEADER}`", path.display());
+    }
+    let (mut rows, mut skipped) = (Vec::new(), 0);
+    for line in lines.filter(|l| !l.trim().is_empty()) {
+        match MergeRow::parse(line) {
+            Some(row) => rows.push(row),
+            None => skipped += 1,
+        }
+    }
+    Ok((rows, skipped))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(seq: u64) -> MergeRow {
+        MergeRow {
+            robot_id: "r1".into(),
+            frame_seq: seq,
+            stamp_ns: 1_000 + seq,
+            merged_ns: 2_000 + seq,
+            histogram_version: 3,
+            received_ns: 1_500,
+            published_ns: 1_600,
+            merge_cost_ns: 77,
+        }
+    }
+
+    #[test]
+    fn rows_come_back_across_a_restart_and_a_torn_line_is_skipped() {
+        let dir = std::env::temp_dir().join(format!("merge_log_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut log = MergeLog::open(&dir).unwrap();
+        log.append(&row(1)).unwrap();
+        log.append(&row(2)).unwrap();
+        log.flush().unwrap();
+        drop(log);
+        // A kill in the middle of a line.
+        let path = dir.join(MERGES_CSV);
+        let mut file = OpenOptions::new().append(true).open(&path).unwrap();
+        file.write_all(b"r1,3,10").unwrap();
+        drop(file);
+        let mut log = MergeLog::open(&dir).unwrap();
+        log.append(&row(4)).unwrap();
+        log.flush().unwrap();
+        let (rows, skipped) = read_merges(&path).unwrap();
+        assert_eq!(rows, vec![row(1), row(2), row(4)]);
+        assert_eq!(skipped, 1);
+        std::fs::write(&path, "robot,seq\n").unwrap();
+        let e = read_merges(&path).unwrap_err().to_string();
+        assert!(e.contains("merges.csv") && e.contains("header"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
