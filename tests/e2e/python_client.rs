@@ -344,12 +344,16 @@ fn a_secure_run_lets_no_one_in_without_a_certificate_and_a_rangers_certificate_c
     let (out, port) = (dir.join("out"), free_port());
     let prefix = format!("omrsec{}_", std::process::id());
     let endpoint = format!("tls/127.0.0.1:{port}");
+    // The observer records under its own read-only certificate.
+    let mcap = dir.join("secure.mcap").display().to_string();
     // r1's camera is external: the run waits for it while the probe tries the fleet.
     let mut run = super::spawn_run(
         &workspace_root().join(SCENARIO),
         &out,
         &[
             "--secure",
+            "--record",
+            &mcap,
             "--external-camera",
             "r1",
             "--iox-prefix",
@@ -391,5 +395,13 @@ fn a_secure_run_lets_no_one_in_without_a_certificate_and_a_rangers_certificate_c
         );
         assert!(u(&ranger["scans_published"]) > 0, "{id}");
     }
+    let observer = read("observer");
+    assert_eq!(
+        u(&observer["messages"]["RangeScan"]),
+        u(&summary["scans_merged"]),
+        "the observer's certificate reads every scan: {observer}"
+    );
+    assert!(u(&observer["messages"]["MapUpdate"]) > 0, "{observer}");
+    assert!(u(&observer["messages"]["HistogramUpdate"]) > 0, "{observer}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -24,7 +24,7 @@ use foxglove::messages::{
     packed_element_field::NumericType,
 };
 use foxglove::{Channel, ChannelBuilder, PartialMetadata, RawChannel, Schema};
-use proto::{MapTile, MapUpdate, RangeScan};
+use proto::{MapTile, MapUpdate, RangeScan, keys};
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -360,21 +360,32 @@ async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<Observe
         None => None,
     };
     let (session, listen) = config.zenoh.open_listening().await?;
-    let all = format!("omnirange/{}/**", config.fleet);
-    let sub = transport::subscribe(&session, &all).await?;
+    // One subscriber per message key, not `omnirange/<fleet>/**`: in a secure fleet the
+    // observer's certificate may read exactly these (`security`, the `client` row).
+    let f = &config.fleet;
+    let (scans, updates, histograms, calibrations) = (
+        transport::subscribe(&session, &keys::all_scans(f)).await?,
+        transport::subscribe(&session, &keys::map_update(f)).await?,
+        transport::subscribe(&session, &keys::histogram(f)).await?,
+        transport::subscribe(&session, &keys::all_calibrations(f)).await?,
+    );
     config.report.mark_ready(&listen)?;
-    tracing::info!(keys = %all, "observer ready");
+    tracing::info!(fleet = %f, "observer ready");
     let mut status = crate::report_dir::StatusTicker::default();
     let mut quiet_since = std::time::Instant::now();
     loop {
-        tokio::select! {
-            sample = sub.recv_async() => {
-                let sample = sample.map_err(|e| anyhow::anyhow!("observer subscriber: {e}"))?;
-                let bytes = sample.payload().to_bytes();
-                observer.on_sample(sample.key_expr().as_str(), &bytes)?;
-                quiet_since = std::time::Instant::now();
-            }
-            () = tokio::time::sleep(Duration::from_millis(100)) => {}
+        let sample = tokio::select! {
+            s = scans.recv_async() => Some(s),
+            s = updates.recv_async() => Some(s),
+            s = histograms.recv_async() => Some(s),
+            s = calibrations.recv_async() => Some(s),
+            () = tokio::time::sleep(Duration::from_millis(100)) => None,
+        };
+        if let Some(sample) = sample {
+            let sample = sample.map_err(|e| anyhow::anyhow!("observer subscriber: {e}"))?;
+            let bytes = sample.payload().to_bytes();
+            observer.on_sample(sample.key_expr().as_str(), &bytes)?;
+            quiet_since = std::time::Instant::now();
         }
         status.tick(&config.report, &observer.report);
         // After shutdown, the last map update of a stopping aggregator still comes in.

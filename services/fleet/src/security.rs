@@ -13,7 +13,7 @@
 //! | `trainer-<id>` | `histogram`, `calibration/**`, `robot/<id>/scan` | `histogram`, `calibration/**` | — |
 //! | `ranger-<id>` | `robot/<id>/scan` | — | `histogram`, `calibration/**` |
 //! | `aggregator` | `map/update` | `map` | `robot/*/scan` |
-//! | `client` (an observer) | — | — | `robot/*/scan`, `map/update`, `histogram`, `calibration/**`, queries `map` |
+//! | `client`, `observer` (outside clients; `omnirange record`) | — | — | `robot/*/scan`, `map/update`, `histogram`, `calibration/**`, queries `map` |
 //!
 //! (keys under `omnirange/<fleet>/`). A node tells a writer about all its subscriptions (they
 //! are often wildcards, and reveal no data). Every fleet service also holds its liveliness token
@@ -40,11 +40,16 @@ const ALL_MESSAGES: [&str; 9] = [
 /// The name of the observer certificate `omnirange certs` also writes (for outside clients).
 pub const CLIENT: &str = "client";
 
+/// The certificate of `omnirange record` (the `observer` child of `run --record/--foxglove`):
+/// the client's read-only grants under its own name.
+pub const OBSERVER: &str = "observer";
+
 /// The services of a fleet, by the names their certificates carry.
 pub fn service_names(config: &config::Config) -> Vec<String> {
     let mut names = vec!["aggregator".to_owned()];
     names.extend(config.robots.iter().map(|r| crate::robot_service(r.role, &r.id)));
     names.push(CLIENT.to_owned());
+    names.push(OBSERVER.to_owned());
     names.push(ROUTER.to_owned());
     names
 }

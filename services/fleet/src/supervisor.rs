@@ -258,11 +258,6 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     if let Some(hp) = &options.foxglove {
         observe.extend(["--foxglove".to_owned(), hp.clone()]);
     }
-    if options.secure && !observe.is_empty() {
-        bail!(
-            "--record / --foxglove do not run with --secure yet (the observer has no certificate in the fleet's access control)"
-        );
-    }
     let specs = plan(
         &scenario,
         &scenario_path,
