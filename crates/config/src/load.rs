@@ -102,6 +102,12 @@ pub fn check_camera(c: &Checker<'_>, base: &[Seg], cam: &CameraConfig) -> Check 
         c.finite_in(&r("white_balance"), w, 0.05, 20.0, "0.05..=20 per channel")?;
     }
     c.count_in(&at("supersampling"), cam.supersampling, 1, 4)?;
+    if cam.adaptive_supersampling && cam.supersampling != 2 {
+        return c.fail(
+            &at("adaptive_supersampling"),
+            format!("works with supersampling = 2 only (here {})", cam.supersampling),
+        );
+    }
     c.power_of_two_in(&at("azimuth_bins"), cam.azimuth_bins, 256, 16384)?;
     let model_ok = match cam.model {
         CameraModel::Unified(m) => m.xi > 0.0 && m.xi <= 1.0 && m.gamma_px > 0.0 && m.gamma_px.is_finite(),

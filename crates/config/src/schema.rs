@@ -291,6 +291,10 @@ pub struct CameraConfig {
     /// Supersampling factor per axis, 1..=4 (1 = off).
     #[serde(default = "one")]
     pub supersampling: u32,
+    /// With `supersampling = 2`: shade two diagonal samples of each pixel and the other two
+    /// only where those two meet different surfaces (an edge); off: all four everywhere.
+    #[serde(default)]
+    pub adaptive_supersampling: bool,
     /// Azimuth bins of the renderer's per-frame wall cast (power of two, 256..=16384).
     #[serde(default = "default_azimuth_bins")]
     pub azimuth_bins: u32,

@@ -213,3 +213,18 @@ fn a_cameras_colour_response_is_read_and_checked_with_its_line() {
         "{msg}"
     );
 }
+
+#[test]
+fn adaptive_supersampling_needs_two_by_two() {
+    let text = EXAMPLE.replace("width_px = 640", "width_px = 640\nadaptive_supersampling = true");
+    let msg = error_of(&text);
+    assert!(
+        msg.contains("robots[2].camera.adaptive_supersampling: works with supersampling = 2 only (here 1)"),
+        "{msg}"
+    );
+    let text = EXAMPLE.replace(
+        "width_px = 640",
+        "width_px = 640\nadaptive_supersampling = true\nsupersampling = 2",
+    );
+    parse_config(&text, "x").expect("2x2 adaptive is accepted");
+}

@@ -142,6 +142,7 @@ impl Simulation {
                 let c = &config.camera;
                 let settings = RenderSettings {
                     supersampling: c.supersampling,
+                    adaptive: c.adaptive_supersampling,
                     azimuth_bins: c.azimuth_bins,
                     pixel_noise_sigma: c.pixel_noise_sigma,
                     colour_response: c.colour_response,

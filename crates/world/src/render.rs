@@ -103,12 +103,19 @@ const KIND_MASK: u8 = 1;
 const KIND_SCENE: u8 = 2;
 const OUTSIDE_RGB: [u8; 3] = [0, 0, 0];
 const MASK_RGB: [u8; 3] = [28, 28, 32];
+/// The surface of a ray that meets the floor (walls are `2 i`, `2 i + 1`: far below this).
+const SURFACE_FLOOR: u32 = u32::MAX - 1;
+/// The surface of a ray that meets nothing.
+const SURFACE_SKY: u32 = u32::MAX;
 
 /// Settings of a renderer (from the scenario's camera section).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderSettings {
     /// Samples per pixel along each axis (1 = off).
     pub supersampling: u32,
+    /// With 2×2: the diagonal pair first, the other pair only at edges (see
+    /// `config::CameraConfig::adaptive_supersampling`).
+    pub adaptive: bool,
     /// Azimuth bins of the per-frame wall cast (a power of two).
     pub azimuth_bins: u32,
     /// Gaussian pixel noise, 8-bit levels.
@@ -513,17 +520,52 @@ impl<'a> Shader<'a> {
         (acc.map(|c| (c * recip_q16 + 32768) >> 16), label)
     }
 
+    /// A 2×2 pixel (`rays` in row order) shaded adaptively: the diagonal pair (0 and 3) first;
+    /// where both meet the same surface the pixel is their mean, else all four are shaded, as
+    /// [`Shader::pixel`] does.
+    #[inline(always)]
+    fn pixel_adaptive(self, rays: &[PixelRay]) -> ([u32; 3], PixelLabel) {
+        let (c0, l0, s0) = self.shade_surface(&rays[0]);
+        let (c3, l3, s3) = self.shade_surface(&rays[3]);
+        if s0 == s3 {
+            return (std::array::from_fn(|i| (c0[i] + c3[i] + 1) >> 1), l0);
+        }
+        let (c1, l1) = self.shade(&rays[1]);
+        let (c2, l2) = self.shade(&rays[2]);
+        let floor = [l0, l1, l2, l3].iter().filter(|l| **l == PixelLabel::Floor).count();
+        let other = [l3, l2, l1, l0].into_iter().find(|l| *l != PixelLabel::Floor);
+        let label = if floor > 2 {
+            PixelLabel::Floor
+        } else {
+            other.unwrap_or(PixelLabel::Floor)
+        };
+        (std::array::from_fn(|i| (c0[i] + c1[i] + c2[i] + c3[i] + 2) >> 2), label)
+    }
+
     /// Colour and label of one sub-pixel ray: the first obstacle face or top it meets in its
     /// azimuth bin, else the floor (one texel of the mip level of its footprint), else the sky.
     #[inline(always)]
     fn shade(self, ray: &PixelRay) -> ([u32; 3], PixelLabel) {
+        let (rgb, label, _) = self.shade_surface(ray);
+        (rgb, label)
+    }
+
+    /// Colour, label and surface of one sub-pixel ray: the surface is the wall interval's face
+    /// (`2 i`) or top (`2 i + 1`) it meets, [`SURFACE_FLOOR`] or [`SURFACE_SKY`].
+    #[inline(always)]
+    fn shade_surface(self, ray: &PixelRay) -> ([u32; 3], PixelLabel, u32) {
         let bin = (ray
             .azimuth_turns
             .wrapping_add(self.yaw_turns)
             .wrapping_add(self.half_bin)
             >> self.shift) as usize;
         let h = self.h;
-        for iv in &self.intervals[self.bin_start[bin] as usize..self.bin_start[bin + 1] as usize] {
+        let first = self.bin_start[bin] as usize;
+        for (k, iv) in self.intervals[first..self.bin_start[bin + 1] as usize]
+            .iter()
+            .enumerate()
+        {
+            let surface = 2 * (first + k) as u32;
             if iv.s_in_m >= ray.d_floor_m {
                 break;
             }
@@ -536,12 +578,13 @@ impl<'a> Shader<'a> {
                 return (
                     iv.face_rgb.map(|c| (c * k + 0.5).clamp(0.0, 255.0) as u32),
                     PixelLabel::Obstacle,
+                    surface,
                 );
             }
             if ray.cot_beta > 0.0 && iv.height_m < h {
                 let d_top = (h - iv.height_m) / ray.cot_beta;
                 if d_top <= iv.s_out_m {
-                    return (iv.top_rgb.map(u32::from), PixelLabel::Obstacle);
+                    return (iv.top_rgb.map(u32::from), PixelLabel::Obstacle, surface + 1);
                 }
             }
         }
@@ -554,9 +597,10 @@ impl<'a> Shader<'a> {
             (
                 floor.mips[level].colour_at(wx, wy, floor.outside_rgb).map(u32::from),
                 PixelLabel::Floor,
+                SURFACE_FLOOR,
             )
         } else {
-            (self.sky, PixelLabel::Sky)
+            (self.sky, PixelLabel::Sky, SURFACE_SKY)
         }
     }
 }

@@ -200,7 +200,9 @@ fn plan(
             "--start-gate".into(),
             start_gate(&out_dir.join("run")).display().to_string(),
         ]);
-        specs.push(ChildSpec::new("sim", format!("sim-{}", r.id), args));
+        let mut sim = ChildSpec::new("sim", format!("sim-{}", r.id), args);
+        sim.nice = crate::supervisor_child::SIM_NICE;
+        specs.push(sim);
     }
     Ok(specs)
 }

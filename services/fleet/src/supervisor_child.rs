@@ -22,7 +22,15 @@ pub struct ChildSpec {
     pub zenoh_peer: bool,
     /// Public zenoh endpoints it listens on besides its loopback port (`--listen` of `run`).
     pub public_listen: Vec<String>,
+    /// Its scheduling niceness (0: as the supervisor's), set by starting it under `nice`.
+    pub nice: i32,
 }
+
+/// The niceness of the simulator drivers. They stand in for the world and its cameras, which on
+/// real robots run on hardware of their own: on a shared host they must not take the CPU the
+/// robots' services and the aggregator need (measured in BENCHMARKS.md: it halves the p99 from
+/// frame received to merged on 2 cores).
+pub const SIM_NICE: i32 = 10;
 
 impl ChildSpec {
     /// A spec; `--run-dir` and `--name` are added at spawn time.
@@ -33,6 +41,7 @@ impl ChildSpec {
             args,
             zenoh_peer: false,
             public_listen: Vec::new(),
+            nice: 0,
         }
     }
 
@@ -65,16 +74,48 @@ impl Child {
         let log = run_dir.join(format!("{}.log", spec.name));
         let ready = run_dir.join(format!("{}.ready", spec.name));
         let stderr = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-        let process = Command::new(exe)
-            .args(&spec.args)
-            .args(extra_args)
-            .args(["--run-dir", &run_dir.display().to_string(), "--name", &spec.name])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(stderr)
-            .process_group(0)
-            .spawn()
-            .with_context(|| format!("starting {} ({})", spec.name, exe.display()))?;
+        let mut argv: Vec<std::ffi::OsString> = vec![exe.into()];
+        argv.extend(spec.args.iter().chain(extra_args).map(Into::into));
+        argv.extend([
+            "--run-dir".into(),
+            run_dir.into(),
+            "--name".into(),
+            spec.name.as_str().into(),
+        ]);
+        let start =
+            |program: &std::ffi::OsStr, args: &[std::ffi::OsString]| -> Result<std::io::Result<std::process::Child>> {
+                let stderr = stderr
+                    .try_clone()
+                    .with_context(|| format!("opening {}", log.display()))?;
+                Ok(Command::new(program)
+                    .args(args)
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(stderr)
+                    .process_group(0)
+                    .spawn())
+            };
+        // `nice` execs the program: the pid (and process group) the supervisor signals is the
+        // child's own. Without `nice` on the host, the child runs at the normal priority.
+        let niced = if spec.nice == 0 {
+            None
+        } else {
+            let mut args: Vec<std::ffi::OsString> = vec!["-n".into(), spec.nice.to_string().into()];
+            args.extend(argv.iter().cloned());
+            match start("nice".as_ref(), &args)? {
+                Ok(process) => Some(process),
+                Err(e) => {
+                    tracing::warn!(child = spec.name, error = %e, "no `nice` here: started at the normal priority");
+                    None
+                }
+            }
+        };
+        let process = match niced {
+            Some(process) => process,
+            None => {
+                start(&argv[0], &argv[1..])?.with_context(|| format!("starting {} ({})", spec.name, exe.display()))?
+            }
+        };
         Ok(Self {
             spec,
             process,

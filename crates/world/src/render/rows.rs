@@ -32,6 +32,7 @@ impl Rows<'_> {
         let sub = (r.settings.supersampling.max(1) * r.settings.supersampling.max(1)) as usize;
         // Average of `sub` samples as a multiply: (sum * 2^16/sub + 2^15) >> 16.
         let recip_q16 = (65536 + sub as u32 / 2) / sub as u32;
+        let adaptive = r.settings.adaptive && sub == 4;
         let (noise, response) = (&r.noise_levels, r.response.as_ref());
         let first_row = rows.start;
         for v in rows {
@@ -48,7 +49,12 @@ impl Rows<'_> {
                     }
                     KIND_MASK => (Some(MASK_RGB.map(u32::from)), PixelLabel::SelfMask),
                     _ => {
-                        let pixel = self.shader.pixel(&r.rays[ray_index..ray_index + sub], recip_q16);
+                        let rays = &r.rays[ray_index..ray_index + sub];
+                        let pixel = if adaptive {
+                            self.shader.pixel_adaptive(rays)
+                        } else {
+                            self.shader.pixel(rays, recip_q16)
+                        };
                         ray_index += sub;
                         (Some(pixel.0), pixel.1)
                     }
@@ -112,5 +118,57 @@ mod tests {
             frames[0] == frames[1] && frames[0] == frames[2],
             "the thread count changed the frame"
         );
+    }
+
+    fn factory(adaptive: bool) -> Simulation {
+        let text = include_str!("../../../../scenarios/factory.toml");
+        let mut scenario = parse_scenario(text, "factory.toml").expect("scenario");
+        assert_eq!(scenario.robots[0].camera.supersampling, 2);
+        scenario.robots[0].camera.adaptive_supersampling = adaptive;
+        Simulation::new(scenario)
+    }
+
+    fn draw(sim: &mut Simulation, k: u64, threads: usize) -> (Vec<u8>, Vec<u8>) {
+        let pose = sim.true_pose(0, k);
+        let seed = crate::render::frame_noise_seed(sim.scenario.run.seed, 0, k);
+        let g = sim.robots[0].camera().geometry;
+        let (mut frame, mut labels) = (vec![0u8; g.packed_frame_bytes()], vec![0u8; g.pixel_count()]);
+        sim.robots[0]
+            .renderer
+            .render_with_threads(
+                &sim.world,
+                pose,
+                seed,
+                &mut frame,
+                g.packed_stride_bytes(),
+                Some(&mut labels),
+                threads,
+            )
+            .expect("render");
+        (frame, labels)
+    }
+
+    #[test]
+    fn adaptive_supersampling_is_deterministic_and_close_to_all_four_samples() {
+        let (mut full, mut adaptive) = (factory(false), factory(true));
+        for k in [3, full.frame_count / 2] {
+            let a = draw(&mut adaptive, k, 4);
+            assert!(
+                a == draw(&mut adaptive, k, 1),
+                "frame {k}: not the same on 1 and 4 threads"
+            );
+            let f = draw(&mut full, k, 4);
+            let diff: Vec<u64> = a.0.iter().zip(&f.0).map(|(x, y)| u64::from(x.abs_diff(*y))).collect();
+            let mean = diff.iter().sum::<u64>() as f64 / diff.len() as f64;
+            let labels_agree = a.1.iter().zip(&f.1).filter(|(x, y)| x == y).count() as f64 / a.1.len() as f64;
+            // Inside one surface two samples of four differ only by texture detail; at edges
+            // all four are shaded, so the frames differ by little on average and labels agree.
+            assert!(mean < 1.0, "frame {k}: mean difference {mean:.3} levels");
+            assert!(labels_agree > 0.995, "frame {k}: labels agree on {labels_agree:.4}");
+            assert!(
+                a.0 != f.0,
+                "frame {k}: adaptive drew exactly the full frame (was it used?)"
+            );
+        }
     }
 }
