@@ -86,6 +86,24 @@ fn benches(c: &mut Criterion) {
             })
         });
     }
+    // What the YUYV frame holds, as packed RGB8: the YUYV figure's cost less the conversion
+    // (its chroma sharing moves colours across bins, and with them the filters' work).
+    let yuyv_stride = omnicam::PixelFormat::Yuyv.row_bytes(g.width_px);
+    let yuyv = omnicam::pixel::from_rgb8(
+        &frames[1].0,
+        g.width_px,
+        g.height_px,
+        omnicam::PixelFormat::Yuyv,
+        yuyv_stride,
+    );
+    let held = omnicam::pixel::to_rgb8(&yuyv, g.width_px, g.height_px, omnicam::PixelFormat::Yuyv, yuyv_stride);
+    c.bench_function("scanner_1024x768_table1/rgb8_of_yuyv", |b| {
+        b.iter(|| {
+            scanner
+                .scan(black_box(&held), &classifier, &model, &mut radii, &mut scan)
+                .expect("scan")
+        })
+    });
     // The same scan with every other colour space's classifier (a 2^18-entry RGB table).
     for space in [ColourSpace::Chromaticity, ColourSpace::Hsv, ColourSpace::C1c2c3] {
         let mut h = ColourHistogram::with_layout(ColourLayout {
