@@ -83,7 +83,9 @@ impl PixelFormat {
     }
 }
 
-/// ITU-R BT.601 limited range (Y 16–235, U/V 16–240) to RGB8, in integers.
+/// ITU-R BT.601 limited range (Y 16–235, U/V 16–240) to RGB8, in integers. Inlined: the
+/// scanner calls it per YUYV sample from another crate.
+#[inline]
 pub fn yuv_to_rgb(y: u8, u: u8, v: u8) -> (u8, u8, u8) {
     let c = 298 * (i32::from(y) - 16);
     let (d, e) = (i32::from(u) - 128, i32::from(v) - 128);
