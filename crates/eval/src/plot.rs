@@ -4,7 +4,7 @@
 
 use image::RgbImage;
 use plotters::coord::Shift;
-use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
+use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::prelude::*;
 use std::ops::Range;
 use std::sync::OnceLock;
@@ -120,6 +120,59 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
 /// Where a line plot's legend goes: the corner its data leaves emptiest.
 pub use plotters::chart::SeriesLabelPosition as LegendAt;
 
+/// A white canvas with the title, the axes, their titles and tick labels.
+fn framed_chart<'a, DB, X, Y>(
+    root: &'a DrawingArea<DB, Shift>,
+    labels: Labels<'_>,
+    x: X,
+    y: Y,
+) -> Result<ChartContext<'a, DB, Cartesian2d<X::CoordDescType, Y::CoordDescType>>, String>
+where
+    DB: DrawingBackend + 'a,
+    X: AsRangedCoord,
+    Y: AsRangedCoord,
+    X::CoordDescType: ValueFormatter<X::Value>,
+    Y::CoordDescType: ValueFormatter<Y::Value>,
+{
+    text(root.fill(&WHITE))?;
+    let mut chart = text(
+        ChartBuilder::on(root)
+            .caption(labels.title, ("sans-serif", 22))
+            .margin(14)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x, y),
+    )?;
+    text(
+        chart
+            .configure_mesh()
+            .x_desc(labels.x)
+            .y_desc(labels.y)
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 16))
+            .draw(),
+    )?;
+    Ok(chart)
+}
+
+/// The legend box of the series drawn so far.
+fn draw_legend<'a, DB, X, Y>(chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>, at: LegendAt) -> Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged,
+    Y: Ranged,
+{
+    text(
+        chart
+            .configure_series_labels()
+            .position(at)
+            .background_style(WHITE.mix(0.88))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw(),
+    )
+}
+
 /// Lines, one colour and legend entry per series. `y_range`: `None` for the data's.
 pub fn lines(
     labels: Labels<'_>,
@@ -166,24 +219,7 @@ where
     X: AsRangedCoord<Value = f64>,
     X::CoordDescType: ValueFormatter<f64>,
 {
-    text(root.fill(&WHITE))?;
-    let mut chart = text(
-        ChartBuilder::on(root)
-            .caption(labels.title, ("sans-serif", 22))
-            .margin(14)
-            .x_label_area_size(50)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x, y),
-    )?;
-    text(
-        chart
-            .configure_mesh()
-            .x_desc(labels.x)
-            .y_desc(labels.y)
-            .label_style(("sans-serif", 14))
-            .axis_desc_style(("sans-serif", 16))
-            .draw(),
-    )?;
+    let mut chart = framed_chart(root, labels, x, y)?;
     for (i, (name, points)) in series.iter().enumerate() {
         let colour = PALETTE[i % PALETTE.len()];
         text(chart.draw_series(LineSeries::new(points.iter().copied(), colour.stroke_width(2))))?
@@ -191,15 +227,7 @@ where
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], colour.stroke_width(3)));
     }
     if !series.is_empty() {
-        text(
-            chart
-                .configure_series_labels()
-                .position(legend)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .draw(),
-        )?;
+        draw_legend(&mut chart, legend)?;
     }
     Ok(())
 }
@@ -216,24 +244,7 @@ pub fn histogram(labels: Labels<'_>, values: &[f64], lo: f64, hi: f64, bin_width
     let max = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
     let legend = format!("{inside} of {} within [{lo}, {hi}), bins of {bin_width}", values.len());
     canvas(labels.title, |root| {
-        text(root.fill(&WHITE))?;
-        let mut chart = text(
-            ChartBuilder::on(root)
-                .caption(labels.title, ("sans-serif", 22))
-                .margin(14)
-                .x_label_area_size(50)
-                .y_label_area_size(70)
-                .build_cartesian_2d(lo..hi, 0.0..max * 1.08),
-        )?;
-        text(
-            chart
-                .configure_mesh()
-                .x_desc(labels.x)
-                .y_desc(labels.y)
-                .label_style(("sans-serif", 14))
-                .axis_desc_style(("sans-serif", 16))
-                .draw(),
-        )?;
+        let mut chart = framed_chart(root, labels, lo..hi, 0.0..max * 1.08)?;
         let colour = PALETTE[0];
         let bars = counts.iter().enumerate().map(|(i, &c)| {
             let x0 = lo + i as f64 * bin_width;
@@ -242,15 +253,7 @@ pub fn histogram(labels: Labels<'_>, values: &[f64], lo: f64, hi: f64, bin_width
         text(chart.draw_series(bars))?
             .label(legend.as_str())
             .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 14, y + 6)], colour.filled()));
-        text(
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .draw(),
-        )
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
     })
 }
 
@@ -288,24 +291,7 @@ pub fn heatmap(
     let mut keys: Vec<u64> = [1, 10, 100, 1000, 10_000].into_iter().filter(|k| *k < max).collect();
     keys.push(max);
     canvas(labels.title, |root| {
-        text(root.fill(&WHITE))?;
-        let mut chart = text(
-            ChartBuilder::on(root)
-                .caption(labels.title, ("sans-serif", 22))
-                .margin(14)
-                .x_label_area_size(50)
-                .y_label_area_size(70)
-                .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1),
-        )?;
-        text(
-            chart
-                .configure_mesh()
-                .x_desc(labels.x)
-                .y_desc(labels.y)
-                .label_style(("sans-serif", 14))
-                .axis_desc_style(("sans-serif", 16))
-                .draw(),
-        )?;
+        let mut chart = framed_chart(root, labels, x_range.0..x_range.1, y_range.0..y_range.1)?;
         let cells = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j))).filter_map(|(i, j)| {
             let c = counts[j * nx + i];
             let x0 = x_range.0 + i as f64 * cell.0;
@@ -320,15 +306,7 @@ pub fn heatmap(
                 .label(name)
                 .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 14, y + 6)], colour.filled()));
         }
-        text(
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.9))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .draw(),
-        )
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
     })
 }
 
