@@ -120,13 +120,16 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
 /// Where a line plot's legend goes: the corner its data leaves emptiest.
 pub use plotters::chart::SeriesLabelPosition as LegendAt;
 
+/// A chart on `DB` with x and y coordinates `X`, `Y`.
+type Chart<'a, DB, X, Y> = ChartContext<'a, DB, Cartesian2d<X, Y>>;
+
 /// A white canvas with the title, the axes, their titles and tick labels.
 fn framed_chart<'a, DB, X, Y>(
     root: &'a DrawingArea<DB, Shift>,
     labels: Labels<'_>,
     x: X,
     y: Y,
-) -> Result<ChartContext<'a, DB, Cartesian2d<X::CoordDescType, Y::CoordDescType>>, String>
+) -> Result<Chart<'a, DB, X::CoordDescType, Y::CoordDescType>, String>
 where
     DB: DrawingBackend + 'a,
     X: AsRangedCoord,
@@ -156,7 +159,7 @@ where
 }
 
 /// The legend box of the series drawn so far.
-fn draw_legend<'a, DB, X, Y>(chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>, at: LegendAt) -> Result<(), String>
+fn draw_legend<'a, DB, X, Y>(chart: &mut Chart<'a, DB, X, Y>, at: LegendAt) -> Result<(), String>
 where
     DB: DrawingBackend + 'a,
     X: Ranged,
