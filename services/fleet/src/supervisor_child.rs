@@ -28,8 +28,8 @@ pub struct ChildSpec {
 
 /// The niceness of the simulator drivers. They stand in for the world and its cameras, which on
 /// real robots run on hardware of their own: on a shared host they must not take the CPU the
-/// robots' services and the aggregator need (measured in BENCHMARKS.md: it halves the p99 from
-/// frame received to merged on 2 cores).
+/// robots' services and the aggregator need (BENCHMARKS.md: on 2 cores the p99 from frame
+/// received to merged went from 30 to 15–21 ms in the default fleet at 10 Hz).
 pub const SIM_NICE: i32 = 10;
 
 impl ChildSpec {
