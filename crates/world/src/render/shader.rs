@@ -10,6 +10,34 @@ const SURFACE_FLOOR: u32 = u32::MAX - 1;
 /// The surface of a ray that meets nothing.
 const SURFACE_SKY: u32 = u32::MAX;
 
+/// 2^16 / 4, for [`mean_of`] four samples.
+const RECIP_Q16_OF_4: u32 = 16384;
+
+/// The pixel of `count` shaded samples: the mean colour (`recip_q16` is 2^16 / `count`) and
+/// the majority label (floor if most samples meet the floor, else the last other label).
+#[inline(always)]
+fn mean_of(
+    samples: impl Iterator<Item = ([u32; 3], PixelLabel)>,
+    count: usize,
+    recip_q16: u32,
+) -> ([u32; 3], PixelLabel) {
+    let (mut acc, mut floor_count, mut other) = ([0u32; 3], 0, PixelLabel::Obstacle);
+    for (c, l) in samples {
+        acc = [acc[0] + c[0], acc[1] + c[1], acc[2] + c[2]];
+        if l == PixelLabel::Floor {
+            floor_count += 1;
+        } else {
+            other = l;
+        }
+    }
+    let label = if 2 * floor_count > count {
+        PixelLabel::Floor
+    } else {
+        other
+    };
+    (acc.map(|c| (c * recip_q16 + 32768) >> 16), label)
+}
+
 /// The per-frame state of shading one ray: the camera pose, the world and the frame's cast.
 #[derive(Clone, Copy)]
 pub(super) struct Shader<'a> {
@@ -50,31 +78,15 @@ impl<'a> Shader<'a> {
         }
     }
 
-    /// Colour and label of one scene pixel from its sub-pixel rays: the mean colour (`recip_q16`
-    /// is 2^16 / the ray count) and the majority label (floor if most rays meet the floor).
+    /// Colour and label of one scene pixel from its sub-pixel rays ([`mean_of`] them).
     #[inline(always)]
     pub(super) fn pixel(self, rays: &[PixelRay], recip_q16: u32) -> ([u32; 3], PixelLabel) {
-        let (mut acc, mut floor_count, mut other) = ([0u32; 3], 0, PixelLabel::Obstacle);
-        for ray in rays {
-            let (c, l) = self.shade(ray);
-            acc = [acc[0] + c[0], acc[1] + c[1], acc[2] + c[2]];
-            if l == PixelLabel::Floor {
-                floor_count += 1;
-            } else {
-                other = l;
-            }
-        }
-        let label = if 2 * floor_count > rays.len() {
-            PixelLabel::Floor
-        } else {
-            other
-        };
-        (acc.map(|c| (c * recip_q16 + 32768) >> 16), label)
+        mean_of(rays.iter().map(|ray| self.shade(ray)), rays.len(), recip_q16)
     }
 
     /// A 2×2 pixel (`rays` in row order) shaded adaptively: the diagonal pair (0 and 3) first;
-    /// where both meet the same surface the pixel is their mean, else all four are shaded, as
-    /// [`Shader::pixel`] does.
+    /// where both meet the same surface the pixel is their mean, else all four are shaded and
+    /// combined as [`Shader::pixel`] does.
     #[inline(always)]
     pub(super) fn pixel_adaptive(self, rays: &[PixelRay]) -> ([u32; 3], PixelLabel) {
         let (c0, l0, s0) = self.shade_surface(&rays[0]);
@@ -82,16 +94,8 @@ impl<'a> Shader<'a> {
         if s0 == s3 {
             return (std::array::from_fn(|i| (c0[i] + c3[i] + 1) >> 1), l0);
         }
-        let (c1, l1) = self.shade(&rays[1]);
-        let (c2, l2) = self.shade(&rays[2]);
-        let floor = [l0, l1, l2, l3].iter().filter(|l| **l == PixelLabel::Floor).count();
-        let other = [l3, l2, l1, l0].into_iter().find(|l| *l != PixelLabel::Floor);
-        let label = if floor > 2 {
-            PixelLabel::Floor
-        } else {
-            other.unwrap_or(PixelLabel::Floor)
-        };
-        (std::array::from_fn(|i| (c0[i] + c1[i] + c2[i] + c3[i] + 2) >> 2), label)
+        let samples = [(c0, l0), self.shade(&rays[1]), self.shade(&rays[2]), (c3, l3)];
+        mean_of(samples.into_iter(), 4, RECIP_Q16_OF_4)
     }
 
     /// Colour and label of one sub-pixel ray: the first obstacle face or top it meets in its
