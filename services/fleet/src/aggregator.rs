@@ -236,12 +236,11 @@ impl Aggregator {
 
     fn on_scan(&mut self, key: &str, scan: &RangeScan, timing: Option<transport::reliable::Timing>) {
         let robot = robot_of_key(key);
-        let cost = Instant::now();
         let e = match self.state.merge(robot, scan, crate::now_ns()) {
             Ok(_) => {
                 self.report.scans_merged += 1;
                 let now = crate::now_ns();
-                self.record_merge(robot, scan, timing, now, cost.elapsed().as_nanos() as u64);
+                self.record_merge(robot, scan, timing, now);
                 if let Some(t) = timing {
                     let (published, received) = self.stages_ns.entry(robot.to_owned()).or_default();
                     if published.len() < crate::ranger_service::MAX_STAGE_SAMPLES {
@@ -300,11 +299,17 @@ impl Aggregator {
         scan: &RangeScan,
         timing: Option<transport::reliable::Timing>,
         merged_ns: u64,
-        merge_cost_ns: u64,
     ) {
         let Some(merges) = &mut self.merges else {
             return;
         };
+        // The cost the merge itself recorded (the report's figures come from the same list).
+        let merge_cost_ns = self
+            .state
+            .tracks
+            .get(&scan.robot_id)
+            .and_then(|t| t.merge_cost_ns.last().copied())
+            .unwrap_or(0);
         let row = MergeRow {
             robot_id: robot.to_owned(),
             frame_seq: scan.frame_seq,
