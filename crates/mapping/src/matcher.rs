@@ -139,7 +139,7 @@ pub enum MatchOutcome {
 }
 
 /// The matcher's map: a likelihood field and a hash grid of mean map points.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ScanMatcher {
     /// Parameters.
     pub config: MatcherConfig,
@@ -189,24 +189,32 @@ impl ScanMatcher {
         let two_sigma2 = 2.0 * self.config.likelihood_sigma_m.powi(2);
         let span = (2 * cells + 1) as usize;
         let (mut along_x, mut along_y) = (vec![0.0; span], vec![0.0; span]);
+        let mut row = vec![0.0f32; span];
         for &(x, y) in &world {
             let (cx, cy) = self.likelihood.cell_of(x, y);
-            // The Gaussian is separable: one exp per column and per row, not per cell.
-            for (k, d) in (-cells..=cells).enumerate() {
-                let (px, py) = self.likelihood.centre(cx + d, cy + d);
-                along_x[k] = (-(px - x).powi(2) / two_sigma2).exp();
-                along_y[k] = (-(py - y).powi(2) / two_sigma2).exp();
+            let (x_first, y_first) = self.likelihood.centre(cx - cells, cy - cells);
+            // The Gaussian is separable: one factor per column and per row, not per cell.
+            gaussian_steps(x_first - x, self.likelihood.cell_m, two_sigma2, &mut along_x);
+            gaussian_steps(y_first - y, self.likelihood.cell_m, two_sigma2, &mut along_y);
+            // The columns inside the raster (it was grown to hold every point's reach).
+            let first_col = (cx - cells).max(0);
+            let last_col = (cx + cells).min(self.likelihood.width as i64 - 1);
+            if first_col > last_col {
+                continue;
             }
+            let skip = (first_col - (cx - cells)) as usize;
+            let len = (last_col - first_col + 1) as usize;
             for (ky, dy) in (-cells..=cells).enumerate() {
                 let row_y = cy + dy;
                 if row_y < 0 || row_y as usize >= self.likelihood.height {
                     continue;
                 }
-                for (kx, dx) in (-cells..=cells).enumerate() {
-                    if let Some(i) = self.likelihood.index(cx + dx, row_y) {
-                        let v = (along_x[kx] * along_y[ky]) as f32;
-                        self.likelihood.cells[i] = self.likelihood.cells[i].max(v);
-                    }
+                for (r, &ax) in row.iter_mut().zip(&along_x[skip..skip + len]) {
+                    *r = (ax * along_y[ky]) as f32;
+                }
+                let start = row_y as usize * self.likelihood.width + first_col as usize;
+                for (cell, &v) in self.likelihood.cells[start..start + len].iter_mut().zip(&row) {
+                    *cell = cell.max(v);
                 }
             }
             let (px, py) = self.points.cell_of(x, y);
@@ -262,6 +270,8 @@ impl ScanMatcher {
         let mut best = (f64::NEG_INFINITY, *seed);
         let mut rotated: Vec<(f64, f64, f64)> = Vec::with_capacity(scan.len());
         let mut floored: Vec<(i64, i64, f64)> = Vec::with_capacity(scan.len());
+        let mut indexed = Indexed::default();
+        let mut sums = vec![0.0; (2 * n_xy + 1).max(0) as usize];
         for k in -n_yaw..=n_yaw {
             let yaw = seed.yaw_rad + k as f64 * c.search_yaw_step_rad;
             let base = Pose2::new(seed.x_m, seed.y_m, yaw);
@@ -276,15 +286,22 @@ impl ScanMatcher {
             let whole_step = (step_cells.fract() == 0.0).then_some(step_cells as i64);
             floored.clear();
             floored.extend(rotated.iter().map(|&(x, y, w)| (x.floor() as i64, y.floor() as i64, w)));
+            // Where every shifted point stays inside the field (the usual case), each is one
+            // cell index plus the shift's: no bounds to check per point and shift.
+            let linear = whole_step.and_then(|s| linear_cells(l, &floored, n_xy * s, &mut indexed));
             for iy in -n_xy..=n_xy {
+                if let (Some(s), Some(())) = (whole_step, linear) {
+                    row_sums(l, &indexed, iy * s * l.width as i64 - n_xy * s, s, &mut sums);
+                }
                 for ix in -n_xy..=n_xy {
                     let (ox, oy) = (ix as f64 * step_cells, iy as f64 * step_cells);
-                    let sum: f64 = match whole_step {
-                        Some(s) => floored
+                    let sum: f64 = match (whole_step, linear) {
+                        (Some(_), Some(())) => sums[(ix + n_xy) as usize],
+                        (Some(s), None) => floored
                             .iter()
                             .map(|&(x, y, w)| w * f64::from(l.get(x + ix * s, y + iy * s)))
                             .sum(),
-                        None => rotated
+                        (None, _) => rotated
                             .iter()
                             .map(|&(x, y, w)| w * f64::from(l.get((x + ox).floor() as i64, (y + oy).floor() as i64)))
                             .sum(),
@@ -453,6 +470,74 @@ impl ScanMatcher {
     }
 }
 
+/// A heading's points as cell indices less the smallest (`min`): a shift by `d` cells is the
+/// slice of the field from `min + d`.
+#[derive(Default)]
+struct Indexed {
+    points: Vec<(u32, f64)>,
+    min: i64,
+}
+
+/// Fills `out` if every point of `floored`, shifted by up to `reach_cells` along x and y, is
+/// inside the field; `None` otherwise (the caller checks bounds per point).
+fn linear_cells(l: &Raster<f32>, floored: &[(i64, i64, f64)], reach_cells: i64, out: &mut Indexed) -> Option<()> {
+    let (w, h) = (l.width as i64, l.height as i64);
+    let inside = floored
+        .iter()
+        .all(|&(x, y, _)| x - reach_cells >= 0 && y - reach_cells >= 0 && x + reach_cells < w && y + reach_cells < h);
+    if !inside {
+        return None;
+    }
+    out.min = floored.iter().map(|&(x, y, _)| y * w + x).min()?;
+    out.points.clear();
+    out.points
+        .extend(floored.iter().map(|&(x, y, wt)| ((y * w + x - out.min) as u32, wt)));
+    Some(())
+}
+
+/// The weighted likelihood sums of one row of shifts: `sums[j]` for the shift by
+/// `first_shift + j·step` cells, each summed in point order (as one shift at a time would),
+/// all of the row in one pass over the points (independent sums: no wait on one add chain).
+fn row_sums(l: &Raster<f32>, indexed: &Indexed, first_shift: i64, step: i64, sums: &mut [f64]) {
+    // Inside by `linear_cells`: every shifted point is a cell of the field.
+    let cells = &l.cells[(indexed.min + first_shift) as usize..];
+    let step = step as usize;
+    let mut chunks = sums.chunks_exact_mut(4);
+    let mut first = 0;
+    for chunk in chunks.by_ref() {
+        let mut acc = [0.0f64; 4];
+        for &(i, w) in &indexed.points {
+            let at = i as usize + first * step;
+            for (j, a) in acc.iter_mut().enumerate() {
+                *a += w * f64::from(cells[at + j * step]);
+            }
+        }
+        chunk.copy_from_slice(&acc);
+        first += 4;
+    }
+    for (j, sum) in chunks.into_remainder().iter_mut().enumerate() {
+        let at = (first + j) * step;
+        *sum = indexed
+            .points
+            .iter()
+            .map(|&(i, w)| w * f64::from(cells[i as usize + at]))
+            .sum();
+    }
+}
+
+/// `out[k]` = exp(−(d0 + k·step)² / two_sigma2): the Gaussian at evenly spaced offsets, by
+/// the recurrence g(k+1) = g(k) · r(k), r(k+1) = r(k) · q (three exps, not one per offset).
+fn gaussian_steps(d0: f64, step: f64, two_sigma2: f64, out: &mut [f64]) {
+    let mut g = (-(d0 * d0) / two_sigma2).exp();
+    let mut r = (-(2.0 * d0 * step + step * step) / two_sigma2).exp();
+    let q = (-(2.0 * step * step) / two_sigma2).exp();
+    for v in out.iter_mut() {
+        *v = g;
+        g *= r;
+        r *= q;
+    }
+}
+
 fn bounds(points: &[(f64, f64)]) -> Option<(f64, f64, f64, f64)> {
     let first = points.first()?;
     Some(points.iter().fold((first.0, first.1, first.0, first.1), |b, &(x, y)| {
@@ -461,100 +546,4 @@ fn bounds(points: &[(f64, f64)]) -> Option<(f64, f64, f64, f64)> {
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
-    use super::*;
-
-    /// Points on the walls of an L-shaped room seen from `pose`, every 2 cm.
-    pub(crate) fn room_scan(pose: &Pose2) -> Vec<WeightedPoint> {
-        let walls: [((f64, f64), (f64, f64)); 6] = [
-            ((-2.0, -1.5), (3.0, -1.5)),
-            ((3.0, -1.5), (3.0, 2.0)),
-            ((3.0, 2.0), (0.5, 2.0)),
-            ((0.5, 2.0), (0.5, 1.0)),
-            ((0.5, 1.0), (-2.0, 1.0)),
-            ((-2.0, 1.0), (-2.0, -1.5)),
-        ];
-        let inv = pose.inverse();
-        let mut out = Vec::new();
-        for ((x0, y0), (x1, y1)) in walls {
-            let n = ((x1 - x0).hypot(y1 - y0) / 0.02) as usize;
-            for i in 0..n {
-                let t = i as f64 / n as f64;
-                let (x, y) = inv.apply(x0 + (x1 - x0) * t, y0 + (y1 - y0) * t);
-                out.push(WeightedPoint {
-                    x_m: x,
-                    y_m: y,
-                    weight: 1.0,
-                });
-            }
-        }
-        out
-    }
-
-    #[test]
-    fn recovers_a_known_offset_and_refuses_a_hopeless_seed() {
-        let mut matcher = ScanMatcher::new(MatcherConfig::default());
-        let first = Pose2::new(0.0, 0.0, 0.0);
-        matcher.add(&first, &room_scan(&first));
-        let truth = Pose2::new(0.3, -0.2, 10f64.to_radians());
-        let scan = room_scan(&truth);
-        match matcher.match_scan(&first, &scan) {
-            MatchOutcome::Matched {
-                pose,
-                inlier_fraction,
-                information,
-            } => {
-                // Corners pin every direction.
-                assert!(
-                    information[0][0] > 10.0 && information[1][1] > 10.0 && information[2][2] > 10.0,
-                    "{information:?}"
-                );
-                assert!(
-                    (pose.x_m - truth.x_m).abs() < 0.02 && (pose.y_m - truth.y_m).abs() < 0.02,
-                    "{pose:?}"
-                );
-                assert!((pose.yaw_rad - truth.yaw_rad).abs() < 0.5f64.to_radians(), "{pose:?}");
-                assert!(inlier_fraction > 0.9);
-            }
-            other => panic!("expected a match, got {other:?}"),
-        }
-        let hopeless = Pose2::new(2.0, 1.5, 1.2);
-        assert!(matches!(
-            matcher.match_scan(&hopeless, &scan),
-            MatchOutcome::Poor { .. }
-        ));
-        assert!(matches!(
-            matcher.match_scan(&first, &scan[..5]),
-            MatchOutcome::TooFewPoints(5)
-        ));
-        assert!(matches!(
-            ScanMatcher::new(MatcherConfig::default()).match_scan(&first, &scan),
-            MatchOutcome::NoMap
-        ));
-    }
-
-    /// A wall at `y_m` from x = -3 m, `n` points `step_m` apart, each of `weight`.
-    pub(crate) fn wall(y_m: f64, n: u32, step_m: f64, weight: f64) -> impl Iterator<Item = WeightedPoint> {
-        (0..n).map(move |i| WeightedPoint {
-            x_m: -3.0 + step_m * f64::from(i),
-            y_m,
-            weight,
-        })
-    }
-
-    #[test]
-    fn a_corridor_match_carries_information_across_the_walls_and_almost_none_along_them() {
-        let corridor: Vec<WeightedPoint> = wall(0.8, 120, 0.05, 400.0)
-            .chain(wall(-0.8, 120, 0.05, 400.0))
-            .collect();
-        let mut matcher = ScanMatcher::new(MatcherConfig::fusing(RangeSensor::Omnicam));
-        let pose = Pose2::new(0.0, 0.0, 0.0);
-        matcher.add(&pose, &corridor);
-        let MatchOutcome::Matched { information, .. } = matcher.match_scan(&pose, &corridor) else {
-            panic!("expected a match");
-        };
-        assert!(information[1][1] > 1e5, "across: {information:?}");
-        assert!(information[0][0] < 1e-3 * information[1][1], "along: {information:?}");
-        assert!(information[2][2] > 1e4, "heading: {information:?}");
-    }
-}
+pub(crate) mod tests;
