@@ -11,6 +11,7 @@ use crate::localise::{MatchCounts, ScanLocaliser};
 use crate::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
 use crate::pose_filter::{Mat3, OdometryNoise, PoseFilter, inverse};
 use crate::pose_graph::{Edge, Kernel, PoseGraph};
+use crate::shared_reference::ReferenceSnapshot;
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -287,9 +288,10 @@ impl GraphLocaliser {
     /// The closure search for the submaps closed since the last job, with a snapshot of the
     /// graph and the scans — or `None` if there is nothing to search or a job is out (its
     /// result not yet applied). `reference`: the other robots' scans, for closures where the
-    /// robot re-enters their map (copied into the job). Run it anywhere ([`ClosureJob::run`]),
+    /// robot re-enters their map (asked for only when a job starts; the job builds the map on
+    /// its own thread, see [`crate::SharedReference`]). Run it anywhere ([`ClosureJob::run`]),
     /// then [`Self::apply`] its result.
-    pub fn closure_job(&mut self, reference: Option<&ScanMatcher>) -> Option<ClosureJob> {
+    pub fn closure_job(&mut self, reference: impl FnOnce() -> Option<ReferenceSnapshot>) -> Option<ClosureJob> {
         if self.job_out || self.pending.is_empty() {
             return None;
         }
@@ -331,7 +333,7 @@ impl GraphLocaliser {
             graph: self.graph.clone(),
             world: self.world,
             closing,
-            reference: reference.filter(|r| !r.is_empty()).cloned(),
+            reference: reference().filter(|r| !r.is_empty()),
             scans: (self.scans.iter().zip(node_of_scan))
                 .map(|(s, node)| (s.pose, Arc::clone(&s.points), node))
                 .collect(),
@@ -365,6 +367,7 @@ impl GraphLocaliser {
             front_map,
             snapshot_scans,
             snapshot_edges,
+            ..
         } = result;
         self.closures.tried += counts.tried;
         self.closures.accepted += counts.accepted;
@@ -414,7 +417,9 @@ impl GraphLocaliser {
         reference: Option<&ScanMatcher>,
     ) -> (Pose2, bool) {
         let pose = self.localise(odometry, points);
-        let moved = self.closure_job(reference).is_some_and(|job| self.apply(job.run()));
+        let moved = self
+            .closure_job(|| reference.map(ReferenceSnapshot::of))
+            .is_some_and(|job| self.apply(job.run()));
         (self.scans.last().map_or(pose, |s| s.pose), moved)
     }
 }

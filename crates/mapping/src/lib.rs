@@ -12,6 +12,7 @@ pub mod pose_filter;
 pub mod pose_graph;
 pub mod raster;
 pub mod scan;
+pub mod shared_reference;
 pub mod structure;
 pub mod trajectory;
 
@@ -23,4 +24,5 @@ pub use matcher::{MatchOutcome, MatcherConfig, ScanMatcher};
 pub use metrics::{MapMetrics, TrajectoryMetrics, map_metrics, trajectory_metrics};
 pub use pose_filter::{OdometryNoise, PoseFilter};
 pub use scan::{LASER_SIGMA_M, RangeSensor, ScanData, omnicam_sigma_m};
+pub use shared_reference::{BuiltReference, ReferenceSnapshot, SharedReference};
 pub use trajectory::{TrajectoryError, TrajectoryRow, parse_trajectory_csv, trajectory_csv};

@@ -9,8 +9,8 @@ use config::Localisation;
 use mapping::grid::{Beam, BeamKind, GridConfig};
 use mapping::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
 use mapping::{
-    ClosureCounts, GraphConfig, GraphLocaliser, MatchCounts, OccupancyGrid, OdometryNoise, RangeSensor, ScanData,
-    ScanLocaliser,
+    BuiltReference, ClosureCounts, GraphConfig, GraphLocaliser, MatchCounts, OccupancyGrid, OdometryNoise, RangeSensor,
+    ScanData, ScanLocaliser, SharedReference,
 };
 use pose::Pose2;
 use proto::messages::{FLAG_HIT, FLAG_MAX};
@@ -54,6 +54,10 @@ pub struct Track {
     beams: Vec<Arc<[Beam]>>,
     /// The pose graph's closure search in progress.
     closure_job: Option<std::thread::JoinHandle<mapping::ClosureResult>>,
+    /// Laser robots' scans merged since this robot's last, for its matcher: added before its
+    /// next scan is localised (in the same order as when added at once), not on the laser
+    /// robot's merge.
+    pending_reference: Vec<(Pose2, Arc<Vec<WeightedPoint>>)>,
     /// Estimated poses, one per merged scan.
     pub estimate: Vec<Pose2>,
     /// The frame sequence number (`RangeScan::frame_seq`) of each merged scan.
@@ -68,7 +72,19 @@ pub struct Track {
     pub merge_cost_ns: Vec<u64>,
 }
 
+/// Laser scans waiting for one robot's matcher at most (5 s of a 10 Hz laser).
+const PENDING_REFERENCE_SCANS: usize = 50;
+
 impl Track {
+    /// Adds the laser robots' scans merged since to this robot's matcher.
+    fn add_pending_reference(&mut self) {
+        if let Some(localiser) = self.localiser.as_mut() {
+            for (pose, points) in self.pending_reference.drain(..) {
+                localiser.add_reference(&pose, &points);
+            }
+        }
+    }
+
     /// Scan-matching outcomes so far (all zero unless localising by scan matching).
     pub fn match_counts(&self) -> MatchCounts {
         match &self.localiser {
@@ -98,7 +114,7 @@ pub struct AggregatorState {
     /// Every laser robot's scans at their estimated poses: the map a robot that joins starts
     /// matching against, and the map camera robots' closures are searched in
     /// (`cooperative_scan_matching`, `pose_graph`).
-    laser_reference: ScanMatcher,
+    laser_reference: SharedReference,
     /// Each robot's odometry noise model (robots not named: the default).
     odometry_noise: BTreeMap<String, OdometryNoise>,
     /// Per-robot tracks by id.
@@ -106,6 +122,8 @@ pub struct AggregatorState {
     dirty: BTreeSet<(i64, i64)>,
     reach_m: f64,
     redraw: Redraw,
+    /// A copy of the laser reference being built beside the merging.
+    reference_copy: Option<std::thread::JoinHandle<BuiltReference>>,
     /// The robots of the fleet configuration (`None`: any robot is merged).
     fleet_robots: Option<BTreeSet<String>>,
 }
@@ -139,12 +157,13 @@ impl AggregatorState {
             grid_config,
             matcher_config: MatcherConfig::default(),
             merged: OccupancyGrid::new(grid_config),
-            laser_reference: ScanMatcher::new(MatcherConfig::default()),
+            laser_reference: SharedReference::new(ScanMatcher::new(MatcherConfig::default())),
             odometry_noise: BTreeMap::new(),
             tracks: BTreeMap::new(),
             dirty: BTreeSet::new(),
             reach_m,
             redraw: Redraw::default(),
+            reference_copy: None,
             fleet_robots: None,
         }
     }
@@ -192,6 +211,7 @@ impl AggregatorState {
             Some(track) => track,
             None => self.new_track(&scan.robot_id, scan.sensor),
         };
+        track.add_pending_reference();
         let ScanData { beams, points } = scan_data(scan);
         let odometry = Pose2::from(scan.odometry_pose);
         let pose = match (localisation, &mut track.localiser) {
@@ -241,7 +261,10 @@ impl AggregatorState {
         };
         if let Some(job) = track.closure_job.take_if(|job| wait || job.is_finished()) {
             match job.join() {
-                Ok(result) => {
+                Ok(mut result) => {
+                    if let Some(built) = result.take_reference() {
+                        self.laser_reference.offer(built);
+                    }
                     if graph.apply(result) {
                         track.estimate.copy_from_slice(&graph.poses());
                         self.redraw.wanted = true;
@@ -251,9 +274,9 @@ impl AggregatorState {
             }
         }
         if track.closure_job.is_none() {
-            let reference = (track.sensor != SensorKind::Laser).then_some(&self.laser_reference);
-            if let Some(job) = graph.closure_job(reference) {
-                track.closure_job = Some(std::thread::spawn(move || job.run()));
+            let (laser, reference) = (track.sensor == SensorKind::Laser, &self.laser_reference);
+            if let Some(job) = graph.closure_job(|| (!laser).then(|| reference.snapshot())) {
+                track.closure_job = Some(crate::background::spawn(move || job.run()));
             }
         }
     }
@@ -324,11 +347,11 @@ impl AggregatorState {
                 Some(Localiser::Step(Box::new(ScanLocaliser::new(self.matcher_config, None))))
             }
             Localisation::CooperativeScanMatching => Some(Localiser::Step(Box::new(
-                ScanLocaliser::fusing(fused, noise, None).with_reference(&self.laser_reference),
+                ScanLocaliser::fusing(fused, noise, None).with_reference(&self.laser_reference.build_now()),
             ))),
             Localisation::PoseGraph => {
-                let reference = (!self.laser_reference.is_empty()).then_some(&self.laser_reference);
-                let graph = GraphLocaliser::new(fused, noise, GraphConfig::default(), None, reference);
+                let reference = (!self.laser_reference.is_empty()).then(|| self.laser_reference.build_now());
+                let graph = GraphLocaliser::new(fused, noise, GraphConfig::default(), None, reference.as_ref());
                 Some(Localiser::Graph(Box::new(graph)))
             }
             Localisation::GroundTruth | Localisation::Odometry => None,
@@ -339,6 +362,7 @@ impl AggregatorState {
             localiser,
             beams: Vec::new(),
             closure_job: None,
+            pending_reference: Vec::new(),
             estimate: Vec::new(),
             frame_seqs: Vec::new(),
             stamps_ns: Vec::new(),
@@ -351,9 +375,28 @@ impl AggregatorState {
     /// A laser robot's localised scan joins the reference every other robot (all of
     /// `self.tracks` while its own track is out) matches against.
     fn share_laser_scan(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
-        self.laser_reference.add(pose, points);
-        for localiser in self.tracks.values_mut().filter_map(|t| t.localiser.as_mut()) {
-            localiser.add_reference(pose, points);
+        let points = Arc::new(points.to_vec());
+        self.laser_reference.add(pose, Arc::clone(&points));
+        for track in self.tracks.values_mut().filter(|t| t.localiser.is_some()) {
+            track.pending_reference.push((*pose, Arc::clone(&points)));
+            if track.pending_reference.len() >= PENDING_REFERENCE_SCANS {
+                // A robot that has sent nothing for a while: its list stays short.
+                track.add_pending_reference();
+            }
+        }
+        self.refresh_reference_copy();
+    }
+
+    /// Takes a finished copy of the laser reference and starts the next if one is wanted.
+    fn refresh_reference_copy(&mut self) {
+        if let Some(copy) = self.reference_copy.take_if(|copy| copy.is_finished())
+            && let Ok(built) = copy.join()
+        {
+            self.laser_reference.offer(built);
+        }
+        if self.reference_copy.is_none() && self.laser_reference.wants_copy() {
+            let snapshot = self.laser_reference.snapshot();
+            self.reference_copy = Some(crate::background::spawn(move || snapshot.build()));
         }
     }
 

@@ -11,6 +11,7 @@
 
 pub mod admission;
 pub mod aggregator;
+pub mod background;
 pub mod convert;
 pub mod ranger;
 pub mod redraw;

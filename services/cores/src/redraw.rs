@@ -57,7 +57,7 @@ impl Redraw {
         if self.wanted && self.running.is_none() {
             self.wanted = false;
             let snapshot = snapshot();
-            self.running = Some(std::thread::spawn(move || draw(config, &snapshot)));
+            self.running = Some(crate::background::spawn(move || draw(config, &snapshot)));
         }
     }
 

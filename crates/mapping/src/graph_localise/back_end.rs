@@ -6,6 +6,7 @@ use super::{ClosureCounts, GraphConfig, scaled};
 use crate::matcher::{MatchOutcome, MatcherConfig, ScanMatcher, WeightedPoint};
 use crate::pose_filter::Mat3;
 use crate::pose_graph::{Edge, Kernel, PoseGraph};
+use crate::shared_reference::{BuiltReference, ReferenceSnapshot};
 use pose::Pose2;
 use std::sync::Arc;
 
@@ -59,7 +60,7 @@ pub struct ClosureJob {
     pub(super) graph: PoseGraph,
     pub(super) world: usize,
     pub(super) closing: Vec<Closing>,
-    pub(super) reference: Option<ScanMatcher>,
+    pub(super) reference: Option<ReferenceSnapshot>,
     /// Every scan: pose, points, its submap's origin node.
     pub(super) scans: Vec<(Pose2, Arc<Vec<WeightedPoint>>, usize)>,
     pub(super) config: GraphConfig,
@@ -85,8 +86,18 @@ pub struct ClosureResult {
     pub(super) counts: ClosureCounts,
     /// The front end's map rebuilt at the corrected poses, if any scan moved.
     pub(super) front_map: Option<ScanMatcher>,
+    /// The reference the search built (for [`crate::SharedReference::offer`]).
+    pub(super) reference: Option<BuiltReference>,
     pub(super) snapshot_scans: usize,
     pub(super) snapshot_edges: usize,
+}
+
+impl ClosureResult {
+    /// The reference map the search built, if it had one: offer it to the
+    /// [`crate::SharedReference`] it came from, so the next searches start from it.
+    pub fn take_reference(&mut self) -> Option<BuiltReference> {
+        self.reference.take()
+    }
 }
 
 impl ClosureJob {
@@ -104,6 +115,8 @@ impl ClosureJob {
             search,
             front_config,
         } = self;
+        // The reference is built here, on the search's thread, not on the merging one.
+        let reference = reference.map(ReferenceSnapshot::build);
         let before = graph.poses.clone();
         let snapshot_edges = graph.edges.len();
         let mut counts = ClosureCounts::default();
@@ -116,7 +129,7 @@ impl ClosureJob {
                 added |= add_closure(&mut graph, &mut counts, &config, *node_s, c.node, &outcome);
             }
             if let Some(reference) = &reference {
-                let outcome = verified_match(reference, &search, &origin_c, &c.sample, &config);
+                let outcome = verified_match(&reference.matcher, &search, &origin_c, &c.sample, &config);
                 added |= add_closure(&mut graph, &mut counts, &config, world, c.node, &outcome);
             }
         }
@@ -134,7 +147,9 @@ impl ClosureJob {
                 step.x_m.hypot(step.y_m) > 0.01 || step.yaw_rad.abs() > 0.2f64.to_radians()
             });
             if moved {
-                let mut map = reference.unwrap_or_else(|| ScanMatcher::new(front_config));
+                let mut map = reference
+                    .as_ref()
+                    .map_or_else(|| ScanMatcher::new(front_config), |r| (*r.matcher).clone());
                 for ((_, points, _), pose) in scans.iter().zip(&corrected) {
                     map.add(pose, points);
                 }
@@ -146,6 +161,7 @@ impl ClosureJob {
             before,
             counts,
             front_map,
+            reference,
             snapshot_scans: scans.len(),
             snapshot_edges,
         }

@@ -141,7 +141,7 @@ fn a_closure_result_applied_scans_later_corrects_as_much_as_one_applied_at_once(
             later.apply(job.run());
         }
         if running.is_none() {
-            running = later.closure_job(None).map(|job| (k, job));
+            running = later.closure_job(|| None).map(|job| (k, job));
         }
     }
     if let Some((_, job)) = running {
