@@ -20,6 +20,7 @@ pub mod map_files;
 pub mod merge_log;
 pub mod observe;
 pub mod outbox;
+mod periodic_sync;
 pub mod progress;
 pub mod ranger_service;
 pub mod replay;

@@ -15,7 +15,8 @@
 //! The count of every scan the robot ever published (`scans_published_total`) survives
 //! restarts too: it is what the robot side of a multi-host summary compares with merged.
 
-use crate::scan_log::{PeriodicSync, parse, record_of};
+use crate::periodic_sync::PeriodicSync;
+use crate::scan_log::{parse, record_of};
 use anyhow::{Context, Result, bail};
 use proto::RangeScan;
 use std::collections::VecDeque;

@@ -6,64 +6,24 @@
 //! length or checksum; the log is cut there and the rest is kept.
 //!
 //! Durability: each record is one `write` call straight after the merge, so a killed aggregator
-//! (SIGKILL, a panic) loses nothing the kernel has; `fdatasync` runs at most once a second and at
-//! shutdown, so a power cut loses at most the last second of records. Those scans are then
-//! still in the publishers' caches (`transport::reliable`) unless the publishers restarted too.
+//! (SIGKILL, a panic) loses nothing the kernel has; `fdatasync` runs at most once a second, on a
+//! thread beside the merging (`periodic_sync`), and at shutdown, so a power cut loses at most the
+//! last second of records. Those scans are then still in the publishers' caches
+//! (`transport::reliable`) unless the publishers restarted too.
 //!
 //! The log is the only snapshot: replaying it re-runs the localisation (a few ms per scan,
 //! measured in BENCHMARKS.md), which gives the same map without a second format to keep in step
 //! with `AggregatorState`. It grows by one scan (≈ 3 KB) per merge.
 
+use crate::periodic_sync::PeriodicSync;
+pub use crate::periodic_sync::SYNC_PERIOD;
 use anyhow::{Context, Result};
 use proto::RangeScan;
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
-
-/// How often the log is synced to the disk.
-pub const SYNC_PERIOD: Duration = Duration::from_secs(1);
 
 const HEADER_BYTES: usize = 12;
-
-/// `fdatasync` of an append-only file at most once per [`SYNC_PERIOD`] (the scan log and the
-/// robots' outboxes).
-#[derive(Debug)]
-pub(crate) struct PeriodicSync {
-    last: Instant,
-    pending: bool,
-}
-
-impl PeriodicSync {
-    pub(crate) fn new() -> Self {
-        Self {
-            last: Instant::now(),
-            pending: false,
-        }
-    }
-
-    /// Something was written since the last sync.
-    pub(crate) fn wrote(&mut self) {
-        self.pending = true;
-    }
-
-    /// Syncs `file` if the period has passed and something was written.
-    pub(crate) fn sync_if_due(&mut self, file: &File, path: &Path) -> Result<()> {
-        if self.pending && self.last.elapsed() >= SYNC_PERIOD {
-            self.sync(file, path)?;
-        }
-        Ok(())
-    }
-
-    /// Syncs `file` now.
-    pub(crate) fn sync(&mut self, file: &File, path: &Path) -> Result<()> {
-        file.sync_data()
-            .with_context(|| format!("syncing {}", path.display()))?;
-        self.last = Instant::now();
-        self.pending = false;
-        Ok(())
-    }
-}
 
 /// An open scan log.
 #[derive(Debug)]
