@@ -112,12 +112,43 @@ impl CellMap for OccupancyGrid {
 }
 
 /// A log-odds occupancy grid that grows with the explored area.
-#[derive(Debug, Clone)]
+///
+/// Its shape (extent, cell coordinates, what the files and metrics see) grows 4 m beyond what
+/// is written, as it always did. Its two layers are allocated with room to spare, growing by
+/// half their size at a time: a map that grows every few metres is then copied O(log size)
+/// times instead of at each step (issue 14: one copy of the merged map cost 2–5 ms on the merge
+/// path). Cells of the layers outside the shape are never written.
+#[derive(Debug)]
 pub struct OccupancyGrid {
     /// Its parameters.
     pub config: GridConfig,
+    /// The geometry, without cells.
+    shape: Raster<()>,
+    /// Cells of `shape` cell (0, 0) in the layers.
+    offset: (i64, i64),
     log_odds: Raster<f32>,
     cleared: Raster<bool>,
+}
+
+impl Clone for OccupancyGrid {
+    /// A copy of the shape's cells only (the map files' copy every few seconds stays as cheap
+    /// as the map is small).
+    fn clone(&self) -> Self {
+        let mut copy = Self {
+            config: self.config,
+            shape: self.shape.clone(),
+            offset: (0, 0),
+            log_odds: Raster::like(&self.shape, 0.0),
+            cleared: Raster::like(&self.shape, false),
+        };
+        let (w, (ox, oy)) = (self.shape.width, self.offset);
+        for row in 0..self.shape.height {
+            let from = (row + oy as usize) * self.log_odds.width + ox as usize;
+            copy.log_odds.cells[row * w..(row + 1) * w].copy_from_slice(&self.log_odds.cells[from..from + w]);
+            copy.cleared.cells[row * w..(row + 1) * w].copy_from_slice(&self.cleared.cells[from..from + w]);
+        }
+        copy
+    }
 }
 
 impl OccupancyGrid {
@@ -125,27 +156,55 @@ impl OccupancyGrid {
     pub fn new(config: GridConfig) -> Self {
         Self {
             config,
+            shape: Raster::new(config.resolution_m, ()),
+            offset: (0, 0),
             log_odds: Raster::new(config.resolution_m, 0.0),
             cleared: Raster::new(config.resolution_m, false),
         }
     }
 
-    /// The log-odds layer.
+    /// The log-odds layer (world coordinates through its own origin; it may reach beyond
+    /// [`Self::extent`], with 0 there).
     pub fn log_odds(&self) -> &Raster<f32> {
         &self.log_odds
     }
 
+    /// The layers' index of cell (cx, cy) of the shape, if it is inside the shape.
+    #[inline]
+    fn index(&self, cx: i64, cy: i64) -> Option<usize> {
+        self.shape.index(cx, cy)?;
+        let (ox, oy) = self.offset;
+        Some((cy + oy) as usize * self.log_odds.width + (cx + ox) as usize)
+    }
+
+    /// Grows the shape (4 m beyond the box) and, when the shape outgrows them, the layers.
+    fn ensure(&mut self, x0: f64, y0: f64, x1: f64, y1: f64) {
+        self.shape.ensure(x0, y0, x1, y1);
+        // The shape's corner cells, by their centres (clear of any boundary rounding).
+        let half = 0.5 * self.shape.cell_m;
+        let (sx0, sy0) = (self.shape.origin_x_m + half, self.shape.origin_y_m + half);
+        let (sx1, sy1) = (
+            self.shape.origin_x_m + self.shape.width as f64 * self.shape.cell_m - half,
+            self.shape.origin_y_m + self.shape.height as f64 * self.shape.cell_m - half,
+        );
+        self.log_odds.ensure_amortised(sx0, sy0, sx1, sy1);
+        self.cleared.ensure_amortised(sx0, sy0, sx1, sy1);
+        let (ox, oy) = self.log_odds.cell_of(sx0, sy0);
+        debug_assert_eq!((ox, oy), self.cleared.cell_of(sx0, sy0));
+        self.offset = (ox, oy);
+    }
+
     /// State of the cell at integer coordinates.
     pub fn state(&self, cx: i64, cy: i64) -> CellState {
-        let l = self.log_odds.get(cx, cy);
+        let (l, cleared) = self
+            .index(cx, cy)
+            .map_or((0.0, false), |i| (self.log_odds.cells[i], self.cleared.cells[i]));
         if l >= self.config.occupied_threshold {
             CellState::Occupied
-        } else if l <= self.config.free_threshold || self.cleared.get(cx, cy) {
-            if self.cleared.get(cx, cy) {
-                CellState::Cleared
-            } else {
-                CellState::Free
-            }
+        } else if cleared {
+            CellState::Cleared
+        } else if l <= self.config.free_threshold {
+            CellState::Free
         } else {
             CellState::Unknown
         }
@@ -153,7 +212,7 @@ impl OccupancyGrid {
 
     /// State of the cell containing a world point.
     pub fn state_at(&self, x_m: f64, y_m: f64) -> CellState {
-        let (cx, cy) = self.log_odds.cell_of(x_m, y_m);
+        let (cx, cy) = self.shape.cell_of(x_m, y_m);
         self.state(cx, cy)
     }
 
@@ -172,8 +231,7 @@ impl OccupancyGrid {
             (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
         }
         let r = self.config.robot_radius_m;
-        self.log_odds.ensure(x0 - r, y0 - r, x1 + r, y1 + r);
-        self.cleared.ensure(x0 - r, y0 - r, x1 + r, y1 + r);
+        self.ensure(x0 - r, y0 - r, x1 + r, y1 + r);
         self.clear_disc(pose.x_m, pose.y_m, r);
         let mut used = 0;
         for b in beams {
@@ -187,13 +245,13 @@ impl OccupancyGrid {
     }
 
     fn clear_disc(&mut self, x: f64, y: f64, r: f64) {
-        let (cx0, cy0) = self.cleared.cell_of(x - r, y - r);
-        let (cx1, cy1) = self.cleared.cell_of(x + r, y + r);
+        let (cx0, cy0) = self.shape.cell_of(x - r, y - r);
+        let (cx1, cy1) = self.shape.cell_of(x + r, y + r);
         for cy in cy0..=cy1 {
             for cx in cx0..=cx1 {
-                let (px, py) = self.cleared.centre(cx, cy);
+                let (px, py) = self.shape.centre(cx, cy);
                 if (px - x).hypot(py - y) <= r
-                    && let Some(i) = self.cleared.index(cx, cy)
+                    && let Some(i) = self.index(cx, cy)
                 {
                     self.cleared.cells[i] = true;
                 }
@@ -206,7 +264,7 @@ impl OccupancyGrid {
         let c = self.config;
         let (dx, dy) = (pose.yaw_rad + beam.bearing_rad).sin_cos();
         let (dir_x, dir_y) = (dy, dx);
-        let g = &self.log_odds;
+        let g = &self.shape;
         let (mut cx, mut cy) = g.cell_of(pose.x_m, pose.y_m);
         let (end_x, end_y) = (pose.x_m + dir_x * beam.range_m, pose.y_m + dir_y * beam.range_m);
         let (ex, ey) = g.cell_of(end_x, end_y);
@@ -239,7 +297,7 @@ impl OccupancyGrid {
                 break;
             }
             let t = t_x.min(t_y);
-            if let Some(i) = self.log_odds.index(cx, cy) {
+            if let Some(i) = self.index(cx, cy) {
                 self.log_odds.cells[i] = (self.log_odds.cells[i] + c.log_odds_free).max(-limit);
                 if t <= c.cleared_range_m {
                     self.cleared.cells[i] = true;
@@ -253,7 +311,7 @@ impl OccupancyGrid {
                 t_y += dt_y;
             }
         }
-        if let Some(i) = self.log_odds.index(ex, ey) {
+        if let Some(i) = self.index(ex, ey) {
             let delta = if beam.kind == BeamKind::Hit {
                 c.log_odds_occupied
             } else {
@@ -266,10 +324,10 @@ impl OccupancyGrid {
     /// Integer bounds of the grid: (width, height) in cells and the world origin.
     pub fn extent(&self) -> (usize, usize, f64, f64) {
         (
-            self.log_odds.width,
-            self.log_odds.height,
-            self.log_odds.origin_x_m,
-            self.log_odds.origin_y_m,
+            self.shape.width,
+            self.shape.height,
+            self.shape.origin_x_m,
+            self.shape.origin_y_m,
         )
     }
 
@@ -416,5 +474,69 @@ mod tests {
         assert_eq!(grid.state_at(2.0, 0.0), CellState::Free);
         assert_eq!(grid.state_at(3.0, 0.0), CellState::Occupied);
         assert_eq!(grid.insert(&Pose2::new(f64::NAN, 0.0, 0.0), &[]), 0);
+    }
+
+    #[test]
+    fn a_growing_grid_copies_its_layers_rarely_and_shows_the_same_cells_as_its_compact_clone() {
+        let mut grid = OccupancyGrid::new(GridConfig::default());
+        let (mut shape_growths, mut layer_growths) = (0, 0);
+        let beams: Vec<Beam> = (0..36)
+            .map(|i| Beam {
+                bearing_rad: f64::from(i) * 10f64.to_radians(),
+                range_m: 2.0 + f64::from(i % 5),
+                kind: if i % 3 == 0 { BeamKind::Max } else { BeamKind::Hit },
+            })
+            .collect();
+        for k in 0..400 {
+            let (x, y) = (
+                0.1 * f64::from(k),
+                3.0 * (0.05 * f64::from(k)).sin() - 0.02 * f64::from(k),
+            );
+            let (extent, layers) = (grid.extent(), (grid.log_odds.width, grid.log_odds.height));
+            grid.insert(&Pose2::new(x, y, 0.01 * f64::from(k)), &beams);
+            shape_growths += usize::from(grid.extent() != extent);
+            layer_growths += usize::from((grid.log_odds.width, grid.log_odds.height) != layers);
+        }
+        assert!(
+            shape_growths >= 8,
+            "the path should outgrow the 4 m margin often: {shape_growths}"
+        );
+        assert!(
+            layer_growths * 2 <= shape_growths,
+            "layers copied {layer_growths} times for {shape_growths} growths"
+        );
+        // Nothing is written outside the shape: the layers there hold the fill values.
+        let (w, h, _, _) = grid.extent();
+        let (ox, oy) = grid.offset;
+        for (i, (&l, &c)) in grid.log_odds.cells.iter().zip(&grid.cleared.cells).enumerate() {
+            let (cx, cy) = (
+                (i % grid.log_odds.width) as i64 - ox,
+                (i / grid.log_odds.width) as i64 - oy,
+            );
+            if !(0..w as i64).contains(&cx) || !(0..h as i64).contains(&cy) {
+                assert!(l == 0.0 && !c, "cell ({cx}, {cy}) outside the shape was written");
+            }
+        }
+        let copy = grid.clone();
+        assert_eq!(copy.extent(), grid.extent());
+        assert_eq!(
+            (copy.log_odds.width, copy.log_odds.height),
+            (w, h),
+            "the clone holds the shape only"
+        );
+        for cy in -3..h as i64 + 3 {
+            for cx in -3..w as i64 + 3 {
+                assert_eq!(copy.state(cx, cy), grid.state(cx, cy), "cell ({cx}, {cy})");
+            }
+        }
+        assert!(count(&grid, CellState::Occupied) > 100 && count(&grid, CellState::Cleared) > 100);
+        // The clone goes on growing like the original.
+        let mut copy = copy;
+        let far = Pose2::new(60.0, -20.0, 0.0);
+        grid.insert(&far, &beams);
+        copy.insert(&far, &beams);
+        assert_eq!(copy.extent(), grid.extent());
+        assert_eq!(copy.state_at(61.5, -20.0), grid.state_at(61.5, -20.0));
+        assert_eq!(count(&copy, CellState::Occupied), count(&grid, CellState::Occupied));
     }
 }
