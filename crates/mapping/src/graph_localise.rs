@@ -86,8 +86,9 @@ const CLOSURE_POINTS: usize = 600;
 struct Submap {
     node: usize,
     first_scan: usize,
-    /// Its scans' points in its origin's frame, and a matcher over them (once closed).
-    closed: Option<(Arc<Vec<WeightedPoint>>, Arc<ScanMatcher>)>,
+    /// Its scans' points in its origin's frame, and a matcher over them (once closed; built
+    /// when a closure search first needs it).
+    closed: Option<(Arc<Vec<WeightedPoint>>, Arc<LazyMatcher>)>,
 }
 
 struct StoredScan {
@@ -270,9 +271,9 @@ impl GraphLocaliser {
             .iter()
             .flat_map(|s| relative_points(&origin, &s.pose, &s.points))
             .collect();
-        let mut matcher = ScanMatcher::new(self.closure_config());
-        matcher.add(&Pose2::new(0.0, 0.0, 0.0), &points);
-        self.submaps[last].closed = Some((Arc::new(points), Arc::new(matcher)));
+        let points = Arc::new(points);
+        let matcher = LazyMatcher::new(Arc::clone(&points), self.closure_config());
+        self.submaps[last].closed = Some((points, Arc::new(matcher)));
         self.pending.push(last);
     }
 
@@ -425,7 +426,7 @@ impl GraphLocaliser {
 }
 
 mod back_end;
-use back_end::Closing;
+use back_end::{Closing, LazyMatcher};
 pub use back_end::{ClosureJob, ClosureResult};
 
 #[cfg(test)]

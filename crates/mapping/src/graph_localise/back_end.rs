@@ -8,7 +8,7 @@ use crate::pose_filter::Mat3;
 use crate::pose_graph::{Edge, Kernel, PoseGraph};
 use crate::shared_reference::{BuiltReference, ReferenceSnapshot};
 use pose::Pose2;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 /// A closure match, verified: the same points matched again from seeds half a search window
 /// away on each side must land on the same pose (5 cm, 1°). A place that looks alike at two
@@ -46,12 +46,46 @@ fn verified_match(
     }
 }
 
+/// A closed submap's matcher, built the first time a closure search needs it — on the
+/// search's thread, not on the merging one (a laser submap's took 3–5 ms there, every tenth
+/// scan), and never for a submap no later one comes near. The same matcher either way.
+pub(super) struct LazyMatcher {
+    points: Arc<Vec<WeightedPoint>>,
+    config: MatcherConfig,
+    built: OnceLock<ScanMatcher>,
+}
+
+impl LazyMatcher {
+    pub(super) fn new(points: Arc<Vec<WeightedPoint>>, config: MatcherConfig) -> Self {
+        Self {
+            points,
+            config,
+            built: OnceLock::new(),
+        }
+    }
+
+    /// Built yet?
+    #[cfg(test)]
+    pub(super) fn is_built(&self) -> bool {
+        self.built.get().is_some()
+    }
+
+    /// The matcher over the points, in the submap origin's frame.
+    pub(super) fn get(&self) -> &ScanMatcher {
+        self.built.get_or_init(|| {
+            let mut matcher = ScanMatcher::new(self.config);
+            matcher.add(&Pose2::new(0.0, 0.0, 0.0), &self.points);
+            matcher
+        })
+    }
+}
+
 /// One submap's closure search.
 pub(super) struct Closing {
     pub(super) node: usize,
     pub(super) sample: Vec<WeightedPoint>,
     /// Older submaps near it: their origin node and matcher.
-    pub(super) candidates: Vec<(usize, Arc<ScanMatcher>)>,
+    pub(super) candidates: Vec<(usize, Arc<LazyMatcher>)>,
 }
 
 /// A closure search with what it needs, detached from the localiser so that it can run on
@@ -124,6 +158,7 @@ impl ClosureJob {
         for c in &closing {
             let origin_c = graph.poses[c.node];
             for (node_s, matcher) in &c.candidates {
+                let matcher = matcher.get();
                 let seed = graph.poses[*node_s].between(&origin_c);
                 let outcome = verified_match(matcher, &matcher.config, &seed, &c.sample, &config);
                 added |= add_closure(&mut graph, &mut counts, &config, *node_s, c.node, &outcome);

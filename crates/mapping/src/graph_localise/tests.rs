@@ -160,3 +160,47 @@ fn a_closure_result_applied_scans_later_corrects_as_much_as_one_applied_at_once(
         assert!(step.x_m.hypot(step.y_m) < 0.3, "a jump of {step:?}");
     }
 }
+
+#[test]
+fn a_closed_submaps_matcher_is_built_by_the_first_search_that_needs_it_not_by_the_merge() {
+    let walls = hall();
+    let (truth, odometry) = laps();
+    let config = MatcherConfig::fusing(crate::RangeSensor::Laser);
+    let mut graph = GraphLocaliser::new(
+        config,
+        OdometryNoise::default(),
+        GraphConfig::default(),
+        Some(truth[0]),
+        None,
+    );
+    for (t, o) in truth.iter().zip(&odometry) {
+        graph.localise(*o, &scan(&walls, t));
+    }
+    let closed: Vec<_> = graph.submaps.iter().filter_map(|s| s.closed.clone()).collect();
+    assert!(closed.len() > 10, "two laps close many submaps: {}", closed.len());
+    assert!(
+        closed.iter().all(|(_, m)| !m.is_built()),
+        "localising built a submap matcher"
+    );
+    let job = graph.closure_job(|| None).expect("closed submaps to search");
+    let wanted: Vec<usize> = job
+        .closing
+        .iter()
+        .flat_map(|c| c.candidates.iter().map(|(node, _)| *node))
+        .collect();
+    assert!(!wanted.is_empty(), "the second lap comes near the first");
+    graph.apply(job.run());
+    for (submap, (points, matcher)) in graph.submaps.iter().zip(&closed) {
+        assert_eq!(
+            matcher.is_built(),
+            wanted.contains(&submap.node),
+            "submap at node {}",
+            submap.node
+        );
+        if matcher.is_built() {
+            let mut eager = ScanMatcher::new(graph.closure_config());
+            eager.add(&Pose2::new(0.0, 0.0, 0.0), points);
+            assert!(*matcher.get() == eager, "the lazy matcher differs from the eager one");
+        }
+    }
+}
