@@ -86,9 +86,9 @@ const CLOSURE_POINTS: usize = 600;
 struct Submap {
     node: usize,
     first_scan: usize,
-    /// Its scans' points in its origin's frame, and a matcher over them (once closed; built
-    /// when a closure search first needs it).
-    closed: Option<(Arc<Vec<WeightedPoint>>, Arc<LazyMatcher>)>,
+    /// Once closed: its scans' points in its origin's frame, with a matcher over them built
+    /// when a closure search first needs it.
+    closed: Option<Arc<LazyMatcher>>,
 }
 
 struct StoredScan {
@@ -271,9 +271,8 @@ impl GraphLocaliser {
             .iter()
             .flat_map(|s| relative_points(&origin, &s.pose, &s.points))
             .collect();
-        let points = Arc::new(points);
-        let matcher = LazyMatcher::new(Arc::clone(&points), self.closure_config());
-        self.submaps[last].closed = Some((points, Arc::new(matcher)));
+        let matcher = LazyMatcher::new(Arc::new(points), self.closure_config());
+        self.submaps[last].closed = Some(Arc::new(matcher));
         self.pending.push(last);
     }
 
@@ -300,7 +299,7 @@ impl GraphLocaliser {
         for c in std::mem::take(&mut self.pending) {
             let node = self.submaps[c].node;
             let origin = self.graph.poses[node];
-            let Some((points, _)) = self.submaps[c].closed.as_ref() else {
+            let Some(points) = self.submaps[c].closed.as_ref().map(|m| m.points()) else {
                 continue;
             };
             // Matched with at most CLOSURE_POINTS of its points (a closure match costs in
@@ -314,7 +313,7 @@ impl GraphLocaliser {
                 .filter_map(|s| {
                     let o = self.graph.poses[self.submaps[s].node];
                     let near = (o.x_m - origin.x_m).hypot(o.y_m - origin.y_m) <= self.config.closure_radius_m;
-                    let (_, matcher) = self.submaps[s].closed.as_ref().filter(|_| near)?;
+                    let matcher = self.submaps[s].closed.as_ref().filter(|_| near)?;
                     Some((self.submaps[s].node, Arc::clone(matcher)))
                 })
                 .collect();

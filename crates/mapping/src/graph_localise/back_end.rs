@@ -64,6 +64,11 @@ impl LazyMatcher {
         }
     }
 
+    /// The submap's points, in its origin's frame.
+    pub(super) fn points(&self) -> &[WeightedPoint] {
+        &self.points
+    }
+
     /// Built yet?
     #[cfg(test)]
     pub(super) fn is_built(&self) -> bool {

@@ -179,7 +179,7 @@ fn a_closed_submaps_matcher_is_built_by_the_first_search_that_needs_it_not_by_th
     let closed: Vec<_> = graph.submaps.iter().filter_map(|s| s.closed.clone()).collect();
     assert!(closed.len() > 10, "two laps close many submaps: {}", closed.len());
     assert!(
-        closed.iter().all(|(_, m)| !m.is_built()),
+        closed.iter().all(|m| !m.is_built()),
         "localising built a submap matcher"
     );
     let job = graph.closure_job(|| None).expect("closed submaps to search");
@@ -190,7 +190,7 @@ fn a_closed_submaps_matcher_is_built_by_the_first_search_that_needs_it_not_by_th
         .collect();
     assert!(!wanted.is_empty(), "the second lap comes near the first");
     graph.apply(job.run());
-    for (submap, (points, matcher)) in graph.submaps.iter().zip(&closed) {
+    for (submap, matcher) in graph.submaps.iter().zip(&closed) {
         assert_eq!(
             matcher.is_built(),
             wanted.contains(&submap.node),
@@ -199,7 +199,7 @@ fn a_closed_submaps_matcher_is_built_by_the_first_search_that_needs_it_not_by_th
         );
         if matcher.is_built() {
             let mut eager = ScanMatcher::new(graph.closure_config());
-            eager.add(&Pose2::new(0.0, 0.0, 0.0), points);
+            eager.add(&Pose2::new(0.0, 0.0, 0.0), matcher.points());
             assert!(*matcher.get() == eager, "the lazy matcher differs from the eager one");
         }
     }
