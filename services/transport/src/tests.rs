@@ -104,14 +104,27 @@ fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
         assert_eq!(got_key, key);
         assert_eq!(got, update);
         // Now that the sessions have met, garbage then a good message: in order on one key,
-        // so the garbage was seen (and counted) before the good message arrives.
+        // so the garbage was seen (and counted) before the good message arrives. One CI run
+        // (stop 23, a loaded 2-core machine) saw a sample not arrive within 5 s on the linked
+        // pair; what is checked here is our decoding and counting, so a lost pair is sent
+        // again (bounded) and the attempts are printed.
         let rejected_before = stats.rejected();
-        a.put(&key, vec![1u8, 2, 3]).await.expect("put garbage");
-        publish(&a, &key, &update).await.expect("publish");
-        let (_, again) = tokio::time::timeout(Duration::from_secs(5), receive::<HistogramUpdate>(&subscriber, &stats))
-            .await
-            .expect("the good message within 5 s")
-            .expect("decodes");
+        let mut again = None;
+        for attempt in 1..=10 {
+            a.put(&key, vec![1u8, 2, 3])
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .await
+                .expect("put garbage");
+            publish(&a, &key, &update).await.expect("publish");
+            match tokio::time::timeout(Duration::from_secs(1), receive::<HistogramUpdate>(&subscriber, &stats)).await {
+                Ok(got) => {
+                    again = Some(got.expect("decodes").1);
+                    break;
+                }
+                Err(_) => eprintln!("attempt {attempt}: no histogram within 1 s on a linked pair"),
+            }
+        }
+        let again = again.expect("the good message within 10 attempts of 1 s");
         assert_eq!(again, update);
         assert!(stats.rejected() > rejected_before, "the garbage was not counted");
     });
