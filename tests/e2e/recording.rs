@@ -9,6 +9,14 @@ use crate::{robot, scratch_dir, u, workspace_root};
 use serde_json::Value;
 use std::process::Command;
 
+/// The live view's kinds of channel, each of which must deliver a message.
+const WANTED: [&str; 4] = [
+    "foxglove.LaserScan",
+    "foxglove.FrameTransform",
+    "foxglove.Grid",
+    "omnirange.RangeScan",
+];
+
 #[test]
 fn a_recorded_run_holds_every_scan_the_live_view_serves_every_channel_and_a_replay_gives_the_map_back() {
     let python = python(); // the venv first: making it takes longer than the run
@@ -27,7 +35,9 @@ fn a_recorded_run_holds_every_scan_the_live_view_serves_every_channel_and_a_repl
         Command::new(&python)
             .arg(workspace_root().join("clients/python/examples/foxglove_probe.py"))
             .arg(format!("ws://{live}"))
-            .args(["--seconds", "6"]),
+            // Until every kind of channel has sent a message (a loaded machine starts the
+            // fleet slowly), a minute at most.
+            .args(["--seconds", "60", "--until-schemas", &WANTED.join(",")]),
         "foxglove_probe.py",
     );
     let live_view: Value = serde_json::from_slice(&probe.stdout).expect("probe JSON");
@@ -39,12 +49,7 @@ fn a_recorded_run_holds_every_scan_the_live_view_serves_every_channel_and_a_repl
             .map(|t| u(&t["messages"]))
             .sum()
     };
-    for schema in [
-        "foxglove.LaserScan",
-        "foxglove.FrameTransform",
-        "foxglove.Grid",
-        "omnirange.RangeScan",
-    ] {
+    for schema in WANTED {
         assert!(
             schema_count(schema) > 0,
             "no {schema} message in the live view: {live_view}"

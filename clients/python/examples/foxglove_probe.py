@@ -2,9 +2,13 @@
 """A Foxglove WebSocket client written from the protocol's spec: connects to an omnirange
 live view (`omnirange run --foxglove HOST:PORT`), subscribes to every advertised channel
 (also the ones advertised later) and counts the messages it receives per topic for
---seconds. Prints one JSON object: the topics with their schema names and message counts.
+--seconds (or, with --until-schemas, until a message of each named schema has arrived,
+--seconds at most). Prints one JSON object: the topics with their schema names and message
+counts.
 
     python examples/foxglove_probe.py ws://127.0.0.1:8765 --seconds 10
+    python examples/foxglove_probe.py ws://127.0.0.1:8765 --seconds 60 \
+        --until-schemas foxglove.LaserScan,foxglove.Grid
 """
 
 import argparse
@@ -26,7 +30,10 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("url")
     p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--until-schemas", default="",
+                   help="comma-separated schema names: stop once each has had a message")
     args = p.parse_args()
+    wanted = {s for s in args.until_schemas.split(",") if s}
     channels, subscribed, counts = {}, {}, Counter()
     server_name = None
     deadline = time.time() + args.seconds
@@ -54,6 +61,9 @@ def main():
                 ch = channels.get(subscribed.get(sub_id))
                 if ch is not None:
                     counts[ch["topic"]] += 1
+                    seen = {c.get("schemaName") for c in channels.values() if counts[c["topic"]] > 0}
+                    if wanted and wanted <= seen:
+                        break
     print(json.dumps({
         "server": server_name,
         "subprotocol": ws.subprotocol,
