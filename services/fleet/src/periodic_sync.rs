@@ -85,7 +85,9 @@ impl PeriodicSync {
     }
 
     /// Asks for a sync of `file` if the period has passed and something was written; returns
-    /// at once. An error: a sync asked for earlier failed.
+    /// at once. An error: a sync asked for earlier failed. The thread syncs its own handle of
+    /// the file this was first given: a file that replaces it needs a new `PeriodicSync` (as
+    /// the outbox's rewrite makes).
     pub(crate) fn sync_if_due(&mut self, file: &File, path: &Path) -> Result<()> {
         if let Some(failure) = self.worker.as_ref().and_then(Worker::take_failure) {
             bail!("{failure}");
