@@ -163,6 +163,15 @@ pub fn check_fleet(c: &Checker<'_>, f: &FleetConfig) -> Check {
             return c.fail(&at(key), "0: need at least 1");
         }
     }
+    if f.provisional_frames != 0 && f.provisional_frames < 4 {
+        return c.fail(
+            &at("provisional_frames"),
+            format!(
+                "{}: need 0 (off) or at least 4 (the selection's minimum)",
+                f.provisional_frames
+            ),
+        );
+    }
     Ok(())
 }
 

@@ -96,6 +96,11 @@ pub struct FleetConfig {
     pub full_histogram_every: u32,
     /// Frames the trainer trains on before it publishes its first histogram.
     pub warmup_frames: u32,
+    /// With automatic parameters: after this many frames (0: off; else at least 4; off too
+    /// unless fewer than `warmup_frames`) the trainer runs the selection on them and publishes
+    /// that provisional model and its calibration, so the camera robots scan from near their
+    /// start; the selection on all `warmup_frames` frames replaces it.
+    pub provisional_frames: u32,
     /// Trainer frames of calibration samples (after the warm-up) before it publishes its
     /// camera's calibration (also the window of latest frames a re-fit uses).
     pub calibration_frames: u32,
@@ -114,6 +119,7 @@ impl Default for FleetConfig {
             map_update_period_s: 1.0,
             full_histogram_every: 10,
             warmup_frames: 6,
+            provisional_frames: 4,
             calibration_frames: 6,
             recalibrate_every_frames: 20,
         }

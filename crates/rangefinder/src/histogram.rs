@@ -155,6 +155,12 @@ impl ColourHistogram {
         self.version += 1;
     }
 
+    /// Numbers this histogram after `version` if it is not already (a new model that replaces
+    /// one holders have, e.g. the trainer's full selection after its provisional one).
+    pub fn renumber_after(&mut self, version: u64) {
+        self.version = self.version.max(version + 1);
+    }
+
     /// P_HIST(rgb) = c[rgb] / T_c (eq. 4).
     pub fn probability(&self, rgb: [u8; 3]) -> Result<f64, HistogramError> {
         if self.total == 0 {

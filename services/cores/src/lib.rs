@@ -25,3 +25,5 @@ pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, Tra
 mod aggregator_tests;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod trainer_tests;

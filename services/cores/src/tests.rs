@@ -6,10 +6,10 @@ use proto::{CameraCalibration, FrameHeader, HistogramUpdate, LaserHeader};
 use rangefinder::{LaserScanView, PolarScanner, RangeScan};
 use world::{Simulation, parse_scenario};
 
-const ROOM: &str = include_str!("../../../tests/data/small_room.toml");
+pub(crate) const ROOM: &str = include_str!("../../../tests/data/small_room.toml");
 
 /// The small room's trainer settings for a test.
-fn settings(r: &config::RangefinderConfig, warmup_frames: u32, recalibrate_every: u32) -> TrainerSettings {
+pub(crate) fn settings(r: &config::RangefinderConfig, warmup_frames: u32, recalibrate_every: u32) -> TrainerSettings {
     TrainerSettings {
         fleet: "f".into(),
         trainer_id: "t1".into(),
@@ -24,12 +24,13 @@ fn settings(r: &config::RangefinderConfig, warmup_frames: u32, recalibrate_every
         scanner: r.scanner_params(),
         full_every: 100,
         warmup_frames,
+        provisional_frames: 0,
         calibration_frames: 2,
         recalibrate_every,
     }
 }
 
-fn view(laser: &world::LaserScan) -> LaserScanView<'_> {
+pub(crate) fn view(laser: &world::LaserScan) -> LaserScanView<'_> {
     LaserScanView {
         angle_min_rad: laser.angle_min_rad,
         angle_increment_rad: laser.angle_increment_rad,

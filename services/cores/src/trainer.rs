@@ -7,7 +7,11 @@
 //!
 //! With automatic parameters the trainer keeps its first `warmup_frames` frames, runs
 //! [`rangefinder::selection::select`] on them (colour space, rule, θ, N, K), trains the chosen
-//! model on all of them, fits its calibration at once and publishes both. Every trained frame
+//! model on all of them, fits its calibration at once and publishes both. With
+//! `provisional_frames` it does the same on its first few frames before that, a provisional
+//! model that lets the camera robots scan from near their start (a robot that drives on
+//! unscanned while the trainer chooses starts its map where its odometry has drifted); the
+//! full selection's model replaces it, numbered after it. Every trained frame
 //! first decays the model (the half-life) and then adds its pixels; an increment carries the
 //! decay factor and that frame's counts, so a ranger that applies them holds the trainer's model
 //! bin for bin.
@@ -86,6 +90,9 @@ pub struct TrainerSettings {
     pub full_every: u32,
     /// Frames trained on before the first histogram goes out.
     pub warmup_frames: u32,
+    /// Automatic parameters: a provisional selection on this many frames (0: none; used only
+    /// from 4 up and below `warmup_frames`).
+    pub provisional_frames: u32,
     /// Frames of calibration samples before the calibration is fitted (and the window of the
     /// latest frames a re-fit uses).
     pub calibration_frames: u32,
@@ -106,8 +113,10 @@ pub struct TrainerOutput {
     /// calibration in use, if any, stays; the fit is tried again on a later frame).
     pub calibration_error: Option<TrainerError>,
     /// The automatic selection, on the frame it ran: what it chose, or why it failed (then the
-    /// fixed layout and rule are used).
+    /// fixed layout and rule are used, or the provisional selection's if that one succeeded).
     pub selection: Option<Result<Selection, TrainerError>>,
+    /// The selection and model of this output are the provisional ones (`provisional_frames`).
+    pub provisional: bool,
 }
 
 /// A trainer's state as it persists it ([`TrainerCore::saved_state`], [`TrainerCore::restore`]).
@@ -119,6 +128,10 @@ pub struct TrainerState {
     pub rule: proto::FreeSpaceRuleWire,
     /// The calibration in use, if fitted.
     pub calibration: Option<CameraCalibration>,
+    /// The published model is the provisional one: a restarted trainer still runs the full
+    /// selection (on the frames it gets from then on).
+    #[serde(default)]
+    pub awaiting_selection: bool,
 }
 
 /// The trainer's state.
@@ -131,6 +144,8 @@ pub struct TrainerCore {
     published: Option<ColourModel>,
     /// Frames (and laser sweeps) kept for the automatic selection, until it runs.
     kept: Option<Vec<(Vec<u8>, KeptLaser)>>,
+    /// How many of the kept frames the model holds (the provisional model's).
+    kept_trained: usize,
     increments: u32,
     frames_trained: u32,
     calibration_scanner: PolarScanner,
@@ -186,6 +201,7 @@ impl TrainerCore {
             camera,
             published: None,
             kept: settings.auto.is_some().then(Vec::new),
+            kept_trained: 0,
             increments: 0,
             frames_trained: 0,
             calibration_scanner,
@@ -207,6 +223,7 @@ impl TrainerCore {
             published: self.latest_full()?,
             rule: crate::convert::wire_rule(self.published.as_ref()?.rule),
             calibration: self.calibration.clone(),
+            awaiting_selection: self.kept.is_some(),
         })
     }
 
@@ -227,7 +244,8 @@ impl TrainerCore {
         self.calibration_scanner = PolarScanner::to_rim(g, g.packed_stride_bytes(), self.settings.scanner)?;
         self.published = Some(model.clone());
         self.model = model;
-        self.kept = None;
+        self.kept = (state.awaiting_selection && self.settings.auto.is_some()).then(Vec::new);
+        self.kept_trained = 0;
         self.calibration = state.calibration.clone();
         Ok(())
     }
@@ -288,10 +306,14 @@ impl TrainerCore {
         }
         if let Some(kept) = &mut self.kept {
             kept.push((frame.to_vec(), KeptLaser::of(laser)));
-            if kept.len() < self.settings.warmup_frames.max(4) as usize {
-                return Ok(out);
+            let kept = kept.len();
+            if kept >= self.warmup_len() {
+                return self.select_and_publish(out, false);
             }
-            return self.select_and_publish(out);
+            if self.published.is_none() && kept == self.settings.provisional_frames as usize && kept >= 4 {
+                return self.select_and_publish(out, true);
+            }
+            return Ok(out);
         }
         if self.published.is_some() && (self.calibration.is_none() || self.settings.recalibrate_every > 0) {
             match self.calibrate(frame, laser) {
@@ -360,12 +382,34 @@ impl TrainerCore {
         Ok(true)
     }
 
+    /// Frames the full selection runs on.
+    fn warmup_len(&self) -> usize {
+        self.settings.warmup_frames.max(4) as usize
+    }
+
     /// Runs the selection on the kept frames, trains the chosen model on all of them, fits the
-    /// calibration, and publishes both. A failed selection keeps the fixed layout and rule.
-    fn select_and_publish(&mut self, mut out: TrainerOutput) -> Result<TrainerOutput, TrainerError> {
+    /// calibration, and publishes both, numbered after any model published before. A failed
+    /// selection keeps the model in use (the provisional one's, or the fixed layout and rule).
+    /// A provisional run keeps the frames for the full one.
+    fn select_and_publish(&mut self, mut out: TrainerOutput, provisional: bool) -> Result<TrainerOutput, TrainerError> {
         let (Some(kept), Some(auto)) = (self.kept.take(), self.settings.auto.clone()) else {
             return Ok(out);
         };
+        let published = self.publish_selected(&kept, &auto, &mut out);
+        if provisional {
+            self.kept_trained = kept.len();
+            self.kept = Some(kept);
+            out.provisional = true;
+        }
+        published.map(|()| out)
+    }
+
+    fn publish_selected(
+        &mut self,
+        kept: &[(Vec<u8>, KeptLaser)],
+        auto: &SelectionSettings,
+        out: &mut TrainerOutput,
+    ) -> Result<(), TrainerError> {
         let frames: Vec<SelectionFrame<'_>> = kept
             .iter()
             .map(|(rgb, laser)| SelectionFrame {
@@ -373,8 +417,10 @@ impl TrainerCore {
                 laser: laser.view(),
             })
             .collect();
-        match select(&self.camera, &frames, &auto) {
+        let mut trained = self.kept_trained;
+        match select(&self.camera, &frames, auto) {
             Ok(selection) => {
+                trained = 0;
                 self.model = ColourModel::new(selection.model.layout(), selection.chosen.rule)?;
                 self.settings.scanner.nonfree_run = selection.chosen.nonfree_run;
                 self.settings.scanner.grouped_free = selection.chosen.grouped_free;
@@ -384,7 +430,7 @@ impl TrainerCore {
             }
             Err(e) => out.selection = Some(Err(e.into())),
         }
-        for (rgb, laser) in &kept {
+        for (rgb, laser) in kept.iter().skip(trained) {
             if self.collect(rgb, &laser.view())? {
                 self.model.floor.add_pixels(self.pixels.iter().copied());
                 self.model.obstacles.add_pixels(self.obstacle_pixels.iter().copied());
@@ -392,13 +438,18 @@ impl TrainerCore {
             }
         }
         if self.model.floor.total() == 0 {
-            return Ok(out);
+            return Ok(());
+        }
+        if let Some(before) = &self.published {
+            // Rangers take a full model only if it is newer than theirs.
+            self.model.floor.renumber_after(before.floor.version());
         }
         out.full = Some(self.full_message(&self.model));
         self.published = Some(self.model.clone());
         // The calibration of the chosen model on the latest kept frames, at once.
         let window = self.settings.calibration_frames.max(1) as usize;
         let classifier = self.published_classifier()?;
+        self.samples.clear();
         for (rgb, laser) in kept.iter().skip(kept.len().saturating_sub(window)) {
             self.add_samples(rgb, &laser.view(), &classifier)?;
         }
@@ -406,7 +457,7 @@ impl TrainerCore {
             Ok(c) => out.calibration = Some(c),
             Err(e) => out.calibration_error = Some(e),
         }
-        Ok(out)
+        Ok(())
     }
 
     /// Pairs the scanner's hit radii (the histogram as published) with the laser's distances;

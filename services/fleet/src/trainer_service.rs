@@ -86,6 +86,9 @@ pub struct TrainerReport {
     pub selection_score_m: Option<f64>,
     /// Why the automatic parameters failed, if they did.
     pub selection_error: Option<String>,
+    /// What the provisional selection (`fleet.provisional_frames`) chose, if it ran.
+    #[serde(default)]
+    pub provisional_selected: Option<String>,
     /// The free-space rule last published.
     pub rule_published: String,
     /// Bytes of histogram messages published (increments and full models, encoded).
@@ -139,6 +142,7 @@ impl Trainer {
             scanner: r.scanner_params(),
             full_every: c.fleet.full_histogram_every,
             warmup_frames: c.fleet.warmup_frames,
+            provisional_frames: c.fleet.provisional_frames,
             calibration_frames: c.fleet.calibration_frames,
             recalibrate_every: c.fleet.recalibrate_every_frames,
         };
@@ -222,6 +226,15 @@ impl Trainer {
             tracing::warn!(error = %e, "calibration fit failed: keeping the one in use, trying again later");
         }
         match &out.selection {
+            Some(Ok(selection)) if out.provisional => {
+                let chosen = selection.chosen.describe();
+                tracing::info!(
+                    chosen,
+                    score_cm = selection.score_m * 100.0,
+                    "provisional automatic parameters chosen (the full selection follows)"
+                );
+                self.report.provisional_selected = Some(chosen);
+            }
             Some(Ok(selection)) => {
                 let chosen = selection.chosen.describe();
                 tracing::info!(
@@ -231,6 +244,9 @@ impl Trainer {
                 );
                 self.report.selected = Some(chosen);
                 self.report.selection_score_m = Some(selection.score_m);
+            }
+            Some(Err(e)) if out.provisional => {
+                tracing::warn!(error = %e, "provisional automatic parameters failed: the configured colour space and θ until the full selection");
             }
             Some(Err(e)) => {
                 tracing::warn!(error = %e, "automatic parameters failed: using the configured colour space and θ");

@@ -158,6 +158,12 @@ fn bad_fleet_settings_name_the_field_and_its_line() {
             .to_string()
             .contains("fleet.warmup_frames: 0: need at least 1")
     );
+    let text = format!("{base}\n[fleet]\nprovisional_frames = 2\n");
+    let msg = error_of(&text).to_string();
+    assert!(
+        msg.contains("fleet.provisional_frames") && msg.contains("2: need 0 (off) or at least 4"),
+        "{msg}"
+    );
     let ok = format!("{base}\n[fleet]\nlocalisation = \"scan_matching\"\npacing = \"real_time\"\n");
     let s = parse_scenario(&ok, "ok.toml").expect("valid fleet section");
     assert_eq!(s.fleet.localisation, config::Localisation::ScanMatching);

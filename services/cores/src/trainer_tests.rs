@@ -1,0 +1,126 @@
+//! The trainer's provisional selection (`provisional_frames`): an early model the full
+//! selection replaces, on rendered frames of the small room.
+
+use crate::tests::{ROOM, settings, view};
+use crate::{RangerCore, TrainerCore, TrainerOutput};
+use proto::HistogramUpdate;
+use world::{Simulation, parse_scenario};
+
+/// The room, an automatic trainer (full selection on 8 frames, provisional on 4) and a ranger.
+fn room() -> (Simulation, TrainerCore, RangerCore) {
+    let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
+    let mut r = scenario.rangefinder.clone();
+    r.probability_threshold = config::Threshold::Auto;
+    let sim = Simulation::new(scenario);
+    let camera = *sim.robots[0].camera();
+    let mut s = settings(&r, 8, 0);
+    s.auto = Some(r.selection_settings());
+    s.provisional_frames = 4;
+    let trainer = TrainerCore::new(s, camera).expect("trainer");
+    let ranger = RangerCore::new("r1", camera.geometry, r.scanner_params());
+    (sim, trainer, ranger)
+}
+
+/// Frame `k` through the trainer; its messages through the wire into the ranger.
+fn step(sim: &mut Simulation, trainer: &mut TrainerCore, ranger: &mut RangerCore, k: u64) -> TrainerOutput {
+    let g = sim.robots[0].camera().geometry;
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+        .expect("render");
+    let laser = sim.laser_scan(0, k).expect("laser");
+    let out = trainer.on_frame(&frame, &view(&laser)).expect("train");
+    for update in out.increment.iter().chain(&out.full) {
+        let back: HistogramUpdate = proto::decode(&proto::encode(update).expect("encode")).expect("decode");
+        ranger.on_histogram(&back).expect("applies");
+    }
+    if let Some(c) = &out.calibration {
+        ranger.on_calibration(c).expect("calibration");
+    }
+    out
+}
+
+#[test]
+fn a_provisional_model_lets_rangers_scan_early_and_the_full_selection_replaces_it() {
+    let (mut sim, mut trainer, mut ranger) = room();
+    for k in 0..3 {
+        let out = step(&mut sim, &mut trainer, &mut ranger, k);
+        assert!(
+            out.full.is_none() && out.selection.is_none(),
+            "frame {k}: keeping frames"
+        );
+    }
+    let out = step(&mut sim, &mut trainer, &mut ranger, 3);
+    assert!(out.provisional, "the 4th frame: the provisional selection");
+    assert!(
+        matches!(out.selection, Some(Ok(_))),
+        "{:?}",
+        out.selection.map(|s| s.map(|_| ()))
+    );
+    assert!(out.full.is_some() && out.calibration.as_ref().map(|c| c.version) == Some(1));
+    assert_eq!(ranger.waiting_for(), None, "the ranger scans from the 4th frame on");
+    let provisional_version = ranger.histogram_version();
+    assert!(trainer.saved_state().expect("published").awaiting_selection);
+    for k in 4..7 {
+        let out = step(&mut sim, &mut trainer, &mut ranger, k);
+        assert!(
+            out.full.is_none() && out.increment.is_none() && out.selection.is_none(),
+            "frame {k}"
+        );
+    }
+    let out = step(&mut sim, &mut trainer, &mut ranger, 7);
+    assert!(
+        !out.provisional && matches!(out.selection, Some(Ok(_))),
+        "the full selection on the 8th"
+    );
+    assert_eq!(
+        out.calibration.as_ref().map(|c| c.version),
+        Some(2),
+        "a new calibration"
+    );
+    assert!(
+        ranger.histogram_version() > provisional_version,
+        "the full model is numbered after the provisional one"
+    );
+    // Trained on the 8 kept frames once each (the provisional 4 are not counted twice).
+    let (mine, theirs) = (trainer.model(), ranger.model().expect("model"));
+    assert_eq!(mine.floor.to_sparse().entries, theirs.floor.to_sparse().entries);
+    assert_eq!(mine.floor.version(), theirs.floor.version());
+    assert_eq!(trainer.rule_published(), theirs.rule);
+    assert!(!trainer.saved_state().expect("published").awaiting_selection);
+    let out = step(&mut sim, &mut trainer, &mut ranger, 8);
+    assert!(
+        out.increment.is_some(),
+        "then increments, as without the provisional model"
+    );
+    assert_eq!(ranger.waiting_for(), None);
+}
+
+#[test]
+fn a_trainer_restarted_on_a_provisional_model_still_runs_the_full_selection() {
+    let (mut sim, mut trainer, mut ranger) = room();
+    for k in 0..4 {
+        step(&mut sim, &mut trainer, &mut ranger, k);
+    }
+    let state = trainer.saved_state().expect("the provisional model is saved");
+    let state: crate::TrainerState = serde_json::from_str(&serde_json::to_string(&state).expect("json")).expect("json");
+    assert!(state.awaiting_selection);
+    let (_, mut restarted, _) = room();
+    restarted.restore(&state).expect("restore");
+    let before = ranger.histogram_version();
+    let mut full = None;
+    for k in 4..12 {
+        let out = step(&mut sim, &mut restarted, &mut ranger, k);
+        assert!(!out.provisional, "frame {k}: no second provisional model");
+        if out.selection.is_some() {
+            full = Some(k);
+            assert!(out.full.is_some());
+        }
+    }
+    assert_eq!(full, Some(11), "the full selection on 8 frames after the restart");
+    assert!(ranger.histogram_version() > before, "numbered after the restored model");
+    // A state file written before the field existed reads as not awaiting.
+    let mut old = serde_json::to_value(&state).expect("json");
+    old.as_object_mut().expect("object").remove("awaiting_selection");
+    let old: crate::TrainerState = serde_json::from_value(old).expect("old state");
+    assert!(!old.awaiting_selection);
+}
