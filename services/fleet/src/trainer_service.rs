@@ -226,24 +226,21 @@ impl Trainer {
             tracing::warn!(error = %e, "calibration fit failed: keeping the one in use, trying again later");
         }
         match &out.selection {
-            Some(Ok(selection)) if out.provisional => {
-                let chosen = selection.chosen.describe();
-                tracing::info!(
-                    chosen,
-                    score_cm = selection.score_m * 100.0,
-                    "provisional automatic parameters chosen (the full selection follows)"
-                );
-                self.report.provisional_selected = Some(chosen);
-            }
             Some(Ok(selection)) => {
                 let chosen = selection.chosen.describe();
+                let which = if out.provisional { "provisional" } else { "full" };
                 tracing::info!(
                     chosen,
+                    which,
                     score_cm = selection.score_m * 100.0,
                     "automatic parameters chosen"
                 );
-                self.report.selected = Some(chosen);
-                self.report.selection_score_m = Some(selection.score_m);
+                if out.provisional {
+                    self.report.provisional_selected = Some(chosen);
+                } else {
+                    self.report.selected = Some(chosen);
+                    self.report.selection_score_m = Some(selection.score_m);
+                }
             }
             Some(Err(e)) if out.provisional => {
                 tracing::warn!(error = %e, "provisional automatic parameters failed: the configured colour space and θ until the full selection");
