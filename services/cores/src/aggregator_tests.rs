@@ -174,8 +174,10 @@ fn the_pose_graph_closes_the_second_lap_and_the_maps_are_redrawn_at_the_correcte
         expected.insert(pose, &crate::aggregator::scan_data(scan).beams);
     }
     assert_eq!(graph.merged.extent(), expected.extent());
+    // Compared as clones: a clone holds the shape's cells only, so two grids with the same
+    // cells compare equal however far their layers have grown.
     assert!(
-        graph.merged.log_odds().cells == expected.log_odds().cells,
+        graph.merged.clone().log_odds().cells == expected.clone().log_odds().cells,
         "redrawn map differs"
     );
 }
