@@ -331,7 +331,11 @@ fn an_external_camera_without_ground_truth_fails_a_ground_truth_run_and_every_fr
         u(&r1["scans_published"]) + u(&r1["frames_waiting"]),
         "{r1}"
     );
-    assert!(u(&r1["frames_waiting"]) > 0 && u(&r1["scans_published"]) > 0, "{r1}");
+    // The frames before the model: the first few kept and scanned once it came, any more
+    // never scanned (and counted).
+    let (late, waiting) = (u(&r1["frames_scanned_late"]), u(&r1["frames_waiting"]));
+    assert!(late + waiting > 0 && u(&r1["scans_published"]) > 0, "{r1}");
+    assert!(late <= 4 && (waiting == 0 || late == 4), "{r1}"); // fleet::ranger_service::FRAMES_KEPT_FOR_MODEL
     assert_eq!(u(&r1["scans_merged"]), 0, "{r1}");
     let _ = std::fs::remove_dir_all(&dir);
 }

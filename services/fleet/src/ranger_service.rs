@@ -56,8 +56,14 @@ pub struct RangerReport {
     pub calibration: Option<CalibrationSource>,
     /// Frame feed counts.
     pub feed: FeedCounts,
-    /// Frames that arrived before a histogram or a calibration (no scan).
+    /// Frames that arrived before a histogram or a calibration and were never scanned.
     pub frames_waiting: u64,
+    /// Frames that arrived before the model, were kept (the first [`FRAMES_KEPT_FOR_MODEL`],
+    /// real-time pacing) and scanned once it came; counted in `scans_published`, not in
+    /// `frames_waiting` nor in the stage latencies (their wait is the model's, not the
+    /// pipeline's; the aggregator's frame-to-merged latency does count it).
+    #[serde(default)]
+    pub frames_scanned_late: u64,
     /// Frames the rangefinder failed on.
     pub frames_failed: u64,
     /// Times a trainer's liveliness appeared and its latest model was asked for again.
@@ -132,7 +138,27 @@ struct Ranger {
     transfer_to: Option<String>,
     /// Stage latencies per scan, nanoseconds (capture → received, received → published).
     stages_ns: (Vec<u64>, Vec<u64>),
+    /// Frames that came before the model (copied out of shared memory), oldest first.
+    kept: std::collections::VecDeque<(FrameHeader, Vec<u8>)>,
 }
+
+/// What became of a frame the ranger took up.
+enum Scanned {
+    /// A frame from the feed as it came: its scan, or `Ok(None)` before the model (`kept`: a
+    /// copy waits for the model).
+    Now {
+        result: Result<Option<RangeScan>, RangerError>,
+        kept: bool,
+    },
+    /// A kept frame, scanned once the model came.
+    Late(Result<Option<RangeScan>, RangerError>),
+}
+
+/// Real-time pacing: how many of the frames that arrive before the model a ranger keeps and
+/// scans once it comes (the first ones: near the robot's start, where its pose is best known;
+/// a robot's map is pinned to its first scan). 4 × 2.4 MB at 1024 × 768. In lock step the
+/// frames wait in shared memory instead.
+pub const FRAMES_KEPT_FOR_MODEL: usize = 4;
 
 impl Ranger {
     /// Setup: the core (with its own calibration if intrinsic), the zenoh declarations, what
@@ -160,6 +186,7 @@ impl Ranger {
             said_waiting: None,
             transfer_to: None,
             stages_ns: (Vec::new(), Vec::new()),
+            kept: std::collections::VecDeque::new(),
             config,
         };
         if ranger.config.calibration == CalibrationSource::Intrinsic {
@@ -351,16 +378,21 @@ impl Ranger {
         io: &mut Endpoints,
         header: &FrameHeader,
         received_ns: u64,
-        scanned: Result<Option<RangeScan>, RangerError>,
+        scanned: Scanned,
     ) -> Result<()> {
-        match scanned {
+        let (result, late, kept) = match scanned {
+            Scanned::Now { result, kept } => (result, false, kept),
+            Scanned::Late(result) => (result, true, false),
+        };
+        match result {
             Ok(Some(scan)) => {
                 if self.report.scans_published == 0 {
                     self.report.first_histogram_version = scan.histogram_version;
                 }
                 if let Some(timing) = io.scans.publish(&scan, received_ns).await? {
                     self.report.scans_published += 1;
-                    if self.stages_ns.0.len() < MAX_STAGE_SAMPLES {
+                    self.report.frames_scanned_late += u64::from(late);
+                    if !late && self.stages_ns.0.len() < MAX_STAGE_SAMPLES {
                         self.stages_ns.0.push(received_ns.saturating_sub(header.stamp_ns));
                         self.stages_ns.1.push(timing.published_ns.saturating_sub(received_ns));
                     }
@@ -373,7 +405,10 @@ impl Ranger {
                 self.report.self_learn_failures = self.core.learn_failures;
             }
             Ok(None) => {
-                self.report.frames_waiting += 1;
+                // A kept frame is counted when it is scanned (or here, if it never can be).
+                if late || !kept {
+                    self.report.frames_waiting += 1;
+                }
                 self.say_waiting(self.core.waiting_for(), Some(header.seq));
             }
             Err(e) => {
@@ -387,6 +422,8 @@ impl Ranger {
     /// Shutdown: the final status and report, then the session closes.
     async fn stop(mut self, mut io: Endpoints) -> Result<RangerReport> {
         io.scans.sync()?;
+        // Kept for a model that never came: never scanned.
+        self.report.frames_waiting += self.kept.len() as u64;
         self.report.capture_to_received_ms = crate::aggregator::LatencyMs::of(&mut self.stages_ns.0);
         self.report.received_to_published_ms = crate::aggregator::LatencyMs::of(&mut self.stages_ns.1);
         self.report.cpu_s = crate::process_cpu_s();
@@ -419,9 +456,25 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
             tokio::time::sleep(Duration::from_millis(2)).await;
             continue;
         }
-        let core = &mut ranger.core;
+        if waiting.is_none()
+            && let Some((header, pixels)) = ranger.kept.pop_front()
+        {
+            // Frames that came before the model first, in their order.
+            let received_ns = crate::now_ns();
+            let scanned = Scanned::Late(ranger.core.scan_frame(&header, &pixels));
+            ranger.on_polled(&mut io, &header, received_ns, scanned).await?;
+            continue;
+        }
+        let (core, kept) = (&mut ranger.core, &mut ranger.kept);
         let received_ns = crate::now_ns();
-        let polled = feed.poll(|header, pixels| core.scan_frame(header, pixels))?;
+        let polled = feed.poll(|header, pixels| {
+            let result = core.scan_frame(header, pixels);
+            let keep = matches!(result, Ok(None)) && kept.len() < FRAMES_KEPT_FOR_MODEL;
+            if keep {
+                kept.push_back((*header, pixels.to_vec()));
+            }
+            Scanned::Now { result, kept: keep }
+        })?;
         ranger.report.feed = feed.counts;
         match polled {
             Some((header, scanned)) => ranger.on_polled(&mut io, &header, received_ns, scanned).await?,

@@ -65,8 +65,11 @@ pub struct RobotSummary {
     pub frames_dropped: u64,
     /// Frames rejected (bad header).
     pub frames_rejected: u64,
-    /// Frames before a histogram and calibration were in (no scan; rangers).
+    /// Frames before a histogram and calibration were in, never scanned (rangers).
     pub frames_waiting: u64,
+    /// Frames before the model that were kept and scanned once it came (rangers, real time).
+    #[serde(default)]
+    pub frames_scanned_late: u64,
     /// Scans published (all instances: the robot's outbox count, `outbox`).
     pub scans_published: u64,
     /// Scans a restarted service sent again from its outbox (the aggregator refuses the ones
@@ -307,6 +310,7 @@ pub fn build_summary(
                 s.frames_dropped = g.feed.frames_dropped;
                 s.frames_rejected = g.feed.frames_rejected;
                 s.frames_waiting = g.frames_waiting;
+                s.frames_scanned_late = g.frames_scanned_late;
                 s.scans_published =
                     published_total(g.outbox.scans_published_total, g.scans_published + published_before);
                 s.outbox_replayed = g.outbox.outbox_replayed;
