@@ -4,7 +4,7 @@ use super::{omnirange, scratch_dir};
 
 #[test]
 fn accuracy_experiment_writes_reports_and_figures_deterministically() {
-    let runs: Vec<std::path::PathBuf> = (0..2).map(|i| scratch_dir(&format!("accuracy{i}"))).collect();
+    let runs: Vec<crate::Scratch> = (0..2).map(|i| scratch_dir(&format!("accuracy{i}"))).collect();
     for out in &runs {
         let out_arg = out.to_string_lossy().into_owned();
         let result = omnirange(&["eval", "accuracy", "tests/data/small_room.toml", "--out", &out_arg]);

@@ -5,12 +5,14 @@
 //! (localise + merge) p50 / p99, the cost of the last tenth of the scans (a grown map), and the
 //! throughput ceiling (scans/s one aggregator thread can merge) against what R robots at 10 Hz
 //! send. No middleware: the service adds decode (microseconds) and the zenoh hop.
-//! Run: `cargo bench -p service_cores --bench aggregator_load` (ROBOTS=8,16,64 SECONDS=20).
+//! Each load is merged one scan after another and through a `MergePipeline` (THREADS=0,2:
+//! the merging threads; 0 is one after another), a tick of scans at a time.
+//! Run: `cargo bench -p service_cores --bench aggregator_load` (ROBOTS=8,16,64 SECONDS=20 THREADS=0,2).
 #![allow(clippy::expect_used, clippy::print_stdout)] // a benchmark: failing loudly and printing are its job
 
 use config::Localisation;
 use proto::{Pose2D, RangeScan, SensorKind};
-use service_cores::AggregatorState;
+use service_cores::{AggregatorState, MergePipeline, Outcome};
 use std::time::Instant;
 
 const ROOM_M: f64 = 6.0;
@@ -84,50 +86,91 @@ fn quantile(sorted: &[u64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize] as f64 / 1e3
 }
 
+/// Merges every scan, a tick (one scan of each robot) at a time; `threads` 0 merges one scan
+/// after another on this thread, more through a [`MergePipeline`] with that many merging
+/// threads. Returns the state, the wall time of each tick (ns) and the whole run's (s).
+fn merge_all(mode: Localisation, scans: &[RangeScan], n: usize, threads: usize) -> (AggregatorState, Vec<u64>, f64) {
+    let state = AggregatorState::new(mode, MAX_RANGE_M);
+    let mut ticks = Vec::with_capacity(scans.len() / n.max(1));
+    let started = Instant::now();
+    if threads == 0 {
+        let mut state = state;
+        for tick in scans.chunks(n) {
+            let t = Instant::now();
+            for s in tick {
+                state.merge(&s.robot_id.clone(), s, 0).expect("merge");
+            }
+            ticks.push(t.elapsed().as_nanos() as u64);
+        }
+        return (state, ticks, started.elapsed().as_secs_f64());
+    }
+    let mut pipeline = MergePipeline::new(state, threads, || 0, || {});
+    for tick in scans.chunks(n) {
+        let t = Instant::now();
+        let mut outcomes = Vec::new();
+        for s in tick {
+            outcomes.extend(pipeline.submit(&s.robot_id.clone(), s.clone(), ()));
+        }
+        outcomes.extend(pipeline.drain().expect("no merging thread panics"));
+        assert!(
+            outcomes.iter().all(|o| matches!(o, Outcome::Merged { .. })),
+            "every scan merges"
+        );
+        ticks.push(t.elapsed().as_nanos() as u64);
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let state = pipeline.into_state().expect("drained");
+    (state, ticks, wall)
+}
+
 fn main() {
-    let robots: Vec<usize> = std::env::var("ROBOTS")
-        .unwrap_or_else(|_| "8,16,64".into())
-        .split(',')
-        .filter_map(|v| v.trim().parse().ok())
-        .collect();
+    let list = |name: &str, default: &str| -> Vec<usize> {
+        std::env::var(name)
+            .unwrap_or_else(|_| default.into())
+            .split(',')
+            .filter_map(|v| v.trim().parse().ok())
+            .collect()
+    };
+    let (robots, threads) = (list("ROBOTS", "8,16,64"), list("THREADS", "0,2"));
     let seconds: u64 = std::env::var("SECONDS").ok().and_then(|v| v.parse().ok()).unwrap_or(20);
     println!("synthetic aggregator load: {seconds} s of simulated time at {RATE_HZ} Hz per robot, {BEAMS} beams");
+    println!("merging threads 0: one scan after another on one thread; k: a MergePipeline with k merging threads");
     println!(
-        "| localisation | robots | scans | cost p50 µs | p99 µs | last tenth p50 / p99 µs | merges/s (one thread) | sent/s by the robots |"
+        "| localisation | robots | merging threads | scans | cost p50 µs | p99 µs | last tenth p50 / p99 µs | one tick merged p50 / p99 ms | merges/s | sent/s by the robots |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for mode in [
         Localisation::Odometry,
         Localisation::ScanMatching,
         Localisation::PoseGraph,
     ] {
         for &n in &robots {
-            let mut state = AggregatorState::new(mode, MAX_RANGE_M);
             let scans: Vec<RangeScan> = (0..seconds * RATE_HZ as u64)
                 .flat_map(|k| (0..n).map(move |r| scan(r, k)))
                 .collect();
-            let mut costs = Vec::with_capacity(scans.len());
-            let started = Instant::now();
-            for s in &scans {
-                let t = Instant::now();
-                state.merge(&s.robot_id.clone(), s, 0).expect("merge");
-                costs.push(t.elapsed().as_nanos() as u64);
+            for &k in &threads {
+                let (state, mut ticks, wall) = merge_all(mode, &scans, n, k);
+                // The cost each merge recorded (its steps, not the wait for a thread).
+                let per_robot = state.tracks.values().map(|t| &t.merge_cost_ns);
+                let mut costs: Vec<u64> = per_robot.clone().flatten().copied().collect();
+                let mut tail: Vec<u64> = per_robot.flat_map(|c| c[c.len() * 9 / 10..].iter().copied()).collect();
+                assert_eq!(costs.len(), scans.len(), "every merge recorded its cost");
+                tail.sort_unstable();
+                costs.sort_unstable();
+                ticks.sort_unstable();
+                println!(
+                    "| {mode:?} | {n} | {k} | {} | {:.0} | {:.0} | {:.0} / {:.0} | {:.2} / {:.2} | {:.0} | {:.0} |",
+                    costs.len(),
+                    quantile(&costs, 0.5),
+                    quantile(&costs, 0.99),
+                    quantile(&tail, 0.5),
+                    quantile(&tail, 0.99),
+                    quantile(&ticks, 0.5) / 1e3,
+                    quantile(&ticks, 0.99) / 1e3,
+                    costs.len() as f64 / wall,
+                    n as f64 * RATE_HZ
+                );
             }
-            let wall = started.elapsed().as_secs_f64();
-            let tail_from = costs.len() * 9 / 10;
-            let mut tail = costs[tail_from..].to_vec();
-            tail.sort_unstable();
-            costs.sort_unstable();
-            println!(
-                "| {mode:?} | {n} | {} | {:.0} | {:.0} | {:.0} / {:.0} | {:.0} | {:.0} |",
-                costs.len(),
-                quantile(&costs, 0.5),
-                quantile(&costs, 0.99),
-                quantile(&tail, 0.5),
-                quantile(&tail, 0.99),
-                costs.len() as f64 / wall,
-                n as f64 * RATE_HZ
-            );
         }
     }
 }

@@ -50,6 +50,8 @@ pub struct Track {
     /// Its own map.
     pub grid: OccupancyGrid,
     localiser: Option<Localiser>,
+    /// It localises by matching (its localiser may be out on a merging thread).
+    localises: bool,
     /// The beams of each merged scan (to redraw the maps when a pose graph moves the poses).
     beams: Vec<Arc<[Beam]>>,
     /// The pose graph's closure search in progress.
@@ -99,6 +101,60 @@ impl Track {
         match &self.localiser {
             Some(Localiser::Graph(l)) => l.closures,
             _ => ClosureCounts::default(),
+        }
+    }
+}
+
+/// A scan's localisation, taken out of the merging thread's state ([`AggregatorState::begin_merge`]).
+#[derive(Debug)]
+pub struct Localise {
+    localiser: Option<Localiser>,
+    pending_reference: Vec<(Pose2, Arc<Vec<WeightedPoint>>)>,
+    data: ScanData,
+    odometry: Pose2,
+    /// Known without matching (ground truth, odometry): nothing to run.
+    fixed_pose: Option<Pose2>,
+    begin_ns: u64,
+}
+
+/// A localised scan, for [`AggregatorState::end_merge`].
+#[derive(Debug)]
+pub struct Localised {
+    localiser: Option<Localiser>,
+    data: ScanData,
+    pose: Pose2,
+    /// Wall time of the steps so far, nanoseconds.
+    cost_ns: u64,
+}
+
+impl Localise {
+    /// Whether running it is worth a thread of its own: it matches (the other modes' pose is
+    /// known at once).
+    pub fn matches(&self) -> bool {
+        self.fixed_pose.is_none()
+    }
+
+    /// Adds the laser scans the robot has not seen yet to its matcher and localises the scan.
+    pub fn run(mut self) -> Localised {
+        let started = std::time::Instant::now();
+        let pose = match (self.fixed_pose, &mut self.localiser) {
+            (Some(pose), _) => pose,
+            (None, Some(localiser)) => {
+                for (pose, points) in self.pending_reference.drain(..) {
+                    localiser.add_reference(&pose, &points);
+                }
+                match localiser {
+                    Localiser::Step(l) => l.localise(self.odometry, &self.data.points),
+                    Localiser::Graph(l) => l.localise(self.odometry, &self.data.points),
+                }
+            }
+            (None, None) => self.odometry,
+        };
+        Localised {
+            localiser: self.localiser,
+            data: self.data,
+            pose,
+            cost_ns: self.begin_ns + started.elapsed().as_nanos() as u64,
         }
     }
 }
@@ -197,6 +253,17 @@ impl AggregatorState {
     }
 
     fn merge_at(&mut self, key_robot: &str, scan: &proto::RangeScan, now_ns: Option<u64>) -> Result<Pose2, MergeError> {
+        let job = self.begin_merge(key_robot, scan)?;
+        let localised = job.run();
+        Ok(self.end_merge(scan, localised, now_ns))
+    }
+
+    /// The first step of a merge, on the merging thread: admits the scan and takes its robot's
+    /// localiser out of its track with the laser scans it has not seen yet. The second step,
+    /// [`Localise::run`], may run on another thread ([`crate::merge_pipeline`]) while other
+    /// robots' scans are merged; the third, [`Self::end_merge`], puts the scan into the maps.
+    /// Until then the robot's next scan must wait (its localiser is out).
+    pub fn begin_merge(&mut self, key_robot: &str, scan: &proto::RangeScan) -> Result<Localise, MergeError> {
         crate::admission::admit(
             scan,
             key_robot,
@@ -205,23 +272,54 @@ impl AggregatorState {
             self.localisation,
         )?;
         let started = std::time::Instant::now();
-        let localisation = self.localisation;
-        // Out of the map while it is localised, so the laser robots' scans can go to the others.
+        if !self.tracks.contains_key(&scan.robot_id) {
+            let track = self.new_track(&scan.robot_id, scan.sensor);
+            self.tracks.insert(scan.robot_id.clone(), track);
+        }
+        let track = self
+            .tracks
+            .get_mut(&scan.robot_id)
+            .ok_or_else(|| MergeError::UnknownRobot {
+                robot: scan.robot_id.clone(),
+            })?;
+        let odometry = Pose2::from(scan.odometry_pose);
+        let fixed_pose = match (self.localisation, &track.localiser) {
+            (Localisation::GroundTruth, _) => Some(scan.ground_truth_pose.map_or(odometry, Pose2::from)),
+            (_, None) => Some(odometry),
+            (_, Some(_)) => None,
+        };
+        Ok(Localise {
+            localiser: track.localiser.take(),
+            pending_reference: std::mem::take(&mut track.pending_reference),
+            data: scan_data(scan),
+            odometry,
+            fixed_pose,
+            begin_ns: started.elapsed().as_nanos() as u64,
+        })
+    }
+
+    /// The last step of a merge, on the merging thread: gives the robot its localiser back and
+    /// puts the localised scan into its map and the merged map (and, from a laser robot, into
+    /// the reference the others match against). `now_ns` is the merge's time for the latency
+    /// (`None`: a replay, nothing recorded).
+    pub fn end_merge(&mut self, scan: &proto::RangeScan, localised: Localised, now_ns: Option<u64>) -> Pose2 {
+        let started = std::time::Instant::now();
+        let Localised {
+            localiser,
+            data: ScanData { beams, points },
+            pose,
+            cost_ns,
+        } = localised;
+        // Out of the map while it is merged, so the laser robots' scans go to the others only.
         let mut track = match self.tracks.remove(&scan.robot_id) {
             Some(track) => track,
             None => self.new_track(&scan.robot_id, scan.sensor),
         };
-        track.add_pending_reference();
-        let ScanData { beams, points } = scan_data(scan);
-        let odometry = Pose2::from(scan.odometry_pose);
-        let pose = match (localisation, &mut track.localiser) {
-            (Localisation::GroundTruth, _) => scan.ground_truth_pose.map_or(odometry, Pose2::from),
-            (_, Some(Localiser::Step(localiser))) => localiser.localise(odometry, &points),
-            (_, Some(Localiser::Graph(localiser))) => localiser.localise(odometry, &points),
-            (_, None) => odometry,
-        };
+        if localiser.is_some() {
+            track.localiser = localiser;
+        }
         if matches!(
-            localisation,
+            self.localisation,
             Localisation::CooperativeScanMatching | Localisation::PoseGraph
         ) && scan.sensor == SensorKind::Laser
         {
@@ -247,9 +345,9 @@ impl AggregatorState {
         if let Some(track) = self.tracks.get_mut(&scan.robot_id)
             && now_ns.is_some()
         {
-            track.merge_cost_ns.push(started.elapsed().as_nanos() as u64);
+            track.merge_cost_ns.push(cost_ns + started.elapsed().as_nanos() as u64);
         }
-        Ok(pose)
+        pose
     }
 
     /// A pose-graph track's closure search runs on its own thread: applies a finished one
@@ -359,6 +457,7 @@ impl AggregatorState {
         Track {
             sensor,
             grid: OccupancyGrid::new(self.grid_config),
+            localises: localiser.is_some(),
             localiser,
             beams: Vec::new(),
             closure_job: None,
@@ -377,7 +476,7 @@ impl AggregatorState {
     fn share_laser_scan(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
         let points = Arc::new(points.to_vec());
         self.laser_reference.add(pose, Arc::clone(&points));
-        for track in self.tracks.values_mut().filter(|t| t.localiser.is_some()) {
+        for track in self.tracks.values_mut().filter(|t| t.localises) {
             track.pending_reference.push((*pose, Arc::clone(&points)));
             if track.pending_reference.len() >= PENDING_REFERENCE_SCANS {
                 // A robot that has sent nothing for a while: its list stays short.

@@ -38,7 +38,14 @@ fn cast(x: f64, y: f64, yaw: f64) -> Option<f64> {
 
 /// A scan seen from `truth` by a sensor of `max_range_m`, reported at `odometry`, without a
 /// ground-truth pose (as a real robot sends it).
-fn scan(robot: &str, sensor: SensorKind, seq: u64, truth: Pose2, odometry: Pose2, max_range_m: f64) -> RangeScan {
+pub(crate) fn scan(
+    robot: &str,
+    sensor: SensorKind,
+    seq: u64,
+    truth: Pose2,
+    odometry: Pose2,
+    max_range_m: f64,
+) -> RangeScan {
     let beams = 360;
     let (mut bearings_rad, mut ranges_m, mut flags) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..beams {
@@ -116,6 +123,17 @@ fn ground_truth_localisation_refuses_a_scan_without_truth_and_the_default_does_n
 /// Camera robot r1 alone drives two laps of a rectangle around the pillar, its odometry turning
 /// 0.8° per metre too far. Returns the state and r1's true poses.
 fn two_laps(localisation: Localisation) -> (AggregatorState, Vec<Pose2>) {
+    let truth = lap_truth();
+    let mut state = AggregatorState::new(localisation, 3.8);
+    for scan in lap_scans(&truth) {
+        state.merge("r1", &scan, 0).expect("merged");
+    }
+    state.settle();
+    (state, truth)
+}
+
+/// Two laps of a rectangle around the pillar, a pose every 0.2 m.
+pub(crate) fn lap_truth() -> Vec<Pose2> {
     let corners: [(f64, f64); 4] = [(1.5, 1.2), (8.5, 1.2), (8.5, 4.8), (1.5, 4.8)];
     let mut truth = Vec::new();
     for _lap in 0..2 {
@@ -129,16 +147,11 @@ fn two_laps(localisation: Localisation) -> (AggregatorState, Vec<Pose2>) {
             }));
         }
     }
-    let mut state = AggregatorState::new(localisation, 3.8);
-    for scan in lap_scans(&truth) {
-        state.merge("r1", &scan, 0).expect("merged");
-    }
-    state.settle();
-    (state, truth)
+    truth
 }
 
 /// r1's scans along `truth`, reported at an odometry that turns 0.8° per metre too far.
-fn lap_scans(truth: &[Pose2]) -> Vec<RangeScan> {
+pub(crate) fn lap_scans(truth: &[Pose2]) -> Vec<RangeScan> {
     let mut odometry = truth[0];
     (truth.iter().enumerate())
         .map(|(k, t)| {

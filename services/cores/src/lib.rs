@@ -8,21 +8,26 @@
 //! | [`RangerCore`] | histogram updates, calibrations, camera frames | `RangeScan` per frame |
 //! | [`TrainerCore`] | camera frames with laser sweeps | histogram updates, calibrations |
 //! | [`AggregatorState`] | every robot's `RangeScan`s | localised poses, merged and per-robot maps, map tiles |
+//! | [`MergePipeline`] | the same, robots matched on merging threads in parallel | the same |
 
 pub mod admission;
 pub mod aggregator;
 pub mod background;
 pub mod convert;
+pub mod merge_pipeline;
 pub mod ranger;
 pub mod redraw;
 pub mod trainer;
 
-pub use aggregator::{AggregatorState, MergeError, TILE_CELLS, Track};
+pub use aggregator::{AggregatorState, Localise, Localised, MergeError, TILE_CELLS, Track};
+pub use merge_pipeline::{MergePipeline, Outcome};
 pub use ranger::{RangerCore, RangerError, Waiting};
 pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, TrainerState, intrinsic_range_model};
 
 #[cfg(test)]
 mod aggregator_tests;
+#[cfg(test)]
+mod merge_pipeline_tests;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]

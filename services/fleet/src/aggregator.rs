@@ -12,8 +12,8 @@ use crate::scan_log::ScanLog;
 use anyhow::{Context, Result};
 use mapping::MatchCounts;
 use proto::{MapSnapshot, MapUpdate, RangeScan, SensorKind, keys};
-use service_cores::AggregatorState;
 use service_cores::aggregator::quantile;
+use service_cores::{AggregatorState, MergePipeline, Outcome};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -177,9 +177,14 @@ fn robot_of_key(key: &str) -> &str {
     key.rsplit('/').nth(1).unwrap_or("")
 }
 
+/// What the service keeps of a scan while it is matched: its timing attachment and when it
+/// was decoded here (ns).
+type Tag = (Option<transport::reliable::Timing>, u64);
+
 struct Aggregator {
     config: AggregatorConfig,
-    state: AggregatorState,
+    /// The merged state, robots matched on merging threads (`service_cores::merge_pipeline`).
+    merging: MergePipeline<Tag>,
     report: AggregatorReport,
     started: Instant,
     stats: DecodeStats,
@@ -214,8 +219,12 @@ impl Aggregator {
         let dir = self.config.out_dir.join(STATE_DIR);
         let started = Instant::now();
         let (log, recovered) = ScanLog::open(&dir)?;
+        let state = self
+            .merging
+            .state_mut()
+            .ok_or_else(|| anyhow::anyhow!("the scan log is replayed before any scan is taken"))?;
         for scan in &recovered.scans {
-            match self.state.merge_replayed(scan) {
+            match state.merge_replayed(scan) {
                 Ok(_) => self.report.scans_merged += 1,
                 Err(e) => tracing::warn!(error = %e, "scan log: a logged scan was refused on replay"),
             }
@@ -234,30 +243,44 @@ impl Aggregator {
         Ok(())
     }
 
-    fn on_scan(&mut self, key: &str, scan: &RangeScan, timing: Option<transport::reliable::Timing>) {
-        let robot = robot_of_key(key);
-        let e = match self.state.merge(robot, scan, crate::now_ns()) {
-            Ok(_) => {
-                self.report.scans_merged += 1;
-                let now = crate::now_ns();
-                self.record_merge(robot, scan, timing, now);
-                if let Some(t) = timing {
-                    let (published, received) = self.stages_ns.entry(robot.to_owned()).or_default();
-                    if published.len() < crate::ranger_service::MAX_STAGE_SAMPLES {
-                        published.push(now.saturating_sub(t.published_ns));
-                        received.push(now.saturating_sub(t.received_ns));
-                    }
-                }
-                if let Some(log) = &mut self.log
-                    && let Err(e) = log.append(scan)
-                {
-                    tracing::error!(error = %format!("{e:#}"), "scan log: cannot append (a restart would lose this scan)");
-                    self.report.log_errors += 1;
-                }
-                return;
+    /// A scan from zenoh: merged or refused now, or matched beside (then see `on_outcomes`).
+    fn on_scan(&mut self, key: &str, scan: RangeScan, timing: Option<transport::reliable::Timing>) {
+        let outcomes = self.merging.submit(robot_of_key(key), scan, (timing, crate::now_ns()));
+        self.on_outcomes(outcomes);
+    }
+
+    fn on_outcomes(&mut self, outcomes: Vec<Outcome<Tag>>) {
+        for outcome in outcomes {
+            match outcome {
+                Outcome::Merged { scan, tag, .. } => self.on_merged(&scan, tag),
+                Outcome::Refused { key_robot, error, .. } => self.on_refused(&key_robot, &error),
             }
-            Err(e) => e,
-        };
+        }
+    }
+
+    fn on_merged(&mut self, scan: &RangeScan, (timing, arrived_ns): Tag) {
+        let robot = scan.robot_id.as_str();
+        self.report.scans_merged += 1;
+        let now = crate::now_ns();
+        self.record_merge(robot, scan, timing, (arrived_ns, now));
+        if let Some(t) = timing {
+            let (published, received) = self.stages_ns.entry(robot.to_owned()).or_default();
+            if published.len() < crate::ranger_service::MAX_STAGE_SAMPLES {
+                published.push(now.saturating_sub(t.published_ns));
+                received.push(now.saturating_sub(t.received_ns));
+            }
+        }
+        if let Some(log) = &mut self.log
+            && let Err(e) = log.append(scan)
+        {
+            tracing::error!(error = %format!("{e:#}"), "scan log: cannot append (a restart would lose this scan)");
+            self.report.log_errors += 1;
+        }
+    }
+
+    fn on_refused(&mut self, robot: &str, e: &service_cores::MergeError) {
+        let key = keys::scan(self.fleet(), robot);
+        let key = key.as_str();
         self.report.scans_refused += 1;
         *self.report.refused_by_reason.entry(e.reason().to_owned()).or_default() += 1;
         let by_robot = &mut self.report.refused_by_robot;
@@ -298,14 +321,15 @@ impl Aggregator {
         robot: &str,
         scan: &RangeScan,
         timing: Option<transport::reliable::Timing>,
-        merged_ns: u64,
+        (arrived_ns, merged_ns): (u64, u64),
     ) {
         let Some(merges) = &mut self.merges else {
             return;
         };
         // The cost the merge itself recorded (the report's figures come from the same list).
         let merge_cost_ns = self
-            .state
+            .merging
+            .state()
             .tracks
             .get(&scan.robot_id)
             .and_then(|t| t.merge_cost_ns.last().copied())
@@ -319,6 +343,7 @@ impl Aggregator {
             received_ns: timing.map_or(0, |t| t.received_ns),
             published_ns: timing.map_or(0, |t| t.published_ns),
             merge_cost_ns,
+            arrived_ns,
         };
         if let Err(e) = merges.append(&row) {
             tracing::error!(error = %format!("{e:#}"), "merges.csv: cannot append; the summary's plots stop here");
@@ -344,22 +369,22 @@ impl Aggregator {
     fn snapshot(&self) -> MapSnapshot {
         MapSnapshot {
             fleet: self.fleet().to_owned(),
-            scans_merged: self.state.scans_merged(),
-            resolution_m: self.state.merged.config.resolution_m,
-            tiles: self.state.all_tiles(),
+            scans_merged: self.merging.state().scans_merged(),
+            resolution_m: self.merging.state().merged.config.resolution_m,
+            tiles: self.merging.state().all_tiles(),
         }
     }
 
     /// Publishes the tiles changed since the last update, if any.
     async fn publish_update(&mut self, session: &Session) -> Result<()> {
-        let tiles = self.state.take_dirty_tiles();
+        let tiles = self.merging.take_dirty_tiles();
         if tiles.is_empty() {
             return Ok(());
         }
         let update = MapUpdate {
             fleet: self.fleet().to_owned(),
             seq: self.update_seq,
-            resolution_m: self.state.merged.config.resolution_m,
+            resolution_m: self.merging.state().merged.config.resolution_m,
             tiles,
         };
         publish(session, &keys::map_update(self.fleet()), &update).await?;
@@ -370,7 +395,7 @@ impl Aggregator {
 
     fn write_maps(&mut self) -> Result<()> {
         self.wait_for_map_writer()?;
-        crate::map_files::write_all(&self.config.out_dir, &self.state)?;
+        crate::map_files::write_all(&self.config.out_dir, self.merging.state())?;
         self.report.map_writes += 1;
         Ok(())
     }
@@ -384,7 +409,7 @@ impl Aggregator {
             return Ok(());
         }
         self.wait_for_map_writer()?;
-        let job = crate::map_files::MapFilesJob::of(&self.state);
+        let job = crate::map_files::MapFilesJob::of(self.merging.state());
         let dir = self.config.out_dir.clone();
         self.map_writer = Some(std::thread::spawn(move || job.write(&dir)));
         self.report.map_writes += 1;
@@ -402,17 +427,32 @@ impl Aggregator {
 
     fn refresh_counts(&mut self) {
         self.report.decode_rejected = self.stats.rejected();
-        self.report.merged_by_robot = self.state.tracks.iter().map(|(id, t)| (id.clone(), t.merged)).collect();
+        self.report.merged_by_robot = self
+            .merging
+            .state()
+            .tracks
+            .iter()
+            .map(|(id, t)| (id.clone(), t.merged))
+            .collect();
     }
 
     /// Writes the final maps and fills in the per-robot figures.
     fn finish(&mut self) -> Result<()> {
-        self.state.settle();
-        self.report.map_redraws = self.state.redraws();
+        let outcomes = self.merging.drain()?;
+        self.on_outcomes(outcomes);
+        let state = self
+            .merging
+            .state_mut()
+            .ok_or_else(|| anyhow::anyhow!("scans still being matched after the drain"))?;
+        state.settle();
+        self.report.map_redraws = state.redraws();
         self.write_maps()?;
         let (mut all_latencies, mut all_costs) = (Vec::new(), Vec::new());
         self.report.robots.clear();
-        for (id, track) in &mut self.state.tracks {
+        let Some(state) = self.merging.state_mut() else {
+            anyhow::bail!("scans still being matched after the drain");
+        };
+        for (id, track) in &mut state.tracks {
             all_latencies.extend_from_slice(&track.latencies_ns);
             all_costs.extend_from_slice(&track.merge_cost_ns);
             let (published, received) = self.stages_ns.entry(id.clone()).or_default();
@@ -453,6 +493,14 @@ async fn declare(config: &AggregatorConfig) -> Result<(Endpoints, Vec<String>)> 
     Ok((endpoints, listen))
 }
 
+/// Merging threads: one per core, at most 8 (a robot's scans are matched one at a time, so a
+/// fleet of n robots keeps at most n busy).
+fn merging_threads() -> usize {
+    std::thread::available_parallelism()
+        .map_or(1, std::num::NonZero::get)
+        .min(8)
+}
+
 /// Each robot's odometry noise model, as its scenario states it.
 fn odometry_noise(config: &config::Config) -> BTreeMap<String, mapping::OdometryNoise> {
     config
@@ -477,10 +525,13 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         Duration::from_secs_f64(fleet.map_update_period_s),
         Duration::from_secs_f64(fleet.map_write_period_s),
     );
+    let state = AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m)
+        .with_odometry_noise(odometry_noise(&config.config))
+        .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone()));
+    let matched = std::sync::Arc::new(tokio::sync::Notify::new());
+    let wake = std::sync::Arc::clone(&matched);
     let mut agg = Aggregator {
-        state: AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m)
-            .with_odometry_noise(odometry_noise(&config.config))
-            .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone())),
+        merging: MergePipeline::new(state, merging_threads(), crate::now_ns, move || wake.notify_one()),
         report: AggregatorReport::default(),
         started: Instant::now(),
         stats: DecodeStats::default(),
@@ -509,9 +560,13 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
             sample = io.scans.recv_async() => {
                 let sample = sample.map_err(|e| anyhow::anyhow!("scan subscriber: {e}"))?;
                 if let Some((key, scan)) = decode_sample::<RangeScan>(&sample, &agg.stats) {
-                    agg.on_scan(&key, &scan, transport::reliable::Timing::of_attachment(sample.attachment()));
+                    agg.on_scan(&key, scan, transport::reliable::Timing::of_attachment(sample.attachment()));
                 }
                 last_scan = Instant::now();
+            }
+            () = matched.notified() => {
+                let outcomes = agg.merging.collect()?;
+                agg.on_outcomes(outcomes);
             }
             sample = io.alive.recv_async() => {
                 let sample = sample.map_err(|e| anyhow::anyhow!("liveliness subscriber: {e}"))?;

@@ -18,6 +18,10 @@ pub const MERGES_CSV: &str = "merges.csv";
 
 /// Its first line.
 pub const MERGES_CSV_HEADER: &str =
+    "robot_id,frame_seq,stamp_ns,merged_ns,histogram_version,received_ns,published_ns,merge_cost_ns,arrived_ns";
+
+/// The header before `arrived_ns` was added (such files still read; their `arrived_ns` is 0).
+const MERGES_CSV_HEADER_8: &str =
     "robot_id,frame_seq,stamp_ns,merged_ns,histogram_version,received_ns,published_ns,merge_cost_ns";
 
 const FLUSH_PERIOD: Duration = Duration::from_secs(1);
@@ -42,12 +46,16 @@ pub struct MergeRow {
     pub published_ns: u64,
     /// The aggregator's localise + merge time.
     pub merge_cost_ns: u64,
+    /// When the aggregator had decoded it off zenoh (its clock; 0 in older files): from
+    /// `published_ns` to here is zenoh and the aggregator's receive loop, from here to
+    /// `merged_ns` its wait for a merging thread and the merge.
+    pub arrived_ns: u64,
 }
 
 impl MergeRow {
     fn line(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{}\n",
             self.robot_id,
             self.frame_seq,
             self.stamp_ns,
@@ -55,7 +63,8 @@ impl MergeRow {
             self.histogram_version,
             self.received_ns,
             self.published_ns,
-            self.merge_cost_ns
+            self.merge_cost_ns,
+            self.arrived_ns
         )
     }
 
@@ -72,6 +81,14 @@ impl MergeRow {
             received_ns: number()?,
             published_ns: number()?,
             merge_cost_ns: number()?,
+            arrived_ns: 0,
+        };
+        let row = match fields.next() {
+            Some(arrived) => Self {
+                arrived_ns: arrived.trim().parse().ok()?,
+                ..row
+            },
+            None => row,
         };
         (fields.next().is_none() && !row.robot_id.is_empty()).then_some(row)
     }
@@ -138,7 +155,11 @@ impl MergeLog {
 pub fn read_merges(path: &Path) -> Result<(Vec<MergeRow>, usize)> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut lines = text.lines();
-    if lines.next().map(str::trim) != Some(MERGES_CSV_HEADER) {
+    if !lines
+        .next()
+        .map(str::trim)
+        .is_some_and(|h| h == MERGES_CSV_HEADER || h == MERGES_CSV_HEADER_8)
+    {
         bail!("{}: line 1 is not the header `{MERGES_CSV_HEADER}`", path.display());
     }
     let (mut rows, mut skipped) = (Vec::new(), 0);
@@ -165,6 +186,7 @@ mod tests {
             received_ns: 1_500,
             published_ns: 1_600,
             merge_cost_ns: 77,
+            arrived_ns: 1_700 + seq,
         }
     }
 
@@ -189,6 +211,14 @@ mod tests {
         let (rows, skipped) = read_merges(&path).unwrap();
         assert_eq!(rows, vec![row(1), row(2), row(4)]);
         assert_eq!(skipped, 1);
+        // A file from before `arrived_ns`: its rows read, with 0 there.
+        let old = format!("{MERGES_CSV_HEADER_8}\nr1,5,1005,2005,3,1500,1600,77\n");
+        std::fs::write(&path, old).unwrap();
+        let old_row = MergeRow {
+            arrived_ns: 0,
+            ..row(5)
+        };
+        assert_eq!(read_merges(&path).unwrap(), (vec![old_row], 0));
         std::fs::write(&path, "robot,seq\n").unwrap();
         let e = read_merges(&path).unwrap_err().to_string();
         assert!(e.contains("merges.csv") && e.contains("header"), "{e}");

@@ -29,6 +29,15 @@ struct Harness {
     shutdown: Shutdown,
 }
 
+/// A passing test's folder is removed (a failing one's is kept for a look).
+impl Drop for Harness {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
 impl Harness {
     fn new(name: &str) -> Self {
         let dir = std::env::temp_dir().join(format!(

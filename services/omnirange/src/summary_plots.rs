@@ -220,6 +220,7 @@ mod tests {
             merged_ns: stamp + 11_000_000,
             histogram_version: version,
             merge_cost_ns: 900_000,
+            arrived_ns: stamp + 9_000_000,
         }
     }
 
