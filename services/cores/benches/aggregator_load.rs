@@ -109,7 +109,7 @@ fn merge_all(mode: Localisation, scans: &[RangeScan], n: usize, threads: usize) 
         let t = Instant::now();
         let mut outcomes = Vec::new();
         for s in tick {
-            outcomes.extend(pipeline.submit(&s.robot_id.clone(), s.clone(), ()));
+            outcomes.extend(pipeline.submit(&s.robot_id.clone(), s.clone(), (), true));
         }
         outcomes.extend(pipeline.drain().expect("no merging thread panics"));
         assert!(

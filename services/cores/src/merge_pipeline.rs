@@ -3,7 +3,10 @@
 //! on with other robots' scans; admission and the maps stay on the caller's thread
 //! ([`AggregatorState::begin_merge`], [`AggregatorState::end_merge`]). A robot's own scans stay
 //! in order: while one is being matched its next ones wait, and they are admitted only when it
-//! is merged. Scans that need no matching (ground truth, odometry) are merged at once.
+//! is merged. Scans that need no matching (ground truth, odometry) are merged at once, and so
+//! is a scan that comes alone (nothing being matched, no more scans said to be waiting): a
+//! hand-over to a merging thread and back costs two thread wake-ups, which on a busy host can
+//! each wait for a core, and parallel matching only helps when scans come together.
 //!
 //! What changes against merging one scan after another: a camera robot's scan that is matched
 //! while a laser robot's scan is being merged does not yet see that laser scan (it gets it
@@ -141,8 +144,10 @@ impl<T> MergePipeline<T> {
     }
 
     /// Takes a scan that came on `key_robot`'s key: merged or refused at once (returned), or
-    /// matched on a merging thread (then returned by a later [`Self::collect`]).
-    pub fn submit(&mut self, key_robot: &str, scan: RangeScan, tag: T) -> Vec<Outcome<T>> {
+    /// matched on a merging thread (then returned by a later [`Self::collect`]). It is matched
+    /// on a merging thread if it needs matching and either `more_coming` (the caller has more
+    /// scans waiting) or another scan is being matched; otherwise here.
+    pub fn submit(&mut self, key_robot: &str, scan: RangeScan, tag: T, more_coming: bool) -> Vec<Outcome<T>> {
         let mut outcomes = Vec::new();
         let robot = scan.robot_id.clone();
         if self.in_flight.contains_key(&robot) {
@@ -152,7 +157,7 @@ impl<T> MergePipeline<T> {
                 .or_default()
                 .push_back(Waiting { key_robot, scan, tag });
         } else {
-            self.start(key_robot, scan, tag, &mut outcomes);
+            self.start(key_robot, scan, tag, more_coming, &mut outcomes);
         }
         outcomes
     }
@@ -180,7 +185,7 @@ impl<T> MergePipeline<T> {
         Ok(outcomes)
     }
 
-    fn start(&mut self, key_robot: &str, scan: RangeScan, tag: T, outcomes: &mut Vec<Outcome<T>>) {
+    fn start(&mut self, key_robot: &str, scan: RangeScan, tag: T, more_coming: bool, outcomes: &mut Vec<Outcome<T>>) {
         let job = match self.state.begin_merge(key_robot, &scan) {
             Ok(job) => job,
             Err(error) => {
@@ -194,8 +199,9 @@ impl<T> MergePipeline<T> {
                 return;
             }
         };
+        let beside = more_coming || !self.in_flight.is_empty();
         let job = match &self.jobs {
-            Some(jobs) if job.matches() => match jobs.send((scan.robot_id.clone(), job)) {
+            Some(jobs) if job.matches() && beside => match jobs.send((scan.robot_id.clone(), job)) {
                 Ok(()) => {
                     self.in_flight.insert(scan.robot_id.clone(), (scan, tag));
                     return;
@@ -221,7 +227,7 @@ impl<T> MergePipeline<T> {
         while !self.in_flight.contains_key(&robot)
             && let Some(next) = self.waiting.get_mut(&robot).and_then(VecDeque::pop_front)
         {
-            self.start(&next.key_robot, next.scan, next.tag, outcomes);
+            self.start(&next.key_robot, next.scan, next.tag, false, outcomes);
         }
         if self.waiting.get(&robot).is_some_and(VecDeque::is_empty) {
             self.waiting.remove(&robot);

@@ -40,7 +40,7 @@ fn pipeline(localisation: Localisation, threads: usize, wakes: &Arc<AtomicUsize>
 fn submit_all(p: &mut MergePipeline<u64>, scans: &[RangeScan]) -> Vec<(String, u64, bool)> {
     let mut outcomes = Vec::new();
     for (i, s) in scans.iter().enumerate() {
-        outcomes.extend(p.submit(&s.robot_id.clone(), s.clone(), i as u64));
+        outcomes.extend(p.submit(&s.robot_id.clone(), s.clone(), i as u64, true));
         outcomes.extend(p.collect().expect("no merging thread panics"));
     }
     outcomes.extend(p.drain().expect("no merging thread panics"));
@@ -97,10 +97,13 @@ fn robots_matched_in_parallel_get_the_poses_and_maps_of_one_scan_after_another()
         "the merged map is its scans in merge order"
     );
     drop(p); // joins the merging threads: each has said all it matched
-    assert_eq!(
-        wakes.load(Ordering::Relaxed),
-        scans.len(),
-        "every scan was matched on a merging thread and said so"
+    // Submitted with more coming, they go to the merging threads; a robot's scan that waited
+    // and comes up when nothing else is being matched is matched at once.
+    let beside = wakes.load(Ordering::Relaxed);
+    assert!(
+        (scans.len() / 2..=scans.len()).contains(&beside),
+        "{beside} of {} matched on the merging threads",
+        scans.len()
     );
 }
 
@@ -117,7 +120,7 @@ fn a_robots_resend_waiting_behind_its_original_is_refused_and_the_rest_go_on() {
     let mut p = pipeline(Localisation::ScanMatching, 1, &wakes);
     let mut outcomes = Vec::new();
     for (i, s) in scans.iter().enumerate() {
-        outcomes.extend(p.submit("r1", s.clone(), i as u64));
+        outcomes.extend(p.submit("r1", s.clone(), i as u64, true));
     }
     assert!(p.busy() > 0, "scans wait behind r1's first");
     outcomes.extend(p.drain().expect("drained"));
@@ -148,10 +151,10 @@ fn a_camera_robot_matched_beside_a_laser_robot_localises_on_its_map() {
         let drift = f64::from(k.saturating_sub(5));
         let odometry = Pose2::new(truth.x_m, truth.y_m + 0.02 * drift, (0.4 * drift).to_radians());
         let camera = scan("r1", SensorKind::Omnicam, u64::from(k), truth, odometry, 3.8);
-        let mut outcomes = p.submit("t1", laser, 0);
+        let mut outcomes = p.submit("t1", laser, 0, true);
         if k >= 5 {
             // r1 starts once the laser robot has mapped the room, and both are then in flight.
-            outcomes.extend(p.submit("r1", camera, 1));
+            outcomes.extend(p.submit("r1", camera, 1, true));
         }
         outcomes.extend(p.drain().expect("drained"));
         for o in outcomes {
@@ -161,4 +164,30 @@ fn a_camera_robot_matched_beside_a_laser_robot_localises_on_its_map() {
         }
     }
     assert!(error_m < 0.05, "r1's last error {error_m} m");
+}
+
+#[test]
+fn a_scan_that_comes_alone_is_merged_at_once_and_one_among_others_beside() {
+    let scans = two_robots_scans();
+    let wakes = Arc::new(AtomicUsize::new(0));
+    let mut p = pipeline(Localisation::CooperativeScanMatching, 2, &wakes);
+    let alone = p.submit("r1", scans[0].clone(), 0, false);
+    assert!(
+        matches!(alone.as_slice(), [Outcome::Merged { tag: 0, .. }]),
+        "{alone:?}"
+    );
+    assert_eq!(p.busy(), 0);
+    // r2's scan with more said to be coming goes to a merging thread; r1's next, while r2's is
+    // being matched, too.
+    assert!(p.submit("r2", scans[1].clone(), 1, true).is_empty());
+    assert!(p.submit("r1", scans[2].clone(), 2, false).is_empty());
+    let mut tags: Vec<u64> = (p.drain().expect("drained").into_iter())
+        .map(|o| match o {
+            Outcome::Merged { tag, .. } | Outcome::Refused { tag, .. } => tag,
+        })
+        .collect();
+    tags.sort_unstable();
+    assert_eq!(tags, vec![1, 2]);
+    drop(p);
+    assert_eq!(wakes.load(Ordering::Relaxed), 2, "the two matched beside");
 }

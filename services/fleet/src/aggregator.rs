@@ -244,8 +244,10 @@ impl Aggregator {
     }
 
     /// A scan from zenoh: merged or refused now, or matched beside (then see `on_outcomes`).
-    fn on_scan(&mut self, key: &str, scan: RangeScan, timing: Option<transport::reliable::Timing>) {
-        let outcomes = self.merging.submit(robot_of_key(key), scan, (timing, crate::now_ns()));
+    /// `more_coming`: more scans are waiting in the subscriber.
+    fn on_scan(&mut self, key: &str, scan: RangeScan, timing: Option<transport::reliable::Timing>, more_coming: bool) {
+        let tag = (timing, crate::now_ns());
+        let outcomes = self.merging.submit(robot_of_key(key), scan, tag, more_coming);
         self.on_outcomes(outcomes);
     }
 
@@ -560,7 +562,8 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
             sample = io.scans.recv_async() => {
                 let sample = sample.map_err(|e| anyhow::anyhow!("scan subscriber: {e}"))?;
                 if let Some((key, scan)) = decode_sample::<RangeScan>(&sample, &agg.stats) {
-                    agg.on_scan(&key, scan, transport::reliable::Timing::of_attachment(sample.attachment()));
+                    let timing = transport::reliable::Timing::of_attachment(sample.attachment());
+                    agg.on_scan(&key, scan, timing, !io.scans.is_empty());
                 }
                 last_scan = Instant::now();
             }
