@@ -405,7 +405,9 @@ impl Aggregator {
     /// The periodic map files, encoded and written on a thread of their own from a copy of the
     /// grids: a scan arriving meanwhile is merged at once instead of waiting tens of
     /// milliseconds for the PNGs (issue 14: the tail of published → merged). A write still
-    /// running when the next is due is not doubled: that period is skipped.
+    /// running when the next is due is not doubled: that period is skipped. The thread runs at
+    /// the back end's lower priority (`service_cores::background`): encoding the PNGs took a
+    /// core for tens of milliseconds every period, and scans arriving then waited.
     fn write_maps_beside(&mut self) -> Result<()> {
         if self.map_writer.as_ref().is_some_and(|h| !h.is_finished()) {
             return Ok(());
@@ -413,7 +415,7 @@ impl Aggregator {
         self.wait_for_map_writer()?;
         let job = crate::map_files::MapFilesJob::of(self.merging.state());
         let dir = self.config.out_dir.clone();
-        self.map_writer = Some(std::thread::spawn(move || job.write(&dir)));
+        self.map_writer = Some(service_cores::background::spawn(move || job.write(&dir)));
         self.report.map_writes += 1;
         Ok(())
     }
