@@ -149,6 +149,18 @@ impl Clone for OccupancyGrid {
         }
         copy
     }
+
+    /// The same copy into `self`'s own layers: no allocation once they are large enough (the
+    /// map files' copy every few seconds: fresh layers cost a page fault per 4 KB).
+    fn clone_from(&mut self, source: &Self) {
+        self.config = source.config;
+        self.shape.clone_from(&source.shape);
+        self.offset = (0, 0);
+        self.log_odds
+            .copy_shape_cells(&source.shape, &source.log_odds, source.offset);
+        self.cleared
+            .copy_shape_cells(&source.shape, &source.cleared, source.offset);
+    }
 }
 
 impl OccupancyGrid {
@@ -538,5 +550,16 @@ mod tests {
         assert_eq!(copy.extent(), grid.extent());
         assert_eq!(copy.state_at(61.5, -20.0), grid.state_at(61.5, -20.0));
         assert_eq!(count(&copy, CellState::Occupied), count(&grid, CellState::Occupied));
+        // A copy into an existing grid's layers (the map files' reused copy) equals the clone,
+        // whether that grid was larger or smaller.
+        let mut small = OccupancyGrid::new(GridConfig::default());
+        small.insert(&Pose2::new(1.0, 1.0, 0.0), &beams);
+        for mut target in [small, copy] {
+            target.clone_from(&grid);
+            let clone = grid.clone();
+            assert_eq!(target.extent(), clone.extent());
+            assert_eq!(target.offset, clone.offset);
+            assert!(target.log_odds == clone.log_odds && target.cleared == clone.cleared);
+        }
     }
 }

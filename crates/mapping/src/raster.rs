@@ -48,6 +48,22 @@ impl<T: Copy + PartialEq> Raster<T> {
         }
     }
 
+    /// Becomes `shape`'s geometry, its cells `from`'s cells under `shape` (`shape`'s cell (0, 0)
+    /// is `from`'s cell `offset`), reusing this raster's allocation.
+    pub fn copy_shape_cells<U>(&mut self, shape: &Raster<U>, from: &Raster<T>, offset: (i64, i64))
+    where
+        T: Copy,
+    {
+        (self.cell_m, self.origin_x_m, self.origin_y_m) = (shape.cell_m, shape.origin_x_m, shape.origin_y_m);
+        (self.width, self.height, self.fill) = (shape.width, shape.height, from.fill);
+        self.cells.clear();
+        let (w, (ox, oy)) = (shape.width, offset);
+        for row in 0..shape.height {
+            let start = (row + oy as usize) * from.width + ox as usize;
+            self.cells.extend_from_slice(&from.cells[start..start + w]);
+        }
+    }
+
     /// Integer cell coordinates of a world point (may be outside the raster).
     #[inline]
     pub fn cell_of(&self, x_m: f64, y_m: f64) -> (i64, i64) {

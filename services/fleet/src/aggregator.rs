@@ -194,8 +194,10 @@ struct Aggregator {
     log: Option<ScanLog>,
     /// Per robot: (published → merged, received → merged) of live scans with timing, ns.
     stages_ns: BTreeMap<String, (Vec<u64>, Vec<u64>)>,
-    /// The periodic map write running beside the merging, if any.
-    map_writer: Option<std::thread::JoinHandle<Result<()>>>,
+    /// The periodic map write running beside the merging, if any; it gives its job back.
+    map_writer: Option<std::thread::JoinHandle<(crate::map_files::MapFilesJob, Result<()>)>>,
+    /// The last written job, whose buffers the next periodic copy reuses.
+    spare_map_job: Option<crate::map_files::MapFilesJob>,
     /// One line per live merge, for the summary's plots (`merge_log`); `None` after an error.
     merges: Option<MergeLog>,
 }
@@ -413,18 +415,29 @@ impl Aggregator {
             return Ok(());
         }
         self.wait_for_map_writer()?;
-        let job = crate::map_files::MapFilesJob::of(self.merging.state());
+        let job = match self.spare_map_job.take() {
+            Some(mut job) => {
+                job.refresh(self.merging.state());
+                job
+            }
+            None => crate::map_files::MapFilesJob::of(self.merging.state()),
+        };
         let dir = self.config.out_dir.clone();
-        self.map_writer = Some(service_cores::background::spawn(move || job.write(&dir)));
+        self.map_writer = Some(service_cores::background::spawn(move || {
+            let written = job.write(&dir);
+            (job, written)
+        }));
         self.report.map_writes += 1;
         Ok(())
     }
 
     fn wait_for_map_writer(&mut self) -> Result<()> {
         if let Some(handle) = self.map_writer.take() {
-            handle
+            let (job, written) = handle
                 .join()
-                .map_err(|_| anyhow::anyhow!("the map writer thread panicked"))??;
+                .map_err(|_| anyhow::anyhow!("the map writer thread panicked"))?;
+            self.spare_map_job = Some(job);
+            written?;
         }
         Ok(())
     }
@@ -544,6 +557,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         log: None,
         stages_ns: BTreeMap::new(),
         map_writer: None,
+        spare_map_job: None,
         merges: None,
         config,
     };
