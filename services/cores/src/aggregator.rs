@@ -236,6 +236,16 @@ impl AggregatorState {
         self
     }
 
+    /// Whether a laser robot's merged scan joins what the other robots match against
+    /// (`cooperative_scan_matching`, `pose_graph`): then a scan must not be matched before an
+    /// earlier laser scan is merged, or it would miss it.
+    pub fn shares_laser_scans(&self) -> bool {
+        matches!(
+            self.localisation,
+            Localisation::CooperativeScanMatching | Localisation::PoseGraph
+        )
+    }
+
     /// Scans merged over all robots.
     pub fn scans_merged(&self) -> u64 {
         self.tracks.values().map(|t| t.merged).sum()

@@ -8,9 +8,11 @@
 //! hand-over to a merging thread and back costs two thread wake-ups, which on a busy host can
 //! each wait for a core, and parallel matching only helps when scans come together.
 //!
-//! What changes against merging one scan after another: a camera robot's scan that is matched
-//! while a laser robot's scan is being merged does not yet see that laser scan (it gets it
-//! with its next scan). Nothing else: the same steps in the same order per robot.
+//! A scan that came after a laser robot's scan waits for that one to be merged too, where laser
+//! scans join what the others match against (`AggregatorState::shares_laser_scans`): every
+//! robot is localised exactly as if the scans were merged one after another in the order they
+//! came. What differs is only the order in which different robots' scans enter the merged map
+//! (where two robots' scans meet a cell, the log-odds clamp can make that order show).
 
 use crate::aggregator::{Localise, Localised};
 use crate::{AggregatorState, MergeError};
@@ -57,10 +59,21 @@ pub struct MergingThreadPanicked {
 type Job = (String, Localise);
 type Done = (String, std::thread::Result<Localised>);
 
-/// A submitted scan waiting for its robot's previous one.
+/// A submitted scan not yet started: behind its robot's previous one, or behind an earlier
+/// laser scan.
 #[derive(Debug)]
 struct Waiting<T> {
+    /// Arrival order.
+    seq: u64,
     key_robot: String,
+    scan: RangeScan,
+    tag: T,
+}
+
+/// A scan being matched on a merging thread.
+#[derive(Debug)]
+struct InFlight<T> {
+    seq: u64,
     scan: RangeScan,
     tag: T,
 }
@@ -72,9 +85,11 @@ pub struct MergePipeline<T> {
     /// The merge's time for the latencies, nanoseconds (the caller's clock).
     clock: fn() -> u64,
     /// Per robot (by the scan's id) with a scan being matched: that scan and its tag.
-    in_flight: BTreeMap<String, (RangeScan, T)>,
-    /// Per robot, the scans that came while one of its scans was being matched.
-    waiting: BTreeMap<String, VecDeque<Waiting<T>>>,
+    in_flight: BTreeMap<String, InFlight<T>>,
+    /// Scans that could not start yet, in arrival order.
+    waiting: VecDeque<Waiting<T>>,
+    /// The next arrival's number.
+    next_seq: u64,
     jobs: Option<Sender<Job>>,
     done: Receiver<Done>,
     workers: Vec<JoinHandle<()>>,
@@ -106,7 +121,8 @@ impl<T> MergePipeline<T> {
             state,
             clock,
             in_flight: BTreeMap::new(),
-            waiting: BTreeMap::new(),
+            waiting: VecDeque::new(),
+            next_seq: 0,
             jobs: (!workers.is_empty()).then_some(jobs),
             done,
             workers,
@@ -140,7 +156,7 @@ impl<T> MergePipeline<T> {
 
     /// Scans being matched or waiting behind one of their robot's.
     pub fn busy(&self) -> usize {
-        self.in_flight.len() + self.waiting.values().map(VecDeque::len).sum::<usize>()
+        self.in_flight.len() + self.waiting.len()
     }
 
     /// Takes a scan that came on `key_robot`'s key: merged or refused at once (returned), or
@@ -149,17 +165,54 @@ impl<T> MergePipeline<T> {
     /// scans waiting) or another scan is being matched; otherwise here.
     pub fn submit(&mut self, key_robot: &str, scan: RangeScan, tag: T, more_coming: bool) -> Vec<Outcome<T>> {
         let mut outcomes = Vec::new();
-        let robot = scan.robot_id.clone();
-        if self.in_flight.contains_key(&robot) {
-            let key_robot = key_robot.to_owned();
-            self.waiting
-                .entry(robot)
-                .or_default()
-                .push_back(Waiting { key_robot, scan, tag });
-        } else {
-            self.start(key_robot, scan, tag, more_coming, &mut outcomes);
-        }
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        let key_robot = key_robot.to_owned();
+        self.waiting.push_back(Waiting {
+            seq,
+            key_robot,
+            scan,
+            tag,
+        });
+        self.dispatch(more_coming, &mut outcomes);
         outcomes
+    }
+
+    /// Starts every waiting scan that may start, in arrival order: its robot has none being
+    /// matched and none waiting ahead of it, and where laser scans are shared, no laser scan
+    /// that came before it is being matched or waiting and, for a laser scan, every scan that
+    /// came before it has started.
+    fn dispatch(&mut self, more_coming: bool, outcomes: &mut Vec<Outcome<T>>) {
+        let shares = self.state.shares_laser_scans();
+        let mut held_robots = std::collections::BTreeSet::new();
+        let mut laser_held = false;
+        let mut i = 0;
+        while i < self.waiting.len() {
+            let w = &self.waiting[i];
+            let seq = w.seq;
+            let laser_ahead = shares
+                && (laser_held
+                    || self
+                        .in_flight
+                        .values()
+                        .any(|f| f.seq < seq && f.scan.sensor == proto::SensorKind::Laser));
+            // A laser scan shared before an earlier scan has started would reach that scan's
+            // matcher too soon: it waits until every scan that came before it has started.
+            let laser = w.scan.sensor == proto::SensorKind::Laser;
+            let earlier_waiting = shares && laser && !held_robots.is_empty();
+            let robot = &w.scan.robot_id;
+            if laser_ahead || earlier_waiting || held_robots.contains(robot) || self.in_flight.contains_key(robot) {
+                laser_held |= laser;
+                held_robots.insert(robot.clone());
+                i += 1;
+                continue;
+            }
+            let Some(w) = self.waiting.remove(i) else {
+                break;
+            };
+            let more = more_coming || i < self.waiting.len();
+            self.start(w, more, outcomes);
+        }
     }
 
     /// The scans matched since the last call, merged now (and what they let start).
@@ -185,11 +238,16 @@ impl<T> MergePipeline<T> {
         Ok(outcomes)
     }
 
-    fn start(&mut self, key_robot: &str, scan: RangeScan, tag: T, more_coming: bool, outcomes: &mut Vec<Outcome<T>>) {
-        let job = match self.state.begin_merge(key_robot, &scan) {
+    fn start(&mut self, w: Waiting<T>, more_coming: bool, outcomes: &mut Vec<Outcome<T>>) {
+        let Waiting {
+            seq,
+            key_robot,
+            scan,
+            tag,
+        } = w;
+        let job = match self.state.begin_merge(&key_robot, &scan) {
             Ok(job) => job,
             Err(error) => {
-                let key_robot = key_robot.to_owned();
                 outcomes.push(Outcome::Refused {
                     key_robot,
                     scan,
@@ -203,7 +261,8 @@ impl<T> MergePipeline<T> {
         let job = match &self.jobs {
             Some(jobs) if job.matches() && beside => match jobs.send((scan.robot_id.clone(), job)) {
                 Ok(()) => {
-                    self.in_flight.insert(scan.robot_id.clone(), (scan, tag));
+                    self.in_flight
+                        .insert(scan.robot_id.clone(), InFlight { seq, scan, tag });
                     return;
                 }
                 // No merging thread left (they only stop when this is dropped): match here.
@@ -217,21 +276,13 @@ impl<T> MergePipeline<T> {
     }
 
     fn finish(&mut self, (robot, result): Done, outcomes: &mut Vec<Outcome<T>>) -> Result<(), MergingThreadPanicked> {
-        let Some((scan, tag)) = self.in_flight.remove(&robot) else {
+        let Some(InFlight { scan, tag, .. }) = self.in_flight.remove(&robot) else {
             return Ok(());
         };
         let localised = result.map_err(|_| MergingThreadPanicked { robot: robot.clone() })?;
         let pose = self.state.end_merge(&scan, localised, Some((self.clock)()));
         outcomes.push(Outcome::Merged { scan, pose, tag });
-        // The robot's next scans, until one of them is out matching.
-        while !self.in_flight.contains_key(&robot)
-            && let Some(next) = self.waiting.get_mut(&robot).and_then(VecDeque::pop_front)
-        {
-            self.start(&next.key_robot, next.scan, next.tag, false, outcomes);
-        }
-        if self.waiting.get(&robot).is_some_and(VecDeque::is_empty) {
-            self.waiting.remove(&robot);
-        }
+        self.dispatch(false, outcomes);
         Ok(())
     }
 }

@@ -22,6 +22,22 @@ fn two_robots_scans() -> Vec<RangeScan> {
     r1.into_iter().zip(r2).flat_map(|(a, b)| [a, b]).collect()
 }
 
+/// The same, with a laser robot t1 (driving a short line and back) whose scan of each tick
+/// comes first.
+fn with_laser_robot_scans() -> Vec<RangeScan> {
+    let cameras = two_robots_scans();
+    let ticks = cameras.len() / 2;
+    (cameras.chunks(2).enumerate())
+        .flat_map(|(k, pair)| {
+            let x = 1.0 + 0.05 * (k % 40).min(40 - k % 40) as f64;
+            let at = Pose2::new(x, 1.0, 0.0);
+            let laser = scan("t1", SensorKind::Laser, k as u64, at, at, 19.8);
+            std::iter::once(laser).chain(pair.iter().cloned())
+        })
+        .take(3 * ticks)
+        .collect()
+}
+
 fn pipeline(localisation: Localisation, threads: usize, wakes: &Arc<AtomicUsize>) -> MergePipeline<u64> {
     let wakes = Arc::clone(wakes);
     let state = AggregatorState::new(localisation, 3.8);
@@ -55,7 +71,7 @@ fn submit_all(p: &mut MergePipeline<u64>, scans: &[RangeScan]) -> Vec<(String, u
 
 #[test]
 fn robots_matched_in_parallel_get_the_poses_and_maps_of_one_scan_after_another() {
-    let scans = two_robots_scans();
+    let scans = with_laser_robot_scans();
     let mut sequential = AggregatorState::new(Localisation::CooperativeScanMatching, 3.8);
     for s in &scans {
         sequential.merge(&s.robot_id.clone(), s, 0).expect("merged");
@@ -66,12 +82,14 @@ fn robots_matched_in_parallel_get_the_poses_and_maps_of_one_scan_after_another()
     assert_eq!(outcomes.len(), scans.len());
     assert!(outcomes.iter().all(|o| o.2), "all merged");
     // Each robot's scans came out in the order they went in.
-    for robot in ["r1", "r2"] {
+    for robot in ["t1", "r1", "r2"] {
         let tags: Vec<u64> = outcomes.iter().filter(|o| o.0 == robot).map(|o| o.1).collect();
         assert!(tags.windows(2).all(|w| w[0] < w[1]), "{robot}: {tags:?}");
     }
     let state = p.state_mut().expect("nothing in flight after the drain");
-    for robot in ["r1", "r2"] {
+    // Every robot exactly as one after another: a camera scan waits for the laser scan that
+    // came before it.
+    for robot in ["t1", "r1", "r2"] {
         let (a, b) = (&sequential.tracks[robot], &state.tracks[robot]);
         assert_eq!(a.estimate, b.estimate, "{robot}: the same poses to the bit");
         assert!(
