@@ -154,7 +154,7 @@ impl<T> MergePipeline<T> {
         Some(std::mem::replace(&mut self.state, empty))
     }
 
-    /// Scans being matched or waiting behind one of their robot's.
+    /// Scans being matched or waiting to start.
     pub fn busy(&self) -> usize {
         self.in_flight.len() + self.waiting.len()
     }

@@ -12,6 +12,7 @@
 //! | [`aggregator`] | every scan (zenoh), liveliness | map updates, map snapshots, map files |
 
 pub mod aggregator;
+mod aggregator_report;
 pub mod chaos;
 pub mod feed;
 pub mod files;

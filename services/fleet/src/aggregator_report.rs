@@ -1,0 +1,129 @@
+//! The aggregator's report (`run/aggregator.report.json`, its status file while it runs, and
+//! the run summary's source): scans merged and refused, latencies and costs per robot.
+
+use mapping::MatchCounts;
+use proto::SensorKind;
+use service_cores::aggregator::quantile;
+use std::collections::BTreeMap;
+
+/// Latency percentiles, milliseconds.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
+pub struct LatencyMs {
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl LatencyMs {
+    /// The quantiles of `values` (nanoseconds; sorted in place), in milliseconds.
+    pub fn of(values: &mut [u64]) -> Self {
+        values.sort_unstable();
+        let ms = |q| quantile(values, q) as f64 / 1e6;
+        Self {
+            p50: ms(0.5),
+            p90: ms(0.9),
+            p99: ms(0.99),
+            max: ms(1.0),
+        }
+    }
+}
+
+/// One robot in the aggregator's report.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct RobotMerge {
+    /// Robot id.
+    pub robot_id: String,
+    /// Sensor of its scans.
+    pub sensor: SensorKind,
+    /// Scans merged.
+    pub merged: u64,
+    /// Frame stamp to merged, milliseconds.
+    pub latency_ms: LatencyMs,
+    /// The aggregator's cost per scan of this robot (localise + merge), milliseconds.
+    #[serde(default)]
+    pub merge_cost_ms: LatencyMs,
+    /// Its scan put on zenoh to merged (zenoh + wait + merge), milliseconds; scans with our
+    /// timing attachment only (`transport::reliable::Timing`), live ones only (not replays).
+    #[serde(default)]
+    pub published_to_merged_ms: LatencyMs,
+    /// Its frame out of shared memory to merged (scan + put + zenoh + merge), milliseconds.
+    #[serde(default)]
+    pub received_to_merged_ms: LatencyMs,
+    /// Scan matching: matched, poor (seed kept), nothing to match.
+    pub match_outcomes: MatchCounts,
+    /// The pose graph's loop closures and optimisations (`pose_graph` only).
+    #[serde(default)]
+    pub closures: mapping::ClosureCounts,
+}
+
+/// What the aggregator did.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct AggregatorReport {
+    /// Scans merged (all robots).
+    pub scans_merged: u64,
+    /// Scans merged per robot (kept current while running).
+    pub merged_by_robot: std::collections::BTreeMap<String, u64>,
+    /// Scans decoded but refused (see `service_cores::admission`).
+    pub scans_refused: u64,
+    /// Scans replayed from the scan log at start (an earlier instance's).
+    #[serde(default)]
+    pub replayed_from_log: u64,
+    /// Milliseconds the replay took.
+    #[serde(default)]
+    pub replay_ms: u64,
+    /// Bytes of a torn log tail cut at start.
+    #[serde(default)]
+    pub log_cut_bytes: u64,
+    /// Scans the log could not take.
+    #[serde(default)]
+    pub log_errors: u64,
+    /// Refused scans by reason (`unknown_robot`, `wrong_key`, `duplicate`, `out_of_order`,
+    /// `no_ground_truth`).
+    #[serde(default)]
+    pub refused_by_reason: BTreeMap<String, u64>,
+    /// Refused scans by the robot of their key (at most 64 robots, the rest as `(others)`).
+    #[serde(default)]
+    pub refused_by_robot: BTreeMap<String, u64>,
+    /// The first refusal of each robot's scans (a configuration error; at most 64).
+    #[serde(default)]
+    pub errors: Vec<RobotError>,
+    /// Messages that did not decode (logged with key and reason).
+    pub decode_rejected: u64,
+    /// Per robot.
+    pub robots: Vec<RobotMerge>,
+    /// Liveliness: (id, milliseconds since start) of every join.
+    pub joined: Vec<(String, u64)>,
+    /// Liveliness: (id, milliseconds since start) of every leave.
+    pub left: Vec<(String, u64)>,
+    /// `MapUpdate`s published.
+    pub map_updates_published: u64,
+    /// `MapSnapshot` queries answered.
+    pub snapshots_served: u64,
+    /// Map file sets written.
+    pub map_writes: u64,
+    /// Frame stamp to merged over all scans, milliseconds.
+    pub latency_ms: LatencyMs,
+    /// The aggregator's own cost per scan (localise + merge into both maps), milliseconds.
+    #[serde(default)]
+    pub merge_cost_ms: LatencyMs,
+    /// Times the maps were redrawn from pose-graph-corrected poses (`pose_graph` only).
+    #[serde(default)]
+    pub map_redraws: u64,
+    /// CPU time (user + system), seconds (at the end).
+    #[serde(default)]
+    pub cpu_s: f64,
+}
+
+/// Why a robot's scans were refused (its first refusal).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RobotError {
+    /// Robot (from the key).
+    pub robot_id: String,
+    /// What was wrong and what to do.
+    pub message: String,
+}
