@@ -75,12 +75,20 @@ impl PixelFormat {
                 (frame[o + 2], frame[o + 1], frame[o])
             }
             PixelFormat::Yuyv => {
-                let pair = (offset & !SECOND_OF_PAIR) as usize;
-                let y = frame[pair + if offset & SECOND_OF_PAIR != 0 { 2 } else { 0 }];
-                yuv_to_rgb(y, frame[pair + 1], frame[pair + 3])
+                let (y, u, v) = yuyv_sample(frame, offset);
+                yuv_to_rgb(y, u, v)
             }
         }
     }
+}
+
+/// The (Y, U, V) of the YUYV pixel at `offset` (from [`PixelFormat::offset`]): its own luma
+/// and its pair's chroma.
+#[inline(always)]
+pub fn yuyv_sample(frame: &[u8], offset: PixelOffset) -> (u8, u8, u8) {
+    let pair = (offset & !SECOND_OF_PAIR) as usize;
+    let y = frame[pair + if offset & SECOND_OF_PAIR != 0 { 2 } else { 0 }];
+    (y, frame[pair + 1], frame[pair + 3])
 }
 
 /// ITU-R BT.601 limited range (Y 16–235, U/V 16–240) to RGB8, in integers. Inlined: the

@@ -157,6 +157,35 @@ fn benches(c: &mut Criterion) {
                 .expect("scan")
         })
     });
+    // The same default model on the frame as a YUYV camera sends it, and what its (Y, U, V)
+    // table costs to make (once per classifier, on the first YUYV frame after a change).
+    let yuyv_scanner = auto_scanner
+        .relaid(yuyv_stride, omnicam::PixelFormat::Yuyv)
+        .expect("relaid");
+    c.bench_function("scanner_1024x768_default/auto_factory_hsv_two_class_yuyv", |b| {
+        b.iter(|| {
+            yuyv_scanner
+                .scan(black_box(&yuyv), &auto_classifier, &model, &mut radii, &mut scan)
+                .expect("scan")
+        })
+    });
+    // The first YUYV frame after the classifier changed: the table is made empty and fills
+    // the rows this frame's colours need.
+    c.bench_function(
+        "scanner_1024x768_default/auto_factory_hsv_two_class_yuyv_first_frame",
+        |b| {
+            b.iter_batched(
+                || hsv.classifier().expect("classifier"),
+                |fresh| {
+                    yuyv_scanner
+                        .scan(black_box(&yuyv), &fresh, &model, &mut radii, &mut scan)
+                        .expect("scan");
+                    fresh
+                },
+                criterion::BatchSize::SmallInput,
+            )
+        },
+    );
 
     // Calibration samples from the three frames (scans to the rim, as the trainer does).
     let rim = PolarScanner::with_radii(

@@ -2,7 +2,9 @@
 //! space, see [`crate::colour`]), `P(rgb) = c[bin] / T` (eq. 4), free if `P >= theta` (eq. 5).
 
 use crate::colour::{ColourLayout, ColourSpace};
+use crate::yuv_table::YuvTable;
 use serde::{Deserialize, Serialize};
+use std::sync::{Arc, OnceLock};
 
 /// Bits per channel of the RGB lookup table a classifier of a non-RGB space is built on (64
 /// levels per channel: 2¹⁸ entries).
@@ -369,15 +371,42 @@ impl SparseHistogram {
 }
 
 /// A precomputed eq. 5 decision per bin: one table lookup per pixel.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct FreeSpaceClassifier {
     bits: u32,
     shift: u32,
     /// One bit per table cell (a 2^18-cell table is 32 KiB: it stays in the L1 cache).
     free: Vec<u64>,
+    /// The same decisions over (Y, U, V), for YUYV frames: made when one first needs it and
+    /// shared by clones.
+    yuv: OnceLock<Arc<YuvTable>>,
+}
+
+/// Equal when they decide every colour alike (whether the YUV table is made yet does not count).
+impl PartialEq for FreeSpaceClassifier {
+    fn eq(&self, other: &Self) -> bool {
+        (self.bits, self.shift, &self.free) == (other.bits, other.shift, &other.free)
+    }
 }
 
 impl FreeSpaceClassifier {
+    /// The decisions over (Y, U, V) for YUYV frames, exactly those on the RGB BT.601 gives
+    /// ([`YuvTable`]). Made empty on the first call; later calls, and the clones of this
+    /// classifier, share it and the rows it has made.
+    pub fn yuv_table(&self) -> &YuvTable {
+        self.yuv.get_or_init(|| Arc::new(YuvTable::of(self)))
+    }
+
+    /// A copy with no YUV table (a [`YuvTable`]'s own copy of the RGB decisions).
+    pub(crate) fn without_yuv_table(&self) -> Self {
+        Self {
+            bits: self.bits,
+            shift: self.shift,
+            free: self.free.clone(),
+            yuv: OnceLock::new(),
+        }
+    }
+
     /// True if the colour is classified as free space.
     #[inline(always)]
     pub fn is_free(&self, r: u8, g: u8, b: u8) -> bool {
@@ -408,6 +437,7 @@ impl FreeSpaceClassifier {
             bits,
             shift: 8 - bits,
             free,
+            yuv: OnceLock::new(),
         }
     }
 }

@@ -14,6 +14,7 @@ pub mod scanner;
 pub mod selection;
 pub mod self_supervision;
 pub mod training;
+pub mod yuv_table;
 
 pub use calibration::{
     CalibrationError, CalibrationSample, EquiangularFit, LookupTable, RangeModel, fit_alpha, pair_calibration_samples,
@@ -26,6 +27,7 @@ pub use model::{ColourModel, FreeSpaceRule, TWO_CLASS_MIN_FREE_SHARE, channel_tr
 pub use scan::{BeamFlag, RangeScan, reject_outliers};
 pub use scanner::{PolarScanner, ScanError, ScannerParams};
 pub use training::{LaserScanView, TrainingError, TrainingPixels};
+pub use yuv_table::YuvTable;
 
 #[cfg(test)]
 mod tests;

@@ -287,30 +287,38 @@ impl PolarScanner {
         self.check_frame(frame)?;
         out.clear();
         // One monomorphised loop per layout: the format is not matched per pixel.
+        // One closure type per format (a closure capturing the format would be one type for
+        // all, and match the format per pixel).
+        macro_rules! rgb_free {
+            ($format:expr) => {
+                |f: &[u8], o| {
+                    let (r, g, b) = $format.rgb(f, o);
+                    classifier.is_free(r, g, b)
+                }
+            };
+        }
         match self.format {
-            PixelFormat::Rgb8 => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Rgb8.rgb(f, o)),
-            PixelFormat::Bgr8 => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Bgr8.rgb(f, o)),
-            PixelFormat::Rgba8 => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Rgba8.rgb(f, o)),
-            PixelFormat::Bgra8 => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Bgra8.rgb(f, o)),
-            PixelFormat::Yuyv => self.hits_in(frame, classifier, out, |f, o| PixelFormat::Yuyv.rgb(f, o)),
+            PixelFormat::Rgb8 => self.hits_in(frame, out, rgb_free!(PixelFormat::Rgb8)),
+            PixelFormat::Bgr8 => self.hits_in(frame, out, rgb_free!(PixelFormat::Bgr8)),
+            PixelFormat::Rgba8 => self.hits_in(frame, out, rgb_free!(PixelFormat::Rgba8)),
+            PixelFormat::Bgra8 => self.hits_in(frame, out, rgb_free!(PixelFormat::Bgra8)),
+            PixelFormat::Yuyv => {
+                // Looked up by (Y, U, V): the same decision as on the converted RGB.
+                let table = classifier.yuv_table();
+                self.hits_in(frame, out, |f, o| {
+                    let (y, u, v) = omnicam::pixel::yuyv_sample(f, o);
+                    table.is_free(y, u, v)
+                })
+            }
         }
         Ok(())
     }
 
-    fn hits_in(
-        &self,
-        frame: &[u8],
-        classifier: &FreeSpaceClassifier,
-        out: &mut Vec<Option<f64>>,
-        rgb: impl Fn(&[u8], u32) -> (u8, u8, u8),
-    ) {
+    fn hits_in(&self, frame: &[u8], out: &mut Vec<Option<f64>>, free_at: impl Fn(&[u8], u32) -> bool) {
         let (n, k) = (self.params.nonfree_run as usize, self.params.grouped_free as usize);
         for line in 0..self.bearings_rad.len() {
             let offsets = &self.offsets[self.line_start[line] as usize..self.line_start[line + 1] as usize];
-            let is_free = |i: usize| {
-                let (r, g, b) = rgb(frame, offsets[i]);
-                classifier.is_free(r, g, b)
-            };
+            let is_free = |i: usize| free_at(frame, offsets[i]);
             // The sample at index i lies at radius start + i; a boundary between samples i-1 and
             // i is on average half a step before sample i. Probing: most samples of a line are
             // never looked at (`first_hit_probed`, the same hit as `first_hit`).
