@@ -78,13 +78,21 @@ pub struct Track {
 const PENDING_REFERENCE_SCANS: usize = 50;
 
 impl Track {
-    /// Adds the laser robots' scans merged since to this robot's matcher.
-    fn add_pending_reference(&mut self) {
+    /// Adds the oldest `scans` of the laser robots' scans merged since to this robot's matcher
+    /// (in order: the rest follow before its next scan is matched).
+    fn add_pending_reference(&mut self, scans: usize) {
         if let Some(localiser) = self.localiser.as_mut() {
-            for (pose, points) in self.pending_reference.drain(..) {
+            let scans = scans.min(self.pending_reference.len());
+            for (pose, points) in self.pending_reference.drain(..scans) {
                 localiser.add_reference(&pose, &points);
             }
         }
+    }
+
+    /// Laser robots' scans waiting for this robot's matcher.
+    #[cfg(test)]
+    pub(crate) fn pending_reference_scans(&self) -> usize {
+        self.pending_reference.len()
     }
 
     /// Scan-matching outcomes so far (all zero unless localising by scan matching).
@@ -489,8 +497,9 @@ impl AggregatorState {
         for track in self.tracks.values_mut().filter(|t| t.localises) {
             track.pending_reference.push((*pose, Arc::clone(&points)));
             if track.pending_reference.len() >= PENDING_REFERENCE_SCANS {
-                // A robot that has sent nothing for a while: its list stays short.
-                track.add_pending_reference();
+                // A robot that has sent nothing for a while: its list stays short, two scans
+                // a time (all 50 at once held that merge for 3–13 ms in a run of the default fleet).
+                track.add_pending_reference(2);
             }
         }
         self.refresh_reference_copy();

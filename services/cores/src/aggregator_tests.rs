@@ -104,6 +104,43 @@ fn a_camera_robot_without_ground_truth_localises_on_the_laser_robots_map() {
     );
 }
 
+/// A camera robot that falls silent while the laser robot maps: the scans waiting for its
+/// matcher stay few, and are added a couple at a time on the laser robot's merges (not all at
+/// once: that held one merge for milliseconds), so its next scan still matches on all of them.
+#[test]
+fn a_silent_robot_keeps_a_short_list_of_laser_scans_and_localises_on_all_of_them() {
+    let mut state = AggregatorState::new(Localisation::PoseGraph, 3.8);
+    let start = Pose2::new(5.0, 3.0, 0.0);
+    let first = scan("r1", SensorKind::Omnicam, 0, start, start, 3.8);
+    state.merge("r1", &first, 0).expect("merged");
+    let (mut longest, mut shortest_once_full) = (0, usize::MAX);
+    for k in 0..150u32 {
+        // Back and forth along the room: the laser map keeps changing.
+        let x = 1.0 + 0.05 * f64::from(k % 100);
+        let pose = Pose2::new(x, 1.0, 0.0);
+        let laser = scan("t1", SensorKind::Laser, u64::from(k), pose, pose, 19.8);
+        state.merge("t1", &laser, 0).expect("merged");
+        let waiting = state.tracks["r1"].pending_reference_scans();
+        longest = longest.max(waiting);
+        if longest >= 49 {
+            shortest_once_full = shortest_once_full.min(waiting);
+        }
+    }
+    assert!((49..=50).contains(&longest), "the list grew to {longest}");
+    assert!(
+        shortest_once_full >= 47,
+        "{shortest_once_full}: many added on one merge"
+    );
+    // r1 comes back 0.5 m on with odometry 15 cm and 3° off: it localises on the laser map.
+    let truth = Pose2::new(5.5, 3.0, 0.0);
+    let odometry = Pose2::new(5.6, 3.1, 3f64.to_radians());
+    let back = scan("r1", SensorKind::Omnicam, 1, truth, odometry, 3.8);
+    let pose = state.merge("r1", &back, 0).expect("merged");
+    assert_eq!(state.tracks["r1"].pending_reference_scans(), 0);
+    let error = (pose.x_m - truth.x_m).hypot(pose.y_m - truth.y_m);
+    assert!(error < 0.05, "r1 is {error} m off");
+}
+
 #[test]
 fn ground_truth_localisation_refuses_a_scan_without_truth_and_the_default_does_not() {
     let pose = Pose2::new(2.0, 2.0, 0.0);
