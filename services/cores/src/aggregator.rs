@@ -421,7 +421,24 @@ impl AggregatorState {
     /// Takes a finished redraw (waiting for it if `wait`), then starts the next if wanted.
     fn redraw_beside(&mut self, wait: bool) {
         if let Some(drawn) = self.redraw.take_finished(wait) {
-            self.apply_redraw(drawn);
+            let behind = |id: &String, t: &Track| t.estimate.len().saturating_sub(drawn.scans_of(id));
+            let behind_total: usize = self.tracks.iter().map(|(id, t)| behind(id, t)).sum();
+            if wait || drawn.caught_up || behind_total <= crate::redraw::CATCH_UP_HERE_SCANS {
+                self.apply_redraw(drawn);
+            } else {
+                let since = self
+                    .tracks
+                    .iter()
+                    .map(|(id, t)| {
+                        let from = t.estimate.len() - behind(id, t);
+                        (
+                            id.clone(),
+                            (t.estimate[from..].to_vec(), t.beams[from..].to_vec()) as Scans,
+                        )
+                    })
+                    .collect();
+                self.redraw.catch_up_beside(self.grid_config, drawn, since);
+            }
         }
         let tracks = &self.tracks;
         self.redraw.start_if_wanted(self.grid_config, || {
@@ -434,7 +451,9 @@ impl AggregatorState {
 
     /// Replaces the maps by a redraw, drawing on top the scans merged since its snapshot.
     fn apply_redraw(&mut self, drawn: Drawn) {
-        let Drawn { mut merged, mut robots } = drawn;
+        let Drawn {
+            mut merged, mut robots, ..
+        } = drawn;
         for (id, track) in &mut self.tracks {
             let (mut grid, drawn_scans) = robots
                 .remove(id)
@@ -446,6 +465,7 @@ impl AggregatorState {
             track.grid = grid;
         }
         self.merged = merged;
+        self.redraw.finished += 1;
         let poses: Vec<Pose2> = self.tracks.values().flat_map(|t| t.estimate.iter().copied()).collect();
         for pose in &poses {
             self.mark_dirty(pose);

@@ -2,6 +2,9 @@
 //! thread draws fresh grids from a snapshot of every robot's scans at their corrected poses;
 //! when it is done, the scans merged meanwhile are drawn on top and the fresh grids replace
 //! the old ones. Until then the old grids stay in use (slightly out of date, never blocked).
+//! If more than [`CATCH_UP_HERE_SCANS`] were merged meanwhile, they are drawn on top beside
+//! too (one more round on a thread, [`Redraw::catch_up_beside`]), and only the few merged
+//! during that round on the merging thread: 40 scans drawn there held a merge 10–12 ms.
 
 use mapping::grid::{Beam, GridConfig, OccupancyGrid};
 use pose::Pose2;
@@ -12,6 +15,10 @@ use std::thread::JoinHandle;
 /// One robot's scans as drawn: poses and their beams.
 pub type Scans = (Vec<Pose2>, Vec<Arc<[Beam]>>);
 
+/// Scans merged during a redraw that the merging thread draws on top itself; past this, they
+/// are drawn beside first.
+pub const CATCH_UP_HERE_SCANS: usize = 4;
+
 /// Fresh grids and how many of each robot's scans they hold.
 #[derive(Debug)]
 pub struct Drawn {
@@ -19,21 +26,41 @@ pub struct Drawn {
     pub merged: OccupancyGrid,
     /// Each robot's map and the number of its scans drawn.
     pub robots: BTreeMap<String, (OccupancyGrid, usize)>,
+    /// The scans merged during the redraw were drawn on top beside already (once is enough).
+    pub caught_up: bool,
+}
+
+impl Drawn {
+    /// How many of `robot`'s scans it holds.
+    pub fn scans_of(&self, robot: &str) -> usize {
+        self.robots.get(robot).map_or(0, |(_, n)| *n)
+    }
 }
 
 /// Draws every robot's scans into its own grid and the merged one.
 pub fn draw(config: GridConfig, snapshot: &BTreeMap<String, Scans>) -> Drawn {
-    let mut merged = OccupancyGrid::new(config);
-    let mut robots = BTreeMap::new();
-    for (id, (poses, beams)) in snapshot {
-        let mut grid = OccupancyGrid::new(config);
+    let drawn = Drawn {
+        merged: OccupancyGrid::new(config),
+        robots: BTreeMap::new(),
+        caught_up: false,
+    };
+    draw_on(config, drawn, snapshot)
+}
+
+/// Draws each robot's scans in `since` on top of `drawn` (its scans after those drawn).
+pub fn draw_on(config: GridConfig, mut drawn: Drawn, since: &BTreeMap<String, Scans>) -> Drawn {
+    for (id, (poses, beams)) in since {
+        let (grid, count) = drawn
+            .robots
+            .entry(id.clone())
+            .or_insert_with(|| (OccupancyGrid::new(config), 0));
         for (pose, beams) in poses.iter().zip(beams) {
             grid.insert(pose, beams);
-            merged.insert(pose, beams);
+            drawn.merged.insert(pose, beams);
         }
-        robots.insert(id.clone(), (grid, poses.len()));
+        *count += poses.len();
     }
-    Drawn { merged, robots }
+    drawn
 }
 
 /// A redraw in progress, or wanted.
@@ -61,13 +88,82 @@ impl Redraw {
         }
     }
 
-    /// The finished redraw, if one has finished (`wait`: waits for a running one).
+    /// Draws `since` on top of a finished redraw on a thread ([`draw_on`]); it is then taken
+    /// again, [`Drawn::caught_up`].
+    pub fn catch_up_beside(&mut self, config: GridConfig, drawn: Drawn, since: BTreeMap<String, Scans>) {
+        self.running = Some(crate::background::spawn(move || Drawn {
+            caught_up: true,
+            ..draw_on(config, drawn, &since)
+        }));
+    }
+
+    /// The finished redraw, if one has finished (`wait`: waits for a running one). Count it in
+    /// [`Self::finished`] once it replaces the maps.
     pub fn take_finished(&mut self, wait: bool) -> Option<Drawn> {
         if !wait && !self.running.as_ref().is_some_and(JoinHandle::is_finished) {
             return None;
         }
-        let drawn = self.running.take()?.join().ok()?;
-        self.finished += 1;
-        Some(drawn)
+        self.running.take()?.join().ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mapping::grid::BeamKind;
+
+    fn scans(robot: usize, from: usize, to: usize) -> Scans {
+        let poses: Vec<Pose2> = (from..to)
+            .map(|k| Pose2::new(0.2 * k as f64, robot as f64, 0.1 * k as f64))
+            .collect();
+        let beams = poses
+            .iter()
+            .map(|_| {
+                (0..90)
+                    .map(|i| Beam {
+                        bearing_rad: f64::from(i) * 0.07,
+                        range_m: 1.0 + 0.02 * f64::from(i),
+                        kind: BeamKind::Hit,
+                    })
+                    .collect()
+            })
+            .collect();
+        (poses, beams)
+    }
+
+    #[test]
+    fn drawing_on_top_beside_gives_each_robot_the_map_of_drawing_everything_at_once() {
+        let config = GridConfig::default();
+        let (first, second): (BTreeMap<_, _>, BTreeMap<_, _>) = (
+            (0..3).map(|r| (format!("r{r}"), scans(r, 0, 10))).collect(),
+            // r3 only appears after the snapshot.
+            (0..4).map(|r| (format!("r{r}"), scans(r, 10, 10 + 3 * r))).collect(),
+        );
+        let all: BTreeMap<_, _> = (0..4)
+            .map(|r| (format!("r{r}"), scans(r, if r == 3 { 10 } else { 0 }, 10 + 3 * r)))
+            .collect();
+        // The merged map in the order the scans go in: the snapshot's, then those since.
+        let mut merged = OccupancyGrid::new(config);
+        for (poses, beams) in first.values().chain(second.values()) {
+            for (pose, beams) in poses.iter().zip(beams) {
+                merged.insert(pose, beams);
+            }
+        }
+        let mut redraw = Redraw {
+            running: Some(std::thread::spawn(move || draw(config, &first))),
+            ..Redraw::default()
+        };
+        let drawn = redraw.take_finished(true).expect("drawn");
+        assert!(!drawn.caught_up);
+        redraw.catch_up_beside(config, drawn, second);
+        let caught_up = redraw.take_finished(true).expect("caught up");
+        let expected = draw(config, &all);
+        assert!(caught_up.caught_up);
+        let cells = |g: &OccupancyGrid| g.clone().log_odds().cells.clone();
+        assert!(cells(&caught_up.merged) == cells(&merged), "the merged map");
+        for (id, (grid, n)) in &expected.robots {
+            assert_eq!(caught_up.scans_of(id), *n, "{id}");
+            assert!(cells(&caught_up.robots[id].0) == cells(grid), "{id}'s map");
+        }
     }
 }
