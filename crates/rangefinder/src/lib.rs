@@ -4,6 +4,7 @@
 //! rejection (§3.2.3). Pure: frames are `&[u8]` RGB8 buffers, no I/O, no middleware.
 
 pub mod calibration;
+pub mod classifier;
 pub mod colour;
 pub mod filters;
 pub mod footprint;

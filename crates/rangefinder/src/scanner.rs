@@ -3,8 +3,8 @@
 //! filters, the distance by the range model.
 
 use crate::calibration::RangeModel;
+use crate::classifier::FreeSpaceClassifier;
 use crate::filters::first_hit_probed;
-use crate::histogram::FreeSpaceClassifier;
 use crate::scan::{BeamFlag, RangeScan, reject_outliers};
 use omnicam::{ImageGeometry, PixelFormat};
 use serde::{Deserialize, Serialize};

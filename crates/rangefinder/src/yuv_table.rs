@@ -6,7 +6,7 @@
 //! conversions, about a microsecond), so a new classifier costs its first YUYV frame only the
 //! rows that frame touches, not the whole table (tens of milliseconds).
 
-use crate::histogram::FreeSpaceClassifier;
+use crate::classifier::FreeSpaceClassifier;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 const ROWS: usize = 1 << 16;

@@ -4,6 +4,8 @@
 //! statistics of the run (scans merged, end-to-end latency). It never sees the simulator's
 //! world: maps and trajectories are judged against the truth after the run (`eval`).
 
+use crate::localise_step::Localiser;
+pub use crate::localise_step::{Localise, Localised};
 use crate::redraw::{Drawn, Redraw, Scans};
 use config::Localisation;
 use mapping::grid::{Beam, BeamKind, GridConfig};
@@ -23,24 +25,6 @@ pub const TILE_CELLS: i64 = 64;
 
 /// Why a scan was not merged.
 pub use crate::admission::MergeError;
-
-/// How one robot's scans are localised by matching.
-#[derive(Debug)]
-enum Localiser {
-    /// Scan by scan (`scan_matching`, `cooperative_scan_matching`).
-    Step(Box<ScanLocaliser>),
-    /// With a pose-graph back end (`pose_graph`).
-    Graph(Box<GraphLocaliser>),
-}
-
-impl Localiser {
-    fn add_reference(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
-        match self {
-            Localiser::Step(l) => l.add_reference(pose, points),
-            Localiser::Graph(l) => l.add_reference(pose, points),
-        }
-    }
-}
 
 /// One robot as the aggregator sees it.
 #[derive(Debug)]
@@ -109,60 +93,6 @@ impl Track {
         match &self.localiser {
             Some(Localiser::Graph(l)) => l.closures,
             _ => ClosureCounts::default(),
-        }
-    }
-}
-
-/// A scan's localisation, taken out of the merging thread's state ([`AggregatorState::begin_merge`]).
-#[derive(Debug)]
-pub struct Localise {
-    localiser: Option<Localiser>,
-    pending_reference: Vec<(Pose2, Arc<Vec<WeightedPoint>>)>,
-    data: ScanData,
-    odometry: Pose2,
-    /// Known without matching (ground truth, odometry): nothing to run.
-    fixed_pose: Option<Pose2>,
-    begin_ns: u64,
-}
-
-/// A localised scan, for [`AggregatorState::end_merge`].
-#[derive(Debug)]
-pub struct Localised {
-    localiser: Option<Localiser>,
-    data: ScanData,
-    pose: Pose2,
-    /// Wall time of the steps so far, nanoseconds.
-    cost_ns: u64,
-}
-
-impl Localise {
-    /// Whether running it is worth a thread of its own: it matches (the other modes' pose is
-    /// known at once).
-    pub fn matches(&self) -> bool {
-        self.fixed_pose.is_none()
-    }
-
-    /// Adds the laser scans the robot has not seen yet to its matcher and localises the scan.
-    pub fn run(mut self) -> Localised {
-        let started = std::time::Instant::now();
-        let pose = match (self.fixed_pose, &mut self.localiser) {
-            (Some(pose), _) => pose,
-            (None, Some(localiser)) => {
-                for (pose, points) in self.pending_reference.drain(..) {
-                    localiser.add_reference(&pose, &points);
-                }
-                match localiser {
-                    Localiser::Step(l) => l.localise(self.odometry, &self.data.points),
-                    Localiser::Graph(l) => l.localise(self.odometry, &self.data.points),
-                }
-            }
-            (None, None) => self.odometry,
-        };
-        Localised {
-            localiser: self.localiser,
-            data: self.data,
-            pose,
-            cost_ns: self.begin_ns + started.elapsed().as_nanos() as u64,
         }
     }
 }
