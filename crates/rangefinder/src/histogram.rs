@@ -162,7 +162,7 @@ impl ColourHistogram {
         self.version = self.version.max(version + 1);
     }
 
-    /// P_HIST(rgb) = c[rgb] / T_c (eq. 4).
+    /// P_HIST(rgb) = c\[rgb\] / T_c (eq. 4).
     pub fn probability(&self, rgb: [u8; 3]) -> Result<f64, HistogramError> {
         if self.total == 0 {
             return Err(HistogramError::Empty);

@@ -286,9 +286,8 @@ impl PolarScanner {
     ) -> Result<(), ScanError> {
         self.check_frame(frame)?;
         out.clear();
-        // One monomorphised loop per layout: the format is not matched per pixel.
-        // One closure type per format (a closure capturing the format would be one type for
-        // all, and match the format per pixel).
+        // One monomorphised loop per layout, so the format is not matched per pixel: one
+        // closure type per format (a closure capturing the format would be one type for all).
         macro_rules! rgb_free {
             ($format:expr) => {
                 |f: &[u8], o| {

@@ -38,7 +38,7 @@ pub struct Localise {
     pub(crate) begin_ns: u64,
 }
 
-/// A localised scan, for [`AggregatorState::end_merge`].
+/// A localised scan, for [`crate::AggregatorState::end_merge`].
 #[derive(Debug)]
 pub struct Localised {
     pub(crate) localiser: Option<Localiser>,
