@@ -20,6 +20,17 @@ use proto::{MapTile, SensorKind};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
+/// Each robot's scans after the first `drawn(robot)` of them, for a redraw.
+fn scans_after(tracks: &BTreeMap<String, Track>, drawn: impl Fn(&str) -> usize) -> BTreeMap<String, Scans> {
+    tracks
+        .iter()
+        .map(|(id, t)| {
+            let from = drawn(id).min(t.estimate.len());
+            (id.clone(), (t.estimate[from..].to_vec(), t.beams[from..].to_vec()))
+        })
+        .collect()
+}
+
 /// Map tiles are this many cells square.
 pub const TILE_CELLS: i64 = 64;
 
@@ -351,48 +362,26 @@ impl AggregatorState {
     /// Takes a finished redraw (waiting for it if `wait`), then starts the next if wanted.
     fn redraw_beside(&mut self, wait: bool) {
         if let Some(drawn) = self.redraw.take_finished(wait) {
-            let behind = |id: &String, t: &Track| t.estimate.len().saturating_sub(drawn.scans_of(id));
-            let behind_total: usize = self.tracks.iter().map(|(id, t)| behind(id, t)).sum();
-            if wait || drawn.caught_up || behind_total <= crate::redraw::CATCH_UP_HERE_SCANS {
-                self.apply_redraw(drawn);
+            let since = scans_after(&self.tracks, |robot| drawn.scans_of(robot));
+            let behind: usize = since.values().map(|(poses, _)| poses.len()).sum();
+            if wait || drawn.caught_up || behind <= crate::redraw::CATCH_UP_HERE_SCANS {
+                self.apply_redraw(crate::redraw::draw_on(self.grid_config, drawn, &since));
             } else {
-                let since = self
-                    .tracks
-                    .iter()
-                    .map(|(id, t)| {
-                        let from = t.estimate.len() - behind(id, t);
-                        (
-                            id.clone(),
-                            (t.estimate[from..].to_vec(), t.beams[from..].to_vec()) as Scans,
-                        )
-                    })
-                    .collect();
                 self.redraw.catch_up_beside(self.grid_config, drawn, since);
             }
         }
         let tracks = &self.tracks;
-        self.redraw.start_if_wanted(self.grid_config, || {
-            tracks
-                .iter()
-                .map(|(id, t)| (id.clone(), (t.estimate.clone(), t.beams.clone()) as Scans))
-                .collect()
-        });
+        self.redraw
+            .start_if_wanted(self.grid_config, || scans_after(tracks, |_| 0));
     }
 
-    /// Replaces the maps by a redraw, drawing on top the scans merged since its snapshot.
+    /// Replaces the maps by a redraw that holds every scan merged.
     fn apply_redraw(&mut self, drawn: Drawn) {
-        let Drawn {
-            mut merged, mut robots, ..
-        } = drawn;
+        let Drawn { merged, mut robots, .. } = drawn;
         for (id, track) in &mut self.tracks {
-            let (mut grid, drawn_scans) = robots
+            track.grid = robots
                 .remove(id)
-                .unwrap_or_else(|| (OccupancyGrid::new(self.grid_config), 0));
-            for (pose, beams) in track.estimate.iter().zip(&track.beams).skip(drawn_scans) {
-                grid.insert(pose, beams);
-                merged.insert(pose, beams);
-            }
-            track.grid = grid;
+                .map_or_else(|| OccupancyGrid::new(self.grid_config), |(grid, _)| grid);
         }
         self.merged = merged;
         self.redraw.finished += 1;
