@@ -67,6 +67,27 @@ fn scan(pose: &Pose2) -> (Vec<Beam>, Vec<WeightedPoint>) {
     (beams, points)
 }
 
+/// A laser scan: 181 beams over the half plane ahead, up to 19.8 m.
+fn laser_scan(pose: &Pose2) -> Vec<Beam> {
+    (0..181)
+        .map(|i| {
+            let bearing_rad = f64::from(i - 90).to_radians();
+            match cast(pose, bearing_rad) {
+                Some(range_m) if range_m <= 19.8 => Beam {
+                    bearing_rad,
+                    range_m,
+                    kind: BeamKind::Hit,
+                },
+                _ => Beam {
+                    bearing_rad,
+                    range_m: 19.8,
+                    kind: BeamKind::Max,
+                },
+            }
+        })
+        .collect()
+}
+
 fn route() -> Vec<Pose2> {
     let mut poses: Vec<Pose2> = (0..110)
         .map(|i| Pose2::new(1.0 + 0.25 * f64::from(i), 2.5, 0.0))
@@ -86,6 +107,11 @@ fn benches(c: &mut Criterion) {
     let k = 60;
     c.bench_function("insert_360_beams_3.8m_5cm", |b| {
         b.iter(|| grid.insert(black_box(&poses[k]), &scans[k].0))
+    });
+    // The trainer's SICK laser of the default fleet: 181 beams over 180 degrees, 19.8 m.
+    let laser = laser_scan(&poses[k]);
+    c.bench_function("insert_181_beams_19.8m_laser_5cm", |b| {
+        b.iter(|| grid.insert(black_box(&poses[k]), &laser))
     });
     let mut matcher = ScanMatcher::new(MatcherConfig::default());
     for (pose, (_, points)) in poses.iter().zip(&scans) {
