@@ -19,6 +19,7 @@ pub mod merge_pipeline;
 pub mod ranger;
 pub mod redraw;
 pub mod trainer;
+mod trainer_selection;
 
 pub use aggregator::{AggregatorState, Localise, Localised, MergeError, TILE_CELLS, Track};
 pub use merge_pipeline::{MergePipeline, Outcome};

@@ -27,6 +27,7 @@ pub(crate) fn settings(r: &config::RangefinderConfig, warmup_frames: u32, recali
         provisional_frames: 0,
         calibration_frames: 2,
         recalibrate_every,
+        select_beside: false,
     }
 }
 

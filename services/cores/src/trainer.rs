@@ -17,14 +17,16 @@
 //! bin for bin.
 
 use crate::convert::{UpdateMeta, update_of, wire_of};
+use crate::trainer_selection::{KeptFrame, KeptLaser, SelectionJob, run_selection};
 use omnicam::Omnicam;
 use proto::{CameraCalibration, HistogramUpdate};
-use rangefinder::selection::{Selection, SelectionError, SelectionFrame, SelectionSettings, select};
+use rangefinder::selection::{Selection, SelectionError, SelectionSettings};
 use rangefinder::{
     CalibrationError, CalibrationSample, ColourHistogram, ColourLayout, ColourModel, FreeSpaceClassifier,
     FreeSpaceRule, HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, ScanError, ScannerParams,
     TrainingError, TrainingPixels, fit_alpha, pair_calibration_samples,
 };
+use std::sync::Arc;
 
 /// Why the trainer could not use a frame.
 #[derive(Debug, thiserror::Error)]
@@ -44,6 +46,9 @@ pub enum TrainerError {
     /// The automatic selection.
     #[error("automatic parameters: {0}")]
     Selection(#[from] SelectionError),
+    /// The thread the automatic selection ran on panicked (a bug).
+    #[error("automatic parameters: the selection's thread panicked")]
+    SelectionThread,
     /// The frame's layout cannot be read.
     #[error("frame: {0}")]
     Frame(#[from] proto::FrameError),
@@ -98,6 +103,12 @@ pub struct TrainerSettings {
     pub calibration_frames: u32,
     /// Re-fit the calibration every this many frames after the first fit (0: fit once).
     pub recalibrate_every: u32,
+    /// Run the automatic selection on a thread of its own while frames go on (real-time
+    /// pacing: the selection takes seconds and a camera does not wait). Its result is taken on
+    /// the first frame after it lands; the frames meanwhile are kept and trained on with the
+    /// rest. `false`: the selection runs inside [`TrainerCore::on_frame`] (lock step, tests:
+    /// the same frames give the same model).
+    pub select_beside: bool,
 }
 
 /// What to publish after a frame.
@@ -143,7 +154,9 @@ pub struct TrainerCore {
     model: ColourModel,
     published: Option<ColourModel>,
     /// Frames (and laser sweeps) kept for the automatic selection, until it runs.
-    kept: Option<Vec<(Vec<u8>, KeptLaser)>>,
+    kept: Option<Vec<KeptFrame>>,
+    /// A selection running beside the frames (`select_beside`).
+    selecting: Option<SelectionJob>,
     /// How many of the kept frames the model holds (the provisional model's).
     kept_trained: usize,
     increments: u32,
@@ -156,35 +169,6 @@ pub struct TrainerCore {
     pixels: Vec<[u8; 3]>,
     obstacle_pixels: Vec<[u8; 3]>,
     radii: Vec<Option<f64>>,
-}
-
-/// A laser sweep kept with its frame.
-#[derive(Debug, Clone)]
-struct KeptLaser {
-    angle_min_rad: f64,
-    angle_increment_rad: f64,
-    ranges_m: Vec<f64>,
-    max_range_m: f64,
-}
-
-impl KeptLaser {
-    fn of(l: &LaserScanView<'_>) -> Self {
-        Self {
-            angle_min_rad: l.angle_min_rad,
-            angle_increment_rad: l.angle_increment_rad,
-            ranges_m: l.ranges_m.to_vec(),
-            max_range_m: l.max_range_m,
-        }
-    }
-
-    fn view(&self) -> LaserScanView<'_> {
-        LaserScanView {
-            angle_min_rad: self.angle_min_rad,
-            angle_increment_rad: self.angle_increment_rad,
-            ranges_m: &self.ranges_m,
-            max_range_m: self.max_range_m,
-        }
-    }
 }
 
 impl TrainerCore {
@@ -201,6 +185,7 @@ impl TrainerCore {
             camera,
             published: None,
             kept: settings.auto.is_some().then(Vec::new),
+            selecting: None,
             kept_trained: 0,
             increments: 0,
             frames_trained: 0,
@@ -245,9 +230,15 @@ impl TrainerCore {
         self.published = Some(model.clone());
         self.model = model;
         self.kept = (state.awaiting_selection && self.settings.auto.is_some()).then(Vec::new);
+        self.selecting = None;
         self.kept_trained = 0;
         self.calibration = state.calibration.clone();
         Ok(())
+    }
+
+    /// Frames trained into the model in use (the kept frames count from their selection on).
+    pub fn frames_trained(&self) -> u32 {
+        self.frames_trained
     }
 
     /// The floor histogram so far.
@@ -304,14 +295,26 @@ impl TrainerCore {
         if self.kept.is_some() {
             self.check_packed(frame)?;
         }
+        let most_kept = 2 * self.warmup_len();
         if let Some(kept) = &mut self.kept {
-            kept.push((frame.to_vec(), KeptLaser::of(laser)));
+            // While a selection runs beside, frames are kept up to twice the warm-up (a slow
+            // selection on a busy host must not hold gigabytes); the rest are not trained on.
+            if kept.len() < most_kept || self.selecting.is_none() {
+                kept.push(Arc::new((frame.to_vec(), KeptLaser::of(laser))));
+            }
             let kept = kept.len();
+            if let Some(job) = self.selecting.take_if(|job| job.is_finished()) {
+                let provisional = job.provisional;
+                return self.publish_selection(out, job.join(), provisional);
+            }
+            if self.selecting.is_some() {
+                return Ok(out);
+            }
             if kept >= self.warmup_len() {
-                return self.select_and_publish(out, false);
+                return self.select(out, false);
             }
             if self.published.is_none() && kept == self.settings.provisional_frames as usize && kept >= 4 {
-                return self.select_and_publish(out, true);
+                return self.select(out, true);
             }
             return Ok(out);
         }
@@ -387,15 +390,39 @@ impl TrainerCore {
         self.settings.warmup_frames.max(4) as usize
     }
 
-    /// Runs the selection on the kept frames, trains the chosen model on all of them, fits the
-    /// calibration, and publishes both, numbered after any model published before. A failed
-    /// selection keeps the model in use (the provisional one's, or the fixed layout and rule).
-    /// A provisional run keeps the frames for the full one.
-    fn select_and_publish(&mut self, mut out: TrainerOutput, provisional: bool) -> Result<TrainerOutput, TrainerError> {
-        let (Some(kept), Some(auto)) = (self.kept.take(), self.settings.auto.clone()) else {
+    /// Runs the selection on the kept frames, here or beside (`select_beside`: then its result
+    /// is published by a later frame).
+    fn select(&mut self, out: TrainerOutput, provisional: bool) -> Result<TrainerOutput, TrainerError> {
+        let (Some(kept), Some(auto)) = (&self.kept, &self.settings.auto) else {
             return Ok(out);
         };
-        let published = self.publish_selected(&kept, &auto, &mut out);
+        if self.settings.select_beside {
+            self.selecting = Some(SelectionJob::start(
+                self.camera,
+                kept.clone(),
+                auto.clone(),
+                provisional,
+            ));
+            return Ok(out);
+        }
+        let selected = run_selection(&self.camera, kept, auto);
+        self.publish_selection(out, selected, provisional)
+    }
+
+    /// Trains the chosen model on all the kept frames, fits the calibration, and publishes
+    /// both, numbered after any model published before. A failed selection keeps the model in
+    /// use (the provisional one's, or the fixed layout and rule). A provisional run keeps the
+    /// frames for the full one.
+    fn publish_selection(
+        &mut self,
+        mut out: TrainerOutput,
+        selected: Result<Selection, TrainerError>,
+        provisional: bool,
+    ) -> Result<TrainerOutput, TrainerError> {
+        let Some(kept) = self.kept.take() else {
+            return Ok(out);
+        };
+        let published = self.publish_selected(&kept, selected, &mut out);
         if provisional {
             self.kept_trained = kept.len();
             self.kept = Some(kept);
@@ -406,21 +433,15 @@ impl TrainerCore {
 
     fn publish_selected(
         &mut self,
-        kept: &[(Vec<u8>, KeptLaser)],
-        auto: &SelectionSettings,
+        kept: &[KeptFrame],
+        selected: Result<Selection, TrainerError>,
         out: &mut TrainerOutput,
     ) -> Result<(), TrainerError> {
-        let frames: Vec<SelectionFrame<'_>> = kept
-            .iter()
-            .map(|(rgb, laser)| SelectionFrame {
-                rgb,
-                laser: laser.view(),
-            })
-            .collect();
         let mut trained = self.kept_trained;
-        match select(&self.camera, &frames, auto) {
+        match selected {
             Ok(selection) => {
-                trained = 0;
+                // A new model: every kept frame goes into it.
+                (trained, self.frames_trained) = (0, 0);
                 self.model = ColourModel::new(selection.model.layout(), selection.chosen.rule)?;
                 self.settings.scanner.nonfree_run = selection.chosen.nonfree_run;
                 self.settings.scanner.grouped_free = selection.chosen.grouped_free;
@@ -428,9 +449,10 @@ impl TrainerCore {
                 self.calibration_scanner = PolarScanner::to_rim(g, g.packed_stride_bytes(), self.settings.scanner)?;
                 out.selection = Some(Ok(selection));
             }
-            Err(e) => out.selection = Some(Err(e.into())),
+            Err(e) => out.selection = Some(Err(e)),
         }
-        for (rgb, laser) in kept.iter().skip(trained) {
+        for frame in kept.iter().skip(trained) {
+            let (rgb, laser) = &**frame;
             if self.collect(rgb, &laser.view())? {
                 self.model.floor.add_pixels(self.pixels.iter().copied());
                 self.model.obstacles.add_pixels(self.obstacle_pixels.iter().copied());
@@ -450,7 +472,8 @@ impl TrainerCore {
         let window = self.settings.calibration_frames.max(1) as usize;
         let classifier = self.published_classifier()?;
         self.samples.clear();
-        for (rgb, laser) in kept.iter().skip(kept.len().saturating_sub(window)) {
+        for frame in kept.iter().skip(kept.len().saturating_sub(window)) {
+            let (rgb, laser) = &**frame;
             self.add_samples(rgb, &laser.view(), &classifier)?;
         }
         match self.fit() {

@@ -6,8 +6,9 @@ use crate::{RangerCore, TrainerCore, TrainerOutput};
 use proto::HistogramUpdate;
 use world::{Simulation, parse_scenario};
 
-/// The room, an automatic trainer (full selection on 8 frames, provisional on 4) and a ranger.
-fn room() -> (Simulation, TrainerCore, RangerCore) {
+/// The room, an automatic trainer (full selection on 8 frames, provisional on 4; `beside`: the
+/// selections on a thread of their own) and a ranger.
+fn room(beside: bool) -> (Simulation, TrainerCore, RangerCore) {
     let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
     let mut r = scenario.rangefinder.clone();
     r.probability_threshold = config::Threshold::Auto;
@@ -16,6 +17,7 @@ fn room() -> (Simulation, TrainerCore, RangerCore) {
     let mut s = settings(&r, 8, 0);
     s.auto = Some(r.selection_settings());
     s.provisional_frames = 4;
+    s.select_beside = beside;
     let trainer = TrainerCore::new(s, camera).expect("trainer");
     let ranger = RangerCore::new("r1", camera.geometry, r.scanner_params());
     (sim, trainer, ranger)
@@ -41,7 +43,7 @@ fn step(sim: &mut Simulation, trainer: &mut TrainerCore, ranger: &mut RangerCore
 
 #[test]
 fn a_provisional_model_lets_rangers_scan_early_and_the_full_selection_replaces_it() {
-    let (mut sim, mut trainer, mut ranger) = room();
+    let (mut sim, mut trainer, mut ranger) = room(false);
     for k in 0..3 {
         let out = step(&mut sim, &mut trainer, &mut ranger, k);
         assert!(
@@ -97,14 +99,14 @@ fn a_provisional_model_lets_rangers_scan_early_and_the_full_selection_replaces_i
 
 #[test]
 fn a_trainer_restarted_on_a_provisional_model_still_runs_the_full_selection() {
-    let (mut sim, mut trainer, mut ranger) = room();
+    let (mut sim, mut trainer, mut ranger) = room(false);
     for k in 0..4 {
         step(&mut sim, &mut trainer, &mut ranger, k);
     }
     let state = trainer.saved_state().expect("the provisional model is saved");
     let state: crate::TrainerState = serde_json::from_str(&serde_json::to_string(&state).expect("json")).expect("json");
     assert!(state.awaiting_selection);
-    let (_, mut restarted, _) = room();
+    let (_, mut restarted, _) = room(false);
     restarted.restore(&state).expect("restore");
     let before = ranger.histogram_version();
     let mut full = None;
@@ -123,4 +125,48 @@ fn a_trainer_restarted_on_a_provisional_model_still_runs_the_full_selection() {
     old.as_object_mut().expect("object").remove("awaiting_selection");
     let old: crate::TrainerState = serde_json::from_value(old).expect("old state");
     assert!(!old.awaiting_selection);
+}
+
+#[test]
+fn a_selection_beside_the_frames_holds_none_back_and_chooses_what_the_one_inside_chooses() {
+    let (mut sim, mut inside, mut inside_ranger) = room(false);
+    let (_, mut beside, mut ranger) = room(true);
+    let (mut chosen_inside, mut chosen_beside) = (Vec::new(), Vec::new());
+    let describe = |out: &TrainerOutput| match &out.selection {
+        Some(Ok(s)) => Some((out.provisional, s.chosen.describe())),
+        _ => None,
+    };
+    for k in 0..8 {
+        chosen_inside.extend(describe(&step(&mut sim, &mut inside, &mut inside_ranger, k)));
+    }
+    assert_eq!(chosen_inside.len(), 2, "provisional on the 4th frame, full on the 8th");
+    // Beside: the frame that starts a selection returns at once, without it; the frames go on
+    // until its result lands (a bound, not a timing: a selection here takes well under a second).
+    let mut k = 0;
+    while chosen_beside.len() < 2 && k < 3_000 {
+        let out = step(&mut sim, &mut beside, &mut ranger, k);
+        if k == 3 {
+            assert!(
+                out.selection.is_none(),
+                "frame {k} starts a selection and does not wait for it"
+            );
+        }
+        if let Some(chosen) = describe(&out) {
+            chosen_beside.push(chosen);
+            if !out.provisional {
+                assert!(out.full.is_some() && out.calibration.is_some(), "frame {k}");
+                // Every frame so far is in the model: none was held back or lost.
+                assert_eq!(beside.frames_trained() as u64, k + 1, "frame {k}");
+            }
+        }
+        k += 1;
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert_eq!(chosen_beside, chosen_inside, "the same choices");
+    assert!(k > 8, "the full selection landed after the 8th frame: {k}");
+    let (mine, theirs) = (beside.model(), ranger.model().expect("model"));
+    assert_eq!(mine.floor.to_sparse().entries, theirs.floor.to_sparse().entries);
+    assert!(!beside.saved_state().expect("published").awaiting_selection);
+    let out = step(&mut sim, &mut beside, &mut ranger, k);
+    assert!(out.increment.is_some(), "then increments");
 }

@@ -145,6 +145,8 @@ impl Trainer {
             provisional_frames: c.fleet.provisional_frames,
             calibration_frames: c.fleet.calibration_frames,
             recalibrate_every: c.fleet.recalibrate_every_frames,
+            // A real-time camera does not wait for the selection; lock step stays reproducible.
+            select_beside: c.fleet.pacing == config::Pacing::RealTime,
         };
         let mut core = TrainerCore::new(settings, camera)?;
         let state_path = config.state_dir.join(format!("trainer-{}.json", config.robot_id));
