@@ -128,42 +128,60 @@ fn a_trainer_restarted_on_a_provisional_model_still_runs_the_full_selection() {
 }
 
 #[test]
-fn a_selection_beside_the_frames_holds_none_back_and_chooses_what_the_one_inside_chooses() {
+fn a_selection_beside_the_frames_keeps_them_coming_and_trains_the_chosen_model_on_all_kept() {
     let (mut sim, mut inside, mut inside_ranger) = room(false);
     let (_, mut beside, mut ranger) = room(true);
-    let (mut chosen_inside, mut chosen_beside) = (Vec::new(), Vec::new());
     let describe = |out: &TrainerOutput| match &out.selection {
         Some(Ok(s)) => Some((out.provisional, s.chosen.describe())),
         _ => None,
     };
-    for k in 0..8 {
+    let mut chosen_inside = Vec::new();
+    for k in 0..4 {
         chosen_inside.extend(describe(&step(&mut sim, &mut inside, &mut inside_ranger, k)));
     }
-    assert_eq!(chosen_inside.len(), 2, "provisional on the 4th frame, full on the 8th");
-    // Beside: the frame that starts a selection returns at once, without it; the frames go on
-    // until its result lands (a bound, not a timing: a selection here takes well under a second).
-    let mut k = 0;
-    while chosen_beside.len() < 2 && k < 3_000 {
+    // Beside: the frame that starts a selection returns at once, without it.
+    for k in 0..4 {
         let out = step(&mut sim, &mut beside, &mut ranger, k);
-        if k == 3 {
-            assert!(
-                out.selection.is_none(),
-                "frame {k} starts a selection and does not wait for it"
-            );
+        assert!(out.selection.is_none() && out.full.is_none(), "frame {k}");
+    }
+    assert_eq!(
+        beside.selection_running(),
+        Some(true),
+        "the provisional selection runs beside"
+    );
+    // The frames go on until both results land (a bound, not a timing: a selection here takes
+    // well under a second, more on a loaded test host).
+    let (mut chosen_beside, mut full_started_with) = (Vec::new(), None);
+    let mut k = 4;
+    while chosen_beside.len() < 2 && k < 3_000 {
+        let kept_before = beside.frames_kept();
+        let out = step(&mut sim, &mut beside, &mut ranger, k);
+        if beside.selection_running() == Some(false) && full_started_with.is_none() {
+            full_started_with = Some(beside.frames_kept());
         }
         if let Some(chosen) = describe(&out) {
+            assert!(out.full.is_some() && out.calibration.is_some(), "frame {k}");
             chosen_beside.push(chosen);
             if !out.provisional {
-                assert!(out.full.is_some() && out.calibration.is_some(), "frame {k}");
-                // Every frame so far is in the model: none was held back or lost.
-                assert_eq!(beside.frames_trained() as u64, k + 1, "frame {k}");
+                let started = full_started_with.expect("the full selection ran beside");
+                // Frames that come during a selection are kept, up to twice the warm-up (16),
+                // and the chosen model holds every kept frame.
+                let kept = kept_before + usize::from(kept_before < 16);
+                assert_eq!(beside.frames_trained() as usize, kept, "frame {k}");
+                assert!(
+                    kept > started || started >= 16,
+                    "frame {k}: {kept} kept, {started} selected on"
+                );
             }
         }
         k += 1;
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    assert_eq!(chosen_beside, chosen_inside, "the same choices");
-    assert!(k > 8, "the full selection landed after the 8th frame: {k}");
+    assert_eq!(chosen_beside.len(), 2, "both selections landed by frame {k}");
+    assert_eq!(
+        chosen_beside[0], chosen_inside[0],
+        "the provisional choice, on the same 4 frames"
+    );
     let (mine, theirs) = (beside.model(), ranger.model().expect("model"));
     assert_eq!(mine.floor.to_sparse().entries, theirs.floor.to_sparse().entries);
     assert!(!beside.saved_state().expect("published").awaiting_selection);
