@@ -237,17 +237,20 @@ impl TrainerCore {
     }
 
     /// The selection running beside the frames, if one is: `Some(true)` for the provisional one.
-    pub fn selection_running(&self) -> Option<bool> {
+    #[cfg(test)]
+    pub(crate) fn selection_running(&self) -> Option<bool> {
         self.selecting.as_ref().map(|job| job.provisional)
     }
 
     /// Frames kept for the automatic selection so far (0 once the full selection is published).
-    pub fn frames_kept(&self) -> usize {
+    #[cfg(test)]
+    pub(crate) fn frames_kept(&self) -> usize {
         self.kept.as_ref().map_or(0, Vec::len)
     }
 
     /// Frames trained into the model in use (the kept frames count from their selection on).
-    pub fn frames_trained(&self) -> u32 {
+    #[cfg(test)]
+    pub(crate) fn frames_trained(&self) -> u32 {
         self.frames_trained
     }
 
