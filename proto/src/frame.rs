@@ -97,6 +97,15 @@ pub enum FrameError {
         /// Height expected.
         expected_height: u32,
     },
+    /// A pose in the header is not finite, partly NaN, or beyond
+    /// [`crate::plausible::MAX_POSE_ABS_M`].
+    #[error("{field}: {problem}")]
+    Pose {
+        /// `odometry_pose` or `ground_truth_pose`.
+        field: &'static str,
+        /// What is wrong.
+        problem: String,
+    },
 }
 
 impl FrameHeader {
@@ -158,6 +167,20 @@ impl FrameHeader {
                 height: self.height_px,
                 expected_width,
                 expected_height,
+            });
+        }
+        if let Some(problem) =
+            crate::plausible::pose_problem(self.odometry_pose[0], self.odometry_pose[1], self.odometry_pose[2])
+        {
+            return Err(FrameError::Pose {
+                field: "odometry_pose",
+                problem,
+            });
+        }
+        if let Err(problem) = crate::plausible::optional_pose(self.ground_truth_pose) {
+            return Err(FrameError::Pose {
+                field: "ground_truth_pose",
+                problem,
             });
         }
         let needed = self.payload_bytes();

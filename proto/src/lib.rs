@@ -10,6 +10,7 @@ pub mod fuzz;
 mod invalid_field_tests;
 pub mod keys;
 pub mod messages;
+pub mod plausible;
 pub mod sensor;
 #[cfg(test)]
 mod wire_tests;
@@ -20,7 +21,7 @@ pub use frame::{
     PIXEL_FORMAT_YUYV, bytes_per_pixel,
 };
 pub use messages::{
-    CameraCalibration, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MapSnapshot, MapTile, MapUpdate, Pose2D,
-    RangeModelWire, RangeScan, SensorKind,
+    CameraCalibration, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MAX_TILES_PER_MESSAGE, MapSnapshot, MapTile,
+    MapUpdate, Pose2D, RangeModelWire, RangeScan, SensorKind,
 };
 pub use sensor::{FrameAck, LaserError, LaserHeader, id_bytes, id_of};

@@ -32,13 +32,9 @@ impl From<pose::Pose2> for Pose2D {
 
 impl Pose2D {
     fn check(&self, field: &str) -> Result<(), (String, String)> {
-        if self.x_m.is_finite() && self.y_m.is_finite() && self.yaw_rad.is_finite() {
-            Ok(())
-        } else {
-            Err((
-                field.to_owned(),
-                format!("pose ({}, {}, {}) is not finite", self.x_m, self.y_m, self.yaw_rad),
-            ))
+        match crate::plausible::pose_problem(self.x_m, self.y_m, self.yaw_rad) {
+            None => Ok(()),
+            Some(problem) => Err((field.to_owned(), problem)),
         }
     }
 }
@@ -423,6 +419,11 @@ fn check_tiles(resolution_m: f64, tiles: &[MapTile]) -> Result<(), (String, Stri
     }
     Ok(())
 }
+
+/// Most tiles in one `MapUpdate` or `MapSnapshot`: 4096 tiles of 64 × 64 cells are about
+/// 16.9 MB encoded, half the codec's 32 MiB limit. A larger map goes out as several messages
+/// (a snapshot as several replies to one query), each with part of the tiles.
+pub const MAX_TILES_PER_MESSAGE: usize = 4096;
 
 /// Changed map tiles, published by the aggregator.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -52,6 +52,15 @@ pub enum LaserError {
         /// Its value.
         value: f64,
     },
+    /// A pose in the header is not finite, partly NaN, or beyond
+    /// [`crate::plausible::MAX_POSE_ABS_M`].
+    #[error("laser header {field}: {problem}")]
+    Pose {
+        /// `odometry_pose` or `ground_truth_pose`.
+        field: &'static str,
+        /// What is wrong.
+        problem: String,
+    },
 }
 
 impl LaserHeader {
@@ -75,6 +84,19 @@ impl LaserHeader {
             return Err(LaserError::Field {
                 field: "angle_min_rad",
                 value: self.angle_min_rad,
+            });
+        }
+        let [x, y, yaw] = self.odometry_pose;
+        if let Some(problem) = crate::plausible::pose_problem(x, y, yaw) {
+            return Err(LaserError::Pose {
+                field: "odometry_pose",
+                problem,
+            });
+        }
+        if let Err(problem) = crate::plausible::optional_pose(self.ground_truth_pose) {
+            return Err(LaserError::Pose {
+                field: "ground_truth_pose",
+                problem,
             });
         }
         Ok(())

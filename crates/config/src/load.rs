@@ -154,6 +154,16 @@ pub fn check_fleet(c: &Checker<'_>, f: &FleetConfig) -> Check {
         3600.0,
         "0.05..=3600 s",
     )?;
+    c.finite_in(
+        &at("area_half_extent_m"),
+        f.area_half_extent_m,
+        1.0,
+        MAX_AREA_HALF_EXTENT_M,
+        "1..=1000000 m",
+    )?;
+    c.finite_in(&at("max_speed_m_s"), f.max_speed_m_s, 0.01, 100.0, "0.01..=100 m/s")?;
+    c.finite_in(&at("max_step_m"), f.max_step_m, 0.0, 100.0, "0..=100 m")?;
+    c.finite_in(&at("max_clock_skew_s"), f.max_clock_skew_s, 0.0, 3600.0, "0..=3600 s")?;
     for (key, value) in [
         ("full_histogram_every", f.full_histogram_every),
         ("warmup_frames", f.warmup_frames),
@@ -248,3 +258,6 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
     c.finite_in(&at("training_margin_m"), r.training_margin_m, 0.0, 2.0, "0..=2 m")?;
     c.finite_in(&at("training_fraction"), r.training_fraction, 0.01, 1.0, "0.01..=1")
 }
+
+/// No fleet area is larger: the wire's hard pose bound (`proto::plausible::MAX_POSE_ABS_M`).
+const MAX_AREA_HALF_EXTENT_M: f64 = 1.0e6;

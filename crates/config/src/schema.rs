@@ -107,6 +107,19 @@ pub struct FleetConfig {
     /// The trainer re-fits and re-publishes the calibration every this many frames after the
     /// first fit, on the latest `calibration_frames` frames' samples (0: fits once).
     pub recalibrate_every_frames: u32,
+    /// Every pose the aggregator merges lies within ±this of the fleet frame's origin in x and
+    /// y, metres: it bounds the maps one scan can grow (a site larger than 200 m × 200 m sets
+    /// it larger; every map then may grow to that size).
+    pub area_half_extent_m: f64,
+    /// The fastest a robot moves, m/s: a scan farther from the robot's last merged scan than
+    /// this speed (plus `max_step_m`) allows is refused as implausible.
+    pub max_speed_m_s: f64,
+    /// What one scan may be farther from the robot's last merged one beyond the speed, metres
+    /// (a lock-step simulation stamps frames faster than real time).
+    pub max_step_m: f64,
+    /// Latest a scan's stamp may be after the aggregator's clock, seconds (clock skew between
+    /// hosts; a later stamp is refused).
+    pub max_clock_skew_s: f64,
 }
 
 impl Default for FleetConfig {
@@ -122,6 +135,10 @@ impl Default for FleetConfig {
             provisional_frames: 4,
             calibration_frames: 6,
             recalibrate_every_frames: 20,
+            area_half_extent_m: 100.0,
+            max_speed_m_s: 3.0,
+            max_step_m: 2.0,
+            max_clock_skew_s: 10.0,
         }
     }
 }

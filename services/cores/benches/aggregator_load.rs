@@ -98,7 +98,7 @@ fn merge_all(mode: Localisation, scans: &[RangeScan], n: usize, threads: usize) 
         for tick in scans.chunks(n) {
             let t = Instant::now();
             for s in tick {
-                state.merge(&s.robot_id.clone(), s, 0).expect("merge");
+                state.merge(&s.robot_id.clone(), s, s.stamp_ns).expect("merge");
             }
             ticks.push(t.elapsed().as_nanos() as u64);
         }

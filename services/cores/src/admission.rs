@@ -7,6 +7,7 @@
 //! camera driver or ranger that restarts counts from 0 again, but its clock goes on.
 
 use crate::aggregator::Track;
+use crate::plausibility::{Implausible, Plausibility};
 use config::Localisation;
 use std::collections::BTreeSet;
 
@@ -45,6 +46,16 @@ pub enum MergeError {
         /// How much older, milliseconds.
         behind_ms: u64,
     },
+    /// Well formed but implausible (`service_cores::plausibility`).
+    #[error("scan of robot '{robot}' for frame {frame_seq}: {why}")]
+    Implausible {
+        /// Robot.
+        robot: String,
+        /// Its frame.
+        frame_seq: u64,
+        /// What is implausible.
+        why: Implausible,
+    },
     /// Ground-truth localisation needs a ground-truth pose.
     #[error("scan {seq} of robot '{robot}' has no ground-truth pose (localisation = ground_truth)")]
     NoGroundTruth {
@@ -64,6 +75,7 @@ impl MergeError {
             Self::Duplicate { .. } => "duplicate",
             Self::OutOfOrder { .. } => "out_of_order",
             Self::NoGroundTruth { .. } => "no_ground_truth",
+            Self::Implausible { why, .. } => why.reason(),
         }
     }
 
@@ -73,14 +85,27 @@ impl MergeError {
     }
 }
 
+/// What a scan is admitted against: the fleet, its bounds and the receiver's clock.
+#[derive(Debug, Clone, Copy)]
+pub struct Admission<'a> {
+    /// The robots of the fleet configuration (`None`: any robot).
+    pub fleet_robots: Option<&'a BTreeSet<String>>,
+    /// How the aggregator localises.
+    pub localisation: Localisation,
+    /// The plausibility bounds.
+    pub plausibility: &'a Plausibility,
+    /// The receiver's clock, nanoseconds since the UNIX epoch.
+    pub now_ns: u64,
+}
+
 /// Checks one scan against the fleet and the robot's track so far (`None`: its first scan).
 pub fn admit(
     scan: &proto::RangeScan,
     key_robot: &str,
-    fleet_robots: Option<&BTreeSet<String>>,
     track: Option<&Track>,
-    localisation: Localisation,
+    fleet: &Admission<'_>,
 ) -> Result<(), MergeError> {
+    let (fleet_robots, localisation) = (fleet.fleet_robots, fleet.localisation);
     let robot = || scan.robot_id.clone();
     if key_robot != scan.robot_id {
         return Err(MergeError::WrongKey {
@@ -90,6 +115,14 @@ pub fn admit(
     }
     if fleet_robots.is_some_and(|ids| !ids.contains(&scan.robot_id)) {
         return Err(MergeError::UnknownRobot { robot: robot() });
+    }
+    let known_robot = fleet_robots.is_some_and(|ids| ids.contains(&scan.robot_id));
+    if let Err(why) = fleet.plausibility.check(scan, track, known_robot, fleet.now_ns) {
+        return Err(MergeError::Implausible {
+            robot: robot(),
+            frame_seq: scan.frame_seq,
+            why,
+        });
     }
     if let Some(track) = track
         && let Some(&last_ns) = track.stamps_ns.last()

@@ -6,6 +6,7 @@
 
 use crate::localise_step::Localiser;
 pub use crate::localise_step::{Localise, Localised};
+use crate::plausibility::Plausibility;
 use crate::redraw::{Drawn, Redraw, Scans};
 use config::Localisation;
 use mapping::grid::{Beam, BeamKind, GridConfig};
@@ -61,6 +62,8 @@ pub struct Track {
     pub frame_seqs: Vec<u64>,
     /// The frame stamp of each merged scan, nanoseconds.
     pub stamps_ns: Vec<u64>,
+    /// The odometry pose and stamp of the last merged scan (the plausibility of the next).
+    last_odometry: Option<(Pose2, u64)>,
     /// Scans merged.
     pub merged: u64,
     /// Frame stamp to merge, nanoseconds, per merged scan.
@@ -82,6 +85,11 @@ impl Track {
                 localiser.add_reference(&pose, &points);
             }
         }
+    }
+
+    /// The odometry pose and stamp (ns) of the last merged scan.
+    pub fn last_odometry(&self) -> Option<(Pose2, u64)> {
+        self.last_odometry
     }
 
     /// Laser robots' scans waiting for this robot's matcher.
@@ -131,6 +139,8 @@ pub struct AggregatorState {
     reference_copy: Option<std::thread::JoinHandle<BuiltReference>>,
     /// The robots of the fleet configuration (`None`: any robot is merged).
     fleet_robots: Option<BTreeSet<String>>,
+    /// Which well-formed scans are plausible.
+    plausibility: Plausibility,
 }
 
 fn range_sensor(sensor: SensorKind) -> RangeSensor {
@@ -170,12 +180,19 @@ impl AggregatorState {
             redraw: Redraw::default(),
             reference_copy: None,
             fleet_robots: None,
+            plausibility: Plausibility::default(),
         }
     }
 
     /// Merges only these robots' scans (the fleet configuration's); others are refused.
     pub fn with_fleet_robots(mut self, ids: impl IntoIterator<Item = String>) -> Self {
         self.fleet_robots = Some(ids.into_iter().collect());
+        self
+    }
+
+    /// Refuses scans outside these bounds (default: [`Plausibility::default`]).
+    pub fn with_plausibility(mut self, plausibility: Plausibility) -> Self {
+        self.plausibility = plausibility;
         self
     }
 
@@ -201,20 +218,21 @@ impl AggregatorState {
     }
 
     /// Localises and merges one scan that arrived on `key_robot`'s key at `now_ns`.
+    /// `now_ns` is the aggregator's clock (nanoseconds since the UNIX epoch): the latency's end
+    /// and what a stamp from the future is judged by.
     pub fn merge(&mut self, key_robot: &str, scan: &proto::RangeScan, now_ns: u64) -> Result<Pose2, MergeError> {
-        self.merge_at(key_robot, scan, Some(now_ns))
-    }
-
-    /// Merges a scan again from the aggregator's log after a restart: the same checks and
-    /// localisation, but no latency or cost is recorded (they were, the first time).
-    pub fn merge_replayed(&mut self, scan: &proto::RangeScan) -> Result<Pose2, MergeError> {
-        self.merge_at(&scan.robot_id.clone(), scan, None)
-    }
-
-    fn merge_at(&mut self, key_robot: &str, scan: &proto::RangeScan, now_ns: Option<u64>) -> Result<Pose2, MergeError> {
-        let job = self.begin_merge(key_robot, scan)?;
+        let job = self.begin_merge(key_robot, scan, now_ns)?;
         let localised = job.run();
-        Ok(self.end_merge(scan, localised, now_ns))
+        Ok(self.end_merge(scan, localised, Some(now_ns)))
+    }
+
+    /// Merges a scan again from the aggregator's log after a restart: the same checks (against
+    /// the clock `now_ns`) and localisation, but no latency or cost is recorded (they were, the
+    /// first time).
+    pub fn merge_replayed(&mut self, scan: &proto::RangeScan, now_ns: u64) -> Result<Pose2, MergeError> {
+        let job = self.begin_merge(&scan.robot_id.clone(), scan, now_ns)?;
+        let localised = job.run();
+        Ok(self.end_merge(scan, localised, None))
     }
 
     /// The first step of a merge, on the merging thread: admits the scan and takes its robot's
@@ -222,14 +240,19 @@ impl AggregatorState {
     /// [`Localise::run`], may run on another thread ([`crate::merge_pipeline`]) while other
     /// robots' scans are merged; the third, [`Self::end_merge`], puts the scan into the maps.
     /// Until then the robot's next scan must wait (its localiser is out).
-    pub fn begin_merge(&mut self, key_robot: &str, scan: &proto::RangeScan) -> Result<Localise, MergeError> {
-        crate::admission::admit(
-            scan,
-            key_robot,
-            self.fleet_robots.as_ref(),
-            self.tracks.get(&scan.robot_id),
-            self.localisation,
-        )?;
+    pub fn begin_merge(
+        &mut self,
+        key_robot: &str,
+        scan: &proto::RangeScan,
+        now_ns: u64,
+    ) -> Result<Localise, MergeError> {
+        let fleet = crate::admission::Admission {
+            fleet_robots: self.fleet_robots.as_ref(),
+            localisation: self.localisation,
+            plausibility: &self.plausibility,
+            now_ns,
+        };
+        crate::admission::admit(scan, key_robot, self.tracks.get(&scan.robot_id), &fleet)?;
         let started = std::time::Instant::now();
         if !self.tracks.contains_key(&scan.robot_id) {
             let track = self.new_track(&scan.robot_id, scan.sensor);
@@ -255,6 +278,26 @@ impl AggregatorState {
             fixed_pose,
             begin_ns: started.elapsed().as_nanos() as u64,
         })
+    }
+
+    /// A scan whose matching failed (its merging thread panicked: a bug), placed by dead
+    /// reckoning from its robot's last merged scan, so that it is not lost. The robot's
+    /// localiser went with the panic: its later scans follow its odometry.
+    pub(crate) fn dead_reckoned(&self, scan: &proto::RangeScan) -> Localised {
+        let odometry = Pose2::from(scan.odometry_pose);
+        let last = self
+            .tracks
+            .get(&scan.robot_id)
+            .and_then(|t| Some((*t.estimate.last()?, t.last_odometry?.0)));
+        let pose = last.map_or(odometry, |(estimate, last_odometry)| {
+            estimate.compose(&last_odometry.between(&odometry))
+        });
+        Localised {
+            localiser: None,
+            data: scan_data(scan),
+            pose,
+            cost_ns: 0,
+        }
     }
 
     /// The last step of a merge, on the merging thread: gives the robot its localiser back and
@@ -290,6 +333,7 @@ impl AggregatorState {
         track.estimate.push(pose);
         track.frame_seqs.push(scan.frame_seq);
         track.stamps_ns.push(scan.stamp_ns);
+        track.last_odometry = Some((Pose2::from(scan.odometry_pose), scan.stamp_ns));
         track.merged += 1;
         if let Some(now_ns) = now_ns {
             track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
@@ -422,6 +466,7 @@ impl AggregatorState {
             estimate: Vec::new(),
             frame_seqs: Vec::new(),
             stamps_ns: Vec::new(),
+            last_odometry: None,
             merged: 0,
             latencies_ns: Vec::new(),
             merge_cost_ns: Vec::new(),

@@ -79,7 +79,7 @@ fn camera_robot_error(localisation: Localisation) -> f64 {
     for k in 0..5u32 {
         let pose = Pose2::new(1.0 + 0.3 * f64::from(k), 1.0, 0.0);
         let laser = scan("t1", SensorKind::Laser, u64::from(k), pose, pose, 19.8);
-        state.merge("t1", &laser, 0).expect("merged");
+        state.merge("t1", &laser, laser.stamp_ns).expect("merged");
     }
     let mut error = 0.0;
     for k in 0..12u32 {
@@ -87,7 +87,9 @@ fn camera_robot_error(localisation: Localisation) -> f64 {
         let drift = f64::from(k);
         let odometry = Pose2::new(truth.x_m, truth.y_m + 0.02 * drift, (0.4 * drift).to_radians());
         let scan = scan("r1", SensorKind::Omnicam, u64::from(k), truth, odometry, 3.8);
-        let pose = state.merge("r1", &scan, 0).expect("a scan without ground truth merges");
+        let pose = state
+            .merge("r1", &scan, scan.stamp_ns)
+            .expect("a scan without ground truth merges");
         error = (pose.x_m - truth.x_m).hypot(pose.y_m - truth.y_m);
     }
     error
@@ -112,14 +114,16 @@ fn a_silent_robot_keeps_a_short_list_of_laser_scans_and_localises_on_all_of_them
     let mut state = AggregatorState::new(Localisation::PoseGraph, 3.8);
     let start = Pose2::new(5.0, 3.0, 0.0);
     let first = scan("r1", SensorKind::Omnicam, 0, start, start, 3.8);
-    state.merge("r1", &first, 0).expect("merged");
+    state.merge("r1", &first, first.stamp_ns).expect("merged");
     let (mut longest, mut shortest_once_full) = (0, usize::MAX);
     for k in 0..150u32 {
         // Back and forth along the room: the laser map keeps changing.
         let x = 1.0 + 0.05 * f64::from(k % 100);
         let pose = Pose2::new(x, 1.0, 0.0);
-        let laser = scan("t1", SensorKind::Laser, u64::from(k), pose, pose, 19.8);
-        state.merge("t1", &laser, 0).expect("merged");
+        let mut laser = scan("t1", SensorKind::Laser, u64::from(k), pose, pose, 19.8);
+        // 2 s apart: the jump back along the room is one a robot can drive.
+        laser.stamp_ns = u64::from(k) * 2_000_000_000;
+        state.merge("t1", &laser, laser.stamp_ns).expect("merged");
         let waiting = state.tracks["r1"].pending_reference_scans();
         longest = longest.max(waiting);
         if longest >= 49 {
@@ -135,7 +139,7 @@ fn a_silent_robot_keeps_a_short_list_of_laser_scans_and_localises_on_all_of_them
     let truth = Pose2::new(5.5, 3.0, 0.0);
     let odometry = Pose2::new(5.6, 3.1, 3f64.to_radians());
     let back = scan("r1", SensorKind::Omnicam, 1, truth, odometry, 3.8);
-    let pose = state.merge("r1", &back, 0).expect("merged");
+    let pose = state.merge("r1", &back, back.stamp_ns).expect("merged");
     assert_eq!(state.tracks["r1"].pending_reference_scans(), 0);
     let error = (pose.x_m - truth.x_m).hypot(pose.y_m - truth.y_m);
     assert!(error < 0.05, "r1 is {error} m off");
@@ -146,7 +150,7 @@ fn ground_truth_localisation_refuses_a_scan_without_truth_and_the_default_does_n
     let pose = Pose2::new(2.0, 2.0, 0.0);
     let laser = scan("t1", SensorKind::Laser, 0, pose, pose, 19.8);
     let mut truth_only = AggregatorState::new(Localisation::GroundTruth, 3.8);
-    assert!(truth_only.merge("t1", &laser, 0).is_err());
+    assert!(truth_only.merge("t1", &laser, laser.stamp_ns).is_err());
     let default = config::FleetConfig::default().localisation;
     assert_ne!(
         default,
@@ -154,7 +158,7 @@ fn ground_truth_localisation_refuses_a_scan_without_truth_and_the_default_does_n
         "the default must not need the simulator's truth"
     );
     let mut state = AggregatorState::new(default, 3.8);
-    assert_eq!(state.merge("t1", &laser, 0).expect("merged"), pose);
+    assert_eq!(state.merge("t1", &laser, laser.stamp_ns).expect("merged"), pose);
 }
 
 /// Camera robot r1 alone drives two laps of a rectangle around the pillar, its odometry turning
@@ -163,7 +167,7 @@ fn two_laps(localisation: Localisation) -> (AggregatorState, Vec<Pose2>) {
     let truth = lap_truth();
     let mut state = AggregatorState::new(localisation, 3.8);
     for scan in lap_scans(&truth) {
-        state.merge("r1", &scan, 0).expect("merged");
+        state.merge("r1", &scan, scan.stamp_ns).expect("merged");
     }
     state.settle();
     (state, truth)
@@ -240,28 +244,88 @@ fn strays_resends_replays_and_wrong_keys_are_refused_by_reason_and_a_restart_is_
     let reason = |r: Result<Pose2, MergeError>| r.map(|_| ()).map_err(|e| e.reason());
     for seq in 0..3 {
         let s = scan("r1", SensorKind::Omnicam, seq, at, at, 3.8);
-        assert_eq!(reason(state.merge("r1", &s, 0)), Ok(()), "scan {seq}");
+        assert_eq!(reason(state.merge("r1", &s, s.stamp_ns)), Ok(()), "scan {seq}");
     }
     let stray = scan("x9", SensorKind::Omnicam, 3, at, at, 3.8);
-    assert_eq!(reason(state.merge("x9", &stray, 0)), Err("unknown_robot"));
+    assert_eq!(reason(state.merge("x9", &stray, stray.stamp_ns)), Err("unknown_robot"));
     let resent = scan("r1", SensorKind::Omnicam, 1, at, at, 3.8);
-    assert_eq!(reason(state.merge("r1", &resent, 0)), Err("duplicate"), "frame 1 again");
+    assert_eq!(
+        reason(state.merge("r1", &resent, resent.stamp_ns)),
+        Err("duplicate"),
+        "frame 1 again"
+    );
     let mut late = scan("r1", SensorKind::Omnicam, 7, at, at, 3.8);
     late.stamp_ns = 150_000_000;
     assert_eq!(
-        reason(state.merge("r1", &late, 0)),
+        reason(state.merge("r1", &late, late.stamp_ns)),
         Err("out_of_order"),
         "taken before frame 2"
     );
     let last = scan("r1", SensorKind::Omnicam, 2, at, at, 3.8);
-    assert_eq!(reason(state.merge("r2", &last, 0)), Err("wrong_key"));
+    assert_eq!(reason(state.merge("r2", &last, last.stamp_ns)), Err("wrong_key"));
     // A restarted camera driver counts from 0 again; its clock goes on: merged.
     let mut restarted = scan("r1", SensorKind::Omnicam, 0, at, at, 3.8);
     restarted.stamp_ns = 10_000_000_000;
-    assert_eq!(reason(state.merge("r1", &restarted, 0)), Ok(()));
+    assert_eq!(reason(state.merge("r1", &restarted, restarted.stamp_ns)), Ok(()));
     assert_eq!(state.tracks["r1"].merged, 4);
     assert!(
         !state.tracks.contains_key("x9"),
         "no track for a robot outside the fleet"
     );
+}
+
+#[test]
+fn implausible_scans_are_refused_by_reason_before_any_map_grows_and_good_ones_go_on() {
+    use crate::{MergeError, Plausibility};
+    let mut plausibility = Plausibility::default();
+    plausibility.laser_max_range_m.insert("t1".to_owned(), 10.0);
+    let mut state = AggregatorState::new(Localisation::PoseGraph, 3.8)
+        .with_fleet_robots(["r1".to_owned(), "t1".to_owned()])
+        .with_plausibility(plausibility);
+    let reason = |r: Result<Pose2, MergeError>| r.map(|_| ()).map_err(|e| e.reason());
+    let at = Pose2::new(2.0, 3.0, 0.0);
+    let first = scan("r1", SensorKind::Omnicam, 1, at, at, 3.8);
+    let now_ns = first.stamp_ns;
+    assert_eq!(reason(state.merge("r1", &first, now_ns)), Ok(()));
+    let extent = state.merged.extent();
+    // The scan: finite, well formed, 100 km away (it made the aggregator abort).
+    let far = Pose2::new(1.0e5, 3.0, 0.0);
+    let next = |seq: u64, odometry: Pose2| scan("r1", SensorKind::Omnicam, seq, at, odometry, 3.8);
+    assert_eq!(reason(state.merge("r1", &next(2, far), now_ns)), Err("outside_area"));
+    // Inside the area but 30 m from the last scan 0.1 s earlier.
+    let jump = Pose2::new(32.0, 3.0, 0.0);
+    assert_eq!(reason(state.merge("r1", &next(2, jump), now_ns)), Err("too_fast"));
+    let mut future = next(2, at);
+    future.stamp_ns = now_ns + 3_600_000_000_000;
+    assert_eq!(reason(state.merge("r1", &future, now_ns)), Err("from_the_future"));
+    let mut past_sensor = next(2, at);
+    past_sensor.ranges_m[7] = 50.0;
+    assert_eq!(
+        reason(state.merge("r1", &past_sensor, now_ns)),
+        Err("range_past_sensor")
+    );
+    let mut many = next(2, at);
+    many.ranges_m.resize(20_000, 1.0);
+    many.bearings_rad.resize(20_000, 0.0);
+    many.flags.resize(20_000, FLAG_HIT);
+    assert_eq!(reason(state.merge("r1", &many, now_ns)), Err("too_many_beams"));
+    let laser_from_a_ranger = scan("r1", SensorKind::Laser, 2, at, at, 3.8);
+    assert_eq!(
+        reason(state.merge("r1", &laser_from_a_ranger, now_ns)),
+        Err("no_such_sensor")
+    );
+    let mut long_laser = scan("t1", SensorKind::Laser, 2, at, at, 19.8);
+    long_laser.ranges_m[0] = 19.8;
+    assert_eq!(reason(state.merge("t1", &long_laser, now_ns)), Err("range_past_sensor"));
+    assert_eq!(state.merged.extent(), extent, "no refused scan grew the map");
+    // The robot goes on: its next plausible scan (0.3 m on, 0.1 s later) merges, and so does
+    // one after a long silence that the speed allows.
+    assert_eq!(
+        reason(state.merge("r1", &next(2, Pose2::new(2.3, 3.0, 0.0)), now_ns)),
+        Ok(())
+    );
+    let mut later = next(3, Pose2::new(8.0, 3.0, 0.0));
+    later.stamp_ns += 10_000_000_000;
+    assert_eq!(reason(state.merge("r1", &later, later.stamp_ns)), Ok(()));
+    assert_eq!(state.tracks["r1"].merged, 3);
 }

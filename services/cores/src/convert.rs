@@ -1,6 +1,6 @@
 //! Between wire types (`proto`) and the rangefinder's types.
 
-use proto::messages::{FLAG_HIT, FLAG_MAX};
+use proto::messages::{FLAG_HIT, FLAG_MAX, FLAG_REJECTED};
 use proto::{FrameHeader, FreeSpaceRuleWire, HistogramUpdate, LaserHeader, Pose2D, RangeModelWire, SensorKind};
 use rangefinder::{ColourSpace, FreeSpaceRule, LookupTable, RangeModel, RangeScan, SparseHistogram};
 
@@ -158,7 +158,7 @@ fn pose(p: [f64; 3]) -> Pose2D {
 
 /// A header's ground-truth pose, if it has one (a real robot's headers carry NaN there).
 fn truth(p: [f64; 3]) -> Option<Pose2D> {
-    p.iter().all(|v| v.is_finite()).then(|| pose(p))
+    proto::plausible::optional_pose(p).ok().flatten().map(pose)
 }
 
 /// A `RangeScan` message from a rangefinder scan of the frame with `header`.
@@ -187,6 +187,18 @@ pub fn scan_message(
     }
 }
 
+/// One laser range as a beam of a message: a hit below the maximum, "no return" at or past it
+/// (+inf too), and rejected (range 0) where it is no measurement (NaN, 0 or negative).
+fn laser_beam(range_m: f64, max_range_m: f64) -> (f32, u8) {
+    if range_m >= max_range_m {
+        (max_range_m as f32, FLAG_MAX)
+    } else if range_m > 0.0 {
+        (range_m as f32, FLAG_HIT)
+    } else {
+        (0.0, FLAG_REJECTED)
+    }
+}
+
 /// A `RangeScan` message from a laser sweep (`ranges_m`, one per beam, with `header`): a range
 /// below the laser's maximum is a hit, the maximum means no return.
 pub fn laser_scan_message(
@@ -204,11 +216,8 @@ pub fn laser_scan_message(
         bearings_rad: (0..ranges_m.len())
             .map(|i| (header.angle_min_rad + i as f64 * header.angle_increment_rad) as f32)
             .collect(),
-        ranges_m: ranges_m.iter().map(|&r| r as f32).collect(),
-        flags: ranges_m
-            .iter()
-            .map(|&r| if r < header.max_range_m { FLAG_HIT } else { FLAG_MAX })
-            .collect(),
+        ranges_m: ranges_m.iter().map(|&r| laser_beam(r, header.max_range_m).0).collect(),
+        flags: ranges_m.iter().map(|&r| laser_beam(r, header.max_range_m).1).collect(),
         odometry_pose: pose(header.odometry_pose),
         ground_truth_pose: truth(header.ground_truth_pose),
         histogram_version,

@@ -16,14 +16,17 @@ pub mod background;
 pub mod convert;
 pub mod localise_step;
 pub mod merge_pipeline;
+pub mod plausibility;
 pub mod ranger;
 pub mod redraw;
 pub mod trainer;
 mod trainer_selection;
+pub mod version_gate;
 
 pub use aggregator::{AggregatorState, Localise, Localised, MergeError, TILE_CELLS, Track};
 pub use merge_pipeline::{MergePipeline, Outcome};
-pub use ranger::{RangerCore, RangerError, Waiting};
+pub use plausibility::{Implausible, Plausibility};
+pub use ranger::{ExpectedModels, RangerCore, RangerError, Waiting};
 pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, TrainerState, intrinsic_range_model};
 
 #[cfg(test)]

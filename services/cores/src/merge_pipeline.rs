@@ -93,6 +93,8 @@ pub struct MergePipeline<T> {
     jobs: Option<Sender<Job>>,
     done: Receiver<Done>,
     workers: Vec<JoinHandle<()>>,
+    /// Robots whose scan's matching panicked since the last [`Self::take_panicked`].
+    panicked: Vec<String>,
 }
 
 impl<T> MergePipeline<T> {
@@ -126,7 +128,14 @@ impl<T> MergePipeline<T> {
             jobs: (!workers.is_empty()).then_some(jobs),
             done,
             workers,
+            panicked: Vec::new(),
         }
+    }
+
+    /// The robots whose scans' matching panicked since the last call (each such scan was
+    /// merged by dead reckoning; the robot's localiser is gone).
+    pub fn take_panicked(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.panicked)
     }
 
     /// The merged state. While scans are being matched their robots' localisers are out
@@ -245,7 +254,7 @@ impl<T> MergePipeline<T> {
             scan,
             tag,
         } = w;
-        let job = match self.state.begin_merge(&key_robot, &scan) {
+        let job = match self.state.begin_merge(&key_robot, &scan, (self.clock)()) {
             Ok(job) => job,
             Err(error) => {
                 outcomes.push(Outcome::Refused {
@@ -279,7 +288,15 @@ impl<T> MergePipeline<T> {
         let Some(InFlight { scan, tag, .. }) = self.in_flight.remove(&robot) else {
             return Ok(());
         };
-        let localised = result.map_err(|_| MergingThreadPanicked { robot: robot.clone() })?;
+        let localised = match result {
+            Ok(localised) => localised,
+            Err(_) => {
+                // A bug, not an input to end the service on: the scan is kept (dead reckoned)
+                // and the caller told (`take_panicked`).
+                self.panicked.push(robot.clone());
+                self.state.dead_reckoned(&scan)
+            }
+        };
         let pose = self.state.end_merge(&scan, localised, Some((self.clock)()));
         outcomes.push(Outcome::Merged { scan, pose, tag });
         self.dispatch(false, outcomes);

@@ -44,7 +44,7 @@ fn pipeline(localisation: Localisation, threads: usize, wakes: &Arc<AtomicUsize>
     MergePipeline::new(
         state,
         threads,
-        || 7,
+        || 1_000_000_000_000_000, // the clock, long after every stamp (none is from the future)
         move || {
             wakes.fetch_add(1, Ordering::Relaxed);
         },
@@ -74,7 +74,7 @@ fn robots_matched_in_parallel_get_the_poses_and_maps_of_one_scan_after_another()
     let scans = with_laser_robot_scans();
     let mut sequential = AggregatorState::new(Localisation::CooperativeScanMatching, 3.8);
     for s in &scans {
-        sequential.merge(&s.robot_id.clone(), s, 0).expect("merged");
+        sequential.merge(&s.robot_id.clone(), s, s.stamp_ns).expect("merged");
     }
     let wakes = Arc::new(AtomicUsize::new(0));
     let mut p = pipeline(Localisation::CooperativeScanMatching, 2, &wakes);

@@ -3,6 +3,7 @@
 //! histogram and a calibration it produces nothing (and says why).
 
 use crate::convert;
+use crate::version_gate::{VersionError, VersionGate, VersionVerdict};
 use omnicam::{ImageGeometry, PixelFormat};
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
 use rangefinder::footprint::FloorPixelTable;
@@ -32,6 +33,78 @@ pub enum RangerError {
     /// The frame is not from this camera.
     #[error(transparent)]
     Frame(#[from] proto::FrameError),
+    /// A histogram or calibration version out of bounds (`version_gate`).
+    #[error("{what}: {source}")]
+    Version {
+        /// `histogram` or `calibration`.
+        what: &'static str,
+        /// Why.
+        source: VersionError,
+    },
+    /// A histogram from a sender or of a layout the fleet configuration does not have.
+    #[error("histogram update version {version}: {why}")]
+    Source {
+        /// The update's version.
+        version: u64,
+        /// What disagrees with the configuration.
+        why: String,
+    },
+}
+
+impl RangerError {
+    /// A short name for counting refusals by reason.
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Self::Histogram { .. } => "histogram",
+            Self::IncrementFirst(_) => "increment_first",
+            Self::Scan(_) => "scan",
+            Self::Frame(_) => "frame",
+            Self::Version { .. } => "version",
+            Self::Source { .. } => "source",
+        }
+    }
+}
+
+/// What the fleet configuration says a colour model looks like and who sends it
+/// (`RangerCore::expect_models`); `None` fields are not checked.
+#[derive(Debug, Clone, Default)]
+pub struct ExpectedModels {
+    /// The trainers' robot ids.
+    pub trainers: Option<std::collections::BTreeSet<String>>,
+    /// Bins per colour axis.
+    pub bins_per_channel: Option<u32>,
+    /// The colour spaces the trainer may choose.
+    pub colour_spaces: Option<Vec<proto::ColourSpace>>,
+}
+
+impl ExpectedModels {
+    fn check(&self, update: &HistogramUpdate) -> Result<(), String> {
+        if let Some(trainers) = &self.trainers
+            && !trainers.contains(&update.trainer_id)
+        {
+            return Err(format!(
+                "sender '{}' is not a trainer of the fleet configuration",
+                update.trainer_id
+            ));
+        }
+        if let Some(bins) = self.bins_per_channel
+            && update.bins_per_channel != bins
+        {
+            return Err(format!(
+                "{} bins per channel, the fleet configuration has {bins}",
+                update.bins_per_channel
+            ));
+        }
+        if let Some(spaces) = &self.colour_spaces
+            && !spaces.contains(&update.colour_space)
+        {
+            return Err(format!(
+                "colour space {:?} is not one the fleet configuration allows ({spaces:?})",
+                update.colour_space
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// What the ranger still waits for before it can publish scans.
@@ -70,6 +143,12 @@ pub struct RangerCore {
     pub learn_failures: u64,
     /// A frame of another layout as packed RGB8, for self-supervision (reused).
     rgb_scratch: Vec<u8>,
+    /// Which histogram versions are taken.
+    histogram_gate: VersionGate,
+    /// Which calibration versions are taken.
+    calibration_gate: VersionGate,
+    /// What the fleet's colour models look like.
+    expected: ExpectedModels,
 }
 
 /// Floor pixels of the self-supervision table: every this many pixels per axis.
@@ -111,6 +190,9 @@ impl RangerCore {
             gatekeeper: None,
             learn_failures: 0,
             rgb_scratch: Vec::new(),
+            histogram_gate: VersionGate::default(),
+            calibration_gate: VersionGate::default(),
+            expected: ExpectedModels::default(),
         }
     }
 
@@ -184,6 +266,12 @@ impl RangerCore {
         Ok(())
     }
 
+    /// Refuses histogram updates that disagree with `expected` (a sender that is not a trainer,
+    /// another layout: a 256-bin RGB update would make two 16.7M-bin tables).
+    pub fn expect_models(&mut self, expected: ExpectedModels) {
+        self.expected = expected;
+    }
+
     /// The histogram version in use (0 before any).
     pub fn histogram_version(&self) -> u64 {
         self.model.as_ref().map_or(0, |m| m.floor.version())
@@ -224,6 +312,21 @@ impl RangerCore {
     /// ours and adds its counts. The rule and the scanner's N and K become the update's.
     /// Nothing changes if the update is invalid.
     pub fn on_histogram(&mut self, update: &HistogramUpdate) -> Result<(), RangerError> {
+        self.expected.check(update).map_err(|why| RangerError::Source {
+            version: update.version,
+            why,
+        })?;
+        let current = self.model.as_ref().map(|m| m.floor.version());
+        let verdict = self
+            .histogram_gate
+            .judge(current, update.version, update.full)
+            .map_err(|source| RangerError::Version {
+                what: "histogram",
+                source,
+            })?;
+        if verdict == VersionVerdict::Stale {
+            return Ok(()); // an older or repeated snapshot or increment: keep ours
+        }
         let (floor, obstacles) = convert::sparse_of(update);
         let err = |source| RangerError::Histogram {
             version: update.version,
@@ -231,9 +334,6 @@ impl RangerCore {
         };
         let rule = convert::rule_of(update.rule);
         let next = if update.full {
-            if update.version <= self.histogram_version() {
-                return Ok(()); // an older or repeated snapshot: keep ours
-            }
             ColourModel {
                 floor: ColourHistogram::from_sparse(&floor).map_err(err)?,
                 obstacles: ColourHistogram::from_sparse(&obstacles).map_err(err)?,
@@ -272,7 +372,15 @@ impl RangerCore {
     /// false (and changes nothing) for a version older than or equal to the one in use, once
     /// there is one (a late query reply, a repeat).
     pub fn on_calibration(&mut self, calibration: &CameraCalibration) -> Result<bool, RangerError> {
-        if self.scanner.is_some() && calibration.version <= self.calibration_version {
+        let current = self.scanner.is_some().then_some(self.calibration_version);
+        let verdict = self
+            .calibration_gate
+            .judge(current, calibration.version, true)
+            .map_err(|source| RangerError::Version {
+                what: "calibration",
+                source,
+            })?;
+        if verdict == VersionVerdict::Stale {
             return Ok(false);
         }
         let model = convert::range_model_of(&calibration.range_model);

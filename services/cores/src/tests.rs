@@ -213,11 +213,15 @@ fn increments_before_a_full_histogram_and_invalid_updates_are_refused() {
     assert_eq!(ranger.histogram_version(), 2);
     let mut bad = update.clone();
     bad.full = false;
+    bad.version = 3;
     bad.bins_per_channel = 16;
     assert!(ranger.on_histogram(&bad).is_err());
     assert_eq!(ranger.histogram_version(), 2, "a refused update changes nothing");
     let mut increment = update.clone();
     increment.full = false;
+    assert!(ranger.on_histogram(&increment).is_ok(), "a repeat of version 2");
+    assert_eq!(ranger.histogram_version(), 2, "a repeat changes nothing");
+    increment.version = 3;
     ranger.on_histogram(&increment).expect("increment");
     assert_eq!(ranger.histogram_version(), 3);
 

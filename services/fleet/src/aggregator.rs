@@ -103,7 +103,7 @@ impl Aggregator {
             .state_mut()
             .ok_or_else(|| anyhow::anyhow!("the scan log is replayed before any scan is taken"))?;
         for scan in &recovered.scans {
-            match state.merge_replayed(scan) {
+            match state.merge_replayed(scan, crate::now_ns()) {
                 Ok(_) => self.report.scans_merged += 1,
                 Err(e) => tracing::warn!(error = %e, "scan log: a logged scan was refused on replay"),
             }
@@ -136,6 +136,13 @@ impl Aggregator {
                 Outcome::Merged { scan, tag, .. } => self.on_merged(&scan, tag),
                 Outcome::Refused { key_robot, error, .. } => self.on_refused(&key_robot, &error),
             }
+        }
+        for robot in self.merging.take_panicked() {
+            self.report.merge_panics += 1;
+            tracing::error!(
+                robot,
+                "matching a scan panicked (a bug): the scan is merged by dead reckoning, the robot follows its odometry from now on"
+            );
         }
     }
 
@@ -247,31 +254,59 @@ impl Aggregator {
         }
     }
 
-    fn snapshot(&self) -> MapSnapshot {
-        MapSnapshot {
+    /// The whole map as snapshots of at most [`proto::MAX_TILES_PER_MESSAGE`] tiles each (one
+    /// for an empty map).
+    fn snapshots(&self) -> Vec<MapSnapshot> {
+        let state = self.merging.state();
+        let snapshot = |tiles: Vec<proto::MapTile>| MapSnapshot {
             fleet: self.fleet().to_owned(),
-            scans_merged: self.merging.state().scans_merged(),
-            resolution_m: self.merging.state().merged.config.resolution_m,
-            tiles: self.merging.state().all_tiles(),
-        }
-    }
-
-    /// Publishes the tiles changed since the last update, if any.
-    async fn publish_update(&mut self, session: &Session) -> Result<()> {
-        let tiles = self.merging.take_dirty_tiles();
-        if tiles.is_empty() {
-            return Ok(());
-        }
-        let update = MapUpdate {
-            fleet: self.fleet().to_owned(),
-            seq: self.update_seq,
-            resolution_m: self.merging.state().merged.config.resolution_m,
+            scans_merged: state.scans_merged(),
+            resolution_m: state.merged.config.resolution_m,
             tiles,
         };
-        publish(session, &keys::map_update(self.fleet()), &update).await?;
-        self.update_seq += 1;
-        self.report.map_updates_published += 1;
-        Ok(())
+        let tiles = state.all_tiles();
+        if tiles.is_empty() {
+            return vec![snapshot(tiles)];
+        }
+        tiles
+            .chunks(proto::MAX_TILES_PER_MESSAGE)
+            .map(|c| snapshot(c.to_vec()))
+            .collect()
+    }
+
+    /// Answers a snapshot query, in several replies if the map is large; a reply that fails
+    /// is logged and counted (the aggregator goes on).
+    async fn answer_snapshot(&mut self, query: &zenoh::query::Query) {
+        for snapshot in self.snapshots() {
+            if let Err(e) = transport::reply(query, &snapshot).await {
+                self.report.publish_errors += 1;
+                tracing::error!(error = %e, "map snapshot: a reply failed");
+                return;
+            }
+        }
+        self.report.snapshots_served += 1;
+    }
+
+    /// Publishes the tiles changed since the last update, if any, in messages of at most
+    /// [`proto::MAX_TILES_PER_MESSAGE`] tiles; a put that fails is logged and counted (those
+    /// tiles go out again with the next change, and every snapshot has them).
+    async fn publish_update(&mut self, session: &Session) {
+        let tiles = self.merging.take_dirty_tiles();
+        for chunk in tiles.chunks(proto::MAX_TILES_PER_MESSAGE) {
+            let update = MapUpdate {
+                fleet: self.fleet().to_owned(),
+                seq: self.update_seq,
+                resolution_m: self.merging.state().merged.config.resolution_m,
+                tiles: chunk.to_vec(),
+            };
+            if let Err(e) = publish(session, &keys::map_update(self.fleet()), &update).await {
+                self.report.publish_errors += 1;
+                tracing::error!(error = %e, "map update: the put failed");
+                continue;
+            }
+            self.update_seq += 1;
+            self.report.map_updates_published += 1;
+        }
     }
 
     fn write_maps(&mut self) -> Result<()> {
@@ -421,7 +456,8 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
     );
     let state = AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m)
         .with_odometry_noise(odometry_noise(&config.config))
-        .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone()));
+        .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone()))
+        .with_plausibility(service_cores::Plausibility::of_config(&config.config));
     let matched = std::sync::Arc::new(tokio::sync::Notify::new());
     let wake = std::sync::Arc::clone(&matched);
     let mut agg = Aggregator {
@@ -470,13 +506,12 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
             }
             query = io.snapshots.recv_async() => {
                 let query = query.map_err(|e| anyhow::anyhow!("map queryable: {e}"))?;
-                transport::reply(&query, &agg.snapshot()).await?;
-                agg.report.snapshots_served += 1;
+                agg.answer_snapshot(&query).await;
             }
             () = tokio::time::sleep(Duration::from_millis(50)) => {}
         }
         if last_update.elapsed() >= update_period {
-            agg.publish_update(&io.session).await?;
+            agg.publish_update(&io.session).await;
             last_update = Instant::now();
         }
         if last_write.elapsed() >= write_period {

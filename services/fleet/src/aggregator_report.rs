@@ -82,8 +82,16 @@ pub struct AggregatorReport {
     /// Scans the log could not take.
     #[serde(default)]
     pub log_errors: u64,
+    /// Scans whose matching panicked (a bug; each merged by dead reckoning, see
+    /// `MergePipeline::take_panicked`).
+    #[serde(default)]
+    pub merge_panics: u64,
+    /// Map updates and snapshot replies that could not be sent (logged; the aggregator goes on).
+    #[serde(default)]
+    pub publish_errors: u64,
     /// Refused scans by reason (`unknown_robot`, `wrong_key`, `duplicate`, `out_of_order`,
-    /// `no_ground_truth`).
+    /// `no_ground_truth`, and the implausible: `outside_area`, `too_fast`, `from_the_future`,
+    /// `range_past_sensor`, `too_many_beams`, `no_such_sensor`; `service_cores::plausibility`).
     #[serde(default)]
     pub refused_by_reason: BTreeMap<String, u64>,
     /// Refused scans by the robot of their key (at most 64 robots, the rest as `(others)`).

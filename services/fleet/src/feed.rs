@@ -3,6 +3,7 @@
 //! knows when to render the next one. While idle it repeats its request, so that a frame lost
 //! before the subscriber was connected (or a consumer restarted after a crash) is sent again.
 
+use crate::seq_window::{SeqVerdict, SeqWindow};
 use proto::{FrameAck, FrameHeader};
 use std::time::{Duration, Instant};
 use transport::{AckPublisher, FrameBus, FrameSubscriber, TransportError};
@@ -37,6 +38,13 @@ pub struct FeedCounts {
     pub frames_duplicate: u64,
     /// Frames whose header disagreed with the payload or the camera.
     pub frames_rejected: u64,
+    /// Frames far ahead of the expected one, ignored (a glitch or a forged sequence number;
+    /// `seq_window`).
+    #[serde(default)]
+    pub frames_out_of_window: u64,
+    /// Times the sequence was re-anchored (a driver that restarted its count or jumped).
+    #[serde(default)]
+    pub sequence_resyncs: u64,
 }
 
 /// One robot's frames and the acknowledgements back to its simulator.
@@ -45,7 +53,7 @@ pub struct FrameFeed {
     frames: FrameSubscriber,
     acks: AckPublisher,
     consumer_id: u64,
-    next_seq: u64,
+    window: SeqWindow,
     last_activity: Instant,
     last_frame: Instant,
     said_no_frame: bool,
@@ -65,7 +73,7 @@ impl FrameFeed {
             frames,
             acks,
             consumer_id,
-            next_seq: 0,
+            window: SeqWindow::default(),
             last_activity: Instant::now(),
             last_frame: Instant::now(),
             said_no_frame: false,
@@ -98,7 +106,7 @@ impl FrameFeed {
     fn request(&self) -> Result<(), TransportError> {
         self.acks.send(FrameAck {
             consumer_id: self.consumer_id,
-            next_seq: self.next_seq,
+            next_seq: self.window.next_seq(),
         })
     }
 
@@ -108,12 +116,13 @@ impl FrameFeed {
         &mut self,
         use_frame: impl FnOnce(&FrameHeader, &[u8]) -> R,
     ) -> Result<Option<(FrameHeader, R)>, TransportError> {
-        let (next_seq, fresh) = (self.next_seq, self.counts.frames_used == 0);
+        let window = &mut self.window;
         let received = self.frames.try_receive(|header, pixels| {
-            let result = (fresh || header.seq >= next_seq).then(|| use_frame(header, pixels));
-            (*header, result)
+            let verdict = window.judge(header.seq);
+            let result = matches!(verdict, SeqVerdict::Take { .. }).then(|| use_frame(header, pixels));
+            (*header, verdict, result)
         });
-        let (header, result) = match received {
+        let (header, verdict, result) = match received {
             Ok(None) => {
                 self.say_if_silent();
                 if self.last_activity.elapsed() >= REQUEST_REPEAT {
@@ -129,7 +138,7 @@ impl FrameFeed {
                 if let Some(held_back) = self.rejections_log.allow("frame", Instant::now()) {
                     tracing::error!(robot, seq, error = %source, more_rejected_since_last_line = held_back, "rejected a frame");
                 }
-                self.next_seq = self.next_seq.max(seq.saturating_add(1));
+                self.window.skip_rejected(seq);
                 self.last_activity = Instant::now();
                 self.last_frame = self.last_activity;
                 self.request()?;
@@ -140,17 +149,33 @@ impl FrameFeed {
         self.last_activity = Instant::now();
         self.last_frame = self.last_activity;
         self.said_no_frame = false;
-        let Some(result) = result else {
-            self.counts.frames_duplicate += 1;
-            tracing::debug!(seq = header.seq, "duplicate frame ignored");
+        let (SeqVerdict::Take { dropped, resynced }, Some(result)) = (verdict, result) else {
+            if verdict == SeqVerdict::Duplicate {
+                self.counts.frames_duplicate += 1;
+                tracing::debug!(seq = header.seq, "duplicate frame ignored");
+            } else {
+                self.counts.frames_out_of_window += 1;
+                if let Some(held_back) = self.rejections_log.allow("window", Instant::now()) {
+                    tracing::warn!(
+                        seq = header.seq,
+                        expected = self.window.next_seq(),
+                        more_ignored_since_last_line = held_back,
+                        "frame far ahead of the expected one ignored"
+                    );
+                }
+            }
             self.request()?;
             return Ok(None);
         };
-        if !fresh && header.seq > next_seq {
-            self.counts.frames_dropped += header.seq - next_seq;
+        self.counts.frames_dropped += dropped;
+        if resynced {
+            self.counts.sequence_resyncs += 1;
+            tracing::warn!(
+                seq = header.seq,
+                "frame sequence re-anchored (the driver restarted its count)"
+            );
         }
         self.counts.frames_used += 1;
-        self.next_seq = header.seq.saturating_add(1);
         self.request()?;
         Ok(Some((header, result)))
     }

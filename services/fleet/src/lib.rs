@@ -28,6 +28,7 @@ pub mod replay;
 pub mod report_dir;
 pub mod scan_log;
 pub mod security;
+pub mod seq_window;
 pub mod sim;
 pub mod stages;
 pub mod summary;

@@ -142,7 +142,9 @@ mod tests {
                     calibration_version: 0,
                     frame_seq: k,
                 };
-                state.merge(&scan.robot_id.clone(), &scan, 0).expect("merged");
+                state
+                    .merge(&scan.robot_id.clone(), &scan, scan.stamp_ns)
+                    .expect("merged");
             }
         }
         state

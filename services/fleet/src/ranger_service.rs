@@ -88,6 +88,12 @@ pub struct RangerReport {
     pub histogram_updates: u64,
     /// Histogram updates refused (invalid or an increment before any full histogram).
     pub histogram_refused: u64,
+    /// Calibrations refused (invalid, or a version out of bounds).
+    #[serde(default)]
+    pub calibration_refused: u64,
+    /// Histogram updates and calibrations refused, by reason (`RangerError::reason`).
+    #[serde(default)]
+    pub models_refused_by_reason: std::collections::BTreeMap<String, u64>,
     /// Histogram version of the first scan published.
     pub first_histogram_version: u64,
     /// Histogram version at the end.
@@ -140,6 +146,8 @@ struct Ranger {
     stages_ns: (Vec<u64>, Vec<u64>),
     /// Frames that came before the model (copied out of shared memory), oldest first.
     kept: std::collections::VecDeque<(FrameHeader, Vec<u8>)>,
+    /// Refused models are logged at most once a second per reason.
+    refusal_log: transport::log_limit::LogLimiter,
 }
 
 /// What became of a frame the ranger took up.
@@ -160,6 +168,28 @@ enum Scanned {
 /// frames wait in shared memory instead.
 pub const FRAMES_KEPT_FOR_MODEL: usize = 4;
 
+/// What the fleet configuration says its colour models look like: sent by one of its
+/// trainers, with its bins per channel, in a colour space its trainer may choose.
+fn expected_models(config: &config::Config) -> service_cores::ExpectedModels {
+    let r = &config.rangefinder;
+    let spaces = match (r.colour_space, &r.probability_threshold) {
+        (Some(space), _) => vec![space],
+        (None, config::Threshold::Auto) => r.auto_colour_spaces.clone(),
+        (None, config::Threshold::Fixed(_)) => vec![rangefinder::ColourSpace::Rgb],
+    };
+    let trainers = config.robots.iter().filter(|r| r.role == config::Role::Trainer);
+    service_cores::ExpectedModels {
+        trainers: Some(trainers.map(|r| r.id.clone()).collect()),
+        bins_per_channel: Some(r.bins_per_channel),
+        colour_spaces: Some(
+            spaces
+                .into_iter()
+                .map(service_cores::convert::wire_colour_space)
+                .collect(),
+        ),
+    }
+}
+
 impl Ranger {
     /// Setup: the core (with its own calibration if intrinsic), the zenoh declarations, what
     /// the trainer has published so far (late joiner), the frame feed; then the ready mark.
@@ -169,6 +199,7 @@ impl Ranger {
         let g = camera.geometry;
         let rangefinder = config.config.rangefinder.clone();
         let mut core = RangerCore::new(&config.robot_id, g, rangefinder.scanner_params());
+        core.expect_models(expected_models(&config.config));
         if let Some(settings) = rangefinder.self_supervision() {
             core.enable_self_supervision(settings)?;
             tracing::info!(?settings, "self-supervision on");
@@ -187,6 +218,7 @@ impl Ranger {
             transfer_to: None,
             stages_ns: (Vec::new(), Vec::new()),
             kept: std::collections::VecDeque::new(),
+            refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
             config,
         };
         if ranger.config.calibration == CalibrationSource::Intrinsic {
@@ -279,8 +311,20 @@ impl Ranger {
             }
             Err(e) => {
                 report.histogram_refused += 1;
-                tracing::warn!(error = %e, "histogram update refused");
+                self.refused(&e, "histogram update refused");
             }
+        }
+    }
+
+    /// Counts a refused model by reason and logs it at most once a second per reason.
+    fn refused(&mut self, e: &service_cores::RangerError, what: &str) {
+        *self
+            .report
+            .models_refused_by_reason
+            .entry(e.reason().to_owned())
+            .or_default() += 1;
+        if let Some(held_back) = self.refusal_log.allow(e.reason(), Instant::now()) {
+            tracing::warn!(error = %e, more_refused_since_last_line = held_back, "{what}");
         }
     }
 
@@ -295,7 +339,10 @@ impl Ranger {
                 "calibration in use"
             ),
             Ok(false) => tracing::debug!(version = calibration.version, "older or repeated calibration ignored"),
-            Err(e) => tracing::error!(error = %e, "calibration refused"),
+            Err(e) => {
+                self.report.calibration_refused += 1;
+                self.refused(&e, "calibration refused");
+            }
         }
     }
 

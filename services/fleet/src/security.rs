@@ -17,7 +17,9 @@
 //!
 //! (keys under `omnirange/<fleet>/`). A node tells a writer about all its subscriptions (they
 //! are often wildcards, and reveal no data). Every fleet service also holds its liveliness token
-//! `alive/<id>`, may watch `alive/*`, and may use zenoh-ext's `@adv/**` keys (the scan caches).
+//! `alive/<id>`, may watch `alive/*`, and may use zenoh-ext's advanced keys under its own write
+//! and read keys (`<key>/@adv/pub/**`, `<key>/@adv/sub/**`: the scan caches, heartbeats and
+//! their liveliness; see [`advanced_rules`]).
 
 use anyhow::{Context, Result};
 use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair, SanType};
@@ -142,6 +144,47 @@ fn grants_of(name: &str, fleet: &str) -> Grants {
     }
 }
 
+/// zenoh-ext's advanced pub/sub keys sit *after* the key they serve: a cached publisher of `K`
+/// puts heartbeats on, serves its cache on and holds a liveliness token on `K/@adv/pub/…`; a
+/// recovering subscriber holds its token on `K/@adv/sub/…` and queries and watches
+/// `K/@adv/pub/**` (zenoh-ext 1.10, `advanced_publisher.rs`). A blanket `@adv/**` matches none
+/// of them (issue 29: under `--secure` every cache query and heartbeat was denied, and a
+/// restarted aggregator lost 52 scans). Writers get these keys for their own write keys only,
+/// readers for their read keys only.
+fn advanced_rules(g: &Grants, rule: &mut impl FnMut(&[&str], &[&str], &[String])) {
+    let under = |keys: &[String], part: &str| keys.iter().map(|k| format!("{k}/@adv/{part}/**")).collect::<Vec<_>>();
+    let (writes_pub, writes_sub) = (under(&g.writes, "pub"), under(&g.writes, "sub"));
+    rule(
+        &["ingress"],
+        &["put", "declare_queryable", "reply", "liveliness_token"],
+        &writes_pub,
+    );
+    rule(&["egress"], &["query", "reply"], &writes_pub);
+    rule(&["egress"], &["liveliness_token"], &writes_sub);
+    rule(
+        &["ingress"],
+        &["declare_liveliness_subscriber", "liveliness_query"],
+        &writes_sub,
+    );
+    let (reads_pub, reads_sub) = (under(&g.reads, "pub"), under(&g.reads, "sub"));
+    rule(
+        &["egress"],
+        &["put", "declare_queryable", "reply", "liveliness_token"],
+        &reads_pub,
+    );
+    rule(
+        &["ingress"],
+        &[
+            "query",
+            "declare_subscriber",
+            "declare_liveliness_subscriber",
+            "liveliness_query",
+        ],
+        &reads_pub,
+    );
+    rule(&["ingress"], &["liveliness_token"], &reads_sub);
+}
+
 /// zenoh's `access_control` section for a fleet of these services: default deny; per service
 /// the rules of the module doc.
 pub fn access_control(fleet: &str, names: &[String]) -> Value {
@@ -188,9 +231,8 @@ pub fn access_control(fleet: &str, names: &[String]) -> Value {
                 &alive,
             );
             rule(&["egress"], &["reply"], &alive);
-            let adv = vec!["@adv/**".to_owned()];
-            rule(&["ingress", "egress"], &ALL_MESSAGES, &adv);
         }
+        advanced_rules(&g, &mut rule);
         let subject = format!("s{n}");
         subjects.push(json!({"id": subject, "cert_common_names": [name]}));
         policies.push(json!({"id": format!("p{n}"), "rules": ids, "subjects": [subject]}));

@@ -56,6 +56,10 @@ pub struct TrainerReport {
     pub frames_without_laser: u64,
     /// Laser sweeps rejected (header disagrees with payload).
     pub lasers_rejected: u64,
+    /// Beams of accepted sweeps that were no measurement (NaN, negative): neither trained on
+    /// nor mapped.
+    #[serde(default)]
+    pub laser_beams_invalid: u64,
     /// Histogram version first published (after the warm-up).
     pub first_histogram_version: u64,
     /// Histogram version at the end.
@@ -349,6 +353,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
         trainer.answer_queries().await?;
         take_sweeps(&mut lasers, &mut pending);
         trainer.report.lasers_rejected = lasers.rejected;
+        trainer.report.laser_beams_invalid = lasers.invalid_beams;
         let polled = feed.poll(|header, pixels| trainer.train(header, pixels, &mut pending))?;
         trainer.report.feed = feed.counts;
         match polled {

@@ -30,7 +30,9 @@ pub struct ZenohArgs {
     #[arg(long)]
     pub connect: Vec<String>,
     /// A zenoh JSON5 config file instead of --mode/--listen/--connect (deploy/zenoh/).
-    #[arg(long, conflicts_with_all = ["listen", "connect"])]
+    /// TLS and access control are set in the file then: --tls-dir, --tls-name and --acl are
+    /// an error beside it (they used to be dropped silently).
+    #[arg(long, conflicts_with_all = ["listen", "connect", "tls_dir", "tls_name", "acl"])]
     pub zenoh_config: Option<PathBuf>,
     /// TLS with mutual authentication: the folder `omnirange certs` wrote (ca.pem, NAME.pem,
     /// NAME.key); endpoints are then `tls/…`.
@@ -229,12 +231,14 @@ pub struct RouterArgs {
     /// Endpoint to listen on (repeatable).
     #[arg(long, default_value = "tcp/0.0.0.0:7447")]
     listen: Vec<String>,
-    /// A zenoh JSON5 config file instead (deploy/zenoh/router.json5).
-    #[arg(long)]
+    /// A zenoh JSON5 config file instead (deploy/zenoh/router.json5); --tls-dir and --acl are
+    /// an error beside it.
+    #[arg(long, conflicts_with_all = ["tls_dir", "acl"])]
     zenoh_config: Option<PathBuf>,
     /// TLS with mutual authentication (`omnirange certs` output); the router's certificate is
-    /// `router`. With --acl the router enforces the fleet's access control on every link.
-    #[arg(long)]
+    /// `router`. Needs --acl: the router enforces the fleet's access control on every link (a
+    /// TLS router without one would let any certificate of the CA write anything).
+    #[arg(long, requires = "acl")]
     tls_dir: Option<PathBuf>,
     /// The fleet's access control (acl.json from `omnirange certs`); needs --tls-dir.
     #[arg(long, requires = "tls_dir")]

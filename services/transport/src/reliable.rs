@@ -80,8 +80,12 @@ impl Timing {
 
     /// Reads an attachment; `None` for anything else (no attachment, a foreign one).
     pub fn of_attachment(attachment: Option<&zenoh::bytes::ZBytes>) -> Option<Self> {
-        let bytes = attachment?.to_bytes();
-        if bytes.len() != 20 || &bytes[..4] != TIMING_TAG {
+        let attachment = attachment?;
+        if attachment.len() != 20 {
+            return None; // checked before the copy: a foreign attachment may be of any size
+        }
+        let bytes = attachment.to_bytes();
+        if &bytes[..4] != TIMING_TAG {
             return None;
         }
         let u64_at = |at: usize| {

@@ -27,6 +27,8 @@ pub struct LaserSubscriber {
     subscriber: Subscriber<ipc::Service, [f32], LaserHeader>,
     /// Sweeps rejected so far.
     pub rejected: u64,
+    /// Beams of accepted sweeps that were no measurement (NaN, negative, -inf): read as 0.
+    pub invalid_beams: u64,
 }
 
 fn laser_service(
@@ -104,6 +106,7 @@ impl LaserSubscriber {
         Ok(Self {
             subscriber,
             rejected: 0,
+            invalid_beams: 0,
         })
     }
 
@@ -122,13 +125,27 @@ impl LaserSubscriber {
                 reason: e.to_string(),
             });
         }
-        // f32 on the wire: a range at the maximum comes back as exactly the maximum (no return).
+        // f32 on the wire: a range at the maximum comes back as exactly the maximum (no return),
+        // and so does anything beyond it (+inf: REP 117's "no return"). A NaN, a negative range
+        // or -inf is no measurement: 0, which trains nothing and is published as rejected
+        // (`service_cores::convert::laser_scan_message`), counted in `invalid_beams`.
         let max_f32 = header.max_range_m as f32;
+        let mut invalid = 0u64;
         let ranges = sample
             .payload()
             .iter()
-            .map(|&r| if r >= max_f32 { header.max_range_m } else { f64::from(r) })
+            .map(|&r| {
+                if r >= max_f32 {
+                    header.max_range_m
+                } else if r > 0.0 {
+                    f64::from(r)
+                } else {
+                    invalid += u64::from(r.is_nan() || r < 0.0);
+                    0.0
+                }
+            })
             .collect();
+        self.invalid_beams += invalid;
         Ok(Some((header, ranges)))
     }
 }

@@ -110,6 +110,7 @@ fn peer_config(c: &ZenohConfig, listen: &[String]) -> Result<zenoh::Config, Tran
     // link either way before the service says it is ready.
     set(&mut config, "connect/timeout_ms", "-1".into())?;
     set(&mut config, "connect/exit_on_failure", "false".into())?;
+    limit_message_size(&mut config)?;
     if let Some(sec) = &c.security {
         let tls = serde_json::json!({
             "root_ca_certificate": sec.ca_pem,
@@ -125,6 +126,22 @@ fn peer_config(c: &ZenohConfig, listen: &[String]) -> Result<zenoh::Config, Tran
         }
     }
     Ok(config)
+}
+
+/// zenoh reassembles a fragmented message of up to this many bytes (its default is 1 GiB): the
+/// codec's limit plus room for an attachment and zenoh's own headers. A larger message is
+/// dropped by zenoh before anything is allocated for it.
+pub const MAX_ZENOH_MESSAGE_BYTES: usize = proto::MAX_MESSAGE_BYTES + 64 * 1024;
+
+/// Sets zenoh's receive limit ([`MAX_ZENOH_MESSAGE_BYTES`]) on a configuration, or keeps a
+/// configuration file's own if that is smaller.
+fn limit_message_size(config: &mut zenoh::Config) -> Result<(), TransportError> {
+    let key = "transport/link/rx/max_message_size";
+    let current = config.get_json(key).ok().and_then(|v| v.parse::<usize>().ok());
+    let limit = current.map_or(MAX_ZENOH_MESSAGE_BYTES, |c| c.min(MAX_ZENOH_MESSAGE_BYTES));
+    config
+        .insert_json5(key, &limit.to_string())
+        .map_err(|e| zerr(format!("config {key} = {limit}"), e))
 }
 
 /// The host of a `tcp/<host>:0` endpoint.
@@ -191,7 +208,17 @@ impl DecodeStats {
 /// count held back since the last line).
 pub fn decode_sample<M: Message>(sample: &zenoh::sample::Sample, stats: &DecodeStats) -> Option<(String, M)> {
     let key = sample.key_expr().as_str().to_owned();
-    match proto::decode::<M>(&sample.payload().to_bytes()) {
+    // The length first: a payload over the codec's limit is refused before it is copied.
+    let len = sample.payload().len();
+    let decoded = if len > proto::MAX_MESSAGE_BYTES {
+        Err(proto::DecodeError::TooLarge {
+            len,
+            max: proto::MAX_MESSAGE_BYTES,
+        })
+    } else {
+        proto::decode::<M>(&sample.payload().to_bytes())
+    };
+    match decoded {
         Ok(message) => Some((key, message)),
         Err(err) => {
             stats.rejected.fetch_add(1, Ordering::Relaxed);
@@ -282,7 +309,8 @@ pub(crate) fn connect_endpoints_of_file(path: &std::path::Path) -> Result<Vec<St
 
 /// Opens a session from a zenoh JSON5 configuration file (see `deploy/zenoh/`).
 pub async fn open_session_from_file(path: &std::path::Path) -> Result<Session, TransportError> {
-    let config = zenoh::Config::from_file(path).map_err(|e| zerr(format!("config file {}", path.display()), e))?;
+    let mut config = zenoh::Config::from_file(path).map_err(|e| zerr(format!("config file {}", path.display()), e))?;
+    limit_message_size(&mut config)?;
     zenoh::open(config).await.map_err(|e| zerr("open", e))
 }
 
