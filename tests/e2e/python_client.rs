@@ -140,13 +140,15 @@ fn stop_subscriber(mut child: Child, json_out: &Path) -> Value {
 /// Waits for a run that must succeed; its summary.
 /// `publish_frames.py`: r1's frames from `frames` as BGR8 with 64-byte aligned rows, to the run
 /// that `endpoints` (its `run/endpoints.json`) describes.
-fn publish_padded_bgr_frames(endpoints: &Path, frames: &Path) -> Output {
+fn publish_padded_bgr_frames(endpoints: &Path, frames: &Path, extra: &[&str]) -> Output {
     run_ok(
         Command::new(python())
             .arg(example("publish_frames.py"))
             .arg("--endpoints")
             .arg(endpoints)
-            .args(["--robot", "r1", "--format", "bgr8", "--align", "64", "--images"])
+            .args(["--robot", "r1", "--format", "bgr8", "--align", "64"])
+            .args(extra)
+            .arg("--images")
             .arg(frames),
         "publish_frames.py",
     )
@@ -208,10 +210,17 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
 
     let sub_json = dir.join("scans.json");
     let subscriber = start_subscriber(port, &sub_json);
-    let published = publish_padded_bgr_frames(&endpoints_path, &frames);
+    // A glitching camera (issue 29): frame 5 with odometry x = NaN (it used to end the ranger
+    // and the run), and before frame 8 an extra frame numbered 2^64 - 1 (it used to make every
+    // later frame a "duplicate").
+    let glitches = ["--glitch", "5:nan_odometry", "--glitch", "8:max_seq"];
+    let published = publish_padded_bgr_frames(&endpoints_path, &frames, &glitches);
     let published: Value = serde_json::from_slice(&published.stdout).expect("publisher's JSON line");
+    assert_eq!(u(&published["glitches_sent"]), 2, "{published}");
     let frames_published = u(&published["frames_published"]);
     assert_eq!(frames_published, rendered, "{published}");
+    // Frame 5 is refused; the extra frame is ignored.
+    let frames_scanned = frames_published - 1;
     let map_png = dir.join("map.png");
     let saved = run_ok(
         Command::new(python())
@@ -232,14 +241,34 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
     let occupied = map.pixels().filter(|p| p.0[0] == 0).count();
     assert!(occupied > 300, "{occupied} occupied cells in the Python client's map");
 
-    // Strays from outside the fleet: a robot not in it, and r1's scan on r2's key.
+    // Strays from outside the fleet: a robot not in it, and r1's scan on r2's key; then
+    // well-formed but implausible scans on r2's own key (issue 29: the pose 100 km away made
+    // the aggregator abort on a 6.4 PB allocation and end the run).
     let connect = format!("tcp/127.0.0.1:{port}");
-    for (robot_id, key_robot, count) in [("x9", "x9", "5"), ("r1", "r2", "1")] {
+    let hostile: [(&str, &str, &str, &[&str]); 5] = [
+        ("x9", "x9", "5", &[]),
+        ("r1", "r2", "1", &[]),
+        ("r2", "r2", "1", &["--pose", "1e5", "3", "0", "--first-seq", "900"]),
+        (
+            "r2",
+            "r2",
+            "1",
+            &["--range-m", "50", "--pose", "2", "2", "0", "--first-seq", "901"],
+        ),
+        (
+            "r2",
+            "r2",
+            "1",
+            &["--stamp-ns", "4102444800000000000", "--first-seq", "902"],
+        ),
+    ];
+    for (robot_id, key_robot, count, extra) in hostile {
         run_ok(
             Command::new(python())
                 .arg(example("publish_scans.py"))
                 .args(["--connect", &connect, "--fleet", "small", "--robot", robot_id])
-                .args(["--key-robot", key_robot, "--count", count]),
+                .args(["--key-robot", key_robot, "--count", count])
+                .args(extra),
             "publish_scans.py",
         );
     }
@@ -255,13 +284,22 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
         "{}",
         summary["refused_by_reason"]
     );
+    for reason in ["outside_area", "range_past_sensor", "from_the_future"] {
+        assert_eq!(
+            summary["refused_by_reason"][reason], 1,
+            "{reason}: {}",
+            summary["refused_by_reason"]
+        );
+    }
     assert_eq!((u(&summary["scans_lost"]), u(&summary["unexpected_extra"])), (0, 0));
     let r1 = robot(&summary, "r1");
     assert_eq!(r1["external_camera"], true);
     for field in ["frames_used", "scans_published", "scans_merged"] {
-        assert_eq!(u(&r1[field]), frames_published, "r1 {field}: {r1}");
+        assert_eq!(u(&r1[field]), frames_scanned, "r1 {field}: {r1}");
     }
     assert_eq!(u(&r1["frames_rejected"]), 0, "{r1}");
+    assert_eq!(u(&r1["frames_implausible"]), 1, "{r1}");
+    assert_eq!(u(&r1["frames_out_of_window"]), 1, "{r1}");
     // The same frames from the simulator driver give r1 a map F1 of 0.94 (BENCHMARKS.md).
     let f1 = r1["map"]["occupied_f1"].as_f64().expect("F1");
     assert!(f1 > 0.90, "r1's map F1 {f1} with its frames from Python");
@@ -277,7 +315,7 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
     seqs.sort_unstable();
     assert_eq!(
         seqs,
-        (0..frames_published).collect::<Vec<_>>(),
+        (0..frames_scanned).collect::<Vec<_>>(),
         "every r1 scan decoded once"
     );
     let _ = std::fs::remove_dir_all(&dir);
@@ -383,7 +421,7 @@ fn a_secure_run_lets_no_one_in_without_a_certificate_and_a_rangers_certificate_c
         probe["observer_map_replies"], 1,
         "the observer certificate may query the map: {probe}"
     );
-    publish_padded_bgr_frames(&endpoints_path, &frames);
+    publish_padded_bgr_frames(&endpoints_path, &frames, &[]);
     let summary = succeeded(run, &out);
     assert_eq!(summary["no_scan_lost"], true, "{summary}");
     let read = |name: &str| -> Value {

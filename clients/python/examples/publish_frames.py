@@ -118,6 +118,10 @@ def main():
     p.add_argument("--align", type=int, default=1, help="pad every row to a multiple of this many bytes")
     p.add_argument("--rate-hz", type=float, help="send at this rate instead of waiting for acknowledgements")
     p.add_argument("--count", type=int, default=0, help="stop after this many frames (0: all)")
+    p.add_argument("--glitch", action="append", default=[], metavar="SEQ:KIND",
+                   help="what a glitching driver sends, for tests: at frame SEQ, 'nan_odometry' sends "
+                        "that frame with odometry x = NaN; 'max_seq' first sends an extra frame "
+                        "numbered 2^64-1 (repeatable)")
     p.add_argument("--connect-timeout-s", type=float, default=60.0)
     p.add_argument("--ack-timeout-s", type=float, default=120.0)
     args = p.parse_args()
@@ -132,8 +136,14 @@ def main():
     fmt = FORMATS[args.format]
     poses = read_poses(args.poses or (args.images and os.path.join(args.images, f"{args.robot}_poses.csv")))
 
+    glitches = {}
+    for g in args.glitch:
+        at, kind = g.split(":", 1)
+        if kind not in ("nan_odometry", "max_seq"):
+            sys.exit(f"--glitch {g}: KIND is nan_odometry or max_seq")
+        glitches.setdefault(int(at), set()).add(kind)
     publisher = None
-    published = resent = 0
+    published = resent = glitches_sent = 0
     for seq, bgr in frames_from(args):
         h, w = bgr.shape[:2]
         stride = omr.padded_stride(w, fmt, args.align)
@@ -148,14 +158,21 @@ def main():
                 time.sleep(0.05)
             publisher.update_connections()
         odometry, truth = poses.get(seq, ((0.0, 0.0, 0.0), omr.NAN_POSE))
+        kinds = glitches.get(seq, set())
+        if "nan_odometry" in kinds:
+            odometry = (float("nan"), odometry[1], odometry[2])
         header = omr.FrameHeader.new(args.robot, seq, time.time_ns(), w, h, stride, fmt, odometry, truth)
 
-        def send():
+        def send(header=header):
             sample, view = publisher.loan(stride * h)
             dst = np.frombuffer(view, dtype=np.uint8).reshape(h, stride)
             dst[:, : rows.shape[1]] = rows  # the one copy: into shared memory, padding left as is
             publisher.send(sample, header)
 
+        if "max_seq" in kinds:
+            send(omr.FrameHeader.new(args.robot, 2**64 - 1, time.time_ns(), w, h, stride, fmt, odometry, truth))
+            glitches_sent += 1
+        glitches_sent += int("nan_odometry" in kinds)
         send()
         published += 1
         if lock_step:
@@ -168,7 +185,8 @@ def main():
                 sys.exit(f"frame {seq}: no acknowledgement within {args.ack_timeout_s} s")
         else:
             time.sleep(max(0.0, 1.0 / rate_hz))
-    print(json.dumps({"robot_id": args.robot, "frames_published": published, "resent": resent}), flush=True)
+    print(json.dumps({"robot_id": args.robot, "frames_published": published, "resent": resent,
+                      "glitches_sent": glitches_sent}), flush=True)
 
 
 if __name__ == "__main__":

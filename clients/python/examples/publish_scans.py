@@ -4,9 +4,11 @@ tests use it for) strays the aggregator must refuse.
 
     python publish_scans.py --connect tcp/127.0.0.1:7447 --fleet plant --robot x9 --count 5
     python publish_scans.py ... --robot r1 --key-robot r2     # on another robot's key
+    python publish_scans.py ... --robot r2 --pose 1e5 3 0       # a pose 100 km away
+    python publish_scans.py ... --robot r2 --stamp-ns 4102444800000000000   # stamped in 2100
 
 Each scan: 360 beams at `--range-m` (hits), odometry `--pose X Y YAW`, no ground truth, stamped
-now, `seq` and `frame_seq` from `--first-seq`.
+now (or `--stamp-ns`), `seq` and `frame_seq` from `--first-seq`.
 """
 
 import argparse
@@ -31,6 +33,7 @@ def main():
     p.add_argument("--first-seq", type=int, default=0)
     p.add_argument("--range-m", type=float, default=2.0)
     p.add_argument("--pose", type=float, nargs=3, default=(1.0, 1.0, 0.0))
+    p.add_argument("--stamp-ns", type=int, help="capture stamp of every scan (default: now)")
     args = p.parse_args()
 
     beams = 360
@@ -41,7 +44,8 @@ def main():
     time.sleep(0.5)  # let the subscription reach this session
     for i in range(args.count):
         seq = args.first_seq + i
-        payload = omr.range_scan(args.robot, seq, time.time_ns(), bearings, [args.range_m] * beams,
+        stamp_ns = args.stamp_ns if args.stamp_ns is not None else time.time_ns()
+        payload = omr.range_scan(args.robot, seq, stamp_ns, bearings, [args.range_m] * beams,
                                  [omr.FLAG_HIT] * beams, args.pose)
         publisher.put(payload)
     time.sleep(0.5)

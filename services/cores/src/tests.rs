@@ -175,6 +175,16 @@ fn a_laser_sweep_becomes_a_scan_with_hits_below_the_maximum_range() {
         "a NaN truth (a real robot) is no truth"
     );
     assert_eq!(pose::Pose2::from(scan.odometry_pose), pose::Pose2::new(1.0, 2.0, 0.3));
+    // Whatever a laser driver sends, the message is valid (a NaN range used to fail the encode
+    // and end the trainer): no measurement is rejected at 0, past the maximum is no return.
+    let odd = laser_scan_message("t1", 4, &header, &[f64::NAN, -2.0, 0.0, f64::INFINITY, 40.0], 12);
+    use proto::messages::{FLAG_MAX, FLAG_REJECTED};
+    assert_eq!(odd.ranges_m, vec![0.0, 0.0, 0.0, 10.0, 10.0]);
+    assert_eq!(
+        odd.flags,
+        vec![FLAG_REJECTED, FLAG_REJECTED, FLAG_REJECTED, FLAG_MAX, FLAG_MAX]
+    );
+    proto::encode(&odd).expect("a valid message");
 }
 
 #[test]

@@ -38,6 +38,11 @@ pub struct FeedCounts {
     pub frames_duplicate: u64,
     /// Frames whose header disagreed with the payload or the camera.
     pub frames_rejected: u64,
+    /// Frames whose header was well formed but whose pose was not finite or far off (a
+    /// glitching base driver): rejected and acknowledged like a bad header, but counted apart,
+    /// since they are the sensor's fault, not a misconfigured driver's.
+    #[serde(default)]
+    pub frames_implausible: u64,
     /// Frames far ahead of the expected one, ignored (a glitch or a forged sequence number;
     /// `seq_window`).
     #[serde(default)]
@@ -133,7 +138,8 @@ impl FrameFeed {
             }
             Ok(Some(received)) => received,
             Err(TransportError::Frame { robot, seq, source }) => {
-                self.counts.frames_rejected = self.frames.rejected;
+                self.counts.frames_implausible += u64::from(matches!(source, proto::FrameError::Pose { .. }));
+                self.counts.frames_rejected = self.frames.rejected.saturating_sub(self.counts.frames_implausible);
                 // At most one line a second: a misconfigured driver sends every frame wrong.
                 if let Some(held_back) = self.rejections_log.allow("frame", Instant::now()) {
                     tracing::error!(robot, seq, error = %source, more_rejected_since_last_line = held_back, "rejected a frame");

@@ -28,6 +28,8 @@ pub mod replay;
 pub mod report_dir;
 pub mod scan_log;
 pub mod security;
+#[cfg(test)]
+mod security_tests;
 pub mod seq_window;
 pub mod sim;
 pub mod stages;

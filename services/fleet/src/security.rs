@@ -64,7 +64,15 @@ pub const ROUTER: &str = "router";
 /// `dir/<name>.pem` + `dir/<name>.key`, valid for `hosts` (DNS names or IP addresses) plus
 /// `localhost` and `127.0.0.1`.
 pub fn write_certs(dir: &Path, names: &[String], hosts: &[String]) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    {
+        use std::os::unix::fs::DirBuilderExt as _;
+        // 0700: the keys inside are this user's alone (SROS2 keeps each node's key the same way).
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(dir)
+            .with_context(|| format!("creating {}", dir.display()))?;
+    }
     let ca_key = KeyPair::generate().context("CA key")?;
     let mut ca = CertificateParams::new(Vec::<String>::new()).context("CA")?;
     ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
@@ -87,10 +95,8 @@ pub fn write_certs(dir: &Path, names: &[String], hosts: &[String]) -> Result<()>
             .with_context(|| format!("signing {name}"))?;
         crate::files::write_atomic(&dir.join(format!("{name}.pem")), cert.pem().as_bytes())?;
         let key_path = dir.join(format!("{name}.key"));
-        crate::files::write_atomic(&key_path, key.serialize_pem().as_bytes())?;
-        use std::os::unix::fs::PermissionsExt as _;
-        std::fs::set_permissions(&key_path, std::fs::Permissions::from_mode(0o600))
-            .with_context(|| format!("restricting {}", key_path.display()))?;
+        crate::files::write_durable(&key_path, key.serialize_pem().as_bytes(), 0o600)
+            .with_context(|| format!("writing {}", key_path.display()))?;
     }
     Ok(())
 }

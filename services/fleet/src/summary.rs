@@ -65,6 +65,13 @@ pub struct RobotSummary {
     pub frames_dropped: u64,
     /// Frames rejected (bad header).
     pub frames_rejected: u64,
+    /// Frames rejected for a non-finite or far-off pose (a glitching sensor: counted, not a
+    /// run error).
+    #[serde(default)]
+    pub frames_implausible: u64,
+    /// Frames ignored for a sequence number far ahead of the expected one.
+    #[serde(default)]
+    pub frames_out_of_window: u64,
     /// Frames before a histogram and calibration were in, never scanned (rangers).
     pub frames_waiting: u64,
     /// Frames before the model that were kept and scanned once it came (rangers, real time).
@@ -291,6 +298,8 @@ pub fn build_summary(
                 s.frames_used = t.feed.frames_used + used_before;
                 s.frames_dropped = t.feed.frames_dropped;
                 s.frames_rejected = t.feed.frames_rejected;
+                s.frames_implausible = t.feed.frames_implausible;
+                s.frames_out_of_window = t.feed.frames_out_of_window;
                 s.scans_published =
                     published_total(t.outbox.scans_published_total, t.scans_published + published_before);
                 s.outbox_replayed = t.outbox.outbox_replayed;
@@ -309,6 +318,8 @@ pub fn build_summary(
                 s.frames_used = g.feed.frames_used + used_before;
                 s.frames_dropped = g.feed.frames_dropped;
                 s.frames_rejected = g.feed.frames_rejected;
+                s.frames_implausible = g.feed.frames_implausible;
+                s.frames_out_of_window = g.feed.frames_out_of_window;
                 s.frames_waiting = g.frames_waiting;
                 s.frames_scanned_late = g.frames_scanned_late;
                 s.scans_published =
@@ -324,7 +335,7 @@ pub fn build_summary(
         }
         if external {
             // No driver of ours: what its service saw (received, or skipped by sequence number).
-            s.frames_published = s.frames_used + s.frames_rejected + s.frames_dropped;
+            s.frames_published = s.frames_used + s.frames_rejected + s.frames_implausible + s.frames_dropped;
         }
         if let Some(m) = agg.robots.iter().find(|m| m.robot_id == r.id) {
             s.scans_merged = m.merged;

@@ -48,6 +48,10 @@ pub struct TrainerReport {
     /// Times the state could not be saved.
     #[serde(default)]
     pub state_write_errors: u64,
+    /// Outputs (increments, full models, calibrations) held back because the state could not
+    /// be saved; the next successful save publishes the full model instead.
+    #[serde(default)]
+    pub publications_held: u64,
     /// Its camera model id.
     pub camera_model_id: String,
     /// Frame feed counts.
@@ -117,6 +121,9 @@ struct Trainer {
     scans: crate::outbox::ScanOut,
     /// The persisted state ([`TrainerConfig::state_dir`]).
     state_path: std::path::PathBuf,
+    /// A save failed: nothing has gone out since, and the next successful save publishes the
+    /// full model and the calibration (which hold everything held back).
+    held_back: bool,
     session: Session,
     histogram_queries: Queryable,
     calibration_queries: Queryable,
@@ -190,6 +197,7 @@ impl Trainer {
             },
             scans,
             state_path,
+            held_back: false,
             _token,
         };
         Ok((trainer, lasers, feed))
@@ -268,9 +276,25 @@ impl Trainer {
             tracing::info!(rule, "free-space rule published");
             self.report.rule_published = rule;
         }
-        if out.increment.is_some() || out.full.is_some() || out.calibration.is_some() {
-            // Written before it goes out: a restart never goes on from less than the rangers have.
-            self.save_state();
+        if (out.increment.is_some() || out.full.is_some() || out.calibration.is_some()) && !self.save_state() {
+            // Written before it goes out: a restart never goes on from less than the rangers
+            // have. A save that fails holds everything back until one succeeds.
+            self.held_back = true;
+            self.report.publications_held += 1;
+            self.report.histogram_version = self.core.histogram().version();
+            return Ok(());
+        }
+        let mut out = out;
+        if std::mem::take(&mut self.held_back) {
+            // Saved again: the full model holds every increment held back, and the calibration
+            // in use any fit held back.
+            tracing::warn!(
+                held = self.report.publications_held,
+                "the trainer's state is saved again: publishing the full model and the calibration"
+            );
+            out.increment = None;
+            out.full = self.core.latest_full();
+            out.calibration = self.core.calibration().cloned();
         }
         let hist_key = keys::histogram(&self.fleet);
         if let Some(increment) = &out.increment {
@@ -295,11 +319,22 @@ impl Trainer {
         Ok(())
     }
 
-    fn save_state(&mut self) {
-        let Some(state) = self.core.saved_state() else { return };
-        if let Err(e) = crate::files::write_json(&self.state_path, &state) {
-            self.report.state_write_errors += 1;
-            tracing::error!(path = %self.state_path.display(), error = %e, "cannot save the trainer's state");
+    /// Saves the state durably (fsynced, then its folder); false if that failed (said loudly).
+    fn save_state(&mut self) -> bool {
+        let Some(state) = self.core.saved_state() else {
+            return true;
+        };
+        match crate::files::write_json_durable(&self.state_path, &state) {
+            Ok(()) => true,
+            Err(e) => {
+                self.report.state_write_errors += 1;
+                tracing::error!(
+                    path = %self.state_path.display(),
+                    error = %e,
+                    "cannot save the trainer's state: publishing nothing until a save succeeds"
+                );
+                false
+            }
         }
     }
 

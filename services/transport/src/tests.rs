@@ -162,6 +162,24 @@ fn the_deploy_iceoryx2_config_loads_and_laser_sweeps_are_checked() {
         Err(TransportError::Laser { seq: 7, .. })
     ));
     assert_eq!(subscriber.rejected, 1);
+    // Issue 29: NaN, negative and infinite ranges are no measurement or no return, and a pose
+    // that is not finite rejects the sweep (they used to reach the trainer's scan and end it).
+    let nan_beams = [f64::NAN, -1.0, f64::NEG_INFINITY, f64::INFINITY, 25.0, 3.0];
+    publisher.publish(header, &nan_beams).expect("publish");
+    let (_, ranges) = subscriber.try_receive().expect("receive").expect("a sweep");
+    assert_eq!(ranges, vec![0.0, 0.0, 0.0, 19.8, 19.8, 3.0]);
+    assert_eq!(subscriber.invalid_beams, 3);
+    let nan_pose = proto::LaserHeader {
+        odometry_pose: [f64::NAN, 2.5, 0.0],
+        ..header
+    };
+    publisher.publish(nan_pose, &[1.0]).expect("publish");
+    let err = subscriber
+        .try_receive()
+        .expect_err("a NaN pose is rejected")
+        .to_string();
+    assert!(err.contains("odometry_pose") && err.contains("not finite"), "{err}");
+    assert_eq!(subscriber.rejected, 2);
 }
 
 #[test]
