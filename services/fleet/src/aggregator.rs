@@ -46,6 +46,9 @@ pub const STATE_DIR: &str = "state";
 /// Refusal messages kept for the report.
 const MAX_ERRORS_KEPT: usize = 64;
 
+/// Scans waiting or being matched at most (`MergePipeline::busy`): 2048 scans of about 3 KB.
+const MAX_QUEUED_SCANS: usize = 2048;
+
 /// Robots counted one by one in `refused_by_robot`.
 const MAX_REFUSING_ROBOTS: usize = 64;
 
@@ -110,6 +113,7 @@ impl Aggregator {
         }
         self.report.replayed_from_log = recovered.scans.len() as u64;
         self.report.log_cut_bytes = recovered.cut_bytes;
+        self.report.log_quarantined_bytes = recovered.quarantined_bytes();
         if !recovered.scans.is_empty() {
             self.report.replay_ms = started.elapsed().as_millis() as u64;
             tracing::info!(
@@ -488,7 +492,9 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
     let (mut status, mut last_scan) = (StatusTicker::default(), Instant::now());
     loop {
         tokio::select! {
-            sample = io.scans.recv_async() => {
+            // Bounded: past MAX_QUEUED_SCANS waiting or being matched, no scan is taken from
+            // zenoh until some are merged (zenoh's FIFO then fills and holds the publishers back).
+            sample = io.scans.recv_async(), if agg.merging.busy() < MAX_QUEUED_SCANS => {
                 let sample = sample.map_err(|e| anyhow::anyhow!("scan subscriber: {e}"))?;
                 if let Some((key, scan)) = decode_sample::<RangeScan>(&sample, &agg.stats) {
                     let timing = transport::reliable::Timing::of_attachment(sample.attachment());

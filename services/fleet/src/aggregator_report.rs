@@ -79,6 +79,9 @@ pub struct AggregatorReport {
     /// Bytes of a torn log tail cut at start.
     #[serde(default)]
     pub log_cut_bytes: u64,
+    /// Bytes of corrupt records in the middle of the scan log, moved to `scans.quarantine`.
+    #[serde(default)]
+    pub log_quarantined_bytes: u64,
     /// Scans the log could not take.
     #[serde(default)]
     pub log_errors: u64,

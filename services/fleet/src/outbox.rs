@@ -95,6 +95,17 @@ impl Outbox {
             if recovered.cut_bytes > 0 {
                 tracing::warn!(path = %path.display(), cut_bytes = recovered.cut_bytes, "outbox: cutting a torn tail");
             }
+            if !recovered.quarantined.is_empty() {
+                // The file is rewritten below from the good records only.
+                let aside = path.with_extension("quarantine");
+                tracing::error!(
+                    path = %path.display(),
+                    quarantine = %aside.display(),
+                    bytes = recovered.quarantined_bytes(),
+                    "outbox: corrupt records in the middle moved aside; the good ones after them are kept"
+                );
+                crate::scan_log::quarantine(&aside, &recovered.quarantined)?;
+            }
             bytes.truncate(FILE_HEADER_BYTES + good);
             (u64::from_le_bytes(count), recovered.scans)
         };

@@ -3,7 +3,10 @@
 //!
 //! Record: `u32` little-endian length, `u64` FNV-1a of the bytes, then the scan as
 //! `proto::encode` wrote it. A torn last record (a kill in the middle of a write) fails its
-//! length or checksum; the log is cut there and the rest is kept.
+//! length or checksum; the log is cut there and the rest is kept. A bad record in the middle (a
+//! flipped bit on disk) is moved aside into `scans.quarantine` (appended, bytes as found) and
+//! the good records after it are kept (issue 29: it used to cut everything after it): parsing
+//! goes on at the next offset where a whole record with a good checksum starts.
 //!
 //! Durability: each record is one `write` call straight after the merge, so a killed aggregator
 //! (SIGKILL, a panic) loses nothing the kernel has; `fdatasync` runs at most once a second, on a
@@ -42,6 +45,29 @@ pub struct Recovered {
     pub scans: Vec<RangeScan>,
     /// Bytes of a torn or corrupt tail that were cut off.
     pub cut_bytes: u64,
+    /// Corrupt spans between good records, as found (moved aside, not replayed).
+    pub quarantined: Vec<Vec<u8>>,
+}
+
+impl Recovered {
+    /// Bytes moved aside.
+    pub fn quarantined_bytes(&self) -> u64 {
+        self.quarantined.iter().map(|q| q.len() as u64).sum()
+    }
+}
+
+/// Appends corrupt spans to `path` (the quarantine beside a log), durably.
+pub(crate) fn quarantine(path: &Path, spans: &[Vec<u8>]) -> Result<()> {
+    let mut file = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    for span in spans {
+        file.write_all(span)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    file.sync_all().with_context(|| format!("syncing {}", path.display()))
 }
 
 fn fnv1a(bytes: &[u8]) -> u64 {
@@ -65,7 +91,29 @@ impl ScanLog {
         file.read_to_end(&mut bytes)
             .with_context(|| format!("reading {}", path.display()))?;
         let (recovered, good_len) = parse(&bytes);
-        if good_len < bytes.len() {
+        if !recovered.quarantined.is_empty() {
+            let aside = dir.join("scans.quarantine");
+            tracing::error!(
+                path = %path.display(),
+                quarantine = %aside.display(),
+                spans = recovered.quarantined.len(),
+                bytes = recovered.quarantined_bytes(),
+                kept = recovered.scans.len(),
+                "scan log: corrupt records in the middle moved aside; the good ones after them are kept"
+            );
+            quarantine(&aside, &recovered.quarantined)?;
+            let mut whole = Vec::new();
+            for scan in &recovered.scans {
+                whole.extend_from_slice(&record_of(scan)?);
+            }
+            crate::files::write_durable(&path, &whole, 0o644)
+                .with_context(|| format!("rewriting {}", path.display()))?;
+            file = OpenOptions::new()
+                .read(true)
+                .append(true)
+                .open(&path)
+                .with_context(|| format!("reopening {}", path.display()))?;
+        } else if good_len < bytes.len() {
             tracing::warn!(
                 path = %path.display(),
                 cut_bytes = bytes.len() - good_len,
@@ -116,25 +164,48 @@ pub(crate) fn record_of(scan: &RangeScan) -> Result<Vec<u8>> {
     Ok(record)
 }
 
-/// The whole records of `bytes` and the length they cover.
+/// The whole record at `at`, if one starts there: its scan and where the next starts.
+fn record_at(bytes: &[u8], at: usize) -> Option<(RangeScan, usize)> {
+    let header = bytes.get(at..at.checked_add(HEADER_BYTES)?)?;
+    let len = u32::from_le_bytes([header[0], header[1], header[2], header[3]]) as usize;
+    if len > proto::MAX_MESSAGE_BYTES {
+        return None;
+    }
+    let mut sum = [0u8; 8];
+    sum.copy_from_slice(&header[4..]);
+    let end = at + HEADER_BYTES + len;
+    let body = bytes.get(at + HEADER_BYTES..end)?;
+    if fnv1a(body) != u64::from_le_bytes(sum) {
+        return None;
+    }
+    Some((proto::decode::<RangeScan>(body).ok()?, end))
+}
+
+/// The first offset at or after `from` where a whole record starts (its body begins with the
+/// codec's magic and its checksum holds).
+fn next_record(bytes: &[u8], from: usize) -> Option<usize> {
+    let magic = b"OMNR";
+    (from..bytes.len().saturating_sub(HEADER_BYTES + magic.len()))
+        .filter(|&p| &bytes[p + HEADER_BYTES..p + HEADER_BYTES + magic.len()] == magic)
+        .find(|&p| record_at(bytes, p).is_some())
+}
+
+/// The whole records of `bytes`, the corrupt spans between them, and the length up to the end
+/// of the last whole record (what follows it is a torn or corrupt tail).
 pub(crate) fn parse(bytes: &[u8]) -> (Recovered, usize) {
     let mut recovered = Recovered::default();
     let mut at = 0;
-    while bytes.len() - at >= HEADER_BYTES {
-        let len = u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]) as usize;
-        let mut sum = [0u8; 8];
-        sum.copy_from_slice(&bytes[at + 4..at + HEADER_BYTES]);
-        let Some(body) = bytes.get(at + HEADER_BYTES..at + HEADER_BYTES + len) else {
-            break;
-        };
-        if fnv1a(body) != u64::from_le_bytes(sum) {
-            break;
+    while at < bytes.len() {
+        if let Some((scan, next)) = record_at(bytes, at) {
+            recovered.scans.push(scan);
+            at = next;
+            continue;
         }
-        let Ok(scan) = proto::decode::<RangeScan>(body) else {
+        let Some(next) = next_record(bytes, at + 1) else {
             break;
         };
-        recovered.scans.push(scan);
-        at += HEADER_BYTES + len;
+        recovered.quarantined.push(bytes[at..next].to_vec());
+        at = next;
     }
     recovered.cut_bytes = (bytes.len() - at) as u64;
     (recovered, at)
@@ -199,11 +270,24 @@ mod tests {
         let (_, recovered) = ScanLog::open(&dir).expect("reopen");
         assert_eq!(recovered.scans.len(), 6);
         assert_eq!(recovered.scans[5], scan(5));
-        // A flipped byte in the middle ends the log there.
+        // A flipped byte in the first record: it is moved aside, the five after it are kept
+        // (issue 29: they used to be cut with it).
         let mut bytes = std::fs::read(&path).expect("read");
+        let first_len = record_of(&scan(0)).expect("record").len();
         bytes[HEADER_BYTES + 3] ^= 0x40;
-        let (parsed, good) = parse(&bytes);
-        assert_eq!((parsed.scans.len(), good), (0, 0));
+        std::fs::write(&path, &bytes).expect("write");
+        let (mut log, recovered) = ScanLog::open(&dir).expect("reopen");
+        let seqs: Vec<u64> = recovered.scans.iter().map(|s| s.seq).collect();
+        assert_eq!(seqs, vec![1, 2, 3, 4, 5]);
+        assert_eq!(recovered.quarantined_bytes() as usize, first_len);
+        let aside = std::fs::read(dir.join("scans.quarantine")).expect("quarantine");
+        assert_eq!(aside.len(), first_len, "the bad record, as found");
+        log.append(&scan(6)).expect("append after the quarantine");
+        drop(log);
+        let (_, recovered) = ScanLog::open(&dir).expect("reopen");
+        let seqs: Vec<u64> = recovered.scans.iter().map(|s| s.seq).collect();
+        assert_eq!(seqs, vec![1, 2, 3, 4, 5, 6], "the rewritten log takes appends");
+        assert!(recovered.quarantined.is_empty());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
