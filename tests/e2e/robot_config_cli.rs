@@ -122,3 +122,52 @@ fn a_bad_configuration_and_a_simulator_without_a_world_are_refused_with_where_an
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("robot 'r9' is not in the configuration"), "{err}");
 }
+
+/// `omnirange certs` writes one bundle per host (no robot holds the router's key or another
+/// robot's), and options that would silently drop TLS or the ACL are refused (issue 29).
+#[test]
+fn certs_come_in_one_bundle_per_host_and_options_that_would_drop_tls_are_refused() {
+    let dir = scratch_dir("certs-cli");
+    let out_text = dir.join("certs").display().to_string();
+    let made = omnirange(&["certs", "--config", CONFIG, "--out", &out_text, "--valid-days", "30"]);
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let listing = |bundle: &str| -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir.join("certs/hosts").join(bundle))
+            .unwrap_or_else(|e| panic!("bundle {bundle}: {e}"))
+            .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+            .collect();
+        names.sort();
+        names
+    };
+    let r1 = listing("robot-r1");
+    assert_eq!(r1, ["ca.pem", "ranger-r1.key", "ranger-r1.pem"]);
+    assert!(listing("base").contains(&"router.key".to_owned()));
+    assert!(dir.join("certs/ca/ca.key").exists() && dir.join("certs/acl.json").exists());
+    let renewed = omnirange(&["certs", "--config", CONFIG, "--out", &out_text, "--renew"]);
+    assert!(renewed.status.success(), "{}", String::from_utf8_lossy(&renewed.stderr));
+    // A zenoh configuration file beside TLS options, and a TLS router without an ACL.
+    let refused = omnirange(&[
+        "ranger",
+        "--config",
+        CONFIG,
+        "--robot",
+        "r1",
+        "--zenoh-config",
+        "deploy/zenoh/robot.json5",
+        "--tls-dir",
+        &out_text,
+        "--tls-name",
+        "ranger-r1",
+    ]);
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("--zenoh-config") && err.contains("cannot be used with"),
+        "{err}"
+    );
+    let router = omnirange(&["router", "--tls-dir", &out_text]);
+    assert!(!router.status.success());
+    let err = String::from_utf8_lossy(&router.stderr);
+    assert!(err.contains("--acl"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -13,6 +13,7 @@
 
 pub mod aggregator;
 mod aggregator_report;
+pub mod certs;
 pub mod chaos;
 pub mod feed;
 pub mod files;

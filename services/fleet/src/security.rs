@@ -21,10 +21,7 @@
 //! and read keys (`<key>/@adv/pub/**`, `<key>/@adv/sub/**`: the scan caches, heartbeats and
 //! their liveliness; see [`advanced_rules`]).
 
-use anyhow::{Context, Result};
-use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair, SanType};
 use serde_json::{Value, json};
-use std::path::Path;
 
 /// Every message kind zenoh's access control knows.
 const ALL_MESSAGES: [&str; 9] = [
@@ -59,47 +56,6 @@ pub fn service_names(config: &config::Config) -> Vec<String> {
 /// The base station's router certificate: across hosts every service's traffic comes through
 /// it, so the router is where the per-service rules apply, and the services allow the router.
 pub const ROUTER: &str = "router";
-
-/// Writes `dir/ca.pem` (the fleet CA; its key is not kept) and, for every name,
-/// `dir/<name>.pem` + `dir/<name>.key`, valid for `hosts` (DNS names or IP addresses) plus
-/// `localhost` and `127.0.0.1`.
-pub fn write_certs(dir: &Path, names: &[String], hosts: &[String]) -> Result<()> {
-    {
-        use std::os::unix::fs::DirBuilderExt as _;
-        // 0700: the keys inside are this user's alone (SROS2 keeps each node's key the same way).
-        std::fs::DirBuilder::new()
-            .recursive(true)
-            .mode(0o700)
-            .create(dir)
-            .with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let ca_key = KeyPair::generate().context("CA key")?;
-    let mut ca = CertificateParams::new(Vec::<String>::new()).context("CA")?;
-    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    ca.distinguished_name.push(DnType::CommonName, "omnirange fleet CA");
-    let ca_cert = ca.self_signed(&ca_key).context("signing the CA")?;
-    crate::files::write_atomic(&dir.join("ca.pem"), ca_cert.pem().as_bytes())?;
-    let issuer = Issuer::new(ca, ca_key);
-    let mut sans: Vec<String> = vec!["localhost".into()];
-    sans.extend(hosts.iter().filter(|h| h.parse::<std::net::IpAddr>().is_err()).cloned());
-    for name in names {
-        let key = KeyPair::generate().with_context(|| format!("{name}'s key"))?;
-        let mut params = CertificateParams::new(sans.clone()).with_context(|| format!("{name}'s certificate"))?;
-        let ips = hosts.iter().filter_map(|h| h.parse::<std::net::IpAddr>().ok());
-        for ip in std::iter::once(std::net::IpAddr::from([127, 0, 0, 1])).chain(ips) {
-            params.subject_alt_names.push(SanType::IpAddress(ip));
-        }
-        params.distinguished_name.push(DnType::CommonName, name.as_str());
-        let cert = params
-            .signed_by(&key, &issuer)
-            .with_context(|| format!("signing {name}"))?;
-        crate::files::write_atomic(&dir.join(format!("{name}.pem")), cert.pem().as_bytes())?;
-        let key_path = dir.join(format!("{name}.key"));
-        crate::files::write_durable(&key_path, key.serialize_pem().as_bytes(), 0o600)
-            .with_context(|| format!("writing {}", key_path.display()))?;
-    }
-    Ok(())
-}
 
 /// What one service may do, as key expressions (already under `omnirange/<fleet>/`).
 #[derive(Default)]

@@ -272,7 +272,7 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
         let dir = run_dir.join("certs");
         let config = scenario.config();
         let names = crate::security::service_names(&config);
-        crate::security::write_certs(&dir, &names, &[])?;
+        crate::certs::write_flat(&dir, &names, crate::certs::DEFAULT_VALID_DAYS)?;
         let acl = crate::security::access_control(&config.fleet.name, &names);
         crate::files::write_json(&dir.join("acl.json"), &acl)?;
         Some(dir)

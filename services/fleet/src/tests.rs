@@ -185,3 +185,4 @@ fn runtime() -> tokio::runtime::Runtime {
 
 mod faults;
 mod lock_step;
+mod tls;

@@ -520,13 +520,22 @@ pub struct CertsArgs {
     /// A scenario instead of a configuration.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
-    /// Output folder: ca.pem, <service>.pem + .key, acl.json.
+    /// Output folder: `ca/` (the CA's certificate and key: keep it off the robots),
+    /// `hosts/<bundle>/` (one folder per host: `ca.pem` and that host's key pairs; `base`,
+    /// `robot-<id>`, `client`) and `acl.json`.
     #[arg(long)]
     pub out: PathBuf,
-    /// Host names or addresses the certificates are valid for besides localhost and 127.0.0.1
-    /// (repeatable: the base station's and the robots' addresses).
+    /// Host names or addresses the router's certificate is valid for besides localhost and
+    /// 127.0.0.1 (repeatable: the base station's addresses).
     #[arg(long)]
     pub host: Vec<String>,
+    /// Days every service certificate is valid (the CA: ten times as long).
+    #[arg(long, default_value_t = fleet::certs::DEFAULT_VALID_DAYS, value_parser = clap::value_parser!(u32).range(1..=3650))]
+    pub valid_days: u32,
+    /// Issue every service a fresh key pair and certificate from the CA already in `--out`
+    /// (`ca/ca.key`) instead of making a new CA.
+    #[arg(long)]
+    pub renew: bool,
 }
 
 /// `omnirange certs`: a fleet CA, one certificate per service (and `client`, an observer), and
@@ -538,14 +547,22 @@ pub fn certs(args: &CertsArgs) -> Result<()> {
         (None, None) => bail!("give --config (a fleet configuration) or --scenario"),
     };
     let names = fleet::security::service_names(&config);
-    fleet::security::write_certs(&args.out, &names, &args.host)?;
+    if args.renew {
+        fleet::certs::renew_bundles(&args.out, &names, &args.host, args.valid_days)?;
+    } else {
+        fleet::certs::write_bundles(&args.out, &names, &args.host, args.valid_days)?;
+    }
     let acl = fleet::security::access_control(&config.fleet.name, &names);
     fleet::files::write_json(&args.out.join("acl.json"), &acl)?;
+    let mut hosts: Vec<String> = names.iter().map(|n| fleet::certs::bundle_of(n)).collect();
+    hosts.sort();
+    hosts.dedup();
     eprintln!(
-        "wrote {}: ca.pem, {} certificates ({}), acl.json",
+        "wrote {}: ca/, hosts/ ({}; copy each folder to its host only), {} certificates valid {} days, acl.json",
         args.out.display(),
+        hosts.join(", "),
         names.len(),
-        names.join(", ")
+        args.valid_days
     );
     Ok(())
 }
