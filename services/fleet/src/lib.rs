@@ -17,6 +17,7 @@ pub mod certs;
 pub mod chaos;
 pub mod feed;
 pub mod files;
+pub mod fuzz_files;
 pub mod join;
 pub mod map_files;
 pub mod merge_log;

@@ -68,7 +68,7 @@ impl MergeRow {
         )
     }
 
-    fn parse(line: &str) -> Option<Self> {
+    pub(crate) fn parse(line: &str) -> Option<Self> {
         let mut fields = line.split(',');
         let robot_id = fields.next()?.to_owned();
         let mut number = || fields.next()?.trim().parse::<u64>().ok();

@@ -7,7 +7,7 @@
 use crate::Shutdown;
 use crate::feed::{FeedCounts, FrameFeed};
 use crate::report_dir::{ReportDir, StatusTicker};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use proto::{FrameHeader, LaserHeader, keys};
 use rangefinder::LaserScanView;
 use service_cores::convert::laser_scan_message;
@@ -426,14 +426,41 @@ fn restore(core: &mut TrainerCore, path: &std::path::Path) -> Result<u64> {
     if !path.exists() {
         return Ok(0);
     }
-    let state: service_cores::TrainerState = crate::files::read_json(path)
-        .map_err(|e| anyhow::anyhow!("trainer state {}: {e} (remove it to start afresh)", path.display()))?;
-    core.restore(&state)
-        .map_err(|e| anyhow::anyhow!("trainer state {}: {e} (remove it to start afresh)", path.display()))?;
+    let restored = read_state(path).and_then(|state| {
+        core.restore(&state).map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(state)
+    });
+    let state = match restored {
+        Ok(state) => state,
+        Err(e) => {
+            // A bad state must not become a crash loop: moved aside, and the trainer starts
+            // afresh (a warm-up, then a new model the rangers take).
+            let aside = path.with_extension(format!("bad-{}", crate::now_ns()));
+            std::fs::rename(path, &aside).with_context(|| format!("moving {} aside", path.display()))?;
+            tracing::error!(
+                path = %path.display(),
+                moved_to = %aside.display(),
+                error = %format!("{e:#}"),
+                "trainer state unusable: moved aside, starting afresh"
+            );
+            return Ok(0);
+        }
+    };
     tracing::info!(
         histogram_version = state.published.version,
         calibration_version = state.calibration.as_ref().map_or(0, |c| c.version),
         "restarted: going on from the saved state"
     );
     Ok(state.published.version)
+}
+
+/// Reads a saved state and checks its messages as the wire would (`proto::encode` runs every
+/// field check).
+pub(crate) fn read_state(path: &std::path::Path) -> Result<service_cores::TrainerState> {
+    let state: service_cores::TrainerState = crate::files::read_json(path)?;
+    proto::encode(&state.published).with_context(|| format!("{}: the saved model", path.display()))?;
+    if let Some(c) = &state.calibration {
+        proto::encode(c).with_context(|| format!("{}: the saved calibration", path.display()))?;
+    }
+    Ok(state)
 }

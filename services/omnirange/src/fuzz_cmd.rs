@@ -1,6 +1,8 @@
 //! `omnirange fuzz`: the seeded fuzz run of everything that reads outside bytes (issue 13, item
-//! 7): the codec (every message kind), the frame and laser header checks (`proto::fuzz`), and
-//! the configuration and scenario loaders under mutated TOML. A panic is the failure.
+//! 7): the codec (every message kind), the frame and laser header checks (`proto::fuzz`), the
+//! configuration and scenario loaders under mutated TOML, and (issue 29) the consumers: the
+//! aggregator and a ranger with valid but extreme messages (`service_cores::fuzz`) and every
+//! on-disk parser (`fleet::fuzz_files`). A panic is the failure.
 
 use anyhow::Result;
 use clap::Args;
@@ -65,6 +67,18 @@ pub fn run(args: &FuzzArgs) -> Result<()> {
         (
             "fleet configuration + scenario loaders",
             fuzz_config(args.seed, args.inputs),
+        ),
+        (
+            "aggregator: valid but extreme scans (map bounded by the area)",
+            service_cores::fuzz::fuzz_aggregator(args.seed, args.inputs),
+        ),
+        (
+            "ranger: histograms, calibrations, frame headers and payloads",
+            service_cores::fuzz::fuzz_ranger(args.seed, args.inputs),
+        ),
+        (
+            "files: scan log / outbox records, merges.csv, trainer state",
+            fleet::fuzz_files::fuzz_files(args.seed, args.inputs),
         ),
     ];
     eprintln!("| target | inputs | accepted | refused |\n|---|---|---|---|");
