@@ -117,13 +117,15 @@ pub fn admit(
         return Err(MergeError::UnknownRobot { robot: robot() });
     }
     let known_robot = fleet_robots.is_some_and(|ids| ids.contains(&scan.robot_id));
-    if let Err(why) = fleet.plausibility.check(scan, track, known_robot, fleet.now_ns) {
-        return Err(MergeError::Implausible {
-            robot: robot(),
-            frame_seq: scan.frame_seq,
-            why,
-        });
-    }
+    let implausible = |why| MergeError::Implausible {
+        robot: robot(),
+        frame_seq: scan.frame_seq,
+        why,
+    };
+    fleet
+        .plausibility
+        .check(scan, known_robot, fleet.now_ns)
+        .map_err(implausible)?;
     if let Some(track) = track
         && let Some(&last_ns) = track.stamps_ns.last()
         && scan.stamp_ns <= last_ns
@@ -147,6 +149,8 @@ pub fn admit(
             });
         }
     }
+    // After the order: a resend of an old scan is a duplicate, not a jump back in time.
+    fleet.plausibility.check_motion(scan, track).map_err(implausible)?;
     if localisation == Localisation::GroundTruth && scan.ground_truth_pose.is_none() {
         return Err(MergeError::NoGroundTruth {
             robot: robot(),

@@ -185,15 +185,9 @@ impl Plausibility {
         })
     }
 
-    /// Checks one scan against the bounds, the robot's track so far (`None`: its first scan)
-    /// and the receiver's clock. `known_robot`: the robot is in the fleet configuration.
-    pub fn check(
-        &self,
-        scan: &RangeScan,
-        track: Option<&Track>,
-        known_robot: bool,
-        now_ns: u64,
-    ) -> Result<(), Implausible> {
+    /// Checks one scan against the bounds and the receiver's clock, whatever came before it.
+    /// `known_robot`: the robot is in the fleet configuration.
+    pub fn check(&self, scan: &RangeScan, known_robot: bool, now_ns: u64) -> Result<(), Implausible> {
         if scan.ranges_m.len() > self.max_beams {
             return Err(Implausible::TooManyBeams {
                 beams: scan.ranges_m.len(),
@@ -219,6 +213,13 @@ impl Plausibility {
                 max_s: self.max_clock_skew_ns as f64 * 1e-9,
             });
         }
+        Ok(())
+    }
+
+    /// Checks a scan newer than the robot's last merged one (`None`: its first) against how
+    /// far the robot can have driven since (a resend or a replay is judged by its order
+    /// first, in `admission`).
+    pub fn check_motion(&self, scan: &RangeScan, track: Option<&Track>) -> Result<(), Implausible> {
         if let Some((last_pose, last_ns)) = track.and_then(Track::last_odometry) {
             let odometry = Pose2::from(scan.odometry_pose);
             let moved_m = (odometry.x_m - last_pose.x_m).hypot(odometry.y_m - last_pose.y_m);

@@ -59,7 +59,10 @@ pub fn fuzz_files(seed: u64, inputs: u64) -> FuzzCounts {
                 let (recovered, good) = crate::scan_log::parse(&bytes);
                 assert!(good <= bytes.len(), "input {i}: parsed past the end");
                 let covered = recovered.cut_bytes + recovered.quarantined_bytes();
-                assert!(covered <= bytes.len() as u64, "input {i}: more bytes set aside than read");
+                assert!(
+                    covered <= bytes.len() as u64,
+                    "input {i}: more bytes set aside than read"
+                );
                 recovered.quarantined.is_empty() && recovered.cut_bytes == 0
             }
             1 => {
@@ -69,8 +72,7 @@ pub fn fuzz_files(seed: u64, inputs: u64) -> FuzzCounts {
             }
             _ => {
                 let bytes = mutate(&mut rng, state.as_bytes());
-                std::fs::write(&state_path, &bytes).is_ok()
-                    && crate::trainer_service::read_state(&state_path).is_ok()
+                std::fs::write(&state_path, &bytes).is_ok() && crate::trainer_service::read_state(&state_path).is_ok()
             }
         };
         count(&mut counts, ok);

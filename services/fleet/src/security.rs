@@ -108,36 +108,50 @@ fn grants_of(name: &str, fleet: &str) -> Grants {
 
 /// zenoh-ext's advanced pub/sub keys sit *after* the key they serve: a cached publisher of `K`
 /// puts heartbeats on, serves its cache on and holds a liveliness token on `K/@adv/pub/…`; a
-/// recovering subscriber holds its token on `K/@adv/sub/…` and queries and watches
-/// `K/@adv/pub/**` (zenoh-ext 1.10, `advanced_publisher.rs`). A blanket `@adv/**` matches none
-/// of them (issue 29: under `--secure` every cache query and heartbeat was denied, and a
-/// restarted aggregator lost 52 scans). Writers get these keys for their own write keys only,
-/// readers for their read keys only.
-fn advanced_rules(g: &Grants, rule: &mut impl FnMut(&[&str], &[&str], &[String])) {
-    let under = |keys: &[String], part: &str| keys.iter().map(|k| format!("{k}/@adv/{part}/**")).collect::<Vec<_>>();
-    let (writes_pub, writes_sub) = (under(&g.writes, "pub"), under(&g.writes, "sub"));
+/// recovering subscriber of `S` (a wildcard, `robot/*/scan`) holds its token on `S/@adv/sub/…`,
+/// watches `S/@adv/pub/**` and queries `S/@adv/**` (history) and `S/@adv/*/<zid>/<eid>/**`
+/// (retransmission); a cache replies with each sample's own key, `K` (zenoh-ext 1.10,
+/// `advanced_publisher.rs`, `advanced_subscriber.rs`, `advanced_cache.rs`). zenoh allows a
+/// message when a rule's key expression *includes* its key (`nodes_including`), so wildcard
+/// queries and tokens need rules that include them. A blanket `@adv/**` matches none of these
+/// (issue 29: under `--secure` every cache query and heartbeat was denied, and a restarted
+/// aggregator lost 52 scans). Writers put and serve only under their own write keys; readers
+/// query and watch only under their read keys. What a writer may be *sent* under any advanced
+/// key of the fleet (a query, a subscriber's token) reveals nothing: it answers for its own
+/// cache only.
+fn advanced_rules(fleet: &str, g: &Grants, rule: &mut impl FnMut(&[&str], &[&str], &[String])) {
+    let under = |keys: &[String], part: &str| keys.iter().map(|k| format!("{k}/@adv/{part}")).collect::<Vec<_>>();
+    let (writes_pub, writes_sub) = (under(&g.writes, "pub/**"), under(&g.writes, "sub/**"));
     rule(
         &["ingress"],
         &["put", "declare_queryable", "reply", "liveliness_token"],
         &writes_pub,
     );
-    rule(&["egress"], &["query", "reply"], &writes_pub);
-    rule(&["egress"], &["liveliness_token"], &writes_sub);
+    rule(&["ingress"], &["reply"], &g.writes);
     rule(
         &["ingress"],
         &["declare_liveliness_subscriber", "liveliness_query"],
         &writes_sub,
     );
-    let (reads_pub, reads_sub) = (under(&g.reads, "pub"), under(&g.reads, "sub"));
+    if !g.writes.is_empty() {
+        let any_adv = format!("omnirange/{fleet}/**/@adv/**");
+        rule(&["egress"], &["query", "liveliness_token", "reply"], &[any_adv]);
+    }
+    let (reads_pub, reads_sub, reads_all) = (
+        under(&g.reads, "pub/**"),
+        under(&g.reads, "sub/**"),
+        under(&g.reads, "**"),
+    );
     rule(
         &["egress"],
         &["put", "declare_queryable", "reply", "liveliness_token"],
         &reads_pub,
     );
+    rule(&["egress"], &["reply"], &g.reads);
+    rule(&["ingress"], &["query"], &reads_all);
     rule(
         &["ingress"],
         &[
-            "query",
             "declare_subscriber",
             "declare_liveliness_subscriber",
             "liveliness_query",
@@ -194,7 +208,7 @@ pub fn access_control(fleet: &str, names: &[String]) -> Value {
             );
             rule(&["egress"], &["reply"], &alive);
         }
-        advanced_rules(&g, &mut rule);
+        advanced_rules(fleet, &g, &mut rule);
         let subject = format!("s{n}");
         subjects.push(json!({"id": subject, "cert_common_names": [name]}));
         policies.push(json!({"id": format!("p{n}"), "rules": ids, "subjects": [subject]}));

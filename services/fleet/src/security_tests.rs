@@ -5,12 +5,14 @@
 use crate::security::access_control;
 use serde_json::Value;
 
-/// Whether `pattern` (a zenoh key expression with `*` and `**`) matches the concrete `key`.
+/// Whether `pattern` (a zenoh key expression with `*` and `**`) includes `key` (itself possibly
+/// a wildcard: zenoh allows a message when a rule's key expression includes the message's).
 fn matches(pattern: &[&str], key: &[&str]) -> bool {
     match (pattern.first(), key.first()) {
         (None, None) => true,
         (Some(&"**"), _) => matches(&pattern[1..], key) || (!key.is_empty() && matches(pattern, &key[1..])),
-        (Some(&p), Some(&k)) => (p == "*" || p == k) && matches(&pattern[1..], &key[1..]),
+        // A `*` includes any one chunk but not a `**`.
+        (Some(&p), Some(&k)) => ((p == "*" && k != "**") || p == k) && matches(&pattern[1..], &key[1..]),
         _ => false,
     }
 }
@@ -61,7 +63,7 @@ const ADV_SUB: &str = "@adv/sub/0123abcd/9/_";
 #[test]
 fn each_service_writes_its_own_keys_only_and_its_advanced_keys_under_them() {
     let t = Table::of();
-    let rows: [(&str, &str, &str, String, bool); 26] = [
+    let rows: [(&str, &str, &str, String, bool); 34] = [
         // A ranger: its own scans, their cache and heartbeats; nobody else's; no histogram.
         ("ranger-r1", "ingress", "put", "robot/r1/scan".into(), true),
         ("ranger-r1", "ingress", "put", format!("robot/r1/scan/{ADV_PUB}"), true),
@@ -136,6 +138,34 @@ fn each_service_writes_its_own_keys_only_and_its_advanced_keys_under_them() {
         ),
         ("aggregator", "egress", "put", format!("robot/t1/scan/{ADV_PUB}"), true),
         ("aggregator", "ingress", "put", "robot/r1/scan".into(), false),
+        // The recovering subscriber's wildcard queries and token, and the caches' replies
+        // (a sample's own key), across both nodes of the link.
+        ("aggregator", "ingress", "query", "robot/*/scan/@adv/**".into(), true),
+        (
+            "aggregator",
+            "ingress",
+            "query",
+            "robot/*/scan/@adv/*/0123abcd/7/**".into(),
+            true,
+        ),
+        (
+            "aggregator",
+            "ingress",
+            "liveliness_token",
+            "robot/*/scan/@adv/sub/0123abcd/9/_".into(),
+            true,
+        ),
+        ("aggregator", "egress", "reply", "robot/r1/scan".into(), true),
+        ("ranger-r1", "egress", "query", "robot/*/scan/@adv/**".into(), true),
+        (
+            "ranger-r1",
+            "egress",
+            "liveliness_token",
+            "robot/*/scan/@adv/sub/0123abcd/9/_".into(),
+            true,
+        ),
+        ("ranger-r1", "ingress", "reply", "robot/r1/scan".into(), true),
+        ("ranger-r1", "ingress", "reply", "robot/r2/scan".into(), false),
         ("aggregator", "ingress", "put", "map/update".into(), true),
         // An outside client reads and queries the map, writes nothing.
         ("client", "ingress", "put", "robot/r1/scan".into(), false),
@@ -158,4 +188,9 @@ fn the_key_matcher_of_these_tests_follows_zenoh_wildcards() {
     assert!(m("a/**", "a/b/x/c"));
     assert!(m("a/b/c/**", "a/b/c"), "** matches no chunk too");
     assert!(!m("a/b", "a/b/c"));
+    assert!(
+        m("a/*/c", "a/*/c") && !m("a/b/c", "a/*/c"),
+        "a wildcard key is included only by a wildcard"
+    );
+    assert!(!m("a/*/c", "a/**/c"));
 }
