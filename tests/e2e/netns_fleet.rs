@@ -2,7 +2,7 @@
 //! cut for 5 s and for 60 s (longer than zenoh's 10 s lease) and r1's ranger SIGKILLed and
 //! restarted in the middle of the long cut (issue 13, item 6): `tools/netns_fleet.py` does it;
 //! this test runs it and checks its summary. Skipped, saying why, where namespaces cannot be
-//! made (not root, no `ip`).
+//! made (not root, no `ip`), except under CI (`CI` set: CI runs as root), where that fails.
 
 use crate::{robot, u, workspace_root};
 use std::process::Command;
@@ -20,6 +20,11 @@ fn a_fleet_across_hosts_loses_no_scan_to_link_cuts_or_a_ranger_restart() {
         .expect("start python3 tools/netns_fleet.py");
     let stderr = String::from_utf8_lossy(&run.stderr);
     if run.status.code() == Some(77) {
+        // CI runs as root on a machine that makes namespaces: there a skip hides a broken test.
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI is set, and network namespaces cannot be made: {stderr}"
+        );
         eprintln!("SKIPPED: network namespaces cannot be made here: {stderr}");
         return;
     }

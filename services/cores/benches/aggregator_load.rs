@@ -12,7 +12,7 @@
 
 use config::Localisation;
 use proto::{Pose2D, RangeScan, SensorKind};
-use service_cores::{AggregatorState, MergePipeline, Outcome};
+use service_cores::{AggregatorState, MergePipeline, Outcome, Plausibility};
 use std::time::Instant;
 
 const ROOM_M: f64 = 6.0;
@@ -90,7 +90,12 @@ fn quantile(sorted: &[u64], q: f64) -> f64 {
 /// after another on this thread, more through a [`MergePipeline`] with that many merging
 /// threads. Returns the state, the wall time of each tick (ns) and the whole run's (s).
 fn merge_all(mode: Localisation, scans: &[RangeScan], n: usize, threads: usize) -> (AggregatorState, Vec<u64>, f64) {
-    let state = AggregatorState::new(mode, MAX_RANGE_M);
+    // 64 rooms side by side reach 450 m along x: the fleet's area says so (issue 29).
+    let plausibility = Plausibility {
+        area_half_extent_m: 1000.0,
+        ..Plausibility::default()
+    };
+    let state = AggregatorState::new(mode, MAX_RANGE_M).with_plausibility(plausibility);
     let mut ticks = Vec::with_capacity(scans.len() / n.max(1));
     let started = Instant::now();
     if threads == 0 {
@@ -104,7 +109,8 @@ fn merge_all(mode: Localisation, scans: &[RangeScan], n: usize, threads: usize) 
         }
         return (state, ticks, started.elapsed().as_secs_f64());
     }
-    let mut pipeline = MergePipeline::new(state, threads, || 0, || {});
+    // The clock: after every stamp (none is from the future), the latencies are not reported.
+    let mut pipeline = MergePipeline::new(state, threads, || u64::MAX / 2, || {});
     for tick in scans.chunks(n) {
         let t = Instant::now();
         let mut outcomes = Vec::new();
