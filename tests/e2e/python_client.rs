@@ -140,6 +140,22 @@ fn stop_subscriber(mut child: Child, json_out: &Path) -> Value {
 /// Waits for a run that must succeed; its summary.
 /// `publish_frames.py`: r1's frames from `frames` as BGR8 with 64-byte aligned rows, to the run
 /// that `endpoints` (its `run/endpoints.json`) describes.
+/// The odometry pose of the last row of a rendered robot's poses CSV.
+fn last_odometry(csv: &Path) -> (f64, f64, f64) {
+    let text = std::fs::read_to_string(csv).unwrap_or_else(|e| panic!("{}: {e}", csv.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let last: Vec<&str> = lines.last().expect("a pose").split(',').collect();
+    let field = |name: &str| -> f64 {
+        let i = header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no {name}"));
+        last[i].parse().expect("a number")
+    };
+    (field("odometry_x_m"), field("odometry_y_m"), field("odometry_yaw_rad"))
+}
+
 fn publish_padded_bgr_frames(endpoints: &Path, frames: &Path, extra: &[&str]) -> Output {
     run_ok(
         Command::new(python())
@@ -262,6 +278,13 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
             &["--stamp-ns", "4102444800000000000", "--first-seq", "902"],
         ),
     ];
+    // The positive control of the secure test: a plausible scan of r1 (at its last pose,
+    // stamped now) from a client that is not r1, on r1's key. Without --secure nothing can
+    // tell it from r1's own: it is merged and shows as an unexpected extra.
+    let (x, y, yaw) = last_odometry(&frames.join("r1_poses.csv"));
+    let (x, y, yaw) = (x.to_string(), y.to_string(), yaw.to_string());
+    let forged_r1: [&str; 6] = ["--pose", &x, &y, &yaw, "--first-seq", "900"];
+    let hostile = hostile.into_iter().chain([("r1", "r1", "1", &forged_r1[..])]);
     for (robot_id, key_robot, count, extra) in hostile {
         run_ok(
             Command::new(python())
@@ -291,12 +314,13 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
             summary["refused_by_reason"]
         );
     }
-    assert_eq!((u(&summary["scans_lost"]), u(&summary["unexpected_extra"])), (0, 0));
+    assert_eq!((u(&summary["scans_lost"]), u(&summary["unexpected_extra"])), (0, 1));
     let r1 = robot(&summary, "r1");
     assert_eq!(r1["external_camera"], true);
-    for field in ["frames_used", "scans_published", "scans_merged"] {
+    for field in ["frames_used", "scans_published"] {
         assert_eq!(u(&r1[field]), frames_scanned, "r1 {field}: {r1}");
     }
+    assert_eq!(u(&r1["scans_merged"]), frames_scanned + 1, "the forged scan too: {r1}");
     assert_eq!(u(&r1["frames_rejected"]), 0, "{r1}");
     assert_eq!(u(&r1["frames_implausible"]), 1, "{r1}");
     assert_eq!(u(&r1["frames_out_of_window"]), 1, "{r1}");
@@ -313,11 +337,8 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
         .map(u)
         .collect();
     seqs.sort_unstable();
-    assert_eq!(
-        seqs,
-        (0..frames_scanned).collect::<Vec<_>>(),
-        "every r1 scan decoded once"
-    );
+    let expected: Vec<u64> = (0..frames_scanned).chain([900]).collect();
+    assert_eq!(seqs, expected, "every r1 scan decoded once, and the forged one");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -421,9 +442,13 @@ fn a_secure_run_lets_no_one_in_without_a_certificate_and_a_rangers_certificate_c
         probe["observer_map_replies"], 1,
         "the observer certificate may query the map: {probe}"
     );
+    assert_eq!(probe["forged_scans_sent"], 3, "{probe}");
     publish_padded_bgr_frames(&endpoints_path, &frames, &[]);
     let summary = succeeded(run, &out);
     assert_eq!(summary["no_scan_lost"], true, "{summary}");
+    // r2's certificate publishing on robot/r1/scan: refused by the access control (the plain
+    // run of the test above merges such a scan as an unexpected extra).
+    assert_eq!(u(&summary["unexpected_extra"]), 0, "{summary}");
     let read = |name: &str| -> Value {
         serde_json::from_str(&std::fs::read_to_string(out.join(format!("run/{name}.report.json"))).expect(name))
             .expect("json")

@@ -46,4 +46,17 @@ for _ in range(5):
 time.sleep(1.0)
 intruder.close()
 out["forged_histograms_sent"] = 5
+
+# The same ranger certificate (r2's) publishes a plausible scan of robot r1 on r1's key: the
+# access control must refuse it (without --secure the aggregator would merge it as r1's).
+import math  # noqa: E402
+bearings = [-math.pi + 2 * math.pi * i / 360 for i in range(360)]
+intruder = zenoh.open(omr.zenoh_config(endpoint, tls_dir=tls_dir, tls_name="ranger-r2"))
+time.sleep(0.5)
+for k in range(3):
+    scan = omr.range_scan("r1", 900 + k, time.time_ns(), bearings, [2.0] * 360, [omr.FLAG_HIT] * 360, (1.0, 1.0, 0.0))
+    intruder.put(omr.keys.scan(fleet, "r1"), scan)
+time.sleep(1.0)
+intruder.close()
+out["forged_scans_sent"] = 3
 print(json.dumps(out), flush=True)

@@ -39,7 +39,8 @@ pub struct RobotEvaluation {
 pub struct RunEvaluation {
     /// The merged map, over the region within reach of every robot's true path.
     pub merged_map: MapMetrics,
-    /// Per robot id; a robot with a row whose frame is not in the simulation is left out.
+    /// Per robot id, judged on its rows of frames the simulation made (a robot with none is
+    /// left out).
     pub robots: BTreeMap<String, RobotEvaluation>,
 }
 
@@ -56,19 +57,20 @@ pub fn evaluate_run(sim: &Simulation, merged: &ReadMap, robots: &[RobotOutput], 
         let Some(index) = sim.robot_index(&robot.robot_id) else {
             continue;
         };
-        let truth: Vec<Pose2> = robot
+        // Rows of frames the simulation never made (a scan forged on the robot's key, issue 29)
+        // have no truth: the robot is judged on the others.
+        let rows: Vec<_> = robot
             .trajectory
             .iter()
             .filter(|row| row.frame_seq < sim.frame_count)
-            .map(|row| sim.true_pose(index, row.frame_seq))
             .collect();
-        all_truth.extend_from_slice(&truth);
-        if truth.len() != robot.trajectory.len() {
+        if rows.is_empty() {
             continue;
         }
-        let estimate: Vec<Pose2> = robot.trajectory.iter().map(|row| row.pose).collect();
-        let position_error_m = robot
-            .trajectory
+        let truth: Vec<Pose2> = rows.iter().map(|row| sim.true_pose(index, row.frame_seq)).collect();
+        all_truth.extend_from_slice(&truth);
+        let estimate: Vec<Pose2> = rows.iter().map(|row| row.pose).collect();
+        let position_error_m = rows
             .iter()
             .zip(&truth)
             .map(|(row, t)| (row.stamp_ns, (row.pose.x_m - t.x_m).hypot(row.pose.y_m - t.y_m)))
