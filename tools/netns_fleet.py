@@ -17,6 +17,10 @@ folders to OUT/summary/summary.md + summary.json. It prints one JSON line: per r
 (robot side) and merged, plus the rangers' histogram refetches and versions; it exits 1 if a
 scan was lost, 77 if namespaces cannot be made here.
 
+With `--secure` every link is TLS with mutual authentication and the router enforces the
+fleet's access control (issue 29): `omnirange certs` writes one bundle per host into OUT/certs,
+and each host's services use only their own bundle (`hosts/base`, `hosts/robot-<id>`).
+
 Needs root (ip netns). Run from the repository:
 
     cargo build --release -p omnirange
@@ -121,11 +125,27 @@ class Fleet:
             "--iox-prefix", f"omn{host}{self.hosts.tag}_", "--pacing", "real_time",
         ]
 
-    def zenoh_client(self, host):
-        return ["--mode", "client", "--connect", f"tcp/{self.hosts.router_address(host)}:{PORT}"]
+    def scheme(self):
+        return "tls" if self.args.secure else "tcp"
+
+    def tls(self, bundle, name):
+        if not self.args.secure:
+            return []
+        return ["--tls-dir", str(self.out / "certs" / "hosts" / bundle), "--tls-name", name]
+
+    def zenoh_client(self, host, robot, role):
+        connect = f"{self.scheme()}/{self.hosts.router_address(host)}:{PORT}"
+        return ["--mode", "client", "--connect", connect] + self.tls(f"robot-{robot}", f"{role}-{robot}")
+
+    def make_certs(self):
+        hosts = [self.hosts.router_address(h) for h in ROBOT_HOSTS]
+        cmd = [self.args.bin, "certs", "--scenario", self.scenario, "--out", str(self.out / "certs")]
+        for h in hosts:
+            cmd += ["--host", h]
+        subprocess.run(cmd, check=True, capture_output=True, text=True)
 
     def start_service(self, host, robot, role):
-        args = [role] + self.robot_common(host, robot) + self.zenoh_client(host)
+        args = [role] + self.robot_common(host, robot) + self.zenoh_client(host, robot, role)
         args += ["--state-dir", str(self.dirs(host) / "state")]
         if role == "ranger":
             args += ["--calibration", "published" if robot == "r1" else "intrinsic"]
@@ -135,12 +155,17 @@ class Fleet:
 
     def start_all(self):
         base = self.dirs("base")
-        self.start("base", "router", ["router", "--listen", f"tcp/0.0.0.0:{PORT}"])
+        router = ["router", "--listen", f"{self.scheme()}/0.0.0.0:{PORT}"]
+        if self.args.secure:
+            self.make_certs()
+            router += ["--tls-dir", str(self.out / "certs" / "hosts" / "base"),
+                       "--acl", str(self.out / "certs" / "acl.json")]
+        self.start("base", "router", router)
         time.sleep(1.0)
         self.start("base", "aggregator", [
             "aggregator", "--scenario", self.scenario, "--run-dir", str(base / "run"), "--out", str(base / "maps"),
-            "--mode", "client", "--connect", f"tcp/127.0.0.1:{PORT}",
-        ])
+            "--mode", "client", "--connect", f"{self.scheme()}/127.0.0.1:{PORT}",
+        ] + self.tls("base", "aggregator"))
         self.wait_ready("base", "aggregator")
         for host, spec in ROBOT_HOSTS.items():
             for robot in spec["robots"]:
@@ -201,7 +226,7 @@ def timeline(fleet, hosts, args, started):
             events.append({"t_s": round(time.time() - started, 1), "event": "ranger-r1 SIGKILLed"})
             (fleet.out / "b" / "run" / "ranger-r1.ready").unlink(missing_ok=True)
             # Ready needs the router, which is unreachable now: start it and do not wait.
-            args_r1 = ["ranger"] + fleet.robot_common("b", "r1") + fleet.zenoh_client("b")
+            args_r1 = ["ranger"] + fleet.robot_common("b", "r1") + fleet.zenoh_client("b", "r1", "ranger")
             args_r1 += ["--state-dir", str(fleet.dirs("b") / "state"), "--calibration", "published"]
             fleet.start("b", "ranger-r1", args_r1)
             events.append({"t_s": round(time.time() - started, 1), "event": "ranger-r1 started again"})
@@ -223,6 +248,7 @@ def main():
                    help="AT_S:FOR_S — cut host b's link AT_S seconds after the drivers start, for FOR_S seconds")
     p.add_argument("--restart-ranger", action="store_true", help="SIGKILL and restart r1's ranger mid-cut")
     p.add_argument("--drain-s", type=float, default=60.0, help="how long to wait for the last scans")
+    p.add_argument("--secure", action="store_true", help="TLS everywhere, the router enforcing the fleet's ACL")
     args = p.parse_args()
     args.bin = str(Path(args.bin).resolve())
     args.out = args.out.resolve()

@@ -7,14 +7,17 @@
 use crate::{robot, u, workspace_root};
 use std::process::Command;
 
-#[test]
-fn a_fleet_across_hosts_loses_no_scan_to_link_cuts_or_a_ranger_restart() {
-    let out = crate::scratch_dir("netns");
+/// Runs `tools/netns_fleet.py` with `extra` and checks what every variant must hold: nothing
+/// lost, each robot's published = merged, r1's restarted ranger replayed its outbox, r2 asked
+/// the trainer again after at least `cuts` cuts and ends on the trainer's newest histogram.
+/// `None` when skipped.
+fn netns_fleet(tag: &str, extra: &[&str], cuts: u64) -> Option<()> {
+    let out = crate::scratch_dir(tag);
     let run = Command::new("python3")
         .arg(workspace_root().join("tools/netns_fleet.py"))
         .args(["--bin", env!("CARGO_BIN_EXE_omnirange"), "--out"])
         .arg(&out)
-        .args(["--cut", "15:5", "--cut", "30:60", "--restart-ranger"])
+        .args(extra)
         .current_dir(workspace_root())
         .output()
         .expect("start python3 tools/netns_fleet.py");
@@ -26,7 +29,7 @@ fn a_fleet_across_hosts_loses_no_scan_to_link_cuts_or_a_ranger_restart() {
             "CI is set, and network namespaces cannot be made: {stderr}"
         );
         eprintln!("SKIPPED: network namespaces cannot be made here: {stderr}");
-        return;
+        return None;
     }
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(run.status.success(), "netns fleet failed: {stdout}\n{stderr}");
@@ -50,11 +53,24 @@ fn a_fleet_across_hosts_loses_no_scan_to_link_cuts_or_a_ranger_restart() {
     let r1 = robot(&summary, "r1");
     assert!(u(&r1["outbox_replayed"]) > 0, "{context}");
     assert!(u(&summary["refused_by_reason"]["duplicate"]) > 0, "{context}");
-    // The ranger that lived through both cuts asked the trainer again after each and ends on
+    // The ranger that lived through the cuts asked the trainer again after each and ends on
     // the trainer's newest histogram.
     let r2 = robot(&summary, "r2");
-    assert!(u(&r2["histogram_refetches"]) >= 2, "{context}");
+    assert!(u(&r2["histogram_refetches"]) >= cuts, "{context}");
     let trainer_last = u(&robot(&summary, "t1")["histogram_versions"][1]);
     assert_eq!(u(&r2["histogram_versions"][1]), trainer_last, "{context}");
     let _ = std::fs::remove_dir_all(&out);
+    Some(())
+}
+
+#[test]
+fn a_fleet_across_hosts_loses_no_scan_to_link_cuts_or_a_ranger_restart() {
+    netns_fleet("netns", &["--cut", "15:5", "--cut", "30:60", "--restart-ranger"], 2);
+}
+
+/// Issue 29: the same under `--secure` (TLS, one certificate bundle per host, the router
+/// enforcing the ACL): the advanced publishers' recovery must pass the access control.
+#[test]
+fn a_secure_fleet_across_hosts_loses_no_scan_to_a_60_s_link_cut_or_a_ranger_restart() {
+    netns_fleet("netns-secure", &["--cut", "15:60", "--restart-ranger", "--secure"], 1);
 }
