@@ -49,6 +49,9 @@ const MAX_ERRORS_KEPT: usize = 64;
 /// Scans waiting or being matched at most (`MergePipeline::busy`): 2048 scans of about 3 KB.
 const MAX_QUEUED_SCANS: usize = 2048;
 
+/// Joins and leaves kept for the report at most.
+const MAX_LIVELINESS_EVENTS: usize = 4096;
+
 /// Robots counted one by one in `refused_by_robot`.
 const MAX_REFUSING_ROBOTS: usize = 64;
 
@@ -246,6 +249,12 @@ impl Aggregator {
     fn on_liveliness(&mut self, key: &str, kind: SampleKind) {
         let id = key.rsplit('/').next().unwrap_or("").to_owned();
         let at_ms = self.started.elapsed().as_millis() as u64;
+        let events = self.report.joined.len() + self.report.left.len();
+        if events >= MAX_LIVELINESS_EVENTS {
+            // A flood of tokens (a stranger, a flapping link): counted, not kept.
+            self.report.liveliness_events_not_kept += 1;
+            return;
+        }
         match kind {
             SampleKind::Put => {
                 tracing::info!(id, "joined");
@@ -360,6 +369,7 @@ impl Aggregator {
 
     fn refresh_counts(&mut self) {
         self.report.decode_rejected = self.stats.rejected();
+        (self.report.rss_bytes, self.report.peak_rss_bytes) = crate::process_rss_bytes();
         self.report.merged_by_robot = self
             .merging
             .state()
@@ -404,6 +414,7 @@ impl Aggregator {
         self.report.latency_ms = LatencyMs::of(&mut all_latencies);
         self.report.merge_cost_ms = LatencyMs::of(&mut all_costs);
         self.report.cpu_s = crate::process_cpu_s();
+        (self.report.rss_bytes, self.report.peak_rss_bytes) = crate::process_rss_bytes();
         self.refresh_counts();
         Ok(())
     }

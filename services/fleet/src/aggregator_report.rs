@@ -111,6 +111,16 @@ pub struct AggregatorReport {
     pub joined: Vec<(String, u64)>,
     /// Liveliness: (id, milliseconds since start) of every leave.
     pub left: Vec<(String, u64)>,
+    /// Joins and leaves past the first 4096, counted only (a flood must not grow the report).
+    #[serde(default)]
+    pub liveliness_events_not_kept: u64,
+    /// The aggregator's resident memory at the end and at its peak, bytes (`/proc/self/status`
+    /// VmRSS and VmHWM; 0 where there is none).
+    #[serde(default)]
+    pub rss_bytes: u64,
+    /// See [`Self::rss_bytes`].
+    #[serde(default)]
+    pub peak_rss_bytes: u64,
     /// `MapUpdate`s published.
     pub map_updates_published: u64,
     /// `MapSnapshot` queries answered.

@@ -163,6 +163,12 @@ pub struct Summary {
     /// The aggregator's CPU time, seconds.
     #[serde(default)]
     pub aggregator_cpu_s: f64,
+    /// The aggregator's resident memory at the end and at its peak, bytes.
+    #[serde(default)]
+    pub aggregator_rss_bytes: u64,
+    /// See [`Self::aggregator_rss_bytes`].
+    #[serde(default)]
+    pub aggregator_peak_rss_bytes: u64,
     /// Times the maps were redrawn from pose-graph-corrected poses.
     #[serde(default)]
     pub map_redraws: u64,
@@ -386,6 +392,8 @@ pub fn build_summary(
         latency_ms: agg.latency_ms,
         merge_cost_ms: agg.merge_cost_ms,
         aggregator_cpu_s: agg.cpu_s,
+        aggregator_rss_bytes: agg.rss_bytes,
+        aggregator_peak_rss_bytes: agg.peak_rss_bytes,
         map_redraws: agg.map_redraws,
         merged_map: None,
         decode_rejected: agg.decode_rejected,

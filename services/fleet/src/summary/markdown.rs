@@ -142,6 +142,14 @@ impl Summary {
             self.aggregator_cpu_s,
             self.wall_s,
         ));
+        if self.aggregator_peak_rss_bytes > 0 {
+            let _ = writeln!(
+                o,
+                "Aggregator memory: {:.0} MB resident at the end, {:.0} MB at its peak.\n",
+                self.aggregator_rss_bytes as f64 / 1e6,
+                self.aggregator_peak_rss_bytes as f64 / 1e6
+            );
+        }
         if self.robots.iter().any(|r| r.closures.tried > 0) {
             let _ = writeln!(
                 o,
