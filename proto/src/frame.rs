@@ -169,19 +169,10 @@ impl FrameHeader {
                 expected_height,
             });
         }
-        if let Some(problem) =
-            crate::plausible::pose_problem(self.odometry_pose[0], self.odometry_pose[1], self.odometry_pose[2])
+        if let Some((field, problem)) =
+            crate::plausible::header_poses_problem(self.odometry_pose, self.ground_truth_pose)
         {
-            return Err(FrameError::Pose {
-                field: "odometry_pose",
-                problem,
-            });
-        }
-        if let Err(problem) = crate::plausible::optional_pose(self.ground_truth_pose) {
-            return Err(FrameError::Pose {
-                field: "ground_truth_pose",
-                problem,
-            });
+            return Err(FrameError::Pose { field, problem });
         }
         let needed = self.payload_bytes();
         if payload_len < needed {

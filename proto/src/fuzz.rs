@@ -97,7 +97,8 @@ pub struct FuzzCounts {
 }
 
 impl FuzzCounts {
-    fn add(&mut self, ok: bool) {
+    /// Counts one input: accepted or refused.
+    pub fn add(&mut self, ok: bool) {
         self.inputs += 1;
         if ok {
             self.accepted += 1;

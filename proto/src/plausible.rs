@@ -33,6 +33,15 @@ pub fn optional_pose(p: [f64; 3]) -> Result<Option<[f64; 3]>, String> {
     }
 }
 
+/// A header's two poses: the odometry must be usable, the ground truth none or usable. The
+/// field that is not and why.
+pub fn header_poses_problem(odometry: [f64; 3], truth: [f64; 3]) -> Option<(&'static str, String)> {
+    if let Some(problem) = pose_problem(odometry[0], odometry[1], odometry[2]) {
+        return Some(("odometry_pose", problem));
+    }
+    optional_pose(truth).err().map(|problem| ("ground_truth_pose", problem))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -86,18 +86,10 @@ impl LaserHeader {
                 value: self.angle_min_rad,
             });
         }
-        let [x, y, yaw] = self.odometry_pose;
-        if let Some(problem) = crate::plausible::pose_problem(x, y, yaw) {
-            return Err(LaserError::Pose {
-                field: "odometry_pose",
-                problem,
-            });
-        }
-        if let Err(problem) = crate::plausible::optional_pose(self.ground_truth_pose) {
-            return Err(LaserError::Pose {
-                field: "ground_truth_pose",
-                problem,
-            });
+        if let Some((field, problem)) =
+            crate::plausible::header_poses_problem(self.odometry_pose, self.ground_truth_pose)
+        {
+            return Err(LaserError::Pose { field, problem });
         }
         Ok(())
     }

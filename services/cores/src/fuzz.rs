@@ -20,15 +20,6 @@ fn edgy_f64(rng: &mut Rng, plausible: f64) -> f64 {
     }
 }
 
-fn count(counts: &mut FuzzCounts, ok: bool) {
-    counts.inputs += 1;
-    if ok {
-        counts.accepted += 1;
-    } else {
-        counts.refused += 1;
-    }
-}
-
 /// The fleet's area used by the aggregator target, metres.
 const AREA_HALF_EXTENT_M: f64 = 100.0;
 
@@ -103,7 +94,7 @@ pub fn fuzz_aggregator(seed: u64, inputs: u64) -> FuzzCounts {
         let clock_ns = now_ns + i * 100_000_000;
         let scan = extreme_scan(&mut rng, clock_ns, i % 500);
         if proto::encode(&scan).is_err() {
-            count(&mut counts, false); // the wire refuses it before any consumer sees it
+            counts.add(false); // the wire refuses it before any consumer sees it
             continue;
         }
         let key = if rng.below(16) == 0 {
@@ -113,7 +104,7 @@ pub fn fuzz_aggregator(seed: u64, inputs: u64) -> FuzzCounts {
         }
         .to_owned();
         let merged = state.merge(&key, &scan, clock_ns).is_ok();
-        count(&mut counts, merged);
+        counts.add(merged);
         let (w, h, _, _) = state.merged.extent();
         assert!(
             w <= max_cells && h <= max_cells,
@@ -247,7 +238,7 @@ pub fn fuzz_ranger(seed: u64, inputs: u64) -> FuzzCounts {
                 ranger.scan_frame(&header, &payload).is_ok()
             }
         };
-        count(&mut counts, ok);
+        counts.add(ok);
         assert!(
             ranger.histogram_version() <= crate::version_gate::MAX_VERSION,
             "input {i}: version {} (seed {seed})",

@@ -170,6 +170,28 @@ fn bundles(names: &[String]) -> Vec<(String, Vec<String>)> {
     out
 }
 
+/// Every host's bundle under `dir/hosts/`, signed by `issuer`.
+fn write_host_bundles(
+    dir: &Path,
+    ca_pem: &str,
+    issuer: &Issuer<'_, KeyPair>,
+    names: &[String],
+    hosts: &[String],
+    valid_days: u32,
+) -> Result<()> {
+    for (bundle, members) in bundles(names) {
+        write_bundle(
+            &dir.join("hosts").join(bundle),
+            ca_pem,
+            issuer,
+            &members,
+            hosts,
+            valid_days,
+        )?;
+    }
+    Ok(())
+}
+
 /// `omnirange certs`: a new CA in `dir/ca/` (`ca.pem`, `ca.key`: keep it off the robots) and
 /// `dir/hosts/<bundle>/` for every host (see [`bundle_of`]). The router's certificate is valid
 /// for `hosts` plus `localhost` and `127.0.0.1`.
@@ -179,17 +201,7 @@ pub fn write_bundles(dir: &Path, names: &[String], hosts: &[String], valid_days:
     let (ca_pem, ca_key, issuer) = new_ca(valid_days)?;
     crate::files::write_durable(&ca_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
     crate::files::write_durable(&ca_dir.join("ca.key"), ca_key.serialize_pem().as_bytes(), 0o600)?;
-    for (bundle, members) in bundles(names) {
-        write_bundle(
-            &dir.join("hosts").join(bundle),
-            &ca_pem,
-            &issuer,
-            &members,
-            hosts,
-            valid_days,
-        )?;
-    }
-    Ok(())
+    write_host_bundles(dir, &ca_pem, &issuer, names, hosts, valid_days)
 }
 
 /// `omnirange certs --renew`: every service a fresh key pair and certificate from the CA in
@@ -209,17 +221,7 @@ pub fn renew_bundles(dir: &Path, names: &[String], hosts: &[String], valid_days:
     if !ca_pem.contains("BEGIN CERTIFICATE") {
         bail!("{}: not a PEM certificate", ca_dir.join("ca.pem").display());
     }
-    for (bundle, members) in bundles(names) {
-        write_bundle(
-            &dir.join("hosts").join(bundle),
-            &ca_pem,
-            &issuer,
-            &members,
-            hosts,
-            valid_days,
-        )?;
-    }
-    Ok(())
+    write_host_bundles(dir, &ca_pem, &issuer, names, hosts, valid_days)
 }
 
 /// `omnirange run --secure` on one host: `dir/ca.pem` (the CA's key is not kept) and every

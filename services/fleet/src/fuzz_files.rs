@@ -5,15 +5,6 @@
 
 use proto::fuzz::{FuzzCounts, Rng, mutate};
 
-fn count(counts: &mut FuzzCounts, ok: bool) {
-    counts.inputs += 1;
-    if ok {
-        counts.accepted += 1;
-    } else {
-        counts.refused += 1;
-    }
-}
-
 fn scan(seq: u64) -> proto::RangeScan {
     proto::RangeScan {
         robot_id: "r1".into(),
@@ -75,7 +66,7 @@ pub fn fuzz_files(seed: u64, inputs: u64) -> FuzzCounts {
                 std::fs::write(&state_path, &bytes).is_ok() && crate::trainer_service::read_state(&state_path).is_ok()
             }
         };
-        count(&mut counts, ok);
+        counts.add(ok);
     }
     let _ = std::fs::remove_dir_all(&dir);
     counts
