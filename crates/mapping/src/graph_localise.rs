@@ -21,6 +21,9 @@ use std::sync::Arc;
 pub struct GraphConfig {
     /// Scans per submap (one graph node each).
     pub submap_scans: usize,
+    /// Closed submaps' matchers kept built between closure searches, the most recently used
+    /// (the others are built again when a search needs them; a laser submap's is ~2.5 MB).
+    pub built_submap_matchers: usize,
     /// Older submaps whose origin lies within this of a new one's are closure candidates, metres.
     pub closure_radius_m: f64,
     /// Submaps this close in sequence are neighbours, not a revisit.
@@ -51,6 +54,7 @@ impl Default for GraphConfig {
     fn default() -> Self {
         Self {
             submap_scans: 10,
+            built_submap_matchers: 16,
             closure_radius_m: 3.0,
             closure_min_gap: 3,
             closure_min_inlier_fraction: 0.6,
@@ -276,6 +280,19 @@ impl GraphLocaliser {
         self.pending.push(last);
     }
 
+    /// Keeps the `built_submap_matchers` most recently used submap matchers built and drops
+    /// the others (they are built again if a search needs them).
+    fn trim_built_matchers(&mut self) {
+        let mut built: Vec<&Arc<LazyMatcher>> = (self.submaps.iter())
+            .filter_map(|s| s.closed.as_ref())
+            .filter(|m| m.is_built())
+            .collect();
+        built.sort_by_key(|m| std::cmp::Reverse(m.last_used()));
+        for m in built.iter().skip(self.config.built_submap_matchers) {
+            m.drop_built();
+        }
+    }
+
     fn closure_config(&self) -> MatcherConfig {
         MatcherConfig {
             search_xy_m: self.config.closure_search_m,
@@ -359,6 +376,7 @@ impl GraphLocaliser {
     /// moved (then [`Self::poses`] has their corrected poses).
     pub fn apply(&mut self, result: ClosureResult) -> bool {
         self.job_out = false;
+        self.trim_built_matchers();
         let reference_since_job = std::mem::take(&mut self.reference_since_job);
         let ClosureResult {
             graph,

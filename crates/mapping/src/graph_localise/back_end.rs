@@ -8,7 +8,8 @@ use crate::pose_filter::Mat3;
 use crate::pose_graph::{Edge, Kernel, PoseGraph};
 use crate::shared_reference::{BuiltReference, ReferenceSnapshot};
 use pose::Pose2;
-use std::sync::{Arc, OnceLock};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 
 /// A closure match, verified: the same points matched again from seeds half a search window
 /// away on each side must land on the same pose (5 cm, 1°). A place that looks alike at two
@@ -49,18 +50,30 @@ fn verified_match(
 /// A closed submap's matcher, built the first time a closure search needs it — on the
 /// search's thread, not on the merging one (a laser submap's took 3–5 ms there, every tenth
 /// scan), and never for a submap no later one comes near. The same matcher either way.
+///
+/// A built matcher is dropped again when it has not been used by the latest searches
+/// ([`super::GraphLocaliser`] keeps `GraphConfig::built_submap_matchers` of them): a laser
+/// submap's likelihood field is about 2.5 MB, and keeping every one made the aggregator grow by
+/// about 145 KB per merged scan over a long run (issue 29). A dropped one is built again, the
+/// same, if a later search needs it.
 pub(super) struct LazyMatcher {
     points: Arc<Vec<WeightedPoint>>,
     config: MatcherConfig,
-    built: OnceLock<ScanMatcher>,
+    built: Mutex<Option<Arc<ScanMatcher>>>,
+    /// When a search last asked for it ([`USES`]' count then).
+    last_used: AtomicU64,
 }
+
+/// Uses of any submap matcher so far: the order in which they were last used.
+static USES: AtomicU64 = AtomicU64::new(0);
 
 impl LazyMatcher {
     pub(super) fn new(points: Arc<Vec<WeightedPoint>>, config: MatcherConfig) -> Self {
         Self {
             points,
             config,
-            built: OnceLock::new(),
+            built: Mutex::new(None),
+            last_used: AtomicU64::new(0),
         }
     }
 
@@ -69,19 +82,37 @@ impl LazyMatcher {
         &self.points
     }
 
-    /// Built yet?
-    #[cfg(test)]
+    /// Built now?
     pub(super) fn is_built(&self) -> bool {
-        self.built.get().is_some()
+        self.built.lock().is_ok_and(|b| b.is_some())
+    }
+
+    /// When it was last used (0: never).
+    pub(super) fn last_used(&self) -> u64 {
+        self.last_used.load(Ordering::Relaxed)
+    }
+
+    /// Drops the built matcher (a search holding it keeps its own handle).
+    pub(super) fn drop_built(&self) {
+        if let Ok(mut built) = self.built.lock() {
+            *built = None;
+        }
     }
 
     /// The matcher over the points, in the submap origin's frame.
-    pub(super) fn get(&self) -> &ScanMatcher {
-        self.built.get_or_init(|| {
+    pub(super) fn get(&self) -> Arc<ScanMatcher> {
+        self.last_used
+            .store(USES.fetch_add(1, Ordering::Relaxed) + 1, Ordering::Relaxed);
+        let build = || {
             let mut matcher = ScanMatcher::new(self.config);
             matcher.add(&Pose2::new(0.0, 0.0, 0.0), &self.points);
-            matcher
-        })
+            Arc::new(matcher)
+        };
+        match self.built.lock() {
+            Ok(mut built) => Arc::clone(built.get_or_insert_with(build)),
+            // A search panicked while building it: build one for this search alone.
+            Err(_) => build(),
+        }
     }
 }
 
@@ -165,7 +196,7 @@ impl ClosureJob {
             for (node_s, matcher) in &c.candidates {
                 let matcher = matcher.get();
                 let seed = graph.poses[*node_s].between(&origin_c);
-                let outcome = verified_match(matcher, &matcher.config, &seed, &c.sample, &config);
+                let outcome = verified_match(&matcher, &matcher.config, &seed, &c.sample, &config);
                 added |= add_closure(&mut graph, &mut counts, &config, *node_s, c.node, &outcome);
             }
             if let Some(reference) = &reference {

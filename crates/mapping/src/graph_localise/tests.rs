@@ -190,17 +190,37 @@ fn a_closed_submaps_matcher_is_built_by_the_first_search_that_needs_it_not_by_th
         .collect();
     assert!(!wanted.is_empty(), "the second lap comes near the first");
     graph.apply(job.run());
-    for (submap, matcher) in graph.submaps.iter().zip(&closed) {
-        assert_eq!(
-            matcher.is_built(),
-            wanted.contains(&submap.node),
-            "submap at node {}",
-            submap.node
-        );
-        if matcher.is_built() {
-            let mut eager = ScanMatcher::new(graph.closure_config());
-            eager.add(&Pose2::new(0.0, 0.0, 0.0), matcher.points());
+    let closed_by_node: Vec<(usize, &std::sync::Arc<super::LazyMatcher>)> =
+        (graph.submaps.iter()).zip(&closed).map(|(s, m)| (s.node, m)).collect();
+    let mut distinct = wanted.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    let kept = graph.config.built_submap_matchers;
+    let built: Vec<usize> = (closed_by_node.iter())
+        .filter(|(_, m)| m.is_built())
+        .map(|(n, _)| *n)
+        .collect();
+    assert!(
+        built.iter().all(|n| wanted.contains(n)),
+        "built only if a search needed it"
+    );
+    assert_eq!(
+        built.len(),
+        distinct.len().min(kept),
+        "the latest used are kept, at most {kept}"
+    );
+    for (_, matcher) in &closed_by_node {
+        // Built or dropped, it is the eager matcher when asked for.
+        let mut eager = ScanMatcher::new(graph.closure_config());
+        eager.add(&Pose2::new(0.0, 0.0, 0.0), matcher.points());
+        if wanted.is_empty() || matcher.is_built() {
             assert!(*matcher.get() == eager, "the lazy matcher differs from the eager one");
         }
+    }
+    // A dropped matcher is built again, the same.
+    if let Some((_, dropped)) = closed_by_node.iter().find(|(n, m)| wanted.contains(n) && !m.is_built()) {
+        let mut eager = ScanMatcher::new(graph.closure_config());
+        eager.add(&Pose2::new(0.0, 0.0, 0.0), dropped.points());
+        assert!(*dropped.get() == eager, "rebuilt differs");
     }
 }
