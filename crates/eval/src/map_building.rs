@@ -271,10 +271,15 @@ fn localise(
         PoseSource::GroundTruth => (truth.to_vec(), Default::default(), Default::default()),
         PoseSource::GraphScanMatching => {
             let mut graph = mapping::GraphLocaliser::new(fused, noise, mapping::GraphConfig::default(), start, None);
+            let mut poses = Vec::with_capacity(data.len());
             for (scan, o) in data.iter().zip(odometry) {
-                graph.localise_and_close(*o, &scan.points, None);
+                let (pose, moved) = graph.localise_and_close(*o, &scan.points, None);
+                poses.push(pose);
+                if moved {
+                    graph.write_live_poses(&mut poses);
+                }
             }
-            (graph.poses(), graph.counts(), graph.closures)
+            (poses, graph.counts(), graph.closures)
         }
         PoseSource::ScanMatching | PoseSource::FusedScanMatching => {
             let mut localiser = if localisation == PoseSource::FusedScanMatching {

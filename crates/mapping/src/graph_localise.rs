@@ -14,6 +14,7 @@ use crate::pose_graph::{Edge, Kernel, PoseGraph};
 use crate::shared_reference::ReferenceSnapshot;
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
 use std::sync::Arc;
 
 /// The back end's settings.
@@ -24,6 +25,11 @@ pub struct GraphConfig {
     /// Closed submaps' matchers kept built between closure searches, the most recently used
     /// (the others are built again when a search needs them; a laser submap's is ~2.5 MB).
     pub built_submap_matchers: usize,
+    /// The newest submaps that can still move (their scans kept, their nodes free). Older ones
+    /// are frozen: their scans go into the robot's frozen map (bounded by the area it covers,
+    /// not by time), their nodes are held fixed, and a revisit closes against the frozen map
+    /// (issue 29: a long shift in bounded memory and bounded solver cost).
+    pub live_submaps: usize,
     /// Older submaps whose origin lies within this of a new one's are closure candidates, metres.
     pub closure_radius_m: f64,
     /// Submaps this close in sequence are neighbours, not a revisit.
@@ -55,6 +61,7 @@ impl Default for GraphConfig {
         Self {
             submap_scans: 10,
             built_submap_matchers: 16,
+            live_submaps: 60,
             closure_radius_m: 3.0,
             closure_min_gap: 3,
             closure_min_inlier_fraction: 0.6,
@@ -82,10 +89,21 @@ pub struct ClosureCounts {
     pub refused_by_graph: u64,
     /// Optimisations run.
     pub optimisations: u64,
+    /// Submaps frozen before their closure search ran (the searches fell behind the scans).
+    #[serde(default)]
+    pub frozen_unsearched: u64,
 }
 
 /// A closure match uses at most this many of a submap's points.
 const CLOSURE_POINTS: usize = 600;
+
+/// Submaps are frozen this many at a time once more than `live_submaps` are live.
+const FREEZE_BATCH_SUBMAPS: usize = 10;
+
+/// A closure job searches at most this many submaps (the oldest waiting): a job's time, and
+/// its optimisation's (each new closure is verified by re-optimising without it), stay
+/// bounded when the searches fall behind the scans; the others wait for the next job.
+const MAX_CLOSING_PER_JOB: usize = 8;
 
 struct Submap {
     node: usize,
@@ -113,7 +131,18 @@ pub struct GraphLocaliser {
     /// The fixed node standing for the common frame (closures against the reference).
     world: usize,
     submaps: Vec<Submap>,
+    /// The live scans (after the first `frozen_scans`).
     scans: Vec<StoredScan>,
+    /// Scans frozen so far (the oldest; no longer kept here).
+    frozen_scans: usize,
+    /// The frozen scans' points at their final poses, world frame (what revisits close against).
+    frozen_map: Option<Arc<ScanMatcher>>,
+    /// The frozen map's points, one per occupied point cell, world frame: what a rebuilt front
+    /// map starts from.
+    frozen_points: Arc<Vec<WeightedPoint>>,
+    /// Cells (`closure_radius_m` square) holding a frozen submap's origin: where a new submap
+    /// is a revisit of the frozen part.
+    frozen_cells: BTreeSet<(i64, i64)>,
     /// Closed submaps whose closure search has not run yet.
     pending: Vec<usize>,
     /// A job's result is awaited.
@@ -172,6 +201,10 @@ impl GraphLocaliser {
             world,
             submaps: Vec::new(),
             scans: Vec::new(),
+            frozen_scans: 0,
+            frozen_map: None,
+            frozen_points: Arc::new(Vec::new()),
+            frozen_cells: BTreeSet::new(),
             pending: Vec::new(),
             job_out: false,
             reference_since_job: Vec::new(),
@@ -192,14 +225,84 @@ impl GraphLocaliser {
         }
     }
 
-    /// Every scan's pose so far, corrected by the graph.
+    /// The live scans' poses (every scan after the first [`Self::frozen_scans`]), corrected
+    /// by the graph.
     pub fn poses(&self) -> Vec<Pose2> {
         self.scans.iter().map(|s| s.pose).collect()
+    }
+
+    /// Writes the live scans' poses over the last of `all` (one pose per scan localised; the
+    /// frozen ones before them no longer move).
+    pub fn write_live_poses(&self, all: &mut [Pose2]) {
+        let from = all.len().saturating_sub(self.scans.len());
+        for (pose, scan) in all[from..].iter_mut().zip(&self.scans) {
+            *pose = scan.pose;
+        }
+    }
+
+    /// Scans frozen so far: the oldest, whose poses no longer move.
+    pub fn frozen_scans(&self) -> usize {
+        self.frozen_scans
+    }
+
+    /// Submaps live now (for tests and reports).
+    pub fn live_submaps(&self) -> usize {
+        self.submaps.len()
+    }
+
+    /// Freezes the oldest submaps once more than `live_submaps` + [`FREEZE_BATCH_SUBMAPS`]
+    /// are live (never while a job is out: it holds node and scan indices). A frozen submap
+    /// whose closure search has not run is not searched (counted: `frozen_unsearched`).
+    fn freeze_old(&mut self) {
+        let live = self.config.live_submaps.max(self.config.closure_min_gap + 2);
+        if self.job_out || self.submaps.len() < live.saturating_add(FREEZE_BATCH_SUBMAPS) {
+            return;
+        }
+        let frozen = self.submaps.len() - live;
+        let waiting = self.pending.len();
+        self.pending.retain(|&c| c >= frozen);
+        self.closures.frozen_unsearched += (waiting - self.pending.len()) as u64;
+        let cut = self.submaps[frozen].first_scan;
+        let config = self.closure_config();
+        let map = Arc::make_mut(
+            self.frozen_map
+                .get_or_insert_with(|| Arc::new(ScanMatcher::new(config))),
+        );
+        for scan in self.scans.drain(..cut) {
+            map.add(&scan.pose, &scan.points);
+        }
+        self.frozen_points = Arc::new(map.mean_points());
+        let nodes: Vec<usize> = self.submaps.drain(..frozen).map(|s| s.node).collect();
+        for &node in &nodes {
+            let cell = self.frozen_cell(&self.graph.poses[node]);
+            self.frozen_cells.insert(cell);
+        }
+        self.graph.fix_nodes(nodes);
+        for submap in &mut self.submaps {
+            submap.first_scan -= cut;
+        }
+        for c in &mut self.pending {
+            *c -= frozen;
+        }
+        self.frozen_scans += cut;
+    }
+
+    fn frozen_cell(&self, pose: &Pose2) -> (i64, i64) {
+        let size = self.config.closure_radius_m.max(0.1);
+        ((pose.x_m / size).floor() as i64, (pose.y_m / size).floor() as i64)
+    }
+
+    /// A frozen submap's origin lies within `closure_radius_m` of `origin` (roughly: the
+    /// 3 × 3 cells around it).
+    fn revisits_frozen(&self, origin: &Pose2) -> bool {
+        let (cx, cy) = self.frozen_cell(origin);
+        (-1..=1).any(|dy| (-1..=1).any(|dx| self.frozen_cells.contains(&(cx + dx, cy + dy))))
     }
 
     /// Localises one scan with the front end (see [`ScanLocaliser::localise`]) and keeps it in
     /// its submap; a submap that fills up waits for the next [`Self::closure_job`].
     pub fn localise(&mut self, odometry: Pose2, points: &[WeightedPoint]) -> Pose2 {
+        self.freeze_old();
         let matched_before = self.front.counts.matched;
         let pose = self.front.localise(odometry, points);
         let k = self.scans.len();
@@ -313,7 +416,8 @@ impl GraphLocaliser {
             return None;
         }
         let mut closing = Vec::new();
-        for c in std::mem::take(&mut self.pending) {
+        let searched = self.pending.len().min(MAX_CLOSING_PER_JOB);
+        for c in self.pending.drain(..searched).collect::<Vec<_>>() {
             let node = self.submaps[c].node;
             let origin = self.graph.poses[node];
             let Some(points) = self.submaps[c].closed.as_ref().map(|m| m.points()) else {
@@ -338,6 +442,7 @@ impl GraphLocaliser {
                 node,
                 sample,
                 candidates,
+                frozen: self.revisits_frozen(&origin),
             });
         }
         if closing.is_empty() {
@@ -351,6 +456,8 @@ impl GraphLocaliser {
             world: self.world,
             closing,
             reference: reference().filter(|r| !r.is_empty()),
+            frozen_map: self.frozen_map.clone(),
+            frozen_points: Arc::clone(&self.frozen_points),
             scans: (self.scans.iter().zip(node_of_scan))
                 .map(|(s, node)| (s.pose, Arc::clone(&s.points), node))
                 .collect(),
@@ -376,6 +483,13 @@ impl GraphLocaliser {
     /// moved (then [`Self::poses`] has their corrected poses).
     pub fn apply(&mut self, result: ClosureResult) -> bool {
         self.job_out = false;
+        let moved = self.apply_result(result);
+        // Between jobs: the only time old submaps can be frozen when searches run back to back.
+        self.freeze_old();
+        moved
+    }
+
+    fn apply_result(&mut self, result: ClosureResult) -> bool {
         self.trim_built_matchers();
         let reference_since_job = std::mem::take(&mut self.reference_since_job);
         let ClosureResult {

@@ -170,6 +170,20 @@ impl ScanMatcher {
         self.point_count == 0
     }
 
+    /// The map's points, one per occupied point cell at the mean of its points (weight 1:
+    /// the map side of a match uses positions only). Bounded by the area covered, not by the
+    /// scans added: what a frozen part of a map is kept as (issue 29).
+    pub fn mean_points(&self) -> Vec<WeightedPoint> {
+        (self.points.cells.iter())
+            .filter(|c| c[2] > 0.0)
+            .map(|c| WeightedPoint {
+                x_m: f64::from(c[0] / c[2]),
+                y_m: f64::from(c[1] / c[2]),
+                weight: 1.0,
+            })
+            .collect()
+    }
+
     /// Adds a scan's points, seen from `pose`, to the map.
     pub fn add(&mut self, pose: &Pose2, scan: &[WeightedPoint]) {
         if !pose.is_finite() {

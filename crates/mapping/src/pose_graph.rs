@@ -184,6 +184,31 @@ impl PoseGraph {
         optimised
     }
 
+    /// Holds nodes `nodes` where they are from now on (a long shift's old submaps, issue 29)
+    /// and drops the edges between two fixed nodes: they no longer move anything, and the
+    /// solver's system then only grows with the nodes that can still move.
+    pub fn fix_nodes(&mut self, nodes: impl IntoIterator<Item = usize>) {
+        for n in nodes {
+            if let Some(f) = self.fixed.get_mut(n) {
+                *f = true;
+            }
+        }
+        let keep: Vec<bool> = (self.edges.iter())
+            .map(|e| !(self.fixed[e.from] && self.fixed[e.to]))
+            .collect();
+        let mut k = keep.iter();
+        self.edges.retain(|_| *k.next().unwrap_or(&true));
+        let mut k = keep.iter();
+        self.active.retain(|_| *k.next().unwrap_or(&true));
+        let mut k = keep.iter();
+        self.verified.retain(|_| *k.next().unwrap_or(&true));
+    }
+
+    /// Nodes that can move.
+    pub fn free_nodes(&self) -> usize {
+        self.fixed.iter().filter(|f| !**f).count()
+    }
+
     /// Edge `i`'s χ² at the current poses.
     pub fn edge_chi2(&self, i: usize) -> f64 {
         let e = &self.edges[i];
@@ -422,6 +447,30 @@ mod tests {
         });
         trusting.optimise(30);
         assert!(error_m(&trusting.poses, &truth) > 2.0 * after, "the kernel mattered");
+    }
+
+    #[test]
+    fn fixed_nodes_stay_their_edges_between_them_go_and_the_rest_still_closes_the_loop() {
+        let (truth, odometry) = square_loop();
+        let mut graph = odometry_graph(&odometry);
+        let n = truth.len();
+        let edges = graph.edges.len();
+        // The first ten nodes held where the odometry put them (it drifts little that early).
+        graph.fix_nodes(0..10);
+        assert_eq!(graph.free_nodes(), n - 10);
+        assert_eq!(graph.edges.len(), edges - 9, "the 9 chain edges between fixed nodes go");
+        let held: Vec<Pose2> = graph.poses[..10].to_vec();
+        graph.add_edge(closure(0, n - 1, truth[0].between(&truth[n - 1])));
+        let before = error_m(&graph.poses, &truth);
+        graph.optimise(20);
+        assert_eq!(&graph.poses[..10], held.as_slice(), "fixed nodes do not move");
+        let after = error_m(&graph.poses, &truth);
+        // The fixed nodes keep their drift (9 cm sideways by node 9), so less is corrected
+        // than when every node moves; the rest still comes a good way back.
+        assert!(
+            after < 0.6 * before,
+            "the closure still pulls the loop in: {before:.3} → {after:.3} m"
+        );
     }
 
     #[test]

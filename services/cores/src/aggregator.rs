@@ -7,7 +7,7 @@
 use crate::localise_step::Localiser;
 pub use crate::localise_step::{Localise, Localised};
 use crate::plausibility::Plausibility;
-use crate::redraw::{Drawn, Redraw, Scans};
+use crate::redraw::{Drawn, Redraw, Redrawn, Scans, Snapshot};
 use config::Localisation;
 use mapping::grid::{Beam, BeamKind, GridConfig};
 use mapping::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
@@ -21,16 +21,28 @@ use proto::{MapTile, SensorKind};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
-/// Each robot's scans after the first `drawn(robot)` of them, for a redraw.
-fn scans_after(tracks: &BTreeMap<String, Track>, drawn: impl Fn(&str) -> usize) -> BTreeMap<String, Scans> {
+/// Each robot's scans from the first `from(robot)` of them up to `to(track)` (both clamped
+/// to the scans whose beams it still holds), for a redraw.
+fn scans_between(
+    tracks: &BTreeMap<String, Track>,
+    from: impl Fn(&str, &Track) -> usize,
+    to: impl Fn(&Track) -> usize,
+) -> BTreeMap<String, Scans> {
     tracks
         .iter()
         .map(|(id, t)| {
-            let from = drawn(id).min(t.estimate.len());
-            (id.clone(), (t.estimate[from..].to_vec(), t.beams[from..].to_vec()))
+            let held = t.beams_from..t.beams_from + t.beams.len();
+            let end = to(t).clamp(held.start, held.end);
+            let start = from(id, t).clamp(held.start, end);
+            let beams = t.beams[start - held.start..end - held.start].to_vec();
+            (id.clone(), (t.estimate[start..end].to_vec(), beams))
         })
         .collect()
 }
+
+/// Scans frozen but not yet folded into the frozen maps past which a fold runs beside the
+/// merging even if no pose moved (their beams are let go once folded).
+const FOLD_SCANS: usize = 200;
 
 /// Map tiles are this many cells square.
 pub const TILE_CELLS: i64 = 64;
@@ -48,8 +60,13 @@ pub struct Track {
     localiser: Option<Localiser>,
     /// It localises by matching (its localiser may be out on a merging thread).
     localises: bool,
-    /// The beams of each merged scan (to redraw the maps when a pose graph moves the poses).
+    /// The beams of each merged scan from `beams_from` on (to redraw the maps when a pose graph
+    /// moves the poses); earlier ones are in the frozen maps.
     beams: Vec<Arc<[Beam]>>,
+    /// Merged scans before the first whose beams are held.
+    beams_from: usize,
+    /// Scans its localiser froze (their poses no longer move): they go into the frozen maps.
+    frozen_scans: usize,
     /// The pose graph's closure search in progress.
     closure_job: Option<std::thread::JoinHandle<mapping::ClosureResult>>,
     /// Laser robots' scans merged since this robot's last, for its matcher: added before its
@@ -87,6 +104,16 @@ impl Track {
         }
     }
 
+    /// Scans its localiser froze: their poses no longer move.
+    pub fn frozen_scans(&self) -> usize {
+        self.frozen_scans
+    }
+
+    /// Scans whose beams it holds (the others are in the frozen maps).
+    pub fn beams_held(&self) -> usize {
+        self.beams.len()
+    }
+
     /// The odometry pose and stamp (ns) of the last merged scan.
     pub fn last_odometry(&self) -> Option<(Pose2, u64)> {
         self.last_odometry
@@ -122,6 +149,8 @@ pub struct AggregatorState {
     localisation: Localisation,
     grid_config: GridConfig,
     matcher_config: MatcherConfig,
+    /// Each pose-graph robot's back end.
+    graph_config: GraphConfig,
     /// The merged map.
     pub merged: OccupancyGrid,
     /// Every laser robot's scans at their estimated poses: the map a robot that joins starts
@@ -135,6 +164,12 @@ pub struct AggregatorState {
     dirty: BTreeSet<(i64, i64)>,
     reach_m: f64,
     redraw: Redraw,
+    /// Every robot's frozen scans drawn (`Drawn::scans_of`: how many of each robot's).
+    frozen: Arc<Drawn>,
+    /// Tiles where scans moved since the running redraw's snapshot was taken.
+    redraw_tiles: BTreeSet<(i64, i64)>,
+    /// Tiles where scans moved before it: the running redraw changes them.
+    tiles_in_redraw: BTreeSet<(i64, i64)>,
     /// A copy of the laser reference being built beside the merging.
     reference_copy: Option<std::thread::JoinHandle<BuiltReference>>,
     /// The robots of the fleet configuration (`None`: any robot is merged).
@@ -171,6 +206,7 @@ impl AggregatorState {
             localisation,
             grid_config,
             matcher_config: MatcherConfig::default(),
+            graph_config: GraphConfig::default(),
             merged: OccupancyGrid::new(grid_config),
             laser_reference: SharedReference::new(ScanMatcher::new(MatcherConfig::default())),
             odometry_noise: BTreeMap::new(),
@@ -178,6 +214,9 @@ impl AggregatorState {
             dirty: BTreeSet::new(),
             reach_m,
             redraw: Redraw::default(),
+            frozen: Arc::new(Drawn::empty(grid_config)),
+            redraw_tiles: BTreeSet::new(),
+            tiles_in_redraw: BTreeSet::new(),
             reference_copy: None,
             fleet_robots: None,
             plausibility: Plausibility::default(),
@@ -187,6 +226,12 @@ impl AggregatorState {
     /// Merges only these robots' scans (the fleet configuration's); others are refused.
     pub fn with_fleet_robots(mut self, ids: impl IntoIterator<Item = String>) -> Self {
         self.fleet_robots = Some(ids.into_iter().collect());
+        self
+    }
+
+    /// Pose-graph robots' back ends use `config` (default: [`GraphConfig::default`]).
+    pub fn with_graph_config(mut self, config: GraphConfig) -> Self {
+        self.graph_config = config;
         self
     }
 
@@ -328,8 +373,14 @@ impl AggregatorState {
             self.share_laser_scan(&pose, &points);
         }
         track.grid.insert(&pose, &beams);
-        let beams: Arc<[Beam]> = beams.into();
-        track.beams.push(Arc::clone(&beams));
+        self.merged.insert(&pose, &beams);
+        if self.localisation == Localisation::PoseGraph {
+            // Kept for redraws until its submap is frozen and folded into the frozen maps.
+            track.beams.push(beams.into());
+        } else {
+            // Poses that never move are never redrawn.
+            track.beams_from += 1;
+        }
         track.estimate.push(pose);
         track.frame_seqs.push(scan.frame_seq);
         track.stamps_ns.push(scan.stamp_ns);
@@ -338,7 +389,6 @@ impl AggregatorState {
         if let Some(now_ns) = now_ns {
             track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
         }
-        self.merged.insert(&pose, &beams);
         self.mark_dirty(&pose);
         // A replay merges hundreds of scans a second: waiting for each closure search keeps the
         // searches in step with the scans, as they were when the scans first came.
@@ -367,13 +417,20 @@ impl AggregatorState {
                         self.laser_reference.offer(built);
                     }
                     if graph.apply(result) {
-                        track.estimate.copy_from_slice(&graph.poses());
+                        // Where the live scans were drawn and where they go now.
+                        let live = track.estimate.len().saturating_sub(graph.poses().len());
+                        let mut tiles = std::mem::take(&mut self.redraw_tiles);
+                        self.tiles_near(&track.estimate[live..], &mut tiles);
+                        graph.write_live_poses(&mut track.estimate);
+                        self.tiles_near(&track.estimate[live..], &mut tiles);
+                        self.redraw_tiles = tiles;
                         self.redraw.wanted = true;
                     }
                 }
                 Err(_) => graph.abandon_job(),
             }
         }
+        track.frozen_scans = graph.frozen_scans();
         if track.closure_job.is_none() {
             let (laser, reference) = (track.sensor == SensorKind::Laser, &self.laser_reference);
             if let Some(job) = graph.closure_job(|| (!laser).then(|| reference.snapshot())) {
@@ -403,20 +460,51 @@ impl AggregatorState {
         self.redraw.finished
     }
 
-    /// Takes a finished redraw (waiting for it if `wait`), then starts the next if wanted.
+    /// Takes a finished redraw (waiting for it if `wait`), then starts the next if wanted (or
+    /// a fold, if many scans wait to be folded into the frozen maps).
     fn redraw_beside(&mut self, wait: bool) {
-        if let Some(drawn) = self.redraw.take_finished(wait) {
-            let since = scans_after(&self.tracks, |robot| drawn.scans_of(robot));
-            let behind: usize = since.values().map(|(poses, _)| poses.len()).sum();
-            if wait || drawn.caught_up || behind <= crate::redraw::CATCH_UP_HERE_SCANS {
-                self.apply_redraw(crate::redraw::draw_on(self.grid_config, drawn, &since));
-            } else {
-                self.redraw.catch_up_beside(self.grid_config, drawn, since);
+        if let Some(Redrawn { frozen, fresh }) = self.redraw.take_finished(wait) {
+            if let Some(frozen) = frozen {
+                self.replace_frozen(frozen);
+            }
+            if let Some(drawn) = fresh {
+                let since = scans_between(&self.tracks, |robot, _| drawn.scans_of(robot), |t| t.estimate.len());
+                let behind: usize = since.values().map(|(poses, _)| poses.len()).sum();
+                if wait || drawn.caught_up || behind <= crate::redraw::CATCH_UP_HERE_SCANS {
+                    self.apply_redraw(crate::redraw::draw_on(self.grid_config, drawn, &since));
+                } else {
+                    self.redraw.catch_up_beside(self.grid_config, drawn, since);
+                }
             }
         }
-        let tracks = &self.tracks;
-        self.redraw
-            .start_if_wanted(self.grid_config, || scans_after(tracks, |_| 0));
+        let (tracks, frozen) = (&self.tracks, &self.frozen);
+        let unfolded = (tracks.iter()).map(|(id, t)| t.frozen_scans.saturating_sub(frozen.scans_of(id)));
+        let fold = unfolded.sum::<usize>() >= FOLD_SCANS;
+        let wanted = self.redraw.wanted;
+        self.redraw.start_if_wanted(self.grid_config, fold, |fresh| Snapshot {
+            base: Arc::clone(frozen),
+            fold: scans_between(tracks, |robot, _| frozen.scans_of(robot), |t| t.frozen_scans),
+            // On the base with the fold drawn in.
+            live: fresh.then(|| scans_between(tracks, |_, t| t.frozen_scans, |t| t.estimate.len())),
+        });
+        if wanted && !self.redraw.wanted {
+            // A redraw of fresh grids started: it moves what moved so far.
+            let tiles = std::mem::take(&mut self.redraw_tiles);
+            self.tiles_in_redraw.extend(tiles);
+        }
+    }
+
+    /// A new frozen base: the beams it holds are let go.
+    fn replace_frozen(&mut self, frozen: Drawn) {
+        for (id, track) in &mut self.tracks {
+            let folded = frozen
+                .scans_of(id)
+                .saturating_sub(track.beams_from)
+                .min(track.beams.len());
+            track.beams.drain(..folded);
+            track.beams_from += folded;
+        }
+        self.frozen = Arc::new(frozen);
     }
 
     /// Replaces the maps by a redraw that holds every scan merged.
@@ -429,10 +517,9 @@ impl AggregatorState {
         }
         self.merged = merged;
         self.redraw.finished += 1;
-        let poses: Vec<Pose2> = self.tracks.values().flat_map(|t| t.estimate.iter().copied()).collect();
-        for pose in &poses {
-            self.mark_dirty(pose);
-        }
+        // The tiles near where moved scans were and are (frozen scans did not move).
+        let tiles = std::mem::take(&mut self.tiles_in_redraw);
+        self.dirty.extend(tiles);
     }
 
     /// A robot seen for the first time. Its first scan sits at its known start (its odometry
@@ -450,7 +537,7 @@ impl AggregatorState {
             ))),
             Localisation::PoseGraph => {
                 let reference = (!self.laser_reference.is_empty()).then(|| self.laser_reference.build_now());
-                let graph = GraphLocaliser::new(fused, noise, GraphConfig::default(), None, reference.as_ref());
+                let graph = GraphLocaliser::new(fused, noise, self.graph_config, None, reference.as_ref());
                 Some(Localiser::Graph(Box::new(graph)))
             }
             Localisation::GroundTruth | Localisation::Odometry => None,
@@ -461,6 +548,8 @@ impl AggregatorState {
             localises: localiser.is_some(),
             localiser,
             beams: Vec::new(),
+            beams_from: 0,
+            frozen_scans: 0,
             closure_job: None,
             pending_reference: Vec::new(),
             estimate: Vec::new(),
@@ -503,12 +592,21 @@ impl AggregatorState {
     }
 
     fn mark_dirty(&mut self, pose: &Pose2) {
+        let mut dirty = std::mem::take(&mut self.dirty);
+        self.tiles_near(std::slice::from_ref(pose), &mut dirty);
+        self.dirty = dirty;
+    }
+
+    /// Adds the tiles a scan from each of `poses` can change to `tiles`.
+    fn tiles_near(&self, poses: &[Pose2], tiles: &mut BTreeSet<(i64, i64)>) {
         let r = self.reach_m + 0.5;
         let cell = self.grid_config.resolution_m * TILE_CELLS as f64;
         let tile = |v: f64| (v / cell).floor() as i64;
-        for ty in tile(pose.y_m - r)..=tile(pose.y_m + r) {
-            for tx in tile(pose.x_m - r)..=tile(pose.x_m + r) {
-                self.dirty.insert((tx, ty));
+        for pose in poses {
+            for ty in tile(pose.y_m - r)..=tile(pose.y_m + r) {
+                for tx in tile(pose.x_m - r)..=tile(pose.x_m + r) {
+                    tiles.insert((tx, ty));
+                }
             }
         }
     }

@@ -175,9 +175,14 @@ fn two_laps(localisation: Localisation) -> (AggregatorState, Vec<Pose2>) {
 
 /// Two laps of a rectangle around the pillar, a pose every 0.2 m.
 pub(crate) fn lap_truth() -> Vec<Pose2> {
+    laps_truth(2)
+}
+
+/// `laps` laps of [`lap_truth`]'s rectangle.
+fn laps_truth(laps: usize) -> Vec<Pose2> {
     let corners: [(f64, f64); 4] = [(1.5, 1.2), (8.5, 1.2), (8.5, 4.8), (1.5, 4.8)];
     let mut truth = Vec::new();
-    for _lap in 0..2 {
+    for _lap in 0..laps {
         for i in 0..4 {
             let (a, b) = (corners[i], corners[(i + 1) % 4]);
             let yaw = (b.1 - a.1).atan2(b.0 - a.0);
@@ -234,6 +239,54 @@ fn the_pose_graph_closes_the_second_lap_and_the_maps_are_redrawn_at_the_correcte
         graph.merged.clone().log_odds().cells == expected.clone().log_odds().cells,
         "redrawn map differs"
     );
+}
+
+#[test]
+fn a_long_run_lets_go_of_its_frozen_scans_beams_and_its_maps_are_still_every_scan_at_its_final_pose() {
+    // 16 laps (1 696 scans, 170 submaps); 6 submaps (60 scans) stay live.
+    let truth = laps_truth(16);
+    let graph_config = mapping::GraphConfig {
+        live_submaps: 6,
+        ..mapping::GraphConfig::default()
+    };
+    let mut state = AggregatorState::new(Localisation::PoseGraph, 3.8).with_graph_config(graph_config);
+    let scans = lap_scans(&truth);
+    let mut most_held = 0;
+    for (k, scan) in scans.iter().enumerate() {
+        state.merge("r1", scan, scan.stamp_ns).expect("merged");
+        most_held = most_held.max(state.tracks["r1"].beams_held());
+        if k % 20 == 19 {
+            // The work beside the merging catches up, as between scans arriving at a robot's
+            // rate (here they come as fast as they merge).
+            state.settle();
+        }
+    }
+    state.settle();
+    let r1 = &state.tracks["r1"];
+    // Live scans (at most 17 submaps' worth), the frozen ones not yet folded (a fold starts
+    // at 200) and the 20 merged between catch-ups: well under the run's scans.
+    let bound = (graph_config.live_submaps + 11) * graph_config.submap_scans + 200 + 20;
+    assert!(
+        most_held <= bound,
+        "{most_held} of {} scans' beams held at once (bound {bound})",
+        scans.len()
+    );
+    assert!(r1.frozen_scans() > scans.len() - bound, "{} frozen", r1.frozen_scans());
+    let lap = truth.len() / 16;
+    let (first, last) = (rms_m(&r1.estimate[..lap], &truth[..lap]), rms_m(&r1.estimate, &truth));
+    eprintln!("RMS first lap {first:.3} m, all {last:.3} m, {:?}", r1.closures());
+    assert!(
+        last < 0.2,
+        "the frozen laps still hold the robot: RMS {last:.3} m (first lap {first:.3} m)"
+    );
+    // Both maps are exactly every scan drawn at its final estimate, frozen or not.
+    let mut expected = mapping::OccupancyGrid::new(mapping::GridConfig::default());
+    for (scan, pose) in scans.iter().zip(&r1.estimate) {
+        expected.insert(pose, &crate::aggregator::scan_data(scan).beams);
+    }
+    let cells = |g: &mapping::OccupancyGrid| g.clone().log_odds().cells.clone();
+    assert!(cells(&state.merged) == cells(&expected), "the merged map differs");
+    assert!(cells(&r1.grid) == cells(&expected), "r1's map differs");
 }
 
 #[test]

@@ -5,6 +5,11 @@
 //! If more than [`CATCH_UP_HERE_SCANS`] were merged meanwhile, they are drawn on top beside
 //! too (one more round on a thread, [`Redraw::catch_up_beside`]), and only the few merged
 //! during that round on the merging thread: 40 scans drawn there held a merge 10–12 ms.
+//!
+//! A redraw starts from the frozen maps (issue 29), not from empty grids: the scans of
+//! submaps the pose graph froze no longer move, so they are drawn once into a frozen base and
+//! their beams are let go. The same thread first folds the scans frozen since into the base
+//! (a fold may run alone, when no pose moved), then draws the live scans on a copy of it.
 
 use mapping::grid::{Beam, GridConfig, OccupancyGrid};
 use pose::Pose2;
@@ -20,7 +25,7 @@ pub type Scans = (Vec<Pose2>, Vec<Arc<[Beam]>>);
 pub const CATCH_UP_HERE_SCANS: usize = 4;
 
 /// Fresh grids and how many of each robot's scans they hold.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Drawn {
     /// The merged map.
     pub merged: OccupancyGrid,
@@ -37,14 +42,58 @@ impl Drawn {
     }
 }
 
+impl Drawn {
+    /// No scans drawn.
+    pub fn empty(config: GridConfig) -> Self {
+        Self {
+            merged: OccupancyGrid::new(config),
+            robots: BTreeMap::new(),
+            caught_up: false,
+        }
+    }
+}
+
 /// Draws every robot's scans into its own grid and the merged one.
 pub fn draw(config: GridConfig, snapshot: &BTreeMap<String, Scans>) -> Drawn {
-    let drawn = Drawn {
-        merged: OccupancyGrid::new(config),
-        robots: BTreeMap::new(),
-        caught_up: false,
+    draw_on(config, Drawn::empty(config), snapshot)
+}
+
+/// What a redraw thread made: the frozen base with the newly frozen scans folded in, and
+/// fresh grids (the base plus the live scans) if poses had moved.
+#[derive(Debug)]
+pub struct Redrawn {
+    /// The new frozen base (none from a catch-up round).
+    pub frozen: Option<Drawn>,
+    /// Fresh grids holding every scan of the snapshot.
+    pub fresh: Option<Drawn>,
+}
+
+/// What a redraw starts from: the frozen base, the scans to fold into it, and the live scans
+/// to draw on a copy of it (`None`: a fold only).
+#[derive(Debug)]
+pub struct Snapshot {
+    /// The frozen base now.
+    pub base: Arc<Drawn>,
+    /// Scans frozen since the base was drawn, per robot.
+    pub fold: BTreeMap<String, Scans>,
+    /// The live scans, per robot.
+    pub live: Option<BTreeMap<String, Scans>>,
+}
+
+/// Folds and draws a snapshot (on the redraw's thread).
+pub fn fold_and_draw(config: GridConfig, snapshot: Snapshot) -> Redrawn {
+    let Snapshot { base, fold, live } = snapshot;
+    let base = Arc::unwrap_or_clone(base);
+    let frozen = if fold.values().all(|(poses, _)| poses.is_empty()) {
+        base
+    } else {
+        draw_on(config, base, &fold)
     };
-    draw_on(config, drawn, snapshot)
+    let fresh = live.map(|live| draw_on(config, frozen.clone(), &live));
+    Redrawn {
+        frozen: Some(frozen),
+        fresh,
+    }
 }
 
 /// Draws each robot's scans in `since` on top of `drawn` (its scans after those drawn).
@@ -66,7 +115,7 @@ pub fn draw_on(config: GridConfig, mut drawn: Drawn, since: &BTreeMap<String, Sc
 /// A redraw in progress, or wanted.
 #[derive(Debug, Default)]
 pub struct Redraw {
-    running: Option<JoinHandle<Drawn>>,
+    running: Option<JoinHandle<Redrawn>>,
     /// Poses moved since the last snapshot was taken.
     pub wanted: bool,
     /// Redraws finished.
@@ -79,27 +128,30 @@ impl Redraw {
         self.wanted || self.running.is_some()
     }
 
-    /// Starts a redraw from `snapshot` if one is wanted and none runs.
-    pub fn start_if_wanted(&mut self, config: GridConfig, snapshot: impl FnOnce() -> BTreeMap<String, Scans>) {
-        if self.wanted && self.running.is_none() {
-            self.wanted = false;
-            let snapshot = snapshot();
-            self.running = Some(crate::background::spawn(move || draw(config, &snapshot)));
+    /// Starts a redraw from `snapshot` (its argument: whether fresh grids are wanted) if one
+    /// is wanted or `fold` and none runs.
+    pub fn start_if_wanted(&mut self, config: GridConfig, fold: bool, snapshot: impl FnOnce(bool) -> Snapshot) {
+        if (self.wanted || fold) && self.running.is_none() {
+            let snapshot = snapshot(std::mem::take(&mut self.wanted));
+            self.running = Some(crate::background::spawn(move || fold_and_draw(config, snapshot)));
         }
     }
 
     /// Draws `since` on top of a finished redraw on a thread ([`draw_on`]); it is then taken
     /// again, [`Drawn::caught_up`].
     pub fn catch_up_beside(&mut self, config: GridConfig, drawn: Drawn, since: BTreeMap<String, Scans>) {
-        self.running = Some(crate::background::spawn(move || Drawn {
-            caught_up: true,
-            ..draw_on(config, drawn, &since)
+        self.running = Some(crate::background::spawn(move || Redrawn {
+            frozen: None,
+            fresh: Some(Drawn {
+                caught_up: true,
+                ..draw_on(config, drawn, &since)
+            }),
         }));
     }
 
     /// The finished redraw, if one has finished (`wait`: waits for a running one). Count it in
     /// [`Self::finished`] once it replaces the maps.
-    pub fn take_finished(&mut self, wait: bool) -> Option<Drawn> {
+    pub fn take_finished(&mut self, wait: bool) -> Option<Redrawn> {
         if !wait && !self.running.as_ref().is_some_and(JoinHandle::is_finished) {
             return None;
         }
@@ -150,13 +202,16 @@ mod tests {
             }
         }
         let mut redraw = Redraw {
-            running: Some(std::thread::spawn(move || draw(config, &first))),
+            running: Some(std::thread::spawn(move || Redrawn {
+                frozen: None,
+                fresh: Some(draw(config, &first)),
+            })),
             ..Redraw::default()
         };
-        let drawn = redraw.take_finished(true).expect("drawn");
+        let drawn = redraw.take_finished(true).and_then(|r| r.fresh).expect("drawn");
         assert!(!drawn.caught_up);
         redraw.catch_up_beside(config, drawn, second);
-        let caught_up = redraw.take_finished(true).expect("caught up");
+        let caught_up = redraw.take_finished(true).and_then(|r| r.fresh).expect("caught up");
         let expected = draw(config, &all);
         assert!(caught_up.caught_up);
         let cells = |g: &OccupancyGrid| g.clone().log_odds().cells.clone();

@@ -122,6 +122,8 @@ pub(super) struct Closing {
     pub(super) sample: Vec<WeightedPoint>,
     /// Older submaps near it: their origin node and matcher.
     pub(super) candidates: Vec<(usize, Arc<LazyMatcher>)>,
+    /// It comes near a frozen submap: match it against the frozen map too.
+    pub(super) frozen: bool,
 }
 
 /// A closure search with what it needs, detached from the localiser so that it can run on
@@ -131,7 +133,10 @@ pub struct ClosureJob {
     pub(super) world: usize,
     pub(super) closing: Vec<Closing>,
     pub(super) reference: Option<ReferenceSnapshot>,
-    /// Every scan: pose, points, its submap's origin node.
+    /// The robot's frozen scans' map (world frame) and its points.
+    pub(super) frozen_map: Option<Arc<ScanMatcher>>,
+    pub(super) frozen_points: Arc<Vec<WeightedPoint>>,
+    /// Every live scan: pose, points, its submap's origin node.
     pub(super) scans: Vec<(Pose2, Arc<Vec<WeightedPoint>>, usize)>,
     pub(super) config: GraphConfig,
     pub(super) search: MatcherConfig,
@@ -180,6 +185,8 @@ impl ClosureJob {
             world,
             closing,
             reference,
+            frozen_map,
+            frozen_points,
             scans,
             config,
             search,
@@ -203,10 +210,15 @@ impl ClosureJob {
                 let outcome = verified_match(&reference.matcher, &search, &origin_c, &c.sample, &config);
                 added |= add_closure(&mut graph, &mut counts, &config, world, c.node, &outcome);
             }
+            if let Some(frozen) = frozen_map.as_ref().filter(|_| c.frozen) {
+                let outcome = verified_match(frozen, &search, &origin_c, &c.sample, &config);
+                added |= add_closure(&mut graph, &mut counts, &config, world, c.node, &outcome);
+            }
         }
         let mut front_map = None;
         if added {
             let result = graph.optimise(10);
+
             counts.optimisations += 1;
             counts.accepted -= result.rejected.len() as u64;
             counts.refused_by_graph += result.rejected.len() as u64;
@@ -221,6 +233,7 @@ impl ClosureJob {
                 let mut map = reference
                     .as_ref()
                     .map_or_else(|| ScanMatcher::new(front_config), |r| (*r.matcher).clone());
+                map.add(&Pose2::new(0.0, 0.0, 0.0), &frozen_points);
                 for ((_, points, _), pose) in scans.iter().zip(&corrected) {
                     map.add(pose, points);
                 }

@@ -63,9 +63,14 @@ fn scan(walls: &[[(f64, f64); 2]], pose: &Pose2) -> Vec<WeightedPoint> {
 /// Two laps around the block at 0.1 m per step (true poses), and the odometry that drifts
 /// 0.4° per metre to the left and overestimates distance by 1 %.
 fn laps() -> (Vec<Pose2>, Vec<Pose2>) {
+    laps_of(2)
+}
+
+/// `laps` laps of [`laps`].
+fn laps_of(laps: usize) -> (Vec<Pose2>, Vec<Pose2>) {
     let corners: [(f64, f64); 4] = [(2.0, 2.0), (12.0, 2.0), (12.0, 8.0), (2.0, 8.0)];
     let mut truth = Vec::new();
-    for _lap in 0..2 {
+    for _lap in 0..laps {
         for i in 0..4 {
             let (a, b) = (corners[i], corners[(i + 1) % 4]);
             let yaw = (b.1 - a.1).atan2(b.0 - a.0);
@@ -118,6 +123,61 @@ fn revisits_close_loops_and_the_corrected_trajectory_beats_the_front_end_alone()
     assert!(
         with_graph < 0.5 * alone,
         "odometry {odo:.3} m, front end {alone:.3} m, graph {with_graph:.3} m"
+    );
+}
+
+#[test]
+fn a_long_run_freezes_its_old_submaps_keeps_a_bounded_window_and_still_closes_against_them() {
+    let walls = hall();
+    let (truth, odometry) = laps_of(6);
+    let config = MatcherConfig::fusing(crate::RangeSensor::Laser);
+    let noise = OdometryNoise::default();
+    // 20 live submaps: 200 scans, under two thirds of a 320-scan lap.
+    let graph_config = GraphConfig {
+        live_submaps: 20,
+        ..GraphConfig::default()
+    };
+    let mut front = ScanLocaliser::fusing(config, noise, Some(truth[0]));
+    let mut graph = GraphLocaliser::new(config, noise, graph_config, Some(truth[0]), None);
+    let (mut front_poses, mut poses) = (Vec::new(), Vec::new());
+    let mut most_live_scans = 0;
+    for (t, o) in truth.iter().zip(&odometry) {
+        let points = scan(&walls, t);
+        front_poses.push(front.localise(*o, &points));
+        let (pose, moved) = graph.localise_and_close(*o, &points, None);
+        poses.push(pose);
+        if moved {
+            graph.write_live_poses(&mut poses);
+        }
+        most_live_scans = most_live_scans.max(graph.scans.len());
+        assert_eq!(graph.frozen_scans() + graph.scans.len(), poses.len());
+    }
+    let (alone, with_graph) = (rms_m(&front_poses, &truth), rms_m(&poses, &truth));
+    // The laps after the first come back to frozen submaps only: closing there needs the
+    // frozen map.
+    eprintln!(
+        "front end {alone:.3} m, frozen graph {with_graph:.3} m, {:?}",
+        graph.closures
+    );
+    let window = (graph_config.live_submaps + FREEZE_BATCH_SUBMAPS) * graph_config.submap_scans;
+    assert!(
+        most_live_scans <= window,
+        "{most_live_scans} scans live at most, the window is {window}"
+    );
+    assert!(
+        graph.frozen_scans() >= truth.len() - window,
+        "{} frozen",
+        graph.frozen_scans()
+    );
+    assert!(
+        graph.graph.free_nodes() <= graph_config.live_submaps + FREEZE_BATCH_SUBMAPS + 1,
+        "{} nodes free",
+        graph.graph.free_nodes()
+    );
+    assert!(graph.closures.accepted >= 4, "{:?}", graph.closures);
+    assert!(
+        with_graph < 0.5 * alone,
+        "front end {alone:.3} m, graph with frozen submaps {with_graph:.3} m"
     );
 }
 
@@ -182,13 +242,21 @@ fn a_closed_submaps_matcher_is_built_by_the_first_search_that_needs_it_not_by_th
         closed.iter().all(|m| !m.is_built()),
         "localising built a submap matcher"
     );
-    let job = graph.closure_job(|| None).expect("closed submaps to search");
-    let wanted: Vec<usize> = job
-        .closing
-        .iter()
-        .flat_map(|c| c.candidates.iter().map(|(node, _)| *node))
-        .collect();
-    assert!(!wanted.is_empty(), "the second lap comes near the first");
+    // A job searches the oldest few closed submaps: the first lap's have no older neighbours.
+    let (job, wanted) = loop {
+        let job = graph.closure_job(|| None).expect("closed submaps to search");
+        let wanted: Vec<usize> = (job.closing.iter())
+            .flat_map(|c| c.candidates.iter().map(|(node, _)| *node))
+            .collect();
+        if !wanted.is_empty() {
+            break (job, wanted);
+        }
+        graph.apply(job.run());
+        assert!(
+            closed.iter().all(|m| !m.is_built()),
+            "a search with no candidates built a matcher"
+        );
+    };
     graph.apply(job.run());
     let closed_by_node: Vec<(usize, &std::sync::Arc<super::LazyMatcher>)> =
         (graph.submaps.iter()).zip(&closed).map(|(s, m)| (s.node, m)).collect();
