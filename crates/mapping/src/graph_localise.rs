@@ -105,6 +105,10 @@ const FREEZE_BATCH_SUBMAPS: usize = 10;
 /// bounded when the searches fall behind the scans; the others wait for the next job.
 const MAX_CLOSING_PER_JOB: usize = 8;
 
+/// A closed submap is matched against at most this many older submaps, the nearest (each
+/// match is three: the match and its two re-seeded checks).
+const MAX_CANDIDATES_PER_SUBMAP: usize = 4;
+
 struct Submap {
     node: usize,
     first_scan: usize,
@@ -430,14 +434,20 @@ impl GraphLocaliser {
             }
             let step = points.len().div_ceil(CLOSURE_POINTS).max(1);
             let sample: Vec<WeightedPoint> = points.iter().step_by(step).copied().collect();
-            let candidates = (0..c.saturating_sub(self.config.closure_min_gap.max(1) - 1))
+            let mut near: Vec<(f64, usize, Arc<LazyMatcher>)> = (0..c
+                .saturating_sub(self.config.closure_min_gap.max(1) - 1))
                 .filter_map(|s| {
                     let o = self.graph.poses[self.submaps[s].node];
-                    let near = (o.x_m - origin.x_m).hypot(o.y_m - origin.y_m) <= self.config.closure_radius_m;
-                    let matcher = self.submaps[s].closed.as_ref().filter(|_| near)?;
-                    Some((self.submaps[s].node, Arc::clone(matcher)))
+                    let distance_m = (o.x_m - origin.x_m).hypot(o.y_m - origin.y_m);
+                    let matcher =
+                        (self.submaps[s].closed.as_ref()).filter(|_| distance_m <= self.config.closure_radius_m)?;
+                    Some((distance_m, self.submaps[s].node, Arc::clone(matcher)))
                 })
                 .collect();
+            // The nearest few: a route that circles one spot has every submap in reach.
+            near.sort_by(|a, b| a.0.total_cmp(&b.0));
+            near.truncate(MAX_CANDIDATES_PER_SUBMAP);
+            let candidates = near.into_iter().map(|(_, node, m)| (node, m)).collect();
             closing.push(Closing {
                 node,
                 sample,

@@ -11,76 +11,13 @@
 #![allow(clippy::expect_used, clippy::print_stdout)] // a benchmark: failing loudly and printing are its job
 
 use config::Localisation;
-use proto::{Pose2D, RangeScan, SensorKind};
+use proto::RangeScan;
 use service_cores::{AggregatorState, MergePipeline, Outcome, Plausibility};
 use std::time::Instant;
 
-const ROOM_M: f64 = 6.0;
-const BEAMS: usize = 360;
-const MAX_RANGE_M: f64 = 3.8;
-const RATE_HZ: f64 = 10.0;
-
-/// Distance from (x, y) along `angle` to the walls of the square [x0, x0 + ROOM] x [0, ROOM].
-fn to_wall(x: f64, y: f64, angle: f64, x0: f64) -> f64 {
-    let (dx, dy) = (angle.cos(), angle.sin());
-    let tx = if dx > 1e-12 {
-        (x0 + ROOM_M - x) / dx
-    } else if dx < -1e-12 {
-        (x0 - x) / dx
-    } else {
-        f64::INFINITY
-    };
-    let ty = if dy > 1e-12 {
-        (ROOM_M - y) / dy
-    } else if dy < -1e-12 {
-        -y / dy
-    } else {
-        f64::INFINITY
-    };
-    tx.min(ty)
-}
-
-fn scan(robot: usize, k: u64) -> RangeScan {
-    let x0 = robot as f64 * (ROOM_M + 1.0);
-    let t = k as f64 / RATE_HZ;
-    // A 2 m circle at 0.3 m/s, each robot starting at another phase.
-    let phase = robot as f64 * 0.7 + t * 0.15;
-    let (x, y) = (x0 + ROOM_M / 2.0 + 2.0 * phase.cos(), ROOM_M / 2.0 + 2.0 * phase.sin());
-    let yaw = phase + std::f64::consts::FRAC_PI_2;
-    let bearings: Vec<f32> = (0..BEAMS)
-        .map(|i| (i as f64 * std::f64::consts::TAU / BEAMS as f64 - std::f64::consts::PI) as f32)
-        .collect();
-    let (mut ranges, mut flags) = (Vec::with_capacity(BEAMS), Vec::with_capacity(BEAMS));
-    for &b in &bearings {
-        let d = to_wall(x, y, yaw + f64::from(b), x0);
-        if d > MAX_RANGE_M {
-            ranges.push(MAX_RANGE_M as f32);
-            flags.push(proto::messages::FLAG_MAX);
-        } else {
-            ranges.push(d as f32);
-            flags.push(proto::messages::FLAG_HIT);
-        }
-    }
-    let pose = Pose2D {
-        x_m: x,
-        y_m: y,
-        yaw_rad: yaw,
-    };
-    RangeScan {
-        robot_id: format!("r{robot}"),
-        seq: k,
-        stamp_ns: 1_000_000_000 + k * 100_000_000,
-        sensor: SensorKind::Omnicam,
-        bearings_rad: bearings,
-        ranges_m: ranges,
-        flags,
-        odometry_pose: pose,
-        ground_truth_pose: Some(pose),
-        histogram_version: 1,
-        calibration_version: 1,
-        frame_seq: k,
-    }
-}
+#[path = "common/synthetic_rooms.rs"]
+mod synthetic_rooms;
+use synthetic_rooms::{BEAMS, MAX_RANGE_M, RATE_HZ, scan};
 
 fn quantile(sorted: &[u64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize] as f64 / 1e3

@@ -18,6 +18,7 @@ pub mod fuzz;
 pub mod localise_step;
 pub mod merge_pipeline;
 pub mod plausibility;
+pub mod process_stats;
 pub mod ranger;
 pub mod redraw;
 pub mod trainer;
@@ -27,6 +28,7 @@ pub mod version_gate;
 pub use aggregator::{AggregatorState, Localise, Localised, MergeError, TILE_CELLS, Track};
 pub use merge_pipeline::{MergePipeline, Outcome};
 pub use plausibility::{Implausible, Plausibility};
+pub use process_stats::process_rss_bytes;
 pub use ranger::{ExpectedModels, RangerCore, RangerError, Waiting};
 pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, TrainerState, intrinsic_range_model};
 
