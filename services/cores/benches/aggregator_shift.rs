@@ -86,9 +86,9 @@ fn main() {
     // The synthetic rooms' scans are 10 Hz apart in their stamps whatever RATE_HZ is; the
     // truth advances by one 10 Hz step per scan too, so RATE_HZ only sets how many per hour.
     for k in 0..ticks {
-        for r in 0..robots {
+        for (r, odometry) in odometry.iter_mut().enumerate() {
             let t = truth(r, k);
-            let o = odometry[r].step(p(t));
+            let o = odometry.step(p(t));
             let scan = scan_at(
                 r,
                 k,
