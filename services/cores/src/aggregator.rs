@@ -408,6 +408,10 @@ impl AggregatorState {
     /// robot searches only its own revisits (the laser reference is mostly its own scans).
     fn back_end(&mut self, track: &mut Track, wait: bool) {
         let Some(Localiser::Graph(graph)) = track.localiser.as_mut() else {
+            if self.localisation == Localisation::PoseGraph {
+                // Its localiser went with a panic (`dead_reckoned`): its poses no longer move.
+                track.frozen_scans = track.estimate.len();
+            }
             return;
         };
         if let Some(job) = track.closure_job.take_if(|job| wait || job.is_finished()) {
