@@ -114,28 +114,6 @@ fn write_pair(dir: &Path, name: &str, (cert, key): &(String, String)) -> Result<
         .with_context(|| format!("writing {}", key_path.display()))
 }
 
-/// One host's folder: `ca.pem` plus each of `names`' key pair.
-fn write_bundle(
-    dir: &Path,
-    ca_pem: &str,
-    issuer: &Issuer<'_, KeyPair>,
-    names: &[String],
-    hosts: &[String],
-    valid_days: u32,
-) -> Result<()> {
-    private_dir(dir)?;
-    crate::files::write_durable(&dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
-    for name in names {
-        let sans: Vec<String> = if name == ROUTER {
-            router_names(hosts)
-        } else {
-            Vec::new()
-        };
-        write_pair(dir, name, &issue(issuer, name, &sans, valid_days)?)?;
-    }
-    Ok(())
-}
-
 fn router_names(hosts: &[String]) -> Vec<String> {
     let mut names = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
     names.extend(hosts.iter().cloned());
@@ -180,14 +158,18 @@ fn write_host_bundles(
     valid_days: u32,
 ) -> Result<()> {
     for (bundle, members) in bundles(names) {
-        write_bundle(
-            &dir.join("hosts").join(bundle),
-            ca_pem,
-            issuer,
-            &members,
-            hosts,
-            valid_days,
-        )?;
+        // One host's folder: `ca.pem` plus each member's key pair.
+        let host_dir = dir.join("hosts").join(bundle);
+        private_dir(&host_dir)?;
+        crate::files::write_durable(&host_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
+        for name in &members {
+            let sans: Vec<String> = if name == ROUTER {
+                router_names(hosts)
+            } else {
+                Vec::new()
+            };
+            write_pair(&host_dir, name, &issue(issuer, name, &sans, valid_days)?)?;
+        }
     }
     Ok(())
 }
