@@ -7,7 +7,7 @@
 use crate::localise_step::Localiser;
 pub use crate::localise_step::{Localise, Localised};
 use crate::plausibility::Plausibility;
-use crate::redraw::{Drawn, Redraw, Redrawn, Scans, Snapshot};
+use crate::redraw::{Drawn, Redraw};
 use config::Localisation;
 use mapping::grid::{Beam, BeamKind, GridConfig};
 use mapping::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
@@ -16,33 +16,10 @@ use mapping::{
     ScanData, ScanLocaliser, SharedReference,
 };
 use pose::Pose2;
+use proto::SensorKind;
 use proto::messages::{FLAG_HIT, FLAG_MAX};
-use proto::{MapTile, SensorKind};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
-
-/// Each robot's scans from the first `from(robot)` of them up to `to(track)` (both clamped
-/// to the scans whose beams it still holds), for a redraw.
-fn scans_between(
-    tracks: &BTreeMap<String, Track>,
-    from: impl Fn(&str, &Track) -> usize,
-    to: impl Fn(&Track) -> usize,
-) -> BTreeMap<String, Scans> {
-    tracks
-        .iter()
-        .map(|(id, t)| {
-            let held = t.beams_from..t.beams_from + t.beams.len();
-            let end = to(t).clamp(held.start, held.end);
-            let start = from(id, t).clamp(held.start, end);
-            let beams = t.beams[start - held.start..end - held.start].to_vec();
-            (id.clone(), (t.estimate[start..end].to_vec(), beams))
-        })
-        .collect()
-}
-
-/// Scans frozen but not yet folded into the frozen maps past which a fold runs beside the
-/// merging even if no pose moved (their beams are let go once folded).
-const FOLD_SCANS: usize = 200;
 
 /// Map tiles are this many cells square.
 pub const TILE_CELLS: i64 = 64;
@@ -464,68 +441,6 @@ impl AggregatorState {
         self.redraw.finished
     }
 
-    /// Takes a finished redraw (waiting for it if `wait`), then starts the next if wanted (or
-    /// a fold, if many scans wait to be folded into the frozen maps).
-    fn redraw_beside(&mut self, wait: bool) {
-        if let Some(Redrawn { frozen, fresh }) = self.redraw.take_finished(wait) {
-            if let Some(frozen) = frozen {
-                self.replace_frozen(frozen);
-            }
-            if let Some(drawn) = fresh {
-                let since = scans_between(&self.tracks, |robot, _| drawn.scans_of(robot), |t| t.estimate.len());
-                let behind: usize = since.values().map(|(poses, _)| poses.len()).sum();
-                if wait || drawn.caught_up || behind <= crate::redraw::CATCH_UP_HERE_SCANS {
-                    self.apply_redraw(crate::redraw::draw_on(self.grid_config, drawn, &since));
-                } else {
-                    self.redraw.catch_up_beside(self.grid_config, drawn, since);
-                }
-            }
-        }
-        let (tracks, frozen) = (&self.tracks, &self.frozen);
-        let unfolded = (tracks.iter()).map(|(id, t)| t.frozen_scans.saturating_sub(frozen.scans_of(id)));
-        let fold = unfolded.sum::<usize>() >= FOLD_SCANS;
-        let wanted = self.redraw.wanted;
-        self.redraw.start_if_wanted(self.grid_config, fold, |fresh| Snapshot {
-            base: Arc::clone(frozen),
-            fold: scans_between(tracks, |robot, _| frozen.scans_of(robot), |t| t.frozen_scans),
-            // On the base with the fold drawn in.
-            live: fresh.then(|| scans_between(tracks, |_, t| t.frozen_scans, |t| t.estimate.len())),
-        });
-        if wanted && !self.redraw.wanted {
-            // A redraw of fresh grids started: it moves what moved so far.
-            let tiles = std::mem::take(&mut self.redraw_tiles);
-            self.tiles_in_redraw.extend(tiles);
-        }
-    }
-
-    /// A new frozen base: the beams it holds are let go.
-    fn replace_frozen(&mut self, frozen: Drawn) {
-        for (id, track) in &mut self.tracks {
-            let folded = frozen
-                .scans_of(id)
-                .saturating_sub(track.beams_from)
-                .min(track.beams.len());
-            track.beams.drain(..folded);
-            track.beams_from += folded;
-        }
-        self.frozen = Arc::new(frozen);
-    }
-
-    /// Replaces the maps by a redraw that holds every scan merged.
-    fn apply_redraw(&mut self, drawn: Drawn) {
-        let Drawn { merged, mut robots, .. } = drawn;
-        for (id, track) in &mut self.tracks {
-            track.grid = robots
-                .remove(id)
-                .map_or_else(|| OccupancyGrid::new(self.grid_config), |(grid, _)| grid);
-        }
-        self.merged = merged;
-        self.redraw.finished += 1;
-        // The tiles near where moved scans were and are (frozen scans did not move).
-        let tiles = std::mem::take(&mut self.tiles_in_redraw);
-        self.dirty.extend(tiles);
-    }
-
     /// A robot seen for the first time. Its first scan sits at its known start (its odometry
     /// origin); in `cooperative_scan_matching` it matches against the laser robots' scans so far
     /// and its own, fusing each match with its odometry.
@@ -594,76 +509,6 @@ impl AggregatorState {
             self.reference_copy = Some(crate::background::spawn(move || snapshot.build()));
         }
     }
-
-    fn mark_dirty(&mut self, pose: &Pose2) {
-        let mut dirty = std::mem::take(&mut self.dirty);
-        self.tiles_near(std::slice::from_ref(pose), &mut dirty);
-        self.dirty = dirty;
-    }
-
-    /// Adds the tiles a scan from each of `poses` can change to `tiles`.
-    fn tiles_near(&self, poses: &[Pose2], tiles: &mut BTreeSet<(i64, i64)>) {
-        let r = self.reach_m + 0.5;
-        let cell = self.grid_config.resolution_m * TILE_CELLS as f64;
-        let tile = |v: f64| (v / cell).floor() as i64;
-        for pose in poses {
-            for ty in tile(pose.y_m - r)..=tile(pose.y_m + r) {
-                for tx in tile(pose.x_m - r)..=tile(pose.x_m + r) {
-                    tiles.insert((tx, ty));
-                }
-            }
-        }
-    }
-
-    /// The tiles changed since the last call (and forgets them).
-    pub fn take_dirty_tiles(&mut self) -> Vec<MapTile> {
-        let dirty = std::mem::take(&mut self.dirty);
-        dirty.into_iter().map(|(tx, ty)| self.tile(tx, ty)).collect()
-    }
-
-    /// Every tile of the merged map.
-    pub fn all_tiles(&self) -> Vec<MapTile> {
-        let (w, h, ox, oy) = self.merged.extent();
-        if w == 0 || h == 0 {
-            return Vec::new();
-        }
-        let cell = self.grid_config.resolution_m * TILE_CELLS as f64;
-        let tile = |v: f64| (v / cell).floor() as i64;
-        let res = self.grid_config.resolution_m;
-        let (x1, y1) = (ox + w as f64 * res, oy + h as f64 * res);
-        let mut tiles = Vec::new();
-        for ty in tile(oy)..=tile(y1) {
-            for tx in tile(ox)..=tile(x1) {
-                let t = self.tile(tx, ty);
-                if t.log_odds_q4.iter().any(|&v| v != 0) {
-                    tiles.push(t);
-                }
-            }
-        }
-        tiles
-    }
-
-    /// One tile of the merged map: log-odds in units of 1/16, cells in world-anchored indices.
-    fn tile(&self, tx: i64, ty: i64) -> MapTile {
-        let res = self.grid_config.resolution_m;
-        let raster = self.merged.log_odds();
-        let (x0, y0) = (tx * TILE_CELLS, ty * TILE_CELLS);
-        let mut cells = Vec::with_capacity((TILE_CELLS * TILE_CELLS) as usize);
-        for cy in y0..y0 + TILE_CELLS {
-            for cx in x0..x0 + TILE_CELLS {
-                let (x, y) = ((cx as f64 + 0.5) * res, (cy as f64 + 0.5) * res);
-                let (rx, ry) = raster.cell_of(x, y);
-                cells.push((raster.get(rx, ry) * 16.0).round().clamp(-127.0, 127.0) as i8);
-            }
-        }
-        MapTile {
-            x0_cell: x0,
-            y0_cell: y0,
-            width: TILE_CELLS as u32,
-            height: TILE_CELLS as u32,
-            log_odds_q4: cells,
-        }
-    }
 }
 
 /// The `q`-quantile (0..=1, nearest rank) of ascending `values`, or 0 for none.
@@ -674,3 +519,6 @@ pub fn quantile(values: &[u64], q: f64) -> u64 {
     let i = ((values.len() - 1) as f64 * q).round() as usize;
     values[i.min(values.len() - 1)]
 }
+
+mod redrawing;
+mod tiles;
