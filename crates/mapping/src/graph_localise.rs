@@ -249,11 +249,6 @@ impl GraphLocaliser {
         self.frozen_scans
     }
 
-    /// Submaps live now (for tests and reports).
-    pub fn live_submaps(&self) -> usize {
-        self.submaps.len()
-    }
-
     /// Freezes the oldest submaps once more than `live_submaps` + [`FREEZE_BATCH_SUBMAPS`]
     /// are live (never while a job is out: it holds node and scan indices). A frozen submap
     /// whose closure search has not run is not searched (counted: `frozen_unsearched`).

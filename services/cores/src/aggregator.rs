@@ -399,7 +399,7 @@ impl AggregatorState {
                     }
                     if graph.apply(result) {
                         // Where the live scans were drawn and where they go now.
-                        let live = track.estimate.len().saturating_sub(graph.poses().len());
+                        let live = graph.frozen_scans().min(track.estimate.len());
                         let mut tiles = std::mem::take(&mut self.redraw_tiles);
                         self.tiles_near(&track.estimate[live..], &mut tiles);
                         graph.write_live_poses(&mut track.estimate);
