@@ -164,6 +164,12 @@ pub fn check_fleet(c: &Checker<'_>, f: &FleetConfig) -> Check {
     c.finite_in(&at("max_speed_m_s"), f.max_speed_m_s, 0.01, 100.0, "0.01..=100 m/s")?;
     c.finite_in(&at("max_step_m"), f.max_step_m, 0.0, 100.0, "0..=100 m")?;
     c.finite_in(&at("max_clock_skew_s"), f.max_clock_skew_s, 0.0, 3600.0, "0..=3600 s")?;
+    if !(10..=1_000_000).contains(&f.compact_every_scans) {
+        return c.fail(
+            &at("compact_every_scans"),
+            &format!("{}: need 10..=1000000 scans", f.compact_every_scans),
+        );
+    }
     for (key, value) in [
         ("full_histogram_every", f.full_histogram_every),
         ("warmup_frames", f.warmup_frames),

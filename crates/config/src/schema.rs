@@ -120,6 +120,9 @@ pub struct FleetConfig {
     /// Latest a scan's stamp may be after the aggregator's clock, seconds (clock skew between
     /// hosts; a later stamp is refused).
     pub max_clock_skew_s: f64,
+    /// The aggregator compacts its scan log into a snapshot every this many merged scans, so
+    /// that a restart replays at most about this many (10..=1000000).
+    pub compact_every_scans: u32,
 }
 
 impl Default for FleetConfig {
@@ -139,6 +142,7 @@ impl Default for FleetConfig {
             max_speed_m_s: 3.0,
             max_step_m: 2.0,
             max_clock_skew_s: 10.0,
+            compact_every_scans: 2000,
         }
     }
 }

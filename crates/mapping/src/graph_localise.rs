@@ -564,6 +564,8 @@ impl GraphLocaliser {
 mod back_end;
 use back_end::{Closing, LazyMatcher};
 pub use back_end::{ClosureJob, ClosureResult};
+mod resume;
+pub use resume::LastScan;
 
 #[cfg(test)]
 mod tests;

@@ -6,6 +6,9 @@ use image::{Rgb, RgbImage};
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
 
+mod parts;
+pub use parts::{GridParts, GridPartsError};
+
 /// What a beam contributes to the map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum BeamKind {

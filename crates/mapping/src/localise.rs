@@ -39,6 +39,23 @@ impl MatchCounts {
     }
 }
 
+/// Where a robot's localiser stood, to go on from after a restart (issue 29: the aggregator
+/// resumes from a snapshot instead of replaying every scan): its maps as points in the common
+/// frame (bounded by the area covered) and its counts. Its last pose and odometry are the
+/// track's.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ResumePoint {
+    /// The map the front end matches against (other robots' scans and its own).
+    pub front_points: Vec<WeightedPoint>,
+    /// Its own scans' points at their final poses (a pose graph's revisits close against them;
+    /// empty for a localiser without a back end).
+    pub own_points: Vec<WeightedPoint>,
+    /// The front end's outcomes so far.
+    pub counts: MatchCounts,
+    /// The back end's so far.
+    pub closures: crate::ClosureCounts,
+}
+
 /// Localises one robot's scans by matching each against the map of its earlier scans.
 #[derive(Debug)]
 pub struct ScanLocaliser {
@@ -90,6 +107,27 @@ impl ScanLocaliser {
         let config = self.matcher.config;
         self.matcher = reference.clone();
         self.matcher.config = config;
+        self
+    }
+
+    /// Where it stands ([`ResumePoint`]: its map's points and its counts).
+    pub fn resume_point(&self) -> ResumePoint {
+        ResumePoint {
+            front_points: self.matcher.mean_points(),
+            counts: self.counts,
+            ..ResumePoint::default()
+        }
+    }
+
+    /// Goes on from `point` (this localiser's settings stay): its map holds the point's map,
+    /// its last scan sat at `last_pose` where the odometry said `last_odometry`.
+    pub fn resumed(mut self, point: &ResumePoint, last_pose: Pose2, last_odometry: Pose2) -> Self {
+        self.matcher.add(&Pose2::new(0.0, 0.0, 0.0), &point.front_points);
+        self.last = Some((last_pose, last_odometry));
+        if let Some(fusion) = self.fusion.as_mut() {
+            fusion.filter = Some(PoseFilter::at(last_pose));
+        }
+        self.counts = point.counts;
         self
     }
 

@@ -35,6 +35,21 @@ impl<T: Copy + PartialEq> Raster<T> {
         }
     }
 
+    /// A raster of `size` (width, height) cells of `cell_m` whose cell (0, 0) has its lower-left
+    /// corner at `origin`; `cells` must hold width × height values (the caller checks).
+    pub(crate) fn from_cells(cell_m: f64, origin: (f64, f64), size: (usize, usize), cells: Vec<T>, fill: T) -> Self {
+        debug_assert_eq!(cells.len(), size.0 * size.1);
+        Self {
+            cell_m,
+            origin_x_m: origin.0,
+            origin_y_m: origin.1,
+            width: size.0,
+            height: size.1,
+            cells,
+            fill,
+        }
+    }
+
     /// A raster with the same geometry as `other`, filled with `fill`.
     pub fn like<U>(other: &Raster<U>, fill: T) -> Self {
         Self {

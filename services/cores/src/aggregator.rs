@@ -521,4 +521,5 @@ pub fn quantile(values: &[u64], q: f64) -> u64 {
 }
 
 mod redrawing;
+pub mod snapshot;
 mod tiles;

@@ -179,7 +179,7 @@ pub(crate) fn lap_truth() -> Vec<Pose2> {
 }
 
 /// `laps` laps of [`lap_truth`]'s rectangle.
-fn laps_truth(laps: usize) -> Vec<Pose2> {
+pub(crate) fn laps_truth(laps: usize) -> Vec<Pose2> {
     let corners: [(f64, f64); 4] = [(1.5, 1.2), (8.5, 1.2), (8.5, 4.8), (1.5, 4.8)];
     let mut truth = Vec::new();
     for _lap in 0..laps {

@@ -37,6 +37,8 @@ mod aggregator_tests;
 #[cfg(test)]
 mod merge_pipeline_tests;
 #[cfg(test)]
+mod snapshot_tests;
+#[cfg(test)]
 mod tests;
 #[cfg(test)]
 mod trainer_tests;

@@ -149,6 +149,12 @@ impl<T> MergePipeline<T> {
         self.in_flight.is_empty().then_some(&mut self.state)
     }
 
+    /// The state as a snapshot, once nothing is being matched (`None` while a scan is: drain
+    /// first).
+    pub fn snapshot(&self) -> Option<crate::aggregator::snapshot::AggregatorSnapshot> {
+        self.in_flight.is_empty().then(|| self.state.snapshot())
+    }
+
     /// The merged map's tiles changed since the last call (and forgets them).
     pub fn take_dirty_tiles(&mut self) -> Vec<proto::MapTile> {
         self.state.take_dirty_tiles()

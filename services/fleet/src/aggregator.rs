@@ -9,7 +9,7 @@ use crate::Shutdown;
 pub use crate::aggregator_report::{AggregatorReport, LatencyMs, RobotError, RobotMerge};
 use crate::merge_log::{MergeLog, MergeRow};
 use crate::report_dir::{ReportDir, StatusTicker};
-use crate::scan_log::ScanLog;
+use crate::state_store::StateStore;
 use anyhow::{Context, Result};
 use proto::{MapSnapshot, MapUpdate, RangeScan, keys};
 use service_cores::{AggregatorState, MergePipeline, Outcome};
@@ -73,8 +73,8 @@ struct Aggregator {
     stats: DecodeStats,
     update_seq: u64,
     refusal_log: transport::log_limit::LogLimiter,
-    /// Every merged scan, for a restart (`scan_log`).
-    log: Option<ScanLog>,
+    /// Every merged scan and the snapshots, for a restart (`state_store`).
+    store: Option<StateStore>,
     /// Per robot: (published → merged, received → merged) of live scans with timing, ns.
     stages_ns: BTreeMap<String, (Vec<u64>, Vec<u64>)>,
     /// The periodic map write running beside the merging, if any; it gives its job back.
@@ -99,33 +99,58 @@ impl Aggregator {
         &self.config.config.fleet.name
     }
 
-    /// Replays the scan log of an earlier instance (a restart) and keeps appending to it.
+    /// Restores the state an earlier instance left (a restart): its newest snapshot, then the
+    /// scans logged after it; and keeps appending to the log.
     fn recover(&mut self) -> Result<()> {
         let dir = self.config.out_dir.join(STATE_DIR);
         let started = Instant::now();
-        let (log, recovered) = ScanLog::open(&dir)?;
+        let every = u64::from(self.config.config.fleet.compact_every_scans);
         let state = self
             .merging
             .state_mut()
-            .ok_or_else(|| anyhow::anyhow!("the scan log is replayed before any scan is taken"))?;
-        for scan in &recovered.scans {
+            .ok_or_else(|| anyhow::anyhow!("the state is restored before any scan is taken"))?;
+        let (store, restored) = StateStore::open(&dir, every, state)?;
+        self.report.scans_merged += restored.from_snapshot;
+        for scan in &restored.log.scans {
             match state.merge_replayed(scan, crate::now_ns()) {
                 Ok(_) => self.report.scans_merged += 1,
                 Err(e) => tracing::warn!(error = %e, "scan log: a logged scan was refused on replay"),
             }
         }
-        self.report.replayed_from_log = recovered.scans.len() as u64;
-        self.report.log_cut_bytes = recovered.cut_bytes;
-        self.report.log_quarantined_bytes = recovered.quarantined_bytes();
-        if !recovered.scans.is_empty() {
+        self.report.restored_from_snapshot = restored.from_snapshot;
+        self.report.snapshots_quarantined = restored.snapshots_quarantined;
+        self.report.replayed_from_log = restored.log.scans.len() as u64;
+        self.report.log_cut_bytes = restored.log.cut_bytes;
+        self.report.log_quarantined_bytes = restored.log.quarantined_bytes();
+        if restored.from_snapshot > 0 || !restored.log.scans.is_empty() {
             self.report.replay_ms = started.elapsed().as_millis() as u64;
             tracing::info!(
-                scans = recovered.scans.len(),
+                from_snapshot = restored.from_snapshot,
+                replayed = restored.log.scans.len(),
                 ms = self.report.replay_ms,
-                "restarted: the scan log replayed"
+                "restarted: the snapshot restored and the scan log after it replayed"
             );
         }
-        self.log = Some(log);
+        self.store = Some(store);
+        Ok(())
+    }
+
+    /// Compacts the log into a snapshot when enough scans were merged since the last: the
+    /// scans being matched are merged first (a snapshot holds every robot's localiser), then
+    /// the snapshot is written beside the merging.
+    fn compact_if_due(&mut self) -> Result<()> {
+        if !self.store.as_ref().is_some_and(StateStore::compaction_due) {
+            return Ok(());
+        }
+        let outcomes = self.merging.drain()?;
+        self.on_outcomes(outcomes);
+        let (Some(store), Some(snapshot)) = (self.store.as_mut(), self.merging.snapshot()) else {
+            return Ok(());
+        };
+        if let Err(e) = store.compact(snapshot) {
+            store.compaction_errors += 1;
+            tracing::error!(error = %format!("{e:#}"), "snapshot: cannot start the next log segment (the log keeps every scan)");
+        }
         Ok(())
     }
 
@@ -165,8 +190,8 @@ impl Aggregator {
                 received.push(now.saturating_sub(t.received_ns));
             }
         }
-        if let Some(log) = &mut self.log
-            && let Err(e) = log.append(scan)
+        if let Some(store) = &mut self.store
+            && let Err(e) = store.append(scan)
         {
             tracing::error!(error = %format!("{e:#}"), "scan log: cannot append (a restart would lose this scan)");
             self.report.log_errors += 1;
@@ -369,6 +394,11 @@ impl Aggregator {
 
     fn refresh_counts(&mut self) {
         self.report.decode_rejected = self.stats.rejected();
+        if let Some(store) = &self.store {
+            self.report.compactions = store.compactions;
+            self.report.compaction_errors = store.compaction_errors;
+            self.report.snapshot_bytes = store.snapshot_bytes;
+        }
         (self.report.rss_bytes, self.report.peak_rss_bytes) = crate::process_rss_bytes();
         self.report.merged_by_robot = self
             .merging
@@ -482,7 +512,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         stats: DecodeStats::default(),
         update_seq: 0,
         refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
-        log: None,
+        store: None,
         stages_ns: BTreeMap::new(),
         map_writer: None,
         spare_map_job: None,
@@ -535,17 +565,18 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
             agg.write_maps_beside()?;
             last_write = Instant::now();
         }
+        agg.compact_if_due()?;
         agg.refresh_counts();
-        if let Some(log) = &mut agg.log {
-            log.sync_if_due()?;
+        if let Some(store) = &mut agg.store {
+            store.sync_if_due()?;
         }
         status.tick(&agg.config.report, &agg.report);
         if shutdown.is_set() && last_scan.elapsed() >= agg.config.drain_quiet {
             break;
         }
     }
-    if let Some(log) = &mut agg.log {
-        log.sync()?;
+    if let Some(store) = &mut agg.store {
+        store.sync()?;
     }
     if let Some(merges) = &mut agg.merges
         && let Err(e) = merges.flush()

@@ -73,9 +73,24 @@ pub struct AggregatorReport {
     /// Scans replayed from the scan log at start (an earlier instance's).
     #[serde(default)]
     pub replayed_from_log: u64,
-    /// Milliseconds the replay took.
+    /// Milliseconds the restart took: restoring the snapshot and replaying the log after it.
     #[serde(default)]
     pub replay_ms: u64,
+    /// Scans restored from a snapshot at start (issue 29: the log compacted).
+    #[serde(default)]
+    pub restored_from_snapshot: u64,
+    /// Snapshots that could not be used at start (moved aside; an older one was used).
+    #[serde(default)]
+    pub snapshots_quarantined: u64,
+    /// Snapshots written (each lets the log segments before it go).
+    #[serde(default)]
+    pub compactions: u64,
+    /// Snapshots that could not be written (the log kept every scan).
+    #[serde(default)]
+    pub compaction_errors: u64,
+    /// The last snapshot's size, bytes.
+    #[serde(default)]
+    pub snapshot_bytes: u64,
     /// Bytes of a torn log tail cut at start.
     #[serde(default)]
     pub log_cut_bytes: u64,

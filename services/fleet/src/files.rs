@@ -47,6 +47,11 @@ pub fn write_durable(path: &Path, bytes: &[u8], mode: u32) -> std::io::Result<()
         f.sync_all()?;
     }
     std::fs::rename(&tmp, path)?;
+    sync_dir(dir)
+}
+
+/// Fsyncs a folder (a file created, renamed or removed in it survives a power cut).
+pub fn sync_dir(dir: &Path) -> std::io::Result<()> {
     std::fs::File::open(dir)?.sync_all()
 }
 

@@ -35,6 +35,7 @@ mod security_tests;
 pub mod seq_window;
 pub mod sim;
 pub mod stages;
+pub mod state_store;
 pub mod summary;
 pub mod supervisor;
 pub mod supervisor_child;

@@ -14,16 +14,18 @@
 //! last second of records. Those scans are then still in the publishers' caches
 //! (`transport::reliable`) unless the publishers restarted too.
 //!
-//! The log is the only snapshot: replaying it re-runs the localisation (a few ms per scan,
-//! measured in BENCHMARKS.md), which gives the same map without a second format to keep in step
-//! with `AggregatorState`. It grows by one scan (≈ 3 KB) per merge.
+//! Segments (issue 29): the log is a series of files `scans-<g>.log`. Every
+//! `[fleet] compact_every_scans` the aggregator starts the next segment and writes a snapshot
+//! of its state that covers every segment before it (`state_store`); segments the snapshots
+//! cover are removed. A restart restores the snapshot and replays the segments after it
+//! through the localisation (a few ms per scan): replay time and disk stay bounded.
 
 use crate::periodic_sync::PeriodicSync;
 pub use crate::periodic_sync::SYNC_PERIOD;
 use anyhow::{Context, Result};
 use proto::RangeScan;
 use std::fs::{File, OpenOptions};
-use std::io::{Read, Seek, SeekFrom, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 const HEADER_BYTES: usize = 12;
@@ -33,6 +35,9 @@ const HEADER_BYTES: usize = 12;
 pub struct ScanLog {
     file: File,
     path: PathBuf,
+    dir: PathBuf,
+    /// The number of the segment being written.
+    segment: u64,
     syncing: PeriodicSync,
     /// Records appended by this process.
     pub appended: u64,
@@ -77,59 +82,61 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 }
 
 impl ScanLog {
-    /// Opens (or creates) `dir/scans.log`, reads every whole record and cuts a torn tail.
-    pub fn open(dir: &Path) -> Result<(Self, Recovered)> {
+    /// Opens the log in `dir`: reads every whole record of the segments from `from_segment` on
+    /// (those before are covered by the snapshot in use, `state_store`), moving corrupt spans
+    /// aside and cutting torn tails, and starts a new segment for appends.
+    pub fn open(dir: &Path, from_segment: u64) -> Result<(Self, Recovered)> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let path = dir.join("scans.log");
-        let mut file = OpenOptions::new()
-            .read(true)
+        let legacy = dir.join("scans.log");
+        if legacy.exists() {
+            // One file before issue 29's segments: it is segment 0.
+            std::fs::rename(&legacy, segment_path(dir, 0)).with_context(|| format!("renaming {}", legacy.display()))?;
+        }
+        let segments = segments(dir)?;
+        let mut recovered = Recovered::default();
+        for &g in segments.iter().filter(|&&g| g >= from_segment) {
+            let part = recover_segment(dir, &segment_path(dir, g))?;
+            recovered.scans.extend(part.scans);
+            recovered.cut_bytes += part.cut_bytes;
+            recovered.quarantined.extend(part.quarantined);
+        }
+        let segment = segments.last().map_or(from_segment, |&g| g.max(from_segment)) + 1;
+        let log = Self::create(dir, segment)?;
+        Ok((log, recovered))
+    }
+
+    fn create(dir: &Path, segment: u64) -> Result<Self> {
+        let path = segment_path(dir, segment);
+        let file = OpenOptions::new()
             .create(true)
             .append(true)
             .open(&path)
             .with_context(|| format!("opening {}", path.display()))?;
-        let mut bytes = Vec::new();
-        file.read_to_end(&mut bytes)
-            .with_context(|| format!("reading {}", path.display()))?;
-        let (recovered, good_len) = parse(&bytes);
-        if !recovered.quarantined.is_empty() {
-            let aside = dir.join("scans.quarantine");
-            tracing::error!(
-                path = %path.display(),
-                quarantine = %aside.display(),
-                spans = recovered.quarantined.len(),
-                bytes = recovered.quarantined_bytes(),
-                kept = recovered.scans.len(),
-                "scan log: corrupt records in the middle moved aside; the good ones after them are kept"
-            );
-            quarantine(&aside, &recovered.quarantined)?;
-            let mut whole = Vec::new();
-            for scan in &recovered.scans {
-                whole.extend_from_slice(&record_of(scan)?);
-            }
-            crate::files::write_durable(&path, &whole, 0o644)
-                .with_context(|| format!("rewriting {}", path.display()))?;
-            file = OpenOptions::new()
-                .read(true)
-                .append(true)
-                .open(&path)
-                .with_context(|| format!("reopening {}", path.display()))?;
-        } else if good_len < bytes.len() {
-            tracing::warn!(
-                path = %path.display(),
-                cut_bytes = bytes.len() - good_len,
-                "scan log: cutting a torn or corrupt tail"
-            );
-            file.set_len(good_len as u64)
-                .with_context(|| format!("truncating {}", path.display()))?;
-            file.seek(SeekFrom::End(0))?;
-        }
-        let log = Self {
+        Ok(Self {
             file,
             path,
+            dir: dir.to_owned(),
+            segment,
             syncing: PeriodicSync::new(),
             appended: 0,
-        };
-        Ok((log, recovered))
+        })
+    }
+
+    /// Syncs the segment being written and starts the next; returns its number. A snapshot of
+    /// the state taken now (before the next append) covers every segment before it.
+    pub fn rotate(&mut self) -> Result<u64> {
+        self.sync()?;
+        let next = Self::create(&self.dir, self.segment + 1)?;
+        crate::files::sync_dir(&self.dir).with_context(|| format!("syncing {}", self.dir.display()))?;
+        let appended = self.appended;
+        *self = next;
+        self.appended = appended;
+        Ok(self.segment)
+    }
+
+    /// The segment being written.
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 
     /// Appends one merged scan (one `write`; synced by [`ScanLog::sync_if_due`]).
@@ -152,6 +159,78 @@ impl ScanLog {
     pub fn sync(&mut self) -> Result<()> {
         self.syncing.sync(&self.file, &self.path)
     }
+}
+
+/// Segment `g` of the log in `dir`.
+pub fn segment_path(dir: &Path, g: u64) -> PathBuf {
+    dir.join(format!("scans-{g:010}.log"))
+}
+
+/// The log's segment numbers in `dir`, ascending.
+pub fn segments(dir: &Path) -> Result<Vec<u64>> {
+    let mut found = numbered_files(dir, "scans-", ".log")?;
+    found.sort_unstable();
+    Ok(found)
+}
+
+/// The numbers `n` of the files `<prefix><n><suffix>` in `dir`.
+pub(crate) fn numbered_files(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<u64>> {
+    let entries = std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))?;
+    let mut found = Vec::new();
+    for entry in entries {
+        let name = entry.with_context(|| format!("listing {}", dir.display()))?.file_name();
+        let number = (name.to_str()).and_then(|n| n.strip_prefix(prefix)?.strip_suffix(suffix)?.parse::<u64>().ok());
+        found.extend(number);
+    }
+    Ok(found)
+}
+
+/// Removes the segments before `g` (a snapshot covers them); returns how many.
+pub fn remove_segments_below(dir: &Path, g: u64) -> Result<usize> {
+    let old: Vec<u64> = segments(dir)?.into_iter().filter(|&s| s < g).collect();
+    for &s in &old {
+        let path = segment_path(dir, s);
+        std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+    }
+    Ok(old.len())
+}
+
+/// Reads one segment's whole records; a corrupt span in the middle is moved aside (the
+/// segment rewritten without it), a torn tail cut.
+fn recover_segment(dir: &Path, path: &Path) -> Result<Recovered> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let (recovered, good_len) = parse(&bytes);
+    if !recovered.quarantined.is_empty() {
+        let aside = dir.join("scans.quarantine");
+        tracing::error!(
+            path = %path.display(),
+            quarantine = %aside.display(),
+            spans = recovered.quarantined.len(),
+            bytes = recovered.quarantined_bytes(),
+            kept = recovered.scans.len(),
+            "scan log: corrupt records in the middle moved aside; the good ones after them are kept"
+        );
+        quarantine(&aside, &recovered.quarantined)?;
+        let mut whole = Vec::new();
+        for scan in &recovered.scans {
+            whole.extend_from_slice(&record_of(scan)?);
+        }
+        crate::files::write_durable(path, &whole, 0o644).with_context(|| format!("rewriting {}", path.display()))?;
+    } else if good_len < bytes.len() {
+        tracing::warn!(
+            path = %path.display(),
+            cut_bytes = bytes.len() - good_len,
+            "scan log: cutting a torn or corrupt tail"
+        );
+        let file = OpenOptions::new()
+            .write(true)
+            .open(path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        file.set_len(good_len as u64)
+            .with_context(|| format!("truncating {}", path.display()))?;
+        file.sync_all().with_context(|| format!("syncing {}", path.display()))?;
+    }
+    Ok(recovered)
 }
 
 /// One record: length, checksum, the encoded scan (also the robots' outbox format, `outbox`).
@@ -239,15 +318,15 @@ mod tests {
     #[test]
     fn scans_come_back_in_order_and_a_torn_tail_is_cut_not_fatal() {
         let dir = std::env::temp_dir().join(format!("omr-scanlog-{}-{}", std::process::id(), crate::now_ns()));
-        let (mut log, recovered) = ScanLog::open(&dir).expect("open");
+        let (mut log, recovered) = ScanLog::open(&dir, 0).expect("open");
         assert!(recovered.scans.is_empty());
+        let path = log.path().to_owned();
         for seq in 0..5 {
             log.append(&scan(seq)).expect("append");
         }
         log.sync().expect("sync");
         drop(log);
         // A kill in the middle of the sixth record.
-        let path = dir.join("scans.log");
         let mut torn = std::fs::read(&path).expect("read");
         let whole = torn.len();
         let mut record = Vec::new();
@@ -257,7 +336,7 @@ mod tests {
         record.extend_from_slice(&body[..body.len() / 2]);
         torn.extend_from_slice(&record);
         std::fs::write(&path, &torn).expect("write");
-        let (mut log, recovered) = ScanLog::open(&dir).expect("reopen");
+        let (mut log, recovered) = ScanLog::open(&dir, 0).expect("reopen");
         let seqs: Vec<u64> = recovered.scans.iter().map(|s| s.seq).collect();
         assert_eq!(seqs, vec![0, 1, 2, 3, 4]);
         assert_eq!(
@@ -267,7 +346,7 @@ mod tests {
         );
         log.append(&scan(5)).expect("append after the cut");
         drop(log);
-        let (_, recovered) = ScanLog::open(&dir).expect("reopen");
+        let (_, recovered) = ScanLog::open(&dir, 0).expect("reopen");
         assert_eq!(recovered.scans.len(), 6);
         assert_eq!(recovered.scans[5], scan(5));
         // A flipped byte in the first record: it is moved aside, the five after it are kept
@@ -276,7 +355,7 @@ mod tests {
         let first_len = record_of(&scan(0)).expect("record").len();
         bytes[HEADER_BYTES + 3] ^= 0x40;
         std::fs::write(&path, &bytes).expect("write");
-        let (mut log, recovered) = ScanLog::open(&dir).expect("reopen");
+        let (mut log, recovered) = ScanLog::open(&dir, 0).expect("reopen");
         let seqs: Vec<u64> = recovered.scans.iter().map(|s| s.seq).collect();
         assert_eq!(seqs, vec![1, 2, 3, 4, 5]);
         assert_eq!(recovered.quarantined_bytes() as usize, first_len);
@@ -284,7 +363,7 @@ mod tests {
         assert_eq!(aside.len(), first_len, "the bad record, as found");
         log.append(&scan(6)).expect("append after the quarantine");
         drop(log);
-        let (_, recovered) = ScanLog::open(&dir).expect("reopen");
+        let (_, recovered) = ScanLog::open(&dir, 0).expect("reopen");
         let seqs: Vec<u64> = recovered.scans.iter().map(|s| s.seq).collect();
         assert_eq!(seqs, vec![1, 2, 3, 4, 5, 6], "the rewritten log takes appends");
         assert!(recovered.quarantined.is_empty());

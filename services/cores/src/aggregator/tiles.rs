@@ -12,6 +12,25 @@ impl AggregatorState {
         self.dirty = dirty;
     }
 
+    /// Marks every tile of the merged map's extent changed (a restored map is published whole).
+    pub(super) fn mark_all_dirty(&mut self) {
+        let (w, h, x0, y0) = self.merged.extent();
+        if w == 0 || h == 0 {
+            return;
+        }
+        let cell = self.grid_config.resolution_m * TILE_CELLS as f64;
+        let tile = |v: f64| (v / cell).floor() as i64;
+        let (x1, y1) = (
+            x0 + w as f64 * self.grid_config.resolution_m,
+            y0 + h as f64 * self.grid_config.resolution_m,
+        );
+        for ty in tile(y0)..=tile(y1) {
+            for tx in tile(x0)..=tile(x1) {
+                self.dirty.insert((tx, ty));
+            }
+        }
+    }
+
     /// Adds the tiles a scan from each of `poses` can change to `tiles`.
     pub(super) fn tiles_near(&self, poses: &[Pose2], tiles: &mut BTreeSet<(i64, i64)>) {
         let r = self.reach_m + 0.5;

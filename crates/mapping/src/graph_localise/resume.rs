@@ -1,0 +1,66 @@
+//! A pose-graph localiser that goes on from where an earlier one stood (issue 29: a restarted
+//! aggregator resumes from a snapshot instead of replaying every scan). Everything before the
+//! resume is frozen: the earlier scans' points are its frozen map (revisits close against it
+//! from the fixed world node), its trajectory marks where frozen submaps were, and the first
+//! submap after the resume is anchored where the front end placed its first scan.
+
+use super::GraphLocaliser;
+use crate::GraphConfig;
+use crate::localise::{ResumePoint, ScanLocaliser};
+use crate::matcher::{MatcherConfig, ScanMatcher};
+use crate::pose_filter::OdometryNoise;
+use pose::Pose2;
+use std::sync::Arc;
+
+/// Where a robot stood when its localiser's state was taken.
+#[derive(Debug, Clone, Copy)]
+pub struct LastScan {
+    /// The last scan's estimated pose (common frame).
+    pub pose: Pose2,
+    /// Its odometry pose.
+    pub odometry: Pose2,
+}
+
+impl GraphLocaliser {
+    /// Where it stands: the front end's map and its own scans' points at their current poses
+    /// (the frozen map and the live scans), with the counts.
+    pub fn resume_point(&self) -> ResumePoint {
+        let mut own = (self.frozen_map.as_deref().cloned()).unwrap_or_else(|| ScanMatcher::new(self.closure_config()));
+        for scan in &self.scans {
+            own.add(&scan.pose, &scan.points);
+        }
+        ResumePoint {
+            own_points: own.mean_points(),
+            closures: self.closures,
+            ..self.front.resume_point()
+        }
+    }
+
+    /// A localiser that goes on from `point` after `last`; `trajectory` is every earlier scan's
+    /// pose (one frozen submap origin per `submap_scans` of them: where a new submap is a
+    /// revisit of the frozen part).
+    pub fn resumed(
+        front_config: MatcherConfig,
+        noise: OdometryNoise,
+        config: GraphConfig,
+        point: &ResumePoint,
+        last: LastScan,
+        trajectory: &[Pose2],
+    ) -> Self {
+        let mut localiser = Self::new(front_config, noise, config, None, None);
+        localiser.front = ScanLocaliser::fusing(front_config, noise, None).resumed(point, last.pose, last.odometry);
+        if !point.own_points.is_empty() {
+            let mut map = ScanMatcher::new(localiser.closure_config());
+            map.add(&Pose2::new(0.0, 0.0, 0.0), &point.own_points);
+            localiser.frozen_map = Some(Arc::new(map));
+            localiser.frozen_points = Arc::new(point.own_points.clone());
+        }
+        for pose in trajectory.iter().step_by(config.submap_scans.max(1)) {
+            let cell = localiser.frozen_cell(pose);
+            localiser.frozen_cells.insert(cell);
+        }
+        localiser.frozen_scans = trajectory.len();
+        localiser.closures = point.closures;
+        localiser
+    }
+}

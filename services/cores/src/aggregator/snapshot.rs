@@ -1,0 +1,265 @@
+//! The aggregator's state as a snapshot (issue 29: the scan log compacted, so that a restart
+//! replays a bounded tail instead of the whole shift). A snapshot holds the maps, the laser
+//! robots' reference as points, and per robot its map, its per-scan records (pose, frame,
+//! stamp, latency, cost) and where its localiser stood ([`ResumePoint`]). Restored, every scan
+//! in it is frozen (the frozen base is the snapshot's maps): a closure found after a restart
+//! no longer moves the scans before it, which is the price of a bounded replay.
+
+use super::{AggregatorState, Track};
+use crate::localise_step::Localiser;
+use crate::redraw::Drawn;
+use config::Localisation;
+use mapping::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
+use mapping::{GraphLocaliser, GridParts, GridPartsError, LastScan, OccupancyGrid, ResumePoint, ScanLocaliser};
+use pose::Pose2;
+use proto::SensorKind;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+/// One robot in a snapshot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackSnapshot {
+    /// Its sensor.
+    pub sensor: SensorKind,
+    /// Its own map.
+    pub grid: GridParts,
+    /// Estimated pose per merged scan.
+    pub estimate: Vec<Pose2>,
+    /// Frame sequence number per merged scan.
+    pub frame_seqs: Vec<u64>,
+    /// Frame stamp per merged scan, nanoseconds.
+    pub stamps_ns: Vec<u64>,
+    /// The odometry pose and stamp (ns) of the last merged scan.
+    pub last_odometry: Option<(Pose2, u64)>,
+    /// Scans merged.
+    pub merged: u64,
+    /// Stamp-to-merge latency per live merge, nanoseconds.
+    pub latencies_ns: Vec<u64>,
+    /// Merge cost per live merge, nanoseconds.
+    pub merge_cost_ns: Vec<u64>,
+    /// Where its localiser stood (`None`: it has none).
+    pub localiser: Option<ResumePoint>,
+}
+
+/// Everything merged, as a snapshot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AggregatorSnapshot {
+    /// The merged map.
+    pub merged: GridParts,
+    /// The laser robots' scans as points in the common frame (what robots match against).
+    pub laser_reference: Vec<WeightedPoint>,
+    /// Per robot.
+    pub tracks: BTreeMap<String, TrackSnapshot>,
+}
+
+impl AggregatorSnapshot {
+    /// Scans it holds over all robots.
+    pub fn scans(&self) -> u64 {
+        self.tracks.values().map(|t| t.merged).sum()
+    }
+}
+
+/// Why a snapshot cannot be restored.
+#[derive(Debug, thiserror::Error)]
+pub enum SnapshotError {
+    /// Restoring is for a fresh state only.
+    #[error("snapshot: the state already holds {0} merged scans (restore into a fresh one)")]
+    NotFresh(u64),
+    /// A robot's records disagree or are not plausible.
+    #[error("snapshot: robot '{robot}': {why}")]
+    Track {
+        /// The robot.
+        robot: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// A map is not a grid.
+    #[error("snapshot: {map}: {error}")]
+    Grid {
+        /// Which map.
+        map: String,
+        /// What is wrong.
+        error: GridPartsError,
+    },
+}
+
+fn check_track(robot: &str, t: &TrackSnapshot) -> Result<(), SnapshotError> {
+    let bad = |why: String| {
+        Err(SnapshotError::Track {
+            robot: robot.to_owned(),
+            why,
+        })
+    };
+    if let Err(why) = proto::keys::check_id(robot) {
+        return bad(why);
+    }
+    let n = t.estimate.len();
+    if t.frame_seqs.len() != n || t.stamps_ns.len() != n || t.merged != n as u64 {
+        return bad(format!(
+            "{} merged, {n} poses, {} frames, {} stamps",
+            t.merged,
+            t.frame_seqs.len(),
+            t.stamps_ns.len()
+        ));
+    }
+    if t.latencies_ns.len() > n || t.merge_cost_ns.len() > n {
+        return bad("more latencies or costs than scans".into());
+    }
+    if let Some(i) = t.estimate.iter().position(|p| !p.is_finite()) {
+        return bad(format!("pose {i} is not finite"));
+    }
+    if t.last_odometry.is_some_and(|(p, _)| !p.is_finite()) || (n > 0) != t.last_odometry.is_some() {
+        return bad("its last odometry is missing or not finite".into());
+    }
+    let points = t
+        .localiser
+        .iter()
+        .flat_map(|l| l.front_points.iter().chain(&l.own_points));
+    if points
+        .into_iter()
+        .any(|p| !(p.x_m.is_finite() && p.y_m.is_finite() && p.weight.is_finite()))
+    {
+        return bad("a localiser map point is not finite".into());
+    }
+    Ok(())
+}
+
+fn grid_of(map: &str, parts: GridParts) -> Result<OccupancyGrid, SnapshotError> {
+    OccupancyGrid::from_parts(parts).map_err(|error| SnapshotError::Grid {
+        map: map.to_owned(),
+        error,
+    })
+}
+
+impl AggregatorState {
+    /// The state as a snapshot. Take it when no localiser is out on a merging thread
+    /// ([`crate::MergePipeline::snapshot`]): a robot whose localiser is out is snapshot without
+    /// one and starts matching afresh after a restore.
+    pub fn snapshot(&self) -> AggregatorSnapshot {
+        let tracks = (self.tracks.iter())
+            .map(|(id, t)| {
+                let localiser = t.localiser.as_ref().map(|l| match l {
+                    Localiser::Step(l) => l.resume_point(),
+                    Localiser::Graph(l) => l.resume_point(),
+                });
+                let track = TrackSnapshot {
+                    sensor: t.sensor,
+                    grid: t.grid.to_parts(),
+                    estimate: t.estimate.clone(),
+                    frame_seqs: t.frame_seqs.clone(),
+                    stamps_ns: t.stamps_ns.clone(),
+                    last_odometry: t.last_odometry,
+                    merged: t.merged,
+                    latencies_ns: t.latencies_ns.clone(),
+                    merge_cost_ns: t.merge_cost_ns.clone(),
+                    localiser,
+                };
+                (id.clone(), track)
+            })
+            .collect();
+        AggregatorSnapshot {
+            merged: self.merged.to_parts(),
+            laser_reference: self.laser_reference.build_now().mean_points(),
+            tracks,
+        }
+    }
+
+    /// Goes on from `snapshot` (into a fresh state; this state's configuration stays, the
+    /// localisers are rebuilt for it). Every scan in the snapshot is frozen; all map tiles are
+    /// dirty (a restarted aggregator publishes its whole map).
+    pub fn restore(&mut self, snapshot: AggregatorSnapshot) -> Result<(), SnapshotError> {
+        let held = self.scans_merged();
+        if held > 0 {
+            return Err(SnapshotError::NotFresh(held));
+        }
+        for (robot, track) in &snapshot.tracks {
+            check_track(robot, track)?;
+        }
+        // Every grid checked before anything here changes: a refused snapshot leaves the state
+        // fresh (the caller may try an older one).
+        let merged = grid_of("the merged map", snapshot.merged)?;
+        let mut grids = BTreeMap::new();
+        for (robot, t) in &snapshot.tracks {
+            grids.insert(
+                robot.clone(),
+                grid_of(&format!("robot '{robot}''s map"), t.grid.clone())?,
+            );
+        }
+        let mut reference = ScanMatcher::new(MatcherConfig::default());
+        reference.add(&Pose2::new(0.0, 0.0, 0.0), &snapshot.laser_reference);
+        self.laser_reference = mapping::SharedReference::new(reference);
+        let mut tracks = BTreeMap::new();
+        for ((robot, t), grid) in snapshot.tracks.into_iter().zip(grids.into_values()) {
+            let localiser = match (&t.localiser, t.estimate.last(), t.last_odometry) {
+                (Some(point), Some(&pose), Some((odometry, _))) => {
+                    let last = LastScan { pose, odometry };
+                    self.resumed_localiser(&robot, t.sensor, point, last, &t.estimate)
+                }
+                _ => self.new_track(&robot, t.sensor).localiser,
+            };
+            let n = t.estimate.len();
+            let track = Track {
+                sensor: t.sensor,
+                grid,
+                localises: localiser.is_some(),
+                localiser,
+                beams: Vec::new(),
+                beams_from: n,
+                frozen_scans: n,
+                closure_job: None,
+                pending_reference: Vec::new(),
+                estimate: t.estimate,
+                frame_seqs: t.frame_seqs,
+                stamps_ns: t.stamps_ns,
+                last_odometry: t.last_odometry,
+                merged: t.merged,
+                latencies_ns: t.latencies_ns,
+                merge_cost_ns: t.merge_cost_ns,
+            };
+            tracks.insert(robot, track);
+        }
+        let robots = (tracks.iter())
+            .map(|(id, t)| (id.clone(), (t.grid.clone(), t.estimate.len())))
+            .collect();
+        self.frozen = Arc::new(Drawn {
+            merged: merged.clone(),
+            robots,
+            caught_up: false,
+        });
+        self.merged = merged;
+        self.tracks = tracks;
+        self.mark_all_dirty();
+        Ok(())
+    }
+
+    /// A robot's localiser going on from `point` after `last` (`trajectory`: its poses so far).
+    fn resumed_localiser(
+        &self,
+        robot: &str,
+        sensor: SensorKind,
+        point: &ResumePoint,
+        last: LastScan,
+        trajectory: &[Pose2],
+    ) -> Option<Localiser> {
+        let noise = self.odometry_noise.get(robot).copied().unwrap_or_default();
+        let fused = MatcherConfig::fusing(super::range_sensor(sensor));
+        match self.localisation {
+            Localisation::ScanMatching => Some(Localiser::Step(Box::new(
+                ScanLocaliser::new(self.matcher_config, None).resumed(point, last.pose, last.odometry),
+            ))),
+            Localisation::CooperativeScanMatching => Some(Localiser::Step(Box::new(
+                ScanLocaliser::fusing(fused, noise, None).resumed(point, last.pose, last.odometry),
+            ))),
+            Localisation::PoseGraph => Some(Localiser::Graph(Box::new(GraphLocaliser::resumed(
+                fused,
+                noise,
+                self.graph_config,
+                point,
+                last,
+                trajectory,
+            )))),
+            Localisation::GroundTruth | Localisation::Odometry => None,
+        }
+    }
+}

@@ -1,0 +1,135 @@
+//! A restarted aggregator resumes from a snapshot (issue 29): the state before it comes back
+//! exactly, and the scans after it localise and map as well as without the restart.
+
+use crate::AggregatorState;
+use crate::aggregator::snapshot::SnapshotError;
+use crate::aggregator_tests::{lap_scans, laps_truth, scan};
+use config::Localisation;
+use mapping::{CellState, OccupancyGrid};
+use pose::Pose2;
+use proto::{RangeScan, SensorKind};
+
+/// The laser robot t1 maps the room's corner first; then r1 drives four laps.
+fn run() -> (Vec<RangeScan>, Vec<Pose2>) {
+    let mut scans: Vec<RangeScan> = (0..5u32)
+        .map(|k| {
+            let pose = Pose2::new(1.0 + 0.3 * f64::from(k), 1.0, 0.0);
+            scan("t1", SensorKind::Laser, u64::from(k), pose, pose, 19.8)
+        })
+        .collect();
+    let truth = laps_truth(4);
+    scans.extend(lap_scans(&truth));
+    (scans, truth)
+}
+
+fn merge_all(state: &mut AggregatorState, scans: &[RangeScan]) {
+    for scan in scans {
+        state.merge(&scan.robot_id, scan, scan.stamp_ns).expect("merged");
+    }
+    state.settle();
+}
+
+fn cells(grid: &OccupancyGrid) -> Vec<CellState> {
+    let (w, h, _, _) = grid.extent();
+    (0..h as i64)
+        .flat_map(|cy| (0..w as i64).map(move |cx| (cx, cy)))
+        .map(|(cx, cy)| grid.state(cx, cy))
+        .collect()
+}
+
+/// Share of `a`'s known cells that `b` draws the same (same extents).
+fn agreement(a: &OccupancyGrid, b: &OccupancyGrid) -> f64 {
+    assert_eq!(a.extent(), b.extent());
+    let (a, b) = (cells(a), cells(b));
+    let known: Vec<usize> = (0..a.len()).filter(|&i| a[i] != CellState::Unknown).collect();
+    known.iter().filter(|&&i| a[i] == b[i]).count() as f64 / known.len().max(1) as f64
+}
+
+#[test]
+fn a_restored_state_is_the_snapshot_and_goes_on_mapping_as_well_as_without_a_restart() {
+    let (scans, truth) = run();
+    let half = 5 + truth.len() / 2;
+    let mut whole = AggregatorState::new(Localisation::PoseGraph, 3.8);
+    merge_all(&mut whole, &scans);
+
+    let mut before = AggregatorState::new(Localisation::PoseGraph, 3.8);
+    merge_all(&mut before, &scans[..half]);
+    let snapshot = before.snapshot();
+    assert_eq!(snapshot.scans(), half as u64);
+    let mut restored = AggregatorState::new(Localisation::PoseGraph, 3.8);
+    restored.restore(snapshot.clone()).expect("restored");
+    // The state before the snapshot, exactly.
+    assert_eq!(restored.scans_merged(), half as u64);
+    for (id, track) in &before.tracks {
+        let back = &restored.tracks[id];
+        assert_eq!(back.estimate, track.estimate, "{id}'s poses");
+        assert_eq!(back.frame_seqs, track.frame_seqs);
+        assert_eq!(cells(&back.grid), cells(&track.grid), "{id}'s map");
+        assert_eq!(back.match_counts(), track.match_counts());
+        assert_eq!(back.closures(), track.closures());
+    }
+    assert_eq!(cells(&restored.merged), cells(&before.merged), "the merged map");
+    assert!(!restored.take_dirty_tiles().is_empty(), "a restored map is published");
+    // A scan merged before the snapshot is still a resend after it.
+    let resent = &scans[half - 1];
+    let error = restored.merge(&resent.robot_id, resent, resent.stamp_ns);
+    assert!(error.is_err(), "a resend after the restore: {error:?}");
+
+    // The rest, after the restore.
+    let accepted_before = restored.tracks["r1"].closures().accepted;
+    merge_all(&mut restored, &scans[half..]);
+    let r1 = (&whole.tracks["r1"], &restored.tracks["r1"]);
+    assert_eq!(r1.1.estimate.len(), truth.len());
+    let rms = |estimate: &[Pose2]| mapping::trajectory_metrics(estimate, &truth).ate_rmse_m;
+    let (rms_whole, rms_restored) = (rms(&r1.0.estimate), rms(&r1.1.estimate));
+    eprintln!(
+        "r1 RMS: {rms_whole:.3} m without a restart, {rms_restored:.3} m with; closures {:?} / {:?}",
+        r1.0.closures(),
+        r1.1.closures()
+    );
+    assert!(
+        rms_restored <= rms_whole + 0.05 && rms_restored < 0.2,
+        "after the restore r1 localises as well: RMS {rms_restored:.3} m against {rms_whole:.3} m"
+    );
+    assert!(
+        r1.1.closures().accepted > accepted_before,
+        "the resumed back end closes its revisits of the frozen part too"
+    );
+    let same = agreement(&whole.merged, &restored.merged);
+    assert!(
+        same > 0.97,
+        "the merged maps agree on {:.1} % of known cells",
+        100.0 * same
+    );
+}
+
+#[test]
+fn a_snapshot_goes_into_a_fresh_state_only_and_inconsistent_records_are_named() {
+    let (scans, _) = run();
+    let mut state = AggregatorState::new(Localisation::PoseGraph, 3.8);
+    merge_all(&mut state, &scans[..40]);
+    let snapshot = state.snapshot();
+    let e = state.restore(snapshot.clone()).expect_err("not fresh");
+    assert!(matches!(e, SnapshotError::NotFresh(40)), "{e}");
+    let mut short = snapshot.clone();
+    short.tracks.get_mut("r1").expect("r1").frame_seqs.pop();
+    let e = AggregatorState::new(Localisation::PoseGraph, 3.8)
+        .restore(short)
+        .expect_err("a frame missing");
+    assert!(
+        e.to_string().contains("'r1'") && e.to_string().contains("frames"),
+        "{e}"
+    );
+    let mut nan = snapshot.clone();
+    nan.tracks.get_mut("t1").expect("t1").estimate[2].x_m = f64::NAN;
+    let e = AggregatorState::new(Localisation::PoseGraph, 3.8)
+        .restore(nan)
+        .expect_err("a NaN pose");
+    assert!(e.to_string().contains("pose 2"), "{e}");
+    let mut grid = snapshot;
+    grid.merged.log_odds.pop();
+    let e = AggregatorState::new(Localisation::PoseGraph, 3.8)
+        .restore(grid)
+        .expect_err("a short map");
+    assert!(e.to_string().contains("merged map"), "{e}");
+}

@@ -1,0 +1,238 @@
+//! The aggregator's durable state (issue 29): its scan log in segments (`scan_log`) and,
+//! every `[fleet] compact_every_scans` merged scans, a snapshot of its state that covers the
+//! segments before it, so that a restart restores the snapshot and replays only the scans
+//! after it (bounded time, bounded disk) — a database's checkpoint and write-ahead log.
+//!
+//! Snapshot file `snapshot-<g>.bin` (covers segments < g): `OMNS`, format `u32`, body length
+//! `u64`, FNV-1a of the body `u64` (all little-endian), then the body: bincode (serde, standard)
+//! of `service_cores::aggregator::snapshot::AggregatorSnapshot`. Written durably (temporary
+//! file fsynced, renamed, folder fsynced) on a thread beside the merging.
+//!
+//! The newest two snapshots are kept, and the segments after the older one: a snapshot that
+//! cannot be read (a flipped bit, a restore that refuses it) is moved aside
+//! (`.quarantine`, counted) and the one before it is used with the segments after that one.
+
+use crate::scan_log::{self, Recovered, ScanLog};
+use anyhow::{Context, Result};
+use service_cores::AggregatorState;
+use service_cores::aggregator::snapshot::AggregatorSnapshot;
+use std::path::{Path, PathBuf};
+use std::thread::JoinHandle;
+
+const MAGIC: &[u8; 4] = b"OMNS";
+const FORMAT: u32 = 1;
+const HEADER_BYTES: usize = 24;
+
+/// Snapshots kept: the newest and the one before it (a fallback).
+const SNAPSHOTS_KEPT: usize = 2;
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// Bytes of a snapshot in its file format.
+pub fn encode_snapshot(snapshot: &AggregatorSnapshot) -> Result<Vec<u8>> {
+    let body = bincode::serde::encode_to_vec(snapshot, bincode::config::standard()).context("encoding a snapshot")?;
+    let mut bytes = Vec::with_capacity(HEADER_BYTES + body.len());
+    bytes.extend_from_slice(MAGIC);
+    bytes.extend_from_slice(&FORMAT.to_le_bytes());
+    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(&fnv1a(&body).to_le_bytes());
+    bytes.extend_from_slice(&body);
+    Ok(bytes)
+}
+
+/// A snapshot from its file's bytes; the error names what is wrong. The checksum is checked
+/// before the body is decoded (a corrupt length cannot make the decoder allocate).
+pub fn decode_snapshot(bytes: &[u8]) -> Result<AggregatorSnapshot> {
+    let header = bytes
+        .get(..HEADER_BYTES)
+        .with_context(|| format!("{} bytes: shorter than the {HEADER_BYTES}-byte header", bytes.len()))?;
+    anyhow::ensure!(&header[..4] == MAGIC, "not a snapshot (magic {:?})", &header[..4]);
+    let word = |at: usize| u64::from_le_bytes(header[at..at + 8].try_into().unwrap_or([0; 8]));
+    let format = u32::from_le_bytes(header[4..8].try_into().unwrap_or([0; 4]));
+    anyhow::ensure!(format == FORMAT, "snapshot format {format}, this build reads {FORMAT}");
+    let body = &bytes[HEADER_BYTES..];
+    anyhow::ensure!(
+        word(8) == body.len() as u64,
+        "the header says {} body bytes, the file has {}",
+        word(8),
+        body.len()
+    );
+    anyhow::ensure!(fnv1a(body) == word(16), "checksum mismatch");
+    let (snapshot, read) =
+        bincode::serde::decode_from_slice(body, bincode::config::standard()).context("decoding the body")?;
+    anyhow::ensure!(read == body.len(), "{} bytes after the body", body.len() - read);
+    Ok(snapshot)
+}
+
+fn snapshot_path(dir: &Path, g: u64) -> PathBuf {
+    dir.join(format!("snapshot-{g:010}.bin"))
+}
+
+/// What a restart found and did.
+#[derive(Debug, Default)]
+pub struct Restored {
+    /// Scans restored from the snapshot.
+    pub from_snapshot: u64,
+    /// The scans of the log after it, to replay.
+    pub log: Recovered,
+    /// Snapshots that could not be used (moved aside).
+    pub snapshots_quarantined: u64,
+}
+
+/// A compaction written beside the merging: (its segment boundary, bytes) or why not.
+type Written = Result<(u64, usize)>;
+
+/// The aggregator's scan log and snapshots.
+#[derive(Debug)]
+pub struct StateStore {
+    dir: PathBuf,
+    log: ScanLog,
+    compact_every_scans: u64,
+    /// Scans appended since the last compaction started.
+    since_compaction: u64,
+    writer: Option<JoinHandle<Written>>,
+    /// Compactions written.
+    pub compactions: u64,
+    /// Compactions that failed (the log keeps every scan; the next one tries again).
+    pub compaction_errors: u64,
+    /// The last snapshot's size, bytes.
+    pub snapshot_bytes: u64,
+}
+
+impl StateStore {
+    /// Opens the state in `dir` and restores it into the fresh `state`: the newest usable
+    /// snapshot, then returns the log's scans after it (the caller replays them).
+    pub fn open(dir: &Path, compact_every_scans: u64, state: &mut AggregatorState) -> Result<(Self, Restored)> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut restored = Restored::default();
+        let mut numbers = scan_log::numbered_files(dir, "snapshot-", ".bin")?;
+        numbers.sort_unstable_by(|a, b| b.cmp(a));
+        let mut from_segment = 0;
+        for g in numbers {
+            let path = snapshot_path(dir, g);
+            let used = std::fs::read(&path)
+                .with_context(|| format!("reading {}", path.display()))
+                .and_then(|bytes| decode_snapshot(&bytes))
+                .and_then(|snapshot| {
+                    let scans = snapshot.scans();
+                    state.restore(snapshot)?;
+                    Ok(scans)
+                });
+            match used {
+                Ok(scans) => {
+                    tracing::info!(path = %path.display(), scans, "restored the snapshot");
+                    (restored.from_snapshot, from_segment) = (scans, g);
+                    break;
+                }
+                Err(e) => {
+                    let aside = path.with_extension("bin.quarantine");
+                    tracing::error!(
+                        path = %path.display(),
+                        quarantine = %aside.display(),
+                        error = %format!("{e:#}"),
+                        "snapshot: cannot be used; moved aside, the one before it and more of the log are used"
+                    );
+                    std::fs::rename(&path, &aside).with_context(|| format!("moving {} aside", path.display()))?;
+                    restored.snapshots_quarantined += 1;
+                }
+            }
+        }
+        let (log, recovered) = ScanLog::open(dir, from_segment)?;
+        restored.log = recovered;
+        let store = Self {
+            dir: dir.to_owned(),
+            log,
+            compact_every_scans: compact_every_scans.max(1),
+            since_compaction: restored.log.scans.len() as u64,
+            writer: None,
+            compactions: 0,
+            compaction_errors: 0,
+            snapshot_bytes: 0,
+        };
+        Ok((store, restored))
+    }
+
+    /// Appends one merged scan to the log.
+    pub fn append(&mut self, scan: &proto::RangeScan) -> Result<()> {
+        self.log.append(scan)?;
+        self.since_compaction += 1;
+        Ok(())
+    }
+
+    /// Syncs the log if a sync is due; collects a finished compaction.
+    pub fn sync_if_due(&mut self) -> Result<()> {
+        self.collect(false);
+        self.log.sync_if_due()
+    }
+
+    /// Syncs the log and waits for a compaction being written.
+    pub fn sync(&mut self) -> Result<()> {
+        self.collect(true);
+        self.log.sync()
+    }
+
+    /// A compaction is due: enough scans since the last and none being written.
+    pub fn compaction_due(&self) -> bool {
+        self.since_compaction >= self.compact_every_scans && self.writer.is_none()
+    }
+
+    /// Starts the next segment and writes `snapshot` (the state after every scan appended so
+    /// far) beside the merging; the segments and snapshots it makes redundant are removed
+    /// once it is written.
+    pub fn compact(&mut self, snapshot: AggregatorSnapshot) -> Result<()> {
+        let boundary = self.log.rotate()?;
+        self.since_compaction = 0;
+        let dir = self.dir.clone();
+        self.writer = Some(service_cores::background::spawn(move || {
+            let bytes = encode_snapshot(&snapshot)?;
+            let path = snapshot_path(&dir, boundary);
+            crate::files::write_durable(&path, &bytes, 0o644).with_context(|| format!("writing {}", path.display()))?;
+            prune(&dir)?;
+            Ok((boundary, bytes.len()))
+        }));
+        Ok(())
+    }
+
+    fn collect(&mut self, wait: bool) {
+        let Some(writer) = self.writer.take_if(|w| wait || w.is_finished()) else {
+            return;
+        };
+        match writer.join() {
+            Ok(Ok((boundary, bytes))) => {
+                self.compactions += 1;
+                self.snapshot_bytes = bytes as u64;
+                tracing::debug!(boundary, bytes, "compacted the scan log into a snapshot");
+            }
+            Ok(Err(e)) => {
+                self.compaction_errors += 1;
+                tracing::error!(error = %format!("{e:#}"), "snapshot: not written (the log keeps every scan; retried later)");
+            }
+            Err(_) => {
+                self.compaction_errors += 1;
+                tracing::error!("snapshot: the writing thread panicked (the log keeps every scan)");
+            }
+        }
+    }
+}
+
+/// Keeps the newest [`SNAPSHOTS_KEPT`] snapshots and the segments after the oldest of them.
+fn prune(dir: &Path) -> Result<()> {
+    let mut numbers = scan_log::numbered_files(dir, "snapshot-", ".bin")?;
+    numbers.sort_unstable_by(|a, b| b.cmp(a));
+    let Some(&oldest_kept) = numbers.get(..SNAPSHOTS_KEPT.min(numbers.len())).and_then(<[u64]>::last) else {
+        return Ok(());
+    };
+    for &g in numbers.iter().skip(SNAPSHOTS_KEPT) {
+        let path = snapshot_path(dir, g);
+        std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+    }
+    scan_log::remove_segments_below(dir, oldest_kept)?;
+    crate::files::sync_dir(dir).with_context(|| format!("syncing {}", dir.display()))
+}
+
+#[cfg(test)]
+mod tests;
