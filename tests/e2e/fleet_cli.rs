@@ -250,10 +250,15 @@ fn a_killed_aggregator_replays_its_log_recovers_what_it_missed_and_loses_nothing
         u(&summary["restarts"][0]["merged_when_restarted"]) > 0,
         "it had merged scans: {summary}"
     );
-    assert!(
-        u(&summary["aggregator_replayed"]) > 0,
-        "the new instance replayed the log: {summary}"
+    // It had compacted its log (every 20 scans in this scenario): the new instance restores
+    // the newest snapshot and replays the scans after it, fewer than two compactions' worth.
+    let (restored, replayed) = (
+        u(&summary["aggregator_restored_from_snapshot"]),
+        u(&summary["aggregator_replayed"]),
     );
+    assert!(restored > 0, "the new instance restored a snapshot: {summary}");
+    assert!(replayed < 2 * 20 + 10, "it replayed only the tail: {replayed}");
+
     for id in ["t1", "r1", "r2"] {
         let r = robot(&summary, id);
         assert_eq!(

@@ -1,6 +1,7 @@
 //! Seeded fuzzing of every on-disk parser (issue 29): the scan log and the outbox records
-//! (`scan_log::parse`), `merges.csv` lines and the trainer's saved state, under mutations of
-//! valid files. A panic is the failure; every input must end parsed or refused. A CI-sized run
+//! (`scan_log::parse`), `merges.csv` lines, the trainer's saved state and the aggregator's
+//! snapshots (decoded and restored; the body mutated behind a checksum made to match, so that
+//! the decoder and the restore's checks are reached), under mutations of valid files. A panic is the failure; every input must end parsed or refused. A CI-sized run
 //! is a unit test; `omnirange fuzz` the long one.
 
 use proto::fuzz::{FuzzCounts, Rng, mutate};
@@ -20,6 +21,25 @@ fn scan(seq: u64) -> proto::RangeScan {
         calibration_version: 0,
         frame_seq: seq,
     }
+}
+
+/// A snapshot of a state that merged a few scans, in its file format.
+fn snapshot_seed() -> Vec<u8> {
+    let mut state = service_cores::AggregatorState::new(config::Localisation::PoseGraph, 3.8);
+    for seq in 0..4 {
+        let _ = state.merge("r1", &scan(seq), 2_000 + seq);
+    }
+    crate::state_store::encode_snapshot(&state.snapshot()).unwrap_or_default()
+}
+
+/// A mutated snapshot body under a header that matches it; true if it decoded and restored.
+fn snapshot_case(rng: &mut Rng, seed: &[u8]) -> bool {
+    let body = mutate(rng, seed.get(24..).unwrap_or_default());
+    let bytes = crate::state_store::wrap_snapshot_body(&body);
+    crate::state_store::decode_snapshot(&bytes).is_ok_and(|snapshot| {
+        let mut state = service_cores::AggregatorState::new(config::Localisation::PoseGraph, 3.8);
+        state.restore(snapshot).is_ok()
+    })
 }
 
 /// Three seed files: a scan log of a few records, `merges.csv` lines, a trainer state.
@@ -43,8 +63,9 @@ pub fn fuzz_files(seed: u64, inputs: u64) -> FuzzCounts {
     let dir = std::env::temp_dir().join(format!("omr-fuzz-files-{}-{seed}", std::process::id()));
     let _ = std::fs::create_dir_all(&dir);
     let state_path = dir.join("state.json");
+    let snapshot = snapshot_seed();
     for i in 0..inputs {
-        let ok = match i % 3 {
+        let ok = match i % 4 {
             0 => {
                 let bytes = mutate(&mut rng, &log);
                 let (recovered, good) = crate::scan_log::parse(&bytes);
@@ -61,6 +82,7 @@ pub fn fuzz_files(seed: u64, inputs: u64) -> FuzzCounts {
                 let text = String::from_utf8_lossy(&bytes);
                 text.lines().all(|l| crate::merge_log::MergeRow::parse(l).is_some())
             }
+            2 => snapshot_case(&mut rng, &snapshot),
             _ => {
                 let bytes = mutate(&mut rng, state.as_bytes());
                 std::fs::write(&state_path, &bytes).is_ok() && crate::trainer_service::read_state(&state_path).is_ok()
@@ -85,6 +107,10 @@ mod tests {
         let path = std::env::temp_dir().join(format!("omr-fuzz-state-{}.json", std::process::id()));
         std::fs::write(&path, state).expect("write");
         crate::trainer_service::read_state(&path).expect("the seed state reads");
+        let snapshot = crate::state_store::decode_snapshot(&snapshot_seed()).expect("the seed snapshot reads");
+        assert_eq!(snapshot.scans(), 4);
+        let mut state = service_cores::AggregatorState::new(config::Localisation::PoseGraph, 3.8);
+        state.restore(snapshot).expect("and restores");
         let _ = std::fs::remove_file(&path);
     }
 

@@ -35,17 +35,25 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 /// Bytes of a snapshot in its file format.
 pub fn encode_snapshot(snapshot: &AggregatorSnapshot) -> Result<Vec<u8>> {
     let body = bincode::serde::encode_to_vec(snapshot, bincode::config::standard()).context("encoding a snapshot")?;
+    Ok(wrap_snapshot_body(&body))
+}
+
+/// A snapshot body under its header (magic, format, length, checksum).
+pub fn wrap_snapshot_body(body: &[u8]) -> Vec<u8> {
     let mut bytes = Vec::with_capacity(HEADER_BYTES + body.len());
     bytes.extend_from_slice(MAGIC);
     bytes.extend_from_slice(&FORMAT.to_le_bytes());
     bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    bytes.extend_from_slice(&fnv1a(&body).to_le_bytes());
-    bytes.extend_from_slice(&body);
-    Ok(bytes)
+    bytes.extend_from_slice(&fnv1a(body).to_le_bytes());
+    bytes.extend_from_slice(body);
+    bytes
 }
 
 /// A snapshot from its file's bytes; the error names what is wrong. The checksum is checked
-/// before the body is decoded (a corrupt length cannot make the decoder allocate).
+/// before the body is decoded; behind it, a length in the body cannot make the decoder
+/// allocate beyond the body's own size (bincode's serde path reads sequences element by
+/// element, serde preallocating at most 1 MiB), and the restore checks every pose, point and
+/// map against the area (`AggregatorState::restore`).
 pub fn decode_snapshot(bytes: &[u8]) -> Result<AggregatorSnapshot> {
     let header = bytes
         .get(..HEADER_BYTES)

@@ -147,9 +147,15 @@ pub struct Summary {
     /// Scans the last aggregator instance replayed from its log at start (after a restart).
     #[serde(default)]
     pub aggregator_replayed: u64,
-    /// Milliseconds that replay took.
+    /// Milliseconds that restart took (the snapshot restored and the log after it replayed).
     #[serde(default)]
     pub aggregator_replay_ms: u64,
+    /// Scans the last aggregator instance restored from its newest snapshot at start.
+    #[serde(default)]
+    pub aggregator_restored_from_snapshot: u64,
+    /// Snapshots the last aggregator instance wrote (the scan log compacted).
+    #[serde(default)]
+    pub aggregator_compactions: u64,
     /// Scans the aggregator refused, by reason (`service_cores::admission`).
     #[serde(default)]
     pub refused_by_reason: BTreeMap<String, u64>,
@@ -386,6 +392,8 @@ pub fn build_summary(
             .sum(),
         aggregator_replayed: agg.replayed_from_log,
         aggregator_replay_ms: agg.replay_ms,
+        aggregator_restored_from_snapshot: agg.restored_from_snapshot,
+        aggregator_compactions: agg.compactions,
         refused_by_reason: agg.refused_by_reason.clone(),
         refused_by_robot: agg.refused_by_robot.clone(),
         robots,

@@ -74,6 +74,9 @@ pub enum SnapshotError {
         /// What is wrong.
         why: String,
     },
+    /// The merged map or the laser reference reaches beyond the area and the sensors' reach.
+    #[error("snapshot: the merged map or the laser reference reaches outside ±{0} m")]
+    OutsideArea(f64),
     /// A map is not a grid.
     #[error("snapshot: {map}: {error}")]
     Grid {
@@ -84,7 +87,21 @@ pub enum SnapshotError {
     },
 }
 
-fn check_track(robot: &str, t: &TrackSnapshot) -> Result<(), SnapshotError> {
+/// Every x and y of `points` lies within ±`bound_m`.
+fn within(bound_m: f64, mut points: impl Iterator<Item = (f64, f64)>) -> bool {
+    points.all(|(x, y)| x.abs() <= bound_m && y.abs() <= bound_m)
+}
+
+/// The grid's whole extent lies within ±`bound_m` (a map far out would make the next scan
+/// grow it across the distance).
+fn grid_within(bound_m: f64, g: &GridParts) -> bool {
+    let size = |n: usize| n as f64 * g.config.resolution_m;
+    let (x1, y1) = (g.origin_x_m + size(g.width), g.origin_y_m + size(g.height));
+    within(bound_m, [(g.origin_x_m, g.origin_y_m), (x1, y1)].into_iter())
+}
+
+fn check_track(robot: &str, t: &TrackSnapshot, bounds: (f64, f64)) -> Result<(), SnapshotError> {
+    let (area_m, reach_m) = bounds;
     let bad = |why: String| {
         Err(SnapshotError::Track {
             robot: robot.to_owned(),
@@ -106,8 +123,13 @@ fn check_track(robot: &str, t: &TrackSnapshot) -> Result<(), SnapshotError> {
     if t.latencies_ns.len() > n || t.merge_cost_ns.len() > n {
         return bad("more latencies or costs than scans".into());
     }
-    if let Some(i) = t.estimate.iter().position(|p| !p.is_finite()) {
-        return bad(format!("pose {i} is not finite"));
+    if let Some(i) = (t.estimate.iter()).position(|p| !p.is_finite() || !within(area_m, [(p.x_m, p.y_m)].into_iter())) {
+        return bad(format!("pose {i} is not finite or outside the area (±{area_m} m)"));
+    }
+    if !grid_within(area_m + reach_m, &t.grid) {
+        return bad(format!(
+            "its map reaches outside the area (±{area_m} m and the sensors' reach)"
+        ));
     }
     if t.last_odometry.is_some_and(|(p, _)| !p.is_finite()) || (n > 0) != t.last_odometry.is_some() {
         return bad("its last odometry is missing or not finite".into());
@@ -173,8 +195,21 @@ impl AggregatorState {
         if held > 0 {
             return Err(SnapshotError::NotFresh(held));
         }
+        let p = &self.plausibility;
+        let laser_m = p
+            .laser_max_range_m
+            .values()
+            .copied()
+            .fold(p.unknown_laser_max_range_m, f64::max);
+        let bounds = (p.area_half_extent_m, laser_m.max(p.omnicam_max_range_m) + 1.0);
         for (robot, track) in &snapshot.tracks {
-            check_track(robot, track)?;
+            check_track(robot, track, bounds)?;
+        }
+        let everywhere = bounds.0 + bounds.1;
+        if !grid_within(everywhere, &snapshot.merged)
+            || !within(everywhere, snapshot.laser_reference.iter().map(|p| (p.x_m, p.y_m)))
+        {
+            return Err(SnapshotError::OutsideArea(everywhere));
         }
         // Every grid checked before anything here changes: a refused snapshot leaves the state
         // fresh (the caller may try an older one).

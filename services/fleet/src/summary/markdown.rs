@@ -185,10 +185,11 @@ impl Summary {
         for r in self.restarts.iter().filter(|r| r.service == "aggregator") {
             let _ = writeln!(
                 o,
-                "Fault injected: the aggregator killed (SIGKILL) at driver frame {} of the first robot, having merged {} scans (its last status); restarted and ready in {:.2} s. It replayed {} scans from its log in {} ms; the publishers' caches sent {} again (refused as duplicates).\n",
+                "Fault injected: the aggregator killed (SIGKILL) at driver frame {} of the first robot, having merged {} scans (its last status); restarted and ready in {:.2} s. It restored {} scans from its snapshot and replayed {} from its log in {} ms; the publishers' caches sent {} again (refused as duplicates).\n",
                 r.at_frame,
                 r.merged_when_restarted,
                 r.restart_s,
+                self.aggregator_restored_from_snapshot,
                 self.aggregator_replayed,
                 self.aggregator_replay_ms,
                 self.refused_by_reason.get("duplicate").copied().unwrap_or(0)
