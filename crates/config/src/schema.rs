@@ -142,7 +142,7 @@ impl Default for FleetConfig {
             max_speed_m_s: 3.0,
             max_step_m: 2.0,
             max_clock_skew_s: 10.0,
-            compact_every_scans: 2000,
+            compact_every_scans: 1000,
         }
     }
 }

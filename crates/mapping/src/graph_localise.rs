@@ -565,7 +565,7 @@ mod back_end;
 use back_end::{Closing, LazyMatcher};
 pub use back_end::{ClosureJob, ClosureResult};
 mod resume;
-pub use resume::LastScan;
+pub use resume::{LastScan, OwnScans};
 
 #[cfg(test)]
 mod tests;

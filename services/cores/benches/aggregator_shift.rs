@@ -7,6 +7,11 @@
 //! the process's resident memory now and at its peak, the scans merged, the merge cost p50 /
 //! p99 over that span, beams held, scans frozen and the position error so far. Writes the rows
 //! as CSV to OUT (default the workspace's `target/aggregator_shift.csv`) for the plot.
+//! Replay after a kill at the end: the state is snapshot TAIL scans (default 2000: the worst
+//! case of the default `[fleet] compact_every_scans` of 1000, a kill just before the next
+//! snapshot's write completes) before the end and encoded as the aggregator's state store
+//! does (bincode); after the last scan the snapshot is decoded and restored into a fresh state
+//! and those TAIL scans replayed, timed as the restarted aggregator would take.
 //! Run: `cargo bench -p service_cores --bench aggregator_shift` (ROBOTS=8 HOURS=8 RATE_HZ=10).
 #![allow(clippy::expect_used, clippy::print_stdout)] // a benchmark: failing loudly and printing are its job
 
@@ -48,6 +53,56 @@ fn quantile_ms(sorted: &[u64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize] as f64 / 1e6
 }
 
+/// A snapshot taken before the end and the scans merged after it.
+struct Kill {
+    bytes: Vec<u8>,
+    job_ms: f64,
+    finish_ms: f64,
+    encode_ms: f64,
+    tail: Vec<proto::RangeScan>,
+}
+
+impl Kill {
+    fn snapshot(state: &AggregatorState) -> Self {
+        let started = Instant::now();
+        let job = state.snapshot_job();
+        let job_ms = started.elapsed().as_secs_f64() * 1e3;
+        let started = Instant::now();
+        let snapshot = job.finish();
+        let finish_ms = started.elapsed().as_secs_f64() * 1e3;
+        let started = Instant::now();
+        let bytes = bincode::serde::encode_to_vec(&snapshot, bincode::config::standard()).expect("encoded");
+        Self {
+            bytes,
+            job_ms,
+            finish_ms,
+            encode_ms: started.elapsed().as_secs_f64() * 1e3,
+            tail: Vec::new(),
+        }
+    }
+
+    /// Decodes and restores the snapshot into `fresh` and replays the tail; prints the times.
+    fn replay(self, mut fresh: AggregatorState) {
+        let started = Instant::now();
+        let (snapshot, _): (service_cores::aggregator::snapshot::AggregatorSnapshot, usize) =
+            bincode::serde::decode_from_slice(&self.bytes, bincode::config::standard()).expect("decoded");
+        let restored_scans = snapshot.scans();
+        fresh.restore(snapshot).expect("restored");
+        let restore_ms = started.elapsed().as_secs_f64() * 1e3;
+        let replay_started = Instant::now();
+        for scan in &self.tail {
+            fresh.merge_replayed(scan, scan.stamp_ns).expect("replayed");
+        }
+        let replay_ms = replay_started.elapsed().as_secs_f64() * 1e3;
+        println!(
+            "replay after a kill: decode + restore of the snapshot's {restored_scans} scans {restore_ms:.0} ms, \
+             replay of the {} scans after it {replay_ms:.0} ms: {:.2} s in all",
+            self.tail.len(),
+            (restore_ms + replay_ms) / 1e3
+        );
+    }
+}
+
 fn main() {
     let robots: usize = env("ROBOTS", 8);
     let hours: f64 = env("HOURS", 8.0);
@@ -58,11 +113,15 @@ fn main() {
     let ticks = (hours * 3600.0 * rate_hz).round() as u64;
     let sample_ticks = ((sample_s * rate_hz).round() as u64).max(1);
     let settle_ticks = (rate_hz.round() as u64).max(1);
+    let tail_scans: u64 = env("TAIL", 2000);
+    let snapshot_tick = ticks.saturating_sub(tail_scans.div_ceil(robots as u64));
+    let mut kill: Option<Kill> = None;
     let plausibility = Plausibility {
         area_half_extent_m: 1000.0,
         ..Plausibility::default()
     };
-    let mut state = AggregatorState::new(Localisation::PoseGraph, MAX_RANGE_M).with_plausibility(plausibility);
+    let fresh = || AggregatorState::new(Localisation::PoseGraph, MAX_RANGE_M).with_plausibility(plausibility.clone());
+    let mut state = fresh();
     let p = |t: Pose2D| Pose2::new(t.x_m, t.y_m, t.yaw_rad);
     let mut odometry: Vec<Drifting> = (0..robots)
         .map(|r| Drifting {
@@ -86,6 +145,18 @@ fn main() {
     // The synthetic rooms' scans are 10 Hz apart in their stamps whatever RATE_HZ is; the
     // truth advances by one 10 Hz step per scan too, so RATE_HZ only sets how many per hour.
     for k in 0..ticks {
+        if k == snapshot_tick {
+            kill = Some(Kill::snapshot(&state));
+            let kill = kill.as_ref().expect("just taken");
+            println!(
+                "snapshot at scan {}: taken on the merging thread in {:.0} ms, drawn beside in {:.0} ms, {:.1} MiB encoded in {:.0} ms",
+                state.scans_merged(),
+                kill.job_ms,
+                kill.finish_ms,
+                kill.bytes.len() as f64 / (1024.0 * 1024.0),
+                kill.encode_ms
+            );
+        }
         for (r, odometry) in odometry.iter_mut().enumerate() {
             let t = truth(r, k);
             let o = odometry.step(p(t));
@@ -102,6 +173,9 @@ fn main() {
             state
                 .merge(&scan.robot_id.clone(), &scan, scan.stamp_ns)
                 .expect("merged");
+            if let Some(kill) = kill.as_mut() {
+                kill.tail.push(scan);
+            }
         }
         if (k + 1) % settle_ticks == 0 {
             // The work beside the merging (closure searches, folds, redraws) catches up once a
@@ -151,5 +225,8 @@ fn main() {
                 row.0, row.1, row.2, row.3, row.4, row.5, row.6, row.7, row.8, row.9
             );
         }
+    }
+    if let Some(kill) = kill {
+        kill.replay(fresh());
     }
 }

@@ -151,8 +151,8 @@ impl<T> MergePipeline<T> {
 
     /// The state as a snapshot, once nothing is being matched (`None` while a scan is: drain
     /// first).
-    pub fn snapshot(&self) -> Option<crate::aggregator::snapshot::AggregatorSnapshot> {
-        self.in_flight.is_empty().then(|| self.state.snapshot())
+    pub fn snapshot_job(&self) -> Option<crate::aggregator::snapshot::SnapshotJob> {
+        self.in_flight.is_empty().then(|| self.state.snapshot_job())
     }
 
     /// The merged map's tiles changed since the last call (and forgets them).

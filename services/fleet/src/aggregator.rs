@@ -144,10 +144,10 @@ impl Aggregator {
         }
         let outcomes = self.merging.drain()?;
         self.on_outcomes(outcomes);
-        let (Some(store), Some(snapshot)) = (self.store.as_mut(), self.merging.snapshot()) else {
+        let (Some(store), Some(job)) = (self.store.as_mut(), self.merging.snapshot_job()) else {
             return Ok(());
         };
-        if let Err(e) = store.compact(snapshot) {
+        if let Err(e) = store.compact(job) {
             store.compaction_errors += 1;
             tracing::error!(error = %format!("{e:#}"), "snapshot: cannot start the next log segment (the log keeps every scan)");
         }

@@ -15,7 +15,7 @@
 use crate::scan_log::{self, Recovered, ScanLog};
 use anyhow::{Context, Result};
 use service_cores::AggregatorState;
-use service_cores::aggregator::snapshot::AggregatorSnapshot;
+use service_cores::aggregator::snapshot::{AggregatorSnapshot, SnapshotJob};
 use std::path::{Path, PathBuf};
 use std::thread::JoinHandle;
 
@@ -188,15 +188,15 @@ impl StateStore {
         self.since_compaction >= self.compact_every_scans && self.writer.is_none()
     }
 
-    /// Starts the next segment and writes `snapshot` (the state after every scan appended so
-    /// far) beside the merging; the segments and snapshots it makes redundant are removed
-    /// once it is written.
-    pub fn compact(&mut self, snapshot: AggregatorSnapshot) -> Result<()> {
+    /// Starts the next segment and draws and writes the snapshot of `job` (the state after
+    /// every scan appended so far) beside the merging; the segments and snapshots it makes
+    /// redundant are removed once it is written.
+    pub fn compact(&mut self, job: SnapshotJob) -> Result<()> {
         let boundary = self.log.rotate()?;
         self.since_compaction = 0;
         let dir = self.dir.clone();
         self.writer = Some(service_cores::background::spawn(move || {
-            let bytes = encode_snapshot(&snapshot)?;
+            let bytes = encode_snapshot(&job.finish())?;
             let path = snapshot_path(&dir, boundary);
             crate::files::write_durable(&path, &bytes, 0o644).with_context(|| format!("writing {}", path.display()))?;
             prune(&dir)?;

@@ -7,7 +7,7 @@
 use super::GraphLocaliser;
 use crate::GraphConfig;
 use crate::localise::{ResumePoint, ScanLocaliser};
-use crate::matcher::{MatcherConfig, ScanMatcher};
+use crate::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
 use crate::pose_filter::OdometryNoise;
 use pose::Pose2;
 use std::sync::Arc;
@@ -21,19 +21,46 @@ pub struct LastScan {
     pub odometry: Pose2,
 }
 
-impl GraphLocaliser {
-    /// Where it stands: the front end's map and its own scans' points at their current poses
-    /// (the frozen map and the live scans), with the counts.
-    pub fn resume_point(&self) -> ResumePoint {
-        let mut own = (self.frozen_map.as_deref().cloned()).unwrap_or_else(|| ScanMatcher::new(self.closure_config()));
-        for scan in &self.scans {
-            own.add(&scan.pose, &scan.points);
+/// A pose-graph robot's own scans as a resume needs them: its frozen map and its live scans.
+#[derive(Debug, Clone)]
+pub struct OwnScans {
+    frozen: Option<Arc<ScanMatcher>>,
+    live: Vec<(Pose2, Arc<Vec<WeightedPoint>>)>,
+    config: MatcherConfig,
+}
+
+impl OwnScans {
+    /// Their points at their poses, one per point cell (what revisits close against).
+    pub fn points(self) -> Vec<WeightedPoint> {
+        let mut own = (self.frozen.as_deref().cloned()).unwrap_or_else(|| ScanMatcher::new(self.config));
+        for (pose, points) in &self.live {
+            own.add(pose, points);
         }
-        ResumePoint {
-            own_points: own.mean_points(),
+        own.mean_points()
+    }
+}
+
+impl GraphLocaliser {
+    /// Where it stands: the front end's map and counts now, and its own scans to draw into
+    /// [`ResumePoint::own_points`] beside ([`OwnScans::points`]: cheap to take, not to draw).
+    pub fn resume_parts(&self) -> (ResumePoint, OwnScans) {
+        let point = ResumePoint {
             closures: self.closures,
             ..self.front.resume_point()
-        }
+        };
+        let own = OwnScans {
+            frozen: self.frozen_map.clone(),
+            live: (self.scans.iter()).map(|s| (s.pose, Arc::clone(&s.points))).collect(),
+            config: self.closure_config(),
+        };
+        (point, own)
+    }
+
+    /// [`Self::resume_parts`] drawn at once.
+    pub fn resume_point(&self) -> ResumePoint {
+        let (mut point, own) = self.resume_parts();
+        point.own_points = own.points();
+        point
     }
 
     /// A localiser that goes on from `point` after `last`; `trajectory` is every earlier scan's

@@ -6,7 +6,7 @@ use crate::raster::Raster;
 use serde::{Deserialize, Serialize};
 
 /// An occupancy grid's shape and cells (row-major, row 0 at the smallest y).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct GridParts {
     /// Its parameters.
     pub config: GridConfig,

@@ -10,7 +10,10 @@ use crate::localise_step::Localiser;
 use crate::redraw::Drawn;
 use config::Localisation;
 use mapping::matcher::{MatcherConfig, ScanMatcher, WeightedPoint};
-use mapping::{GraphLocaliser, GridParts, GridPartsError, LastScan, OccupancyGrid, ResumePoint, ScanLocaliser};
+use mapping::{
+    GraphLocaliser, GridParts, GridPartsError, LastScan, OccupancyGrid, OwnScans, ReferenceSnapshot, ResumePoint,
+    ScanLocaliser,
+};
 use pose::Pose2;
 use proto::SensorKind;
 use serde::{Deserialize, Serialize};
@@ -57,6 +60,43 @@ impl AggregatorSnapshot {
     /// Scans it holds over all robots.
     pub fn scans(&self) -> u64 {
         self.tracks.values().map(|t| t.merged).sum()
+    }
+}
+
+/// A snapshot to draw: the grids copied, the scans shared ([`AggregatorState::snapshot_job`]).
+#[derive(Debug)]
+pub struct SnapshotJob {
+    merged: OccupancyGrid,
+    laser_reference: ReferenceSnapshot,
+    tracks: BTreeMap<String, TrackJob>,
+}
+
+#[derive(Debug)]
+struct TrackJob {
+    grid: OccupancyGrid,
+    own: Option<OwnScans>,
+    /// Everything else, its grid and own points not yet drawn.
+    snapshot: TrackSnapshot,
+}
+
+impl SnapshotJob {
+    /// The snapshot (run it anywhere).
+    pub fn finish(self) -> AggregatorSnapshot {
+        let tracks = (self.tracks.into_iter())
+            .map(|(id, job)| {
+                let mut snapshot = job.snapshot;
+                snapshot.grid = job.grid.to_parts();
+                if let (Some(point), Some(own)) = (snapshot.localiser.as_mut(), job.own) {
+                    point.own_points = own.points();
+                }
+                (id, snapshot)
+            })
+            .collect();
+        AggregatorSnapshot {
+            merged: self.merged.to_parts(),
+            laser_reference: self.laser_reference.build().matcher.mean_points(),
+            tracks,
+        }
     }
 }
 
@@ -155,34 +195,49 @@ fn grid_of(map: &str, parts: GridParts) -> Result<OccupancyGrid, SnapshotError> 
 }
 
 impl AggregatorState {
-    /// The state as a snapshot. Take it when no localiser is out on a merging thread
-    /// ([`crate::MergePipeline::snapshot`]): a robot whose localiser is out is snapshot without
-    /// one and starts matching afresh after a restore.
+    /// The state as a snapshot, drawn at once (see [`Self::snapshot_job`]).
     pub fn snapshot(&self) -> AggregatorSnapshot {
+        self.snapshot_job().finish()
+    }
+
+    /// What a snapshot is drawn from, taken cheaply here (copies of the grids and the per-scan
+    /// records, shared scans): draw it with [`SnapshotJob::finish`] beside the merging (a
+    /// pose-graph robot's own map alone took ~80 ms). Take it when no localiser is out on a
+    /// merging thread ([`crate::MergePipeline::snapshot_job`]): a robot whose localiser is out
+    /// is taken without one and starts matching afresh after a restore.
+    pub fn snapshot_job(&self) -> SnapshotJob {
         let tracks = (self.tracks.iter())
             .map(|(id, t)| {
-                let localiser = t.localiser.as_ref().map(|l| match l {
-                    Localiser::Step(l) => l.resume_point(),
-                    Localiser::Graph(l) => l.resume_point(),
-                });
-                let track = TrackSnapshot {
-                    sensor: t.sensor,
-                    grid: t.grid.to_parts(),
-                    estimate: t.estimate.clone(),
-                    frame_seqs: t.frame_seqs.clone(),
-                    stamps_ns: t.stamps_ns.clone(),
-                    last_odometry: t.last_odometry,
-                    merged: t.merged,
-                    latencies_ns: t.latencies_ns.clone(),
-                    merge_cost_ns: t.merge_cost_ns.clone(),
-                    localiser,
+                let (localiser, own) = match &t.localiser {
+                    Some(Localiser::Step(l)) => (Some(l.resume_point()), None),
+                    Some(Localiser::Graph(l)) => {
+                        let (point, own) = l.resume_parts();
+                        (Some(point), Some(own))
+                    }
+                    None => (None, None),
+                };
+                let track = TrackJob {
+                    grid: t.grid.clone(),
+                    own,
+                    snapshot: TrackSnapshot {
+                        sensor: t.sensor,
+                        grid: GridParts::default(),
+                        estimate: t.estimate.clone(),
+                        frame_seqs: t.frame_seqs.clone(),
+                        stamps_ns: t.stamps_ns.clone(),
+                        last_odometry: t.last_odometry,
+                        merged: t.merged,
+                        latencies_ns: t.latencies_ns.clone(),
+                        merge_cost_ns: t.merge_cost_ns.clone(),
+                        localiser,
+                    },
                 };
                 (id.clone(), track)
             })
             .collect();
-        AggregatorSnapshot {
-            merged: self.merged.to_parts(),
-            laser_reference: self.laser_reference.build_now().mean_points(),
+        SnapshotJob {
+            merged: self.merged.clone(),
+            laser_reference: self.laser_reference.snapshot(),
             tracks,
         }
     }

@@ -33,7 +33,7 @@ fn merge_logged(store: &mut StateStore, state: &mut AggregatorState, scans: &[Ra
         state.merge(&s.robot_id, s, s.stamp_ns).expect("merged");
         store.append(s).expect("logged");
         if store.compaction_due() {
-            store.compact(state.snapshot()).expect("compacted");
+            store.compact(state.snapshot_job()).expect("compacted");
             store.sync().expect("written");
         }
     }
