@@ -1,6 +1,7 @@
 //! End-to-end tests: they run the real `omnirange` executable.
 #![allow(clippy::expect_used)] // test helpers: a failed set-up step should fail the test loudly
 
+mod chaos_cli;
 mod eval_cli;
 mod fleet_cli;
 mod netns_fleet;

@@ -228,8 +228,11 @@ pub fn merged_of(run_dir: &Path, robot: &str) -> u64 {
 
 /// Scans a robot published over every instance: its outbox's count, or (a report without
 /// one) this instance's plus the killed instances' last statuses.
+/// A robot's scans published over every instance: the outbox's count, or what the instances'
+/// reports counted if that is more (an outbox lost with its disk restarts its count; the
+/// scans it held are then lost, and must show as lost, not as never published).
 fn published_total(outbox_total: u64, counted: u64) -> u64 {
-    if outbox_total > 0 { outbox_total } else { counted }
+    outbox_total.max(counted)
 }
 
 /// Scans the aggregator has merged or refused so far, every robot (from its status file).
@@ -426,5 +429,18 @@ impl Summary {
         crate::files::write_atomic(&md, self.markdown().as_bytes())
             .with_context(|| format!("writing {}", md.display()))?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_lost_outbox_does_not_hide_scans_published_before_it() {
+        // The outbox counts every instance's scans, the reports' sum the same or fewer.
+        assert_eq!(super::published_total(40, 38), 40);
+        // An outbox lost with its disk starts again at the new instance's scans: the reports'
+        // count (the killed instance's 30 and the new one's 8) shows the scans it held.
+        assert_eq!(super::published_total(8, 38), 38);
+        assert_eq!(super::published_total(0, 12), 12);
     }
 }
