@@ -148,3 +148,34 @@ fn random_chaos_kills_a_driver_a_robot_service_and_the_aggregator_and_nothing_is
     assert_eq!(killed, planned, "every planned kill happened, in order: {summary}");
     assert_nothing_lost(&summary);
 }
+
+#[test]
+fn a_run_whose_scans_are_lost_fails_and_says_so() {
+    // Scans the aggregator refuses are published and never merged: lost. Here every moving
+    // robot's scans after its first are implausibly fast for a fleet configured to 1 cm/s.
+    let dir = scratch_dir("chaos-lost");
+    let text = std::fs::read_to_string(workspace_root().join(SCENARIO)).expect("scenario");
+    let scenario = dir.join("slow_fleet.toml");
+    std::fs::write(
+        &scenario,
+        text.replacen("[fleet]\n", "[fleet]\nmax_speed_m_s = 0.01\nmax_step_m = 0.0\n", 1),
+    )
+    .expect("scenario variant");
+    let out = dir.join("out");
+    let output = spawn_run(&scenario, &out, &[])
+        .wait_with_output()
+        .expect("wait for omnirange run");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "a run that lost scans must fail: {stderr}");
+    assert!(stderr.contains("scans were lost"), "{stderr}");
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("json");
+    assert_eq!(summary["no_scan_lost"], false, "{summary}");
+    let lost = u(&summary["scans_lost"]);
+    assert!(lost > 10, "{summary}");
+    assert_eq!(
+        summary["refused_by_reason"]["too_fast"].as_u64(),
+        Some(lost),
+        "every lost scan is a refused one, by its reason: {summary}"
+    );
+}

@@ -348,8 +348,11 @@ fn every_child_sigkilled_leaves_no_shared_memory_and_the_next_run_on_the_prefix_
         assert!(started.elapsed().as_secs() < 120, "not ready");
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    std::thread::sleep(std::time::Duration::from_secs(2));
-    assert!(!shm_files_of(&prefix).is_empty(), "the run has shared memory");
+    // Until the drivers have created their frame services (polled, not a fixed sleep).
+    while shm_files_of(&prefix).is_empty() {
+        assert!(started.elapsed().as_secs() < 120, "the run has no shared memory");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
     // Every child (they, not the supervisor, carry --name), at once.
     let killed = Command::new("pkill")
         .args(["-KILL", "-f", &format!("iox-prefix {prefix}.*--name ")])

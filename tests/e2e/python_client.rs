@@ -15,7 +15,10 @@ use std::time::{Duration, Instant};
 const SCENARIO: &str = "tests/data/small_fleet.toml";
 const CLIENT: &str = "clients/python";
 
-/// The venv's python, made (or brought up to date with requirements.txt) on first use.
+/// The venv's python, made (or brought up to date with requirements.txt) on first use. Two test
+/// runs at once in one target folder share it safely: the check and the making hold an
+/// exclusive lock on `pyvenv.lock`, and a venv is made under a temporary name and renamed into
+/// place whole, so no run sees one half made or removed under it.
 pub(crate) fn python() -> PathBuf {
     static MADE: Mutex<Option<PathBuf>> = Mutex::new(None);
     let mut made = MADE.lock().unwrap_or_else(|e| e.into_inner());
@@ -24,23 +27,32 @@ pub(crate) fn python() -> PathBuf {
     }
     let requirements = workspace_root().join(CLIENT).join("requirements.txt");
     let wanted = std::fs::read_to_string(&requirements).expect("clients/python/requirements.txt");
-    let venv = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("pyvenv");
+    let tmp = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let lock = std::fs::File::create(tmp.join("pyvenv.lock")).expect("pyvenv.lock");
+    lock.lock().expect("lock pyvenv.lock");
+    // Versioned by its requirements: a run with other pins makes its own, never removes one
+    // another run may be using.
+    let digest = wanted.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    });
+    let venv = tmp.join(format!("pyvenv-{digest:016x}"));
     let python = venv.join("bin/python");
-    let stamp = venv.join("requirements.installed");
-    if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
-        let _ = std::fs::remove_dir_all(&venv);
+    if !python.exists() {
+        let making = tmp.join(format!("pyvenv-making-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&making);
         run_ok(
-            Command::new("python3").args(["-m", "venv"]).arg(&venv),
+            Command::new("python3").args(["-m", "venv"]).arg(&making),
             "python3 -m venv",
         );
         run_ok(
-            Command::new(&python)
+            Command::new(making.join("bin/python"))
                 .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"])
                 .arg(&requirements),
             "pip install -r clients/python/requirements.txt",
         );
-        std::fs::write(&stamp, &wanted).expect("venv stamp");
+        std::fs::rename(&making, &venv).expect("venv into place");
     }
+    drop(lock);
     *made = Some(python.clone());
     python
 }
@@ -60,9 +72,15 @@ fn example(name: &str) -> PathBuf {
     workspace_root().join(CLIENT).join("examples").join(name)
 }
 
-pub(crate) fn free_port() -> u16 {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind a free port");
-    listener.local_addr().expect("port").port()
+/// The port the run's aggregator bound for its public `--listen …:0` endpoint (no free-port
+/// race: the port is chosen where it is bound, and `endpoints.json` names it).
+fn bound_port(endpoints_path: &Path) -> u16 {
+    let endpoints: Value =
+        serde_json::from_str(&std::fs::read_to_string(endpoints_path).expect("endpoints")).expect("json");
+    let listen = endpoints["listen"][0].as_str().expect("a public endpoint");
+    let port = listen.rsplit(':').next().and_then(|p| p.parse().ok());
+    port.filter(|&p| p != 0)
+        .unwrap_or_else(|| panic!("no bound port in {listen}"))
 }
 
 fn wait_for_file(path: &Path, run: &mut Child, timeout: Duration) {
@@ -77,9 +95,15 @@ fn wait_for_file(path: &Path, run: &mut Child, timeout: Duration) {
 }
 
 /// Starts `omnirange run` on the small fleet with r1's camera external.
-fn start_run(scenario: &Path, out: &Path, prefix: &str, port: u16, extra: &[&str]) -> Child {
-    let listen = format!("tcp/127.0.0.1:{port}");
-    let mut args = vec!["--external-camera", "r1", "--iox-prefix", prefix, "--listen", &listen];
+fn start_run(scenario: &Path, out: &Path, prefix: &str, extra: &[&str]) -> Child {
+    let mut args = vec![
+        "--external-camera",
+        "r1",
+        "--iox-prefix",
+        prefix,
+        "--listen",
+        "tcp/127.0.0.1:0",
+    ];
     args.extend_from_slice(extra);
     super::spawn_run(scenario, out, &args)
 }
@@ -203,18 +227,18 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
                 .is_ok_and(|e| e.file_name().to_string_lossy().ends_with("_omni.png"))
         })
         .count() as u64;
-    let (out, port) = (dir.join("out"), free_port());
+    let out = dir.join("out");
     let prefix = format!("omrpy{}_", std::process::id());
     // Idle time to query the map after the last frame, before the run ends.
     let mut run = start_run(
         &workspace_root().join(SCENARIO),
         &out,
         &prefix,
-        port,
         &["--external-idle-s", "15"],
     );
     let endpoints_path = out.join("run/endpoints.json");
     wait_for_file(&endpoints_path, &mut run, Duration::from_secs(180));
+    let port = bound_port(&endpoints_path);
     let endpoints: Value =
         serde_json::from_str(&std::fs::read_to_string(&endpoints_path).expect("endpoints")).expect("json");
     assert_eq!(endpoints["fleet"], "small");
@@ -355,9 +379,9 @@ fn an_external_camera_without_ground_truth_fails_a_ground_truth_run_and_every_fr
         text.replacen("[fleet]\n", "[fleet]\nlocalisation = \"ground_truth\"\n", 1),
     )
     .expect("scenario variant");
-    let (out, port) = (dir.join("out"), free_port());
+    let out = dir.join("out");
     let prefix = format!("omrpt{}_", std::process::id());
-    let mut run = start_run(&scenario, &out, &prefix, port, &["--pacing", "real_time"]);
+    let mut run = start_run(&scenario, &out, &prefix, &["--pacing", "real_time"]);
     let endpoints_path = out.join("run/endpoints.json");
     wait_for_file(&endpoints_path, &mut run, Duration::from_secs(180));
     // A real camera: its own rate (the scenario's, so it starts with the trainer, seconds
@@ -404,9 +428,8 @@ fn a_secure_run_lets_no_one_in_without_a_certificate_and_a_rangers_certificate_c
     let dir = scratch_dir("python-secure");
     let frames = dir.join("frames");
     render_r1(&frames);
-    let (out, port) = (dir.join("out"), free_port());
+    let out = dir.join("out");
     let prefix = format!("omrsec{}_", std::process::id());
-    let endpoint = format!("tls/127.0.0.1:{port}");
     // The observer records under its own read-only certificate.
     let mcap = dir.join("secure.mcap").display().to_string();
     // r1's camera is external: the run waits for it while the probe tries the fleet.
@@ -422,11 +445,12 @@ fn a_secure_run_lets_no_one_in_without_a_certificate_and_a_rangers_certificate_c
             "--iox-prefix",
             &prefix,
             "--listen",
-            &endpoint,
+            "tls/127.0.0.1:0",
         ],
     );
     let endpoints_path = out.join("run/endpoints.json");
     wait_for_file(&endpoints_path, &mut run, Duration::from_secs(180));
+    let endpoint = format!("tls/127.0.0.1:{}", bound_port(&endpoints_path));
     let certs = out.join("run/certs");
     let probe = run_ok(
         Command::new(python())

@@ -4,7 +4,7 @@
 //! MCAP reader (PyPI `mcap`) finds every published scan in the recording, and the Foxglove
 //! schemas; `omnirange replay` of it into a fresh aggregator gives the run's map back.
 
-use crate::python_client::{free_port, python, run_ok};
+use crate::python_client::{python, run_ok};
 use crate::{robot, scratch_dir, u, workspace_root};
 use serde_json::Value;
 use std::process::Command;
@@ -22,15 +22,27 @@ fn a_recorded_run_holds_every_scan_the_live_view_serves_every_channel_and_a_repl
     let python = python(); // the venv first: making it takes longer than the run
     let out = scratch_dir("recording");
     let mcap = out.join("run.mcap");
-    let port = free_port();
-    let live = format!("127.0.0.1:{port}");
     let mcap_arg = mcap.display().to_string();
+    // Port 0: the observer binds one and names it in its status before it is ready (no
+    // free-port race).
     let run = crate::spawn_run(
         &workspace_root().join("tests/data/small_fleet.toml"),
         &out,
-        &["--pacing", "real_time", "--record", &mcap_arg, "--foxglove", &live],
+        &[
+            "--pacing",
+            "real_time",
+            "--record",
+            &mcap_arg,
+            "--foxglove",
+            "127.0.0.1:0",
+        ],
     );
     crate::wait_until_exists(&out.join("run/observer.ready"), "the observer");
+    let status: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run/observer.status.json")).expect("observer status"))
+            .expect("json");
+    let port = status["foxglove_port"].as_u64().expect("the bound Foxglove port");
+    let live = format!("127.0.0.1:{port}");
     let probe = run_ok(
         Command::new(&python)
             .arg(workspace_root().join("clients/python/examples/foxglove_probe.py"))

@@ -97,7 +97,8 @@ pub struct Endpoints {
     pub fleet: String,
     /// The run's iceoryx2 prefix (every shared-memory service of the run).
     pub iox_prefix: String,
-    /// The public zenoh endpoints given with `--listen` (connect to one as a zenoh client).
+    /// The public zenoh endpoints given with `--listen`, as the aggregator bound them (a port
+    /// 0 given is its real port here; connect to one as a zenoh client).
     pub listen: Vec<String>,
     /// Every service's loopback zenoh endpoint (peers on this host may connect to these).
     pub services: Vec<(String, String)>,

@@ -369,6 +369,8 @@ async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<Observe
         transport::subscribe(&session, &keys::histogram(f)).await?,
         transport::subscribe(&session, &keys::all_calibrations(f)).await?,
     );
+    // The status first: a `--foxglove HOST:0` names its bound port there when it is ready.
+    config.report.status(&observer.report);
     config.report.mark_ready(&listen)?;
     tracing::info!(fleet = %f, "observer ready");
     let mut status = crate::report_dir::StatusTicker::default();

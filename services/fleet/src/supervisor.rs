@@ -377,7 +377,14 @@ fn supervise(
         .iter()
         .filter_map(|c| Some((c.spec.name.clone(), c.listen.first()?.clone())))
         .collect();
-    Endpoints::of(scenario, &options.join, prefix, services).write(&fleet.run_dir)?;
+    let mut endpoints = Endpoints::of(scenario, &options.join, prefix, services);
+    if let Some(aggregator) = fleet.children.iter().find(|c| c.spec.kind == "aggregator")
+        && aggregator.listen.len() > 1
+    {
+        // The public endpoints as bound (`--listen tcp/127.0.0.1:0` names its port here).
+        endpoints.listen = aggregator.listen[1..].to_vec();
+    }
+    endpoints.write(&fleet.run_dir)?;
     let external_services = scenario
         .robots
         .iter()
