@@ -2,23 +2,12 @@
 //! (its outbox sent again, every scan merged once), and `--chaos random` with a simulator
 //! driver, a robot service and the aggregator killed. Neither needs root.
 
-use super::{robot, scratch_dir, spawn_run, u, workspace_root};
+use super::{finish, robot, scratch_dir, spawn_run, u, workspace_root};
 use serde_json::Value;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 const SCENARIO: &str = "tests/data/small_fleet.toml";
-
-fn summary_of(child: std::process::Child, out: &Path) -> Value {
-    let output = child.wait_with_output().expect("wait for omnirange run");
-    assert!(
-        output.status.success(),
-        "run into {} failed: {}",
-        out.display(),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("json")
-}
 
 /// A count from a service's status file in the run folder (0 while it is not there).
 fn status_count(out: &Path, service: &str, field: &str) -> u64 {
@@ -98,7 +87,7 @@ fn a_ranger_killed_while_the_aggregator_is_stopped_sends_its_outbox_and_nothing_
         status_count(&out, "ranger-r2", "outbox_replayed") > 0
     });
     signal(pid, "CONT");
-    let summary = summary_of(child, &out);
+    let summary = finish(child, &out);
     let restarts = summary["restarts"].as_array().expect("restarts");
     assert_eq!(restarts.len(), 1, "{summary}");
     assert_eq!(restarts[0]["service"], "ranger-r2");
@@ -135,7 +124,7 @@ fn random_chaos_kills_a_driver_a_robot_service_and_the_aggregator_and_nothing_is
         .expect("a seed with every kind of kill");
     let out = scratch_dir("chaos-random");
     let spec = format!("random:3:{seed}");
-    let summary = summary_of(
+    let summary = finish(
         spawn_run(Path::new(SCENARIO), &out, &["--chaos", &spec, "--pacing", "real_time"]),
         &out,
     );

@@ -11,17 +11,7 @@ fn start_run(out: &std::path::Path, extra: &[&str]) -> Child {
     super::spawn_run(std::path::Path::new(SCENARIO), out, extra)
 }
 
-fn finish(child: Child, out: &std::path::Path) -> Value {
-    let output = child.wait_with_output().expect("wait for omnirange run");
-    assert!(
-        output.status.success(),
-        "run into {} failed: {}",
-        out.display(),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
-    serde_json::from_str(&text).expect("summary json")
-}
+use super::finish;
 
 fn f1(robot: &Value) -> f64 {
     robot["map"]["occupied_f1"].as_f64().expect("map F1")

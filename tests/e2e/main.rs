@@ -94,6 +94,19 @@ pub fn u(v: &serde_json::Value) -> u64 {
     v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
 }
 
+/// Waits for a run that must succeed and reads its `summary.json`.
+pub fn finish(child: std::process::Child, out: &std::path::Path) -> serde_json::Value {
+    let output = child.wait_with_output().expect("wait for omnirange run");
+    assert!(
+        output.status.success(),
+        "run into {} failed: {}",
+        out.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&text).expect("summary json")
+}
+
 /// Starts `omnirange run SCENARIO --quiet --out OUT EXTRA…` from the workspace root (stderr piped).
 pub fn spawn_run(scenario: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_omnirange"))

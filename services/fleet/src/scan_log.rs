@@ -291,10 +291,11 @@ pub(crate) fn parse(bytes: &[u8]) -> (Recovered, usize) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn scan(seq: u64) -> RangeScan {
+    /// A small scan of r1 (the state store's tests use it too).
+    pub(crate) fn scan(seq: u64) -> RangeScan {
         RangeScan {
             robot_id: "r1".into(),
             seq,

@@ -1,25 +1,20 @@
 use super::*;
 use config::Localisation;
-use proto::{Pose2D, RangeScan, SensorKind};
+use proto::{Pose2D, RangeScan};
 
+/// `robot`'s scan `seq`: 36 beams, 10 cm along x from the last, 100 ms later.
 fn scan(robot: &str, seq: u64) -> RangeScan {
     RangeScan {
         robot_id: robot.into(),
-        seq,
         stamp_ns: 1_000_000_000 + seq * 100_000_000,
-        sensor: SensorKind::Omnicam,
         bearings_rad: (0..36).map(|i| i as f32 * 0.17).collect(),
         ranges_m: (0..36).map(|i| 1.0 + 0.05 * i as f32).collect(),
         flags: vec![proto::messages::FLAG_HIT; 36],
         odometry_pose: Pose2D {
             x_m: 0.1 * seq as f64,
-            y_m: 0.0,
-            yaw_rad: 0.0,
+            ..Pose2D::default()
         },
-        ground_truth_pose: None,
-        histogram_version: 1,
-        calibration_version: 0,
-        frame_seq: seq,
+        ..crate::scan_log::tests::scan(seq)
     }
 }
 
