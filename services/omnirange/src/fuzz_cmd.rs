@@ -77,7 +77,7 @@ pub fn run(args: &FuzzArgs) -> Result<()> {
             service_cores::fuzz::fuzz_ranger(args.seed, args.inputs),
         ),
         (
-            "files: scan log / outbox records, merges.csv, trainer state",
+            "files: scan log / outbox records, merges.csv, trainer state, aggregator snapshots",
             fleet::fuzz_files::fuzz_files(args.seed, args.inputs),
         ),
     ];

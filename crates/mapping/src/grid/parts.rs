@@ -32,7 +32,21 @@ pub struct GridPartsError(pub String);
 impl OccupancyGrid {
     /// The grid as parts (a copy of its shape's cells).
     pub fn to_parts(&self) -> GridParts {
-        let compact = self.clone();
+        self.clone().into_parts()
+    }
+
+    /// The grid as parts, its layers moved when they are the shape's size already (a clone's
+    /// are), copied to the shape's cells otherwise.
+    pub fn into_parts(self) -> GridParts {
+        let fits = |w: usize, h: usize| w == self.shape.width && h == self.shape.height;
+        let compact = if self.offset == (0, 0)
+            && fits(self.log_odds.width, self.log_odds.height)
+            && fits(self.cleared.width, self.cleared.height)
+        {
+            self
+        } else {
+            self.clone()
+        };
         GridParts {
             config: compact.config,
             origin_x_m: compact.shape.origin_x_m,
@@ -105,6 +119,8 @@ mod tests {
             .collect();
         grid.insert(&Pose2::new(1.0, -2.0, 0.3), &beams);
         grid.insert(&Pose2::new(1.5, -2.0, 0.3), &beams);
+        // A grown grid's layers have room to spare; a clone's are its shape: the same parts.
+        assert_eq!(grid.clone().into_parts(), grid.to_parts());
         let back = OccupancyGrid::from_parts(grid.to_parts()).expect("consistent parts");
         assert_eq!(back.extent(), grid.extent());
         let (w, h, _, _) = grid.extent();
@@ -128,5 +144,8 @@ mod tests {
         let mut huge = grid.to_parts();
         huge.width = usize::MAX;
         assert!(OccupancyGrid::from_parts(huge).is_err(), "overflowing shape");
+        // The grown grid itself (layers larger than its shape): copied to the same parts.
+        let expected = grid.to_parts();
+        assert_eq!(grid.into_parts(), expected);
     }
 }

@@ -85,7 +85,7 @@ impl SnapshotJob {
         let tracks = (self.tracks.into_iter())
             .map(|(id, job)| {
                 let mut snapshot = job.snapshot;
-                snapshot.grid = job.grid.to_parts();
+                snapshot.grid = job.grid.into_parts();
                 if let (Some(point), Some(own)) = (snapshot.localiser.as_mut(), job.own) {
                     point.own_points = own.points();
                 }
@@ -93,7 +93,7 @@ impl SnapshotJob {
             })
             .collect();
         AggregatorSnapshot {
-            merged: self.merged.to_parts(),
+            merged: self.merged.into_parts(),
             laser_reference: self.laser_reference.build().matcher.mean_points(),
             tracks,
         }
