@@ -184,6 +184,32 @@ impl ScanMatcher {
             .collect()
     }
 
+    /// `points` (world frame) one per `cell_m` cell at the mean of those in it, as
+    /// [`Self::mean_points`] keeps them, without a likelihood field (what a snapshot of a map
+    /// needs: drawing the field for it cost tens of MB and a core for a laser's map).
+    pub fn binned_points(points: impl Iterator<Item = (f64, f64)>, cell_m: f64) -> Vec<WeightedPoint> {
+        let mut cells: std::collections::HashMap<(i64, i64), (f64, f64, u32)> = std::collections::HashMap::new();
+        for (x, y) in points.filter(|(x, y)| x.is_finite() && y.is_finite()) {
+            let key = ((x / cell_m).floor() as i64, (y / cell_m).floor() as i64);
+            let cell = cells.entry(key).or_insert((0.0, 0.0, 0));
+            *cell = (cell.0 + x, cell.1 + y, cell.2 + 1);
+        }
+        let mut out: Vec<WeightedPoint> = (cells.into_values())
+            .map(|(x, y, n)| WeightedPoint {
+                x_m: x / f64::from(n),
+                y_m: y / f64::from(n),
+                weight: 1.0,
+            })
+            .collect();
+        // A stable order (the map's cells are a hash's): snapshots of one state are equal.
+        out.sort_by(|a, b| {
+            (a.x_m, a.y_m)
+                .partial_cmp(&(b.x_m, b.y_m))
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        out
+    }
+
     /// Adds a scan's points, seen from `pose`, to the map.
     pub fn add(&mut self, pose: &Pose2, scan: &[WeightedPoint]) {
         if !pose.is_finite() {

@@ -108,6 +108,15 @@ impl ReferenceSnapshot {
         self.base.is_empty() && self.since.iter().all(|(_, points)| points.is_empty())
     }
 
+    /// The map's points (one per point cell), without drawing its likelihood field (a
+    /// snapshot of the state: see [`ScanMatcher::binned_points`]).
+    pub fn mean_points(&self) -> Vec<WeightedPoint> {
+        let base = self.base.mean_points();
+        let since = (self.since.iter()).flat_map(|(pose, points)| points.iter().map(|p| pose.apply(p.x_m, p.y_m)));
+        let all = base.iter().map(|p| (p.x_m, p.y_m)).chain(since);
+        ScanMatcher::binned_points(all, self.base.config.point_cell_m)
+    }
+
     /// The starting copy with the scans since drawn into a new map.
     fn drawn(&self) -> ScanMatcher {
         let mut matcher = (*self.base).clone();

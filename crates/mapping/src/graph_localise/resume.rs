@@ -21,22 +21,21 @@ pub struct LastScan {
     pub odometry: Pose2,
 }
 
-/// A pose-graph robot's own scans as a resume needs them: its frozen map and its live scans.
+/// A pose-graph robot's own scans as a resume needs them: its frozen map's points and its
+/// live scans.
 #[derive(Debug, Clone)]
 pub struct OwnScans {
-    frozen: Option<Arc<ScanMatcher>>,
+    frozen: Arc<Vec<WeightedPoint>>,
     live: Vec<(Pose2, Arc<Vec<WeightedPoint>>)>,
-    config: MatcherConfig,
+    cell_m: f64,
 }
 
 impl OwnScans {
     /// Their points at their poses, one per point cell (what revisits close against).
     pub fn points(self) -> Vec<WeightedPoint> {
-        let mut own = (self.frozen.as_deref().cloned()).unwrap_or_else(|| ScanMatcher::new(self.config));
-        for (pose, points) in &self.live {
-            own.add(pose, points);
-        }
-        own.mean_points()
+        let frozen = self.frozen.iter().map(|p| (p.x_m, p.y_m));
+        let live = (self.live.iter()).flat_map(|(pose, points)| points.iter().map(|p| pose.apply(p.x_m, p.y_m)));
+        ScanMatcher::binned_points(frozen.chain(live), self.cell_m)
     }
 }
 
@@ -49,9 +48,9 @@ impl GraphLocaliser {
             ..self.front.resume_point()
         };
         let own = OwnScans {
-            frozen: self.frozen_map.clone(),
+            frozen: Arc::clone(&self.frozen_points),
             live: (self.scans.iter()).map(|s| (s.pose, Arc::clone(&s.points))).collect(),
-            config: self.closure_config(),
+            cell_m: self.closure_config().point_cell_m,
         };
         (point, own)
     }

@@ -94,7 +94,7 @@ impl SnapshotJob {
             .collect();
         AggregatorSnapshot {
             merged: self.merged.into_parts(),
-            laser_reference: self.laser_reference.build().matcher.mean_points(),
+            laser_reference: self.laser_reference.mean_points(),
             tracks,
         }
     }
