@@ -133,3 +133,26 @@ fn a_snapshot_goes_into_a_fresh_state_only_and_inconsistent_records_are_named() 
         .expect_err("a short map");
     assert!(e.to_string().contains("merged map"), "{e}");
 }
+
+#[test]
+fn taking_snapshots_changes_nothing_in_the_state_it_is_taken_of() {
+    // Merged one after another with every closure search awaited (as a replay does), the
+    // same scans give the same state to the bit, snapshots taken every 25 scans or not.
+    let (scans, _) = run();
+    let mut plain = AggregatorState::new(Localisation::PoseGraph, 3.8);
+    let mut snapshotted = AggregatorState::new(Localisation::PoseGraph, 3.8);
+    for (k, scan) in scans.iter().enumerate() {
+        plain.merge_replayed(scan, scan.stamp_ns).expect("merged");
+        snapshotted.merge_replayed(scan, scan.stamp_ns).expect("merged");
+        if k % 25 == 24 {
+            let _ = snapshotted.snapshot();
+        }
+    }
+    plain.settle();
+    snapshotted.settle();
+    for (id, track) in &plain.tracks {
+        assert_eq!(snapshotted.tracks[id].estimate, track.estimate, "{id}'s poses");
+        assert_eq!(snapshotted.tracks[id].closures(), track.closures(), "{id}'s closures");
+    }
+    assert_eq!(cells(&snapshotted.merged), cells(&plain.merged), "the merged map");
+}

@@ -122,16 +122,17 @@ impl ScanLog {
         })
     }
 
-    /// Syncs the segment being written and starts the next; returns its number. A snapshot of
-    /// the state taken now (before the next append) covers every segment before it.
-    pub fn rotate(&mut self) -> Result<u64> {
-        self.sync()?;
+    /// Starts the next segment; returns its number and a handle of the one before, which the
+    /// caller syncs (with the folder) beside the merging — the fsyncs took milliseconds on the
+    /// merging thread. A snapshot of the state taken now (before the next append) covers every
+    /// segment before the new one.
+    pub fn rotate(&mut self) -> Result<(u64, File)> {
+        let old = (self.file.try_clone()).with_context(|| format!("a handle of {}", self.path.display()))?;
         let next = Self::create(&self.dir, self.segment + 1)?;
-        crate::files::sync_dir(&self.dir).with_context(|| format!("syncing {}", self.dir.display()))?;
         let appended = self.appended;
         *self = next;
         self.appended = appended;
-        Ok(self.segment)
+        Ok((self.segment, old))
     }
 
     /// The segment being written.

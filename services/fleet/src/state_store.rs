@@ -192,10 +192,15 @@ impl StateStore {
     /// every scan appended so far) beside the merging; the segments and snapshots it makes
     /// redundant are removed once it is written.
     pub fn compact(&mut self, job: SnapshotJob) -> Result<()> {
-        let boundary = self.log.rotate()?;
+        let (boundary, before) = self.log.rotate()?;
         self.since_compaction = 0;
         let dir = self.dir.clone();
         self.writer = Some(service_cores::background::spawn(move || {
+            // The segment the snapshot covers, and the new one's name, on the disk first.
+            before
+                .sync_data()
+                .context("syncing the scan log segment before the snapshot")?;
+            crate::files::sync_dir(&dir).with_context(|| format!("syncing {}", dir.display()))?;
             let bytes = encode_snapshot(&job.finish())?;
             let path = snapshot_path(&dir, boundary);
             crate::files::write_durable(&path, &bytes, 0o644).with_context(|| format!("writing {}", path.display()))?;
