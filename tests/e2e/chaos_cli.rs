@@ -37,7 +37,7 @@ fn aggregator_pid(out: &Path) -> u32 {
             .split(|&b| b == 0)
             .map(|a| String::from_utf8_lossy(a).into_owned())
             .collect();
-        let is_ours = args.get(1).is_some_and(|a| a == "aggregator") && args.iter().any(|a| *a == out);
+        let is_ours = args.get(1).is_some_and(|a| a == "aggregator") && args.contains(&out);
         is_ours.then_some(pid)
     });
     found.expect("this run's aggregator process")

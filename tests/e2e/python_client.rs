@@ -15,9 +15,41 @@ use std::time::{Duration, Instant};
 const SCENARIO: &str = "tests/data/small_fleet.toml";
 const CLIENT: &str = "clients/python";
 
+/// A lock between test processes: a folder made atomically, removed on drop; one older than
+/// ten minutes is a dead holder's and is taken over.
+struct VenvLock(PathBuf);
+
+impl VenvLock {
+    fn take(path: &Path) -> Self {
+        let started = Instant::now();
+        while std::fs::create_dir(path).is_err() {
+            let age = std::fs::metadata(path)
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok());
+            if age.is_some_and(|a| a > Duration::from_secs(600)) {
+                let _ = std::fs::remove_dir(path);
+            }
+            assert!(
+                started.elapsed() < Duration::from_secs(900),
+                "{} held for 15 minutes",
+                path.display()
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        Self(path.to_owned())
+    }
+}
+
+impl Drop for VenvLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir(&self.0);
+    }
+}
+
 /// The venv's python, made (or brought up to date with requirements.txt) on first use. Two test
 /// runs at once in one target folder share it safely: the check and the making hold an
-/// exclusive lock on `pyvenv.lock`, and a venv is made under a temporary name and renamed into
+/// exclusive lock (the folder `pyvenv.lockdir`), and a venv is made under a temporary name and renamed into
 /// place whole, so no run sees one half made or removed under it.
 pub(crate) fn python() -> PathBuf {
     static MADE: Mutex<Option<PathBuf>> = Mutex::new(None);
@@ -28,8 +60,7 @@ pub(crate) fn python() -> PathBuf {
     let requirements = workspace_root().join(CLIENT).join("requirements.txt");
     let wanted = std::fs::read_to_string(&requirements).expect("clients/python/requirements.txt");
     let tmp = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
-    let lock = std::fs::File::create(tmp.join("pyvenv.lock")).expect("pyvenv.lock");
-    lock.lock().expect("lock pyvenv.lock");
+    let lock = VenvLock::take(&tmp.join("pyvenv.lockdir"));
     // Versioned by its requirements: a run with other pins makes its own, never removes one
     // another run may be using.
     let digest = wanted.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {

@@ -167,7 +167,7 @@ pub fn check_fleet(c: &Checker<'_>, f: &FleetConfig) -> Check {
     if !(10..=1_000_000).contains(&f.compact_every_scans) {
         return c.fail(
             &at("compact_every_scans"),
-            &format!("{}: need 10..=1000000 scans", f.compact_every_scans),
+            format!("{}: need 10..=1000000 scans", f.compact_every_scans),
         );
     }
     for (key, value) in [

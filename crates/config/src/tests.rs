@@ -228,3 +228,16 @@ fn adaptive_supersampling_needs_two_by_two() {
     );
     parse_config(&text, "x").expect("2x2 adaptive is accepted");
 }
+
+#[test]
+fn a_compaction_period_outside_its_range_is_rejected_by_name() {
+    let text = EXAMPLE.replace("name = \"plant\"", "name = \"plant\"\ncompact_every_scans = 5");
+    let msg = error_of(&text);
+    assert!(
+        msg.contains("fleet.compact_every_scans: 5: need 10..=1000000 scans"),
+        "{msg}"
+    );
+    let text = EXAMPLE.replace("name = \"plant\"", "name = \"plant\"\ncompact_every_scans = 500");
+    let config = parse_config(&text, "x").expect("in range");
+    assert_eq!(config.fleet.compact_every_scans, 500);
+}
