@@ -240,14 +240,21 @@ fn a_killed_aggregator_replays_its_log_recovers_what_it_missed_and_loses_nothing
         u(&summary["restarts"][0]["merged_when_restarted"]) > 0,
         "it had merged scans: {summary}"
     );
-    // It had compacted its log (every 20 scans in this scenario): the new instance restores
-    // the newest snapshot and replays the scans after it, fewer than two compactions' worth.
+    // The log is compacted every 10 scans in this scenario. An instance killed after logging
+    // 25 or more had written a snapshot (each is written beside within a few scans' time):
+    // the new one restores it and replays only the scans after it. (A loaded host may merge
+    // fewer before the kill at frame 10: then the whole short log is replayed.)
     let (restored, replayed) = (
         u(&summary["aggregator_restored_from_snapshot"]),
         u(&summary["aggregator_replayed"]),
     );
-    assert!(restored > 0, "the new instance restored a snapshot: {summary}");
-    assert!(replayed < 2 * 20 + 10, "it replayed only the tail: {replayed}");
+    if restored + replayed >= 25 {
+        assert!(restored > 0, "the new instance restored a snapshot: {summary}");
+    }
+    assert!(
+        replayed < 30,
+        "it replayed only the tail: {restored} restored, {replayed} replayed"
+    );
 
     for id in ["t1", "r1", "r2"] {
         let r = robot(&summary, id);
