@@ -225,17 +225,6 @@ fn publish_padded_bgr_frames(endpoints: &Path, frames: &Path, extra: &[&str]) ->
     )
 }
 
-fn succeeded(run: Child, out: &Path) -> Value {
-    let output = run.wait_with_output().expect("run exit");
-    assert!(
-        output.status.success(),
-        "run into {} failed: {}",
-        out.display(),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json")
-}
-
 #[test]
 fn python_client_decodes_and_reencodes_every_wire_test_vector() {
     run_ok(
@@ -351,7 +340,7 @@ fn a_python_camera_with_padded_bgr_rows_gets_every_frame_merged_and_a_python_cli
         );
     }
 
-    let summary = succeeded(run, &out);
+    let summary = super::finish(run, &out);
     assert_eq!(
         summary["refused_by_reason"]["unknown_robot"], 5,
         "{}",
@@ -499,7 +488,7 @@ fn a_secure_run_lets_no_one_in_without_a_certificate_and_a_rangers_certificate_c
     );
     assert_eq!(probe["forged_scans_sent"], 3, "{probe}");
     publish_padded_bgr_frames(&endpoints_path, &frames, &[]);
-    let summary = succeeded(run, &out);
+    let summary = super::finish(run, &out);
     assert_eq!(summary["no_scan_lost"], true, "{summary}");
     // r2's certificate publishing on robot/r1/scan: refused by the access control (the plain
     // run of the test above merges such a scan as an unexpected extra).

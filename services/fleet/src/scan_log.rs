@@ -75,7 +75,8 @@ pub(crate) fn quarantine(path: &Path, spans: &[Vec<u8>]) -> Result<()> {
     file.sync_all().with_context(|| format!("syncing {}", path.display()))
 }
 
-fn fnv1a(bytes: &[u8]) -> u64 {
+/// FNV-1a of `bytes`: the records' checksum (and the state store's snapshots').
+pub(crate) fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
         (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
     })

@@ -12,7 +12,7 @@
 //! cannot be read (a flipped bit, a restore that refuses it) is moved aside
 //! (`.quarantine`, counted) and the one before it is used with the segments after that one.
 
-use crate::scan_log::{self, Recovered, ScanLog};
+use crate::scan_log::{self, Recovered, ScanLog, fnv1a};
 use anyhow::{Context, Result};
 use service_cores::AggregatorState;
 use service_cores::aggregator::snapshot::{AggregatorSnapshot, SnapshotJob};
@@ -25,12 +25,6 @@ const HEADER_BYTES: usize = 24;
 
 /// Snapshots kept: the newest and the one before it (a fallback).
 const SNAPSHOTS_KEPT: usize = 2;
-
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
-}
 
 /// Bytes of a snapshot in its file format.
 pub fn encode_snapshot(snapshot: &AggregatorSnapshot) -> Result<Vec<u8>> {
