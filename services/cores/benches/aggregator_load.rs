@@ -12,6 +12,7 @@
 
 use config::Localisation;
 use proto::RangeScan;
+use service_cores::durations::Durations;
 use service_cores::{AggregatorState, MergePipeline, Outcome, Plausibility};
 use std::time::Instant;
 
@@ -23,10 +24,25 @@ fn quantile(sorted: &[u64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize] as f64 / 1e3
 }
 
+/// Every robot's merge costs counted so far, together.
+fn costs_of(state: &AggregatorState) -> Durations {
+    let mut costs = Durations::default();
+    for t in state.tracks.values() {
+        costs.add(&t.merge_costs);
+    }
+    costs
+}
+
 /// Merges every scan, a tick (one scan of each robot) at a time; `threads` 0 merges one scan
 /// after another on this thread, more through a [`MergePipeline`] with that many merging
-/// threads. Returns the state, the wall time of each tick (ns) and the whole run's (s).
-fn merge_all(mode: Localisation, scans: &[RangeScan], n: usize, threads: usize) -> (AggregatorState, Vec<u64>, f64) {
+/// threads. Returns the state, the wall time of each tick (ns), the whole run's (s) and the
+/// merge costs counted by nine tenths of the ticks (the tail is what came after).
+fn merge_all(
+    mode: Localisation,
+    scans: &[RangeScan],
+    n: usize,
+    threads: usize,
+) -> (AggregatorState, Vec<u64>, f64, Durations) {
     // 64 rooms side by side reach 450 m along x: the fleet's area says so (issue 29).
     let plausibility = Plausibility {
         area_half_extent_m: 1000.0,
@@ -35,20 +51,28 @@ fn merge_all(mode: Localisation, scans: &[RangeScan], n: usize, threads: usize) 
     let state = AggregatorState::new(mode, MAX_RANGE_M).with_plausibility(plausibility);
     let mut ticks = Vec::with_capacity(scans.len() / n.max(1));
     let started = Instant::now();
+    let nine_tenths = scans.len().div_ceil(n.max(1)) * 9 / 10;
+    let mut before_tail = Durations::default();
     if threads == 0 {
         let mut state = state;
-        for tick in scans.chunks(n) {
+        for (i, tick) in scans.chunks(n).enumerate() {
+            if i == nine_tenths {
+                before_tail = costs_of(&state);
+            }
             let t = Instant::now();
             for s in tick {
                 state.merge(&s.robot_id.clone(), s, s.stamp_ns).expect("merge");
             }
             ticks.push(t.elapsed().as_nanos() as u64);
         }
-        return (state, ticks, started.elapsed().as_secs_f64());
+        return (state, ticks, started.elapsed().as_secs_f64(), before_tail);
     }
     // The clock: after every stamp (none is from the future), the latencies are not reported.
     let mut pipeline = MergePipeline::new(state, threads, || u64::MAX / 2, || {});
-    for tick in scans.chunks(n) {
+    for (i, tick) in scans.chunks(n).enumerate() {
+        if i == nine_tenths {
+            before_tail = costs_of(pipeline.state());
+        }
         let t = Instant::now();
         let mut outcomes = Vec::new();
         for s in tick {
@@ -63,7 +87,7 @@ fn merge_all(mode: Localisation, scans: &[RangeScan], n: usize, threads: usize) 
     }
     let wall = started.elapsed().as_secs_f64();
     let state = pipeline.into_state().expect("drained");
-    (state, ticks, wall)
+    (state, ticks, wall, before_tail)
 }
 
 fn main() {
@@ -92,25 +116,22 @@ fn main() {
                 .flat_map(|k| (0..n).map(move |r| scan(r, k)))
                 .collect();
             for &k in &threads {
-                let (state, mut ticks, wall) = merge_all(mode, &scans, n, k);
+                let (state, mut ticks, wall, before_tail) = merge_all(mode, &scans, n, k);
                 // The cost each merge recorded (its steps, not the wait for a thread).
-                let per_robot = state.tracks.values().map(|t| &t.merge_cost_ns);
-                let mut costs: Vec<u64> = per_robot.clone().flatten().copied().collect();
-                let mut tail: Vec<u64> = per_robot.flat_map(|c| c[c.len() * 9 / 10..].iter().copied()).collect();
-                assert_eq!(costs.len(), scans.len(), "every merge recorded its cost");
-                tail.sort_unstable();
-                costs.sort_unstable();
+                let costs = costs_of(&state);
+                let tail = costs.since(&before_tail);
+                assert_eq!(costs.count(), scans.len() as u64, "every merge recorded its cost");
                 ticks.sort_unstable();
                 println!(
                     "| {mode:?} | {n} | {k} | {} | {:.0} | {:.0} | {:.0} / {:.0} | {:.2} / {:.2} | {:.0} | {:.0} |",
-                    costs.len(),
-                    quantile(&costs, 0.5),
-                    quantile(&costs, 0.99),
-                    quantile(&tail, 0.5),
-                    quantile(&tail, 0.99),
+                    costs.count(),
+                    costs.quantile_ns(0.5) / 1e3,
+                    costs.quantile_ns(0.99) / 1e3,
+                    tail.quantile_ns(0.5) / 1e3,
+                    tail.quantile_ns(0.99) / 1e3,
                     quantile(&ticks, 0.5) / 1e3,
                     quantile(&ticks, 0.99) / 1e3,
-                    costs.len() as f64 / wall,
+                    costs.count() as f64 / wall,
                     n as f64 * RATE_HZ
                 );
             }

@@ -20,6 +20,7 @@ mod synthetic_rooms;
 use config::Localisation;
 use pose::Pose2;
 use proto::Pose2D;
+use service_cores::durations::Durations;
 use service_cores::{AggregatorState, Plausibility};
 use std::io::Write;
 use std::time::Instant;
@@ -44,13 +45,6 @@ impl Drifting {
         self.last_truth = truth;
         self.odometry
     }
-}
-
-fn quantile_ms(sorted: &[u64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize] as f64 / 1e6
 }
 
 /// A snapshot taken before the end and the scans merged after it.
@@ -141,7 +135,7 @@ fn main() {
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     let started = Instant::now();
-    let mut costs_seen = vec![0usize; robots];
+    let mut costs_seen = vec![Durations::default(); robots];
     // The synthetic rooms' scans are 10 Hz apart in their stamps whatever RATE_HZ is; the
     // truth advances by one 10 Hz step per scan too, so RATE_HZ only sets how many per hour.
     for k in 0..ticks {
@@ -185,11 +179,11 @@ fn main() {
         }
         if (k + 1) % sample_ticks == 0 || k + 1 == ticks {
             let (rss, peak) = service_cores::process_rss_bytes();
-            let mut span: Vec<u64> = Vec::new();
+            let mut span = Durations::default();
             let (mut held, mut frozen, mut err2, mut n) = (0, 0, 0.0, 0usize);
             for (r, (id, track)) in state.tracks.iter().enumerate() {
-                span.extend_from_slice(&track.merge_cost_ns[costs_seen[r]..]);
-                costs_seen[r] = track.merge_cost_ns.len();
+                span.add(&track.merge_costs.since(&costs_seen[r]));
+                costs_seen[r] = track.merge_costs.clone();
                 held += track.beams_held();
                 frozen += track.frozen_scans();
                 let robot: usize = id[1..].parse().expect("r<k>");
@@ -199,7 +193,6 @@ fn main() {
                     n += 1;
                 }
             }
-            span.sort_unstable();
             let hour = (k + 1) as f64 / rate_hz / 3600.0;
             let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
             let row = (
@@ -207,8 +200,8 @@ fn main() {
                 mib(rss),
                 mib(peak),
                 state.scans_merged(),
-                quantile_ms(&span, 0.5),
-                quantile_ms(&span, 0.99),
+                span.quantile_ns(0.5) / 1e6,
+                span.quantile_ns(0.99) / 1e6,
                 held,
                 frozen,
                 (err2 / n.max(1) as f64).sqrt(),

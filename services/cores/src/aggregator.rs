@@ -4,6 +4,7 @@
 //! statistics of the run (scans merged, end-to-end latency). It never sees the simulator's
 //! world: maps and trajectories are judged against the truth after the run (`eval`).
 
+use crate::durations::Durations;
 use crate::localise_step::Localiser;
 pub use crate::localise_step::{Localise, Localised};
 use crate::plausibility::Plausibility;
@@ -60,10 +61,12 @@ pub struct Track {
     last_odometry: Option<(Pose2, u64)>,
     /// Scans merged.
     pub merged: u64,
-    /// Frame stamp to merge, nanoseconds, per merged scan.
-    pub latencies_ns: Vec<u64>,
-    /// Wall time the aggregator spent on each merged scan (localise + both maps), nanoseconds.
-    pub merge_cost_ns: Vec<u64>,
+    /// Frame stamp to merge of the live merges (counted: a shift's worth in kilobytes).
+    pub latencies: Durations,
+    /// Wall time the aggregator spent on each live merge (localise + both maps), counted.
+    pub merge_costs: Durations,
+    /// The last live merge's cost, nanoseconds (for `merges.csv`).
+    pub last_merge_cost_ns: u64,
 }
 
 /// Laser scans waiting for one robot's matcher at most (5 s of a 10 Hz laser).
@@ -153,6 +156,9 @@ pub struct AggregatorState {
     fleet_robots: Option<BTreeSet<String>>,
     /// Which well-formed scans are plausible.
     plausibility: Plausibility,
+    /// Each merge waits for its robot's closure search (as a replay does), so that where the
+    /// scans come in the same order the poses come out the same (`with_back_end_awaited`).
+    back_end_awaited: bool,
 }
 
 fn range_sensor(sensor: SensorKind) -> RangeSensor {
@@ -163,7 +169,7 @@ fn range_sensor(sensor: SensorKind) -> RangeSensor {
 }
 
 /// Beams for the grid and weighted points for the matcher.
-pub(crate) fn scan_data(scan: &proto::RangeScan) -> ScanData {
+pub fn scan_data(scan: &proto::RangeScan) -> ScanData {
     let sensor = range_sensor(scan.sensor);
     let kind = |flag| match flag {
         FLAG_HIT => BeamKind::Hit,
@@ -197,6 +203,7 @@ impl AggregatorState {
             reference_copy: None,
             fleet_robots: None,
             plausibility: Plausibility::default(),
+            back_end_awaited: false,
         }
     }
 
@@ -209,6 +216,16 @@ impl AggregatorState {
     /// Pose-graph robots' back ends use `config` (default: [`GraphConfig::default`]).
     pub fn with_graph_config(mut self, config: GraphConfig) -> Self {
         self.graph_config = config;
+        self
+    }
+
+    /// Each merge waits for its robot's closure search to finish (default: no, the search
+    /// runs beside and is applied when done). For lock-step runs: a live run's poses then
+    /// depend on the order the scans came in only, not on when each search finished. The
+    /// long shift's live map varied 0.94–0.98 in F1 with the searches' timing alone; its
+    /// scans replayed in the same order, searches awaited, gave 0.980–0.984 (BENCHMARKS.md).
+    pub fn with_back_end_awaited(mut self, awaited: bool) -> Self {
+        self.back_end_awaited = awaited;
         self
     }
 
@@ -364,18 +381,19 @@ impl AggregatorState {
         track.last_odometry = Some((Pose2::from(scan.odometry_pose), scan.stamp_ns));
         track.merged += 1;
         if let Some(now_ns) = now_ns {
-            track.latencies_ns.push(now_ns.saturating_sub(scan.stamp_ns));
+            track.latencies.record(now_ns.saturating_sub(scan.stamp_ns));
         }
         self.mark_dirty(&pose);
         // A replay merges hundreds of scans a second: waiting for each closure search keeps the
         // searches in step with the scans, as they were when the scans first came.
-        self.back_end(&mut track, now_ns.is_none());
+        self.back_end(&mut track, now_ns.is_none() || self.back_end_awaited);
         self.tracks.insert(scan.robot_id.clone(), track);
         self.redraw_beside(false);
         if let Some(track) = self.tracks.get_mut(&scan.robot_id)
             && now_ns.is_some()
         {
-            track.merge_cost_ns.push(cost_ns + started.elapsed().as_nanos() as u64);
+            track.last_merge_cost_ns = cost_ns + started.elapsed().as_nanos() as u64;
+            track.merge_costs.record(track.last_merge_cost_ns);
         }
         pose
     }
@@ -476,8 +494,9 @@ impl AggregatorState {
             stamps_ns: Vec::new(),
             last_odometry: None,
             merged: 0,
-            latencies_ns: Vec::new(),
-            merge_cost_ns: Vec::new(),
+            latencies: Durations::default(),
+            merge_costs: Durations::default(),
+            last_merge_cost_ns: 0,
         }
     }
 

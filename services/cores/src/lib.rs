@@ -14,6 +14,7 @@ pub mod admission;
 pub mod aggregator;
 pub mod background;
 pub mod convert;
+pub mod durations;
 pub mod fuzz;
 pub mod localise_step;
 pub mod merge_pipeline;

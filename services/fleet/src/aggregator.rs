@@ -12,6 +12,7 @@ use crate::report_dir::{ReportDir, StatusTicker};
 use crate::state_store::StateStore;
 use anyhow::{Context, Result};
 use proto::{MapSnapshot, MapUpdate, RangeScan, keys};
+use service_cores::durations::Durations;
 use service_cores::{AggregatorState, MergePipeline, Outcome};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -76,7 +77,7 @@ struct Aggregator {
     /// Every merged scan and the snapshots, for a restart (`state_store`).
     store: Option<StateStore>,
     /// Per robot: (published → merged, received → merged) of live scans with timing, ns.
-    stages_ns: BTreeMap<String, (Vec<u64>, Vec<u64>)>,
+    stages_ns: BTreeMap<String, (Durations, Durations)>,
     /// The periodic map write running beside the merging, if any; it gives its job back.
     map_writer: Option<std::thread::JoinHandle<(crate::map_files::MapFilesJob, Result<()>)>>,
     /// The last written job, whose buffers the next periodic copy reuses.
@@ -185,10 +186,8 @@ impl Aggregator {
         self.record_merge(robot, scan, timing, (arrived_ns, now));
         if let Some(t) = timing {
             let (published, received) = self.stages_ns.entry(robot.to_owned()).or_default();
-            if published.len() < crate::ranger_service::MAX_STAGE_SAMPLES {
-                published.push(now.saturating_sub(t.published_ns));
-                received.push(now.saturating_sub(t.received_ns));
-            }
+            published.record(now.saturating_sub(t.published_ns));
+            received.record(now.saturating_sub(t.received_ns));
         }
         if let Some(store) = &mut self.store
             && let Err(e) = store.append(scan)
@@ -252,8 +251,7 @@ impl Aggregator {
             .state()
             .tracks
             .get(&scan.robot_id)
-            .and_then(|t| t.merge_cost_ns.last().copied())
-            .unwrap_or(0);
+            .map_or(0, |t| t.last_merge_cost_ns);
         let row = MergeRow {
             robot_id: robot.to_owned(),
             frame_seq: scan.frame_seq,
@@ -420,29 +418,29 @@ impl Aggregator {
         state.settle();
         self.report.map_redraws = state.redraws();
         self.write_maps()?;
-        let (mut all_latencies, mut all_costs) = (Vec::new(), Vec::new());
+        let (mut all_latencies, mut all_costs) = (Durations::default(), Durations::default());
         self.report.robots.clear();
         let Some(state) = self.merging.state_mut() else {
             anyhow::bail!("scans still being matched after the drain");
         };
         for (id, track) in &mut state.tracks {
-            all_latencies.extend_from_slice(&track.latencies_ns);
-            all_costs.extend_from_slice(&track.merge_cost_ns);
+            all_latencies.add(&track.latencies);
+            all_costs.add(&track.merge_costs);
             let (published, received) = self.stages_ns.entry(id.clone()).or_default();
             self.report.robots.push(RobotMerge {
-                published_to_merged_ms: LatencyMs::of(published),
-                received_to_merged_ms: LatencyMs::of(received),
+                published_to_merged_ms: LatencyMs::of_counted(published),
+                received_to_merged_ms: LatencyMs::of_counted(received),
                 robot_id: id.clone(),
                 sensor: track.sensor,
                 merged: track.merged,
-                latency_ms: LatencyMs::of(&mut track.latencies_ns),
-                merge_cost_ms: LatencyMs::of(&mut track.merge_cost_ns),
+                latency_ms: LatencyMs::of_counted(&track.latencies),
+                merge_cost_ms: LatencyMs::of_counted(&track.merge_costs),
                 match_outcomes: track.match_counts(),
                 closures: track.closures(),
             });
         }
-        self.report.latency_ms = LatencyMs::of(&mut all_latencies);
-        self.report.merge_cost_ms = LatencyMs::of(&mut all_costs);
+        self.report.latency_ms = LatencyMs::of_counted(&all_latencies);
+        self.report.merge_cost_ms = LatencyMs::of_counted(&all_costs);
         self.report.cpu_s = crate::process_cpu_s();
         (self.report.rss_bytes, self.report.peak_rss_bytes) = crate::process_rss_bytes();
         self.refresh_counts();
@@ -502,7 +500,9 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
     let state = AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m)
         .with_odometry_noise(odometry_noise(&config.config))
         .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone()))
-        .with_plausibility(service_cores::Plausibility::of_config(&config.config));
+        .with_plausibility(service_cores::Plausibility::of_config(&config.config))
+        // Lock step is the reproducible pacing: poses that depend on the scans' order only.
+        .with_back_end_awaited(fleet.pacing == config::Pacing::LockStep);
     let matched = std::sync::Arc::new(tokio::sync::Notify::new());
     let wake = std::sync::Arc::clone(&matched);
     let mut agg = Aggregator {

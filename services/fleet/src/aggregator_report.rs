@@ -4,6 +4,7 @@
 use mapping::MatchCounts;
 use proto::SensorKind;
 use service_cores::aggregator::quantile;
+use service_cores::durations::Durations;
 use std::collections::BTreeMap;
 
 /// Latency percentiles, milliseconds.
@@ -24,6 +25,17 @@ impl LatencyMs {
     pub fn of(values: &mut [u64]) -> Self {
         values.sort_unstable();
         let ms = |q| quantile(values, q) as f64 / 1e6;
+        Self {
+            p50: ms(0.5),
+            p90: ms(0.9),
+            p99: ms(0.99),
+            max: ms(1.0),
+        }
+    }
+
+    /// The quantiles of counted durations, in milliseconds (within 1 %, the largest exact).
+    pub fn of_counted(values: &Durations) -> Self {
+        let ms = |q| values.quantile_ns(q) / 1e6;
         Self {
             p50: ms(0.5),
             p90: ms(0.9),

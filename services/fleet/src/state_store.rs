@@ -20,7 +20,8 @@ use std::path::{Path, PathBuf};
 use std::thread::JoinHandle;
 
 const MAGIC: &[u8; 4] = b"OMNS";
-const FORMAT: u32 = 1;
+/// 2: latencies and costs counted in buckets (`service_cores::durations`), not listed.
+const FORMAT: u32 = 2;
 const HEADER_BYTES: usize = 24;
 
 /// Snapshots kept: the newest and the one before it (a fallback).
@@ -70,6 +71,25 @@ pub fn decode_snapshot(bytes: &[u8]) -> Result<AggregatorSnapshot> {
     Ok(snapshot)
 }
 
+/// A snapshot another build wrote (its header whole, its format not this build's) is not
+/// corrupt: moving it aside would lose the scans it covers (their log segments are gone). The
+/// aggregator does not start; nothing is changed on disk.
+fn refuse_other_format(path: &Path) -> Result<()> {
+    use std::io::Read;
+    let mut header = [0u8; 8];
+    let read = std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut header));
+    if read.is_ok() && &header[..4] == MAGIC {
+        let format = u32::from_le_bytes([header[4], header[5], header[6], header[7]]);
+        anyhow::ensure!(
+            format == FORMAT,
+            "{}: snapshot format {format}, this build reads {FORMAT}; run the build that wrote it, \
+             or move the state folder aside to start empty (nothing was changed)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 fn snapshot_path(dir: &Path, g: u64) -> PathBuf {
     dir.join(format!("snapshot-{g:010}.bin"))
 }
@@ -116,6 +136,7 @@ impl StateStore {
         let mut from_segment = 0;
         for g in numbers {
             let path = snapshot_path(dir, g);
+            refuse_other_format(&path)?;
             let used = std::fs::read(&path)
                 .with_context(|| format!("reading {}", path.display()))
                 .and_then(|bytes| decode_snapshot(&bytes))

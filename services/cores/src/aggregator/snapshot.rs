@@ -6,6 +6,7 @@
 //! no longer moves the scans before it, which is the price of a bounded replay.
 
 use super::{AggregatorState, Track};
+use crate::durations::Durations;
 use crate::localise_step::Localiser;
 use crate::redraw::Drawn;
 use config::Localisation;
@@ -37,10 +38,10 @@ pub struct TrackSnapshot {
     pub last_odometry: Option<(Pose2, u64)>,
     /// Scans merged.
     pub merged: u64,
-    /// Stamp-to-merge latency per live merge, nanoseconds.
-    pub latencies_ns: Vec<u64>,
-    /// Merge cost per live merge, nanoseconds.
-    pub merge_cost_ns: Vec<u64>,
+    /// Stamp-to-merge latencies of the live merges, counted.
+    pub latencies: Durations,
+    /// Merge costs of the live merges, counted.
+    pub merge_costs: Durations,
     /// Where its localiser stood (`None`: it has none).
     pub localiser: Option<ResumePoint>,
 }
@@ -160,8 +161,9 @@ fn check_track(robot: &str, t: &TrackSnapshot, bounds: (f64, f64)) -> Result<(),
             t.stamps_ns.len()
         ));
     }
-    if t.latencies_ns.len() > n || t.merge_cost_ns.len() > n {
-        return bad("more latencies or costs than scans".into());
+    let counted = [&t.latencies, &t.merge_costs];
+    if counted.iter().any(|d| !d.is_consistent() || d.count() > t.merged) {
+        return bad("latencies or costs: counts that do not add up, or more than scans".into());
     }
     if let Some(i) = (t.estimate.iter()).position(|p| !p.is_finite() || !within(area_m, [(p.x_m, p.y_m)].into_iter())) {
         return bad(format!("pose {i} is not finite or outside the area (±{area_m} m)"));
@@ -227,8 +229,8 @@ impl AggregatorState {
                         stamps_ns: t.stamps_ns.clone(),
                         last_odometry: t.last_odometry,
                         merged: t.merged,
-                        latencies_ns: t.latencies_ns.clone(),
-                        merge_cost_ns: t.merge_cost_ns.clone(),
+                        latencies: t.latencies.clone(),
+                        merge_costs: t.merge_costs.clone(),
                         localiser,
                     },
                 };
@@ -304,8 +306,9 @@ impl AggregatorState {
                 stamps_ns: t.stamps_ns,
                 last_odometry: t.last_odometry,
                 merged: t.merged,
-                latencies_ns: t.latencies_ns,
-                merge_cost_ns: t.merge_cost_ns,
+                latencies: t.latencies,
+                merge_costs: t.merge_costs,
+                last_merge_cost_ns: 0,
             };
             tracks.insert(robot, track);
         }

@@ -142,3 +142,30 @@ fn a_snapshot_file_that_is_not_one_is_named_before_it_is_decoded() {
     flipped[last] ^= 1;
     assert!(e(&flipped).contains("checksum"));
 }
+
+#[test]
+fn a_snapshot_of_another_format_stops_the_start_and_is_left_where_it_is() {
+    let dir = std::env::temp_dir().join(format!("omr-store-fmt-{}-{}", std::process::id(), crate::now_ns()));
+    let mut state = fresh();
+    let (mut store, _) = StateStore::open(&dir, 10, &mut state).expect("opened");
+    let scans: Vec<RangeScan> = (0..12).map(|k| scan("r1", k)).collect();
+    merge_logged(&mut store, &mut state, &scans);
+    drop(store);
+    let newest = *scan_log::numbered_files(&dir, "snapshot-", ".bin")
+        .expect("listed")
+        .iter()
+        .max()
+        .expect("a snapshot");
+    let path = snapshot_path(&dir, newest);
+    let mut bytes = std::fs::read(&path).expect("read");
+    bytes[4..8].copy_from_slice(&(FORMAT + 1).to_le_bytes());
+    std::fs::write(&path, &bytes).expect("written");
+    let e = StateStore::open(&dir, 10, &mut fresh()).expect_err("another build's snapshot");
+    let e = format!("{e:#}");
+    assert!(e.contains(&format!("snapshot format {}", FORMAT + 1)), "{e}");
+    assert!(
+        path.exists() && !path.with_extension("bin.quarantine").exists(),
+        "left in place"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
