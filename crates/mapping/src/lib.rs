@@ -25,4 +25,4 @@ pub use metrics::{MapMetrics, TrajectoryMetrics, map_metrics, trajectory_metrics
 pub use pose_filter::{OdometryNoise, PoseFilter};
 pub use scan::{LASER_SIGMA_M, RangeSensor, ScanData, omnicam_sigma_m};
 pub use shared_reference::{BuiltReference, ReferenceSnapshot, SharedReference};
-pub use trajectory::{TrajectoryError, TrajectoryRow, parse_trajectory_csv, trajectory_csv};
+pub use trajectory::{TrajectoryError, TrajectoryRow, parse_trajectory_csv, trajectory_csv, trajectory_csv_rows};

@@ -38,7 +38,12 @@ pub enum TrajectoryError {
 
 /// The file text of a trajectory.
 pub fn trajectory_csv(rows: impl IntoIterator<Item = TrajectoryRow>) -> String {
-    let mut out = format!("{TRAJECTORY_CSV_HEADER}\n");
+    format!("{TRAJECTORY_CSV_HEADER}\n{}", trajectory_csv_rows(rows))
+}
+
+/// The rows' lines without the header (to append to a file [`trajectory_csv`] began).
+pub fn trajectory_csv_rows(rows: impl IntoIterator<Item = TrajectoryRow>) -> String {
+    let mut out = String::new();
     for r in rows {
         let p = r.pose;
         let _ = writeln!(out, "{},{},{},{},{}", r.frame_seq, r.stamp_ns, p.x_m, p.y_m, p.yaw_rad);

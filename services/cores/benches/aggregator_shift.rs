@@ -138,6 +138,7 @@ fn main() {
     let mut costs_seen = vec![Durations::default(); robots];
     // The synthetic rooms' scans are 10 Hz apart in their stamps whatever RATE_HZ is; the
     // truth advances by one 10 Hz step per scan too, so RATE_HZ only sets how many per hour.
+    let (mut handed_err2, mut handed_n) = (0.0, 0usize);
     for k in 0..ticks {
         if k == snapshot_tick {
             kill = Some(Kill::snapshot(&state));
@@ -176,20 +177,30 @@ fn main() {
             // simulated second, as it has the time to between scans coming at RATE_HZ; without
             // this the merging, faster than real time here, starves it.
             state.settle();
+            // As the aggregator does at each map write: settled trajectory rows go to disk
+            // (here: their error is summed, every 97th, and they are let go).
+            for (id, rows) in state.hand_off_settled_rows() {
+                let robot: usize = id[1..].parse().expect("r<k>");
+                for row in rows.iter().filter(|row| row.frame_seq % 97 == 0) {
+                    let t = truth(robot, row.frame_seq);
+                    handed_err2 += (row.pose.x_m - t.x_m).powi(2) + (row.pose.y_m - t.y_m).powi(2);
+                    handed_n += 1;
+                }
+            }
         }
         if (k + 1) % sample_ticks == 0 || k + 1 == ticks {
             let (rss, peak) = service_cores::process_rss_bytes();
             let mut span = Durations::default();
-            let (mut held, mut frozen, mut err2, mut n) = (0, 0, 0.0, 0usize);
+            let (mut held, mut frozen, mut err2, mut n) = (0, 0, handed_err2, handed_n);
             for (r, (id, track)) in state.tracks.iter().enumerate() {
                 span.add(&track.merge_costs.since(&costs_seen[r]));
                 costs_seen[r] = track.merge_costs.clone();
                 held += track.beams_held();
                 frozen += track.frozen_scans();
                 let robot: usize = id[1..].parse().expect("r<k>");
-                for (j, e) in track.estimate.iter().enumerate().step_by(97) {
-                    let t = truth(robot, j as u64);
-                    err2 += (e.x_m - t.x_m).powi(2) + (e.y_m - t.y_m).powi(2);
+                for row in track.trajectory.rows().filter(|row| row.frame_seq % 97 == 0) {
+                    let t = truth(robot, row.frame_seq);
+                    err2 += (row.pose.x_m - t.x_m).powi(2) + (row.pose.y_m - t.y_m).powi(2);
                     n += 1;
                 }
             }

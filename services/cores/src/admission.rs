@@ -127,14 +127,16 @@ pub fn admit(
         .check(scan, known_robot, fleet.now_ns)
         .map_err(implausible)?;
     if let Some(track) = track
-        && let Some(&last_ns) = track.stamps_ns.last()
+        && let Some((_, last_ns)) = track.last_odometry()
         && scan.stamp_ns <= last_ns
     {
-        // Stamps of merged scans never decrease: the ones at or after this stamp are at the end.
-        let from = track.stamps_ns.partition_point(|&s| s < scan.stamp_ns);
-        let merged_before = (from..track.stamps_ns.len())
-            .take_while(|&i| track.stamps_ns[i] == scan.stamp_ns)
-            .any(|i| track.frame_seqs[i] == scan.frame_seq);
+        // Stamps of merged scans never decrease: the ones at or after this stamp are at the end
+        // (of the rows in memory: a resend older than them is refused as out of order).
+        let (stamps, frames) = (track.trajectory.stamps_ns(), track.trajectory.frame_seqs());
+        let from = stamps.partition_point(|&s| s < scan.stamp_ns);
+        let merged_before = (from..stamps.len())
+            .take_while(|&i| stamps[i] == scan.stamp_ns)
+            .any(|i| frames[i] == scan.frame_seq);
         if merged_before {
             return Err(MergeError::Duplicate {
                 robot: robot(),

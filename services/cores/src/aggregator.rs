@@ -51,12 +51,9 @@ pub struct Track {
     /// next scan is localised (in the same order as when added at once), not on the laser
     /// robot's merge.
     pending_reference: Vec<(Pose2, Arc<Vec<WeightedPoint>>)>,
-    /// Estimated poses, one per merged scan.
-    pub estimate: Vec<Pose2>,
-    /// The frame sequence number (`RangeScan::frame_seq`) of each merged scan.
-    pub frame_seqs: Vec<u64>,
-    /// The frame stamp of each merged scan, nanoseconds.
-    pub stamps_ns: Vec<u64>,
+    /// Estimated pose, frame number and stamp per merged scan (the settled ones handed off:
+    /// [`AggregatorState::hand_off_settled_rows`]).
+    pub trajectory: Trajectory,
     /// The odometry pose and stamp of the last merged scan (the plausibility of the next).
     last_odometry: Option<(Pose2, u64)>,
     /// Scans merged.
@@ -68,6 +65,11 @@ pub struct Track {
     /// The last live merge's cost, nanoseconds (for `merges.csv`).
     pub last_merge_cost_ns: u64,
 }
+
+/// Trajectory rows handed off at once at least ([`AggregatorState::hand_off_settled_rows`]).
+pub const HAND_OFF_ROWS: usize = 200;
+/// A robot's last trajectory rows kept in memory whatever has settled.
+pub const KEEP_ROWS: usize = 600;
 
 /// Laser scans waiting for one robot's matcher at most (5 s of a 10 Hz laser).
 const PENDING_REFERENCE_SCANS: usize = 50;
@@ -92,6 +94,16 @@ impl Track {
     /// Scans whose beams it holds (the others are in the frozen maps).
     pub fn beams_held(&self) -> usize {
         self.beams.len()
+    }
+
+    /// Scans whose rows can never change again: frozen by its pose graph and folded into the
+    /// frozen maps (every scan where poses never move).
+    fn settled_scans(&self, localisation: Localisation) -> usize {
+        if localisation == Localisation::PoseGraph && self.localiser.is_some() {
+            self.frozen_scans.min(self.beams_from)
+        } else {
+            self.trajectory.len()
+        }
     }
 
     /// The odometry pose and stamp (ns) of the last merged scan.
@@ -256,6 +268,23 @@ impl AggregatorState {
         self.tracks.values().map(|t| t.merged).sum()
     }
 
+    /// Takes every robot's settled trajectory rows out of memory, for the caller to keep on
+    /// disk (the aggregator appends them to `trajectory_<id>.csv`), in batches of at least
+    /// [`HAND_OFF_ROWS`] and keeping the last [`KEEP_ROWS`] (a resent scan is told a
+    /// duplicate against them). Returns each robot's rows handed off, oldest first.
+    pub fn hand_off_settled_rows(&mut self) -> Vec<(String, Vec<mapping::TrajectoryRow>)> {
+        let localisation = self.localisation;
+        let mut handed = Vec::new();
+        for (id, track) in &mut self.tracks {
+            let t = &track.trajectory;
+            let upto = track.settled_scans(localisation).min(t.len().saturating_sub(KEEP_ROWS));
+            if upto >= t.first() + HAND_OFF_ROWS {
+                handed.push((id.clone(), track.trajectory.hand_off(upto)));
+            }
+        }
+        handed
+    }
+
     /// Localises and merges one scan that arrived on `key_robot`'s key at `now_ns`.
     /// `now_ns` is the aggregator's clock (nanoseconds since the UNIX epoch): the latency's end
     /// and what a stamp from the future is judged by.
@@ -327,7 +356,7 @@ impl AggregatorState {
         let last = self
             .tracks
             .get(&scan.robot_id)
-            .and_then(|t| Some((*t.estimate.last()?, t.last_odometry?.0)));
+            .and_then(|t| Some((*t.trajectory.last()?, t.last_odometry?.0)));
         let pose = last.map_or(odometry, |(estimate, last_odometry)| {
             estimate.compose(&last_odometry.between(&odometry))
         });
@@ -375,9 +404,7 @@ impl AggregatorState {
             // Poses that never move are never redrawn.
             track.beams_from += 1;
         }
-        track.estimate.push(pose);
-        track.frame_seqs.push(scan.frame_seq);
-        track.stamps_ns.push(scan.stamp_ns);
+        track.trajectory.push(pose, scan.frame_seq, scan.stamp_ns);
         track.last_odometry = Some((Pose2::from(scan.odometry_pose), scan.stamp_ns));
         track.merged += 1;
         if let Some(now_ns) = now_ns {
@@ -405,7 +432,7 @@ impl AggregatorState {
         let Some(Localiser::Graph(graph)) = track.localiser.as_mut() else {
             if self.localisation == Localisation::PoseGraph {
                 // Its localiser went with a panic (`dead_reckoned`): its poses no longer move.
-                track.frozen_scans = track.estimate.len();
+                track.frozen_scans = track.trajectory.len();
             }
             return;
         };
@@ -417,11 +444,11 @@ impl AggregatorState {
                     }
                     if graph.apply(result) {
                         // Where the live scans were drawn and where they go now.
-                        let live = graph.frozen_scans().min(track.estimate.len());
+                        let (live, end) = (graph.frozen_scans(), track.trajectory.len());
                         let mut tiles = std::mem::take(&mut self.redraw_tiles);
-                        self.tiles_near(&track.estimate[live..], &mut tiles);
-                        graph.write_live_poses(&mut track.estimate);
-                        self.tiles_near(&track.estimate[live..], &mut tiles);
+                        self.tiles_near(track.trajectory.poses_between(live, end), &mut tiles);
+                        graph.write_live_poses(track.trajectory.poses_mut());
+                        self.tiles_near(track.trajectory.poses_between(live, end), &mut tiles);
                         self.redraw_tiles = tiles;
                         self.redraw.wanted = true;
                     }
@@ -489,9 +516,7 @@ impl AggregatorState {
             frozen_scans: 0,
             closure_job: None,
             pending_reference: Vec::new(),
-            estimate: Vec::new(),
-            frame_seqs: Vec::new(),
-            stamps_ns: Vec::new(),
+            trajectory: Trajectory::default(),
             last_odometry: None,
             merged: 0,
             latencies: Durations::default(),
@@ -542,3 +567,5 @@ pub fn quantile(values: &[u64], q: f64) -> u64 {
 mod redrawing;
 pub mod snapshot;
 mod tiles;
+pub mod trajectory;
+pub use trajectory::Trajectory;

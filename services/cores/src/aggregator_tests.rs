@@ -220,7 +220,7 @@ fn the_pose_graph_closes_the_second_lap_and_the_maps_are_redrawn_at_the_correcte
     let (cooperative, truth) = two_laps(Localisation::CooperativeScanMatching);
     let (graph, _) = two_laps(Localisation::PoseGraph);
     let (c, g) = (&cooperative.tracks["r1"], &graph.tracks["r1"]);
-    let (error_c, error_g) = (rms_m(&c.estimate, &truth), rms_m(&g.estimate, &truth));
+    let (error_c, error_g) = (rms_m(c.trajectory.poses(), &truth), rms_m(g.trajectory.poses(), &truth));
     assert!(g.closures().accepted >= 1, "{:?}", g.closures());
     assert!(
         error_g < error_c,
@@ -229,7 +229,7 @@ fn the_pose_graph_closes_the_second_lap_and_the_maps_are_redrawn_at_the_correcte
     assert!(graph.redraws() >= 1, "the corrections reach the maps");
     // The merged map is exactly the scans drawn at the final estimate.
     let mut expected = mapping::OccupancyGrid::new(mapping::GridConfig::default());
-    for (scan, pose) in lap_scans(&truth).iter().zip(&g.estimate) {
+    for (scan, pose) in lap_scans(&truth).iter().zip(g.trajectory.poses()) {
         expected.insert(pose, &crate::aggregator::scan_data(scan).beams);
     }
     assert_eq!(graph.merged.extent(), expected.extent());
@@ -251,21 +251,42 @@ fn a_long_run_lets_go_of_its_frozen_scans_beams_and_its_maps_are_still_every_sca
     };
     let mut state = AggregatorState::new(Localisation::PoseGraph, 3.8).with_graph_config(graph_config);
     let scans = lap_scans(&truth);
-    let mut most_held = 0;
+    let (mut most_held, mut most_rows, mut handed) = (0, 0, Vec::new());
     for (k, scan) in scans.iter().enumerate() {
         state.merge("r1", scan, scan.stamp_ns).expect("merged");
         most_held = most_held.max(state.tracks["r1"].beams_held());
+        most_rows = most_rows.max(state.tracks["r1"].trajectory.poses().len());
         if k % 20 == 19 {
             // The work beside the merging catches up, as between scans arriving at a robot's
-            // rate (here they come as fast as they merge).
+            // rate (here they come as fast as they merge); the settled rows leave memory, as
+            // at a map write.
             state.settle();
+            for (_, rows) in state.hand_off_settled_rows() {
+                handed.extend(rows);
+            }
         }
     }
     state.settle();
     let r1 = &state.tracks["r1"];
+    // Every row once, in order: the ones handed off, then the ones in memory.
+    let frames: Vec<u64> = (handed.iter().map(|r| r.frame_seq))
+        .chain(r1.trajectory.frame_seqs().iter().copied())
+        .collect();
+    assert_eq!(frames, (0..scans.len() as u64).collect::<Vec<_>>());
+    let bound = (graph_config.live_submaps + 11) * graph_config.submap_scans + 200 + 20;
+    // In memory at most: a batch, the rows kept, and the rows not settled (live, or frozen and
+    // not yet folded: the beams' bound).
+    let rows_bound = crate::aggregator::HAND_OFF_ROWS + crate::aggregator::KEEP_ROWS + bound;
+    assert!(
+        most_rows <= rows_bound && r1.trajectory.first() >= scans.len() - rows_bound,
+        "{} handed off, at most {most_rows} rows in memory (bound {rows_bound})",
+        r1.trajectory.first()
+    );
+    let estimate: Vec<Pose2> = (handed.iter().map(|r| r.pose))
+        .chain(r1.trajectory.poses().iter().copied())
+        .collect();
     // Live scans (at most 17 submaps' worth), the frozen ones not yet folded (a fold starts
     // at 200) and the 20 merged between catch-ups: well under the run's scans.
-    let bound = (graph_config.live_submaps + 11) * graph_config.submap_scans + 200 + 20;
     assert!(
         most_held <= bound,
         "{most_held} of {} scans' beams held at once (bound {bound})",
@@ -273,15 +294,16 @@ fn a_long_run_lets_go_of_its_frozen_scans_beams_and_its_maps_are_still_every_sca
     );
     assert!(r1.frozen_scans() > scans.len() - bound, "{} frozen", r1.frozen_scans());
     let lap = truth.len() / 16;
-    let (first, last) = (rms_m(&r1.estimate[..lap], &truth[..lap]), rms_m(&r1.estimate, &truth));
+    let (first, last) = (rms_m(&estimate[..lap], &truth[..lap]), rms_m(&estimate, &truth));
     eprintln!("RMS first lap {first:.3} m, all {last:.3} m, {:?}", r1.closures());
     assert!(
         last < 0.2,
         "the frozen laps still hold the robot: RMS {last:.3} m (first lap {first:.3} m)"
     );
     // Both maps are exactly every scan drawn at its final estimate, frozen or not.
+    // (A row handed off holds that pose: it never moved after.)
     let mut expected = mapping::OccupancyGrid::new(mapping::GridConfig::default());
-    for (scan, pose) in scans.iter().zip(&r1.estimate) {
+    for (scan, pose) in scans.iter().zip(&estimate) {
         expected.insert(pose, &crate::aggregator::scan_data(scan).beams);
     }
     let cells = |g: &mapping::OccupancyGrid| g.clone().log_odds().cells.clone();

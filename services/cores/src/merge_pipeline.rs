@@ -155,6 +155,12 @@ impl<T> MergePipeline<T> {
         self.in_flight.is_empty().then(|| self.state.snapshot_job())
     }
 
+    /// Every robot's settled trajectory rows, taken out of memory
+    /// ([`AggregatorState::hand_off_settled_rows`]; scans being matched are not in them yet).
+    pub fn hand_off_settled_rows(&mut self) -> Vec<(String, Vec<mapping::TrajectoryRow>)> {
+        self.state.hand_off_settled_rows()
+    }
+
     /// The merged map's tiles changed since the last call (and forgets them).
     pub fn take_dirty_tiles(&mut self) -> Vec<proto::MapTile> {
         self.state.take_dirty_tiles()

@@ -91,7 +91,11 @@ fn robots_matched_in_parallel_get_the_poses_and_maps_of_one_scan_after_another()
     // came before it.
     for robot in ["t1", "r1", "r2"] {
         let (a, b) = (&sequential.tracks[robot], &state.tracks[robot]);
-        assert_eq!(a.estimate, b.estimate, "{robot}: the same poses to the bit");
+        assert_eq!(
+            a.trajectory.poses(),
+            b.trajectory.poses(),
+            "{robot}: the same poses to the bit"
+        );
         assert!(
             a.grid.clone().log_odds().cells == b.grid.clone().log_odds().cells,
             "{robot}: the same map"
@@ -104,10 +108,11 @@ fn robots_matched_in_parallel_get_the_poses_and_maps_of_one_scan_after_another()
     let mut expected = mapping::OccupancyGrid::new(mapping::GridConfig::default());
     for (robot, i) in outcomes.iter().map(|o| (o.0.as_str(), o.1 as usize)) {
         let k = state.tracks[robot]
-            .frame_seqs
+            .trajectory
+            .frame_seqs()
             .iter()
             .position(|&f| f == scans[i].frame_seq);
-        let pose = state.tracks[robot].estimate[k.expect("merged frame")];
+        let pose = state.tracks[robot].trajectory.poses()[k.expect("merged frame")];
         expected.insert(&pose, &crate::aggregator::scan_data(&scans[i]).beams);
     }
     assert!(

@@ -62,8 +62,8 @@ fn a_restored_state_is_the_snapshot_and_goes_on_mapping_as_well_as_without_a_res
     assert_eq!(restored.scans_merged(), half as u64);
     for (id, track) in &before.tracks {
         let back = &restored.tracks[id];
-        assert_eq!(back.estimate, track.estimate, "{id}'s poses");
-        assert_eq!(back.frame_seqs, track.frame_seqs);
+        assert_eq!(back.trajectory.poses(), track.trajectory.poses(), "{id}'s poses");
+        assert_eq!(back.trajectory.frame_seqs(), track.trajectory.frame_seqs());
         assert_eq!(cells(&back.grid), cells(&track.grid), "{id}'s map");
         assert_eq!(back.match_counts(), track.match_counts());
         assert_eq!(back.closures(), track.closures());
@@ -79,9 +79,9 @@ fn a_restored_state_is_the_snapshot_and_goes_on_mapping_as_well_as_without_a_res
     let accepted_before = restored.tracks["r1"].closures().accepted;
     merge_all(&mut restored, &scans[half..]);
     let r1 = (&whole.tracks["r1"], &restored.tracks["r1"]);
-    assert_eq!(r1.1.estimate.len(), truth.len());
+    assert_eq!(r1.1.trajectory.poses().len(), truth.len());
     let rms = |estimate: &[Pose2]| mapping::trajectory_metrics(estimate, &truth).ate_rmse_m;
-    let (rms_whole, rms_restored) = (rms(&r1.0.estimate), rms(&r1.1.estimate));
+    let (rms_whole, rms_restored) = (rms(r1.0.trajectory.poses()), rms(r1.1.trajectory.poses()));
     eprintln!(
         "r1 RMS: {rms_whole:.3} m without a restart, {rms_restored:.3} m with; closures {:?} / {:?}",
         r1.0.closures(),
@@ -112,7 +112,7 @@ fn a_snapshot_goes_into_a_fresh_state_only_and_inconsistent_records_are_named() 
     let e = state.restore(snapshot.clone()).expect_err("not fresh");
     assert!(matches!(e, SnapshotError::NotFresh(40)), "{e}");
     let mut short = snapshot.clone();
-    short.tracks.get_mut("r1").expect("r1").frame_seqs.pop();
+    short.tracks.get_mut("r1").expect("r1").trajectory.columns_mut().1.pop();
     let e = AggregatorState::new(Localisation::PoseGraph, 3.8)
         .restore(short)
         .expect_err("a frame missing");
@@ -121,7 +121,7 @@ fn a_snapshot_goes_into_a_fresh_state_only_and_inconsistent_records_are_named() 
         "{e}"
     );
     let mut nan = snapshot.clone();
-    nan.tracks.get_mut("t1").expect("t1").estimate[2].x_m = f64::NAN;
+    nan.tracks.get_mut("t1").expect("t1").trajectory.poses_mut()[2].x_m = f64::NAN;
     let e = AggregatorState::new(Localisation::PoseGraph, 3.8)
         .restore(nan)
         .expect_err("a NaN pose");
@@ -151,8 +151,41 @@ fn taking_snapshots_changes_nothing_in_the_state_it_is_taken_of() {
     plain.settle();
     snapshotted.settle();
     for (id, track) in &plain.tracks {
-        assert_eq!(snapshotted.tracks[id].estimate, track.estimate, "{id}'s poses");
+        assert_eq!(
+            snapshotted.tracks[id].trajectory.poses(),
+            track.trajectory.poses(),
+            "{id}'s poses"
+        );
         assert_eq!(snapshotted.tracks[id].closures(), track.closures(), "{id}'s closures");
     }
     assert_eq!(cells(&snapshotted.merged), cells(&plain.merged), "the merged map");
+}
+
+#[test]
+fn a_snapshot_after_rows_were_handed_off_restores_the_rest_and_goes_on() {
+    // 1 000 scans of a robot driving to and fro: the settled rows leave memory first.
+    let pose_of = |k: u64| Pose2::new(1.0 + 0.01 * ((k % 200).min(200 - k % 200)) as f64, 1.5, 0.0);
+    let scans: Vec<RangeScan> = (0..1_000u64)
+        .map(|k| scan("r1", SensorKind::Omnicam, k, pose_of(k), pose_of(k), 3.8))
+        .collect();
+    let mut state = AggregatorState::new(Localisation::Odometry, 3.8);
+    merge_all(&mut state, &scans[..900]);
+    let handed = state.hand_off_settled_rows();
+    assert_eq!(handed.len(), 1);
+    assert_eq!(handed[0].1.len(), 900 - crate::aggregator::KEEP_ROWS);
+    let snapshot = state.snapshot();
+    let mut back = AggregatorState::new(Localisation::Odometry, 3.8);
+    back.restore(snapshot).expect("restored");
+    let (was, is) = (&state.tracks["r1"].trajectory, &back.tracks["r1"].trajectory);
+    assert_eq!((is.first(), is.len()), (was.first(), 900));
+    assert_eq!(is.poses(), was.poses());
+    assert_eq!(cells(&back.merged), cells(&state.merged));
+    // It goes on; a resend of a row handed off is refused (out of order), one kept is a duplicate.
+    merge_all(&mut back, &scans[900..]);
+    assert_eq!(back.tracks["r1"].trajectory.len(), 1_000);
+    let reason = |s: &RangeScan, st: &mut AggregatorState| {
+        st.merge("r1", s, 200_000_000_000).map(|_| ()).map_err(|e| e.reason())
+    };
+    assert_eq!(reason(&scans[10], &mut back), Err("out_of_order"));
+    assert_eq!(reason(&scans[990], &mut back), Err("duplicate"));
 }

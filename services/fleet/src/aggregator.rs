@@ -133,6 +133,10 @@ impl Aggregator {
             );
         }
         self.store = Some(store);
+        let state = self.merging.state();
+        let (settled, lost) = crate::map_files::reconcile_trajectories(&self.config.out_dir, state);
+        self.report.trajectory_rows_lost = lost;
+        self.spare_map_job = Some(crate::map_files::MapFilesJob::new(settled));
         Ok(())
     }
 
@@ -145,6 +149,8 @@ impl Aggregator {
         }
         let outcomes = self.merging.drain()?;
         self.on_outcomes(outcomes);
+        // Every trajectory row the snapshot says was handed off is in its file first.
+        self.wait_for_map_writer()?;
         let (Some(store), Some(job)) = (self.store.as_mut(), self.merging.snapshot_job()) else {
             return Ok(());
         };
@@ -347,9 +353,22 @@ impl Aggregator {
 
     fn write_maps(&mut self) -> Result<()> {
         self.wait_for_map_writer()?;
-        crate::map_files::write_all(&self.config.out_dir, self.merging.state())?;
+        let mut job = self.next_map_job();
+        let written = job.write(&self.config.out_dir);
+        self.spare_map_job = Some(job);
+        written?;
         self.report.map_writes += 1;
         Ok(())
+    }
+
+    /// The next map files job: the spare one refreshed, with the trajectory rows that settled
+    /// since the last (taken out of memory here: the job appends them to the files).
+    fn next_map_job(&mut self) -> crate::map_files::MapFilesJob {
+        let handed = self.merging.hand_off_settled_rows();
+        self.report.trajectory_rows_handed_off += handed.iter().map(|(_, rows)| rows.len() as u64).sum::<u64>();
+        let mut job = self.spare_map_job.take().unwrap_or_default();
+        job.refresh(self.merging.state(), handed);
+        job
     }
 
     /// The periodic map files, encoded and written on a thread of their own from a copy of the
@@ -363,13 +382,7 @@ impl Aggregator {
             return Ok(());
         }
         self.wait_for_map_writer()?;
-        let job = match self.spare_map_job.take() {
-            Some(mut job) => {
-                job.refresh(self.merging.state());
-                job
-            }
-            None => crate::map_files::MapFilesJob::of(self.merging.state()),
-        };
+        let mut job = self.next_map_job();
         let dir = self.config.out_dir.clone();
         self.map_writer = Some(service_cores::background::spawn(move || {
             let written = job.write(&dir);
@@ -385,7 +398,10 @@ impl Aggregator {
                 .join()
                 .map_err(|_| anyhow::anyhow!("the map writer thread panicked"))?;
             self.spare_map_job = Some(job);
-            written?;
+            if let Err(e) = written {
+                self.report.map_write_errors += 1;
+                tracing::error!(error = %format!("{e:#}"), "map files: a write failed (the next period tries again)");
+            }
         }
         Ok(())
     }

@@ -103,6 +103,15 @@ pub struct AggregatorReport {
     /// The last snapshot's size, bytes.
     #[serde(default)]
     pub snapshot_bytes: u64,
+    /// Trajectory rows taken out of memory once settled (appended to `trajectory_<id>.csv`).
+    #[serde(default)]
+    pub trajectory_rows_handed_off: u64,
+    /// Settled trajectory rows a restart found missing from the files (handed off, not written).
+    #[serde(default)]
+    pub trajectory_rows_lost: u64,
+    /// Map or trajectory writes that failed (said loudly; the next period tries again).
+    #[serde(default)]
+    pub map_write_errors: u64,
     /// Bytes of a torn log tail cut at start.
     #[serde(default)]
     pub log_cut_bytes: u64,

@@ -62,16 +62,16 @@ impl GraphLocaliser {
         point
     }
 
-    /// A localiser that goes on from `point` after `last`; `trajectory` is every earlier scan's
-    /// pose (one frozen submap origin per `submap_scans` of them: where a new submap is a
-    /// revisit of the frozen part).
+    /// A localiser that goes on from `point` after `last`, after `scans` earlier scans; `path`
+    /// is poses along their route (every one, or a sparse sample of them: a new submap near
+    /// one of them is a revisit of the frozen part).
     pub fn resumed(
         front_config: MatcherConfig,
         noise: OdometryNoise,
         config: GraphConfig,
         point: &ResumePoint,
         last: LastScan,
-        trajectory: &[Pose2],
+        (scans, path): (usize, &[Pose2]),
     ) -> Self {
         let mut localiser = Self::new(front_config, noise, config, None, None);
         localiser.front = ScanLocaliser::fusing(front_config, noise, None).resumed(point, last.pose, last.odometry);
@@ -81,11 +81,11 @@ impl GraphLocaliser {
             localiser.frozen_map = Some(Arc::new(map));
             localiser.frozen_points = Arc::new(point.own_points.clone());
         }
-        for pose in trajectory.iter().step_by(config.submap_scans.max(1)) {
+        for pose in path {
             let cell = localiser.frozen_cell(pose);
             localiser.frozen_cells.insert(cell);
         }
-        localiser.frozen_scans = trajectory.len();
+        localiser.frozen_scans = scans;
         localiser.closures = point.closures;
         localiser
     }

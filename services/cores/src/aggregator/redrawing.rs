@@ -21,7 +21,7 @@ fn scans_between(
             let end = to(t).clamp(held.start, held.end);
             let start = from(id, t).clamp(held.start, end);
             let beams = t.beams[start - held.start..end - held.start].to_vec();
-            (id.clone(), (t.estimate[start..end].to_vec(), beams))
+            (id.clone(), (t.trajectory.poses_between(start, end).to_vec(), beams))
         })
         .collect()
 }
@@ -39,7 +39,7 @@ impl AggregatorState {
                 self.replace_frozen(frozen);
             }
             if let Some(drawn) = fresh {
-                let since = scans_between(&self.tracks, |robot, _| drawn.scans_of(robot), |t| t.estimate.len());
+                let since = scans_between(&self.tracks, |robot, _| drawn.scans_of(robot), |t| t.trajectory.len());
                 let behind: usize = since.values().map(|(poses, _)| poses.len()).sum();
                 if wait || drawn.caught_up || behind <= crate::redraw::CATCH_UP_HERE_SCANS {
                     self.apply_redraw(crate::redraw::draw_on(self.grid_config, drawn, &since));
@@ -56,7 +56,7 @@ impl AggregatorState {
             base: Arc::clone(frozen),
             fold: scans_between(tracks, |robot, _| frozen.scans_of(robot), |t| t.frozen_scans),
             // On the base with the fold drawn in.
-            live: fresh.then(|| scans_between(tracks, |_, t| t.frozen_scans, |t| t.estimate.len())),
+            live: fresh.then(|| scans_between(tracks, |_, t| t.frozen_scans, |t| t.trajectory.len())),
         });
         if wanted && !self.redraw.wanted {
             // A redraw of fresh grids started: it moves what moved so far.

@@ -5,6 +5,7 @@
 //! in it is frozen (the frozen base is the snapshot's maps): a closure found after a restart
 //! no longer moves the scans before it, which is the price of a bounded replay.
 
+use super::Trajectory;
 use super::{AggregatorState, Track};
 use crate::durations::Durations;
 use crate::localise_step::Localiser;
@@ -28,12 +29,8 @@ pub struct TrackSnapshot {
     pub sensor: SensorKind,
     /// Its own map.
     pub grid: GridParts,
-    /// Estimated pose per merged scan.
-    pub estimate: Vec<Pose2>,
-    /// Frame sequence number per merged scan.
-    pub frame_seqs: Vec<u64>,
-    /// Frame stamp per merged scan, nanoseconds.
-    pub stamps_ns: Vec<u64>,
+    /// Its trajectory: the rows not handed off to disk and a sparse path of those that were.
+    pub trajectory: Trajectory,
     /// The odometry pose and stamp (ns) of the last merged scan.
     pub last_odometry: Option<(Pose2, u64)>,
     /// Scans merged.
@@ -152,20 +149,20 @@ fn check_track(robot: &str, t: &TrackSnapshot, bounds: (f64, f64)) -> Result<(),
     if let Err(why) = proto::keys::check_id(robot) {
         return bad(why);
     }
-    let n = t.estimate.len();
-    if t.frame_seqs.len() != n || t.stamps_ns.len() != n || t.merged != n as u64 {
-        return bad(format!(
-            "{} merged, {n} poses, {} frames, {} stamps",
-            t.merged,
-            t.frame_seqs.len(),
-            t.stamps_ns.len()
-        ));
+    let n = t.trajectory.len();
+    if let Err(why) = t.trajectory.check() {
+        return bad(format!("its trajectory: {why}"));
+    }
+    if t.merged != n as u64 {
+        return bad(format!("{} merged, {n} scans in its trajectory", t.merged));
     }
     let counted = [&t.latencies, &t.merge_costs];
     if counted.iter().any(|d| !d.is_consistent() || d.count() > t.merged) {
         return bad("latencies or costs: counts that do not add up, or more than scans".into());
     }
-    if let Some(i) = (t.estimate.iter()).position(|p| !p.is_finite() || !within(area_m, [(p.x_m, p.y_m)].into_iter())) {
+    if let Some(i) =
+        (t.trajectory.kept_poses()).position(|p| !p.is_finite() || !within(area_m, [(p.x_m, p.y_m)].into_iter()))
+    {
         return bad(format!("pose {i} is not finite or outside the area (±{area_m} m)"));
     }
     if !grid_within(area_m + reach_m, &t.grid) {
@@ -224,9 +221,7 @@ impl AggregatorState {
                     snapshot: TrackSnapshot {
                         sensor: t.sensor,
                         grid: GridParts::default(),
-                        estimate: t.estimate.clone(),
-                        frame_seqs: t.frame_seqs.clone(),
-                        stamps_ns: t.stamps_ns.clone(),
+                        trajectory: t.trajectory.clone(),
                         last_odometry: t.last_odometry,
                         merged: t.merged,
                         latencies: t.latencies.clone(),
@@ -283,14 +278,16 @@ impl AggregatorState {
         self.laser_reference = mapping::SharedReference::new(reference);
         let mut tracks = BTreeMap::new();
         for ((robot, t), grid) in snapshot.tracks.into_iter().zip(grids.into_values()) {
-            let localiser = match (&t.localiser, t.estimate.last(), t.last_odometry) {
+            let localiser = match (&t.localiser, t.trajectory.last(), t.last_odometry) {
                 (Some(point), Some(&pose), Some((odometry, _))) => {
                     let last = LastScan { pose, odometry };
-                    self.resumed_localiser(&robot, t.sensor, point, last, &t.estimate)
+                    let path: Vec<Pose2> = t.trajectory.kept_poses().copied().collect();
+                    let trajectory = (t.trajectory.len(), path.as_slice());
+                    self.resumed_localiser(&robot, t.sensor, point, last, trajectory)
                 }
                 _ => self.new_track(&robot, t.sensor).localiser,
             };
-            let n = t.estimate.len();
+            let n = t.trajectory.len();
             let track = Track {
                 sensor: t.sensor,
                 grid,
@@ -301,9 +298,7 @@ impl AggregatorState {
                 frozen_scans: n,
                 closure_job: None,
                 pending_reference: Vec::new(),
-                estimate: t.estimate,
-                frame_seqs: t.frame_seqs,
-                stamps_ns: t.stamps_ns,
+                trajectory: t.trajectory,
                 last_odometry: t.last_odometry,
                 merged: t.merged,
                 latencies: t.latencies,
@@ -313,7 +308,7 @@ impl AggregatorState {
             tracks.insert(robot, track);
         }
         let robots = (tracks.iter())
-            .map(|(id, t)| (id.clone(), (t.grid.clone(), t.estimate.len())))
+            .map(|(id, t)| (id.clone(), (t.grid.clone(), t.trajectory.len())))
             .collect();
         self.frozen = Arc::new(Drawn {
             merged: merged.clone(),
@@ -333,7 +328,7 @@ impl AggregatorState {
         sensor: SensorKind,
         point: &ResumePoint,
         last: LastScan,
-        trajectory: &[Pose2],
+        trajectory: (usize, &[Pose2]),
     ) -> Option<Localiser> {
         let noise = self.odometry_noise.get(robot).copied().unwrap_or_default();
         let fused = MatcherConfig::fusing(super::range_sensor(sensor));

@@ -144,6 +144,12 @@ impl Trajectory {
         Ok(())
     }
 
+    /// The columns, to break in tests.
+    #[cfg(test)]
+    pub(crate) fn columns_mut(&mut self) -> (&mut Vec<Pose2>, &mut Vec<u64>, &mut Vec<u64>) {
+        (&mut self.poses, &mut self.frame_seqs, &mut self.stamps_ns)
+    }
+
     /// Every pose kept (the path's and the ones in memory).
     pub fn kept_poses(&self) -> impl Iterator<Item = &Pose2> {
         self.path.iter().chain(&self.poses)

@@ -81,8 +81,12 @@ fn a_restart_restores_the_newest_snapshot_replays_only_the_scans_after_it_and_fa
         "the newest snapshot and the 5 after it"
     );
     for (id, track) in &state.tracks {
-        assert_eq!(back.tracks[id].estimate, track.estimate, "{id}");
-        assert_eq!(back.tracks[id].frame_seqs, track.frame_seqs, "{id}");
+        assert_eq!(back.tracks[id].trajectory.poses(), track.trajectory.poses(), "{id}");
+        assert_eq!(
+            back.tracks[id].trajectory.frame_seqs(),
+            track.trajectory.frame_seqs(),
+            "{id}"
+        );
     }
     assert_eq!(
         back.merged.clone().log_odds().cells,
@@ -103,7 +107,11 @@ fn a_restart_restores_the_newest_snapshot_replays_only_the_scans_after_it_and_fa
     );
     assert!(newest.with_extension("bin.quarantine").exists(), "moved aside");
     for (id, track) in &state.tracks {
-        assert_eq!(back.tracks[id].frame_seqs, track.frame_seqs, "{id}: every scan once");
+        assert_eq!(
+            back.tracks[id].trajectory.frame_seqs(),
+            track.trajectory.frame_seqs(),
+            "{id}: every scan once"
+        );
     }
     // It goes on compacting after a restart.
     let mut back = back;
