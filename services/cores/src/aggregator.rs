@@ -97,9 +97,11 @@ impl Track {
     }
 
     /// Scans whose rows can never change again: frozen by its pose graph and folded into the
-    /// frozen maps (every scan where poses never move).
+    /// frozen maps (every scan where poses never move). Not whether its localiser is here: it
+    /// is out on a merging thread while a scan is matched (a robot whose localiser went with a
+    /// panic has every scan frozen).
     fn settled_scans(&self, localisation: Localisation) -> usize {
-        if localisation == Localisation::PoseGraph && self.localiser.is_some() {
+        if localisation == Localisation::PoseGraph {
             self.frozen_scans.min(self.beams_from)
         } else {
             self.trajectory.len()

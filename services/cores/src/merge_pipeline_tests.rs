@@ -1,6 +1,6 @@
 //! The merge pipeline against merging one scan after another, on the box room's hand-made scans.
 
-use crate::aggregator_tests::{lap_scans, lap_truth, scan};
+use crate::aggregator_tests::{lap_scans, lap_truth, laps_truth, scan};
 use crate::{AggregatorState, MergePipeline, Outcome};
 use config::Localisation;
 use pose::Pose2;
@@ -213,4 +213,50 @@ fn a_scan_that_comes_alone_is_merged_at_once_and_one_among_others_beside() {
     assert_eq!(tags, vec![1, 2]);
     drop(p);
     assert_eq!(wakes.load(Ordering::Relaxed), 2, "the two matched beside");
+}
+
+#[test]
+fn rows_handed_off_while_a_scan_is_matched_are_settled_ones_only() {
+    // A pose-graph robot whose scans are always matched on a merging thread (more said to be
+    // coming): at each hand-off its localiser is out of its track. 16 laps; 70 submaps live, so
+    // that the live scans reach past the last rows kept whatever (`KEEP_ROWS`).
+    let truth = laps_truth(16);
+    let scans = lap_scans(&truth);
+    let graph_config = mapping::GraphConfig {
+        live_submaps: 70,
+        ..mapping::GraphConfig::default()
+    };
+    let state = AggregatorState::new(Localisation::PoseGraph, 3.8).with_graph_config(graph_config);
+    let mut p = MergePipeline::new(state, 2, || u64::MAX / 2, || {});
+    let mut handed = Vec::new();
+    for (k, s) in scans.iter().enumerate() {
+        let _ = p.submit("r1", s.clone(), (), true);
+        let _ = p.collect().expect("no panic");
+        if k % 20 == 19 {
+            for (_, rows) in p.hand_off_settled_rows() {
+                handed.extend(rows);
+            }
+            let _ = p.drain().expect("no panic");
+            p.state_mut().expect("drained").settle();
+        }
+    }
+    let _ = p.drain().expect("no panic");
+    let state = p.state_mut().expect("drained");
+    state.settle();
+    let r1 = &state.tracks["r1"];
+    assert!(!handed.is_empty(), "rows were handed off");
+    let estimate: Vec<Pose2> = (handed.iter().map(|r| r.pose))
+        .chain(r1.trajectory.poses().iter().copied())
+        .collect();
+    assert_eq!(estimate.len(), scans.len());
+    // A row handed off before it settled would hold a pose the graph moved after: the map
+    // (every scan at its final pose) would not be these poses' drawing.
+    let mut expected = mapping::OccupancyGrid::new(mapping::GridConfig::default());
+    for (scan, pose) in scans.iter().zip(&estimate) {
+        expected.insert(pose, &crate::aggregator::scan_data(scan).beams);
+    }
+    assert!(
+        r1.grid.clone().log_odds().cells == expected.clone().log_odds().cells,
+        "r1's map is not its scans at the poses handed off and held"
+    );
 }
