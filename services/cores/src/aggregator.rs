@@ -462,7 +462,13 @@ impl AggregatorState {
         if track.closure_job.is_none() {
             let (laser, reference) = (track.sensor == SensorKind::Laser, &self.laser_reference);
             if let Some(job) = graph.closure_job(|| (!laser).then(|| reference.snapshot())) {
-                track.closure_job = Some(crate::background::spawn(move || job.run()));
+                // A search the merging will wait for (a replay, lock step) runs at its priority:
+                // at the background's it waited behind a lock-step run's busy robots.
+                track.closure_job = Some(if wait {
+                    std::thread::spawn(move || job.run())
+                } else {
+                    crate::background::spawn(move || job.run())
+                });
             }
         }
     }
