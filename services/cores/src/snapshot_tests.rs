@@ -189,3 +189,33 @@ fn a_snapshot_after_rows_were_handed_off_restores_the_rest_and_goes_on() {
     assert_eq!(reason(&scans[10], &mut back), Err("out_of_order"));
     assert_eq!(reason(&scans[990], &mut back), Err("duplicate"));
 }
+
+#[test]
+fn a_lock_step_merge_that_awaits_its_closure_search_localises_as_a_replay_does() {
+    // Lock step (`with_back_end_awaited`): live merges, latencies and costs recorded, give the
+    // poses a replay of the same scans gives, to the bit: the searches' timing plays no part.
+    let (scans, _) = run();
+    let mut live = AggregatorState::new(Localisation::PoseGraph, 3.8).with_back_end_awaited(true);
+    let mut replayed = AggregatorState::new(Localisation::PoseGraph, 3.8);
+    for scan in &scans {
+        live.merge(&scan.robot_id.clone(), scan, scan.stamp_ns).expect("merged");
+        // Other work on the host between scans: a search that is slow to finish still counts.
+        std::thread::yield_now();
+        replayed.merge_replayed(scan, scan.stamp_ns).expect("merged");
+    }
+    live.settle();
+    replayed.settle();
+    for (id, track) in &replayed.tracks {
+        assert_eq!(
+            live.tracks[id].trajectory.poses(),
+            track.trajectory.poses(),
+            "{id}'s poses"
+        );
+        assert_eq!(live.tracks[id].closures(), track.closures(), "{id}'s closures");
+        assert!(
+            live.tracks[id].merge_costs.count() > 0,
+            "{id}: live merges count their cost"
+        );
+    }
+    assert_eq!(cells(&live.merged), cells(&replayed.merged), "the merged map");
+}
