@@ -29,6 +29,18 @@ fn merge_all(state: &mut AggregatorState, scans: &[RangeScan]) {
     state.settle();
 }
 
+/// Every robot of `b` has in `a` the same poses (to the bit) and closures.
+fn assert_localised_alike(a: &AggregatorState, b: &AggregatorState) {
+    for (id, track) in &b.tracks {
+        assert_eq!(
+            a.tracks[id].trajectory.poses(),
+            track.trajectory.poses(),
+            "{id}'s poses"
+        );
+        assert_eq!(a.tracks[id].closures(), track.closures(), "{id}'s closures");
+    }
+}
+
 fn cells(grid: &OccupancyGrid) -> Vec<CellState> {
     let (w, h, _, _) = grid.extent();
     (0..h as i64)
@@ -150,14 +162,7 @@ fn taking_snapshots_changes_nothing_in_the_state_it_is_taken_of() {
     }
     plain.settle();
     snapshotted.settle();
-    for (id, track) in &plain.tracks {
-        assert_eq!(
-            snapshotted.tracks[id].trajectory.poses(),
-            track.trajectory.poses(),
-            "{id}'s poses"
-        );
-        assert_eq!(snapshotted.tracks[id].closures(), track.closures(), "{id}'s closures");
-    }
+    assert_localised_alike(&snapshotted, &plain);
     assert_eq!(cells(&snapshotted.merged), cells(&plain.merged), "the merged map");
 }
 
@@ -205,13 +210,8 @@ fn a_lock_step_merge_that_awaits_its_closure_search_localises_as_a_replay_does()
     }
     live.settle();
     replayed.settle();
-    for (id, track) in &replayed.tracks {
-        assert_eq!(
-            live.tracks[id].trajectory.poses(),
-            track.trajectory.poses(),
-            "{id}'s poses"
-        );
-        assert_eq!(live.tracks[id].closures(), track.closures(), "{id}'s closures");
+    assert_localised_alike(&live, &replayed);
+    for id in replayed.tracks.keys() {
         assert!(
             live.tracks[id].merge_costs.count() > 0,
             "{id}: live merges count their cost"
