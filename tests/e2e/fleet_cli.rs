@@ -266,9 +266,12 @@ fn a_killed_aggregator_replays_its_log_recovers_what_it_missed_and_loses_nothing
         assert_eq!(r["restarted"], false, "{id}");
     }
     assert_eq!((u(&summary["scans_lost"]), u(&summary["unexpected_extra"])), (0, 0));
+    // The kill costs the map nothing: not worse than the run without it by more than 0.005
+    // (a real-time run applies its closure searches when they finish, so two runs differ a
+    // little either way; one with the kill came out 0.005 better, which is no failure).
     let f1 = |s: &Value| s["merged_map"]["occupied_f1"].as_f64().expect("F1");
     assert!(
-        (f1(&summary) - f1(&plain)).abs() <= 0.005,
+        f1(&summary) >= f1(&plain) - 0.005,
         "merged map F1 {} with the kill, {} without",
         f1(&summary),
         f1(&plain)
