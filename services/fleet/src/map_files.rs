@@ -78,14 +78,15 @@ impl MapFilesJob {
                 Some((held_id, grid, path, rows)) => {
                     held_id.clone_from(id);
                     grid.clone_from(&t.grid);
-                    *path = t.trajectory.path();
+                    path.clear();
+                    path.extend(t.trajectory.kept_poses());
                     rows.clear();
                     rows.extend(t.trajectory.rows());
                 }
                 None => self.tracks.push((
                     id.clone(),
                     t.grid.clone(),
-                    t.trajectory.path(),
+                    t.trajectory.kept_poses().copied().collect(),
                     t.trajectory.rows().collect(),
                 )),
             }
@@ -124,7 +125,6 @@ impl MapFilesJob {
 fn write_trajectory(path: &Path, settled: &mut u64, handed: &[TrajectoryRow], live: &[TrajectoryRow]) -> Result<()> {
     use std::io::{Seek, SeekFrom, Write};
     let mut file = std::fs::OpenOptions::new()
-        .read(true)
         .write(true)
         .create(true)
         .truncate(false)

@@ -92,14 +92,6 @@ impl Trajectory {
         })
     }
 
-    /// The path: every `stride`-th handed-off pose, then every pose in memory.
-    pub fn path(&self) -> Vec<Pose2> {
-        let mut path = Vec::with_capacity(self.path.len() + self.poses.len());
-        path.extend_from_slice(&self.path);
-        path.extend_from_slice(&self.poses);
-        path
-    }
-
     /// Takes the rows of scans before `upto` out of memory (they must never change again) and
     /// returns them, oldest first.
     pub fn hand_off(&mut self, upto: usize) -> Vec<TrajectoryRow> {
@@ -150,7 +142,7 @@ impl Trajectory {
         (&mut self.poses, &mut self.frame_seqs, &mut self.stamps_ns)
     }
 
-    /// Every pose kept (the path's and the ones in memory).
+    /// The path: every pose kept (every `stride`-th handed-off one, then every one in memory).
     pub fn kept_poses(&self) -> impl Iterator<Item = &Pose2> {
         self.path.iter().chain(&self.poses)
     }
@@ -195,7 +187,7 @@ mod tests {
                 let _ = t.hand_off(k as usize - 100);
             }
         }
-        let path = t.path();
+        let path: Vec<Pose2> = t.kept_poses().copied().collect();
         assert!(path.len() <= PATH_POINTS + 101, "{} path points", path.len());
         assert!(path.len() > PATH_POINTS / 2, "{} path points", path.len());
         // It still spans the whole route.
