@@ -12,6 +12,12 @@
 //! snapshot's write completes) before the end and encoded as the aggregator's state store
 //! does (bincode); after the last scan the snapshot is decoded and restored into a fresh state
 //! and those TAIL scans replayed, timed as the restarted aggregator would take.
+//! With CHECKPOINT=<file> the bench writes its own state (the aggregator's snapshot, as the
+//! state store writes it, plus the odometry, the counters and the tick) after every row and,
+//! started again with the same file, resumes from it and appends to OUT: an 8-hour shift takes
+//! ~5 h of wall time on a 2-core machine, longer than one session here. A resumed process is a
+//! restarted aggregator (every scan before the resume frozen, as after a kill); the CSV's
+//! `process_h` column says how long the process that measured a row had been running.
 //! Run: `cargo bench -p service_cores --bench aggregator_shift` (ROBOTS=8 HOURS=8 RATE_HZ=10).
 #![allow(clippy::expect_used, clippy::print_stdout)] // a benchmark: failing loudly and printing are its job
 
@@ -97,6 +103,40 @@ impl Kill {
     }
 }
 
+/// What a resumed bench needs to go on where the last one stopped.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Checkpoint {
+    next_tick: u64,
+    robots: usize,
+    rate_hz: f64,
+    /// Per robot: the truth and the odometry at its last scan.
+    odometry: Vec<(Pose2, Pose2)>,
+    costs_seen: Vec<Durations>,
+    handed_err2: f64,
+    handed_n: usize,
+    wall_s: f64,
+    /// The aggregator's state, bincode as the state store encodes it.
+    snapshot: Vec<u8>,
+}
+
+impl Checkpoint {
+    fn load(path: &str) -> Option<Self> {
+        let bytes = std::fs::read(path).ok()?;
+        let (checkpoint, _) =
+            bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).expect("checkpoint decoded");
+        Some(checkpoint)
+    }
+
+    fn save(&self, path: &str) {
+        let tmp = format!("{path}.tmp");
+        let bytes = bincode::serde::encode_to_vec(self, bincode::config::standard()).expect("checkpoint encoded");
+        let mut file = std::fs::File::create(&tmp).expect("checkpoint created");
+        file.write_all(&bytes).expect("checkpoint written");
+        file.sync_all().expect("checkpoint synced");
+        std::fs::rename(&tmp, path).expect("checkpoint renamed");
+    }
+}
+
 fn main() {
     let robots: usize = env("ROBOTS", 8);
     let hours: f64 = env("HOURS", 8.0);
@@ -123,9 +163,47 @@ fn main() {
             odometry: p(truth(r, 0)),
         })
         .collect();
-    let mut csv = std::fs::File::create(&out).expect("create OUT");
-    let header = "hour,rss_mib,peak_rss_mib,merged,merge_p50_ms,merge_p99_ms,beams_held,frozen_scans,ate_m,wall_s";
-    writeln!(csv, "{header}").expect("write");
+    let checkpoint_path: Option<String> = std::env::var("CHECKPOINT").ok();
+    let resumed = checkpoint_path.as_deref().and_then(Checkpoint::load);
+    let mut costs_seen = vec![Durations::default(); robots];
+    let (mut handed_err2, mut handed_n, mut wall_before_s, mut first_tick) = (0.0, 0usize, 0.0, 0u64);
+    let mut csv = if let Some(checkpoint) = resumed {
+        assert!(
+            checkpoint.robots == robots && checkpoint.rate_hz == rate_hz,
+            "the checkpoint is of another run"
+        );
+        let (snapshot, _): (service_cores::aggregator::snapshot::AggregatorSnapshot, usize) =
+            bincode::serde::decode_from_slice(&checkpoint.snapshot, bincode::config::standard()).expect("decoded");
+        state.restore(snapshot).expect("restored");
+        for (odometry, (last_truth, pose)) in odometry.iter_mut().zip(checkpoint.odometry) {
+            *odometry = Drifting {
+                last_truth,
+                odometry: pose,
+            };
+        }
+        costs_seen = checkpoint.costs_seen;
+        (handed_err2, handed_n) = (checkpoint.handed_err2, checkpoint.handed_n);
+        (wall_before_s, first_tick) = (checkpoint.wall_s, checkpoint.next_tick);
+        println!(
+            "resumed at simulated hour {:.2} ({} scans restored)",
+            first_tick as f64 / rate_hz / 3600.0,
+            state.scans_merged()
+        );
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&out)
+            .expect("open OUT to append")
+    } else {
+        let mut csv = std::fs::File::create(&out).expect("create OUT");
+        let header =
+            "hour,rss_mib,peak_rss_mib,merged,merge_p50_ms,merge_p99_ms,beams_held,frozen_scans,ate_m,wall_s,process_h";
+        writeln!(csv, "{header}").expect("write");
+        csv
+    };
+    assert!(
+        first_tick <= snapshot_tick,
+        "a checkpoint after the kill's snapshot: the tail to replay is not in it"
+    );
     println!(
         "aggregator shift: {robots} robots × {hours} h at {rate_hz} Hz ({} scans), pose_graph",
         ticks * robots as u64
@@ -135,11 +213,9 @@ fn main() {
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     let started = Instant::now();
-    let mut costs_seen = vec![Durations::default(); robots];
     // The synthetic rooms' scans are 10 Hz apart in their stamps whatever RATE_HZ is; the
     // truth advances by one 10 Hz step per scan too, so RATE_HZ only sets how many per hour.
-    let (mut handed_err2, mut handed_n) = (0.0, 0usize);
-    for k in 0..ticks {
+    for k in first_tick..ticks {
         if k == snapshot_tick {
             kill = Some(Kill::snapshot(&state));
             let kill = kill.as_ref().expect("just taken");
@@ -216,14 +292,31 @@ fn main() {
                 held,
                 frozen,
                 (err2 / n.max(1) as f64).sqrt(),
-                started.elapsed().as_secs_f64(),
+                wall_before_s + started.elapsed().as_secs_f64(),
             );
+            let process_h = (k + 1 - first_tick) as f64 / rate_hz / 3600.0;
             writeln!(
                 csv,
-                "{:.3},{:.1},{:.1},{},{:.3},{:.3},{},{},{:.3},{:.0}",
+                "{:.3},{:.1},{:.1},{},{:.3},{:.3},{},{},{:.3},{:.0},{process_h:.3}",
                 row.0, row.1, row.2, row.3, row.4, row.5, row.6, row.7, row.8, row.9
             )
             .expect("write");
+            csv.sync_all().expect("OUT synced");
+            if let Some(path) = checkpoint_path.as_deref().filter(|_| k + 1 < snapshot_tick) {
+                let snapshot = state.snapshot_job().finish();
+                Checkpoint {
+                    next_tick: k + 1,
+                    robots,
+                    rate_hz,
+                    odometry: odometry.iter().map(|o| (o.last_truth, o.odometry)).collect(),
+                    costs_seen: costs_seen.clone(),
+                    handed_err2,
+                    handed_n,
+                    wall_s: row.9,
+                    snapshot: bincode::serde::encode_to_vec(&snapshot, bincode::config::standard()).expect("encoded"),
+                }
+                .save(path);
+            }
             println!(
                 "| {:.2} | {:.0} | {:.0} | {} | {:.2} / {:.2} | {} | {} | {:.3} | {:.0} |",
                 row.0, row.1, row.2, row.3, row.4, row.5, row.6, row.7, row.8, row.9
