@@ -1,13 +1,10 @@
 //! The colour histogram of §3.1.2: counts per colour bin (RGB, the paper's, or another colour
 //! space, see [`crate::colour`]), `P(rgb) = c[bin] / T` (eq. 4), free if `P >= theta` (eq. 5).
 
+use crate::cell_bins::CellBins;
 pub use crate::classifier::FreeSpaceClassifier;
 use crate::colour::{ColourLayout, ColourSpace};
 use serde::{Deserialize, Serialize};
-
-/// Bits per channel of the RGB lookup table a classifier of a non-RGB space is built on (64
-/// levels per channel: 2¹⁸ entries).
-const LUT_BITS: u32 = 6;
 
 /// The largest `bins_per_channel` of a non-RGB space (its bins grow as b³ · 2 at most).
 pub const MAX_FEATURE_BINS: u32 = 64;
@@ -162,6 +159,12 @@ impl ColourHistogram {
         self.version = self.version.max(version + 1);
     }
 
+    /// Takes the sender's version as its own (an increment applied: see
+    /// [`crate::ColourModel::apply_increment`]).
+    pub(crate) fn set_version(&mut self, version: u64) {
+        self.version = version;
+    }
+
     /// P_HIST(rgb) = c\[rgb\] / T_c (eq. 4).
     pub fn probability(&self, rgb: [u8; 3]) -> Result<f64, HistogramError> {
         if self.total == 0 {
@@ -197,15 +200,29 @@ impl ColourHistogram {
     /// Adds a sparse update (counts to add) after checking it completely: nothing changes if
     /// any part of it is invalid.
     pub fn apply_update(&mut self, update: &SparseHistogram) -> Result<(), HistogramError> {
-        self.check_sparse(update)?;
+        self.check_update(update)?;
         for &(index, count) in &update.entries {
-            let slot = &mut self.counts[index as usize];
-            *slot = slot.checked_add(count).ok_or(HistogramError::Overflow(index))?;
+            self.counts[index as usize] += count;
         }
         self.total += update.total;
         // Follow the sender's numbering so that every holder of a histogram names it alike.
         self.version = (self.version + 1).max(update.version);
         Ok(())
+    }
+
+    /// Whether [`ColourHistogram::apply_update`] would take `update`: its layout, bins and
+    /// total, and no count overflowing when added (nor after any scaling down first).
+    pub fn check_update(&self, update: &SparseHistogram) -> Result<(), HistogramError> {
+        self.check_sparse(update)?;
+        for &(index, count) in &update.entries {
+            self.counts[index as usize]
+                .checked_add(count)
+                .ok_or(HistogramError::Overflow(index))?;
+        }
+        self.total
+            .checked_add(update.total)
+            .map(|_| ())
+            .ok_or(HistogramError::Overflow(u32::MAX))
     }
 
     fn check_sparse(&self, s: &SparseHistogram) -> Result<(), HistogramError> {
@@ -337,25 +354,10 @@ impl ColourHistogram {
     /// The pixel lookup table of a per-bin decision (one of this layout's bins per entry).
     /// With a colour transfer (per channel: the colour this camera records → the colour the
     /// histogram's camera would have), each table cell is judged by the bin its transferred
-    /// colour falls in; the table is then always the 2^(3·LUT_BITS)-cell one.
+    /// colour falls in; the table is then always the 2^(3·LUT_BITS)-cell one. Makes the
+    /// layout's [`CellBins`] each time: a caller that rebuilds often keeps one instead.
     pub fn table_of(&self, free_bin: Vec<bool>, transfer: Option<&ChannelTransfer>) -> FreeSpaceClassifier {
-        if self.layout.space == ColourSpace::Rgb && transfer.is_none() {
-            // The table is the bins themselves.
-            let bits = self.layout.bins_per_channel.trailing_zeros();
-            return FreeSpaceClassifier::new(bits, free_bin.into_iter());
-        }
-        // Another space: a table over RGB at LUT_BITS per channel, each entry the decision of
-        // the bin its cell's centre falls in, so that classifying a pixel stays one lookup.
-        let (bits, shift) = (LUT_BITS, 8 - LUT_BITS);
-        let levels = 1u32 << bits;
-        let centre = |c: usize, q: u32| {
-            let v = ((q << shift) + (1 << (shift - 1))) as u8;
-            transfer.map_or(v, |t| t[c][usize::from(v)])
-        };
-        let cells = (0..levels).flat_map(|r| {
-            (0..levels).flat_map(move |g| (0..levels).map(move |b| [centre(0, r), centre(1, g), centre(2, b)]))
-        });
-        FreeSpaceClassifier::new(bits, cells.map(|rgb| free_bin[self.layout.bin(rgb)]))
+        CellBins::new(self.layout, transfer).table(&free_bin)
     }
 }
 

@@ -4,6 +4,7 @@
 //! rejection (§3.2.3). Pure: frames are `&[u8]` RGB8 buffers, no I/O, no middleware.
 
 pub mod calibration;
+pub mod cell_bins;
 pub mod classifier;
 pub mod colour;
 pub mod filters;
@@ -21,6 +22,7 @@ pub use calibration::{
     CalibrationError, CalibrationSample, EquiangularFit, LookupTable, RangeModel, fit_alpha, pair_calibration_samples,
     scanline_of,
 };
+pub use cell_bins::CellBins;
 pub use colour::{ColourLayout, ColourSpace};
 pub use filters::{first_hit, first_hit_probed};
 pub use histogram::{ChannelTransfer, ColourHistogram, FreeSpaceClassifier, HistogramError, SparseHistogram};

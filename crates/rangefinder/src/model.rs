@@ -4,7 +4,7 @@
 //! all of them decide, forget and fall back alike.
 
 use crate::histogram::ChannelTransfer;
-use crate::{ColourHistogram, ColourLayout, FreeSpaceClassifier, HistogramError};
+use crate::{CellBins, ColourHistogram, ColourLayout, FreeSpaceClassifier, HistogramError, SparseHistogram};
 use serde::{Deserialize, Serialize};
 
 /// Two-class rule: the least share of the floor's pixels a free colour has (a colour seen once
@@ -35,6 +35,22 @@ impl FreeSpaceRule {
         Self::TwoClass {
             prior_ratio,
             min_free_share: TWO_CLASS_MIN_FREE_SHARE,
+        }
+    }
+
+    /// Whether its parameters make sense: θ and the floor share in 0..=1, the prior odds
+    /// finite and positive.
+    pub fn check(&self) -> Result<(), HistogramError> {
+        let share = |x: f64| (0.0..=1.0).contains(&x);
+        match *self {
+            Self::OneClass { theta } if !share(theta) => Err(HistogramError::Threshold(theta)),
+            Self::TwoClass { prior_ratio, .. } if !(prior_ratio.is_finite() && prior_ratio > 0.0) => {
+                Err(HistogramError::Threshold(prior_ratio))
+            }
+            Self::TwoClass { min_free_share, .. } if !share(min_free_share) => {
+                Err(HistogramError::Threshold(min_free_share))
+            }
+            _ => Ok(()),
         }
     }
 
@@ -99,16 +115,71 @@ impl ColourModel {
         &self,
         transfer: Option<&ChannelTransfer>,
     ) -> Result<FreeSpaceClassifier, HistogramError> {
-        let free_bin = match self.rule {
-            FreeSpaceRule::OneClass { theta } => self.floor.one_class_bins(theta)?,
+        Ok(self.floor.table_of(self.free_bins()?, transfer))
+    }
+
+    /// The classifier of the rule on `cells` (made for this model's layout, or an error): what
+    /// [`ColourModel::classifier_through`] gives for the cells' transfer, without working out
+    /// every cell's bin again.
+    pub fn classifier_in(&self, cells: &CellBins) -> Result<FreeSpaceClassifier, HistogramError> {
+        if cells.layout() != self.layout() {
+            return Err(HistogramError::Layout {
+                ours: self.layout(),
+                theirs: cells.layout(),
+            });
+        }
+        cells.classifier(&self.free_bins()?)
+    }
+
+    /// The rule's decision per bin: free or not.
+    pub fn free_bins(&self) -> Result<Vec<bool>, HistogramError> {
+        match self.rule {
+            FreeSpaceRule::OneClass { theta } => self.floor.one_class_bins(theta),
             FreeSpaceRule::TwoClass {
                 prior_ratio,
                 min_free_share,
-            } => self
-                .floor
-                .two_class_bins(&self.obstacles, prior_ratio, min_free_share)?,
-        };
-        Ok(self.floor.table_of(free_bin, transfer))
+            } => self.floor.two_class_bins(&self.obstacles, prior_ratio, min_free_share),
+        }
+    }
+
+    /// Whether [`ColourModel::apply_increment`] would take the increment.
+    pub fn check_increment(
+        &self,
+        decay: f64,
+        floor: &SparseHistogram,
+        obstacles: &SparseHistogram,
+        rule: FreeSpaceRule,
+    ) -> Result<(), HistogramError> {
+        if !(0.0..=1.0).contains(&decay) {
+            return Err(HistogramError::Threshold(decay));
+        }
+        rule.check()?;
+        self.floor.check_update(floor)?;
+        self.obstacles.check_update(obstacles)
+    }
+
+    /// A trainer's increment, in place: forgets by `decay` (see [`ColourModel::decay`]), adds
+    /// the floor and obstacle counts and takes `rule` and the increment's versions. Checked completely first: nothing
+    /// changes if any part is invalid (another layout, a bin out of range, a total that
+    /// disagrees, an overflow, a decay outside 0..=1, a rule's parameter out of range).
+    pub fn apply_increment(
+        &mut self,
+        decay: f64,
+        floor: &SparseHistogram,
+        obstacles: &SparseHistogram,
+        rule: FreeSpaceRule,
+    ) -> Result<(), HistogramError> {
+        self.check_increment(decay, floor, obstacles, rule)?;
+        self.decay(decay);
+        self.floor.apply_update(floor)?;
+        self.obstacles.apply_update(obstacles)?;
+        // The sender's numbering exactly, whatever steps it takes (forgetting bumps a
+        // histogram's version here; a sender that numbers its increments one apart must not
+        // see every second one taken for a repeat).
+        self.floor.set_version(floor.version);
+        self.obstacles.set_version(obstacles.version);
+        self.rule = rule;
+        Ok(())
     }
 
     /// The same histograms under a rule `factor` times as lenient (θ or the prior odds times

@@ -11,7 +11,7 @@
 
 use crate::footprint::{FloorPixelTable, FootprintSettings, PathFootprint};
 use crate::histogram::ChannelTransfer;
-use crate::{ColourHistogram, ColourLayout, ColourModel, FreeSpaceClassifier, HistogramError, TrainingError};
+use crate::{CellBins, ColourHistogram, ColourLayout, ColourModel, FreeSpaceClassifier, HistogramError, TrainingError};
 
 /// How a ranger learns from its own path.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,12 +86,16 @@ impl SelfSupervisedLearner {
 
     /// The classifier that decides what may be learned: the fused model, relaxed.
     pub fn gatekeeper(&self, fused: &ColourModel) -> Result<FreeSpaceClassifier, HistogramError> {
+        self.gatekeeper_in(fused, &CellBins::new(fused.layout(), self.transfer.as_ref()))
+    }
+
+    /// [`SelfSupervisedLearner::gatekeeper`] on the cells of the fused model's layout through
+    /// this learner's transfer, made once by the caller.
+    pub fn gatekeeper_in(&self, fused: &ColourModel, cells: &CellBins) -> Result<FreeSpaceClassifier, HistogramError> {
         if self.settings.accept_factor <= 0.0 {
             return Ok(FreeSpaceClassifier::all_free());
         }
-        fused
-            .relaxed(self.settings.accept_factor)
-            .classifier_through(self.transfer.as_ref())
+        fused.relaxed(self.settings.accept_factor).classifier_in(cells)
     }
 
     /// Whether the fused classifier is due for a rebuild after this frame.

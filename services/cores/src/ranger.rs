@@ -9,8 +9,8 @@ use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
 use rangefinder::footprint::FloorPixelTable;
 use rangefinder::self_supervision::{SelfSupervisedLearner, SelfSupervisionSettings};
 use rangefinder::{
-    ChannelTransfer, ColourHistogram, ColourModel, FreeSpaceClassifier, HistogramError, PolarScanner, RangeModel,
-    RangeScan, ScanError, ScannerParams,
+    CellBins, ChannelTransfer, ColourHistogram, ColourModel, FreeSpaceClassifier, HistogramError, PolarScanner,
+    RangeModel, RangeScan, ScanError, ScannerParams,
 };
 
 /// Why the ranger refused an input.
@@ -124,6 +124,15 @@ pub struct RangerCore {
     params: ScannerParams,
     model: Option<ColourModel>,
     classifier: Option<FreeSpaceClassifier>,
+    /// The model (or the transfer, or what self-supervision learned) changed since the
+    /// classifiers were made: they are made again before the next frame is scanned, once
+    /// however many updates came in between.
+    classifiers_stale: bool,
+    /// Each lookup-table cell's bin, for the model's layout through the transfer.
+    cells: Option<CellBins>,
+    /// Times the classifiers could not be made again from an accepted model (the previous
+    /// ones stay in use).
+    pub classifier_failures: u64,
     model_range: Option<RangeModel>,
     calibration_version: u64,
     scanner: Option<PolarScanner>,
@@ -177,6 +186,9 @@ impl RangerCore {
             params,
             model: None,
             classifier: None,
+            classifiers_stale: false,
+            cells: None,
+            classifier_failures: 0,
             model_range: None,
             calibration_version: 0,
             scanner: None,
@@ -204,6 +216,13 @@ impl RangerCore {
             l.set_transfer(transfer);
         }
         self.rebuild_classifiers()
+    }
+
+    /// The classifiers made again if anything they are made of changed (before a scan).
+    fn refresh_classifiers(&mut self) {
+        if self.classifiers_stale && self.rebuild_classifiers().is_err() {
+            self.classifier_failures += 1;
+        }
     }
 
     /// Also learns from the floor this robot drives over (see
@@ -241,28 +260,34 @@ impl RangerCore {
         &mut self,
         model: &ColourModel,
     ) -> Result<(FreeSpaceClassifier, Option<FreeSpaceClassifier>), HistogramError> {
+        let (layout, transfer) = (model.layout(), self.transfer.as_ref());
+        if !self.cells.as_ref().is_some_and(|c| c.fits(layout, transfer)) {
+            self.cells = None;
+        }
+        let cells = self.cells.get_or_insert_with(|| CellBins::new(layout, transfer));
         match &mut self.learner {
             Some(l) => {
                 let fused = l.fused(model)?;
-                Ok((
-                    fused.classifier_through(self.transfer.as_ref())?,
-                    Some(l.gatekeeper(&fused)?),
-                ))
+                Ok((fused.classifier_in(cells)?, Some(l.gatekeeper_in(&fused, cells)?)))
             }
-            None => Ok((model.classifier_through(self.transfer.as_ref())?, None)),
+            None => Ok((model.classifier_in(cells)?, None)),
         }
     }
 
+    /// Makes the classifiers of the model in use now (an error changes nothing).
     fn rebuild_classifiers(&mut self) -> Result<(), RangerError> {
-        let Some(model) = self.model.clone() else {
+        let Some(model) = self.model.take() else {
             return Ok(());
         };
-        let (classifier, gatekeeper) = self.classifiers_of(&model).map_err(|source| RangerError::Histogram {
+        let made = self.classifiers_of(&model).map_err(|source| RangerError::Histogram {
             version: model.floor.version(),
             source,
-        })?;
+        });
+        self.model = Some(model);
+        let (classifier, gatekeeper) = made?;
         self.classifier = Some(classifier);
         self.gatekeeper = gatekeeper;
+        self.classifiers_stale = false;
         Ok(())
     }
 
@@ -289,13 +314,19 @@ impl RangerCore {
 
     /// What the ranger waits for, if anything.
     pub fn waiting_for(&self) -> Option<Waiting> {
-        if self.classifier.is_none() {
+        if self.classifier.is_none() && self.model.is_none() {
             Some(Waiting::Histogram)
         } else if self.scanner.is_none() {
             Some(Waiting::Calibration)
         } else {
             None
         }
+    }
+
+    /// The classifier frames are scanned with now (made again first if the model changed).
+    pub fn current_classifier(&mut self) -> Option<&FreeSpaceClassifier> {
+        self.refresh_classifiers();
+        self.classifier.as_ref()
     }
 
     /// The colour model in use, if any.
@@ -333,24 +364,25 @@ impl RangerCore {
             source,
         };
         let rule = convert::rule_of(update.rule);
-        let next = if update.full {
-            ColourModel {
+        // Checked completely before anything changes; the classifiers are made before the
+        // next frame (`refresh_classifiers`), not once per update.
+        let full = if update.full {
+            let next = ColourModel {
                 floor: ColourHistogram::from_sparse(&floor).map_err(err)?,
                 obstacles: ColourHistogram::from_sparse(&obstacles).map_err(err)?,
                 rule,
-            }
+            };
+            next.free_bins().map_err(err)?;
+            Some(next)
         } else {
             let Some(current) = &self.model else {
                 return Err(RangerError::IncrementFirst(update.version));
             };
-            let mut next = current.clone();
-            next.decay(update.decay);
-            next.floor.apply_update(&floor).map_err(err)?;
-            next.obstacles.apply_update(&obstacles).map_err(err)?;
-            next.rule = rule;
-            next
+            current
+                .check_increment(update.decay, &floor, &obstacles, rule)
+                .map_err(err)?;
+            None
         };
-        let (classifier, gatekeeper) = self.classifiers_of(&next).map_err(err)?;
         let params = ScannerParams {
             nonfree_run: update.nonfree_pixels,
             grouped_free: update.grouped_pixels,
@@ -362,9 +394,14 @@ impl RangerCore {
             self.scanner = Some(self.build_scanner(model, params)?);
         }
         self.params = params;
-        self.classifier = Some(classifier);
-        self.gatekeeper = gatekeeper;
-        self.model = Some(next);
+        match (full, &mut self.model) {
+            (Some(next), _) => self.model = Some(next),
+            (None, Some(current)) => current
+                .apply_increment(update.decay, &floor, &obstacles, rule)
+                .map_err(err)?,
+            (None, None) => return Err(RangerError::IncrementFirst(update.version)),
+        }
+        self.classifiers_stale = true;
         Ok(())
     }
 
@@ -396,6 +433,7 @@ impl RangerCore {
     /// calibration (see [`RangerCore::waiting_for`]).
     pub fn scan_frame(&mut self, header: &FrameHeader, pixels: &[u8]) -> Result<Option<proto::RangeScan>, RangerError> {
         header.check(pixels.len(), self.geometry.width_px, self.geometry.height_px)?;
+        self.refresh_classifiers();
         let stride_bytes = header.stride_bytes as usize;
         let format = pixel_format_of(header.pixel_format)?;
         if (stride_bytes, format) != (self.scanner_stride_bytes, self.scanner_format) {
@@ -452,8 +490,8 @@ impl RangerCore {
         if learned.is_none() {
             self.learn_failures += 1;
         }
-        if learner.refresh_due() && self.rebuild_classifiers().is_err() {
-            self.learn_failures += 1;
+        if learner.refresh_due() {
+            self.classifiers_stale = true;
         }
     }
 }

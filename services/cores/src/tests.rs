@@ -701,3 +701,98 @@ fn a_restored_trainer_publishes_what_the_one_it_replaces_would_have() {
         "the restored trainer refits, numbering on"
     );
 }
+
+/// Issue 30: increments are applied in place and the classifier made once before the next
+/// frame; what it decides is what a classifier made from scratch of the same counts decides,
+/// through a colour transfer and outside RGB too, and a refused increment changes nothing.
+#[test]
+fn increments_applied_in_place_classify_as_a_model_made_from_scratch() {
+    let geometry = omnicam::ImageGeometry {
+        width_px: 640,
+        height_px: 480,
+        centre_px: [320.0, 240.0],
+        rim_radius_px: 230.0,
+        self_mask_radius_px: 30.0,
+        flip_lr: false,
+    };
+    let mut transfer = [[0u8; 256]; 3];
+    for (c, row) in transfer.iter_mut().enumerate() {
+        for (v, out) in row.iter_mut().enumerate() {
+            *out = ((v as f64) * [1.2, 1.0, 0.8][c]).min(255.0) as u8;
+        }
+    }
+    let mut ranger = RangerCore::new("r1", geometry, rangefinder::ScannerParams::default());
+    ranger.set_colour_transfer(Some(transfer)).expect("transfer");
+    let bins = rangefinder::ColourLayout {
+        space: rangefinder::ColourSpace::Hsv,
+        bins_per_channel: 8,
+    }
+    .bins() as u32;
+    let entries = |k: u32| -> Vec<(u32, u64)> {
+        (0..12)
+            .map(|i| ((i * 37 + k * 11) % bins, u64::from(1 + (i + k) % 5)))
+            .collect()
+    };
+    let update = |version: u64, k: u32, full: bool| {
+        let (floor, obstacles) = (entries(k), entries(k + 100));
+        HistogramUpdate {
+            fleet: "f".into(),
+            trainer_id: "t".into(),
+            version,
+            colour_space: proto::ColourSpace::Hsv,
+            bins_per_channel: 8,
+            total: floor.iter().map(|e| e.1).sum(),
+            entries: floor,
+            obstacle_total: obstacles.iter().map(|e| e.1).sum(),
+            obstacle_entries: obstacles,
+            rule: proto::FreeSpaceRuleWire::TwoClass {
+                prior_ratio: 1.0,
+                min_free_share: 0.001,
+            },
+            decay: 0.93,
+            nonfree_pixels: 20,
+            grouped_pixels: 2,
+            full,
+        }
+    };
+    ranger.on_histogram(&update(2, 0, true)).expect("full");
+    // The same counts the old way: each increment on a copy, decayed, added.
+    let (floor, obstacles) = crate::convert::sparse_of(&update(2, 0, true));
+    let mut expected = rangefinder::ColourModel {
+        floor: rangefinder::ColourHistogram::from_sparse(&floor).expect("floor"),
+        obstacles: rangefinder::ColourHistogram::from_sparse(&obstacles).expect("obstacles"),
+        rule: crate::convert::rule_of(update(2, 0, true).rule),
+    };
+    for version in 3..15 {
+        let u = update(version, version as u32, false);
+        ranger.on_histogram(&u).expect("increment");
+        let (floor, obstacles) = crate::convert::sparse_of(&u);
+        expected.decay(u.decay);
+        expected.floor.apply_update(&floor).expect("floor");
+        expected.obstacles.apply_update(&obstacles).expect("obstacles");
+    }
+    // Refused, changing nothing: a NaN forgetting factor (it used to zero every count), a
+    // NaN prior, a bin out of range.
+    let mut nan_decay = update(15, 15, false);
+    nan_decay.decay = f64::NAN;
+    let mut nan_rule = update(15, 15, false);
+    nan_rule.rule = proto::FreeSpaceRuleWire::TwoClass {
+        prior_ratio: f64::NAN,
+        min_free_share: 0.001,
+    };
+    let mut out_of_range = update(15, 15, false);
+    out_of_range.entries[0].0 = bins;
+    for bad in [nan_decay, nan_rule, out_of_range] {
+        assert!(ranger.on_histogram(&bad).is_err());
+    }
+    let counts = |m: &rangefinder::ColourModel| (m.floor.to_sparse().entries, m.obstacles.to_sparse().entries, m.rule);
+    assert_eq!(ranger.model().map(counts), Some(counts(&expected)));
+    assert_eq!(ranger.histogram_version(), 14, "the sender's numbering, one apart");
+    let want = expected.classifier_through(Some(&transfer)).expect("from scratch");
+    let got = ranger.current_classifier().expect("a classifier").clone();
+    assert_eq!(got, want);
+    // The decisions are not all alike (the comparison means something).
+    let free = got.free_bins();
+    assert!(free > 100 && free < (1 << 18) - 100, "{free} free cells");
+    assert_eq!(ranger.classifier_failures, 0);
+}
