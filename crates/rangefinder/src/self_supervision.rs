@@ -92,10 +92,16 @@ impl SelfSupervisedLearner {
     /// [`SelfSupervisedLearner::gatekeeper`] on the cells of the fused model's layout through
     /// this learner's transfer, made once by the caller.
     pub fn gatekeeper_in(&self, fused: &ColourModel, cells: &CellBins) -> Result<FreeSpaceClassifier, HistogramError> {
-        if self.settings.accept_factor <= 0.0 {
-            return Ok(FreeSpaceClassifier::all_free());
+        match self.gatekeeper_model(fused) {
+            Some(relaxed) => relaxed.classifier_in(cells),
+            None => Ok(FreeSpaceClassifier::all_free()),
         }
-        fused.relaxed(self.settings.accept_factor).classifier_in(cells)
+    }
+
+    /// The model the gatekeeper decides by: the fused model, relaxed (`None`: every colour
+    /// may be learned, `accept_factor` 0).
+    pub fn gatekeeper_model(&self, fused: &ColourModel) -> Option<ColourModel> {
+        (self.settings.accept_factor > 0.0).then(|| fused.relaxed(self.settings.accept_factor))
     }
 
     /// Whether the fused classifier is due for a rebuild after this frame.

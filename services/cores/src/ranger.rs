@@ -130,6 +130,8 @@ pub struct RangerCore {
     classifiers_stale: bool,
     /// Each lookup-table cell's bin, for the model's layout through the transfer.
     cells: Option<CellBins>,
+    /// The per-bin decisions the classifier and the gatekeeper were made of.
+    made_of: (Option<Vec<bool>>, Option<Vec<bool>>),
     /// Times the classifiers could not be made again from an accepted model (the previous
     /// ones stay in use).
     pub classifier_failures: u64,
@@ -188,6 +190,7 @@ impl RangerCore {
             classifier: None,
             classifiers_stale: false,
             cells: None,
+            made_of: (None, None),
             classifier_failures: 0,
             model_range: None,
             calibration_version: 0,
@@ -255,7 +258,8 @@ impl RangerCore {
     }
 
     /// The classifier (and self-supervision's gatekeeper) of a model, fused with what this
-    /// robot learned itself.
+    /// robot learned itself. A table whose per-bin decisions are those it was last made of is
+    /// kept, not made again (most increments move no bin across the rule).
     fn classifiers_of(
         &mut self,
         model: &ColourModel,
@@ -263,14 +267,32 @@ impl RangerCore {
         let (layout, transfer) = (model.layout(), self.transfer.as_ref());
         if !self.cells.as_ref().is_some_and(|c| c.fits(layout, transfer)) {
             self.cells = None;
+            self.made_of = (None, None);
         }
         let cells = self.cells.get_or_insert_with(|| CellBins::new(layout, transfer));
+        let remade =
+            |kept: Option<&FreeSpaceClassifier>, made_of: &mut Option<Vec<bool>>, decisions: Vec<bool>| match kept {
+                Some(kept) if made_of.as_ref() == Some(&decisions) => Ok(kept.clone()),
+                _ => {
+                    let classifier = cells.classifier(&decisions)?;
+                    *made_of = Some(decisions);
+                    Ok::<_, HistogramError>(classifier)
+                }
+            };
         match &mut self.learner {
             Some(l) => {
                 let fused = l.fused(model)?;
-                Ok((fused.classifier_in(cells)?, Some(l.gatekeeper_in(&fused, cells)?)))
+                let classifier = remade(self.classifier.as_ref(), &mut self.made_of.0, fused.free_bins()?)?;
+                let gatekeeper = match l.gatekeeper_model(&fused) {
+                    Some(relaxed) => remade(self.gatekeeper.as_ref(), &mut self.made_of.1, relaxed.free_bins()?)?,
+                    None => FreeSpaceClassifier::all_free(),
+                };
+                Ok((classifier, Some(gatekeeper)))
             }
-            None => Ok((model.classifier_in(cells)?, None)),
+            None => Ok((
+                remade(self.classifier.as_ref(), &mut self.made_of.0, model.free_bins()?)?,
+                None,
+            )),
         }
     }
 
@@ -284,6 +306,10 @@ impl RangerCore {
             source,
         });
         self.model = Some(model);
+        if made.is_err() {
+            // Half made: the decisions noted may not be those of the classifiers kept.
+            self.made_of = (None, None);
+        }
         let (classifier, gatekeeper) = made?;
         self.classifier = Some(classifier);
         self.gatekeeper = gatekeeper;

@@ -27,6 +27,43 @@ pub fn drained(idle_after_shutdown: &mut u32, shutdown: &crate::Shutdown) -> boo
     *idle_after_shutdown > IDLE_POLLS_TO_STOP
 }
 
+/// The sleep after the first empty poll since a frame.
+pub const IDLE_SLEEP_MIN: Duration = Duration::from_micros(500);
+
+/// The longest sleep between two empty polls: what a frame that comes while a consumer sleeps
+/// may wait at most.
+pub const IDLE_SLEEP_MAX: Duration = Duration::from_millis(4);
+
+/// How long a consumer sleeps after an empty poll: [`IDLE_SLEEP_MIN`] after a frame, doubling
+/// with every empty poll up to [`IDLE_SLEEP_MAX`]. A poll (shared memory, the zenoh
+/// subscribers, the status) costs ~20 µs of CPU: polling every 0.5 ms made a ranger at
+/// 10 frames/s spend ~4 ms of CPU per frame waiting (issue 30); backing off, it wakes ~28
+/// times between two frames instead of ~200.
+#[derive(Debug, Clone, Copy)]
+pub struct IdleBackoff {
+    next: Duration,
+}
+
+impl Default for IdleBackoff {
+    fn default() -> Self {
+        Self { next: IDLE_SLEEP_MIN }
+    }
+}
+
+impl IdleBackoff {
+    /// A frame came: the next sleep is the shortest again.
+    pub fn on_frame(&mut self) {
+        self.next = IDLE_SLEEP_MIN;
+    }
+
+    /// The sleep after this empty poll (the one after it twice as long, up to the cap).
+    pub fn sleep_for(&mut self) -> Duration {
+        let now = self.next;
+        self.next = (now * 2).min(IDLE_SLEEP_MAX);
+        now
+    }
+}
+
 /// What the feed counted.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct FeedCounts {

@@ -81,6 +81,10 @@ pub struct RangerReport {
     /// CPU time of this instance (user + system), seconds.
     #[serde(default)]
     pub cpu_s: f64,
+    /// CPU time of this instance when it published its first scan (its start-up, the zenoh
+    /// session and the wait for a model before it), seconds.
+    #[serde(default)]
+    pub cpu_s_at_first_scan: f64,
     /// The robot's outbox: scans published over every restart, sent again at start.
     #[serde(flatten)]
     pub outbox: crate::outbox::OutboxCounts,
@@ -435,6 +439,7 @@ impl Ranger {
             Ok(Some(scan)) => {
                 if self.report.scans_published == 0 {
                     self.report.first_histogram_version = scan.histogram_version;
+                    self.report.cpu_s_at_first_scan = crate::process_cpu_s();
                 }
                 if let Some(timing) = io.scans.publish(&scan, received_ns).await? {
                     self.report.scans_published += 1;
@@ -488,6 +493,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
     let hold_frames = ranger.config.config.fleet.pacing == Pacing::LockStep;
     let mut status = StatusTicker::default();
     let mut idle_after_shutdown = 0;
+    let mut idle = crate::feed::IdleBackoff::default();
     loop {
         status.tick(&ranger.config.report, &ranger.report);
         ranger.refetch_on_rejoin(&io).await?;
@@ -524,12 +530,15 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
         })?;
         ranger.report.feed = feed.counts;
         match polled {
-            Some((header, scanned)) => ranger.on_polled(&mut io, &header, received_ns, scanned).await?,
+            Some((header, scanned)) => {
+                idle.on_frame();
+                ranger.on_polled(&mut io, &header, received_ns, scanned).await?
+            }
             None => {
                 if crate::feed::drained(&mut idle_after_shutdown, shutdown) {
                     break;
                 }
-                tokio::time::sleep(Duration::from_micros(500)).await;
+                tokio::time::sleep(idle.sleep_for()).await;
             }
         }
     }

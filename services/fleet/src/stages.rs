@@ -33,6 +33,10 @@ pub struct Stages {
     pub driver_cpu_s: f64,
     /// CPU seconds of its ranger or trainer (the last instance).
     pub service_cpu_s: f64,
+    /// A ranger's CPU per scan after its first (start-up and the wait for a model left out),
+    /// milliseconds; 0 where not measured.
+    #[serde(default)]
+    pub service_cpu_ms_per_scan: f64,
 }
 
 fn cell(l: &LatencyMs) -> String {
@@ -52,20 +56,25 @@ pub fn markdown<'a>(robots: impl Iterator<Item = (&'a str, &'a Stages)>, aggrega
     );
     let _ = writeln!(
         o,
-        "| robot | capture → in shm | capture → received | received → published | published → merged | received → merged | CPU s: driver / service |"
+        "| robot | capture → in shm | capture → received | received → published | published → merged | received → merged | CPU s: driver / service | service CPU ms a scan |"
     );
-    let _ = writeln!(o, "|---|---|---|---|---|---|---|");
+    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|");
     for (id, s) in robots {
         let _ = writeln!(
             o,
-            "| {id} | {} | {} | {} | {} | {} | {:.1} / {:.1} |",
+            "| {id} | {} | {} | {} | {} | {} | {:.1} / {:.1} | {} |",
             cell(&s.capture_to_shm_ms),
             cell(&s.capture_to_received_ms),
             cell(&s.received_to_published_ms),
             cell(&s.published_to_merged_ms),
             cell(&s.received_to_merged_ms),
             s.driver_cpu_s,
-            s.service_cpu_s
+            s.service_cpu_s,
+            if s.service_cpu_ms_per_scan > 0.0 {
+                format!("{:.2}", s.service_cpu_ms_per_scan)
+            } else {
+                "–".into()
+            }
         );
     }
     let share = if wall_s > 0.0 {

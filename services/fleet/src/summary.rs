@@ -344,6 +344,10 @@ pub fn build_summary(
                 s.stages.capture_to_received_ms = g.capture_to_received_ms;
                 s.stages.received_to_published_ms = g.received_to_published_ms;
                 s.stages.service_cpu_s = g.cpu_s;
+                if g.scans_published > 1 && g.cpu_s_at_first_scan > 0.0 {
+                    s.stages.service_cpu_ms_per_scan =
+                        1e3 * (g.cpu_s - g.cpu_s_at_first_scan) / (g.scans_published - 1) as f64;
+                }
                 s.histogram_versions = (g.first_histogram_version, g.last_histogram_version);
                 s.histogram_updates = g.histogram_updates;
             }

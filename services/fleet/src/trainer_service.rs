@@ -13,7 +13,6 @@ use rangefinder::LaserScanView;
 use service_cores::convert::laser_scan_message;
 use service_cores::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings};
 use std::collections::BTreeMap;
-use std::time::Duration;
 use transport::{LaserSubscriber, Queryable, ZenohSetup, answer_waiting, publish};
 use zenoh::Session;
 
@@ -384,6 +383,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
     let mut pending = PendingSweeps::new();
     let mut status = StatusTicker::default();
     let mut idle_after_shutdown = 0;
+    let mut idle = crate::feed::IdleBackoff::default();
     loop {
         trainer.answer_queries().await?;
         take_sweeps(&mut lasers, &mut pending);
@@ -391,6 +391,9 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
         trainer.report.laser_beams_invalid = lasers.invalid_beams;
         let polled = feed.poll(|header, pixels| trainer.train(header, pixels, &mut pending))?;
         trainer.report.feed = feed.counts;
+        if polled.is_some() {
+            idle.on_frame();
+        }
         match polled {
             Some((header, Some((output, laser_header, ranges)))) => {
                 pending.retain(|&seq, _| seq > header.seq);
@@ -411,7 +414,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
                 if crate::feed::drained(&mut idle_after_shutdown, shutdown) {
                     break;
                 }
-                tokio::time::sleep(Duration::from_micros(500)).await;
+                tokio::time::sleep(idle.sleep_for()).await;
             }
         }
         status.tick(&config.report, &trainer.report);
