@@ -5,7 +5,7 @@
 //! and one frame with one increment before it (the trainer publishes one per frame, so at a
 //! shared frame rate this is a ranger's work per frame).
 //! Run: `cargo bench -p service_cores --bench ranger_updates`.
-#![allow(clippy::expect_used)] // a benchmark of a shipped scenario: failing loudly is right
+#![allow(clippy::expect_used, clippy::print_stdout)] // a benchmark of a shipped scenario: failing loudly and printing are its job
 
 use config::Role;
 use criterion::{Criterion, criterion_group, criterion_main};
