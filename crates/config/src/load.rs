@@ -94,12 +94,26 @@ pub fn check_camera(c: &Checker<'_>, base: &[Seg], cam: &CameraConfig) -> Check 
     c.positive(&at("viewpoint_height_m"), cam.viewpoint_height_m)?;
     c.finite_in(&at("rim_beta_deg"), cam.rim_beta_deg, 10.0, 170.0, "10..=170 degrees")?;
     c.finite_in(&at("pixel_noise_sigma"), cam.pixel_noise_sigma, 0.0, 64.0, "0..=64")?;
-    let response = &cam.colour_response;
-    let r = |k| join(base, &[Seg::Key("colour_response"), Seg::Key(k)]);
-    c.finite_in(&r("gain"), response.gain, 0.05, 20.0, "0.05..=20")?;
-    c.finite_in(&r("gamma"), response.gamma, 0.2, 5.0, "0.2..=5")?;
-    for w in response.white_balance {
-        c.finite_in(&r("white_balance"), w, 0.05, 20.0, "0.05..=20 per channel")?;
+    let declared = Some(cam.colour_response);
+    for (key, response) in [
+        ("colour_response", &declared),
+        ("true_colour_response", &cam.true_colour_response),
+    ] {
+        let Some(response) = response else { continue };
+        let r = |k| join(base, &[Seg::Key(key), Seg::Key(k)]);
+        c.finite_in(&r("gain"), response.gain, 0.05, 20.0, "0.05..=20")?;
+        c.finite_in(&r("gamma"), response.gamma, 0.2, 5.0, "0.2..=5")?;
+        for w in response.white_balance {
+            c.finite_in(&r("white_balance"), w, 0.05, 20.0, "0.05..=20 per channel")?;
+        }
+    }
+    if let Some(drift) = &cam.colour_drift {
+        let d = |k| join(base, &[Seg::Key("colour_drift"), Seg::Key(k)]);
+        c.finite_in(&d("exposure_amplitude"), drift.exposure_amplitude, 0.0, 0.9, "0..=0.9")?;
+        for a in drift.white_balance_amplitude {
+            c.finite_in(&d("white_balance_amplitude"), a, 0.0, 0.9, "0..=0.9 per channel")?;
+        }
+        c.finite_in(&d("period_s"), drift.period_s, 1.0, 1e6, "1..=1e6 seconds")?;
     }
     c.count_in(&at("supersampling"), cam.supersampling, 1, 4)?;
     if cam.adaptive_supersampling && cam.supersampling != 2 {

@@ -312,6 +312,16 @@ pub struct CameraConfig {
     /// with it (see `omnicam::ColourResponse`).
     #[serde(default)]
     pub colour_response: omnicam::ColourResponse,
+    /// Simulation only: the response the camera really has, when it is not the declared
+    /// `colour_response` (a camera whose sheet is wrong or was never measured). The simulator
+    /// renders through this one; the services only know `colour_response`. Default: the
+    /// declared one.
+    #[serde(default)]
+    pub true_colour_response: Option<omnicam::ColourResponse>,
+    /// Simulation only: automatic exposure and white balance drifting over the run around the
+    /// true response (`omnicam::ColourDrift`). Default: none.
+    #[serde(default)]
+    pub colour_drift: Option<omnicam::ColourDrift>,
     /// Gaussian pixel noise, standard deviation in 8-bit levels, 0..=64.
     #[serde(default)]
     pub pixel_noise_sigma: f64,

@@ -241,3 +241,52 @@ fn a_compaction_period_outside_its_range_is_rejected_by_name() {
     let config = parse_config(&text, "x").expect("in range");
     assert_eq!(config.fleet.compact_every_scans, 500);
 }
+
+#[test]
+fn a_true_colour_response_and_a_drift_are_checked_with_their_lines() {
+    for (extra, needle, want) in [
+        (
+            "true_colour_response = { gain = 50.0 }",
+            "gain = 50.0",
+            "true_colour_response.gain",
+        ),
+        (
+            "colour_drift = { exposure_amplitude = 1.5, period_s = 60.0 }",
+            "exposure_amplitude = 1.5",
+            "colour_drift.exposure_amplitude",
+        ),
+        (
+            "colour_drift = { white_balance_amplitude = [0.1, f64nan, 0.1], period_s = 60.0 }",
+            "f64nan",
+            "colour_drift.white_balance_amplitude",
+        ),
+        (
+            "colour_drift = { exposure_amplitude = 0.2, period_s = 0.0 }",
+            "period_s = 0.0",
+            "colour_drift.period_s",
+        ),
+    ] {
+        let extra = extra.replace("f64nan", "nan");
+        let needle = needle.replace("f64nan", "nan");
+        let text = EXAMPLE.replacen("[robots.camera]", &format!("[robots.camera]\n{extra}"), 1);
+        let msg = error_of(&text);
+        assert!(msg.contains(want), "{extra}: {msg}");
+        assert!(
+            msg.starts_with(&format!("robot.toml:{}:", line_of(&text, &needle))),
+            "{extra}: {msg}"
+        );
+    }
+    let text = EXAMPLE.replacen(
+        "[robots.camera]",
+        "[robots.camera]\ntrue_colour_response = { white_balance = [1.25, 1.0, 0.75] }\ncolour_drift = { exposure_amplitude = 0.35, period_s = 120.0 }",
+        1,
+    );
+    let config = parse_config(&text, "x").expect("parses");
+    let camera = &config.robots[0].camera;
+    assert!(camera.colour_response.is_neutral());
+    assert_eq!(
+        camera.true_colour_response.map(|r| r.white_balance),
+        Some([1.25, 1.0, 0.75])
+    );
+    assert_eq!(camera.colour_drift.map(|d| d.exposure_amplitude), Some(0.35));
+}

@@ -23,7 +23,7 @@ pub use camera::{CameraError, Omnicam};
 pub use geometry::{ImageGeometry, PixelPolar};
 pub use model::{CameraModel, EquiangularModel, MirrorModel, UnifiedModel};
 pub use pixel::PixelFormat;
-pub use response::ColourResponse;
+pub use response::{ColourDrift, ColourResponse};
 
 /// Bytes per pixel of the RGB8 frames used throughout omnirange.
 pub const RGB_BYTES_PER_PIXEL: usize = 3;

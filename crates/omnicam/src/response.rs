@@ -78,9 +78,64 @@ impl ColourResponse {
     }
 }
 
+/// A camera's automatic exposure and white balance drifting over time (the simulator's
+/// stand-in for a camera whose colours move during the day): gain and each channel's white
+/// balance swing sinusoidally around the camera's response, the channels a third of a period
+/// apart (red and blue opposite-ish, as a white balance that wanders warm and cool).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ColourDrift {
+    /// The gain swings by ± this fraction (0.35: ±35 %), 0..=0.9.
+    #[serde(default)]
+    pub exposure_amplitude: f64,
+    /// Each channel's white balance swings by ± this fraction, 0..=0.9 each.
+    #[serde(default)]
+    pub white_balance_amplitude: [f64; 3],
+    /// One full swing, seconds (> 0).
+    pub period_s: f64,
+}
+
+impl ColourDrift {
+    /// The response at `t_s` seconds into the run, drifting around `base`.
+    pub fn at(&self, base: &ColourResponse, t_s: f64) -> ColourResponse {
+        let phase = std::f64::consts::TAU * t_s / self.period_s;
+        let swing = |amplitude: f64, offset: f64| 1.0 + amplitude * (phase + offset).sin();
+        ColourResponse {
+            gain: base.gain * swing(self.exposure_amplitude, 0.0),
+            white_balance: std::array::from_fn(|c| {
+                base.white_balance[c] * swing(self.white_balance_amplitude[c], c as f64 * std::f64::consts::TAU / 3.0)
+            }),
+            gamma: base.gamma,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_drift_swings_around_the_response_within_its_amplitudes() {
+        let base = ColourResponse::NEUTRAL;
+        let drift = ColourDrift {
+            exposure_amplitude: 0.35,
+            white_balance_amplitude: [0.2, 0.0, 0.2],
+            period_s: 60.0,
+        };
+        assert_eq!(drift.at(&base, 0.0).gain, 1.0);
+        let quarter = drift.at(&base, 15.0);
+        assert!((quarter.gain - 1.35).abs() < 1e-9);
+        let (mut low, mut high) = (f64::MAX, f64::MIN);
+        for k in 0..600 {
+            let r = drift.at(&base, k as f64 * 0.1);
+            low = low.min(r.gain);
+            high = high.max(r.gain);
+            assert!(r.white_balance[0] >= 0.8 - 1e-9 && r.white_balance[0] <= 1.2 + 1e-9);
+            assert_eq!(r.white_balance[1], 1.0);
+            assert!(r.is_valid());
+        }
+        assert!((low - 0.65).abs() < 1e-3 && (high - 1.35).abs() < 1e-3, "{low} {high}");
+    }
 
     #[test]
     fn the_neutral_response_is_the_identity_and_a_transfer_inverts_a_response() {

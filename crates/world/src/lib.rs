@@ -145,7 +145,7 @@ impl Simulation {
                     adaptive: c.adaptive_supersampling,
                     azimuth_bins: c.azimuth_bins,
                     pixel_noise_sigma: c.pixel_noise_sigma,
-                    colour_response: c.colour_response,
+                    colour_response: c.true_colour_response.unwrap_or(c.colour_response),
                 };
                 let renderer = FrameRenderer::new(camera, settings, derive_seed(seed, &[0x7AB, index as u64]));
                 let poses: Vec<Pose2> = (0..frame_count)
@@ -197,7 +197,14 @@ impl Simulation {
     ) -> Result<(), RenderError> {
         let pose = self.true_pose(index, frame_number);
         let seed = frame_noise_seed(self.scenario.run.seed, index, frame_number);
-        self.robots[index]
+        let robot = &mut self.robots[index];
+        let camera = &robot.config.camera;
+        if let Some(drift) = camera.colour_drift {
+            let t_s = frame_number as f64 / self.scenario.run.frame_rate_hz;
+            let base = camera.true_colour_response.unwrap_or(camera.colour_response);
+            robot.renderer.set_colour_response(drift.at(&base, t_s));
+        }
+        robot
             .renderer
             .render(&self.world, pose, seed, frame, stride_bytes, labels)
     }

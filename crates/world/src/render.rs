@@ -219,6 +219,15 @@ impl FrameRenderer {
         }
     }
 
+    /// Renders through `response` from the next frame on (a camera whose exposure or white
+    /// balance moved); the table is made again only when it changes.
+    pub fn set_colour_response(&mut self, response: omnicam::ColourResponse) {
+        if response != self.settings.colour_response {
+            self.settings.colour_response = response;
+            self.response = (!response.is_neutral()).then(|| response.table(RESPONSE_TABLE_LEN));
+        }
+    }
+
     /// The camera this renderer draws.
     pub fn camera(&self) -> &Omnicam {
         &self.camera

@@ -231,3 +231,48 @@ fn the_renderer_writes_every_byte_of_its_frame() {
         assert!(a == b, "a byte the renderer did not write keeps what was there before");
     }
 }
+
+/// The mean colour of the floor pixels of robot 0's frame `k`.
+fn floor_colour(sim: &mut Simulation, k: u64) -> [f64; 3] {
+    let g = sim.robots[0].camera().geometry;
+    let mut rgb = vec![0u8; g.packed_frame_bytes()];
+    let mut labels = vec![0u8; g.pixel_count()];
+    sim.render_frame(0, k, &mut rgb, g.packed_stride_bytes(), Some(&mut labels))
+        .expect("render");
+    let mut sum = [0.0; 3];
+    let mut n = 0.0;
+    for (px, &label) in rgb.chunks_exact(3).zip(&labels) {
+        if label == crate::PixelLabel::Floor as u8 {
+            for c in 0..3 {
+                sum[c] += f64::from(px[c]);
+            }
+            n += 1.0;
+        }
+    }
+    sum.map(|s| s / n)
+}
+
+/// Issue 30: a camera whose real colours are not the declared ones renders through its true
+/// response (the declared one stays what the services see), and a drifting camera's colours
+/// move with time.
+#[test]
+fn a_camera_renders_through_its_true_response_and_drifts_over_time() {
+    let parse = |extra: &str| crate::parse_scenario(&super::scenario_text("", extra), "test.toml").expect("scenario");
+    let mut faithful = Simulation::new(parse(""));
+    let warm = parse("true_colour_response = { white_balance = [1.2, 1.0, 0.8] }");
+    assert!(
+        warm.robots[0].camera.colour_response.is_neutral(),
+        "the declared response stays"
+    );
+    let mut warm = Simulation::new(warm);
+    let drifting = parse("colour_drift = { exposure_amplitude = 0.3, period_s = 4.0 }");
+    let mut drifting = Simulation::new(drifting);
+    let near = |a: [f64; 3], b: [f64; 3]| (0..3).all(|c| (a[c] - b[c]).abs() < 1.5);
+    // The floor is grey 100 under full ambient light.
+    assert!(near(floor_colour(&mut faithful, 0), [100.0; 3]));
+    assert!(near(floor_colour(&mut warm, 0), [120.0, 100.0, 80.0]));
+    // 1 frame a second: frame 0 at the swing's middle, frame 1 at its top, frame 3 at its foot.
+    assert!(near(floor_colour(&mut drifting, 0), [100.0; 3]));
+    assert!(near(floor_colour(&mut drifting, 1), [130.0; 3]));
+    assert!(near(floor_colour(&mut drifting, 3), [70.0; 3]));
+}
