@@ -93,6 +93,20 @@ impl RangefinderConfig {
             })
     }
 
+    /// How a ranger estimates its camera's colour response, if it does
+    /// (`estimate_colour_response`): from the footprint self-supervision would use.
+    pub fn response_estimation(&self) -> Option<rangefinder::response_estimate::ResponseEstimateSettings> {
+        self.estimate_colour_response
+            .then(|| rangefinder::response_estimate::ResponseEstimateSettings {
+                footprint: rangefinder::footprint::FootprintSettings {
+                    min_age_m: self.self_supervision_min_age_m,
+                    max_age_m: 2.0 * self.max_range_m + self.self_supervision_min_age_m,
+                    radius_m: self.footprint_radius_m,
+                },
+                ..Default::default()
+            })
+    }
+
     /// This configuration with a selection's choices fixed in it.
     pub fn with_choice(&self, chosen: &rangefinder::selection::Candidate) -> RangefinderConfig {
         let (decision, theta) = match chosen.rule {

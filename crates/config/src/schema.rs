@@ -194,6 +194,9 @@ pub struct RangefinderConfig {
     /// Rangers map their camera's colours to the trainer camera's with both cameras'
     /// `colour_response` before classifying (nothing to do when they are equal).
     pub colour_transfer: bool,
+    /// Rangers estimate their camera's colour response (per-channel gains) from the floor they
+    /// drive over, on top of the declared transfer (see `rangefinder::response_estimate`).
+    pub estimate_colour_response: bool,
     /// `"auto"` without a pinned `colour_space`: the spaces searched (c1c2c3 is left out by
     /// default: its maps were measured worse than HSV's at an equal held-back score).
     pub auto_colour_spaces: Vec<rangefinder::ColourSpace>,
@@ -237,6 +240,7 @@ impl Default for RangefinderConfig {
             self_supervision_accept_factor: 0.5,
             footprint_radius_m: 0.2,
             colour_transfer: true,
+            estimate_colour_response: true,
             auto_light_factors: vec![1.0, 0.7, 1.3],
             auto_colour_spaces: vec![
                 rangefinder::ColourSpace::Rgb,

@@ -159,6 +159,19 @@ impl ColourHistogram {
         self.version = self.version.max(version + 1);
     }
 
+    /// The mean log-likelihood of `colours` under this histogram, Laplace-smoothed over its
+    /// bins: `mean ln((c[bin] + 1) / (T + B))` (how alike a set of colours is to what it
+    /// learned; `None` for no colours).
+    pub fn mean_log_likelihood(&self, colours: impl IntoIterator<Item = [u8; 3]>) -> Option<f64> {
+        let norm = (self.total as f64 + self.counts.len() as f64).ln();
+        let (mut sum, mut n) = (0.0, 0usize);
+        for rgb in colours {
+            sum += ((self.counts[self.bin(rgb)] + 1) as f64).ln();
+            n += 1;
+        }
+        (n > 0).then(|| sum / n as f64 - norm)
+    }
+
     /// Takes the sender's version as its own (an increment applied: see
     /// [`crate::ColourModel::apply_increment`]).
     pub(crate) fn set_version(&mut self, version: u64) {

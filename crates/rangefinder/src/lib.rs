@@ -11,6 +11,7 @@ pub mod filters;
 pub mod footprint;
 pub mod histogram;
 pub mod model;
+pub mod response_estimate;
 pub mod scan;
 pub mod scanner;
 pub mod selection;

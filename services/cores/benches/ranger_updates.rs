@@ -61,23 +61,9 @@ fn setup() -> Setup {
     let mut sim = Simulation::new(scenario);
     let camera = *sim.robots[trainer_index].camera();
     let settings = TrainerSettings {
-        fleet: "plant".into(),
-        trainer_id: "t1".into(),
-        camera_model_id: "cam".into(),
-        colour_layout: r.colour_layout(),
-        rule: r.rule(),
-        min_obstacle_pixels: r.min_obstacle_pixels,
-        fallback_theta: r.theta(),
-        auto: r.is_auto().then(|| r.selection_settings()),
-        decay_per_frame: rangefinder::decay_per_frame(r.half_life_frames),
-        margin_m: r.training_margin_m,
-        scanner: r.scanner_params(),
-        full_every: f.full_histogram_every,
-        warmup_frames: f.warmup_frames,
         provisional_frames: 0,
-        calibration_frames: f.calibration_frames,
-        recalibrate_every: f.recalibrate_every_frames,
         select_beside: false,
+        ..TrainerSettings::of_config(&r, &f, "t1", "cam")
     };
     let mut trainer = TrainerCore::new(settings, camera).expect("trainer");
     let g = camera.geometry;

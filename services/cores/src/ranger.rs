@@ -7,6 +7,7 @@ use crate::version_gate::{VersionError, VersionGate, VersionVerdict};
 use omnicam::{ImageGeometry, PixelFormat};
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
 use rangefinder::footprint::FloorPixelTable;
+use rangefinder::response_estimate::{ResponseEstimate, ResponseEstimateSettings, ResponseEstimator, gain_transfer};
 use rangefinder::self_supervision::{SelfSupervisedLearner, SelfSupervisionSettings};
 use rangefinder::{
     CellBins, ChannelTransfer, ColourHistogram, ColourModel, FreeSpaceClassifier, HistogramError, PolarScanner,
@@ -145,8 +146,13 @@ pub struct RangerCore {
     radii: Vec<Option<f64>>,
     scan: RangeScan,
     seq: u64,
-    /// This camera's colours → the trainer camera's (`None`: the same).
+    /// This camera's colours → the trainer camera's (`None`: the same): the estimated gains,
+    /// if any, then the declared transfer.
     transfer: Option<ChannelTransfer>,
+    /// The transfer the configuration declares (`set_colour_transfer`).
+    declared_transfer: Option<ChannelTransfer>,
+    /// The estimate of this camera's colour response from its own footprint, if enabled.
+    estimator: Option<ResponseEstimator>,
     /// Self-supervision, if enabled, with the classifier that decides what it may learn.
     learner: Option<SelfSupervisedLearner>,
     gatekeeper: Option<FreeSpaceClassifier>,
@@ -201,6 +207,8 @@ impl RangerCore {
             scan: RangeScan::default(),
             seq: 0,
             transfer: None,
+            declared_transfer: None,
+            estimator: None,
             learner: None,
             gatekeeper: None,
             learn_failures: 0,
@@ -214,11 +222,35 @@ impl RangerCore {
     /// Maps this camera's colours to those of the camera the histograms are learned through
     /// before classifying (`None`: the same colours).
     pub fn set_colour_transfer(&mut self, transfer: Option<ChannelTransfer>) -> Result<(), RangerError> {
-        self.transfer = transfer;
-        if let Some(l) = &mut self.learner {
-            l.set_transfer(transfer);
-        }
+        self.declared_transfer = transfer;
+        self.update_transfer();
         self.rebuild_classifiers()
+    }
+
+    /// Also estimates this camera's colour response from the floor it drives over and maps
+    /// its colours with the estimate before the declared transfer (see
+    /// `rangefinder::response_estimate`).
+    pub fn enable_response_estimation(&mut self, settings: ResponseEstimateSettings) {
+        self.estimator = Some(ResponseEstimator::new(settings));
+        self.rebuild_floor_pixels();
+    }
+
+    /// The estimated colour response in use, if any.
+    pub fn response_estimate(&self) -> Option<ResponseEstimate> {
+        self.estimator.as_ref().and_then(ResponseEstimator::estimate)
+    }
+
+    /// The transfer in use made again from the estimate and the declared transfer.
+    fn update_transfer(&mut self) {
+        let estimate = self.response_estimate();
+        self.transfer = match estimate {
+            Some(e) => Some(gain_transfer(e.gains, self.declared_transfer.as_ref())),
+            None => self.declared_transfer,
+        };
+        if let Some(l) = &mut self.learner {
+            l.set_transfer(self.transfer);
+        }
+        self.classifiers_stale = true;
     }
 
     /// The classifiers made again if anything they are made of changed (before a scan).
@@ -244,16 +276,24 @@ impl RangerCore {
     }
 
     fn rebuild_floor_pixels(&mut self) {
-        if let (Some(learner), Some(model)) = (&mut self.learner, &self.model_range) {
-            // Self-supervision reads packed RGB8 (any other layout is converted first).
-            let table = FloorPixelTable::new(
+        let Some(model) = &self.model_range else {
+            return;
+        };
+        // Both read packed RGB8 (any other layout is converted first).
+        let table = || {
+            FloorPixelTable::new(
                 self.geometry,
                 self.geometry.packed_stride_bytes(),
                 model,
                 self.params.max_range_m,
                 SELF_SUPERVISION_PIXEL_STEP,
-            );
-            learner.set_floor_pixels(table, self.params.max_range_m);
+            )
+        };
+        if let Some(estimator) = &mut self.estimator {
+            estimator.set_floor_pixels(table(), self.params.max_range_m);
+        }
+        if let Some(learner) = &mut self.learner {
+            learner.set_floor_pixels(table(), self.params.max_range_m);
         }
     }
 
@@ -502,22 +542,35 @@ impl RangerCore {
     }
 
     fn learn_from(&mut self, header: &FrameHeader, pixels: &[u8]) {
-        let (Some(learner), Some(gatekeeper), Some(model)) = (&mut self.learner, &self.gatekeeper, &self.model) else {
+        if self.learner.is_none() && self.estimator.is_none() {
+            return;
+        }
+        // Both read packed RGB8: another layout is converted first (one copy).
+        let Ok(rgb) = convert::packed_rgb8(header, pixels, &mut self.rgb_scratch) else {
+            self.learn_failures += 1;
             return;
         };
-        // Self-supervision reads packed RGB8: another layout is converted first (one copy).
-        let learned = convert::packed_rgb8(header, pixels, &mut self.rgb_scratch)
-            .ok()
-            .and_then(|rgb| {
-                learner
-                    .learn(rgb, header.odometry_pose, gatekeeper, model.layout())
-                    .ok()
-            });
-        if learned.is_none() {
-            self.learn_failures += 1;
+        let mut estimate_changed = false;
+        if let (Some(estimator), Some(model)) = (&mut self.estimator, &self.model) {
+            match estimator.observe(rgb, header.odometry_pose) {
+                Ok(true) => estimate_changed = estimator.update(&model.floor, self.declared_transfer.as_ref()),
+                Ok(false) => {}
+                Err(_) => self.learn_failures += 1,
+            }
         }
-        if learner.refresh_due() {
-            self.classifiers_stale = true;
+        if let (Some(learner), Some(gatekeeper), Some(model)) = (&mut self.learner, &self.gatekeeper, &self.model) {
+            if learner
+                .learn(rgb, header.odometry_pose, gatekeeper, model.layout())
+                .is_err()
+            {
+                self.learn_failures += 1;
+            }
+            if learner.refresh_due() {
+                self.classifiers_stale = true;
+            }
+        }
+        if estimate_changed {
+            self.update_transfer();
         }
     }
 }

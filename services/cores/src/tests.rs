@@ -187,16 +187,21 @@ fn a_laser_sweep_becomes_a_scan_with_hits_below_the_maximum_range() {
     proto::encode(&odd).expect("a valid message");
 }
 
-#[test]
-fn increments_before_a_full_histogram_and_invalid_updates_are_refused() {
-    let geometry = omnicam::ImageGeometry {
+/// A 640×480 camera geometry for rangers that scan nothing.
+fn small_geometry() -> omnicam::ImageGeometry {
+    omnicam::ImageGeometry {
         width_px: 640,
         height_px: 480,
         centre_px: [320.0, 240.0],
         rim_radius_px: 230.0,
         self_mask_radius_px: 30.0,
         flip_lr: false,
-    };
+    }
+}
+
+#[test]
+fn increments_before_a_full_histogram_and_invalid_updates_are_refused() {
+    let geometry = small_geometry();
     let mut ranger = RangerCore::new("r1", geometry, rangefinder::ScannerParams::default());
     let mut update = HistogramUpdate {
         fleet: "f".into(),
@@ -707,14 +712,7 @@ fn a_restored_trainer_publishes_what_the_one_it_replaces_would_have() {
 /// through a colour transfer and outside RGB too, and a refused increment changes nothing.
 #[test]
 fn increments_applied_in_place_classify_as_a_model_made_from_scratch() {
-    let geometry = omnicam::ImageGeometry {
-        width_px: 640,
-        height_px: 480,
-        centre_px: [320.0, 240.0],
-        rim_radius_px: 230.0,
-        self_mask_radius_px: 30.0,
-        flip_lr: false,
-    };
+    let geometry = small_geometry();
     let mut transfer = [[0u8; 256]; 3];
     for (c, row) in transfer.iter_mut().enumerate() {
         for (v, out) in row.iter_mut().enumerate() {

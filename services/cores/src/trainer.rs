@@ -111,6 +111,38 @@ pub struct TrainerSettings {
     pub select_beside: bool,
 }
 
+impl TrainerSettings {
+    /// The settings a fleet configuration (its `[rangefinder]` and `[fleet]`) gives the
+    /// trainer `trainer_id` whose camera's calibration goes out as `camera_model_id`.
+    pub fn of_config(
+        r: &config::RangefinderConfig,
+        f: &config::FleetConfig,
+        trainer_id: &str,
+        camera_model_id: &str,
+    ) -> Self {
+        Self {
+            fleet: f.name.clone(),
+            trainer_id: trainer_id.to_owned(),
+            camera_model_id: camera_model_id.to_owned(),
+            colour_layout: r.colour_layout(),
+            rule: r.rule(),
+            min_obstacle_pixels: r.min_obstacle_pixels,
+            fallback_theta: r.theta(),
+            auto: r.is_auto().then(|| r.selection_settings()),
+            decay_per_frame: rangefinder::decay_per_frame(r.half_life_frames),
+            margin_m: r.training_margin_m,
+            scanner: r.scanner_params(),
+            full_every: f.full_histogram_every,
+            warmup_frames: f.warmup_frames,
+            provisional_frames: f.provisional_frames,
+            calibration_frames: f.calibration_frames,
+            recalibrate_every: f.recalibrate_every_frames,
+            // A real-time camera does not wait for the selection; lock step stays reproducible.
+            select_beside: f.pacing == config::Pacing::RealTime,
+        }
+    }
+}
+
 /// What to publish after a frame.
 #[derive(Debug, Default)]
 pub struct TrainerOutput {

@@ -114,6 +114,10 @@ pub struct RangerReport {
     pub pixels_self_learned: u64,
     /// Frames self-supervision could not learn from.
     pub self_learn_failures: u64,
+    /// The colour response estimated from the robot's own floor, in use at the end (`None`:
+    /// off, or the identity kept).
+    #[serde(default)]
+    pub colour_estimate: Option<rangefinder::response_estimate::ResponseEstimate>,
 }
 
 /// Stage latencies kept per service (the first ones of a run longer than a day at 10 Hz).
@@ -204,6 +208,9 @@ impl Ranger {
         let rangefinder = config.config.rangefinder.clone();
         let mut core = RangerCore::new(&config.robot_id, g, rangefinder.scanner_params());
         core.expect_models(expected_models(&config.config));
+        if let Some(settings) = rangefinder.response_estimation() {
+            core.enable_response_estimation(settings);
+        }
         if let Some(settings) = rangefinder.self_supervision() {
             core.enable_self_supervision(settings)?;
             tracing::info!(?settings, "self-supervision on");
@@ -455,6 +462,7 @@ impl Ranger {
                 self.config.report.status(&self.report);
                 self.report.pixels_self_learned = self.core.pixels_self_learned();
                 self.report.self_learn_failures = self.core.learn_failures;
+                self.report.colour_estimate = self.core.response_estimate();
             }
             Ok(None) => {
                 // A kept frame is counted when it is scanned (or here, if it never can be).

@@ -98,6 +98,9 @@ pub struct RobotSummary {
     /// Latency per stage and CPU (`stages`).
     #[serde(default)]
     pub stages: crate::stages::Stages,
+    /// A ranger's colour response estimated from its own floor, in use at the end.
+    #[serde(default)]
+    pub colour_estimate: Option<rangefinder::response_estimate::ResponseEstimate>,
     /// The aggregator's cost per scan of this robot, milliseconds.
     #[serde(default)]
     pub merge_cost_ms: LatencyMs,
@@ -341,6 +344,7 @@ pub fn build_summary(
                     published_total(g.outbox.scans_published_total, g.scans_published + published_before);
                 s.outbox_replayed = g.outbox.outbox_replayed;
                 s.histogram_refetches = g.refetches;
+                s.colour_estimate = g.colour_estimate;
                 s.stages.capture_to_received_ms = g.capture_to_received_ms;
                 s.stages.received_to_published_ms = g.received_to_published_ms;
                 s.stages.service_cpu_s = g.cpu_s;

@@ -137,27 +137,7 @@ impl Trainer {
         let c = &config.config;
         let fleet = c.fleet.name.clone();
         let (camera, camera_model_id) = crate::robot_camera(c, &config.robot_id)?;
-        let r = &c.rangefinder;
-        let settings = TrainerSettings {
-            fleet: fleet.clone(),
-            trainer_id: config.robot_id.clone(),
-            camera_model_id: camera_model_id.clone(),
-            colour_layout: r.colour_layout(),
-            rule: r.rule(),
-            min_obstacle_pixels: r.min_obstacle_pixels,
-            fallback_theta: r.theta(),
-            auto: r.is_auto().then(|| r.selection_settings()),
-            decay_per_frame: rangefinder::decay_per_frame(r.half_life_frames),
-            margin_m: r.training_margin_m,
-            scanner: r.scanner_params(),
-            full_every: c.fleet.full_histogram_every,
-            warmup_frames: c.fleet.warmup_frames,
-            provisional_frames: c.fleet.provisional_frames,
-            calibration_frames: c.fleet.calibration_frames,
-            recalibrate_every: c.fleet.recalibrate_every_frames,
-            // A real-time camera does not wait for the selection; lock step stays reproducible.
-            select_beside: c.fleet.pacing == config::Pacing::RealTime,
-        };
+        let settings = TrainerSettings::of_config(&c.rangefinder, &c.fleet, &config.robot_id, &camera_model_id);
         let mut core = TrainerCore::new(settings, camera)?;
         let state_path = config.state_dir.join(format!("trainer-{}.json", config.robot_id));
         let restored = restore(&mut core, &state_path)?;

@@ -137,6 +137,23 @@ impl Summary {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+        let estimates: Vec<String> = (self.robots.iter())
+            .filter_map(|r| {
+                r.colour_estimate.map(|e| {
+                    format!(
+                        "{} [{:.3}, {:.3}, {:.3}] (+{:.2} nats a pixel, {} pixels)",
+                        r.robot_id, e.gains[0], e.gains[1], e.gains[2], e.improvement_nats, e.samples
+                    )
+                })
+            })
+            .collect();
+        if !estimates.is_empty() {
+            let _ = writeln!(
+                o,
+                "Colour gains each ranger estimated from its own floor (R, G, B; before the declared transfer): {}.\n",
+                estimates.join("; ")
+            );
+        }
         o.push_str(&crate::stages::markdown(
             self.robots.iter().map(|r| (r.robot_id.as_str(), &r.stages)),
             self.aggregator_cpu_s,
