@@ -195,7 +195,9 @@ pub struct RangefinderConfig {
     /// `colour_response` before classifying (nothing to do when they are equal).
     pub colour_transfer: bool,
     /// Rangers estimate their camera's colour response (per-channel gains) from the floor they
-    /// drive over, on top of the declared transfer (see `rangefinder::response_estimate`).
+    /// drive over, on top of the declared transfer (see `rangefinder::response_estimate`). Off
+    /// by default until it is shown on more worlds: in the small test world a faithful camera
+    /// took gains on its tenth frame.
     pub estimate_colour_response: bool,
     /// `"auto"` without a pinned `colour_space`: the spaces searched (c1c2c3 is left out by
     /// default: its maps were measured worse than HSV's at an equal held-back score).
@@ -240,7 +242,7 @@ impl Default for RangefinderConfig {
             self_supervision_accept_factor: 0.5,
             footprint_radius_m: 0.2,
             colour_transfer: true,
-            estimate_colour_response: true,
+            estimate_colour_response: false,
             auto_light_factors: vec![1.0, 0.7, 1.3],
             auto_colour_spaces: vec![
                 rangefinder::ColourSpace::Rgb,

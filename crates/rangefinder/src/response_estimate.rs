@@ -33,6 +33,10 @@ pub struct ResponseEstimateSettings {
     pub min_samples: usize,
     /// Frames between estimates (it also tracks drift).
     pub every_frames: u32,
+    /// Footprint pixels are kept from every this many frames (collecting them costs about a
+    /// millisecond a frame; every 4th with estimates every 20 frames cost r1 and r3 up to 0.05
+    /// of F1 in `fleet_undeclared_cameras`: the first estimate came later).
+    pub collect_every_frames: u32,
     /// How much better (mean log-likelihood per pixel, nats) new gains must score than those
     /// in use to replace them.
     pub min_improvement_nats: f64,
@@ -51,6 +55,7 @@ impl Default for ResponseEstimateSettings {
             samples_scored: 1500,
             min_samples: 1000,
             every_frames: 10,
+            collect_every_frames: 1,
             min_improvement_nats: 0.5,
         }
     }
@@ -120,7 +125,7 @@ impl ResponseEstimator {
         let Some(table) = &self.table else {
             return Ok(false);
         };
-        if self.path.has_footprint() {
+        if self.path.has_footprint() && self.frames.is_multiple_of(self.settings.collect_every_frames.max(1)) {
             self.scratch.clear();
             let mask = self.path.mask(self.max_distance_m);
             table.collect(frame, &mask, |_| true, &mut self.scratch)?;
@@ -180,6 +185,8 @@ impl ResponseEstimator {
             [r - mean + e, -mean + e, b - mean + e]
         };
         let mut best = ([0.0; 3], identity);
+        // The coarse step no wider than 0.1: a near-grey floor fills few bins, and the peak is
+        // narrower than 0.2 (a 0.2 grid missed a ±25 % cast in the unit test).
         for (step, reach) in [(0.1, 2.0 * max), (0.025, 0.075)] {
             let centre = best.0;
             let n = (reach / step).round() as i32;
@@ -281,7 +288,9 @@ mod tests {
         // off, blue worst; see the module's limits), so only HSV is held to a tolerance.
         for (space, tolerance) in [(ColourSpace::Hsv, 0.05)] {
             for cast in [[1.25, 1.0, 0.75], [0.8, 1.0, 1.2], [0.75 * 0.8, 0.8, 1.25 * 0.8]] {
-                let e = estimate_of(cast, space).estimate().expect("an estimate");
+                let Some(e) = estimate_of(cast, space).estimate() else {
+                    panic!("{space:?} cast {cast:?}: no estimate");
+                };
                 // Red and blue against green: what the cast did, undone.
                 let (red, blue) = (e.gains[0] / e.gains[1], e.gains[2] / e.gains[1]);
                 let (want_red, want_blue) = (cast[1] / cast[0], cast[1] / cast[2]);
