@@ -57,8 +57,10 @@ fn every_invalid_field_case_of_the_readme_decodes_as_that_error() {
     m.ranges_m[0] = -0.5;
     refused("negative range", &m, "ranges_m[0]");
     let mut m = scan.clone();
-    m.flags[2] = 4;
-    refused("flag > 3", &m, "flags[2]");
+    m.flags[2] = crate::messages::FLAG_HIT_UNTRUSTED;
+    decode::<RangeScan>(&unchecked(&m)).expect("an untrusted hit is a flag");
+    m.flags[2] = 5;
+    refused("flag > 4", &m, "flags[2]");
     let mut m = scan.clone();
     m.bearings_rad[0] = f32::INFINITY;
     refused("infinite bearing", &m, "bearings_rad[0]");

@@ -319,6 +319,10 @@ pub const FLAG_MAX: u8 = 1;
 pub const FLAG_MIN: u8 = 2;
 /// Rejected as an outlier.
 pub const FLAG_REJECTED: u8 = 3;
+/// A boundary the ranger does not trust: its colour model failed on the floor the robot just
+/// drove over (competence below its threshold, issue 30). The beam's free space counts; its
+/// end marks nothing.
+pub const FLAG_HIT_UNTRUSTED: u8 = 4;
 
 /// One range scan of one robot, in its robot frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -378,7 +382,7 @@ impl Message for RangeScan {
                     format!("{} is not a finite range >= 0", self.ranges_m[i]),
                 ));
             }
-            if self.flags[i] > FLAG_REJECTED {
+            if self.flags[i] > FLAG_HIT_UNTRUSTED {
                 return Err((format!("flags[{i}]"), format!("unknown flag {}", self.flags[i])));
             }
         }

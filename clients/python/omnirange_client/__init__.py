@@ -15,7 +15,7 @@ from . import keys
 from .bincode import DecodeError
 from .frames import (BGR8, BGRA8, BYTES_PER_PIXEL, NAN_POSE, RGB8, RGBA8, YUYV, CameraPublisher,
                      FrameAck, FrameHeader, LaserHeader, padded_stride)
-from .messages import FLAG_HIT, FLAG_MAX_RANGE, FLAG_MIN_RANGE, FLAG_REJECTED, decode, encode, range_scan
+from .messages import FLAG_HIT, FLAG_HIT_UNTRUSTED, FLAG_MAX_RANGE, FLAG_MIN_RANGE, FLAG_REJECTED, decode, encode, range_scan
 
 __version__ = "0.1.0"
 
@@ -71,7 +71,7 @@ def map_grid(snapshot: dict):
 
 __all__ = [
     "BGR8", "BGRA8", "BYTES_PER_PIXEL", "CameraPublisher", "DecodeError", "FLAG_HIT", "FLAG_MAX_RANGE",
-    "FLAG_MIN_RANGE", "FLAG_REJECTED", "FrameAck", "FrameHeader", "LaserHeader", "NAN_POSE", "RGB8",
+    "FLAG_HIT_UNTRUSTED", "FLAG_MIN_RANGE", "FLAG_REJECTED", "FrameAck", "FrameHeader", "LaserHeader", "NAN_POSE", "RGB8",
     "RGBA8", "YUYV", "decode", "encode", "endpoints", "keys", "map_grid", "padded_stride", "range_scan",
     "zenoh_config",
 ]

@@ -52,6 +52,9 @@ KIND_NAMES = {kind: name for name, (kind, _) in SCHEMAS.items()}
 
 # RangeScan flags.
 FLAG_HIT, FLAG_MAX_RANGE, FLAG_MIN_RANGE, FLAG_REJECTED = 0, 1, 2, 3
+# A boundary the ranger does not trust (its colour model failed on the floor it just drove
+# over): free space up to the range, no wall.
+FLAG_HIT_UNTRUSTED = 4
 
 _ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
@@ -156,7 +159,7 @@ def check(name: str, m: dict) -> None:
             r = m["ranges_m"][i]
             if not (math.isfinite(r) and r >= 0.0):
                 raise _invalid(f"ranges_m[{i}]", f"{r} is not a finite range >= 0")
-            if m["flags"][i] > FLAG_REJECTED:
+            if m["flags"][i] > FLAG_HIT_UNTRUSTED:
                 raise _invalid(f"flags[{i}]", f"unknown flag {m['flags'][i]}")
         _check_pose(m["odometry_pose"], "odometry_pose")
         if m["ground_truth_pose"] is not None:

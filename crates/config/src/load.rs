@@ -258,6 +258,13 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
         1.0,
         "0 (every footprint pixel) ..=1",
     )?;
+    c.finite_in(
+        &at("competence_threshold"),
+        r.competence_threshold,
+        0.0,
+        1.0,
+        "0 (never) ..=1 (a share of the footprint)",
+    )?;
     if r.auto_colour_spaces.is_empty() {
         return c.fail(&at("auto_colour_spaces"), "need at least one colour space");
     }

@@ -77,10 +77,11 @@ impl RangefinderConfig {
         }
     }
 
-    /// The rangers' self-supervision, if enabled.
+    /// The rangers' footprint: it learns (`self_supervised`) and checks the model
+    /// (`competence_threshold`); `None` when neither is on.
     pub fn self_supervision(&self) -> Option<rangefinder::self_supervision::SelfSupervisionSettings> {
-        self.self_supervised
-            .then_some(rangefinder::self_supervision::SelfSupervisionSettings {
+        (self.self_supervised || self.competence_threshold > 0.0).then_some(
+            rangefinder::self_supervision::SelfSupervisionSettings {
                 footprint: rangefinder::footprint::FootprintSettings {
                     min_age_m: self.self_supervision_min_age_m,
                     max_age_m: 2.0 * self.max_range_m + self.self_supervision_min_age_m,
@@ -90,7 +91,10 @@ impl RangefinderConfig {
                 half_life_frames: self.self_supervision_half_life_frames,
                 accept_factor: self.self_supervision_accept_factor,
                 refresh_every: 4,
-            })
+                learn: self.self_supervised,
+                open_guard_below: self.competence_threshold,
+            },
+        )
     }
 
     /// How a ranger estimates its camera's colour response, if it does

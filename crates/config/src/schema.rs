@@ -189,6 +189,10 @@ pub struct RangefinderConfig {
     /// Self-supervision: a footprint pixel is learned only if the fused model accepts it with θ
     /// (or the prior odds) times this; 0 learns every footprint pixel.
     pub self_supervision_accept_factor: f64,
+    /// Competence (issue 30): the share of the floor a ranger just drove over that its model
+    /// calls free. Below this a scan's hits go out untrusted (free space, no walls) and
+    /// self-supervision's guard opens (every footprint pixel is learned); 0: never.
+    pub competence_threshold: f64,
     /// Self-supervision: the robot's footprint radius, metres.
     pub footprint_radius_m: f64,
     /// Rangers map their camera's colours to the trainer camera's with both cameras'
@@ -235,11 +239,12 @@ impl Default for RangefinderConfig {
             min_obstacle_pixels: 5000,
             protocol: Protocol::Paper,
             half_life_frames: 40.0,
-            self_supervised: false,
+            self_supervised: true,
             self_supervision_max_share: 0.3,
             self_supervision_min_age_m: 0.6,
             self_supervision_half_life_frames: 20.0,
             self_supervision_accept_factor: 0.5,
+            competence_threshold: 0.5,
             footprint_radius_m: 0.2,
             colour_transfer: true,
             estimate_colour_response: false,

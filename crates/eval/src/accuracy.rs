@@ -302,7 +302,7 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
     let floor_pixels = floor_pixels_within(&t.camera, params.max_range_m);
     // Self-supervision: after the training segment the robot also learns from its own path
     // (odometry poses), as a camera-only robot would.
-    let mut own = params.self_supervision().map(|settings| {
+    let mut own = params.self_supervision().filter(|s| s.learn).map(|settings| {
         let mut l = SelfSupervisedLearner::new(settings);
         let table = FloorPixelTable::new(g, t.stride, &lookup, params.max_range_m, 2);
         l.set_floor_pixels(table, params.max_range_m);
@@ -342,7 +342,13 @@ pub fn run_accuracy(scenario: Scenario, robot: Option<&str>) -> Result<AccuracyR
         if let (Some(l), Some(gate)) = (&mut own, &gatekeeper) {
             let odometry = sim.robots[t.index].odometry[k as usize];
             let layout = trained.model.layout();
-            l.learn(&frame, [odometry.x_m, odometry.y_m, odometry.yaw_rad], gate, layout)?;
+            l.learn(
+                &frame,
+                [odometry.x_m, odometry.y_m, odometry.yaw_rad],
+                &classifier,
+                gate,
+                layout,
+            )?;
             if l.refresh_due() {
                 let base = match params.protocol {
                     Protocol::Online => learner.model(),

@@ -18,6 +18,9 @@ pub enum BeamKind {
     Max,
     /// Not to be used (rejected outliers, min-range returns): changes nothing.
     Ignore,
+    /// A boundary not trusted (a colour model that failed here): free along the beam, its
+    /// end cell unchanged.
+    FreeTo,
 }
 
 /// One beam in the robot frame.
@@ -326,7 +329,9 @@ impl OccupancyGrid {
                 t_y += dt_y;
             }
         }
-        if let Some(i) = self.index(ex, ey) {
+        if let Some(i) = self.index(ex, ey)
+            && beam.kind != BeamKind::FreeTo
+        {
             let delta = if beam.kind == BeamKind::Hit {
                 c.log_odds_occupied
             } else {
@@ -436,6 +441,39 @@ mod tests {
         assert_eq!(grid.state_at(0.025, 0.075), CellState::Unknown);
         assert_eq!(count(&grid, CellState::Free), 20);
         assert_eq!(count(&grid, CellState::Occupied), 1);
+    }
+
+    #[test]
+    fn an_untrusted_hit_frees_its_cells_and_leaves_its_end_and_an_earlier_wall_alone() {
+        let config = GridConfig {
+            cleared_range_m: 0.0,
+            robot_radius_m: 0.0,
+            occupied_threshold: 0.5,
+            free_threshold: -0.3,
+            ..GridConfig::default()
+        };
+        let mut grid = OccupancyGrid::new(config);
+        let pose = Pose2::new(0.025, 0.025, 0.0);
+        let beam = |range_m, kind| Beam {
+            bearing_rad: 0.0,
+            range_m,
+            kind,
+        };
+        grid.insert(&pose, &[beam(1.0, BeamKind::Hit)]);
+        for _ in 0..5 {
+            assert_eq!(grid.insert(&pose, &[beam(1.0, BeamKind::FreeTo)]), 1);
+        }
+        assert_eq!(grid.state_at(0.525, 0.025), CellState::Free);
+        assert_eq!(grid.state_at(1.025, 0.025), CellState::Occupied, "its end unchanged");
+        let mut fresh = OccupancyGrid::new(config);
+        fresh.insert(&pose, &[beam(1.0, BeamKind::FreeTo)]);
+        assert_eq!(
+            fresh.state_at(1.025, 0.025),
+            CellState::Unknown,
+            "no wall where it ends"
+        );
+        assert_eq!(count(&fresh, CellState::Occupied), 0);
+        assert_eq!(count(&fresh, CellState::Free), 20);
     }
 
     #[test]

@@ -8,6 +8,13 @@
 //! pixels the fused model accepts under a rule `accept_factor` times as lenient (a colour the
 //! model has never seen as floor is never learned), and at most `max_share` of the fused floor
 //! counts from the robot itself (the trainer's laser-checked model always dominates).
+//!
+//! The same footprint says whether the model applies here (issue 30): its **competence** is the
+//! share of the footprint's pixels (floor the robot drove over) that the scanning classifier
+//! calls free ([`FootprintCheck`]). A model that calls the floor just driven an obstacle does
+//! not apply (a floor the trainer never crossed, a camera whose colours are not the trainer's):
+//! below `open_guard_below` the guard opens and every footprint pixel is learned — what the
+//! robot drove over was floor whatever its colour — until the fused model accepts this floor.
 
 use crate::footprint::{FloorPixelTable, FootprintSettings, PathFootprint};
 use crate::histogram::ChannelTransfer;
@@ -27,6 +34,33 @@ pub struct SelfSupervisionSettings {
     pub accept_factor: f64,
     /// The fused classifier is rebuilt every this many frames.
     pub refresh_every: u32,
+    /// Whether footprint pixels are learned at all (false: the footprint only checks the
+    /// model, [`FootprintCheck`]).
+    pub learn: bool,
+    /// Competence below which the guard opens: every footprint pixel is learned (0: never).
+    pub open_guard_below: f64,
+}
+
+/// What one frame's footprint said of the model.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FootprintCheck {
+    /// Footprint pixels in the frame (floor the robot drove over).
+    pub pixels: usize,
+    /// Of them, those the scanning classifier calls free.
+    pub called_free: usize,
+    /// Of them, those learned.
+    pub learned: usize,
+}
+
+impl FootprintCheck {
+    /// Fewer footprint pixels than this and the competence is unknown.
+    pub const MIN_PIXELS: usize = 200;
+
+    /// The share of the footprint the model calls free (`None`: too little footprint seen,
+    /// e.g. before the robot has driven `min_age_m`).
+    pub fn competence(&self) -> Option<f64> {
+        (self.pixels >= Self::MIN_PIXELS).then(|| self.called_free as f64 / self.pixels as f64)
+    }
 }
 
 /// The local histogram and the path it is learned from.
@@ -104,32 +138,55 @@ impl SelfSupervisedLearner {
         (self.settings.accept_factor > 0.0).then(|| fused.relaxed(self.settings.accept_factor))
     }
 
+    /// Whether footprint pixels are learned (otherwise the footprint only checks the model).
+    pub fn learns(&self) -> bool {
+        self.settings.learn
+    }
+
     /// Whether the fused classifier is due for a rebuild after this frame.
     pub fn refresh_due(&self) -> bool {
         self.frames.is_multiple_of(self.settings.refresh_every.max(1))
     }
 
-    /// Learns from one frame taken at odometry pose `pose` (x m, y m, yaw rad): decays the
-    /// local histogram and adds the footprint pixels `gatekeeper` accepts (mapped to the
-    /// trainer camera's colours by the transfer). Returns the pixels added.
+    /// Checks the model on, and learns from, one frame taken at odometry pose `pose` (x m,
+    /// y m, yaw rad): counts the footprint pixels `scanning` calls free; decays the local
+    /// histogram and adds the footprint pixels `gatekeeper` accepts (every one below
+    /// `open_guard_below`), mapped to the trainer camera's colours by the transfer.
     pub fn learn(
         &mut self,
         frame: &[u8],
         pose: [f64; 3],
+        scanning: &FreeSpaceClassifier,
         gatekeeper: &FreeSpaceClassifier,
         layout: ColourLayout,
-    ) -> Result<usize, LearnError> {
+    ) -> Result<FootprintCheck, LearnError> {
         self.frames += 1;
         self.path.push(pose);
         let Some(table) = &self.table else {
-            return Ok(0);
+            return Ok(FootprintCheck::default());
         };
         if !self.path.has_footprint() {
-            return Ok(0);
+            return Ok(FootprintCheck::default());
         }
         self.pixels.clear();
         let mask = self.path.mask(self.max_distance_m);
-        table.collect(frame, &mask, |p| gatekeeper.is_free(p[0], p[1], p[2]), &mut self.pixels)?;
+        table.collect(frame, &mask, |_| true, &mut self.pixels)?;
+        let mut check = FootprintCheck {
+            pixels: self.pixels.len(),
+            called_free: self
+                .pixels
+                .iter()
+                .filter(|p| scanning.is_free(p[0], p[1], p[2]))
+                .count(),
+            learned: 0,
+        };
+        if !self.settings.learn {
+            return Ok(check);
+        }
+        let open = check.competence().is_some_and(|c| c < self.settings.open_guard_below);
+        if !open {
+            self.pixels.retain(|p| gatekeeper.is_free(p[0], p[1], p[2]));
+        }
         let local = match &mut self.local {
             Some(l) if l.layout() == layout => l,
             slot => slot.insert(ColourHistogram::with_layout(layout)?),
@@ -143,8 +200,9 @@ impl SelfSupervisedLearner {
             ),
             None => local.add_pixels(self.pixels.iter().copied()),
         }
-        self.pixels_learned += self.pixels.len() as u64;
-        Ok(self.pixels.len())
+        check.learned = self.pixels.len();
+        self.pixels_learned += check.learned as u64;
+        Ok(check)
     }
 }
 

@@ -1,7 +1,8 @@
 //! What a ranger's CPU per frame is made of (issue 30's cost target): the default fleet's
 //! trainer (`scenarios/fleet.toml`, its automatic selection, its half-life) trained on its own
 //! rendered frames, its increments and full models through the wire into r1's `RangerCore`
-//! (self-supervision as configured); then, timed: one increment applied, one frame scanned,
+//! (self-supervision and competence as configured, and once without them); then, timed: one
+//! increment applied, one frame scanned,
 //! and one frame with one increment before it (the trainer publishes one per frame, so at a
 //! shared frame rate this is a ranger's work per frame).
 //! Run: `cargo bench -p service_cores --bench ranger_updates`.
@@ -107,13 +108,15 @@ fn setup() -> Setup {
 }
 
 impl Setup {
-    fn ranger(&self) -> RangerCore {
+    /// The ranger, with its footprint (self-supervision and competence, as configured) or not.
+    fn ranger(&self, footprint: bool) -> RangerCore {
         let scenario = parse_scenario(FLEET, "fleet.toml").expect("scenario");
         let r = scenario.rangefinder;
         let camera = *self.sim.robots[self.ranger_index].camera();
         let mut ranger = RangerCore::new("r1", camera.geometry, r.scanner_params());
-        if let Some(s) = r.self_supervision() {
+        if let Some(s) = r.self_supervision().filter(|_| footprint) {
             ranger.enable_self_supervision(s).expect("self-supervision");
+            ranger.set_competence_threshold(r.competence_threshold);
         }
         ranger.on_histogram(&self.full).expect("full");
         ranger.on_calibration(&self.calibration).expect("calibration");
@@ -123,7 +126,11 @@ impl Setup {
     /// Times `iters` frames, each after `increments_per_frame` increments (re-versioned in
     /// order so that every one is taken).
     fn time(&self, iters: u64, increments_per_frame: u64, scan: bool) -> Duration {
-        let mut ranger = self.ranger();
+        self.time_with(iters, increments_per_frame, scan, true)
+    }
+
+    fn time_with(&self, iters: u64, increments_per_frame: u64, scan: bool, footprint: bool) -> Duration {
+        let mut ranger = self.ranger(footprint);
         let mut version = self.full.version;
         let mut spent = Duration::ZERO;
         for i in 0..iters {
@@ -169,6 +176,9 @@ fn bench(c: &mut Criterion) {
     group.sample_size(20);
     group.bench_function("one_increment", |b| b.iter_custom(|iters| s.time(iters, 1, false)));
     group.bench_function("one_frame", |b| b.iter_custom(|iters| s.time(iters, 0, true)));
+    group.bench_function("one_frame_without_footprint", |b| {
+        b.iter_custom(|iters| s.time_with(iters, 0, true, false))
+    });
     group.bench_function("one_frame_after_one_increment", |b| {
         b.iter_custom(|iters| s.time(iters, 1, true))
     });

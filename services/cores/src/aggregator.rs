@@ -18,7 +18,7 @@ use mapping::{
 };
 use pose::Pose2;
 use proto::SensorKind;
-use proto::messages::{FLAG_HIT, FLAG_MAX};
+use proto::messages::{FLAG_HIT, FLAG_HIT_UNTRUSTED, FLAG_MAX};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
@@ -188,6 +188,7 @@ pub fn scan_data(scan: &proto::RangeScan) -> ScanData {
     let kind = |flag| match flag {
         FLAG_HIT => BeamKind::Hit,
         FLAG_MAX => BeamKind::Max,
+        FLAG_HIT_UNTRUSTED => BeamKind::FreeTo,
         _ => BeamKind::Ignore,
     };
     let beams = (scan.bearings_rad.iter().zip(&scan.ranges_m).zip(&scan.flags))

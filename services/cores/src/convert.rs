@@ -1,6 +1,6 @@
 //! Between wire types (`proto`) and the rangefinder's types.
 
-use proto::messages::{FLAG_HIT, FLAG_MAX, FLAG_REJECTED};
+use proto::messages::{FLAG_HIT, FLAG_HIT_UNTRUSTED, FLAG_MAX, FLAG_REJECTED};
 use proto::{FrameHeader, FreeSpaceRuleWire, HistogramUpdate, LaserHeader, Pose2D, RangeModelWire, SensorKind};
 use rangefinder::{ColourSpace, FreeSpaceRule, LookupTable, RangeModel, RangeScan, SparseHistogram};
 
@@ -159,6 +159,15 @@ fn pose(p: [f64; 3]) -> Pose2D {
 /// A header's ground-truth pose, if it has one (a real robot's headers carry NaN there).
 fn truth(p: [f64; 3]) -> Option<Pose2D> {
     proto::plausible::optional_pose(p).ok().flatten().map(pose)
+}
+
+/// Marks every hit of a scan untrusted ([`FLAG_HIT_UNTRUSTED`]: free space up to it, no wall).
+pub fn untrust_hits(scan: &mut proto::RangeScan) {
+    for flag in &mut scan.flags {
+        if *flag == FLAG_HIT {
+            *flag = FLAG_HIT_UNTRUSTED;
+        }
+    }
 }
 
 /// A `RangeScan` message from a rangefinder scan of the frame with `header`.

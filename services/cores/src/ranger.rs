@@ -8,7 +8,7 @@ use omnicam::{ImageGeometry, PixelFormat};
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
 use rangefinder::footprint::FloorPixelTable;
 use rangefinder::response_estimate::{ResponseEstimate, ResponseEstimateSettings, ResponseEstimator, gain_transfer};
-use rangefinder::self_supervision::{SelfSupervisedLearner, SelfSupervisionSettings};
+use rangefinder::self_supervision::{FootprintCheck, SelfSupervisedLearner, SelfSupervisionSettings};
 use rangefinder::{
     CellBins, ChannelTransfer, ColourHistogram, ColourModel, FreeSpaceClassifier, HistogramError, PolarScanner,
     RangeModel, RangeScan, ScanError, ScannerParams,
@@ -156,6 +156,13 @@ pub struct RangerCore {
     /// Self-supervision, if enabled, with the classifier that decides what it may learn.
     learner: Option<SelfSupervisedLearner>,
     gatekeeper: Option<FreeSpaceClassifier>,
+    /// Competence below which a scan's hits are sent as [`proto::messages::FLAG_HIT_UNTRUSTED`]
+    /// (0: never; needs the footprint, [`RangerCore::enable_self_supervision`]).
+    competence_threshold: f64,
+    /// What the footprint said of the model on the latest frame.
+    last_check: Option<FootprintCheck>,
+    /// Scans whose hits went out untrusted (competence below the threshold).
+    pub scans_untrusted: u64,
     /// Frames self-supervision could not learn from (the scan still went out).
     pub learn_failures: u64,
     /// A frame of another layout as packed RGB8, for self-supervision (reused).
@@ -211,6 +218,9 @@ impl RangerCore {
             estimator: None,
             learner: None,
             gatekeeper: None,
+            competence_threshold: 0.0,
+            last_check: None,
+            scans_untrusted: 0,
             learn_failures: 0,
             rgb_scratch: Vec::new(),
             histogram_gate: VersionGate::default(),
@@ -270,6 +280,29 @@ impl RangerCore {
         self.rebuild_classifiers()
     }
 
+    /// Sends a scan's hits untrusted when the footprint's competence is below `threshold`
+    /// (see `rangefinder::self_supervision`; needs [`RangerCore::enable_self_supervision`],
+    /// with or without learning). Unknown competence (too little footprint yet, a robot
+    /// standing still) trusts the model, as the paper does.
+    pub fn set_competence_threshold(&mut self, threshold: f64) {
+        self.competence_threshold = if threshold.is_finite() {
+            threshold.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+    }
+
+    /// The competence of the latest frame (`None`: unknown, or no footprint kept).
+    pub fn competence(&self) -> Option<f64> {
+        self.last_check.and_then(|c| c.competence())
+    }
+
+    /// Whether the latest frame's competence is below the threshold (its scan's hits, if any,
+    /// went out untrusted).
+    pub fn untrusted(&self) -> bool {
+        self.competence().is_some_and(|c| c < self.competence_threshold)
+    }
+
     /// Pixels self-supervision has learned (0 without it).
     pub fn pixels_self_learned(&self) -> u64 {
         self.learner.as_ref().map_or(0, |l| l.pixels_learned)
@@ -319,7 +352,7 @@ impl RangerCore {
                     Ok::<_, HistogramError>(classifier)
                 }
             };
-        match &mut self.learner {
+        match self.learner.as_mut().filter(|l| l.learns()) {
             Some(l) => {
                 let fused = l.fused(model)?;
                 let classifier = remade(self.classifier.as_ref(), &mut self.made_of.0, fused.free_bins()?)?;
@@ -516,7 +549,7 @@ impl RangerCore {
             return Ok(None);
         };
         scanner.scan(pixels, classifier, model, &mut self.radii, &mut self.scan)?;
-        let message = convert::scan_message(
+        let mut message = convert::scan_message(
             &self.robot_id,
             self.seq,
             header,
@@ -526,7 +559,12 @@ impl RangerCore {
             self.calibration_version,
         );
         self.seq += 1;
+        // The footprint checks the classifier this frame was scanned with, then learns.
         self.learn_from(header, pixels);
+        if self.untrusted() {
+            convert::untrust_hits(&mut message);
+            self.scans_untrusted += 1;
+        }
         Ok(Some(message))
     }
 
@@ -558,12 +596,15 @@ impl RangerCore {
                 Err(_) => self.learn_failures += 1,
             }
         }
-        if let (Some(learner), Some(gatekeeper), Some(model)) = (&mut self.learner, &self.gatekeeper, &self.model) {
-            if learner
-                .learn(rgb, header.odometry_pose, gatekeeper, model.layout())
-                .is_err()
-            {
-                self.learn_failures += 1;
+        if let (Some(learner), Some(classifier), Some(model)) = (&mut self.learner, &self.classifier, &self.model) {
+            let all_free = FreeSpaceClassifier::all_free();
+            let gatekeeper = self.gatekeeper.as_ref().unwrap_or(&all_free);
+            match learner.learn(rgb, header.odometry_pose, classifier, gatekeeper, model.layout()) {
+                Ok(check) => self.last_check = Some(check),
+                Err(_) => {
+                    self.last_check = None;
+                    self.learn_failures += 1;
+                }
             }
             if learner.refresh_due() {
                 self.classifiers_stale = true;

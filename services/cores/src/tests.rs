@@ -794,3 +794,84 @@ fn increments_applied_in_place_classify_as_a_model_made_from_scratch() {
     assert!(free > 100 && free < (1 << 18) - 100, "{free} free cells");
     assert_eq!(ranger.classifier_failures, 0);
 }
+
+/// Competence and the untrusted flag of each scan of `ranger` over frames `frames` of `sim`
+/// (the robot's own odometry-free path: true poses).
+fn competence_over(
+    ranger: &mut RangerCore,
+    sim: &mut Simulation,
+    frames: std::ops::Range<u64>,
+) -> Vec<(Option<f64>, bool, bool)> {
+    let g = sim.robots[0].camera().geometry;
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    let mut out = Vec::new();
+    for k in frames {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let pose = sim.true_pose(0, k);
+        let mut header = FrameHeader::rgb8("r1", k, k, g.width_px, g.height_px);
+        header.odometry_pose = [pose.x_m, pose.y_m, pose.yaw_rad];
+        let scan = ranger.scan_frame(&header, &frame).expect("scan").expect("a scan");
+        let untrusted = scan.flags.contains(&proto::messages::FLAG_HIT_UNTRUSTED);
+        let trusted = scan.flags.contains(&proto::messages::FLAG_HIT);
+        assert!(
+            !(untrusted && trusted),
+            "frame {k}: a scan's hits are trusted or not, all alike"
+        );
+        out.push((ranger.competence(), untrusted, trusted));
+    }
+    out
+}
+
+#[test]
+fn a_ranger_on_a_floor_its_model_never_saw_sends_no_walls_learns_the_floor_and_trusts_itself_again() {
+    let (inputs, mut concrete) = trained_room(4);
+    let coated_text = ROOM.replacen("colour = [128, 127, 123]", "colour = [96, 128, 112]", 1);
+    assert_ne!(coated_text, ROOM);
+    let mut coated = Simulation::new(parse_scenario(&coated_text, "coated.toml").expect("coated"));
+    let g = concrete.robots[0].camera().geometry;
+    let frames = 0..coated.frame_count.min(20);
+    let mut r = inputs.rangefinder.clone();
+    r.competence_threshold = 0.5;
+    r.self_supervised = true;
+    let ranger = |r: &config::RangefinderConfig| {
+        let mut ranger = inputs.self_supervised(g, r);
+        ranger.set_competence_threshold(r.competence_threshold);
+        ranger
+    };
+    // The floor the model was trained on: known competence is high, every scan trusted.
+    let on_concrete = competence_over(&mut ranger(&r), &mut concrete, frames.clone());
+    let known: Vec<f64> = on_concrete.iter().filter_map(|c| c.0).collect();
+    assert!(
+        known.len() >= 5,
+        "competence known once the robot has driven: {on_concrete:?}"
+    );
+    assert!(
+        known.iter().all(|&c| c > 0.8),
+        "the model applies on its own floor: {known:?}"
+    );
+    assert!(
+        on_concrete.iter().all(|c| !c.1),
+        "no scan untrusted on the trained floor"
+    );
+    // A coated floor: the first known competence is low and those scans send no walls …
+    let mut learning = ranger(&r);
+    let on_coated = competence_over(&mut learning, &mut coated, frames.clone());
+    let first = on_coated.iter().position(|c| c.0.is_some()).expect("known");
+    assert!(on_coated[first].0.expect("known") < 0.5, "{on_coated:?}");
+    assert!(
+        on_coated[first].1 || !on_coated[first].2,
+        "no trusted wall from a model that does not apply"
+    );
+    // … until the ranger has learned the coating from its own path and trusts itself again.
+    let last = on_coated.last().expect("frames");
+    assert!(last.0.expect("known") > 0.5 && !last.1, "{on_coated:?}");
+    assert!(learning.pixels_self_learned() > 0);
+    // Without learning the footprint only checks: the coating stays unknown to the model.
+    r.self_supervised = false;
+    let mut checking = ranger(&r);
+    let unlearned = competence_over(&mut checking, &mut coated, frames);
+    assert!(unlearned.iter().filter_map(|c| c.0).all(|c| c < 0.5), "{unlearned:?}");
+    assert_eq!(checking.pixels_self_learned(), 0);
+    assert!(checking.scans_untrusted > 0);
+}

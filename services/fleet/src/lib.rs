@@ -15,6 +15,7 @@ pub mod aggregator;
 mod aggregator_report;
 pub mod certs;
 pub mod chaos;
+pub mod competence;
 pub mod feed;
 pub mod files;
 pub mod fuzz_files;

@@ -118,6 +118,9 @@ pub struct RangerReport {
     /// off, or the identity kept).
     #[serde(default)]
     pub colour_estimate: Option<rangefinder::response_estimate::ResponseEstimate>,
+    /// The competence of its scans over time and the scans whose hits went out untrusted.
+    #[serde(default)]
+    pub competence: crate::competence::CompetenceTrace,
 }
 
 /// Stage latencies kept per service (the first ones of a run longer than a day at 10 Hz).
@@ -213,7 +216,8 @@ impl Ranger {
         }
         if let Some(settings) = rangefinder.self_supervision() {
             core.enable_self_supervision(settings)?;
-            tracing::info!(?settings, "self-supervision on");
+            core.set_competence_threshold(rangefinder.competence_threshold);
+            tracing::info!(?settings, "footprint on (self-supervision, competence)");
         }
         let mut ranger = Ranger {
             report: RangerReport {
@@ -448,6 +452,9 @@ impl Ranger {
                     self.report.first_histogram_version = scan.histogram_version;
                     self.report.cpu_s_at_first_scan = crate::process_cpu_s();
                 }
+                self.report
+                    .competence
+                    .push(scan.stamp_ns, self.core.competence(), self.core.untrusted());
                 if let Some(timing) = io.scans.publish(&scan, received_ns).await? {
                     self.report.scans_published += 1;
                     self.report.frames_scanned_late += u64::from(late);

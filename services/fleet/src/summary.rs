@@ -101,6 +101,9 @@ pub struct RobotSummary {
     /// A ranger's colour response estimated from its own floor, in use at the end.
     #[serde(default)]
     pub colour_estimate: Option<rangefinder::response_estimate::ResponseEstimate>,
+    /// A ranger's competence over time and its scans sent untrusted (its last instance's).
+    #[serde(default)]
+    pub competence: crate::competence::CompetenceTrace,
     /// The aggregator's cost per scan of this robot, milliseconds.
     #[serde(default)]
     pub merge_cost_ms: LatencyMs,
@@ -345,6 +348,7 @@ pub fn build_summary(
                 s.outbox_replayed = g.outbox.outbox_replayed;
                 s.histogram_refetches = g.refetches;
                 s.colour_estimate = g.colour_estimate;
+                s.competence = g.competence.clone();
                 s.stages.capture_to_received_ms = g.capture_to_received_ms;
                 s.stages.received_to_published_ms = g.received_to_published_ms;
                 s.stages.service_cpu_s = g.cpu_s;

@@ -197,9 +197,9 @@ fn accuracy(args: &AccuracyArgs) -> Result<()> {
     if let Some(v) = args.protocol {
         c.protocol = v;
     }
-    if args.self_supervised {
-        c.self_supervised = true;
-    }
+    // The trainer's own rangefinder: self-supervision only when asked (the fleet's rangers
+    // have it on by default).
+    c.self_supervised = args.self_supervised;
     if let Some(v) = args.accept_factor {
         if !(0.0..=1.0).contains(&v) {
             bail!("--accept-factor {v}: need 0..=1");

@@ -197,12 +197,58 @@ pub fn draw(
             image,
         ));
     }
+    if let Some(plot) = competence_plot(summary)? {
+        plots.push(plot);
+    }
     summary.plots.clear();
     for (file, caption, image) in plots {
         save(out_dir, &file, &image)?;
         summary.plots.push((file, caption));
     }
     Ok(())
+}
+
+/// Each ranger's competence over time (from its report), with the threshold's effect in the
+/// legend.
+fn competence_plot(summary: &Summary) -> Result<Option<(String, String, image::RgbImage)>> {
+    let traced: Vec<_> = (summary.robots.iter())
+        .filter(|r| !r.competence.points.is_empty())
+        .collect();
+    let Some(t0) = traced
+        .iter()
+        .filter_map(|r| r.competence.points.first().map(|p| p.0))
+        .min()
+    else {
+        return Ok(None);
+    };
+    let series: Vec<Series> = traced
+        .iter()
+        .map(|r| Series {
+            name: format!(
+                "{} ({} of {} scans untrusted)",
+                r.robot_id, r.competence.scans_untrusted, r.scans_published
+            ),
+            points: (r.competence.points.iter())
+                .map(|&(stamp, c)| (stamp.saturating_sub(t0) as f64 / 1e9, f64::from(c)))
+                .collect(),
+        })
+        .collect();
+    let image = lines(
+        Labels {
+            title: "Competence: share of the floor just driven over that the model calls free",
+            x: "time since the first frame (s)",
+            y: "competence",
+        },
+        &series,
+        XAxis::Linear,
+        Some(0.0..1.02),
+        LegendAt::LowerRight,
+    )?;
+    Ok(Some((
+        "competence.png".into(),
+        "Competence per ranger over time".into(),
+        image,
+    )))
 }
 
 #[cfg(test)]

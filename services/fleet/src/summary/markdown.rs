@@ -154,6 +154,28 @@ impl Summary {
                 estimates.join("; ")
             );
         }
+        let competence: Vec<String> = (self.robots.iter())
+            .filter(|r| r.competence.scans_known > 0 || r.competence.scans_untrusted > 0)
+            .map(|r| {
+                let c = &r.competence;
+                let f = |v: Option<f32>| v.map_or("—".into(), |v| format!("{v:.2}"));
+                format!(
+                    "{} median {} lowest {}, {} of {} scans untrusted",
+                    r.robot_id,
+                    f(c.median()),
+                    f(c.min),
+                    c.scans_untrusted,
+                    r.scans_published
+                )
+            })
+            .collect();
+        if !competence.is_empty() {
+            let _ = writeln!(
+                o,
+                "Competence (the share of the floor each ranger just drove over that its model calls free; below the threshold a scan's hits go out untrusted: free space, no walls): {}.\n",
+                competence.join("; ")
+            );
+        }
         o.push_str(&crate::stages::markdown(
             self.robots.iter().map(|r| (r.robot_id.as_str(), &r.stages)),
             self.aggregator_cpu_s,
