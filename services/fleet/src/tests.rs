@@ -123,8 +123,20 @@ impl Harness {
     }
 
     fn ranger(&mut self, robot: &str, calibration: CalibrationSource) -> JoinHandle<RangerReport> {
+        self.ranger_with(robot, calibration, |_| {})
+    }
+
+    /// [`Harness::ranger`] with its configuration edited first.
+    fn ranger_with(
+        &mut self,
+        robot: &str,
+        calibration: CalibrationSource,
+        edit: impl FnOnce(&mut config::RangefinderConfig),
+    ) -> JoinHandle<RangerReport> {
+        let mut config = scenario().config();
+        edit(&mut config.rangefinder);
         let config = RangerConfig {
-            config: scenario().config(),
+            config,
             robot_id: robot.into(),
             calibration,
             iox_prefix: self.prefix.clone(),

@@ -49,7 +49,12 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
         });
     }
     let trainer = h.trainer("t1");
-    let ranger = h.ranger("r1", CalibrationSource::Published);
+    // The paper's ranger: no footprint (self-supervision fuses its own counts, which the
+    // offline rangefinder below does not have).
+    let ranger = h.ranger_with("r1", CalibrationSource::Published, |r| {
+        r.self_supervised = false;
+        r.competence_threshold = 0.0;
+    });
     let sims = Shutdown::new();
     let drivers = [h.sim("t1", &sims), h.sim("r1", &sims)];
     let driven: Vec<_> = drivers.into_iter().map(|d| d.join().expect("driver")).collect();
