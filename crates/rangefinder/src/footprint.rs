@@ -26,6 +26,8 @@ pub struct PathFootprint {
     poses: VecDeque<([f64; 3], f64)>,
     path_m: f64,
     cells: Vec<bool>,
+    /// The indices of the cells set, each once.
+    set: Vec<u32>,
 }
 
 /// Cells of the footprint grid, metres.
@@ -39,6 +41,7 @@ impl PathFootprint {
             poses: VecDeque::new(),
             path_m: 0.0,
             cells: Vec::new(),
+            set: Vec::new(),
         }
     }
 
@@ -70,12 +73,14 @@ impl PathFootprint {
     /// Draws the grid of old-enough footprints in the frame of the latest pose, out to
     /// `half_extent_m` each way; then [`FootprintMask::contains`] answers per floor point.
     pub fn mask(&mut self, half_extent_m: f64) -> FootprintMask<'_> {
-        let side = (2.0 * half_extent_m / CELL_M).ceil() as usize + 1;
+        let side = grid_side(half_extent_m);
         self.cells.clear();
         self.cells.resize(side * side, false);
+        self.set.clear();
         let Some(&(now, _)) = self.poses.back() else {
             return FootprintMask {
                 cells: &self.cells,
+                set: &self.set,
                 side,
                 half_extent_m,
             };
@@ -103,24 +108,44 @@ impl PathFootprint {
                         (i as f64 + 0.5) * CELL_M - half_extent_m,
                         (j as f64 + 0.5) * CELL_M - half_extent_m,
                     );
-                    if (px - x).hypot(py - y) <= r {
-                        self.cells[j as usize * side + i as usize] = true;
+                    let index = j as usize * side + i as usize;
+                    if !self.cells[index] && (px - x).hypot(py - y) <= r {
+                        self.cells[index] = true;
+                        self.set.push(index as u32);
                     }
                 }
             }
         }
         FootprintMask {
             cells: &self.cells,
+            set: &self.set,
             side,
             half_extent_m,
         }
     }
 }
 
+/// Cells per side of a footprint grid reaching `half_extent_m` each way.
+fn grid_side(half_extent_m: f64) -> usize {
+    (2.0 * half_extent_m / CELL_M).ceil() as usize + 1
+}
+
+/// The cell of floor point (`x_m`, `y_m`) in a grid of `side` cells reaching `half_extent_m`
+/// each way (`None`: outside).
+fn grid_cell(x_m: f64, y_m: f64, half_extent_m: f64, side: usize) -> Option<usize> {
+    let i = ((x_m + half_extent_m) / CELL_M).floor();
+    let j = ((y_m + half_extent_m) / CELL_M).floor();
+    if i < 0.0 || j < 0.0 || i >= side as f64 || j >= side as f64 {
+        return None;
+    }
+    Some(j as usize * side + i as usize)
+}
+
 /// The drawn footprint grid.
 #[derive(Debug, Clone, Copy)]
 pub struct FootprintMask<'a> {
     cells: &'a [bool],
+    set: &'a [u32],
     side: usize,
     half_extent_m: f64,
 }
@@ -128,21 +153,23 @@ pub struct FootprintMask<'a> {
 impl FootprintMask<'_> {
     /// Whether the floor point (`x_m` forward, `y_m` left, robot frame) lies in the footprint.
     pub fn contains(&self, x_m: f64, y_m: f64) -> bool {
-        let i = ((x_m + self.half_extent_m) / CELL_M).floor();
-        let j = ((y_m + self.half_extent_m) / CELL_M).floor();
-        if i < 0.0 || j < 0.0 || i >= self.side as f64 || j >= self.side as f64 {
-            return false;
-        }
-        self.cells[j as usize * self.side + i as usize]
+        grid_cell(x_m, y_m, self.half_extent_m, self.side).is_some_and(|c| self.cells[c])
     }
 }
 
 /// A camera's floor pixels under a range model (a ranger has its calibration, not the mirror):
 /// every `step`-th scene pixel whose radius maps to a floor distance within `max_distance_m`.
+/// The pixels are kept bucketed by the footprint grid cell their floor point falls in (a grid
+/// reaching `max_distance_m`, the one [`PathFootprint::mask`] draws for it), so that a frame's
+/// footprint pixels are found from the footprint's cells, not by testing every floor pixel.
 #[derive(Debug, Clone)]
 pub struct FloorPixelTable {
-    /// (byte offset, x m forward, y m left) per pixel.
+    /// (byte offset, x m forward, y m left) per pixel, ordered by grid cell.
     pixels: Vec<(u32, f32, f32)>,
+    /// `pixels[starts[c]..starts[c + 1]]` are those of cell `c`.
+    starts: Vec<u32>,
+    half_extent_m: f64,
+    side: usize,
     needed_bytes: usize,
 }
 
@@ -177,8 +204,23 @@ impl FloorPixelTable {
                 ));
             }
         }
+        let side = grid_side(max_distance_m);
+        let cell_of = |&(_, x, y): &(u32, f32, f32)| {
+            grid_cell(f64::from(x), f64::from(y), max_distance_m, side).unwrap_or(side * side)
+        };
+        pixels.sort_by_key(cell_of);
+        let mut starts = vec![0u32; side * side + 2];
+        for p in &pixels {
+            starts[cell_of(p) + 1] += 1;
+        }
+        for c in 1..starts.len() {
+            starts[c] += starts[c - 1];
+        }
         Self {
             pixels,
+            starts,
+            half_extent_m: max_distance_m,
+            side,
             needed_bytes: g.frame_bytes(stride_bytes),
         }
     }
@@ -198,14 +240,25 @@ impl FloorPixelTable {
             });
         }
         let before = out.len();
-        for &(offset, x, y) in &self.pixels {
-            if mask.contains(f64::from(x), f64::from(y)) {
-                let o = offset as usize;
-                let rgb = [frame[o], frame[o + 1], frame[o + 2]];
-                if keep(rgb) {
-                    out.push(rgb);
-                }
+        let mut take = |&(offset, _, _): &(u32, f32, f32)| {
+            let o = offset as usize;
+            let rgb = [frame[o], frame[o + 1], frame[o + 2]];
+            if keep(rgb) {
+                out.push(rgb);
             }
+        };
+        if (mask.side, mask.half_extent_m) == (self.side, self.half_extent_m) {
+            // The footprint's cells, each with its pixels.
+            for &c in mask.set {
+                let c = c as usize;
+                self.pixels[self.starts[c] as usize..self.starts[c + 1] as usize]
+                    .iter()
+                    .for_each(&mut take);
+            }
+        } else {
+            (self.pixels.iter())
+                .filter(|&&(_, x, y)| mask.contains(f64::from(x), f64::from(y)))
+                .for_each(take);
         }
         Ok(out.len() - before)
     }

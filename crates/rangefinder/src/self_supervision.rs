@@ -14,7 +14,10 @@
 //! calls free ([`FootprintCheck`]). A model that calls the floor just driven an obstacle does
 //! not apply (a floor the trainer never crossed, a camera whose colours are not the trainer's):
 //! below `open_guard_below` the guard opens and every footprint pixel is learned — what the
-//! robot drove over was floor whatever its colour — until the fused model accepts this floor.
+//! robot drove over was floor whatever its colour — until the fused model accepts this floor:
+//! the guard closes again only once the competence is back at [`CLOSE_GUARD_AT`] (without
+//! that hysteresis a camera half-known to the model stayed at ~0.55 for most of a run, the
+//! guard shut by every frame it had just taught).
 
 use crate::footprint::{FloorPixelTable, FootprintSettings, PathFootprint};
 use crate::histogram::ChannelTransfer;
@@ -40,6 +43,14 @@ pub struct SelfSupervisionSettings {
     /// Competence below which the guard opens: every footprint pixel is learned (0: never).
     pub open_guard_below: f64,
 }
+
+/// Competence at which an open guard closes again.
+pub const CLOSE_GUARD_AT: f64 = 0.9;
+
+/// The local share of the fused floor while the guard is open (at least; `max_share` if
+/// larger; a `max_share` of 0 keeps 0): where the trainer's model has shown it does not apply,
+/// the robot's own floor may outweigh it.
+pub const OPEN_GUARD_SHARE: f64 = 0.7;
 
 /// What one frame's footprint said of the model.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -74,6 +85,9 @@ pub struct SelfSupervisedLearner {
     local: Option<ColourHistogram>,
     pixels: Vec<[u8; 3]>,
     frames: u32,
+    /// Every footprint pixel is learned (competence fell below `open_guard_below` and has not
+    /// come back to [`CLOSE_GUARD_AT`]).
+    guard_open: bool,
     /// Pixels learned so far (before forgetting).
     pub pixels_learned: u64,
 }
@@ -90,6 +104,7 @@ impl SelfSupervisedLearner {
             local: None,
             pixels: Vec::new(),
             frames: 0,
+            guard_open: false,
             pixels_learned: 0,
         }
     }
@@ -113,7 +128,7 @@ impl SelfSupervisedLearner {
             self.local = None;
         }
         match &self.local {
-            Some(local) => model.fused_with(local, self.settings.max_share),
+            Some(local) => model.fused_with(local, self.share()),
             None => Ok(model.clone()),
         }
     }
@@ -136,6 +151,20 @@ impl SelfSupervisedLearner {
     /// may be learned, `accept_factor` 0).
     pub fn gatekeeper_model(&self, fused: &ColourModel) -> Option<ColourModel> {
         (self.settings.accept_factor > 0.0).then(|| fused.relaxed(self.settings.accept_factor))
+    }
+
+    /// The local share of the fused floor now.
+    fn share(&self) -> f64 {
+        if self.guard_open && self.settings.max_share > 0.0 {
+            self.settings.max_share.max(OPEN_GUARD_SHARE)
+        } else {
+            self.settings.max_share
+        }
+    }
+
+    /// Whether the guard is open (every footprint pixel learned).
+    pub fn guard_open(&self) -> bool {
+        self.guard_open
     }
 
     /// Whether footprint pixels are learned (otherwise the footprint only checks the model).
@@ -183,8 +212,14 @@ impl SelfSupervisedLearner {
         if !self.settings.learn {
             return Ok(check);
         }
-        let open = check.competence().is_some_and(|c| c < self.settings.open_guard_below);
-        if !open {
+        if let Some(c) = check.competence() {
+            if c < self.settings.open_guard_below {
+                self.guard_open = true;
+            } else if c >= CLOSE_GUARD_AT {
+                self.guard_open = false;
+            }
+        }
+        if !self.guard_open {
             self.pixels.retain(|p| gatekeeper.is_free(p[0], p[1], p[2]));
         }
         let local = match &mut self.local {

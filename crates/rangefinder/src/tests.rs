@@ -389,3 +389,31 @@ fn every_pixel_format_and_padded_stride_gives_the_scan_of_packed_rgb8() {
         "{err:?}"
     );
 }
+
+#[test]
+fn the_bucketed_footprint_table_finds_exactly_the_pixels_a_test_of_every_floor_pixel_finds() {
+    use crate::footprint::{FloorPixelTable, FootprintSettings, PathFootprint};
+    let Setup { f, g, model, .. } = equiangular_room();
+    let max_m = 3.8;
+    let table = FloorPixelTable::new(g, g.packed_stride_bytes(), &model, max_m, 2);
+    let mut path = PathFootprint::new(FootprintSettings {
+        min_age_m: 0.6,
+        max_age_m: 8.0,
+        radius_m: 0.2,
+    });
+    // A path that turns, so the footprint is not one straight strip.
+    for k in 0..40 {
+        let a = f64::from(k) * 0.05;
+        path.push([2.0 * a.cos(), 2.0 * a.sin(), a + std::f64::consts::FRAC_PI_2]);
+    }
+    let (mut fast, mut slow) = (Vec::new(), Vec::new());
+    let mask = path.mask(max_m);
+    table.collect(&f.rgb, &mask, |_| true, &mut fast).expect("collect");
+    assert!(fast.len() > 500, "a footprint in view: {}", fast.len());
+    // The same grid drawn a hair wider takes the path that tests every floor pixel.
+    let wider = path.mask(max_m + 1e-9);
+    table.collect(&f.rgb, &wider, |_| true, &mut slow).expect("collect");
+    fast.sort_unstable();
+    slow.sort_unstable();
+    assert_eq!(fast, slow);
+}
