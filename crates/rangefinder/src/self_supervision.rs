@@ -47,9 +47,11 @@ pub struct SelfSupervisionSettings {
 /// Competence at which an open guard closes again.
 pub const CLOSE_GUARD_AT: f64 = 0.9;
 
-/// The local share of the fused floor while the guard is open (at least; `max_share` if
-/// larger; a `max_share` of 0 keeps 0): where the trainer's model has shown it does not apply,
-/// the robot's own floor may outweigh it.
+/// The local share of the fused floor once the guard has opened (at least; `max_share` if
+/// larger; a `max_share` of 0 keeps 0), and from then on: where the trainer's model has shown
+/// it does not fit this camera or floor, the robot's own floor may outweigh it. Kept after the
+/// guard closes (dropping back to `max_share` undid the lesson: a cool, darker camera went
+/// 0.55 → 0.97 → 0.55).
 pub const OPEN_GUARD_SHARE: f64 = 0.7;
 
 /// What one frame's footprint said of the model.
@@ -88,6 +90,8 @@ pub struct SelfSupervisedLearner {
     /// Every footprint pixel is learned (competence fell below `open_guard_below` and has not
     /// come back to [`CLOSE_GUARD_AT`]).
     guard_open: bool,
+    /// The guard has opened once: the local share is [`OPEN_GUARD_SHARE`] from then on.
+    leaning: bool,
     /// Pixels learned so far (before forgetting).
     pub pixels_learned: u64,
 }
@@ -105,6 +109,7 @@ impl SelfSupervisedLearner {
             pixels: Vec::new(),
             frames: 0,
             guard_open: false,
+            leaning: false,
             pixels_learned: 0,
         }
     }
@@ -155,7 +160,7 @@ impl SelfSupervisedLearner {
 
     /// The local share of the fused floor now.
     fn share(&self) -> f64 {
-        if self.guard_open && self.settings.max_share > 0.0 {
+        if self.leaning && self.settings.max_share > 0.0 {
             self.settings.max_share.max(OPEN_GUARD_SHARE)
         } else {
             self.settings.max_share
@@ -215,6 +220,7 @@ impl SelfSupervisedLearner {
         if let Some(c) = check.competence() {
             if c < self.settings.open_guard_below {
                 self.guard_open = true;
+                self.leaning = true;
             } else if c >= CLOSE_GUARD_AT {
                 self.guard_open = false;
             }
