@@ -408,15 +408,20 @@ mod tests {
             .count()
     }
 
-    #[test]
-    fn a_hit_beam_frees_its_cells_and_occupies_its_end() {
-        let config = GridConfig {
+    /// No cleared zone, no robot disc: one beam changes exactly the cells it crosses.
+    fn exact_config() -> GridConfig {
+        GridConfig {
             cleared_range_m: 0.0,
             robot_radius_m: 0.0,
             occupied_threshold: 0.5,
             free_threshold: -0.3,
             ..GridConfig::default()
-        };
+        }
+    }
+
+    #[test]
+    fn a_hit_beam_frees_its_cells_and_occupies_its_end() {
+        let config = exact_config();
         let mut grid = OccupancyGrid::new(config);
         // From the centre of a cell, straight along +x for 1.0 m: cells x+0 .. x+19 free, x+20 hit.
         let pose = Pose2::new(0.025, 0.025, 0.0);
@@ -445,13 +450,7 @@ mod tests {
 
     #[test]
     fn an_untrusted_hit_frees_its_cells_and_leaves_its_end_and_an_earlier_wall_alone() {
-        let config = GridConfig {
-            cleared_range_m: 0.0,
-            robot_radius_m: 0.0,
-            occupied_threshold: 0.5,
-            free_threshold: -0.3,
-            ..GridConfig::default()
-        };
+        let config = exact_config();
         let mut grid = OccupancyGrid::new(config);
         let pose = Pose2::new(0.025, 0.025, 0.0);
         let beam = |range_m, kind| Beam {
