@@ -1,0 +1,205 @@
+//! The grid's tests.
+use super::*;
+
+fn count(grid: &OccupancyGrid, state: CellState) -> usize {
+    let (w, h, _, _) = grid.extent();
+    (0..h as i64)
+        .flat_map(|y| (0..w as i64).map(move |x| (x, y)))
+        .filter(|&(x, y)| grid.state(x, y) == state)
+        .count()
+}
+
+/// No cleared zone, no robot disc: one beam changes exactly the cells it crosses.
+fn exact_config() -> GridConfig {
+    GridConfig {
+        cleared_range_m: 0.0,
+        robot_radius_m: 0.0,
+        occupied_threshold: 0.5,
+        free_threshold: -0.3,
+        ..GridConfig::default()
+    }
+}
+
+#[test]
+fn a_hit_beam_frees_its_cells_and_occupies_its_end() {
+    let config = exact_config();
+    let mut grid = OccupancyGrid::new(config);
+    // From the centre of a cell, straight along +x for 1.0 m: cells x+0 .. x+19 free, x+20 hit.
+    let pose = Pose2::new(0.025, 0.025, 0.0);
+    let used = grid.insert(
+        &pose,
+        &[Beam {
+            bearing_rad: 0.0,
+            range_m: 1.0,
+            kind: BeamKind::Hit,
+        }],
+    );
+    assert_eq!(used, 1);
+    for i in 0..20 {
+        assert_eq!(
+            grid.state_at(0.025 + 0.05 * f64::from(i), 0.025),
+            CellState::Free,
+            "cell {i}"
+        );
+    }
+    assert_eq!(grid.state_at(1.025, 0.025), CellState::Occupied);
+    assert_eq!(grid.state_at(1.075, 0.025), CellState::Unknown);
+    assert_eq!(grid.state_at(0.025, 0.075), CellState::Unknown);
+    assert_eq!(count(&grid, CellState::Free), 20);
+    assert_eq!(count(&grid, CellState::Occupied), 1);
+}
+
+#[test]
+fn an_untrusted_hit_frees_its_cells_and_leaves_its_end_and_an_earlier_wall_alone() {
+    let config = exact_config();
+    let mut grid = OccupancyGrid::new(config);
+    let pose = Pose2::new(0.025, 0.025, 0.0);
+    let beam = |range_m, kind| Beam {
+        bearing_rad: 0.0,
+        range_m,
+        kind,
+    };
+    grid.insert(&pose, &[beam(1.0, BeamKind::Hit)]);
+    for _ in 0..5 {
+        assert_eq!(grid.insert(&pose, &[beam(1.0, BeamKind::FreeTo)]), 1);
+    }
+    assert_eq!(grid.state_at(0.525, 0.025), CellState::Free);
+    assert_eq!(grid.state_at(1.025, 0.025), CellState::Occupied, "its end unchanged");
+    let mut fresh = OccupancyGrid::new(config);
+    fresh.insert(&pose, &[beam(1.0, BeamKind::FreeTo)]);
+    assert_eq!(
+        fresh.state_at(1.025, 0.025),
+        CellState::Unknown,
+        "no wall where it ends"
+    );
+    assert_eq!(count(&fresh, CellState::Occupied), 0);
+    assert_eq!(count(&fresh, CellState::Free), 20);
+}
+
+#[test]
+fn max_range_beams_clear_and_mark_nothing_ignored_beams_change_nothing() {
+    let config = GridConfig {
+        cleared_range_m: 0.0,
+        robot_radius_m: 0.0,
+        free_threshold: -0.3,
+        ..GridConfig::default()
+    };
+    let mut grid = OccupancyGrid::new(config);
+    let pose = Pose2::new(0.025, 0.025, std::f64::consts::FRAC_PI_2);
+    let used = grid.insert(
+        &pose,
+        &[
+            Beam {
+                bearing_rad: 0.0,
+                range_m: 0.5,
+                kind: BeamKind::Max,
+            },
+            Beam {
+                bearing_rad: std::f64::consts::PI,
+                range_m: 0.5,
+                kind: BeamKind::Ignore,
+            },
+        ],
+    );
+    assert_eq!(used, 1);
+    // Heading +y: 10 cells along +y free (the end cell too), nothing occupied, nothing along -y.
+    assert_eq!(count(&grid, CellState::Free), 11);
+    assert_eq!(count(&grid, CellState::Occupied), 0);
+    assert_eq!(grid.state_at(0.025, -0.2), CellState::Unknown);
+    assert_eq!(grid.state_at(0.025, 0.525), CellState::Free);
+}
+
+#[test]
+fn the_robot_footprint_and_close_free_space_are_cleared() {
+    let mut grid = OccupancyGrid::new(GridConfig::default());
+    for _ in 0..2 {
+        grid.insert(
+            &Pose2::new(0.0, 0.0, 0.0),
+            &[Beam {
+                bearing_rad: 0.0,
+                range_m: 3.0,
+                kind: BeamKind::Hit,
+            }],
+        );
+    }
+    assert_eq!(grid.state_at(0.0, 0.1), CellState::Cleared);
+    assert_eq!(grid.state_at(0.8, 0.0), CellState::Cleared);
+    assert_eq!(grid.state_at(2.0, 0.0), CellState::Free);
+    assert_eq!(grid.state_at(3.0, 0.0), CellState::Occupied);
+    assert_eq!(grid.insert(&Pose2::new(f64::NAN, 0.0, 0.0), &[]), 0);
+}
+
+#[test]
+fn a_growing_grid_copies_its_layers_rarely_and_shows_the_same_cells_as_its_compact_clone() {
+    let mut grid = OccupancyGrid::new(GridConfig::default());
+    let (mut shape_growths, mut layer_growths) = (0, 0);
+    let beams: Vec<Beam> = (0..36)
+        .map(|i| Beam {
+            bearing_rad: f64::from(i) * 10f64.to_radians(),
+            range_m: 2.0 + f64::from(i % 5),
+            kind: if i % 3 == 0 { BeamKind::Max } else { BeamKind::Hit },
+        })
+        .collect();
+    for k in 0..400 {
+        let (x, y) = (
+            0.1 * f64::from(k),
+            3.0 * (0.05 * f64::from(k)).sin() - 0.02 * f64::from(k),
+        );
+        let (extent, layers) = (grid.extent(), (grid.log_odds.width, grid.log_odds.height));
+        grid.insert(&Pose2::new(x, y, 0.01 * f64::from(k)), &beams);
+        shape_growths += usize::from(grid.extent() != extent);
+        layer_growths += usize::from((grid.log_odds.width, grid.log_odds.height) != layers);
+    }
+    assert!(
+        shape_growths >= 8,
+        "the path should outgrow the 4 m margin often: {shape_growths}"
+    );
+    assert!(
+        layer_growths * 2 <= shape_growths,
+        "layers copied {layer_growths} times for {shape_growths} growths"
+    );
+    // Nothing is written outside the shape: the layers there hold the fill values.
+    let (w, h, _, _) = grid.extent();
+    let (ox, oy) = grid.offset;
+    for (i, (&l, &c)) in grid.log_odds.cells.iter().zip(&grid.cleared.cells).enumerate() {
+        let (cx, cy) = (
+            (i % grid.log_odds.width) as i64 - ox,
+            (i / grid.log_odds.width) as i64 - oy,
+        );
+        if !(0..w as i64).contains(&cx) || !(0..h as i64).contains(&cy) {
+            assert!(l == 0.0 && !c, "cell ({cx}, {cy}) outside the shape was written");
+        }
+    }
+    let copy = grid.clone();
+    assert_eq!(copy.extent(), grid.extent());
+    assert_eq!(
+        (copy.log_odds.width, copy.log_odds.height),
+        (w, h),
+        "the clone holds the shape only"
+    );
+    for cy in -3..h as i64 + 3 {
+        for cx in -3..w as i64 + 3 {
+            assert_eq!(copy.state(cx, cy), grid.state(cx, cy), "cell ({cx}, {cy})");
+        }
+    }
+    assert!(count(&grid, CellState::Occupied) > 100 && count(&grid, CellState::Cleared) > 100);
+    // The clone goes on growing like the original.
+    let mut copy = copy;
+    let far = Pose2::new(60.0, -20.0, 0.0);
+    grid.insert(&far, &beams);
+    copy.insert(&far, &beams);
+    assert_eq!(copy.extent(), grid.extent());
+    assert_eq!(copy.state_at(61.5, -20.0), grid.state_at(61.5, -20.0));
+    assert_eq!(count(&copy, CellState::Occupied), count(&grid, CellState::Occupied));
+    // A copy into an existing grid's layers (the map files' reused copy) equals the clone,
+    // whether that grid was larger or smaller.
+    let mut small = OccupancyGrid::new(GridConfig::default());
+    small.insert(&Pose2::new(1.0, 1.0, 0.0), &beams);
+    for mut target in [small, copy] {
+        target.clone_from(&grid);
+        let clone = grid.clone();
+        assert_eq!(target.extent(), clone.extent());
+        assert_eq!(target.offset, clone.offset);
+        assert!(target.log_odds == clone.log_odds && target.cleared == clone.cleared);
+    }
+}
