@@ -167,11 +167,6 @@ impl SelfSupervisedLearner {
         }
     }
 
-    /// Whether the guard is open (every footprint pixel learned).
-    pub fn guard_open(&self) -> bool {
-        self.guard_open
-    }
-
     /// Whether footprint pixels are learned (otherwise the footprint only checks the model).
     pub fn learns(&self) -> bool {
         self.settings.learn
