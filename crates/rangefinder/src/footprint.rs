@@ -173,6 +173,46 @@ pub struct FloorPixelTable {
     needed_bytes: usize,
 }
 
+/// A camera's scene pixels in polar form (every `step`-th one between the self mask and the
+/// rim): geometry only, so that a new calibration re-makes a [`FloorPixelTable`] without the
+/// trigonometry of every pixel (a trainer re-fits its calibration every few seconds).
+#[derive(Debug, Clone)]
+pub struct PolarPixels {
+    /// (byte offset, radius px, cos, sin of the azimuth) per pixel.
+    pixels: Vec<(u32, f32, f32, f32)>,
+    needed_bytes: usize,
+    rim_radius_px: f64,
+}
+
+impl PolarPixels {
+    /// The scene pixels of a geometry and row stride.
+    pub fn new(geometry: ImageGeometry, stride_bytes: usize, step: u32) -> Self {
+        let g = geometry;
+        let step = step.max(1) as usize;
+        let mut pixels = Vec::new();
+        for v in (0..g.height_px).step_by(step) {
+            for u in (0..g.width_px).step_by(step) {
+                let p = g.image_to_polar(f64::from(u) + 0.5, f64::from(v) + 0.5);
+                if p.radius_px <= g.self_mask_radius_px || p.radius_px > g.rim_radius_px {
+                    continue;
+                }
+                let (sin, cos) = p.azimuth_rad.sin_cos();
+                pixels.push((
+                    (v as usize * stride_bytes + u as usize * RGB_BYTES_PER_PIXEL) as u32,
+                    p.radius_px as f32,
+                    cos as f32,
+                    sin as f32,
+                ));
+            }
+        }
+        Self {
+            pixels,
+            needed_bytes: g.frame_bytes(stride_bytes),
+            rim_radius_px: g.rim_radius_px,
+        }
+    }
+}
+
 impl FloorPixelTable {
     /// The table for a geometry, row stride and range model.
     pub fn new(
@@ -182,46 +222,50 @@ impl FloorPixelTable {
         max_distance_m: f64,
         step: u32,
     ) -> Self {
-        let g = geometry;
-        let max_radius = model.radius_px(max_distance_m).min(g.rim_radius_px);
-        let mut pixels = Vec::new();
-        let step = step.max(1);
-        for v in (0..g.height_px).step_by(step as usize) {
-            for u in (0..g.width_px).step_by(step as usize) {
-                let p = g.image_to_polar(f64::from(u) + 0.5, f64::from(v) + 0.5);
-                if p.radius_px <= g.self_mask_radius_px || p.radius_px > max_radius {
-                    continue;
-                }
-                let d = model.distance_m(p.radius_px);
-                if !(d.is_finite() && d > 0.0 && d <= max_distance_m) {
-                    continue;
-                }
-                let (sin, cos) = p.azimuth_rad.sin_cos();
-                pixels.push((
-                    (v as usize * stride_bytes + u as usize * RGB_BYTES_PER_PIXEL) as u32,
-                    (d * cos) as f32,
-                    (d * sin) as f32,
-                ));
-            }
-        }
+        Self::of_polar(&PolarPixels::new(geometry, stride_bytes, step), model, max_distance_m)
+    }
+
+    /// The table of a camera's polar pixels under a range model (no trigonometry: a lookup
+    /// per pixel, then a counting sort by grid cell).
+    pub fn of_polar(polar: &PolarPixels, model: &RangeModel, max_distance_m: f64) -> Self {
+        let max_radius = model.radius_px(max_distance_m).min(polar.rim_radius_px);
         let side = grid_side(max_distance_m);
-        let cell_of = |&(_, x, y): &(u32, f32, f32)| {
-            grid_cell(f64::from(x), f64::from(y), max_distance_m, side).unwrap_or(side * side)
-        };
-        pixels.sort_by_key(cell_of);
+        let mut floor = Vec::with_capacity(polar.pixels.len());
+        let mut cells = Vec::with_capacity(polar.pixels.len());
         let mut starts = vec![0u32; side * side + 2];
-        for p in &pixels {
-            starts[cell_of(p) + 1] += 1;
+        for &(offset, radius_px, cos, sin) in &polar.pixels {
+            let radius_px = f64::from(radius_px);
+            if radius_px > max_radius {
+                continue;
+            }
+            let d = model.distance_m(radius_px);
+            if !(d.is_finite() && d > 0.0 && d <= max_distance_m) {
+                continue;
+            }
+            let (x, y) = ((d * f64::from(cos)) as f32, (d * f64::from(sin)) as f32);
+            let cell = grid_cell(f64::from(x), f64::from(y), max_distance_m, side).unwrap_or(side * side);
+            floor.push((offset, x, y));
+            cells.push(cell as u32);
+            starts[cell + 1] += 1;
         }
         for c in 1..starts.len() {
             starts[c] += starts[c - 1];
+        }
+        // Counting sort: each pixel to the next free place of its cell (the order within a
+        // cell is the scan order, as a stable sort left it).
+        let mut next: Vec<u32> = starts[..starts.len() - 1].to_vec();
+        let mut pixels = vec![(0u32, 0f32, 0f32); floor.len()];
+        for (p, &c) in floor.into_iter().zip(&cells) {
+            let at = &mut next[c as usize];
+            pixels[*at as usize] = p;
+            *at += 1;
         }
         Self {
             pixels,
             starts,
             half_extent_m: max_distance_m,
             side,
-            needed_bytes: g.frame_bytes(stride_bytes),
+            needed_bytes: polar.needed_bytes,
         }
     }
 

@@ -168,6 +168,8 @@ pub struct RangerCore {
     pub learn_failures: u64,
     /// A frame of another layout as packed RGB8, for self-supervision (reused).
     rgb_scratch: Vec<u8>,
+    /// The camera's scene pixels in polar form, made once (a new calibration reuses them).
+    polar_pixels: Option<rangefinder::footprint::PolarPixels>,
     /// Which histogram versions are taken.
     histogram_gate: VersionGate,
     /// Which calibration versions are taken.
@@ -224,6 +226,7 @@ impl RangerCore {
             scans_untrusted: 0,
             learn_failures: 0,
             rgb_scratch: Vec::new(),
+            polar_pixels: None,
             histogram_gate: VersionGate::default(),
             calibration_gate: VersionGate::default(),
             expected: ExpectedModels::default(),

@@ -27,6 +27,11 @@ pub fn drained(idle_after_shutdown: &mut u32, shutdown: &crate::Shutdown) -> boo
     *idle_after_shutdown > IDLE_POLLS_TO_STOP
 }
 
+/// The longest a consumer waits on the driver's frame notification before it polls anyway (the
+/// zenoh inputs, the status file and a repeated request are looked at then). With a driver that
+/// notifies, a consumer at 10 frames/s wakes ~3 times between two frames instead of ~28.
+pub const FRAME_EVENT_WAIT: Duration = Duration::from_millis(50);
+
 /// The sleep after the first empty poll since a frame.
 pub const IDLE_SLEEP_MIN: Duration = Duration::from_micros(500);
 
@@ -143,6 +148,36 @@ impl FrameFeed {
             "no frame for {} s",
             NO_FRAME_WARNING.as_secs()
         );
+    }
+
+    /// Waits for the driver's "a frame was sent" up to `timeout`; returns at once with
+    /// [`transport::Woken::NoNotifier`] when no driver notifies (then poll with
+    /// [`IdleBackoff`]). Blocking: call it through `tokio::task::block_in_place`.
+    pub fn wait(&self, timeout: Duration) -> Result<transport::Woken, TransportError> {
+        self.frames.wait(timeout)
+    }
+
+    /// Sleeps until the next frame is likely there: on the driver's notification (at most
+    /// [`FRAME_EVENT_WAIT`], or the back-off after a stop request so that draining is quick),
+    /// or, with no driver notifying (a foreign camera), the back-off's sleep.
+    /// A failed wait is logged (at most once a second) and replaced by the back-off's sleep:
+    /// the frames are polled as before the event existed.
+    pub async fn idle(&mut self, idle: &mut IdleBackoff, stopping: bool) {
+        let backoff = idle.sleep_for();
+        let timeout = if stopping { backoff } else { FRAME_EVENT_WAIT };
+        let woken = tokio::task::block_in_place(|| self.wait(timeout));
+        let poll_instead = match woken {
+            Ok(woken) => woken == transport::Woken::NoNotifier,
+            Err(e) => {
+                if let Some(held_back) = self.rejections_log.allow("frame event", Instant::now()) {
+                    tracing::warn!(error = %e, more_since_last_line = held_back, "waiting for a frame failed: polling");
+                }
+                true
+            }
+        };
+        if poll_instead {
+            tokio::time::sleep(backoff).await;
+        }
     }
 
     fn request(&self) -> Result<(), TransportError> {

@@ -464,9 +464,9 @@ impl Ranger {
                     }
                 }
                 self.report.outbox = io.scans.counts.clone();
-                // Right away, not at the next tick: a killed ranger's count is then exact for
-                // the summary (fault injection).
-                self.config.report.status(&self.report);
+                // The status file follows at the next tick (every `StatusTicker::PERIOD`;
+                // written after every scan it was ~8 % of a ranger's CPU): a killed ranger's
+                // exact count is its outbox's (`scans_published_total`).
                 self.report.pixels_self_learned = self.core.pixels_self_learned();
                 self.report.self_learn_failures = self.core.learn_failures;
                 self.report.colour_estimate = self.core.response_estimate();
@@ -553,7 +553,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
                 if crate::feed::drained(&mut idle_after_shutdown, shutdown) {
                     break;
                 }
-                tokio::time::sleep(idle.sleep_for()).await;
+                feed.idle(&mut idle, shutdown.is_set()).await;
             }
         }
     }

@@ -470,6 +470,8 @@ fn kill_and_restart(
     Ok(Restart {
         service: name,
         at_frame,
+        // From the killed service's last status (up to `StatusTicker::PERIOD` old); the
+        // summary's published count is the outbox's, which is exact.
         scans_published_before: before["scans_published"].as_u64().unwrap_or(0),
         frames_used_before: before["feed"]["frames_used"].as_u64().unwrap_or(0),
         merged_when_restarted: merged,

@@ -394,7 +394,7 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
                 if crate::feed::drained(&mut idle_after_shutdown, shutdown) {
                     break;
                 }
-                tokio::time::sleep(idle.sleep_for()).await;
+                feed.idle(&mut idle, shutdown.is_set()).await;
             }
         }
         status.tick(&config.report, &trainer.report);

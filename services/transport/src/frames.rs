@@ -1,5 +1,6 @@
 //! Camera frames over iceoryx2: `[u8]` payload (RGB8 pixels) with a `FrameHeader` user header.
 
+use crate::frame_ready::{FrameListener, FrameNotifier, Woken};
 use crate::{TransportError, iox};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -113,6 +114,13 @@ impl FrameBus {
     }
 }
 
+/// The frame event, or `None` with a warning: frames still flow without it (polled).
+fn optional_event<T>(frame_service: &str, opened: Result<T, TransportError>) -> Option<T> {
+    opened
+        .inspect_err(|e| tracing::warn!(service = frame_service, error = %e, "no frame event: frames are polled"))
+        .ok()
+}
+
 /// Whether an iceoryx2 file name belongs to `prefix`: the prefix, then iceoryx2's 40-hex-digit
 /// hash (so that prefix `omnirange_` does not match `omnirange_test_…`).
 fn of_prefix(name: &str, prefix: &str) -> bool {
@@ -127,6 +135,9 @@ pub struct FramePublisher {
     service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], FrameHeader>,
     publisher: Publisher<ipc::Service, [u8], FrameHeader>,
     frame_bytes: usize,
+    /// Says "a frame is in shared memory" after each one (`None`: the event could not be
+    /// opened; consumers then find the frames by polling).
+    ready: Option<FrameNotifier>,
 }
 
 /// Frames a subscriber may hold before the oldest is dropped.
@@ -144,10 +155,12 @@ impl FramePublisher {
             .allocation_strategy(AllocationStrategy::Static)
             .create()
             .map_err(|e| iox(format!("publisher '{name}'"), e))?;
+        let ready = optional_event(&name, FrameNotifier::open(bus, &name));
         Ok(Self {
             service,
             publisher,
             frame_bytes,
+            ready,
         })
     }
 
@@ -172,6 +185,7 @@ impl FramePublisher {
         *sample.user_header_mut() = header;
         let sample = crate::shm_bytes::write_in_place(sample, fill).map_err(|e| TransportError::Fill(e.to_string()))?;
         sample.send().map_err(|e| iox("send", e))?;
+        self.notify();
         Ok(())
     }
 
@@ -191,7 +205,19 @@ impl FramePublisher {
             .map_err(|e| iox("loan", e))?;
         *sample.user_header_mut() = header;
         sample.write_from_slice(pixels).send().map_err(|e| iox("send", e))?;
+        self.notify();
         Ok(())
+    }
+
+    fn notify(&self) {
+        if let Some(ready) = &self.ready {
+            ready.notify();
+        }
+    }
+
+    /// Frame notifications that failed so far (the frames went out; consumers polled).
+    pub fn notify_failures(&self) -> u64 {
+        self.ready.as_ref().map_or(0, FrameNotifier::failures)
     }
 
     /// Connects subscribers that appeared since the last call (call on long-lived publishers).
@@ -210,6 +236,8 @@ pub struct FrameSubscriber {
     name: String,
     width: u32,
     height: u32,
+    /// Woken by the driver's notification (`None`: the event could not be opened; polled).
+    ready: Option<FrameListener>,
     /// Frames rejected so far.
     pub rejected: u64,
 }
@@ -226,12 +254,14 @@ impl FrameSubscriber {
             .buffer_size(buffer)
             .create()
             .map_err(|e| iox(format!("subscriber '{name}'"), e))?;
+        let ready = optional_event(&name, FrameListener::open(bus, &name));
         Ok(Self {
             service,
             subscriber,
             name,
             width,
             height,
+            ready,
             rejected: 0,
         })
     }
@@ -244,6 +274,15 @@ impl FrameSubscriber {
     /// Publishers currently connected to the frame service (a camera driver, the simulator).
     pub fn publishers(&self) -> usize {
         self.service.dynamic_config().number_of_publishers()
+    }
+
+    /// Blocks until the driver says a frame was sent or `timeout` passes; returns at once
+    /// with [`Woken::NoNotifier`] when no driver notifies (a foreign camera: poll instead).
+    pub fn wait(&self, timeout: std::time::Duration) -> Result<Woken, TransportError> {
+        match &self.ready {
+            Some(ready) => ready.wait(timeout),
+            None => Ok(Woken::NoNotifier),
+        }
     }
 
     /// Takes the next frame, if any, and runs `use_frame` on the header and the pixels in shared

@@ -3,6 +3,7 @@
 //! zenoh with every decode failure logged (key + reason) and counted, never fatal.
 
 pub mod declare;
+pub mod frame_ready;
 pub mod frames;
 mod lenient;
 pub mod log_limit;
@@ -15,6 +16,7 @@ pub use declare::{
     AliveToken, Queryable, ZenohSetup, answer_waiting, close, declare_alive, declare_queryable, reply, subscribe,
     subscribe_liveliness, wait_connected,
 };
+pub use frame_ready::Woken;
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
 pub use sensors::{AckPublisher, AckSubscriber, LaserPublisher, LaserSubscriber};
 pub use zenoh_bus::{

@@ -62,6 +62,63 @@ fn frames_travel_zero_copy_and_a_lying_header_is_rejected() {
 }
 
 #[test]
+fn a_waiting_consumer_is_woken_by_the_frame_and_polls_when_no_driver_notifies() {
+    let (w, h) = (8, 6);
+    let prefix = unique("ready");
+    let bus = FrameBus::new(&prefix).expect("bus");
+    let mut subscriber = FrameSubscriber::open(&bus, "fleet1", "r1", w, h).expect("subscriber");
+    // No driver yet: nothing to wait for, the consumer polls.
+    assert_eq!(
+        subscriber.wait(Duration::from_secs(5)).expect("wait"),
+        Woken::NoNotifier
+    );
+    let publisher = FramePublisher::open(&bus, "fleet1", "r1", w, h).expect("publisher");
+    // A driver, no frame: the wait times out.
+    assert_eq!(
+        subscriber.wait(Duration::from_millis(20)).expect("wait"),
+        Woken::TimedOut
+    );
+    drop(publisher);
+    assert_eq!(
+        subscriber.wait(Duration::from_secs(5)).expect("wait"),
+        Woken::NoNotifier
+    );
+    // A driver in another thread (its own node: iceoryx2 ports stay in their thread) sends a
+    // frame 30 ms after it connected.
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+    let driver = std::thread::spawn(move || {
+        let bus = FrameBus::new(&prefix).expect("driver bus");
+        let publisher = FramePublisher::open(&bus, "fleet1", "r1", w, h).expect("publisher");
+        ready_tx.send(()).expect("ready");
+        std::thread::sleep(Duration::from_millis(30));
+        let pixels = vec![7u8; (w * h * 3) as usize];
+        let sent = publisher.publish_copy(FrameHeader::rgb8("r1", 0, 1, w, h), &pixels);
+        let failures = publisher.notify_failures();
+        let _ = done_rx.recv_timeout(Duration::from_secs(30));
+        (sent, failures)
+    });
+    ready_rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("driver connected");
+    // Woken by the frame long before the 30 s timeout.
+    assert_eq!(subscriber.wait(Duration::from_secs(30)).expect("wait"), Woken::Notified);
+    assert_eq!(
+        subscriber.try_receive(|header, _| header.seq).expect("receive"),
+        Some(0)
+    );
+    // The notification was taken by the wait: the next one times out again.
+    assert_eq!(
+        subscriber.wait(Duration::from_millis(20)).expect("wait"),
+        Woken::TimedOut
+    );
+    done_tx.send(()).expect("done");
+    let (sent, failures) = driver.join().expect("driver");
+    sent.expect("publish");
+    assert_eq!(failures, 0);
+}
+
+#[test]
 fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
     let runtime = runtime();
     runtime.block_on(async {

@@ -6,7 +6,7 @@ use super::{RangerCore, RangerError, SELF_SUPERVISION_PIXEL_STEP};
 use crate::convert;
 use proto::FrameHeader;
 use rangefinder::FreeSpaceClassifier;
-use rangefinder::footprint::FloorPixelTable;
+use rangefinder::footprint::{FloorPixelTable, PolarPixels};
 use rangefinder::response_estimate::{ResponseEstimate, ResponseEstimateSettings, ResponseEstimator, gain_transfer};
 use rangefinder::self_supervision::{SelfSupervisedLearner, SelfSupervisionSettings};
 
@@ -79,21 +79,24 @@ impl RangerCore {
         let Some(model) = &self.model_range else {
             return;
         };
-        // Both read packed RGB8 (any other layout is converted first).
-        let table = || {
-            FloorPixelTable::new(
+        if self.learner.is_none() && self.estimator.is_none() {
+            return;
+        }
+        // Both read packed RGB8 (any other layout is converted first); the pixels' polar
+        // form is made once, a calibration only maps it to the floor again.
+        let polar = self.polar_pixels.get_or_insert_with(|| {
+            PolarPixels::new(
                 self.geometry,
                 self.geometry.packed_stride_bytes(),
-                model,
-                self.params.max_range_m,
                 SELF_SUPERVISION_PIXEL_STEP,
             )
-        };
+        });
+        let table = FloorPixelTable::of_polar(polar, model, self.params.max_range_m);
         if let Some(estimator) = &mut self.estimator {
-            estimator.set_floor_pixels(table(), self.params.max_range_m);
+            estimator.set_floor_pixels(table.clone(), self.params.max_range_m);
         }
         if let Some(learner) = &mut self.learner {
-            learner.set_floor_pixels(table(), self.params.max_range_m);
+            learner.set_floor_pixels(table, self.params.max_range_m);
         }
     }
 
