@@ -5,7 +5,8 @@
 //! in a value or a typed error.
 
 use crate::{
-    CameraCalibration, FrameHeader, HistogramUpdate, LaserHeader, MapSnapshot, MapUpdate, Message, RangeScan, decode,
+    CameraCalibration, FrameHeader, HistogramUpdate, LaserHeader, MapSnapshot, MapUpdate, Message, PoseCorrection,
+    RangeScan, decode,
 };
 
 /// A small, fast, seeded generator (SplitMix64).
@@ -116,7 +117,8 @@ fn decode_as_every_kind(bytes: &[u8], counts: &mut FuzzCounts) {
         | one::<CameraCalibration>(bytes)
         | one::<RangeScan>(bytes)
         | one::<MapUpdate>(bytes)
-        | one::<MapSnapshot>(bytes);
+        | one::<MapSnapshot>(bytes)
+        | one::<PoseCorrection>(bytes);
     counts.add(ok);
 }
 

@@ -5,7 +5,8 @@
 
 use crate::codec::{DecodeError, ENVELOPE_BYTES, EncodeError, MAGIC, SCHEMA_VERSION};
 use crate::messages::{
-    CameraCalibration, FreeSpaceRuleWire, HistogramUpdate, MapSnapshot, MapUpdate, RangeModelWire, RangeScan,
+    CameraCalibration, FreeSpaceRuleWire, HistogramUpdate, MapSnapshot, MapUpdate, PoseCorrection, RangeModelWire,
+    RangeScan,
 };
 use crate::{Message, decode, encode};
 use serde::de::DeserializeOwned;
@@ -189,4 +190,16 @@ fn every_invalid_field_case_of_the_readme_decodes_as_that_error() {
     let mut m = snapshot.clone();
     m.fleet = "plant floor".into();
     refused("bad fleet", &m, "fleet");
+
+    let correction: PoseCorrection = vector("pose_correction");
+    decode::<PoseCorrection>(&unchecked(&correction)).expect("valid");
+    let mut m = correction.clone();
+    m.map_pose[0] = f64::NAN;
+    refused("map pose NaN", &m, "map_pose");
+    let mut m = correction.clone();
+    m.odometry_pose[1] = 1.0e5 * 100.0;
+    refused("odometry pose 10 000 km away", &m, "odometry_pose");
+    let mut m = correction;
+    m.robot_id = String::new();
+    refused("no robot id", &m, "robot_id");
 }

@@ -47,6 +47,11 @@ pub fn all_scans(fleet: &str) -> String {
     format!("omnirange/{fleet}/robot/*/scan")
 }
 
+/// The aggregator's pose corrections for one robot ([`crate::PoseCorrection`]).
+pub fn pose_correction(fleet: &str, robot_id: &str) -> String {
+    format!("omnirange/{fleet}/robot/{robot_id}/pose")
+}
+
 /// Map updates.
 pub fn map_update(fleet: &str) -> String {
     format!("omnirange/{fleet}/map/update")

@@ -22,6 +22,6 @@ pub use frame::{
 };
 pub use messages::{
     CameraCalibration, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MAX_TILES_PER_MESSAGE, MapSnapshot, MapTile,
-    MapUpdate, Pose2D, RangeModelWire, RangeScan, SensorKind,
+    MapUpdate, Pose2D, PoseCorrection, RangeModelWire, RangeScan, SensorKind,
 };
 pub use sensor::{FrameAck, LaserError, LaserHeader, id_bytes, id_of};

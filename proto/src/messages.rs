@@ -472,3 +472,42 @@ impl Message for MapSnapshot {
         check_tiles(self.resolution_m, &self.tiles)
     }
 }
+
+/// The aggregator's estimate of where a robot was in the fleet's map frame at one of its merged
+/// scans (issue 30: a ranger that knows its map pose can learn from the fleet's map). The
+/// correction maps the robot's odometry frame to the map frame: `map_pose ⊕ odometry_pose⁻¹`;
+/// applied to the robot's odometry since, it gives its map pose now.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseCorrection {
+    /// Fleet name.
+    pub fleet: String,
+    /// The robot.
+    pub robot_id: String,
+    /// Counts this aggregator's corrections for the robot from 1 (a restarted aggregator starts
+    /// again; receivers order corrections by `stamp_ns`).
+    pub seq: u64,
+    /// The scan's frame number.
+    pub frame_seq: u64,
+    /// The scan's capture stamp, ns since the UNIX epoch (a receiver takes a correction only for
+    /// a stamp it has itself sent, newer than the last it took).
+    pub stamp_ns: u64,
+    /// The scan's odometry pose (x m, y m, yaw rad), as the robot sent it.
+    pub odometry_pose: [f64; 3],
+    /// Where the aggregator has the robot at that scan now (x m, y m, yaw rad, map frame).
+    pub map_pose: [f64; 3],
+}
+
+impl Message for PoseCorrection {
+    const KIND: u8 = 6;
+    const NAME: &'static str = "PoseCorrection";
+    fn validate(&self) -> Result<(), (String, String)> {
+        ids_ok("fleet", &self.fleet)?;
+        ids_ok("robot_id", &self.robot_id)?;
+        for (field, p) in [("odometry_pose", self.odometry_pose), ("map_pose", self.map_pose)] {
+            if let Some(problem) = crate::plausible::pose_problem(p[0], p[1], p[2]) {
+                return Err((field.into(), problem));
+            }
+        }
+        Ok(())
+    }
+}

@@ -5,7 +5,7 @@
 
 use crate::messages::{
     CameraCalibration, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MapSnapshot, MapTile, MapUpdate, Pose2D,
-    RangeModelWire, RangeScan, SensorKind,
+    PoseCorrection, RangeModelWire, RangeScan, SensorKind,
 };
 use crate::{Message, decode, encode};
 use serde::Serialize;
@@ -179,6 +179,18 @@ fn the_test_vectors_decode_and_re_encode_byte_for_byte() {
             scans_merged: 756,
             resolution_m: 0.05,
             tiles: vec![tile(), MapTile { x0_cell: 0, ..tile() }],
+        },
+    );
+    check_vector(
+        "pose_correction",
+        &PoseCorrection {
+            fleet: "plant".into(),
+            robot_id: "r2".into(),
+            seq: 12,
+            frame_seq: 240,
+            stamp_ns: 1_766_000_120_000_000_000,
+            odometry_pose: [10.5, 6.25, 1.5],
+            map_pose: [10.25, 6.5, 1.5625],
         },
     );
 }

@@ -99,6 +99,19 @@ fn two_runs_at_once_each_merge_every_scan_and_match_the_offline_maps() {
             assert!(image.width() > 400 && image.height() > 300, "{plot}");
             assert!(md.contains(&format!("]({plot})")), "{plot} not linked from summary.md");
         }
+        // Every ranger learns where the map has it (issue 30): the aggregator's pose corrections
+        // reach it, each for a scan it sent.
+        let report = |name: &str| -> Value {
+            serde_json::from_str(&std::fs::read_to_string(out.join(format!("run/{name}.report.json"))).expect(name))
+                .expect(name)
+        };
+        assert!(u(&report("aggregator")["pose_corrections_published"]) > 0);
+        for ranger in ["ranger-r1", "ranger-r2"] {
+            let r = report(ranger);
+            assert!(u(&r["pose_corrections_taken"]) > 0, "{ranger}: {r}");
+            assert_eq!(u(&r["pose_corrections_refused"]), 0, "{ranger}: {r}");
+            assert!(r["map_correction_offset_m"].as_f64().is_some(), "{ranger}: {r}");
+        }
         let (rows, torn) = fleet::merge_log::read_merges(&out.join("run").join("merges.csv")).expect("merges.csv");
         assert_eq!(torn, 0);
         assert_eq!(

@@ -404,3 +404,45 @@ fn implausible_scans_are_refused_by_reason_before_any_map_grows_and_good_ones_go
     assert_eq!(reason(state.merge("r1", &later, later.stamp_ns)), Ok(()));
     assert_eq!(state.tracks["r1"].merged, 3);
 }
+
+#[test]
+fn each_robot_gets_one_pose_correction_per_period_it_had_scans_merged_in_naming_its_latest() {
+    use crate::pose_correction::{MapPose, corrections_due};
+    let mut state = AggregatorState::new(Localisation::GroundTruth, 3.8);
+    let mut published = std::collections::BTreeMap::new();
+    assert!(corrections_due(&state, "plant", &mut published).is_empty());
+    // r1's odometry is 0.2 m and 0.05 rad off its truth.
+    let truth = |k: u64| Pose2::new(2.0 + 0.1 * k as f64, 2.0, 0.0);
+    let odometry = |k: u64| Pose2::new(1.8 + 0.1 * k as f64, 2.0, 0.05);
+    let with_truth = |k: u64| RangeScan {
+        ground_truth_pose: Some(truth(k).into()),
+        ..scan("r1", SensorKind::Omnicam, k, truth(k), odometry(k), 3.8)
+    };
+    for k in 0..3 {
+        let s = with_truth(k);
+        state.merge("r1", &s, s.stamp_ns).expect("merged");
+    }
+    let due = corrections_due(&state, "plant", &mut published);
+    assert_eq!(due.len(), 1);
+    let c = &due[0];
+    let last = with_truth(2);
+    assert_eq!(
+        (c.robot_id.as_str(), c.seq, c.frame_seq, c.stamp_ns),
+        ("r1", 1, 2, last.stamp_ns)
+    );
+    assert_eq!(c.map_pose, [truth(2).x_m, truth(2).y_m, truth(2).yaw_rad]);
+    // Nothing merged since: nothing due.
+    assert!(corrections_due(&state, "plant", &mut published).is_empty());
+    // The robot's map pose from its odometry: the truth, at that scan and one more step on.
+    let mut map_pose = MapPose::default();
+    assert_eq!(map_pose.offer(c, "r1", last.stamp_ns), Ok(true));
+    let at = map_pose.of(odometry(2)).expect("corrected");
+    assert!(
+        (at.x_m - truth(2).x_m).abs() < 1e-9 && (at.yaw_rad - 0.0).abs() < 1e-9,
+        "{at:?}"
+    );
+    let s = with_truth(3);
+    state.merge("r1", &s, s.stamp_ns).expect("merged");
+    let due = corrections_due(&state, "plant", &mut published);
+    assert_eq!((due.len(), due[0].seq, due[0].frame_seq), (1, 2, 3));
+}

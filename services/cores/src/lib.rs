@@ -19,6 +19,7 @@ pub mod fuzz;
 pub mod localise_step;
 pub mod merge_pipeline;
 pub mod plausibility;
+pub mod pose_correction;
 pub mod process_stats;
 pub mod ranger;
 pub mod redraw;

@@ -5,6 +5,7 @@
 use crate::convert;
 
 mod learning;
+mod map_pose;
 use crate::version_gate::{VersionError, VersionGate, VersionVerdict};
 use omnicam::{ImageGeometry, PixelFormat};
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
@@ -170,6 +171,10 @@ pub struct RangerCore {
     rgb_scratch: Vec<u8>,
     /// The camera's scene pixels in polar form, made once (a new calibration reuses them).
     polar_pixels: Option<rangefinder::footprint::PolarPixels>,
+    /// The aggregator's correction of this robot's odometry into the map frame.
+    map_pose: crate::pose_correction::MapPose,
+    /// The stamp and odometry pose of the newest frame scanned.
+    newest_scan: Option<(u64, pose::Pose2)>,
     /// Which histogram versions are taken.
     histogram_gate: VersionGate,
     /// Which calibration versions are taken.
@@ -227,6 +232,8 @@ impl RangerCore {
             learn_failures: 0,
             rgb_scratch: Vec::new(),
             polar_pixels: None,
+            map_pose: crate::pose_correction::MapPose::default(),
+            newest_scan: None,
             histogram_gate: VersionGate::default(),
             calibration_gate: VersionGate::default(),
             expected: ExpectedModels::default(),
@@ -477,6 +484,10 @@ impl RangerCore {
             self.calibration_version,
         );
         self.seq += 1;
+        if self.newest_scan.is_none_or(|(at, _)| header.stamp_ns >= at) {
+            let [x, y, yaw] = header.odometry_pose;
+            self.newest_scan = Some((header.stamp_ns, pose::Pose2::new(x, y, yaw)));
+        }
         // The footprint checks the classifier this frame was scanned with, then learns.
         self.learn_from(header, pixels);
         if self.untrusted() {

@@ -75,6 +75,8 @@ struct Aggregator {
     started: Instant,
     stats: DecodeStats,
     update_seq: u64,
+    /// Per robot: the merged count at its last pose correction, and that correction's number.
+    corrections_published: BTreeMap<String, (u64, u64)>,
     refusal_log: transport::log_limit::LogLimiter,
     /// Every merged scan and the snapshots, for a restart (`state_store`).
     store: Option<StateStore>,
@@ -351,6 +353,28 @@ impl Aggregator {
             self.update_seq += 1;
             self.report.map_updates_published += 1;
         }
+        self.publish_pose_corrections(session).await;
+    }
+
+    /// Tells each robot merged since the last period where the map has it (its latest merged
+    /// scan; `service_cores::pose_correction`); a put that fails is logged and counted (the
+    /// next period sends a newer one).
+    async fn publish_pose_corrections(&mut self, session: &Session) {
+        let fleet = self.fleet().to_owned();
+        let due = service_cores::pose_correction::corrections_due(
+            self.merging.state(),
+            &fleet,
+            &mut self.corrections_published,
+        );
+        for correction in due {
+            let key = keys::pose_correction(&fleet, &correction.robot_id);
+            if let Err(e) = publish(session, &key, &correction).await {
+                self.report.publish_errors += 1;
+                tracing::error!(key, error = %e, "pose correction: the put failed");
+                continue;
+            }
+            self.report.pose_corrections_published += 1;
+        }
     }
 
     fn refresh_counts(&mut self) {
@@ -474,6 +498,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         started: Instant::now(),
         stats: DecodeStats::default(),
         update_seq: 0,
+        corrections_published: BTreeMap::new(),
         refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
         store: None,
         stages_ns: BTreeMap::new(),

@@ -159,6 +159,9 @@ pub struct AggregatorReport {
     pub peak_rss_bytes: u64,
     /// `MapUpdate`s published.
     pub map_updates_published: u64,
+    /// `PoseCorrection`s published (one per robot per update period it had scans merged in).
+    #[serde(default)]
+    pub pose_corrections_published: u64,
     /// `MapSnapshot` queries answered.
     pub snapshots_served: u64,
     /// Map file sets written.

@@ -8,7 +8,7 @@ use crate::feed::{FeedCounts, FrameFeed};
 use crate::report_dir::{ReportDir, StatusTicker};
 use anyhow::Result;
 use config::Pacing;
-use proto::{CameraCalibration, FrameHeader, HistogramUpdate, RangeScan, keys};
+use proto::{CameraCalibration, FrameHeader, HistogramUpdate, PoseCorrection, RangeScan, keys};
 use service_cores::{RangerCore, RangerError, Waiting};
 use std::time::{Duration, Instant};
 use transport::{DecodeStats, SampleSubscriber, ZenohSetup, query, try_receive};
@@ -121,6 +121,19 @@ pub struct RangerReport {
     /// The competence of its scans over time and the scans whose hits went out untrusted.
     #[serde(default)]
     pub competence: crate::competence::CompetenceTrace,
+    /// The aggregator's pose corrections taken (this robot's map pose), refused (another
+    /// robot's, a stamp this robot never sent) and stale (older than the one in use).
+    #[serde(default)]
+    pub pose_corrections_taken: u64,
+    /// See [`Self::pose_corrections_taken`].
+    #[serde(default)]
+    pub pose_corrections_refused: u64,
+    /// See [`Self::pose_corrections_taken`].
+    #[serde(default)]
+    pub pose_corrections_stale: u64,
+    /// How far the correction in use at the end moves the odometry's origin, metres.
+    #[serde(default)]
+    pub map_correction_offset_m: Option<f64>,
 }
 
 /// Stage latencies kept per service (the first ones of a run longer than a day at 10 Hz).
@@ -136,6 +149,8 @@ struct Endpoints {
     session: Session,
     histograms: SampleSubscriber,
     calibrations: SampleSubscriber,
+    /// The aggregator's corrections of this robot's odometry into the map frame.
+    poses: SampleSubscriber,
     /// Scans out: the outbox, then cached for a restarted aggregator (`transport::reliable`).
     scans: crate::outbox::ScanOut,
     /// Liveliness of the fleet: a trainer that (re)appears is asked for its latest model.
@@ -251,6 +266,7 @@ impl Ranger {
         let cal_key = keys::calibration(&fleet, &camera_model_id);
         let histograms = transport::subscribe(&session, &hist_key).await?;
         let calibrations = transport::subscribe(&session, &cal_key).await?;
+        let poses = transport::subscribe(&session, &keys::pose_correction(&fleet, &ranger.config.robot_id)).await?;
         let alive = transport::subscribe_liveliness(&session, &keys::all_alive(&fleet)).await?;
         // Late joiner: ask the trainer's queryables for what it has published so far.
         if let Some(update) =
@@ -284,6 +300,7 @@ impl Ranger {
             histograms,
             alive,
             calibrations,
+            poses,
             _token,
         };
         Ok((ranger, endpoints, feed))
@@ -409,6 +426,19 @@ impl Ranger {
                 self.calibrate(&c);
             }
         }
+        while let Some((key, c)) = try_receive::<PoseCorrection>(&io.poses, &self.stats)? {
+            if let Err(e) = self.core.offer_pose_correction(&c)
+                && let Some(held_back) = self.refusal_log.allow("pose correction", Instant::now())
+            {
+                tracing::warn!(key, error = %e, more_refused_since_last_line = held_back, "pose correction refused");
+            }
+        }
+        (
+            self.report.pose_corrections_taken,
+            self.report.pose_corrections_refused,
+            self.report.pose_corrections_stale,
+        ) = self.core.pose_correction_counts();
+        self.report.map_correction_offset_m = self.core.map_correction_offset_m();
         self.report.decode_rejected = self.stats.rejected();
         self.report.max_range_radius_px = self.core.max_range_radius_px();
         self.report.calibration_version = self.core.calibration_version();

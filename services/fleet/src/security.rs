@@ -11,9 +11,9 @@
 //! | service | writes | serves | reads / queries |
 //! |---|---|---|---|
 //! | `trainer-<id>` | `histogram`, `calibration/**`, `robot/<id>/scan` | `histogram`, `calibration/**` | — |
-//! | `ranger-<id>` | `robot/<id>/scan` | — | `histogram`, `calibration/**` |
-//! | `aggregator` | `map/update` | `map` | `robot/*/scan` |
-//! | `client`, `observer` (outside clients; `omnirange record`) | — | — | `robot/*/scan`, `map/update`, `histogram`, `calibration/**`, queries `map` |
+//! | `ranger-<id>` | `robot/<id>/scan` | — | `histogram`, `calibration/**`, `robot/<id>/pose` |
+//! | `aggregator` | `map/update`, `robot/*/pose` | `map` | `robot/*/scan` |
+//! | `client`, `observer` (outside clients; `omnirange record`) | — | — | `robot/*/scan`, `robot/*/pose`, `map/update`, `histogram`, `calibration/**`, queries `map` |
 //!
 //! (keys under `omnirange/<fleet>/`). A node tells a writer about all its subscriptions (they
 //! are often wildcards, and reveal no data). Every fleet service also holds its liveliness token
@@ -82,7 +82,7 @@ fn grants_of(name: &str, fleet: &str) -> Grants {
     } else if let Some(id) = robot("ranger-") {
         Grants {
             writes: vec![k(&format!("robot/{id}/scan"))],
-            reads: vec![k("histogram"), k("calibration/**")],
+            reads: vec![k("histogram"), k("calibration/**"), k(&format!("robot/{id}/pose"))],
             queries: vec![k("histogram"), k("calibration/**")],
             fleet_member: true,
             token: Some(k(&format!("alive/{id}"))),
@@ -90,7 +90,7 @@ fn grants_of(name: &str, fleet: &str) -> Grants {
         }
     } else if name == "aggregator" {
         Grants {
-            writes: vec![k("map/update")],
+            writes: vec![k("map/update"), k("robot/*/pose")],
             serves: vec![k("map")],
             reads: vec![k("robot/*/scan")],
             fleet_member: true,
@@ -99,7 +99,13 @@ fn grants_of(name: &str, fleet: &str) -> Grants {
         }
     } else {
         Grants {
-            reads: vec![k("robot/*/scan"), k("map/update"), k("histogram"), k("calibration/**")],
+            reads: vec![
+                k("robot/*/scan"),
+                k("robot/*/pose"),
+                k("map/update"),
+                k("histogram"),
+                k("calibration/**"),
+            ],
             queries: vec![k("map")],
             ..Grants::default()
         }

@@ -63,7 +63,7 @@ const ADV_SUB: &str = "@adv/sub/0123abcd/9/_";
 #[test]
 fn each_service_writes_its_own_keys_only_and_its_advanced_keys_under_them() {
     let t = Table::of();
-    let rows: [(&str, &str, &str, String, bool); 34] = [
+    let rows: [(&str, &str, &str, String, bool); 38] = [
         // A ranger: its own scans, their cache and heartbeats; nobody else's; no histogram.
         ("ranger-r1", "ingress", "put", "robot/r1/scan".into(), true),
         ("ranger-r1", "ingress", "put", format!("robot/r1/scan/{ADV_PUB}"), true),
@@ -167,6 +167,11 @@ fn each_service_writes_its_own_keys_only_and_its_advanced_keys_under_them() {
         ("ranger-r1", "ingress", "reply", "robot/r1/scan".into(), true),
         ("ranger-r1", "ingress", "reply", "robot/r2/scan".into(), false),
         ("aggregator", "ingress", "put", "map/update".into(), true),
+        // Pose corrections: the aggregator writes every robot's, a ranger takes only its own.
+        ("aggregator", "ingress", "put", "robot/r2/pose".into(), true),
+        ("ranger-r1", "ingress", "put", "robot/r1/pose".into(), false),
+        ("ranger-r1", "egress", "put", "robot/r1/pose".into(), true),
+        ("ranger-r1", "egress", "put", "robot/r2/pose".into(), false),
         // An outside client reads and queries the map, writes nothing.
         ("client", "ingress", "put", "robot/r1/scan".into(), false),
         ("client", "ingress", "query", "map".into(), true),
