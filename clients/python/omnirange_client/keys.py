@@ -17,6 +17,10 @@ def all_scans(fleet: str) -> str:
     return f"omnirange/{fleet}/robot/*/scan"
 
 
+def pose_correction(fleet: str, robot_id: str) -> str:
+    return f"omnirange/{fleet}/robot/{robot_id}/pose"
+
+
 def map_update(fleet: str) -> str:
     return f"omnirange/{fleet}/map/update"
 

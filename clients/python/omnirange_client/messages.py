@@ -1,4 +1,4 @@
-"""omnirange's five zenoh messages: the envelope, a schema per message, decode and encode.
+"""omnirange's six zenoh messages: the envelope, a schema per message, decode and encode.
 
 Field order and types follow `proto/WIRE.md` (the Rust definitions are in
 `proto/src/messages.rs`). A decoded message is a dict shaped like serde's JSON of the Rust
@@ -19,6 +19,8 @@ MAX_MESSAGE_BYTES = 32 * 1024 * 1024
 POSE = ("struct", [("x_m", "f64"), ("y_m", "f64"), ("yaw_rad", "f64")])
 TILE = ("struct", [("x0_cell", "i64"), ("y0_cell", "i64"), ("width", "u32"), ("height", "u32"), ("log_odds_q4", "i8vec")])
 ENTRIES = ("vec", ("tuple", ["u32", "u64"]))
+# x m, y m, yaw rad as a fixed array (`[f64; 3]`: no length on the wire).
+POSE3 = ("tuple", ["f64", "f64", "f64"])
 
 SCHEMAS = {
     "HistogramUpdate": (1, [
@@ -47,6 +49,10 @@ SCHEMAS = {
     ]),
     "MapUpdate": (4, [("fleet", "str"), ("seq", "u64"), ("resolution_m", "f64"), ("tiles", ("vec", TILE))]),
     "MapSnapshot": (5, [("fleet", "str"), ("scans_merged", "u64"), ("resolution_m", "f64"), ("tiles", ("vec", TILE))]),
+    "PoseCorrection": (6, [
+        ("fleet", "str"), ("robot_id", "str"), ("seq", "u64"), ("frame_seq", "u64"), ("stamp_ns", "u64"),
+        ("odometry_pose", POSE3), ("map_pose", POSE3),
+    ]),
 }
 KIND_NAMES = {kind: name for name, (kind, _) in SCHEMAS.items()}
 
@@ -164,6 +170,11 @@ def check(name: str, m: dict) -> None:
         _check_pose(m["odometry_pose"], "odometry_pose")
         if m["ground_truth_pose"] is not None:
             _check_pose(m["ground_truth_pose"], "ground_truth_pose")
+    if name == "PoseCorrection":
+        for field in ("odometry_pose", "map_pose"):
+            for i, v in enumerate(m[field]):
+                if not (math.isfinite(v) and (i == 2 or abs(v) <= 1.0e6)):
+                    raise _invalid(field, f"{m[field]} is not a finite pose within 1e6 m")
     if name in ("MapUpdate", "MapSnapshot"):
         if not (math.isfinite(m["resolution_m"]) and m["resolution_m"] > 0):
             raise _invalid("resolution_m", f"{m['resolution_m']} must be > 0")
