@@ -87,6 +87,13 @@ fn a_recorded_run_holds_every_scan_the_live_view_serves_every_channel_and_a_repl
             "every scan {id} published is in the recording: {recording}"
         );
     }
+    // The aggregator's pose corrections are recorded too, and decode in the Python client.
+    for id in ["r1", "r2"] {
+        assert!(
+            u(&recording["pose_corrections_by_robot"][id]) > 0,
+            "no pose correction for {id} in the recording: {recording}"
+        );
+    }
     let schemas = recording["schemas"].to_string();
     for schema in ["foxglove.LaserScan", "foxglove.FrameTransform", "foxglove.Grid"] {
         assert!(schemas.contains(schema), "{schema} missing: {schemas}");

@@ -4,8 +4,8 @@
 //! same channels).
 //!
 //! Channels:
-//! - raw, one per zenoh key (`omnirange/<fleet>/robot/r1/scan`, `…/histogram`,
-//!   `…/calibration/<model>`, `…/map/update`): the message bytes exactly as they crossed the
+//! - raw, one per zenoh key (`omnirange/<fleet>/robot/r1/scan`, `…/robot/r1/pose`,
+//!   `…/histogram`, `…/calibration/<model>`, `…/map/update`): the message bytes exactly as they crossed the
 //!   wire (`proto/WIRE.md`), message encoding `omnirange-bincode`, schema named
 //!   `omnirange.<Message>` (encoding `omnirange-wire`; its data names the schema version and
 //!   the spec). `omnirange replay` reads these.
@@ -121,6 +121,7 @@ fn kind_of_key(key: &str) -> Option<&'static str> {
     let rest = key.split('/').skip(2).collect::<Vec<_>>();
     match rest.as_slice() {
         ["robot", _, "scan"] => Some("RangeScan"),
+        ["robot", _, "pose"] => Some("PoseCorrection"),
         ["histogram"] => Some("HistogramUpdate"),
         ["calibration", _] => Some("CameraCalibration"),
         ["map", "update"] => Some("MapUpdate"),
@@ -205,6 +206,11 @@ impl Observer {
                 Ok(update) => self.on_map_update(update, now),
                 Err(e) => self.rejected(key, &e.to_string()),
             },
+            "PoseCorrection" => {
+                if let Err(e) = proto::decode::<proto::PoseCorrection>(payload) {
+                    self.rejected(key, &e.to_string());
+                }
+            }
             _ => {}
         }
         Ok(())
@@ -363,8 +369,9 @@ async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<Observe
     // One subscriber per message key, not `omnirange/<fleet>/**`: in a secure fleet the
     // observer's certificate may read exactly these (`security`, the `client` row).
     let f = &config.fleet;
-    let (scans, updates, histograms, calibrations) = (
+    let (scans, poses, updates, histograms, calibrations) = (
         transport::subscribe(&session, &keys::all_scans(f)).await?,
+        transport::subscribe(&session, &keys::pose_correction(f, "*")).await?,
         transport::subscribe(&session, &keys::map_update(f)).await?,
         transport::subscribe(&session, &keys::histogram(f)).await?,
         transport::subscribe(&session, &keys::all_calibrations(f)).await?,
@@ -378,6 +385,7 @@ async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<Observe
     loop {
         let sample = tokio::select! {
             s = scans.recv_async() => Some(s),
+            s = poses.recv_async() => Some(s),
             s = updates.recv_async() => Some(s),
             s = histograms.recv_async() => Some(s),
             s = calibrations.recv_async() => Some(s),
@@ -414,6 +422,7 @@ mod tests {
     #[test]
     fn keys_name_their_message_kind() {
         assert_eq!(kind_of_key("omnirange/plant/robot/r1/scan"), Some("RangeScan"));
+        assert_eq!(kind_of_key("omnirange/plant/robot/r1/pose"), Some("PoseCorrection"));
         assert_eq!(kind_of_key("omnirange/plant/histogram"), Some("HistogramUpdate"));
         assert_eq!(
             kind_of_key("omnirange/plant/calibration/omni1024"),
