@@ -11,8 +11,10 @@
 //!   the spec). `omnirange replay` reads these.
 //! - `/robots/<id>/scan`: each scan as `foxglove.LaserScan` in the frame `<id>` (beams evenly
 //!   spaced from the first bearing to the last, as our scanners make them).
-//! - `/tf`: `foxglove.FrameTransform` `map` → `<id>` from each scan's odometry pose (the robot's
-//!   own dead reckoning: the aggregator's estimates are not on the wire).
+//! - `/tf`: `foxglove.FrameTransform`s in REP 105's chain: `<id>/odom` → `<id>` from each scan's
+//!   odometry pose (the robot's own dead reckoning), and `map` → `<id>/odom` from the
+//!   aggregator's pose corrections (the identity until the first one), so a robot is drawn
+//!   where the fleet's map has it.
 //! - `/map`: the merged map as `foxglove.Grid` (field `occupancy`, uint8: 0 free … 100
 //!   occupied, 255 unknown), rebuilt from the aggregator's `MapUpdate` tiles at each update.
 
@@ -136,6 +138,9 @@ struct Observer {
     tf: Channel<FrameTransform>,
     map: Channel<Grid>,
     tiles: BTreeMap<(i64, i64), MapTile>,
+    /// Robots whose `map` → `<id>/odom` transform has been logged (the identity at their first
+    /// scan, or a correction).
+    corrected: std::collections::HashSet<String>,
     resolution_m: f64,
     report: ObserveReport,
 }
@@ -162,6 +167,7 @@ impl Observer {
             raw: HashMap::new(),
             scans: HashMap::new(),
             tiles: BTreeMap::new(),
+            corrected: std::collections::HashSet::new(),
             resolution_m: 0.05,
             report: ObserveReport::default(),
         }
@@ -206,11 +212,10 @@ impl Observer {
                 Ok(update) => self.on_map_update(update, now),
                 Err(e) => self.rejected(key, &e.to_string()),
             },
-            "PoseCorrection" => {
-                if let Err(e) = proto::decode::<proto::PoseCorrection>(payload) {
-                    self.rejected(key, &e.to_string());
-                }
-            }
+            "PoseCorrection" => match proto::decode::<proto::PoseCorrection>(payload) {
+                Ok(correction) => self.on_pose_correction(&correction, now),
+                Err(e) => self.rejected(key, &e.to_string()),
+            },
             _ => {}
         }
         Ok(())
@@ -249,12 +254,31 @@ impl Observer {
             },
             meta,
         );
-        let p = scan.odometry_pose;
+        // REP 105's chain: map → <id>/odom (the aggregator's correction; the identity until
+        // its first one comes) → <id> (the robot's own odometry).
+        let odom = format!("{id}/odom");
+        if self.corrected.insert(id.clone()) {
+            self.log_transform(scan.stamp_ns, "map", &odom, pose::Pose2::default(), now);
+        }
+        let odometry = pose::Pose2::from(scan.odometry_pose);
+        self.log_transform(scan.stamp_ns, &odom, &id, odometry, now);
+    }
+
+    /// The aggregator's correction of a robot's odometry: map → `<id>/odom`.
+    fn on_pose_correction(&mut self, c: &proto::PoseCorrection, now: u64) {
+        let [ox, oy, oyaw] = c.odometry_pose;
+        let [mx, my, myaw] = c.map_pose;
+        let correction = pose::Pose2::new(mx, my, myaw).compose(&pose::Pose2::new(ox, oy, oyaw).inverse());
+        self.corrected.insert(c.robot_id.clone());
+        self.log_transform(c.stamp_ns, "map", &format!("{}/odom", c.robot_id), correction, now);
+    }
+
+    fn log_transform(&self, stamp_ns: u64, parent: &str, child: &str, p: pose::Pose2, now: u64) {
         self.tf.log_with_meta(
             &FrameTransform {
-                timestamp: timestamp(scan.stamp_ns),
-                parent_frame_id: "map".into(),
-                child_frame_id: id,
+                timestamp: timestamp(stamp_ns),
+                parent_frame_id: parent.into(),
+                child_frame_id: child.into(),
                 translation: Some(Vector3 {
                     x: p.x_m,
                     y: p.y_m,
@@ -262,7 +286,7 @@ impl Observer {
                 }),
                 rotation: Some(yaw_quaternion(p.yaw_rad)),
             },
-            meta,
+            PartialMetadata { log_time: Some(now) },
         );
     }
 
