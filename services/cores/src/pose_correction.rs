@@ -44,6 +44,14 @@ pub fn corrections_due(
     due
 }
 
+/// The transform a correction names: map frame ← the robot's odometry frame
+/// (`map_pose ⊕ odometry_pose⁻¹`).
+pub fn map_from_odometry(c: &PoseCorrection) -> Pose2 {
+    let [ox, oy, oyaw] = c.odometry_pose;
+    let [mx, my, myaw] = c.map_pose;
+    Pose2::new(mx, my, myaw).compose(&Pose2::new(ox, oy, oyaw).inverse())
+}
+
 /// Why a robot did not take a correction.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CorrectionRefused {
@@ -100,10 +108,7 @@ impl MapPose {
             self.stale += 1;
             return Ok(false);
         }
-        let [ox, oy, oyaw] = c.odometry_pose;
-        let [mx, my, myaw] = c.map_pose;
-        let correction = Pose2::new(mx, my, myaw).compose(&Pose2::new(ox, oy, oyaw).inverse());
-        self.correction = Some((correction, c.stamp_ns));
+        self.correction = Some((map_from_odometry(c), c.stamp_ns));
         self.taken += 1;
         Ok(true)
     }

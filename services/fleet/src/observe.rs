@@ -266,9 +266,7 @@ impl Observer {
 
     /// The aggregator's correction of a robot's odometry: map → `<id>/odom`.
     fn on_pose_correction(&mut self, c: &proto::PoseCorrection, now: u64) {
-        let [ox, oy, oyaw] = c.odometry_pose;
-        let [mx, my, myaw] = c.map_pose;
-        let correction = pose::Pose2::new(mx, my, myaw).compose(&pose::Pose2::new(ox, oy, oyaw).inverse());
+        let correction = service_cores::pose_correction::map_from_odometry(c);
         self.corrected.insert(c.robot_id.clone());
         self.log_transform(c.stamp_ns, "map", &format!("{}/odom", c.robot_id), correction, now);
     }
