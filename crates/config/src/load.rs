@@ -265,6 +265,27 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
         1.0,
         "0 (never) ..=1 (a share of the footprint)",
     )?;
+    c.finite_in(
+        &at("map_teaching_settled_s"),
+        r.map_teaching_settled_s,
+        0.0,
+        3600.0,
+        "0..=3600 s",
+    )?;
+    c.finite_in(
+        &at("map_teaching_place_cap_pixels"),
+        r.map_teaching_place_cap_pixels,
+        1.0,
+        1e7,
+        "1..=1e7 pixels",
+    )?;
+    c.finite_in(
+        &at("map_teaching_period_s"),
+        r.map_teaching_period_s,
+        0.05,
+        60.0,
+        "0.05..=60 s",
+    )?;
     if r.auto_colour_spaces.is_empty() {
         return c.fail(&at("auto_colour_spaces"), "need at least one colour space");
     }

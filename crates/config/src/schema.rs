@@ -203,6 +203,18 @@ pub struct RangefinderConfig {
     /// by default until it is shown on more worlds: in the small test world a faithful camera
     /// took gains on its tenth frame.
     pub estimate_colour_response: bool,
+    /// Rangers also learn their camera's colours from the fleet's map (issue 30): pixels over
+    /// confidently free cells as floor, pixels over occupied cells' faces as obstacle, from
+    /// their map pose (the aggregator's pose corrections). Needs `self_supervised`.
+    pub map_teaching: bool,
+    /// Map teaching: a cell teaches once its class has held this long, seconds (the ranger's
+    /// own recent scans cannot make a label; a cell that changed recently teaches nothing).
+    pub map_teaching_settled_s: f64,
+    /// Map teaching: one square metre of the map teaches at most this many pixels within the
+    /// place budget's half-life (5 s).
+    pub map_teaching_place_cap_pixels: f64,
+    /// Map teaching: a frame is labelled at most this often, seconds.
+    pub map_teaching_period_s: f64,
     /// `"auto"` without a pinned `colour_space`: the spaces searched (c1c2c3 is left out by
     /// default: its maps were measured worse than HSV's at an equal held-back score).
     pub auto_colour_spaces: Vec<rangefinder::ColourSpace>,
@@ -248,6 +260,10 @@ impl Default for RangefinderConfig {
             footprint_radius_m: 0.2,
             colour_transfer: true,
             estimate_colour_response: false,
+            map_teaching: true,
+            map_teaching_settled_s: 20.0,
+            map_teaching_place_cap_pixels: 3000.0,
+            map_teaching_period_s: 0.5,
             auto_light_factors: vec![1.0, 0.7, 1.3],
             auto_colour_spaces: vec![
                 rangefinder::ColourSpace::Rgb,

@@ -269,6 +269,16 @@ impl FloorPixelTable {
         }
     }
 
+    /// Every pixel: (byte offset, floor point x m forward, y m left).
+    pub fn pixels(&self) -> impl Iterator<Item = (u32, f32, f32)> + '_ {
+        self.pixels.iter().copied()
+    }
+
+    /// Bytes a frame needs for every pixel of the table.
+    pub fn needed_bytes(&self) -> usize {
+        self.needed_bytes
+    }
+
     /// Appends the colours of the pixels whose floor point `mask` contains and `keep` accepts.
     pub fn collect(
         &self,

@@ -121,6 +121,11 @@ impl ColourHistogram {
         self.total
     }
 
+    /// The count of each bin.
+    pub fn counts(&self) -> &[u64] {
+        &self.counts
+    }
+
     /// Version: grows by one with every update.
     pub fn version(&self) -> u64 {
         self.version

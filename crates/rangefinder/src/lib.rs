@@ -10,6 +10,7 @@ pub mod colour;
 pub mod filters;
 pub mod footprint;
 pub mod histogram;
+pub mod map_teaching;
 pub mod model;
 pub mod response_estimate;
 pub mod scan;

@@ -205,20 +205,20 @@ impl ColourModel {
     /// many; the obstacle histogram stays the trainer's.
     pub fn fused_with(&self, local: &ColourHistogram, max_share: f64) -> Result<ColourModel, HistogramError> {
         let mut fused = self.clone();
-        let (f, l) = (self.floor.total() as f64, local.total() as f64);
-        if l == 0.0 || max_share <= 0.0 || f == 0.0 {
-            return Ok(fused);
-        }
-        let share = max_share.min(0.9) * (l / FULL_SHARE_PIXELS).min(1.0);
-        // Local mass wanted beside a floor of total f: l' / (f + l') = share.
-        let wanted = share / (1.0 - share) * f;
-        let mut scaled = local.clone();
-        if l > wanted {
-            scaled.scale(wanted / l);
-        } else {
-            fused.floor.scale(l / wanted);
-        }
-        fused.floor.merge(&scaled)?;
+        fuse_into(&mut fused.floor, local, max_share)?;
+        Ok(fused)
+    }
+
+    /// [`ColourModel::fused_with`], and the obstacle histogram fused with `local_obstacles`
+    /// the same way (a robot's own obstacle pixels, issue 30's map teaching).
+    pub fn fused_with_both(
+        &self,
+        local_floor: &ColourHistogram,
+        local_obstacles: &ColourHistogram,
+        max_share: f64,
+    ) -> Result<ColourModel, HistogramError> {
+        let mut fused = self.fused_with(local_floor, max_share)?;
+        fuse_into(&mut fused.obstacles, local_obstacles, max_share)?;
         Ok(fused)
     }
 
@@ -228,6 +228,26 @@ impl ColourModel {
             self.floor.scale(factor);
             self.obstacles.scale(factor);
         }
+    }
+}
+
+/// `histogram` fused with `local` counts at most `max_share` of the result (see
+/// [`ColourModel::fused_with`]); an empty side changes nothing.
+fn fuse_into(histogram: &mut ColourHistogram, local: &ColourHistogram, max_share: f64) -> Result<(), HistogramError> {
+    let (f, l) = (histogram.total() as f64, local.total() as f64);
+    if l == 0.0 || max_share <= 0.0 || f == 0.0 {
+        return Ok(());
+    }
+    let share = max_share.min(0.9) * (l / FULL_SHARE_PIXELS).min(1.0);
+    // Local mass wanted beside a histogram of total f: l' / (f + l') = share.
+    let wanted = share / (1.0 - share) * f;
+    if l > wanted {
+        let mut scaled = local.clone();
+        scaled.scale(wanted / l);
+        histogram.merge(&scaled)
+    } else {
+        histogram.scale(l / wanted);
+        histogram.merge(local)
     }
 }
 

@@ -21,6 +21,7 @@
 
 use crate::footprint::{FloorPixelTable, FootprintSettings, PathFootprint};
 use crate::histogram::ChannelTransfer;
+use crate::map_teaching::Labelled;
 use crate::{CellBins, ColourHistogram, ColourLayout, ColourModel, FreeSpaceClassifier, HistogramError, TrainingError};
 
 /// How a ranger learns from its own path.
@@ -43,6 +44,12 @@ pub struct SelfSupervisionSettings {
     /// Competence below which the guard opens: every footprint pixel is learned (0: never).
     pub open_guard_below: f64,
 }
+
+/// Obstacle pixels a robot must hold before they veto any bin ([`SelfSupervisedLearner::veto`]).
+pub const VETO_MIN_PIXELS: u64 = 500;
+
+/// Obstacle pixels in one bin before it may be vetoed.
+pub const VETO_BIN_PIXELS: u64 = 10;
 
 /// Competence at which an open guard closes again.
 pub const CLOSE_GUARD_AT: f64 = 0.9;
@@ -85,6 +92,8 @@ pub struct SelfSupervisedLearner {
     transfer: Option<ChannelTransfer>,
     max_distance_m: f64,
     local: Option<ColourHistogram>,
+    /// Obstacle pixels taught by the fleet's map ([`SelfSupervisedLearner::teach`]).
+    local_obstacles: Option<ColourHistogram>,
     pixels: Vec<[u8; 3]>,
     frames: u32,
     /// Every footprint pixel is learned (competence fell below `open_guard_below` and has not
@@ -94,6 +103,8 @@ pub struct SelfSupervisedLearner {
     leaning: bool,
     /// Pixels learned so far (before forgetting).
     pub pixels_learned: u64,
+    /// Floor and obstacle pixels the fleet's map has taught so far (before forgetting).
+    pub pixels_taught: (u64, u64),
 }
 
 impl SelfSupervisedLearner {
@@ -106,11 +117,13 @@ impl SelfSupervisedLearner {
             transfer: None,
             max_distance_m: 0.0,
             local: None,
+            local_obstacles: None,
             pixels: Vec::new(),
             frames: 0,
             guard_open: false,
             leaning: false,
             pixels_learned: 0,
+            pixels_taught: (0, 0),
         }
     }
 
@@ -126,16 +139,74 @@ impl SelfSupervisedLearner {
         self.transfer = transfer;
     }
 
-    /// The trainer's model fused with the local histogram (a local histogram of another
-    /// layout, from before a change of layout, is dropped).
+    /// The trainer's model fused with the local histograms (local histograms of another
+    /// layout, from before a change of layout, are dropped).
     pub fn fused(&mut self, model: &ColourModel) -> Result<ColourModel, HistogramError> {
-        if self.local.as_ref().is_some_and(|l| l.layout() != model.layout()) {
-            self.local = None;
+        let layout = model.layout();
+        for local in [&mut self.local, &mut self.local_obstacles] {
+            if local.as_ref().is_some_and(|l| l.layout() != layout) {
+                *local = None;
+            }
         }
-        match &self.local {
-            Some(local) => model.fused_with(local, self.share()),
-            None => Ok(model.clone()),
+        let share = self.share();
+        match (&self.local, &self.local_obstacles) {
+            (Some(floor), Some(obstacles)) => model.fused_with_both(floor, obstacles, share),
+            (Some(floor), None) => model.fused_with(floor, share),
+            (None, Some(obstacles)) => model.fused_with_both(&ColourHistogram::with_layout(layout)?, obstacles, share),
+            (None, None) => Ok(model.clone()),
         }
+    }
+
+    /// Where this robot's own labelled pixels say a bin is an obstacle's colour, it is not free
+    /// whatever the fused model says: its obstacle pixels (taught by the map, in its own
+    /// camera's colours) are at least [`VETO_MIN_PIXELS`] and at least [`VETO_BIN_PIXELS`] in
+    /// the bin, and their likelihood there beats its own floor's (both Laplace-smoothed). The
+    /// trainer's one-class model has no obstacle class: a camera whose cast makes a wall look
+    /// like the trainer's floor is told otherwise only so. Returns the bins vetoed.
+    pub fn veto(&self, decisions: &mut [bool]) -> usize {
+        let (Some(obstacles), Some(floor)) = (&self.local_obstacles, &self.local) else {
+            return 0;
+        };
+        if obstacles.total() < VETO_MIN_PIXELS || obstacles.layout() != floor.layout() {
+            return 0;
+        }
+        let bins = decisions.len().min(obstacles.counts().len()) as f64;
+        let (o_norm, f_norm) = (obstacles.total() as f64 + bins, floor.total() as f64 + bins);
+        let mut vetoed = 0;
+        for ((free, &o), &f) in decisions.iter_mut().zip(obstacles.counts()).zip(floor.counts()) {
+            if *free && o >= VETO_BIN_PIXELS && (o as f64 + 1.0) / o_norm > (f as f64 + 1.0) / f_norm {
+                *free = false;
+                vetoed += 1;
+            }
+        }
+        vetoed
+    }
+
+    /// Adds pixels the fleet's map labelled (see [`crate::map_teaching`]), mapped to the
+    /// trainer camera's colours by the transfer: floor to the local floor histogram, obstacles
+    /// to the local obstacle histogram. They forget as the footprint's do.
+    pub fn teach(&mut self, labelled: &Labelled, layout: ColourLayout) -> Result<(), HistogramError> {
+        let transfer = self.transfer;
+        let map = |p: &[u8; 3]| match &transfer {
+            Some(t) => [t[0][p[0] as usize], t[1][p[1] as usize], t[2][p[2] as usize]],
+            None => *p,
+        };
+        for (slot, pixels) in [
+            (&mut self.local, &labelled.floor),
+            (&mut self.local_obstacles, &labelled.obstacles),
+        ] {
+            if pixels.is_empty() {
+                continue;
+            }
+            let local = match slot {
+                Some(l) if l.layout() == layout => l,
+                slot => slot.insert(ColourHistogram::with_layout(layout)?),
+            };
+            local.add_pixels(pixels.iter().map(map));
+        }
+        self.pixels_taught.0 += labelled.floor.len() as u64;
+        self.pixels_taught.1 += labelled.obstacles.len() as u64;
+        Ok(())
     }
 
     /// The classifier that decides what may be learned: the fused model, relaxed.
@@ -227,7 +298,11 @@ impl SelfSupervisedLearner {
             Some(l) if l.layout() == layout => l,
             slot => slot.insert(ColourHistogram::with_layout(layout)?),
         };
-        local.scale(crate::decay_per_frame(self.settings.half_life_frames));
+        let decay = crate::decay_per_frame(self.settings.half_life_frames);
+        local.scale(decay);
+        if let Some(obstacles) = &mut self.local_obstacles {
+            obstacles.scale(decay);
+        }
         match &self.transfer {
             Some(t) => local.add_pixels(
                 self.pixels

@@ -5,8 +5,11 @@
 use crate::convert;
 
 mod learning;
+pub mod map_labels;
 mod map_pose;
+mod map_teacher;
 use crate::version_gate::{VersionError, VersionGate, VersionVerdict};
+pub use map_teacher::MapTeachingCounts;
 use omnicam::{ImageGeometry, PixelFormat};
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, SensorKind};
 use rangefinder::response_estimate::ResponseEstimator;
@@ -175,6 +178,8 @@ pub struct RangerCore {
     map_pose: crate::pose_correction::MapPose,
     /// The stamp and odometry pose of the newest frame scanned.
     newest_scan: Option<(u64, pose::Pose2)>,
+    /// What the fleet's map teaches, if enabled.
+    teacher: Option<map_teacher::MapTeacher>,
     /// Which histogram versions are taken.
     histogram_gate: VersionGate,
     /// Which calibration versions are taken.
@@ -234,6 +239,7 @@ impl RangerCore {
             polar_pixels: None,
             map_pose: crate::pose_correction::MapPose::default(),
             newest_scan: None,
+            teacher: None,
             histogram_gate: VersionGate::default(),
             calibration_gate: VersionGate::default(),
             expected: ExpectedModels::default(),
@@ -280,9 +286,15 @@ impl RangerCore {
         match self.learner.as_mut().filter(|l| l.learns()) {
             Some(l) => {
                 let fused = l.fused(model)?;
-                let classifier = remade(self.classifier.as_ref(), &mut self.made_of.0, fused.free_bins()?)?;
+                let mut decisions = fused.free_bins()?;
+                l.veto(&mut decisions);
+                let classifier = remade(self.classifier.as_ref(), &mut self.made_of.0, decisions)?;
                 let gatekeeper = match l.gatekeeper_model(&fused) {
-                    Some(relaxed) => remade(self.gatekeeper.as_ref(), &mut self.made_of.1, relaxed.free_bins()?)?,
+                    Some(relaxed) => {
+                        let mut decisions = relaxed.free_bins()?;
+                        l.veto(&mut decisions);
+                        remade(self.gatekeeper.as_ref(), &mut self.made_of.1, decisions)?
+                    }
                     None => FreeSpaceClassifier::all_free(),
                 };
                 Ok((classifier, Some(gatekeeper)))

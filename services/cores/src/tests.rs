@@ -478,7 +478,7 @@ fn an_automatic_forgetting_trainer_and_a_ranger_that_applies_its_updates_hold_th
 }
 
 /// The room's trainer after `frames` frames, its full model and a calibration from its mirror.
-fn trained_room(frames: u64) -> (RangerInputs, Simulation) {
+pub(crate) fn trained_room(frames: u64) -> (RangerInputs, Simulation) {
     let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
     let r = scenario.rangefinder.clone();
     let mut sim = Simulation::new(scenario);
@@ -507,15 +507,15 @@ fn trained_room(frames: u64) -> (RangerInputs, Simulation) {
     (inputs, sim)
 }
 
-struct RangerInputs {
-    full: HistogramUpdate,
-    calibration: CameraCalibration,
-    params: rangefinder::ScannerParams,
-    rangefinder: config::RangefinderConfig,
+pub(crate) struct RangerInputs {
+    pub(crate) full: HistogramUpdate,
+    pub(crate) calibration: CameraCalibration,
+    pub(crate) params: rangefinder::ScannerParams,
+    pub(crate) rangefinder: config::RangefinderConfig,
 }
 
 impl RangerInputs {
-    fn ranger(&self, g: omnicam::ImageGeometry) -> RangerCore {
+    pub(crate) fn ranger(&self, g: omnicam::ImageGeometry) -> RangerCore {
         let mut ranger = RangerCore::new("r1", g, self.params);
         ranger.on_histogram(&self.full).expect("histogram");
         ranger.on_calibration(&self.calibration).expect("calibration");
@@ -523,7 +523,7 @@ impl RangerInputs {
     }
 
     /// [`RangerInputs::ranger`] learning from its own path with `r`'s settings.
-    fn self_supervised(&self, g: omnicam::ImageGeometry, r: &config::RangefinderConfig) -> RangerCore {
+    pub(crate) fn self_supervised(&self, g: omnicam::ImageGeometry, r: &config::RangefinderConfig) -> RangerCore {
         let mut ranger = self.ranger(g);
         ranger
             .enable_self_supervision(r.self_supervision().expect("on"))
@@ -533,7 +533,7 @@ impl RangerInputs {
 }
 
 /// Hit ranges of one scan (NaN where not a hit).
-fn hit_ranges(scan: &proto::RangeScan) -> Vec<f32> {
+pub(crate) fn hit_ranges(scan: &proto::RangeScan) -> Vec<f32> {
     scan.ranges_m
         .iter()
         .zip(&scan.flags)

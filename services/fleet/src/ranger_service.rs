@@ -8,7 +8,7 @@ use crate::feed::{FeedCounts, FrameFeed};
 use crate::report_dir::{ReportDir, StatusTicker};
 use anyhow::Result;
 use config::Pacing;
-use proto::{CameraCalibration, FrameHeader, HistogramUpdate, PoseCorrection, RangeScan, keys};
+use proto::{CameraCalibration, FrameHeader, HistogramUpdate, MapUpdate, PoseCorrection, RangeScan, keys};
 use service_cores::{RangerCore, RangerError, Waiting};
 use std::time::{Duration, Instant};
 use transport::{DecodeStats, SampleSubscriber, ZenohSetup, query, try_receive};
@@ -134,6 +134,9 @@ pub struct RangerReport {
     /// How far the correction in use at the end moves the odometry's origin, metres.
     #[serde(default)]
     pub map_correction_offset_m: Option<f64>,
+    /// What the fleet's map taught this camera (`None`: map teaching off).
+    #[serde(default)]
+    pub map_teaching: Option<service_cores::ranger::MapTeachingCounts>,
 }
 
 /// Stage latencies kept per service (the first ones of a run longer than a day at 10 Hz).
@@ -151,6 +154,8 @@ struct Endpoints {
     calibrations: SampleSubscriber,
     /// The aggregator's corrections of this robot's odometry into the map frame.
     poses: SampleSubscriber,
+    /// The aggregator's map updates (map teaching).
+    map: SampleSubscriber,
     /// Scans out: the outbox, then cached for a restarted aggregator (`transport::reliable`).
     scans: crate::outbox::ScanOut,
     /// Liveliness of the fleet: a trainer that (re)appears is asked for its latest model.
@@ -233,6 +238,16 @@ impl Ranger {
             core.enable_self_supervision(settings)?;
             core.set_competence_threshold(rangefinder.competence_threshold);
             tracing::info!(?settings, "footprint on (self-supervision, competence)");
+            if rangefinder.map_teaching && settings.learn {
+                let labels = service_cores::ranger::map_labels::MapLabelSettings {
+                    settled_ns: (rangefinder.map_teaching_settled_s * 1e9) as u64,
+                    place_cap_pixels: rangefinder.map_teaching_place_cap_pixels,
+                    ..Default::default()
+                };
+                let period_ns = (rangefinder.map_teaching_period_s * 1e9) as u64;
+                core.enable_map_teaching(labels, Default::default(), period_ns);
+                tracing::info!(?labels, period_ns, "map teaching on");
+            }
         }
         let mut ranger = Ranger {
             report: RangerReport {
@@ -267,6 +282,7 @@ impl Ranger {
         let histograms = transport::subscribe(&session, &hist_key).await?;
         let calibrations = transport::subscribe(&session, &cal_key).await?;
         let poses = transport::subscribe(&session, &keys::pose_correction(&fleet, &ranger.config.robot_id)).await?;
+        let map = transport::subscribe(&session, &keys::map_update(&fleet)).await?;
         let alive = transport::subscribe_liveliness(&session, &keys::all_alive(&fleet)).await?;
         // Late joiner: ask the trainer's queryables for what it has published so far.
         if let Some(update) =
@@ -301,6 +317,7 @@ impl Ranger {
             alive,
             calibrations,
             poses,
+            map,
             _token,
         };
         Ok((ranger, endpoints, feed))
@@ -433,6 +450,14 @@ impl Ranger {
                 tracing::warn!(key, error = %e, more_refused_since_last_line = held_back, "pose correction refused");
             }
         }
+        while let Some((key, update)) = try_receive::<MapUpdate>(&io.map, &self.stats)? {
+            if let Err(e) = self.core.offer_map_update(&update)
+                && let Some(held_back) = self.refusal_log.allow("map update", Instant::now())
+            {
+                tracing::warn!(key, error = %e, more_refused_since_last_line = held_back, "map update refused");
+            }
+        }
+        self.report.map_teaching = self.core.map_teaching_counts();
         (
             self.report.pose_corrections_taken,
             self.report.pose_corrections_refused,

@@ -11,7 +11,7 @@
 //! | service | writes | serves | reads / queries |
 //! |---|---|---|---|
 //! | `trainer-<id>` | `histogram`, `calibration/**`, `robot/<id>/scan` | `histogram`, `calibration/**` | — |
-//! | `ranger-<id>` | `robot/<id>/scan` | — | `histogram`, `calibration/**`, `robot/<id>/pose` |
+//! | `ranger-<id>` | `robot/<id>/scan` | — | `histogram`, `calibration/**`, `robot/<id>/pose`, `map/update` |
 //! | `aggregator` | `map/update`, `robot/*/pose` | `map` | `robot/*/scan` |
 //! | `client`, `observer` (outside clients; `omnirange record`) | — | — | `robot/*/scan`, `robot/*/pose`, `map/update`, `histogram`, `calibration/**`, queries `map` |
 //!
@@ -82,7 +82,12 @@ fn grants_of(name: &str, fleet: &str) -> Grants {
     } else if let Some(id) = robot("ranger-") {
         Grants {
             writes: vec![k(&format!("robot/{id}/scan"))],
-            reads: vec![k("histogram"), k("calibration/**"), k(&format!("robot/{id}/pose"))],
+            reads: vec![
+                k("histogram"),
+                k("calibration/**"),
+                k(&format!("robot/{id}/pose")),
+                k("map/update"),
+            ],
             queries: vec![k("histogram"), k("calibration/**")],
             fleet_member: true,
             token: Some(k(&format!("alive/{id}"))),

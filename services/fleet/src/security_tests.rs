@@ -172,6 +172,9 @@ fn each_service_writes_its_own_keys_only_and_its_advanced_keys_under_them() {
         ("ranger-r1", "ingress", "put", "robot/r1/pose".into(), false),
         ("ranger-r1", "egress", "put", "robot/r1/pose".into(), true),
         ("ranger-r1", "egress", "put", "robot/r2/pose".into(), false),
+        // Map teaching: a ranger reads the map's updates and never writes them.
+        ("ranger-r1", "egress", "put", "map/update".into(), true),
+        ("ranger-r1", "ingress", "put", "map/update".into(), false),
         // An outside client reads and queries the map, writes nothing.
         ("client", "ingress", "put", "robot/r1/scan".into(), false),
         ("client", "ingress", "query", "map".into(), true),

@@ -92,6 +92,7 @@ impl RangerCore {
             )
         });
         let table = FloorPixelTable::of_polar(polar, model, self.params.max_range_m);
+        self.set_teaching_pixels(&table);
         if let Some(estimator) = &mut self.estimator {
             estimator.set_floor_pixels(table.clone(), self.params.max_range_m);
         }
@@ -107,11 +108,17 @@ impl RangerCore {
         if self.learner.is_none() && self.estimator.is_none() {
             return;
         }
-        // Both read packed RGB8: another layout is converted first (one copy).
-        let Ok(rgb) = convert::packed_rgb8(header, pixels, &mut self.rgb_scratch) else {
-            self.learn_failures += 1;
-            return;
-        };
+        // All read packed RGB8: another layout is converted first (one copy, into a scratch
+        // buffer taken out for the call and put back).
+        let mut scratch = std::mem::take(&mut self.rgb_scratch);
+        match convert::packed_rgb8(header, pixels, &mut scratch) {
+            Ok(rgb) => self.learn_from_rgb(header, rgb),
+            Err(_) => self.learn_failures += 1,
+        }
+        self.rgb_scratch = scratch;
+    }
+
+    fn learn_from_rgb(&mut self, header: &FrameHeader, rgb: &[u8]) {
         let mut estimate_changed = false;
         if let (Some(estimator), Some(model)) = (&mut self.estimator, &self.model) {
             match estimator.observe(rgb, header.odometry_pose) {
@@ -133,6 +140,9 @@ impl RangerCore {
             if learner.refresh_due() {
                 self.classifiers_stale = true;
             }
+        }
+        if self.teach_from_map(header, rgb) {
+            self.classifiers_stale = true;
         }
         if estimate_changed {
             self.update_transfer();

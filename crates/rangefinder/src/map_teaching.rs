@@ -1,0 +1,260 @@
+//! Labels from the fleet's map (beyond the paper, issue 30): a camera-only robot that knows
+//! where it stands in the map labels its own pixels with what the map says of their floor
+//! point, as the trainer labels its pixels with its laser (§3.1.1). The map is cast like a laser
+//! from the robot's map pose ([`LabelScan`]): along each bearing, floor out to the first cell
+//! the map does not call floor, and the first obstacle if that cell is one. A pixel whose
+//! floor point lies short of that (by `margin_m`) is a floor sample of this camera; one whose
+//! floor point lies beyond an obstacle (by `margin_m`, within `obstacle_band_m`: a pixel far
+//! beyond a low obstacle shows the floor behind it) shows the obstacle. The colours are the
+//! camera's own: what its model should call free and what not.
+//!
+//! Which cells the map may label (confidence, how long they have held, who made them) is the
+//! caller's: a label function, so that this stays free of the map's storage.
+
+use crate::TrainingError;
+use crate::footprint::FloorPixelTable;
+use std::f64::consts::TAU;
+
+/// What the map says of one floor point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CellLabel {
+    /// Confidently free.
+    Floor,
+    /// Confidently occupied.
+    Obstacle,
+    /// Neither, or not to be taught from.
+    Unknown,
+}
+
+/// How the map is cast and its pixels labelled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapTeachingSettings {
+    /// Bearings cast, evenly over the full circle.
+    pub beams: usize,
+    /// Step along a bearing, metres (half a map cell or less).
+    pub step_m: f64,
+    /// Floor pixels stop this short of the first non-floor cell, and obstacle pixels start this
+    /// far beyond the obstacle, metres (the map pose's error and the cell size).
+    pub margin_m: f64,
+    /// Obstacle pixels end this far beyond the obstacle, metres.
+    pub obstacle_band_m: f64,
+    /// Floor points nearer the robot than this are never taught, metres (its own body).
+    pub min_distance_m: f64,
+    /// Every this many of the camera's floor pixels is labelled.
+    pub pixel_every: usize,
+}
+
+impl Default for MapTeachingSettings {
+    fn default() -> Self {
+        Self {
+            beams: 180,
+            step_m: 0.025,
+            margin_m: 0.15,
+            obstacle_band_m: 0.4,
+            min_distance_m: 0.35,
+            pixel_every: 4,
+        }
+    }
+}
+
+/// What the map says along each bearing from one pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelScan {
+    /// Floor is known out to this distance per beam, metres.
+    floor_to_m: Vec<f32>,
+    /// The first obstacle per beam, metres (NaN: none before the floor ended).
+    obstacle_m: Vec<f32>,
+}
+
+impl LabelScan {
+    /// Casts `label` (world x, y metres → label) from `pose` (world x m, y m, yaw rad) out to
+    /// `max_distance_m` plus the obstacle band.
+    pub fn cast(
+        pose: [f64; 3],
+        max_distance_m: f64,
+        settings: &MapTeachingSettings,
+        mut label: impl FnMut(f64, f64) -> CellLabel,
+    ) -> Self {
+        let beams = settings.beams.max(1);
+        let reach_m = max_distance_m + settings.obstacle_band_m;
+        let step_m = settings.step_m.max(0.005);
+        let steps = (reach_m / step_m).ceil() as usize;
+        let mut scan = Self {
+            floor_to_m: vec![0.0; beams],
+            obstacle_m: vec![f32::NAN; beams],
+        };
+        if !pose.iter().all(|v| v.is_finite()) {
+            return scan;
+        }
+        for b in 0..beams {
+            let (sin, cos) = (pose[2] + b as f64 * TAU / beams as f64).sin_cos();
+            let mut floor_to = reach_m;
+            for k in 1..=steps {
+                let d = k as f64 * step_m;
+                match label(pose[0] + d * cos, pose[1] + d * sin) {
+                    CellLabel::Floor => continue,
+                    CellLabel::Obstacle => scan.obstacle_m[b] = d as f32,
+                    CellLabel::Unknown => {}
+                }
+                floor_to = d;
+                break;
+            }
+            scan.floor_to_m[b] = floor_to as f32;
+        }
+        scan
+    }
+
+    fn beam_of(&self, bearing_rad: f64) -> usize {
+        let beams = self.floor_to_m.len();
+        ((bearing_rad.rem_euclid(TAU) / TAU * beams as f64).round() as usize) % beams
+    }
+
+    /// Whether a floor point (distance, bearing from forward) is floor, an obstacle's pixel,
+    /// or neither by this scan.
+    pub fn label(&self, distance_m: f64, bearing_rad: f64, settings: &MapTeachingSettings) -> CellLabel {
+        let b = self.beam_of(bearing_rad);
+        let (floor_to, obstacle) = (f64::from(self.floor_to_m[b]), f64::from(self.obstacle_m[b]));
+        if distance_m >= settings.min_distance_m && distance_m < floor_to - settings.margin_m {
+            CellLabel::Floor
+        } else if obstacle.is_finite()
+            && distance_m > obstacle + settings.margin_m
+            && distance_m < obstacle + settings.obstacle_band_m
+        {
+            CellLabel::Obstacle
+        } else {
+            CellLabel::Unknown
+        }
+    }
+}
+
+/// A camera's floor pixels to be labelled (every `pixel_every`-th of a [`FloorPixelTable`]),
+/// with their floor point's distance and bearing, made once per calibration.
+#[derive(Debug, Clone)]
+pub struct TeachingPixels {
+    /// (byte offset, distance m, bearing rad, x m forward, y m left) per pixel.
+    pixels: Vec<(u32, f32, f32, f32, f32)>,
+    needed_bytes: usize,
+}
+
+/// A frame's labelled pixels, in its own camera's colours.
+#[derive(Debug, Clone, Default)]
+pub struct Labelled {
+    /// Pixels over floor.
+    pub floor: Vec<[u8; 3]>,
+    /// Pixels showing an obstacle.
+    pub obstacles: Vec<[u8; 3]>,
+}
+
+impl TeachingPixels {
+    /// The pixels of `table` to label.
+    pub fn new(table: &FloorPixelTable, every: usize) -> Self {
+        let pixels = table
+            .pixels()
+            .step_by(every.max(1))
+            .map(|(offset, x, y)| {
+                let (x64, y64) = (f64::from(x), f64::from(y));
+                (offset, x64.hypot(y64) as f32, y64.atan2(x64) as f32, x, y)
+            })
+            .collect();
+        Self {
+            pixels,
+            needed_bytes: table.needed_bytes(),
+        }
+    }
+
+    /// Pixels to label.
+    pub fn len(&self) -> usize {
+        self.pixels.len()
+    }
+
+    /// True if the camera has no floor pixels to label.
+    pub fn is_empty(&self) -> bool {
+        self.pixels.is_empty()
+    }
+
+    /// Labels one frame's pixels by `scan`; `keep(label, x m forward, y m left)` may still
+    /// refuse each labelled pixel (a place that has taught enough). Clears `out` first.
+    pub fn label(
+        &self,
+        frame: &[u8],
+        scan: &LabelScan,
+        settings: &MapTeachingSettings,
+        mut keep: impl FnMut(CellLabel, f32, f32) -> bool,
+        out: &mut Labelled,
+    ) -> Result<(), TrainingError> {
+        if frame.len() < self.needed_bytes {
+            return Err(TrainingError::FrameSize {
+                actual: frame.len(),
+                needed: self.needed_bytes,
+            });
+        }
+        out.floor.clear();
+        out.obstacles.clear();
+        for &(offset, d, bearing, x, y) in &self.pixels {
+            let label = scan.label(f64::from(d), f64::from(bearing), settings);
+            if label == CellLabel::Unknown || !keep(label, x, y) {
+                continue;
+            }
+            let o = offset as usize;
+            let rgb = [frame[o], frame[o + 1], frame[o + 2]];
+            match label {
+                CellLabel::Floor => out.floor.push(rgb),
+                _ => out.obstacles.push(rgb),
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A world with a wall at x = 2 m (occupied 2.0..2.2), unknown beyond it, floor elsewhere.
+    fn wall(x: f64, _y: f64) -> CellLabel {
+        if (2.0..2.2).contains(&x) {
+            CellLabel::Obstacle
+        } else if x > 2.2 {
+            CellLabel::Unknown
+        } else {
+            CellLabel::Floor
+        }
+    }
+
+    #[test]
+    fn the_cast_finds_the_wall_ahead_and_open_floor_behind() {
+        let s = MapTeachingSettings::default();
+        let scan = LabelScan::cast([0.0, 0.0, 0.0], 3.8, &s, wall);
+        // Ahead: floor to the wall, the wall's pixels just beyond it, nothing far beyond.
+        assert_eq!(scan.label(1.0, 0.0, &s), CellLabel::Floor);
+        assert_eq!(scan.label(1.9, 0.0, &s), CellLabel::Unknown, "within the margin");
+        assert_eq!(scan.label(2.3, 0.0, &s), CellLabel::Obstacle);
+        assert_eq!(scan.label(2.6, 0.0, &s), CellLabel::Unknown, "beyond the band");
+        // Behind (bearing π): floor as far as the camera sees; under the robot: nothing.
+        assert_eq!(scan.label(3.5, std::f64::consts::PI, &s), CellLabel::Floor);
+        assert_eq!(scan.label(0.2, std::f64::consts::PI, &s), CellLabel::Unknown);
+    }
+
+    #[test]
+    fn the_cast_turns_with_the_robot_and_moves_with_it() {
+        let s = MapTeachingSettings::default();
+        // Facing +y from (1, 0): the wall is to the robot's right (bearing −π/2), 1 m away.
+        let scan = LabelScan::cast([1.0, 0.0, std::f64::consts::FRAC_PI_2], 3.8, &s, wall);
+        assert_eq!(scan.label(1.3, -std::f64::consts::FRAC_PI_2, &s), CellLabel::Obstacle);
+        assert_eq!(scan.label(0.6, -std::f64::consts::FRAC_PI_2, &s), CellLabel::Floor);
+        assert_eq!(scan.label(3.0, 0.0, &s), CellLabel::Floor);
+    }
+
+    #[test]
+    fn unknown_cells_end_the_floor_without_an_obstacle() {
+        let s = MapTeachingSettings::default();
+        let scan = LabelScan::cast([0.0, 0.0, 0.0], 3.8, &s, |x, _| {
+            if x > 1.0 { CellLabel::Unknown } else { CellLabel::Floor }
+        });
+        assert_eq!(scan.label(0.6, 0.0, &s), CellLabel::Floor);
+        assert_eq!(scan.label(1.3, 0.0, &s), CellLabel::Unknown);
+        // A pose that is not finite labels nothing.
+        let none = LabelScan::cast([f64::NAN, 0.0, 0.0], 3.8, &s, |_, _| CellLabel::Floor);
+        assert_eq!(none.label(1.0, 0.0, &s), CellLabel::Unknown);
+    }
+}

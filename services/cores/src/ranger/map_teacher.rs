@@ -1,0 +1,147 @@
+//! The fleet's map teaches the ranger its own camera's colours (issue 30, deliverable 1): the
+//! map updates kept near the robot with their guards ([`super::map_labels`]), the robot's map
+//! pose from the aggregator's corrections ([`super::map_pose`]), and every
+//! `period_ns` a frame's pixels labelled from them (`rangefinder::map_teaching`) and added to
+//! self-supervision's local histograms (floor and obstacle), which the scanning classifier is
+//! fused with.
+
+use super::RangerCore;
+use super::map_labels::{MapLabelCounts, MapLabelSettings, MapLabels, MapUpdateRefused, PlaceBudget};
+use pose::Pose2;
+use proto::{FrameHeader, MapUpdate};
+use rangefinder::map_teaching::{CellLabel, LabelScan, Labelled, MapTeachingSettings, TeachingPixels};
+
+/// The map teaching's state.
+#[derive(Debug, Clone)]
+pub(super) struct MapTeacher {
+    labels: MapLabels,
+    budget: PlaceBudget,
+    settings: MapTeachingSettings,
+    period_ns: u64,
+    pub(super) pixels: Option<TeachingPixels>,
+    labelled: Labelled,
+    last_ns: Option<u64>,
+    /// Frames labelled.
+    frames_taught: u64,
+}
+
+/// What map teaching did (for the ranger's report).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct MapTeachingCounts {
+    /// Map updates taken, refused, tiles let go.
+    pub updates: MapLabelCounts,
+    /// Tiles held now.
+    pub tiles_held: u64,
+    /// Frames labelled from the map.
+    pub frames_taught: u64,
+    /// Pixels the map taught as floor.
+    pub floor_pixels: u64,
+    /// Pixels the map taught as obstacle.
+    pub obstacle_pixels: u64,
+    /// Labelled pixels refused by the cap per place.
+    pub pixels_capped: u64,
+}
+
+impl RangerCore {
+    /// Also learns from the fleet's map (needs self-supervision's learner, which holds what is
+    /// learned; without it nothing is taught). `period_ns`: a frame is labelled at most this
+    /// often.
+    pub fn enable_map_teaching(&mut self, labels: MapLabelSettings, settings: MapTeachingSettings, period_ns: u64) {
+        self.teacher = Some(MapTeacher {
+            labels: MapLabels::new(labels),
+            budget: PlaceBudget::default(),
+            settings,
+            period_ns,
+            pixels: None,
+            labelled: Labelled::default(),
+            last_ns: None,
+            frames_taught: 0,
+        });
+        self.rebuild_floor_pixels();
+    }
+
+    /// Offers a map update (kept if map teaching is on and the update is well made).
+    pub fn offer_map_update(&mut self, update: &MapUpdate) -> Result<(), MapUpdateRefused> {
+        match &mut self.teacher {
+            Some(t) => t.labels.offer(update),
+            None => Ok(()),
+        }
+    }
+
+    /// What map teaching did so far (`None`: off).
+    pub fn map_teaching_counts(&self) -> Option<MapTeachingCounts> {
+        let t = self.teacher.as_ref()?;
+        let (floor_pixels, obstacle_pixels) = self.learner.as_ref().map_or((0, 0), |l| l.pixels_taught);
+        Some(MapTeachingCounts {
+            updates: t.labels.counts,
+            tiles_held: t.labels.tiles_held() as u64,
+            frames_taught: t.frames_taught,
+            floor_pixels,
+            obstacle_pixels,
+            pixels_capped: t.budget.pixels_capped,
+        })
+    }
+
+    /// Labels one frame (packed RGB8) from the map when due and teaches the learner; returns
+    /// whether anything was taught. Needs a map pose (a correction taken).
+    pub(super) fn teach_from_map(&mut self, header: &FrameHeader, rgb: &[u8]) -> bool {
+        let [x, y, yaw] = header.odometry_pose;
+        let map_pose = self.map_pose.of(Pose2::new(x, y, yaw));
+        let (Some(teacher), Some(learner), Some(model)) = (&mut self.teacher, &mut self.learner, &self.model) else {
+            return false;
+        };
+        teacher
+            .labels
+            .set_now(header.stamp_ns, map_pose.map(|p| (p.x_m, p.y_m)));
+        let (Some(pose), Some(pixels)) = (map_pose, &teacher.pixels) else {
+            return false;
+        };
+        if teacher
+            .last_ns
+            .is_some_and(|at| header.stamp_ns.saturating_sub(at) < teacher.period_ns)
+        {
+            return false;
+        }
+        teacher.last_ns = Some(header.stamp_ns);
+        let labels = &teacher.labels;
+        let scan = LabelScan::cast(
+            [pose.x_m, pose.y_m, pose.yaw_rad],
+            self.params.max_range_m,
+            &teacher.settings,
+            |x, y| labels.label_at(x, y),
+        );
+        let (budget, guards, now) = (&mut teacher.budget, *labels.settings(), header.stamp_ns);
+        let labelled = pixels.label(
+            rgb,
+            &scan,
+            &teacher.settings,
+            |_: CellLabel, x, y| {
+                let (wx, wy) = pose.apply(f64::from(x), f64::from(y));
+                budget.allow(wx, wy, now, &guards)
+            },
+            &mut teacher.labelled,
+        );
+        budget.prune(now, &guards);
+        if labelled.is_err() {
+            self.learn_failures += 1;
+            return false;
+        }
+        teacher.frames_taught += 1;
+        let taught = &teacher.labelled;
+        if taught.floor.is_empty() && taught.obstacles.is_empty() {
+            return false;
+        }
+        if learner.teach(taught, model.layout()).is_err() {
+            self.learn_failures += 1;
+            return false;
+        }
+        true
+    }
+
+    /// The teaching pixels of a new floor pixel table (a calibration).
+    pub(super) fn set_teaching_pixels(&mut self, table: &rangefinder::footprint::FloorPixelTable) {
+        if let Some(t) = &mut self.teacher {
+            t.pixels = Some(TeachingPixels::new(table, t.settings.pixel_every));
+        }
+    }
+}
