@@ -111,6 +111,12 @@ fn two_runs_at_once_each_merge_every_scan_and_match_the_offline_maps() {
             assert!(u(&r["pose_corrections_taken"]) > 0, "{ranger}: {r}");
             assert_eq!(u(&r["pose_corrections_refused"]), 0, "{ranger}: {r}");
             assert!(r["map_correction_offset_m"].as_f64().is_some(), "{ranger}: {r}");
+            // ... and learns its camera's colours from the map's updates at that pose.
+            let taught = &r["map_teaching"];
+            assert!(u(&taught["updates"]["updates_taken"]) > 0, "{ranger}: {taught}");
+            assert_eq!(u(&taught["updates"]["updates_refused"]), 0, "{ranger}: {taught}");
+            assert!(u(&taught["frames_taught"]) > 0, "{ranger}: {taught}");
+            assert!(u(&taught["floor_pixels"]) > 0, "{ranger}: {taught}");
         }
         let (rows, torn) = fleet::merge_log::read_merges(&out.join("run").join("merges.csv")).expect("merges.csv");
         assert_eq!(torn, 0);

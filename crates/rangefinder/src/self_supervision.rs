@@ -327,3 +327,55 @@ pub enum LearnError {
     #[error(transparent)]
     Histogram(#[from] HistogramError),
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::footprint::FootprintSettings;
+
+    fn learner() -> SelfSupervisedLearner {
+        SelfSupervisedLearner::new(SelfSupervisionSettings {
+            footprint: FootprintSettings {
+                min_age_m: 0.6,
+                max_age_m: 8.0,
+                radius_m: 0.2,
+            },
+            max_share: 0.3,
+            half_life_frames: 20.0,
+            accept_factor: 0.5,
+            refresh_every: 4,
+            learn: true,
+            open_guard_below: 0.5,
+        })
+    }
+
+    #[test]
+    fn taught_obstacle_pixels_veto_only_the_bins_where_they_beat_the_robots_own_floor() {
+        let layout = ColourLayout::rgb(8);
+        let (grey, wall, rare) = ([128, 128, 128], [200, 60, 60], [20, 200, 20]);
+        let mut l = learner();
+        let bins = layout.bins();
+        let mut decisions = vec![true; bins];
+        // Too few obstacle pixels: nothing vetoed.
+        let few = Labelled {
+            floor: vec![grey; 2000],
+            obstacles: vec![wall; 100],
+        };
+        l.teach(&few, layout).expect("taught");
+        assert_eq!(l.veto(&mut decisions), 0);
+        // Enough: the wall's bin goes, the floor's stays, though some floor pixels were
+        // mislabelled obstacle (a map pose a little off); a bin with a handful goes not.
+        let more = Labelled {
+            floor: vec![grey; 2000],
+            obstacles: [vec![wall; 900], vec![grey; 100], vec![rare; 5]].concat(),
+        };
+        l.teach(&more, layout).expect("taught");
+        let h = ColourHistogram::with_layout(layout).expect("layout");
+        assert_eq!(l.veto(&mut decisions), 1);
+        assert!(!decisions[h.bin(wall)]);
+        assert!(decisions[h.bin(grey)] && decisions[h.bin(rare)]);
+        assert_eq!(l.pixels_taught, (4000, 1105));
+        // A bin already not free is not counted again.
+        assert_eq!(l.veto(&mut decisions), 0);
+    }
+}

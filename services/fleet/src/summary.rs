@@ -104,6 +104,9 @@ pub struct RobotSummary {
     /// A ranger's competence over time and its scans sent untrusted (its last instance's).
     #[serde(default)]
     pub competence: crate::competence::CompetenceTrace,
+    /// What the fleet's map taught a ranger (its last instance's; `None`: off).
+    #[serde(default)]
+    pub map_teaching: Option<service_cores::ranger::MapTeachingCounts>,
     /// The aggregator's cost per scan of this robot, milliseconds.
     #[serde(default)]
     pub merge_cost_ms: LatencyMs,
@@ -349,6 +352,7 @@ pub fn build_summary(
                 s.histogram_refetches = g.refetches;
                 s.colour_estimate = g.colour_estimate;
                 s.competence = g.competence.clone();
+                s.map_teaching = g.map_teaching;
                 s.stages.capture_to_received_ms = g.capture_to_received_ms;
                 s.stages.received_to_published_ms = g.received_to_published_ms;
                 s.stages.service_cpu_s = g.cpu_s;

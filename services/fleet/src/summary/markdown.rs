@@ -154,6 +154,30 @@ impl Summary {
                 estimates.join("; ")
             );
         }
+        let taught: Vec<String> = (self.robots.iter())
+            .filter_map(|r| {
+                r.map_teaching.map(|t| {
+                    format!(
+                        "{} {} frames, {} floor / {} obstacle pixels ({} capped), {} updates ({} refused), {} tiles held",
+                        r.robot_id,
+                        t.frames_taught,
+                        t.floor_pixels,
+                        t.obstacle_pixels,
+                        t.pixels_capped,
+                        t.updates.updates_taken,
+                        t.updates.updates_refused,
+                        t.tiles_held
+                    )
+                })
+            })
+            .collect();
+        if !taught.is_empty() {
+            let _ = writeln!(
+                o,
+                "Map teaching (each ranger's own pixels labelled from the fleet's map at its map pose): {}.\n",
+                taught.join("; ")
+            );
+        }
         let competence: Vec<String> = (self.robots.iter())
             .filter(|r| r.competence.scans_known > 0 || r.competence.scans_untrusted > 0)
             .map(|r| {
