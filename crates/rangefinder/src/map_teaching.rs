@@ -42,6 +42,10 @@ pub struct MapTeachingSettings {
     pub min_distance_m: f64,
     /// Every this many of the camera's floor pixels is labelled.
     pub pixel_every: usize,
+    /// Where the floor ends at a cell neither free nor occupied, an obstacle this little
+    /// farther on is still the obstacle the floor ended at (a wall's face is often a cell of
+    /// mixed evidence before its confident cells), metres.
+    pub lookahead_m: f64,
 }
 
 impl Default for MapTeachingSettings {
@@ -53,6 +57,7 @@ impl Default for MapTeachingSettings {
             obstacle_band_m: 0.4,
             min_distance_m: 0.35,
             pixel_every: 4,
+            lookahead_m: 0.15,
         }
     }
 }
@@ -89,12 +94,23 @@ impl LabelScan {
         for b in 0..beams {
             let (sin, cos) = (pose[2] + b as f64 * TAU / beams as f64).sin_cos();
             let mut floor_to = reach_m;
+            let ahead = (settings.lookahead_m.max(0.0) / step_m).round() as usize;
+            let mut at = |d: f64| label(pose[0] + d * cos, pose[1] + d * sin);
             for k in 1..=steps {
                 let d = k as f64 * step_m;
-                match label(pose[0] + d * cos, pose[1] + d * sin) {
+                match at(d) {
                     CellLabel::Floor => continue,
                     CellLabel::Obstacle => scan.obstacle_m[b] = d as f32,
-                    CellLabel::Unknown => {}
+                    CellLabel::Unknown => {
+                        // The first cell that is not unknown within the lookahead.
+                        let next = (1..=ahead)
+                            .map(|j| (k + j) as f64 * step_m)
+                            .map(|d| (d, at(d)))
+                            .find(|(_, l)| *l != CellLabel::Unknown);
+                        if let Some((d_obstacle, CellLabel::Obstacle)) = next {
+                            scan.obstacle_m[b] = d_obstacle as f32;
+                        }
+                    }
                 }
                 floor_to = d;
                 break;
@@ -243,6 +259,30 @@ mod tests {
         assert_eq!(scan.label(1.3, -std::f64::consts::FRAC_PI_2, &s), CellLabel::Obstacle);
         assert_eq!(scan.label(0.6, -std::f64::consts::FRAC_PI_2, &s), CellLabel::Floor);
         assert_eq!(scan.label(3.0, 0.0, &s), CellLabel::Floor);
+    }
+
+    #[test]
+    fn a_wall_behind_a_thin_band_of_mixed_evidence_is_still_the_wall() {
+        let s = MapTeachingSettings::default();
+        // Unknown 1.9..2.0 (the wall's face), the wall 2.0..2.2.
+        let scan = LabelScan::cast([0.0, 0.0, 0.0], 3.8, &s, |x, y| {
+            if (1.9..2.0).contains(&x) {
+                CellLabel::Unknown
+            } else {
+                wall(x, y)
+            }
+        });
+        assert_eq!(scan.label(1.5, 0.0, &s), CellLabel::Floor);
+        assert_eq!(scan.label(2.3, 0.0, &s), CellLabel::Obstacle);
+        // A band wider than the lookahead: the floor ends, no obstacle is named.
+        let wide = LabelScan::cast([0.0, 0.0, 0.0], 3.8, &s, |x, y| {
+            if (1.5..2.0).contains(&x) {
+                CellLabel::Unknown
+            } else {
+                wall(x, y)
+            }
+        });
+        assert_eq!(wide.label(2.3, 0.0, &s), CellLabel::Unknown);
     }
 
     #[test]
