@@ -266,11 +266,11 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
         "0 (never) ..=1 (a share of the footprint)",
     )?;
     c.finite_in(
-        &at("map_teaching_settled_s"),
-        r.map_teaching_settled_s,
+        &at("map_teaching_settled_m"),
+        r.map_teaching_settled_m,
         0.0,
-        3600.0,
-        "0..=3600 s",
+        1000.0,
+        "0..=1000 m",
     )?;
     c.finite_in(
         &at("map_teaching_place_cap_pixels"),
@@ -280,11 +280,11 @@ pub fn check_rangefinder(c: &Checker<'_>, r: &RangefinderConfig) -> Check {
         "1..=1e7 pixels",
     )?;
     c.finite_in(
-        &at("map_teaching_period_s"),
-        r.map_teaching_period_s,
-        0.05,
-        60.0,
-        "0.05..=60 s",
+        &at("map_teaching_every_m"),
+        r.map_teaching_every_m,
+        0.01,
+        100.0,
+        "0.01..=100 m",
     )?;
     if r.auto_colour_spaces.is_empty() {
         return c.fail(&at("auto_colour_spaces"), "need at least one colour space");

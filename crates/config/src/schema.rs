@@ -207,14 +207,16 @@ pub struct RangefinderConfig {
     /// confidently free cells as floor, pixels over occupied cells' faces as obstacle, from
     /// their map pose (the aggregator's pose corrections). Needs `self_supervised`.
     pub map_teaching: bool,
-    /// Map teaching: a cell teaches once its class has held this long, seconds (the ranger's
-    /// own recent scans cannot make a label; a cell that changed recently teaches nothing).
-    pub map_teaching_settled_s: f64,
+    /// Map teaching: a cell teaches once its class has held while the ranger drove this far,
+    /// metres (its own recent scans cannot make a label; a cell that changed recently teaches
+    /// nothing). Metres of its own path, not seconds: frames carry wall-clock stamps, which a
+    /// lock-step run compresses.
+    pub map_teaching_settled_m: f64,
     /// Map teaching: one square metre of the map teaches at most this many pixels within the
-    /// place budget's half-life (5 s).
+    /// place budget's half-life (2 m driven).
     pub map_teaching_place_cap_pixels: f64,
-    /// Map teaching: a frame is labelled at most this often, seconds.
-    pub map_teaching_period_s: f64,
+    /// Map teaching: a frame is labelled at most once per this much driving, metres.
+    pub map_teaching_every_m: f64,
     /// `"auto"` without a pinned `colour_space`: the spaces searched (c1c2c3 is left out by
     /// default: its maps were measured worse than HSV's at an equal held-back score).
     pub auto_colour_spaces: Vec<rangefinder::ColourSpace>,
@@ -261,9 +263,9 @@ impl Default for RangefinderConfig {
             colour_transfer: true,
             estimate_colour_response: false,
             map_teaching: true,
-            map_teaching_settled_s: 20.0,
+            map_teaching_settled_m: 3.0,
             map_teaching_place_cap_pixels: 3000.0,
-            map_teaching_period_s: 0.5,
+            map_teaching_every_m: 0.2,
             auto_light_factors: vec![1.0, 0.7, 1.3],
             auto_colour_spaces: vec![
                 rangefinder::ColourSpace::Rgb,

@@ -72,10 +72,10 @@ fn the_map_teaches_an_undeclared_warm_camera_its_own_floor() {
     let mut footprint_only = inputs.self_supervised(g, &r);
     let mut taught = inputs.self_supervised(g, &r);
     let labels = MapLabelSettings {
-        settled_ns: 0,
+        settled_m: 0.0,
         ..MapLabelSettings::default()
     };
-    taught.enable_map_teaching(labels, Default::default(), 400_000_000);
+    taught.enable_map_teaching(labels, Default::default(), 0.2);
     let map = room_map();
     taught.offer_map_update(&map).expect("the room's map");
     let (mut frame, mut warm) = (vec![0u8; g.packed_frame_bytes()], vec![0u8; g.packed_frame_bytes()]);
@@ -151,13 +151,13 @@ fn no_teaching_before_a_map_pose_or_from_an_unsettled_map() {
     let mut unsettled = inputs.self_supervised(g, &r);
     no_pose.enable_map_teaching(
         MapLabelSettings {
-            settled_ns: 0,
+            settled_m: 0.0,
             ..MapLabelSettings::default()
         },
         Default::default(),
-        0,
+        0.0,
     );
-    unsettled.enable_map_teaching(MapLabelSettings::default(), Default::default(), 0);
+    unsettled.enable_map_teaching(MapLabelSettings::default(), Default::default(), 0.0);
     let map = room_map();
     no_pose.offer_map_update(&map).expect("map");
     unsettled.offer_map_update(&map).expect("map");
@@ -192,7 +192,7 @@ fn no_teaching_before_a_map_pose_or_from_an_unsettled_map() {
         (0, 0),
         "no map pose, nothing taught: {a:?}"
     );
-    // 3 s of frames against a 20 s settling time.
+    // ~1.5 m of driving against 3 m to settle.
     assert_eq!(
         (b.floor_pixels, b.obstacle_pixels),
         (0, 0),

@@ -240,13 +240,13 @@ impl Ranger {
             tracing::info!(?settings, "footprint on (self-supervision, competence)");
             if rangefinder.map_teaching && settings.learn {
                 let labels = service_cores::ranger::map_labels::MapLabelSettings {
-                    settled_ns: (rangefinder.map_teaching_settled_s * 1e9) as u64,
+                    settled_m: rangefinder.map_teaching_settled_m,
                     place_cap_pixels: rangefinder.map_teaching_place_cap_pixels,
                     ..Default::default()
                 };
-                let period_ns = (rangefinder.map_teaching_period_s * 1e9) as u64;
-                core.enable_map_teaching(labels, Default::default(), period_ns);
-                tracing::info!(?labels, period_ns, "map teaching on");
+                let every_m = rangefinder.map_teaching_every_m;
+                core.enable_map_teaching(labels, Default::default(), every_m);
+                tracing::info!(?labels, every_m, "map teaching on");
             }
         }
         let mut ranger = Ranger {

@@ -6,13 +6,18 @@
 //! - **Confident**: free at log-odds ≤ `free_at_most` (several passes: one pass adds −0.4),
 //!   occupied at ≥ `occupied_at_least` (more than two hits).
 //! - **Settled, and not this ranger's own recent making**: a cell teaches only once its class
-//!   has held for `settled_ns`. A class this ranger's own scans of the last `settled_ns` made
-//!   (a phantom wall of a model that does not fit, the free space it inferred) has not held
-//!   that long, so the ranger cannot teach itself what it just claimed; what another robot's
-//!   sensor or its own earlier passes established, and its recent scans only kept, teaches. A
-//!   cell that changed recently does not teach either (something moved).
+//!   has held while this ranger drove `settled_m`. A class this ranger's own scans of its last
+//!   `settled_m` of driving made (a phantom wall of a model that does not fit, the free space
+//!   it inferred) has not held that long, so the ranger cannot teach itself what it just
+//!   claimed; what another robot's sensor or its own earlier passes established, and its recent
+//!   scans only kept, teaches. A cell that changed recently does not teach either (something
+//!   moved).
 //! - **A cap per place** ([`PlaceBudget`]): one square metre teaches at most `place_cap_pixels`
-//!   within a half-life, so no one place outweighs the rest.
+//!   within a half-life of `place_half_life_m` driven, so no one place outweighs the rest.
+//!
+//! The clock is the ranger's own path (odometry metres driven), not time: frames are stamped
+//! on the wall clock, which a lock-step run compresses and a real-time one does not, and a
+//! ranger that stands still sees nothing new to settle or to teach.
 //!
 //! Bounded: at most `max_tiles` tiles are held (the farthest from the robot go first, counted);
 //! an update of another resolution, of tiles not on the aggregator's tile grid or implausibly far
@@ -32,14 +37,14 @@ pub struct MapLabelSettings {
     pub free_at_most: f32,
     /// A cell is occupied at log-odds at least this.
     pub occupied_at_least: f32,
-    /// A cell teaches once its class has held this long, nanoseconds.
-    pub settled_ns: u64,
+    /// A cell teaches once its class has held while this ranger drove this far, metres.
+    pub settled_m: f64,
     /// Tiles held at most.
     pub max_tiles: usize,
-    /// Pixels one place (a square metre) teaches at most within `place_half_life_ns`.
+    /// Pixels one place (a square metre) teaches at most within `place_half_life_m`.
     pub place_cap_pixels: f64,
-    /// The place budget's half-life, nanoseconds.
-    pub place_half_life_ns: u64,
+    /// The place budget's half-life, metres driven.
+    pub place_half_life_m: f64,
 }
 
 impl Default for MapLabelSettings {
@@ -48,10 +53,10 @@ impl Default for MapLabelSettings {
             resolution_m: mapping::GridConfig::default().resolution_m,
             free_at_most: -1.2,
             occupied_at_least: 2.0,
-            settled_ns: 20_000_000_000,
+            settled_m: 3.0,
             max_tiles: 1024,
             place_cap_pixels: 3000.0,
-            place_half_life_ns: 5_000_000_000,
+            place_half_life_m: 2.0,
         }
     }
 }
@@ -90,11 +95,11 @@ pub enum MapUpdateRefused {
 
 const CELLS: usize = (TILE_CELLS * TILE_CELLS) as usize;
 
-/// One tile's cells: class and since when (nanoseconds on the frames' clock).
+/// One tile's cells: class and since when (the ranger's path, metres).
 #[derive(Debug, Clone)]
 struct LabelTile {
     class: Vec<CellLabel>,
-    since_ns: Vec<u64>,
+    since_m: Vec<f32>,
 }
 
 /// The cells held and their classes.
@@ -102,8 +107,8 @@ struct LabelTile {
 pub struct MapLabels {
     settings: MapLabelSettings,
     tiles: HashMap<(i64, i64), LabelTile>,
-    /// The newest frame's stamp (the clock of `since_ns`), and the robot's map position then.
-    now_ns: u64,
+    /// The ranger's path so far (the clock of `since_m`), and its map position.
+    now_m: f64,
     near_m: (f64, f64),
     /// Updates taken and refused, and tiles let go to stay within `max_tiles`.
     pub counts: MapLabelCounts,
@@ -126,7 +131,7 @@ impl MapLabels {
         Self {
             settings,
             tiles: HashMap::new(),
-            now_ns: 0,
+            now_m: 0.0,
             near_m: (0.0, 0.0),
             counts: MapLabelCounts::default(),
         }
@@ -142,9 +147,11 @@ impl MapLabels {
         self.tiles.len()
     }
 
-    /// The clock: the newest frame's stamp, and where the robot stood in the map then.
-    pub fn set_now(&mut self, stamp_ns: u64, map_position_m: Option<(f64, f64)>) {
-        self.now_ns = self.now_ns.max(stamp_ns);
+    /// The clock: the ranger's path so far, metres, and where it stands in the map.
+    pub fn set_now(&mut self, path_m: f64, map_position_m: Option<(f64, f64)>) {
+        if path_m.is_finite() {
+            self.now_m = self.now_m.max(path_m);
+        }
         if let Some(p) = map_position_m {
             self.near_m = p;
         }
@@ -206,13 +213,13 @@ impl MapLabels {
 
     fn take(&mut self, tile: &MapTile) {
         let key = (tile.x0_cell / TILE_CELLS, tile.y0_cell / TILE_CELLS);
-        let now = self.now_ns;
+        let now = self.now_m as f32;
         let classes: Vec<CellLabel> = tile.log_odds_q4.iter().map(|&q| self.class_of(q)).collect();
         let held = self.tiles.entry(key).or_insert_with(|| LabelTile {
             class: vec![CellLabel::Unknown; CELLS],
-            since_ns: vec![now; CELLS],
+            since_m: vec![now; CELLS],
         });
-        for ((class, since), new) in held.class.iter_mut().zip(&mut held.since_ns).zip(classes) {
+        for ((class, since), new) in held.class.iter_mut().zip(&mut held.since_m).zip(classes) {
             if *class != new {
                 *class = new;
                 *since = now;
@@ -243,15 +250,16 @@ impl MapLabels {
             return CellLabel::Unknown;
         };
         let i = (cy.rem_euclid(TILE_CELLS) * TILE_CELLS + cx.rem_euclid(TILE_CELLS)) as usize;
-        let settled = self.now_ns.saturating_sub(tile.since_ns[i]) >= self.settings.settled_ns;
+        let settled = self.now_m - f64::from(tile.since_m[i]) >= self.settings.settled_m;
         if settled { tile.class[i] } else { CellLabel::Unknown }
     }
 }
 
-/// Pixels each place (a square metre of the map) has taught, forgotten with a half-life.
+/// Pixels each place (a square metre of the map) has taught, forgotten with a half-life of the
+/// ranger's path.
 #[derive(Debug, Clone, Default)]
 pub struct PlaceBudget {
-    places: HashMap<(i32, i32), (f64, u64)>,
+    places: HashMap<(i32, i32), (f64, f64)>,
     /// Labelled pixels refused because their place had taught enough.
     pub pixels_capped: u64,
 }
@@ -261,16 +269,16 @@ const MAX_PLACES: usize = 16_384;
 
 impl PlaceBudget {
     /// Whether the place of a world point may teach one more pixel now (and counts it).
-    pub fn allow(&mut self, x_m: f64, y_m: f64, now_ns: u64, settings: &MapLabelSettings) -> bool {
+    pub fn allow(&mut self, x_m: f64, y_m: f64, now_m: f64, settings: &MapLabelSettings) -> bool {
         if !(x_m.is_finite() && y_m.is_finite()) {
             return false;
         }
         let key = (x_m.floor() as i32, y_m.floor() as i32);
-        let (count, at) = self.places.entry(key).or_insert((0.0, now_ns));
-        let half_lives = now_ns.saturating_sub(*at) as f64 / settings.place_half_life_ns.max(1) as f64;
+        let (count, at) = self.places.entry(key).or_insert((0.0, now_m));
+        let half_lives = (now_m - *at) / settings.place_half_life_m.max(1e-3);
         if half_lives > 0.0 {
             *count *= 0.5f64.powf(half_lives);
-            *at = now_ns;
+            *at = now_m;
         }
         if *count >= settings.place_cap_pixels {
             self.pixels_capped += 1;
@@ -282,13 +290,13 @@ impl PlaceBudget {
 
     /// Forgets places that taught less than a pixel's worth lately (called once per teaching);
     /// if still too many, all of them.
-    pub fn prune(&mut self, now_ns: u64, settings: &MapLabelSettings) {
+    pub fn prune(&mut self, now_m: f64, settings: &MapLabelSettings) {
         if self.places.len() <= MAX_PLACES / 2 {
             return;
         }
-        let half_life = settings.place_half_life_ns.max(1) as f64;
+        let half_life = settings.place_half_life_m.max(1e-3);
         self.places
-            .retain(|_, (count, at)| *count * 0.5f64.powf(now_ns.saturating_sub(*at) as f64 / half_life) >= 1.0);
+            .retain(|_, (count, at)| *count * 0.5f64.powf((now_m - *at) / half_life) >= 1.0);
         if self.places.len() > MAX_PLACES {
             self.places.clear();
         }
@@ -318,18 +326,16 @@ mod tests {
         }
     }
 
-    const S: u64 = 1_000_000_000;
-
     #[test]
     fn a_cell_teaches_only_once_its_confident_class_has_settled() {
         let mut labels = MapLabels::new(MapLabelSettings::default());
-        labels.set_now(100 * S, Some((0.0, 0.0)));
+        labels.set_now(10.0, Some((0.0, 0.0)));
         labels
             .offer(&update(vec![tile(0, 0, -32), tile(1, 0, 48), tile(2, 0, -8)]))
             .unwrap();
         // Just arrived: nothing settled yet.
         assert_eq!(labels.label_at(1.0, 1.0), CellLabel::Unknown);
-        labels.set_now(121 * S, None);
+        labels.set_now(13.1, None);
         assert_eq!(labels.label_at(1.0, 1.0), CellLabel::Floor);
         assert_eq!(labels.label_at(4.0, 1.0), CellLabel::Obstacle);
         // Log-odds −0.5 (one pass): not confident.
@@ -339,9 +345,9 @@ mod tests {
         // The floor tile turns occupied (something arrived): it teaches nothing until settled.
         labels.offer(&update(vec![tile(0, 0, 48)])).unwrap();
         assert_eq!(labels.label_at(1.0, 1.0), CellLabel::Unknown);
-        labels.set_now(130 * S, None);
+        labels.set_now(15.0, None);
         assert_eq!(labels.label_at(1.0, 1.0), CellLabel::Unknown);
-        labels.set_now(142 * S, None);
+        labels.set_now(16.2, None);
         assert_eq!(labels.label_at(1.0, 1.0), CellLabel::Obstacle);
         // The same class again restarts nothing.
         labels.offer(&update(vec![tile(0, 0, 60)])).unwrap();
@@ -377,13 +383,13 @@ mod tests {
             ..MapLabelSettings::default()
         };
         let mut labels = MapLabels::new(settings);
-        labels.set_now(0, Some((0.0, 0.0)));
+        labels.set_now(0.0, Some((0.0, 0.0)));
         labels
             .offer(&update((0..10).map(|k| tile(k, 0, -32)).collect()))
             .unwrap();
         assert_eq!(labels.tiles_held(), 4);
         assert_eq!(labels.counts.tiles_evicted, 6);
-        labels.set_now(60 * S, None);
+        labels.set_now(10.0, None);
         assert_eq!(
             labels.label_at(1.0, 1.0),
             CellLabel::Floor,
@@ -399,11 +405,14 @@ mod tests {
             ..MapLabelSettings::default()
         };
         let mut budget = PlaceBudget::default();
-        let allowed = (0..300).filter(|_| budget.allow(0.5, 0.5, 0, &settings)).count();
+        let allowed = (0..300).filter(|_| budget.allow(0.5, 0.5, 0.0, &settings)).count();
         assert_eq!(allowed, 100);
-        assert!(budget.allow(1.5, 0.5, 0, &settings), "another place has its own budget");
+        assert!(
+            budget.allow(1.5, 0.5, 0.0, &settings),
+            "another place has its own budget"
+        );
         // Two half-lives later three quarters of the budget are back.
-        let later = 2 * settings.place_half_life_ns;
+        let later = 2.0 * settings.place_half_life_m;
         let allowed = (0..300).filter(|_| budget.allow(0.5, 0.5, later, &settings)).count();
         assert_eq!(allowed, 75);
         assert!(!budget.allow(f64::NAN, 0.5, later, &settings));

@@ -1,7 +1,7 @@
 //! The fleet's map teaches the ranger its own camera's colours (issue 30, deliverable 1): the
 //! map updates kept near the robot with their guards ([`super::map_labels`]), the robot's map
 //! pose from the aggregator's corrections ([`super::map_pose`]), and every
-//! `period_ns` a frame's pixels labelled from them (`rangefinder::map_teaching`) and added to
+//! `every_m` of driving a frame's pixels labelled from them (`rangefinder::map_teaching`) and added to
 //! self-supervision's local histograms (floor and obstacle), which the scanning classifier is
 //! fused with.
 
@@ -17,12 +17,36 @@ pub(super) struct MapTeacher {
     labels: MapLabels,
     budget: PlaceBudget,
     settings: MapTeachingSettings,
-    period_ns: u64,
+    every_m: f64,
     pub(super) pixels: Option<TeachingPixels>,
     labelled: Labelled,
-    last_ns: Option<u64>,
+    /// The odometry path driven so far (the labels' clock) and the last odometry position.
+    path_m: f64,
+    last_position: Option<(f64, f64)>,
+    /// The path at the last frame labelled.
+    last_taught_m: Option<f64>,
     /// Frames labelled.
     frames_taught: u64,
+}
+
+/// A step of the odometry longer than this between two frames is a glitch, not driving, metres.
+const MAX_STEP_M: f64 = 1.0;
+
+impl MapTeacher {
+    /// Adds the step to odometry position (x, y) to the path (a non-finite or implausibly long
+    /// step is not driving).
+    fn drove_to(&mut self, x: f64, y: f64) {
+        if !(x.is_finite() && y.is_finite()) {
+            return;
+        }
+        if let Some((px, py)) = self.last_position {
+            let step = (x - px).hypot(y - py);
+            if step <= MAX_STEP_M {
+                self.path_m += step;
+            }
+        }
+        self.last_position = Some((x, y));
+    }
 }
 
 /// What map teaching did (for the ranger's report).
@@ -44,17 +68,19 @@ pub struct MapTeachingCounts {
 
 impl RangerCore {
     /// Also learns from the fleet's map (needs self-supervision's learner, which holds what is
-    /// learned; without it nothing is taught). `period_ns`: a frame is labelled at most this
-    /// often.
-    pub fn enable_map_teaching(&mut self, labels: MapLabelSettings, settings: MapTeachingSettings, period_ns: u64) {
+    /// learned; without it nothing is taught). `every_m`: a frame is labelled at most once per
+    /// this much driving.
+    pub fn enable_map_teaching(&mut self, labels: MapLabelSettings, settings: MapTeachingSettings, every_m: f64) {
         self.teacher = Some(MapTeacher {
             labels: MapLabels::new(labels),
             budget: PlaceBudget::default(),
             settings,
-            period_ns,
+            every_m,
             pixels: None,
             labelled: Labelled::default(),
-            last_ns: None,
+            path_m: 0.0,
+            last_position: None,
+            last_taught_m: None,
             frames_taught: 0,
         });
         self.rebuild_floor_pixels();
@@ -90,19 +116,18 @@ impl RangerCore {
         let (Some(teacher), Some(learner), Some(model)) = (&mut self.teacher, &mut self.learner, &self.model) else {
             return false;
         };
-        teacher
-            .labels
-            .set_now(header.stamp_ns, map_pose.map(|p| (p.x_m, p.y_m)));
+        teacher.drove_to(x, y);
+        teacher.labels.set_now(teacher.path_m, map_pose.map(|p| (p.x_m, p.y_m)));
         let (Some(pose), Some(pixels)) = (map_pose, &teacher.pixels) else {
             return false;
         };
         if teacher
-            .last_ns
-            .is_some_and(|at| header.stamp_ns.saturating_sub(at) < teacher.period_ns)
+            .last_taught_m
+            .is_some_and(|at| teacher.path_m - at < teacher.every_m)
         {
             return false;
         }
-        teacher.last_ns = Some(header.stamp_ns);
+        teacher.last_taught_m = Some(teacher.path_m);
         let labels = &teacher.labels;
         let scan = LabelScan::cast(
             [pose.x_m, pose.y_m, pose.yaw_rad],
@@ -110,7 +135,7 @@ impl RangerCore {
             &teacher.settings,
             |x, y| labels.label_at(x, y),
         );
-        let (budget, guards, now) = (&mut teacher.budget, *labels.settings(), header.stamp_ns);
+        let (budget, guards, now) = (&mut teacher.budget, *labels.settings(), teacher.path_m);
         let labelled = pixels.label(
             rgb,
             &scan,
