@@ -141,9 +141,9 @@ impl RangerCore {
                 self.classifiers_stale = true;
             }
         }
-        if self.teach_from_map(header, rgb) {
-            self.classifiers_stale = true;
-        }
+        // What the map taught reaches the classifiers at the learner's next refresh (every
+        // `refresh_every` frames), not at once: no rebuild of its own.
+        self.teach_from_map(header, rgb);
         if estimate_changed {
             self.update_transfer();
         }

@@ -243,14 +243,46 @@ impl MapLabels {
     /// What the cell at a world point may teach now (`Unknown`: not held, not confident, or
     /// not settled).
     pub fn label_at(&self, x_m: f64, y_m: f64) -> CellLabel {
-        let r = self.settings.resolution_m;
+        self.labeller().label(x_m, y_m)
+    }
+
+    /// A reader of [`MapLabels::label_at`] that keeps the last tile it read (a cast reads
+    /// ~10⁴ cells, nearly all in the tile of the one before).
+    pub fn labeller(&self) -> Labeller<'_> {
+        Labeller {
+            labels: self,
+            last: None,
+        }
+    }
+}
+
+/// See [`MapLabels::labeller`].
+#[derive(Debug)]
+pub struct Labeller<'a> {
+    labels: &'a MapLabels,
+    last: Option<((i64, i64), Option<&'a LabelTile>)>,
+}
+
+impl Labeller<'_> {
+    /// [`MapLabels::label_at`].
+    pub fn label(&mut self, x_m: f64, y_m: f64) -> CellLabel {
+        let labels = self.labels;
+        let r = labels.settings.resolution_m;
         let (cx, cy) = ((x_m / r).floor() as i64, (y_m / r).floor() as i64);
-        let (tx, ty) = (cx.div_euclid(TILE_CELLS), cy.div_euclid(TILE_CELLS));
-        let Some(tile) = self.tiles.get(&(tx, ty)) else {
+        let key = (cx.div_euclid(TILE_CELLS), cy.div_euclid(TILE_CELLS));
+        let tile = match self.last {
+            Some((k, tile)) if k == key => tile,
+            _ => {
+                let tile = labels.tiles.get(&key);
+                self.last = Some((key, tile));
+                tile
+            }
+        };
+        let Some(tile) = tile else {
             return CellLabel::Unknown;
         };
         let i = (cy.rem_euclid(TILE_CELLS) * TILE_CELLS + cx.rem_euclid(TILE_CELLS)) as usize;
-        let settled = self.now_m - f64::from(tile.since_m[i]) >= self.settings.settled_m;
+        let settled = labels.now_m - f64::from(tile.since_m[i]) >= labels.settings.settled_m;
         if settled { tile.class[i] } else { CellLabel::Unknown }
     }
 }
@@ -268,29 +300,54 @@ pub struct PlaceBudget {
 const MAX_PLACES: usize = 16_384;
 
 impl PlaceBudget {
-    /// Whether the place of a world point may teach one more pixel now (and counts it).
-    pub fn allow(&mut self, x_m: f64, y_m: f64, now_m: f64, settings: &MapLabelSettings) -> bool {
-        if !(x_m.is_finite() && y_m.is_finite()) {
-            return false;
+    /// What each place within `reach_m` of `centre` (world metres) may still teach now, for
+    /// one frame's pixels: one look-up per place, not per pixel. [`PlaceBudget::commit`] takes
+    /// back what the frame used.
+    pub fn window(&mut self, centre: (f64, f64), reach_m: f64, now_m: f64, settings: &MapLabelSettings) -> PlaceWindow {
+        let side = 2 * reach_m.max(0.0).ceil() as i32 + 1;
+        let origin = (centre.0.floor() as i32 - side / 2, centre.1.floor() as i32 - side / 2);
+        let half_life = settings.place_half_life_m.max(1e-3);
+        let mut left = Vec::with_capacity((side * side) as usize);
+        for j in 0..side {
+            for i in 0..side {
+                let used = self
+                    .places
+                    .get(&(origin.0 + i, origin.1 + j))
+                    .map_or(0.0, |(count, at)| {
+                        count * 0.5f64.powf((now_m - at).max(0.0) / half_life)
+                    });
+                left.push((settings.place_cap_pixels - used).max(0.0));
+            }
         }
-        let key = (x_m.floor() as i32, y_m.floor() as i32);
-        let (count, at) = self.places.entry(key).or_insert((0.0, now_m));
-        let half_lives = (now_m - *at) / settings.place_half_life_m.max(1e-3);
-        if half_lives > 0.0 {
-            *count *= 0.5f64.powf(half_lives);
-            *at = now_m;
+        PlaceWindow {
+            origin,
+            side,
+            used: vec![0.0; left.len()],
+            left,
+            now_m,
+            capped: 0,
         }
-        if *count >= settings.place_cap_pixels {
-            self.pixels_capped += 1;
-            return false;
-        }
-        *count += 1.0;
-        true
     }
 
-    /// Forgets places that taught less than a pixel's worth lately (called once per teaching);
-    /// if still too many, all of them.
-    pub fn prune(&mut self, now_m: f64, settings: &MapLabelSettings) {
+    /// Counts what a frame taught against its places (and the pixels refused).
+    pub fn commit(&mut self, window: PlaceWindow, settings: &MapLabelSettings) {
+        let half_life = settings.place_half_life_m.max(1e-3);
+        for (k, &used) in window.used.iter().enumerate().filter(|(_, u)| **u > 0.0) {
+            let key = (
+                window.origin.0 + k as i32 % window.side,
+                window.origin.1 + k as i32 / window.side,
+            );
+            let (count, at) = self.places.entry(key).or_insert((0.0, window.now_m));
+            *count = *count * 0.5f64.powf((window.now_m - *at).max(0.0) / half_life) + used;
+            *at = window.now_m;
+        }
+        self.pixels_capped += window.capped;
+        self.prune(window.now_m, settings);
+    }
+
+    /// Forgets places that taught less than a pixel's worth lately; if still too many, all of
+    /// them.
+    fn prune(&mut self, now_m: f64, settings: &MapLabelSettings) {
         if self.places.len() <= MAX_PLACES / 2 {
             return;
         }
@@ -300,6 +357,42 @@ impl PlaceBudget {
         if self.places.len() > MAX_PLACES {
             self.places.clear();
         }
+    }
+}
+
+/// One frame's budget per place (see [`PlaceBudget::window`]).
+#[derive(Debug, Clone)]
+pub struct PlaceWindow {
+    origin: (i32, i32),
+    side: i32,
+    left: Vec<f64>,
+    used: Vec<f64>,
+    now_m: f64,
+    capped: u64,
+}
+
+impl PlaceWindow {
+    /// Whether the place of a world point may teach one more pixel (and counts it); a point
+    /// outside the window is refused.
+    pub fn allow(&mut self, x_m: f64, y_m: f64) -> bool {
+        if !(x_m.is_finite() && y_m.is_finite()) {
+            return false;
+        }
+        let (i, j) = (
+            x_m.floor() as i64 - i64::from(self.origin.0),
+            y_m.floor() as i64 - i64::from(self.origin.1),
+        );
+        let side = i64::from(self.side);
+        if !(0..side).contains(&i) || !(0..side).contains(&j) {
+            return false;
+        }
+        let k = (j * side + i) as usize;
+        if self.used[k] + 1.0 > self.left[k] {
+            self.capped += 1;
+            return false;
+        }
+        self.used[k] += 1.0;
+        true
     }
 }
 
@@ -405,16 +498,22 @@ mod tests {
             ..MapLabelSettings::default()
         };
         let mut budget = PlaceBudget::default();
-        let allowed = (0..300).filter(|_| budget.allow(0.5, 0.5, 0.0, &settings)).count();
+        let mut window = budget.window((0.0, 0.0), 4.2, 0.0, &settings);
+        let allowed = (0..300).filter(|_| window.allow(0.5, 0.5)).count();
         assert_eq!(allowed, 100);
-        assert!(
-            budget.allow(1.5, 0.5, 0.0, &settings),
-            "another place has its own budget"
-        );
+        assert!(window.allow(1.5, 0.5), "another place has its own budget");
+        assert!(!window.allow(9.5, 0.5), "outside the window");
+        assert!(!window.allow(f64::NAN, 0.5));
+        budget.commit(window, &settings);
+        assert_eq!(budget.pixels_capped, 200);
+        // The same place in the next frame: spent.
+        let mut window = budget.window((0.2, 0.0), 4.2, 0.0, &settings);
+        assert!(!window.allow(0.5, 0.5));
+        budget.commit(window, &settings);
         // Two half-lives later three quarters of the budget are back.
         let later = 2.0 * settings.place_half_life_m;
-        let allowed = (0..300).filter(|_| budget.allow(0.5, 0.5, later, &settings)).count();
+        let mut window = budget.window((0.0, 0.0), 4.2, later, &settings);
+        let allowed = (0..300).filter(|_| window.allow(0.5, 0.5)).count();
         assert_eq!(allowed, 75);
-        assert!(!budget.allow(f64::NAN, 0.5, later, &settings));
     }
 }

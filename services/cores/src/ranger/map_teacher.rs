@@ -129,24 +129,29 @@ impl RangerCore {
         }
         teacher.last_taught_m = Some(teacher.path_m);
         let labels = &teacher.labels;
+        let mut labeller = labels.labeller();
         let scan = LabelScan::cast(
             [pose.x_m, pose.y_m, pose.yaw_rad],
             self.params.max_range_m,
             &teacher.settings,
-            |x, y| labels.label_at(x, y),
+            |x, y| labeller.label(x, y),
         );
-        let (budget, guards, now) = (&mut teacher.budget, *labels.settings(), teacher.path_m);
+        let guards = *labels.settings();
+        let reach_m = self.params.max_range_m + teacher.settings.obstacle_band_m;
+        let mut window = teacher
+            .budget
+            .window((pose.x_m, pose.y_m), reach_m, teacher.path_m, &guards);
         let labelled = pixels.label(
             rgb,
             &scan,
             &teacher.settings,
             |_: CellLabel, x, y| {
                 let (wx, wy) = pose.apply(f64::from(x), f64::from(y));
-                budget.allow(wx, wy, now, &guards)
+                window.allow(wx, wy)
             },
             &mut teacher.labelled,
         );
-        budget.prune(now, &guards);
+        teacher.budget.commit(window, &guards);
         if labelled.is_err() {
             self.learn_failures += 1;
             return false;
