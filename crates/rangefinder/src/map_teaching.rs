@@ -31,7 +31,8 @@ pub enum CellLabel {
 pub struct MapTeachingSettings {
     /// Bearings cast, evenly over the full circle.
     pub beams: usize,
-    /// Step along a bearing, metres (half a map cell or less).
+    /// Step along a bearing, metres (a map cell: a diagonal may skip a corner cell, which
+    /// only ends the floor a cell later or sooner).
     pub step_m: f64,
     /// Floor pixels stop this short of the first non-floor cell, and obstacle pixels start this
     /// far beyond the obstacle, metres (the map pose's error and the cell size).
@@ -52,11 +53,11 @@ impl Default for MapTeachingSettings {
     fn default() -> Self {
         Self {
             beams: 180,
-            step_m: 0.025,
+            step_m: 0.05,
             margin_m: 0.15,
             obstacle_band_m: 0.4,
             min_distance_m: 0.35,
-            pixel_every: 4,
+            pixel_every: 8,
             lookahead_m: 0.15,
         }
     }
