@@ -63,7 +63,7 @@ const ADV_SUB: &str = "@adv/sub/0123abcd/9/_";
 #[test]
 fn each_service_writes_its_own_keys_only_and_its_advanced_keys_under_them() {
     let t = Table::of();
-    let rows: [(&str, &str, &str, String, bool); 38] = [
+    let rows: [(&str, &str, &str, String, bool); 40] = [
         // A ranger: its own scans, their cache and heartbeats; nobody else's; no histogram.
         ("ranger-r1", "ingress", "put", "robot/r1/scan".into(), true),
         ("ranger-r1", "ingress", "put", format!("robot/r1/scan/{ADV_PUB}"), true),

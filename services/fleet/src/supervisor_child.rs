@@ -26,6 +26,22 @@ pub struct ChildSpec {
     pub nice: i32,
 }
 
+/// glibc's environment variable bounding its malloc arenas (read at the process's start).
+pub const MALLOC_ARENA_MAX: &str = "MALLOC_ARENA_MAX";
+
+/// The aggregator's malloc arenas, unless the environment already says (issue 29): with glibc's
+/// default (8 per core) the aggregator's threads beside the merging (closure searches, folds,
+/// redraws, snapshot encodes) each keep an arena whose freed pages stay resident, and the
+/// process's memory rose ~7–10 MiB an hour in steps while what it held did not grow
+/// (BENCHMARKS.md, "A whole shift"). The shipped systemd unit sets the same.
+pub const AGGREGATOR_MALLOC_ARENAS: &str = "2";
+
+/// The allocator setting a child of `kind` gets (`None`: none, or the environment already has
+/// one, `already_set`).
+pub fn allocator_env(kind: &str, already_set: bool) -> Option<(&'static str, &'static str)> {
+    (kind == "aggregator" && !already_set).then_some((MALLOC_ARENA_MAX, AGGREGATOR_MALLOC_ARENAS))
+}
+
 /// The niceness of the simulator drivers. They stand in for the world and its cameras, which on
 /// real robots run on hardware of their own: on a shared host they must not take the CPU the
 /// robots' services and the aggregator need (BENCHMARKS.md: on 2 cores the p99 from frame
@@ -87,7 +103,11 @@ impl Child {
                 let stderr = stderr
                     .try_clone()
                     .with_context(|| format!("opening {}", log.display()))?;
-                Ok(Command::new(program)
+                let mut command = Command::new(program);
+                if let Some((key, value)) = allocator_env(&spec.kind, std::env::var_os(MALLOC_ARENA_MAX).is_some()) {
+                    command.env(key, value);
+                }
+                Ok(command
                     .args(args)
                     .stdin(Stdio::null())
                     .stdout(Stdio::null())
@@ -250,6 +270,20 @@ impl Drop for Child {
         if self.poll().is_none() {
             let _ = self.process.kill();
             let _ = self.process.wait();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_aggregator_gets_two_malloc_arenas_and_an_operators_setting_wins() {
+        assert_eq!(allocator_env("aggregator", false), Some(("MALLOC_ARENA_MAX", "2")));
+        assert_eq!(allocator_env("aggregator", true), None);
+        for kind in ["sim", "trainer", "ranger"] {
+            assert_eq!(allocator_env(kind, false), None, "{kind}");
         }
     }
 }
