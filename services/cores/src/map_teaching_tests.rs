@@ -56,6 +56,20 @@ fn room_map() -> MapUpdate {
     }
 }
 
+/// The aggregator's correction for the frame `header`, which has the robot where its odometry
+/// says (odometry = map).
+fn where_it_is(header: &FrameHeader) -> PoseCorrection {
+    PoseCorrection {
+        fleet: "f".into(),
+        robot_id: "r1".into(),
+        seq: 1,
+        frame_seq: header.seq,
+        stamp_ns: header.stamp_ns,
+        odometry_pose: header.odometry_pose,
+        map_pose: header.odometry_pose,
+    }
+}
+
 #[test]
 fn the_map_teaches_an_undeclared_warm_camera_its_own_floor() {
     let (inputs, mut neutral_sim) = trained_room(4);
@@ -100,17 +114,7 @@ fn the_map_teaches_an_undeclared_warm_camera_its_own_floor() {
         );
         let got_t = hit_ranges(&taught.scan_frame(&header, &warm).expect("scan").expect("a scan"));
         if k == 0 {
-            // The aggregator has this robot where it is: odometry = map.
-            let correction = PoseCorrection {
-                fleet: "f".into(),
-                robot_id: "r1".into(),
-                seq: 1,
-                frame_seq: 0,
-                stamp_ns: header.stamp_ns,
-                odometry_pose: header.odometry_pose,
-                map_pose: header.odometry_pose,
-            };
-            assert!(taught.offer_pose_correction(&correction).expect("taken"));
+            assert!(taught.offer_pose_correction(&where_it_is(&header)).expect("taken"));
         }
         if k < frames / 2 {
             continue;
@@ -171,16 +175,7 @@ fn no_teaching_before_a_map_pose_or_from_an_unsettled_map() {
         no_pose.scan_frame(&header, &frame).expect("scan");
         unsettled.scan_frame(&header, &frame).expect("scan");
         if k == 0 {
-            let correction = PoseCorrection {
-                fleet: "f".into(),
-                robot_id: "r1".into(),
-                seq: 1,
-                frame_seq: 0,
-                stamp_ns: header.stamp_ns,
-                odometry_pose: header.odometry_pose,
-                map_pose: header.odometry_pose,
-            };
-            unsettled.offer_pose_correction(&correction).expect("taken");
+            unsettled.offer_pose_correction(&where_it_is(&header)).expect("taken");
         }
     }
     let (a, b) = (
