@@ -173,6 +173,34 @@ pub struct FloorPixelTable {
     needed_bytes: usize,
 }
 
+/// A range model's distance sampled every [`RadiusDistances::STEP_PX`] of radius.
+struct RadiusDistances(Vec<f64>);
+
+impl RadiusDistances {
+    /// Quarter pixels: the models are smooth, and a pixel's floor point moves by well under a
+    /// millimetre within a quarter pixel inside the 3.8 m range.
+    const STEP_PX: f64 = 0.25;
+
+    fn of(model: &RangeModel, max_radius_px: f64) -> Self {
+        let n = (max_radius_px.max(0.0) / Self::STEP_PX).ceil() as usize + 2;
+        Self((0..n).map(|i| model.distance_m(i as f64 * Self::STEP_PX)).collect())
+    }
+
+    /// The distance at `radius_px`, interpolated (the model itself where a sample is not
+    /// finite or the radius is beyond the samples).
+    fn at(&self, radius_px: f64, model: &RangeModel) -> f64 {
+        let f = radius_px / Self::STEP_PX;
+        let i = f.floor() as usize;
+        match (self.0.get(i), self.0.get(i + 1)) {
+            (Some(&a), Some(&b)) if a.is_finite() && b.is_finite() && f >= 0.0 => {
+                let t = f - i as f64;
+                a + (b - a) * t
+            }
+            _ => model.distance_m(radius_px),
+        }
+    }
+}
+
 /// A camera's scene pixels in polar form (every `step`-th one between the self mask and the
 /// rim): geometry only, so that a new calibration re-makes a [`FloorPixelTable`] without the
 /// trigonometry of every pixel (a trainer re-fits its calibration every few seconds).
@@ -233,12 +261,16 @@ impl FloorPixelTable {
         let mut floor = Vec::with_capacity(polar.pixels.len());
         let mut cells = Vec::with_capacity(polar.pixels.len());
         let mut starts = vec![0u32; side * side + 2];
+        // The model at every quarter pixel of radius, interpolated per pixel: a lookup table's
+        // ends extrapolate with eq. 6 (a tangent each), which per pixel was a fifth of a
+        // ranger's CPU at 10 frames/s (each trainer calibration re-makes the table).
+        let distances = RadiusDistances::of(model, max_radius);
         for &(offset, radius_px, cos, sin) in &polar.pixels {
             let radius_px = f64::from(radius_px);
             if radius_px > max_radius {
                 continue;
             }
-            let d = model.distance_m(radius_px);
+            let d = distances.at(radius_px, model);
             if !(d.is_finite() && d > 0.0 && d <= max_distance_m) {
                 continue;
             }
@@ -321,6 +353,27 @@ impl FloorPixelTable {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sampled_distances_agree_with_the_model_within_a_millimetre_inside_the_range() {
+        let model = RangeModel::Equiangular {
+            viewpoint_height_m: 0.6,
+            alpha_px_per_rad: 250.0,
+        };
+        let max_radius = model.radius_px(3.8);
+        let sampled = RadiusDistances::of(&model, max_radius);
+        let mut r = 0.0;
+        while r <= max_radius {
+            let (got, want) = (sampled.at(r, &model), model.distance_m(r));
+            assert!((got - want).abs() < 1e-3, "at {r} px: {got} against {want}");
+            r += 0.37;
+        }
+        // Beyond the samples: the model itself.
+        assert_eq!(
+            sampled.at(max_radius + 10.0, &model),
+            model.distance_m(max_radius + 10.0)
+        );
+    }
 
     #[test]
     fn the_footprint_lies_behind_a_robot_driving_forward_and_not_under_it() {
