@@ -265,7 +265,7 @@ impl Default for RangefinderConfig {
             map_teaching: true,
             map_teaching_settled_m: 3.0,
             map_teaching_place_cap_pixels: 3000.0,
-            map_teaching_every_m: 0.2,
+            map_teaching_every_m: 0.5,
             auto_light_factors: vec![1.0, 0.7, 1.3],
             auto_colour_spaces: vec![
                 rangefinder::ColourSpace::Rgb,

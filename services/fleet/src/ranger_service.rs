@@ -154,8 +154,9 @@ struct Endpoints {
     calibrations: SampleSubscriber,
     /// The aggregator's corrections of this robot's odometry into the map frame.
     poses: SampleSubscriber,
-    /// The aggregator's map updates (map teaching).
-    map: SampleSubscriber,
+    /// The aggregator's map updates (map teaching on only: every ranger decoding every tile of
+    /// the fleet's map costs CPU).
+    map: Option<SampleSubscriber>,
     /// Scans out: the outbox, then cached for a restarted aggregator (`transport::reliable`).
     scans: crate::outbox::ScanOut,
     /// Liveliness of the fleet: a trainer that (re)appears is asked for its latest model.
@@ -282,7 +283,10 @@ impl Ranger {
         let histograms = transport::subscribe(&session, &hist_key).await?;
         let calibrations = transport::subscribe(&session, &cal_key).await?;
         let poses = transport::subscribe(&session, &keys::pose_correction(&fleet, &ranger.config.robot_id)).await?;
-        let map = transport::subscribe(&session, &keys::map_update(&fleet)).await?;
+        let map = match ranger.core.map_teaching_counts() {
+            Some(_) => Some(transport::subscribe(&session, &keys::map_update(&fleet)).await?),
+            None => None,
+        };
         let alive = transport::subscribe_liveliness(&session, &keys::all_alive(&fleet)).await?;
         // Late joiner: ask the trainer's queryables for what it has published so far.
         if let Some(update) =
@@ -450,7 +454,9 @@ impl Ranger {
                 tracing::warn!(key, error = %e, more_refused_since_last_line = held_back, "pose correction refused");
             }
         }
-        while let Some((key, update)) = try_receive::<MapUpdate>(&io.map, &self.stats)? {
+        while let Some(map) = &io.map
+            && let Some((key, update)) = try_receive::<MapUpdate>(map, &self.stats)?
+        {
             if let Err(e) = self.core.offer_map_update(&update)
                 && let Some(held_back) = self.refusal_log.allow("map update", Instant::now())
             {
