@@ -26,6 +26,7 @@ pub mod observe;
 pub mod outbox;
 mod periodic_sync;
 pub mod progress;
+pub mod ranger_report;
 pub mod ranger_service;
 pub mod replay;
 pub mod report_dir;
