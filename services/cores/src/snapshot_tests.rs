@@ -49,12 +49,24 @@ fn cells(grid: &OccupancyGrid) -> Vec<CellState> {
         .collect()
 }
 
-/// Share of `a`'s known cells that `b` draws the same (same extents).
+/// Share of `a`'s known cells that `b` draws the same at the same world point (two maps of
+/// slightly different poses may differ in extent by a cell: compared by position, not index).
 fn agreement(a: &OccupancyGrid, b: &OccupancyGrid) -> f64 {
-    assert_eq!(a.extent(), b.extent());
-    let (a, b) = (cells(a), cells(b));
-    let known: Vec<usize> = (0..a.len()).filter(|&i| a[i] != CellState::Unknown).collect();
-    known.iter().filter(|&&i| a[i] == b[i]).count() as f64 / known.len().max(1) as f64
+    let (w, h, x0, y0) = a.extent();
+    let r = a.config.resolution_m;
+    let (mut known, mut same) = (0usize, 0usize);
+    for cy in 0..h as i64 {
+        for cx in 0..w as i64 {
+            let state = a.state(cx, cy);
+            if state == CellState::Unknown {
+                continue;
+            }
+            known += 1;
+            let (x, y) = (x0 + (cx as f64 + 0.5) * r, y0 + (cy as f64 + 0.5) * r);
+            same += usize::from(b.state_at(x, y) == state);
+        }
+    }
+    same as f64 / known.max(1) as f64
 }
 
 #[test]
