@@ -258,6 +258,61 @@ impl LookupTable {
         })
     }
 
+    /// [`LookupTable::fit`], continued beyond the sampled radii by `tail` (the camera's own
+    /// mirror model, e.g. [`intrinsic_range_model`]'s table) instead of eq. 6 with an alpha
+    /// fitted on the sampled band: the tail's knots (one per `KNOT_SPACING_PX`) below the first
+    /// and beyond the last sampled knot, offset to meet it. Eq. 6 then applies only beyond the
+    /// tail's own knots.
+    pub fn fit_with_tail(
+        samples: &[CalibrationSample],
+        viewpoint_height_m: f64,
+        tail: Option<&LookupTable>,
+    ) -> Result<Self, CalibrationError> {
+        let mut table = Self::fit(samples, viewpoint_height_m)?;
+        if let Some(tail) = tail {
+            table.continue_with(tail);
+        }
+        Ok(table)
+    }
+
+    /// Adds `tail`'s knots outside this table's radii, offset to meet its end knots.
+    fn continue_with(&mut self, tail: &LookupTable) {
+        let (first_r, last_r) = (self.radius_px[0], self.radius_px[self.radius_px.len() - 1]);
+        let (first_d, last_d) = (self.distance_m[0], self.distance_m[self.distance_m.len() - 1]);
+        let knots = |from: f64, to: f64| {
+            let mut r = from;
+            let mut out = Vec::new();
+            while r < to {
+                out.push(r);
+                r += KNOT_SPACING_PX;
+            }
+            out
+        };
+        let tail_first = tail.radius_px[0];
+        let tail_last = tail.radius_px[tail.radius_px.len() - 1];
+        let below: Vec<(f64, f64)> = knots(tail_first, first_r - 0.5 * KNOT_SPACING_PX)
+            .into_iter()
+            .map(|r| (r, (first_d + tail.distance_m(r) - tail.distance_m(first_r)).max(0.0)))
+            .collect();
+        let beyond: Vec<(f64, f64)> = knots(last_r + KNOT_SPACING_PX, tail_last + 0.5)
+            .into_iter()
+            .map(|r| (r, last_d + tail.distance_m(r) - tail.distance_m(last_r)))
+            .filter(|(_, d)| d.is_finite())
+            .collect();
+        let (mut radius_px, mut distance_m): (Vec<f64>, Vec<f64>) = below.into_iter().unzip();
+        radius_px.append(&mut self.radius_px);
+        distance_m.append(&mut self.distance_m);
+        for (r, d) in beyond {
+            radius_px.push(r);
+            // Non-decreasing as the table is.
+            distance_m.push(d.max(*distance_m.last().unwrap_or(&d)));
+        }
+        for k in 1..distance_m.len() {
+            distance_m[k] = distance_m[k].max(distance_m[k - 1]);
+        }
+        (self.radius_px, self.distance_m) = (radius_px, distance_m);
+    }
+
     /// Distance at a radius.
     pub fn distance_m(&self, radius_px: f64) -> f64 {
         let (r, d) = (&self.radius_px, &self.distance_m);
@@ -326,6 +381,42 @@ impl RangeModel {
             }
         }
         0.5 * (lo + hi)
+    }
+}
+
+/// A camera's calibration from its own mirror model (what a maker's calibration sheet gives):
+/// a lookup table with a knot every pixel of radius from the self-mask out to 1.5 x
+/// `max_range_m` (exact at the knots, linear between them), eq. 6 fitted to the same points
+/// beyond them. For rangers whose camera no trainer shares, and as the tail of a fitted table.
+pub fn intrinsic_range_model(camera: &omnicam::Omnicam, max_range_m: f64) -> Result<RangeModel, CalibrationError> {
+    let g = camera.geometry;
+    let mut samples = Vec::new();
+    let mut r = g.self_mask_radius_px + 2.0;
+    while r < g.rim_radius_px {
+        match camera.floor_distance_m(r) {
+            Some(d) if d <= max_range_m * 1.5 => samples.push(CalibrationSample {
+                radius_px: r,
+                distance_m: d,
+            }),
+            _ => break,
+        }
+        r += 1.0;
+    }
+    let fit = fit_alpha(&samples, camera.viewpoint_height_m)?;
+    Ok(RangeModel::Lookup(LookupTable {
+        radius_px: samples.iter().map(|s| s.radius_px).collect(),
+        distance_m: samples.iter().map(|s| s.distance_m).collect(),
+        viewpoint_height_m: camera.viewpoint_height_m,
+        alpha_px_per_rad: fit.alpha_px_per_rad,
+    }))
+}
+
+/// [`intrinsic_range_model`]'s table, the tail of a fitted one (`None` when the mirror model
+/// gives too few points to fit).
+pub fn intrinsic_tail(camera: &omnicam::Omnicam, max_range_m: f64) -> Option<LookupTable> {
+    match intrinsic_range_model(camera, max_range_m) {
+        Ok(RangeModel::Lookup(table)) => Some(table),
+        _ => None,
     }
 }
 
@@ -400,5 +491,52 @@ mod tests {
         let table = LookupTable::fit(&samples, h).expect("table");
         assert!((table.distance_m(200.5) - eq6(h, alpha, 200.5)).abs() < 0.01);
         assert!(fit_alpha(&samples[..3], h).is_err());
+    }
+
+    #[test]
+    fn a_narrow_band_fit_follows_the_mirror_model_beyond_its_samples_not_eq6() {
+        // A mirror that is not equiangular: its resolution falls with the radius.
+        let h = 0.931;
+        let truth = |r: f64| h * (r / (200.0 + 0.3 * r)).tan();
+        let tail = LookupTable {
+            radius_px: (20..450).map(f64::from).collect(),
+            distance_m: (20..450).map(|r| truth(f64::from(r))).collect(),
+            viewpoint_height_m: h,
+            alpha_px_per_rad: 300.0,
+        };
+        // Samples on 0.8-1.2 m only (a stretch of route beside one crate), 2 cm long (the
+        // camera sits a little higher than its sheet says).
+        let samples: Vec<CalibrationSample> = (0..2000)
+            .map(|i| 20.0 + f64::from(i) * 0.215)
+            .filter(|&r| (0.8..1.2).contains(&truth(r)))
+            .map(|r| CalibrationSample {
+                radius_px: r,
+                distance_m: truth(r) + 0.02,
+            })
+            .collect();
+        assert!(samples.len() > 50);
+        let plain = LookupTable::fit(&samples, h).expect("plain");
+        let tailed = LookupTable::fit_with_tail(&samples, h, Some(&tail)).expect("tailed");
+        let far_r = (300..450).map(f64::from).find(|&r| truth(r) > 3.0).expect("3 m radius");
+        let near_r = 60.0;
+        for r in [near_r, far_r] {
+            let want = truth(r) + 0.02;
+            let got = tailed.distance_m(r);
+            assert!(
+                (got - want).abs() < 0.03 * want.max(1.0),
+                "radius {r}: {got} m, want {want} m"
+            );
+        }
+        // Eq. 6 with the band's alpha is far off at 3 m: what the tail is for.
+        assert!(
+            (plain.distance_m(far_r) - truth(far_r)).abs() > 0.2,
+            "{}",
+            plain.distance_m(far_r)
+        );
+        // In the band the tail changes nothing.
+        let mid = samples[samples.len() / 2].radius_px;
+        assert!((tailed.distance_m(mid) - plain.distance_m(mid)).abs() < 1e-9);
+        // Non-decreasing everywhere.
+        assert!(tailed.distance_m.windows(2).all(|w| w[1] >= w[0]));
     }
 }

@@ -4,6 +4,7 @@
 //! rejection (§3.2.3). Pure: frames are `&[u8]` RGB8 buffers, no I/O, no middleware.
 
 pub mod calibration;
+pub mod calibration_bins;
 pub mod cell_bins;
 pub mod classifier;
 pub mod colour;
@@ -21,9 +22,10 @@ pub mod training;
 pub mod yuv_table;
 
 pub use calibration::{
-    CalibrationError, CalibrationSample, EquiangularFit, LookupTable, RangeModel, fit_alpha, pair_calibration_samples,
-    scanline_of,
+    CalibrationError, CalibrationSample, EquiangularFit, LookupTable, RangeModel, fit_alpha, intrinsic_range_model,
+    intrinsic_tail, pair_calibration_samples, scanline_of,
 };
+pub use calibration_bins::{BinSettings, CalibrationBins, RefitReason};
 pub use cell_bins::CellBins;
 pub use colour::{ColourLayout, ColourSpace};
 pub use filters::{first_hit, first_hit_probed};

@@ -21,9 +21,9 @@
 //! all of them, unless it is much better (more than [`LIGHT_TOLERANCE`]) under the light seen.
 
 use crate::{
-    BeamFlag, ColourLayout, ColourModel, ColourSpace, FreeSpaceClassifier, FreeSpaceRule, HistogramError,
-    LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, ScannerParams, TrainingError,
-    TrainingPixels, pair_calibration_samples, scanline_of,
+    BeamFlag, BinSettings, CalibrationBins, ColourLayout, ColourModel, ColourSpace, FreeSpaceClassifier, FreeSpaceRule,
+    HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, ScannerParams,
+    TrainingError, TrainingPixels, pair_calibration_samples, scanline_of,
 };
 use omnicam::Omnicam;
 use serde::Serialize;
@@ -168,11 +168,16 @@ pub fn select(
     let training = TrainingPixels::new(camera, stride, settings.scanner.max_range_m);
     let rim_scanner = PolarScanner::to_rim(g, stride, settings.scanner)?;
     let relit = relit_held_back(frames, &settings.light_factors);
+    // Candidates are calibrated as the trainer calibrates (distance bins, the mirror's own
+    // model beyond the sampled band), so that warm-up frames on a narrow band of distances do
+    // not judge them by an eq. 6 extrapolation.
+    let tail = crate::intrinsic_tail(camera, settings.scanner.max_range_m);
     let judge = Judge {
         frames,
         relit: &relit,
         viewpoint_height_m: camera.viewpoint_height_m,
         rim_scanner: &rim_scanner,
+        tail: tail.as_ref(),
     };
     let mut scored = Vec::new();
     // Stage 1: colour space and rule at the configured N and K.
@@ -372,12 +377,14 @@ struct Judge<'f, 'a> {
     relit: &'f Relit,
     viewpoint_height_m: f64,
     rim_scanner: &'f PolarScanner,
+    tail: Option<&'f LookupTable>,
 }
 
 impl Judge<'_, '_> {
     /// A classifier's mean range error on the held-back frames (see the module docs) and its
     /// table, or why it cannot be calibrated.
     fn score(&self, classifier: &FreeSpaceClassifier, p: ScannerParams) -> Result<Outcome, String> {
+        let mut bins = CalibrationBins::new(BinSettings::over(p.min_range_m, p.max_range_m));
         let mut samples = Vec::new();
         let mut radii = Vec::new();
         for (k, f) in self.frames.iter().enumerate() {
@@ -387,9 +394,13 @@ impl Judge<'_, '_> {
             self.rim_scanner
                 .hit_radii(f.rgb, classifier, &mut radii)
                 .map_err(|e| e.to_string())?;
+            samples.clear();
             pair_calibration_samples(&radii, &f.laser, p.min_range_m, p.max_range_m, &mut samples);
+            bins.add(&samples, None);
         }
-        let table = LookupTable::fit(&samples, self.viewpoint_height_m).map_err(|e| e.to_string())?;
+        let table = bins
+            .fit(self.viewpoint_height_m, self.tail)
+            .map_err(|e| e.to_string())?;
         let model = RangeModel::Lookup(table.clone());
         let g = self.rim_scanner.geometry();
         let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, p).map_err(|e| e.to_string())?;

@@ -4,7 +4,8 @@
 //! 1 % long and turning 0.3° per metre too far, merged one scan after another into one
 //! `AggregatorState` under `pose_graph` (its closure searches, folds and redraws on their
 //! threads beside), as fast as it merges, the work beside catching up once a simulated second. Every SAMPLE_S simulated seconds (default 3600) a row:
-//! the process's resident memory now and at its peak, the scans merged, the merge cost p50 /
+//! the process's resident memory now and at its peak, the heap's bytes in use (a counting
+//! allocator: resident memory above it is the allocator's), the scans merged, the merge cost p50 /
 //! p99 over that span, beams held, scans frozen and the position error so far. Writes the rows
 //! as CSV to OUT (default the workspace's `target/aggregator_shift.csv`) for the plot.
 //! Replay after a kill at the end: the state is snapshot TAIL scans (default 2000: the worst
@@ -21,8 +22,13 @@
 //! Run: `cargo bench -p service_cores --bench aggregator_shift` (ROBOTS=8 HOURS=8 RATE_HZ=10).
 #![allow(clippy::expect_used, clippy::print_stdout)] // a benchmark: failing loudly and printing are its job
 
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
 #[path = "common/synthetic_rooms.rs"]
 mod synthetic_rooms;
+
+#[global_allocator]
+static ALLOCATOR: counting_alloc::Counting = counting_alloc::Counting;
 use config::Localisation;
 use pose::Pose2;
 use proto::Pose2D;
@@ -195,8 +201,7 @@ fn main() {
             .expect("open OUT to append")
     } else {
         let mut csv = std::fs::File::create(&out).expect("create OUT");
-        let header =
-            "hour,rss_mib,peak_rss_mib,merged,merge_p50_ms,merge_p99_ms,beams_held,frozen_scans,ate_m,wall_s,process_h";
+        let header = "hour,rss_mib,peak_rss_mib,heap_mib,merged,merge_p50_ms,merge_p99_ms,beams_held,frozen_scans,ate_m,wall_s,process_h";
         writeln!(csv, "{header}").expect("write");
         csv
     };
@@ -209,9 +214,9 @@ fn main() {
         ticks * robots as u64
     );
     println!(
-        "| hour | RSS MiB | peak MiB | merged | merge p50 / p99 ms (this span) | beams held | frozen | ATE m | wall s |"
+        "| hour | RSS MiB | peak MiB | heap MiB | merged | merge p50 / p99 ms (this span) | beams held | frozen | ATE m | wall s |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     let started = Instant::now();
     // The synthetic rooms' scans are 10 Hz apart in their stamps whatever RATE_HZ is; the
     // truth advances by one 10 Hz step per scan too, so RATE_HZ only sets how many per hour.
@@ -286,6 +291,7 @@ fn main() {
                 hour,
                 mib(rss),
                 mib(peak),
+                mib(counting_alloc::heap_in_use_bytes() as u64),
                 state.scans_merged(),
                 span.quantile_ns(0.5) / 1e6,
                 span.quantile_ns(0.99) / 1e6,
@@ -297,8 +303,8 @@ fn main() {
             let process_h = (k + 1 - first_tick) as f64 / rate_hz / 3600.0;
             writeln!(
                 csv,
-                "{:.3},{:.1},{:.1},{},{:.3},{:.3},{},{},{:.3},{:.0},{process_h:.3}",
-                row.0, row.1, row.2, row.3, row.4, row.5, row.6, row.7, row.8, row.9
+                "{:.3},{:.1},{:.1},{:.2},{},{:.3},{:.3},{},{},{:.3},{:.0},{process_h:.3}",
+                row.0, row.1, row.2, row.3, row.4, row.5, row.6, row.7, row.8, row.9, row.10
             )
             .expect("write");
             csv.sync_all().expect("OUT synced");
@@ -312,14 +318,14 @@ fn main() {
                     costs_seen: costs_seen.clone(),
                     handed_err2,
                     handed_n,
-                    wall_s: row.9,
+                    wall_s: row.10,
                     snapshot: bincode::serde::encode_to_vec(&snapshot, bincode::config::standard()).expect("encoded"),
                 }
                 .save(path);
             }
             println!(
-                "| {:.2} | {:.0} | {:.0} | {} | {:.2} / {:.2} | {} | {} | {:.3} | {:.0} |",
-                row.0, row.1, row.2, row.3, row.4, row.5, row.6, row.7, row.8, row.9
+                "| {:.2} | {:.0} | {:.0} | {:.1} | {} | {:.2} / {:.2} | {} | {} | {:.3} | {:.0} |",
+                row.0, row.1, row.2, row.3, row.4, row.5, row.6, row.7, row.8, row.9, row.10
             );
         }
     }

@@ -22,6 +22,11 @@ const FLEET: &str = include_str!("../../../scenarios/fleet.toml");
 const TRAINED_FRAMES: u64 = 40;
 const RECORDED: u64 = 40;
 
+/// The simulated stamp of frame `k`, nanoseconds.
+fn stamp_ns(sim: &world::Simulation, k: u64) -> u64 {
+    (sim.frame_time_s(k) * 1e9).round() as u64
+}
+
 fn view(s: &world::LaserScan) -> LaserScanView<'_> {
     LaserScanView {
         angle_min_rad: s.angle_min_rad,
@@ -74,7 +79,9 @@ fn setup() -> Setup {
         sim.render_frame(trainer_index, k, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
         let laser = sim.laser_scan(trainer_index, k).expect("laser");
-        let out = trainer.on_frame(&frame, &view(&laser)).expect("train");
+        let out = trainer
+            .on_frame(&frame, &view(&laser), stamp_ns(&sim, k))
+            .expect("train");
         if k < TRAINED_FRAMES {
             full = out.full.map(|u| wire(&u)).or(full);
         } else {

@@ -31,8 +31,9 @@ pub use aggregator::{AggregatorState, Localise, Localised, MergeError, TILE_CELL
 pub use merge_pipeline::{MergePipeline, Outcome};
 pub use plausibility::{Implausible, Plausibility};
 pub use process_stats::process_rss_bytes;
+pub use rangefinder::intrinsic_range_model;
 pub use ranger::{ExpectedModels, RangerCore, RangerError, Waiting};
-pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, TrainerState, intrinsic_range_model};
+pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, TrainerState};
 
 #[cfg(test)]
 mod aggregator_tests;

@@ -31,6 +31,11 @@ pub(crate) fn settings(r: &config::RangefinderConfig, warmup_frames: u32, recali
     }
 }
 
+/// The simulated stamp of frame `k`, nanoseconds.
+pub(crate) fn stamp_ns(sim: &world::Simulation, k: u64) -> u64 {
+    (sim.frame_time_s(k) * 1e9).round() as u64
+}
+
 pub(crate) fn view(laser: &world::LaserScan) -> LaserScanView<'_> {
     LaserScanView {
         angle_min_rad: laser.angle_min_rad,
@@ -54,7 +59,11 @@ fn a_ranger_fed_the_trainers_messages_scans_like_the_offline_rangefinder_at_any_
         sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
         let laser = sim.laser_scan(0, k).expect("laser");
-        full = trainer.on_frame(&frame, &view(&laser)).expect("train").full.or(full);
+        full = trainer
+            .on_frame(&frame, &view(&laser), stamp_ns(&sim, k))
+            .expect("train")
+            .full
+            .or(full);
     }
     let full = full.expect("a full histogram after the warm-up");
     let model = intrinsic_range_model(&camera, r.max_range_m).expect("model");
@@ -299,7 +308,7 @@ fn the_intrinsic_calibration_follows_the_mirror_model_to_the_maximum_range() {
 }
 
 #[test]
-fn the_trainer_refits_its_calibration_and_a_failed_fit_neither_stops_training_nor_drops_the_old_one() {
+fn the_trainer_refits_its_calibration_when_due_and_blind_sweeps_neither_stop_training_nor_drop_the_fit() {
     let scenario = parse_scenario(ROOM, "small_room.toml").expect("scenario");
     let r = scenario.rangefinder.clone();
     let mut sim = Simulation::new(scenario);
@@ -308,43 +317,61 @@ fn the_trainer_refits_its_calibration_and_a_failed_fit_neither_stops_training_no
     let g = camera.geometry;
     let mut frame = vec![0u8; g.packed_frame_bytes()];
     let mut versions = Vec::new();
-    for k in 0..8u64 {
+    let mut version_at = Vec::new();
+    for k in 0..16u64 {
         sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
         let laser = sim.laser_scan(0, k).expect("laser");
-        // Frames 4 and 5 come with a sweep that hit nothing: no calibration samples at all.
+        // Frames 4 to 7 come with a sweep that hit nothing: no calibration samples at all.
         let blind = vec![laser.max_range_m; laser.ranges_m.len()];
-        let ranges = if (4..6).contains(&k) { &blind } else { &laser.ranges_m };
+        let ranges = if (4..8).contains(&k) { &blind } else { &laser.ranges_m };
         let view = LaserScanView {
             angle_min_rad: laser.angle_min_rad,
             angle_increment_rad: laser.angle_increment_rad,
             ranges_m: ranges,
             max_range_m: laser.max_range_m,
         };
-        let out = trainer.on_frame(&frame, &view).expect("frame");
+        let out = trainer.on_frame(&frame, &view, stamp_ns(&sim, k)).expect("frame");
         if k >= 2 {
             assert!(out.increment.is_some(), "frame {k}: the histogram kept training");
         }
-        if k == 5 {
-            assert!(
-                out.calibration_error.is_some(),
-                "frame 5: a window without samples cannot fit"
-            );
-            assert_eq!(trainer.calibration().map(|c| c.version), Some(1), "the old fit stays");
-        } else {
-            assert!(
-                out.calibration_error.is_none(),
-                "frame {k}: {:?}",
-                out.calibration_error
-            );
-        }
+        assert!(
+            out.calibration_error.is_none(),
+            "frame {k}: {:?}",
+            out.calibration_error
+        );
         if let Some(c) = out.calibration {
             versions.push((k, c.version));
         }
+        version_at.push(trainer.calibration().map(|c| c.version));
     }
-    // Published at the end of frame 1; first fit after 2 calibration frames (frame 3), then
-    // every 2 frames: frame 5 failed, frame 7 fits version 2 on frames 6–7.
-    assert_eq!(versions, vec![(3, 1), (7, 2)]);
+    let (first_k, first_version) = versions[0];
+    assert_eq!(first_version, 1);
+    assert!(
+        first_k <= 3,
+        "the first fit once 2 calibration frames are in: {versions:?}"
+    );
+    // The blind sweeps add nothing: no re-fit is due, and the fit in use stays.
+    assert!(
+        versions.iter().all(|&(k, _)| !(4..8).contains(&k)),
+        "no re-fit on blind sweeps: {versions:?}"
+    );
+    assert!(
+        version_at[4..8].iter().all(|v| v.is_some()),
+        "the fit stays: {version_at:?}"
+    );
+    // Fresh samples after them turn the bins over: a re-fit, at most every 2 calibration frames.
+    assert!(
+        versions.iter().any(|&(k, _)| k >= 8),
+        "a re-fit after the blind sweeps: {versions:?}"
+    );
+    for pair in versions.windows(2) {
+        assert_eq!(pair[1].1, pair[0].1 + 1, "{versions:?}");
+        assert!(
+            pair[1].0 >= pair[0].0 + 2,
+            "at least 2 calibration frames apart: {versions:?}"
+        );
+    }
 }
 
 #[test]
@@ -415,7 +442,9 @@ fn an_automatic_forgetting_trainer_and_a_ranger_that_applies_its_updates_hold_th
             // the selection has trained fewer than warmup_frames frames when it publishes.
             laser.ranges_m.iter_mut().for_each(|r| *r = 0.0);
         }
-        let out = trainer.on_frame(&frame, &view(&laser)).expect("train");
+        let out = trainer
+            .on_frame(&frame, &view(&laser), stamp_ns(&sim, k))
+            .expect("train");
         if k < 7 {
             assert!(
                 out.full.is_none() && out.selection.is_none(),
@@ -490,7 +519,9 @@ pub(crate) fn trained_room(frames: u64) -> (RangerInputs, Simulation) {
         sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
         let laser = sim.laser_scan(0, k).expect("laser");
-        trainer.on_frame(&frame, &view(&laser)).expect("train");
+        trainer
+            .on_frame(&frame, &view(&laser), stamp_ns(&sim, k))
+            .expect("train");
     }
     let model = intrinsic_range_model(&camera, r.max_range_m).expect("model");
     let inputs = RangerInputs {
@@ -680,7 +711,9 @@ fn a_restored_trainer_publishes_what_the_one_it_replaces_would_have() {
     };
     for k in 0..6 {
         let laser = render(&mut sim, k, &mut frame);
-        original.on_frame(&frame, &view(&laser)).expect("train");
+        original
+            .on_frame(&frame, &view(&laser), stamp_ns(&sim, k))
+            .expect("train");
     }
     let state = original.saved_state().expect("published by now");
     let mut restored = TrainerCore::new(settings(&r, 3, 2), camera).expect("trainer");
@@ -693,8 +726,12 @@ fn a_restored_trainer_publishes_what_the_one_it_replaces_would_have() {
     let mut refitted = None;
     for k in 6..14 {
         let laser = render(&mut sim, k, &mut frame);
-        let a = original.on_frame(&frame, &view(&laser)).expect("train");
-        let b = restored.on_frame(&frame, &view(&laser)).expect("train");
+        let a = original
+            .on_frame(&frame, &view(&laser), stamp_ns(&sim, k))
+            .expect("train");
+        let b = restored
+            .on_frame(&frame, &view(&laser), stamp_ns(&sim, k))
+            .expect("train");
         assert_eq!(a.increment, b.increment, "frame {k}");
         assert_eq!(a.full, b.full, "frame {k}");
         refitted = refitted.or(b.calibration.map(|c| c.version));

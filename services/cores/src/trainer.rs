@@ -25,9 +25,9 @@ use omnicam::Omnicam;
 use proto::{CameraCalibration, HistogramUpdate};
 use rangefinder::selection::{Selection, SelectionError};
 use rangefinder::{
-    CalibrationError, CalibrationSample, ColourHistogram, ColourModel, FreeSpaceClassifier, FreeSpaceRule,
+    BinSettings, CalibrationBins, CalibrationError, ColourHistogram, ColourModel, FreeSpaceClassifier, FreeSpaceRule,
     HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, ScanError, ScannerParams, TrainingError,
-    TrainingPixels, fit_alpha, pair_calibration_samples,
+    TrainingPixels, intrinsic_tail, pair_calibration_samples,
 };
 use std::sync::Arc;
 
@@ -100,6 +100,14 @@ pub struct TrainerState {
     pub awaiting_selection: bool,
 }
 
+/// Calibration samples come from frames at least this far apart (0.4 s: every frame at the
+/// shipped 2 frames/s, with room for real-time jitter; every fifth at 10 frames/s), so the
+/// samples do not depend on the frame rate.
+pub const CALIBRATION_INTAKE_PERIOD_NS: u64 = 400_000_000;
+
+/// Distance bins (0.1 m) a first fit needs: half a metre of the band.
+const MIN_COVERED_BINS: usize = 5;
+
 /// The trainer's state.
 #[derive(Debug)]
 pub struct TrainerCore {
@@ -117,10 +125,18 @@ pub struct TrainerCore {
     increments: u32,
     frames_trained: u32,
     calibration_scanner: PolarScanner,
-    /// Calibration samples of the latest `calibration_frames` frames, a batch per frame.
-    samples: std::collections::VecDeque<Vec<CalibrationSample>>,
-    calibration_frames_seen: u32,
+    /// Calibration samples kept across time in distance bins over the scanner's band.
+    bins: CalibrationBins,
+    /// The camera's own mirror model: the calibration beyond the sampled band.
+    tail: Option<LookupTable>,
+    /// Stamp of the latest frame that gave calibration samples.
+    last_intake_ns: Option<u64>,
+    /// Frames that gave calibration samples, and how many of them since the last fit.
+    intakes: u32,
+    intakes_since_fit: u32,
     calibration: Option<CameraCalibration>,
+    /// The table of `calibration` (what the newest samples are checked against).
+    table_in_use: Option<LookupTable>,
     pixels: Vec<[u8; 3]>,
     obstacle_pixels: Vec<[u8; 3]>,
     radii: Vec<Option<f64>>,
@@ -145,9 +161,16 @@ impl TrainerCore {
             increments: 0,
             frames_trained: 0,
             calibration_scanner,
-            samples: std::collections::VecDeque::new(),
-            calibration_frames_seen: 0,
+            bins: CalibrationBins::new(BinSettings::over(
+                settings.scanner.min_range_m,
+                settings.scanner.max_range_m,
+            )),
+            tail: intrinsic_tail(&camera, settings.scanner.max_range_m),
+            last_intake_ns: None,
+            intakes: 0,
+            intakes_since_fit: 0,
             calibration: None,
+            table_in_use: None,
             pixels: Vec::new(),
             obstacle_pixels: Vec::new(),
             radii: Vec::new(),
@@ -188,6 +211,14 @@ impl TrainerCore {
         self.selecting = None;
         self.kept_trained = 0;
         self.calibration = state.calibration.clone();
+        self.table_in_use = match state
+            .calibration
+            .as_ref()
+            .map(|c| crate::convert::range_model_of(&c.range_model))
+        {
+            Some(RangeModel::Lookup(table)) => Some(table),
+            _ => None,
+        };
         Ok(())
     }
 
@@ -257,8 +288,13 @@ impl TrainerCore {
         update_of(self.meta(1.0, true), &m.floor.to_sparse(), &m.obstacles.to_sparse())
     }
 
-    /// Trains on one frame and its laser sweep (taken at the same instant).
-    pub fn on_frame(&mut self, frame: &[u8], laser: &LaserScanView<'_>) -> Result<TrainerOutput, TrainerError> {
+    /// Trains on one frame and its laser sweep (taken at the same instant, `stamp_ns`).
+    pub fn on_frame(
+        &mut self,
+        frame: &[u8],
+        laser: &LaserScanView<'_>,
+        stamp_ns: u64,
+    ) -> Result<TrainerOutput, TrainerError> {
         let mut out = TrainerOutput::default();
         if self.kept.is_some() {
             self.check_packed(frame)?;
@@ -287,7 +323,7 @@ impl TrainerCore {
             return Ok(out);
         }
         if self.published.is_some() && (self.calibration.is_none() || self.settings.recalibrate_every > 0) {
-            match self.calibrate(frame, laser) {
+            match self.calibrate(frame, laser, stamp_ns) {
                 Ok(calibration) => out.calibration = calibration,
                 Err(e) => out.calibration_error = Some(e),
             }
@@ -436,11 +472,12 @@ impl TrainerCore {
         }
         out.full = Some(self.full_message(&self.model));
         self.published = Some(self.model.clone());
-        // The calibration of the chosen model on the latest kept frames, at once.
-        let window = self.settings.calibration_frames.max(1) as usize;
+        // The calibration of the chosen model on the kept frames, at once (fresh bins: the
+        // samples of another model's classifier do not stay).
         let classifier = self.published_classifier()?;
-        self.samples.clear();
-        for frame in kept.iter().skip(kept.len().saturating_sub(window)) {
+        let s = &self.settings.scanner;
+        self.bins = CalibrationBins::new(BinSettings::over(s.min_range_m, s.max_range_m));
+        for frame in kept.iter() {
             let (rgb, laser) = &**frame;
             self.add_samples(rgb, &laser.view(), &classifier)?;
         }
@@ -451,24 +488,34 @@ impl TrainerCore {
         Ok(())
     }
 
-    /// Pairs the scanner's hit radii (the histogram as published) with the laser's distances;
-    /// fits the lookup table after `calibration_frames` frames, then every `recalibrate_every`
-    /// frames on the latest `calibration_frames` frames' samples.
+    /// Pairs the scanner's hit radii (the histogram as published) with the laser's distances,
+    /// on frames at least [`CALIBRATION_INTAKE_PERIOD_NS`] apart (every frame at 2 frames/s,
+    /// every fifth at 10), into the distance bins. The first fit after `calibration_frames`
+    /// such frames; then a re-fit when the bins say one is due (coverage grew, the table in use
+    /// disagrees with the newest samples, or half the samples are newer than it), at least
+    /// `recalibrate_every` such frames after the last (0: fit once).
     fn calibrate(
         &mut self,
         frame: &[u8],
         laser: &LaserScanView<'_>,
+        stamp_ns: u64,
     ) -> Result<Option<CameraCalibration>, TrainerError> {
+        if let Some(last) = self.last_intake_ns
+            && stamp_ns >= last
+            && stamp_ns - last < CALIBRATION_INTAKE_PERIOD_NS
+        {
+            return Ok(None);
+        }
+        self.last_intake_ns = Some(stamp_ns);
         let classifier = self.published_classifier()?;
         self.add_samples(frame, laser, &classifier)?;
-        let seen = self.calibration_frames_seen;
-        let first = self.settings.calibration_frames.max(1);
-        // The first fit once the window is full (again on every frame until one succeeds),
-        // then every `recalibrate_every` frames.
-        let due = match (seen.checked_sub(first), self.settings.recalibrate_every) {
-            (None, _) => false,
-            (Some(_), _) if self.calibration.is_none() => true,
-            (Some(after), every) => every > 0 && after.is_multiple_of(every),
+        if self.intakes < self.settings.calibration_frames.max(1) {
+            return Ok(None);
+        }
+        let due = match self.bins.refit_due(MIN_COVERED_BINS) {
+            None => false,
+            Some(_) if self.calibration.is_none() => true,
+            Some(_) => self.settings.recalibrate_every > 0 && self.intakes_since_fit >= self.settings.recalibrate_every,
         };
         if !due {
             return Ok(None);
@@ -496,19 +543,18 @@ impl TrainerCore {
         let p = &self.settings.scanner;
         let mut batch = Vec::new();
         pair_calibration_samples(&self.radii, laser, p.min_range_m, p.max_range_m, &mut batch);
-        let window = self.settings.calibration_frames.max(1) as usize;
-        self.samples.push_back(batch);
-        while self.samples.len() > window {
-            self.samples.pop_front();
-        }
-        self.calibration_frames_seen += 1;
+        self.bins.add(&batch, self.table_in_use.as_ref());
+        self.intakes += 1;
+        self.intakes_since_fit += 1;
         Ok(())
     }
 
-    /// Fits the lookup table on the window's samples: the next calibration version.
+    /// Fits the lookup table on every binned sample, the mirror model beyond them: the next
+    /// calibration version.
     fn fit(&mut self) -> Result<CameraCalibration, TrainerError> {
-        let samples: Vec<CalibrationSample> = self.samples.iter().flatten().copied().collect();
-        let table = LookupTable::fit(&samples, self.camera.viewpoint_height_m)?;
+        let table = self.bins.fit(self.camera.viewpoint_height_m, self.tail.as_ref())?;
+        self.intakes_since_fit = 0;
+        self.table_in_use = Some(table.clone());
         let calibration = CameraCalibration {
             fleet: self.settings.fleet.clone(),
             camera_model_id: self.settings.camera_model_id.clone(),
@@ -518,31 +564,4 @@ impl TrainerCore {
         self.calibration = Some(calibration.clone());
         Ok(calibration)
     }
-}
-
-/// A camera's calibration from its own mirror model (what a maker's calibration sheet gives):
-/// a lookup table with a knot every pixel of radius from the self-mask out to 1.5 x
-/// `max_range_m` (exact at the knots, linear between them), eq. 6 fitted to the same points
-/// beyond them. For rangers whose camera no trainer shares.
-pub fn intrinsic_range_model(camera: &Omnicam, max_range_m: f64) -> Result<RangeModel, CalibrationError> {
-    let g = camera.geometry;
-    let mut samples = Vec::new();
-    let mut r = g.self_mask_radius_px + 2.0;
-    while r < g.rim_radius_px {
-        match camera.floor_distance_m(r) {
-            Some(d) if d <= max_range_m * 1.5 => samples.push(CalibrationSample {
-                radius_px: r,
-                distance_m: d,
-            }),
-            _ => break,
-        }
-        r += 1.0;
-    }
-    let fit = fit_alpha(&samples, camera.viewpoint_height_m)?;
-    Ok(RangeModel::Lookup(LookupTable {
-        radius_px: samples.iter().map(|s| s.radius_px).collect(),
-        distance_m: samples.iter().map(|s| s.distance_m).collect(),
-        viewpoint_height_m: camera.viewpoint_height_m,
-        alpha_px_per_rad: fit.alpha_px_per_rad,
-    }))
 }

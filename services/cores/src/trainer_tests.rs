@@ -1,7 +1,7 @@
 //! The trainer's provisional selection (`provisional_frames`): an early model the full
 //! selection replaces, on rendered frames of the small room.
 
-use crate::tests::{ROOM, settings, view};
+use crate::tests::{ROOM, settings, stamp_ns, view};
 use crate::{RangerCore, TrainerCore, TrainerOutput};
 use proto::HistogramUpdate;
 use world::{Simulation, parse_scenario};
@@ -30,7 +30,9 @@ fn step(sim: &mut Simulation, trainer: &mut TrainerCore, ranger: &mut RangerCore
     sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
         .expect("render");
     let laser = sim.laser_scan(0, k).expect("laser");
-    let out = trainer.on_frame(&frame, &view(&laser)).expect("train");
+    let out = trainer
+        .on_frame(&frame, &view(&laser), stamp_ns(sim, k))
+        .expect("train");
     for update in out.increment.iter().chain(&out.full) {
         let back: HistogramUpdate = proto::decode(&proto::encode(update).expect("encode")).expect("decode");
         ranger.on_histogram(&back).expect("applies");

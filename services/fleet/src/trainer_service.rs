@@ -207,7 +207,7 @@ impl Trainer {
         };
         // The trainer reads packed RGB8: a camera driver's other layout is converted (one copy).
         let output = match service_cores::convert::packed_rgb8(header, pixels, &mut self.rgb_scratch) {
-            Ok(rgb) => self.core.on_frame(rgb, &view),
+            Ok(rgb) => self.core.on_frame(rgb, &view, header.stamp_ns),
             Err(e) => Err(TrainerError::Frame(e)),
         };
         Some((output, laser_header, ranges))
