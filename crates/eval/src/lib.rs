@@ -15,4 +15,6 @@ pub mod stats;
 pub use accuracy::{AccuracyError, AccuracyReport, run_accuracy};
 
 #[cfg(test)]
+mod selection_tests;
+#[cfg(test)]
 mod tests;

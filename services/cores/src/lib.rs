@@ -38,6 +38,8 @@ pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, Tra
 #[cfg(test)]
 mod aggregator_tests;
 #[cfg(test)]
+mod calibration_tests;
+#[cfg(test)]
 mod map_teaching_tests;
 #[cfg(test)]
 mod merge_pipeline_tests;
