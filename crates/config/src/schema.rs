@@ -19,6 +19,13 @@ pub struct Config {
     pub rangefinder: RangefinderConfig,
     /// The robots, in file order.
     pub robots: Vec<RobotConfig>,
+    /// The nominal frame rate of the run's simulated cameras, frames/s (a scenario's `[run]
+    /// frame_rate_hz`; not in a fleet configuration file: `None`). Where known, learners time
+    /// their learning frames by frame number at this rate (a lock-step run's stamps are wall
+    /// clock, compressed or stretched by the host), else by the frames' stamps (see
+    /// `service_cores::learning_clock`).
+    #[serde(skip)]
+    pub camera_frame_rate_hz: Option<f64>,
 }
 
 impl Config {
@@ -94,18 +101,24 @@ pub struct FleetConfig {
     pub map_update_period_s: f64,
     /// The trainer publishes the full histogram after every this many increments.
     pub full_histogram_every: u32,
-    /// Frames the trainer trains on before it publishes its first histogram.
+    /// Learning frames the trainer trains on before it publishes its first histogram. Every
+    /// count of frames a learner keeps counts learning frames: at most two a second (every
+    /// frame at 2 frames/s, every fifth at 10; `service_cores::learning_clock`), so it means
+    /// the same time at any frame rate from 2 up.
     pub warmup_frames: u32,
     /// With automatic parameters: after this many frames (0: off; else at least 4; off too
     /// unless fewer than `warmup_frames`) the trainer runs the selection on them and publishes
     /// that provisional model and its calibration, so the camera robots scan from near their
     /// start; the selection on all `warmup_frames` frames replaces it.
     pub provisional_frames: u32,
-    /// Trainer frames of calibration samples (after the warm-up) before it publishes its
-    /// camera's calibration (also the window of latest frames a re-fit uses).
+    /// Learning frames of calibration samples (after the warm-up) before the trainer fits and
+    /// publishes its camera's calibration. Samples are kept in 0.1 m distance bins over the
+    /// scanner's band, refreshed, never dropped for age (`rangefinder::calibration_bins`).
     pub calibration_frames: u32,
-    /// The trainer re-fits and re-publishes the calibration every this many frames after the
-    /// first fit, on the latest `calibration_frames` frames' samples (0: fits once).
+    /// After the first fit, the trainer re-fits (version + 1) when the bins say one is due —
+    /// the covered band grew, the table in use disagrees with the newest samples, or half the
+    /// samples are newer than it — and at least this many learning frames after the last fit
+    /// (0: fits once).
     pub recalibrate_every_frames: u32,
     /// Every pose the aggregator merges lies within ±this of the fleet frame's origin in x and
     /// y, metres: it bounds the maps one scan can grow (a site larger than 200 m × 200 m sets
@@ -175,7 +188,7 @@ pub struct RangefinderConfig {
     /// learned from the frames before it). Experiments only.
     pub protocol: Protocol,
     /// Forgetting: the histograms' half-life in frames (0: never forget); the fleet's trainer
-    /// and the `online` protocol.
+    /// (learning frames, two a second: see `warmup_frames`) and the `online` protocol.
     pub half_life_frames: f64,
     /// Self-supervision (rangers): also learn from the floor the robot itself drove over (see
     /// `rangefinder::self_supervision`).
@@ -184,7 +197,8 @@ pub struct RangefinderConfig {
     pub self_supervision_max_share: f64,
     /// Self-supervision: only footprints at least this far back along the path, metres.
     pub self_supervision_min_age_m: f64,
-    /// Self-supervision: the local histogram's half-life, frames (0: never forget).
+    /// Self-supervision: the local histogram's half-life, learning frames (two a second, see
+    /// `warmup_frames`; 0: never forget).
     pub self_supervision_half_life_frames: f64,
     /// Self-supervision: a footprint pixel is learned only if the fused model accepts it with θ
     /// (or the prior odds) times this; 0 learns every footprint pixel.

@@ -76,6 +76,28 @@ impl Default for GraphConfig {
     }
 }
 
+/// The scan rate [`GraphConfig::default`]'s counts are stated at, scans/s (the shipped 2
+/// frames/s: a submap of 10 scans is 5 s of route, 60 live submaps 5 min).
+pub const REFERENCE_SCAN_RATE_HZ: f64 = 2.0;
+
+impl GraphConfig {
+    /// The default with its submap stated in time, not scans (issue 32): at `scan_rate_hz` a
+    /// submap holds as many scans as [`REFERENCE_SCAN_RATE_HZ`]'s 10 take time (5 s of route;
+    /// 50 at 10 scans/s), so submaps cover the same stretch — and the live window the same
+    /// minutes — at any rate. A rate that is not finite and positive gives the default.
+    pub fn at_scan_rate(scan_rate_hz: f64) -> Self {
+        let default = Self::default();
+        if !(scan_rate_hz.is_finite() && scan_rate_hz > 0.0) {
+            return default;
+        }
+        let scans = (default.submap_scans as f64 * scan_rate_hz / REFERENCE_SCAN_RATE_HZ).round();
+        Self {
+            submap_scans: scans.clamp(1.0, 10_000.0) as usize,
+            ..default
+        }
+    }
+}
+
 /// What the back end did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ClosureCounts {

@@ -17,7 +17,9 @@ pub mod structure;
 pub mod trajectory;
 
 pub use export::{ExportError, MapFiles, ReadMap, from_pgm_yaml, map_file_set, to_pgm_yaml};
-pub use graph_localise::{ClosureCounts, ClosureJob, ClosureResult, GraphConfig, GraphLocaliser, LastScan, OwnScans};
+pub use graph_localise::{
+    ClosureCounts, ClosureJob, ClosureResult, GraphConfig, GraphLocaliser, LastScan, OwnScans, REFERENCE_SCAN_RATE_HZ,
+};
 pub use grid::{Beam, BeamKind, CellMap, CellState, GridConfig, GridParts, GridPartsError, OccupancyGrid};
 pub use localise::{MatchCounts, ResumePoint, ScanLocaliser};
 pub use matcher::{MatchOutcome, MatcherConfig, ScanMatcher};

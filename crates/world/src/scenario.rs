@@ -281,6 +281,7 @@ impl Scenario {
             fleet: self.fleet.clone(),
             rangefinder: self.rangefinder.clone(),
             robots: self.robots.iter().map(ScenarioRobot::rig).collect(),
+            camera_frame_rate_hz: Some(self.run.frame_rate_hz),
         }
     }
 

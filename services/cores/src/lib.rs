@@ -16,6 +16,7 @@ pub mod background;
 pub mod convert;
 pub mod durations;
 pub mod fuzz;
+pub mod learning_clock;
 pub mod localise_step;
 pub mod merge_pipeline;
 pub mod plausibility;

@@ -180,6 +180,10 @@ pub struct RangerCore {
     newest_scan: Option<(u64, pose::Pose2)>,
     /// What the fleet's map teaches, if enabled.
     teacher: Option<map_teacher::MapTeacher>,
+    /// Which frames the footprint learns from (at most two a second), and the camera's
+    /// nominal frame rate it times them by, where known.
+    learning_clock: crate::learning_clock::LearningClock,
+    camera_frame_rate_hz: Option<f64>,
     /// Which histogram versions are taken.
     histogram_gate: VersionGate,
     /// Which calibration versions are taken.
@@ -240,6 +244,8 @@ impl RangerCore {
             map_pose: crate::pose_correction::MapPose::default(),
             newest_scan: None,
             teacher: None,
+            learning_clock: Default::default(),
+            camera_frame_rate_hz: None,
             histogram_gate: VersionGate::default(),
             calibration_gate: VersionGate::default(),
             expected: ExpectedModels::default(),

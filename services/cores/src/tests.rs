@@ -606,7 +606,7 @@ fn a_colour_transfer_makes_another_cameras_frames_classify_like_the_trainers() {
             .render_frame(0, k, &mut warm, g.packed_stride_bytes(), None)
             .expect("render");
         assert_ne!(frame, warm, "the warm camera records other colours");
-        let header = FrameHeader::rgb8("r1", k, k, g.width_px, g.height_px);
+        let header = FrameHeader::rgb8("r1", k, stamp_ns(&neutral_sim, k), g.width_px, g.height_px);
         let want = hit_ranges(&reference.scan_frame(&header, &frame).expect("scan").expect("a scan"));
         let got_plain = hit_ranges(&plain.scan_frame(&header, &warm).expect("scan").expect("a scan"));
         let got_t = hit_ranges(&transferred.scan_frame(&header, &warm).expect("scan").expect("a scan"));
@@ -644,7 +644,7 @@ fn self_supervision_learns_only_after_driving_and_a_zero_share_changes_no_scan()
         sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
         let pose = sim.true_pose(0, k);
-        let mut header = FrameHeader::rgb8("r1", k, k, g.width_px, g.height_px);
+        let mut header = FrameHeader::rgb8("r1", k, stamp_ns(&sim, k), g.width_px, g.height_px);
         header.odometry_pose = [pose.x_m, pose.y_m, pose.yaw_rad];
         learning.scan_frame(&header, &frame).expect("scan");
         let a = capped.scan_frame(&header, &frame).expect("scan").expect("a scan");
@@ -677,7 +677,7 @@ fn self_supervision_and_the_trainer_read_any_pixel_format_and_stride_as_packed_r
         sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
         let pose = sim.true_pose(0, k);
-        let mut header = FrameHeader::rgb8("r1", k, k, g.width_px, g.height_px);
+        let mut header = FrameHeader::rgb8("r1", k, stamp_ns(&sim, k), g.width_px, g.height_px);
         header.odometry_pose = [pose.x_m, pose.y_m, pose.yaw_rad];
         let a = packed.scan_frame(&header, &frame).expect("scan").expect("a scan");
         let padded_bgr = from_rgb8(&frame, g.width_px, g.height_px, PixelFormat::Bgr8, stride);
@@ -846,7 +846,7 @@ fn competence_over(
         sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
         let pose = sim.true_pose(0, k);
-        let mut header = FrameHeader::rgb8("r1", k, k, g.width_px, g.height_px);
+        let mut header = FrameHeader::rgb8("r1", k, stamp_ns(&sim, k), g.width_px, g.height_px);
         header.odometry_pose = [pose.x_m, pose.y_m, pose.yaw_rad];
         let scan = ranger.scan_frame(&header, &frame).expect("scan").expect("a scan");
         let untrusted = scan.flags.contains(&proto::messages::FLAG_HIT_UNTRUSTED);

@@ -20,6 +20,7 @@ mod settings;
 pub use settings::TrainerSettings;
 
 use crate::convert::{UpdateMeta, update_of, wire_of};
+use crate::learning_clock::LearningClock;
 use crate::trainer_selection::{KeptFrame, KeptLaser, SelectionJob, run_selection};
 use omnicam::Omnicam;
 use proto::{CameraCalibration, HistogramUpdate};
@@ -100,11 +101,6 @@ pub struct TrainerState {
     pub awaiting_selection: bool,
 }
 
-/// Calibration samples come from frames at least this far apart (0.4 s: every frame at the
-/// shipped 2 frames/s, with room for real-time jitter; every fifth at 10 frames/s), so the
-/// samples do not depend on the frame rate.
-pub const CALIBRATION_INTAKE_PERIOD_NS: u64 = 400_000_000;
-
 /// Distance bins (0.1 m) a first fit needs: half a metre of the band.
 const MIN_COVERED_BINS: usize = 5;
 
@@ -129,8 +125,8 @@ pub struct TrainerCore {
     bins: CalibrationBins,
     /// The camera's own mirror model: the calibration beyond the sampled band.
     tail: Option<LookupTable>,
-    /// Stamp of the latest frame that gave calibration samples.
-    last_intake_ns: Option<u64>,
+    /// Which frames are learned from (every frame counted here is a learning frame).
+    clock: LearningClock,
     /// Frames that gave calibration samples, and how many of them since the last fit.
     intakes: u32,
     intakes_since_fit: u32,
@@ -166,7 +162,7 @@ impl TrainerCore {
                 settings.scanner.max_range_m,
             )),
             tail: intrinsic_tail(&camera, settings.scanner.max_range_m),
-            last_intake_ns: None,
+            clock: LearningClock::default(),
             intakes: 0,
             intakes_since_fit: 0,
             calibration: None,
@@ -288,7 +284,10 @@ impl TrainerCore {
         update_of(self.meta(1.0, true), &m.floor.to_sparse(), &m.obstacles.to_sparse())
     }
 
-    /// Trains on one frame and its laser sweep (taken at the same instant, `stamp_ns`).
+    /// Trains on one frame and its laser sweep (taken at the same instant, `stamp_ns`) if it
+    /// is a learning frame (at most two a second, see [`crate::learning_clock`]: every count
+    /// of frames in [`TrainerSettings`] counts learning frames); any other frame gives an
+    /// empty output.
     pub fn on_frame(
         &mut self,
         frame: &[u8],
@@ -296,6 +295,9 @@ impl TrainerCore {
         stamp_ns: u64,
     ) -> Result<TrainerOutput, TrainerError> {
         let mut out = TrainerOutput::default();
+        if !self.clock.admit(stamp_ns) {
+            return Ok(out);
+        }
         if self.kept.is_some() {
             self.check_packed(frame)?;
         }
@@ -323,7 +325,7 @@ impl TrainerCore {
             return Ok(out);
         }
         if self.published.is_some() && (self.calibration.is_none() || self.settings.recalibrate_every > 0) {
-            match self.calibrate(frame, laser, stamp_ns) {
+            match self.calibrate(frame, laser) {
                 Ok(calibration) => out.calibration = calibration,
                 Err(e) => out.calibration_error = Some(e),
             }
@@ -488,9 +490,8 @@ impl TrainerCore {
         Ok(())
     }
 
-    /// Pairs the scanner's hit radii (the histogram as published) with the laser's distances,
-    /// on frames at least [`CALIBRATION_INTAKE_PERIOD_NS`] apart (every frame at 2 frames/s,
-    /// every fifth at 10), into the distance bins. The first fit after `calibration_frames`
+    /// Pairs the scanner's hit radii (the histogram as published) with the laser's distances
+    /// (learning frames: at most two a second) into the distance bins. The first fit after `calibration_frames`
     /// such frames; then a re-fit when the bins say one is due (coverage grew, the table in use
     /// disagrees with the newest samples, or half the samples are newer than it), at least
     /// `recalibrate_every` such frames after the last (0: fit once).
@@ -498,15 +499,7 @@ impl TrainerCore {
         &mut self,
         frame: &[u8],
         laser: &LaserScanView<'_>,
-        stamp_ns: u64,
     ) -> Result<Option<CameraCalibration>, TrainerError> {
-        if let Some(last) = self.last_intake_ns
-            && stamp_ns >= last
-            && stamp_ns - last < CALIBRATION_INTAKE_PERIOD_NS
-        {
-            return Ok(None);
-        }
-        self.last_intake_ns = Some(stamp_ns);
         let classifier = self.published_classifier()?;
         self.add_samples(frame, laser, &classifier)?;
         if self.intakes < self.settings.calibration_frames.max(1) {

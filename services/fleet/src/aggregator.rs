@@ -488,6 +488,14 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         .with_odometry_noise(odometry_noise(&config.config))
         .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone()))
         .with_plausibility(service_cores::Plausibility::of_config(&config.config))
+        // Submaps in seconds of route, not scans: the cameras' rate where known, else the
+        // shipped 2 frames/s.
+        .with_graph_config(mapping::GraphConfig::at_scan_rate(
+            config
+                .config
+                .camera_frame_rate_hz
+                .unwrap_or(mapping::REFERENCE_SCAN_RATE_HZ),
+        ))
         // Lock step is the reproducible pacing: poses that depend on the scans' order only.
         .with_back_end_awaited(fleet.pacing == config::Pacing::LockStep);
     let matched = std::sync::Arc::new(tokio::sync::Notify::new());

@@ -140,6 +140,7 @@ impl Ranger {
         let rangefinder = config.config.rangefinder.clone();
         let mut core = RangerCore::new(&config.robot_id, g, rangefinder.scanner_params());
         core.expect_models(expected_models(&config.config));
+        core.set_camera_frame_rate(config.config.camera_frame_rate_hz);
         if let Some(settings) = rangefinder.response_estimation() {
             core.enable_response_estimation(settings);
         }

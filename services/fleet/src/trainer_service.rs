@@ -11,6 +11,7 @@ use anyhow::{Context, Result};
 use proto::{FrameHeader, LaserHeader, keys};
 use rangefinder::LaserScanView;
 use service_cores::convert::laser_scan_message;
+use service_cores::learning_clock::learning_time_ns;
 use service_cores::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings};
 use std::collections::BTreeMap;
 use transport::{LaserSubscriber, Queryable, ZenohSetup, answer_waiting, publish};
@@ -116,6 +117,8 @@ struct Trainer {
     core: TrainerCore,
     /// A frame of another layout than packed RGB8, converted for training (reused).
     rgb_scratch: Vec<u8>,
+    /// The camera's nominal frame rate, where known (the learning frames' clock).
+    camera_frame_rate_hz: Option<f64>,
     /// Laser scans out: the outbox, then cached for a restarted aggregator (`transport::reliable`).
     scans: crate::outbox::ScanOut,
     /// The persisted state ([`TrainerConfig::state_dir`]).
@@ -164,6 +167,7 @@ impl Trainer {
             robot_id: config.robot_id.clone(),
             core,
             rgb_scratch: Vec::new(),
+            camera_frame_rate_hz: c.camera_frame_rate_hz,
             session,
             histogram_queries,
             calibration_queries,
@@ -207,7 +211,10 @@ impl Trainer {
         };
         // The trainer reads packed RGB8: a camera driver's other layout is converted (one copy).
         let output = match service_cores::convert::packed_rgb8(header, pixels, &mut self.rgb_scratch) {
-            Ok(rgb) => self.core.on_frame(rgb, &view, header.stamp_ns),
+            Ok(rgb) => {
+                let time_ns = learning_time_ns(header.seq, header.stamp_ns, self.camera_frame_rate_hz);
+                self.core.on_frame(rgb, &view, time_ns)
+            }
             Err(e) => Err(TrainerError::Frame(e)),
         };
         Some((output, laser_header, ranges))

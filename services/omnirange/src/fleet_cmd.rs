@@ -97,7 +97,7 @@ pub struct ServiceArgs {
     pub frame_rate_hz: Option<f64>,
 }
 
-fn parse_pacing(text: &str) -> Result<Pacing, String> {
+pub(crate) fn parse_pacing(text: &str) -> Result<Pacing, String> {
     match text {
         "lock_step" => Ok(Pacing::LockStep),
         "real_time" => Ok(Pacing::RealTime),
@@ -130,6 +130,9 @@ impl ServiceArgs {
         };
         if let Some(pacing) = self.pacing {
             config.fleet.pacing = pacing;
+        }
+        if let Some(hz) = self.frame_rate_hz {
+            config.camera_frame_rate_hz = Some(check_rate(hz)?);
         }
         Ok(config)
     }
@@ -301,7 +304,7 @@ pub struct RunArgs {
     pub secure: bool,
 }
 
-fn check_rate(hz: f64) -> Result<f64> {
+pub(crate) fn check_rate(hz: f64) -> Result<f64> {
     if hz.is_finite() && hz > 0.0 && hz <= 1000.0 {
         Ok(hz)
     } else {

@@ -36,6 +36,12 @@ pub struct FleetEvalArgs {
     /// dropped) and compare each ranger's map with both.
     #[arg(long)]
     pub faithful: bool,
+    /// Override the scenario's `fleet.pacing` in every run: lock_step or real_time.
+    #[arg(long, value_parser = crate::fleet_cmd::parse_pacing)]
+    pub pacing: Option<config::Pacing>,
+    /// Override the scenario's `run.frame_rate_hz` in every run.
+    #[arg(long)]
+    pub frame_rate_hz: Option<f64>,
 }
 
 /// The scenario with every camera rendered as declared: each `true_colour_response` and
@@ -382,8 +388,8 @@ pub fn run(args: &FleetEvalArgs) -> Result<()> {
             out_dir,
             exe: exe.clone(),
             chaos: Vec::new(),
-            pacing: None,
-            frame_rate_hz: None,
+            pacing: args.pacing,
+            frame_rate_hz: args.frame_rate_hz.map(crate::fleet_cmd::check_rate).transpose()?,
             progress: false,
             ready_timeout: Duration::from_secs(120),
             join: fleet::join::JoinOptions::default(),

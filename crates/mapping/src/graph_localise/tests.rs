@@ -292,3 +292,20 @@ fn a_closed_submaps_matcher_is_built_by_the_first_search_that_needs_it_not_by_th
         assert!(*dropped.get() == eager, "rebuilt differs");
     }
 }
+
+#[test]
+fn a_submap_covers_the_same_time_at_any_scan_rate() {
+    let default = GraphConfig::default();
+    assert_eq!(GraphConfig::at_scan_rate(REFERENCE_SCAN_RATE_HZ), default);
+    assert_eq!(GraphConfig::at_scan_rate(10.0).submap_scans, 5 * default.submap_scans);
+    assert_eq!(GraphConfig::at_scan_rate(1.0).submap_scans, default.submap_scans / 2);
+    assert_eq!(GraphConfig::at_scan_rate(0.01).submap_scans, 1, "at least one scan");
+    for bad in [f64::NAN, 0.0, -3.0, f64::INFINITY] {
+        assert_eq!(GraphConfig::at_scan_rate(bad), default, "{bad}");
+    }
+    let fast = GraphConfig::at_scan_rate(10.0);
+    assert_eq!(
+        (fast.live_submaps, fast.closure_min_gap),
+        (default.live_submaps, default.closure_min_gap)
+    );
+}

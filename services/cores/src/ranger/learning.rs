@@ -4,6 +4,7 @@
 
 use super::{RangerCore, RangerError, SELF_SUPERVISION_PIXEL_STEP};
 use crate::convert;
+use crate::learning_clock::learning_time_ns;
 use proto::FrameHeader;
 use rangefinder::FreeSpaceClassifier;
 use rangefinder::footprint::{FloorPixelTable, PolarPixels};
@@ -101,11 +102,24 @@ impl RangerCore {
         }
     }
 
-    /// The footprint's step after a scan: check the model on this frame's footprint pixels
-    /// (the competence), learn them, rebuild the classifiers when due; and the colour
-    /// response estimate's. A failure is counted, never fatal (the scan went out).
+    /// The camera's nominal frame rate, frames/s, where known (a simulated camera): the
+    /// footprint's learning frames are then timed by frame number, else by the frames' stamps
+    /// (see [`crate::learning_clock`]).
+    pub fn set_camera_frame_rate(&mut self, camera_frame_rate_hz: Option<f64>) {
+        self.camera_frame_rate_hz = camera_frame_rate_hz;
+    }
+
+    /// The footprint's step after a scan, on learning frames (at most two a second, see
+    /// [`crate::learning_clock`]: every count of frames the learners keep counts these):
+    /// check the model on this frame's footprint pixels (the competence), learn them, rebuild
+    /// the classifiers when due; and the colour response estimate's. A failure is counted,
+    /// never fatal (the scan went out).
     pub(super) fn learn_from(&mut self, header: &FrameHeader, pixels: &[u8]) {
         if self.learner.is_none() && self.estimator.is_none() {
+            return;
+        }
+        let time_ns = learning_time_ns(header.seq, header.stamp_ns, self.camera_frame_rate_hz);
+        if !self.learning_clock.admit(time_ns) {
             return;
         }
         // All read packed RGB8: another layout is converted first (one copy, into a scratch
