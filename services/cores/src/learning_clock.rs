@@ -90,7 +90,7 @@ mod tests {
     #[test]
     fn real_time_jitter_keeps_every_frame_at_two_per_second() {
         // +-60 ms around the beat, an alternating pattern.
-        let jitter = |k: u64| if k % 2 == 0 { 60_000_000 } else { -60_000_000 };
+        let jitter = |k: u64| if k.is_multiple_of(2) { 60_000_000 } else { -60_000_000 };
         assert_eq!(admitted(2.0, 60.0, jitter).len(), 120);
     }
 

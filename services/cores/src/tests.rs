@@ -846,7 +846,7 @@ fn competence_over(
         sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
             .expect("render");
         let pose = sim.true_pose(0, k);
-        let mut header = FrameHeader::rgb8("r1", k, stamp_ns(&sim, k), g.width_px, g.height_px);
+        let mut header = FrameHeader::rgb8("r1", k, stamp_ns(sim, k), g.width_px, g.height_px);
         header.odometry_pose = [pose.x_m, pose.y_m, pose.yaw_rad];
         let scan = ranger.scan_frame(&header, &frame).expect("scan").expect("a scan");
         let untrusted = scan.flags.contains(&proto::messages::FLAG_HIT_UNTRUSTED);
