@@ -54,6 +54,15 @@ pub struct GraphConfig {
     /// the odometry's): scan-to-map matching drifts far less than the odometry, and a chain
     /// as loose as the odometry lets a wrong closure bend it unnoticed.
     pub matched_covariance_share: f64,
+    /// Share of each front-end match's information believed (see
+    /// [`ScanLocaliser::believing`]; [`GraphConfig::at_scan_rate`] sets it so the matches
+    /// believed per second do not grow with the rate).
+    #[serde(default = "one")]
+    pub front_information_scale: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl Default for GraphConfig {
@@ -72,6 +81,7 @@ impl Default for GraphConfig {
             closure_min_information_ratio: 0.05,
             closure_min_points: 150,
             matched_covariance_share: 0.05,
+            front_information_scale: 1.0,
         }
     }
 }
@@ -93,6 +103,7 @@ impl GraphConfig {
         let scans = (default.submap_scans as f64 * scan_rate_hz / REFERENCE_SCAN_RATE_HZ).round();
         Self {
             submap_scans: scans.clamp(1.0, 10_000.0) as usize,
+            front_information_scale: (REFERENCE_SCAN_RATE_HZ / scan_rate_hz).min(1.0),
             ..default
         }
     }
@@ -212,7 +223,7 @@ impl GraphLocaliser {
         start: Option<Pose2>,
         reference: Option<&ScanMatcher>,
     ) -> Self {
-        let mut front = ScanLocaliser::fusing(front_config, noise, start);
+        let mut front = ScanLocaliser::fusing(front_config, noise, start).believing(config.front_information_scale);
         if let Some(reference) = reference {
             front = front.with_reference(reference);
         }
@@ -327,11 +338,14 @@ impl GraphLocaliser {
         let matched_before = self.front.counts.matched;
         let pose = self.front.localise(odometry, points);
         let k = self.scans.len();
+        // Only key scans' points are kept (for the submap's closure match and the rebuilt
+        // front-end map): as many per metre at any frame rate.
+        let key = self.front.last_was_key();
         self.scans.push(StoredScan {
             pose,
             odometry,
             matched: self.front.counts.matched > matched_before,
-            points: Arc::new(points.to_vec()),
+            points: Arc::new(if key { points.to_vec() } else { Vec::new() }),
         });
         if k.is_multiple_of(self.config.submap_scans.max(1)) {
             if !self.submaps.is_empty() {

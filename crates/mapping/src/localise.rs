@@ -66,12 +66,27 @@ pub struct ScanLocaliser {
     fusion: Option<Fusion>,
     /// What the matcher did with each scan.
     pub counts: MatchCounts,
+    /// The odometry at the last scan added to the map (see [`KEY_DISTANCE_M`]).
+    last_key_odometry: Option<Pose2>,
+    /// Whether the latest scan was added to the map.
+    last_was_key: bool,
 }
+
+/// Every scan is matched, but one joins the front end's map only once the odometry has moved
+/// this far since the last that did, metres (or turned [`KEY_TURN_RAD`]): at 2 frames/s every
+/// scan of a robot at 0.4 m/s or faster, at 10 frames/s about every fourth, so the map is
+/// made of as many scans per metre — each smearing its pose error into the likelihood field —
+/// at any frame rate (issue 32). The first scan always joins.
+pub const KEY_DISTANCE_M: f64 = 0.18;
+/// See [`KEY_DISTANCE_M`], radians (10°).
+pub const KEY_TURN_RAD: f64 = 0.174_532_925_199_432_95;
 
 #[derive(Debug, Clone, Copy)]
 struct Fusion {
     noise: OdometryNoise,
     filter: Option<PoseFilter>,
+    /// Share of each match's information believed (see [`ScanLocaliser::believing`]).
+    information_scale: f64,
 }
 
 impl ScanLocaliser {
@@ -84,6 +99,8 @@ impl ScanLocaliser {
             last: None,
             fusion: None,
             counts: MatchCounts::default(),
+            last_key_odometry: None,
+            last_was_key: false,
         }
     }
 
@@ -92,8 +109,27 @@ impl ScanLocaliser {
     /// directions a scan cannot observe follow the odometry.
     pub fn fusing(config: MatcherConfig, noise: OdometryNoise, start: Option<Pose2>) -> Self {
         let mut localiser = Self::new(config, start);
-        localiser.fusion = Some(Fusion { noise, filter: None });
+        localiser.fusion = Some(Fusion {
+            noise,
+            filter: None,
+            information_scale: 1.0,
+        });
         localiser
+    }
+
+    /// A fusing localiser believes this share (0–1] of each match's information (default 1).
+    /// Successive matches against the same map are not independent: at five times the scan
+    /// rate, believing each fully makes the filter five times as sure per metre of what its
+    /// matcher's bias says. Not fusing: no effect.
+    pub fn believing(mut self, information_scale: f64) -> Self {
+        if let Some(f) = self.fusion.as_mut() {
+            f.information_scale = if information_scale.is_finite() {
+                information_scale.clamp(1e-3, 1.0)
+            } else {
+                1.0
+            };
+        }
+        self
     }
 
     /// Adds another robot's scan, seen from `pose`, to the map this robot matches against.
@@ -152,18 +188,38 @@ impl ScanLocaliser {
     /// the odometry increment since the last scan, refined by matching `points` against the
     /// map so far (kept as predicted when the match is poor or impossible); then the scan joins
     /// the map at that pose.
+    ///
+    /// The scan joins the map only if it is a key scan (see [`KEY_DISTANCE_M`]).
     pub fn localise(&mut self, odometry: Pose2, points: &[WeightedPoint]) -> Pose2 {
+        let key = self.last_key_odometry.is_none_or(|at| {
+            let step = at.between(&odometry);
+            step.x_m.hypot(step.y_m) >= KEY_DISTANCE_M || step.yaw_rad.abs() >= KEY_TURN_RAD
+        });
+        self.last_was_key = key;
+        if key {
+            self.last_key_odometry = Some(odometry);
+        }
         let Self {
             matcher,
             start,
             last,
             fusion,
             counts,
+            ..
         } = self;
-        match fusion {
+        let pose = match fusion {
             Some(fusion) => fused_step(matcher, *start, last, fusion, counts, odometry, points),
             None => step(matcher, *start, last, counts, odometry, points),
+        };
+        if key {
+            matcher.add(&pose, points);
         }
+        pose
+    }
+
+    /// Whether the latest scan joined the map (a key scan; see [`KEY_DISTANCE_M`]).
+    pub fn last_was_key(&self) -> bool {
+        self.last_was_key
     }
 }
 
@@ -182,7 +238,6 @@ fn step(
     let pose = counts
         .record(&matcher.match_scan(&predicted, points))
         .map_or(predicted, |(pose, _)| pose);
-    matcher.add(&pose, points);
     *last = Some((pose, odometry));
     pose
 }
@@ -204,10 +259,13 @@ fn fused_step(
         _ => fusion.filter.insert(PoseFilter::at(start.unwrap_or(odometry))),
     };
     if let Some((pose, information)) = counts.record(&matcher.match_scan(&filter.pose, points)) {
-        filter.correct(&pose, &information);
+        let s = fusion.information_scale;
+        filter.correct(
+            &pose,
+            &std::array::from_fn(|i| std::array::from_fn(|j| s * information[i][j])),
+        );
     }
     let pose = filter.pose;
-    matcher.add(&pose, points);
     *last = Some((pose, odometry));
     pose
 }

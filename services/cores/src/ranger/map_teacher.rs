@@ -108,24 +108,24 @@ impl RangerCore {
         })
     }
 
-    /// Labels one frame (packed RGB8) from the map when due and teaches the learner; returns
-    /// whether anything was taught. Needs a map pose (a correction taken).
-    pub(super) fn teach_from_map(&mut self, header: &FrameHeader, rgb: &[u8]) -> bool {
+    /// Labels one frame (packed RGB8) from the map when due and teaches the learner (a failure
+    /// is counted in `learn_failures`). Needs a map pose (a correction taken).
+    pub(super) fn teach_from_map(&mut self, header: &FrameHeader, rgb: &[u8]) {
         let [x, y, yaw] = header.odometry_pose;
         let map_pose = self.map_pose.of(Pose2::new(x, y, yaw));
         let (Some(teacher), Some(learner), Some(model)) = (&mut self.teacher, &mut self.learner, &self.model) else {
-            return false;
+            return;
         };
         teacher.drove_to(x, y);
         teacher.labels.set_now(teacher.path_m, map_pose.map(|p| (p.x_m, p.y_m)));
         let (Some(pose), Some(pixels)) = (map_pose, &teacher.pixels) else {
-            return false;
+            return;
         };
         if teacher
             .last_taught_m
             .is_some_and(|at| teacher.path_m - at < teacher.every_m)
         {
-            return false;
+            return;
         }
         teacher.last_taught_m = Some(teacher.path_m);
         let labels = &teacher.labels;
@@ -154,18 +154,16 @@ impl RangerCore {
         teacher.budget.commit(window, &guards);
         if labelled.is_err() {
             self.learn_failures += 1;
-            return false;
+            return;
         }
         teacher.frames_taught += 1;
         let taught = &teacher.labelled;
         if taught.floor.is_empty() && taught.obstacles.is_empty() {
-            return false;
+            return;
         }
         if learner.teach(taught, model.layout()).is_err() {
             self.learn_failures += 1;
-            return false;
         }
-        true
     }
 
     /// The teaching pixels of a new floor pixel table (a calibration).
