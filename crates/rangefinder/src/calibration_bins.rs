@@ -197,11 +197,6 @@ impl CalibrationBins {
         self.recent_residual_m = None;
         Ok(table)
     }
-
-    /// The last fit's median absolute residual on its own samples, metres.
-    pub fn fit_residual_m(&self) -> f64 {
-        self.fit_residual_m
-    }
 }
 
 /// Median of |table(radius) − distance| over `samples`, metres (`None` when there are none).

@@ -35,10 +35,8 @@ pub struct LearningClock {
 impl LearningClock {
     /// Whether the frame stamped `stamp_ns` is a learning frame (and, if so, counts it).
     pub fn admit(&mut self, stamp_ns: u64) -> bool {
-        let restart = match (self.due_ns, self.last_ns) {
-            (Some(_), Some(last)) => stamp_ns < last,
-            _ => true,
-        };
+        // (`due_ns` and `last_ns` are set together: the first frame starts the clock.)
+        let restart = self.last_ns.is_none_or(|last| stamp_ns < last);
         let due = self.due_ns.unwrap_or(0);
         if !restart && stamp_ns.saturating_add(LEARNING_JITTER_NS) < due {
             return false;
