@@ -11,10 +11,40 @@ use pose::Pose2;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
+/// How far re-seeded closure matches may land from the first along its best-observed
+/// direction of (x, y, yaw): 5 cm, 5 cm, 1°.
+const AGREE: [f64; 3] = [0.05, 0.05, 0.017_453_292_519_943_295];
+
+/// Whether a re-seeded match `diff` (x m, y m, yaw rad, in the frame of `information`) from
+/// the first agrees with it: measured in units of `tolerance` per axis, `uᵀ J u ≤ λ_max(J)`
+/// with `J` the match's information in those units. Along the best-observed combination of
+/// position and heading that is the tolerance itself; along a combination the submap observes
+/// k times more weakly it is √k wider — where the closure's edge, carrying the same
+/// information, pulls k times less. Within the tolerance in position and in heading (the test
+/// before issue 32) always agrees. Offsets along well-observed directions (two sides of a
+/// hedge, a row of equal shelves) stay refused.
+fn agree_within(information: &Mat3, diff: [f64; 3], tolerance: [f64; 3]) -> bool {
+    let u: [f64; 3] = std::array::from_fn(|i| diff[i] / tolerance[i]);
+    let j = nalgebra::Matrix3::from_fn(|r, c| tolerance[r] * information[r][c] * tolerance[c]);
+    let strongest = j.symmetric_eigenvalues().max();
+    // Within the tolerance of position and of heading: agrees however the match observes them.
+    let within = u[0].hypot(u[1]) <= 1.0 && u[2].abs() <= 1.0;
+    if within || !(strongest.is_finite() && strongest > 0.0) {
+        return within;
+    }
+    let u = nalgebra::Vector3::from(u);
+    (u.transpose() * j * u)[0] <= strongest
+}
+
 /// A closure match, verified: the same points matched again from seeds half a search window
-/// away on each side must land on the same pose (5 cm, 1°). A place that looks alike at two
-/// offsets (the two sides of a hedge, a row of equal shelves) fails this and is refused as
-/// [`MatchOutcome::Poor`].
+/// away on each side must land on the same pose (5 cm and 1° along the best-observed
+/// direction, more along directions the submap observes weakly: see [`agree_within`]). A
+/// place that looks alike at two offsets (the two sides of a hedge, a row of equal shelves:
+/// offsets along directions the match observes well) fails this and is refused as
+/// [`MatchOutcome::Poor`]. Before issue 32 the 5 cm and 1° held in every direction, and a
+/// camera robot's one closure in the open hall (a wall and a crate's corner; heading and
+/// cross-wall position observed together, 1.7° apart on re-seeding) was refused in some runs
+/// of a seed and kept in others (seed 6: r1's ATE 0.24–0.46 against 0.05–0.07 m).
 fn verified_match(
     matcher: &ScanMatcher,
     search: &MatcherConfig,
@@ -24,7 +54,9 @@ fn verified_match(
 ) -> MatchOutcome {
     let outcome = matcher.match_scan_with(search, seed, points);
     let MatchOutcome::Matched {
-        pose, inlier_fraction, ..
+        pose,
+        inlier_fraction,
+        information,
     } = outcome
     else {
         return outcome;
@@ -34,8 +66,8 @@ fn verified_match(
         let shifted = seed.compose(&Pose2::new(dx, dy, 0.0));
         match matcher.match_scan_with(search, &shifted, points) {
             MatchOutcome::Matched { pose: other, .. } => {
-                let diff = pose.between(&other);
-                diff.x_m.hypot(diff.y_m) <= 0.05 && diff.yaw_rad.abs() <= 1f64.to_radians()
+                let diff = [other.x_m - pose.x_m, other.y_m - pose.y_m, pose.between(&other).yaw_rad];
+                agree_within(&information, diff, AGREE)
             }
             _ => false,
         }
@@ -293,5 +325,50 @@ fn add_closure(
             counts.refused_by_match += 1;
             false
         }
+    }
+}
+
+#[cfg(test)]
+mod agreement_tests {
+    use super::{AGREE, agree_within};
+    use crate::pose_filter::diag;
+
+    #[test]
+    fn a_re_seeded_match_may_wander_only_along_what_the_submap_observes_weakly() {
+        // One long wall along x: y and heading (in units of their tolerances) observed 100×
+        // better than x.
+        let wall = diag(1e2, 1e4, 1e4 * (AGREE[0] / AGREE[2]).powi(2));
+        assert!(agree_within(&wall, [0.15, 0.0, 0.0], AGREE), "15 cm along the wall");
+        assert!(!agree_within(&wall, [0.0, 0.07, 0.0], AGREE), "7 cm across the wall");
+        assert!(
+            !agree_within(&wall, [0.0, 0.0, 2f64.to_radians()], AGREE),
+            "2° of heading"
+        );
+        // Observed alike in every direction: the old 5 cm and 1°, a little tighter on their
+        // diagonal.
+        let even = diag(1e4, 1e4, 1e4 * (AGREE[0] / AGREE[2]).powi(2));
+        assert!(!agree_within(&even, [0.06, 0.0, 0.0], AGREE));
+        assert!(!agree_within(&even, [0.0, 0.0, 1.5f64.to_radians()], AGREE));
+        // Within 5 cm and 1° always agrees, even with no information at all.
+        for information in [even, wall, diag(0.0, 0.0, 0.0), diag(f64::NAN, 1.0, 1.0)] {
+            assert!(agree_within(&information, [0.03, -0.03, 0.9f64.to_radians()], AGREE));
+        }
+        assert!(!agree_within(&diag(0.0, 0.0, 0.0), [0.08, 0.0, 0.0], AGREE));
+    }
+
+    #[test]
+    fn heading_and_position_observed_together_agree_along_their_weak_combination() {
+        // Seed 6's closure of r1 (the information of the match, x y yaw): the re-seeded match
+        // 4.6 cm / −4.5 cm / 1.71° away, which the old test refused for the heading.
+        let seen = [
+            [31_332.4, -8_438.2, -59_953.2],
+            [-8_438.2, 367_736.1, 515_122.3],
+            [-59_953.2, 515_122.3, 796_473.2],
+        ];
+        assert!(agree_within(&seen, [0.046, -0.045, 1.71f64.to_radians()], AGREE));
+        // Offsets along the combination it observes best (y with heading) are refused.
+        assert!(!agree_within(&seen, [0.0, 0.045, 1.71f64.to_radians()], AGREE));
+        assert!(!agree_within(&seen, [0.0, 0.06, 0.0], AGREE));
+        assert!(!agree_within(&seen, [0.0, 0.0, 3f64.to_radians()], AGREE));
     }
 }
