@@ -148,6 +148,11 @@ fn main() {
     let hours: f64 = env("HOURS", 8.0);
     let rate_hz: f64 = env("RATE_HZ", 10.0);
     let sample_s: f64 = env("SAMPLE_S", 3600.0);
+    // As the aggregator does after each map write (`fleet.map_write_period_s`, 5 s): free
+    // pages back to the kernel. 0: never (the allocator keeps what it freed).
+    let trim_s: f64 = env("TRIM_S", 5.0);
+    let trim_ticks = (trim_s * rate_hz).round() as u64;
+    let mut trims = Durations::default();
     let default_out = concat!(env!("CARGO_MANIFEST_DIR"), "/../../target/aggregator_shift.csv");
     let out: String = env("OUT", default_out.to_owned());
     let ticks = (hours * 3600.0 * rate_hz).round() as u64;
@@ -201,7 +206,7 @@ fn main() {
             .expect("open OUT to append")
     } else {
         let mut csv = std::fs::File::create(&out).expect("create OUT");
-        let header = "hour,rss_mib,peak_rss_mib,heap_mib,merged,merge_p50_ms,merge_p99_ms,beams_held,frozen_scans,ate_m,wall_s,process_h";
+        let header = "hour,rss_mib,peak_rss_mib,heap_mib,merged,merge_p50_ms,merge_p99_ms,beams_held,frozen_scans,ate_m,wall_s,process_h,trim_max_ms";
         writeln!(csv, "{header}").expect("write");
         csv
     };
@@ -269,6 +274,11 @@ fn main() {
                 }
             }
         }
+        if trim_ticks > 0 && (k + 1) % trim_ticks == 0 {
+            let t = Instant::now();
+            service_cores::return_freed_memory();
+            trims.record(t.elapsed().as_nanos() as u64);
+        }
         if (k + 1) % sample_ticks == 0 || k + 1 == ticks {
             let (rss, peak) = service_cores::process_rss_bytes();
             let mut span = Durations::default();
@@ -303,8 +313,19 @@ fn main() {
             let process_h = (k + 1 - first_tick) as f64 / rate_hz / 3600.0;
             writeln!(
                 csv,
-                "{:.3},{:.1},{:.1},{:.2},{},{:.3},{:.3},{},{},{:.3},{:.0},{process_h:.3}",
-                row.0, row.1, row.2, row.3, row.4, row.5, row.6, row.7, row.8, row.9, row.10
+                "{:.3},{:.1},{:.1},{:.2},{},{:.3},{:.3},{},{},{:.3},{:.0},{process_h:.3},{:.2}",
+                row.0,
+                row.1,
+                row.2,
+                row.3,
+                row.4,
+                row.5,
+                row.6,
+                row.7,
+                row.8,
+                row.9,
+                row.10,
+                trims.quantile_ns(1.0) / 1e6
             )
             .expect("write");
             csv.sync_all().expect("OUT synced");

@@ -31,7 +31,7 @@ pub mod version_gate;
 pub use aggregator::{AggregatorState, Localise, Localised, MergeError, TILE_CELLS, Track};
 pub use merge_pipeline::{MergePipeline, Outcome};
 pub use plausibility::{Implausible, Plausibility};
-pub use process_stats::process_rss_bytes;
+pub use process_stats::{process_rss_bytes, return_freed_memory};
 pub use rangefinder::intrinsic_range_model;
 pub use ranger::{ExpectedModels, RangerCore, RangerError, Waiting};
 pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, TrainerState};

@@ -30,7 +30,8 @@ impl Aggregator {
     /// milliseconds for the PNGs (issue 14: the tail of published → merged). A write still
     /// running when the next is due is not doubled: that period is skipped. The thread runs at
     /// the back end's lower priority (`service_cores::background`): encoding the PNGs took a
-    /// core for tens of milliseconds every period, and scans arriving then waited.
+    /// core for tens of milliseconds every period, and scans arriving then waited. After each
+    /// write the thread hands the allocator's free pages back (`return_freed_memory`).
     pub(super) fn write_maps_beside(&mut self) -> Result<()> {
         if self.map_writer.as_ref().is_some_and(|h| !h.is_finished()) {
             return Ok(());
@@ -40,6 +41,9 @@ impl Aggregator {
         let dir = self.config.out_dir.clone();
         self.map_writer = Some(service_cores::background::spawn(move || {
             let written = job.write(&dir);
+            // The period's freed pages (this write's encoders, the scans' transient copies)
+            // go back to the kernel: resident memory follows the live heap over a shift.
+            service_cores::return_freed_memory();
             (job, written)
         }));
         self.report.map_writes += 1;
