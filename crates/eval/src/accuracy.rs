@@ -3,6 +3,7 @@
 //! frame its omnicam scan is compared beam by beam with its laser (and with the simulator's
 //! ground truth).
 
+pub use crate::experiment_error::{AccuracyError, laser_view};
 use crate::stats::{Classification, DifferenceStats, difference_stats};
 use config::Role;
 use config::{Decision, Protocol, RangefinderConfig};
@@ -10,56 +11,12 @@ use omnicam::Omnicam;
 use rangefinder::footprint::FloorPixelTable;
 use rangefinder::self_supervision::SelfSupervisedLearner;
 use rangefinder::{
-    BeamFlag, CalibrationError, CalibrationSample, ColourModel, EquiangularFit, FreeSpaceClassifier, HistogramError,
-    LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, TrainingError, TrainingPixels,
-    decay_per_frame, fit_alpha, pair_calibration_samples, scanline_of,
+    BeamFlag, CalibrationSample, ColourModel, EquiangularFit, FreeSpaceClassifier, LookupTable, PolarScanner,
+    RangeModel, RangeScan, TrainingPixels, decay_per_frame, fit_alpha, pair_calibration_samples, scanline_of,
 };
 use serde::Serialize;
 use world::scene::CastScratch;
 use world::{LaserScan, PixelLabel, Scenario, Simulation, ground_truth_range};
-
-/// Why the experiment could not run.
-#[derive(Debug, thiserror::Error)]
-pub enum AccuracyError {
-    /// The scenario has no trainer (robot with a laser).
-    #[error("the scenario has no trainer robot (role = \"trainer\" with a laser)")]
-    NoTrainer,
-    /// The named robot does not exist or is not a trainer.
-    #[error("robot '{0}' is not a trainer of this scenario")]
-    NotATrainer(String),
-    /// The automatic selection found no candidate that calibrates.
-    #[error("automatic parameters: no colour space, rule and θ could be calibrated on the held-back frames")]
-    NoCandidate,
-    /// Too few frames for a training segment and an evaluation segment.
-    #[error("{frames} frames: need at least 2 (one to train, one to evaluate)")]
-    TooFewFrames {
-        /// Frames in the run.
-        frames: u64,
-    },
-    /// Rendering failed.
-    #[error("rendering frame {frame}")]
-    Render {
-        /// Frame.
-        frame: u64,
-        /// Cause.
-        source: world::RenderError,
-    },
-    /// Training failed.
-    #[error("training")]
-    Training(#[from] TrainingError),
-    /// Histogram error.
-    #[error("histogram")]
-    Histogram(#[from] HistogramError),
-    /// Calibration failed.
-    #[error("calibration")]
-    Calibration(#[from] CalibrationError),
-    /// Scanner error.
-    #[error("scanner")]
-    Scan(#[from] ScanError),
-    /// Self-supervision.
-    #[error("self-supervision")]
-    SelfSupervision(#[from] rangefinder::self_supervision::LearnError),
-}
 
 /// Figures of one range model against one reference.
 #[derive(Debug, Clone, Serialize)]
@@ -128,16 +85,6 @@ pub struct AccuracyReport {
     /// The calibrated lookup table (for pictures).
     #[serde(skip)]
     pub trained_lookup: LookupTable,
-}
-
-/// A borrowed view of a simulated laser scan.
-pub fn laser_view(scan: &LaserScan) -> LaserScanView<'_> {
-    LaserScanView {
-        angle_min_rad: scan.angle_min_rad,
-        angle_increment_rad: scan.angle_increment_rad,
-        ranges_m: &scan.ranges_m,
-        max_range_m: scan.max_range_m,
-    }
 }
 
 struct Trainer {

@@ -2,7 +2,7 @@
 //! to [`rangefinder::selection::select`] — the same search the fleet's trainer runs (see there
 //! for how candidates are scored).
 
-use crate::accuracy::{AccuracyError, laser_view};
+use crate::experiment_error::{AccuracyError, laser_view};
 use config::RangefinderConfig;
 use rangefinder::selection::{Candidate, Scored, SelectionError, SelectionFrame, select};
 use serde::Serialize;

@@ -3,6 +3,7 @@
 
 pub mod accuracy;
 pub mod auto_select;
+mod experiment_error;
 pub mod figures;
 pub mod fleet_run;
 pub mod map_building;

@@ -6,6 +6,7 @@
 use crate::pose_filter::Mat3;
 use crate::raster::Raster;
 use crate::scan::RangeSensor;
+pub use crate::scan::WeightedPoint;
 use crate::structure::{keep_seed_along_weak_direction, weak_direction};
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
@@ -99,17 +100,6 @@ impl MatcherConfig {
             },
         }
     }
-}
-
-/// A scan point in the robot frame with its weight (1 / variance of its range).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct WeightedPoint {
-    /// Forward, metres.
-    pub x_m: f64,
-    /// Left, metres.
-    pub y_m: f64,
-    /// Weight, > 0.
-    pub weight: f64,
 }
 
 /// The result of matching one scan.

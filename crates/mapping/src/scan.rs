@@ -2,7 +2,17 @@
 //! scan matcher, with each sensor's range noise model.
 
 use crate::grid::{Beam, BeamKind};
-use crate::matcher::WeightedPoint;
+
+/// A scan point in the robot frame with its weight (1 / variance of its range).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WeightedPoint {
+    /// Forward, metres.
+    pub x_m: f64,
+    /// Left, metres.
+    pub y_m: f64,
+    /// Weight, > 0.
+    pub weight: f64,
+}
 
 /// Range standard deviation of the omnicam at a distance: about half a pixel of range, which
 /// grows with the square of the distance (≈1 cm at 1 m, ≈6 cm at 3.8 m at 1024x768).

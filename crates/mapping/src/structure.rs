@@ -2,7 +2,7 @@
 //! neighbouring points, the weak direction of a 2×2 constraint, and the yes/no degeneracy guard
 //! of plain scan matching (keep the seed along a corridor).
 
-use crate::matcher::WeightedPoint;
+use crate::scan::WeightedPoint;
 use pose::Pose2;
 
 /// The unit normal of the surface through two neighbouring scan points (closer than 0.3 m).

@@ -4,8 +4,8 @@
 //! is one gather over the table).
 
 use crate::classifier::FreeSpaceClassifier;
-use crate::colour::{ColourLayout, ColourSpace};
-use crate::histogram::{ChannelTransfer, HistogramError};
+use crate::colour::{ChannelTransfer, ColourLayout, ColourSpace};
+use crate::histogram_error::HistogramError;
 
 /// Bits per channel of the RGB lookup table a classifier of a non-RGB space (or through a
 /// colour transfer) is built on: 64 levels per channel, 2¹⁸ cells.

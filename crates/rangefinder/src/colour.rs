@@ -157,6 +157,10 @@ fn c1c2c3([r, g, b]: [u8; 3]) -> [f32; 3] {
     [angle(r, g.max(b)), angle(g, r.max(b)), angle(b, r.max(g))]
 }
 
+/// A colour transfer per channel: `t[c][v]` is the value channel `c` of another camera
+/// records where this one records `v`.
+pub type ChannelTransfer = [[u8; 256]; 3];
+
 #[cfg(test)]
 mod tests {
     use super::*;

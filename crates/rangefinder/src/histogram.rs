@@ -3,59 +3,13 @@
 
 use crate::cell_bins::CellBins;
 pub use crate::classifier::FreeSpaceClassifier;
+pub use crate::colour::ChannelTransfer;
 use crate::colour::{ColourLayout, ColourSpace};
+pub use crate::histogram_error::HistogramError;
 use serde::{Deserialize, Serialize};
 
 /// The largest `bins_per_channel` of a non-RGB space (its bins grow as b³ · 2 at most).
 pub const MAX_FEATURE_BINS: u32 = 64;
-
-/// Why a histogram operation failed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum HistogramError {
-    /// Bins per channel must be a power of two from 2 to 256 (to 64 outside RGB).
-    #[error("{0} bins per channel: need a power of two from 2 to 256 (to 64 outside RGB)")]
-    BinCount(u32),
-    /// The probability threshold is outside [0, 1] (or NaN).
-    #[error("probability threshold {0} is outside [0, 1]")]
-    Threshold(f64),
-    /// Classifying needs at least one training pixel.
-    #[error("the histogram has no training pixels (total count 0)")]
-    Empty,
-    /// Two histograms (or an update) with different bin layouts.
-    #[error(
-        "bin layout mismatch: {} with {} bins per channel here, {} with {} in the other histogram",
-        ours.space.name(), ours.bins_per_channel, theirs.space.name(), theirs.bins_per_channel
-    )]
-    Layout {
-        /// Our layout.
-        ours: ColourLayout,
-        /// The other's.
-        theirs: ColourLayout,
-    },
-    /// A sparse entry names a bin that does not exist.
-    #[error("bin index {index} out of range (the layout has {bins} bins)")]
-    BinIndex {
-        /// The index given.
-        index: u32,
-        /// Bins in the layout.
-        bins: u32,
-    },
-    /// A sparse histogram's total disagrees with the sum of its counts.
-    #[error("total {total} disagrees with the sum of the counts {sum}")]
-    Total {
-        /// The total given.
-        total: u64,
-        /// The sum of the entries.
-        sum: u64,
-    },
-    /// Counts overflowed.
-    #[error("count overflow in bin {0}")]
-    Overflow(u32),
-}
-
-/// A colour transfer per channel: `t[c][v]` is the value channel `c` of another camera
-/// records where this one records `v`.
-pub type ChannelTransfer = [[u8; 256]; 3];
 
 /// A colour histogram over RGB8 pixels, binned by a [`ColourLayout`].
 #[derive(Debug, Clone, PartialEq)]

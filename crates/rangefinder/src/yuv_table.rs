@@ -1,12 +1,12 @@
 //! The free-space decision for a YUYV sample, looked up by its (Y, U, V) without making RGB:
-//! one bit per BT.601 colour (2^24 bits, 2 MiB), each the [`FreeSpaceClassifier`]'s decision on
+//! one bit per BT.601 colour (2^24 bits, 2 MiB), each the [`crate::FreeSpaceClassifier`]'s decision on
 //! the RGB that `omnicam::pixel::yuv_to_rgb` gives, so the scan is exactly the scan of the
 //! converted pixels. Bits are ordered (U, V, Y): the 256 Y of one chroma pair are one row of
 //! four words. A row is made the first time a sample of its chroma is looked up (256
 //! conversions, about a microsecond), so a new classifier costs its first YUYV frame only the
 //! rows that frame touches, not the whole table (tens of milliseconds).
 
-use crate::classifier::FreeSpaceClassifier;
+use crate::rgb_decisions::RgbDecisions;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 const ROWS: usize = 1 << 16;
@@ -14,7 +14,7 @@ const ROWS: usize = 1 << 16;
 /// One bit per (Y, U, V), rows made on first use. Shared between threads: a row is a pure
 /// function of the classifier, so two threads making the same row write the same bits.
 pub struct YuvTable {
-    rgb: FreeSpaceClassifier,
+    rgb: RgbDecisions,
     /// Bit (U << 8 | V) says whether that chroma's row is made.
     made: Box<[AtomicU64]>,
     free: Box<[AtomicU64]>,
@@ -32,10 +32,11 @@ fn zeroed(words: usize) -> Box<[AtomicU64]> {
 }
 
 impl YuvTable {
-    /// An empty table of `classifier`'s decisions (rows are made as they are looked up).
-    pub fn of(classifier: &FreeSpaceClassifier) -> Self {
+    /// An empty table of a classifier's RGB decisions (rows are made as they are looked up;
+    /// [`crate::FreeSpaceClassifier::yuv_table`] makes and shares it).
+    pub(crate) fn of(rgb: RgbDecisions) -> Self {
         Self {
-            rgb: classifier.without_yuv_table(),
+            rgb,
             made: zeroed(ROWS / 64),
             free: zeroed(ROWS * 4),
         }

@@ -7,7 +7,7 @@
 use config::Localisation;
 use criterion::{Criterion, criterion_group, criterion_main};
 use proto::{Pose2D, RangeScan, SensorKind};
-use service_cores::{AggregatorState, Plausibility};
+use service_cores::{AggregatorState, Plausibility, Track};
 use std::hint::black_box;
 
 fn scan(robot: &str, sensor: SensorKind, beams: usize, max_range_m: f32, x_m: f64) -> RangeScan {
@@ -52,7 +52,11 @@ fn bench(c: &mut Criterion) {
     next.stamp_ns += 100_000_000;
     next.frame_seq = 2;
     c.bench_function("plausibility_motion_against_the_last_scan", |b| {
-        b.iter(|| black_box(plausibility.check_motion(black_box(&next), state.tracks.get("r1"))))
+        b.iter(|| {
+            black_box(
+                plausibility.check_motion(black_box(&next), state.tracks.get("r1").and_then(Track::last_odometry)),
+            )
+        })
     });
     let mut far = next.clone();
     far.odometry_pose.x_m = 1.0e5;

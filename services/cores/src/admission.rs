@@ -6,9 +6,9 @@
 //! Order is judged by the scan's capture stamp (`stamp_ns`), not by its sequence numbers: a
 //! camera driver or ranger that restarts counts from 0 again, but its clock goes on.
 
-use crate::aggregator::Track;
 use crate::plausibility::{Implausible, Plausibility};
 use config::Localisation;
+use pose::Pose2;
 use std::collections::BTreeSet;
 
 /// Why the aggregator refused a scan.
@@ -98,11 +98,23 @@ pub struct Admission<'a> {
     pub now_ns: u64,
 }
 
-/// Checks one scan against the fleet and the robot's track so far (`None`: its first scan).
+/// What admission reads of a robot's merged scans so far (its track's, in the aggregator).
+#[derive(Debug, Clone, Copy)]
+pub struct MergedSoFar<'a> {
+    /// The odometry pose and stamp (ns) of the last merged scan.
+    pub last_odometry: Option<(Pose2, u64)>,
+    /// The capture stamps of the merged scans in memory, oldest first (never decreasing).
+    pub stamps_ns: &'a [u64],
+    /// Their frame sequence numbers, row by row.
+    pub frame_seqs: &'a [u64],
+}
+
+/// Checks one scan against the fleet and the robot's merged scans so far (`None`: its first
+/// scan).
 pub fn admit(
     scan: &proto::RangeScan,
     key_robot: &str,
-    track: Option<&Track>,
+    track: Option<MergedSoFar<'_>>,
     fleet: &Admission<'_>,
 ) -> Result<(), MergeError> {
     let (fleet_robots, localisation) = (fleet.fleet_robots, fleet.localisation);
@@ -127,12 +139,12 @@ pub fn admit(
         .check(scan, known_robot, fleet.now_ns)
         .map_err(implausible)?;
     if let Some(track) = track
-        && let Some((_, last_ns)) = track.last_odometry()
+        && let Some((_, last_ns)) = track.last_odometry
         && scan.stamp_ns <= last_ns
     {
         // Stamps of merged scans never decrease: the ones at or after this stamp are at the end
         // (of the rows in memory: a resend older than them is refused as out of order).
-        let (stamps, frames) = (track.trajectory.stamps_ns(), track.trajectory.frame_seqs());
+        let (stamps, frames) = (track.stamps_ns, track.frame_seqs);
         let from = stamps.partition_point(|&s| s < scan.stamp_ns);
         let merged_before = (from..stamps.len())
             .take_while(|&i| stamps[i] == scan.stamp_ns)
@@ -152,7 +164,9 @@ pub fn admit(
         }
     }
     // After the order: a resend of an old scan is a duplicate, not a jump back in time.
-    fleet.plausibility.check_motion(scan, track).map_err(implausible)?;
+    (fleet.plausibility)
+        .check_motion(scan, track.and_then(|t| t.last_odometry))
+        .map_err(implausible)?;
     if localisation == Localisation::GroundTruth && scan.ground_truth_pose.is_none() {
         return Err(MergeError::NoGroundTruth {
             robot: robot(),

@@ -113,6 +113,15 @@ impl Track {
         self.last_odometry
     }
 
+    /// What admission reads of it.
+    pub fn merged_so_far(&self) -> crate::admission::MergedSoFar<'_> {
+        crate::admission::MergedSoFar {
+            last_odometry: self.last_odometry,
+            stamps_ns: self.trajectory.stamps_ns(),
+            frame_seqs: self.trajectory.frame_seqs(),
+        }
+    }
+
     /// Laser robots' scans waiting for this robot's matcher.
     #[cfg(test)]
     pub(crate) fn pending_reference_scans(&self) -> usize {
@@ -323,7 +332,8 @@ impl AggregatorState {
             plausibility: &self.plausibility,
             now_ns,
         };
-        crate::admission::admit(scan, key_robot, self.tracks.get(&scan.robot_id), &fleet)?;
+        let merged = self.tracks.get(&scan.robot_id).map(Track::merged_so_far);
+        crate::admission::admit(scan, key_robot, merged, &fleet)?;
         let started = std::time::Instant::now();
         if !self.tracks.contains_key(&scan.robot_id) {
             let track = self.new_track(&scan.robot_id, scan.sensor);

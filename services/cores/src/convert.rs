@@ -243,7 +243,7 @@ pub fn packed_rgb8<'a>(
     pixels: &'a [u8],
     scratch: &'a mut Vec<u8>,
 ) -> Result<&'a [u8], proto::FrameError> {
-    let format = crate::ranger::pixel_format_of(header.pixel_format)?;
+    let format = pixel_format_of(header.pixel_format)?;
     let packed_bytes = header.width_px as usize * header.height_px as usize * omnicam::RGB_BYTES_PER_PIXEL;
     let packed_stride = header.width_px as usize * omnicam::RGB_BYTES_PER_PIXEL;
     if format == omnicam::pixel::PixelFormat::Rgb8 && header.stride_bytes as usize == packed_stride {
@@ -264,4 +264,16 @@ pub fn packed_rgb8<'a>(
         scratch,
     );
     Ok(scratch)
+}
+
+/// The pixel layout of a frame header's `pixel_format` code.
+pub fn pixel_format_of(code: u32) -> Result<omnicam::PixelFormat, proto::FrameError> {
+    match code {
+        proto::PIXEL_FORMAT_RGB8 => Ok(omnicam::PixelFormat::Rgb8),
+        proto::PIXEL_FORMAT_BGR8 => Ok(omnicam::PixelFormat::Bgr8),
+        proto::PIXEL_FORMAT_RGBA8 => Ok(omnicam::PixelFormat::Rgba8),
+        proto::PIXEL_FORMAT_BGRA8 => Ok(omnicam::PixelFormat::Bgra8),
+        proto::PIXEL_FORMAT_YUYV => Ok(omnicam::PixelFormat::Yuyv),
+        other => Err(proto::FrameError::PixelFormat(other)),
+    }
 }

@@ -15,7 +15,6 @@
 //!   refuse every real scan after it as out of order). The past is not bounded: an outbox
 //!   replays scans hours old after a link cut, in order.
 
-use crate::aggregator::Track;
 use pose::Pose2;
 use proto::{RangeScan, SensorKind};
 use std::collections::BTreeMap;
@@ -216,11 +215,11 @@ impl Plausibility {
         Ok(())
     }
 
-    /// Checks a scan newer than the robot's last merged one (`None`: its first) against how
-    /// far the robot can have driven since (a resend or a replay is judged by its order
-    /// first, in `admission`).
-    pub fn check_motion(&self, scan: &RangeScan, track: Option<&Track>) -> Result<(), Implausible> {
-        if let Some((last_pose, last_ns)) = track.and_then(Track::last_odometry) {
+    /// Checks a scan newer than the robot's last merged one (its odometry pose and stamp, ns;
+    /// `None`: its first) against how far the robot can have driven since (a resend or a
+    /// replay is judged by its order first, in `admission`).
+    pub fn check_motion(&self, scan: &RangeScan, last_odometry: Option<(Pose2, u64)>) -> Result<(), Implausible> {
+        if let Some((last_pose, last_ns)) = last_odometry {
             let odometry = Pose2::from(scan.odometry_pose);
             let moved_m = (odometry.x_m - last_pose.x_m).hypot(odometry.y_m - last_pose.y_m);
             let dt_s = scan.stamp_ns.saturating_sub(last_ns) as f64 * 1e-9;

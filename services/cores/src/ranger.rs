@@ -195,18 +195,6 @@ pub struct RangerCore {
 /// Floor pixels of the self-supervision table: every this many pixels per axis.
 const SELF_SUPERVISION_PIXEL_STEP: u32 = 2;
 
-/// The pixel layout of a frame header's `pixel_format` code.
-pub fn pixel_format_of(code: u32) -> Result<PixelFormat, proto::FrameError> {
-    match code {
-        proto::PIXEL_FORMAT_RGB8 => Ok(PixelFormat::Rgb8),
-        proto::PIXEL_FORMAT_BGR8 => Ok(PixelFormat::Bgr8),
-        proto::PIXEL_FORMAT_RGBA8 => Ok(PixelFormat::Rgba8),
-        proto::PIXEL_FORMAT_BGRA8 => Ok(PixelFormat::Bgra8),
-        proto::PIXEL_FORMAT_YUYV => Ok(PixelFormat::Yuyv),
-        other => Err(proto::FrameError::PixelFormat(other)),
-    }
-}
-
 impl RangerCore {
     /// A ranger for a camera geometry and scanner parameters. Frames may have any row stride
     /// and pixel format their header names (the scanner is rebuilt when they change; it reads
@@ -477,7 +465,7 @@ impl RangerCore {
         header.check(pixels.len(), self.geometry.width_px, self.geometry.height_px)?;
         self.refresh_classifiers();
         let stride_bytes = header.stride_bytes as usize;
-        let format = pixel_format_of(header.pixel_format)?;
+        let format = crate::convert::pixel_format_of(header.pixel_format)?;
         if (stride_bytes, format) != (self.scanner_stride_bytes, self.scanner_format) {
             // A camera driver with padded rows or another layout (checked against the payload
             // above).

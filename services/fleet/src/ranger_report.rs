@@ -1,7 +1,16 @@
 //! What a ranger did: its report, written at the end of the run and read by the summary.
 
 use crate::feed::FeedCounts;
-use crate::ranger_service::CalibrationSource;
+
+/// Where the ranger's calibration comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CalibrationSource {
+    /// The trainer's, published for this camera model (the trainer has the same rig).
+    Published,
+    /// From this camera's own mirror model (no trainer shares the rig).
+    Intrinsic,
+}
 
 /// What the ranger did.
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]

@@ -14,15 +14,7 @@ use std::time::{Duration, Instant};
 use transport::{DecodeStats, SampleSubscriber, ZenohSetup, query, try_receive};
 use zenoh::Session;
 
-/// Where the ranger's calibration comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CalibrationSource {
-    /// The trainer's, published for this camera model (the trainer has the same rig).
-    Published,
-    /// From this camera's own mirror model (no trainer shares the rig).
-    Intrinsic,
-}
+pub use crate::ranger_report::CalibrationSource;
 
 /// The ranger's configuration.
 #[derive(Debug, Clone)]

@@ -497,7 +497,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         foxglove: args.foxglove.clone(),
     };
     if let Some(hp) = &args.foxglove {
-        crate::record_cmd::parse_host_port(hp)?;
+        crate::host_port::parse_host_port(hp)?;
     }
     let summary = run_and_judge(&options, &shutdown()?)?;
     eprintln!("{}", summary.markdown());

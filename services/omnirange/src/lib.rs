@@ -6,6 +6,7 @@ pub mod eval_cmd;
 pub mod fleet_cmd;
 pub mod fleet_eval;
 pub mod fuzz_cmd;
+pub mod host_port;
 pub mod output;
 pub mod record_cmd;
 pub mod render_cmd;

@@ -26,20 +26,6 @@ pub struct RecordArgs {
     iox_prefix: Option<String>,
 }
 
-/// HOST:PORT for the live view.
-pub fn parse_host_port(spec: &str) -> Result<(String, u16)> {
-    let (host, port) = spec
-        .rsplit_once(':')
-        .with_context(|| format!("--foxglove {spec}: expected HOST:PORT, e.g. 127.0.0.1:8765"))?;
-    let port = port
-        .parse()
-        .with_context(|| format!("--foxglove {spec}: the port must be a number 0..65535"))?;
-    if host.is_empty() {
-        bail!("--foxglove {spec}: the host is missing (e.g. 127.0.0.1:{port})");
-    }
-    Ok((host.to_owned(), port))
-}
-
 /// The scenario or configuration file's text, for the recording.
 fn recorded_configuration(service: &ServiceArgs) -> Result<Option<fleet::observe::RecordedConfiguration>> {
     let (kind, path) = match (&service.scenario, &service.config) {
@@ -64,7 +50,11 @@ pub fn run(args: &RecordArgs) -> Result<()> {
         fleet: args.service.fleet_config()?.fleet.name,
         zenoh: args.zenoh.setup()?,
         record: args.out.clone(),
-        foxglove: args.foxglove.as_deref().map(parse_host_port).transpose()?,
+        foxglove: args
+            .foxglove
+            .as_deref()
+            .map(crate::host_port::parse_host_port)
+            .transpose()?,
         report: args.service.report("observer".into())?,
         configuration: recorded_configuration(&args.service)?,
     };
