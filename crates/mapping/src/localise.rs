@@ -161,7 +161,7 @@ impl ScanLocaliser {
         self.matcher.add(&Pose2::new(0.0, 0.0, 0.0), &point.front_points);
         self.last = Some((last_pose, last_odometry));
         if let Some(fusion) = self.fusion.as_mut() {
-            fusion.filter = Some(PoseFilter::at(last_pose));
+            fusion.filter = Some(PoseFilter::at(last_pose).estimating_heading_bias());
         }
         self.counts = point.counts;
         self
@@ -256,7 +256,9 @@ fn fused_step(
             filter.predict(&last_odometry.between(&odometry), &fusion.noise);
             filter
         }
-        _ => fusion.filter.insert(PoseFilter::at(start.unwrap_or(odometry))),
+        _ => fusion
+            .filter
+            .insert(PoseFilter::at(start.unwrap_or(odometry)).estimating_heading_bias()),
     };
     if let Some((pose, information)) = counts.record(&matcher.match_scan(&filter.pose, points)) {
         let s = fusion.information_scale;

@@ -58,14 +58,36 @@ impl OdometryNoise {
     }
 }
 
-/// A pose and its covariance.
+/// A pose and its covariance, optionally with the odometry's heading bias as a fourth state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseFilter {
     /// The estimate.
     pub pose: Pose2,
     /// Its covariance (x, y, yaw).
     pub covariance: Mat3,
+    /// The heading bias estimated beside the pose, if it is ([`PoseFilter::estimating_heading_bias`]).
+    heading_bias: Option<HeadingBias>,
 }
+
+/// The odometry's heading bias as a filter state: radians of heading the odometry misses per
+/// metre driven (a gyro's or a wheel base's constant error, which bends a map in open spaces
+/// where matches observe the heading only now and then; issue 32).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct HeadingBias {
+    /// The estimate, rad/m (added to each increment's heading change per metre driven).
+    rad_per_m: f64,
+    /// Its covariance with (x, y, yaw).
+    cross: [f64; 3],
+    /// Its variance, (rad/m)².
+    variance: f64,
+}
+
+/// The prior standard deviation of an unknown heading bias, rad/m (a cheap gyro's or a wheel
+/// base's few tenths of a degree per metre; the shipped scenarios simulate 0.002).
+pub const HEADING_BIAS_PRIOR_RAD_PER_M: f64 = 0.005;
+
+/// How fast the heading bias may wander, rad/m per √m driven.
+pub const HEADING_BIAS_WALK_RAD_PER_M_PER_SQRT_M: f64 = 2e-4;
 
 impl PoseFilter {
     /// A filter at a known start (1 mm, 0.05° standard deviation).
@@ -73,7 +95,26 @@ impl PoseFilter {
         Self {
             pose,
             covariance: diag(1e-6, 1e-6, 1e-3f64.to_radians().powi(2)),
+            heading_bias: None,
         }
+    }
+
+    /// The same, estimating the odometry's heading bias beside the pose (prior 0 ±
+    /// [`HEADING_BIAS_PRIOR_RAD_PER_M`]): each prediction turns the increment by the bias times
+    /// the distance driven, and each match that observes the heading tells the bias too, through
+    /// their covariance.
+    pub fn estimating_heading_bias(mut self) -> Self {
+        self.heading_bias = Some(HeadingBias {
+            rad_per_m: 0.0,
+            cross: [0.0; 3],
+            variance: HEADING_BIAS_PRIOR_RAD_PER_M.powi(2),
+        });
+        self
+    }
+
+    /// The estimated heading bias, rad/m (`None`: not estimated).
+    pub fn heading_bias_rad_per_m(&self) -> Option<f64> {
+        self.heading_bias.map(|b| b.rad_per_m)
     }
 
     /// Moves the estimate by an odometry increment (robot frame) and grows the covariance.
@@ -87,13 +128,63 @@ impl PoseFilter {
         ];
         let g = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
         let q = noise.increment_covariance(increment);
-        self.covariance = add(&sandwich(&f, &self.covariance), &sandwich(&g, &q));
-        self.pose = self.pose.compose(increment);
+        let Some(bias) = self.heading_bias else {
+            self.covariance = add(&sandwich(&f, &self.covariance), &sandwich(&g, &q));
+            self.pose = self.pose.compose(increment);
+            return;
+        };
+        let d = increment.x_m.hypot(increment.y_m);
+        let mut f4 = nalgebra::Matrix4::identity();
+        for (i, row) in f.iter().enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                f4[(i, j)] = v;
+            }
+        }
+        f4[(2, 3)] = d;
+        let gq = sandwich(&g, &q);
+        let mut q4 = nalgebra::Matrix4::zeros();
+        for (i, row) in gq.iter().enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                q4[(i, j)] = v;
+            }
+        }
+        q4[(3, 3)] = HEADING_BIAS_WALK_RAD_PER_M_PER_SQRT_M.powi(2) * d;
+        let p4 = f4 * self.full_covariance(&bias) * f4.transpose() + q4;
+        self.pose = self.pose.compose(&Pose2::new(
+            increment.x_m,
+            increment.y_m,
+            increment.yaw_rad + bias.rad_per_m * d,
+        ));
+        self.set_full_covariance(&p4, bias.rad_per_m);
+    }
+
+    /// (x, y, yaw, bias) covariance.
+    fn full_covariance(&self, bias: &HeadingBias) -> nalgebra::Matrix4<f64> {
+        nalgebra::Matrix4::from_fn(|i, j| match (i, j) {
+            (3, 3) => bias.variance,
+            (3, k) | (k, 3) => bias.cross[k],
+            (i, j) => self.covariance[i][j],
+        })
+    }
+
+    fn set_full_covariance(&mut self, p4: &nalgebra::Matrix4<f64>, rad_per_m: f64) {
+        let p4 = 0.5 * (p4 + p4.transpose());
+        self.covariance = std::array::from_fn(|i| std::array::from_fn(|j| p4[(i, j)]));
+        self.heading_bias = Some(HeadingBias {
+            rad_per_m,
+            cross: std::array::from_fn(|k| p4[(3, k)]),
+            variance: p4[(3, 3)],
+        });
     }
 
     /// Fuses a measured pose with its information matrix (inverse covariance, world frame):
-    /// the information-weighted mean of prediction and measurement.
+    /// the information-weighted mean of prediction and measurement (and, with a heading-bias
+    /// state, the bias moved by its covariance with the pose).
     pub fn correct(&mut self, measured: &Pose2, information: &Mat3) {
+        if let Some(bias) = self.heading_bias {
+            self.correct_with_bias(&bias, measured, information);
+            return;
+        }
         let Some(prior_information) = inverse(&self.covariance) else {
             return;
         };
@@ -114,6 +205,38 @@ impl PoseFilter {
                 wrap_angle(self.pose.yaw_rad + step[2]),
             );
             self.covariance = symmetric(&covariance);
+        }
+    }
+}
+
+impl PoseFilter {
+    fn correct_with_bias(&mut self, bias: &HeadingBias, measured: &Pose2, information: &Mat3) {
+        let Some(prior_information) = self.full_covariance(bias).try_inverse() else {
+            return;
+        };
+        let mut h_info = nalgebra::Matrix4::zeros();
+        for (i, row) in information.iter().enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                h_info[(i, j)] = v;
+            }
+        }
+        let Some(covariance) = (prior_information + h_info).try_inverse() else {
+            return;
+        };
+        let innovation = nalgebra::Vector4::new(
+            measured.x_m - self.pose.x_m,
+            measured.y_m - self.pose.y_m,
+            wrap_angle(measured.yaw_rad - self.pose.yaw_rad),
+            0.0,
+        );
+        let step = covariance * h_info * innovation;
+        if step.iter().all(|v| v.is_finite()) && covariance.iter().all(|v| v.is_finite()) {
+            self.pose = Pose2::new(
+                self.pose.x_m + step[0],
+                self.pose.y_m + step[1],
+                wrap_angle(self.pose.yaw_rad + step[2]),
+            );
+            self.set_full_covariance(&covariance, bias.rad_per_m + step[3]);
         }
     }
 }
@@ -207,5 +330,68 @@ mod tests {
         filter.correct(&Pose2::new(0.2, -0.2, 0.1), &diag(100.0, 100.0, 100.0));
         assert!((filter.pose.x_m - 0.1).abs() < 1e-9 && (filter.pose.y_m + 0.1).abs() < 1e-9);
         assert!((filter.pose.yaw_rad - 0.05).abs() < 1e-9);
+    }
+
+    /// Drives `metres` in 0.1 m steps along a slow arc whose odometry misses `bias` rad/m of
+    /// heading; a match observes the true pose (1 cm, 0.2°) every `every_m`. Returns the filter
+    /// and its worst heading error, radians.
+    fn drive_biased(filter: &mut PoseFilter, bias: f64, metres: f64, every_m: f64) -> f64 {
+        let noise = OdometryNoise::default();
+        let mut truth = filter.pose;
+        let mut worst: f64 = 0.0;
+        let steps = (metres / 0.1).round() as usize;
+        let every = (every_m / 0.1).round() as usize;
+        for k in 1..=steps {
+            let true_step = Pose2::new(0.1, 0.0, 0.004);
+            truth = truth.compose(&true_step);
+            // The odometry reports the turn short by bias × distance.
+            filter.predict(&Pose2::new(0.1, 0.0, 0.004 - bias * 0.1), &noise);
+            worst = worst.max(wrap_angle(filter.pose.yaw_rad - truth.yaw_rad).abs());
+            if k % every == 0 {
+                filter.correct(&truth, &diag(1e4, 1e4, 1.0 / 0.2f64.to_radians().powi(2)));
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn the_heading_bias_is_learned_from_matches_and_bends_the_prediction_back() {
+        let bias = 0.003;
+        let start = Pose2::new(0.0, 0.0, 0.0);
+        let mut estimating = PoseFilter::at(start).estimating_heading_bias();
+        let mut plain = PoseFilter::at(start);
+        // Learning: a match every metre for 30 m.
+        drive_biased(&mut estimating, bias, 30.0, 1.0);
+        drive_biased(&mut plain, bias, 30.0, 1.0);
+        let learned = estimating.heading_bias_rad_per_m().expect("estimated");
+        assert!((learned - bias).abs() < 0.0005, "learned {learned} rad/m, true {bias}");
+        assert_eq!(plain.heading_bias_rad_per_m(), None);
+        // Then 8 m between matches (an open hall): the plain filter's heading drifts by the
+        // bias × distance, the estimating one's by what is left of it.
+        let plain_worst = drive_biased(&mut plain, bias, 8.0, 8.0);
+        let estimating_worst = drive_biased(&mut estimating, bias, 8.0, 8.0);
+        assert!(plain_worst > 0.8 * bias * 8.0, "plain {plain_worst}");
+        assert!(
+            estimating_worst < 0.25 * plain_worst,
+            "{estimating_worst} against {plain_worst}"
+        );
+    }
+
+    #[test]
+    fn without_a_bias_the_estimate_stays_near_zero_and_costs_nothing_in_heading() {
+        let start = Pose2::new(1.0, 2.0, 0.3);
+        let mut estimating = PoseFilter::at(start).estimating_heading_bias();
+        let mut plain = PoseFilter::at(start);
+        let a = drive_biased(&mut estimating, 0.0, 30.0, 1.0);
+        let b = drive_biased(&mut plain, 0.0, 30.0, 1.0);
+        let learned = estimating.heading_bias_rad_per_m().expect("estimated");
+        assert!(
+            learned.abs() < 0.0003,
+            "learned {learned} rad/m from an unbiased odometry"
+        );
+        assert!(a <= b + 1e-4, "{a} against {b}");
+        // And the two end within a centimetre of each other.
+        let d = estimating.pose.between(&plain.pose);
+        assert!(d.x_m.hypot(d.y_m) < 0.01, "{d:?}");
     }
 }

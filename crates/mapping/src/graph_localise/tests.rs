@@ -120,8 +120,11 @@ fn revisits_close_loops_and_the_corrected_trajectory_beats_the_front_end_alone()
         graph.closures
     );
     assert!(graph.closures.accepted >= 1, "{:?}", graph.closures);
+    // The front end estimates the odometry's heading bias since issue 32 (0.507 m → 0.208 m
+    // here; the graph 0.110 → 0.109 m): the graph still halves what is left, and holds its
+    // own figure.
     assert!(
-        with_graph < 0.5 * alone,
+        with_graph < 0.6 * alone && with_graph < 0.12,
         "odometry {odo:.3} m, front end {alone:.3} m, graph {with_graph:.3} m"
     );
 }
@@ -175,8 +178,10 @@ fn a_long_run_freezes_its_old_submaps_keeps_a_bounded_window_and_still_closes_ag
         graph.graph.free_nodes()
     );
     assert!(graph.closures.accepted >= 4, "{:?}", graph.closures);
+    // With the front end's heading-bias state (issue 32) the front end alone is 0.216 m (1.501
+    // before) and the graph 0.131 m (0.152 before).
     assert!(
-        with_graph < 0.5 * alone,
+        with_graph < 0.7 * alone && with_graph < 0.16,
         "front end {alone:.3} m, graph with frozen submaps {with_graph:.3} m"
     );
 }
