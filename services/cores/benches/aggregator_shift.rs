@@ -148,9 +148,9 @@ fn main() {
     let hours: f64 = env("HOURS", 8.0);
     let rate_hz: f64 = env("RATE_HZ", 10.0);
     let sample_s: f64 = env("SAMPLE_S", 3600.0);
-    // As the aggregator does after each map write (`fleet.map_write_period_s`, 5 s): free
+    // As the aggregator does after a map write once a minute (fleet's `TRIM_PERIOD`): free
     // pages back to the kernel. 0: never (the allocator keeps what it freed).
-    let trim_s: f64 = env("TRIM_S", 5.0);
+    let trim_s: f64 = env("TRIM_S", 60.0);
     let trim_ticks = (trim_s * rate_hz).round() as u64;
     let mut trims = Durations::default();
     let default_out = concat!(env!("CARGO_MANIFEST_DIR"), "/../../target/aggregator_shift.csv");
@@ -206,7 +206,7 @@ fn main() {
             .expect("open OUT to append")
     } else {
         let mut csv = std::fs::File::create(&out).expect("create OUT");
-        let header = "hour,rss_mib,peak_rss_mib,heap_mib,merged,merge_p50_ms,merge_p99_ms,beams_held,frozen_scans,ate_m,wall_s,process_h,trim_max_ms";
+        let header = "hour,rss_mib,peak_rss_mib,heap_mib,merged,merge_p50_ms,merge_p99_ms,beams_held,frozen_scans,ate_m,wall_s,process_h,trim_p50_ms,trim_max_ms";
         writeln!(csv, "{header}").expect("write");
         csv
     };
@@ -313,7 +313,7 @@ fn main() {
             let process_h = (k + 1 - first_tick) as f64 / rate_hz / 3600.0;
             writeln!(
                 csv,
-                "{:.3},{:.1},{:.1},{:.2},{},{:.3},{:.3},{},{},{:.3},{:.0},{process_h:.3},{:.2}",
+                "{:.3},{:.1},{:.1},{:.2},{},{:.3},{:.3},{},{},{:.3},{:.0},{process_h:.3},{:.2},{:.2}",
                 row.0,
                 row.1,
                 row.2,
@@ -325,6 +325,7 @@ fn main() {
                 row.8,
                 row.9,
                 row.10,
+                trims.quantile_ns(0.5) / 1e6,
                 trims.quantile_ns(1.0) / 1e6
             )
             .expect("write");

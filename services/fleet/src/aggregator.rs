@@ -86,6 +86,8 @@ struct Aggregator {
     map_writer: Option<std::thread::JoinHandle<(crate::map_files::MapFilesJob, Result<()>)>>,
     /// The last written job, whose buffers the next periodic copy reuses.
     spare_map_job: Option<crate::map_files::MapFilesJob>,
+    /// When a map write last handed freed memory back (`map_writing::TRIM_PERIOD`).
+    last_trim: Instant,
     /// One line per live merge, for the summary's plots (`merge_log`); `None` after an error.
     merges: Option<MergeLog>,
 }
@@ -512,6 +514,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         stages_ns: BTreeMap::new(),
         map_writer: None,
         spare_map_job: None,
+        last_trim: Instant::now(),
         merges: None,
         config,
     };

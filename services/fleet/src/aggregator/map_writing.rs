@@ -3,6 +3,13 @@
 
 use super::Aggregator;
 use anyhow::Result;
+use std::time::{Duration, Instant};
+
+/// A map write hands the allocator's freed pages back to the kernel at most this often
+/// (`service_cores::return_freed_memory`): a trim walks the whole heap under the allocator's
+/// locks (tens of milliseconds on a loaded 2-core host at ~75 MiB of heap), and resident
+/// memory grows by a few MiB an hour without it, not by the second.
+pub(super) const TRIM_PERIOD: Duration = Duration::from_secs(60);
 
 impl Aggregator {
     pub(super) fn write_maps(&mut self) -> Result<()> {
@@ -30,8 +37,8 @@ impl Aggregator {
     /// milliseconds for the PNGs (issue 14: the tail of published → merged). A write still
     /// running when the next is due is not doubled: that period is skipped. The thread runs at
     /// the back end's lower priority (`service_cores::background`): encoding the PNGs took a
-    /// core for tens of milliseconds every period, and scans arriving then waited. After each
-    /// write the thread hands the allocator's free pages back (`return_freed_memory`).
+    /// core for tens of milliseconds every period, and scans arriving then waited. After a
+    /// write, once per [`TRIM_PERIOD`], the thread hands the allocator's free pages back.
     pub(super) fn write_maps_beside(&mut self) -> Result<()> {
         if self.map_writer.as_ref().is_some_and(|h| !h.is_finished()) {
             return Ok(());
@@ -39,11 +46,17 @@ impl Aggregator {
         self.wait_for_map_writer()?;
         let mut job = self.next_map_job();
         let dir = self.config.out_dir.clone();
+        let trim = self.last_trim.elapsed() >= TRIM_PERIOD;
+        if trim {
+            self.last_trim = Instant::now();
+        }
         self.map_writer = Some(service_cores::background::spawn(move || {
             let written = job.write(&dir);
-            // The period's freed pages (this write's encoders, the scans' transient copies)
-            // go back to the kernel: resident memory follows the live heap over a shift.
-            service_cores::return_freed_memory();
+            // Freed pages (map writes' encoders, snapshots' and scans' transient copies) go
+            // back to the kernel: resident memory follows the live heap over a shift.
+            if trim {
+                service_cores::return_freed_memory();
+            }
             (job, written)
         }));
         self.report.map_writes += 1;
