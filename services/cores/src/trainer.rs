@@ -21,7 +21,7 @@ pub use settings::TrainerSettings;
 
 use crate::convert::{UpdateMeta, update_of, wire_of};
 use crate::learning_clock::LearningClock;
-use crate::trainer_selection::{KeptFrame, KeptLaser, SelectionJob, run_selection};
+use crate::trainer_selection::{KeptFrame, KeptLaser, SelectionJob, provisional_settings, run_selection};
 use omnicam::Omnicam;
 use proto::{CameraCalibration, HistogramUpdate};
 use rangefinder::selection::{Selection, SelectionError};
@@ -401,6 +401,13 @@ impl TrainerCore {
     fn select(&mut self, out: TrainerOutput, provisional: bool) -> Result<TrainerOutput, TrainerError> {
         let (Some(kept), Some(auto)) = (&self.kept, &self.settings.auto) else {
             return Ok(out);
+        };
+        let strictest;
+        let auto = if provisional {
+            strictest = provisional_settings(auto);
+            &strictest
+        } else {
+            auto
         };
         if self.settings.select_beside {
             self.selecting = Some(SelectionJob::start(

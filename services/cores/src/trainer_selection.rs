@@ -8,7 +8,7 @@
 use crate::TrainerError;
 use omnicam::Omnicam;
 use rangefinder::LaserScanView;
-use rangefinder::selection::{Selection, SelectionFrame, SelectionSettings, select};
+use rangefinder::selection::{GROUPED_FREE, NONFREE_RUNS, Selection, SelectionFrame, SelectionSettings, select};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
@@ -86,4 +86,19 @@ impl SelectionJob {
     pub(crate) fn join(self) -> Result<Selection, TrainerError> {
         self.job.join().unwrap_or(Err(TrainerError::SelectionThread))
     }
+}
+
+/// The provisional selection's settings (`provisional_frames`): colour space and rule chosen
+/// as the full selection chooses them, but the false-positive filter is not tuned on so few
+/// frames: it is the strictest of the candidates (the longest non-free run and the largest
+/// free groups, `selection::NONFREE_RUNS` and `GROUPED_FREE`). The camera robots scan with this
+/// model until the full selection replaces it; a laxer filter then read phantom walls into
+/// their first corridors (issue 32: seed 6's merged F1 0.769 against 0.878, ten seeds' worst
+/// 0.769 against 0.873, BENCHMARKS.md "The provisional model's filter").
+pub(crate) fn provisional_settings(auto: &SelectionSettings) -> SelectionSettings {
+    let mut strictest = auto.clone();
+    strictest.tune_scanner = false;
+    strictest.scanner.nonfree_run = NONFREE_RUNS.into_iter().max().unwrap_or(strictest.scanner.nonfree_run);
+    strictest.scanner.grouped_free = GROUPED_FREE.into_iter().max().unwrap_or(strictest.scanner.grouped_free);
+    strictest
 }

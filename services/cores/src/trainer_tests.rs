@@ -60,6 +60,14 @@ fn a_provisional_model_lets_rangers_scan_early_and_the_full_selection_replaces_i
         "{:?}",
         out.selection.map(|s| s.map(|_| ()))
     );
+    // Four frames do not tune the false-positive filter: the provisional model scans with the
+    // strictest candidate (issue 32).
+    let chosen = out.selection.as_ref().and_then(|s| s.as_ref().ok()).map(|s| s.chosen);
+    assert_eq!(
+        chosen.map(|c| (c.nonfree_run, c.grouped_free)),
+        Some((30, 4)),
+        "{chosen:?}"
+    );
     assert!(out.full.is_some() && out.calibration.as_ref().map(|c| c.version) == Some(1));
     assert_eq!(ranger.waiting_for(), None, "the ranger scans from the 4th frame on");
     let provisional_version = ranger.histogram_version();
