@@ -134,20 +134,10 @@ impl PoseFilter {
             return;
         };
         let d = increment.x_m.hypot(increment.y_m);
-        let mut f4 = nalgebra::Matrix4::identity();
-        for (i, row) in f.iter().enumerate() {
-            for (j, &v) in row.iter().enumerate() {
-                f4[(i, j)] = v;
-            }
-        }
+        let mut f4 = embedded(&f);
         f4[(2, 3)] = d;
-        let gq = sandwich(&g, &q);
-        let mut q4 = nalgebra::Matrix4::zeros();
-        for (i, row) in gq.iter().enumerate() {
-            for (j, &v) in row.iter().enumerate() {
-                q4[(i, j)] = v;
-            }
-        }
+        f4[(3, 3)] = 1.0;
+        let mut q4 = embedded(&sandwich(&g, &q));
         q4[(3, 3)] = HEADING_BIAS_WALK_RAD_PER_M_PER_SQRT_M.powi(2) * d;
         let p4 = f4 * self.full_covariance(&bias) * f4.transpose() + q4;
         self.pose = self.pose.compose(&Pose2::new(
@@ -182,8 +172,7 @@ impl PoseFilter {
     /// state, the bias moved by its covariance with the pose).
     pub fn correct(&mut self, measured: &Pose2, information: &Mat3) {
         if let Some(bias) = self.heading_bias {
-            self.correct_with_bias(&bias, measured, information);
-            return;
+            return self.correct_with_bias(&bias, measured, information);
         }
         let Some(prior_information) = inverse(&self.covariance) else {
             return;
@@ -207,19 +196,14 @@ impl PoseFilter {
             self.covariance = symmetric(&covariance);
         }
     }
-}
 
-impl PoseFilter {
+    /// [`Self::correct`] with the heading-bias state: the measurement observes (x, y, yaw), the
+    /// bias moves through its covariance with them.
     fn correct_with_bias(&mut self, bias: &HeadingBias, measured: &Pose2, information: &Mat3) {
         let Some(prior_information) = self.full_covariance(bias).try_inverse() else {
             return;
         };
-        let mut h_info = nalgebra::Matrix4::zeros();
-        for (i, row) in information.iter().enumerate() {
-            for (j, &v) in row.iter().enumerate() {
-                h_info[(i, j)] = v;
-            }
-        }
+        let h_info = embedded(information);
         let Some(covariance) = (prior_information + h_info).try_inverse() else {
             return;
         };
@@ -239,6 +223,11 @@ impl PoseFilter {
             self.set_full_covariance(&covariance, bias.rad_per_m + step[3]);
         }
     }
+}
+
+/// `m` as the (x, y, yaw) block of a (x, y, yaw, bias) matrix, zeros elsewhere.
+fn embedded(m: &Mat3) -> nalgebra::Matrix4<f64> {
+    nalgebra::Matrix4::from_fn(|i, j| if i < 3 && j < 3 { m[i][j] } else { 0.0 })
 }
 
 /// A diagonal matrix.
@@ -333,8 +322,8 @@ mod tests {
     }
 
     /// Drives `metres` in 0.1 m steps along a slow arc whose odometry misses `bias` rad/m of
-    /// heading; a match observes the true pose (1 cm, 0.2°) every `every_m`. Returns the filter
-    /// and its worst heading error, radians.
+    /// heading; a match observes the true pose (1 cm, 0.2°) every `every_m`. Returns the worst
+    /// heading error, radians.
     fn drive_biased(filter: &mut PoseFilter, bias: f64, metres: f64, every_m: f64) -> f64 {
         let noise = OdometryNoise::default();
         let mut truth = filter.pose;

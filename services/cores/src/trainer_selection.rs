@@ -93,7 +93,7 @@ impl SelectionJob {
 /// frames: it is the strictest of the candidates (the longest non-free run and the largest
 /// free groups, `selection::NONFREE_RUNS` and `GROUPED_FREE`). The camera robots scan with this
 /// model until the full selection replaces it; a laxer filter then read phantom walls into
-/// their first corridors (issue 32: seed 6's merged F1 0.769 against 0.878, ten seeds' worst
+/// their first corridors (issue 32: seed 6's merged F1 0.769 against 0.873–0.888, ten seeds' worst
 /// 0.769 against 0.873, BENCHMARKS.md "The provisional model's filter").
 pub(crate) fn provisional_settings(auto: &SelectionSettings) -> SelectionSettings {
     let mut strictest = auto.clone();
