@@ -107,9 +107,10 @@ pub struct FleetConfig {
     /// the same time at any frame rate from 2 up.
     pub warmup_frames: u32,
     /// With automatic parameters: after this many frames (0: off; else at least 4; off too
-    /// unless fewer than `warmup_frames`) the trainer runs the selection on them and publishes
-    /// that provisional model and its calibration, so the camera robots scan from near their
-    /// start; the selection on all `warmup_frames` frames replaces it.
+    /// unless fewer than `warmup_frames`) the trainer runs the selection on them (colour space
+    /// and rule; the false-positive filter is the strictest candidate until the full selection
+    /// tunes it) and publishes that provisional model and its calibration, so the camera robots
+    /// scan from near their start; the selection on all `warmup_frames` frames replaces it.
     pub provisional_frames: u32,
     /// Learning frames of calibration samples (after the warm-up) before the trainer fits and
     /// publishes its camera's calibration. Samples are kept in 0.1 m distance bins over the
