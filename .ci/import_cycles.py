@@ -37,6 +37,11 @@ def toml_package_name(text: str) -> str:
 IDENT = r"[A-Za-z_][A-Za-z0-9_]*"
 
 
+RAW_STRING = re.compile(r'r(#*)"')
+# A char literal (not a lifetime): one char, an escape, or a \x / \u{…} escape.
+CHAR_LITERAL = re.compile(r"'(\\x[0-9a-fA-F]{2}|\\u\{[0-9a-fA-F]+\}|\\.|[^\\'])'")
+
+
 def strip_code(text: str) -> str:
     """The source without comments, string and char literals (newlines kept)."""
     out, i, n = [], 0, len(text)
@@ -55,9 +60,9 @@ def strip_code(text: str) -> str:
                 else:
                     out.append("\n" if text[i] == "\n" else "")
                     i += 1
-        elif c == "r" and re.match(r'r#*"', text[i:]) and (i == 0 or not (text[i - 1].isalnum() or text[i - 1] == "_")):
-            hashes = re.match(r"r(#*)\"", text[i:]).group(1)
-            end = text.find('"' + hashes, i + 2 + len(hashes))
+        elif c == "r" and (raw := RAW_STRING.match(text, i)) and (i == 0 or not (text[i - 1].isalnum() or text[i - 1] == "_")):
+            hashes = raw.group(1)
+            end = text.find('"' + hashes, raw.end())
             end = n if end < 0 else end + 1 + len(hashes)
             out.append("\n" * text.count("\n", i, end))
             i = end
@@ -67,10 +72,8 @@ def strip_code(text: str) -> str:
                 j += 2 if text[j] == "\\" else 1
             out.append("\n" * text.count("\n", i, j))
             i = j + 1
-        elif c == "'" and re.match(r"'(\\.|[^\\'])'", text[i:]):
-            i += len(re.match(r"'(\\.|[^\\'])'", text[i:]).group(0))
-        elif c == "'" and re.match(r"'\\(x[0-9a-fA-F]{2}|u\{[0-9a-fA-F]+\})'", text[i:]):
-            i += len(re.match(r"'\\(x[0-9a-fA-F]{2}|u\{[0-9a-fA-F]+\})'", text[i:]).group(0))
+        elif c == "'" and (char := CHAR_LITERAL.match(text, i)):
+            i = char.end()
         else:
             out.append(c)
             i += 1
