@@ -1,7 +1,8 @@
 //! A 2-D pose graph: nodes are poses (a submap's origin, say), edges are relative-pose
 //! measurements with their information — odometry between consecutive nodes, verified loop
-//! closures between a node and one seen long before. Optimised by Gauss-Newton on the dense
-//! normal equations (`nalgebra` Cholesky; a graph of submaps has tens to a few hundred nodes).
+//! closures between a node and one seen long before. Optimised by Gauss-Newton on block-sparse
+//! normal equations ([`BlockSystem`]: minimum-degree order, block Cholesky), so a fleet's graph
+//! of thousands of nodes costs near-linear time, not the dense solve's cube.
 //! A closure edge is *checked*: after an optimisation each new closure is judged by how much the
 //! graph's χ² falls without it; the worst offender beyond its gate is switched off and the graph
 //! optimised again — a consistency check that keeps one wrong closure from bending the map. (A
@@ -11,8 +12,10 @@
 //! exactly and its error pushed into the chain, so it never fails.)
 
 use crate::pose_filter::Mat3;
-use nalgebra::{DMatrix, DVector};
 use pose::{Pose2, wrap_angle};
+
+mod sparse;
+pub use sparse::{BlockSystem, Symbolic};
 
 /// How an edge's error is weighted.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -267,8 +270,35 @@ impl PoseGraph {
     }
 
     /// Gauss-Newton until the step is below 10 µm / 10 µrad or `max_iterations` ran; returns
-    /// the iterations run. Fixed nodes stay; if no node is fixed, the first is.
+    /// the iterations run. Fixed nodes stay; if no node is fixed, the first is. The graph's
+    /// structure is the same in every iteration, so its fill-reducing order is found once.
     fn gauss_newton(&mut self, max_iterations: usize) -> usize {
+        let (slot, free) = self.free_slots();
+        let mut symbolic = None;
+        let mut iterations = 0;
+        while iterations < max_iterations && free > 0 {
+            iterations += 1;
+            let system = self.normal_equations(&slot, free);
+            let symbolic = symbolic.get_or_insert_with(|| system.analyse());
+            let Some(step) = system.solve(symbolic) else {
+                break;
+            };
+            for (i, s) in slot.iter().enumerate() {
+                if let Some(k) = s {
+                    let p = &mut self.poses[i];
+                    let d = step[*k];
+                    *p = Pose2::new(p.x_m + d[0], p.y_m + d[1], wrap_angle(p.yaw_rad + d[2]));
+                }
+            }
+            if step.iter().flatten().all(|v| v.abs() < 1e-5) {
+                break;
+            }
+        }
+        iterations
+    }
+
+    /// Each node's block among the free ones (`None`: fixed), and how many are free.
+    fn free_slots(&self) -> (Vec<Option<usize>>, usize) {
         let mut slot = vec![None; self.poses.len()];
         let mut free = 0;
         let anchor_first = !self.fixed.iter().any(|&f| f);
@@ -278,61 +308,36 @@ impl PoseGraph {
                 free += 1;
             }
         }
-        let mut iterations = 0;
-        while iterations < max_iterations && free > 0 {
-            iterations += 1;
-            let Some(step) = self.solve_step(&slot, free) else {
-                break;
-            };
-            for (i, s) in slot.iter().enumerate() {
-                if let Some(k) = s {
-                    let p = &mut self.poses[i];
-                    *p = Pose2::new(
-                        p.x_m + step[3 * k],
-                        p.y_m + step[3 * k + 1],
-                        wrap_angle(p.yaw_rad + step[3 * k + 2]),
-                    );
-                }
-            }
-            if step.amax() < 1e-5 {
-                break;
-            }
-        }
-        iterations
+        (slot, free)
     }
 
-    /// One Gauss-Newton step for the free nodes (`slot[i]`: node i's block), or `None` when the
-    /// system is singular or not finite.
-    fn solve_step(&self, slot: &[Option<usize>], free: usize) -> Option<DVector<f64>> {
-        let n = 3 * free;
-        let mut h = DMatrix::<f64>::zeros(n, n);
-        let mut b = DVector::<f64>::zeros(n);
+    /// The current linearisation's normal equations over the free nodes (the active edges;
+    /// a 10⁻⁹ damping keeps a gauge-free direction from making it singular).
+    pub fn current_normal_equations(&self) -> BlockSystem {
+        let (slot, free) = self.free_slots();
+        self.normal_equations(&slot, free)
+    }
+
+    fn normal_equations(&self, slot: &[Option<usize>], free: usize) -> BlockSystem {
+        let mut system = BlockSystem::new(free);
         for (e, _) in self.edges.iter().zip(&self.active).filter(|(_, a)| **a) {
             let l = e.linearise(&self.poses[e.from], &self.poses[e.to]);
-            let omega = l.information;
             let blocks = [(slot[e.from], &l.d_from), (slot[e.to], &l.d_to)];
             for &(si, ji) in &blocks {
                 let Some(si) = si else { continue };
-                let jt_omega = mul(&transpose(ji), &omega);
-                for r in 0..3 {
-                    b[3 * si + r] -= (0..3).map(|c| jt_omega[r][c] * l.error[c]).sum::<f64>();
-                }
+                let jt_omega = mul(&transpose(ji), &l.information);
+                let g: [f64; 3] = std::array::from_fn(|r| -(0..3).map(|c| jt_omega[r][c] * l.error[c]).sum::<f64>());
+                system.add_rhs(si, &g);
                 for &(sj, jj) in &blocks {
                     let Some(sj) = sj else { continue };
-                    let block = mul(&jt_omega, jj);
-                    for r in 0..3 {
-                        for c in 0..3 {
-                            h[(3 * si + r, 3 * sj + c)] += block[r][c];
-                        }
+                    if sj <= si {
+                        system.add_block(si, sj, &mul(&jt_omega, jj));
                     }
                 }
             }
         }
-        for i in 0..n {
-            h[(i, i)] += 1e-9;
-        }
-        let step = h.cholesky()?.solve(&b);
-        step.iter().all(|v| v.is_finite()).then_some(step)
+        system.damp(1e-9);
+        system
     }
 }
 
