@@ -8,11 +8,14 @@ use crate::stats::{Classification, DifferenceStats, difference_stats};
 use config::Role;
 use config::{Decision, Protocol, RangefinderConfig};
 use omnicam::Omnicam;
+use rangefinder::consistency::{ConsistencySettings, drop_marked, seen_through_frames};
 use rangefinder::footprint::FloorPixelTable;
+use rangefinder::selection::GOOD_HIT_M;
 use rangefinder::self_supervision::SelfSupervisedLearner;
 use rangefinder::{
     BeamFlag, CalibrationSample, ColourModel, EquiangularFit, FreeSpaceClassifier, LookupTable, PolarScanner,
-    RangeModel, RangeScan, TrainingPixels, decay_per_frame, fit_alpha, pair_calibration_samples, scanline_of,
+    RangeModel, RangeScan, TrainingPixels, decay_per_frame, fit_alpha, intrinsic_tail, pair_calibration_samples,
+    scanline_of,
 };
 use serde::Serialize;
 use world::scene::CastScratch;
@@ -195,13 +198,34 @@ pub fn train(
     let g = camera.geometry;
     let scanner = PolarScanner::to_rim(g, stride, params.scanner_params())?;
     let mut samples = Vec::new();
-    let mut radii = Vec::new();
-    for (k, scan) in (0..frames).zip(&lasers) {
+    let mut radii = Vec::with_capacity(lasers.len());
+    for k in 0..frames {
         sim.render_frame(robot, k, &mut frame, stride, None)
             .map_err(|source| AccuracyError::Render { frame: k, source })?;
-        scanner.hit_radii(&frame, &classifier, &mut radii)?;
+        let mut frame_radii = Vec::new();
+        scanner.hit_radii(&frame, &classifier, &mut frame_radii)?;
+        radii.push(frame_radii);
+    }
+    // A hit the laser sees through where other frames see it too (a hedge) is no calibration
+    // sample: there the laser is wrong (`rangefinder::consistency`), as in the trainer's
+    // automatic selection.
+    let odometry = &sim.robots[robot].odometry;
+    if let (Some(place), true) = (
+        intrinsic_tail(&camera, params.max_range_m),
+        odometry.len() >= lasers.len(),
+    ) {
+        let views: Vec<_> = (odometry.iter().zip(&lasers))
+            .map(|(p, l)| (*p, laser_view(l)))
+            .collect();
+        let settings = ConsistencySettings::over(params.min_range_m, params.max_range_m);
+        let through = seen_through_frames(&views, &radii, &place, &settings, GOOD_HIT_M);
+        for (frame_radii, through) in radii.iter_mut().zip(&through) {
+            drop_marked(frame_radii, through);
+        }
+    }
+    for (frame_radii, scan) in radii.iter().zip(&lasers) {
         pair_calibration_samples(
-            &radii,
+            frame_radii,
             &laser_view(scan),
             params.min_range_m,
             params.max_range_m,

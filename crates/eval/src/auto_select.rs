@@ -48,12 +48,12 @@ pub fn choose(
         rgb.push(frame);
         lasers.push(sim.laser_scan(robot, k).ok_or(AccuracyError::NoTrainer)?);
     }
-    let frames: Vec<SelectionFrame<'_>> = rgb
-        .iter()
-        .zip(&lasers)
-        .map(|(rgb, laser)| SelectionFrame {
+    let odometry = &sim.robots[robot].odometry;
+    let frames: Vec<SelectionFrame<'_>> = (rgb.iter().zip(&lasers).enumerate())
+        .map(|(k, (rgb, laser))| SelectionFrame {
             rgb,
             laser: laser_view(laser),
+            pose: odometry.get(k).copied(),
         })
         .collect();
     let selection = select(&camera, &frames, &params.selection_settings()).map_err(|e| match e {

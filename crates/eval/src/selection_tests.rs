@@ -30,11 +30,16 @@ fn frames_of(sim: &mut Simulation, frames: impl Iterator<Item = u64>) -> Vec<(Ve
 }
 
 fn choose(sim: &Simulation, frames: &[(Vec<u8>, LaserScan)]) -> Selection {
-    let frames: Vec<SelectionFrame<'_>> = frames
-        .iter()
-        .map(|(rgb, laser)| SelectionFrame {
+    choose_at(sim, frames, None)
+}
+
+/// The selection on `frames`, given the poses of frames `first..` if `first` is given.
+fn choose_at(sim: &Simulation, frames: &[(Vec<u8>, LaserScan)], first: Option<usize>) -> Selection {
+    let frames: Vec<SelectionFrame<'_>> = (frames.iter().enumerate())
+        .map(|(k, (rgb, laser))| SelectionFrame {
             rgb,
             laser: laser_view(laser),
+            pose: first.map(|first| sim.robots[0].odometry[first + k]),
         })
         .collect();
     let settings = sim.scenario.rangefinder.selection_settings();
@@ -72,6 +77,65 @@ fn range_error_m(sim: &Simulation, s: &Selection, frames: &[(Vec<u8>, LaserScan)
         }
     }
     (error_m / beams.max(1) as f64, good as f64 / beams.max(1) as f64)
+}
+
+/// The selection's model and table on frames `frames` of robot 0: mean |truth − omnicam| over
+/// the hits inside the band (the simulator's first boundary on each scanline's bearing).
+fn truth_error_m(sim: &mut Simulation, s: &Selection, frames: impl Iterator<Item = u64>) -> f64 {
+    let g = sim.robots[0].camera().geometry;
+    let p = sim.scenario.rangefinder.with_choice(&s.chosen).scanner_params();
+    let model = RangeModel::Lookup(s.table.clone());
+    let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, p).expect("scanner");
+    let classifier = s.model.classifier().expect("classifier");
+    let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
+    let (mut scratch, mut hits) = (world::scene::CastScratch::default(), Vec::new());
+    let (mut error_m, mut n) = (0.0, 0usize);
+    let mut rgb = vec![0u8; g.packed_frame_bytes()];
+    for k in frames {
+        sim.render_frame(0, k, &mut rgb, g.packed_stride_bytes(), None)
+            .expect("render");
+        scanner
+            .scan(&rgb, &classifier, &model, &mut radii, &mut scan)
+            .expect("scan");
+        let pose = sim.true_pose(0, k);
+        for (line, &bearing) in scan.bearing_rad.iter().enumerate() {
+            let truth = world::ground_truth_range(&sim.world, pose, bearing, 1e3, &mut scratch, &mut hits);
+            if let (BeamFlag::Hit, Some(truth)) = (scan.flag[line], truth) {
+                error_m += (truth - scan.range_m[line]).abs();
+                n += 1;
+            }
+        }
+    }
+    error_m / n.max(1) as f64
+}
+
+#[test]
+fn hedges_the_laser_sees_through_do_not_spoil_the_choice_when_the_frames_have_poses() {
+    // The park's hedges let half the laser's beams through: without poses the candidates are
+    // calibrated on and judged by the laser's ranges through them.
+    let scenario = include_str!("../../../scenarios/park_see_through.toml");
+    let mut sim = Simulation::new(parse_scenario(scenario, "park_see_through.toml").expect("park scenario"));
+    let warm_up = frames_of(&mut sim, 0..40);
+    let blind = choose_at(&sim, &warm_up, None);
+    let placed = choose_at(&sim, &warm_up, Some(0));
+    let along = || (40..400).step_by(24);
+    let (blind_m, placed_m) = (
+        truth_error_m(&mut sim, &blind, along()),
+        truth_error_m(&mut sim, &placed, along()),
+    );
+    eprintln!(
+        "without poses: {} ({:.4} m held back), {blind_m:.4} m against the truth; with poses: {} ({:.4} m), \
+         {placed_m:.4} m",
+        blind.chosen.describe(),
+        blind.score_m,
+        placed.chosen.describe(),
+        placed.score_m
+    );
+    assert!(placed_m < 0.05, "with poses {placed_m:.4} m against the truth");
+    assert!(
+        placed_m < 0.5 * blind_m,
+        "with poses {placed_m:.4} m, without {blind_m:.4} m"
+    );
 }
 
 #[test]

@@ -8,6 +8,7 @@ pub mod calibration_bins;
 pub mod cell_bins;
 pub mod classifier;
 pub mod colour;
+pub mod consistency;
 pub mod filters;
 pub mod footprint;
 pub mod histogram;

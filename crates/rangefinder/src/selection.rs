@@ -20,12 +20,14 @@
 //! colour space that holds only under the light it was trained in loses to one that holds under
 //! all of them, unless it is much better (more than [`LIGHT_TOLERANCE`]) under the light seen.
 
+use crate::consistency::{ConsistencySettings, drop_marked, seen_through_frames};
 use crate::{
     BeamFlag, BinSettings, CalibrationBins, ColourLayout, ColourModel, ColourSpace, FreeSpaceClassifier, FreeSpaceRule,
     HistogramError, LaserScanView, LookupTable, PolarScanner, RangeModel, RangeScan, ScanError, ScannerParams,
     TrainingError, TrainingPixels, pair_calibration_samples, scanline_of,
 };
 use omnicam::Omnicam;
+use pose::Pose2;
 use serde::Serialize;
 
 /// The thresholds θ of the one-class rule tried.
@@ -148,6 +150,10 @@ pub struct SelectionFrame<'a> {
     pub rgb: &'a [u8],
     /// The laser sweep.
     pub laser: LaserScanView<'a>,
+    /// Where the frame was taken (odometry is enough), if known: with every frame's pose a
+    /// camera hit the laser sees through but other frames see at the same world point is
+    /// neither calibrated on nor judged (module docs, [`crate::consistency`]).
+    pub pose: Option<Pose2>,
 }
 
 fn held_back(k: usize) -> bool {
@@ -386,14 +392,26 @@ impl Judge<'_, '_> {
     fn score(&self, classifier: &FreeSpaceClassifier, p: ScannerParams) -> Result<Outcome, String> {
         let mut bins = CalibrationBins::new(BinSettings::over(p.min_range_m, p.max_range_m));
         let mut samples = Vec::new();
-        let mut radii = Vec::new();
+        // Every frame's hit radii: the training frames' calibrate, and with poses every frame's
+        // place the hits in the world.
+        let mut all_radii = Vec::with_capacity(self.frames.len());
         for (k, f) in self.frames.iter().enumerate() {
+            let mut radii = Vec::new();
+            if !held_back(k) || self.has_poses() {
+                self.rim_scanner
+                    .hit_radii(f.rgb, classifier, &mut radii)
+                    .map_err(|e| e.to_string())?;
+            }
+            all_radii.push(radii);
+        }
+        let through = self.seen_through(&all_radii, p);
+        for (k, (f, mut radii)) in self.frames.iter().zip(all_radii).enumerate() {
             if held_back(k) {
                 continue;
             }
-            self.rim_scanner
-                .hit_radii(f.rgb, classifier, &mut radii)
-                .map_err(|e| e.to_string())?;
+            if let Some(through) = through.get(k) {
+                drop_marked(&mut radii, through);
+            }
             samples.clear();
             pair_calibration_samples(&radii, &f.laser, p.min_range_m, p.max_range_m, &mut samples);
             bins.add(&samples, None);
@@ -402,14 +420,19 @@ impl Judge<'_, '_> {
             .fit(self.viewpoint_height_m, self.tail)
             .map_err(|e| e.to_string())?;
         let model = RangeModel::Lookup(table.clone());
+        let mut radii = Vec::new();
         let g = self.rim_scanner.geometry();
         let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, p).map_err(|e| e.to_string())?;
         let mut scan = RangeScan::default();
-        let mut judge = |rgb: &[u8], laser: &LaserScanView<'_>, sum: &mut Sum| -> Result<(), String> {
+        let mut judge = |k: usize, rgb: &[u8], laser: &LaserScanView<'_>, sum: &mut Sum| -> Result<(), String> {
             scanner
                 .scan(rgb, classifier, &model, &mut radii, &mut scan)
                 .map_err(|e| e.to_string())?;
+            let through = through.get(k).map(Vec::as_slice).unwrap_or_default();
             for (beam, &laser_m) in laser.ranges_m.iter().enumerate() {
+                if through.get(scanline_of(laser.bearing_rad(beam), through.len().max(1))) == Some(&true) {
+                    continue;
+                }
                 let line = scanline_of(laser.bearing_rad(beam), scan.len());
                 let omni_m = scan.range_m[line];
                 let laser_sees = laser_m >= p.min_range_m && laser_m <= p.max_range_m;
@@ -429,11 +452,11 @@ impl Judge<'_, '_> {
             Ok(())
         };
         let (mut recorded, mut relit) = (Sum::default(), Sum::default());
-        for (_, f) in self.frames.iter().enumerate().filter(|(k, _)| held_back(*k)) {
-            judge(f.rgb, &f.laser, &mut recorded)?;
+        for (k, f) in self.frames.iter().enumerate().filter(|(k, _)| held_back(*k)) {
+            judge(k, f.rgb, &f.laser, &mut recorded)?;
         }
         for (k, rgb) in self.relit.iter().flatten() {
-            judge(rgb, &self.frames[*k].laser, &mut relit)?;
+            judge(*k, rgb, &self.frames[*k].laser, &mut relit)?;
         }
         let Some(score_m) = recorded.mean() else {
             return Err("no held-back beam to judge it on".into());
@@ -444,6 +467,24 @@ impl Judge<'_, '_> {
             hits: recorded.hits + relit.hits,
             table,
         })
+    }
+
+    fn has_poses(&self) -> bool {
+        self.tail.is_some() && self.frames.iter().all(|f| f.pose.is_some())
+    }
+
+    /// Per frame and scanline: whether the hit there (`radii`, every frame's) is
+    /// world-consistent and the laser sees through it ([`crate::consistency`]); empty unless
+    /// every frame has a pose and the mirror's own model can place the hits.
+    fn seen_through(&self, radii: &[Vec<Option<f64>>], p: ScannerParams) -> Vec<Vec<bool>> {
+        let Some(tail) = self.tail.filter(|_| self.has_poses()) else {
+            return Vec::new();
+        };
+        let frames: Vec<_> = (self.frames.iter())
+            .map(|f| (f.pose.unwrap_or_default(), f.laser))
+            .collect();
+        let settings = ConsistencySettings::over(p.min_range_m, p.max_range_m);
+        seen_through_frames(&frames, radii, tail, &settings, GOOD_HIT_M)
     }
 }
 

@@ -23,7 +23,7 @@ impl LaserScanView<'_> {
     }
 
     /// The range of the beam nearest `bearing_rad`; `None` outside the field of view.
-    fn nearest_range(&self, bearing_rad: f64) -> Option<f64> {
+    pub fn nearest_range(&self, bearing_rad: f64) -> Option<f64> {
         let index = ((bearing_rad - self.angle_min_rad) / self.angle_increment_rad).round();
         (index >= 0.0 && (index as usize) < self.ranges_m.len()).then(|| self.ranges_m[index as usize])
     }

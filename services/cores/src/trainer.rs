@@ -294,6 +294,19 @@ impl TrainerCore {
         laser: &LaserScanView<'_>,
         stamp_ns: u64,
     ) -> Result<TrainerOutput, TrainerError> {
+        self.on_frame_at(frame, laser, stamp_ns, None)
+    }
+
+    /// [`Trainer::on_frame`] with the frame's odometry pose: the automatic selection then
+    /// neither calibrates on nor judges a camera hit the laser sees through when other frames
+    /// see it at the same world point (`rangefinder::consistency`; a hedge, a glass pane).
+    pub fn on_frame_at(
+        &mut self,
+        frame: &[u8],
+        laser: &LaserScanView<'_>,
+        stamp_ns: u64,
+        odometry: Option<pose::Pose2>,
+    ) -> Result<TrainerOutput, TrainerError> {
         let mut out = TrainerOutput::default();
         if !self.clock.admit(stamp_ns) {
             return Ok(out);
@@ -306,7 +319,7 @@ impl TrainerCore {
             // While a selection runs beside, frames are kept up to twice the warm-up (a slow
             // selection on a busy host must not hold gigabytes); the rest are not trained on.
             if kept.len() < most_kept || self.selecting.is_none() {
-                kept.push(Arc::new((frame.to_vec(), KeptLaser::of(laser))));
+                kept.push(Arc::new((frame.to_vec(), KeptLaser::of(laser, odometry))));
             }
             let kept = kept.len();
             if let Some(job) = self.selecting.take_if(|job| job.is_finished()) {

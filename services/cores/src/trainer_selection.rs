@@ -16,22 +16,25 @@ use std::thread::JoinHandle;
 /// beside the trainer.
 pub(crate) type KeptFrame = Arc<(Vec<u8>, KeptLaser)>;
 
-/// A laser sweep kept with its frame.
+/// A laser sweep kept with its frame (and where the frame was taken).
 #[derive(Debug, Clone)]
 pub(crate) struct KeptLaser {
     angle_min_rad: f64,
     angle_increment_rad: f64,
     ranges_m: Vec<f64>,
     max_range_m: f64,
+    /// The frame's odometry pose, if the caller gave it.
+    odometry: Option<pose::Pose2>,
 }
 
 impl KeptLaser {
-    pub(crate) fn of(l: &LaserScanView<'_>) -> Self {
+    pub(crate) fn of(l: &LaserScanView<'_>, odometry: Option<pose::Pose2>) -> Self {
         Self {
             angle_min_rad: l.angle_min_rad,
             angle_increment_rad: l.angle_increment_rad,
             ranges_m: l.ranges_m.to_vec(),
             max_range_m: l.max_range_m,
+            odometry,
         }
     }
 
@@ -56,6 +59,7 @@ pub(crate) fn run_selection(
         .map(|kept| SelectionFrame {
             rgb: &kept.0,
             laser: kept.1.view(),
+            pose: kept.1.odometry,
         })
         .collect();
     Ok(select(camera, &frames, auto)?)

@@ -213,7 +213,9 @@ impl Trainer {
         let output = match service_cores::convert::packed_rgb8(header, pixels, &mut self.rgb_scratch) {
             Ok(rgb) => {
                 let time_ns = learning_time_ns(header.seq, header.stamp_ns, self.camera_frame_rate_hz);
-                self.core.on_frame(rgb, &view, time_ns)
+                let [x_m, y_m, yaw_rad] = header.odometry_pose;
+                let odometry = Some(pose::Pose2::new(x_m, y_m, yaw_rad)).filter(pose::Pose2::is_finite);
+                self.core.on_frame_at(rgb, &view, time_ns, odometry)
             }
             Err(e) => Err(TrainerError::Frame(e)),
         };
