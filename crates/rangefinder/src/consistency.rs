@@ -64,23 +64,24 @@ pub struct ViewedHits {
 /// For each view and scanline: whether its hit is world-consistent (module docs); `false`
 /// where there is no hit.
 pub fn world_consistent(views: &[ViewedHits], settings: &ConsistencySettings) -> Vec<Vec<bool>> {
-    views
-        .iter()
-        .enumerate()
-        .map(|(k, view)| {
-            let n = view.hit_m.len();
-            (0..n)
-                .map(|s| {
-                    let Some(d) = view.hit_m[s] else { return false };
-                    if !(settings.min_range_m..=settings.max_range_m).contains(&d) {
-                        return false;
-                    }
-                    let bearing = std::f64::consts::TAU * s as f64 / n as f64;
-                    let point = view.pose.apply(d * bearing.cos(), d * bearing.sin());
-                    let (agree, disagree) = votes(views, k, point, settings);
-                    agree >= settings.min_agreeing_views && agree >= disagree
-                })
-                .collect()
+    (0..views.len()).map(|k| consistent_in(views, k, settings)).collect()
+}
+
+/// [`world_consistent`] for view `k` alone (a trainer checks its newest frame against the
+/// frames before it).
+pub fn consistent_in(views: &[ViewedHits], k: usize, settings: &ConsistencySettings) -> Vec<bool> {
+    let view = &views[k];
+    let n = view.hit_m.len();
+    (0..n)
+        .map(|s| {
+            let Some(d) = view.hit_m[s] else { return false };
+            if !(settings.min_range_m..=settings.max_range_m).contains(&d) {
+                return false;
+            }
+            let bearing = std::f64::consts::TAU * s as f64 / n as f64;
+            let point = view.pose.apply(d * bearing.cos(), d * bearing.sin());
+            let (agree, disagree) = votes(views, k, point, settings);
+            agree >= settings.min_agreeing_views && agree >= disagree
         })
         .collect()
 }
