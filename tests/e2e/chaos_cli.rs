@@ -115,7 +115,7 @@ fn random_chaos_kills_a_driver_a_robot_service_and_the_aggregator_and_nothing_is
     // aggregator (the plan is a pure function of the seed).
     let (seed, plan) = (1..1000u64)
         .find_map(|seed| {
-            let plan = fleet::chaos::random_plan(&format!("random:3:{seed}"), &scenario, &[]).ok()?;
+            let plan = orchestration::chaos::random_plan(&format!("random:3:{seed}"), &scenario, &[]).ok()?;
             let targets: Vec<&str> = plan.iter().map(|k| k.target.as_str()).collect();
             let sim = targets.iter().any(|t| t.starts_with("sim-"));
             let robot = targets.iter().any(|t| ["t1", "r1", "r2"].contains(t));
@@ -132,7 +132,7 @@ fn random_chaos_kills_a_driver_a_robot_service_and_the_aggregator_and_nothing_is
         .map(|r| r["service"].as_str().expect("service").to_owned())
         .collect();
     let planned: Vec<String> = (plan.iter())
-        .map(|k| fleet::chaos::service_of(&scenario, &[], &k.target).expect("a service"))
+        .map(|k| orchestration::chaos::service_of(&scenario, &[], &k.target).expect("a service"))
         .collect();
     assert_eq!(killed, planned, "every planned kill happened, in order: {summary}");
     assert_nothing_lost(&summary);

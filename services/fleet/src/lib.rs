@@ -1,6 +1,7 @@
-//! The omnirange fleet: each service is a library function `run(config, shutdown)` that the
-//! `omnirange` command line wraps in a subcommand, and the supervisor behind `omnirange run`
-//! starts them all as real child processes. A service only moves messages between the
+//! The omnirange fleet's services, what runs on a robot or a base station: each is a library
+//! function `run(config, shutdown)` that the `omnirange` command line wraps in a subcommand
+//! (the orchestration of a whole run on one host, `omnirange run`, is the `orchestration`
+//! crate's). A service only moves messages between the
 //! middleware (`transport`) and its middleware-free core (`service_cores`); every service but
 //! the simulator driver runs from a fleet configuration (`config`) with no world.
 //!
@@ -13,22 +14,17 @@
 
 pub mod aggregator;
 mod aggregator_report;
-pub mod certs;
-pub mod chaos;
 pub mod competence;
 pub mod feed;
 pub mod files;
 pub mod fuzz_files;
-pub mod join;
 pub mod map_files;
 pub mod merge_log;
 pub mod observe;
 pub mod outbox;
 mod periodic_sync;
-pub mod progress;
 pub mod ranger_report;
 pub mod ranger_service;
-pub mod replay;
 pub mod report_dir;
 pub mod scan_log;
 pub mod security;
@@ -38,9 +34,6 @@ pub mod seq_window;
 pub mod sim;
 pub mod stages;
 pub mod state_store;
-pub mod summary;
-pub mod supervisor;
-pub mod supervisor_child;
 pub mod trainer_service;
 
 use std::sync::Arc;

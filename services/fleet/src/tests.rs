@@ -197,4 +197,3 @@ fn runtime() -> tokio::runtime::Runtime {
 
 mod faults;
 mod lock_step;
-mod tls;

@@ -419,9 +419,12 @@ pub fn router(args: &RouterArgs) -> Result<()> {
 
 /// Runs the fleet, judges the maps and trajectories it wrote against the truth, and writes the
 /// summary into the run's folder.
-pub fn run_and_judge(options: &fleet::supervisor::RunOptions, shutdown: &Shutdown) -> Result<fleet::summary::Summary> {
-    let mut summary = fleet::supervisor::run(options, shutdown)?;
-    let scenario = fleet::supervisor::scenario_of(options)?;
+pub fn run_and_judge(
+    options: &orchestration::supervisor::RunOptions,
+    shutdown: &Shutdown,
+) -> Result<orchestration::summary::Summary> {
+    let mut summary = orchestration::supervisor::run(options, shutdown)?;
+    let scenario = orchestration::supervisor::scenario_of(options)?;
     let evaluation = match crate::run_eval::evaluate(scenario, &options.out_dir) {
         Ok(evaluation) => {
             crate::run_eval::attach(&mut summary, &evaluation);
@@ -462,13 +465,17 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let mut chaos = args
         .chaos_kill
         .iter()
-        .map(|spec| fleet::chaos::parse_kill(spec))
+        .map(|spec| orchestration::chaos::parse_kill(spec))
         .collect::<Result<Vec<_>>>()?;
     if let Some(spec) = &args.chaos {
         let scenario = world::parse_scenario(&scenario_text, &scenario_origin)?;
-        chaos.extend(fleet::chaos::random_plan(spec, &scenario, &args.external_cameras)?);
+        chaos.extend(orchestration::chaos::random_plan(
+            spec,
+            &scenario,
+            &args.external_cameras,
+        )?);
     }
-    let options = fleet::supervisor::RunOptions {
+    let options = orchestration::supervisor::RunOptions {
         scenario_text,
         scenario_origin,
         out_dir: args.out.clone(),
@@ -478,7 +485,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         frame_rate_hz: args.frame_rate_hz.map(check_rate).transpose()?,
         progress: !args.quiet,
         ready_timeout: Duration::from_secs(120),
-        join: fleet::join::JoinOptions {
+        join: orchestration::join::JoinOptions {
             external_cameras: args.external_cameras.clone(),
             iox_prefix: args.iox_prefix.clone(),
             listen: args.listen.clone(),
@@ -533,7 +540,7 @@ pub struct CertsArgs {
     #[arg(long)]
     pub host: Vec<String>,
     /// Days every service certificate is valid (the CA: ten times as long).
-    #[arg(long, default_value_t = fleet::certs::DEFAULT_VALID_DAYS, value_parser = clap::value_parser!(u32).range(1..=3650))]
+    #[arg(long, default_value_t = orchestration::certs::DEFAULT_VALID_DAYS, value_parser = clap::value_parser!(u32).range(1..=3650))]
     pub valid_days: u32,
     /// Issue every service a fresh key pair and certificate from the CA already in `--out`
     /// (`ca/ca.key`) instead of making a new CA.
@@ -551,13 +558,13 @@ pub fn certs(args: &CertsArgs) -> Result<()> {
     };
     let names = fleet::security::service_names(&config);
     if args.renew {
-        fleet::certs::renew_bundles(&args.out, &names, &args.host, args.valid_days)?;
+        orchestration::certs::renew_bundles(&args.out, &names, &args.host, args.valid_days)?;
     } else {
-        fleet::certs::write_bundles(&args.out, &names, &args.host, args.valid_days)?;
+        orchestration::certs::write_bundles(&args.out, &names, &args.host, args.valid_days)?;
     }
     let acl = fleet::security::access_control(&config.fleet.name, &names);
     fleet::files::write_json(&args.out.join("acl.json"), &acl)?;
-    let mut hosts: Vec<String> = names.iter().map(|n| fleet::certs::bundle_of(n)).collect();
+    let mut hosts: Vec<String> = names.iter().map(|n| orchestration::certs::bundle_of(n)).collect();
     hosts.sort();
     hosts.dedup();
     eprintln!(

@@ -10,7 +10,7 @@ use crate::fleet_cmd::{run_and_judge, signals};
 use crate::output::write_atomic;
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use fleet::summary::Summary;
+use orchestration::summary::Summary;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -379,7 +379,7 @@ pub fn run(args: &FleetEvalArgs) -> Result<()> {
         };
         let out_dir = base.join(mode).join(format!("seed_{seed}"));
         tracing::info!(mode, seed, out = %out_dir.display(), "fleet run");
-        let options = fleet::supervisor::RunOptions {
+        let options = orchestration::supervisor::RunOptions {
             scenario_text: variant,
             scenario_origin: format!(
                 "{origin} (seed {seed}, {mode}{})",
@@ -392,7 +392,7 @@ pub fn run(args: &FleetEvalArgs) -> Result<()> {
             frame_rate_hz: args.frame_rate_hz.map(crate::fleet_cmd::check_rate).transpose()?,
             progress: false,
             ready_timeout: Duration::from_secs(120),
-            join: fleet::join::JoinOptions::default(),
+            join: orchestration::join::JoinOptions::default(),
             secure: false,
             record: None,
             foxglove: None,

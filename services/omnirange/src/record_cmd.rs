@@ -87,7 +87,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
         (None, Some(path)) => Some(crate::scenario_file::load_config(path)?),
         (None, None) => None,
     };
-    let report = fleet::replay::run(fleet::replay::ReplayConfig {
+    let report = orchestration::replay::run(orchestration::replay::ReplayConfig {
         config,
         recording: args.recording.clone(),
         out_dir: args.out.clone(),

@@ -3,8 +3,8 @@
 
 use anyhow::{Context, Result};
 use eval::fleet_run::{RobotOutput, RunEvaluation, evaluate_run};
-use fleet::summary::Summary;
 use mapping::{MapFiles, ReadMap, from_pgm_yaml, parse_trajectory_csv};
+use orchestration::summary::Summary;
 use std::path::Path;
 use world::{Scenario, Simulation};
 

@@ -39,8 +39,9 @@ pub fn run(args: &SummarizeArgs) -> Result<()> {
             bail!("--run-dir {}: no such folder", dir.display());
         }
     }
-    let mut summary = fleet::summary::build_summary(&scenario, &args.run_dirs, 0.0, Vec::new(), args.partial, &[])
-        .context("reading the services' reports")?;
+    let mut summary =
+        orchestration::summary::build_summary(&scenario, &args.run_dirs, 0.0, Vec::new(), args.partial, &[])
+            .context("reading the services' reports")?;
     let evaluation = match &args.maps {
         Some(maps) => {
             let evaluation = run_eval::evaluate(scenario, maps)?;

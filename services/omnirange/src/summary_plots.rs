@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use eval::fleet_run::RunEvaluation;
 use eval::plot::{Labels, LegendAt, Series, XAxis, cdf, lines};
 use fleet::merge_log::{MERGES_CSV, MergeRow, read_merges};
-use fleet::summary::Summary;
+use orchestration::summary::Summary;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

@@ -110,7 +110,7 @@ pub fn service_of(scenario: &Scenario, external: &[String], target: &str) -> Res
             bail!("chaos target {target}: robot {robot}'s camera is external, it has no simulator driver")
         }
         Some(_) if sim => Ok(format!("sim-{robot}")),
-        Some(r) => Ok(crate::robot_service(r.role, robot)),
+        Some(r) => Ok(fleet::robot_service(r.role, robot)),
         None => bail!(
             "chaos target {target}: no such service in this fleet (aggregator or a robot: {}; sim-<robot> for a driver)",
             scenario
@@ -126,8 +126,8 @@ pub fn service_of(scenario: &Scenario, external: &[String], target: &str) -> Res
 /// The frames counted for `kill` if it is due now, else `None`.
 pub fn due(kill: &ChaosKill, run_dir: &Path, scenario: &Scenario) -> Option<u64> {
     let first = scenario.robots.first().map_or("", |r| r.id.as_str());
-    let status = |robot: &str| -> Option<crate::sim::SimReport> {
-        crate::files::read_json(&run_dir.join(format!("sim-{robot}.status.json"))).ok()
+    let status = |robot: &str| -> Option<fleet::sim::SimReport> {
+        fleet::files::read_json(&run_dir.join(format!("sim-{robot}.status.json"))).ok()
     };
     match kill.trigger {
         Trigger::Frames(n) => {

@@ -8,10 +8,10 @@
 //! scans in that order. The recording is read whole into memory (the `mcap` crate reads a
 //! byte slice; mapping a large file would take `unsafe`).
 
-use crate::aggregator::{AggregatorConfig, AggregatorReport};
-use crate::report_dir::ReportDir;
-use crate::{Shutdown, observe::RAW_ENCODING};
 use anyhow::{Context, Result, bail};
+use fleet::aggregator::{AggregatorConfig, AggregatorReport};
+use fleet::report_dir::ReportDir;
+use fleet::{Shutdown, observe::RAW_ENCODING};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use transport::{ZenohConfig, ZenohSetup};
@@ -54,7 +54,7 @@ struct Recorded {
 
 /// The configuration of a recording's bytes (`path` for errors).
 fn recorded_configuration(bytes: &[u8], path: &Path) -> Result<config::Config> {
-    let Some(c) = crate::observe::RecordedConfiguration::of_recording(bytes)? else {
+    let Some(c) = fleet::observe::RecordedConfiguration::of_recording(bytes)? else {
         bail!(
             "{} carries no fleet configuration (recorded without one): give --scenario or --config",
             path.display()
@@ -116,7 +116,7 @@ pub fn run(config: ReplayConfig) -> Result<ReplayReport> {
         name: "aggregator".into(),
     };
     let _ = std::fs::remove_file(report.ready_path());
-    let state_dir = config.out_dir.join(crate::aggregator::STATE_DIR);
+    let state_dir = config.out_dir.join(fleet::aggregator::STATE_DIR);
     if state_dir.exists() {
         // A fresh aggregator: an earlier replay's scan log is not this one's.
         std::fs::remove_dir_all(&state_dir).with_context(|| format!("clearing {}", state_dir.display()))?;
@@ -136,7 +136,7 @@ pub fn run(config: ReplayConfig) -> Result<ReplayReport> {
     let shutdown = Shutdown::new();
     let handle = {
         let shutdown = shutdown.clone();
-        std::thread::spawn(move || crate::aggregator::run(aggregator, &shutdown))
+        std::thread::spawn(move || fleet::aggregator::run(aggregator, &shutdown))
     };
     let started = Instant::now();
     while !report.ready_path().exists() {
@@ -150,8 +150,8 @@ pub fn run(config: ReplayConfig) -> Result<ReplayReport> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let listen = crate::report_dir::read_ready(&report.ready_path())?.listen;
-    let sent = crate::service_runtime()?.block_on(send(&scans, &listen, config.fast));
+    let listen = fleet::report_dir::read_ready(&report.ready_path())?.listen;
+    let sent = fleet::service_runtime()?.block_on(send(&scans, &listen, config.fast));
     // Let it merge what it has, then stop it: it writes the map files at shutdown.
     let expected = scans.len() as u64;
     let waited = Instant::now();

@@ -10,13 +10,13 @@
 //! stopped (SIGTERM: they drain the frames already delivered), then the aggregator (it drains
 //! the scans in flight, writes the maps and its report). A child that fails stops the run.
 
-use crate::Shutdown;
 use crate::chaos::ChaosKill;
 use crate::join::{Endpoints, ExternalWatch, JoinOptions};
 use crate::summary::{Restart, Summary, build_summary};
 use crate::supervisor_child::{Child, ChildSpec};
 use anyhow::{Context, Result, bail};
 use config::{Pacing, Role};
+use fleet::Shutdown;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use world::Scenario;
@@ -179,7 +179,7 @@ fn plan(
             };
             args.extend(common(Some(&r.id)));
             // The trainer's model and both roles' outboxes (cleared with the map at the start).
-            let state_dir = out_dir.join(crate::aggregator::STATE_DIR);
+            let state_dir = out_dir.join(fleet::aggregator::STATE_DIR);
             args.extend(["--state-dir".into(), state_dir.display().to_string()]);
             if role == Role::Ranger {
                 let model = config::camera_model_id(&config::camera_of(&r.camera)?);
@@ -214,7 +214,7 @@ fn start_gate(run_dir: &Path) -> PathBuf {
 
 /// A prefix unique to this run (process id and time): letters, digits and `_`.
 fn run_prefix() -> String {
-    format!("omr{}_{:x}_", std::process::id(), crate::now_ns() % 0xFFFF_FFFF)
+    format!("omr{}_{:x}_", std::process::id(), fleet::now_ns() % 0xFFFF_FFFF)
 }
 
 /// The scenario as the run's services see it: parsed, with the pacing and frame-rate overrides.
@@ -242,7 +242,7 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     }
     // A fresh run starts from an empty map: the scan log of an earlier run in this folder is
     // not this run's (a restarted aggregator of *this* run replays it).
-    let state_dir = options.out_dir.join(crate::aggregator::STATE_DIR);
+    let state_dir = options.out_dir.join(fleet::aggregator::STATE_DIR);
     if state_dir.exists() {
         std::fs::remove_dir_all(&state_dir).with_context(|| format!("clearing {}", state_dir.display()))?;
     }
@@ -271,10 +271,10 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     let certs = if options.secure {
         let dir = run_dir.join("certs");
         let config = scenario.config();
-        let names = crate::security::service_names(&config);
+        let names = fleet::security::service_names(&config);
         crate::certs::write_flat(&dir, &names, crate::certs::DEFAULT_VALID_DAYS)?;
-        let acl = crate::security::access_control(&config.fleet.name, &names);
-        crate::files::write_json(&dir.join("acl.json"), &acl)?;
+        let acl = fleet::security::access_control(&config.fleet.name, &names);
+        fleet::files::write_json(&dir.join("acl.json"), &acl)?;
         Some(dir)
     } else {
         None
@@ -389,10 +389,10 @@ fn supervise(
         .robots
         .iter()
         .filter(|r| options.join.is_external(&r.id))
-        .map(|r| crate::robot_service(r.role, &r.id))
+        .map(|r| fleet::robot_service(r.role, &r.id))
         .collect();
     let mut external = ExternalWatch::new(external_services, options.join.external_idle);
-    crate::files::write_atomic(&start_gate(&fleet.run_dir), b"go\n")?;
+    fleet::files::write_atomic(&start_gate(&fleet.run_dir), b"go\n")?;
     let progress = crate::progress::Progress::new(options.progress, scenario, &fleet.run_dir);
     let mut restarts = Vec::new();
     let mut chaos = options.chaos.clone();
@@ -449,7 +449,7 @@ fn kill_and_restart(
     let killed_at = Instant::now();
     child.kill()?;
     let before: serde_json::Value =
-        crate::files::read_json(&run_dir.join(format!("{name}.status.json"))).unwrap_or_default();
+        fleet::files::read_json(&run_dir.join(format!("{name}.status.json"))).unwrap_or_default();
     let mut spec = child.spec.clone();
     if spec.kind == "sim" {
         // A driver goes on where the killed one stopped (its last status, up to 200 ms old:

@@ -33,12 +33,12 @@ fn links_within(session: &zenoh::Session, rt: &tokio::runtime::Runtime, wait: Du
 
 #[test]
 fn a_certificate_from_another_ca_is_refused_and_one_of_the_fleets_links() {
-    let base = std::env::temp_dir().join(format!("omr-tls-{}-{}", std::process::id(), crate::now_ns()));
+    let base = std::env::temp_dir().join(format!("omr-tls-{}-{}", std::process::id(), fleet::now_ns()));
     let names = ["aggregator".to_owned(), "ranger-r1".to_owned()];
     let (fleet, stranger) = (base.join("fleet"), base.join("stranger"));
     crate::certs::write_flat(&fleet, &names, 2).expect("the fleet's certificates");
     crate::certs::write_flat(&stranger, &names, 2).expect("another CA's");
-    let rt = super::runtime();
+    let rt = fleet::service_runtime().expect("runtime");
     let listen = vec!["tls/127.0.0.1:0".to_owned()];
     let (server, endpoints) = rt
         .block_on(transport::open_session_listening(&secure(

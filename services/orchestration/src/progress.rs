@@ -1,9 +1,9 @@
 //! The progress bar of `omnirange run`: simulated time (the slowest driver) and scans merged,
 //! read from the services' status files.
 
-use crate::aggregator::AggregatorReport;
-use crate::files::read_json;
 use crate::summary::driver_frames;
+use fleet::aggregator::AggregatorReport;
+use fleet::files::read_json;
 use std::path::{Path, PathBuf};
 use world::Scenario;
 

@@ -11,8 +11,8 @@
 //! service there is a peer that listens, so every certificate names `localhost` and
 //! `127.0.0.1`.
 
-use crate::security::{CLIENT, ROUTER};
 use anyhow::{Context, Result, bail};
+use fleet::security::{CLIENT, ROUTER};
 use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair, SanType};
 use std::path::Path;
 
@@ -51,7 +51,7 @@ fn civil_of_days(days: i64) -> (i32, u8, u8) {
 
 /// Today's day number since 1970-01-01 (UTC).
 fn today() -> i64 {
-    (crate::now_ns() / 86_400_000_000_000) as i64
+    (fleet::now_ns() / 86_400_000_000_000) as i64
 }
 
 /// Valid from yesterday (a host's clock a little behind) for `valid_days` days.
@@ -107,10 +107,10 @@ fn issue(issuer: &Issuer<'_, KeyPair>, name: &str, sans: &[String], valid_days: 
 /// Writes `dir/<name>.pem` and `dir/<name>.key` (0600).
 fn write_pair(dir: &Path, name: &str, (cert, key): &(String, String)) -> Result<()> {
     let cert_path = dir.join(format!("{name}.pem"));
-    crate::files::write_durable(&cert_path, cert.as_bytes(), 0o644)
+    fleet::files::write_durable(&cert_path, cert.as_bytes(), 0o644)
         .with_context(|| format!("writing {}", cert_path.display()))?;
     let key_path = dir.join(format!("{name}.key"));
-    crate::files::write_durable(&key_path, key.as_bytes(), 0o600)
+    fleet::files::write_durable(&key_path, key.as_bytes(), 0o600)
         .with_context(|| format!("writing {}", key_path.display()))
 }
 
@@ -161,7 +161,7 @@ fn write_host_bundles(
         // One host's folder: `ca.pem` plus each member's key pair.
         let host_dir = dir.join("hosts").join(bundle);
         private_dir(&host_dir)?;
-        crate::files::write_durable(&host_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
+        fleet::files::write_durable(&host_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
         for name in &members {
             let sans: Vec<String> = if name == ROUTER {
                 router_names(hosts)
@@ -181,8 +181,8 @@ pub fn write_bundles(dir: &Path, names: &[String], hosts: &[String], valid_days:
     let ca_dir = dir.join("ca");
     private_dir(&ca_dir)?;
     let (ca_pem, ca_key, issuer) = new_ca(valid_days)?;
-    crate::files::write_durable(&ca_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
-    crate::files::write_durable(&ca_dir.join("ca.key"), ca_key.serialize_pem().as_bytes(), 0o600)?;
+    fleet::files::write_durable(&ca_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
+    fleet::files::write_durable(&ca_dir.join("ca.key"), ca_key.serialize_pem().as_bytes(), 0o600)?;
     write_host_bundles(dir, &ca_pem, &issuer, names, hosts, valid_days)
 }
 
@@ -212,7 +212,7 @@ pub fn renew_bundles(dir: &Path, names: &[String], hosts: &[String], valid_days:
 pub fn write_flat(dir: &Path, names: &[String], valid_days: u32) -> Result<()> {
     private_dir(dir)?;
     let (ca_pem, _key, issuer) = new_ca(valid_days)?;
-    crate::files::write_durable(&dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
+    fleet::files::write_durable(&dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
     let local = ["localhost".to_owned(), "127.0.0.1".to_owned()];
     for name in names {
         write_pair(dir, name, &issue(&issuer, name, &local, valid_days)?)?;
@@ -233,7 +233,7 @@ mod tests {
 
     #[test]
     fn each_host_gets_its_own_keys_only_and_a_renewal_keeps_the_ca() {
-        let dir = std::env::temp_dir().join(format!("omr-certs-{}-{}", std::process::id(), crate::now_ns()));
+        let dir = std::env::temp_dir().join(format!("omr-certs-{}-{}", std::process::id(), fleet::now_ns()));
         let names: Vec<String> = ["aggregator", "trainer-t1", "ranger-r1", "client", "observer", "router"]
             .map(String::from)
             .to_vec();

@@ -1,15 +1,15 @@
 //! The run's summary (from every service's report; maps and trajectories against the truth are
 //! added by whoever evaluates them) and the progress bar.
 
-use crate::aggregator::{AggregatorReport, LatencyMs};
-use crate::files::read_json;
-use crate::ranger_service::{CalibrationSource, RangerReport};
+use fleet::aggregator::{AggregatorReport, LatencyMs};
+use fleet::files::read_json;
+use fleet::ranger_service::{CalibrationSource, RangerReport};
 
 mod markdown;
-use crate::sim::SimReport;
-use crate::trainer_service::TrainerReport;
 use anyhow::Result;
 use config::Role;
+use fleet::sim::SimReport;
+use fleet::trainer_service::TrainerReport;
 use mapping::{MapMetrics, TrajectoryMetrics};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -97,13 +97,13 @@ pub struct RobotSummary {
     pub latency_ms: LatencyMs,
     /// Latency per stage and CPU (`stages`).
     #[serde(default)]
-    pub stages: crate::stages::Stages,
+    pub stages: fleet::stages::Stages,
     /// A ranger's colour response estimated from its own floor, in use at the end.
     #[serde(default)]
     pub colour_estimate: Option<rangefinder::response_estimate::ResponseEstimate>,
     /// A ranger's competence over time and its scans sent untrusted (its last instance's).
     #[serde(default)]
-    pub competence: crate::competence::CompetenceTrace,
+    pub competence: fleet::competence::CompetenceTrace,
     /// What the fleet's map taught a ranger (its last instance's; `None`: off).
     #[serde(default)]
     pub map_teaching: Option<service_cores::ranger::MapTeachingCounts>,
@@ -201,7 +201,7 @@ pub struct Summary {
     /// no ground truth under `localisation = ground_truth`) and robots with rejected frames.
     /// `omnirange run` fails if any.
     #[serde(default)]
-    pub errors: Vec<crate::aggregator::RobotError>,
+    pub errors: Vec<fleet::aggregator::RobotError>,
     /// The run was interrupted (Ctrl-C / SIGTERM): the figures cover what it did until then.
     pub interrupted: bool,
     /// The plots drawn beside the summary (file name, caption), linked from `summary.md`.
@@ -295,7 +295,7 @@ pub fn build_summary(
         // Every killed instance of this robot's service (a chaos run may kill one twice).
         let killed: Vec<&Restart> = restarts
             .iter()
-            .filter(|x| x.service == crate::robot_service(r.role, &r.id))
+            .filter(|x| x.service == fleet::robot_service(r.role, &r.id))
             .collect();
         let restart = killed.first().copied();
         let used_before: u64 = killed.iter().map(|x| x.frames_used_before).sum();
@@ -306,7 +306,7 @@ pub fn build_summary(
             achieved_fps: sim.achieved_fps,
             render_ms_mean: sim.render_ms_mean,
             restarted: restart.is_some(),
-            stages: crate::stages::Stages {
+            stages: fleet::stages::Stages {
                 capture_to_shm_ms: sim.capture_to_shm_ms,
                 driver_cpu_s: sim.cpu_s,
                 ..Default::default()
@@ -381,7 +381,7 @@ pub fn build_summary(
     let mut errors = agg.errors;
     for r in robots.iter().filter(|r| r.frames_rejected > 0) {
         // A camera driver whose frames do not match the camera is a defect to fix, not noise.
-        errors.push(crate::aggregator::RobotError {
+        errors.push(fleet::aggregator::RobotError {
             robot_id: r.robot_id.clone(),
             message: format!(
                 "{} of its frames were rejected (header disagrees with the payload or the camera; \
@@ -440,9 +440,9 @@ impl Summary {
         use anyhow::Context as _;
         std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
         let json = out_dir.join("summary.json");
-        crate::files::write_json(&json, self).with_context(|| format!("writing {}", json.display()))?;
+        fleet::files::write_json(&json, self).with_context(|| format!("writing {}", json.display()))?;
         let md = out_dir.join("summary.md");
-        crate::files::write_atomic(&md, self.markdown().as_bytes())
+        fleet::files::write_atomic(&md, self.markdown().as_bytes())
             .with_context(|| format!("writing {}", md.display()))?;
         Ok(())
     }

@@ -121,7 +121,7 @@ impl Endpoints {
             .filter(|r| join.is_external(&r.id))
             .map(|r| ExternalCamera {
                 robot_id: r.id.clone(),
-                role: crate::role_name(r.role).into(),
+                role: fleet::role_name(r.role).into(),
                 frame_service: proto::keys::frame_service(&fleet, &r.id),
                 frame_ack_service: proto::keys::ack_service(&fleet, &r.id),
                 laser_service: (r.role == config::Role::Trainer).then(|| proto::keys::laser_service(&fleet, &r.id)),
@@ -137,7 +137,7 @@ impl Endpoints {
             robots: scenario
                 .robots
                 .iter()
-                .map(|r| (r.id.clone(), crate::role_name(r.role).into()))
+                .map(|r| (r.id.clone(), fleet::role_name(r.role).into()))
                 .collect(),
             fleet,
             iox_prefix: iox_prefix.to_owned(),
@@ -149,7 +149,7 @@ impl Endpoints {
 
     /// Writes `run_dir/endpoints.json` (atomically: a reader never sees half of it).
     pub fn write(&self, run_dir: &Path) -> Result<()> {
-        crate::files::write_json(&run_dir.join("endpoints.json"), self)?;
+        fleet::files::write_json(&run_dir.join("endpoints.json"), self)?;
         Ok(())
     }
 }
@@ -214,7 +214,7 @@ impl ExternalWatch {
 /// Frames a service has received so far (used, rejected, duplicate or skipped by sequence
 /// number), from its status file's `feed` counts.
 fn frames_seen(run_dir: &Path, service: &str) -> u64 {
-    let Ok(status) = crate::files::read_json::<serde_json::Value>(&run_dir.join(format!("{service}.status.json")))
+    let Ok(status) = fleet::files::read_json::<serde_json::Value>(&run_dir.join(format!("{service}.status.json")))
     else {
         return 0;
     };
@@ -299,13 +299,13 @@ mod tests {
 
     #[test]
     fn a_camera_is_quiet_only_after_its_first_frame_and_the_idle_time() {
-        let dir = std::env::temp_dir().join(format!("omr-join-{}-{}", std::process::id(), crate::now_ns()));
+        let dir = std::env::temp_dir().join(format!("omr-join-{}-{}", std::process::id(), fleet::now_ns()));
         std::fs::create_dir_all(&dir).expect("dir");
         let mut watch = ExternalWatch::new(vec!["ranger-r1".into()], Duration::from_millis(100));
         std::thread::sleep(Duration::from_millis(150));
         assert!(!watch.all_quiet(&dir), "no frame yet: waited for");
         let status = |n: u64| {
-            crate::files::write_json(
+            fleet::files::write_json(
                 &dir.join("ranger-r1.status.json"),
                 &serde_json::json!({"feed": {"frames_used": n, "frames_rejected": 0}}),
             )

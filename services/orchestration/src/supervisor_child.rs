@@ -194,7 +194,7 @@ impl Child {
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        self.listen = crate::report_dir::read_ready(&self.ready)?.listen;
+        self.listen = fleet::report_dir::read_ready(&self.ready)?.listen;
         if self.spec.zenoh_peer && self.listen.is_empty() {
             bail!(
                 "service {} is ready but names no zenoh endpoint it listens on",

@@ -2,7 +2,7 @@
 //! costs, the merged map's figures, faults, plots and files.
 
 use super::Summary;
-use crate::ranger_service::CalibrationSource;
+use fleet::ranger_service::CalibrationSource;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -200,7 +200,7 @@ impl Summary {
                 competence.join("; ")
             );
         }
-        o.push_str(&crate::stages::markdown(
+        o.push_str(&fleet::stages::markdown(
             self.robots.iter().map(|r| (r.robot_id.as_str(), &r.stages)),
             self.aggregator_cpu_s,
             self.wall_s,
