@@ -372,9 +372,14 @@ fn every_child_sigkilled_leaves_no_shared_memory_and_the_next_run_on_the_prefix_
         assert!(started.elapsed().as_secs() < 120, "the run has no shared memory");
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    // Every child (they, not the supervisor, carry --name), at once.
+    // Every child (they, not the supervisor, carry --name), at once, whatever the order of
+    // their options.
     let killed = Command::new("pkill")
-        .args(["-KILL", "-f", &format!("iox-prefix {prefix}.*--name ")])
+        .args([
+            "-KILL",
+            "-f",
+            &format!("(--iox-prefix {prefix}.*--name |--name .*--iox-prefix {prefix}( |$))"),
+        ])
         .status()
         .expect("pkill");
     assert!(killed.success());
@@ -396,7 +401,8 @@ fn a_service_that_dies_outside_chaos_fails_the_run_with_the_end_of_its_log() {
     let child = start_run(&out, &["--pacing", "real_time"]);
     super::wait_until_exists(&out.join("run/ranger-r1.ready"), "ranger-r1");
     // Not a chaos kill: nobody restarts it, the supervisor must notice and fail the run.
-    let pattern = format!("ranger --scenario .*{}.*--robot r1", out.join("run").display());
+    let run = out.join("run").display().to_string();
+    let pattern = format!("ranger .*({run}.*--name ranger-r1( |$)|--name ranger-r1 .*{run})");
     let killed = Command::new("pkill")
         .args(["-KILL", "-f", &pattern])
         .status()

@@ -32,6 +32,7 @@ pub mod security;
 mod security_tests;
 pub mod seq_window;
 pub mod sim;
+pub mod spec;
 pub mod stages;
 pub mod state_store;
 pub mod trainer_service;

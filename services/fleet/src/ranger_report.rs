@@ -3,7 +3,7 @@
 use crate::feed::FeedCounts;
 
 /// Where the ranger's calibration comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum CalibrationSource {
     /// The trainer's, published for this camera model (the trainer has the same rig).

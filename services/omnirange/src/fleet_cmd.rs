@@ -7,8 +7,6 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use config::Pacing;
 use fleet::Shutdown;
-use fleet::ranger_service::CalibrationSource;
-use fleet::report_dir::ReportDir;
 use std::path::PathBuf;
 use std::time::Duration;
 use transport::{ZenohConfig, ZenohSetup};
@@ -16,216 +14,39 @@ use transport::{ZenohConfig, ZenohSetup};
 /// The shipped default scenario of `omnirange run`.
 pub const DEFAULT_SCENARIO: &str = include_str!("../../../scenarios/fleet.toml");
 
-/// zenoh options shared by the services.
-#[derive(Debug, Args)]
-pub struct ZenohArgs {
-    /// zenoh mode: peer, client or router.
-    #[arg(long, default_value = "peer")]
-    pub mode: String,
-    /// Endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7447; port 0 picks a free port
-    /// (written to the ready mark).
-    #[arg(long)]
-    pub listen: Vec<String>,
-    /// Endpoint to connect to (repeatable).
-    #[arg(long)]
-    pub connect: Vec<String>,
-    /// A zenoh JSON5 config file instead of --mode/--listen/--connect (deploy/zenoh/).
-    /// TLS and access control are set in the file then: --tls-dir, --tls-name and --acl are
-    /// an error beside it (they used to be dropped silently).
-    #[arg(long, conflicts_with_all = ["listen", "connect", "tls_dir", "tls_name", "acl"])]
-    pub zenoh_config: Option<PathBuf>,
-    /// TLS with mutual authentication: the folder `omnirange certs` wrote (ca.pem, NAME.pem,
-    /// NAME.key); endpoints are then `tls/…`.
-    #[arg(long, requires = "tls_name")]
-    pub tls_dir: Option<PathBuf>,
-    /// This service's certificate name in --tls-dir (its common name in the access rules).
-    #[arg(long, requires = "tls_dir")]
-    pub tls_name: Option<String>,
-    /// zenoh access control (JSON, `acl.json` from `omnirange certs`); needs --tls-dir.
-    #[arg(long, requires = "tls_dir")]
-    pub acl: Option<PathBuf>,
-}
+use fleet::spec::{AggregatorSpec, CommonSpec, RangerSpec, SimSpec, TrainerSpec};
 
-impl ZenohArgs {
-    pub(crate) fn setup(&self) -> Result<ZenohSetup> {
-        let security = match (&self.tls_dir, &self.tls_name) {
-            (Some(dir), Some(name)) => Some(transport::Security {
-                ca_pem: dir.join("ca.pem"),
-                cert_pem: dir.join(format!("{name}.pem")),
-                key_pem: dir.join(format!("{name}.key")),
-                access_control_json: self
-                    .acl
-                    .as_ref()
-                    .map(|p| std::fs::read_to_string(p).with_context(|| format!("--acl {}", p.display())))
-                    .transpose()?,
-            }),
-            _ => None,
-        };
-        Ok(match &self.zenoh_config {
-            Some(path) => ZenohSetup::File(path.clone()),
-            None => ZenohSetup::Endpoints(ZenohConfig {
-                mode: self.mode.clone(),
-                listen: self.listen.clone(),
-                connect: self.connect.clone(),
-                security,
-            }),
-        })
+pub(crate) use fleet::spec::parse_pacing;
+
+/// The simulation scenario (`sim` only), with the overrides.
+fn scenario_of(common: &CommonSpec) -> Result<world::Scenario> {
+    let Some(path) = &common.scenario else {
+        bail!("the simulator needs a world: give --scenario, not --config");
+    };
+    let mut scenario = scenario_file::load(path)?;
+    if let Some(pacing) = common.pacing {
+        scenario.fleet.pacing = pacing;
     }
-}
-
-/// Options every service shares.
-#[derive(Debug, Args)]
-pub struct ServiceArgs {
-    /// Scenario file (TOML, scenarios/): a fleet configuration plus a simulated world and routes.
-    #[arg(long, required_unless_present = "config")]
-    pub scenario: Option<PathBuf>,
-    /// Fleet configuration file (TOML, no world; deploy/fleet.toml): fleet settings,
-    /// rangefinder parameters, robot rigs. Not for `sim`, which needs a world.
-    #[arg(long, conflicts_with = "scenario")]
-    pub config: Option<PathBuf>,
-    /// Folder for the status, report and ready files.
-    #[arg(long, default_value = "run")]
-    pub run_dir: PathBuf,
-    /// Instance name (file stem of those files); default: the subcommand and robot id.
-    #[arg(long)]
-    pub name: Option<String>,
-    /// Override the scenario's `fleet.pacing`: lock_step or real_time.
-    #[arg(long, value_parser = parse_pacing)]
-    pub pacing: Option<Pacing>,
-    /// Override the scenario's `run.frame_rate_hz`.
-    #[arg(long)]
-    pub frame_rate_hz: Option<f64>,
-}
-
-pub(crate) fn parse_pacing(text: &str) -> Result<Pacing, String> {
-    match text {
-        "lock_step" => Ok(Pacing::LockStep),
-        "real_time" => Ok(Pacing::RealTime),
-        other => Err(format!("'{other}': expected lock_step or real_time")),
+    if let Some(hz) = common.frame_rate_hz {
+        scenario.run.frame_rate_hz = check_rate(hz)?;
     }
+    Ok(scenario)
 }
 
-impl ServiceArgs {
-    /// The simulation scenario (`sim` only), with the overrides.
-    fn scenario(&self) -> Result<world::Scenario> {
-        let Some(path) = &self.scenario else {
-            bail!("the simulator needs a world: give --scenario, not --config");
-        };
-        let mut scenario = scenario_file::load(path)?;
-        if let Some(pacing) = self.pacing {
-            scenario.fleet.pacing = pacing;
-        }
-        if let Some(hz) = self.frame_rate_hz {
-            scenario.run.frame_rate_hz = check_rate(hz)?;
-        }
-        Ok(scenario)
+/// The fleet configuration: the --config file, or the --scenario's robots and settings.
+pub(crate) fn fleet_config_of(common: &CommonSpec) -> Result<config::Config> {
+    let mut config = match (&common.config, &common.scenario) {
+        (Some(path), _) => scenario_file::load_config(path)?,
+        (None, Some(path)) => scenario_file::load(path)?.config(),
+        (None, None) => bail!("give --config (a fleet configuration) or --scenario"),
+    };
+    if let Some(pacing) = common.pacing {
+        config.fleet.pacing = pacing;
     }
-
-    /// The fleet configuration: the --config file, or the --scenario's robots and settings.
-    pub(crate) fn fleet_config(&self) -> Result<config::Config> {
-        let mut config = match (&self.config, &self.scenario) {
-            (Some(path), _) => scenario_file::load_config(path)?,
-            (None, Some(path)) => scenario_file::load(path)?.config(),
-            (None, None) => bail!("give --config (a fleet configuration) or --scenario"),
-        };
-        if let Some(pacing) = self.pacing {
-            config.fleet.pacing = pacing;
-        }
-        if let Some(hz) = self.frame_rate_hz {
-            config.camera_frame_rate_hz = Some(check_rate(hz)?);
-        }
-        Ok(config)
+    if let Some(hz) = common.frame_rate_hz {
+        config.camera_frame_rate_hz = Some(check_rate(hz)?);
     }
-
-    pub(crate) fn report(&self, default: String) -> Result<ReportDir> {
-        std::fs::create_dir_all(&self.run_dir).with_context(|| format!("creating {}", self.run_dir.display()))?;
-        Ok(ReportDir {
-            dir: self.run_dir.clone(),
-            name: self.name.clone().unwrap_or(default),
-        })
-    }
-}
-
-/// The robot a service is for, and its host's iceoryx2 settings.
-#[derive(Debug, Args)]
-pub struct RobotArgs {
-    /// The robot's id in the configuration (or scenario).
-    #[arg(long)]
-    robot: String,
-    /// iceoryx2 file prefix (letters, digits, `_`), shared by the services of one host.
-    #[arg(long, default_value = "omnirange_")]
-    iox_prefix: String,
-    /// iceoryx2 configuration file (TOML, deploy/iceoryx2/); --iox-prefix overrides its prefix.
-    #[arg(long)]
-    iox_config: Option<PathBuf>,
-}
-
-/// Arguments of `omnirange sim`.
-#[derive(Debug, Args)]
-pub struct SimArgs {
-    #[command(flatten)]
-    service: ServiceArgs,
-    #[command(flatten)]
-    robot: RobotArgs,
-    /// Seconds to wait for the consumer (and for each acknowledgement in lock step).
-    #[arg(long, default_value_t = 120.0)]
-    consumer_timeout_s: f64,
-    /// Start only once this file exists (`omnirange run` starts every robot together).
-    #[arg(long)]
-    start_gate: Option<PathBuf>,
-    /// Start at this frame of the route (a restarted driver goes on where it stopped).
-    #[arg(long, default_value_t = 0)]
-    first_frame: u64,
-}
-
-/// Arguments of `omnirange trainer`.
-#[derive(Debug, Args)]
-pub struct TrainerArgs {
-    #[command(flatten)]
-    service: ServiceArgs,
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-    #[command(flatten)]
-    robot: RobotArgs,
-    /// Where the trainer keeps its model and calibration across restarts, and its outbox
-    /// (default: RUN_DIR/state); a restarted trainer goes on from `trainer-<id>.json` there
-    /// and sends `outbox-<id>.log` again first.
-    #[arg(long)]
-    state_dir: Option<PathBuf>,
-}
-
-/// Arguments of `omnirange ranger`.
-#[derive(Debug, Args)]
-pub struct RangerArgs {
-    #[command(flatten)]
-    service: ServiceArgs,
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-    #[command(flatten)]
-    robot: RobotArgs,
-    /// `published` (the trainer's, for the same camera model) or `intrinsic` (this camera's
-    /// own mirror model).
-    #[arg(long, default_value = "published")]
-    calibration: String,
-    /// Where the robot's outbox lives (default: RUN_DIR/state): every scan is written there
-    /// before it is sent, and a restarted ranger sends `outbox-<id>.log` again first.
-    #[arg(long)]
-    state_dir: Option<PathBuf>,
-}
-
-/// Arguments of `omnirange aggregator`.
-#[derive(Debug, Args)]
-pub struct AggregatorArgs {
-    #[command(flatten)]
-    service: ServiceArgs,
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-    /// Map output folder.
-    #[arg(long)]
-    out: PathBuf,
-    /// Unused (accepted so that every service takes the same options).
-    #[arg(long, hide = true)]
-    iox_prefix: Option<String>,
+    Ok(config)
 }
 
 /// Arguments of `omnirange router`.
@@ -317,13 +138,13 @@ pub(crate) fn shutdown() -> Result<Shutdown> {
 }
 
 /// `omnirange sim`.
-pub fn sim(args: &SimArgs) -> Result<()> {
+pub fn sim(args: &SimSpec) -> Result<()> {
     let config = fleet::sim::SimConfig {
-        scenario: args.service.scenario()?,
+        scenario: scenario_of(&args.common)?,
         robot_id: args.robot.robot.clone(),
         iox_prefix: args.robot.iox_prefix.clone(),
         iox_config: args.robot.iox_config.clone(),
-        report: args.service.report(format!("sim-{}", args.robot.robot))?,
+        report: args.common.report(format!("sim-{}", args.robot.robot))?,
         consumer_timeout: Duration::from_secs_f64(args.consumer_timeout_s),
         start_gate: args.start_gate.clone(),
         first_frame: args.first_frame,
@@ -332,51 +153,40 @@ pub fn sim(args: &SimArgs) -> Result<()> {
 }
 
 /// `omnirange trainer`.
-pub fn trainer(args: &TrainerArgs) -> Result<()> {
+pub fn trainer(args: &TrainerSpec) -> Result<()> {
     let config = fleet::trainer_service::TrainerConfig {
-        config: args.service.fleet_config()?,
+        config: fleet_config_of(&args.common)?,
         robot_id: args.robot.robot.clone(),
         iox_prefix: args.robot.iox_prefix.clone(),
         iox_config: args.robot.iox_config.clone(),
         zenoh: args.zenoh.setup()?,
-        report: args.service.report(format!("trainer-{}", args.robot.robot))?,
-        state_dir: args
-            .state_dir
-            .clone()
-            .unwrap_or_else(|| args.service.run_dir.join("state")),
+        report: args.common.report(format!("trainer-{}", args.robot.robot))?,
+        state_dir: args.common.state_dir_or_default(args.state_dir.as_ref()),
     };
     fleet::trainer_service::run(config, &shutdown()?).map(|_| ())
 }
 
 /// `omnirange ranger`.
-pub fn ranger(args: &RangerArgs) -> Result<()> {
-    let calibration = match args.calibration.as_str() {
-        "published" => CalibrationSource::Published,
-        "intrinsic" => CalibrationSource::Intrinsic,
-        other => bail!("--calibration {other}: expected 'published' or 'intrinsic'"),
-    };
+pub fn ranger(args: &RangerSpec) -> Result<()> {
     let config = fleet::ranger_service::RangerConfig {
-        config: args.service.fleet_config()?,
+        config: fleet_config_of(&args.common)?,
         robot_id: args.robot.robot.clone(),
-        calibration,
+        calibration: args.calibration,
         iox_prefix: args.robot.iox_prefix.clone(),
         iox_config: args.robot.iox_config.clone(),
         zenoh: args.zenoh.setup()?,
-        report: args.service.report(format!("ranger-{}", args.robot.robot))?,
-        state_dir: args
-            .state_dir
-            .clone()
-            .unwrap_or_else(|| args.service.run_dir.join("state")),
+        report: args.common.report(format!("ranger-{}", args.robot.robot))?,
+        state_dir: args.common.state_dir_or_default(args.state_dir.as_ref()),
     };
     fleet::ranger_service::run(config, &shutdown()?).map(|_| ())
 }
 
 /// `omnirange aggregator`.
-pub fn aggregator(args: &AggregatorArgs) -> Result<()> {
+pub fn aggregator(args: &AggregatorSpec) -> Result<()> {
     let config = fleet::aggregator::AggregatorConfig {
-        config: args.service.fleet_config()?,
+        config: fleet_config_of(&args.common)?,
         zenoh: args.zenoh.setup()?,
-        report: args.service.report("aggregator".into())?,
+        report: args.common.report("aggregator".into())?,
         out_dir: args.out.clone(),
         drain_quiet: Duration::from_millis(750),
     };

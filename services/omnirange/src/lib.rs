@@ -40,13 +40,13 @@ pub enum Command {
     /// merged map, per-robot maps and summary.md / summary.json in --out.
     Run(fleet_cmd::RunArgs),
     /// Service: one robot's simulator driver (frames and laser over iceoryx2).
-    Sim(fleet_cmd::SimArgs),
+    Sim(fleet::spec::SimSpec),
     /// Service: the trainer (histogram and calibration out over zenoh).
-    Trainer(fleet_cmd::TrainerArgs),
+    Trainer(fleet::spec::TrainerSpec),
     /// Service: a camera-only robot's rangefinder (scans out over zenoh).
-    Ranger(fleet_cmd::RangerArgs),
+    Ranger(fleet::spec::RangerSpec),
     /// Service: the map aggregator (merged map, map updates and snapshots, map files).
-    Aggregator(fleet_cmd::AggregatorArgs),
+    Aggregator(fleet::spec::AggregatorSpec),
     /// A zenoh router for fleets spread over several hosts.
     Router(fleet_cmd::RouterArgs),
     /// Fuzz the decoders, header checks and configuration loaders (seeded; a panic fails).
@@ -57,7 +57,7 @@ pub enum Command {
     /// (robot side) against merged.
     Summarize(summarize_cmd::SummarizeArgs),
     /// Service: record every zenoh message of a fleet to MCAP and/or serve a live Foxglove view.
-    Record(record_cmd::RecordArgs),
+    Record(fleet::spec::RecordSpec),
     /// Send a recording's scans again to a fresh aggregator, which writes the map.
     Replay(record_cmd::ReplayArgs),
 }

@@ -2,32 +2,14 @@
 //! Foxglove view (`fleet::observe`). `omnirange run --record / --foxglove` starts the same
 //! service as one of the run's children.
 
-use crate::fleet_cmd::{ServiceArgs, ZenohArgs, shutdown};
+use crate::fleet_cmd::{fleet_config_of, shutdown};
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use fleet::spec::CommonSpec;
 use std::path::PathBuf;
 
-/// Arguments of `omnirange record`.
-#[derive(Debug, Args)]
-pub struct RecordArgs {
-    #[command(flatten)]
-    service: ServiceArgs,
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-    /// The MCAP file to write (raw channels of every message, plus Foxglove schemas).
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Serve a live Foxglove WebSocket view on HOST:PORT (port 0: any free port, written to
-    /// the report).
-    #[arg(long, value_name = "HOST:PORT")]
-    foxglove: Option<String>,
-    /// Unused (accepted so that every service takes the same options).
-    #[arg(long, hide = true)]
-    iox_prefix: Option<String>,
-}
-
 /// The scenario or configuration file's text, for the recording.
-fn recorded_configuration(service: &ServiceArgs) -> Result<Option<fleet::observe::RecordedConfiguration>> {
+fn recorded_configuration(service: &CommonSpec) -> Result<Option<fleet::observe::RecordedConfiguration>> {
     let (kind, path) = match (&service.scenario, &service.config) {
         (Some(p), _) => ("scenario", p),
         (None, Some(p)) => ("config", p),
@@ -42,12 +24,12 @@ fn recorded_configuration(service: &ServiceArgs) -> Result<Option<fleet::observe
 }
 
 /// `omnirange record`.
-pub fn run(args: &RecordArgs) -> Result<()> {
+pub fn run(args: &fleet::spec::RecordSpec) -> Result<()> {
     if args.out.is_none() && args.foxglove.is_none() {
         bail!("give --out FILE.mcap, --foxglove HOST:PORT or both");
     }
     let config = fleet::observe::ObserveConfig {
-        fleet: args.service.fleet_config()?.fleet.name,
+        fleet: fleet_config_of(&args.common)?.fleet.name,
         zenoh: args.zenoh.setup()?,
         record: args.out.clone(),
         foxglove: args
@@ -55,8 +37,8 @@ pub fn run(args: &RecordArgs) -> Result<()> {
             .as_deref()
             .map(crate::host_port::parse_host_port)
             .transpose()?,
-        report: args.service.report("observer".into())?,
-        configuration: recorded_configuration(&args.service)?,
+        report: args.common.report("observer".into())?,
+        configuration: recorded_configuration(&args.common)?,
     };
     fleet::observe::run(config, &shutdown()?).map(|_| ())
 }

@@ -17,6 +17,10 @@ use crate::supervisor_child::{Child, ChildSpec};
 use anyhow::{Context, Result, bail};
 use config::{Pacing, Role};
 use fleet::Shutdown;
+use fleet::ranger_service::CalibrationSource;
+use fleet::spec::{
+    AggregatorSpec, CommonSpec, RangerSpec, RecordSpec, RobotSpec, ServiceSpec, SimSpec, TrainerSpec, ZenohSpec,
+};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use world::Scenario;
@@ -64,30 +68,24 @@ impl Fleet {
     /// Starts a child and waits until it is ready; a zenoh peer listens on a port of its own
     /// choosing (it names it in its ready mark) and connects to every running peer.
     fn start(&mut self, spec: ChildSpec, exe: &Path, timeout: Duration) -> Result<()> {
-        let mut extra = Vec::new();
-        if spec.zenoh_peer {
+        let mut service = spec.service.clone();
+        if let (true, Some(zenoh)) = (spec.zenoh_peer, service.zenoh_mut()) {
             // The loopback port first: the others connect to each child's first endpoint only
             // (a public one may be a wildcard address, `tcp/0.0.0.0:7447`).
             let proto = if self.certs.is_some() { "tls" } else { "tcp" };
-            extra.extend(["--listen".to_owned(), format!("{proto}/127.0.0.1:0")]);
+            zenoh.listen = vec![format!("{proto}/127.0.0.1:0")];
+            zenoh.listen.extend(spec.public_listen.iter().cloned());
             if let Some(certs) = &self.certs {
-                extra.extend([
-                    "--tls-dir".to_owned(),
-                    certs.display().to_string(),
-                    "--tls-name".to_owned(),
-                    spec.name.clone(),
-                    "--acl".to_owned(),
-                    certs.join("acl.json").display().to_string(),
-                ]);
+                zenoh.tls_dir = Some(certs.clone());
+                zenoh.tls_name = Some(spec.name.clone());
+                zenoh.acl = Some(certs.join("acl.json"));
             }
-            for endpoint in &spec.public_listen {
-                extra.extend(["--listen".to_owned(), endpoint.clone()]);
-            }
-            for endpoint in self.children.iter().filter_map(|c| c.listen.first()) {
-                extra.extend(["--connect".to_owned(), endpoint.clone()]);
-            }
+            zenoh.connect = self.children.iter().filter_map(|c| c.listen.first().cloned()).collect();
         }
-        let mut child = Child::spawn(spec, &extra, exe, &self.run_dir)?;
+        let common = service.common_mut();
+        common.run_dir = self.run_dir.clone();
+        common.name = Some(spec.name.clone());
+        let mut child = Child::spawn(spec, &service.to_args()?, exe, &self.run_dir)?;
         child.wait_ready(timeout)?;
         self.children.push(child);
         Ok(())
@@ -129,12 +127,8 @@ fn plan(
     prefix: &str,
     out_dir: &Path,
     join: &JoinOptions,
-    observe: &[String],
+    observe: Option<RecordSpec>,
 ) -> Result<Vec<ChildSpec>> {
-    let pacing = match scenario.fleet.pacing {
-        Pacing::LockStep => "lock_step",
-        Pacing::RealTime => "real_time",
-    };
     let mut specs = Vec::new();
     let trainer_models: Vec<String> = scenario
         .robots
@@ -142,65 +136,82 @@ fn plan(
         .filter(|r| r.role == Role::Trainer)
         .map(|r| config::camera_of(&r.camera).map(|c| config::camera_model_id(&c)))
         .collect::<Result<_, _>>()?;
-    let common = |robot: Option<&str>| {
-        let mut a = vec![
-            "--scenario".to_owned(),
-            scenario_path.display().to_string(),
-            "--iox-prefix".into(),
-            prefix.to_owned(),
-            "--pacing".into(),
-            pacing.into(),
-            "--frame-rate-hz".into(),
-            scenario.run.frame_rate_hz.to_string(),
-        ];
-        if let Some(r) = robot {
-            a.extend(["--robot".into(), r.to_owned()]);
-        }
-        a
+    // `--run-dir` and `--name` are the child's (set at spawn time).
+    let common = CommonSpec {
+        scenario: Some(scenario_path.to_path_buf()),
+        pacing: Some(scenario.fleet.pacing),
+        frame_rate_hz: Some(scenario.run.frame_rate_hz),
+        ..CommonSpec::default()
     };
-    let mut agg_args = vec!["aggregator".to_owned()];
-    agg_args.extend(common(None));
-    agg_args.extend(["--out".into(), out_dir.display().to_string()]);
-    let mut aggregator = ChildSpec::zenoh_peer("aggregator", "aggregator".into(), agg_args);
+    let robot = |id: &str| RobotSpec {
+        robot: id.to_owned(),
+        iox_prefix: prefix.to_owned(),
+        iox_config: None,
+    };
+    let aggregator = ServiceSpec::Aggregator(AggregatorSpec {
+        common: common.clone(),
+        zenoh: ZenohSpec::peer(),
+        out: out_dir.to_path_buf(),
+        iox_prefix: Some(prefix.to_owned()),
+    });
+    let mut aggregator = ChildSpec::zenoh_peer("aggregator", "aggregator".into(), aggregator);
     aggregator.public_listen = join.listen.clone();
     specs.push(aggregator);
-    if !observe.is_empty() {
+    if let Some(observe) = observe {
         // Second, so that it hears every robot from its first message; stopped last.
-        let mut args = vec!["record".to_owned()];
-        args.extend(common(None));
-        args.extend(observe.iter().cloned());
-        specs.push(ChildSpec::zenoh_peer("observer", "observer".into(), args));
+        let observer = ServiceSpec::Record(RecordSpec {
+            common: common.clone(),
+            zenoh: ZenohSpec::peer(),
+            iox_prefix: Some(prefix.to_owned()),
+            ..observe
+        });
+        specs.push(ChildSpec::zenoh_peer("observer", "observer".into(), observer));
     }
+    // The trainer's model and both roles' outboxes (cleared with the map at the start).
+    let state_dir = Some(out_dir.join(fleet::aggregator::STATE_DIR));
     for role in [Role::Trainer, Role::Ranger] {
         for r in scenario.robots.iter().filter(|r| r.role == role) {
-            let (kind, mut args) = match role {
-                Role::Trainer => ("trainer", vec!["trainer".to_owned()]),
-                Role::Ranger => ("ranger", vec!["ranger".to_owned()]),
+            let (kind, service) = match role {
+                Role::Trainer => (
+                    "trainer",
+                    ServiceSpec::Trainer(TrainerSpec {
+                        common: common.clone(),
+                        zenoh: ZenohSpec::peer(),
+                        robot: robot(&r.id),
+                        state_dir: state_dir.clone(),
+                    }),
+                ),
+                Role::Ranger => {
+                    let model = config::camera_model_id(&config::camera_of(&r.camera)?);
+                    let calibration = if trainer_models.contains(&model) {
+                        CalibrationSource::Published
+                    } else {
+                        CalibrationSource::Intrinsic
+                    };
+                    (
+                        "ranger",
+                        ServiceSpec::Ranger(RangerSpec {
+                            common: common.clone(),
+                            zenoh: ZenohSpec::peer(),
+                            robot: robot(&r.id),
+                            calibration,
+                            state_dir: state_dir.clone(),
+                        }),
+                    )
+                }
             };
-            args.extend(common(Some(&r.id)));
-            // The trainer's model and both roles' outboxes (cleared with the map at the start).
-            let state_dir = out_dir.join(fleet::aggregator::STATE_DIR);
-            args.extend(["--state-dir".into(), state_dir.display().to_string()]);
-            if role == Role::Ranger {
-                let model = config::camera_model_id(&config::camera_of(&r.camera)?);
-                let source = if trainer_models.contains(&model) {
-                    "published"
-                } else {
-                    "intrinsic"
-                };
-                args.extend(["--calibration".into(), source.into()]);
-            }
-            specs.push(ChildSpec::zenoh_peer(kind, format!("{kind}-{}", r.id), args));
+            specs.push(ChildSpec::zenoh_peer(kind, format!("{kind}-{}", r.id), service));
         }
     }
     for r in scenario.robots.iter().filter(|r| !join.is_external(&r.id)) {
-        let mut args = vec!["sim".to_owned()];
-        args.extend(common(Some(&r.id)));
-        args.extend([
-            "--start-gate".into(),
-            start_gate(&out_dir.join("run")).display().to_string(),
-        ]);
-        let mut sim = ChildSpec::new("sim", format!("sim-{}", r.id), args);
+        let service = ServiceSpec::Sim(SimSpec {
+            common: common.clone(),
+            robot: robot(&r.id),
+            consumer_timeout_s: 120.0,
+            start_gate: Some(start_gate(&out_dir.join("run"))),
+            first_frame: 0,
+        });
+        let mut sim = ChildSpec::new("sim", format!("sim-{}", r.id), service);
         sim.nice = crate::supervisor_child::SIM_NICE;
         specs.push(sim);
     }
@@ -253,20 +264,20 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
         crate::chaos::service_of(&scenario, &options.join.external_cameras, &kill.target)?;
     }
     let prefix = options.join.iox_prefix.clone().unwrap_or_else(run_prefix);
-    let mut observe = Vec::new();
-    if let Some(file) = &options.record {
-        observe.extend(["--out".to_owned(), file.display().to_string()]);
-    }
-    if let Some(hp) = &options.foxglove {
-        observe.extend(["--foxglove".to_owned(), hp.clone()]);
-    }
+    let observe = (options.record.is_some() || options.foxglove.is_some()).then(|| RecordSpec {
+        common: CommonSpec::default(),
+        zenoh: ZenohSpec::peer(),
+        out: options.record.clone(),
+        foxglove: options.foxglove.clone(),
+        iox_prefix: None,
+    });
     let specs = plan(
         &scenario,
         &scenario_path,
         &prefix,
         &options.out_dir,
         &options.join,
-        &observe,
+        observe,
     )?;
     let certs = if options.secure {
         let dir = run_dir.join("certs");
@@ -454,11 +465,9 @@ fn kill_and_restart(
     if spec.kind == "sim" {
         // A driver goes on where the killed one stopped (its last status, up to 200 ms old:
         // a frame sent twice is dropped as a duplicate by its consumer).
-        let first = before["frames_published"].as_u64().unwrap_or(0);
-        if let Some(i) = spec.args.iter().position(|a| a == "--first-frame") {
-            spec.args.drain(i..i + 2);
+        if let ServiceSpec::Sim(sim) = &mut spec.service {
+            sim.first_frame = before["frames_published"].as_u64().unwrap_or(0);
         }
-        spec.args.extend(["--first-frame".to_owned(), first.to_string()]);
     }
     fleet.children.retain(|c| c.spec.name != name);
     let _ = std::fs::remove_file(run_dir.join(format!("{name}.ready")));

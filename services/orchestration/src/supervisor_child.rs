@@ -3,6 +3,7 @@
 //! when it has created `run/<name>.ready`.
 
 use anyhow::{Context, Result, bail};
+use fleet::spec::ServiceSpec;
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
@@ -15,8 +16,9 @@ pub struct ChildSpec {
     pub kind: String,
     /// Unique name, e.g. `ranger-r1` (file stem of its log, status, report and ready mark).
     pub name: String,
-    /// `omnirange` arguments.
-    pub args: Vec<String>,
+    /// The service and its options (the supervisor sets the zenoh endpoints, the run folder
+    /// and the name when it starts it).
+    pub service: ServiceSpec,
     /// A zenoh peer: started with `--listen tcp/127.0.0.1:0` and `--connect` to the services
     /// already running (added at spawn time, so a restart connects to the live ones).
     pub zenoh_peer: bool,
@@ -49,12 +51,12 @@ pub fn allocator_env(kind: &str, already_set: bool) -> Option<(&'static str, &'s
 pub const SIM_NICE: i32 = 10;
 
 impl ChildSpec {
-    /// A spec; `--run-dir` and `--name` are added at spawn time.
-    pub fn new(kind: &str, name: String, args: Vec<String>) -> Self {
+    /// A spec; its run folder and name are set at spawn time.
+    pub fn new(kind: &str, name: String, service: ServiceSpec) -> Self {
         Self {
             kind: kind.to_owned(),
             name,
-            args,
+            service,
             zenoh_peer: false,
             public_listen: Vec::new(),
             nice: 0,
@@ -62,10 +64,10 @@ impl ChildSpec {
     }
 
     /// A zenoh peer's spec (see [`ChildSpec::zenoh_peer`]).
-    pub fn zenoh_peer(kind: &str, name: String, args: Vec<String>) -> Self {
+    pub fn zenoh_peer(kind: &str, name: String, service: ServiceSpec) -> Self {
         Self {
             zenoh_peer: true,
-            ..Self::new(kind, name, args)
+            ..Self::new(kind, name, service)
         }
     }
 }
@@ -85,19 +87,13 @@ pub struct Child {
 }
 
 impl Child {
-    /// Starts `exe` with the spec's arguments, then `extra_args`.
-    pub fn spawn(spec: ChildSpec, extra_args: &[String], exe: &Path, run_dir: &Path) -> Result<Self> {
+    /// Starts `exe` with `args` (the spec's service as the supervisor completed it).
+    pub fn spawn(spec: ChildSpec, args: &[String], exe: &Path, run_dir: &Path) -> Result<Self> {
         let log = run_dir.join(format!("{}.log", spec.name));
         let ready = run_dir.join(format!("{}.ready", spec.name));
         let stderr = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
         let mut argv: Vec<std::ffi::OsString> = vec![exe.into()];
-        argv.extend(spec.args.iter().chain(extra_args).map(Into::into));
-        argv.extend([
-            "--run-dir".into(),
-            run_dir.into(),
-            "--name".into(),
-            spec.name.as_str().into(),
-        ]);
+        argv.extend(args.iter().map(Into::into));
         let start =
             |program: &std::ffi::OsStr, args: &[std::ffi::OsString]| -> Result<std::io::Result<std::process::Child>> {
                 let stderr = stderr
