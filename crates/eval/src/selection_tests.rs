@@ -46,21 +46,47 @@ fn choose_at(sim: &Simulation, frames: &[(Vec<u8>, LaserScan)], first: Option<us
     select(sim.robots[0].camera(), &frames, &settings).expect("a selection")
 }
 
+/// A selection's model and table, ready to scan robot 0's frames.
+struct Chosen {
+    params: rangefinder::ScannerParams,
+    model: RangeModel,
+    scanner: PolarScanner,
+    classifier: rangefinder::FreeSpaceClassifier,
+}
+
+impl Chosen {
+    fn of(sim: &Simulation, s: &Selection) -> Self {
+        let g = sim.robots[0].camera().geometry;
+        let params = sim.scenario.rangefinder.with_choice(&s.chosen).scanner_params();
+        let model = RangeModel::Lookup(s.table.clone());
+        let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, params).expect("scanner");
+        let classifier = s.model.classifier().expect("classifier");
+        Self {
+            params,
+            model,
+            scanner,
+            classifier,
+        }
+    }
+
+    fn scan(&self, rgb: &[u8], out: &mut RangeScan) {
+        let mut radii = Vec::new();
+        self.scanner
+            .scan(rgb, &self.classifier, &self.model, &mut radii, out)
+            .expect("scan");
+    }
+}
+
 /// The selection's model and table on `frames`, scored as the selection scores held-back
 /// beams: |laser − omnicam| on hits, [`MISS_COST_M`] for a beam the laser sees and the omnicam
 /// does not; and the share of good hits.
 fn range_error_m(sim: &Simulation, s: &Selection, frames: &[(Vec<u8>, LaserScan)]) -> (f64, f64) {
-    let g = sim.robots[0].camera().geometry;
-    let p = sim.scenario.rangefinder.with_choice(&s.chosen).scanner_params();
-    let model = RangeModel::Lookup(s.table.clone());
-    let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, p).expect("scanner");
-    let classifier = s.model.classifier().expect("classifier");
-    let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
+    let chosen = Chosen::of(sim, s);
+    let p = chosen.params;
+    let mut scan = RangeScan::default();
     let (mut error_m, mut beams, mut good) = (0.0, 0usize, 0usize);
     for (rgb, laser) in frames {
-        scanner
-            .scan(rgb, &classifier, &model, &mut radii, &mut scan)
-            .expect("scan");
+        chosen.scan(rgb, &mut scan);
         let view = laser_view(laser);
         for (beam, &laser_m) in laser.ranges_m.iter().enumerate() {
             if laser_m < p.min_range_m || laser_m > p.max_range_m {
@@ -82,21 +108,16 @@ fn range_error_m(sim: &Simulation, s: &Selection, frames: &[(Vec<u8>, LaserScan)
 /// The selection's model and table on frames `frames` of robot 0: mean |truth − omnicam| over
 /// the hits inside the band (the simulator's first boundary on each scanline's bearing).
 fn truth_error_m(sim: &mut Simulation, s: &Selection, frames: impl Iterator<Item = u64>) -> f64 {
+    let chosen = Chosen::of(sim, s);
     let g = sim.robots[0].camera().geometry;
-    let p = sim.scenario.rangefinder.with_choice(&s.chosen).scanner_params();
-    let model = RangeModel::Lookup(s.table.clone());
-    let scanner = PolarScanner::new(g, g.packed_stride_bytes(), &model, p).expect("scanner");
-    let classifier = s.model.classifier().expect("classifier");
-    let (mut radii, mut scan) = (Vec::new(), RangeScan::default());
+    let mut scan = RangeScan::default();
     let (mut scratch, mut hits) = (world::scene::CastScratch::default(), Vec::new());
     let (mut error_m, mut n) = (0.0, 0usize);
     let mut rgb = vec![0u8; g.packed_frame_bytes()];
     for k in frames {
         sim.render_frame(0, k, &mut rgb, g.packed_stride_bytes(), None)
             .expect("render");
-        scanner
-            .scan(&rgb, &classifier, &model, &mut radii, &mut scan)
-            .expect("scan");
+        chosen.scan(&rgb, &mut scan);
         let pose = sim.true_pose(0, k);
         for (line, &bearing) in scan.bearing_rad.iter().enumerate() {
             let truth = world::ground_truth_range(&sim.world, pose, bearing, 1e3, &mut scratch, &mut hits);
