@@ -9,7 +9,6 @@ use config::Pacing;
 use fleet::Shutdown;
 use std::path::PathBuf;
 use std::time::Duration;
-use transport::{ZenohConfig, ZenohSetup};
 
 /// The shipped default scenario of `omnirange run`.
 pub const DEFAULT_SCENARIO: &str = include_str!("../../../scenarios/fleet.toml");
@@ -195,27 +194,17 @@ pub fn aggregator(args: &AggregatorSpec) -> Result<()> {
 
 /// `omnirange router`: a zenoh router for a fleet across hosts (instead of `zenohd`).
 pub fn router(args: &RouterArgs) -> Result<()> {
-    let setup = match &args.zenoh_config {
-        Some(path) => ZenohSetup::File(path.clone()),
-        None => ZenohSetup::Endpoints(ZenohConfig {
-            mode: "router".into(),
-            listen: args.listen.clone(),
-            connect: Vec::new(),
-            security: match &args.tls_dir {
-                Some(dir) => Some(transport::Security {
-                    ca_pem: dir.join("ca.pem"),
-                    cert_pem: dir.join("router.pem"),
-                    key_pem: dir.join("router.key"),
-                    access_control_json: args
-                        .acl
-                        .as_ref()
-                        .map(|p| std::fs::read_to_string(p).with_context(|| format!("--acl {}", p.display())))
-                        .transpose()?,
-                }),
-                None => None,
-            },
-        }),
-    };
+    // The services' zenoh setup, as the router: its certificate is `router` in --tls-dir.
+    let setup = fleet::spec::ZenohSpec {
+        mode: "router".into(),
+        listen: args.listen.clone(),
+        connect: Vec::new(),
+        zenoh_config: args.zenoh_config.clone(),
+        tls_dir: args.tls_dir.clone(),
+        tls_name: args.tls_dir.as_ref().map(|_| "router".to_owned()),
+        acl: args.acl.clone(),
+    }
+    .setup()?;
     let stop = shutdown()?;
     fleet::service_runtime()?.block_on(async {
         let session = setup.open().await?;
