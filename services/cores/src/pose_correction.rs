@@ -82,6 +82,11 @@ pub struct MapPose {
 }
 
 impl MapPose {
+    /// The stamp of the scan the correction in use came from (`None`: none taken).
+    pub fn stamp_ns(&self) -> Option<u64> {
+        self.correction.map(|(_, stamp_ns)| stamp_ns)
+    }
+
     /// Takes `c` if it is `robot_id`'s, for a stamp no newer than `newest_stamp_ns` (the robot's
     /// newest frame) and newer than the correction in use. Returns whether it was taken.
     pub fn offer(

@@ -486,6 +486,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         Duration::from_secs_f64(fleet.map_update_period_s),
         Duration::from_secs_f64(fleet.map_write_period_s),
     );
+    let lock_step = fleet.pacing == config::Pacing::LockStep;
     let state = AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m)
         .with_odometry_noise(odometry_noise(&config.config))
         .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone()))
@@ -499,7 +500,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
                 .unwrap_or(mapping::REFERENCE_SCAN_RATE_HZ),
         ))
         // Lock step is the reproducible pacing: poses that depend on the scans' order only.
-        .with_back_end_awaited(fleet.pacing == config::Pacing::LockStep);
+        .with_back_end_awaited(lock_step);
     let matched = std::sync::Arc::new(tokio::sync::Notify::new());
     let wake = std::sync::Arc::clone(&matched);
     let mut agg = Aggregator {
@@ -544,7 +545,14 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
             }
             () = matched.notified() => {
                 let outcomes = agg.merging.collect()?;
+                let merged = !outcomes.is_empty();
                 agg.on_outcomes(outcomes);
+                // Lock step: the map's feedback follows the merges, not the wall clock (the
+                // rangers hold their frames until it has caught up; `fleet::map_feedback`).
+                if merged && lock_step {
+                    agg.publish_update(&io.session).await;
+                    last_update = Instant::now();
+                }
             }
             sample = io.alive.recv_async() => {
                 let sample = sample.map_err(|e| anyhow::anyhow!("liveliness subscriber: {e}"))?;

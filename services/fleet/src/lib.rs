@@ -18,6 +18,7 @@ pub mod competence;
 pub mod feed;
 pub mod files;
 pub mod fuzz_files;
+pub mod map_feedback;
 pub mod map_files;
 pub mod merge_log;
 pub mod observe;

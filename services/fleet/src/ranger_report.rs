@@ -104,4 +104,7 @@ pub struct RangerReport {
     /// What the fleet's map taught this camera (`None`: map teaching off).
     #[serde(default)]
     pub map_teaching: Option<service_cores::ranger::MapTeachingCounts>,
+    /// Lock step: frames held until the aggregator's correction caught up (`fleet::map_feedback`).
+    #[serde(default)]
+    pub map_feedback: crate::map_feedback::FeedbackCounts,
 }

@@ -80,6 +80,8 @@ struct Ranger {
     kept: std::collections::VecDeque<(FrameHeader, Vec<u8>)>,
     /// Refused models are logged at most once a second per reason.
     refusal_log: transport::log_limit::LogLimiter,
+    /// Lock step: holds frames until the map's feedback caught up.
+    feedback: crate::map_feedback::FeedbackGate,
 }
 
 /// What became of a frame the ranger took up.
@@ -166,6 +168,7 @@ impl Ranger {
             stages_ns: (Vec::new(), Vec::new()),
             kept: std::collections::VecDeque::new(),
             refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
+            feedback: crate::map_feedback::FeedbackGate::default(),
             config,
         };
         if ranger.config.calibration == CalibrationSource::Intrinsic {
@@ -418,6 +421,7 @@ impl Ranger {
                     .competence
                     .push(scan.stamp_ns, self.core.competence(), self.core.untrusted());
                 if let Some(timing) = io.scans.publish(&scan, received_ns).await? {
+                    self.feedback.on_published(scan.stamp_ns);
                     self.report.scans_published += 1;
                     self.report.frames_scanned_late += u64::from(late);
                     if !late && self.stages_ns.0.len() < MAX_STAGE_SAMPLES {
@@ -486,6 +490,13 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
             tokio::time::sleep(Duration::from_millis(2)).await;
             continue;
         }
+        if hold_frames && !shutdown.is_set() && ranger.feedback.hold(ranger.core.map_pose_stamp_ns(), Instant::now()) {
+            // Lock step: the map's feedback after the same number of scans whatever the load.
+            ranger.report.map_feedback = ranger.feedback.counts;
+            tokio::time::sleep(Duration::from_millis(1)).await;
+            continue;
+        }
+        ranger.report.map_feedback = ranger.feedback.counts;
         if waiting.is_none()
             && let Some((header, pixels)) = ranger.kept.pop_front()
         {

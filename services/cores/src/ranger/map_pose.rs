@@ -25,6 +25,12 @@ impl RangerCore {
         self.map_pose.offset_m()
     }
 
+    /// The stamp of the newest of this robot's scans the aggregator's correction in use is for
+    /// (`None`: none taken yet).
+    pub fn map_pose_stamp_ns(&self) -> Option<u64> {
+        self.map_pose.stamp_ns()
+    }
+
     /// Corrections taken, refused and stale so far.
     pub fn pose_correction_counts(&self) -> (u64, u64, u64) {
         (self.map_pose.taken, self.map_pose.refused, self.map_pose.stale)
