@@ -42,6 +42,8 @@ pub struct RunEvaluation {
     /// Per robot id, judged on its rows of frames the simulation made (a robot with none is
     /// left out).
     pub robots: BTreeMap<String, RobotEvaluation>,
+    /// A world with movers: the merged map against what stands at the end, its ghost cells.
+    pub moving_world: Option<mapping::ghosts::MovingWorldMetrics>,
 }
 
 /// Judges the merged map and every robot's map and trajectory. `reach_m` (the omnicam's
@@ -86,6 +88,7 @@ pub fn evaluate_run(sim: &Simulation, merged: &ReadMap, robots: &[RobotOutput], 
     }
     RunEvaluation {
         merged_map: map_metrics(merged, &truth_raster, &all_truth, reach_m, 2),
+        moving_world: crate::ghosts::moving_world_metrics(sim, merged, &all_truth, reach_m, 2),
         robots: evaluations,
     }
 }

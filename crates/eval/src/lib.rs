@@ -6,6 +6,7 @@ pub mod auto_select;
 mod experiment_error;
 pub mod figures;
 pub mod fleet_run;
+pub mod ghosts;
 pub mod map_building;
 pub mod plot;
 #[cfg(test)]

@@ -146,13 +146,19 @@ pub(crate) fn laser_data(scan: &world::LaserScan) -> ScanData {
     )
 }
 
-/// The ground truth of a world at `resolution_m`: every wall segment and closed object.
+/// The ground truth of a world at `resolution_m`: every wall segment and closed object that
+/// never moves (no actor, robot body or changed object: see [`truth_grid_of`]).
 pub fn truth_grid(world: &SimWorld, resolution_m: f64) -> TruthGrid {
+    truth_grid_of(&world.static_outlines(), resolution_m)
+}
+
+/// The truth grid of `outlines` (e.g. `SimWorld::outlines_standing_at` a time).
+pub fn truth_grid_of(outlines: &[world::movers::TruthOutline], resolution_m: f64) -> TruthGrid {
     let mut segments = Vec::new();
     let mut polygons = Vec::new();
-    for o in &world.scene.obstacles {
-        let pts: Vec<(f64, f64)> = o.points.iter().map(|p| (p.x, p.y)).collect();
-        if o.closed {
+    for (closed, points) in outlines {
+        let pts: Vec<(f64, f64)> = points.iter().map(|p| (p.x, p.y)).collect();
+        if *closed {
             polygons.push(pts);
         } else {
             segments.extend(pts.windows(2).map(|w| (w[0], w[1])));

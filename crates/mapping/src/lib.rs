@@ -7,6 +7,7 @@ pub mod graph_localise;
 pub mod grid;
 pub mod localise;
 pub mod matcher;
+pub mod ghosts;
 pub mod metrics;
 pub mod pose_filter;
 pub mod pose_graph;

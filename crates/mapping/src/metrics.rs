@@ -80,6 +80,12 @@ impl TruthGrid {
         let (cx, cy) = self.cells.cell_of(x, y);
         self.cells.get(cx, cy) == TRUTH_BOUNDARY
     }
+
+    /// Whether (x, y) is on an obstacle's boundary or inside it.
+    pub fn covers(&self, x: f64, y: f64) -> bool {
+        let (cx, cy) = self.cells.cell_of(x, y);
+        self.cells.get(cx, cy) != TRUTH_FREE
+    }
 }
 
 fn inside(x: f64, y: f64, poly: &[(f64, f64)]) -> bool {

@@ -6,6 +6,8 @@ pub mod geometry;
 pub mod laser;
 mod load;
 pub mod motion;
+pub mod movers;
+pub mod moving;
 pub mod noise;
 pub mod render;
 pub mod scenario;
@@ -47,18 +49,35 @@ pub struct SimWorld {
     pub sun_horizontal: Vec2,
     /// Light on horizontal surfaces.
     pub floor_light: f64,
+    /// What moves (robot bodies, actors, changed objects), each an obstacle of `scene` after
+    /// the static ones, in the same order.
+    pub movers: Vec<movers::Mover>,
 }
 
 impl SimWorld {
+    /// Places every mover where it stands at `t_s` (`robot_pose`: a robot's true pose then),
+    /// leaving out robot `viewer`'s own body (its camera and laser are inside it).
+    pub fn place_movers(&mut self, t_s: f64, robot_pose: impl Fn(usize) -> Pose2, viewer: Option<usize>) {
+        for (i, mover) in self.movers.iter().enumerate() {
+            let own = matches!(mover.timeline, movers::Timeline::Body { robot } if Some(robot) == viewer);
+            let pose = if own { None } else { mover.timeline.pose_at(t_s, &robot_pose) };
+            self.scene.place_mover(i, pose);
+        }
+    }
+
     /// Compiles the world of a validated scenario.
     pub fn build(s: &Scenario) -> Self {
         let bounds = scene::world_bounds(s);
         let w = &s.world;
         let l = &w.lighting;
         let elevation = l.sun_elevation_deg.to_radians();
+        let mut scene = Scene::build(w, bounds);
+        let starts: Vec<Pose2> = s.robots.iter().map(|r| trajectory_of(r).pose_at(0.0)).collect();
+        let movers = movers::build(s, &mut scene, |i| starts[i]);
         Self {
             name: w.name.clone(),
-            scene: Scene::build(w, bounds),
+            scene,
+            movers,
             floor: FloorRaster::bake(&w.floor, l, bounds, s.run.seed),
             lighting: l.clone(),
             sky_rgb: w.sky_colour,
@@ -186,6 +205,18 @@ impl Simulation {
         self.robots[index].trajectory.pose_at(self.frame_time_s(frame))
     }
 
+    /// Places every mover where it stands at frame `k`, as robot `viewer` sees the world
+    /// (without its own body). Rendering and laser scans do this themselves.
+    pub fn place_movers(&mut self, viewer: usize, frame: u64) {
+        if self.world.movers.is_empty() {
+            return;
+        }
+        let t_s = self.frame_time_s(frame);
+        let robots = &self.robots;
+        self.world
+            .place_movers(t_s, |i| robots[i].trajectory.pose_at(t_s), Some(viewer));
+    }
+
     /// Renders robot `index`'s frame `k` into `frame` (RGB8, `stride_bytes` per row).
     pub fn render_frame(
         &mut self,
@@ -195,6 +226,7 @@ impl Simulation {
         stride_bytes: usize,
         labels: Option<&mut [u8]>,
     ) -> Result<(), RenderError> {
+        self.place_movers(index, frame_number);
         let pose = self.true_pose(index, frame_number);
         let seed = frame_noise_seed(self.scenario.run.seed, index, frame_number);
         let robot = &mut self.robots[index];
@@ -211,6 +243,7 @@ impl Simulation {
 
     /// Robot `index`'s laser scan at frame `k` (`None` for robots without a laser).
     pub fn laser_scan(&mut self, index: usize, frame_number: u64) -> Option<LaserScan> {
+        self.place_movers(index, frame_number);
         let pose = self.true_pose(index, frame_number);
         let seed = derive_seed(self.scenario.run.seed, &[0x1A5, index as u64, frame_number]);
         let world = &self.world;

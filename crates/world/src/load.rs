@@ -8,6 +8,8 @@ use crate::scenario::{LaserBehaviour, MaterialConfig, Scenario, ScenarioRobot};
 use config::toml_check::{Check, Checker, ConfigError, Seg, join, parse_checked};
 use std::ops::Sub as _;
 
+mod moving;
+
 /// Why a scenario file was rejected (the same errors as a configuration file's).
 pub type ScenarioError = ConfigError;
 
@@ -80,6 +82,7 @@ impl WorldChecks<'_, '_> {
         self.floor(s)?;
         self.walls(s)?;
         self.objects(s)?;
+        self.moving(s)?;
         let rigs: Vec<config::RobotConfig> = s.robots.iter().map(ScenarioRobot::rig).collect();
         config::check_robot_list(c, &rigs)?;
         for (i, robot) in s.robots.iter().enumerate() {

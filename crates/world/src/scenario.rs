@@ -59,6 +59,12 @@ pub struct WorldConfig {
     /// Closed polygons extruded to a height (boxes, cabinets, hedges, pipes).
     #[serde(default)]
     pub objects: Vec<ObjectConfig>,
+    /// Moving actors: people, forklifts, carts (issue 33).
+    #[serde(default)]
+    pub actors: Vec<crate::moving::ActorConfig>,
+    /// Scheduled changes of named objects (issue 33).
+    #[serde(default)]
+    pub changes: Vec<crate::moving::ChangeConfig>,
 }
 
 /// Ambient light plus a directional "sun" that shades wall faces by their orientation.
@@ -229,6 +235,9 @@ pub struct ScenarioRobot {
     /// Odometry / INS noise.
     #[serde(default)]
     pub odometry: OdometryConfig,
+    /// What the other robots see of it (simulation only; none: invisible, as before issue 33).
+    #[serde(default)]
+    pub body: Option<crate::moving::BodyConfig>,
 }
 
 /// A pose in the world frame.

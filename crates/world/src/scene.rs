@@ -71,6 +71,10 @@ pub struct Scene {
     /// Lower-left and upper-right corners of everything in the scenario, with a margin.
     pub bounds: (Vec2, Vec2),
     grid: Grid,
+    /// Obstacles before this index never move (in the grid); after it, one per mover.
+    pub(crate) static_obstacles: usize,
+    /// The moving obstacles (`crate::movers`): robot bodies, actors, changed objects.
+    pub(crate) movers: Vec<crate::movers::SceneMover>,
 }
 
 #[derive(Debug, Clone)]
@@ -95,7 +99,24 @@ pub fn world_bounds(s: &Scenario) -> (Vec2, Vec2) {
         .flat_map(|x| x.points.iter())
         .chain(w.objects.iter().flat_map(|x| x.polygon.iter()))
         .chain(w.floor.regions.iter().flat_map(|x| x.polygon.iter()))
-        .chain(s.robots.iter().flat_map(|r| r.route.waypoints.iter()));
+        .chain(s.robots.iter().flat_map(|r| r.route.waypoints.iter()))
+        .chain(w.actors.iter().flat_map(|a| a.route.waypoints.iter()));
+    // Where moved objects end up: each offset moves the whole outline.
+    let moved: Vec<[f64; 2]> = w
+        .objects
+        .iter()
+        .flat_map(|o| {
+            let mut offset = [0.0, 0.0];
+            crate::movers::changes_of(w, o)
+                .filter_map(|c| c.offset_m)
+                .flat_map(move |[dx, dy]| {
+                    offset = [offset[0] + dx, offset[1] + dy];
+                    o.polygon.iter().map(move |p| [p[0] + offset[0], p[1] + offset[1]])
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let points = points.chain(moved.iter());
     let mut lo = Vec2::new(f64::INFINITY, f64::INFINITY);
     let mut hi = Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
     for p in points {
@@ -139,6 +160,10 @@ impl Scene {
             }
         }
         for (i, object) in world.objects.iter().enumerate() {
+            // An object that a scheduled change moves is a mover (`crate::movers`).
+            if crate::movers::changes_of(world, object).next().is_some() {
+                continue;
+            }
             let mut points: Vec<Vec2> = object.polygon.iter().copied().map(Vec2::from).collect();
             if signed_area(&points) < 0.0 {
                 points.reverse();
@@ -155,31 +180,16 @@ impl Scene {
         }
         let mut segments = Vec::new();
         for (index, obstacle) in obstacles.iter().enumerate() {
-            let n = obstacle.points.len();
-            let edges = if obstacle.closed { n } else { n - 1 };
-            let mut along = 0.0;
-            for e in 0..edges {
-                let (a, b) = (obstacle.points[e], obstacle.points[(e + 1) % n]);
-                let d = b.sub(a);
-                let length = d.norm();
-                // For a counter-clockwise polygon the outward normal is the edge turned clockwise.
-                let normal = Vec2::new(d.y / length, -d.x / length);
-                segments.push(Segment {
-                    a,
-                    b,
-                    obstacle: index as u32,
-                    normal,
-                    along_start_m: along,
-                });
-                along += length;
-            }
+            push_edges(obstacle, index as u32, &mut segments);
         }
         let grid = Grid::build(&segments, bounds);
         Self {
+            static_obstacles: obstacles.len(),
             obstacles,
             segments,
             bounds,
             grid,
+            movers: Vec::new(),
         }
     }
 
@@ -204,6 +214,9 @@ impl Scene {
         if t_start > t_end {
             return;
         }
+        // The movers' crossings first (few, not in the grid): the walk below sorts them in with
+        // each cell's and takes those within the cell, as it does with its own.
+        self.mover_hits(origin, dir, max_s_m, hits);
         let mut walk = GridWalk::new(&self.grid, origin, dir, t_start);
         let mut done = 0;
         loop {
@@ -262,6 +275,28 @@ impl Scene {
                 });
             }
         }
+    }
+}
+
+/// Appends the edges of `obstacle` (index `index`) to `segments`.
+pub(crate) fn push_edges(obstacle: &Obstacle, index: u32, segments: &mut Vec<Segment>) {
+    let n = obstacle.points.len();
+    let edges = if obstacle.closed { n } else { n - 1 };
+    let mut along = 0.0;
+    for e in 0..edges {
+        let (a, b) = (obstacle.points[e], obstacle.points[(e + 1) % n]);
+        let d = b.sub(a);
+        let length = d.norm();
+        // For a counter-clockwise polygon the outward normal is the edge turned clockwise.
+        let normal = Vec2::new(d.y / length, -d.x / length);
+        segments.push(Segment {
+            a,
+            b,
+            obstacle: index,
+            normal,
+            along_start_m: along,
+        });
+        along += length;
     }
 }
 

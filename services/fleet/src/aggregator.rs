@@ -530,6 +530,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
     agg.config.report.mark_ready(&listen)?;
     tracing::info!(fleet = agg.fleet(), "aggregator ready");
     let (mut last_update, mut last_write) = (Instant::now(), Instant::now());
+    let mut merged_at_update = agg.merging.state().scans_merged();
     let (mut status, mut last_scan) = (StatusTicker::default(), Instant::now());
     loop {
         tokio::select! {
@@ -545,14 +546,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
             }
             () = matched.notified() => {
                 let outcomes = agg.merging.collect()?;
-                let merged = !outcomes.is_empty();
                 agg.on_outcomes(outcomes);
-                // Lock step: the map's feedback follows the merges, not the wall clock (the
-                // rangers hold their frames until it has caught up; `fleet::map_feedback`).
-                if merged && lock_step {
-                    agg.publish_update(&io.session).await;
-                    last_update = Instant::now();
-                }
             }
             sample = io.alive.recv_async() => {
                 let sample = sample.map_err(|e| anyhow::anyhow!("liveliness subscriber: {e}"))?;
@@ -564,7 +558,12 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
             }
             () = tokio::time::sleep(Duration::from_millis(50)) => {}
         }
-        if last_update.elapsed() >= update_period {
+        // Lock step: the map's feedback follows the merges, not the wall clock (the rangers hold
+        // their frames until it has caught up; `fleet::map_feedback`).
+        let merged_now = agg.merging.state().scans_merged();
+        let merged_since = lock_step && merged_now != merged_at_update;
+        if merged_since || last_update.elapsed() >= update_period {
+            merged_at_update = merged_now;
             agg.publish_update(&io.session).await;
             last_update = Instant::now();
         }

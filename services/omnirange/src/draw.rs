@@ -36,7 +36,9 @@ impl TopDown {
             origin: lo,
             px_per_m,
         };
-        for o in &world.scene.obstacles {
+        // What never moves, and the movers where they were last placed (not those taken out).
+        let placed = world.scene.placed_movers().map(|(_, o)| o);
+        for o in world.scene.static_obstacles().iter().chain(placed) {
             let colour = Rgb(o.material.colour.map(|v| (f64::from(v) * 0.8) as u8));
             if o.closed {
                 // Laser-transparent objects are drawn as outlines only.

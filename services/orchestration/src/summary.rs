@@ -187,8 +187,13 @@ pub struct Summary {
     /// Times the maps were redrawn from pose-graph-corrected poses.
     #[serde(default)]
     pub map_redraws: u64,
-    /// The merged map against the truth (after the run, simulation only).
+    /// The merged map against the truth (after the run, simulation only; in a world with
+    /// movers, against what never moves).
     pub merged_map: Option<MapMetrics>,
+    /// A world with movers (issue 33): the merged map against what stands at the end, and its
+    /// ghost cells.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub moving_world: Option<mapping::ghosts::MovingWorldMetrics>,
     /// Messages that failed to decode at the aggregator.
     pub decode_rejected: u64,
     /// Liveliness joins and leaves seen by the aggregator: (id, ms since its start).
@@ -423,6 +428,7 @@ pub fn build_summary(
         aggregator_peak_rss_bytes: agg.peak_rss_bytes,
         map_redraws: agg.map_redraws,
         merged_map: None,
+        moving_world: None,
         decode_rejected: agg.decode_rejected,
         joined: agg.joined,
         left: agg.left,

@@ -2,6 +2,7 @@
 
 mod geometry_of_images;
 mod lasers;
+mod movers;
 mod scenario_errors;
 
 use crate::{Scenario, Simulation, parse_scenario};

@@ -1,0 +1,68 @@
+//! A moving world's map against its truth (issue 33): the merged map against what stands at
+//! the end of the run (the static world and the changed objects where they stand then), and
+//! its ghost cells (`mapping::ghosts`): occupied cells where something once stood (an actor's
+//! or a robot's path, a moved object's old place) but nothing has for the last `recent_s`
+//! seconds, and that nothing standing at the end explains.
+
+use crate::map_building::truth_grid_of;
+use mapping::ghosts::{GhostTruth, MovingWorldMetrics, ghost_cells};
+use mapping::{ReadMap, map_metrics};
+use pose::Pose2;
+use world::Simulation;
+use world::movers::TruthOutline;
+
+/// Seconds between the samples of the movers' paths (a person at 1.5 m/s moves 0.15 m).
+const SAMPLE_S: f64 = 0.1;
+
+/// Seconds without anything standing in a cell after which an occupied cell there is a ghost.
+pub const GHOST_AFTER_S: f64 = 10.0;
+
+/// The outlines of every actor and robot body at every sample of `[from_s, to_s]`, and of every
+/// changed object before each change in it.
+fn passed_outlines(sim: &Simulation, from_s: f64, to_s: f64) -> Vec<TruthOutline> {
+    let world = &sim.world;
+    let mut outlines = Vec::new();
+    let steps = ((to_s - from_s) / SAMPLE_S).ceil().max(0.0) as usize;
+    for k in 0..=steps {
+        let t = (from_s + k as f64 * SAMPLE_S).min(to_s);
+        outlines.extend(world.passing_outlines_at(t, |i| sim.robots[i].trajectory.pose_at(t)));
+    }
+    let changes = sim.scenario.world.changes.iter().map(|c| c.at_s);
+    for t in std::iter::once(from_s).chain(changes.filter(|t| (from_s..=to_s).contains(t))) {
+        // Just before each change: where the objects stood until then.
+        outlines.extend(world.outlines_standing_at((t - 1e-6).max(0.0)));
+    }
+    outlines
+}
+
+/// Judges the merged map of a world with movers (`None`: nothing moves in it). `trajectory`:
+/// every robot's true path (the region judged within `reach_m`), occupied cells counting within
+/// `tolerance_cells` of a true boundary.
+pub fn moving_world_metrics(
+    sim: &Simulation,
+    merged: &ReadMap,
+    trajectory: &[Pose2],
+    reach_m: f64,
+    tolerance_cells: i64,
+) -> Option<MovingWorldMetrics> {
+    if sim.world.movers.is_empty() {
+        return None;
+    }
+    let end_s = sim.frame_time_s(sim.frame_count.saturating_sub(1));
+    let resolution_m = merged.resolution_m;
+    let at_end = truth_grid_of(&sim.world.outlines_standing_at(end_s), resolution_m);
+    let ever = truth_grid_of(&passed_outlines(sim, 0.0, end_s), resolution_m);
+    let recent_from_s = (end_s - GHOST_AFTER_S).max(0.0);
+    let recent = truth_grid_of(&passed_outlines(sim, recent_from_s, end_s), resolution_m);
+    let truth = GhostTruth {
+        at_end: &at_end,
+        ever: &ever,
+        recent: &recent,
+        recent_s: GHOST_AFTER_S,
+    };
+    Some(MovingWorldMetrics {
+        end_s,
+        map_at_end: map_metrics(merged, &at_end, trajectory, reach_m, tolerance_cells),
+        ghosts: ghost_cells(merged, &truth, tolerance_cells),
+    })
+}
