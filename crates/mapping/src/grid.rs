@@ -228,6 +228,19 @@ impl OccupancyGrid {
         }
     }
 
+    /// Whether the cell containing a world point and its eight neighbours all hold log-odds at
+    /// most `at_most` (seen free several times, nothing ever held there long: a point there now
+    /// is something that moved in, issue 33).
+    pub fn seen_free_around(&self, x_m: f64, y_m: f64, at_most: f32) -> bool {
+        let (cx, cy) = self.shape.cell_of(x_m, y_m);
+        (-1..=1).all(|dy| {
+            (-1..=1).all(|dx| {
+                self.index(cx + dx, cy + dy)
+                    .is_some_and(|i| self.log_odds.cells[i] <= at_most)
+            })
+        })
+    }
+
     /// State of the cell containing a world point.
     pub fn state_at(&self, x_m: f64, y_m: f64) -> CellState {
         let (cx, cy) = self.shape.cell_of(x_m, y_m);

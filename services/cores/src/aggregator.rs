@@ -64,6 +64,8 @@ pub struct Track {
     pub merge_costs: Durations,
     /// The last live merge's cost, nanoseconds (for `merges.csv`).
     pub last_merge_cost_ns: u64,
+    /// A laser robot's points left out of the reference: where it saw the floor free before.
+    pub moved_in_points: u64,
 }
 
 /// Trajectory rows handed off at once at least ([`AggregatorState::hand_off_settled_rows`]).
@@ -406,6 +408,10 @@ impl AggregatorState {
             Localisation::CooperativeScanMatching | Localisation::PoseGraph
         ) && scan.sensor == SensorKind::Laser
         {
+            // What moved in where this laser saw the floor free several times (a person, a
+            // forklift, another robot) is mapped, but never matched against (issue 33).
+            let (points, moved_in) = static_points(&track.grid, &pose, points);
+            track.moved_in_points += moved_in;
             self.share_laser_scan(&pose, &points);
         }
         track.grid.insert(&pose, &beams);
@@ -541,6 +547,7 @@ impl AggregatorState {
             latencies: Durations::default(),
             merge_costs: Durations::default(),
             last_merge_cost_ns: 0,
+            moved_in_points: 0,
         }
     }
 
@@ -572,6 +579,24 @@ impl AggregatorState {
             self.reference_copy = Some(crate::background::spawn(move || snapshot.build()));
         }
     }
+}
+
+/// Log-odds at or below which a laser's cell was seen free (three passes and more, nothing held).
+const SEEN_FREE_LOG_ODDS: f32 = -1.2;
+
+/// `points` (robot frame, at `pose`) without those in cells `grid` holds as seen free all
+/// around, and how many those were.
+fn static_points(grid: &OccupancyGrid, pose: &Pose2, points: Vec<WeightedPoint>) -> (Vec<WeightedPoint>, u64) {
+    let before = points.len();
+    let kept: Vec<WeightedPoint> = points
+        .into_iter()
+        .filter(|p| {
+            let (x, y) = pose.apply(p.x_m, p.y_m);
+            !grid.seen_free_around(x, y, SEEN_FREE_LOG_ODDS)
+        })
+        .collect();
+    let moved_in = (before - kept.len()) as u64;
+    (kept, moved_in)
 }
 
 /// The `q`-quantile (0..=1, nearest rank) of ascending `values`, or 0 for none.

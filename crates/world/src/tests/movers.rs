@@ -181,3 +181,60 @@ fn bad_movers_are_refused_with_the_field_that_is_wrong() {
         assert!(msg.contains(field) && msg.contains(why), "{field} / {why}: {msg}");
     }
 }
+
+/// The clearance between the closest points of two outlines' vertices and edges (0 if they
+/// overlap), metres.
+fn clearance_m(a: &[crate::Vec2], b: &[crate::Vec2]) -> f64 {
+    use crate::geometry::{point_in_polygon, segments_intersect};
+    let edges = |p: &[crate::Vec2]| (0..p.len()).map(|i| (p[i], p[(i + 1) % p.len()])).collect::<Vec<_>>();
+    let (ea, eb) = (edges(a), edges(b));
+    if a.iter().any(|p| point_in_polygon(*p, b))
+        || b.iter().any(|p| point_in_polygon(*p, a))
+        || ea.iter().any(|(p, q)| eb.iter().any(|(r, s)| segments_intersect(*p, *q, *r, *s)))
+    {
+        return 0.0;
+    }
+    let point_edge = |p: crate::Vec2, (a, b): (crate::Vec2, crate::Vec2)| {
+        let (dx, dy) = (b.x - a.x, b.y - a.y);
+        let t = (((p.x - a.x) * dx + (p.y - a.y) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+        (p.x - a.x - t * dx).hypot(p.y - a.y - t * dy)
+    };
+    let one_way = |pts: &[crate::Vec2], es: &[(crate::Vec2, crate::Vec2)]| {
+        pts.iter()
+            .flat_map(|p| es.iter().map(|e| point_edge(*p, *e)))
+            .fold(f64::INFINITY, f64::min)
+    };
+    one_way(a, &eb).min(one_way(b, &ea))
+}
+
+#[test]
+fn the_busy_plants_movers_never_run_through_a_robot_or_each_other() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenarios/fleet_busy.toml");
+    let text = std::fs::read_to_string(path).expect("scenarios/fleet_busy.toml");
+    let sim = Simulation::new(parse_scenario(&text, path).expect("valid"));
+    let end_s = sim.frame_time_s(sim.frame_count - 1);
+    let mut closest = f64::INFINITY;
+    for k in 0..=(end_s * 10.0) as usize {
+        let t = k as f64 / 10.0;
+        let outlines = sim.world.passing_outlines_at(t, |i| sim.robots[i].trajectory.pose_at(t));
+        let names: Vec<&str> = (sim.world.movers.iter())
+            .filter(|m| m.timeline.pose_at(t, |i| sim.robots[i].trajectory.pose_at(t)).is_some())
+            .map(|m| m.name.as_str())
+            .collect();
+        for i in 0..outlines.len() {
+            for j in i + 1..outlines.len() {
+                let c = clearance_m(&outlines[i].1, &outlines[j].1);
+                assert!(c > 0.2, "at {t:.1} s {} and {} are {c:.2} m apart", names[i], names[j]);
+                closest = closest.min(c);
+            }
+            // Actors (not the robots: their routes are the plant's own) clear the objects.
+            if !sim.robots.iter().any(|r| r.config.id == names[i]) {
+                for o in sim.world.scene.static_obstacles().iter().filter(|o| o.closed) {
+                    let c = clearance_m(&outlines[i].1, &o.points);
+                    assert!(c > 0.2, "at {t:.1} s {} and {} are {c:.2} m apart", names[i], o.name);
+                }
+            }
+        }
+    }
+    assert!(closest.is_finite());
+}

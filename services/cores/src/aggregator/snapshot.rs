@@ -304,6 +304,7 @@ impl AggregatorState {
                 latencies: t.latencies,
                 merge_costs: t.merge_costs,
                 last_merge_cost_ns: 0,
+                moved_in_points: 0,
             };
             tracks.insert(robot, track);
         }
