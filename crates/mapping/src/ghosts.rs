@@ -89,7 +89,11 @@ mod tests {
             for x in [2.0f64, 4.0] {
                 for _ in 0..5 {
                     let bearing = y.atan2(x);
-                    let beam = Beam { bearing_rad: bearing, range_m: x.hypot(y), kind: BeamKind::Hit };
+                    let beam = Beam {
+                        bearing_rad: bearing,
+                        range_m: x.hypot(y),
+                        kind: BeamKind::Hit,
+                    };
                     grid.insert(&Pose2::default(), &[beam]);
                 }
             }
@@ -98,12 +102,25 @@ mod tests {
         let wall = TruthGrid::new(res, &[((2.0, -0.6), (2.0, 0.6))], &[]);
         let trail = TruthGrid::new(res, &[], &[vec![(3.8, -0.6), (4.2, -0.6), (4.2, 0.6), (3.8, 0.6)]]);
         let nothing = TruthGrid::new(res, &[], &[]);
-        let truth = GhostTruth { at_end: &wall, ever: &trail, recent: &nothing, recent_s: 10.0 };
+        let truth = GhostTruth {
+            at_end: &wall,
+            ever: &trail,
+            recent: &nothing,
+            recent_s: 10.0,
+        };
         let g = ghost_cells(&grid, &truth, 2);
         assert!(g.occupied_cells > 0 && g.ghost_cells > 0, "{g:?}");
-        assert!(g.ghost_cells < g.occupied_cells, "the wall's cells are no ghosts: {g:?}");
+        assert!(
+            g.ghost_cells < g.occupied_cells,
+            "the wall's cells are no ghosts: {g:?}"
+        );
         // Something stood there recently: not a ghost.
-        let truth = GhostTruth { at_end: &wall, ever: &trail, recent: &trail, recent_s: 10.0 };
+        let truth = GhostTruth {
+            at_end: &wall,
+            ever: &trail,
+            recent: &trail,
+            recent_s: 10.0,
+        };
         assert_eq!(ghost_cells(&grid, &truth, 2).ghost_cells, 0);
     }
 }

@@ -228,17 +228,29 @@ impl OccupancyGrid {
         }
     }
 
-    /// Whether the cell containing a world point and its eight neighbours all hold log-odds at
-    /// most `at_most` (seen free several times, nothing ever held there long: a point there now
-    /// is something that moved in, issue 33).
-    pub fn seen_free_around(&self, x_m: f64, y_m: f64, at_most: f32) -> bool {
+    /// Whether a point at (x, y) lies where this map saw the floor free and nothing stand: no
+    /// cell within `radius_cells` (a square) of its cell holds positive log-odds (nothing hit
+    /// there more than it was seen through), and at least `free_share` of them hold log-odds
+    /// at most `free_at_most` (seen free several times; a share, since a far beam's rays cross
+    /// only some cells). A point there now is something that moved in (issue 33).
+    pub fn moved_in_at(&self, x_m: f64, y_m: f64, radius_cells: i64, free_at_most: f32, free_share: f64) -> bool {
         let (cx, cy) = self.shape.cell_of(x_m, y_m);
-        (-1..=1).all(|dy| {
-            (-1..=1).all(|dx| {
-                self.index(cx + dx, cy + dy)
-                    .is_some_and(|i| self.log_odds.cells[i] <= at_most)
-            })
-        })
+        let r = radius_cells;
+        let mut free = 0usize;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let Some(i) = self.index(cx + dx, cy + dy) else {
+                    return false;
+                };
+                let l = self.log_odds.cells[i];
+                if l > 0.0 {
+                    return false;
+                }
+                free += usize::from(l <= free_at_most);
+            }
+        }
+        let side = (2 * r + 1) as f64;
+        free as f64 >= free_share * side * side
     }
 
     /// State of the cell containing a world point.

@@ -3,11 +3,11 @@
 //! ROS map_server export. Pure: no I/O (PGM/YAML are produced and parsed as bytes/text).
 
 pub mod export;
+pub mod ghosts;
 pub mod graph_localise;
 pub mod grid;
 pub mod localise;
 pub mod matcher;
-pub mod ghosts;
 pub mod metrics;
 pub mod pose_filter;
 pub mod pose_graph;

@@ -60,7 +60,11 @@ impl SimWorld {
     pub fn place_movers(&mut self, t_s: f64, robot_pose: impl Fn(usize) -> Pose2, viewer: Option<usize>) {
         for (i, mover) in self.movers.iter().enumerate() {
             let own = matches!(mover.timeline, movers::Timeline::Body { robot } if Some(robot) == viewer);
-            let pose = if own { None } else { mover.timeline.pose_at(t_s, &robot_pose) };
+            let pose = if own {
+                None
+            } else {
+                mover.timeline.pose_at(t_s, &robot_pose)
+            };
             self.scene.place_mover(i, pose);
         }
     }

@@ -251,7 +251,13 @@ pub(crate) fn build(s: &Scenario, scene: &mut Scene, robot_start: impl Fn(usize)
             top_colour: body.top_colour,
             laser: body.laser,
         };
-        add(scene, robot.id.clone(), body.footprint.outline(), looks, Timeline::Body { robot: i });
+        add(
+            scene,
+            robot.id.clone(),
+            body.footprint.outline(),
+            looks,
+            Timeline::Body { robot: i },
+        );
     }
     for actor in &s.world.actors {
         let r = &actor.route;

@@ -353,10 +353,14 @@ impl AggregatorState {
             (_, None) => Some(odometry),
             (_, Some(_)) => None,
         };
+        let mut data = scan_data(scan);
+        if fixed_pose.is_none() {
+            track.moved_in_points += leave_out_moved_in(track, odometry, &mut data.points);
+        }
         Ok(Localise {
             localiser: track.localiser.take(),
             pending_reference: std::mem::take(&mut track.pending_reference),
-            data: scan_data(scan),
+            data,
             odometry,
             fixed_pose,
             begin_ns: started.elapsed().as_nanos() as u64,
@@ -506,6 +510,11 @@ impl AggregatorState {
         }
     }
 
+    /// The laser reference's points (one per point cell), world metres.
+    pub fn laser_reference_points(&self) -> Vec<WeightedPoint> {
+        self.laser_reference.snapshot().mean_points()
+    }
+
     /// Redraws finished so far (pose corrections drawn into the maps).
     pub fn redraws(&self) -> u64 {
         self.redraw.finished
@@ -581,18 +590,47 @@ impl AggregatorState {
     }
 }
 
-/// Log-odds at or below which a laser's cell was seen free (three passes and more, nothing held).
+/// Log-odds at or below which a cell was seen free (three passes and more, nothing held).
 const SEEN_FREE_LOG_ODDS: f32 = -1.2;
 
-/// `points` (robot frame, at `pose`) without those in cells `grid` holds as seen free all
-/// around, and how many those were.
+/// A scan point is left out of matching only if nothing stood within this many cells of where
+/// the robot's predicted pose puts it (0.15 m: more than the prediction from the last estimate
+/// errs between two scans, so a wall's points are kept; less than a person's step).
+const MOVED_IN_RADIUS_CELLS: i64 = 3;
+
+/// The share of those cells that must have been seen free (a far beam's rays cross only some).
+const SEEN_FREE_SHARE: f64 = 0.25;
+
+/// Leaves out of `points` (robot frame) those that the robot's predicted pose (its last estimate
+/// moved by its odometry since) puts where its own map saw the floor free all around: a person,
+/// a forklift or another robot that moved in (issue 33). They still go into the maps (the
+/// beams); they are not matched, and never join a map that is matched against. The robot's own
+/// map only, which changes only with its own merges: the same scans in the same order leave out
+/// the same points (a replay localises as the live merge did). Returns how many were left out.
+fn leave_out_moved_in(track: &Track, odometry: Pose2, points: &mut Vec<WeightedPoint>) -> u64 {
+    let (Some(last), Some((last_odometry, _))) = (track.trajectory.last(), track.last_odometry) else {
+        return 0;
+    };
+    let predicted = last.compose(&last_odometry.between(&odometry));
+    let before = points.len();
+    points.retain(|p| {
+        let (x, y) = predicted.apply(p.x_m, p.y_m);
+        !track
+            .grid
+            .moved_in_at(x, y, MOVED_IN_RADIUS_CELLS, SEEN_FREE_LOG_ODDS, SEEN_FREE_SHARE)
+    });
+    (before - points.len()) as u64
+}
+
+/// `points` (robot frame, at `pose`) without those `grid` holds as moved in (within 0.1 m), and
+/// how many those were.
 fn static_points(grid: &OccupancyGrid, pose: &Pose2, points: Vec<WeightedPoint>) -> (Vec<WeightedPoint>, u64) {
     let before = points.len();
     let kept: Vec<WeightedPoint> = points
         .into_iter()
         .filter(|p| {
             let (x, y) = pose.apply(p.x_m, p.y_m);
-            !grid.seen_free_around(x, y, SEEN_FREE_LOG_ODDS)
+            !grid.moved_in_at(x, y, 2, SEEN_FREE_LOG_ODDS, SEEN_FREE_SHARE)
         })
         .collect();
     let moved_in = (before - kept.len()) as u64;

@@ -37,6 +37,8 @@ pub use ranger::{ExpectedModels, RangerCore, RangerError, Waiting};
 pub use trainer::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings, TrainerState};
 
 #[cfg(test)]
+mod aggregator_movers_tests;
+#[cfg(test)]
 mod aggregator_tests;
 #[cfg(test)]
 mod calibration_tests;

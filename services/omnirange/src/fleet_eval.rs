@@ -171,6 +171,8 @@ struct RunFigures {
     free_iou: Option<f64>,
     ate_m: BTreeMap<String, Option<f64>>,
     no_scan_lost: bool,
+    /// A world with movers: the merged map against what stands at the end, its ghost cells.
+    moving_world: Option<mapping::ghosts::MovingWorldMetrics>,
 }
 
 fn figures_of(mode: &str, seed: u64, faithful: bool, s: &Summary) -> RunFigures {
@@ -201,6 +203,7 @@ fn figures_of(mode: &str, seed: u64, faithful: bool, s: &Summary) -> RunFigures 
             .map(|r| (r.robot_id.clone(), r.trajectory.map(|t| t.ate_rmse_m)))
             .collect(),
         no_scan_lost: s.no_scan_lost,
+        moving_world: s.moving_world,
     }
 }
 
@@ -278,6 +281,35 @@ fn markdown(scenario: &str, runs: &[RunFigures]) -> String {
             of_mode.len(),
             cell(median(f1), 3),
             cell(worst_f1, 3)
+        );
+    }
+    out + &moving_markdown(&runs)
+}
+
+/// Runs in a world with movers: the merged map against the truth at the end and its ghost
+/// cells (nothing when no run had movers).
+fn moving_markdown(runs: &[&RunFigures]) -> String {
+    let moving: Vec<(&RunFigures, &mapping::ghosts::MovingWorldMetrics)> = runs
+        .iter()
+        .filter_map(|r| r.moving_world.as_ref().map(|m| (*r, m)))
+        .collect();
+    if moving.is_empty() {
+        return String::new();
+    }
+    let mut out = String::from(
+        "\n## A world that moves\n\n| mode | seed | merged F1 against the end | ghost cells of occupied | ghost share |\n|---|---|---|---|---|\n",
+    );
+    for (r, m) in &moving {
+        let g = &m.ghosts;
+        let _ = writeln!(
+            out,
+            "| {} | {} | {:.3} | {} of {} | {:.2} % |",
+            r.mode,
+            r.seed,
+            m.map_at_end.occupied_f1,
+            g.ghost_cells,
+            g.occupied_cells,
+            100.0 * g.share
         );
     }
     out

@@ -36,7 +36,14 @@ impl WorldChecks<'_, '_> {
         self.changes(s)
     }
 
-    fn looks(&self, base: &[Seg], footprint: &Footprint, height_m: f64, m: &MaterialConfig, laser: LaserBehaviour) -> Check {
+    fn looks(
+        &self,
+        base: &[Seg],
+        footprint: &Footprint,
+        height_m: f64,
+        m: &MaterialConfig,
+        laser: LaserBehaviour,
+    ) -> Check {
         use Seg::Key;
         let at = |k| join(base, &[Key(k)]);
         self.footprint(&at("footprint"), footprint)?;
@@ -65,8 +72,14 @@ impl WorldChecks<'_, '_> {
             Footprint::Polygon { points } => {
                 let at = join(path, &[Key("polygon"), Key("points")]);
                 self.polygon(&at, points)?;
-                if points.iter().any(|p| p[0].abs() > MAX_FOOTPRINT_M || p[1].abs() > MAX_FOOTPRINT_M) {
-                    return c.fail(&at, "a footprint's points are in its own frame, within ±20 m of its centre");
+                if points
+                    .iter()
+                    .any(|p| p[0].abs() > MAX_FOOTPRINT_M || p[1].abs() > MAX_FOOTPRINT_M)
+                {
+                    return c.fail(
+                        &at,
+                        "a footprint's points are in its own frame, within ±20 m of its centre",
+                    );
                 }
                 Ok(())
             }
@@ -118,14 +131,24 @@ impl WorldChecks<'_, '_> {
                 .filter(|o| o.name.as_deref() == Some(change.object.as_str()))
                 .count();
             if named != 1 {
-                let why = if named == 0 { "no object has this name" } else { "several objects have this name" };
+                let why = if named == 0 {
+                    "no object has this name"
+                } else {
+                    "several objects have this name"
+                };
                 return c.fail(&at("object"), format!("'{}': {why}", change.object));
             }
             match (change.action, change.offset_m) {
                 (ChangeAction::Move, None) => return c.fail(&at("offset_m"), "a move needs offset_m = [dx, dy]"),
                 (ChangeAction::Move, Some(offset)) => {
                     self.points(&at("offset_m"), &[offset])?;
-                    c.finite_in(&at("rotate_deg"), change.rotate_deg, -360.0, 360.0, "-360..=360 degrees")?;
+                    c.finite_in(
+                        &at("rotate_deg"),
+                        change.rotate_deg,
+                        -360.0,
+                        360.0,
+                        "-360..=360 degrees",
+                    )?;
                 }
                 (_, Some(_)) => return c.fail(&at("offset_m"), "only a move has an offset"),
                 (_, None) => {}
@@ -146,10 +169,16 @@ impl WorldChecks<'_, '_> {
                 let action = [Key("world"), Key("changes"), Index(i), Key("action")];
                 match change.action {
                     ChangeAction::Appear if present => {
-                        return c.fail(&action, format!("'{}' is already there at {} s", change.object, change.at_s));
+                        return c.fail(
+                            &action,
+                            format!("'{}' is already there at {} s", change.object, change.at_s),
+                        );
                     }
                     ChangeAction::Disappear if !present => {
-                        return c.fail(&action, format!("'{}' is not there at {} s", change.object, change.at_s));
+                        return c.fail(
+                            &action,
+                            format!("'{}' is not there at {} s", change.object, change.at_s),
+                        );
                     }
                     ChangeAction::Appear => present = true,
                     ChangeAction::Disappear => present = false,

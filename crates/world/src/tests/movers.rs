@@ -54,11 +54,19 @@ fn a_robots_body_is_in_the_others_laser_and_camera_where_it_is_then_and_never_in
         let [u, v] = camera.geometry.polar_to_image(r, 0.0);
         labels[v as usize * camera.geometry.width_px as usize + u as usize]
     };
-    assert_eq!(label_at(&labels, 1.85), PixelLabel::Obstacle as u8, "the body in r0's camera");
+    assert_eq!(
+        label_at(&labels, 1.85),
+        PixelLabel::Obstacle as u8,
+        "the body in r0's camera"
+    );
     assert_eq!(label_at(&labels, 1.70), PixelLabel::Floor as u8);
     // Frame 3: r1 is at y = 1.5 and r0 at x = 1.0: the beam passes behind it.
     let range = forward_range(&mut sim, 3);
-    assert_eq!(range, sim.robots[0].laser.as_ref().expect("laser").config.max_range_m, "{range}");
+    assert_eq!(
+        range,
+        sim.robots[0].laser.as_ref().expect("laser").config.max_range_m,
+        "{range}"
+    );
     // r1 never sees its own body.
     sim.place_movers(1, 0);
     assert_eq!(sim.world.scene.placed_movers().count(), 0);
@@ -125,8 +133,15 @@ action = "disappear"
     let max = sim.robots[0].laser.as_ref().expect("laser").config.max_range_m;
     // r0 stands at x = 1.0 from t = 2 s.
     assert!((forward_range(&mut sim, 3) - 1.0).abs() < 1e-6, "the pallet at 3 s");
-    assert_eq!(forward_range(&mut sim, 5), max, "moved away at 4 s; the crate not there yet");
-    assert!((forward_range(&mut sim, 7) - 3.0).abs() < 1e-6, "the crate appeared at 6 s");
+    assert_eq!(
+        forward_range(&mut sim, 5),
+        max,
+        "moved away at 4 s; the crate not there yet"
+    );
+    assert!(
+        (forward_range(&mut sim, 7) - 3.0).abs() < 1e-6,
+        "the crate appeared at 6 s"
+    );
     assert_eq!(forward_range(&mut sim, 9), max, "and went at 8 s");
     // Neither is in the static world; both are movers, placed as at the time asked.
     assert!(sim.world.scene.static_obstacles().is_empty());
@@ -190,7 +205,9 @@ fn clearance_m(a: &[crate::Vec2], b: &[crate::Vec2]) -> f64 {
     let (ea, eb) = (edges(a), edges(b));
     if a.iter().any(|p| point_in_polygon(*p, b))
         || b.iter().any(|p| point_in_polygon(*p, a))
-        || ea.iter().any(|(p, q)| eb.iter().any(|(r, s)| segments_intersect(*p, *q, *r, *s)))
+        || ea
+            .iter()
+            .any(|(p, q)| eb.iter().any(|(r, s)| segments_intersect(*p, *q, *r, *s)))
     {
         return 0.0;
     }
@@ -216,7 +233,9 @@ fn the_busy_plants_movers_never_run_through_a_robot_or_each_other() {
     let mut closest = f64::INFINITY;
     for k in 0..=(end_s * 10.0) as usize {
         let t = k as f64 / 10.0;
-        let outlines = sim.world.passing_outlines_at(t, |i| sim.robots[i].trajectory.pose_at(t));
+        let outlines = sim
+            .world
+            .passing_outlines_at(t, |i| sim.robots[i].trajectory.pose_at(t));
         let names: Vec<&str> = (sim.world.movers.iter())
             .filter(|m| m.timeline.pose_at(t, |i| sim.robots[i].trajectory.pose_at(t)).is_some())
             .map(|m| m.name.as_str())

@@ -243,7 +243,14 @@ impl Summary {
             let _ = writeln!(
                 o,
                 "Things move in this world: the merged map against what stands at the end ({:.1} s): occupied precision {:.3}, recall {:.3}, **F1 {:.3}**; ghost cells (occupied where something stood but nothing has for {:.0} s) **{} of {} occupied ({:.2} %)**.\n",
-                w.end_s, m.occupied_precision, m.occupied_recall, m.occupied_f1, g.recent_s, g.ghost_cells, g.occupied_cells, 100.0 * g.share
+                w.end_s,
+                m.occupied_precision,
+                m.occupied_recall,
+                m.occupied_f1,
+                g.recent_s,
+                g.ghost_cells,
+                g.occupied_cells,
+                100.0 * g.share
             );
         }
         let _ = writeln!(
