@@ -5,7 +5,7 @@
 //! seconds, and that nothing standing at the end explains.
 
 use crate::map_building::truth_grid_of;
-use mapping::ghosts::{GhostTruth, MovingWorldMetrics, ghost_cells};
+use mapping::ghosts::{ChangeOutcome, GhostTruth, MovingWorldMetrics, boundary_share_occupied, ghost_cells};
 use mapping::{ReadMap, map_metrics};
 use pose::Pose2;
 use world::Simulation;
@@ -60,9 +60,27 @@ pub fn moving_world_metrics(
         recent: &recent,
         recent_s: GHOST_AFTER_S,
     };
+    let changes = (sim.world.changed_objects_at(end_s).into_iter())
+        .map(|o| {
+            let grid = |outline: &Option<Vec<world::Vec2>>| {
+                outline
+                    .as_ref()
+                    .map(|points| truth_grid_of(&[(true, points.clone())], resolution_m))
+            };
+            let (before, now) = (grid(&o.before), grid(&o.at));
+            ChangeOutcome {
+                object: o.name,
+                last_change_s: o.last_change_s,
+                old_place_still_occupied: before
+                    .and_then(|b| boundary_share_occupied(merged, &b, Some(&at_end), tolerance_cells)),
+                new_place_found: now.and_then(|n| boundary_share_occupied(merged, &n, None, tolerance_cells)),
+            }
+        })
+        .collect();
     Some(MovingWorldMetrics {
         end_s,
         map_at_end: map_metrics(merged, &at_end, trajectory, reach_m, tolerance_cells),
         ghosts: ghost_cells(merged, &truth, tolerance_cells),
+        changes,
     })
 }

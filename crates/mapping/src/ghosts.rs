@@ -21,7 +21,7 @@ pub struct GhostCells {
 }
 
 /// A moving world's map against the truth at the end of the run.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct MovingWorldMetrics {
     /// The end of the run, seconds of simulated time.
     pub end_s: f64,
@@ -29,6 +29,54 @@ pub struct MovingWorldMetrics {
     pub map_at_end: MapMetrics,
     /// Its ghost cells.
     pub ghosts: GhostCells,
+    /// Each changed object: what the map kept of where it stood and found of where it stands.
+    #[serde(default)]
+    pub changes: Vec<ChangeOutcome>,
+}
+
+/// What the map says at the end about one changed object.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ChangeOutcome {
+    /// The object's name.
+    pub object: String,
+    /// Its last change, seconds.
+    pub last_change_s: f64,
+    /// Of its outline where it stood before its first change (if it stood), the share of
+    /// boundary cells the map still holds occupied (0: it left the map), leaving out cells
+    /// where something stands at the end.
+    pub old_place_still_occupied: Option<f64>,
+    /// Of its outline where it stands at the end (if it stands), the share of boundary cells
+    /// the map holds occupied within the tolerance (1: its new place is in the map).
+    pub new_place_found: Option<f64>,
+}
+
+/// Of `outline`'s boundary cells (a truth grid of it alone), the share within `tolerance_cells`
+/// of an occupied cell of `map`, leaving out cells within the tolerance of `except`'s
+/// obstacles (`None`: no boundary cell counted).
+pub fn boundary_share_occupied(
+    map: &impl CellMap,
+    outline: &TruthGrid,
+    except: Option<&TruthGrid>,
+    tolerance_cells: i64,
+) -> Option<f64> {
+    let t = &outline.cells;
+    let res = t.cell_m;
+    let near = |x: f64, y: f64, pred: &dyn Fn(f64, f64) -> bool| {
+        (-tolerance_cells..=tolerance_cells)
+            .any(|dy| (-tolerance_cells..=tolerance_cells).any(|dx| pred(x + dx as f64 * res, y + dy as f64 * res)))
+    };
+    let (mut counted, mut occupied) = (0usize, 0usize);
+    for cy in 0..t.height as i64 {
+        for cx in 0..t.width as i64 {
+            let (x, y) = t.centre(cx, cy);
+            if !outline.is_boundary(x, y) || except.is_some_and(|e| near(x, y, &|x, y| e.covers(x, y))) {
+                continue;
+            }
+            counted += 1;
+            occupied += usize::from(near(x, y, &|x, y| map.state_at(x, y) == CellState::Occupied));
+        }
+    }
+    (counted > 0).then(|| occupied as f64 / counted as f64)
 }
 
 /// The truth grids ghost cells are judged with.

@@ -194,6 +194,19 @@ impl Scene {
 /// An outline of the truth: closed (a polygon) or a wall's polyline, world metres.
 pub type TruthOutline = (bool, Vec<Vec2>);
 
+/// A changed object's places (`SimWorld::changed_objects_at`).
+#[derive(Debug, Clone)]
+pub struct ChangedObject {
+    /// Its name.
+    pub name: String,
+    /// Its last change, seconds.
+    pub last_change_s: f64,
+    /// Its outline before its first change (`None`: absent).
+    pub before: Option<Vec<Vec2>>,
+    /// Its outline at the time asked (`None`: absent).
+    pub at: Option<Vec<Vec2>>,
+}
+
 impl crate::SimWorld {
     /// What stands for good: the static obstacles (walls, objects no change names).
     pub fn static_outlines(&self) -> Vec<TruthOutline> {
@@ -217,6 +230,29 @@ impl crate::SimWorld {
             }
         }
         outlines
+    }
+
+    /// Every changed object: its name, its last change's time, its outline before its first
+    /// change (`None`: absent then) and at `t_s` (`None`: absent then).
+    pub fn changed_objects_at(&self, t_s: f64) -> Vec<ChangedObject> {
+        self.movers
+            .iter()
+            .enumerate()
+            .filter_map(|(i, m)| {
+                let Timeline::Object { initial, changes } = &m.timeline else {
+                    return None;
+                };
+                let local = &self.scene.movers[i].local;
+                let outline =
+                    |pose: Option<Pose2>| pose.map(|p| local.iter().map(|q| Vec2::in_world(&p, *q)).collect());
+                Some(ChangedObject {
+                    name: m.name.clone(),
+                    last_change_s: changes.last().map_or(0.0, |(at, _)| *at),
+                    before: outline(*initial),
+                    at: outline(m.timeline.pose_at(t_s, |_| Pose2::default())),
+                })
+            })
+            .collect()
     }
 
     /// Every actor's and robot body's outline at `t_s` (`robot_pose`: a robot's true pose).

@@ -203,7 +203,7 @@ fn figures_of(mode: &str, seed: u64, faithful: bool, s: &Summary) -> RunFigures 
             .map(|r| (r.robot_id.clone(), r.trajectory.map(|t| t.ate_rmse_m)))
             .collect(),
         no_scan_lost: s.no_scan_lost,
-        moving_world: s.moving_world,
+        moving_world: s.moving_world.clone(),
     }
 }
 
@@ -297,19 +297,31 @@ fn moving_markdown(runs: &[&RunFigures]) -> String {
         return String::new();
     }
     let mut out = String::from(
-        "\n## A world that moves\n\n| mode | seed | merged F1 against the end | ghost cells of occupied | ghost share |\n|---|---|---|---|---|\n",
+        "\n## A world that moves\n\n| mode | seed | merged F1 against the end | ghost cells of occupied | ghost share | changed objects: old place still occupied / new place found |\n|---|---|---|---|---|---|\n",
     );
     for (r, m) in &moving {
         let g = &m.ghosts;
+        let share = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{:.0} %", 100.0 * v));
+        let changes: Vec<String> = (m.changes.iter())
+            .map(|c| {
+                format!(
+                    "{} {} / {}",
+                    c.object,
+                    share(c.old_place_still_occupied),
+                    share(c.new_place_found)
+                )
+            })
+            .collect();
         let _ = writeln!(
             out,
-            "| {} | {} | {:.3} | {} of {} | {:.2} % |",
+            "| {} | {} | {:.3} | {} of {} | {:.2} % | {} |",
             r.mode,
             r.seed,
             m.map_at_end.occupied_f1,
             g.ghost_cells,
             g.occupied_cells,
-            100.0 * g.share
+            100.0 * g.share,
+            changes.join(", ")
         );
     }
     out

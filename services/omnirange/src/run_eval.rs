@@ -43,7 +43,7 @@ pub fn evaluate(scenario: Scenario, out_dir: &Path) -> Result<RunEvaluation> {
 /// Puts the evaluation's figures into the summary.
 pub fn attach(summary: &mut Summary, evaluation: &RunEvaluation) {
     summary.merged_map = Some(evaluation.merged_map);
-    summary.moving_world = evaluation.moving_world;
+    summary.moving_world = evaluation.moving_world.clone();
     for robot in &mut summary.robots {
         if let Some(e) = evaluation.robots.get(&robot.robot_id) {
             robot.trajectory = Some(e.trajectory);
