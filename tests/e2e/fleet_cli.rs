@@ -118,6 +118,16 @@ fn two_runs_at_once_each_merge_every_scan_and_match_the_offline_maps() {
             assert!(u(&taught["frames_taught"]) > 0, "{ranger}: {taught}");
             assert!(u(&taught["floor_pixels"]) > 0, "{ranger}: {taught}");
         }
+        // A static room: the trainer's laser leaves out of matching (almost) nothing as moved
+        // in (issue 33; < 1 % of its points).
+        let t1_merge = report("aggregator")["robots"]
+            .as_array()
+            .and_then(|robots| robots.iter().find(|r| r["robot_id"] == "t1").cloned())
+            .expect("t1 in the aggregator's report");
+        assert!(
+            u(&t1_merge["points_moved_in"]) * 100 < u(&t1_merge["merged"]) * 181,
+            "{t1_merge}"
+        );
         let (rows, torn) = fleet::merge_log::read_merges(&out.join("run").join("merges.csv")).expect("merges.csv");
         assert_eq!(torn, 0);
         assert_eq!(
@@ -134,6 +144,32 @@ fn two_runs_at_once_each_merge_every_scan_and_match_the_offline_maps() {
             "every r1 scan carries its stage timing"
         );
     }
+}
+
+#[test]
+fn a_person_walking_beside_the_robots_leaves_no_ghost_and_is_never_matched_against() {
+    let scenario = std::path::Path::new("tests/data/small_fleet_walker.toml");
+    let out = scratch_dir("fleet-walker");
+    let summary = finish(super::spawn_run(scenario, &out, &[]), &out);
+    assert_eq!(summary["no_scan_lost"], true, "{summary}");
+    let merged = summary["merged_map"]["occupied_f1"].as_f64().expect("merged F1");
+    assert!(merged > 0.85, "merged map F1 {merged} against what never moves");
+    let moving = &summary["moving_world"];
+    let ghosts = &moving["ghosts"];
+    assert!(u(&ghosts["occupied_cells"]) > 0, "{moving}");
+    assert!(ghosts["share"].as_f64().expect("ghost share") <= 0.01, "{moving}");
+    // The trainer's laser saw the walker where it had seen the floor free: left out of matching.
+    let report: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("run/aggregator.report.json")).expect("aggregator report"),
+    )
+    .expect("aggregator report");
+    let t1 = report["robots"]
+        .as_array()
+        .and_then(|robots| robots.iter().find(|r| r["robot_id"] == "t1"))
+        .expect("t1");
+    assert!(u(&t1["points_moved_in"]) > 20, "{t1}");
+    let md = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
+    assert!(md.contains("Things move in this world"), "{md}");
 }
 
 #[test]

@@ -5,6 +5,7 @@ pub mod floor;
 pub mod geometry;
 pub mod laser;
 mod load;
+pub mod looks;
 pub mod motion;
 pub mod movers;
 pub mod moving;

@@ -8,33 +8,12 @@
 //! simulated time without talking to each other.
 
 use crate::geometry::{Vec2, signed_area};
+use crate::looks::{LaserBehaviour, MaterialConfig, Rgb};
 use crate::motion::Trajectory;
-use crate::moving::{ChangeAction, ChangeConfig};
-use crate::scenario::{LaserBehaviour, MaterialConfig, ObjectConfig, Rgb, Scenario, WorldConfig};
-use crate::scene::{Obstacle, RayHit, Scene, push_edges};
+use crate::moving::{ChangeAction, ChangeConfig, changes_of};
+use crate::scenario::Scenario;
+use crate::scene::{Obstacle, RayHit, Scene, SceneMover, push_edges};
 use pose::Pose2;
-use std::ops::Range;
-
-/// The changes of `object`, in the file's order (none for an unnamed object).
-pub fn changes_of<'w>(world: &'w WorldConfig, object: &'w ObjectConfig) -> impl Iterator<Item = &'w ChangeConfig> {
-    world
-        .changes
-        .iter()
-        .filter(move |c| object.name.as_deref() == Some(c.object.as_str()))
-}
-
-/// A mover's obstacle in the scene.
-#[derive(Debug, Clone)]
-pub(crate) struct SceneMover {
-    /// Its index in [`Scene::obstacles`].
-    obstacle: u32,
-    /// Its outline in its own frame, counter-clockwise.
-    local: Vec<Vec2>,
-    /// Its edges in [`Scene::segments`].
-    segments: Range<usize>,
-    /// Placed (false: absent, or the viewer's own body).
-    active: bool,
-}
 
 /// How one mover moves.
 #[derive(Debug, Clone)]
@@ -323,7 +302,7 @@ pub(crate) fn build(s: &Scenario, scene: &mut Scene, robot_start: impl Fn(usize)
         add(scene, actor.name.clone(), actor.footprint.outline(), looks, timeline);
     }
     for object in &s.world.objects {
-        let mut changes: Vec<&ChangeConfig> = changes_of(&s.world, object).collect();
+        let mut changes: Vec<&ChangeConfig> = changes_of(&s.world.changes, object.name.as_deref()).collect();
         if changes.is_empty() {
             continue;
         }

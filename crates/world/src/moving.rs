@@ -3,7 +3,7 @@
 //! (`[[world.changes]]`: an object appears, disappears or moves at a time). Validated in
 //! [`crate::load`]; placed in time by [`crate::movers`].
 
-use crate::scenario::{LaserBehaviour, MaterialConfig, Rgb};
+use crate::looks::{LaserBehaviour, MaterialConfig, Rgb};
 use serde::Deserialize;
 
 /// A footprint in the mover's own frame (x forward, y left, centred on its reference point).
@@ -27,6 +27,11 @@ pub enum Footprint {
         /// At least 3 vertices.
         points: Vec<[f64; 2]>,
     },
+}
+
+/// The changes of the object named `name`, in the file's order (none for an unnamed object).
+pub fn changes_of<'w>(changes: &'w [ChangeConfig], name: Option<&'w str>) -> impl Iterator<Item = &'w ChangeConfig> {
+    changes.iter().filter(move |c| name == Some(c.object.as_str()))
 }
 
 /// Sides of the polygon a circle is drawn as.

@@ -39,6 +39,19 @@ pub struct Segment {
     pub along_start_m: f64,
 }
 
+/// A mover's obstacle in the scene.
+#[derive(Debug, Clone)]
+pub(crate) struct SceneMover {
+    /// Its index in [`Scene::obstacles`].
+    pub(crate) obstacle: u32,
+    /// Its outline in its own frame, counter-clockwise.
+    pub(crate) local: Vec<Vec2>,
+    /// Its edges in [`Scene::segments`].
+    pub(crate) segments: std::ops::Range<usize>,
+    /// Placed (false: absent, or the viewer's own body).
+    pub(crate) active: bool,
+}
+
 /// A ray crossing an obstacle edge.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RayHit {
@@ -74,7 +87,7 @@ pub struct Scene {
     /// Obstacles before this index never move (in the grid); after it, one per mover.
     pub(crate) static_obstacles: usize,
     /// The moving obstacles (`crate::movers`): robot bodies, actors, changed objects.
-    pub(crate) movers: Vec<crate::movers::SceneMover>,
+    pub(crate) movers: Vec<SceneMover>,
 }
 
 #[derive(Debug, Clone)]
@@ -107,7 +120,7 @@ pub fn world_bounds(s: &Scenario) -> (Vec2, Vec2) {
         .iter()
         .flat_map(|o| {
             let mut offset = [0.0, 0.0];
-            crate::movers::changes_of(w, o)
+            crate::moving::changes_of(&w.changes, o.name.as_deref())
                 .filter_map(|c| c.offset_m)
                 .flat_map(move |[dx, dy]| {
                     offset = [offset[0] + dx, offset[1] + dy];
@@ -161,7 +174,10 @@ impl Scene {
         }
         for (i, object) in world.objects.iter().enumerate() {
             // An object that a scheduled change moves is a mover (`crate::movers`).
-            if crate::movers::changes_of(world, object).next().is_some() {
+            if crate::moving::changes_of(&world.changes, object.name.as_deref())
+                .next()
+                .is_some()
+            {
                 continue;
             }
             let mut points: Vec<Vec2> = object.polygon.iter().copied().map(Vec2::from).collect();

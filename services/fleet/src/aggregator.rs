@@ -426,6 +426,7 @@ impl Aggregator {
                 merge_cost_ms: LatencyMs::of_counted(&track.merge_costs),
                 match_outcomes: track.match_counts(),
                 closures: track.closures(),
+                points_moved_in: track.moved_in_points,
             });
         }
         self.report.latency_ms = LatencyMs::of_counted(&all_latencies);

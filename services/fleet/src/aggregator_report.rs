@@ -71,6 +71,10 @@ pub struct RobotMerge {
     /// The pose graph's loop closures and optimisations (`pose_graph` only).
     #[serde(default)]
     pub closures: mapping::ClosureCounts,
+    /// Scan points left out of matching since the aggregator started: where this robot's own
+    /// map saw the floor free and nothing stand (something that moved in, issue 33).
+    #[serde(default)]
+    pub points_moved_in: u64,
 }
 
 /// What the aggregator did.
