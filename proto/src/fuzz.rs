@@ -118,7 +118,8 @@ fn decode_as_every_kind(bytes: &[u8], counts: &mut FuzzCounts) {
         | one::<RangeScan>(bytes)
         | one::<MapUpdate>(bytes)
         | one::<MapSnapshot>(bytes)
-        | one::<PoseCorrection>(bytes);
+        | one::<PoseCorrection>(bytes)
+        | one::<crate::MapChanges>(bytes);
     counts.add(ok);
 }
 

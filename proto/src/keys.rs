@@ -57,6 +57,11 @@ pub fn map_update(fleet: &str) -> String {
     format!("omnirange/{fleet}/map/update")
 }
 
+/// What changed in the map (`MapChanges`).
+pub fn map_changes(fleet: &str) -> String {
+    format!("omnirange/{fleet}/map/changes")
+}
+
 /// The map snapshot queryable.
 pub fn map_snapshot(fleet: &str) -> String {
     format!("omnirange/{fleet}/map")

@@ -21,7 +21,8 @@ pub use frame::{
     PIXEL_FORMAT_YUYV, bytes_per_pixel,
 };
 pub use messages::{
-    CameraCalibration, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MAX_TILES_PER_MESSAGE, MapSnapshot, MapTile,
-    MapUpdate, Pose2D, PoseCorrection, RangeModelWire, RangeScan, SensorKind,
+    CameraCalibration, CellChange, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MAX_CELL_CHANGES_PER_MESSAGE,
+    MAX_TILES_PER_MESSAGE, MapChanges, MapSnapshot, MapTile, MapUpdate, Pose2D, PoseCorrection, RangeModelWire,
+    RangeScan, SensorKind,
 };
 pub use sensor::{FrameAck, LaserError, LaserHeader, id_bytes, id_of};

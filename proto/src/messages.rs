@@ -451,6 +451,69 @@ impl Message for MapUpdate {
     }
 }
 
+/// Most cell changes in one `MapChanges` (~1.3 MB encoded at worst): more go out in several.
+pub const MAX_CELL_CHANGES_PER_MESSAGE: usize = 65_536;
+
+/// Cell indices beyond this from the map origin are implausible (100 km at 5 cm cells).
+pub const MAX_CELL_INDEX: i64 = 2_000_000;
+
+/// What changed in the map (issue 33): the cells whose state flipped between free and occupied
+/// since the last `MapChanges` (something arrived, something left), published by the
+/// aggregator with its map updates. A cell first mapped is no change.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapChanges {
+    /// Fleet name.
+    pub fleet: String,
+    /// Sequence number.
+    pub seq: u64,
+    /// Cell size, metres.
+    pub resolution_m: f64,
+    /// When the aggregator saw them, ns since the UNIX epoch (its clock).
+    pub stamp_ns: u64,
+    /// The changed cells.
+    pub cells: Vec<CellChange>,
+}
+
+/// One cell that changed state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CellChange {
+    /// Cell column (x = (x_cell + 0.5) · resolution_m).
+    pub x_cell: i64,
+    /// Cell row.
+    pub y_cell: i64,
+    /// Occupied now (it was free); false: free now (it was occupied).
+    pub occupied: bool,
+}
+
+impl Message for MapChanges {
+    const KIND: u8 = 7;
+    const NAME: &'static str = "MapChanges";
+    fn validate(&self) -> Result<(), (String, String)> {
+        ids_ok("fleet", &self.fleet)?;
+        if !(self.resolution_m.is_finite() && self.resolution_m > 0.0) {
+            return Err(("resolution_m".into(), format!("{} must be > 0", self.resolution_m)));
+        }
+        if self.cells.len() > MAX_CELL_CHANGES_PER_MESSAGE {
+            return Err((
+                "cells".into(),
+                format!("{} cells, at most {MAX_CELL_CHANGES_PER_MESSAGE}", self.cells.len()),
+            ));
+        }
+        if let Some((i, c)) = (self.cells.iter().enumerate())
+            .find(|(_, c)| c.x_cell.abs() > MAX_CELL_INDEX || c.y_cell.abs() > MAX_CELL_INDEX)
+        {
+            return Err((
+                format!("cells[{i}]"),
+                format!(
+                    "cell ({}, {}) is beyond {MAX_CELL_INDEX} cells of the origin",
+                    c.x_cell, c.y_cell
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The whole map, answered to snapshot queries.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MapSnapshot {

@@ -4,8 +4,8 @@
 //! proto` rewrites the vectors (then review the diff: a changed byte is a wire change).
 
 use crate::messages::{
-    CameraCalibration, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MapSnapshot, MapTile, MapUpdate, Pose2D,
-    PoseCorrection, RangeModelWire, RangeScan, SensorKind,
+    CameraCalibration, CellChange, ColourSpace, FreeSpaceRuleWire, HistogramUpdate, MapChanges, MapSnapshot, MapTile,
+    MapUpdate, Pose2D, PoseCorrection, RangeModelWire, RangeScan, SensorKind,
 };
 use crate::{Message, decode, encode};
 use serde::Serialize;
@@ -179,6 +179,27 @@ fn the_test_vectors_decode_and_re_encode_byte_for_byte() {
             scans_merged: 756,
             resolution_m: 0.05,
             tiles: vec![tile(), MapTile { x0_cell: 0, ..tile() }],
+        },
+    );
+    check_vector(
+        "map_changes",
+        &MapChanges {
+            fleet: "plant".into(),
+            seq: 3,
+            resolution_m: 0.05,
+            stamp_ns: 1_766_000_130_000_000_000,
+            cells: vec![
+                CellChange {
+                    x_cell: 250,
+                    y_cell: -3,
+                    occupied: true,
+                },
+                CellChange {
+                    x_cell: 251,
+                    y_cell: 220,
+                    occupied: false,
+                },
+            ],
         },
     );
     check_vector(

@@ -168,6 +168,9 @@ fn a_person_walking_beside_the_robots_leaves_no_ghost_and_is_never_matched_again
         .and_then(|robots| robots.iter().find(|r| r["robot_id"] == "t1"))
         .expect("t1");
     assert!(u(&t1["points_moved_in"]) > 20, "{t1}");
+    // The cells it left went from occupied to free: `map/changes` said so.
+    assert!(u(&report["map_changes_published"]) > 0, "{report}");
+    assert!(u(&report["map_cells_changed"]) > 0, "{report}");
     let md = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
     assert!(md.contains("Things move in this world"), "{md}");
 }

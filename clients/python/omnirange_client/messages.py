@@ -49,6 +49,10 @@ SCHEMAS = {
     ]),
     "MapUpdate": (4, [("fleet", "str"), ("seq", "u64"), ("resolution_m", "f64"), ("tiles", ("vec", TILE))]),
     "MapSnapshot": (5, [("fleet", "str"), ("scans_merged", "u64"), ("resolution_m", "f64"), ("tiles", ("vec", TILE))]),
+    "MapChanges": (7, [
+        ("fleet", "str"), ("seq", "u64"), ("resolution_m", "f64"), ("stamp_ns", "u64"),
+        ("cells", ("vec", ("struct", [("x_cell", "i64"), ("y_cell", "i64"), ("occupied", "bool")]))),
+    ]),
     "PoseCorrection": (6, [
         ("fleet", "str"), ("robot_id", "str"), ("seq", "u64"), ("frame_seq", "u64"), ("stamp_ns", "u64"),
         ("odometry_pose", POSE3), ("map_pose", POSE3),

@@ -18,6 +18,7 @@ pub mod durations;
 pub mod fuzz;
 pub mod learning_clock;
 pub mod localise_step;
+pub mod map_changes;
 pub mod merge_pipeline;
 pub mod plausibility;
 pub mod pose_correction;

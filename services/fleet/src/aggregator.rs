@@ -77,6 +77,8 @@ struct Aggregator {
     update_seq: u64,
     /// Per robot: the merged count at its last pose correction, and that correction's number.
     corrections_published: BTreeMap<String, (u64, u64)>,
+    /// The last published state of every cell, for `map/changes`.
+    changes: service_cores::map_changes::ChangeTracker,
     refusal_log: transport::log_limit::LogLimiter,
     /// Every merged scan and the snapshots, for a restart (`state_store`).
     store: Option<StateStore>,
@@ -340,6 +342,9 @@ impl Aggregator {
     /// tiles go out again with the next change, and every snapshot has them).
     async fn publish_update(&mut self, session: &Session) {
         let tiles = self.merging.take_dirty_tiles();
+        let grid_config = self.merging.state().merged.config;
+        let changed = self.changes.changes(&tiles, &grid_config);
+        self.publish_changes(session, changed).await;
         for chunk in tiles.chunks(proto::MAX_TILES_PER_MESSAGE) {
             let update = MapUpdate {
                 fleet: self.fleet().to_owned(),
@@ -356,6 +361,28 @@ impl Aggregator {
             self.report.map_updates_published += 1;
         }
         self.publish_pose_corrections(session).await;
+    }
+
+    /// Publishes the cells that flipped between free and occupied (`map/changes`), in messages
+    /// of at most [`proto::MAX_CELL_CHANGES_PER_MESSAGE`]; a put that fails is logged and
+    /// counted (those changes are not sent again: the map updates and snapshots hold the map).
+    async fn publish_changes(&mut self, session: &Session, changed: Vec<proto::CellChange>) {
+        self.report.map_cells_changed = self.changes.cells_changed;
+        for chunk in changed.chunks(proto::MAX_CELL_CHANGES_PER_MESSAGE) {
+            let changes = proto::MapChanges {
+                fleet: self.fleet().to_owned(),
+                seq: self.report.map_changes_published,
+                resolution_m: self.merging.state().merged.config.resolution_m,
+                stamp_ns: crate::now_ns(),
+                cells: chunk.to_vec(),
+            };
+            if let Err(e) = publish(session, &keys::map_changes(self.fleet()), &changes).await {
+                self.report.publish_errors += 1;
+                tracing::error!(error = %e, "map changes: the put failed");
+                continue;
+            }
+            self.report.map_changes_published += 1;
+        }
     }
 
     /// Tells each robot merged since the last period where the map has it (its latest merged
@@ -511,6 +538,7 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         stats: DecodeStats::default(),
         update_seq: 0,
         corrections_published: BTreeMap::new(),
+        changes: service_cores::map_changes::ChangeTracker::default(),
         refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
         store: None,
         stages_ns: BTreeMap::new(),

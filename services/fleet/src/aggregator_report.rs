@@ -163,6 +163,12 @@ pub struct AggregatorReport {
     pub peak_rss_bytes: u64,
     /// `MapUpdate`s published.
     pub map_updates_published: u64,
+    /// `MapChanges` published (issue 33).
+    #[serde(default)]
+    pub map_changes_published: u64,
+    /// Cells that flipped between free and occupied, in them.
+    #[serde(default)]
+    pub map_cells_changed: u64,
     /// `PoseCorrection`s published (one per robot per update period it had scans merged in).
     #[serde(default)]
     pub pose_corrections_published: u64,

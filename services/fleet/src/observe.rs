@@ -22,7 +22,7 @@ use crate::Shutdown;
 use crate::report_dir::ReportDir;
 use anyhow::{Context as _, Result};
 use foxglove::messages::{
-    FrameTransform, Grid, LaserScan, PackedElementField, Pose, Quaternion, Timestamp, Vector2, Vector3,
+    FrameTransform, Grid, LaserScan, PackedElementField, PointCloud, Pose, Quaternion, Timestamp, Vector2, Vector3,
     packed_element_field::NumericType,
 };
 use foxglove::{Channel, ChannelBuilder, PartialMetadata, RawChannel, Schema};
@@ -112,6 +112,9 @@ pub struct ObserveReport {
     pub scans_by_robot: BTreeMap<String, u64>,
     /// Map grids logged.
     pub grids: u64,
+    /// Changed cells shown on `/map/changes`.
+    #[serde(default)]
+    pub cells_changed: u64,
     /// Messages on our keys that did not decode (recorded raw all the same).
     pub decode_rejected: u64,
     /// The live view's port, if served.
@@ -127,6 +130,7 @@ fn kind_of_key(key: &str) -> Option<&'static str> {
         ["histogram"] => Some("HistogramUpdate"),
         ["calibration", _] => Some("CameraCalibration"),
         ["map", "update"] => Some("MapUpdate"),
+        ["map", "changes"] => Some("MapChanges"),
         _ => None,
     }
 }
@@ -137,6 +141,8 @@ struct Observer {
     scans: HashMap<String, Channel<LaserScan>>,
     tf: Channel<FrameTransform>,
     map: Channel<Grid>,
+    /// `/map/changes`: the cells that flipped, as points (`occupied` 1: arrived, 0: left).
+    changes: Channel<PointCloud>,
     tiles: BTreeMap<(i64, i64), MapTile>,
     /// Robots whose `map` → `<id>/odom` transform has been logged (the identity at their first
     /// scan, or a correction).
@@ -163,6 +169,7 @@ impl Observer {
         Self {
             tf: ChannelBuilder::new("/tf").context(&ctx).build(),
             map: ChannelBuilder::new("/map").context(&ctx).build(),
+            changes: ChannelBuilder::new("/map/changes").context(&ctx).build(),
             ctx,
             raw: HashMap::new(),
             scans: HashMap::new(),
@@ -210,6 +217,10 @@ impl Observer {
             },
             "MapUpdate" => match proto::decode::<MapUpdate>(payload) {
                 Ok(update) => self.on_map_update(update, now),
+                Err(e) => self.rejected(key, &e.to_string()),
+            },
+            "MapChanges" => match proto::decode::<proto::MapChanges>(payload) {
+                Ok(changes) => self.on_map_changes(&changes, now),
                 Err(e) => self.rejected(key, &e.to_string()),
             },
             "PoseCorrection" => match proto::decode::<proto::PoseCorrection>(payload) {
@@ -297,6 +308,41 @@ impl Observer {
             self.map.log_with_meta(&grid, PartialMetadata { log_time: Some(now) });
             self.report.grids += 1;
         }
+    }
+
+    /// The changed cells as a point cloud in the map frame at their cells' centres.
+    fn on_map_changes(&mut self, changes: &proto::MapChanges, now: u64) {
+        self.report.cells_changed += changes.cells.len() as u64;
+        let r = changes.resolution_m;
+        let mut data = Vec::with_capacity(changes.cells.len() * 12);
+        for c in &changes.cells {
+            for v in [
+                (c.x_cell as f64 + 0.5) * r,
+                (c.y_cell as f64 + 0.5) * r,
+                f64::from(u8::from(c.occupied)),
+            ] {
+                data.extend_from_slice(&(v as f32).to_le_bytes());
+            }
+        }
+        let field = |name: &str, offset: u32| PackedElementField {
+            name: name.into(),
+            offset,
+            r#type: NumericType::Float32 as i32,
+        };
+        self.changes.log_with_meta(
+            &PointCloud {
+                timestamp: timestamp(changes.stamp_ns),
+                frame_id: "map".into(),
+                pose: Some(Pose {
+                    position: Some(Vector3::default()),
+                    orientation: Some(yaw_quaternion(0.0)),
+                }),
+                point_stride: 12,
+                fields: vec![field("x", 0), field("y", 4), field("occupied", 8)],
+                data: data.into(),
+            },
+            PartialMetadata { log_time: Some(now) },
+        );
     }
 
     /// The tiles so far as one grid (row 0 at the smallest y, as Foxglove draws a Grid).
