@@ -21,7 +21,16 @@ pub enum BeamKind {
     /// A boundary not trusted (a colour model that failed here): free along the beam, its
     /// end cell unchanged.
     FreeTo,
+    /// An obstacle where this map saw the floor free and nothing stand (something that moved
+    /// in, issue 33): free along the beam, its end cell raised by a share
+    /// ([`TENTATIVE_HIT_SHARE`]) of a hit's log-odds. What stays (a pallet put down, a person
+    /// who stops) is drawn after a few scans, and its later hits count in full; what passes (a
+    /// person walking, a forklift) never reaches the occupied threshold.
+    TentativeHit,
 }
+
+/// The share of a hit's log-odds a [`BeamKind::TentativeHit`] adds.
+pub const TENTATIVE_HIT_SHARE: f32 = 0.35;
 
 /// One beam in the robot frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -357,10 +366,10 @@ impl OccupancyGrid {
         if let Some(i) = self.index(ex, ey)
             && beam.kind != BeamKind::FreeTo
         {
-            let delta = if beam.kind == BeamKind::Hit {
-                c.log_odds_occupied
-            } else {
-                c.log_odds_free
+            let delta = match beam.kind {
+                BeamKind::Hit => c.log_odds_occupied,
+                BeamKind::TentativeHit => c.log_odds_occupied * TENTATIVE_HIT_SHARE,
+                _ => c.log_odds_free,
             };
             self.log_odds.cells[i] = (self.log_odds.cells[i] + delta).clamp(-limit, limit);
         }

@@ -184,6 +184,9 @@ pub struct AggregatorState {
     /// Each merge waits for its robot's closure search (as a replay does), so that where the
     /// scans come in the same order the poses come out the same (`with_back_end_awaited`).
     back_end_awaited: bool,
+    /// Leave what moved in out of matching and enter its hits tentatively (default on;
+    /// [`Self::with_moved_in_filter`]).
+    moved_in_filter: bool,
 }
 
 fn range_sensor(sensor: SensorKind) -> RangeSensor {
@@ -230,6 +233,7 @@ impl AggregatorState {
             fleet_robots: None,
             plausibility: Plausibility::default(),
             back_end_awaited: false,
+            moved_in_filter: true,
         }
     }
 
@@ -252,6 +256,15 @@ impl AggregatorState {
     /// scans replayed in the same order, searches awaited, gave 0.980–0.984 (BENCHMARKS.md).
     pub fn with_back_end_awaited(mut self, awaited: bool) -> Self {
         self.back_end_awaited = awaited;
+        self
+    }
+
+    /// Whether points that moved in (where a robot's own map saw the floor free and nothing
+    /// stand) are left out of matching and their hits entered tentatively (default true;
+    /// issue 33). Off, every scan is matched and drawn as it came (tests that rebuild a map
+    /// from the scans as sent).
+    pub fn with_moved_in_filter(mut self, on: bool) -> Self {
+        self.moved_in_filter = on;
         self
     }
 
@@ -354,8 +367,8 @@ impl AggregatorState {
             (_, Some(_)) => None,
         };
         let mut data = scan_data(scan);
-        if fixed_pose.is_none() {
-            track.moved_in_points += leave_out_moved_in(track, odometry, &mut data.points);
+        if fixed_pose.is_none() && self.moved_in_filter {
+            track.moved_in_points += leave_out_moved_in(track, odometry, &mut data);
         }
         Ok(Localise {
             localiser: track.localiser.take(),
@@ -601,25 +614,34 @@ const MOVED_IN_RADIUS_CELLS: i64 = 3;
 /// The share of those cells that must have been seen free (a far beam's rays cross only some).
 const SEEN_FREE_SHARE: f64 = 0.25;
 
-/// Leaves out of `points` (robot frame) those that the robot's predicted pose (its last estimate
-/// moved by its odometry since) puts where its own map saw the floor free all around: a person,
-/// a forklift or another robot that moved in (issue 33). They still go into the maps (the
-/// beams); they are not matched, and never join a map that is matched against. The robot's own
+/// Leaves out of a scan's points (robot frame) those that the robot's predicted pose (its last
+/// estimate moved by its odometry since) puts where its own map saw the floor free and nothing
+/// stand: a person, a forklift or another robot that moved in (issue 33). They are not matched
+/// and never join a map that is matched against; their beams go into the maps as tentative hits
+/// (`BeamKind::TentativeHit`). The robot's own
 /// map only, which changes only with its own merges: the same scans in the same order leave out
 /// the same points (a replay localises as the live merge did). Returns how many were left out.
-fn leave_out_moved_in(track: &Track, odometry: Pose2, points: &mut Vec<WeightedPoint>) -> u64 {
+fn leave_out_moved_in(track: &Track, odometry: Pose2, data: &mut ScanData) -> u64 {
     let (Some(last), Some((last_odometry, _))) = (track.trajectory.last(), track.last_odometry) else {
         return 0;
     };
     let predicted = last.compose(&last_odometry.between(&odometry));
-    let before = points.len();
-    points.retain(|p| {
-        let (x, y) = predicted.apply(p.x_m, p.y_m);
-        !track
+    let moved_in = |x_m: f64, y_m: f64| {
+        let (x, y) = predicted.apply(x_m, y_m);
+        track
             .grid
             .moved_in_at(x, y, MOVED_IN_RADIUS_CELLS, SEEN_FREE_LOG_ODDS, SEEN_FREE_SHARE)
-    });
-    (before - points.len()) as u64
+    };
+    let before = data.points.len();
+    data.points.retain(|p| !moved_in(p.x_m, p.y_m));
+    // Its hits enter the maps tentatively: what passes never becomes a wall.
+    for beam in data.beams.iter_mut().filter(|b| b.kind == BeamKind::Hit) {
+        let (s, c) = beam.bearing_rad.sin_cos();
+        if moved_in(beam.range_m * c, beam.range_m * s) {
+            beam.kind = BeamKind::TentativeHit;
+        }
+    }
+    (before - data.points.len()) as u64
 }
 
 /// `points` (robot frame, at `pose`) without those `grid` holds as moved in (within 0.1 m), and

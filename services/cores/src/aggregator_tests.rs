@@ -165,7 +165,8 @@ fn ground_truth_localisation_refuses_a_scan_without_truth_and_the_default_does_n
 /// 0.8° per metre too far. Returns the state and r1's true poses.
 fn two_laps(localisation: Localisation) -> (AggregatorState, Vec<Pose2>) {
     let truth = lap_truth();
-    let mut state = AggregatorState::new(localisation, 3.8);
+    // Drawn as sent, so that the test can rebuild the map from the scans.
+    let mut state = AggregatorState::new(localisation, 3.8).with_moved_in_filter(false);
     for scan in lap_scans(&truth) {
         state.merge("r1", &scan, scan.stamp_ns).expect("merged");
     }

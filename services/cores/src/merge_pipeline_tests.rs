@@ -40,7 +40,8 @@ fn with_laser_robot_scans() -> Vec<RangeScan> {
 
 fn pipeline(localisation: Localisation, threads: usize, wakes: &Arc<AtomicUsize>) -> MergePipeline<u64> {
     let wakes = Arc::clone(wakes);
-    let state = AggregatorState::new(localisation, 3.8);
+    // Drawn as sent, so that the test can rebuild the map from the scans.
+    let state = AggregatorState::new(localisation, 3.8).with_moved_in_filter(false);
     MergePipeline::new(
         state,
         threads,
@@ -72,7 +73,7 @@ fn submit_all(p: &mut MergePipeline<u64>, scans: &[RangeScan]) -> Vec<(String, u
 #[test]
 fn robots_matched_in_parallel_get_the_poses_and_maps_of_one_scan_after_another() {
     let scans = with_laser_robot_scans();
-    let mut sequential = AggregatorState::new(Localisation::CooperativeScanMatching, 3.8);
+    let mut sequential = AggregatorState::new(Localisation::CooperativeScanMatching, 3.8).with_moved_in_filter(false);
     for s in &scans {
         sequential.merge(&s.robot_id.clone(), s, s.stamp_ns).expect("merged");
     }
