@@ -32,6 +32,11 @@ pub enum BeamKind {
 /// The share of a hit's log-odds a [`BeamKind::TentativeHit`] adds.
 pub const TENTATIVE_HIT_SHARE: f32 = 0.35;
 
+/// A [`BeamKind::TentativeHit`] first lifts its cell to at least this log-odds (seen free a few
+/// times, not the −4 of a floor seen free all shift): a pallet put down on old floor is drawn
+/// after about six scans of it, not twenty, while a walker's single hits leave the cell free.
+pub const TENTATIVE_FLOOR_LOG_ODDS: f32 = -1.2;
+
 /// One beam in the robot frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Beam {
@@ -366,12 +371,15 @@ impl OccupancyGrid {
         if let Some(i) = self.index(ex, ey)
             && beam.kind != BeamKind::FreeTo
         {
-            let delta = match beam.kind {
-                BeamKind::Hit => c.log_odds_occupied,
-                BeamKind::TentativeHit => c.log_odds_occupied * TENTATIVE_HIT_SHARE,
-                _ => c.log_odds_free,
+            let (from, delta) = match beam.kind {
+                BeamKind::Hit => (self.log_odds.cells[i], c.log_odds_occupied),
+                BeamKind::TentativeHit => (
+                    self.log_odds.cells[i].max(TENTATIVE_FLOOR_LOG_ODDS),
+                    c.log_odds_occupied * TENTATIVE_HIT_SHARE,
+                ),
+                _ => (self.log_odds.cells[i], c.log_odds_free),
             };
-            self.log_odds.cells[i] = (self.log_odds.cells[i] + delta).clamp(-limit, limit);
+            self.log_odds.cells[i] = (from + delta).clamp(-limit, limit);
         }
     }
 

@@ -203,3 +203,34 @@ fn a_growing_grid_copies_its_layers_rarely_and_shows_the_same_cells_as_its_compa
         assert!(target.log_odds == clone.log_odds && target.cleared == clone.cleared);
     }
 }
+
+#[test]
+fn tentative_hits_leave_a_passing_trail_free_and_draw_what_stays_after_a_few_scans() {
+    // Cell centres on the beam, as the test above.
+    let pose = Pose2::new(0.025, 0.025, 0.0);
+    let beam = |range_m, kind| Beam {
+        bearing_rad: 0.0,
+        range_m,
+        kind,
+    };
+    let mut grid = OccupancyGrid::new(GridConfig::default());
+    // The floor out to 2 m seen free twenty times (log-odds at the clamp).
+    for _ in 0..20 {
+        grid.insert(&pose, &[beam(3.0, BeamKind::Max)]);
+    }
+    assert_eq!(grid.state_at(1.025, 0.025), CellState::Free);
+    // Something at 1 m, once: still free.
+    grid.insert(&pose, &[beam(1.0, BeamKind::TentativeHit)]);
+    assert_eq!(grid.state_at(1.025, 0.025), CellState::Free);
+    // It stays: a few more tentative hits, then (its cell positive) full hits draw it.
+    let mut scans = 1;
+    while grid.state_at(1.025, 0.025) != CellState::Occupied {
+        let (cx, cy) = grid.log_odds().cell_of(1.025, 0.025);
+        let l = grid.log_odds().get(cx, cy);
+        let kind = if l > 0.0 { BeamKind::Hit } else { BeamKind::TentativeHit };
+        grid.insert(&pose, &[beam(1.0, kind)]);
+        scans += 1;
+        assert!(scans <= 8, "drawn within eight scans");
+    }
+    assert!(scans >= 4, "not after one or two: {scans}");
+}
