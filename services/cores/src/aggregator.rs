@@ -64,7 +64,8 @@ pub struct Track {
     pub merge_costs: Durations,
     /// The last live merge's cost, nanoseconds (for `merges.csv`).
     pub last_merge_cost_ns: u64,
-    /// A laser robot's points left out of the reference: where it saw the floor free before.
+    /// Its scan points left out of matching (and of the reference) since start: where its own
+    /// map saw the floor free and nothing stand (something that moved in, issue 33).
     pub moved_in_points: u64,
 }
 
@@ -618,9 +619,9 @@ const SEEN_FREE_SHARE: f64 = 0.25;
 /// estimate moved by its odometry since) puts where its own map saw the floor free and nothing
 /// stand: a person, a forklift or another robot that moved in (issue 33). They are not matched
 /// and never join a map that is matched against; their beams go into the maps as tentative hits
-/// (`BeamKind::TentativeHit`). The robot's own
-/// map only, which changes only with its own merges: the same scans in the same order leave out
-/// the same points (a replay localises as the live merge did). Returns how many were left out.
+/// (`BeamKind::TentativeHit`). The robot's own map only, which changes only with its own
+/// merges: the same scans in the same order leave out the same points (a replay localises as
+/// the live merge did). Returns how many were left out.
 fn leave_out_moved_in(track: &Track, odometry: Pose2, data: &mut ScanData) -> u64 {
     let (Some(last), Some((last_odometry, _))) = (track.trajectory.last(), track.last_odometry) else {
         return 0;
@@ -645,7 +646,8 @@ fn leave_out_moved_in(track: &Track, odometry: Pose2, data: &mut ScanData) -> u6
 }
 
 /// `points` (robot frame, at `pose`) without those `grid` holds as moved in (within 0.1 m), and
-/// how many those were.
+/// how many those were: a laser's points checked once more at its final pose before they join
+/// the reference every other robot matches against.
 fn static_points(grid: &OccupancyGrid, pose: &Pose2, points: Vec<WeightedPoint>) -> (Vec<WeightedPoint>, u64) {
     let before = points.len();
     let kept: Vec<WeightedPoint> = points

@@ -490,13 +490,14 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
             tokio::time::sleep(Duration::from_millis(2)).await;
             continue;
         }
-        if hold_frames && !shutdown.is_set() && ranger.feedback.hold(ranger.core.map_pose_stamp_ns(), Instant::now()) {
-            // Lock step: the map's feedback after the same number of scans whatever the load.
-            ranger.report.map_feedback = ranger.feedback.counts;
+        // Lock step: the map's feedback after the same number of scans whatever the load.
+        let hold =
+            hold_frames && !shutdown.is_set() && ranger.feedback.hold(ranger.core.map_pose_stamp_ns(), Instant::now());
+        ranger.report.map_feedback = ranger.feedback.counts;
+        if hold {
             tokio::time::sleep(Duration::from_millis(1)).await;
             continue;
         }
-        ranger.report.map_feedback = ranger.feedback.counts;
         if waiting.is_none()
             && let Some((header, pixels)) = ranger.kept.pop_front()
         {
