@@ -369,7 +369,7 @@ impl AggregatorState {
         };
         let mut data = scan_data(scan);
         if fixed_pose.is_none() && self.moved_in_filter {
-            track.moved_in_points += leave_out_moved_in(track, odometry, &mut data);
+            track.moved_in_points += moved_in::leave_out(track, odometry, &mut data);
         }
         Ok(Localise {
             localiser: track.localiser.take(),
@@ -428,7 +428,7 @@ impl AggregatorState {
         {
             // What moved in where this laser saw the floor free several times (a person, a
             // forklift, another robot) is mapped, but never matched against (issue 33).
-            let (points, moved_in) = static_points(&track.grid, &pose, points);
+            let (points, moved_in) = moved_in::static_points(&track.grid, &pose, points);
             track.moved_in_points += moved_in;
             self.share_laser_scan(&pose, &points);
         }
@@ -524,11 +524,6 @@ impl AggregatorState {
         }
     }
 
-    /// The laser reference's points (one per point cell), world metres.
-    pub fn laser_reference_points(&self) -> Vec<WeightedPoint> {
-        self.laser_reference.snapshot().mean_points()
-    }
-
     /// Redraws finished so far (pose corrections drawn into the maps).
     pub fn redraws(&self) -> u64 {
         self.redraw.finished
@@ -573,92 +568,6 @@ impl AggregatorState {
             moved_in_points: 0,
         }
     }
-
-    /// A laser robot's localised scan joins the reference every other robot (all of
-    /// `self.tracks` while its own track is out) matches against.
-    fn share_laser_scan(&mut self, pose: &Pose2, points: &[WeightedPoint]) {
-        let points = Arc::new(points.to_vec());
-        self.laser_reference.add(pose, Arc::clone(&points));
-        for track in self.tracks.values_mut().filter(|t| t.localises) {
-            track.pending_reference.push((*pose, Arc::clone(&points)));
-            if track.pending_reference.len() >= PENDING_REFERENCE_SCANS {
-                // A robot that has sent nothing for a while: its list stays short, two scans
-                // a time (all 50 at once held that merge for 3–13 ms in a run of the default fleet).
-                track.add_pending_reference(2);
-            }
-        }
-        self.refresh_reference_copy();
-    }
-
-    /// Takes a finished copy of the laser reference and starts the next if one is wanted.
-    fn refresh_reference_copy(&mut self) {
-        if let Some(copy) = self.reference_copy.take_if(|copy| copy.is_finished())
-            && let Ok(built) = copy.join()
-        {
-            self.laser_reference.offer(built);
-        }
-        if self.reference_copy.is_none() && self.laser_reference.wants_copy() {
-            let snapshot = self.laser_reference.snapshot();
-            self.reference_copy = Some(crate::background::spawn(move || snapshot.build()));
-        }
-    }
-}
-
-/// Log-odds at or below which a cell was seen free (three passes and more, nothing held).
-const SEEN_FREE_LOG_ODDS: f32 = -1.2;
-
-/// A scan point is left out of matching only if nothing stood within this many cells of where
-/// the robot's predicted pose puts it (0.15 m: more than the prediction from the last estimate
-/// errs between two scans, so a wall's points are kept; less than a person's step).
-const MOVED_IN_RADIUS_CELLS: i64 = 3;
-
-/// The share of those cells that must have been seen free (a far beam's rays cross only some).
-const SEEN_FREE_SHARE: f64 = 0.25;
-
-/// Leaves out of a scan's points (robot frame) those that the robot's predicted pose (its last
-/// estimate moved by its odometry since) puts where its own map saw the floor free and nothing
-/// stand: a person, a forklift or another robot that moved in (issue 33). They are not matched
-/// and never join a map that is matched against; their beams go into the maps as tentative hits
-/// (`BeamKind::TentativeHit`). The robot's own map only, which changes only with its own
-/// merges: the same scans in the same order leave out the same points (a replay localises as
-/// the live merge did). Returns how many were left out.
-fn leave_out_moved_in(track: &Track, odometry: Pose2, data: &mut ScanData) -> u64 {
-    let (Some(last), Some((last_odometry, _))) = (track.trajectory.last(), track.last_odometry) else {
-        return 0;
-    };
-    let predicted = last.compose(&last_odometry.between(&odometry));
-    let moved_in = |x_m: f64, y_m: f64| {
-        let (x, y) = predicted.apply(x_m, y_m);
-        track
-            .grid
-            .moved_in_at(x, y, MOVED_IN_RADIUS_CELLS, SEEN_FREE_LOG_ODDS, SEEN_FREE_SHARE)
-    };
-    let before = data.points.len();
-    data.points.retain(|p| !moved_in(p.x_m, p.y_m));
-    // Its hits enter the maps tentatively: what passes never becomes a wall.
-    for beam in data.beams.iter_mut().filter(|b| b.kind == BeamKind::Hit) {
-        let (s, c) = beam.bearing_rad.sin_cos();
-        if moved_in(beam.range_m * c, beam.range_m * s) {
-            beam.kind = BeamKind::TentativeHit;
-        }
-    }
-    (before - data.points.len()) as u64
-}
-
-/// `points` (robot frame, at `pose`) without those `grid` holds as moved in (within 0.1 m), and
-/// how many those were: a laser's points checked once more at its final pose before they join
-/// the reference every other robot matches against.
-fn static_points(grid: &OccupancyGrid, pose: &Pose2, points: Vec<WeightedPoint>) -> (Vec<WeightedPoint>, u64) {
-    let before = points.len();
-    let kept: Vec<WeightedPoint> = points
-        .into_iter()
-        .filter(|p| {
-            let (x, y) = pose.apply(p.x_m, p.y_m);
-            !grid.moved_in_at(x, y, 2, SEEN_FREE_LOG_ODDS, SEEN_FREE_SHARE)
-        })
-        .collect();
-    let moved_in = (before - kept.len()) as u64;
-    (kept, moved_in)
 }
 
 /// The `q`-quantile (0..=1, nearest rank) of ascending `values`, or 0 for none.
@@ -670,7 +579,9 @@ pub fn quantile(values: &[u64], q: f64) -> u64 {
     values[i.min(values.len() - 1)]
 }
 
+mod moved_in;
 mod redrawing;
+mod reference;
 pub mod snapshot;
 mod tiles;
 pub mod trajectory;

@@ -11,17 +11,18 @@ use crate::merge_log::{MergeLog, MergeRow};
 use crate::report_dir::{ReportDir, StatusTicker};
 use crate::state_store::StateStore;
 use anyhow::{Context, Result};
-use proto::{MapSnapshot, MapUpdate, RangeScan, keys};
+use proto::{MapSnapshot, RangeScan, keys};
 use service_cores::durations::Durations;
 use service_cores::{AggregatorState, MergePipeline, Outcome};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use transport::{DecodeStats, Queryable, SampleSubscriber, ZenohSetup, decode_sample, publish};
+use transport::{DecodeStats, Queryable, SampleSubscriber, ZenohSetup, decode_sample};
 use zenoh::Session;
 use zenoh::sample::SampleKind;
 
 mod map_writing;
+mod publishing;
 
 /// The aggregator's configuration.
 #[derive(Debug, Clone)]
@@ -335,75 +336,6 @@ impl Aggregator {
             }
         }
         self.report.snapshots_served += 1;
-    }
-
-    /// Publishes the tiles changed since the last update, if any, in messages of at most
-    /// [`proto::MAX_TILES_PER_MESSAGE`] tiles; a put that fails is logged and counted (those
-    /// tiles go out again with the next change, and every snapshot has them).
-    async fn publish_update(&mut self, session: &Session) {
-        let tiles = self.merging.take_dirty_tiles();
-        let grid_config = self.merging.state().merged.config;
-        let changed = self.changes.changes(&tiles, &grid_config);
-        self.publish_changes(session, changed).await;
-        for chunk in tiles.chunks(proto::MAX_TILES_PER_MESSAGE) {
-            let update = MapUpdate {
-                fleet: self.fleet().to_owned(),
-                seq: self.update_seq,
-                resolution_m: self.merging.state().merged.config.resolution_m,
-                tiles: chunk.to_vec(),
-            };
-            if let Err(e) = publish(session, &keys::map_update(self.fleet()), &update).await {
-                self.report.publish_errors += 1;
-                tracing::error!(error = %e, "map update: the put failed");
-                continue;
-            }
-            self.update_seq += 1;
-            self.report.map_updates_published += 1;
-        }
-        self.publish_pose_corrections(session).await;
-    }
-
-    /// Publishes the cells that flipped between free and occupied (`map/changes`), in messages
-    /// of at most [`proto::MAX_CELL_CHANGES_PER_MESSAGE`]; a put that fails is logged and
-    /// counted (those changes are not sent again: the map updates and snapshots hold the map).
-    async fn publish_changes(&mut self, session: &Session, changed: Vec<proto::CellChange>) {
-        self.report.map_cells_changed = self.changes.cells_changed;
-        for chunk in changed.chunks(proto::MAX_CELL_CHANGES_PER_MESSAGE) {
-            let changes = proto::MapChanges {
-                fleet: self.fleet().to_owned(),
-                seq: self.report.map_changes_published,
-                resolution_m: self.merging.state().merged.config.resolution_m,
-                stamp_ns: crate::now_ns(),
-                cells: chunk.to_vec(),
-            };
-            if let Err(e) = publish(session, &keys::map_changes(self.fleet()), &changes).await {
-                self.report.publish_errors += 1;
-                tracing::error!(error = %e, "map changes: the put failed");
-                continue;
-            }
-            self.report.map_changes_published += 1;
-        }
-    }
-
-    /// Tells each robot merged since the last period where the map has it (its latest merged
-    /// scan; `service_cores::pose_correction`); a put that fails is logged and counted (the
-    /// next period sends a newer one).
-    async fn publish_pose_corrections(&mut self, session: &Session) {
-        let fleet = self.fleet().to_owned();
-        let due = service_cores::pose_correction::corrections_due(
-            self.merging.state(),
-            &fleet,
-            &mut self.corrections_published,
-        );
-        for correction in due {
-            let key = keys::pose_correction(&fleet, &correction.robot_id);
-            if let Err(e) = publish(session, &key, &correction).await {
-                self.report.publish_errors += 1;
-                tracing::error!(key, error = %e, "pose correction: the put failed");
-                continue;
-            }
-            self.report.pose_corrections_published += 1;
-        }
     }
 
     fn refresh_counts(&mut self) {
