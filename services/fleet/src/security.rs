@@ -12,8 +12,8 @@
 //! |---|---|---|---|
 //! | `trainer-<id>` | `histogram`, `calibration/**`, `robot/<id>/scan` | `histogram`, `calibration/**` | — |
 //! | `ranger-<id>` | `robot/<id>/scan` | — | `histogram`, `calibration/**`, `robot/<id>/pose`, `map/update` |
-//! | `aggregator` | `map/update`, `robot/*/pose` | `map` | `robot/*/scan` |
-//! | `client`, `observer` (outside clients; `omnirange record`) | — | — | `robot/*/scan`, `robot/*/pose`, `map/update`, `histogram`, `calibration/**`, queries `map` |
+//! | `aggregator` | `map/update`, `map/changes`, `robot/*/pose` | `map` | `robot/*/scan` |
+//! | `client`, `observer` (outside clients; `omnirange record`) | — | — | `robot/*/scan`, `robot/*/pose`, `map/update`, `map/changes`, `histogram`, `calibration/**`, queries `map` |
 //!
 //! (keys under `omnirange/<fleet>/`). A node tells a writer about all its subscriptions (they
 //! are often wildcards, and reveal no data). Every fleet service also holds its liveliness token
@@ -95,7 +95,7 @@ fn grants_of(name: &str, fleet: &str) -> Grants {
         }
     } else if name == "aggregator" {
         Grants {
-            writes: vec![k("map/update"), k("robot/*/pose")],
+            writes: vec![k("map/update"), k("map/changes"), k("robot/*/pose")],
             serves: vec![k("map")],
             reads: vec![k("robot/*/scan")],
             fleet_member: true,
@@ -108,6 +108,7 @@ fn grants_of(name: &str, fleet: &str) -> Grants {
                 k("robot/*/scan"),
                 k("robot/*/pose"),
                 k("map/update"),
+                k("map/changes"),
                 k("histogram"),
                 k("calibration/**"),
             ],
