@@ -36,6 +36,14 @@ pub struct RangerReport {
     /// Times a trainer's liveliness appeared and its latest model was asked for again.
     #[serde(default)]
     pub refetches: u64,
+    /// Times no histogram had come for a while with a trainer alive, and its latest was asked
+    /// for (`ranger_service`'s watchdog).
+    #[serde(default)]
+    pub histogram_watchdog_queries: u64,
+    /// Times that answer was newer than the model in use, and the histogram subscription was
+    /// declared again.
+    #[serde(default)]
+    pub histogram_resubscribes: u64,
     /// Scans published by this instance.
     pub scans_published: u64,
     /// Per frame scanned: capture stamp to the frame's receipt from shared memory (the

@@ -82,7 +82,19 @@ struct Ranger {
     refusal_log: transport::log_limit::LogLimiter,
     /// Lock step: holds frames until the map's feedback caught up.
     feedback: crate::map_feedback::FeedbackGate,
+    /// A trainer's liveliness token is up (last seen).
+    trainer_alive: bool,
+    /// When a histogram update was last taken, and when the watchdog last asked for one.
+    last_histogram_at: Instant,
+    last_watchdog_at: Instant,
 }
+
+/// No histogram taken for this long while a trainer is alive: ask the trainer for its latest
+/// (a subscription that stopped delivering after a long link cut, seen under `--secure`).
+const HISTOGRAM_STALE: Duration = Duration::from_secs(10);
+
+/// The watchdog asks at most this often.
+const HISTOGRAM_WATCHDOG_EVERY: Duration = Duration::from_secs(5);
 
 /// What became of a frame the ranger took up.
 enum Scanned {
@@ -169,6 +181,9 @@ impl Ranger {
             kept: std::collections::VecDeque::new(),
             refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
             feedback: crate::map_feedback::FeedbackGate::default(),
+            trainer_alive: false,
+            last_histogram_at: Instant::now(),
+            last_watchdog_at: Instant::now(),
             config,
         };
         if ranger.config.calibration == CalibrationSource::Intrinsic {
@@ -259,6 +274,7 @@ impl Ranger {
         let (core, report, started) = (&mut self.core, &mut self.report, self.started);
         match core.on_histogram(update) {
             Ok(()) => {
+                self.last_histogram_at = Instant::now();
                 report.histogram_updates += 1;
                 report.last_histogram_version = core.histogram_version();
                 if report.first_histogram_after_ms.is_none() && core.histogram_version() > 0 {
@@ -316,6 +332,9 @@ impl Ranger {
                 .robot(id)
                 .is_some_and(|r| r.role == config::Role::Trainer);
             trainer_back |= is_trainer && sample.kind() == zenoh::sample::SampleKind::Put;
+            if is_trainer {
+                self.trainer_alive = sample.kind() == zenoh::sample::SampleKind::Put;
+            }
         }
         if !trainer_back {
             return Ok(());
@@ -338,6 +357,37 @@ impl Ranger {
                 self.calibrate(&c);
             }
         }
+        Ok(())
+    }
+
+    /// While a trainer is alive and no histogram came for [`HISTOGRAM_STALE`], asks it for its
+    /// latest (at most every [`HISTOGRAM_WATCHDOG_EVERY`]). A newer one than in use means the
+    /// subscription stopped delivering: it is declared again.
+    async fn watch_histograms(&mut self, io: &mut Endpoints) -> Result<()> {
+        if !self.trainer_alive
+            || self.last_histogram_at.elapsed() < HISTOGRAM_STALE
+            || self.last_watchdog_at.elapsed() < HISTOGRAM_WATCHDOG_EVERY
+        {
+            return Ok(());
+        }
+        self.last_watchdog_at = Instant::now();
+        self.report.histogram_watchdog_queries += 1;
+        let key = keys::histogram(&self.config.config.fleet.name);
+        let Some(update) = query::<HistogramUpdate>(&io.session, &key, Duration::from_secs(1), &self.stats).await?
+        else {
+            return Ok(());
+        };
+        if update.version <= self.core.histogram_version() {
+            return Ok(());
+        }
+        tracing::warn!(
+            version = update.version,
+            in_use = self.core.histogram_version(),
+            "no histogram for a while, the trainer has a newer one: subscribing again"
+        );
+        self.apply_histogram(&update);
+        io.histograms = transport::subscribe(&io.session, &key).await?;
+        self.report.histogram_resubscribes += 1;
         Ok(())
     }
 
@@ -478,6 +528,7 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
     loop {
         status.tick(&ranger.config.report, &ranger.report);
         ranger.refetch_on_rejoin(&io).await?;
+        ranger.watch_histograms(&mut io).await?;
         ranger.take_updates(&io)?;
         let waiting = ranger.core.waiting_for();
         if hold_frames && waiting.is_some() {
