@@ -134,6 +134,15 @@ impl Scene {
         self.segments[m.segments.clone()].copy_from_slice(&edges);
     }
 
+    /// Mover `index`'s outline placed at `pose`, world metres.
+    pub(crate) fn mover_outline(&self, index: usize, pose: &Pose2) -> Vec<Vec2> {
+        self.movers[index]
+            .local
+            .iter()
+            .map(|p| Vec2::in_world(pose, *p))
+            .collect()
+    }
+
     /// Appends the crossings of the ray with every placed mover's edges.
     pub(crate) fn mover_hits(&self, origin: Vec2, dir: Vec2, max_s_m: f64, hits: &mut Vec<RayHit>) {
         for m in self.movers.iter().filter(|m| m.active) {
@@ -204,8 +213,7 @@ impl crate::SimWorld {
             if let Timeline::Object { .. } = mover.timeline
                 && let Some(pose) = mover.timeline.pose_at(t_s, |_| Pose2::default())
             {
-                let local = &self.scene.movers[i].local;
-                outlines.push((true, local.iter().map(|p| Vec2::in_world(&pose, *p)).collect()));
+                outlines.push((true, self.scene.mover_outline(i, &pose)));
             }
         }
         outlines
@@ -221,9 +229,7 @@ impl crate::SimWorld {
                 let Timeline::Object { initial, changes } = &m.timeline else {
                     return None;
                 };
-                let local = &self.scene.movers[i].local;
-                let outline =
-                    |pose: Option<Pose2>| pose.map(|p| local.iter().map(|q| Vec2::in_world(&p, *q)).collect());
+                let outline = |pose: Option<Pose2>| pose.map(|p| self.scene.mover_outline(i, &p));
                 Some(ChangedObject {
                     name: m.name.clone(),
                     last_change_s: changes.last().map_or(0.0, |(at, _)| *at),
@@ -242,8 +248,7 @@ impl crate::SimWorld {
             .filter(|(_, m)| !matches!(m.timeline, Timeline::Object { .. }))
             .filter_map(|(i, m)| {
                 let pose = m.timeline.pose_at(t_s, &robot_pose)?;
-                let local = &self.scene.movers[i].local;
-                Some((true, local.iter().map(|p| Vec2::in_world(&pose, *p)).collect()))
+                Some((true, self.scene.mover_outline(i, &pose)))
             })
             .collect()
     }

@@ -521,9 +521,12 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         }
         // Lock step: the map's feedback follows the merges, not the wall clock (the rangers hold
         // their frames until it has caught up; `fleet::map_feedback`).
-        let merged_now = agg.merging.state().scans_merged();
-        let merged_since = lock_step && merged_now != merged_at_update;
-        if merged_since || last_update.elapsed() >= update_period {
+        let merged_now = if lock_step {
+            agg.merging.state().scans_merged()
+        } else {
+            merged_at_update
+        };
+        if merged_now != merged_at_update || last_update.elapsed() >= update_period {
             merged_at_update = merged_now;
             agg.publish_update(&io.session).await;
             last_update = Instant::now();
