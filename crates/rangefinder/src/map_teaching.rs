@@ -13,6 +13,7 @@
 
 use crate::TrainingError;
 use crate::footprint::FloorPixelTable;
+use crate::scan::{BeamFlag, RangeScan};
 use std::f64::consts::TAU;
 
 /// What the map says of one floor point.
@@ -47,6 +48,11 @@ pub struct MapTeachingSettings {
     /// farther on is still the obstacle the floor ended at (a wall's face is often a cell of
     /// mixed evidence before its confident cells), metres.
     pub lookahead_m: f64,
+    /// Where this frame's own scan sees a boundary well short of the map's floor over a span
+    /// at most this wide (a person, a robot, a forklift end on: something that moved in since
+    /// the map was made), that span teaches no floor beyond the boundary, metres. A wider span
+    /// is the ranger's model failing on the floor, which is what the map is there to teach.
+    pub mover_width_m: f64,
 }
 
 impl Default for MapTeachingSettings {
@@ -59,6 +65,7 @@ impl Default for MapTeachingSettings {
             min_distance_m: 0.35,
             pixel_every: 8,
             lookahead_m: 0.15,
+            mover_width_m: 1.5,
         }
     }
 }
@@ -121,6 +128,53 @@ impl LabelScan {
         scan
     }
 
+    /// Leaves out what moved in: where `own` (this frame's scan, bearings from forward) sees a
+    /// boundary at least two margins short of the map's floor, over a run of bearings whose
+    /// width at the boundary is at most `mover_width_m`, the floor ends at the boundary and
+    /// no obstacle is named. Returns the beams so cut.
+    pub fn guard_movers(&mut self, own: &RangeScan, settings: &MapTeachingSettings) -> usize {
+        let beams = self.floor_to_m.len();
+        if own.is_empty() || beams == 0 {
+            return 0;
+        }
+        let dtheta = TAU / beams as f64;
+        // The own scan's boundary per label beam (NaN: none short of the map's floor).
+        let short: Vec<f64> = (0..beams)
+            .map(|b| {
+                let d = own_boundary_m(own, b as f64 * dtheta);
+                let floor_to = f64::from(self.floor_to_m[b]);
+                if d.is_finite() && d < floor_to - 2.0 * settings.margin_m {
+                    d
+                } else {
+                    f64::NAN
+                }
+            })
+            .collect();
+        // Runs of short beams, around the circle: start at a beam that is not short.
+        let Some(start) = (0..beams).find(|&b| short[b].is_nan()) else {
+            return 0; // short all round: the model fails everywhere, the map teaches
+        };
+        let mut cut = 0;
+        let mut run: Vec<usize> = Vec::new();
+        for k in 1..=beams {
+            let b = (start + k) % beams;
+            if short[b].is_finite() {
+                run.push(b);
+                continue;
+            }
+            let width_m: f64 = run.iter().map(|&i| short[i] * dtheta).sum();
+            if !run.is_empty() && width_m <= settings.mover_width_m {
+                for &i in &run {
+                    self.floor_to_m[i] = short[i] as f32;
+                    self.obstacle_m[i] = f32::NAN;
+                }
+                cut += run.len();
+            }
+            run.clear();
+        }
+        cut
+    }
+
     fn beam_of(&self, bearing_rad: f64) -> usize {
         let beams = self.floor_to_m.len();
         ((bearing_rad.rem_euclid(TAU) / TAU * beams as f64).round() as usize) % beams
@@ -141,6 +195,27 @@ impl LabelScan {
         } else {
             CellLabel::Unknown
         }
+    }
+}
+
+/// The boundary `own` sees at a bearing (its nearest beam), metres; NaN if it sees none.
+fn own_boundary_m(own: &RangeScan, bearing_rad: f64) -> f64 {
+    let nearest = own
+        .bearing_rad
+        .iter()
+        .enumerate()
+        .map(|(i, b)| {
+            (
+                i,
+                (b - bearing_rad + std::f64::consts::PI).rem_euclid(TAU) - std::f64::consts::PI,
+            )
+        })
+        .min_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
+    match nearest {
+        // A hit the outlier rejection refused is still a boundary the colours saw: a person
+        // is narrow, and narrow is what the rejection refuses.
+        Some((i, _)) if matches!(own.flag[i], BeamFlag::Hit | BeamFlag::Min | BeamFlag::Rejected) => own.range_m[i],
+        _ => f64::NAN,
     }
 }
 
@@ -284,6 +359,54 @@ mod tests {
             }
         });
         assert_eq!(wide.label(2.3, 0.0, &s), CellLabel::Unknown);
+    }
+
+    /// A 360-beam scan that sees nothing, but a boundary at `range_m` over bearings `from..=to`
+    /// degrees.
+    fn own_scan(range_m: f64, from_deg: i32, to_deg: i32) -> RangeScan {
+        let mut scan = RangeScan {
+            bearing_rad: (0..360).map(|d| f64::from(d).to_radians()).collect(),
+            range_m: vec![3.8; 360],
+            flag: vec![BeamFlag::Max; 360],
+            hit_radius_px: vec![f64::NAN; 360],
+        };
+        for d in from_deg..=to_deg {
+            let i = d.rem_euclid(360) as usize;
+            scan.range_m[i] = range_m;
+            scan.flag[i] = BeamFlag::Hit;
+        }
+        scan
+    }
+
+    #[test]
+    fn a_narrow_boundary_the_map_does_not_hold_teaches_no_floor_beyond_it() {
+        let s = MapTeachingSettings::default();
+        let open = |_: f64, _: f64| CellLabel::Floor;
+        // A person 2 m ahead, 15° wide (0.52 m): the floor before it teaches, beyond it not.
+        let mut scan = LabelScan::cast([0.0, 0.0, 0.0], 3.8, &s, open);
+        let cut = scan.guard_movers(&own_scan(2.0, -7, 7), &s);
+        assert!((6..=9).contains(&cut), "{cut} beams cut");
+        assert_eq!(scan.label(1.5, 0.0, &s), CellLabel::Floor);
+        assert_eq!(scan.label(2.5, 0.0, &s), CellLabel::Unknown);
+        assert_eq!(scan.label(2.5, 0.1, &s), CellLabel::Unknown);
+        assert_eq!(scan.label(2.5, std::f64::consts::FRAC_PI_2, &s), CellLabel::Floor);
+        // A boundary 120° wide (4 m at 2 m): the ranger's model fails on the floor there,
+        // which is what the map teaches; nothing is cut.
+        let mut wide = LabelScan::cast([0.0, 0.0, 0.0], 3.8, &s, open);
+        assert_eq!(wide.guard_movers(&own_scan(2.0, -60, 60), &s), 0);
+        assert_eq!(wide.label(2.5, 0.0, &s), CellLabel::Floor);
+        // Short all round: nothing is cut either.
+        let mut round = LabelScan::cast([0.0, 0.0, 0.0], 3.8, &s, open);
+        assert_eq!(round.guard_movers(&own_scan(1.0, 0, 359), &s), 0);
+        // A boundary where the map's floor ends anyway (a wall): not a mover.
+        let mut at_wall = LabelScan::cast([0.0, 0.0, 0.0], 3.8, &s, wall);
+        assert_eq!(at_wall.guard_movers(&own_scan(1.95, -7, 7), &s), 0);
+        assert_eq!(at_wall.label(2.3, 0.0, &s), CellLabel::Obstacle);
+        // A person in front of the wall: the wall's pixels behind it are not named either.
+        let mut in_front = LabelScan::cast([0.0, 0.0, 0.0], 3.8, &s, wall);
+        assert!(in_front.guard_movers(&own_scan(1.2, -10, 10), &s) > 0);
+        assert_eq!(in_front.label(2.3, 0.0, &s), CellLabel::Unknown);
+        assert_eq!(in_front.label(0.8, 0.0, &s), CellLabel::Floor);
     }
 
     #[test]

@@ -195,3 +195,82 @@ fn no_teaching_before_a_map_pose_or_from_an_unsettled_map() {
     );
     assert!(b.frames_taught > 0, "its frames were labelled: {b:?}");
 }
+
+#[test]
+fn a_person_walking_beside_the_ranger_is_not_taught_as_floor() {
+    let (inputs, _) = trained_room(4);
+    // A person in a blue jacket (the outer wall's hue) walks ahead of the robot, 0.8 m to its
+    // left, on floor the map holds free.
+    let actor = "[[world.actors]]\nname = \"walker\"\nfootprint = { circle = { radius_m = 0.25 } }\nheight_m = 1.7\n\
+                 material = { colour = [52, 70, 118], noise_amplitude = 0.08, noise_scale_m = 0.1 }\n\
+                 route = { waypoints = [[2.5, 3.3], [6.5, 3.3]], speed_m_s = 0.5 }\n\n[[robots]]";
+    let text = ROOM.replacen("[[robots]]", actor, 1);
+    let mut sim = Simulation::new(parse_scenario(&text, "walker.toml").expect("walker room"));
+    let g = sim.robots[0].camera().geometry;
+    let r = inputs.rangefinder.clone();
+    let labels = MapLabelSettings {
+        settled_m: 0.0,
+        ..MapLabelSettings::default()
+    };
+    let unguarded_settings = rangefinder::map_teaching::MapTeachingSettings {
+        mover_width_m: 0.0,
+        ..Default::default()
+    };
+    let mut guarded = inputs.self_supervised(g, &r);
+    let mut unguarded = inputs.self_supervised(g, &r);
+    guarded.enable_map_teaching(labels, Default::default(), 0.2);
+    unguarded.enable_map_teaching(labels, unguarded_settings, 0.2);
+    let map = room_map();
+    let bluish = |p: &&[u8; 3]| i32::from(p[2]) > i32::from(p[0]) + 30 && i32::from(p[2]) > i32::from(p[1]) + 20;
+    let (mut blue, mut floor) = ([0usize; 2], [0usize; 2]);
+    let mut frame = vec![0u8; g.packed_frame_bytes()];
+    for k in 0..sim.frame_count.min(16) {
+        sim.render_frame(0, k, &mut frame, g.packed_stride_bytes(), None)
+            .expect("render");
+        let pose = sim.true_pose(0, k);
+        let mut header = FrameHeader::rgb8("r1", k, (k + 1) * 500_000_000, g.width_px, g.height_px);
+        header.odometry_pose = [pose.x_m, pose.y_m, pose.yaw_rad];
+        for (i, ranger) in [&mut guarded, &mut unguarded].into_iter().enumerate() {
+            let before = ranger.map_teaching_counts().expect("on").frames_taught;
+            ranger.offer_map_update(&map).expect("the room's map");
+            ranger.scan_frame(&header, &frame).expect("scan");
+            if k == 0 {
+                assert!(ranger.offer_pose_correction(&where_it_is(&header)).expect("taken"));
+            }
+            if ranger.map_teaching_counts().expect("on").frames_taught > before {
+                let taught = ranger.last_labelled().expect("on");
+                blue[i] += taught.floor.iter().filter(bluish).count();
+                floor[i] += taught.floor.len();
+            }
+        }
+    }
+    let (g_counts, u_counts) = (
+        guarded.map_teaching_counts().expect("on"),
+        unguarded.map_teaching_counts().expect("on"),
+    );
+    println!(
+        "blue floor pixels guarded {} / unguarded {}; floor {} / {}; {g_counts:?}",
+        blue[0], blue[1], floor[0], floor[1]
+    );
+    assert!(
+        blue[1] > 100,
+        "without the guard the person is taught as floor: {}",
+        blue[1]
+    );
+    assert!(
+        blue[0] * 10 <= blue[1],
+        "the guard leaves out the person: {} against {} blue floor pixels",
+        blue[0],
+        blue[1]
+    );
+    assert!(g_counts.mover_beams_cut > 0, "{g_counts:?}");
+    assert_eq!(u_counts.mover_beams_cut, 0);
+    // Measured: 74 against 1594 blue floor pixels, floor 33 061 against 34 897, 167 beams
+    // cut; in the room without the walker the guard cuts 2 beams and 7 of 34 897 pixels.
+    assert!(
+        floor[0] * 10 >= floor[1] * 8,
+        "the guard costs little of the floor: {} against {}",
+        floor[0],
+        floor[1]
+    );
+}

@@ -27,6 +27,8 @@ pub(super) struct MapTeacher {
     last_taught_m: Option<f64>,
     /// Frames labelled.
     frames_taught: u64,
+    /// Label beams cut short where the frame saw something the map has not (a mover).
+    mover_beams_cut: u64,
 }
 
 /// A step of the odometry longer than this between two frames is a glitch, not driving, metres.
@@ -64,6 +66,10 @@ pub struct MapTeachingCounts {
     pub obstacle_pixels: u64,
     /// Labelled pixels refused by the cap per place.
     pub pixels_capped: u64,
+    /// Label beams (of `MapTeachingSettings::beams` a frame) whose floor was cut short at a
+    /// narrow boundary the frame saw and the map does not hold: a person, a robot, a forklift.
+    #[serde(default)]
+    pub mover_beams_cut: u64,
 }
 
 impl RangerCore {
@@ -82,6 +88,7 @@ impl RangerCore {
             last_position: None,
             last_taught_m: None,
             frames_taught: 0,
+            mover_beams_cut: 0,
         });
         self.rebuild_floor_pixels();
     }
@@ -105,6 +112,7 @@ impl RangerCore {
             floor_pixels,
             obstacle_pixels,
             pixels_capped: t.budget.pixels_capped,
+            mover_beams_cut: t.mover_beams_cut,
         })
     }
 
@@ -130,12 +138,14 @@ impl RangerCore {
         teacher.last_taught_m = Some(teacher.path_m);
         let labels = &teacher.labels;
         let mut labeller = labels.labeller();
-        let scan = LabelScan::cast(
+        let mut scan = LabelScan::cast(
             [pose.x_m, pose.y_m, pose.yaw_rad],
             self.params.max_range_m,
             &teacher.settings,
             |x, y| labeller.label(x, y),
         );
+        // What moved in since the map was made (a person on a free cell) is not floor.
+        teacher.mover_beams_cut += scan.guard_movers(&self.scan, &teacher.settings) as u64;
         let guards = *labels.settings();
         let reach_m = self.params.max_range_m + teacher.settings.obstacle_band_m;
         let mut window = teacher
@@ -164,6 +174,12 @@ impl RangerCore {
         if learner.teach(taught, model.layout()).is_err() {
             self.learn_failures += 1;
         }
+    }
+
+    /// The pixels the last frame labelled taught (tests).
+    #[cfg(test)]
+    pub(crate) fn last_labelled(&self) -> Option<&Labelled> {
+        self.teacher.as_ref().map(|t| &t.labelled)
     }
 
     /// The teaching pixels of a new floor pixel table (a calibration).
