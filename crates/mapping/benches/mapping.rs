@@ -49,6 +49,7 @@ fn scan(pose: &Pose2) -> (Vec<Beam>, Vec<WeightedPoint>) {
                     bearing_rad: b,
                     range_m: r,
                     kind: BeamKind::Hit,
+                    laser: false,
                 });
                 let sigma = 0.01 + 0.004 * r * r;
                 points.push(WeightedPoint {
@@ -61,6 +62,7 @@ fn scan(pose: &Pose2) -> (Vec<Beam>, Vec<WeightedPoint>) {
                 bearing_rad: b,
                 range_m: 3.8,
                 kind: BeamKind::Max,
+                laser: false,
             }),
         }
     }
@@ -77,11 +79,13 @@ fn laser_scan(pose: &Pose2) -> Vec<Beam> {
                     bearing_rad,
                     range_m,
                     kind: BeamKind::Hit,
+                    laser: false,
                 },
                 _ => Beam {
                     bearing_rad,
                     range_m: 19.8,
                     kind: BeamKind::Max,
+                    laser: false,
                 },
             }
         })

@@ -221,6 +221,7 @@ mod tests {
             bearing_rad,
             range_m,
             kind: BeamKind::Hit,
+            laser: false,
         };
         grid.insert(
             &Pose2::new(0.0, 0.0, 0.0),
@@ -245,6 +246,7 @@ mod tests {
                 bearing_rad: f64::from(i) * 0.07,
                 range_m: 2.0 + 0.01 * f64::from(i),
                 kind: if i % 3 == 0 { BeamKind::Max } else { BeamKind::Hit },
+                laser: false,
             })
             .collect();
         grid.insert(&Pose2::new(1.0, -2.0, 0.3), &beams);

@@ -141,6 +141,7 @@ mod tests {
                         bearing_rad: bearing,
                         range_m: x.hypot(y),
                         kind: BeamKind::Hit,
+                        laser: false,
                     };
                     grid.insert(&Pose2::default(), &[beam]);
                 }

@@ -6,6 +6,7 @@ use image::{Rgb, RgbImage};
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
 
+mod laser_memory;
 mod parts;
 pub use parts::{GridParts, GridPartsError};
 
@@ -46,6 +47,10 @@ pub struct Beam {
     pub range_m: f64,
     /// How it is used.
     pub kind: BeamKind,
+    /// Measured by a laser: a cell a laser hit solidly and now sees through twice in a row
+    /// has changed, and its old evidence is dropped ([`OccupancyGrid`]'s laser memory).
+    #[serde(default)]
+    pub laser: bool,
 }
 
 /// Grid parameters.
@@ -148,6 +153,11 @@ pub struct OccupancyGrid {
     offset: (i64, i64),
     log_odds: Raster<f32>,
     cleared: Raster<bool>,
+    /// What the lasers saw of each cell since its last change ([`laser_memory`]).
+    laser: Raster<u8>,
+    /// Cells whose evidence a laser dropped: it had hit them solidly and then saw through
+    /// them twice in a row (something that stood there left).
+    pub laser_changes: u64,
 }
 
 impl Clone for OccupancyGrid {
@@ -160,12 +170,15 @@ impl Clone for OccupancyGrid {
             offset: (0, 0),
             log_odds: Raster::like(&self.shape, 0.0),
             cleared: Raster::like(&self.shape, false),
+            laser: Raster::like(&self.shape, 0),
+            laser_changes: self.laser_changes,
         };
         let (w, (ox, oy)) = (self.shape.width, self.offset);
         for row in 0..self.shape.height {
             let from = (row + oy as usize) * self.log_odds.width + ox as usize;
             copy.log_odds.cells[row * w..(row + 1) * w].copy_from_slice(&self.log_odds.cells[from..from + w]);
             copy.cleared.cells[row * w..(row + 1) * w].copy_from_slice(&self.cleared.cells[from..from + w]);
+            copy.laser.cells[row * w..(row + 1) * w].copy_from_slice(&self.laser.cells[from..from + w]);
         }
         copy
     }
@@ -180,6 +193,8 @@ impl Clone for OccupancyGrid {
             .copy_shape_cells(&source.shape, &source.log_odds, source.offset);
         self.cleared
             .copy_shape_cells(&source.shape, &source.cleared, source.offset);
+        self.laser.copy_shape_cells(&source.shape, &source.laser, source.offset);
+        self.laser_changes = source.laser_changes;
     }
 }
 
@@ -192,6 +207,8 @@ impl OccupancyGrid {
             offset: (0, 0),
             log_odds: Raster::new(config.resolution_m, 0.0),
             cleared: Raster::new(config.resolution_m, false),
+            laser: Raster::new(config.resolution_m, 0),
+            laser_changes: 0,
         }
     }
 
@@ -221,6 +238,7 @@ impl OccupancyGrid {
         );
         self.log_odds.ensure_amortised(sx0, sy0, sx1, sy1);
         self.cleared.ensure_amortised(sx0, sy0, sx1, sy1);
+        self.laser.ensure_amortised(sx0, sy0, sx1, sy1);
         let (ox, oy) = self.log_odds.cell_of(sx0, sy0);
         debug_assert_eq!((ox, oy), self.cleared.cell_of(sx0, sy0));
         self.offset = (ox, oy);
@@ -355,6 +373,14 @@ impl OccupancyGrid {
             }
             let t = t_x.min(t_y);
             if let Some(i) = self.index(cx, cy) {
+                if beam.laser && t < beam.range_m - laser_memory::PROOF_MARGIN_M {
+                    let (memory, changed) = laser_memory::passed(self.laser.cells[i]);
+                    self.laser.cells[i] = memory;
+                    if changed {
+                        self.log_odds.cells[i] = self.log_odds.cells[i].min(0.0);
+                        self.laser_changes += 1;
+                    }
+                }
                 self.log_odds.cells[i] = (self.log_odds.cells[i] + c.log_odds_free).max(-limit);
                 if t <= c.cleared_range_m {
                     self.cleared.cells[i] = true;
@@ -380,6 +406,9 @@ impl OccupancyGrid {
                 _ => (self.log_odds.cells[i], c.log_odds_free),
             };
             self.log_odds.cells[i] = (from + delta).clamp(-limit, limit);
+            if beam.laser && matches!(beam.kind, BeamKind::Hit | BeamKind::TentativeHit) {
+                self.laser.cells[i] = laser_memory::hit(self.laser.cells[i]);
+            }
         }
     }
 

@@ -322,6 +322,7 @@ mod tests {
                     bearing_rad: y.atan2(2.0),
                     range_m: 2.0f64.hypot(y) + 0.01,
                     kind: BeamKind::Hit,
+                    laser: false,
                 }
             })
             .collect();

@@ -52,8 +52,9 @@ pub struct ScanData {
 }
 
 impl ScanData {
-    /// Adds a beam; a hit also becomes a matcher point weighted 1/σ².
-    pub fn push(&mut self, bearing_rad: f64, range_m: f64, kind: BeamKind, sigma_m: f64) {
+    /// Adds a beam of `sensor`; a hit also becomes a matcher point weighted 1/σ².
+    pub fn push(&mut self, bearing_rad: f64, range_m: f64, kind: BeamKind, sensor: RangeSensor) {
+        let sigma_m = sensor.sigma_m(range_m);
         if kind == BeamKind::Hit {
             self.points.push(WeightedPoint {
                 x_m: range_m * bearing_rad.cos(),
@@ -65,6 +66,7 @@ impl ScanData {
             bearing_rad,
             range_m,
             kind,
+            laser: sensor == RangeSensor::Laser,
         });
     }
 
@@ -72,7 +74,7 @@ impl ScanData {
     pub fn of_beams(sensor: RangeSensor, beams: impl IntoIterator<Item = (f64, f64, BeamKind)>) -> Self {
         let mut data = Self::default();
         for (bearing_rad, range_m, kind) in beams {
-            data.push(bearing_rad, range_m, kind, sensor.sigma_m(range_m));
+            data.push(bearing_rad, range_m, kind, sensor);
         }
         data
     }

@@ -176,6 +176,7 @@ mod tests {
                         bearing_rad: f64::from(i) * 0.07,
                         range_m: 1.0 + 0.02 * f64::from(i),
                         kind: BeamKind::Hit,
+                        laser: false,
                     })
                     .collect()
             })

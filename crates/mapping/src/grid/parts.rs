@@ -22,6 +22,12 @@ pub struct GridParts {
     pub log_odds: Vec<f32>,
     /// The "cleared" layer per cell.
     pub cleared: Vec<bool>,
+    /// The lasers' memory per cell (empty: none, a snapshot made before it existed).
+    #[serde(default)]
+    pub laser: Vec<u8>,
+    /// Cells whose evidence a laser dropped so far.
+    #[serde(default)]
+    pub laser_changes: u64,
 }
 
 /// Parts that cannot be a grid, and why.
@@ -42,6 +48,7 @@ impl OccupancyGrid {
         let compact = if self.offset == (0, 0)
             && fits(self.log_odds.width, self.log_odds.height)
             && fits(self.cleared.width, self.cleared.height)
+            && fits(self.laser.width, self.laser.height)
         {
             self
         } else {
@@ -55,6 +62,8 @@ impl OccupancyGrid {
             height: compact.shape.height,
             log_odds: compact.log_odds.cells,
             cleared: compact.cleared.cells,
+            laser: compact.laser.cells,
+            laser_changes: compact.laser_changes,
         }
     }
 
@@ -69,6 +78,8 @@ impl OccupancyGrid {
             height,
             log_odds,
             cleared,
+            mut laser,
+            laser_changes,
         } = parts;
         let bad = |why: String| Err(GridPartsError(why));
         let cell_m = config.resolution_m;
@@ -86,6 +97,11 @@ impl OccupancyGrid {
                 cleared.len()
             ));
         }
+        if laser.is_empty() {
+            laser = vec![0; log_odds.len()];
+        } else if laser.len() != log_odds.len() {
+            return bad(format!("{width} x {height} cells but {} laser memories", laser.len()));
+        }
         let limit = config.log_odds_limit;
         if let Some(i) = log_odds.iter().position(|v| !v.is_finite() || v.abs() > limit.abs()) {
             return bad(format!("log-odds {} at cell {i} is outside ±{limit}", log_odds[i]));
@@ -97,6 +113,8 @@ impl OccupancyGrid {
             offset: (0, 0),
             log_odds: Raster::from_cells(cell_m, origin, size, log_odds, 0.0),
             cleared: Raster::from_cells(cell_m, origin, size, cleared, false),
+            laser: Raster::from_cells(cell_m, origin, size, laser, 0),
+            laser_changes,
         })
     }
 }
@@ -115,6 +133,7 @@ mod tests {
                 bearing_rad: f64::from(i) * 0.07,
                 range_m: 2.0 + 0.01 * f64::from(i),
                 kind: if i % 5 == 0 { BeamKind::Max } else { BeamKind::Hit },
+                laser: false,
             })
             .collect();
         grid.insert(&Pose2::new(1.0, -2.0, 0.3), &beams);

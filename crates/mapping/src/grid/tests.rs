@@ -32,6 +32,7 @@ fn a_hit_beam_frees_its_cells_and_occupies_its_end() {
             bearing_rad: 0.0,
             range_m: 1.0,
             kind: BeamKind::Hit,
+            laser: false,
         }],
     );
     assert_eq!(used, 1);
@@ -58,6 +59,7 @@ fn an_untrusted_hit_frees_its_cells_and_leaves_its_end_and_an_earlier_wall_alone
         bearing_rad: 0.0,
         range_m,
         kind,
+        laser: false,
     };
     grid.insert(&pose, &[beam(1.0, BeamKind::Hit)]);
     for _ in 0..5 {
@@ -93,11 +95,13 @@ fn max_range_beams_clear_and_mark_nothing_ignored_beams_change_nothing() {
                 bearing_rad: 0.0,
                 range_m: 0.5,
                 kind: BeamKind::Max,
+                laser: false,
             },
             Beam {
                 bearing_rad: std::f64::consts::PI,
                 range_m: 0.5,
                 kind: BeamKind::Ignore,
+                laser: false,
             },
         ],
     );
@@ -119,12 +123,13 @@ fn the_robot_footprint_and_close_free_space_are_cleared() {
                 bearing_rad: 0.0,
                 range_m: 3.0,
                 kind: BeamKind::Hit,
+                laser: false,
             }],
         );
     }
     assert_eq!(grid.state_at(0.0, 0.1), CellState::Cleared);
     assert_eq!(grid.state_at(0.8, 0.0), CellState::Cleared);
-    assert_eq!(grid.state_at(2.0, 0.0), CellState::Free);
+    assert_eq!(grid.state_at(2.02, 0.0), CellState::Free);
     assert_eq!(grid.state_at(3.0, 0.0), CellState::Occupied);
     assert_eq!(grid.insert(&Pose2::new(f64::NAN, 0.0, 0.0), &[]), 0);
 }
@@ -138,6 +143,7 @@ fn a_growing_grid_copies_its_layers_rarely_and_shows_the_same_cells_as_its_compa
             bearing_rad: f64::from(i) * 10f64.to_radians(),
             range_m: 2.0 + f64::from(i % 5),
             kind: if i % 3 == 0 { BeamKind::Max } else { BeamKind::Hit },
+            laser: false,
         })
         .collect();
     for k in 0..400 {
@@ -212,6 +218,7 @@ fn tentative_hits_leave_a_passing_trail_free_and_draw_what_stays_after_a_few_sca
         bearing_rad: 0.0,
         range_m,
         kind,
+        laser: false,
     };
     let mut grid = OccupancyGrid::new(GridConfig::default());
     // The floor out to 2 m seen free twenty times (log-odds at the clamp).
@@ -233,4 +240,74 @@ fn tentative_hits_leave_a_passing_trail_free_and_draw_what_stays_after_a_few_sca
         assert!(scans <= 8, "drawn within eight scans");
     }
     assert!(scans >= 4, "not after one or two: {scans}");
+}
+
+/// Beams over ±0.2 rad ending at `range_m`, from a laser or a camera, 5 cm apart 1 m away
+/// (one beam a cell where they end).
+fn fan(range_m: f64, kind: BeamKind, laser: bool) -> Vec<Beam> {
+    (-4..=4)
+        .map(|i| Beam {
+            bearing_rad: f64::from(i) * 0.05,
+            range_m,
+            kind,
+            laser,
+        })
+        .collect()
+}
+
+#[test]
+fn a_laser_that_sees_through_what_it_hit_solidly_drops_it_within_two_scans() {
+    let pose = Pose2::new(0.0, 0.0, 0.0);
+    for laser in [true, false] {
+        let mut grid = OccupancyGrid::new(GridConfig::default());
+        // A pallet 2 m ahead, seen for ten scans (its cells clamp at +4).
+        for _ in 0..10 {
+            grid.insert(&pose, &fan(2.02, BeamKind::Hit, laser));
+        }
+        assert_eq!(grid.state_at(2.02, 0.0), CellState::Occupied);
+        // It is taken away: the beams reach the wall at 4 m.
+        for _ in 0..2 {
+            grid.insert(&pose, &fan(4.02, BeamKind::Hit, laser));
+        }
+        let state = grid.state_at(2.02, 0.0);
+        if laser {
+            assert_ne!(state, CellState::Occupied, "the laser proved it left");
+            assert!(grid.laser_changes > 0);
+        } else {
+            // A camera's two passes are ordinary evidence: eight more are needed.
+            assert_eq!(state, CellState::Occupied);
+            assert_eq!(grid.laser_changes, 0);
+        }
+        assert_eq!(grid.state_at(4.02, 0.0), CellState::Occupied, "the wall behind stays");
+    }
+}
+
+#[test]
+fn what_only_a_camera_saw_and_a_laser_sees_through_is_kept() {
+    // Glass: cameras hit it, the laser passes; as many laser passes as camera hits.
+    let pose = Pose2::new(0.0, 0.0, 0.0);
+    let mut grid = OccupancyGrid::new(GridConfig::default());
+    for _ in 0..10 {
+        grid.insert(&pose, &fan(2.02, BeamKind::Hit, false));
+        grid.insert(&pose, &fan(4.02, BeamKind::Hit, true));
+    }
+    assert_eq!(grid.laser_changes, 0);
+    assert_eq!(grid.state_at(2.02, 0.0), CellState::Occupied);
+}
+
+#[test]
+fn the_lasers_memory_comes_back_from_the_parts() {
+    let pose = Pose2::new(0.0, 0.0, 0.0);
+    let mut grid = OccupancyGrid::new(GridConfig::default());
+    for _ in 0..5 {
+        grid.insert(&pose, &fan(2.02, BeamKind::Hit, true));
+    }
+    let mut back = OccupancyGrid::from_parts(grid.to_parts()).expect("parts");
+    // One pass before the snapshot, one after: the memory carried over proves the change.
+    grid.insert(&pose, &fan(4.02, BeamKind::Hit, true));
+    back.insert(&pose, &fan(4.02, BeamKind::Hit, true));
+    let mut back2 = OccupancyGrid::from_parts(back.to_parts()).expect("parts");
+    back2.insert(&pose, &fan(4.02, BeamKind::Hit, true));
+    assert!(back2.laser_changes > 0);
+    assert_ne!(back2.state_at(2.02, 0.0), CellState::Occupied);
 }

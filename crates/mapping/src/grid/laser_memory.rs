@@ -1,0 +1,104 @@
+//! What the lasers saw of a cell since its last change (issue 33: an object that was moved
+//! away must leave the map within a pass or two, not after the ten free passes that undo a
+//! cell clamped at +4).
+//!
+//! A laser that hit a cell solidly (at least [`SOLID_HITS`] hits, at most one pass in
+//! [`SOLID_HITS_PER_PASS`] hits between them) and then sees through it twice in a row proves
+//! that what it hit has gone: the cell's evidence is dropped to at most 0 and its memory
+//! cleared. A cell only cameras hit is never dropped this way: the laser sees through glass and
+//! empty cabinets (paper §5.2), which cameras see and the map must keep. A porous hedge, which
+//! the laser sometimes hits and sometimes passes, is not solid and is never dropped either.
+//! Passes within [`PROOF_MARGIN_M`] of a beam's end are no proof (range noise, a grazing face).
+//!
+//! One byte per cell: hits (bits 0–3), passes between hits (bits 4–6), and whether the last
+//! laser beam at the cell passed it (bit 7). Both counts are halved when one saturates, so
+//! their ratio stays.
+
+/// A laser passing a cell closer than this to its beam's end proves nothing, metres (the
+/// laser's range noise plus a cell).
+pub const PROOF_MARGIN_M: f64 = 0.15;
+
+/// Laser hits that make a cell solid.
+pub const SOLID_HITS: u8 = 3;
+
+/// A solid cell has at most one pass between its hits per this many hits.
+pub const SOLID_HITS_PER_PASS: u8 = 6;
+
+const HITS_MAX: u8 = 15;
+const PASSES_MAX: u8 = 7;
+const PASSED_LAST: u8 = 0x80;
+
+fn parts(memory: u8) -> (u8, u8, bool) {
+    (memory & 0x0f, (memory >> 4) & 0x07, memory & PASSED_LAST != 0)
+}
+
+fn packed(hits: u8, passes: u8, passed_last: bool) -> u8 {
+    hits.min(HITS_MAX) | (passes.min(PASSES_MAX) << 4) | if passed_last { PASSED_LAST } else { 0 }
+}
+
+/// A laser hit the cell.
+pub fn hit(memory: u8) -> u8 {
+    let (mut hits, mut passes, _) = parts(memory);
+    if hits == HITS_MAX {
+        (hits, passes) = (hits / 2, passes / 2);
+    }
+    packed(hits + 1, passes, false)
+}
+
+/// A laser passed through the cell: the new memory, and whether this proves the cell changed
+/// (its evidence is to be dropped; the memory is then cleared).
+pub fn passed(memory: u8) -> (u8, bool) {
+    let (mut hits, mut passes, passed_last) = parts(memory);
+    // The first pass of this run was counted among the passes between hits.
+    let between = passes.saturating_sub(u8::from(passed_last));
+    if passed_last && hits >= SOLID_HITS && u16::from(between) * u16::from(SOLID_HITS_PER_PASS) <= u16::from(hits) {
+        return (0, true);
+    }
+    if passes == PASSES_MAX {
+        (hits, passes) = (hits / 2, passes / 2);
+    }
+    (packed(hits, passes + 1, true), false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(events: &str) -> (u8, usize) {
+        let mut memory = 0;
+        let mut changes = 0;
+        for e in events.chars() {
+            match e {
+                'h' => memory = hit(memory),
+                _ => {
+                    let (m, changed) = passed(memory);
+                    memory = m;
+                    changes += usize::from(changed);
+                }
+            }
+        }
+        (memory, changes)
+    }
+
+    #[test]
+    fn a_solid_cell_seen_through_twice_has_changed() {
+        assert_eq!(run("hhhhhh.").1, 0, "one pass is no proof");
+        assert_eq!(run("hhhhhh..").1, 1, "two in a row are");
+        assert_eq!(run("hhhhhh..").0, 0, "and the memory starts again");
+        assert_eq!(run("hh..").1, 0, "two hits are not solid");
+        assert_eq!(run("hhhhhh.hhhhhh..").1, 1, "one pass in twelve hits is still solid");
+        // Saturated counts keep their ratio.
+        assert_eq!(run(&format!("{}..", "h".repeat(100))).1, 1);
+        // Something put back after it left is solid again after three hits.
+        assert_eq!(run("hhhhh..hhh..").1, 2);
+    }
+
+    #[test]
+    fn a_porous_cell_is_never_dropped() {
+        // A hedge that passes a third of the beams, in every order.
+        let hedge = "hh.hh.h.hhh..hh.h.hhh.hh..h.hhh.h.hh..".repeat(20);
+        assert_eq!(run(&hedge).1, 0);
+        // A camera-only face: the laser never hit it.
+        assert_eq!(run("..........").1, 0);
+    }
+}
