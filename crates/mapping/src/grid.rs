@@ -334,6 +334,44 @@ impl OccupancyGrid {
         }
     }
 
+    /// Whether a beam in direction (dir_x, dir_y) runs along the line the occupied cells around
+    /// cell (cx, cy) draw (within [`laser_memory::GRAZING_RAD`]): a laser grazing a wall passes
+    /// through its cells by the pose's and the range's errors, which proves nothing about the
+    /// wall (issue 33).
+    fn along_structure(&self, cx: i64, cy: i64, dir_x: f64, dir_y: f64) -> bool {
+        let r = laser_memory::STRUCTURE_RADIUS_CELLS;
+        let threshold = self.config.occupied_threshold;
+        let (mut n, mut sxx, mut sxy, mut syy, mut sx, mut sy) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let occupied = self
+                    .index(cx + dx, cy + dy)
+                    .is_some_and(|i| self.log_odds.cells[i] >= threshold);
+                if occupied {
+                    let (x, y) = (dx as f64, dy as f64);
+                    n += 1.0;
+                    (sx, sy) = (sx + x, sy + y);
+                    (sxx, sxy, syy) = (sxx + x * x, sxy + x * y, syy + y * y);
+                }
+            }
+        }
+        if n < 3.0 {
+            return false;
+        }
+        let (mx, my) = (sx / n, sy / n);
+        let (cxx, cxy, cyy) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
+        // The principal axis of the occupied cells and how elongated they are.
+        let half_trace = 0.5 * (cxx + cyy);
+        let root = (0.25 * (cxx - cyy).powi(2) + cxy * cxy).sqrt();
+        let (major, minor) = (half_trace + root, half_trace - root);
+        if major <= 0.0 || minor * laser_memory::LINE_ELONGATION > major {
+            return false; // a blob, not a line: no direction to graze along
+        }
+        let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+        let along = (angle.cos() * dir_x + angle.sin() * dir_y).abs();
+        along >= laser_memory::GRAZING_RAD.cos()
+    }
+
     /// Walks the cells from the robot to the beam's end (Amanatides-Woo), updating log-odds.
     fn trace(&mut self, pose: &Pose2, beam: &Beam) {
         let c = self.config;
@@ -373,12 +411,15 @@ impl OccupancyGrid {
             }
             let t = t_x.min(t_y);
             if let Some(i) = self.index(cx, cy) {
-                if beam.laser && t < beam.range_m - laser_memory::PROOF_MARGIN_M {
+                if beam.laser
+                    && t < beam.range_m - laser_memory::PROOF_MARGIN_M
+                    && !(self.log_odds.cells[i] >= c.occupied_threshold && self.along_structure(cx, cy, dir_x, dir_y))
+                {
                     let (memory, changed) = laser_memory::passed(self.laser.cells[i]);
                     self.laser.cells[i] = memory;
                     if changed {
+                        self.laser_changes += u64::from(self.log_odds.cells[i] >= c.occupied_threshold);
                         self.log_odds.cells[i] = self.log_odds.cells[i].min(0.0);
-                        self.laser_changes += 1;
                     }
                 }
                 self.log_odds.cells[i] = (self.log_odds.cells[i] + c.log_odds_free).max(-limit);

@@ -169,6 +169,10 @@ pub struct AggregatorReport {
     /// Cells that flipped between free and occupied, in them.
     #[serde(default)]
     pub map_cells_changed: u64,
+    /// Cells of the merged map as it is drawn now whose evidence a laser dropped: it had hit
+    /// them solidly, then saw through them twice in a row (something left; issue 33).
+    #[serde(default)]
+    pub laser_dropped_cells: u64,
     /// `PoseCorrection`s published (one per robot per update period it had scans merged in).
     #[serde(default)]
     pub pose_corrections_published: u64,

@@ -8,7 +8,9 @@
 //! cleared. A cell only cameras hit is never dropped this way: the laser sees through glass and
 //! empty cabinets (paper §5.2), which cameras see and the map must keep. A porous hedge, which
 //! the laser sometimes hits and sometimes passes, is not solid and is never dropped either.
-//! Passes within [`PROOF_MARGIN_M`] of a beam's end are no proof (range noise, a grazing face).
+//! Passes within [`PROOF_MARGIN_M`] of a beam's end are no proof (range noise), nor are passes
+//! along the line the occupied cells around draw (within [`GRAZING_RAD`]: a laser grazing a
+//! wall passes through its cells by the pose's error); those leave the memory as it was.
 //!
 //! One byte per cell: hits (bits 0–3), passes between hits (bits 4–6), and whether the last
 //! laser beam at the cell passed it (bit 7). Both counts are halved when one saturates, so
@@ -17,6 +19,17 @@
 /// A laser passing a cell closer than this to its beam's end proves nothing, metres (the
 /// laser's range noise plus a cell).
 pub const PROOF_MARGIN_M: f64 = 0.15;
+
+/// A pass within this angle of the line the occupied cells around a cell draw grazes it,
+/// radians (25°).
+pub const GRAZING_RAD: f64 = 0.436;
+
+/// The occupied cells within this many cells (a square) of a cell draw its line.
+pub const STRUCTURE_RADIUS_CELLS: i64 = 2;
+
+/// Occupied cells are a line when their spread along it is at least this many times that
+/// across it (variances).
+pub const LINE_ELONGATION: f64 = 4.0;
 
 /// Laser hits that make a cell solid.
 pub const SOLID_HITS: u8 = 3;

@@ -311,3 +311,61 @@ fn the_lasers_memory_comes_back_from_the_parts() {
     assert!(back2.laser_changes > 0);
     assert_ne!(back2.state_at(2.02, 0.0), CellState::Occupied);
 }
+
+#[test]
+fn a_laser_grazing_a_wall_it_hit_solidly_does_not_drop_it() {
+    // A wall along y = 1 m, hit head on from below by a laser, twenty scans 10 cm apart (its
+    // cells clamp at +4), then grazed by six scans of one beam each (it passes through its
+    // cells by a few millimetres of error): with the laser's memory, as without it.
+    let wall_then_grazed = |grazing_laser: bool| {
+        let mut grid = OccupancyGrid::new(GridConfig::default());
+        for k in 0..20 {
+            let pose = Pose2::new(0.5 + 0.1 * f64::from(k), 0.0, std::f64::consts::FRAC_PI_2);
+            let beams: Vec<Beam> = (-6..=6)
+                .map(|i| {
+                    let b = f64::from(i) * 0.1;
+                    Beam {
+                        bearing_rad: b,
+                        range_m: 1.02 / b.cos(),
+                        kind: BeamKind::Hit,
+                        laser: true,
+                    }
+                })
+                .collect();
+            grid.insert(&pose, &beams);
+        }
+        let before = (0..40)
+            .filter(|k| grid.state_at(0.5 + 0.05 * f64::from(*k), 1.02) == CellState::Occupied)
+            .count();
+        for k in 0..6 {
+            let pose = Pose2::new(-1.0, 1.0 + 0.002 * f64::from(k), 0.0);
+            let beams: Vec<Beam> = (0..1)
+                .map(|i| Beam {
+                    bearing_rad: 0.004 * f64::from(i + k),
+                    range_m: 4.0,
+                    kind: BeamKind::Max,
+                    laser: grazing_laser,
+                })
+                .collect();
+            grid.insert(&pose, &beams);
+        }
+        let after = (0..40)
+            .filter(|k| grid.state_at(0.5 + 0.05 * f64::from(*k), 1.02) == CellState::Occupied)
+            .count();
+        (before, after, grid.laser_changes)
+    };
+    let (before, with_memory, changes) = wall_then_grazed(true);
+    let (_, without, _) = wall_then_grazed(false);
+    assert!(before > 30, "{before} wall cells");
+    assert!(
+        without > 30,
+        "six grazing passes leave a wall hit twenty times: {without}"
+    );
+    println!(
+        "wall cells occupied: {before} before, {with_memory} after grazing ({changes} dropped), {without} without the memory"
+    );
+    assert_eq!(
+        with_memory, without,
+        "grazing passes prove nothing ({changes} cells dropped)"
+    );
+}

@@ -39,6 +39,7 @@ impl Aggregator {
     /// counted (those changes are not sent again: the map updates and snapshots hold the map).
     async fn publish_changes(&mut self, session: &Session, changed: Vec<proto::CellChange>) {
         self.report.map_cells_changed = self.changes.cells_changed;
+        self.report.laser_dropped_cells = self.merging.state().merged.laser_changes;
         for chunk in changed.chunks(proto::MAX_CELL_CHANGES_PER_MESSAGE) {
             let changes = proto::MapChanges {
                 fleet: self.fleet().to_owned(),
