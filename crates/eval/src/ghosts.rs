@@ -5,7 +5,11 @@
 //! seconds, and that nothing standing at the end explains.
 
 use crate::map_building::truth_grid_of;
-use mapping::ghosts::{ChangeOutcome, GhostTruth, MovingWorldMetrics, boundary_share_occupied, ghost_cells};
+use crate::sightings::sightings;
+use mapping::ghosts::{
+    ChangeOutcome, GhostTruth, MovingWorldMetrics, PlaceSeen, boundary_points, boundary_share_occupied, ghost_cells,
+    share_occupied,
+};
 use mapping::{ReadMap, map_metrics};
 use pose::Pose2;
 use world::Simulation;
@@ -68,12 +72,36 @@ pub fn moving_world_metrics(
                     .map(|points| truth_grid_of(&[(true, points.clone())], resolution_m))
             };
             let (before, now) = (grid(&o.before), grid(&o.at));
+            // What could be seen after the change: the old place empty, the new one standing.
+            let seen =
+                |place: &mapping::metrics::TruthGrid, except: Option<&mapping::metrics::TruthGrid>, surface: bool| {
+                    let points = boundary_points(place, except, tolerance_cells);
+                    let s = sightings(sim, &points, o.last_change_s, surface);
+                    let seen: Vec<(f64, f64)> = (points.iter().zip(&s.seen))
+                        .filter(|(_, seen)| **seen)
+                        .map(|(p, _)| *p)
+                        .collect();
+                    PlaceSeen {
+                        seen_share: if points.is_empty() {
+                            0.0
+                        } else {
+                            seen.len() as f64 / points.len() as f64
+                        },
+                        occupied_of_seen: share_occupied(merged, &seen, tolerance_cells),
+                        passes: s.passes,
+                    }
+                };
             ChangeOutcome {
                 object: o.name,
                 last_change_s: o.last_change_s,
                 old_place_still_occupied: before
-                    .and_then(|b| boundary_share_occupied(merged, &b, Some(&at_end), tolerance_cells)),
-                new_place_found: now.and_then(|n| boundary_share_occupied(merged, &n, None, tolerance_cells)),
+                    .as_ref()
+                    .and_then(|b| boundary_share_occupied(merged, b, Some(&at_end), tolerance_cells)),
+                new_place_found: now
+                    .as_ref()
+                    .and_then(|n| boundary_share_occupied(merged, n, None, tolerance_cells)),
+                old_place_seen: before.as_ref().map(|b| seen(b, Some(&at_end), false)),
+                new_place_seen: now.as_ref().map(|n| seen(n, None, true)),
             }
         })
         .collect();

@@ -12,6 +12,7 @@ pub mod plot;
 #[cfg(test)]
 mod plot_tests;
 pub mod report;
+pub mod sightings;
 pub mod stats;
 
 pub use accuracy::{AccuracyError, AccuracyReport, run_accuracy};

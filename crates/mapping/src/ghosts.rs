@@ -48,6 +48,53 @@ pub struct ChangeOutcome {
     /// Of its outline where it stands at the end (if it stands), the share of boundary cells
     /// the map holds occupied within the tolerance (1: its new place is in the map).
     pub new_place_found: Option<f64>,
+    /// What the fleet's mapping sensors could see of its old place after its last change
+    /// (`None`: it did not stand before).
+    #[serde(default)]
+    pub old_place_seen: Option<PlaceSeen>,
+    /// What they could see of its place at the end after its last change (`None`: it does not
+    /// stand then).
+    #[serde(default)]
+    pub new_place_seen: Option<PlaceSeen>,
+}
+
+impl ChangeOutcome {
+    /// One line of figures: `old place: 12 % of the outline still occupied; 80 % seen after
+    /// the change, 3 passes, 5 % of that still occupied · new place: …`.
+    pub fn figures(&self) -> String {
+        let share = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{:.0} %", 100.0 * v));
+        let seen = |p: &Option<PlaceSeen>, what: &str| {
+            p.map_or(String::new(), |p| {
+                format!(
+                    "; {} seen after the change, {} passes, {} of that {what}",
+                    share(Some(p.seen_share)),
+                    p.passes,
+                    share(p.occupied_of_seen)
+                )
+            })
+        };
+        format!(
+            "old place: {} of the outline still occupied{} · new place: {} found{}",
+            share(self.old_place_still_occupied),
+            seen(&self.old_place_seen, "still occupied"),
+            share(self.new_place_found),
+            seen(&self.new_place_seen, "found")
+        )
+    }
+}
+
+/// What the fleet could see of one place of a changed object after its change, and what the
+/// map holds there.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct PlaceSeen {
+    /// Share of the place's boundary cells some robot's mapping sensor had in line of sight in
+    /// at least two frames after the change.
+    pub seen_share: f64,
+    /// Of those cells, the share the map holds occupied (`None`: none seen). For an old place,
+    /// what should have gone; for a new place, what was found.
+    pub occupied_of_seen: Option<f64>,
+    /// Passes: a robot seeing at least a tenth of the place, gaps of two frames at most.
+    pub passes: u32,
 }
 
 /// Of `outline`'s boundary cells (a truth grid of it alone), the share within `tolerance_cells`
@@ -59,24 +106,47 @@ pub fn boundary_share_occupied(
     except: Option<&TruthGrid>,
     tolerance_cells: i64,
 ) -> Option<f64> {
+    share_occupied(map, &boundary_points(outline, except, tolerance_cells), tolerance_cells)
+}
+
+/// The centres of `outline`'s boundary cells, leaving out those within `tolerance_cells` of
+/// `except`'s obstacles.
+pub fn boundary_points(outline: &TruthGrid, except: Option<&TruthGrid>, tolerance_cells: i64) -> Vec<(f64, f64)> {
     let t = &outline.cells;
     let res = t.cell_m;
-    let near = |x: f64, y: f64, pred: &dyn Fn(f64, f64) -> bool| {
-        (-tolerance_cells..=tolerance_cells)
-            .any(|dy| (-tolerance_cells..=tolerance_cells).any(|dx| pred(x + dx as f64 * res, y + dy as f64 * res)))
-    };
-    let (mut counted, mut occupied) = (0usize, 0usize);
+    let mut points = Vec::new();
     for cy in 0..t.height as i64 {
         for cx in 0..t.width as i64 {
             let (x, y) = t.centre(cx, cy);
-            if !outline.is_boundary(x, y) || except.is_some_and(|e| near(x, y, &|x, y| e.covers(x, y))) {
-                continue;
+            if outline.is_boundary(x, y)
+                && !except.is_some_and(|e| near(x, y, res, tolerance_cells, |x, y| e.covers(x, y)))
+            {
+                points.push((x, y));
             }
-            counted += 1;
-            occupied += usize::from(near(x, y, &|x, y| map.state_at(x, y) == CellState::Occupied));
         }
     }
-    (counted > 0).then(|| occupied as f64 / counted as f64)
+    points
+}
+
+/// Of `points`, the share within `tolerance_cells` of an occupied cell of `map` (`None`: no
+/// points).
+pub fn share_occupied(map: &impl CellMap, points: &[(f64, f64)], tolerance_cells: i64) -> Option<f64> {
+    let res = map.resolution_m();
+    let occupied = points
+        .iter()
+        .filter(|&&(x, y)| {
+            near(x, y, res, tolerance_cells, |x, y| {
+                map.state_at(x, y) == CellState::Occupied
+            })
+        })
+        .count();
+    (!points.is_empty()).then(|| occupied as f64 / points.len() as f64)
+}
+
+/// Whether `pred` holds within `tolerance_cells` (a square of `res` cells) of (x, y).
+fn near(x: f64, y: f64, res: f64, tolerance_cells: i64, pred: impl Fn(f64, f64) -> bool) -> bool {
+    (-tolerance_cells..=tolerance_cells)
+        .any(|dy| (-tolerance_cells..=tolerance_cells).any(|dx| pred(x + dx as f64 * res, y + dy as f64 * res)))
 }
 
 /// The truth grids ghost cells are judged with.

@@ -324,6 +324,17 @@ fn moving_markdown(runs: &[&RunFigures]) -> String {
             changes.join(", ")
         );
     }
+    let changed: Vec<String> = (moving.iter())
+        .flat_map(|(r, m)| {
+            (m.changes.iter()).map(|c| format!("| {} | {} | {} | {} |", r.mode, r.seed, c.object, c.figures()))
+        })
+        .collect();
+    if !changed.is_empty() {
+        out.push_str(
+            "\nChanged objects, seen after their change by some robot's mapping sensor (line of sight from the true poses, in at least two frames):\n\n| mode | seed | object | figures |\n|---|---|---|---|\n",
+        );
+        out.push_str(&(changed.join("\n") + "\n"));
+    }
     out
 }
 

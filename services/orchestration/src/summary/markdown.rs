@@ -253,14 +253,12 @@ impl Summary {
                 100.0 * g.share
             );
             for c in &w.changes {
-                let share = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{:.0} %", 100.0 * v));
                 let _ = writeln!(
                     o,
-                    "- {} (last change at {:.0} s): its old place's outline still occupied {}, its place at the end found {}",
+                    "- {} (last change at {:.0} s): {}",
                     c.object,
                     c.last_change_s,
-                    share(c.old_place_still_occupied),
-                    share(c.new_place_found)
+                    c.figures()
                 );
             }
             if !w.changes.is_empty() {
