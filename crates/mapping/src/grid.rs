@@ -73,6 +73,21 @@ pub struct GridConfig {
     pub cleared_range_m: f64,
     /// Cells within this radius of the robot's position become "cleared", metres.
     pub robot_radius_m: f64,
+    /// Whether a laser that sees through what it hit solidly drops it ([`laser_memory`]): on
+    /// for a fleet's merged map, off for a robot's own (which judges what moved in, and must
+    /// not lose a wall its laser grazed by a pose error).
+    #[serde(default)]
+    pub laser_forgetting: bool,
+}
+
+impl GridConfig {
+    /// The same with [`GridConfig::laser_forgetting`] on (the merged map's).
+    pub fn forgetting_by_laser(self) -> Self {
+        Self {
+            laser_forgetting: true,
+            ..self
+        }
+    }
 }
 
 impl Default for GridConfig {
@@ -86,6 +101,7 @@ impl Default for GridConfig {
             free_threshold: -0.6,
             cleared_range_m: 1.0,
             robot_radius_m: 0.25,
+            laser_forgetting: false,
         }
     }
 }
@@ -412,6 +428,7 @@ impl OccupancyGrid {
             let t = t_x.min(t_y);
             if let Some(i) = self.index(cx, cy) {
                 if beam.laser
+                    && c.laser_forgetting
                     && t < beam.range_m - laser_memory::PROOF_MARGIN_M
                     && !(self.log_odds.cells[i] >= c.occupied_threshold && self.along_structure(cx, cy, dir_x, dir_y))
                 {
@@ -447,7 +464,7 @@ impl OccupancyGrid {
                 _ => (self.log_odds.cells[i], c.log_odds_free),
             };
             self.log_odds.cells[i] = (from + delta).clamp(-limit, limit);
-            if beam.laser && matches!(beam.kind, BeamKind::Hit | BeamKind::TentativeHit) {
+            if beam.laser && c.laser_forgetting && matches!(beam.kind, BeamKind::Hit | BeamKind::TentativeHit) {
                 self.laser.cells[i] = laser_memory::hit(self.laser.cells[i]);
             }
         }

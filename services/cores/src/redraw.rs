@@ -46,7 +46,7 @@ impl Drawn {
     /// No scans drawn.
     pub fn empty(config: GridConfig) -> Self {
         Self {
-            merged: OccupancyGrid::new(config),
+            merged: OccupancyGrid::new(config.forgetting_by_laser()),
             robots: BTreeMap::new(),
             caught_up: false,
         }

@@ -259,7 +259,7 @@ fn fan(range_m: f64, kind: BeamKind, laser: bool) -> Vec<Beam> {
 fn a_laser_that_sees_through_what_it_hit_solidly_drops_it_within_two_scans() {
     let pose = Pose2::new(0.0, 0.0, 0.0);
     for laser in [true, false] {
-        let mut grid = OccupancyGrid::new(GridConfig::default());
+        let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
         // A pallet 2 m ahead, seen for ten scans (its cells clamp at +4).
         for _ in 0..10 {
             grid.insert(&pose, &fan(2.02, BeamKind::Hit, laser));
@@ -280,13 +280,23 @@ fn a_laser_that_sees_through_what_it_hit_solidly_drops_it_within_two_scans() {
         }
         assert_eq!(grid.state_at(4.02, 0.0), CellState::Occupied, "the wall behind stays");
     }
+    // A robot's own map does not forget by laser: its two passes are ordinary evidence.
+    let mut own = OccupancyGrid::new(GridConfig::default());
+    for _ in 0..10 {
+        own.insert(&pose, &fan(2.02, BeamKind::Hit, true));
+    }
+    for _ in 0..2 {
+        own.insert(&pose, &fan(4.02, BeamKind::Hit, true));
+    }
+    assert_eq!(own.state_at(2.02, 0.0), CellState::Occupied);
+    assert_eq!(own.laser_changes, 0);
 }
 
 #[test]
 fn what_only_a_camera_saw_and_a_laser_sees_through_is_kept() {
     // Glass: cameras hit it, the laser passes; as many laser passes as camera hits.
     let pose = Pose2::new(0.0, 0.0, 0.0);
-    let mut grid = OccupancyGrid::new(GridConfig::default());
+    let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
     for _ in 0..10 {
         grid.insert(&pose, &fan(2.02, BeamKind::Hit, false));
         grid.insert(&pose, &fan(4.02, BeamKind::Hit, true));
@@ -298,7 +308,7 @@ fn what_only_a_camera_saw_and_a_laser_sees_through_is_kept() {
 #[test]
 fn the_lasers_memory_comes_back_from_the_parts() {
     let pose = Pose2::new(0.0, 0.0, 0.0);
-    let mut grid = OccupancyGrid::new(GridConfig::default());
+    let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
     for _ in 0..5 {
         grid.insert(&pose, &fan(2.02, BeamKind::Hit, true));
     }
@@ -318,7 +328,7 @@ fn a_laser_grazing_a_wall_it_hit_solidly_does_not_drop_it() {
     // cells clamp at +4), then grazed by six scans of one beam each (it passes through its
     // cells by a few millimetres of error): with the laser's memory, as without it.
     let wall_then_grazed = |grazing_laser: bool| {
-        let mut grid = OccupancyGrid::new(GridConfig::default());
+        let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
         for k in 0..20 {
             let pose = Pose2::new(0.5 + 0.1 * f64::from(k), 0.0, std::f64::consts::FRAC_PI_2);
             let beams: Vec<Beam> = (-6..=6)
