@@ -357,35 +357,25 @@ impl OccupancyGrid {
     fn along_structure(&self, cx: i64, cy: i64, dir_x: f64, dir_y: f64) -> bool {
         let r = laser_memory::STRUCTURE_RADIUS_CELLS;
         let threshold = self.config.occupied_threshold;
-        let (mut n, mut sxx, mut sxy, mut syy, mut sx, mut sy) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut moments = crate::structure::Moments::default();
         for dy in -r..=r {
             for dx in -r..=r {
                 let occupied = self
                     .index(cx + dx, cy + dy)
                     .is_some_and(|i| self.log_odds.cells[i] >= threshold);
                 if occupied {
-                    let (x, y) = (dx as f64, dy as f64);
-                    n += 1.0;
-                    (sx, sy) = (sx + x, sy + y);
-                    (sxx, sxy, syy) = (sxx + x * x, sxy + x * y, syy + y * y);
+                    moments.add(dx as f64, dy as f64);
                 }
             }
         }
-        if n < 3.0 {
+        let Some(((nx, ny), along_var, across_var)) = moments.line() else {
             return false;
-        }
-        let (mx, my) = (sx / n, sy / n);
-        let (cxx, cxy, cyy) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
-        // The principal axis of the occupied cells and how elongated they are.
-        let half_trace = 0.5 * (cxx + cyy);
-        let root = (0.25 * (cxx - cyy).powi(2) + cxy * cxy).sqrt();
-        let (major, minor) = (half_trace + root, half_trace - root);
-        if major <= 0.0 || minor * laser_memory::LINE_ELONGATION > major {
+        };
+        if along_var <= 0.0 || across_var * laser_memory::LINE_ELONGATION > along_var {
             return false; // a blob, not a line: no direction to graze along
         }
-        let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
-        let along = (angle.cos() * dir_x + angle.sin() * dir_y).abs();
-        along >= laser_memory::GRAZING_RAD.cos()
+        // Within the grazing angle of the line: at most its sine across it.
+        (nx * dir_x + ny * dir_y).abs() <= laser_memory::GRAZING_RAD.sin()
     }
 
     /// Walks the cells from the robot to the beam's end (Amanatides-Woo), updating log-odds.

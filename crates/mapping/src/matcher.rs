@@ -7,7 +7,7 @@ use crate::pose_filter::Mat3;
 use crate::raster::Raster;
 use crate::scan::RangeSensor;
 pub use crate::scan::WeightedPoint;
-use crate::structure::{keep_seed_along_weak_direction, weak_direction};
+use crate::structure::keep_seed_along_weak_direction;
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
 
@@ -463,26 +463,19 @@ impl ScanMatcher {
     fn map_normal(&self, x: f64, y: f64) -> Option<(f64, f64)> {
         let (cx, cy) = self.points.cell_of(x, y);
         let reach2 = 0.3f64.powi(2);
-        let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut moments = crate::structure::Moments::default();
         for dy in -2..=2 {
             for dx in -2..=2 {
                 let [px, py, count] = self.points.get(cx + dx, cy + dy);
                 if count > 0.0 {
                     let (px, py) = (f64::from(px / count) - x, f64::from(py / count) - y);
                     if px * px + py * py <= reach2 {
-                        n += 1.0;
-                        (sx, sy) = (sx + px, sy + py);
-                        (sxx, sxy, syy) = (sxx + px * px, sxy + px * py, syy + py * py);
+                        moments.add(px, py);
                     }
                 }
             }
         }
-        if n < 3.0 {
-            return None;
-        }
-        let (mx, my) = (sx / n, sy / n);
-        let (a, b, c) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
-        let (normal, strong, weak) = weak_direction(a, b, c);
+        let (normal, strong, weak) = moments.line()?;
         (strong > 0.0 && weak <= 0.1 * strong).then_some(normal)
     }
 

@@ -327,6 +327,11 @@ fn a_laser_grazing_a_wall_it_hit_solidly_does_not_drop_it() {
     // A wall along y = 1 m, hit head on from below by a laser, twenty scans 10 cm apart (its
     // cells clamp at +4), then grazed by six scans of one beam each (it passes through its
     // cells by a few millimetres of error): with the laser's memory, as without it.
+    let wall_cells = |grid: &OccupancyGrid| {
+        (0..40)
+            .filter(|k| grid.state_at(0.5 + 0.05 * f64::from(*k), 1.02) == CellState::Occupied)
+            .count()
+    };
     let wall_then_grazed = |grazing_laser: bool| {
         let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
         for k in 0..20 {
@@ -344,24 +349,18 @@ fn a_laser_grazing_a_wall_it_hit_solidly_does_not_drop_it() {
                 .collect();
             grid.insert(&pose, &beams);
         }
-        let before = (0..40)
-            .filter(|k| grid.state_at(0.5 + 0.05 * f64::from(*k), 1.02) == CellState::Occupied)
-            .count();
+        let before = wall_cells(&grid);
         for k in 0..6 {
             let pose = Pose2::new(-1.0, 1.0 + 0.002 * f64::from(k), 0.0);
-            let beams: Vec<Beam> = (0..1)
-                .map(|i| Beam {
-                    bearing_rad: 0.004 * f64::from(i + k),
-                    range_m: 4.0,
-                    kind: BeamKind::Max,
-                    laser: grazing_laser,
-                })
-                .collect();
-            grid.insert(&pose, &beams);
+            let beam = Beam {
+                bearing_rad: 0.004 * f64::from(k),
+                range_m: 4.0,
+                kind: BeamKind::Max,
+                laser: grazing_laser,
+            };
+            grid.insert(&pose, &[beam]);
         }
-        let after = (0..40)
-            .filter(|k| grid.state_at(0.5 + 0.05 * f64::from(*k), 1.02) == CellState::Occupied)
-            .count();
+        let after = wall_cells(&grid);
         (before, after, grid.laser_changes)
     };
     let (before, with_memory, changes) = wall_then_grazed(true);
