@@ -350,11 +350,28 @@ impl OccupancyGrid {
         }
     }
 
-    /// Whether a beam in direction (dir_x, dir_y) runs along the line the occupied cells around
-    /// cell (cx, cy) draw (within [`laser_memory::GRAZING_RAD`]): a laser grazing a wall passes
-    /// through its cells by the pose's and the range's errors, which proves nothing about the
-    /// wall (issue 33).
-    fn along_structure(&self, cx: i64, cy: i64, dir_x: f64, dir_y: f64) -> bool {
+    /// Whether a laser beam in direction `dir` that passes cell `i` (at (cx, cy)) and goes on
+    /// `ahead_m` beyond it is evidence about the cell's laser memory: it must end more than
+    /// [`laser_memory::PROOF_MARGIN_M`] beyond it, and where the occupied cells around draw a
+    /// line, more than [`laser_memory::POSE_SLACK_M`] over the sine of the angle between the
+    /// beam and the line (a laser grazing a wall crosses its mapped cells by the pose's error,
+    /// well before it reaches the real wall; issue 33).
+    fn proves(&self, i: usize, cx: i64, cy: i64, dir: (f64, f64), ahead_m: f64) -> bool {
+        if ahead_m <= laser_memory::PROOF_MARGIN_M {
+            return false;
+        }
+        if self.log_odds.cells[i] < self.config.occupied_threshold {
+            return true;
+        }
+        match self.incidence_sine(cx, cy, dir) {
+            Some(sine) => ahead_m * sine > laser_memory::POSE_SLACK_M,
+            None => true,
+        }
+    }
+
+    /// The sine of the angle between direction `dir` and the line the occupied cells around
+    /// cell (cx, cy) draw, if they draw one.
+    fn incidence_sine(&self, cx: i64, cy: i64, (dir_x, dir_y): (f64, f64)) -> Option<f64> {
         let r = laser_memory::STRUCTURE_RADIUS_CELLS;
         let threshold = self.config.occupied_threshold;
         let mut moments = crate::structure::Moments::default();
@@ -368,14 +385,10 @@ impl OccupancyGrid {
                 }
             }
         }
-        let Some(((nx, ny), along_var, across_var)) = moments.line() else {
-            return false;
-        };
-        if along_var <= 0.0 || across_var * laser_memory::LINE_ELONGATION > along_var {
-            return false; // a blob, not a line: no direction to graze along
-        }
-        // Within the grazing angle of the line: at most its sine across it.
-        (nx * dir_x + ny * dir_y).abs() <= laser_memory::GRAZING_RAD.sin()
+        let ((nx, ny), along_var, across_var) = moments.line()?;
+        // A blob, not a line: no direction to graze along.
+        let line = along_var > 0.0 && across_var * laser_memory::LINE_ELONGATION <= along_var;
+        line.then(|| (nx * dir_x + ny * dir_y).abs())
     }
 
     /// Walks the cells from the robot to the beam's end (Amanatides-Woo), updating log-odds.
@@ -417,11 +430,7 @@ impl OccupancyGrid {
             }
             let t = t_x.min(t_y);
             if let Some(i) = self.index(cx, cy) {
-                if beam.laser
-                    && c.laser_forgetting
-                    && t < beam.range_m - laser_memory::PROOF_MARGIN_M
-                    && !(self.log_odds.cells[i] >= c.occupied_threshold && self.along_structure(cx, cy, dir_x, dir_y))
-                {
+                if beam.laser && c.laser_forgetting && self.proves(i, cx, cy, (dir_x, dir_y), beam.range_m - t) {
                     let (memory, changed) = laser_memory::passed(self.laser.cells[i]);
                     self.laser.cells[i] = memory;
                     if changed {

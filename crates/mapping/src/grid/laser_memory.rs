@@ -8,9 +8,10 @@
 //! cleared. A cell only cameras hit is never dropped this way: the laser sees through glass and
 //! empty cabinets (paper §5.2), which cameras see and the map must keep. A porous hedge, which
 //! the laser sometimes hits and sometimes passes, is not solid and is never dropped either.
-//! Passes within [`PROOF_MARGIN_M`] of a beam's end are no proof (range noise), nor are passes
-//! along the line the occupied cells around draw (within [`GRAZING_RAD`]: a laser grazing a
-//! wall passes through its cells by the pose's error); those leave the memory as it was.
+//! Passes within [`PROOF_MARGIN_M`] of a beam's end are no proof (range noise), nor, where the
+//! occupied cells around draw a line, passes within [`POSE_SLACK_M`] / sin(angle to the line)
+//! of the end (a laser grazing a wall crosses its mapped cells by the pose's error, well
+//! before it reaches the real wall: at 5° that is 0.57 m); those leave the memory as it was.
 //!
 //! One byte per cell: hits (bits 0–3), passes between hits (bits 4–6), and whether the last
 //! laser beam at the cell passed it (bit 7). Both counts are halved when one saturates, so
@@ -20,9 +21,10 @@
 /// laser's range noise plus a cell).
 pub const PROOF_MARGIN_M: f64 = 0.15;
 
-/// A pass within this angle of the line the occupied cells around a cell draw grazes it,
-/// radians (25°).
-pub const GRAZING_RAD: f64 = 0.436;
+/// How far a mapped wall may lie from the real one across it, metres (the pose's error and
+/// half a cell): a beam crossing the mapped line at angle α reaches the real one within this
+/// over sin α.
+pub const POSE_SLACK_M: f64 = 0.05;
 
 /// The occupied cells within this many cells (a square) of a cell draw its line.
 pub const STRUCTURE_RADIUS_CELLS: i64 = 2;

@@ -378,3 +378,54 @@ fn a_laser_grazing_a_wall_it_hit_solidly_does_not_drop_it() {
         "grazing passes prove nothing ({changes} cells dropped)"
     );
 }
+
+#[test]
+fn a_laser_seeing_through_an_old_face_at_twenty_degrees_drops_it() {
+    // A pallet's face along y = 2.02 m, x 0–1.2 m, hit head on by a laser from below; after it
+    // was moved, a laser 6 m away sees through the face at 20° to a wall 10 m on, twice (the
+    // rearranged plant's old south face, seen from the trainer's east and west legs).
+    let face = |grid: &OccupancyGrid| {
+        (0..24)
+            .filter(|k| grid.state_at(0.025 + 0.05 * f64::from(*k), 2.025) == CellState::Occupied)
+            .count()
+    };
+    let seen_through = |config: GridConfig| {
+        let mut grid = OccupancyGrid::new(config);
+        for k in 0..24 {
+            let pose = Pose2::new(0.05 * f64::from(k), 0.0, std::f64::consts::FRAC_PI_2);
+            grid.insert(&pose, &fan(2.02, BeamKind::Hit, true));
+        }
+        let before = face(&grid);
+        let angle = 20f64.to_radians();
+        for pass in 0..2 {
+            // Aimed through every third cell of the face from 6 m before it (a beam at 20°
+            // crosses about three cells of a row).
+            for k in (0..24).step_by(3) {
+                let (x, y) = (
+                    0.025 + 0.05 * f64::from(k) - 6.0 * angle.cos(),
+                    2.025 - 6.0 * angle.sin(),
+                );
+                let pose = Pose2::new(x, y + 0.001 * f64::from(pass), angle);
+                let beam = Beam {
+                    bearing_rad: 0.0,
+                    range_m: 16.0,
+                    kind: BeamKind::Hit,
+                    laser: true,
+                };
+                grid.insert(&pose, &[beam]);
+            }
+        }
+        (before, face(&grid), grid.laser_changes)
+    };
+    let (before, after, changes) = seen_through(GridConfig::default().forgetting_by_laser());
+    let (_, after_plain, _) = seen_through(GridConfig::default());
+    println!(
+        "face cells {before} before, {after} after with the lasers' memory ({changes} dropped), {after_plain} without"
+    );
+    assert!(before >= 20, "{before} face cells");
+    assert!(after * 4 <= before, "{after} of {before} face cells left");
+    assert!(
+        after_plain * 2 >= before,
+        "without the memory two passes are not enough: {after_plain}"
+    );
+}
