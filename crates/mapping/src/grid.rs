@@ -456,6 +456,13 @@ impl OccupancyGrid {
         {
             let (from, delta) = match beam.kind {
                 BeamKind::Hit => (self.log_odds.cells[i], c.log_odds_occupied),
+                // A laser that hit this cell the last time it saw it, and hits it again, sees
+                // something that stays: a hit in full (the merged map only).
+                BeamKind::TentativeHit
+                    if beam.laser && c.laser_forgetting && laser_memory::hit_last(self.laser.cells[i]) =>
+                {
+                    (self.log_odds.cells[i], c.log_odds_occupied)
+                }
                 BeamKind::TentativeHit => (
                     self.log_odds.cells[i].max(TENTATIVE_FLOOR_LOG_ODDS),
                     c.log_odds_occupied * TENTATIVE_HIT_SHARE,

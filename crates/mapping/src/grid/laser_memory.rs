@@ -13,6 +13,11 @@
 //! of the end (a laser grazing a wall crosses its mapped cells by the pose's error, well
 //! before it reaches the real wall: at 5° that is 0.57 m); those leave the memory as it was.
 //!
+//! A laser's tentative hit (something moved in where the floor was seen free) counts in full
+//! when the last laser beam at the cell hit it too: what a laser hits twice in a row without
+//! seeing through it in between stays (a pallet put down); a person walking past is seen
+//! through by the next scan.
+//!
 //! One byte per cell: hits (bits 0–3), passes between hits (bits 4–6), and whether the last
 //! laser beam at the cell passed it (bit 7). Both counts are halved when one saturates, so
 //! their ratio stays.
@@ -58,6 +63,13 @@ pub fn hit(memory: u8) -> u8 {
         (hits, passes) = (hits / 2, passes / 2);
     }
     packed(hits + 1, passes, false)
+}
+
+/// Whether the last laser beam at the cell hit it (it was hit since its memory started, and
+/// not passed since).
+pub fn hit_last(memory: u8) -> bool {
+    let (hits, _, passed_last) = parts(memory);
+    hits > 0 && !passed_last
 }
 
 /// A laser passed through the cell: the new memory, and whether this proves the cell changed

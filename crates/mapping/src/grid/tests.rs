@@ -429,3 +429,44 @@ fn a_laser_seeing_through_an_old_face_at_twenty_degrees_drops_it() {
         "without the memory two passes are not enough: {after_plain}"
     );
 }
+
+#[test]
+fn what_a_laser_hits_twice_in_a_row_on_free_floor_is_drawn_and_a_passer_by_is_not() {
+    let pose = Pose2::new(0.025, 0.025, 0.0);
+    let beam = |range_m, kind| Beam {
+        bearing_rad: 0.0,
+        range_m,
+        kind,
+        laser: true,
+    };
+    let seen_free = || {
+        let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
+        for _ in 0..20 {
+            grid.insert(&pose, &[beam(3.0, BeamKind::Max)]);
+        }
+        grid
+    };
+    // A pallet put down at 1 m: the second tentative hit counts in full, the third draws it.
+    let mut pallet = seen_free();
+    for _ in 0..3 {
+        pallet.insert(&pose, &[beam(1.0, BeamKind::TentativeHit)]);
+    }
+    assert_eq!(pallet.state_at(1.025, 0.025), CellState::Occupied);
+    // A person crossing: hit once, seen through by the next scan, hit once more on the way
+    // back: never drawn.
+    let mut person = seen_free();
+    for _ in 0..3 {
+        person.insert(&pose, &[beam(1.0, BeamKind::TentativeHit)]);
+        person.insert(&pose, &[beam(3.0, BeamKind::Max)]);
+    }
+    assert_ne!(person.state_at(1.025, 0.025), CellState::Occupied);
+    // A robot's own map (no lasers' memory): three tentative hits are not enough.
+    let mut own = OccupancyGrid::new(GridConfig::default());
+    for _ in 0..20 {
+        own.insert(&pose, &[beam(3.0, BeamKind::Max)]);
+    }
+    for _ in 0..3 {
+        own.insert(&pose, &[beam(1.0, BeamKind::TentativeHit)]);
+    }
+    assert_ne!(own.state_at(1.025, 0.025), CellState::Occupied);
+}
