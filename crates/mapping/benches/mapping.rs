@@ -117,6 +117,17 @@ fn benches(c: &mut Criterion) {
     c.bench_function("insert_181_beams_19.8m_laser_5cm", |b| {
         b.iter(|| grid.insert(black_box(&poses[k]), &laser))
     });
+    // The same into a merged map, the beams marked a laser's: the lasers' memory kept and
+    // consulted (issue 33).
+    let mut merged = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
+    let marked = |beams: Vec<Beam>| -> Vec<Beam> { beams.into_iter().map(|b| Beam { laser: true, ..b }).collect() };
+    for pose in &poses {
+        merged.insert(pose, &marked(laser_scan(pose)));
+    }
+    let laser_marked = marked(laser);
+    c.bench_function("insert_181_beams_19.8m_laser_5cm_merged_map_laser_memory", |b| {
+        b.iter(|| merged.insert(black_box(&poses[k]), &laser_marked))
+    });
     let mut matcher = ScanMatcher::new(MatcherConfig::default());
     for (pose, (_, points)) in poses.iter().zip(&scans) {
         matcher.add(pose, points);
