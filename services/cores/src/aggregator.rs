@@ -351,6 +351,11 @@ impl AggregatorState {
         let merged = self.tracks.get(&scan.robot_id).map(Track::merged_so_far);
         crate::admission::admit(scan, key_robot, merged, &fleet)?;
         let started = std::time::Instant::now();
+        let others = if self.moved_in_filter {
+            moved_in::other_robots(self.tracks.iter(), &scan.robot_id, scan.stamp_ns)
+        } else {
+            Vec::new()
+        };
         if !self.tracks.contains_key(&scan.robot_id) {
             let track = self.new_track(&scan.robot_id, scan.sensor);
             self.tracks.insert(scan.robot_id.clone(), track);
@@ -369,7 +374,7 @@ impl AggregatorState {
         };
         let mut data = scan_data(scan);
         if fixed_pose.is_none() && self.moved_in_filter {
-            track.moved_in_points += moved_in::leave_out(track, odometry, &mut data);
+            track.moved_in_points += moved_in::leave_out(track, odometry, &others, &mut data);
         }
         Ok(Localise {
             localiser: track.localiser.take(),

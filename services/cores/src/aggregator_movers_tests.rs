@@ -88,3 +88,41 @@ fn a_walker_is_mapped_and_cleared_but_never_matched_against_once_the_floor_was_s
     }
     assert_eq!(ghosts, 0, "occupied cells left on the walker's path");
 }
+
+/// t1 scanning the room from (2, 3) while r1 stands at (5, 3) in view from the first scan on
+/// (so t1's map never saw the floor there free): t1's points on r1's body.
+fn laser_seeing_a_robot(state: &mut AggregatorState) {
+    let (t1, r1) = (Pose2::new(2.0, 3.0, 0.0), Pose2::new(5.0, 3.0, 0.0));
+    for k in 0..10u64 {
+        let camera = scan("r1", SensorKind::Omnicam, k, r1, r1, 3.8);
+        state.merge("r1", &camera, camera.stamp_ns).expect("merged");
+        let mut laser = scan("t1", SensorKind::Laser, k, t1, t1, 19.8);
+        for i in 0..laser.bearings_rad.len() {
+            let yaw = t1.yaw_rad + f64::from(laser.bearings_rad[i]);
+            if let Some(r) = walker_range(t1.x_m, t1.y_m, yaw, (r1.x_m, r1.y_m))
+                && r < f64::from(laser.ranges_m[i])
+            {
+                laser.ranges_m[i] = r as f32;
+                laser.flags[i] = FLAG_HIT;
+            }
+        }
+        state.merge("t1", &laser, laser.stamp_ns).expect("merged");
+    }
+}
+
+#[test]
+fn a_robot_another_sees_is_not_a_landmark() {
+    let on_r1 = |state: &AggregatorState| {
+        (state.laser_reference_points().iter())
+            .filter(|p| (p.x_m - 5.0).abs() < 0.3 && (p.y_m - 3.0).abs() < 0.3)
+            .count()
+    };
+    let mut state = AggregatorState::new(Localisation::PoseGraph, 3.8);
+    laser_seeing_a_robot(&mut state);
+    assert_eq!(on_r1(&state), 0, "r1's body in the reference t1's matches use");
+    assert!(state.tracks["t1"].moved_in_points > 0);
+    // Without the filter its body is a landmark (what the filter is there to stop).
+    let mut unfiltered = AggregatorState::new(Localisation::PoseGraph, 3.8).with_moved_in_filter(false);
+    laser_seeing_a_robot(&mut unfiltered);
+    assert!(on_r1(&unfiltered) > 0);
+}
