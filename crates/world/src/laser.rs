@@ -65,10 +65,15 @@ impl Laser {
     pub fn scan(&mut self, world: &SimWorld, pose: Pose2, seed: u64) -> LaserScan {
         let (angle_min_rad, angle_increment_rad) = self.angles();
         let c = &self.config;
-        let mut rng = Rng::new(seed);
+        // Range noise and porous draws come from two streams, one draw of each per beam
+        // whatever the beam meets: the same seed gives the same noise in a world with more or
+        // fewer things in it (a busy plant and the static one compare beam for beam).
+        let mut noise_rng = Rng::new(seed);
+        let mut porous_rng = Rng::new(seed ^ 0x9E37_79B9_7F4A_7C15);
         let mut ranges_m = Vec::with_capacity(c.beams as usize);
         for i in 0..c.beams {
             let dir = Vec2::from_angle(pose.yaw_rad + angle_min_rad + f64::from(i) * angle_increment_rad);
+            let noise = noise_rng.gaussian();
             let obstacles = &world.scene.obstacles;
             let mount = c.mount_height_m;
             let mut blocked_at_m = None;
@@ -86,7 +91,7 @@ impl Laser {
                     let stops = match o.laser {
                         LaserBehaviour::Opaque => true,
                         LaserBehaviour::Transparent => false,
-                        LaserBehaviour::Porous { pass_probability } => rng.uniform() >= pass_probability,
+                        LaserBehaviour::Porous { pass_probability } => porous_rng.uniform() >= pass_probability,
                     };
                     if stops {
                         blocked_at_m = Some(hit.s_m);
@@ -95,7 +100,7 @@ impl Laser {
                 },
             );
             let range = match blocked_at_m {
-                Some(s) => (s + c.range_noise_sigma_m * rng.gaussian()).clamp(0.0, c.max_range_m),
+                Some(s) => (s + c.range_noise_sigma_m * noise).clamp(0.0, c.max_range_m),
                 None => c.max_range_m,
             };
             ranges_m.push(range);

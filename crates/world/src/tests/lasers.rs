@@ -158,3 +158,41 @@ fn same_seed_same_bytes_other_seed_other_noise() {
     assert_eq!(a.1, c.1, "labels do not depend on noise");
     assert_ne!(a.2, c.2, "different seed, identical laser noise");
 }
+
+#[test]
+fn a_thing_in_view_changes_only_the_beams_it_stops() {
+    // The same seed with and without a box 2 m ahead, in a gap between two walls (beams
+    // through the gap meet nothing without it): every beam that misses the box reads the
+    // same, noise and all (a busy world and the static one compare beam for beam).
+    let wall = r#"
+[[world.walls]]
+points = [[4.0, -20.0], [4.0, -1.0]]
+height_m = 2.0
+material = { colour = [60, 60, 160] }
+
+[[world.walls]]
+points = [[4.0, 1.0], [4.0, 20.0]]
+height_m = 2.0
+material = { colour = [60, 60, 160] }
+"#;
+    let boxed = format!(
+        "{wall}\n[[world.objects]]\npolygon = [[2.0, -0.3], [2.4, -0.3], [2.4, 0.3], [2.0, 0.3]]\nheight_m = 1.0\nmaterial = {{ colour = [150, 90, 40] }}\n"
+    );
+    let noisy = |world: &str| {
+        let text = super::scenario_text(world, "").replace("range_noise_sigma_m = 0.0", "range_noise_sigma_m = 0.01");
+        Simulation::new(crate::parse_scenario(&text, "test.toml").expect("scenario"))
+            .laser_scan(0, 0)
+            .expect("laser")
+    };
+    let (plain, with_box) = (noisy(wall), noisy(&boxed));
+    let (mut same, mut stopped) = (0, 0);
+    for (a, b) in plain.ranges_m.iter().zip(&with_box.ranges_m) {
+        if (b - 2.0).abs() < 0.2 {
+            stopped += 1;
+        } else {
+            assert_eq!(a, b, "a beam that misses the box");
+            same += 1;
+        }
+    }
+    assert!(stopped >= 10 && same > 100, "{stopped} stopped, {same} the same");
+}
