@@ -374,7 +374,7 @@ impl OccupancyGrid {
     fn incidence_sine(&self, cx: i64, cy: i64, (dir_x, dir_y): (f64, f64)) -> Option<f64> {
         let r = laser_memory::STRUCTURE_RADIUS_CELLS;
         let threshold = self.config.occupied_threshold;
-        let mut moments = crate::structure::Moments::default();
+        let mut moments = crate::moments::Moments::default();
         for dy in -r..=r {
             for dx in -r..=r {
                 let occupied = self

@@ -9,6 +9,7 @@ pub mod grid;
 pub mod localise;
 pub mod matcher;
 pub mod metrics;
+mod moments;
 pub mod pose_filter;
 pub mod pose_graph;
 pub mod raster;

@@ -463,7 +463,7 @@ impl ScanMatcher {
     fn map_normal(&self, x: f64, y: f64) -> Option<(f64, f64)> {
         let (cx, cy) = self.points.cell_of(x, y);
         let reach2 = 0.3f64.powi(2);
-        let mut moments = crate::structure::Moments::default();
+        let mut moments = crate::moments::Moments::default();
         for dy in -2..=2 {
             for dx in -2..=2 {
                 let [px, py, count] = self.points.get(cx + dx, cy + dy);
