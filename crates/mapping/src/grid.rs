@@ -169,7 +169,8 @@ pub struct OccupancyGrid {
     offset: (i64, i64),
     log_odds: Raster<f32>,
     cleared: Raster<bool>,
-    /// What the lasers saw of each cell since its last change ([`laser_memory`]).
+    /// What the lasers saw of each cell since its last change ([`laser_memory`]); empty
+    /// (no cells) in a grid without [`GridConfig::laser_forgetting`].
     laser: Raster<u8>,
     /// Cells whose evidence a laser dropped: it had hit them solidly and then saw through
     /// them twice in a row (something that stood there left).
@@ -186,15 +187,21 @@ impl Clone for OccupancyGrid {
             offset: (0, 0),
             log_odds: Raster::like(&self.shape, 0.0),
             cleared: Raster::like(&self.shape, false),
-            laser: Raster::like(&self.shape, 0),
+            laser: Raster::new(self.config.resolution_m, 0),
             laser_changes: self.laser_changes,
         };
+        let forgetting = self.config.laser_forgetting;
+        if forgetting {
+            copy.laser = Raster::like(&self.shape, 0);
+        }
         let (w, (ox, oy)) = (self.shape.width, self.offset);
         for row in 0..self.shape.height {
             let from = (row + oy as usize) * self.log_odds.width + ox as usize;
             copy.log_odds.cells[row * w..(row + 1) * w].copy_from_slice(&self.log_odds.cells[from..from + w]);
             copy.cleared.cells[row * w..(row + 1) * w].copy_from_slice(&self.cleared.cells[from..from + w]);
-            copy.laser.cells[row * w..(row + 1) * w].copy_from_slice(&self.laser.cells[from..from + w]);
+            if forgetting {
+                copy.laser.cells[row * w..(row + 1) * w].copy_from_slice(&self.laser.cells[from..from + w]);
+            }
         }
         copy
     }
@@ -209,7 +216,11 @@ impl Clone for OccupancyGrid {
             .copy_shape_cells(&source.shape, &source.log_odds, source.offset);
         self.cleared
             .copy_shape_cells(&source.shape, &source.cleared, source.offset);
-        self.laser.copy_shape_cells(&source.shape, &source.laser, source.offset);
+        if source.config.laser_forgetting {
+            self.laser.copy_shape_cells(&source.shape, &source.laser, source.offset);
+        } else if !self.laser.cells.is_empty() {
+            self.laser = Raster::new(source.config.resolution_m, 0);
+        }
         self.laser_changes = source.laser_changes;
     }
 }
@@ -254,7 +265,9 @@ impl OccupancyGrid {
         );
         self.log_odds.ensure_amortised(sx0, sy0, sx1, sy1);
         self.cleared.ensure_amortised(sx0, sy0, sx1, sy1);
-        self.laser.ensure_amortised(sx0, sy0, sx1, sy1);
+        if self.config.laser_forgetting {
+            self.laser.ensure_amortised(sx0, sy0, sx1, sy1);
+        }
         let (ox, oy) = self.log_odds.cell_of(sx0, sy0);
         debug_assert_eq!((ox, oy), self.cleared.cell_of(sx0, sy0));
         self.offset = (ox, oy);

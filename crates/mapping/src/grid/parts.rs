@@ -22,7 +22,8 @@ pub struct GridParts {
     pub log_odds: Vec<f32>,
     /// The "cleared" layer per cell.
     pub cleared: Vec<bool>,
-    /// The lasers' memory per cell (empty: none, a snapshot made before it existed).
+    /// The lasers' memory per cell (empty: a grid that does not forget by laser, or a snapshot
+    /// made before the memory existed).
     #[serde(default)]
     pub laser: Vec<u8>,
     /// Cells whose evidence a laser dropped so far.
@@ -48,7 +49,7 @@ impl OccupancyGrid {
         let compact = if self.offset == (0, 0)
             && fits(self.log_odds.width, self.log_odds.height)
             && fits(self.cleared.width, self.cleared.height)
-            && fits(self.laser.width, self.laser.height)
+            && (!self.config.laser_forgetting || fits(self.laser.width, self.laser.height))
         {
             self
         } else {
@@ -97,7 +98,9 @@ impl OccupancyGrid {
                 cleared.len()
             ));
         }
-        if laser.is_empty() {
+        if !config.laser_forgetting {
+            laser = Vec::new(); // a grid that does not forget by laser keeps no memory
+        } else if laser.is_empty() {
             laser = vec![0; log_odds.len()];
         } else if laser.len() != log_odds.len() {
             return bad(format!("{width} x {height} cells but {} laser memories", laser.len()));
@@ -113,7 +116,11 @@ impl OccupancyGrid {
             offset: (0, 0),
             log_odds: Raster::from_cells(cell_m, origin, size, log_odds, 0.0),
             cleared: Raster::from_cells(cell_m, origin, size, cleared, false),
-            laser: Raster::from_cells(cell_m, origin, size, laser, 0),
+            laser: if config.laser_forgetting {
+                Raster::from_cells(cell_m, origin, size, laser, 0)
+            } else {
+                Raster::new(cell_m, 0)
+            },
             laser_changes,
         })
     }

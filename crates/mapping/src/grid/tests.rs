@@ -320,6 +320,17 @@ fn the_lasers_memory_comes_back_from_the_parts() {
     back2.insert(&pose, &fan(4.02, BeamKind::Hit, true));
     assert!(back2.laser_changes > 0);
     assert_ne!(back2.state_at(2.02, 0.0), CellState::Occupied);
+    // A robot's own map keeps no memory, in memory or in its parts.
+    let mut own = OccupancyGrid::new(GridConfig::default());
+    own.insert(&pose, &fan(2.02, BeamKind::Hit, true));
+    assert!(own.laser.cells.is_empty() && own.to_parts().laser.is_empty());
+}
+
+/// Occupied cells of `grid` at (x0 + 5 cm · k, y), k < n.
+fn occupied_along_x(grid: &OccupancyGrid, x0: f64, y: f64, n: u32) -> usize {
+    (0..n)
+        .filter(|k| grid.state_at(x0 + 0.05 * f64::from(*k), y) == CellState::Occupied)
+        .count()
 }
 
 #[test]
@@ -327,11 +338,7 @@ fn a_laser_grazing_a_wall_it_hit_solidly_does_not_drop_it() {
     // A wall along y = 1 m, hit head on from below by a laser, twenty scans 10 cm apart (its
     // cells clamp at +4), then grazed by six scans of one beam each (it passes through its
     // cells by a few millimetres of error): with the laser's memory, as without it.
-    let wall_cells = |grid: &OccupancyGrid| {
-        (0..40)
-            .filter(|k| grid.state_at(0.5 + 0.05 * f64::from(*k), 1.02) == CellState::Occupied)
-            .count()
-    };
+    let wall_cells = |grid: &OccupancyGrid| occupied_along_x(grid, 0.5, 1.02, 40);
     let wall_then_grazed = |grazing_laser: bool| {
         let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
         for k in 0..20 {
@@ -384,11 +391,7 @@ fn a_laser_seeing_through_an_old_face_at_twenty_degrees_drops_it() {
     // A pallet's face along y = 2.02 m, x 0–1.2 m, hit head on by a laser from below; after it
     // was moved, a laser 6 m away sees through the face at 20° to a wall 10 m on, twice (the
     // rearranged plant's old south face, seen from the trainer's east and west legs).
-    let face = |grid: &OccupancyGrid| {
-        (0..24)
-            .filter(|k| grid.state_at(0.025 + 0.05 * f64::from(*k), 2.025) == CellState::Occupied)
-            .count()
-    };
+    let face = |grid: &OccupancyGrid| occupied_along_x(grid, 0.025, 2.025, 24);
     let seen_through = |config: GridConfig| {
         let mut grid = OccupancyGrid::new(config);
         for k in 0..24 {

@@ -21,7 +21,7 @@ const SEEN_FREE_SHARE: f64 = 0.25;
 
 /// Another robot's body reaches this far from its estimated position, metres (the fleet's
 /// bases are ~0.55 × 0.45 m: half the diagonal and a margin for its pose error).
-pub(super) const ROBOT_BODY_RADIUS_M: f64 = 0.45;
+const ROBOT_BODY_RADIUS_M: f64 = 0.45;
 
 /// Another robot's estimated position is carried to a scan's time at its last speed for at
 /// most this long; a robot not heard for longer is not placed, seconds.
@@ -71,9 +71,10 @@ pub(super) fn other_robots<'a>(
 /// estimate moved by its odometry since) puts where its own map saw the floor free and nothing
 /// stand: a person, a forklift or another robot that moved in (issue 33). They are not matched
 /// and never join a map that is matched against; their beams go into the maps as tentative hits
-/// (`BeamKind::TentativeHit`). The robot's own map only, which changes only with its own
-/// merges: the same scans in the same order leave out the same points (a replay localises as
-/// the live merge did). Returns how many were left out.
+/// (`BeamKind::TentativeHit`). So are those within `others` (x, y, radius: the other robots,
+/// [`other_robots`]). The robot's own map changes only with its own merges, and the others'
+/// estimates are those merged before: the same scans in the same order leave out the same
+/// points (a replay localises as a serial merge did). Returns how many were left out.
 pub(super) fn leave_out(track: &Track, odometry: Pose2, others: &[(f64, f64, f64)], data: &mut ScanData) -> u64 {
     // Its first scan is placed at its odometry (as the localisers place it).
     let predicted = match (track.trajectory.last(), track.last_odometry) {
