@@ -72,7 +72,8 @@ pub struct RobotMerge {
     #[serde(default)]
     pub closures: mapping::ClosureCounts,
     /// Scan points left out of matching since the aggregator started: where this robot's own
-    /// map saw the floor free and nothing stand (something that moved in, issue 33).
+    /// map saw the floor free and nothing stand (something that moved in, issue 33), or on
+    /// another robot of the fleet where that robot's own estimate puts it.
     #[serde(default)]
     pub points_moved_in: u64,
 }
