@@ -210,21 +210,33 @@ fn a_growing_grid_copies_its_layers_rarely_and_shows_the_same_cells_as_its_compa
     }
 }
 
+/// A beam straight ahead of a pose at the centre of cell (0, 0), through cell centres.
+fn ahead(range_m: f64, kind: BeamKind, laser: bool) -> Beam {
+    Beam {
+        bearing_rad: 0.0,
+        range_m,
+        kind,
+        laser,
+    }
+}
+
+/// A grid whose floor out to 3 m ahead of (0.025, 0.025) was seen free twenty times (log-odds
+/// at the clamp), by a laser or not.
+fn floor_seen_free(config: GridConfig, laser: bool) -> OccupancyGrid {
+    let mut grid = OccupancyGrid::new(config);
+    for _ in 0..20 {
+        grid.insert(&Pose2::new(0.025, 0.025, 0.0), &[ahead(3.0, BeamKind::Max, laser)]);
+    }
+    grid
+}
+
 #[test]
 fn tentative_hits_leave_a_passing_trail_free_and_draw_what_stays_after_a_few_scans() {
     // Cell centres on the beam, as the test above.
     let pose = Pose2::new(0.025, 0.025, 0.0);
-    let beam = |range_m, kind| Beam {
-        bearing_rad: 0.0,
-        range_m,
-        kind,
-        laser: false,
-    };
-    let mut grid = OccupancyGrid::new(GridConfig::default());
-    // The floor out to 2 m seen free twenty times (log-odds at the clamp).
-    for _ in 0..20 {
-        grid.insert(&pose, &[beam(3.0, BeamKind::Max)]);
-    }
+    let beam = |range_m, kind| ahead(range_m, kind, false);
+    // The floor ahead seen free twenty times (log-odds at the clamp).
+    let mut grid = floor_seen_free(GridConfig::default(), false);
     assert_eq!(grid.state_at(1.025, 0.025), CellState::Free);
     // Something at 1 m, once: still free.
     grid.insert(&pose, &[beam(1.0, BeamKind::TentativeHit)]);
@@ -436,19 +448,8 @@ fn a_laser_seeing_through_an_old_face_at_twenty_degrees_drops_it() {
 #[test]
 fn what_a_laser_hits_twice_in_a_row_on_free_floor_is_drawn_and_a_passer_by_is_not() {
     let pose = Pose2::new(0.025, 0.025, 0.0);
-    let beam = |range_m, kind| Beam {
-        bearing_rad: 0.0,
-        range_m,
-        kind,
-        laser: true,
-    };
-    let seen_free = || {
-        let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
-        for _ in 0..20 {
-            grid.insert(&pose, &[beam(3.0, BeamKind::Max)]);
-        }
-        grid
-    };
+    let beam = |range_m, kind| ahead(range_m, kind, true);
+    let seen_free = || floor_seen_free(GridConfig::default().forgetting_by_laser(), true);
     // A pallet put down at 1 m: the second tentative hit counts in full, the third draws it.
     let mut pallet = seen_free();
     for _ in 0..3 {
@@ -464,10 +465,7 @@ fn what_a_laser_hits_twice_in_a_row_on_free_floor_is_drawn_and_a_passer_by_is_no
     }
     assert_ne!(person.state_at(1.025, 0.025), CellState::Occupied);
     // A robot's own map (no lasers' memory): three tentative hits are not enough.
-    let mut own = OccupancyGrid::new(GridConfig::default());
-    for _ in 0..20 {
-        own.insert(&pose, &[beam(3.0, BeamKind::Max)]);
-    }
+    let mut own = floor_seen_free(GridConfig::default(), true);
     for _ in 0..3 {
         own.insert(&pose, &[beam(1.0, BeamKind::TentativeHit)]);
     }
