@@ -17,9 +17,9 @@ use service_cores::{AggregatorState, MergePipeline, Outcome};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use transport::{DecodeStats, Queryable, SampleSubscriber, ZenohSetup, decode_sample};
-use zenoh::Session;
-use zenoh::sample::SampleKind;
+use transport::{
+    DecodeStats, Presence, PresenceSubscriber, Query, Queryable, Session, Subscriber, ZenohSetup, decode_sample,
+};
 
 mod map_writing;
 mod publishing;
@@ -98,8 +98,8 @@ struct Aggregator {
 /// The aggregator's zenoh declarations.
 struct Endpoints {
     session: Session,
-    scans: transport::reliable::RecoveringSubscriber,
-    alive: SampleSubscriber,
+    scans: Subscriber,
+    alive: PresenceSubscriber,
     snapshots: Queryable,
     _token: transport::AliveToken,
 }
@@ -284,8 +284,8 @@ impl Aggregator {
         }
     }
 
-    fn on_liveliness(&mut self, key: &str, kind: SampleKind) {
-        let id = key.rsplit('/').next().unwrap_or("").to_owned();
+    fn on_liveliness(&mut self, presence: &Presence) {
+        let id = presence.id().to_owned();
         let at_ms = self.started.elapsed().as_millis() as u64;
         let events = self.report.joined.len() + self.report.left.len();
         if events >= MAX_LIVELINESS_EVENTS {
@@ -293,15 +293,12 @@ impl Aggregator {
             self.report.liveliness_events_not_kept += 1;
             return;
         }
-        match kind {
-            SampleKind::Put => {
-                tracing::info!(id, "joined");
-                self.report.joined.push((id, at_ms));
-            }
-            SampleKind::Delete => {
-                tracing::warn!(id, "left");
-                self.report.left.push((id, at_ms));
-            }
+        if presence.joined {
+            tracing::info!(id, "joined");
+            self.report.joined.push((id, at_ms));
+        } else {
+            tracing::warn!(id, "left");
+            self.report.left.push((id, at_ms));
         }
     }
 
@@ -327,7 +324,7 @@ impl Aggregator {
 
     /// Answers a snapshot query, in several replies if the map is large; a reply that fails
     /// is logged and counted (the aggregator goes on).
-    async fn answer_snapshot(&mut self, query: &zenoh::query::Query) {
+    async fn answer_snapshot(&mut self, query: &Query) {
         for snapshot in self.snapshots() {
             if let Err(e) = transport::reply(query, &snapshot).await {
                 self.report.publish_errors += 1;
@@ -401,7 +398,7 @@ async fn declare(config: &AggregatorConfig) -> Result<(Endpoints, Vec<String>)> 
     let fleet = &config.config.fleet.name;
     let (session, listen) = config.zenoh.open_listening().await?;
     let scans = transport::reliable::subscribe_recovering(&session, &keys::all_scans(fleet)).await?;
-    let alive = transport::subscribe_liveliness(&session, &keys::all_alive(fleet)).await?;
+    let alive = transport::subscribe_presence(&session, &keys::all_alive(fleet)).await?;
     let snapshots = transport::declare_queryable(&session, &keys::map_snapshot(fleet)).await?;
     let _token = transport::declare_alive(&session, fleet, "aggregator").await?;
     let endpoints = Endpoints {
@@ -497,11 +494,10 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         tokio::select! {
             // Bounded: past MAX_QUEUED_SCANS waiting or being matched, no scan is taken from
             // zenoh until some are merged (zenoh's FIFO then fills and holds the publishers back).
-            sample = io.scans.recv_async(), if agg.merging.busy() < MAX_QUEUED_SCANS => {
-                let sample = sample.map_err(|e| anyhow::anyhow!("scan subscriber: {e}"))?;
+            sample = io.scans.recv(), if agg.merging.busy() < MAX_QUEUED_SCANS => {
+                let sample = sample?;
                 if let Some((key, scan)) = decode_sample::<RangeScan>(&sample, &agg.stats) {
-                    let timing = transport::reliable::Timing::of_attachment(sample.attachment());
-                    agg.on_scan(&key, scan, timing, !io.scans.is_empty());
+                    agg.on_scan(&key, scan, sample.timing(), !io.scans.is_empty());
                 }
                 last_scan = Instant::now();
             }
@@ -509,13 +505,11 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
                 let outcomes = agg.merging.collect()?;
                 agg.on_outcomes(outcomes);
             }
-            sample = io.alive.recv_async() => {
-                let sample = sample.map_err(|e| anyhow::anyhow!("liveliness subscriber: {e}"))?;
-                agg.on_liveliness(sample.key_expr().as_str(), sample.kind());
+            presence = io.alive.recv() => {
+                agg.on_liveliness(&presence?);
             }
-            query = io.snapshots.recv_async() => {
-                let query = query.map_err(|e| anyhow::anyhow!("map queryable: {e}"))?;
-                agg.answer_snapshot(&query).await;
+            query = io.snapshots.recv() => {
+                agg.answer_snapshot(&query?).await;
             }
             () = tokio::time::sleep(Duration::from_millis(50)) => {}
         }

@@ -27,6 +27,7 @@ mod periodic_sync;
 pub mod ranger_report;
 pub mod ranger_service;
 pub mod report_dir;
+pub mod router;
 pub mod scan_log;
 pub mod security;
 #[cfg(test)]

@@ -452,17 +452,16 @@ async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<Observe
     let mut quiet_since = std::time::Instant::now();
     loop {
         let sample = tokio::select! {
-            s = scans.recv_async() => Some(s),
-            s = poses.recv_async() => Some(s),
-            s = updates.recv_async() => Some(s),
-            s = histograms.recv_async() => Some(s),
-            s = calibrations.recv_async() => Some(s),
+            s = scans.recv() => Some(s),
+            s = poses.recv() => Some(s),
+            s = updates.recv() => Some(s),
+            s = histograms.recv() => Some(s),
+            s = calibrations.recv() => Some(s),
             () = tokio::time::sleep(Duration::from_millis(100)) => None,
         };
         if let Some(sample) = sample {
-            let sample = sample.map_err(|e| anyhow::anyhow!("observer subscriber: {e}"))?;
-            let bytes = sample.payload().to_bytes();
-            observer.on_sample(sample.key_expr().as_str(), &bytes)?;
+            let sample = sample?;
+            observer.on_sample(sample.key(), &sample.payload())?;
             quiet_since = std::time::Instant::now();
         }
         status.tick(&config.report, &observer.report);

@@ -214,7 +214,7 @@ pub struct ScanOut {
 impl std::fmt::Debug for ScanOut {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ScanOut")
-            .field("key", &self.publisher.key_expr().as_str())
+            .field("key", &self.publisher.key())
             .field("outbox", &self.outbox)
             .field("counts", &self.counts)
             .finish()
@@ -224,7 +224,7 @@ impl std::fmt::Debug for ScanOut {
 impl ScanOut {
     /// Declares the cached publisher on `key` and sends the outbox of an earlier instance of
     /// this robot's service again (the aggregator refuses what it has).
-    pub async fn open(session: &zenoh::Session, key: &str, state_dir: &Path, robot_id: &str) -> Result<Self> {
+    pub async fn open(session: &transport::Session, key: &str, state_dir: &Path, robot_id: &str) -> Result<Self> {
         let publisher = transport::reliable::declare_cached_publisher(session, key).await?;
         let (outbox, earlier) = Outbox::open(state_dir, robot_id)?;
         for scan in &earlier {

@@ -11,8 +11,7 @@ use config::Pacing;
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, MapUpdate, PoseCorrection, RangeScan, keys};
 use service_cores::{RangerCore, RangerError, Waiting};
 use std::time::{Duration, Instant};
-use transport::{DecodeStats, SampleSubscriber, ZenohSetup, query, try_receive};
-use zenoh::Session;
+use transport::{DecodeStats, PresenceSubscriber, Session, Subscriber, ZenohSetup, query, try_receive};
 
 pub use crate::ranger_report::CalibrationSource;
 
@@ -50,17 +49,17 @@ pub fn run(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerReport> {
 /// The ranger's zenoh declarations.
 struct Endpoints {
     session: Session,
-    histograms: SampleSubscriber,
-    calibrations: SampleSubscriber,
+    histograms: Subscriber,
+    calibrations: Subscriber,
     /// The aggregator's corrections of this robot's odometry into the map frame.
-    poses: SampleSubscriber,
+    poses: Subscriber,
     /// The aggregator's map updates (map teaching on only: every ranger decoding every tile of
     /// the fleet's map costs CPU).
-    map: Option<SampleSubscriber>,
+    map: Option<Subscriber>,
     /// Scans out: the outbox, then cached for a restarted aggregator (`transport::reliable`).
     scans: crate::outbox::ScanOut,
     /// Liveliness of the fleet: a trainer that (re)appears is asked for its latest model.
-    alive: SampleSubscriber,
+    alive: PresenceSubscriber,
     _token: transport::AliveToken,
 }
 
@@ -206,7 +205,7 @@ impl Ranger {
             Some(_) => Some(transport::subscribe(&session, &keys::map_update(&fleet)).await?),
             None => None,
         };
-        let alive = transport::subscribe_liveliness(&session, &keys::all_alive(&fleet)).await?;
+        let alive = transport::subscribe_presence(&session, &keys::all_alive(&fleet)).await?;
         // Late joiner: ask the trainer's queryables for what it has published so far.
         if let Some(update) =
             query::<HistogramUpdate>(&session, &hist_key, Duration::from_secs(1), &ranger.stats).await?
@@ -324,16 +323,15 @@ impl Ranger {
     /// published while this ranger could not hear them are then not missed for good.
     async fn refetch_on_rejoin(&mut self, io: &Endpoints) -> Result<()> {
         let mut trainer_back = false;
-        while let Some(sample) = io.alive.try_recv().map_err(|e| anyhow::anyhow!("liveliness: {e}"))? {
-            let id = sample.key_expr().as_str().rsplit('/').next().unwrap_or("");
+        while let Some(presence) = io.alive.try_recv()? {
             let is_trainer = self
                 .config
                 .config
-                .robot(id)
+                .robot(presence.id())
                 .is_some_and(|r| r.role == config::Role::Trainer);
-            trainer_back |= is_trainer && sample.kind() == zenoh::sample::SampleKind::Put;
+            trainer_back |= is_trainer && presence.joined;
             if is_trainer {
-                self.trainer_alive = sample.kind() == zenoh::sample::SampleKind::Put;
+                self.trainer_alive = presence.joined;
             }
         }
         if !trainer_back {

@@ -66,7 +66,7 @@ impl Harness {
     }
 
     /// A test's own peer (observer, tester): every service started afterwards connects to it.
-    fn open_peer(&mut self, rt: &tokio::runtime::Runtime) -> zenoh::Session {
+    fn open_peer(&mut self, rt: &tokio::runtime::Runtime) -> transport::Session {
         let (session, listen) = rt.block_on(self.zenoh().open_listening()).expect("test peer session");
         self.endpoints.extend(listen);
         session

@@ -14,8 +14,7 @@ use service_cores::convert::laser_scan_message;
 use service_cores::learning_clock::learning_time_ns;
 use service_cores::{TrainerCore, TrainerError, TrainerOutput, TrainerSettings};
 use std::collections::BTreeMap;
-use transport::{LaserSubscriber, Queryable, ZenohSetup, answer_waiting, publish};
-use zenoh::Session;
+use transport::{LaserSubscriber, Queryable, Session, ZenohSetup, answer_waiting, publish};
 
 /// The trainer's configuration.
 #[derive(Debug, Clone)]

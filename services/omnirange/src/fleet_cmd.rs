@@ -205,15 +205,7 @@ pub fn router(args: &RouterArgs) -> Result<()> {
         acl: args.acl.clone(),
     }
     .setup()?;
-    let stop = shutdown()?;
-    fleet::service_runtime()?.block_on(async {
-        let session = setup.open().await?;
-        tracing::info!(zid = %session.zid(), "zenoh router running");
-        while !stop.is_set() {
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-        Ok(transport::close(&session).await?)
-    })
+    Ok(fleet::router::run(&setup, &shutdown()?)?)
 }
 
 /// Runs the fleet, judges the maps and trajectories it wrote against the truth, and writes the

@@ -195,11 +195,9 @@ async fn send(scans: &[Recorded], aggregator: &[String], fast: bool) -> Result<f
                 tokio::time::sleep(wait).await;
             }
         }
-        session
-            .put(scan.key.clone(), scan.bytes.clone())
-            .congestion_control(zenoh::qos::CongestionControl::Block)
+        transport::publish_bytes(&session, &scan.key, scan.bytes.clone())
             .await
-            .map_err(|e| anyhow::anyhow!("replay put {}: {e}", scan.key))?;
+            .map_err(|e| anyhow::anyhow!("replay: {e}"))?;
     }
     let took = started.elapsed().as_secs_f64();
     transport::close(&session).await?;

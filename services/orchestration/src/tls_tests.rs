@@ -20,10 +20,10 @@ fn secure(dir: &Path, name: &str, listen: Vec<String>, connect: Vec<String>) -> 
 }
 
 /// Whether `session` has a peer within `wait` (polled).
-fn links_within(session: &zenoh::Session, rt: &tokio::runtime::Runtime, wait: Duration) -> bool {
+fn links_within(session: &transport::Session, rt: &tokio::runtime::Runtime, wait: Duration) -> bool {
     let started = Instant::now();
     while started.elapsed() < wait {
-        if rt.block_on(async { session.info().peers_zid().await }).next().is_some() {
+        if rt.block_on(session.peers()) > 0 {
             return true;
         }
         std::thread::sleep(Duration::from_millis(50));

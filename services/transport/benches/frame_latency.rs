@@ -72,12 +72,14 @@ fn zenoh_rounds() -> Vec<Duration> {
         .expect("runtime");
     runtime.block_on(async {
         let (a, b) = transport::loopback_pair().await.expect("loopback sessions");
-        let subscriber = b.declare_subscriber("bench/frame").await.expect("subscriber");
+        let subscriber = transport::subscribe(&b, "bench/frame").await.expect("subscriber");
         let frame = vec![7u8; (W * H * 3) as usize];
         // Wait until the sessions see each other.
         loop {
-            a.put("bench/frame", frame.clone()).await.expect("put");
-            if tokio::time::timeout(Duration::from_millis(200), subscriber.recv_async())
+            transport::publish_bytes(&a, "bench/frame", frame.clone())
+                .await
+                .expect("put");
+            if tokio::time::timeout(Duration::from_millis(200), subscriber.recv())
                 .await
                 .is_ok()
             {
@@ -88,12 +90,11 @@ fn zenoh_rounds() -> Vec<Duration> {
         let mut out = Vec::with_capacity(ROUNDS);
         for k in 0..ROUNDS + 20 {
             let start = Instant::now();
-            a.put("bench/frame", frame.clone())
-                .congestion_control(zenoh::qos::CongestionControl::Block)
+            transport::publish_bytes(&a, "bench/frame", frame.clone())
                 .await
                 .expect("put");
-            let sample = subscriber.recv_async().await.expect("receive");
-            let first = sample.payload().to_bytes()[0];
+            let sample = subscriber.recv().await.expect("receive");
+            let first = sample.payload()[0];
             let elapsed = start.elapsed();
             assert_eq!(first, 7);
             if k >= 20 {

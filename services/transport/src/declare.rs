@@ -3,11 +3,11 @@
 //! their replies, liveliness tokens and the liveliness subscriber.
 
 use crate::TransportError;
-use crate::zenoh_bus::{SampleSubscriber, ZenohConfig, open_session_from_file, open_session_listening, zerr};
+use crate::session::{AliveToken, PresenceSubscriber, Query, Queryable, Session, Subscriber};
+use crate::zenoh_bus::{ZenohConfig, open_session_from_file, open_session_listening};
+use crate::zerr;
 use proto::Message;
 use std::path::PathBuf;
-use zenoh::Session;
-use zenoh::handlers::FifoChannelHandler;
 
 /// How to open a service's zenoh session.
 #[derive(Debug, Clone, PartialEq)]
@@ -70,9 +70,7 @@ pub async fn wait_connected(
 ) -> Result<(), TransportError> {
     let started = std::time::Instant::now();
     loop {
-        let info = session.info();
-        let linked = info.routers_zid().await.count() + info.peers_zid().await.count();
-        if linked > 0 {
+        if session.links().await > 0 {
             return Ok(());
         }
         if started.elapsed() > timeout {
@@ -86,31 +84,39 @@ pub async fn wait_connected(
 }
 
 /// Subscribes to `key` (a key expression; wildcards allowed).
-pub async fn subscribe(session: &Session, key: &str) -> Result<SampleSubscriber, TransportError> {
-    session
+pub async fn subscribe(session: &Session, key: &str) -> Result<Subscriber, TransportError> {
+    let inner = session
+        .inner
         .declare_subscriber(key)
         .await
-        .map_err(|e| zerr(format!("subscribe to {key}"), e))
+        .map_err(|e| zerr(format!("subscribe to {key}"), e))?;
+    Ok(Subscriber::plain(inner, key))
 }
-
-/// A queryable with zenoh's default FIFO handler.
-pub type Queryable = zenoh::query::Queryable<FifoChannelHandler<zenoh::query::Query>>;
 
 /// Declares a queryable on `key` (late joiners ask it for the latest state).
 pub async fn declare_queryable(session: &Session, key: &str) -> Result<Queryable, TransportError> {
-    session
+    let inner = session
+        .inner
         .declare_queryable(key)
         .await
-        .map_err(|e| zerr(format!("queryable {key}"), e))
+        .map_err(|e| zerr(format!("queryable {key}"), e))?;
+    Ok(Queryable {
+        inner,
+        key: key.to_owned(),
+    })
 }
 
 /// Replies to one query with `message`.
-pub async fn reply<M: Message>(query: &zenoh::query::Query, message: &M) -> Result<(), TransportError> {
-    let bytes = proto::encode(message)?;
+pub async fn reply<M: Message>(query: &Query, message: &M) -> Result<(), TransportError> {
+    reply_bytes(query, proto::encode(message)?).await
+}
+
+async fn reply_bytes(query: &Query, bytes: Vec<u8>) -> Result<(), TransportError> {
     query
-        .reply(query.key_expr().clone(), bytes)
+        .inner
+        .reply(query.inner.key_expr().clone(), bytes)
         .await
-        .map_err(|e| zerr(format!("reply to {}", query.key_expr()), e))
+        .map_err(|e| zerr(format!("reply to {}", query.key()), e))
 }
 
 /// Answers the queries waiting on `queryable` with the message `latest` builds (built only when
@@ -120,7 +126,7 @@ pub async fn answer_waiting<M: Message>(
     queryable: &Queryable,
     latest: impl FnOnce() -> Option<M>,
 ) -> Result<u64, TransportError> {
-    let Ok(Some(first)) = queryable.try_recv() else {
+    let Some(first) = queryable.try_recv() else {
         return Ok(0);
     };
     let Some(message) = latest() else {
@@ -130,41 +136,42 @@ pub async fn answer_waiting<M: Message>(
     let mut answered = 0;
     let mut next = Some(first);
     while let Some(query) = next {
-        query
-            .reply(query.key_expr().clone(), bytes.clone())
-            .await
-            .map_err(|e| zerr(format!("reply to {}", query.key_expr()), e))?;
+        reply_bytes(&query, bytes.clone()).await?;
         answered += 1;
-        next = queryable.try_recv().ok().flatten();
+        next = queryable.try_recv();
     }
     Ok(answered)
 }
-
-/// A liveliness token: the service is alive while it is held.
-pub type AliveToken = zenoh::liveliness::LivelinessToken;
 
 /// Declares this service's liveliness token `omnirange/<fleet>/alive/<id>` (it disappears when
 /// the token is dropped or the process dies).
 pub async fn declare_alive(session: &Session, fleet: &str, id: &str) -> Result<AliveToken, TransportError> {
     let key = proto::keys::alive(fleet, id);
-    session
+    let inner = session
+        .inner
         .liveliness()
         .declare_token(&key)
         .await
-        .map_err(|e| zerr(format!("liveliness token {key}"), e))
+        .map_err(|e| zerr(format!("liveliness token {key}"), e))?;
+    Ok(AliveToken { _inner: inner })
 }
 
-/// Subscribes to the liveliness tokens matching `key`, the ones already alive included.
-pub async fn subscribe_liveliness(session: &Session, key: &str) -> Result<SampleSubscriber, TransportError> {
-    session
+/// Subscribes to the liveliness tokens matching `key` (who joins and leaves), the ones
+/// already alive included.
+pub async fn subscribe_presence(session: &Session, key: &str) -> Result<PresenceSubscriber, TransportError> {
+    let inner = session
+        .inner
         .liveliness()
         .declare_subscriber(key)
         .history(true)
         .await
-        .map_err(|e| zerr(format!("liveliness subscriber {key}"), e))
+        .map_err(|e| zerr(format!("liveliness subscriber {key}"), e))?;
+    Ok(PresenceSubscriber {
+        samples: Subscriber::plain(inner, key),
+    })
 }
 
 /// Closes a session.
 pub async fn close(session: &Session) -> Result<(), TransportError> {
-    session.close().await.map_err(|e| zerr("closing the session", e))
+    session.close().await
 }

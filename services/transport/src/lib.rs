@@ -9,19 +9,22 @@ mod lenient;
 pub mod log_limit;
 pub mod reliable;
 pub mod sensors;
+pub mod session;
 mod shm_bytes;
+mod timing;
 pub mod zenoh_bus;
 
 pub use declare::{
-    AliveToken, Queryable, ZenohSetup, answer_waiting, close, declare_alive, declare_queryable, reply, subscribe,
-    subscribe_liveliness, wait_connected,
+    ZenohSetup, answer_waiting, close, declare_alive, declare_queryable, reply, subscribe, subscribe_presence,
+    wait_connected,
 };
 pub use frame_ready::Woken;
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
 pub use sensors::{AckPublisher, AckSubscriber, LaserPublisher, LaserSubscriber};
+pub use session::{AliveToken, Presence, PresenceSubscriber, Query, Queryable, Sample, Session, Subscriber};
 pub use zenoh_bus::{
-    DecodeStats, SampleSubscriber, Security, ZenohConfig, decode_sample, loopback_pair, open_session,
-    open_session_from_file, open_session_listening, publish, query, receive, try_receive,
+    DecodeStats, Security, ZenohConfig, decode_sample, loopback_pair, open_session, open_session_from_file,
+    open_session_listening, publish, publish_bytes, query, receive, try_receive,
 };
 
 /// Wall-clock time, nanoseconds since the UNIX epoch (frame stamps; latencies across processes).
@@ -90,6 +93,13 @@ pub(crate) fn iox(what: impl Into<String>, e: impl std::error::Error + Send + Sy
     TransportError::Iceoryx {
         what: what.into(),
         source: Box::new(e),
+    }
+}
+
+pub(crate) fn zerr(what: impl Into<String>, e: impl Into<zenoh::Error>) -> TransportError {
+    TransportError::Zenoh {
+        what: what.into(),
+        source: e.into(),
     }
 }
 

@@ -6,14 +6,12 @@
 //! scans in order. What arrives twice is refused by the aggregator's admission (same frame and
 //! stamp). A publisher that restarts loses its cache (it is in memory).
 
-use crate::TransportError;
-use crate::zenoh_bus::zerr;
+use crate::session::{Session, Subscriber};
+pub use crate::timing::Timing;
+use crate::{TransportError, zerr};
 use proto::Message;
 use std::time::Duration;
-use zenoh::Session;
-use zenoh::handlers::FifoChannelHandler;
 use zenoh::qos::CongestionControl;
-use zenoh::sample::Sample;
 use zenoh_ext::{
     AdvancedPublisherBuilderExt, AdvancedSubscriberBuilderExt, CacheConfig, HistoryConfig, MissDetectionConfig,
     RecoveryConfig,
@@ -26,21 +24,35 @@ pub const SCAN_CACHE: usize = 4096;
 pub const HEARTBEAT: Duration = Duration::from_millis(500);
 
 /// A scan publisher with a cache (see the module doc).
-pub type CachedPublisher = zenoh_ext::AdvancedPublisher<'static>;
+pub struct CachedPublisher {
+    inner: zenoh_ext::AdvancedPublisher<'static>,
+}
 
-/// A subscriber that recovers what its publishers cached (see the module doc).
-pub type RecoveringSubscriber = zenoh_ext::AdvancedSubscriber<FifoChannelHandler<Sample>>;
+impl std::fmt::Debug for CachedPublisher {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CachedPublisher").field("key", &self.key()).finish()
+    }
+}
+
+impl CachedPublisher {
+    /// The key it puts on.
+    pub fn key(&self) -> &str {
+        self.inner.key_expr().as_str()
+    }
+}
 
 /// Declares the cached publisher of `key`.
 pub async fn declare_cached_publisher(session: &Session, key: &str) -> Result<CachedPublisher, TransportError> {
-    session
+    let inner = session
+        .inner
         .declare_publisher(key.to_owned())
         .congestion_control(CongestionControl::Block)
         .cache(CacheConfig::default().max_samples(SCAN_CACHE))
         .sample_miss_detection(MissDetectionConfig::default().heartbeat(HEARTBEAT))
         .publisher_detection()
         .await
-        .map_err(|e| zerr(format!("declare cached publisher {key}"), e))
+        .map_err(|e| zerr(format!("declare cached publisher {key}"), e))?;
+    Ok(CachedPublisher { inner })
 }
 
 /// Encodes and puts `message` through a cached publisher.
@@ -48,56 +60,11 @@ pub async fn publish_cached<M: Message>(publisher: &CachedPublisher, message: &M
     let bytes = proto::encode(message)?;
     let len = bytes.len();
     publisher
+        .inner
         .put(bytes)
         .await
-        .map_err(|e| zerr(format!("put {}", publisher.key_expr()), e))?;
+        .map_err(|e| zerr(format!("put {}", publisher.key()), e))?;
     Ok(len)
-}
-
-/// When one of our scans was received and sent, carried as the sample's zenoh attachment
-/// (the `RangeScan` wire format stays as it is; a foreign publisher simply sends none):
-/// `OTM1`, then the frame's receipt and the put, each `u64` little-endian nanoseconds since
-/// the UNIX epoch on the robot's clock.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Timing {
-    /// The ranger (or trainer) took the frame out of shared memory.
-    pub received_ns: u64,
-    /// It put the scan.
-    pub published_ns: u64,
-}
-
-const TIMING_TAG: &[u8; 4] = b"OTM1";
-
-impl Timing {
-    /// The attachment bytes.
-    pub fn to_bytes(self) -> [u8; 20] {
-        let mut out = [0u8; 20];
-        out[..4].copy_from_slice(TIMING_TAG);
-        out[4..12].copy_from_slice(&self.received_ns.to_le_bytes());
-        out[12..].copy_from_slice(&self.published_ns.to_le_bytes());
-        out
-    }
-
-    /// Reads an attachment; `None` for anything else (no attachment, a foreign one).
-    pub fn of_attachment(attachment: Option<&zenoh::bytes::ZBytes>) -> Option<Self> {
-        let attachment = attachment?;
-        if attachment.len() != 20 {
-            return None; // checked before the copy: a foreign attachment may be of any size
-        }
-        let bytes = attachment.to_bytes();
-        if &bytes[..4] != TIMING_TAG {
-            return None;
-        }
-        let u64_at = |at: usize| {
-            let mut b = [0u8; 8];
-            b.copy_from_slice(&bytes[at..at + 8]);
-            u64::from_le_bytes(b)
-        };
-        Some(Self {
-            received_ns: u64_at(4),
-            published_ns: u64_at(12),
-        })
-    }
 }
 
 /// Encodes and puts `message` through a cached publisher with its [`Timing`] attachment
@@ -113,17 +80,19 @@ pub async fn publish_cached_timed<M: Message>(
         published_ns: crate::now_ns(),
     };
     publisher
+        .inner
         .put(bytes)
         .attachment(timing.to_bytes().to_vec())
         .await
-        .map_err(|e| zerr(format!("put {}", publisher.key_expr()), e))?;
+        .map_err(|e| zerr(format!("put {}", publisher.key()), e))?;
     Ok(timing)
 }
 
 /// Subscribes to `key` (wildcards allowed), recovering every publisher's cache at the start and
 /// what it misses later.
-pub async fn subscribe_recovering(session: &Session, key: &str) -> Result<RecoveringSubscriber, TransportError> {
-    session
+pub async fn subscribe_recovering(session: &Session, key: &str) -> Result<Subscriber, TransportError> {
+    let inner = session
+        .inner
         .declare_subscriber(key.to_owned())
         .history(
             HistoryConfig::default()
@@ -133,5 +102,6 @@ pub async fn subscribe_recovering(session: &Session, key: &str) -> Result<Recove
         .recovery(RecoveryConfig::default().heartbeat())
         .subscriber_detection()
         .await
-        .map_err(|e| zerr(format!("subscribe (recovering) to {key}"), e))
+        .map_err(|e| zerr(format!("subscribe (recovering) to {key}"), e))?;
+    Ok(Subscriber::recovering(inner, key))
 }

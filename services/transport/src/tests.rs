@@ -124,7 +124,7 @@ fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
     runtime.block_on(async {
         let (a, b) = loopback_pair().await.expect("loopback sessions");
         let key = proto::keys::histogram("fleet1");
-        let subscriber = b.declare_subscriber(&key).await.expect("subscriber");
+        let subscriber = subscribe(&b, &key).await.expect("subscriber");
         let stats = DecodeStats::default();
         let update = HistogramUpdate {
             fleet: "fleet1".into(),
@@ -145,7 +145,7 @@ fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
         // Until the sessions have met, puts go nowhere: retry the pair until one arrives.
         let mut received = None;
         for _ in 0..50 {
-            a.put(&key, vec![1u8, 2, 3]).await.expect("put garbage");
+            publish_bytes(&a, &key, vec![1u8, 2, 3]).await.expect("put garbage");
             publish(&a, &key, &update).await.expect("publish");
             if let Ok(Ok(got)) = tokio::time::timeout(
                 Duration::from_millis(100),
@@ -168,10 +168,7 @@ fn a_histogram_crosses_zenoh_and_malformed_bytes_are_counted_not_fatal() {
         let rejected_before = stats.rejected();
         let mut again = None;
         for attempt in 1..=10 {
-            a.put(&key, vec![1u8, 2, 3])
-                .congestion_control(zenoh::qos::CongestionControl::Block)
-                .await
-                .expect("put garbage");
+            publish_bytes(&a, &key, vec![1u8, 2, 3]).await.expect("put garbage");
             publish(&a, &key, &update).await.expect("publish");
             match tokio::time::timeout(Duration::from_secs(1), receive::<HistogramUpdate>(&subscriber, &stats)).await {
                 Ok(got) => {
@@ -391,15 +388,17 @@ fn the_deploy_zenoh_configs_route_every_robot_through_the_router_only() {
         let b = ZenohSetup::File(robot).open().await.expect("robot b");
         let sub = subscribe(&b, "omnirange/f/robot/r1/scan").await.expect("subscribe");
         tokio::time::sleep(Duration::from_millis(300)).await;
-        a.put("omnirange/f/robot/r1/scan", b"x".to_vec()).await.expect("put");
-        let got = tokio::time::timeout(Duration::from_secs(5), sub.recv_async()).await;
+        publish_bytes(&a, "omnirange/f/robot/r1/scan", b"x".to_vec())
+            .await
+            .expect("put");
+        let got = tokio::time::timeout(Duration::from_secs(5), sub.recv()).await;
         assert!(
             got.is_ok_and(|s| s.is_ok()),
             "a robot's message reaches the other through the router"
         );
         for s in [&a, &b] {
-            assert_eq!(s.info().peers_zid().await.count(), 0, "no direct robot-to-robot link");
-            assert_eq!(s.info().routers_zid().await.count(), 1, "one link: the router");
+            assert_eq!(s.peers().await, 0, "no direct robot-to-robot link");
+            assert_eq!(s.routers().await, 1, "one link: the router");
         }
         for s in [a, b, router] {
             close(&s).await.expect("close");

@@ -1,12 +1,13 @@
 //! zenoh sessions and typed messages.
 
-use crate::TransportError;
 use crate::log_limit::LogLimiter;
+use crate::{TransportError, zerr};
 use proto::Message;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
-use zenoh::Session;
 use zenoh::qos::CongestionControl;
+
+pub use crate::session::{Sample, Session, Subscriber};
 
 /// How a service joins the zenoh network.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,13 +33,6 @@ pub struct Security {
     pub key_pem: std::path::PathBuf,
     /// zenoh's `access_control` section (JSON), if any: default deny, rules per service.
     pub access_control_json: Option<String>,
-}
-
-pub(crate) fn zerr(what: impl Into<String>, e: impl Into<zenoh::Error>) -> TransportError {
-    TransportError::Zenoh {
-        what: what.into(),
-        source: e.into(),
-    }
 }
 
 fn json_list(items: &[String]) -> String {
@@ -84,7 +78,7 @@ pub(crate) async fn open_listening_with(
             })
             .collect::<Result<Vec<_>, TransportError>>()?;
         match zenoh::open(peer_config(c, &listen)?).await {
-            Ok(session) => return Ok((session, listen)),
+            Ok(session) => return Ok((session.into(), listen)),
             Err(e) if auto && attempt < PORT_ATTEMPTS && address_in_use(&e.to_string()) => {
                 tracing::info!(attempt, error = %e, "listen port taken meanwhile: trying another");
             }
@@ -166,18 +160,20 @@ fn free_port(host: &str) -> Result<u16, TransportError> {
 pub async fn publish<M: Message>(session: &Session, key: &str, message: &M) -> Result<usize, TransportError> {
     let bytes = proto::encode(message)?;
     let len = bytes.len();
-    session
-        .put(key, bytes)
-        .congestion_control(CongestionControl::Block)
-        .await
-        .map_err(|e| zerr(format!("put {key}"), e))?;
+    publish_bytes(session, key, bytes).await?;
     Ok(len)
 }
 
-/// A subscriber with zenoh's default FIFO handler.
-pub type SampleSubscriber = zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>;
-
-use zenoh::handlers::FifoChannelHandler;
+/// Puts bytes as they are on `key` (a recording replayed, a test's garbage), congestion
+/// control as in [`publish`].
+pub async fn publish_bytes(session: &Session, key: &str, bytes: Vec<u8>) -> Result<(), TransportError> {
+    session
+        .inner
+        .put(key, bytes)
+        .congestion_control(CongestionControl::Block)
+        .await
+        .map_err(|e| zerr(format!("put {key}"), e))
+}
 
 /// Counts of what a subscriber threw away, and the limit on logging it.
 #[derive(Debug)]
@@ -206,17 +202,17 @@ impl DecodeStats {
 /// Decodes a sample as `M`; a sample that does not decode is counted in `stats` and dropped
 /// (`None`), and logged with its key and the reason at most once per key per second (with the
 /// count held back since the last line).
-pub fn decode_sample<M: Message>(sample: &zenoh::sample::Sample, stats: &DecodeStats) -> Option<(String, M)> {
-    let key = sample.key_expr().as_str().to_owned();
+pub fn decode_sample<M: Message>(sample: &Sample, stats: &DecodeStats) -> Option<(String, M)> {
+    let key = sample.key().to_owned();
     // The length first: a payload over the codec's limit is refused before it is copied.
-    let len = sample.payload().len();
+    let len = sample.payload_len();
     let decoded = if len > proto::MAX_MESSAGE_BYTES {
         Err(proto::DecodeError::TooLarge {
             len,
             max: proto::MAX_MESSAGE_BYTES,
         })
     } else {
-        proto::decode::<M>(&sample.payload().to_bytes())
+        proto::decode::<M>(&sample.payload())
     };
     match decoded {
         Ok(message) => Some((key, message)),
@@ -235,12 +231,9 @@ pub fn decode_sample<M: Message>(sample: &zenoh::sample::Sample, stats: &DecodeS
 }
 
 /// Waits for the next sample on `subscriber` that decodes as `M` (see [`decode_sample`]).
-pub async fn receive<M: Message>(
-    subscriber: &FifoChannelHandler<zenoh::sample::Sample>,
-    stats: &DecodeStats,
-) -> Result<(String, M), TransportError> {
+pub async fn receive<M: Message>(subscriber: &Subscriber, stats: &DecodeStats) -> Result<(String, M), TransportError> {
     loop {
-        let sample = subscriber.recv_async().await.map_err(|e| zerr("receive", e))?;
+        let sample = subscriber.recv().await?;
         if let Some(decoded) = decode_sample(&sample, stats) {
             return Ok(decoded);
         }
@@ -249,10 +242,10 @@ pub async fn receive<M: Message>(
 
 /// The next sample already received that decodes as `M`, without waiting.
 pub fn try_receive<M: Message>(
-    subscriber: &FifoChannelHandler<zenoh::sample::Sample>,
+    subscriber: &Subscriber,
     stats: &DecodeStats,
 ) -> Result<Option<(String, M)>, TransportError> {
-    while let Some(sample) = subscriber.try_recv().map_err(|e| zerr("receive", e))? {
+    while let Some(sample) = subscriber.try_recv()? {
         if let Some(decoded) = decode_sample(&sample, stats) {
             return Ok(Some(decoded));
         }
@@ -269,6 +262,7 @@ pub async fn query<M: Message>(
     stats: &DecodeStats,
 ) -> Result<Option<M>, TransportError> {
     let replies = session
+        .inner
         .get(key)
         .timeout(timeout)
         .await
@@ -276,7 +270,7 @@ pub async fn query<M: Message>(
     while let Ok(reply) = replies.recv_async().await {
         match reply.result() {
             Ok(sample) => {
-                if let Some((_, message)) = decode_sample(sample, stats) {
+                if let Some((_, message)) = decode_sample(&Sample::new(sample.clone()), stats) {
                     return Ok(Some(message));
                 }
             }
@@ -311,7 +305,7 @@ pub(crate) fn connect_endpoints_of_file(path: &std::path::Path) -> Result<Vec<St
 pub async fn open_session_from_file(path: &std::path::Path) -> Result<Session, TransportError> {
     let mut config = zenoh::Config::from_file(path).map_err(|e| zerr(format!("config file {}", path.display()), e))?;
     limit_message_size(&mut config)?;
-    zenoh::open(config).await.map_err(|e| zerr("open", e))
+    Ok(zenoh::open(config).await.map_err(|e| zerr("open", e))?.into())
 }
 
 /// Two peer sessions on a fresh loopback endpoint: the first listens, the second connects.

@@ -4,8 +4,8 @@
 
 use super::Aggregator;
 use proto::{MapUpdate, keys};
+use transport::Session;
 use transport::publish;
-use zenoh::Session;
 
 impl Aggregator {
     /// Publishes the tiles changed since the last update, if any, in messages of at most

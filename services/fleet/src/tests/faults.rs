@@ -85,11 +85,7 @@ fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
     rt.block_on(async {
         for (key, valid) in &keyed {
             for bad in bad_payloads(valid.clone()) {
-                tester
-                    .put(key, bad)
-                    .congestion_control(zenoh::qos::CongestionControl::Block)
-                    .await
-                    .expect("put");
+                transport::publish_bytes(&tester, key, bad).await.expect("put");
             }
         }
         // Then good input on the same keys: one scan, and the histogram the ranger waits for.
@@ -121,8 +117,7 @@ fn garbage_on_every_subscribed_key_is_counted_and_a_lying_frame_is_rejected() {
         "an occupied cell"
     );
     let updates = rt.block_on(async {
-        let sub = tester
-            .declare_subscriber(keys::map_update(&fleet))
+        let sub = transport::subscribe(&tester, &keys::map_update(&fleet))
             .await
             .expect("subscribe");
         // One more scan: its tiles go out within the update period (1 s).

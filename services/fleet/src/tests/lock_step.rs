@@ -22,10 +22,7 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
     let session = h.open_peer(&rt);
     let seen = Arc::new(Mutex::new(Seen::default()));
     let fleet = scenario().fleet.name;
-    let subscribe = |key: String| {
-        rt.block_on(async { session.declare_subscriber(key).await })
-            .expect("subscribe")
-    };
+    let subscribe = |key: String| rt.block_on(transport::subscribe(&session, &key)).expect("subscribe");
     let hist_sub = subscribe(keys::histogram(&fleet));
     let cal_sub = subscribe(keys::all_calibrations(&fleet));
     let scan_sub = subscribe(keys::scan(&fleet, "r1"));
@@ -35,13 +32,13 @@ fn a_lock_step_ranger_scans_exactly_like_the_offline_rangefinder() {
         rt.spawn(async move {
             loop {
                 tokio::select! {
-                    Ok(s) = hist_sub.recv_async() => {
+                    Ok(s) = hist_sub.recv() => {
                         if let Some((_, m)) = decode_sample::<HistogramUpdate>(&s, &stats) { seen.lock().expect("lock").histograms.push(m); }
                     }
-                    Ok(s) = cal_sub.recv_async() => {
+                    Ok(s) = cal_sub.recv() => {
                         if let Some((_, m)) = decode_sample::<CameraCalibration>(&s, &stats) { seen.lock().expect("lock").calibrations.push(m); }
                     }
-                    Ok(s) = scan_sub.recv_async() => {
+                    Ok(s) = scan_sub.recv() => {
                         if let Some((_, m)) = decode_sample::<RangeScan>(&s, &stats) { seen.lock().expect("lock").scans.push(m); }
                     }
                 }
