@@ -48,8 +48,15 @@ pub struct RunEvaluation {
 
 /// Judges the merged map and every robot's map and trajectory. `reach_m` (the omnicam's
 /// maximum range) bounds the region a map is judged on around the true paths; occupied cells
-/// count within 2 cells of a true boundary.
-pub fn evaluate_run(sim: &Simulation, merged: &ReadMap, robots: &[RobotOutput], reach_m: f64) -> RunEvaluation {
+/// count within 2 cells of a true boundary. `named`: the changes the aggregator's
+/// `map/changes` named (a world that moves).
+pub fn evaluate_run(
+    sim: &Simulation,
+    merged: &ReadMap,
+    robots: &[RobotOutput],
+    reach_m: f64,
+    named: &[mapping::ghosts::NamedChange],
+) -> RunEvaluation {
     let truth_raster = truth_grid(&sim.world, merged.resolution_m);
     let mut sorted: Vec<&RobotOutput> = robots.iter().collect();
     sorted.sort_by(|a, b| a.robot_id.cmp(&b.robot_id));
@@ -88,7 +95,7 @@ pub fn evaluate_run(sim: &Simulation, merged: &ReadMap, robots: &[RobotOutput], 
     }
     RunEvaluation {
         merged_map: map_metrics(merged, &truth_raster, &all_truth, reach_m, 2),
-        moving_world: crate::ghosts::moving_world_metrics(sim, merged, &all_truth, reach_m, 2),
+        moving_world: crate::ghosts::moving_world_metrics(sim, merged, &all_truth, reach_m, 2, named),
         robots: evaluations,
     }
 }

@@ -7,8 +7,8 @@
 use crate::map_building::truth_grid_of;
 use crate::sightings::sightings;
 use mapping::ghosts::{
-    ChangeOutcome, GhostTruth, MovingWorldMetrics, PlaceSeen, boundary_points, boundary_share_occupied, ghost_cells,
-    share_occupied,
+    ChangeOutcome, GhostTruth, MovingWorldMetrics, NamedChange, PlaceSeen, boundary_points, boundary_share_occupied,
+    ghost_cells, share_occupied,
 };
 use mapping::{ReadMap, map_metrics};
 use pose::Pose2;
@@ -39,15 +39,33 @@ fn passed_outlines(sim: &Simulation, from_s: f64, to_s: f64) -> Vec<TruthOutline
     outlines
 }
 
+/// How far a named change's box may lie from a place's outline and still name it, metres.
+pub const NAMED_MARGIN_M: f64 = 0.15;
+
+/// A named change that began this long before the change it names still names it, seconds
+/// (the frame a robot merged last and the frame the map changed in are a scan apart).
+pub const NAMED_EARLY_S: f64 = 1.0;
+
+/// Seconds after `after_s` when the first of `named` that went `occupied` (or free) lies over
+/// `outline` (x, y metres), if any did (0 for one that began up to [`NAMED_EARLY_S`] before).
+fn first_named_over(named: &[NamedChange], outline: &[world::Vec2], occupied: bool, after_s: f64) -> Option<f64> {
+    let points: Vec<(f64, f64)> = outline.iter().map(|p| (p.x, p.y)).collect();
+    (named.iter())
+        .filter(|n| n.occupied == occupied && n.first_s >= after_s - NAMED_EARLY_S && n.over(&points, NAMED_MARGIN_M))
+        .map(|n| (n.first_s - after_s).max(0.0))
+        .min_by(f64::total_cmp)
+}
+
 /// Judges the merged map of a world with movers (`None`: nothing moves in it). `trajectory`:
 /// every robot's true path (the region judged within `reach_m`), occupied cells counting within
-/// `tolerance_cells` of a true boundary.
+/// `tolerance_cells` of a true boundary; `named`: what the aggregator's `map/changes` named.
 pub fn moving_world_metrics(
     sim: &Simulation,
     merged: &ReadMap,
     trajectory: &[Pose2],
     reach_m: f64,
     tolerance_cells: i64,
+    named: &[NamedChange],
 ) -> Option<MovingWorldMetrics> {
     if sim.world.movers.is_empty() {
         return None;
@@ -102,6 +120,10 @@ pub fn moving_world_metrics(
                     .and_then(|n| boundary_share_occupied(merged, n, None, tolerance_cells)),
                 old_place_seen: before.as_ref().map(|b| seen(b, Some(&at_end), false)),
                 new_place_seen: now.as_ref().map(|n| seen(n, None, true)),
+                old_place_named_after_s: (o.before.as_ref())
+                    .and_then(|b| first_named_over(named, b, false, o.last_change_s)),
+                new_place_named_after_s: (o.at.as_ref())
+                    .and_then(|a| first_named_over(named, a, true, o.last_change_s)),
             }
         })
         .collect();

@@ -128,6 +128,15 @@ fn benches(c: &mut Criterion) {
     c.bench_function("insert_181_beams_19.8m_laser_5cm_merged_map_laser_memory", |b| {
         b.iter(|| merged.insert(black_box(&poses[k]), &laser_marked))
     });
+    // An omnicam scan into a merged map that forgets by sight: the cameras' memory kept and
+    // consulted (issue 33), against `insert_360_beams_3.8m_5cm` above.
+    let mut merged_by_sight = OccupancyGrid::new(GridConfig::default().forgetting_by_sight());
+    for (pose, (beams, _)) in poses.iter().zip(&scans) {
+        merged_by_sight.insert(pose, beams);
+    }
+    c.bench_function("insert_360_beams_3.8m_5cm_merged_map_camera_memory", |b| {
+        b.iter(|| merged_by_sight.insert(black_box(&poses[k]), &scans[k].0))
+    });
     let mut matcher = ScanMatcher::new(MatcherConfig::default());
     for (pose, (_, points)) in poses.iter().zip(&scans) {
         matcher.add(pose, points);

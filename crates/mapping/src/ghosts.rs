@@ -56,6 +56,43 @@ pub struct ChangeOutcome {
     /// stand then).
     #[serde(default)]
     pub new_place_seen: Option<PlaceSeen>,
+    /// Seconds after its last change when the aggregator's `map/changes` first named something
+    /// that left over its old place (`None`: never, or it did not stand before).
+    #[serde(default)]
+    pub old_place_named_after_s: Option<f64>,
+    /// The same for something that arrived over its place at the end.
+    #[serde(default)]
+    pub new_place_named_after_s: Option<f64>,
+}
+
+/// A group of cells that `map/changes` named as having changed the same way (an object that
+/// arrived or left), in simulated time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NamedChange {
+    /// Its cells went occupied (something arrived); false: they went free (it left).
+    pub occupied: bool,
+    /// Its box (x0, y0, x1, y1), metres.
+    pub box_m: (f64, f64, f64, f64),
+    /// When its first cell flipped, seconds.
+    pub first_s: f64,
+}
+
+impl NamedChange {
+    /// Whether its box comes within `margin_m` of the box of `points` (x, y metres).
+    pub fn over(&self, points: &[(f64, f64)], margin_m: f64) -> bool {
+        let Some(((x0, y0), (x1, y1))) = points
+            .iter()
+            .fold(None, |b: Option<((f64, f64), (f64, f64))>, &(x, y)| {
+                Some(b.map_or(((x, y), (x, y)), |((a, b), (c, d))| {
+                    ((a.min(x), b.min(y)), (c.max(x), d.max(y)))
+                }))
+            })
+        else {
+            return false;
+        };
+        let (bx0, by0, bx1, by1) = self.box_m;
+        bx0 <= x1 + margin_m && x0 - margin_m <= bx1 && by0 <= y1 + margin_m && y0 - margin_m <= by1
+    }
 }
 
 impl ChangeOutcome {
@@ -73,12 +110,19 @@ impl ChangeOutcome {
                 )
             })
         };
+        let named = |after_s: Option<f64>, stood: bool| match after_s {
+            Some(s) => format!("; named by map/changes {s:.1} s after"),
+            None if stood => "; not named by map/changes".to_owned(),
+            None => String::new(),
+        };
         format!(
-            "old place: {} of the outline still occupied{} · new place: {} found{}",
+            "old place: {} of the outline still occupied{}{} · new place: {} found{}{}",
             share(self.old_place_still_occupied),
             seen(&self.old_place_seen, "still occupied"),
+            named(self.old_place_named_after_s, self.old_place_still_occupied.is_some()),
             share(self.new_place_found),
-            seen(&self.new_place_seen, "found")
+            seen(&self.new_place_seen, "found"),
+            named(self.new_place_named_after_s, self.new_place_found.is_some()),
         )
     }
 }

@@ -6,8 +6,8 @@ use image::{Rgb, RgbImage};
 use pose::Pose2;
 use serde::{Deserialize, Serialize};
 
-mod laser_memory;
 mod parts;
+mod sight_memory;
 pub use parts::{GridParts, GridPartsError};
 
 /// What a beam contributes to the map.
@@ -47,8 +47,9 @@ pub struct Beam {
     pub range_m: f64,
     /// How it is used.
     pub kind: BeamKind,
-    /// Measured by a laser: a cell a laser hit solidly and now sees through twice in a row
-    /// has changed, and its old evidence is dropped ([`OccupancyGrid`]'s laser memory).
+    /// Measured by a laser (else by a camera): each keeps its own memory of what it hit
+    /// ([`sight_memory`]; a cell a laser hit solidly and now sees through twice in a row has
+    /// changed, and its old evidence is dropped; the same for a camera).
     #[serde(default)]
     pub laser: bool,
 }
@@ -73,21 +74,58 @@ pub struct GridConfig {
     pub cleared_range_m: f64,
     /// Cells within this radius of the robot's position become "cleared", metres.
     pub robot_radius_m: f64,
-    /// Whether a laser that sees through what it hit solidly drops it ([`laser_memory`]): on
+    /// Whether a laser that sees through what it hit solidly drops it ([`sight_memory`]): on
     /// for a fleet's merged map, off for a robot's own (which judges what moved in, and must
     /// not lose a wall its laser grazed by a pose error).
     #[serde(default)]
     pub laser_forgetting: bool,
+    /// The same for cameras: a camera that sees through what cameras hit solidly drops it (on
+    /// for a fleet's merged map: a pallet's face only camera robots saw leaves when they see
+    /// the floor where it stood).
+    #[serde(default)]
+    pub camera_forgetting: bool,
 }
 
 impl GridConfig {
-    /// The same with [`GridConfig::laser_forgetting`] on (the merged map's).
+    /// The same with [`GridConfig::laser_forgetting`] on.
     pub fn forgetting_by_laser(self) -> Self {
         Self {
             laser_forgetting: true,
             ..self
         }
     }
+
+    /// The same with both [`GridConfig::laser_forgetting`] and
+    /// [`GridConfig::camera_forgetting`] on (the merged map's).
+    pub fn forgetting_by_sight(self) -> Self {
+        Self {
+            laser_forgetting: true,
+            camera_forgetting: true,
+            ..self
+        }
+    }
+
+    /// Whether the grid keeps a memory of what its sensors hit (either kind forgets).
+    pub fn remembers(&self) -> bool {
+        self.laser_forgetting || self.camera_forgetting
+    }
+
+    /// Whether a beam measured by a laser (`laser`) or a camera drops what it sees through.
+    pub(crate) fn forgets_by(&self, laser: bool) -> bool {
+        if laser {
+            self.laser_forgetting
+        } else {
+            self.camera_forgetting
+        }
+    }
+}
+
+/// A cell's memories ([`sight_memory`]): the lasers' (0) and the cameras' (1).
+type Memories = [u8; 2];
+
+/// Which memory a beam writes.
+fn slot(laser: bool) -> usize {
+    usize::from(!laser)
 }
 
 impl Default for GridConfig {
@@ -102,6 +140,7 @@ impl Default for GridConfig {
             cleared_range_m: 1.0,
             robot_radius_m: 0.25,
             laser_forgetting: false,
+            camera_forgetting: false,
         }
     }
 }
@@ -169,12 +208,14 @@ pub struct OccupancyGrid {
     offset: (i64, i64),
     log_odds: Raster<f32>,
     cleared: Raster<bool>,
-    /// What the lasers saw of each cell since its last change ([`laser_memory`]); empty
-    /// (no cells) in a grid without [`GridConfig::laser_forgetting`].
-    laser: Raster<u8>,
+    /// What the lasers and the cameras saw of each cell since its last change
+    /// ([`sight_memory`]); empty (no cells) in a grid that forgets by neither.
+    memory: Raster<Memories>,
     /// Cells whose evidence a laser dropped: it had hit them solidly and then saw through
     /// them twice in a row (something that stood there left).
     pub laser_changes: u64,
+    /// The same, dropped by cameras.
+    pub camera_changes: u64,
 }
 
 impl Clone for OccupancyGrid {
@@ -187,12 +228,13 @@ impl Clone for OccupancyGrid {
             offset: (0, 0),
             log_odds: Raster::like(&self.shape, 0.0),
             cleared: Raster::like(&self.shape, false),
-            laser: Raster::new(self.config.resolution_m, 0),
+            memory: Raster::new(self.config.resolution_m, [0; 2]),
             laser_changes: self.laser_changes,
+            camera_changes: self.camera_changes,
         };
-        let forgetting = self.config.laser_forgetting;
+        let forgetting = self.config.remembers();
         if forgetting {
-            copy.laser = Raster::like(&self.shape, 0);
+            copy.memory = Raster::like(&self.shape, [0; 2]);
         }
         let (w, (ox, oy)) = (self.shape.width, self.offset);
         for row in 0..self.shape.height {
@@ -200,7 +242,7 @@ impl Clone for OccupancyGrid {
             copy.log_odds.cells[row * w..(row + 1) * w].copy_from_slice(&self.log_odds.cells[from..from + w]);
             copy.cleared.cells[row * w..(row + 1) * w].copy_from_slice(&self.cleared.cells[from..from + w]);
             if forgetting {
-                copy.laser.cells[row * w..(row + 1) * w].copy_from_slice(&self.laser.cells[from..from + w]);
+                copy.memory.cells[row * w..(row + 1) * w].copy_from_slice(&self.memory.cells[from..from + w]);
             }
         }
         copy
@@ -216,12 +258,14 @@ impl Clone for OccupancyGrid {
             .copy_shape_cells(&source.shape, &source.log_odds, source.offset);
         self.cleared
             .copy_shape_cells(&source.shape, &source.cleared, source.offset);
-        if source.config.laser_forgetting {
-            self.laser.copy_shape_cells(&source.shape, &source.laser, source.offset);
-        } else if !self.laser.cells.is_empty() {
-            self.laser = Raster::new(source.config.resolution_m, 0);
+        if source.config.remembers() {
+            self.memory
+                .copy_shape_cells(&source.shape, &source.memory, source.offset);
+        } else if !self.memory.cells.is_empty() {
+            self.memory = Raster::new(source.config.resolution_m, [0; 2]);
         }
         self.laser_changes = source.laser_changes;
+        self.camera_changes = source.camera_changes;
     }
 }
 
@@ -234,8 +278,9 @@ impl OccupancyGrid {
             offset: (0, 0),
             log_odds: Raster::new(config.resolution_m, 0.0),
             cleared: Raster::new(config.resolution_m, false),
-            laser: Raster::new(config.resolution_m, 0),
+            memory: Raster::new(config.resolution_m, [0; 2]),
             laser_changes: 0,
+            camera_changes: 0,
         }
     }
 
@@ -265,8 +310,8 @@ impl OccupancyGrid {
         );
         self.log_odds.ensure_amortised(sx0, sy0, sx1, sy1);
         self.cleared.ensure_amortised(sx0, sy0, sx1, sy1);
-        if self.config.laser_forgetting {
-            self.laser.ensure_amortised(sx0, sy0, sx1, sy1);
+        if self.config.remembers() {
+            self.memory.ensure_amortised(sx0, sy0, sx1, sy1);
         }
         let (ox, oy) = self.log_odds.cell_of(sx0, sy0);
         debug_assert_eq!((ox, oy), self.cleared.cell_of(sx0, sy0));
@@ -363,21 +408,28 @@ impl OccupancyGrid {
         }
     }
 
-    /// Whether a laser beam in direction `dir` that passes cell `i` (at (cx, cy)) and goes on
-    /// `ahead_m` beyond it is evidence about the cell's laser memory: it must end more than
-    /// [`laser_memory::PROOF_MARGIN_M`] beyond it, and where the occupied cells around draw a
-    /// line, more than [`laser_memory::POSE_SLACK_M`] over the sine of the angle between the
-    /// beam and the line (a laser grazing a wall crosses its mapped cells by the pose's error,
-    /// well before it reaches the real wall; issue 33).
-    fn proves(&self, i: usize, cx: i64, cy: i64, dir: (f64, f64), ahead_m: f64) -> bool {
-        if ahead_m <= laser_memory::PROOF_MARGIN_M {
+    /// Whether a beam (by a laser: `laser`, else by a camera) in direction `dir` that passes
+    /// cell `i` (at (cx, cy)) and goes on `ahead_m` beyond it is evidence about the cell's
+    /// memory of that sensor: it must end more than the sensor's proof margin
+    /// ([`sight_memory::PROOF_MARGIN_M`], [`sight_memory::CAMERA_PROOF_MARGIN_M`]) beyond it,
+    /// and where the occupied cells around draw a line, more than its pose slack
+    /// ([`sight_memory::POSE_SLACK_M`], [`sight_memory::CAMERA_POSE_SLACK_M`]) over the sine of
+    /// the angle between the beam and the line (a beam grazing a wall crosses its mapped cells
+    /// by the pose's error, well before it reaches the real wall; issue 33).
+    fn proves(&self, i: usize, (cx, cy): (i64, i64), dir: (f64, f64), ahead_m: f64, laser: bool) -> bool {
+        let (margin_m, slack_m) = if laser {
+            (sight_memory::PROOF_MARGIN_M, sight_memory::POSE_SLACK_M)
+        } else {
+            (sight_memory::CAMERA_PROOF_MARGIN_M, sight_memory::CAMERA_POSE_SLACK_M)
+        };
+        if ahead_m <= margin_m {
             return false;
         }
         if self.log_odds.cells[i] < self.config.occupied_threshold {
             return true;
         }
         match self.incidence_sine(cx, cy, dir) {
-            Some(sine) => ahead_m * sine > laser_memory::POSE_SLACK_M,
+            Some(sine) => ahead_m * sine > slack_m,
             None => true,
         }
     }
@@ -385,7 +437,7 @@ impl OccupancyGrid {
     /// The sine of the angle between direction `dir` and the line the occupied cells around
     /// cell (cx, cy) draw, if they draw one.
     fn incidence_sine(&self, cx: i64, cy: i64, (dir_x, dir_y): (f64, f64)) -> Option<f64> {
-        let r = laser_memory::STRUCTURE_RADIUS_CELLS;
+        let r = sight_memory::STRUCTURE_RADIUS_CELLS;
         let threshold = self.config.occupied_threshold;
         let mut moments = crate::moments::Moments::default();
         for dy in -r..=r {
@@ -400,7 +452,7 @@ impl OccupancyGrid {
         }
         let ((nx, ny), along_var, across_var) = moments.line()?;
         // A blob, not a line: no direction to graze along.
-        let line = along_var > 0.0 && across_var * laser_memory::LINE_ELONGATION <= along_var;
+        let line = along_var > 0.0 && across_var * sight_memory::LINE_ELONGATION <= along_var;
         line.then(|| (nx * dir_x + ny * dir_y).abs())
     }
 
@@ -436,6 +488,7 @@ impl OccupancyGrid {
             cell / dir_y.abs()
         };
         let limit = c.log_odds_limit;
+        let (forgets, sensor) = (c.forgets_by(beam.laser), slot(beam.laser));
         let steps = ((ex - cx).abs() + (ey - cy).abs()) as usize + 2;
         for _ in 0..steps {
             if (cx, cy) == (ex, ey) {
@@ -443,11 +496,16 @@ impl OccupancyGrid {
             }
             let t = t_x.min(t_y);
             if let Some(i) = self.index(cx, cy) {
-                if beam.laser && c.laser_forgetting && self.proves(i, cx, cy, (dir_x, dir_y), beam.range_m - t) {
-                    let (memory, changed) = laser_memory::passed(self.laser.cells[i]);
-                    self.laser.cells[i] = memory;
+                if forgets && self.proves(i, (cx, cy), (dir_x, dir_y), beam.range_m - t, beam.laser) {
+                    let (memory, changed) = sight_memory::passed(self.memory.cells[i][sensor]);
+                    self.memory.cells[i][sensor] = memory;
                     if changed {
-                        self.laser_changes += u64::from(self.log_odds.cells[i] >= c.occupied_threshold);
+                        let was_occupied = u64::from(self.log_odds.cells[i] >= c.occupied_threshold);
+                        if beam.laser {
+                            self.laser_changes += was_occupied;
+                        } else {
+                            self.camera_changes += was_occupied;
+                        }
                         self.log_odds.cells[i] = self.log_odds.cells[i].min(0.0);
                     }
                 }
@@ -472,7 +530,7 @@ impl OccupancyGrid {
                 // A laser that hit this cell the last time it saw it, and hits it again, sees
                 // something that stays: a hit in full (the merged map only).
                 BeamKind::TentativeHit
-                    if beam.laser && c.laser_forgetting && laser_memory::hit_last(self.laser.cells[i]) =>
+                    if beam.laser && forgets && sight_memory::hit_last(self.memory.cells[i][sensor]) =>
                 {
                     (self.log_odds.cells[i], c.log_odds_occupied)
                 }
@@ -483,8 +541,8 @@ impl OccupancyGrid {
                 _ => (self.log_odds.cells[i], c.log_odds_free),
             };
             self.log_odds.cells[i] = (from + delta).clamp(-limit, limit);
-            if beam.laser && c.laser_forgetting && matches!(beam.kind, BeamKind::Hit | BeamKind::TentativeHit) {
-                self.laser.cells[i] = laser_memory::hit(self.laser.cells[i]);
+            if forgets && matches!(beam.kind, BeamKind::Hit | BeamKind::TentativeHit) {
+                self.memory.cells[i][sensor] = sight_memory::hit(self.memory.cells[i][sensor]);
             }
         }
     }

@@ -220,7 +220,7 @@ impl AggregatorState {
             grid_config,
             matcher_config: MatcherConfig::default(),
             graph_config: GraphConfig::default(),
-            merged: OccupancyGrid::new(grid_config.forgetting_by_laser()),
+            merged: OccupancyGrid::new(grid_config.forgetting_by_sight()),
             laser_reference: SharedReference::new(ScanMatcher::new(MatcherConfig::default())),
             odometry_noise: BTreeMap::new(),
             tracks: BTreeMap::new(),

@@ -228,8 +228,9 @@ fn the_pose_graph_closes_the_second_lap_and_the_maps_are_redrawn_at_the_correcte
         "RMS: pose graph {error_g:.3} m, cooperative {error_c:.3} m"
     );
     assert!(graph.redraws() >= 1, "the corrections reach the maps");
-    // The merged map is exactly the scans drawn at the final estimate.
-    let mut expected = mapping::OccupancyGrid::new(mapping::GridConfig::default());
+    // The merged map is exactly the scans drawn at the final estimate (into a grid that
+    // forgets by sight, as the merged one does).
+    let mut expected = mapping::OccupancyGrid::new(mapping::GridConfig::default().forgetting_by_sight());
     for (scan, pose) in lap_scans(&truth).iter().zip(g.trajectory.poses()) {
         expected.insert(pose, &crate::aggregator::scan_data(scan).beams);
     }
@@ -301,15 +302,23 @@ fn a_long_run_lets_go_of_its_frozen_scans_beams_and_its_maps_are_still_every_sca
         last < 0.2,
         "the frozen laps still hold the robot: RMS {last:.3} m (first lap {first:.3} m)"
     );
-    // Both maps are exactly every scan drawn at its final estimate, frozen or not.
-    // (A row handed off holds that pose: it never moved after.)
-    let mut expected = mapping::OccupancyGrid::new(mapping::GridConfig::default());
-    for (scan, pose) in scans.iter().zip(&estimate) {
-        expected.insert(pose, &crate::aggregator::scan_data(scan).beams);
-    }
+    // Both maps are exactly every scan drawn at its final estimate, frozen or not (the merged
+    // one into a grid that forgets by sight, as it does). (A row handed off holds that pose:
+    // it never moved after.)
+    let drawn = |config: mapping::GridConfig| {
+        let mut expected = mapping::OccupancyGrid::new(config);
+        for (scan, pose) in scans.iter().zip(&estimate) {
+            expected.insert(pose, &crate::aggregator::scan_data(scan).beams);
+        }
+        expected
+    };
     let cells = |g: &mapping::OccupancyGrid| g.clone().log_odds().cells.clone();
-    assert!(cells(&state.merged) == cells(&expected), "the merged map differs");
-    assert!(cells(&r1.grid) == cells(&expected), "r1's map differs");
+    let config = mapping::GridConfig::default();
+    assert!(
+        cells(&state.merged) == cells(&drawn(config.forgetting_by_sight())),
+        "the merged map differs"
+    );
+    assert!(cells(&r1.grid) == cells(&drawn(config)), "r1's map differs");
 }
 
 #[test]

@@ -13,6 +13,7 @@
 pub mod admission;
 pub mod aggregator;
 pub mod background;
+pub mod change_objects;
 pub mod convert;
 pub mod durations;
 pub mod fuzz;

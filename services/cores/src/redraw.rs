@@ -46,7 +46,7 @@ impl Drawn {
     /// No scans drawn.
     pub fn empty(config: GridConfig) -> Self {
         Self {
-            merged: OccupancyGrid::new(config.forgetting_by_laser()),
+            merged: OccupancyGrid::new(config.forgetting_by_sight()),
             robots: BTreeMap::new(),
             caught_up: false,
         }
@@ -195,8 +195,9 @@ mod tests {
         let all: BTreeMap<_, _> = (0..4)
             .map(|r| (format!("r{r}"), scans(r, if r == 3 { 10 } else { 0 }, 10 + 3 * r)))
             .collect();
-        // The merged map in the order the scans go in: the snapshot's, then those since.
-        let mut merged = OccupancyGrid::new(config);
+        // The merged map (which forgets by sight) in the order the scans go in: the
+        // snapshot's, then those since.
+        let mut merged = OccupancyGrid::new(config.forgetting_by_sight());
         for (poses, beams) in first.values().chain(second.values()) {
             for (pose, beams) in poses.iter().zip(beams) {
                 merged.insert(pose, beams);

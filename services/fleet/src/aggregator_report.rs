@@ -174,6 +174,17 @@ pub struct AggregatorReport {
     /// them solidly, then saw through them twice in a row (something left; issue 33).
     #[serde(default)]
     pub laser_dropped_cells: u64,
+    /// The same, dropped by cameras: cells cameras had hit solidly and then saw through twice
+    /// in a row.
+    #[serde(default)]
+    pub camera_dropped_cells: u64,
+    /// What `map/changes` named, gathered into objects (`service_cores::change_objects`): the
+    /// [`MAX_REPORTED_OBJECTS`] largest so far, each as it stood when it last grew.
+    #[serde(default)]
+    pub changed_objects: Vec<service_cores::change_objects::ChangedObject>,
+    /// Objects named so far (the list keeps only the largest).
+    #[serde(default)]
+    pub changed_objects_named: u64,
     /// `PoseCorrection`s published (one per robot per update period it had scans merged in).
     #[serde(default)]
     pub pose_corrections_published: u64,
@@ -201,4 +212,28 @@ pub struct RobotError {
     pub robot_id: String,
     /// What was wrong and what to do.
     pub message: String,
+}
+
+/// Changed objects the report keeps, at most (the largest; `changed_objects_named` counts all).
+pub const MAX_REPORTED_OBJECTS: usize = 256;
+
+impl AggregatorReport {
+    /// Takes the objects `map/changes` named in one update (new, or grown since: each
+    /// replaces its earlier self), keeping the [`MAX_REPORTED_OBJECTS`] largest.
+    pub fn name_changed_objects(&mut self, named: Vec<service_cores::change_objects::ChangedObject>) {
+        for object in named {
+            match self.changed_objects.iter_mut().find(|o| o.id == object.id) {
+                Some(kept) => *kept = object,
+                None => {
+                    self.changed_objects_named += 1;
+                    self.changed_objects.push(object);
+                }
+            }
+        }
+        if self.changed_objects.len() > MAX_REPORTED_OBJECTS {
+            self.changed_objects.sort_by_key(|o| std::cmp::Reverse(o.cells));
+            self.changed_objects.truncate(MAX_REPORTED_OBJECTS);
+            self.changed_objects.sort_by_key(|o| o.id);
+        }
+    }
 }

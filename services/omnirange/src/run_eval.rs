@@ -3,6 +3,7 @@
 
 use anyhow::{Context, Result};
 use eval::fleet_run::{RobotOutput, RunEvaluation, evaluate_run};
+use mapping::ghosts::NamedChange;
 use mapping::{MapFiles, ReadMap, from_pgm_yaml, parse_trajectory_csv};
 use orchestration::summary::Summary;
 use std::path::Path;
@@ -37,7 +38,32 @@ pub fn evaluate(scenario: Scenario, out_dir: &Path) -> Result<RunEvaluation> {
     }
     let reach_m = scenario.rangefinder.max_range_m;
     let sim = Simulation::new(scenario);
-    Ok(evaluate_run(&sim, &merged, &robots, reach_m))
+    let named = named_changes(out_dir, &sim, merged.resolution_m)?;
+    Ok(evaluate_run(&sim, &merged, &robots, reach_m, &named))
+}
+
+/// The objects the aggregator's `map/changes` named (its report's `changed_objects`), at the
+/// simulated time of the latest frame merged when each began (the robots' stamps are wall
+/// clocks, apart in lock step). None without a report.
+fn named_changes(out_dir: &Path, sim: &Simulation, resolution_m: f64) -> Result<Vec<NamedChange>> {
+    #[derive(serde::Deserialize)]
+    struct Report {
+        #[serde(default)]
+        changed_objects: Vec<service_cores::change_objects::ChangedObject>,
+    }
+    let path = out_dir.join("run").join("aggregator.report.json");
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let report: Report = serde_json::from_str(&text).with_context(|| path.display().to_string())?;
+    Ok((report.changed_objects.iter())
+        .map(|o| NamedChange {
+            occupied: o.occupied,
+            box_m: o.box_m(resolution_m),
+            first_s: sim.frame_time_s(o.first_frame_seq),
+        })
+        .collect())
 }
 
 /// Puts the evaluation's figures into the summary.

@@ -22,13 +22,19 @@ pub struct GridParts {
     pub log_odds: Vec<f32>,
     /// The "cleared" layer per cell.
     pub cleared: Vec<bool>,
-    /// The lasers' memory per cell (empty: a grid that does not forget by laser, or a snapshot
-    /// made before the memory existed).
+    /// The lasers' memory per cell (empty: a grid that remembers nothing, or a snapshot made
+    /// before the memory existed).
     #[serde(default)]
     pub laser: Vec<u8>,
     /// Cells whose evidence a laser dropped so far.
     #[serde(default)]
     pub laser_changes: u64,
+    /// The cameras' memory per cell (empty as [`GridParts::laser`], or made before it existed).
+    #[serde(default)]
+    pub camera: Vec<u8>,
+    /// Cells whose evidence a camera dropped so far.
+    #[serde(default)]
+    pub camera_changes: u64,
 }
 
 /// Parts that cannot be a grid, and why.
@@ -49,7 +55,7 @@ impl OccupancyGrid {
         let compact = if self.offset == (0, 0)
             && fits(self.log_odds.width, self.log_odds.height)
             && fits(self.cleared.width, self.cleared.height)
-            && (!self.config.laser_forgetting || fits(self.laser.width, self.laser.height))
+            && (!self.config.remembers() || fits(self.memory.width, self.memory.height))
         {
             self
         } else {
@@ -63,8 +69,10 @@ impl OccupancyGrid {
             height: compact.shape.height,
             log_odds: compact.log_odds.cells,
             cleared: compact.cleared.cells,
-            laser: compact.laser.cells,
+            laser: compact.memory.cells.iter().map(|m| m[0]).collect(),
             laser_changes: compact.laser_changes,
+            camera: compact.memory.cells.iter().map(|m| m[1]).collect(),
+            camera_changes: compact.camera_changes,
         }
     }
 
@@ -79,8 +87,10 @@ impl OccupancyGrid {
             height,
             log_odds,
             cleared,
-            mut laser,
+            laser,
             laser_changes,
+            camera,
+            camera_changes,
         } = parts;
         let bad = |why: String| Err(GridPartsError(why));
         let cell_m = config.resolution_m;
@@ -98,12 +108,15 @@ impl OccupancyGrid {
                 cleared.len()
             ));
         }
-        if !config.laser_forgetting {
-            laser = Vec::new(); // a grid that does not forget by laser keeps no memory
-        } else if laser.is_empty() {
-            laser = vec![0; log_odds.len()];
-        } else if laser.len() != log_odds.len() {
-            return bad(format!("{width} x {height} cells but {} laser memories", laser.len()));
+        let mut memory = Vec::new(); // a grid that forgets by neither keeps no memory
+        if config.remembers() {
+            for (name, layer) in [("laser", &laser), ("camera", &camera)] {
+                if !layer.is_empty() && layer.len() != log_odds.len() {
+                    return bad(format!("{width} x {height} cells but {} {name} memories", layer.len()));
+                }
+            }
+            let at = |layer: &[u8], i: usize| layer.get(i).copied().unwrap_or(0);
+            memory = (0..log_odds.len()).map(|i| [at(&laser, i), at(&camera, i)]).collect();
         }
         let limit = config.log_odds_limit;
         if let Some(i) = log_odds.iter().position(|v| !v.is_finite() || v.abs() > limit.abs()) {
@@ -116,12 +129,13 @@ impl OccupancyGrid {
             offset: (0, 0),
             log_odds: Raster::from_cells(cell_m, origin, size, log_odds, 0.0),
             cleared: Raster::from_cells(cell_m, origin, size, cleared, false),
-            laser: if config.laser_forgetting {
-                Raster::from_cells(cell_m, origin, size, laser, 0)
+            memory: if config.remembers() {
+                Raster::from_cells(cell_m, origin, size, memory, [0; 2])
             } else {
-                Raster::new(cell_m, 0)
+                Raster::new(cell_m, [0; 2])
             },
             laser_changes,
+            camera_changes,
         })
     }
 }

@@ -268,10 +268,14 @@ fn fan(range_m: f64, kind: BeamKind, laser: bool) -> Vec<Beam> {
 }
 
 #[test]
-fn a_laser_that_sees_through_what_it_hit_solidly_drops_it_within_two_scans() {
+fn a_sensor_that_sees_through_what_it_hit_solidly_drops_it_within_two_scans() {
     let pose = Pose2::new(0.0, 0.0, 0.0);
-    for laser in [true, false] {
-        let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
+    for (config, laser) in [
+        (GridConfig::default().forgetting_by_sight(), true),
+        (GridConfig::default().forgetting_by_sight(), false),
+        (GridConfig::default().forgetting_by_laser(), false),
+    ] {
+        let mut grid = OccupancyGrid::new(config);
         // A pallet 2 m ahead, seen for ten scans (its cells clamp at +4).
         for _ in 0..10 {
             grid.insert(&pose, &fan(2.02, BeamKind::Hit, laser));
@@ -282,13 +286,20 @@ fn a_laser_that_sees_through_what_it_hit_solidly_drops_it_within_two_scans() {
             grid.insert(&pose, &fan(4.02, BeamKind::Hit, laser));
         }
         let state = grid.state_at(2.02, 0.0);
-        if laser {
-            assert_ne!(state, CellState::Occupied, "the laser proved it left");
-            assert!(grid.laser_changes > 0);
+        let (dropped, other) = if laser {
+            (grid.laser_changes, grid.camera_changes)
         } else {
-            // A camera's two passes are ordinary evidence: eight more are needed.
+            (grid.camera_changes, grid.laser_changes)
+        };
+        assert_eq!(other, 0, "the other sensor dropped nothing");
+        if config.forgets_by(laser) {
+            assert_ne!(state, CellState::Occupied, "the sensor proved it left (laser: {laser})");
+            assert!(dropped > 0);
+        } else {
+            // Without the cameras' memory, their two passes are ordinary evidence: eight more
+            // are needed.
             assert_eq!(state, CellState::Occupied);
-            assert_eq!(grid.laser_changes, 0);
+            assert_eq!(dropped, 0);
         }
         assert_eq!(grid.state_at(4.02, 0.0), CellState::Occupied, "the wall behind stays");
     }
@@ -305,15 +316,32 @@ fn a_laser_that_sees_through_what_it_hit_solidly_drops_it_within_two_scans() {
 }
 
 #[test]
-fn what_only_a_camera_saw_and_a_laser_sees_through_is_kept() {
-    // Glass: cameras hit it, the laser passes; as many laser passes as camera hits.
+fn what_only_one_sensor_saw_and_the_other_sees_through_is_kept() {
     let pose = Pose2::new(0.0, 0.0, 0.0);
-    let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_laser());
-    for _ in 0..10 {
-        grid.insert(&pose, &fan(2.02, BeamKind::Hit, false));
-        grid.insert(&pose, &fan(4.02, BeamKind::Hit, true));
+    // Glass: cameras hit it, the laser passes; as many laser passes as camera hits. Then a
+    // floor-coloured crate: the laser hits it, the cameras see the floor beyond.
+    for glass in [true, false] {
+        let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_sight());
+        for _ in 0..10 {
+            grid.insert(&pose, &fan(2.02, BeamKind::Hit, !glass));
+            grid.insert(&pose, &fan(4.02, BeamKind::Hit, glass));
+        }
+        assert_eq!((grid.laser_changes, grid.camera_changes), (0, 0), "glass: {glass}");
+        assert_eq!(grid.state_at(2.02, 0.0), CellState::Occupied, "glass: {glass}");
     }
-    assert_eq!(grid.laser_changes, 0);
+}
+
+#[test]
+fn a_camera_whose_colours_miss_a_wall_now_and_then_does_not_drop_it() {
+    // A camera that sees through a wall 2 m ahead once in four frames (a false negative), the
+    // floor beyond to 3.8 m: porous for the cameras, so kept.
+    let pose = Pose2::new(0.0, 0.0, 0.0);
+    let mut grid = OccupancyGrid::new(GridConfig::default().forgetting_by_sight());
+    for k in 0..40 {
+        let range_m = if k % 4 == 3 { 3.8 } else { 2.02 };
+        grid.insert(&pose, &fan(range_m, BeamKind::Hit, false));
+    }
+    assert_eq!(grid.camera_changes, 0);
     assert_eq!(grid.state_at(2.02, 0.0), CellState::Occupied);
 }
 
@@ -335,7 +363,7 @@ fn the_lasers_memory_comes_back_from_the_parts() {
     // A robot's own map keeps no memory, in memory or in its parts.
     let mut own = OccupancyGrid::new(GridConfig::default());
     own.insert(&pose, &fan(2.02, BeamKind::Hit, true));
-    assert!(own.laser.cells.is_empty() && own.to_parts().laser.is_empty());
+    assert!(own.memory.cells.is_empty() && own.to_parts().laser.is_empty() && own.to_parts().camera.is_empty());
 }
 
 /// Occupied cells of `grid` at (x0 + 5 cm · k, y), k < n.

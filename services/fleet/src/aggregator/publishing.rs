@@ -39,7 +39,11 @@ impl Aggregator {
     /// counted (those changes are not sent again: the map updates and snapshots hold the map).
     async fn publish_changes(&mut self, session: &Session, changed: Vec<proto::CellChange>) {
         self.report.map_cells_changed = self.changes.cells_changed;
-        self.report.laser_dropped_cells = self.merging.state().merged.laser_changes;
+        let named = self.objects.add(&changed, self.latest_merged);
+        self.report.name_changed_objects(named);
+        let merged = &self.merging.state().merged;
+        (self.report.laser_dropped_cells, self.report.camera_dropped_cells) =
+            (merged.laser_changes, merged.camera_changes);
         for chunk in changed.chunks(proto::MAX_CELL_CHANGES_PER_MESSAGE) {
             let changes = proto::MapChanges {
                 fleet: self.fleet().to_owned(),

@@ -1,17 +1,21 @@
-//! What the lasers saw of a cell since its last change (issue 33: an object that was moved
-//! away must leave the map within a pass or two, not after the ten free passes that undo a
-//! cell clamped at +4).
+//! What each kind of sensor saw of a cell since its last change (issue 33: an object that was
+//! moved away must leave the map within a pass or two, not after the ten free passes that undo
+//! a cell clamped at +4). The lasers and the cameras keep one memory each.
 //!
-//! A laser that hit a cell solidly (at least [`SOLID_HITS`] hits, at most one pass in
+//! A sensor that hit a cell solidly (at least [`SOLID_HITS`] hits, at most one pass in
 //! [`SOLID_HITS_PER_PASS`] hits between them) and then sees through it twice in a row proves
-//! that what it hit has gone: the cell's evidence is dropped to at most 0 and its memory
-//! cleared. A cell only cameras hit is never dropped this way: the laser sees through glass and
-//! empty cabinets (paper §5.2), which cameras see and the map must keep. A porous hedge, which
-//! the laser sometimes hits and sometimes passes, is not solid and is never dropped either.
-//! Passes within [`PROOF_MARGIN_M`] of a beam's end are no proof (range noise), nor, where the
-//! occupied cells around draw a line, passes within [`POSE_SLACK_M`] / sin(angle to the line)
-//! of the end (a laser grazing a wall crosses its mapped cells by the pose's error, well
-//! before it reaches the real wall: at 5° that is 0.57 m); those leave the memory as it was.
+//! that what it hit has gone: the cell's evidence is dropped to at most 0 and that memory
+//! cleared. Each sensor judges only what it hit itself: a cell only cameras hit is never
+//! dropped by a laser (the laser sees through glass and empty cabinets, paper §5.2, which
+//! cameras see and the map must keep), and a camera that sees through what only the laser hit
+//! (a floor-coloured crate) proves nothing. A porous hedge, which a sensor sometimes hits and
+//! sometimes passes, is not solid for it and is never dropped either. Passes within the
+//! sensor's proof margin of a beam's end are no proof (range noise: [`PROOF_MARGIN_M`] for a
+//! laser, [`CAMERA_PROOF_MARGIN_M`] for a camera), nor, where the occupied cells around draw a
+//! line, passes within its pose slack ([`POSE_SLACK_M`], [`CAMERA_POSE_SLACK_M`]) / sin(angle
+//! to the line) of the end (a beam grazing a wall crosses its mapped cells by the pose's
+//! error, well before it reaches the real wall: at 5° that is 0.57 m for a laser); those leave
+//! the memory as it was.
 //!
 //! A laser's tentative hit (something moved in where the floor was seen free) counts in full
 //! when the last laser beam at the cell hit it too: what a laser hits twice in a row without
@@ -30,6 +34,14 @@ pub const PROOF_MARGIN_M: f64 = 0.15;
 /// half a cell): a beam crossing the mapped line at angle α reaches the real one within this
 /// over sin α.
 pub const POSE_SLACK_M: f64 = 0.05;
+
+/// A camera passing a cell closer than this to its beam's end proves nothing, metres: the
+/// colour boundary's error at the band's far end (a few pixels at ~5 cm each near 3.8 m).
+pub const CAMERA_PROOF_MARGIN_M: f64 = 0.3;
+
+/// [`POSE_SLACK_M`] for a camera robot, whose pose in the map is less sure than the laser
+/// robot's (ATE 0.07–0.11 m against 0.04 m on the default fleet).
+pub const CAMERA_POSE_SLACK_M: f64 = 0.1;
 
 /// The occupied cells within this many cells (a square) of a cell draw its line.
 pub const STRUCTURE_RADIUS_CELLS: i64 = 2;
