@@ -5,7 +5,7 @@
 use crate::TransportError;
 use crate::session::{AliveToken, PresenceSubscriber, Query, Queryable, Session, Subscriber};
 use crate::zenoh_bus::{ZenohConfig, open_session_from_file, open_session_listening};
-use crate::zerr;
+use crate::{Operation as Op, zerr};
 use proto::Message;
 use std::path::PathBuf;
 
@@ -89,7 +89,7 @@ pub async fn subscribe(session: &Session, key: &str) -> Result<Subscriber, Trans
         .inner
         .declare_subscriber(key)
         .await
-        .map_err(|e| zerr(format!("subscribe to {key}"), e))?;
+        .map_err(|e| zerr(Op::Subscribe, key, e))?;
     Ok(Subscriber::plain(inner, key))
 }
 
@@ -99,7 +99,7 @@ pub async fn declare_queryable(session: &Session, key: &str) -> Result<Queryable
         .inner
         .declare_queryable(key)
         .await
-        .map_err(|e| zerr(format!("queryable {key}"), e))?;
+        .map_err(|e| zerr(Op::Declare, format!("queryable {key}"), e))?;
     Ok(Queryable {
         inner,
         key: key.to_owned(),
@@ -116,7 +116,7 @@ async fn reply_bytes(query: &Query, bytes: Vec<u8>) -> Result<(), TransportError
         .inner
         .reply(query.inner.key_expr().clone(), bytes)
         .await
-        .map_err(|e| zerr(format!("reply to {}", query.key()), e))
+        .map_err(|e| zerr(Op::Reply, query.key(), e))
 }
 
 /// Answers the queries waiting on `queryable` with the message `latest` builds (built only when
@@ -152,7 +152,7 @@ pub async fn declare_alive(session: &Session, fleet: &str, id: &str) -> Result<A
         .liveliness()
         .declare_token(&key)
         .await
-        .map_err(|e| zerr(format!("liveliness token {key}"), e))?;
+        .map_err(|e| zerr(Op::Declare, format!("liveliness token {key}"), e))?;
     Ok(AliveToken { _inner: inner })
 }
 
@@ -165,7 +165,7 @@ pub async fn subscribe_presence(session: &Session, key: &str) -> Result<Presence
         .declare_subscriber(key)
         .history(true)
         .await
-        .map_err(|e| zerr(format!("liveliness subscriber {key}"), e))?;
+        .map_err(|e| zerr(Op::Subscribe, format!("liveliness of {key}"), e))?;
     Ok(PresenceSubscriber {
         samples: Subscriber::plain(inner, key),
     })

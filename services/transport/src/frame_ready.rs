@@ -6,6 +6,7 @@
 //! frame service alone) is still polled, and a consumer that cannot open the event polls. A
 //! consumer waits on the event only while some notifier is connected to it.
 
+use crate::Operation as Op;
 use crate::{TransportError, iox};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -26,7 +27,7 @@ fn open_event(bus: &crate::FrameBus, frame_service: &str) -> Result<PortFactory<
     let service_name: ServiceName = name
         .as_str()
         .try_into()
-        .map_err(|e| iox(format!("service name '{name}'"), e))?;
+        .map_err(|e| iox(Op::Configure, format!("service name '{name}'"), e))?;
     let builder = || bus.node().service_builder(&service_name).event();
     crate::lenient::open_or_create(
         &name,
@@ -52,7 +53,7 @@ impl FrameNotifier {
         let notifier = service
             .notifier_builder()
             .create()
-            .map_err(|e| iox(format!("notifier of '{frame_service}'"), e))?;
+            .map_err(|e| iox(Op::Declare, format!("notifier of '{frame_service}'"), e))?;
         Ok(Self {
             _service: service,
             notifier,
@@ -99,7 +100,7 @@ impl FrameListener {
         let listener = service
             .listener_builder()
             .create()
-            .map_err(|e| iox(format!("listener of '{frame_service}'"), e))?;
+            .map_err(|e| iox(Op::Declare, format!("listener of '{frame_service}'"), e))?;
         Ok(Self { service, listener })
     }
 
@@ -120,7 +121,7 @@ impl FrameListener {
             // A signal (the SIGTERM that stops the service) ends the wait early: the caller
             // polls and sees its stop request.
             Err(ListenerWaitError::InterruptSignal) => Ok(Woken::TimedOut),
-            Err(e) => Err(iox("wait for a frame", e)),
+            Err(e) => Err(iox(Op::Receive, "a frame (waiting)", e)),
         }
     }
 }

@@ -1,5 +1,6 @@
 //! Camera frames over iceoryx2: `[u8]` payload (RGB8 pixels) with a `FrameHeader` user header.
 
+use crate::Operation as Op;
 use crate::frame_ready::{FrameListener, FrameNotifier, Woken};
 use crate::{TransportError, iox};
 use iceoryx2::port::publisher::Publisher;
@@ -36,17 +37,18 @@ impl FrameBus {
     /// `deploy/iceoryx2/`); `prefix` overrides the file's `global.prefix`.
     pub fn from_config_file(path: &std::path::Path, prefix: &str) -> Result<Self, TransportError> {
         let text = path.display().to_string();
-        let file = FilePath::new(text.as_bytes()).map_err(|e| iox(format!("config path '{text}'"), e))?;
-        let config = Config::from_file(&file).map_err(|e| iox(format!("config file '{text}'"), e))?;
+        let file = FilePath::new(text.as_bytes()).map_err(|e| iox(Op::Configure, format!("path '{text}'"), e))?;
+        let config = Config::from_file(&file).map_err(|e| iox(Op::Configure, format!("file '{text}'"), e))?;
         Self::with_config(config, prefix)
     }
 
     fn with_config(mut config: Config, prefix: &str) -> Result<Self, TransportError> {
-        config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| iox(format!("prefix '{prefix}'"), e))?;
+        config.global.prefix =
+            FileName::new(prefix.as_bytes()).map_err(|e| iox(Op::Configure, format!("prefix '{prefix}'"), e))?;
         let node = NodeBuilder::new()
             .config(&config)
             .create::<ipc::Service>()
-            .map_err(|e| iox("node", e))?;
+            .map_err(|e| iox(Op::Open, "the node", e))?;
         // Remove what crashed processes of this prefix left behind (a restarted ranger rejoins).
         let cleanup = node.try_cleanup_dead_nodes();
         tracing::debug!(?cleanup, prefix, "iceoryx2 dead-node cleanup");
@@ -91,7 +93,9 @@ impl FrameBus {
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], FrameHeader>,
         TransportError,
     > {
-        let service_name: ServiceName = name.try_into().map_err(|e| iox(format!("service name '{name}'"), e))?;
+        let service_name: ServiceName = name
+            .try_into()
+            .map_err(|e| iox(Op::Configure, format!("service name '{name}'"), e))?;
         let builder = || {
             self.node
                 .service_builder(&service_name)
@@ -154,7 +158,7 @@ impl FramePublisher {
             .initial_max_slice_len(frame_bytes)
             .allocation_strategy(AllocationStrategy::Static)
             .create()
-            .map_err(|e| iox(format!("publisher '{name}'"), e))?;
+            .map_err(|e| iox(Op::Declare, format!("publisher '{name}'"), e))?;
         let ready = optional_event(&name, FrameNotifier::open(bus, &name));
         Ok(Self {
             service,
@@ -181,10 +185,10 @@ impl FramePublisher {
         let mut sample = self
             .publisher
             .loan_slice_uninit(self.frame_bytes)
-            .map_err(|e| iox("loan", e))?;
+            .map_err(|e| iox(Op::Publish, "a frame (loan)", e))?;
         *sample.user_header_mut() = header;
         let sample = crate::shm_bytes::write_in_place(sample, fill).map_err(|e| TransportError::Fill(e.to_string()))?;
-        sample.send().map_err(|e| iox("send", e))?;
+        sample.send().map_err(|e| iox(Op::Publish, "a frame (send)", e))?;
         self.notify();
         Ok(())
     }
@@ -202,9 +206,12 @@ impl FramePublisher {
         let mut sample = self
             .publisher
             .loan_slice_uninit(self.frame_bytes)
-            .map_err(|e| iox("loan", e))?;
+            .map_err(|e| iox(Op::Publish, "a frame (loan)", e))?;
         *sample.user_header_mut() = header;
-        sample.write_from_slice(pixels).send().map_err(|e| iox("send", e))?;
+        sample
+            .write_from_slice(pixels)
+            .send()
+            .map_err(|e| iox(Op::Publish, "a frame (send)", e))?;
         self.notify();
         Ok(())
     }
@@ -224,7 +231,7 @@ impl FramePublisher {
     pub fn update_connections(&self) -> Result<(), TransportError> {
         self.publisher
             .update_connections()
-            .map_err(|e| iox("update_connections", e))
+            .map_err(|e| iox(Op::Publish, "a frame (update connections)", e))
     }
 }
 
@@ -253,7 +260,7 @@ impl FrameSubscriber {
             .subscriber_builder()
             .buffer_size(buffer)
             .create()
-            .map_err(|e| iox(format!("subscriber '{name}'"), e))?;
+            .map_err(|e| iox(Op::Subscribe, format!("'{name}'"), e))?;
         let ready = optional_event(&name, FrameListener::open(bus, &name));
         Ok(Self {
             service,
@@ -292,7 +299,7 @@ impl FrameSubscriber {
         &mut self,
         use_frame: impl FnOnce(&FrameHeader, &[u8]) -> R,
     ) -> Result<Option<R>, TransportError> {
-        let Some(sample) = self.subscriber.receive().map_err(|e| iox("receive", e))? else {
+        let Some(sample) = self.subscriber.receive().map_err(|e| iox(Op::Receive, "a frame", e))? else {
             return Ok(None);
         };
         let header = *sample.user_header();

@@ -6,6 +6,7 @@
 //! so a camera driver that created it with a larger or smaller buffer, more publishers or a
 //! history is accepted; the subscriber then asks for at most the buffer the service has.
 
+use crate::Operation as Op;
 use crate::TransportError;
 use std::fmt::Debug;
 
@@ -27,16 +28,17 @@ where
         match open() {
             Ok(service) => return Ok(service),
             Err(e) if does_not_exist(&e) => {}
-            Err(e) => return Err(crate::iox(format!("service '{name}' exists but cannot be opened"), e)),
+            Err(e) => return Err(crate::iox(Op::Open, format!("service '{name}' (it exists)"), e)),
         }
         match create() {
             Ok(service) => return Ok(service),
             Err(e) if already_exists(&e) => last_race = Some(e),
-            Err(e) => return Err(crate::iox(format!("creating service '{name}'"), e)),
+            Err(e) => return Err(crate::iox(Op::Open, format!("service '{name}' (creating it)"), e)),
         }
     }
     Err(crate::iox(
-        format!("service '{name}': created and removed by others while opening"),
+        Op::Open,
+        format!("service '{name}' (created and removed by others while opening)"),
         last_race.map_or_else(
             || std::io::Error::other("race"),
             |e| std::io::Error::other(format!("{e:?}")),

@@ -46,18 +46,22 @@ pub enum TransportError {
         waited_s: u64,
     },
     /// iceoryx2 refused (creating a node or service, loaning, sending, receiving).
-    #[error("iceoryx2 {what}: {source}")]
+    #[error("iceoryx2: cannot {op} {subject}: {source}")]
     Iceoryx {
         /// The operation.
-        what: String,
+        op: Operation,
+        /// What it was done to (a service, a frame, a sweep).
+        subject: String,
         /// iceoryx2's error.
         source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// zenoh refused.
-    #[error("zenoh {what}: {source}")]
+    #[error("zenoh: cannot {op} {subject}: {source}")]
     Zenoh {
         /// The operation.
-        what: String,
+        op: Operation,
+        /// What it was done to (a key, the session, a setting).
+        subject: String,
         /// zenoh's error.
         source: zenoh::Error,
     },
@@ -89,16 +93,61 @@ pub enum TransportError {
     Fill(String),
 }
 
-pub(crate) fn iox(what: impl Into<String>, e: impl std::error::Error + Send + Sync + 'static) -> TransportError {
+/// What the middleware was asked to do when it refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Operation {
+    /// Open a session, a node, a service or a port.
+    Open,
+    /// Apply a setting or read a configuration file.
+    Configure,
+    /// Declare a publisher, queryable, liveliness token, notifier or listener.
+    Declare,
+    /// Put a message (loan and send, for shared memory).
+    Publish,
+    /// Subscribe.
+    Subscribe,
+    /// Take what arrived.
+    Receive,
+    /// Ask queryables.
+    Query,
+    /// Answer a query.
+    Reply,
+    /// Close a session.
+    Close,
+}
+
+impl std::fmt::Display for Operation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Operation::Open => "open",
+            Operation::Configure => "configure",
+            Operation::Declare => "declare",
+            Operation::Publish => "publish",
+            Operation::Subscribe => "subscribe to",
+            Operation::Receive => "receive",
+            Operation::Query => "query",
+            Operation::Reply => "reply to",
+            Operation::Close => "close",
+        })
+    }
+}
+
+pub(crate) fn iox(
+    op: Operation,
+    subject: impl Into<String>,
+    e: impl std::error::Error + Send + Sync + 'static,
+) -> TransportError {
     TransportError::Iceoryx {
-        what: what.into(),
+        op,
+        subject: subject.into(),
         source: Box::new(e),
     }
 }
 
-pub(crate) fn zerr(what: impl Into<String>, e: impl Into<zenoh::Error>) -> TransportError {
+pub(crate) fn zerr(op: Operation, subject: impl Into<String>, e: impl Into<zenoh::Error>) -> TransportError {
     TransportError::Zenoh {
-        what: what.into(),
+        op,
+        subject: subject.into(),
         source: e.into(),
     }
 }

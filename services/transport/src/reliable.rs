@@ -8,7 +8,7 @@
 
 use crate::session::{Session, Subscriber};
 pub use crate::timing::Timing;
-use crate::{TransportError, zerr};
+use crate::{Operation as Op, TransportError, zerr};
 use proto::Message;
 use std::time::Duration;
 use zenoh::qos::CongestionControl;
@@ -51,7 +51,7 @@ pub async fn declare_cached_publisher(session: &Session, key: &str) -> Result<Ca
         .sample_miss_detection(MissDetectionConfig::default().heartbeat(HEARTBEAT))
         .publisher_detection()
         .await
-        .map_err(|e| zerr(format!("declare cached publisher {key}"), e))?;
+        .map_err(|e| zerr(Op::Declare, format!("cached publisher {key}"), e))?;
     Ok(CachedPublisher { inner })
 }
 
@@ -63,7 +63,7 @@ pub async fn publish_cached<M: Message>(publisher: &CachedPublisher, message: &M
         .inner
         .put(bytes)
         .await
-        .map_err(|e| zerr(format!("put {}", publisher.key()), e))?;
+        .map_err(|e| zerr(Op::Publish, publisher.key(), e))?;
     Ok(len)
 }
 
@@ -84,7 +84,7 @@ pub async fn publish_cached_timed<M: Message>(
         .put(bytes)
         .attachment(timing.to_bytes().to_vec())
         .await
-        .map_err(|e| zerr(format!("put {}", publisher.key()), e))?;
+        .map_err(|e| zerr(Op::Publish, publisher.key(), e))?;
     Ok(timing)
 }
 
@@ -102,6 +102,6 @@ pub async fn subscribe_recovering(session: &Session, key: &str) -> Result<Subscr
         .recovery(RecoveryConfig::default().heartbeat())
         .subscriber_detection()
         .await
-        .map_err(|e| zerr(format!("subscribe (recovering) to {key}"), e))?;
+        .map_err(|e| zerr(Op::Subscribe, format!("{key} (recovering)"), e))?;
     Ok(Subscriber::recovering(inner, key))
 }

@@ -1,5 +1,6 @@
 //! Laser sweeps (`[f32]` + `LaserHeader`) and frame acknowledgements (`FrameAck`) over iceoryx2.
 
+use crate::Operation as Op;
 use crate::{FrameBus, TransportError, iox};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -12,7 +13,8 @@ use proto::{FrameAck, LaserHeader};
 pub const LASER_BUFFER: usize = 8;
 
 fn service_name(name: &str) -> Result<ServiceName, TransportError> {
-    name.try_into().map_err(|e| iox(format!("service name '{name}'"), e))
+    name.try_into()
+        .map_err(|e| iox(Op::Configure, format!("service name '{name}'"), e))
 }
 
 /// Publishes one robot's laser sweeps.
@@ -70,7 +72,7 @@ impl LaserPublisher {
             .initial_max_slice_len(max_beams)
             .allocation_strategy(AllocationStrategy::Static)
             .create()
-            .map_err(|e| iox("laser publisher", e))?;
+            .map_err(|e| iox(Op::Declare, "laser publisher", e))?;
         Ok(Self { publisher })
     }
 
@@ -78,17 +80,17 @@ impl LaserPublisher {
     pub fn publish(&self, mut header: LaserHeader, ranges_m: &[f64]) -> Result<(), TransportError> {
         self.publisher
             .update_connections()
-            .map_err(|e| iox("laser update_connections", e))?;
+            .map_err(|e| iox(Op::Publish, "a laser sweep (update connections)", e))?;
         let mut sample = self
             .publisher
             .loan_slice(ranges_m.len())
-            .map_err(|e| iox("laser loan", e))?;
+            .map_err(|e| iox(Op::Publish, "a laser sweep (loan)", e))?;
         for (out, &r) in sample.payload_mut().iter_mut().zip(ranges_m) {
             *out = r as f32;
         }
         header.beams = ranges_m.len() as u32;
         *sample.user_header_mut() = header;
-        sample.send().map_err(|e| iox("laser send", e))?;
+        sample.send().map_err(|e| iox(Op::Publish, "a laser sweep (send)", e))?;
         Ok(())
     }
 }
@@ -102,7 +104,7 @@ impl LaserSubscriber {
             .subscriber_builder()
             .buffer_size(buffer)
             .create()
-            .map_err(|e| iox("laser subscriber", e))?;
+            .map_err(|e| iox(Op::Subscribe, "laser sweeps", e))?;
         Ok(Self {
             subscriber,
             rejected: 0,
@@ -113,7 +115,11 @@ impl LaserSubscriber {
     /// The next valid sweep as (header, ranges in metres), if any; invalid ones are counted and
     /// reported as errors naming the reason. Ranges at the maximum are exactly `max_range_m`.
     pub fn try_receive(&mut self) -> Result<Option<(LaserHeader, Vec<f64>)>, TransportError> {
-        let Some(sample) = self.subscriber.receive().map_err(|e| iox("laser receive", e))? else {
+        let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(|e| iox(Op::Receive, "a laser sweep", e))?
+        else {
             return Ok(None);
         };
         let header = *sample.user_header();
@@ -164,7 +170,7 @@ fn ack_service(
         .history_size(0)
         .max_publishers(4)
         .open_or_create()
-        .map_err(|e| iox(format!("service '{name}'"), e))
+        .map_err(|e| iox(Op::Open, format!("service '{name}'"), e))
 }
 
 /// A frame consumer's acknowledgements to its simulator.
@@ -179,7 +185,7 @@ impl AckPublisher {
         let publisher = ack_service(bus, fleet, robot_id)?
             .publisher_builder()
             .create()
-            .map_err(|e| iox("ack publisher", e))?;
+            .map_err(|e| iox(Op::Declare, "ack publisher", e))?;
         Ok(Self { publisher })
     }
 
@@ -187,8 +193,10 @@ impl AckPublisher {
     pub fn send(&self, ack: FrameAck) -> Result<(), TransportError> {
         self.publisher
             .update_connections()
-            .map_err(|e| iox("ack update_connections", e))?;
-        self.publisher.send_copy(ack).map_err(|e| iox("ack send", e))?;
+            .map_err(|e| iox(Op::Publish, "an ack (update connections)", e))?;
+        self.publisher
+            .send_copy(ack)
+            .map_err(|e| iox(Op::Publish, "an ack", e))?;
         Ok(())
     }
 }
@@ -205,7 +213,7 @@ impl AckSubscriber {
         let subscriber = ack_service(bus, fleet, robot_id)?
             .subscriber_builder()
             .create()
-            .map_err(|e| iox("ack subscriber", e))?;
+            .map_err(|e| iox(Op::Subscribe, "acks", e))?;
         Ok(Self { subscriber })
     }
 
@@ -214,7 +222,7 @@ impl AckSubscriber {
         Ok(self
             .subscriber
             .receive()
-            .map_err(|e| iox("ack receive", e))?
+            .map_err(|e| iox(Op::Receive, "an ack", e))?
             .map(|s| *s.payload()))
     }
 }

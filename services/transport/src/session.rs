@@ -5,7 +5,7 @@
 
 use crate::TransportError;
 use crate::timing::Timing;
-use crate::zerr;
+use crate::{Operation as Op, zerr};
 use std::borrow::Cow;
 use zenoh::handlers::FifoChannelHandler;
 
@@ -45,7 +45,7 @@ impl Session {
 
     /// Closes the session (its subscribers, queryables and tokens end with it).
     pub async fn close(&self) -> Result<(), TransportError> {
-        self.inner.close().await.map_err(|e| zerr("closing the session", e))
+        self.inner.close().await.map_err(|e| zerr(Op::Close, "the session", e))
     }
 }
 
@@ -149,16 +149,13 @@ impl Subscriber {
             .fifo()
             .recv_async()
             .await
-            .map_err(|e| zerr(format!("receive on {}", self.key), e))?;
+            .map_err(|e| zerr(Op::Receive, &self.key, e))?;
         Ok(Sample::new(sample))
     }
 
     /// The next sample already received, without waiting.
     pub fn try_recv(&self) -> Result<Option<Sample>, TransportError> {
-        let sample = self
-            .fifo()
-            .try_recv()
-            .map_err(|e| zerr(format!("receive on {}", self.key), e))?;
+        let sample = self.fifo().try_recv().map_err(|e| zerr(Op::Receive, &self.key, e))?;
         Ok(sample.map(Sample::new))
     }
 }
@@ -237,7 +234,7 @@ impl Queryable {
             .inner
             .recv_async()
             .await
-            .map_err(|e| zerr(format!("queries on {}", self.key), e))?;
+            .map_err(|e| zerr(Op::Receive, format!("queries on {}", self.key), e))?;
         Ok(Query { inner })
     }
 

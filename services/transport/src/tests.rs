@@ -277,7 +277,16 @@ fn a_listen_port_taken_by_another_process_is_replaced_by_a_free_one() {
         ..config
     };
     match runtime.block_on(open_session_listening(&explicit)) {
-        Err(TransportError::Zenoh { source, .. }) => assert!(source.to_string().contains("in use"), "{source}"),
+        Err(
+            e @ TransportError::Zenoh {
+                op: Operation::Open, ..
+            },
+        ) => {
+            // The operation is typed, zenoh's error kept as the source, and the message names both.
+            let source = std::error::Error::source(&e).expect("zenoh's error as the source");
+            assert!(source.to_string().contains("in use"), "{source}");
+            assert!(e.to_string().starts_with("zenoh: cannot open a session: "), "{e}");
+        }
         Ok(_) => panic!("an explicit port in use was accepted"),
         Err(other) => panic!("unexpected error {other}"),
     }

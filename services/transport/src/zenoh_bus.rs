@@ -1,7 +1,7 @@
 //! zenoh sessions and typed messages.
 
 use crate::log_limit::LogLimiter;
-use crate::{TransportError, zerr};
+use crate::{Operation as Op, TransportError, zerr};
 use proto::Message;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -82,7 +82,7 @@ pub(crate) async fn open_listening_with(
             Err(e) if auto && attempt < PORT_ATTEMPTS && address_in_use(&e.to_string()) => {
                 tracing::info!(attempt, error = %e, "listen port taken meanwhile: trying another");
             }
-            Err(e) => return Err(zerr("open", e)),
+            Err(e) => return Err(zerr(Op::Open, "a session", e)),
         }
     }
 }
@@ -92,7 +92,7 @@ fn peer_config(c: &ZenohConfig, listen: &[String]) -> Result<zenoh::Config, Tran
     let set = |config: &mut zenoh::Config, key: &str, value: String| {
         config
             .insert_json5(key, &value)
-            .map_err(|e| zerr(format!("config {key} = {value}"), e))
+            .map_err(|e| zerr(Op::Configure, format!("{key} = {value}"), e))
     };
     set(&mut config, "mode", format!("\"{}\"", c.mode))?;
     set(&mut config, "scouting/multicast/enabled", "false".into())?;
@@ -135,7 +135,7 @@ fn limit_message_size(config: &mut zenoh::Config) -> Result<(), TransportError> 
     let limit = current.map_or(MAX_ZENOH_MESSAGE_BYTES, |c| c.min(MAX_ZENOH_MESSAGE_BYTES));
     config
         .insert_json5(key, &limit.to_string())
-        .map_err(|e| zerr(format!("config {key} = {limit}"), e))
+        .map_err(|e| zerr(Op::Configure, format!("{key} = {limit}"), e))
 }
 
 /// The host of a `tcp/<host>:0` endpoint.
@@ -152,8 +152,11 @@ fn address_in_use(reason: &str) -> bool {
 /// A TCP port on `host` that was free when asked (bound, read and released).
 fn free_port(host: &str) -> Result<u16, TransportError> {
     let listener =
-        std::net::TcpListener::bind((host, 0)).map_err(|e| zerr(format!("bind a free port on {host}"), e))?;
-    Ok(listener.local_addr().map_err(|e| zerr("read the free port", e))?.port())
+        std::net::TcpListener::bind((host, 0)).map_err(|e| zerr(Op::Open, format!("a free port on {host}"), e))?;
+    Ok(listener
+        .local_addr()
+        .map_err(|e| zerr(Op::Open, "a free port (reading it)", e))?
+        .port())
 }
 
 /// Encodes and puts a message on `key` (congestion control: block, never drop fragments).
@@ -172,7 +175,7 @@ pub async fn publish_bytes(session: &Session, key: &str, bytes: Vec<u8>) -> Resu
         .put(key, bytes)
         .congestion_control(CongestionControl::Block)
         .await
-        .map_err(|e| zerr(format!("put {key}"), e))
+        .map_err(|e| zerr(Op::Publish, key, e))
 }
 
 /// Counts of what a subscriber threw away, and the limit on logging it.
@@ -266,7 +269,7 @@ pub async fn query<M: Message>(
         .get(key)
         .timeout(timeout)
         .await
-        .map_err(|e| zerr(format!("get {key}"), e))?;
+        .map_err(|e| zerr(Op::Query, key, e))?;
     while let Ok(reply) = replies.recv_async().await {
         match reply.result() {
             Ok(sample) => {
@@ -285,7 +288,8 @@ pub async fn query<M: Message>(
 /// The endpoints a zenoh configuration file connects to (`connect/endpoints`: a list, or one
 /// list per mode; all of them).
 pub(crate) fn connect_endpoints_of_file(path: &std::path::Path) -> Result<Vec<String>, TransportError> {
-    let config = zenoh::Config::from_file(path).map_err(|e| zerr(format!("config file {}", path.display()), e))?;
+    let config =
+        zenoh::Config::from_file(path).map_err(|e| zerr(Op::Configure, format!("file {}", path.display()), e))?;
     let json = config.get_json("connect/endpoints").unwrap_or_default();
     let value: serde_json::Value = serde_json::from_str(&json).unwrap_or_default();
     let mut out = Vec::new();
@@ -303,9 +307,13 @@ pub(crate) fn connect_endpoints_of_file(path: &std::path::Path) -> Result<Vec<St
 
 /// Opens a session from a zenoh JSON5 configuration file (see `deploy/zenoh/`).
 pub async fn open_session_from_file(path: &std::path::Path) -> Result<Session, TransportError> {
-    let mut config = zenoh::Config::from_file(path).map_err(|e| zerr(format!("config file {}", path.display()), e))?;
+    let mut config =
+        zenoh::Config::from_file(path).map_err(|e| zerr(Op::Configure, format!("file {}", path.display()), e))?;
     limit_message_size(&mut config)?;
-    Ok(zenoh::open(config).await.map_err(|e| zerr("open", e))?.into())
+    Ok(zenoh::open(config)
+        .await
+        .map_err(|e| zerr(Op::Open, "a session", e))?
+        .into())
 }
 
 /// Two peer sessions on a fresh loopback endpoint: the first listens, the second connects.
