@@ -67,6 +67,9 @@ pub struct Track {
     /// Its scan points left out of matching (and of the reference) since start: where its own
     /// map saw the floor free and nothing stand (something that moved in, issue 33).
     pub moved_in_points: u64,
+    /// Its longest beam merged, metres: how far from its poses its scans change the maps (a
+    /// laser's reaches beyond the cameras' `reach_m`).
+    reach_m: f64,
 }
 
 /// Trajectory rows handed off at once at least ([`AggregatorState::hand_off_settled_rows`]).
@@ -439,6 +442,9 @@ impl AggregatorState {
         }
         track.grid.insert(&pose, &beams);
         self.merged.insert(&pose, &beams);
+        self.mark_dirty(&pose, &beams);
+        // Plausible ranges only reach here (admission refuses a range past the sensor).
+        track.reach_m = (beams.iter().map(|b| b.range_m)).fold(track.reach_m, f64::max);
         if self.localisation == Localisation::PoseGraph {
             // Kept for redraws until its submap is frozen and folded into the frozen maps.
             track.beams.push(beams.into());
@@ -452,7 +458,6 @@ impl AggregatorState {
         if let Some(now_ns) = now_ns {
             track.latencies.record(now_ns.saturating_sub(scan.stamp_ns));
         }
-        self.mark_dirty(&pose);
         // A replay merges hundreds of scans a second: waiting for each closure search keeps the
         // searches in step with the scans, as they were when the scans first came.
         self.back_end(&mut track, now_ns.is_none() || self.back_end_awaited);
@@ -488,9 +493,10 @@ impl AggregatorState {
                         // Where the live scans were drawn and where they go now.
                         let (live, end) = (graph.frozen_scans(), track.trajectory.len());
                         let mut tiles = std::mem::take(&mut self.redraw_tiles);
-                        self.tiles_near(track.trajectory.poses_between(live, end), &mut tiles);
+                        let reach_m = track.reach_m;
+                        self.tiles_near(track.trajectory.poses_between(live, end), reach_m, &mut tiles);
                         graph.write_live_poses(track.trajectory.poses_mut());
-                        self.tiles_near(track.trajectory.poses_between(live, end), &mut tiles);
+                        self.tiles_near(track.trajectory.poses_between(live, end), reach_m, &mut tiles);
                         self.redraw_tiles = tiles;
                         self.redraw.wanted = true;
                     }
@@ -571,6 +577,7 @@ impl AggregatorState {
             merge_costs: Durations::default(),
             last_merge_cost_ns: 0,
             moved_in_points: 0,
+            reach_m: self.reach_m,
         }
     }
 }

@@ -456,3 +456,21 @@ fn each_robot_gets_one_pose_correction_per_period_it_had_scans_merged_in_naming_
     let due = corrections_due(&state, "plant", &mut published);
     assert_eq!((due.len(), due[0].seq, due[0].frame_seq), (1, 2, 3));
 }
+
+#[test]
+fn a_laser_scan_publishes_the_tiles_its_far_beams_changed() {
+    // t1 at (1, 1) sees the room's east wall 9 m away, beyond the cameras' 3.8 m: the tiles
+    // there changed and go out with the next update (they did not before).
+    let pose = Pose2::new(1.0, 1.0, 0.0);
+    let laser = scan("t1", SensorKind::Laser, 0, pose, pose, 19.8);
+    let mut state = AggregatorState::new(Localisation::Odometry, 3.8);
+    state.merge("t1", &laser, laser.stamp_ns).expect("merged");
+    let tiles = state.take_dirty_tiles();
+    let resolution_m = state.merged.config.resolution_m;
+    let wall_hit = tiles.iter().any(|t| {
+        let x0_m = t.x0_cell as f64 * resolution_m;
+        let x1_m = (t.x0_cell + i64::from(t.width)) as f64 * resolution_m;
+        (x0_m..x1_m).contains(&9.99) && t.log_odds_q4.iter().any(|&v| v > 0)
+    });
+    assert!(wall_hit, "the east wall's tile is published");
+}

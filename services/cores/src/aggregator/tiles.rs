@@ -1,15 +1,28 @@
 //! The merged map in tiles: which changed since the last publication, and each tile's cells.
 
 use super::{AggregatorState, TILE_CELLS};
+use mapping::grid::Beam;
 use pose::Pose2;
 use proto::MapTile;
 use std::collections::BTreeSet;
 
 impl AggregatorState {
-    pub(super) fn mark_dirty(&mut self, pose: &Pose2) {
-        let mut dirty = std::mem::take(&mut self.dirty);
-        self.tiles_near(std::slice::from_ref(pose), &mut dirty);
-        self.dirty = dirty;
+    pub(super) fn mark_dirty(&mut self, pose: &Pose2, beams: &[Beam]) {
+        // The box of the robot and every beam's end (a laser's reach beyond the cameras').
+        let (mut x0, mut y0, mut x1, mut y1) = (pose.x_m, pose.y_m, pose.x_m, pose.y_m);
+        for b in beams {
+            let (s, c) = (pose.yaw_rad + b.bearing_rad).sin_cos();
+            let (x, y) = (pose.x_m + b.range_m * c, pose.y_m + b.range_m * s);
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+        let cell = self.grid_config.resolution_m * TILE_CELLS as f64;
+        let tile = |v: f64| (v / cell).floor() as i64;
+        // Half a metre beyond: a cell the footprint clears, rounding at a tile's edge.
+        for ty in tile(y0 - 0.5)..=tile(y1 + 0.5) {
+            for tx in tile(x0 - 0.5)..=tile(x1 + 0.5) {
+                self.dirty.insert((tx, ty));
+            }
+        }
     }
 
     /// Marks every tile of the merged map's extent changed (a restored map is published whole).
@@ -31,9 +44,10 @@ impl AggregatorState {
         }
     }
 
-    /// Adds the tiles a scan from each of `poses` can change to `tiles`.
-    pub(super) fn tiles_near(&self, poses: &[Pose2], tiles: &mut BTreeSet<(i64, i64)>) {
-        let r = self.reach_m + 0.5;
+    /// Adds the tiles a scan from each of `poses` whose beams reach `reach_m` (at least the
+    /// cameras' reach) can change to `tiles`.
+    pub(super) fn tiles_near(&self, poses: &[Pose2], reach_m: f64, tiles: &mut BTreeSet<(i64, i64)>) {
+        let r = reach_m.max(self.reach_m) + 0.5;
         let cell = self.grid_config.resolution_m * TILE_CELLS as f64;
         let tile = |v: f64| (v / cell).floor() as i64;
         for pose in poses {
