@@ -4,6 +4,7 @@
 //! statistics of the run (scans merged, end-to-end latency). It never sees the simulator's
 //! world: maps and trajectories are judged against the truth after the run (`eval`).
 
+use crate::change_objects::SeenAt;
 use crate::durations::Durations;
 use crate::localise_step::Localiser;
 pub use crate::localise_step::{Localise, Localised};
@@ -170,7 +171,9 @@ pub struct AggregatorState {
     odometry_noise: BTreeMap<String, OdometryNoise>,
     /// Per-robot tracks by id.
     pub tracks: BTreeMap<String, Track>,
-    dirty: BTreeSet<(i64, i64)>,
+    dirty: BTreeMap<(i64, i64), SeenAt>,
+    /// The latest stamp and frame merged (the time of a redraw's or a restore's changes).
+    latest_seen: SeenAt,
     reach_m: f64,
     redraw: Redraw,
     /// Every robot's frozen scans drawn (`Drawn::scans_of`: how many of each robot's).
@@ -227,7 +230,8 @@ impl AggregatorState {
             laser_reference: SharedReference::new(ScanMatcher::new(MatcherConfig::default())),
             odometry_noise: BTreeMap::new(),
             tracks: BTreeMap::new(),
-            dirty: BTreeSet::new(),
+            dirty: BTreeMap::new(),
+            latest_seen: SeenAt::default(),
             reach_m,
             redraw: Redraw::default(),
             frozen: Arc::new(Drawn::empty(grid_config)),
@@ -442,7 +446,15 @@ impl AggregatorState {
         }
         track.grid.insert(&pose, &beams);
         self.merged.insert(&pose, &beams);
-        self.mark_dirty(&pose, &beams);
+        let seen = SeenAt {
+            stamp_ns: scan.stamp_ns,
+            frame_seq: scan.frame_seq,
+        };
+        self.latest_seen = SeenAt {
+            stamp_ns: self.latest_seen.stamp_ns.max(seen.stamp_ns),
+            frame_seq: self.latest_seen.frame_seq.max(seen.frame_seq),
+        };
+        self.mark_dirty(&pose, &beams, seen);
         // Plausible ranges only reach here (admission refuses a range past the sensor).
         track.reach_m = (beams.iter().map(|b| b.range_m)).fold(track.reach_m, f64::max);
         if self.localisation == Localisation::PoseGraph {

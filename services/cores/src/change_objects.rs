@@ -137,13 +137,15 @@ pub struct ObjectTracker {
 }
 
 impl ObjectTracker {
-    /// Gathers one update's changed cells (seen `at`) into objects; returns the named objects
-    /// ([`MIN_NAMED_CELLS`] or more) that grew in it, as they stand now.
-    pub fn add(&mut self, cells: &[CellChange], at: SeenAt) -> Vec<ChangedObject> {
+    /// Gathers one update's changed cells (each with when it was seen) into objects; returns
+    /// the named objects ([`MIN_NAMED_CELLS`] or more) that grew in it, as they stand now.
+    pub fn add(&mut self, cells: &[(CellChange, SeenAt)]) -> Vec<ChangedObject> {
+        let now_ns = cells.iter().map(|(_, at)| at.stamp_ns).max().unwrap_or(0);
         self.open
-            .retain(|o| at.stamp_ns.saturating_sub(o.last_stamp_ns) <= OPEN_FOR_NS);
+            .retain(|o| now_ns.saturating_sub(o.last_stamp_ns) <= OPEN_FOR_NS);
         let mut grown = Vec::new();
-        for c in cells {
+        for (c, at) in cells {
+            let at = *at;
             let found = (self.open.iter_mut().enumerate())
                 .find(|(_, o)| o.occupied == c.occupied && o.near(c.x_cell, c.y_cell));
             let at = match found {
@@ -234,6 +236,11 @@ mod tests {
 
     const S: u64 = 1_000_000_000;
 
+    /// Every cell of `cells` seen `at`.
+    fn seen(cells: &[CellChange], at: SeenAt) -> Vec<(CellChange, SeenAt)> {
+        cells.iter().map(|c| (*c, at)).collect()
+    }
+
     /// Seen at `stamp_ns`, frame 2 per second.
     fn at(stamp_ns: u64) -> SeenAt {
         SeenAt {
@@ -250,8 +257,8 @@ mod tests {
         let old = outline(238, 210, 262, 230, false);
         let (west, rest): (Vec<CellChange>, Vec<CellChange>) = old.iter().partition(|c| c.x_cell == 238);
         let rest: Vec<CellChange> = rest.into_iter().filter(|c| c.y_cell % 3 != 0).collect();
-        assert_eq!(tracker.add(&west, at(30 * S)).len(), 1);
-        let named = tracker.add(&rest, at(31 * S));
+        assert_eq!(tracker.add(&seen(&west, at(30 * S))).len(), 1);
+        let named = tracker.add(&seen(&rest, at(31 * S)));
         assert_eq!(named.len(), 1, "{named:?}");
         let left = named[0];
         assert!(!left.occupied);
@@ -260,10 +267,10 @@ mod tests {
         assert_eq!((left.first_frame_seq, left.last_frame_seq), (60, 62));
         let new = outline(238, 130, 262, 150, true);
         for (k, part) in new.chunks(new.len() / 3 + 1).enumerate() {
-            let named = tracker.add(part, at((32 + k as u64) * S));
+            let named = tracker.add(&seen(part, at((32 + k as u64) * S)));
             assert!(named.iter().all(|o| o.occupied && o.id != left.id), "{named:?}");
         }
-        let arrived = tracker.add(&[cell(250, 130, true)], at(36 * S));
+        let arrived = tracker.add(&seen(&[cell(250, 130, true)], at(36 * S)));
         assert_eq!(arrived.len(), 1);
         assert_eq!((arrived[0].min_cell, arrived[0].max_cell), ((238, 130), (262, 150)));
         assert_eq!(arrived[0].first_stamp_ns, 32 * S);
@@ -279,16 +286,20 @@ mod tests {
     #[test]
     fn stray_cells_are_not_named_and_a_settled_object_is_closed() {
         let mut tracker = ObjectTracker::default();
-        assert!(tracker.add(&[cell(0, 0, true), cell(1, 0, true)], at(S)).is_empty());
+        assert!(
+            tracker
+                .add(&seen(&[cell(0, 0, true), cell(1, 0, true)], at(S)))
+                .is_empty()
+        );
         // Two more 25 s later: the first two settled, so these start a new object of two.
         assert!(
             tracker
-                .add(&[cell(2, 0, true), cell(3, 0, true)], at(26 * S))
+                .add(&seen(&[cell(2, 0, true), cell(3, 0, true)], at(26 * S)))
                 .is_empty()
         );
         assert_eq!(tracker.open_objects(), 1);
         // Cells that left next to ones that arrived are another object.
-        assert!(tracker.add(&[cell(4, 0, false)], at(27 * S)).is_empty());
+        assert!(tracker.add(&seen(&[cell(4, 0, false)], at(27 * S))).is_empty());
         assert_eq!(tracker.open_objects(), 2);
     }
 
@@ -296,7 +307,7 @@ mod tests {
     fn a_flood_of_scattered_cells_keeps_the_tracker_bounded() {
         let mut tracker = ObjectTracker::default();
         let scattered: Vec<_> = (0..5_000).map(|k| cell(k * 10, (k % 7) * 10, k % 2 == 0)).collect();
-        tracker.add(&scattered, at(S));
+        tracker.add(&seen(&scattered, at(S)));
         assert!(tracker.open_objects() <= MAX_OPEN_OBJECTS);
         assert_eq!(tracker.closed_early, 5_000 - MAX_OPEN_OBJECTS as u64);
     }

@@ -4,6 +4,7 @@
 //! arrived where the floor was free, or left where it stood. Memory: one byte per cell of every
 //! tile ever published, bounded by the map's area.
 
+use crate::change_objects::SeenAt;
 use mapping::GridConfig;
 use proto::{CellChange, MapTile};
 use std::collections::HashMap;
@@ -24,6 +25,20 @@ impl ChangeTracker {
     /// The cells of `tiles` (log-odds in 1/16) whose state flipped between free and occupied
     /// since they were last given here, by `config`'s thresholds.
     pub fn changes(&mut self, tiles: &[MapTile], config: &GridConfig) -> Vec<CellChange> {
+        let seen = vec![SeenAt::default(); tiles.len()];
+        self.changes_seen(tiles, &seen, config)
+            .into_iter()
+            .map(|(c, _)| c)
+            .collect()
+    }
+
+    /// [`Self::changes`], each cell with when its tile was last reached (`seen`, one per tile).
+    pub fn changes_seen(
+        &mut self,
+        tiles: &[MapTile],
+        seen: &[SeenAt],
+        config: &GridConfig,
+    ) -> Vec<(CellChange, SeenAt)> {
         let state_of = |q4: i8| {
             let l = f32::from(q4) / 16.0;
             if l >= config.occupied_threshold {
@@ -35,7 +50,7 @@ impl ChangeTracker {
             }
         };
         let mut changed = Vec::new();
-        for t in tiles {
+        for (t, &at) in tiles.iter().zip(seen) {
             let n = t.log_odds_q4.len();
             let before = self
                 .states
@@ -48,11 +63,12 @@ impl ChangeTracker {
                 let now = state_of(q4);
                 if now != UNKNOWN && *was != UNKNOWN && now != *was {
                     let width = t.width.max(1) as usize;
-                    changed.push(CellChange {
+                    let change = CellChange {
                         x_cell: t.x0_cell + (i % width) as i64,
                         y_cell: t.y0_cell + (i / width) as i64,
                         occupied: now == OCCUPIED,
-                    });
+                    };
+                    changed.push((change, at));
                 }
                 if now != UNKNOWN {
                     *was = now;

@@ -166,6 +166,11 @@ impl<T> MergePipeline<T> {
         self.state.take_dirty_tiles()
     }
 
+    /// The same with when each was last reached ([`AggregatorState::take_dirty_tiles_seen`]).
+    pub fn take_dirty_tiles_seen(&mut self) -> (Vec<proto::MapTile>, Vec<crate::change_objects::SeenAt>) {
+        self.state.take_dirty_tiles_seen()
+    }
+
     /// The state, once nothing is being matched (after [`Self::drain`]); the merging threads stop.
     pub fn into_state(mut self) -> Option<AggregatorState> {
         if !self.in_flight.is_empty() {

@@ -80,10 +80,8 @@ struct Aggregator {
     corrections_published: BTreeMap<String, (u64, u64)>,
     /// The last published state of every cell, for `map/changes`.
     changes: service_cores::map_changes::ChangeTracker,
-    /// Those changes gathered into objects, and the stamp of the latest scan merged (when the
-    /// map saw them).
+    /// Those changes gathered into objects.
     objects: service_cores::change_objects::ObjectTracker,
-    latest_merged: service_cores::change_objects::SeenAt,
     refusal_log: transport::log_limit::LogLimiter,
     /// Every merged scan and the snapshots, for a restart (`state_store`).
     store: Option<StateStore>,
@@ -201,9 +199,6 @@ impl Aggregator {
     fn on_merged(&mut self, scan: &RangeScan, (timing, arrived_ns): Tag) {
         let robot = scan.robot_id.as_str();
         self.report.scans_merged += 1;
-        let latest = &mut self.latest_merged;
-        (latest.stamp_ns, latest.frame_seq) =
-            (latest.stamp_ns.max(scan.stamp_ns), latest.frame_seq.max(scan.frame_seq));
         let now = crate::now_ns();
         self.record_merge(robot, scan, timing, (arrived_ns, now));
         if let Some(t) = timing {
@@ -476,7 +471,6 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         corrections_published: BTreeMap::new(),
         changes: service_cores::map_changes::ChangeTracker::default(),
         objects: service_cores::change_objects::ObjectTracker::default(),
-        latest_merged: Default::default(),
         refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
         store: None,
         stages_ns: BTreeMap::new(),

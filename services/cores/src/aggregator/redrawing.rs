@@ -90,6 +90,9 @@ impl AggregatorState {
         self.redraw.finished += 1;
         // The tiles near where moved scans were and are (frozen scans did not move).
         let tiles = std::mem::take(&mut self.tiles_in_redraw);
-        self.dirty.extend(tiles);
+        let seen = self.latest_seen;
+        for tile in tiles {
+            self.dirty.entry(tile).or_insert(seen);
+        }
     }
 }

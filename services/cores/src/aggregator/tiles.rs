@@ -1,13 +1,14 @@
 //! The merged map in tiles: which changed since the last publication, and each tile's cells.
 
 use super::{AggregatorState, TILE_CELLS};
+use crate::change_objects::SeenAt;
 use mapping::grid::Beam;
 use pose::Pose2;
 use proto::MapTile;
 use std::collections::BTreeSet;
 
 impl AggregatorState {
-    pub(super) fn mark_dirty(&mut self, pose: &Pose2, beams: &[Beam]) {
+    pub(super) fn mark_dirty(&mut self, pose: &Pose2, beams: &[Beam], seen: SeenAt) {
         // The box of the robot and every beam's end (a laser's reach beyond the cameras').
         let (mut x0, mut y0, mut x1, mut y1) = (pose.x_m, pose.y_m, pose.x_m, pose.y_m);
         for b in beams {
@@ -20,7 +21,11 @@ impl AggregatorState {
         // Half a metre beyond: a cell the footprint clears, rounding at a tile's edge.
         for ty in tile(y0 - 0.5)..=tile(y1 + 0.5) {
             for tx in tile(x0 - 0.5)..=tile(x1 + 0.5) {
-                self.dirty.insert((tx, ty));
+                // The latest scan that reached the tile since its last publication.
+                let at = self.dirty.entry((tx, ty)).or_insert(seen);
+                if seen.frame_seq >= at.frame_seq {
+                    *at = seen;
+                }
             }
         }
     }
@@ -39,7 +44,7 @@ impl AggregatorState {
         );
         for ty in tile(y0)..=tile(y1) {
             for tx in tile(x0)..=tile(x1) {
-                self.dirty.insert((tx, ty));
+                self.dirty.insert((tx, ty), self.latest_seen);
             }
         }
     }
@@ -61,8 +66,17 @@ impl AggregatorState {
 
     /// The tiles changed since the last call (and forgets them).
     pub fn take_dirty_tiles(&mut self) -> Vec<MapTile> {
+        self.take_dirty_tiles_seen().0
+    }
+
+    /// The same, with when each was last reached: the stamp and frame of the latest scan that
+    /// reached it (a redraw's or a restore's tiles: the latest merged).
+    pub fn take_dirty_tiles_seen(&mut self) -> (Vec<MapTile>, Vec<SeenAt>) {
         let dirty = std::mem::take(&mut self.dirty);
-        dirty.into_iter().map(|(tx, ty)| self.tile(tx, ty)).collect()
+        dirty
+            .into_iter()
+            .map(|((tx, ty), seen)| (self.tile(tx, ty), seen))
+            .unzip()
     }
 
     /// Every tile of the merged map.

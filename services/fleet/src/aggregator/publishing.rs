@@ -4,6 +4,7 @@
 
 use super::Aggregator;
 use proto::{MapUpdate, keys};
+use service_cores::change_objects::SeenAt;
 use transport::Session;
 use transport::publish;
 
@@ -12,9 +13,9 @@ impl Aggregator {
     /// [`proto::MAX_TILES_PER_MESSAGE`] tiles; a put that fails is logged and counted (those
     /// tiles go out again with the next change, and every snapshot has them).
     pub(super) async fn publish_update(&mut self, session: &Session) {
-        let tiles = self.merging.take_dirty_tiles();
+        let (tiles, seen) = self.merging.take_dirty_tiles_seen();
         let grid_config = self.merging.state().merged.config;
-        let changed = self.changes.changes(&tiles, &grid_config);
+        let changed = self.changes.changes_seen(&tiles, &seen, &grid_config);
         self.publish_changes(session, changed).await;
         for chunk in tiles.chunks(proto::MAX_TILES_PER_MESSAGE) {
             let update = MapUpdate {
@@ -37,10 +38,11 @@ impl Aggregator {
     /// Publishes the cells that flipped between free and occupied (`map/changes`), in messages
     /// of at most [`proto::MAX_CELL_CHANGES_PER_MESSAGE`]; a put that fails is logged and
     /// counted (those changes are not sent again: the map updates and snapshots hold the map).
-    async fn publish_changes(&mut self, session: &Session, changed: Vec<proto::CellChange>) {
+    async fn publish_changes(&mut self, session: &Session, changed: Vec<(proto::CellChange, SeenAt)>) {
         self.report.map_cells_changed = self.changes.cells_changed;
-        let named = self.objects.add(&changed, self.latest_merged);
+        let named = self.objects.add(&changed);
         self.report.name_changed_objects(named);
+        let changed: Vec<proto::CellChange> = changed.into_iter().map(|(c, _)| c).collect();
         let merged = &self.merging.state().merged;
         (self.report.laser_dropped_cells, self.report.camera_dropped_cells) =
             (merged.laser_changes, merged.camera_changes);
