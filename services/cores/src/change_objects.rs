@@ -37,13 +37,13 @@ pub struct ChangedObject {
     pub min_cell: (i64, i64),
     /// See [`ChangedObject::min_cell`].
     pub max_cell: (i64, i64),
-    /// When its first cell flipped, ns (the stamp of the latest scan merged then: the robots'
-    /// clock).
+    /// When its first cell flipped, ns: the stamp of the latest scan that had reached the
+    /// cell's tile before the update that published the flip (the robots' clock).
     pub first_stamp_ns: u64,
     /// When its last cell flipped, ns.
     pub last_stamp_ns: u64,
-    /// The latest frame number merged when its first cell flipped (of any robot: in one
-    /// simulated fleet, the same instant for all; the evaluation's clock).
+    /// That scan's frame number (in a simulated fleet, the simulated time of that robot's
+    /// view: the evaluation's clock).
     #[serde(default)]
     pub first_frame_seq: u64,
     /// The same when its last cell flipped.
@@ -51,8 +51,8 @@ pub struct ChangedObject {
     pub last_frame_seq: u64,
 }
 
-/// When a change was seen: the stamp of the latest scan merged (the robots' clock) and the
-/// latest frame number merged.
+/// When a change was seen: the stamp (the robots' clock) and the frame number of the latest
+/// scan that reached its tile.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SeenAt {
     /// ns, the robots' clock.

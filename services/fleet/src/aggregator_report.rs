@@ -179,7 +179,8 @@ pub struct AggregatorReport {
     #[serde(default)]
     pub camera_dropped_cells: u64,
     /// What `map/changes` named, gathered into objects (`service_cores::change_objects`): the
-    /// [`MAX_REPORTED_OBJECTS`] largest so far, each as it stood when it last grew.
+    /// [`MAX_REPORTED_OBJECTS`] largest so far, each as it stood when it last grew (one merged
+    /// into another stays as it was then, inside the other's box).
     #[serde(default)]
     pub changed_objects: Vec<service_cores::change_objects::ChangedObject>,
     /// Objects named so far (the list keeps only the largest).

@@ -42,9 +42,9 @@ pub fn evaluate(scenario: Scenario, out_dir: &Path) -> Result<RunEvaluation> {
     Ok(evaluate_run(&sim, &merged, &robots, reach_m, &named))
 }
 
-/// The objects the aggregator's `map/changes` named (its report's `changed_objects`), at the
-/// simulated time of the latest frame merged when each began (the robots' stamps are wall
-/// clocks, apart in lock step). None without a report.
+/// The objects the aggregator's `map/changes` named (its report's `changed_objects`), each at
+/// the simulated time of its first frame (the frame of the scan that reached its tile; the
+/// robots' stamps are wall clocks, far apart in lock step). None without a report.
 fn named_changes(out_dir: &Path, sim: &Simulation, resolution_m: f64) -> Result<Vec<NamedChange>> {
     #[derive(serde::Deserialize)]
     struct Report {
