@@ -48,7 +48,7 @@ pub struct Beam {
     /// How it is used.
     pub kind: BeamKind,
     /// Measured by a laser (else by a camera): each keeps its own memory of what it hit
-    /// ([`sight_memory`]; a cell a laser hit solidly and now sees through twice in a row has
+    /// (`grid::sight_memory`; a cell a laser hit solidly and now sees through twice in a row has
     /// changed, and its old evidence is dropped; the same for a camera).
     #[serde(default)]
     pub laser: bool,
@@ -74,7 +74,7 @@ pub struct GridConfig {
     pub cleared_range_m: f64,
     /// Cells within this radius of the robot's position become "cleared", metres.
     pub robot_radius_m: f64,
-    /// Whether a laser that sees through what it hit solidly drops it ([`sight_memory`]): on
+    /// Whether a laser that sees through what it hit solidly drops it (`grid::sight_memory`): on
     /// for a fleet's merged map, off for a robot's own (which judges what moved in, and must
     /// not lose a wall its laser grazed by a pose error).
     #[serde(default)]
@@ -120,7 +120,7 @@ impl GridConfig {
     }
 }
 
-/// A cell's memories ([`sight_memory`]): the lasers' (0) and the cameras' (1).
+/// A cell's memories (`grid::sight_memory`): the lasers' (0) and the cameras' (1).
 type Memories = [u8; 2];
 
 /// Which memory a beam writes.
@@ -209,7 +209,7 @@ pub struct OccupancyGrid {
     log_odds: Raster<f32>,
     cleared: Raster<bool>,
     /// What the lasers and the cameras saw of each cell since its last change
-    /// ([`sight_memory`]); empty (no cells) in a grid that forgets by neither.
+    /// (`grid::sight_memory`); empty (no cells) in a grid that forgets by neither.
     memory: Raster<Memories>,
     /// Cells whose evidence a laser dropped: it had hit them solidly and then saw through
     /// them twice in a row (something that stood there left).
@@ -406,54 +406,6 @@ impl OccupancyGrid {
                 }
             }
         }
-    }
-
-    /// Whether a beam (by a laser: `laser`, else by a camera) in direction `dir` that passes
-    /// cell `i` (at (cx, cy)) and goes on `ahead_m` beyond it is evidence about the cell's
-    /// memory of that sensor: it must end more than the sensor's proof margin
-    /// ([`sight_memory::PROOF_MARGIN_M`], [`sight_memory::CAMERA_PROOF_MARGIN_M`]) beyond it,
-    /// and where the occupied cells around draw a line, more than its pose slack
-    /// ([`sight_memory::POSE_SLACK_M`], [`sight_memory::CAMERA_POSE_SLACK_M`]) over the sine of
-    /// the angle between the beam and the line (a beam grazing a wall crosses its mapped cells
-    /// by the pose's error, well before it reaches the real wall; issue 33).
-    fn proves(&self, i: usize, (cx, cy): (i64, i64), dir: (f64, f64), ahead_m: f64, laser: bool) -> bool {
-        let (margin_m, slack_m) = if laser {
-            (sight_memory::PROOF_MARGIN_M, sight_memory::POSE_SLACK_M)
-        } else {
-            (sight_memory::CAMERA_PROOF_MARGIN_M, sight_memory::CAMERA_POSE_SLACK_M)
-        };
-        if ahead_m <= margin_m {
-            return false;
-        }
-        if self.log_odds.cells[i] < self.config.occupied_threshold {
-            return true;
-        }
-        match self.incidence_sine(cx, cy, dir) {
-            Some(sine) => ahead_m * sine > slack_m,
-            None => true,
-        }
-    }
-
-    /// The sine of the angle between direction `dir` and the line the occupied cells around
-    /// cell (cx, cy) draw, if they draw one.
-    fn incidence_sine(&self, cx: i64, cy: i64, (dir_x, dir_y): (f64, f64)) -> Option<f64> {
-        let r = sight_memory::STRUCTURE_RADIUS_CELLS;
-        let threshold = self.config.occupied_threshold;
-        let mut moments = crate::moments::Moments::default();
-        for dy in -r..=r {
-            for dx in -r..=r {
-                let occupied = self
-                    .index(cx + dx, cy + dy)
-                    .is_some_and(|i| self.log_odds.cells[i] >= threshold);
-                if occupied {
-                    moments.add(dx as f64, dy as f64);
-                }
-            }
-        }
-        let ((nx, ny), along_var, across_var) = moments.line()?;
-        // A blob, not a line: no direction to graze along.
-        let line = along_var > 0.0 && across_var * sight_memory::LINE_ELONGATION <= along_var;
-        line.then(|| (nx * dir_x + ny * dir_y).abs())
     }
 
     /// Walks the cells from the robot to the beam's end (Amanatides-Woo), updating log-odds.

@@ -99,6 +99,56 @@ pub fn passed(memory: u8) -> (u8, bool) {
     (packed(hits, passes + 1, true), false)
 }
 
+impl super::OccupancyGrid {
+    /// Whether a beam (by a laser: `laser`, else by a camera) in direction `dir` that passes
+    /// cell `i` (at (cx, cy)) and goes on `ahead_m` beyond it is evidence about the cell's
+    /// memory of that sensor: it must end more than the sensor's proof margin
+    /// ([`PROOF_MARGIN_M`], [`CAMERA_PROOF_MARGIN_M`]) beyond it,
+    /// and where the occupied cells around draw a line, more than its pose slack
+    /// ([`POSE_SLACK_M`], [`CAMERA_POSE_SLACK_M`]) over the sine of
+    /// the angle between the beam and the line (a beam grazing a wall crosses its mapped cells
+    /// by the pose's error, well before it reaches the real wall; issue 33).
+    pub(super) fn proves(&self, i: usize, (cx, cy): (i64, i64), dir: (f64, f64), ahead_m: f64, laser: bool) -> bool {
+        let (margin_m, slack_m) = if laser {
+            (PROOF_MARGIN_M, POSE_SLACK_M)
+        } else {
+            (CAMERA_PROOF_MARGIN_M, CAMERA_POSE_SLACK_M)
+        };
+        if ahead_m <= margin_m {
+            return false;
+        }
+        if self.log_odds.cells[i] < self.config.occupied_threshold {
+            return true;
+        }
+        match self.incidence_sine(cx, cy, dir) {
+            Some(sine) => ahead_m * sine > slack_m,
+            None => true,
+        }
+    }
+
+    /// The sine of the angle between direction `dir` and the line the occupied cells around
+    /// cell (cx, cy) draw, if they draw one.
+    fn incidence_sine(&self, cx: i64, cy: i64, (dir_x, dir_y): (f64, f64)) -> Option<f64> {
+        let r = STRUCTURE_RADIUS_CELLS;
+        let threshold = self.config.occupied_threshold;
+        let mut moments = crate::moments::Moments::default();
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let occupied = self
+                    .index(cx + dx, cy + dy)
+                    .is_some_and(|i| self.log_odds.cells[i] >= threshold);
+                if occupied {
+                    moments.add(dx as f64, dy as f64);
+                }
+            }
+        }
+        let ((nx, ny), along_var, across_var) = moments.line()?;
+        // A blob, not a line: no direction to graze along.
+        let line = along_var > 0.0 && across_var * LINE_ELONGATION <= along_var;
+        line.then(|| (nx * dir_x + ny * dir_y).abs())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
