@@ -119,7 +119,9 @@ fn two_runs_at_once_each_merge_every_scan_and_match_the_offline_maps() {
             assert!(u(&taught["floor_pixels"]) > 0, "{ranger}: {taught}");
         }
         // A static room: the trainer's laser leaves out of matching (almost) nothing as moved
-        // in (issue 33; < 1 % of its points).
+        // in on floor it saw free (issue 33; < 1 % of its points). Its points near the other
+        // robots' estimates are counted apart (`points_on_robots`): these robots have no body,
+        // so what lies behind them is left out too, as much as timing puts it there.
         let t1_merge = report("aggregator")["robots"]
             .as_array()
             .and_then(|robots| robots.iter().find(|r| r["robot_id"] == "t1").cloned())

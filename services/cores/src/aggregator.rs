@@ -68,6 +68,9 @@ pub struct Track {
     /// Its scan points left out of matching (and of the reference) since start: where its own
     /// map saw the floor free and nothing stand (something that moved in, issue 33).
     pub moved_in_points: u64,
+    /// Its scan points left out of matching because they lay on another robot of the fleet
+    /// (where that robot's own estimate puts it), since start.
+    pub points_on_robots: u64,
     /// Its longest beam merged, metres: how far from its poses its scans change the maps (a
     /// laser's reaches beyond the cameras' `reach_m`).
     reach_m: f64,
@@ -381,7 +384,9 @@ impl AggregatorState {
         };
         let mut data = scan_data(scan);
         if fixed_pose.is_none() && self.moved_in_filter {
-            track.moved_in_points += moved_in::leave_out(track, odometry, &others, &mut data);
+            let (on_robots, on_free_floor) = moved_in::leave_out(track, odometry, &others, &mut data);
+            track.points_on_robots += on_robots;
+            track.moved_in_points += on_free_floor;
         }
         Ok(Localise {
             localiser: track.localiser.take(),
@@ -542,6 +547,7 @@ impl AggregatorState {
             merge_costs: Durations::default(),
             last_merge_cost_ns: 0,
             moved_in_points: 0,
+            points_on_robots: 0,
             reach_m: self.reach_m,
         }
     }

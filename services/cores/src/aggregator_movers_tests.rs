@@ -120,7 +120,7 @@ fn a_robot_another_sees_is_not_a_landmark() {
     let mut state = AggregatorState::new(Localisation::PoseGraph, 3.8);
     laser_seeing_a_robot(&mut state);
     assert_eq!(on_r1(&state), 0, "r1's body in the reference t1's matches use");
-    assert!(state.tracks["t1"].moved_in_points > 0);
+    assert!(state.tracks["t1"].points_on_robots > 0);
     // Without the filter its body is a landmark (what the filter is there to stop).
     let mut unfiltered = AggregatorState::new(Localisation::PoseGraph, 3.8).with_moved_in_filter(false);
     laser_seeing_a_robot(&mut unfiltered);

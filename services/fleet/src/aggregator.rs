@@ -385,6 +385,7 @@ impl Aggregator {
                 match_outcomes: track.match_counts(),
                 closures: track.closures(),
                 points_moved_in: track.moved_in_points,
+                points_on_robots: track.points_on_robots,
             });
         }
         self.report.latency_ms = LatencyMs::of_counted(&all_latencies);

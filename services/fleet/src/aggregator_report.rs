@@ -71,11 +71,14 @@ pub struct RobotMerge {
     /// The pose graph's loop closures and optimisations (`pose_graph` only).
     #[serde(default)]
     pub closures: mapping::ClosureCounts,
-    /// Scan points left out of matching since the aggregator started: where this robot's own
-    /// map saw the floor free and nothing stand (something that moved in, issue 33), or on
-    /// another robot of the fleet where that robot's own estimate puts it.
+    /// Scan points left out of matching since the aggregator started where this robot's own
+    /// map saw the floor free and nothing stand (something that moved in, issue 33).
     #[serde(default)]
     pub points_moved_in: u64,
+    /// Scan points left out of matching because they lay on another robot of the fleet, where
+    /// that robot's own estimate puts it (whether its body is seen or not).
+    #[serde(default)]
+    pub points_on_robots: u64,
 }
 
 /// What the aggregator did.

@@ -74,22 +74,25 @@ pub(super) fn other_robots<'a>(
 /// (`BeamKind::TentativeHit`). So are those within `others` (x, y, radius: the other robots,
 /// [`other_robots`]). The robot's own map changes only with its own merges, and the others'
 /// estimates are those merged before: the same scans in the same order leave out the same
-/// points (a replay localises as a serial merge did). Returns how many were left out.
-pub(super) fn leave_out(track: &Track, odometry: Pose2, others: &[(f64, f64, f64)], data: &mut ScanData) -> u64 {
+/// points (a replay localises as a serial merge did). Returns how many were left out: those
+/// on another robot, and the others (on floor seen free).
+pub(super) fn leave_out(track: &Track, odometry: Pose2, others: &[(f64, f64, f64)], data: &mut ScanData) -> (u64, u64) {
     // Its first scan is placed at its odometry (as the localisers place it).
     let predicted = match (track.trajectory.last(), track.last_odometry) {
         (Some(last), Some((last_odometry, _))) => last.compose(&last_odometry.between(&odometry)),
         _ => odometry,
     };
-    let moved_in = |x_m: f64, y_m: f64| {
+    let on_a_robot = |x_m: f64, y_m: f64| {
         let (x, y) = predicted.apply(x_m, y_m);
-        let on_a_robot = others.iter().any(|&(rx, ry, radius)| (x - rx).hypot(y - ry) <= radius);
-        on_a_robot
-            || track
-                .grid
-                .moved_in_at(x, y, MOVED_IN_RADIUS_CELLS, SEEN_FREE_LOG_ODDS, SEEN_FREE_SHARE)
+        others.iter().any(|&(rx, ry, radius)| (x - rx).hypot(y - ry) <= radius)
     };
+    let on_free_floor = |x_m: f64, y_m: f64| {
+        let (x, y) = predicted.apply(x_m, y_m);
+        (track.grid).moved_in_at(x, y, MOVED_IN_RADIUS_CELLS, SEEN_FREE_LOG_ODDS, SEEN_FREE_SHARE)
+    };
+    let moved_in = |x_m: f64, y_m: f64| on_a_robot(x_m, y_m) || on_free_floor(x_m, y_m);
     let before = data.points.len();
+    let on_robots = data.points.iter().filter(|p| on_a_robot(p.x_m, p.y_m)).count();
     data.points.retain(|p| !moved_in(p.x_m, p.y_m));
     // Its hits enter the maps tentatively: what passes never becomes a wall.
     for beam in data.beams.iter_mut().filter(|b| b.kind == BeamKind::Hit) {
@@ -98,7 +101,8 @@ pub(super) fn leave_out(track: &Track, odometry: Pose2, others: &[(f64, f64, f64
             beam.kind = BeamKind::TentativeHit;
         }
     }
-    (before - data.points.len()) as u64
+    let left_out = before - data.points.len();
+    (on_robots as u64, (left_out - on_robots) as u64)
 }
 
 /// `points` (robot frame, at `pose`) without those `grid` holds as moved in (within 0.1 m), and

@@ -305,6 +305,7 @@ impl AggregatorState {
                 merge_costs: t.merge_costs,
                 last_merge_cost_ns: 0,
                 moved_in_points: 0,
+                points_on_robots: 0,
                 reach_m: self.reach_m,
             };
             tracks.insert(robot, track);
