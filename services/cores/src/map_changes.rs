@@ -23,22 +23,9 @@ pub struct ChangeTracker {
 
 impl ChangeTracker {
     /// The cells of `tiles` (log-odds in 1/16) whose state flipped between free and occupied
-    /// since they were last given here, by `config`'s thresholds.
-    pub fn changes(&mut self, tiles: &[MapTile], config: &GridConfig) -> Vec<CellChange> {
-        let seen = vec![SeenAt::default(); tiles.len()];
-        self.changes_seen(tiles, &seen, config)
-            .into_iter()
-            .map(|(c, _)| c)
-            .collect()
-    }
-
-    /// [`Self::changes`], each cell with when its tile was last reached (`seen`, one per tile).
-    pub fn changes_seen(
-        &mut self,
-        tiles: &[MapTile],
-        seen: &[SeenAt],
-        config: &GridConfig,
-    ) -> Vec<(CellChange, SeenAt)> {
+    /// since they were last given here, by `config`'s thresholds, each with when its tile was
+    /// last reached (`seen`, one per tile).
+    pub fn changes(&mut self, tiles: &[MapTile], seen: &[SeenAt], config: &GridConfig) -> Vec<(CellChange, SeenAt)> {
         let state_of = |q4: i8| {
             let l = f32::from(q4) / 16.0;
             if l >= config.occupied_threshold {
@@ -98,10 +85,18 @@ mod tests {
     fn only_flips_between_free_and_occupied_are_changes_and_each_once() {
         let config = GridConfig::default();
         let mut tracker = ChangeTracker::default();
+        let mut changes = |tiles: &[MapTile]| -> Vec<CellChange> {
+            let seen = vec![SeenAt::default(); tiles.len()];
+            tracker
+                .changes(tiles, &seen, &config)
+                .into_iter()
+                .map(|(c, _)| c)
+                .collect()
+        };
         // Occupied, free, unknown, free: first mapped, no change.
-        assert!(tracker.changes(&[tile(vec![64, -48, 0, -48])], &config).is_empty());
+        assert!(changes(&[tile(vec![64, -48, 0, -48])]).is_empty());
         // The occupied cell left, the last free cell got something, the unknown one was mapped.
-        let changed = tracker.changes(&[tile(vec![-48, -48, 64, 40])], &config);
+        let changed = changes(&[tile(vec![-48, -48, 64, 40])]);
         assert_eq!(
             changed,
             vec![
@@ -118,8 +113,8 @@ mod tests {
             ]
         );
         // Fading to unknown and back is no change; the same state again is none either.
-        assert!(tracker.changes(&[tile(vec![0, -48, 64, 40])], &config).is_empty());
-        assert!(tracker.changes(&[tile(vec![-48, -48, 64, 40])], &config).is_empty());
+        assert!(changes(&[tile(vec![0, -48, 64, 40])]).is_empty());
+        assert!(changes(&[tile(vec![-48, -48, 64, 40])]).is_empty());
         assert_eq!(tracker.cells_changed, 2);
     }
 }

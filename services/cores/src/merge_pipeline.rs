@@ -161,12 +161,8 @@ impl<T> MergePipeline<T> {
         self.state.hand_off_settled_rows()
     }
 
-    /// The merged map's tiles changed since the last call (and forgets them).
-    pub fn take_dirty_tiles(&mut self) -> Vec<proto::MapTile> {
-        self.state.take_dirty_tiles()
-    }
-
-    /// The same with when each was last reached ([`AggregatorState::take_dirty_tiles_seen`]).
+    /// The merged map's tiles changed since the last call (and forgets them), with when each
+    /// was last reached ([`AggregatorState::take_dirty_tiles_seen`]).
     pub fn take_dirty_tiles_seen(&mut self) -> (Vec<proto::MapTile>, Vec<crate::change_objects::SeenAt>) {
         self.state.take_dirty_tiles_seen()
     }

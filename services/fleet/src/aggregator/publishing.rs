@@ -15,7 +15,7 @@ impl Aggregator {
     pub(super) async fn publish_update(&mut self, session: &Session) {
         let (tiles, seen) = self.merging.take_dirty_tiles_seen();
         let grid_config = self.merging.state().merged.config;
-        let changed = self.changes.changes_seen(&tiles, &seen, &grid_config);
+        let changed = self.changes.changes(&tiles, &seen, &grid_config);
         self.publish_changes(session, changed).await;
         for chunk in tiles.chunks(proto::MAX_TILES_PER_MESSAGE) {
             let update = MapUpdate {
