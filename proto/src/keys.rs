@@ -87,6 +87,12 @@ pub fn ack_service(fleet: &str, robot_id: &str) -> String {
     format!("omnirange/{fleet}/{robot_id}/frame_ack")
 }
 
+/// The iceoryx2 service on which a fleet's simulator drivers tell each other where they are
+/// on the simulated clock (lock step's barrier).
+pub fn sim_clock_service(fleet: &str) -> String {
+    format!("omnirange/{fleet}/sim_clock")
+}
+
 /// The iceoryx2 service carrying one robot's camera frames.
 pub fn frame_service(fleet: &str, robot_id: &str) -> String {
     format!("omnirange/{fleet}/{robot_id}/frame")

@@ -25,4 +25,4 @@ pub use messages::{
     MAX_TILES_PER_MESSAGE, MapChanges, MapSnapshot, MapTile, MapUpdate, Pose2D, PoseCorrection, RangeModelWire,
     RangeScan, SensorKind,
 };
-pub use sensor::{FrameAck, LaserError, LaserHeader, id_bytes, id_of};
+pub use sensor::{FrameAck, LaserError, LaserHeader, SimProgress, id_bytes, id_of};

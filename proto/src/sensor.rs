@@ -107,6 +107,27 @@ pub struct FrameAck {
     pub next_seq: u64,
 }
 
+/// One simulator driver's place on the fleet's simulated clock (48 bytes), for lock step's
+/// fleet-wide barrier: the simulated time of the next frame it will send, and
+/// [`SimProgress::DONE_NS`] once its route is over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("omnirange::SimProgress"))]
+#[repr(C)]
+pub struct SimProgress {
+    /// The robot driven (zero-padded).
+    pub robot_id: [u8; 32],
+    /// Simulated time of the next frame to send (every frame before it is acknowledged in lock
+    /// step), nanoseconds since the run's start.
+    pub next_frame_ns: u64,
+    /// Random id of the driver process (a restarted driver has a new one).
+    pub driver_id: u64,
+}
+
+impl SimProgress {
+    /// `next_frame_ns` of a driver whose route is over: nobody waits for it.
+    pub const DONE_NS: u64 = u64::MAX;
+}
+
 /// Copies an id into a zero-padded 32-byte field (truncating at 32 bytes).
 pub fn id_bytes(id: &str) -> [u8; 32] {
     let mut out = [0u8; 32];

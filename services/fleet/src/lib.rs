@@ -34,6 +34,7 @@ pub mod security;
 mod security_tests;
 pub mod seq_window;
 pub mod sim;
+pub mod sim_barrier;
 pub mod spec;
 pub mod stages;
 pub mod state_store;

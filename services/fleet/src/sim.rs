@@ -4,15 +4,17 @@
 //!
 //! Pacing: `lock_step` sends frame k+1 only after the consumer acknowledged frame k (and sends
 //! a frame again when the consumer repeats its request); `real_time` sends at the scenario
-//! frame rate whatever the consumer does.
+//! frame rate whatever the consumer does. In lock step the drivers of a run also keep each
+//! other within a frame on the simulated clock (`crate::sim_barrier`).
 
 use crate::Shutdown;
 use crate::report_dir::{ReportDir, StatusTicker};
+use crate::sim_barrier::{BarrierCounts, FleetClock, LEAD_FRAMES};
 use anyhow::{Context, Result, bail};
 use config::Pacing;
-use proto::{FrameAck, FrameHeader, LaserHeader, id_bytes};
+use proto::{FrameAck, FrameHeader, LaserHeader, SimProgress, id_bytes};
 use std::time::{Duration, Instant};
-use transport::{AckSubscriber, FramePublisher, LaserPublisher};
+use transport::{AckSubscriber, FramePublisher, LaserPublisher, SimClock};
 use world::{Scenario, Simulation};
 
 /// The driver's configuration.
@@ -66,6 +68,9 @@ pub struct SimReport {
     pub achieved_fps: f64,
     /// All frames published and (lock step) acknowledged.
     pub done: bool,
+    /// Lock step: frames held back for slower drivers (`crate::sim_barrier`).
+    #[serde(default)]
+    pub barrier: BarrierCounts,
 }
 
 struct Driver {
@@ -74,6 +79,10 @@ struct Driver {
     frames: FramePublisher,
     laser: Option<LaserPublisher>,
     acks: AckSubscriber,
+    /// Lock step: the fleet's simulated clock and this driver's view of it.
+    clock: Option<(SimClock, FleetClock)>,
+    /// Random id of this driver process.
+    driver_id: u64,
     render_s: f64,
     /// Capture stamp to sent, per frame, nanoseconds.
     capture_to_shm_ns: Vec<u64>,
@@ -119,6 +128,64 @@ impl Driver {
         if self.capture_to_shm_ns.len() < crate::ranger_service::MAX_STAGE_SAMPLES {
             self.capture_to_shm_ns.push(crate::now_ns().saturating_sub(stamp_ns));
         }
+        Ok(())
+    }
+
+    /// Lock step: tells the other drivers that frame `k` is the next to send (`u64::MAX`: the
+    /// route is over).
+    fn tell_clock(&self, k: u64) -> Result<()> {
+        if let Some((clock, _)) = &self.clock {
+            let next_frame_ns = match k {
+                u64::MAX => SimProgress::DONE_NS,
+                k => self.frame_ns(k),
+            };
+            clock.publish(SimProgress {
+                robot_id: id_bytes(&self.sim.robots[self.index].config.id),
+                next_frame_ns,
+                driver_id: self.driver_id,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Lock step: hands this driver's progress to drivers that opened the clock since.
+    fn hand_on_clock(&self) -> Result<()> {
+        if let Some((clock, _)) = &self.clock {
+            clock.update_connections()?;
+        }
+        Ok(())
+    }
+
+    fn frame_ns(&self, k: u64) -> u64 {
+        (self.sim.frame_time_s(k) * 1e9).round() as u64
+    }
+
+    /// Lock step: holds frame `k` while another driver is more than [`LEAD_FRAMES`] behind.
+    fn await_slower_drivers(&mut self, k: u64, shutdown: &Shutdown, report: &mut SimReport) -> Result<()> {
+        let next_ns = self.frame_ns(k);
+        let lead_ns = self.frame_ns(LEAD_FRAMES) - self.frame_ns(0);
+        let Some((clock, view)) = &mut self.clock else {
+            return Ok(());
+        };
+        let since = Instant::now();
+        let mut waited = false;
+        loop {
+            while let Some(progress) = clock.try_receive()? {
+                view.observe(progress, Instant::now());
+            }
+            let now = Instant::now();
+            if shutdown.is_set() || view.waiting_for(next_ns, lead_ns, now).is_none() {
+                view.counts.stalled_passed += u64::from(view.passes_stalled(next_ns, lead_ns, now));
+                break;
+            }
+            waited = true;
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        if waited {
+            view.counts.waits += 1;
+            view.counts.waited_s += since.elapsed().as_secs_f64();
+        }
+        report.barrier = view.counts;
         Ok(())
     }
 
@@ -176,12 +243,18 @@ impl Driver {
             None => None,
         };
         let acks = AckSubscriber::open(&bus, fleet, &config.robot_id)?;
+        let clock = match config.scenario.fleet.pacing {
+            Pacing::LockStep => Some((SimClock::open(&bus, fleet)?, FleetClock::new(&config.robot_id))),
+            Pacing::RealTime => None,
+        };
         Ok(Self {
             sim,
             index,
             frames,
             laser,
             acks,
+            clock,
+            driver_id: crate::now_ns() ^ u64::from(std::process::id()).rotate_left(32),
             render_s: 0.0,
             capture_to_shm_ns: Vec::new(),
         })
@@ -195,6 +268,7 @@ impl Driver {
                 if shutdown.is_set() {
                     return Ok(false);
                 }
+                self.hand_on_clock()?;
                 std::thread::sleep(Duration::from_millis(5));
             }
         }
@@ -203,6 +277,7 @@ impl Driver {
             if shutdown.is_set() {
                 return Ok(false);
             }
+            self.hand_on_clock()?;
             if waiting_since.elapsed() > config.consumer_timeout {
                 bail!(
                     "no consumer subscribed to robot '{}' frames within {:?}",
@@ -234,6 +309,10 @@ impl Driver {
                 }
                 while self.acks.try_receive()?.is_some() {}
             }
+            if pacing == Pacing::LockStep {
+                self.tell_clock(k)?;
+                self.await_slower_drivers(k, shutdown, report)?;
+            }
             self.publish(k)?;
             report.frames_published = k + 1;
             report.sim_time_s = self.sim.frame_time_s(k);
@@ -243,6 +322,9 @@ impl Driver {
             let rendered = (k + 1 - first) as f64;
             report.render_ms_mean = 1e3 * self.render_s / rendered;
             status.tick(&config.report, report);
+        }
+        if report.frames_published == report.frame_count {
+            self.tell_clock(u64::MAX)?;
         }
         let rendered = report.frames_published.saturating_sub(first);
         report.render_ms_mean = 1e3 * self.render_s / rendered.max(1) as f64;
@@ -266,6 +348,8 @@ pub fn run(config: SimConfig, shutdown: &Shutdown) -> Result<SimReport> {
         frames_published: config.first_frame.min(driver.sim.frame_count),
         ..SimReport::default()
     };
+    // Lock step: the other drivers know this one before any of them starts.
+    driver.tell_clock(report.frames_published)?;
     config.report.mark_ready(&[])?;
     if !driver.wait_for_start(&config, shutdown)? {
         return Ok(report);

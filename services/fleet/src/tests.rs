@@ -92,6 +92,20 @@ impl Harness {
     }
 
     fn sim(&self, robot: &str, shutdown: &Shutdown) -> JoinHandle<crate::sim::SimReport> {
+        self.sim_with(robot, shutdown, None)
+    }
+
+    /// A driver that starts once `gate` exists.
+    fn sim_gated(&self, robot: &str, shutdown: &Shutdown, gate: &std::path::Path) -> JoinHandle<crate::sim::SimReport> {
+        self.sim_with(robot, shutdown, Some(gate.to_path_buf()))
+    }
+
+    fn sim_with(
+        &self,
+        robot: &str,
+        shutdown: &Shutdown,
+        start_gate: Option<PathBuf>,
+    ) -> JoinHandle<crate::sim::SimReport> {
         let config = SimConfig {
             scenario: scenario(),
             robot_id: robot.into(),
@@ -99,7 +113,7 @@ impl Harness {
             iox_config: None,
             report: self.report(&format!("sim-{robot}")),
             consumer_timeout: Duration::from_secs(60),
-            start_gate: None,
+            start_gate,
             first_frame: 0,
         };
         let shutdown = shutdown.clone();
@@ -195,5 +209,6 @@ fn runtime() -> tokio::runtime::Runtime {
     crate::service_runtime().expect("runtime")
 }
 
+mod barrier;
 mod faults;
 mod lock_step;

@@ -11,6 +11,7 @@ pub mod reliable;
 pub mod sensors;
 pub mod session;
 mod shm_bytes;
+pub mod sim_clock;
 mod timing;
 pub mod zenoh_bus;
 
@@ -22,6 +23,7 @@ pub use frame_ready::Woken;
 pub use frames::{FrameBus, FramePublisher, FrameSubscriber};
 pub use sensors::{AckPublisher, AckSubscriber, LaserPublisher, LaserSubscriber};
 pub use session::{AliveToken, Presence, PresenceSubscriber, Query, Queryable, Sample, Session, Subscriber};
+pub use sim_clock::SimClock;
 pub use zenoh_bus::{
     DecodeStats, Security, ZenohConfig, decode_sample, loopback_pair, open_session, open_session_from_file,
     open_session_listening, publish, publish_bytes, query, receive, try_receive,
