@@ -7,10 +7,10 @@
 
 use crate::Shutdown;
 pub use crate::aggregator_report::{AggregatorReport, LatencyMs, RobotError, RobotMerge};
+use crate::error::{FileOp, OnFile, Result, ServiceError};
 use crate::merge_log::{MergeLog, MergeRow};
 use crate::report_dir::{ReportDir, StatusTicker};
 use crate::state_store::StateStore;
-use anyhow::{Context, Result};
 use proto::{MapSnapshot, RangeScan, keys};
 use service_cores::durations::Durations;
 use service_cores::{AggregatorState, MergePipeline, Outcome};
@@ -41,7 +41,9 @@ pub struct AggregatorConfig {
 
 /// Runs the aggregator until `shutdown`, then drains, writes the maps and the report.
 pub fn run(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorReport> {
-    crate::service_runtime()?.block_on(run_async(config, shutdown))
+    crate::service_runtime()
+        .map_err(ServiceError::Runtime)?
+        .block_on(run_async(config, shutdown))
 }
 
 /// The aggregator's state folder under its output folder (the scan log).
@@ -120,7 +122,7 @@ impl Aggregator {
         let state = self
             .merging
             .state_mut()
-            .ok_or_else(|| anyhow::anyhow!("the state is restored before any scan is taken"))?;
+            .ok_or_else(|| ServiceError::Internal("the state is restored before any scan is taken".into()))?;
         let (store, restored) = StateStore::open(&dir, every, state)?;
         self.report.scans_merged += restored.from_snapshot;
         for scan in &restored.log.scans {
@@ -361,14 +363,16 @@ impl Aggregator {
         let state = self
             .merging
             .state_mut()
-            .ok_or_else(|| anyhow::anyhow!("scans still being matched after the drain"))?;
+            .ok_or_else(|| ServiceError::Internal("scans still being matched after the drain".into()))?;
         state.settle();
         self.report.map_redraws = state.redraws();
         self.write_maps()?;
         let (mut all_latencies, mut all_costs) = (Durations::default(), Durations::default());
         self.report.robots.clear();
         let Some(state) = self.merging.state_mut() else {
-            anyhow::bail!("scans still being matched after the drain");
+            return Err(ServiceError::Internal(
+                "scans still being matched after the drain".into(),
+            ));
         };
         for (id, track) in &mut state.tracks {
             all_latencies.add(&track.latencies);
@@ -440,7 +444,7 @@ fn odometry_noise(config: &config::Config) -> BTreeMap<String, mapping::Odometry
 }
 
 async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorReport> {
-    std::fs::create_dir_all(&config.out_dir).with_context(|| format!("creating {}", config.out_dir.display()))?;
+    std::fs::create_dir_all(&config.out_dir).on_file(FileOp::Create, &config.out_dir)?;
     let fleet = &config.config.fleet;
     let (update_period, write_period) = (
         Duration::from_secs_f64(fleet.map_update_period_s),

@@ -2,6 +2,7 @@
 //! rename over the target (readers never see half a map or half a report). Every file
 //! omnirange writes goes through [`write_atomic`].
 
+use crate::error::{FileOp, OnFile, ServiceError};
 use std::io::Write as _;
 use std::path::Path;
 
@@ -62,10 +63,10 @@ pub fn write_json_durable<T: serde::Serialize>(path: &Path, value: &T) -> std::i
 }
 
 /// Writes each (name, bytes) into `dir` atomically (a map's PNG, PGM and YAML, say).
-pub fn write_file_set(dir: &Path, files: &[(String, Vec<u8>)]) -> anyhow::Result<()> {
+pub fn write_file_set(dir: &Path, files: &[(String, Vec<u8>)]) -> crate::error::Result<()> {
     for (name, bytes) in files {
         let path = dir.join(name);
-        write_atomic(&path, bytes).map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
+        write_atomic(&path, bytes).on_file(FileOp::Write, &path)?;
     }
     Ok(())
 }
@@ -77,9 +78,9 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> std::io::Resul
 }
 
 /// Reads a JSON file written by [`write_json`].
-pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
-    let text = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    serde_json::from_slice(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> crate::error::Result<T> {
+    let text = std::fs::read(path).on_file(FileOp::Read, path)?;
+    serde_json::from_slice(&text).map_err(|e| ServiceError::content(path, e.to_string()))
 }
 
 #[cfg(test)]

@@ -15,6 +15,7 @@
 pub mod aggregator;
 mod aggregator_report;
 pub mod competence;
+pub mod error;
 pub mod feed;
 pub mod files;
 pub mod fuzz_files;
@@ -124,12 +125,12 @@ pub fn robot_service(role: config::Role, robot_id: &str) -> String {
 }
 
 /// A robot's camera in a fleet configuration and its camera model id.
-pub fn robot_camera(config: &config::Config, robot_id: &str) -> anyhow::Result<(omnicam::Omnicam, String)> {
-    use anyhow::Context as _;
+pub fn robot_camera(config: &config::Config, robot_id: &str) -> error::Result<(omnicam::Omnicam, String)> {
     let robot = config
         .robot(robot_id)
-        .with_context(|| format!("robot '{robot_id}' is not in the configuration"))?;
-    let camera = config::camera_of(&robot.camera).with_context(|| format!("robot '{robot_id}' camera"))?;
+        .ok_or_else(|| error::ServiceError::Setup(format!("robot '{robot_id}' is not in the configuration")))?;
+    let camera = config::camera_of(&robot.camera)
+        .map_err(|e| error::ServiceError::Setup(format!("robot '{robot_id}' camera: {e}")))?;
     let id = config::camera_model_id(&camera);
     Ok((camera, id))
 }

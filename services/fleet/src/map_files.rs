@@ -4,8 +4,8 @@
 //! a temporary name and renamed, so a reader never sees half a map; a trajectory grows by
 //! appending (see [`MapFilesJob`]).
 
+use crate::error::{FileOp, OnFile, Result, ServiceError};
 use crate::files::write_file_set;
-use anyhow::{Context, Result};
 use image::Rgb;
 use mapping::trajectory::TRAJECTORY_CSV_HEADER;
 use mapping::{TrajectoryRow, map_file_set, trajectory_csv_rows};
@@ -104,16 +104,18 @@ impl MapFilesJob {
             .enumerate()
             .map(|(i, t)| (Rgb(COLOURS[i % COLOURS.len()]), t.2.as_slice()))
             .collect();
-        let files = map_file_set(&self.merged, "map", PX_PER_CELL, &paths).context("encoding the merged map")?;
+        let files = map_file_set(&self.merged, "map", PX_PER_CELL, &paths)
+            .map_err(|e| ServiceError::codec("encoding the merged map", e))?;
         write_file_set(dir, &files)?;
         for ((id, grid, _, rows), path) in self.tracks.iter().zip(&paths) {
             let stem = format!("map_{id}");
-            let files = map_file_set(grid, &stem, PX_PER_CELL, std::slice::from_ref(path)).context("encoding a map")?;
+            let files = map_file_set(grid, &stem, PX_PER_CELL, std::slice::from_ref(path))
+                .map_err(|e| ServiceError::codec(format!("encoding {stem}"), e))?;
             write_file_set(dir, &files)?;
             let csv = dir.join(format!("trajectory_{id}.csv"));
             let settled = self.settled_bytes.entry(id.clone()).or_insert(0);
             let handed = self.handed.get(id).map_or(&[][..], Vec::as_slice);
-            write_trajectory(&csv, settled, handed, rows).with_context(|| format!("writing {}", csv.display()))?;
+            write_trajectory(&csv, settled, handed, rows)?;
             self.handed.remove(id);
         }
         Ok(())
@@ -123,6 +125,15 @@ impl MapFilesJob {
 /// Appends `handed` after the `settled` bytes of the file (fsynced, then `settled` moves past
 /// them), then writes `live` after them and cuts what followed.
 fn write_trajectory(path: &Path, settled: &mut u64, handed: &[TrajectoryRow], live: &[TrajectoryRow]) -> Result<()> {
+    write_trajectory_io(path, settled, handed, live).on_file(FileOp::Write, path)
+}
+
+fn write_trajectory_io(
+    path: &Path,
+    settled: &mut u64,
+    handed: &[TrajectoryRow],
+    live: &[TrajectoryRow],
+) -> std::io::Result<()> {
     use std::io::{Seek, SeekFrom, Write};
     let mut file = std::fs::OpenOptions::new()
         .write(true)
@@ -134,7 +145,9 @@ fn write_trajectory(path: &Path, settled: &mut u64, handed: &[TrajectoryRow], li
         // Cut short behind our back: begun again with the rows in memory (the rest are lost).
         let lost = *settled;
         *settled = 0;
-        anyhow::bail!("{held} bytes, shorter than its {lost} settled bytes: begun again");
+        return Err(std::io::Error::other(format!(
+            "{held} bytes, shorter than its {lost} settled bytes: begun again"
+        )));
     }
     let mut text = if *settled == 0 {
         format!("{TRAJECTORY_CSV_HEADER}\n")

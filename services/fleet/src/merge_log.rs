@@ -7,7 +7,7 @@
 //! second of lines, never a merged scan (those are in the scan log). A torn last line is
 //! skipped when read.
 
-use anyhow::{Context, Result, bail};
+use crate::error::{FileOp, OnFile, Result, ServiceError};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -110,17 +110,13 @@ impl MergeLog {
             .create(true)
             .append(true)
             .open(&path)
-            .with_context(|| format!("opening {}", path.display()))?;
-        let length = file
-            .metadata()
-            .with_context(|| format!("reading {}", path.display()))?
-            .len();
+            .on_file(FileOp::Open, &path)?;
+        let length = file.metadata().on_file(FileOp::Read, &path)?.len();
         if length == 0 {
-            writeln!(file, "{MERGES_CSV_HEADER}").with_context(|| format!("writing {}", path.display()))?;
+            writeln!(file, "{MERGES_CSV_HEADER}").on_file(FileOp::Write, &path)?;
         } else {
             // A killed instance may have left half a line: start on a fresh one.
-            file.write_all(b"\n")
-                .with_context(|| format!("writing {}", path.display()))?;
+            file.write_all(b"\n").on_file(FileOp::Write, &path)?;
         }
         Ok(Self {
             path,
@@ -133,7 +129,7 @@ impl MergeLog {
     pub fn append(&mut self, row: &MergeRow) -> Result<()> {
         self.out
             .write_all(row.line().as_bytes())
-            .with_context(|| format!("writing {}", self.path.display()))?;
+            .on_file(FileOp::Write, &self.path)?;
         if self.last_flush.elapsed() >= FLUSH_PERIOD {
             self.flush()?;
         }
@@ -143,9 +139,7 @@ impl MergeLog {
     /// Writes everything buffered.
     pub fn flush(&mut self) -> Result<()> {
         self.last_flush = Instant::now();
-        self.out
-            .flush()
-            .with_context(|| format!("writing {}", self.path.display()))
+        self.out.flush().on_file(FileOp::Write, &self.path)
     }
 }
 
@@ -153,14 +147,17 @@ impl MergeLog {
 /// and counted in the second value; a file whose header is not [`MERGES_CSV_HEADER`] is an
 /// error naming it.
 pub fn read_merges(path: &Path) -> Result<(Vec<MergeRow>, usize)> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = std::fs::read_to_string(path).on_file(FileOp::Read, path)?;
     let mut lines = text.lines();
     if !lines
         .next()
         .map(str::trim)
         .is_some_and(|h| h == MERGES_CSV_HEADER || h == MERGES_CSV_HEADER_8)
     {
-        bail!("{}: line 1 is not the header `{MERGES_CSV_HEADER}`", path.display());
+        return Err(ServiceError::content(
+            path,
+            format!("line 1 is not the header `{MERGES_CSV_HEADER}`"),
+        ));
     }
     let (mut rows, mut skipped) = (Vec::new(), 0);
     for line in lines.filter(|l| !l.trim().is_empty()) {

@@ -19,8 +19,8 @@
 //!   occupied, 255 unknown), rebuilt from the aggregator's `MapUpdate` tiles at each update.
 
 use crate::Shutdown;
+use crate::error::{FileOp, OnFile, Result, ServiceError};
 use crate::report_dir::ReportDir;
-use anyhow::{Context as _, Result};
 use foxglove::messages::{
     FrameTransform, Grid, LaserScan, PackedElementField, PointCloud, Pose, Quaternion, Timestamp, Vector2, Vector3,
     packed_element_field::NumericType,
@@ -80,7 +80,9 @@ impl RecordedConfiguration {
 
     /// The configuration in a recording's bytes, if it carries one.
     pub fn of_recording(mcap_bytes: &[u8]) -> Result<Option<Self>> {
-        let Some(summary) = mcap::Summary::read(mcap_bytes).context("reading the recording's summary")? else {
+        let Some(summary) =
+            mcap::Summary::read(mcap_bytes).map_err(|e| ServiceError::codec("reading the recording's summary", e))?
+        else {
             return Ok(None);
         };
         for index in summary
@@ -89,7 +91,7 @@ impl RecordedConfiguration {
             .filter(|i| i.name == CONFIGURATION_METADATA)
         {
             let m = mcap::read::metadata(mcap_bytes, index)
-                .context("reading the recording's metadata")?
+                .map_err(|e| ServiceError::codec("reading the recording's metadata", e))?
                 .metadata;
             if let (Some(kind), Some(text)) = (m.get("kind"), m.get("text")) {
                 return Ok(Some(Self {
@@ -197,7 +199,10 @@ impl Observer {
             ))
             .context(&self.ctx)
             .build_raw()
-            .with_context(|| format!("MCAP channel {key}"))?;
+            .map_err(|source| ServiceError::Foxglove {
+                what: format!("MCAP channel {key}"),
+                source,
+            })?;
         self.raw.insert(key.to_owned(), Arc::clone(&channel));
         Ok(channel)
     }
@@ -394,7 +399,9 @@ impl Observer {
 
 /// Runs the observer until `shutdown`.
 pub fn run(config: ObserveConfig, shutdown: &Shutdown) -> Result<ObserveReport> {
-    crate::service_runtime()?.block_on(run_async(config, shutdown))
+    crate::service_runtime()
+        .map_err(ServiceError::Runtime)?
+        .block_on(run_async(config, shutdown))
 }
 
 async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<ObserveReport> {
@@ -402,20 +409,26 @@ async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<Observe
     let mcap = match &config.record {
         Some(path) => {
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+                std::fs::create_dir_all(dir).on_file(FileOp::Create, dir)?;
             }
             Some(
                 foxglove::McapWriter::new()
                     .context(&ctx)
                     .create_new_buffered_file(path)
-                    .with_context(|| format!("creating the recording {}", path.display()))?,
+                    .map_err(|source| ServiceError::Foxglove {
+                        what: format!("creating the recording {}", path.display()),
+                        source,
+                    })?,
             )
         }
         None => None,
     };
     if let (Some(mcap), Some(c)) = (&mcap, &config.configuration) {
         mcap.write_metadata(CONFIGURATION_METADATA, c.to_metadata())
-            .context("writing the configuration into the recording")?;
+            .map_err(|source| ServiceError::Foxglove {
+                what: "writing the configuration into the recording".into(),
+                source,
+            })?;
     }
     let mut observer = Observer::new(Arc::clone(&ctx));
     let server = match &config.foxglove {
@@ -426,7 +439,10 @@ async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<Observe
                 .context(&ctx)
                 .start()
                 .await
-                .with_context(|| format!("starting the Foxglove WebSocket server on {host}:{port}"))?;
+                .map_err(|source| ServiceError::Foxglove {
+                    what: format!("starting the Foxglove WebSocket server on {host}:{port}"),
+                    source,
+                })?;
             tracing::info!(url = %format!("ws://{host}:{}", server.port()), "Foxglove live view");
             observer.report.foxglove_port = Some(server.port());
             Some(server)
@@ -474,7 +490,10 @@ async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<Observe
         server.stop().wait().await;
     }
     if let Some(mcap) = mcap {
-        mcap.close().context("closing the recording")?;
+        mcap.close().map_err(|source| ServiceError::Foxglove {
+            what: "closing the recording".into(),
+            source,
+        })?;
     }
     config.report.status(&observer.report);
     config.report.report(&observer.report);

@@ -15,9 +15,9 @@
 //! The count of every scan the robot ever published (`scans_published_total`) survives
 //! restarts too: it is what the robot side of a multi-host summary compares with merged.
 
+use crate::error::{FileOp, OnFile, Result, ServiceError};
 use crate::periodic_sync::PeriodicSync;
 use crate::scan_log::{parse, record_of};
-use anyhow::{Context, Result, bail};
 use proto::RangeScan;
 use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
@@ -72,22 +72,22 @@ impl Outbox {
     /// Opens (or creates) the outbox; returns it and the scans it holds, oldest first. A torn
     /// last record is cut; a file that is not an outbox is an error naming it.
     pub fn open(state_dir: &Path, robot_id: &str) -> Result<(Self, Vec<RangeScan>)> {
-        std::fs::create_dir_all(state_dir).with_context(|| format!("creating {}", state_dir.display()))?;
+        std::fs::create_dir_all(state_dir).on_file(FileOp::Create, state_dir)?;
         let path = Self::path_of(state_dir, robot_id);
         let mut bytes = Vec::new();
         if path.exists() {
             File::open(&path)
                 .and_then(|mut f| f.read_to_end(&mut bytes))
-                .with_context(|| format!("reading {}", path.display()))?;
+                .on_file(FileOp::Read, &path)?;
         }
         let (compacted, scans) = if bytes.is_empty() {
             (0, Vec::new())
         } else {
             if bytes.len() < FILE_HEADER_BYTES || &bytes[..8] != MAGIC {
-                bail!(
-                    "{} is not an omnirange outbox (no OMOUTBX1 header): move it away",
-                    path.display()
-                );
+                return Err(ServiceError::content(
+                    &path,
+                    "not an omnirange outbox (no OMOUTBX1 header): move it away",
+                ));
             }
             let mut count = [0u8; 8];
             count.copy_from_slice(&bytes[8..FILE_HEADER_BYTES]);
@@ -137,9 +137,7 @@ impl Outbox {
             return Ok(false);
         }
         let record = record_of(scan)?;
-        self.file
-            .write_all(&record)
-            .with_context(|| format!("appending to {}", self.path.display()))?;
+        self.file.write_all(&record).on_file(FileOp::Append, &self.path)?;
         self.kept.push_back(kept_of(scan, record));
         self.syncing.wrote();
         self.compact_if_due()?;
@@ -192,15 +190,12 @@ fn write_whole(path: &Path, compacted: u64, kept: &VecDeque<Kept>) -> Result<Fil
     for k in kept {
         bytes.extend_from_slice(&k.record);
     }
-    let mut f = File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    let mut f = File::create(&tmp).on_file(FileOp::Create, &tmp)?;
     f.write_all(&bytes)
         .and_then(|()| f.sync_data())
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    OpenOptions::new()
-        .append(true)
-        .open(path)
-        .with_context(|| format!("opening {}", path.display()))
+        .on_file(FileOp::Write, &tmp)?;
+    std::fs::rename(&tmp, path).on_file(FileOp::Rename, &tmp)?;
+    OpenOptions::new().append(true).open(path).on_file(FileOp::Open, path)
 }
 
 /// Scans out: the outbox, then the cached publisher.

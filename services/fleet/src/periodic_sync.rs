@@ -11,7 +11,7 @@
 //! background sync is not dropped: the next call returns it, naming the file. [`PeriodicSync::sync`]
 //! (at shutdown) syncs on the caller's thread and waits.
 
-use anyhow::{Context, Result, bail};
+use crate::error::{FileOp, OnFile, Result};
 use std::fs::File;
 use std::path::Path;
 use std::sync::mpsc::{SyncSender, TrySendError, sync_channel};
@@ -25,25 +25,24 @@ pub const SYNC_PERIOD: Duration = Duration::from_secs(1);
 #[derive(Debug)]
 struct Worker {
     ask: SyncSender<()>,
-    failed: Arc<Mutex<Option<String>>>,
+    failed: Arc<Mutex<Option<std::io::Error>>>,
 }
 
 impl Worker {
     /// `None` if the file cannot be cloned or the thread not started (the caller then syncs
     /// inline, as before).
-    fn start(file: &File, path: &Path) -> Option<Self> {
+    fn start(file: &File) -> Option<Self> {
         let handle = file.try_clone().ok()?;
         let (ask, asked) = sync_channel::<()>(1);
         let failed = Arc::new(Mutex::new(None));
         let report = Arc::clone(&failed);
-        let name = path.display().to_string();
         std::thread::Builder::new()
             .name("fdatasync".into())
             .spawn(move || {
                 // Ends when the owner drops its sender (shutdown, or a compacted file).
                 while asked.recv().is_ok() {
                     if let Err(e) = handle.sync_data() {
-                        *report.lock().unwrap_or_else(PoisonError::into_inner) = Some(format!("syncing {name}: {e}"));
+                        *report.lock().unwrap_or_else(PoisonError::into_inner) = Some(e);
                     }
                 }
             })
@@ -51,7 +50,7 @@ impl Worker {
         Some(Self { ask, failed })
     }
 
-    fn take_failure(&self) -> Option<String> {
+    fn take_failure(&self) -> Option<std::io::Error> {
         self.failed.lock().unwrap_or_else(PoisonError::into_inner).take()
     }
 }
@@ -90,13 +89,13 @@ impl PeriodicSync {
     /// the outbox's rewrite makes).
     pub(crate) fn sync_if_due(&mut self, file: &File, path: &Path) -> Result<()> {
         if let Some(failure) = self.worker.as_ref().and_then(Worker::take_failure) {
-            bail!("{failure}");
+            return Err(failure).on_file(FileOp::Sync, path);
         }
         if !self.pending || self.last.elapsed() < self.period {
             return Ok(());
         }
         if self.worker.is_none() {
-            self.worker = Worker::start(file, path);
+            self.worker = Worker::start(file);
         }
         let Some(worker) = &self.worker else {
             return self.sync(file, path);
@@ -116,10 +115,9 @@ impl PeriodicSync {
 
     /// Syncs `file` now, on this thread (and returns a background failure not yet said).
     pub(crate) fn sync(&mut self, file: &File, path: &Path) -> Result<()> {
-        file.sync_data()
-            .with_context(|| format!("syncing {}", path.display()))?;
+        file.sync_data().on_file(FileOp::Sync, path)?;
         if let Some(failure) = self.worker.as_ref().and_then(Worker::take_failure) {
-            bail!("{failure}");
+            return Err(failure).on_file(FileOp::Sync, path);
         }
         self.last = Instant::now();
         self.pending = false;

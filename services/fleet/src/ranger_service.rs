@@ -4,9 +4,9 @@
 //! histogram and a calibration it publishes nothing and says so.
 
 use crate::Shutdown;
+use crate::error::{Result, ServiceError};
 use crate::feed::FrameFeed;
 use crate::report_dir::{ReportDir, StatusTicker};
-use anyhow::Result;
 use config::Pacing;
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, MapUpdate, PoseCorrection, RangeScan, keys};
 use service_cores::{RangerCore, RangerError, Waiting};
@@ -43,7 +43,9 @@ pub const MAX_STAGE_SAMPLES: usize = 1_000_000;
 
 /// Runs the ranger until `shutdown` (then drains the frames already delivered).
 pub fn run(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerReport> {
-    crate::service_runtime()?.block_on(run_async(config, shutdown))
+    crate::service_runtime()
+        .map_err(ServiceError::Runtime)?
+        .block_on(run_async(config, shutdown))
 }
 
 /// The ranger's zenoh declarations.

@@ -30,13 +30,16 @@ impl ReportDir {
     }
 
     /// Marks the service ready, naming the zenoh endpoints it listens on (JSON [`Ready`]).
-    pub fn mark_ready(&self, listen: &[String]) -> std::io::Result<()> {
+    pub fn mark_ready(&self, listen: &[String]) -> crate::error::Result<()> {
+        use crate::error::OnFile as _;
+        let path = self.ready_path();
         crate::files::write_json(
-            &self.ready_path(),
+            &path,
             &Ready {
                 listen: listen.to_vec(),
             },
         )
+        .on_file(crate::error::FileOp::Write, &path)
     }
 
     /// Writes the status file.
@@ -58,8 +61,8 @@ pub struct Ready {
 }
 
 /// Reads a ready mark written by [`ReportDir::mark_ready`].
-pub fn read_ready(path: &Path) -> anyhow::Result<Ready> {
-    crate::files::read_json(path).map_err(|e| anyhow::anyhow!("ready mark {}: {e}", path.display()))
+pub fn read_ready(path: &Path) -> crate::error::Result<Ready> {
+    crate::files::read_json(path)
 }
 
 fn write_json_logged<T: serde::Serialize>(path: &Path, value: &T) {

@@ -20,9 +20,9 @@
 //! cover are removed. A restart restores the snapshot and replays the segments after it
 //! through the localisation (a few ms per scan): replay time and disk stay bounded.
 
+use crate::error::{FileOp, OnFile, Result};
 use crate::periodic_sync::PeriodicSync;
 pub use crate::periodic_sync::SYNC_PERIOD;
-use anyhow::{Context, Result};
 use proto::RangeScan;
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -67,12 +67,11 @@ pub(crate) fn quarantine(path: &Path, spans: &[Vec<u8>]) -> Result<()> {
         .create(true)
         .append(true)
         .open(path)
-        .with_context(|| format!("opening {}", path.display()))?;
+        .on_file(FileOp::Open, path)?;
     for span in spans {
-        file.write_all(span)
-            .with_context(|| format!("writing {}", path.display()))?;
+        file.write_all(span).on_file(FileOp::Write, path)?;
     }
-    file.sync_all().with_context(|| format!("syncing {}", path.display()))
+    file.sync_all().on_file(FileOp::Sync, path)
 }
 
 /// FNV-1a of `bytes`: the records' checksum (and the state store's snapshots').
@@ -87,11 +86,11 @@ impl ScanLog {
     /// (those before are covered by the snapshot in use, `state_store`), moving corrupt spans
     /// aside and cutting torn tails, and starts a new segment for appends.
     pub fn open(dir: &Path, from_segment: u64) -> Result<(Self, Recovered)> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::create_dir_all(dir).on_file(FileOp::Create, dir)?;
         let legacy = dir.join("scans.log");
         if legacy.exists() {
             // One file before issue 29's segments: it is segment 0.
-            std::fs::rename(&legacy, segment_path(dir, 0)).with_context(|| format!("renaming {}", legacy.display()))?;
+            std::fs::rename(&legacy, segment_path(dir, 0)).on_file(FileOp::Rename, &legacy)?;
         }
         let segments = segments(dir)?;
         let mut recovered = Recovered::default();
@@ -112,7 +111,7 @@ impl ScanLog {
             .create(true)
             .append(true)
             .open(&path)
-            .with_context(|| format!("opening {}", path.display()))?;
+            .on_file(FileOp::Open, &path)?;
         Ok(Self {
             file,
             path,
@@ -128,7 +127,7 @@ impl ScanLog {
     /// merging thread. A snapshot of the state taken now (before the next append) covers every
     /// segment before the new one.
     pub fn rotate(&mut self) -> Result<(u64, File)> {
-        let old = (self.file.try_clone()).with_context(|| format!("a handle of {}", self.path.display()))?;
+        let old = (self.file.try_clone()).on_file(FileOp::Open, &self.path)?;
         let next = Self::create(&self.dir, self.segment + 1)?;
         let appended = self.appended;
         *self = next;
@@ -144,9 +143,7 @@ impl ScanLog {
     /// Appends one merged scan (one `write`; synced by [`ScanLog::sync_if_due`]).
     pub fn append(&mut self, scan: &RangeScan) -> Result<()> {
         let record = record_of(scan)?;
-        self.file
-            .write_all(&record)
-            .with_context(|| format!("appending to {}", self.path.display()))?;
+        self.file.write_all(&record).on_file(FileOp::Append, &self.path)?;
         self.appended += 1;
         self.syncing.wrote();
         Ok(())
@@ -177,10 +174,10 @@ pub fn segments(dir: &Path) -> Result<Vec<u64>> {
 
 /// The numbers `n` of the files `<prefix><n><suffix>` in `dir`.
 pub(crate) fn numbered_files(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<u64>> {
-    let entries = std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))?;
+    let entries = std::fs::read_dir(dir).on_file(FileOp::Read, dir)?;
     let mut found = Vec::new();
     for entry in entries {
-        let name = entry.with_context(|| format!("listing {}", dir.display()))?.file_name();
+        let name = entry.on_file(FileOp::Read, dir)?.file_name();
         let number = (name.to_str()).and_then(|n| n.strip_prefix(prefix)?.strip_suffix(suffix)?.parse::<u64>().ok());
         found.extend(number);
     }
@@ -192,7 +189,7 @@ pub fn remove_segments_below(dir: &Path, g: u64) -> Result<usize> {
     let old: Vec<u64> = segments(dir)?.into_iter().filter(|&s| s < g).collect();
     for &s in &old {
         let path = segment_path(dir, s);
-        std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+        std::fs::remove_file(&path).on_file(FileOp::Remove, &path)?;
     }
     Ok(old.len())
 }
@@ -200,7 +197,7 @@ pub fn remove_segments_below(dir: &Path, g: u64) -> Result<usize> {
 /// Reads one segment's whole records; a corrupt span in the middle is moved aside (the
 /// segment rewritten without it), a torn tail cut.
 fn recover_segment(dir: &Path, path: &Path) -> Result<Recovered> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let bytes = std::fs::read(path).on_file(FileOp::Read, path)?;
     let (recovered, good_len) = parse(&bytes);
     if !recovered.quarantined.is_empty() {
         let aside = dir.join("scans.quarantine");
@@ -217,20 +214,16 @@ fn recover_segment(dir: &Path, path: &Path) -> Result<Recovered> {
         for scan in &recovered.scans {
             whole.extend_from_slice(&record_of(scan)?);
         }
-        crate::files::write_durable(path, &whole, 0o644).with_context(|| format!("rewriting {}", path.display()))?;
+        crate::files::write_durable(path, &whole, 0o644).on_file(FileOp::Write, path)?;
     } else if good_len < bytes.len() {
         tracing::warn!(
             path = %path.display(),
             cut_bytes = bytes.len() - good_len,
             "scan log: cutting a torn or corrupt tail"
         );
-        let file = OpenOptions::new()
-            .write(true)
-            .open(path)
-            .with_context(|| format!("opening {}", path.display()))?;
-        file.set_len(good_len as u64)
-            .with_context(|| format!("truncating {}", path.display()))?;
-        file.sync_all().with_context(|| format!("syncing {}", path.display()))?;
+        let file = OpenOptions::new().write(true).open(path).on_file(FileOp::Open, path)?;
+        file.set_len(good_len as u64).on_file(FileOp::Truncate, path)?;
+        file.sync_all().on_file(FileOp::Sync, path)?;
     }
     Ok(recovered)
 }

@@ -8,9 +8,9 @@
 //! other within a frame on the simulated clock (`crate::sim_barrier`).
 
 use crate::Shutdown;
+use crate::error::{Result, ServiceError};
 use crate::report_dir::{ReportDir, StatusTicker};
 use crate::sim_barrier::{BarrierCounts, FleetClock, LEAD_FRAMES};
-use anyhow::{Context, Result, bail};
 use config::Pacing;
 use proto::{FrameAck, FrameHeader, LaserHeader, SimProgress, id_bytes};
 use std::time::{Duration, Instant};
@@ -123,7 +123,11 @@ impl Driver {
             .publish(header, |out| {
                 sim.render_frame(index, k, out, g.packed_stride_bytes(), None)
             })
-            .with_context(|| format!("robot '{id}' frame {k}"))?;
+            .map_err(|source| ServiceError::Frame {
+                robot: id.clone(),
+                frame: k,
+                source,
+            })?;
         self.render_s += started.elapsed().as_secs_f64();
         if self.capture_to_shm_ns.len() < crate::ranger_service::MAX_STAGE_SAMPLES {
             self.capture_to_shm_ns.push(crate::now_ns().saturating_sub(stamp_ns));
@@ -211,10 +215,10 @@ impl Driver {
                 return Ok(());
             }
             if last_heard.elapsed() > timeout {
-                bail!(
+                return Err(ServiceError::Peer(format!(
                     "no acknowledgement of frame {k} for {:.0} s: is the consumer running?",
                     timeout.as_secs_f64()
-                );
+                )));
             }
             std::thread::sleep(Duration::from_micros(200));
         }
@@ -228,7 +232,7 @@ impl Driver {
         let sim = Simulation::new(config.scenario.clone());
         let index = sim
             .robot_index(&config.robot_id)
-            .with_context(|| format!("robot '{}' is not in the scenario", config.robot_id))?;
+            .ok_or_else(|| ServiceError::Setup(format!("robot '{}' is not in the scenario", config.robot_id)))?;
         let robot = &sim.robots[index];
         let g = robot.camera().geometry;
         let bus = transport::FrameBus::open(&config.iox_prefix, config.iox_config.as_deref())?;
@@ -279,11 +283,10 @@ impl Driver {
             }
             self.hand_on_clock()?;
             if waiting_since.elapsed() > config.consumer_timeout {
-                bail!(
+                return Err(ServiceError::Peer(format!(
                     "no consumer subscribed to robot '{}' frames within {:?}",
-                    config.robot_id,
-                    config.consumer_timeout
-                );
+                    config.robot_id, config.consumer_timeout
+                )));
             }
             std::thread::sleep(Duration::from_millis(5));
         }

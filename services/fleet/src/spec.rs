@@ -9,9 +9,9 @@
 //! `true`: the bare flag); a field clap does not know is an error there, and the round-trip
 //! test of every kind checks the rest.
 
+use crate::error::{FileOp, OnFile, Result};
 use crate::ranger_report::CalibrationSource;
 use crate::report_dir::ReportDir;
-use anyhow::{Context, Result};
 use clap::Args;
 use config::Pacing;
 use serde::Serialize;
@@ -67,7 +67,7 @@ impl ZenohSpec {
                 access_control_json: self
                     .acl
                     .as_ref()
-                    .map(|p| std::fs::read_to_string(p).with_context(|| format!("--acl {}", p.display())))
+                    .map(|p| std::fs::read_to_string(p).on_file(FileOp::Read, p))
                     .transpose()?,
             }),
             _ => None,
@@ -120,7 +120,7 @@ pub fn parse_pacing(text: &str) -> Result<Pacing, String> {
 impl CommonSpec {
     /// The service's report files: `run_dir/<name or default>.*`.
     pub fn report(&self, default: String) -> Result<ReportDir> {
-        std::fs::create_dir_all(&self.run_dir).with_context(|| format!("creating {}", self.run_dir.display()))?;
+        std::fs::create_dir_all(&self.run_dir).on_file(FileOp::Create, &self.run_dir)?;
         Ok(ReportDir {
             dir: self.run_dir.clone(),
             name: self.name.clone().unwrap_or(default),
@@ -297,7 +297,7 @@ impl ServiceSpec {
 
     /// The command line that parses back into this spec: the subcommand, then every field in
     /// the order `--help` lists them.
-    pub fn to_args(&self) -> Result<Vec<String>> {
+    pub fn to_args(&self) -> Result<Vec<String>, SpecError> {
         let sub = self.subcommand();
         match self {
             Self::Sim(s) => args_of(sub, s),
@@ -311,30 +311,88 @@ impl ServiceSpec {
 
 /// `sub`, then each of `spec`'s fields as clap spells it, in clap's order; a field clap does
 /// not know (or one it knows that the spec does not write) is an error, not a silent drop.
-fn args_of<T: Args + Serialize>(sub: &'static str, spec: &T) -> Result<Vec<String>> {
-    let serde_json::Value::Object(mut fields) = serde_json::to_value(spec).context("writing a service spec")? else {
-        anyhow::bail!("{sub}: a service spec is not a struct");
+fn args_of<T: Args + Serialize>(sub: &'static str, spec: &T) -> Result<Vec<String>, SpecError> {
+    let value = serde_json::to_value(spec).map_err(|source| SpecError::Serialize { sub, source })?;
+    let serde_json::Value::Object(mut fields) = value else {
+        return Err(SpecError::NotAStruct { sub });
     };
     let command = T::augment_args(clap::Command::new(sub));
     let mut args = vec![sub.to_owned()];
     for arg in command.get_arguments() {
         let id = arg.get_id().as_str();
-        let value = fields
-            .remove(id)
-            .with_context(|| format!("{sub}: the spec writes no field for --{}", id.replace('_', "-")))?;
+        let value = fields.remove(id).ok_or_else(|| SpecError::Unwritten {
+            sub,
+            flag: id.replace('_', "-"),
+        })?;
         let flag = match arg.get_long() {
             Some(long) => format!("--{long}"),
-            None => anyhow::bail!("{sub}: field {id} has no long flag"),
+            None => return Err(SpecError::NoLongFlag { sub, id: id.to_owned() }),
         };
-        push_field(&mut args, &flag, &value).with_context(|| format!("{sub} {flag}"))?;
+        if !push_field(&mut args, &flag, &value) {
+            return Err(SpecError::Nested { sub, flag });
+        }
     }
     if let Some(extra) = fields.keys().next() {
-        anyhow::bail!("{sub}: field {extra} is not a command-line option");
+        return Err(SpecError::NotAnOption { sub, id: extra.clone() });
     }
     Ok(args)
 }
 
-fn push_field(args: &mut Vec<String>, flag: &str, value: &serde_json::Value) -> Result<()> {
+/// Why a spec does not turn into a command line (a spec and its parser out of step).
+#[derive(Debug, thiserror::Error)]
+pub enum SpecError {
+    /// The spec does not serialise.
+    #[error("{sub}: writing a service spec: {source}")]
+    Serialize {
+        /// The subcommand.
+        sub: &'static str,
+        /// serde's error.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The spec is not a struct.
+    #[error("{sub}: a service spec is not a struct")]
+    NotAStruct {
+        /// The subcommand.
+        sub: &'static str,
+    },
+    /// The parser knows an option the spec does not write.
+    #[error("{sub}: the spec writes no field for --{flag}")]
+    Unwritten {
+        /// The subcommand.
+        sub: &'static str,
+        /// The option.
+        flag: String,
+    },
+    /// A field has no long flag.
+    #[error("{sub}: field {id} has no long flag")]
+    NoLongFlag {
+        /// The subcommand.
+        sub: &'static str,
+        /// The field.
+        id: String,
+    },
+    /// The spec writes a field the parser does not know.
+    #[error("{sub}: field {id} is not a command-line option")]
+    NotAnOption {
+        /// The subcommand.
+        sub: &'static str,
+        /// The field.
+        id: String,
+    },
+    /// A field is a nested table.
+    #[error("{sub} {flag}: a nested table is not a command-line value (flatten it)")]
+    Nested {
+        /// The subcommand.
+        sub: &'static str,
+        /// The option.
+        flag: String,
+    },
+}
+
+/// Pushes `flag` and `value` (each element of an array as its own `flag value`); `false` for a
+/// nested table, which is no command-line value.
+fn push_field(args: &mut Vec<String>, flag: &str, value: &serde_json::Value) -> bool {
     use serde_json::Value;
     match value {
         Value::Null | Value::Bool(false) => {}
@@ -342,13 +400,11 @@ fn push_field(args: &mut Vec<String>, flag: &str, value: &serde_json::Value) -> 
         Value::String(s) => args.extend([flag.to_owned(), s.clone()]),
         Value::Number(n) => args.extend([flag.to_owned(), n.to_string()]),
         Value::Array(values) => {
-            for v in values {
-                push_field(args, flag, v)?;
-            }
+            return values.iter().all(|v| push_field(args, flag, v));
         }
-        Value::Object(_) => anyhow::bail!("a nested table is not a command-line value (flatten it)"),
+        Value::Object(_) => return false,
     }
-    Ok(())
+    true
 }
 
 #[cfg(test)]

@@ -12,8 +12,8 @@
 //! cannot be read (a flipped bit, a restore that refuses it) is moved aside
 //! (`.quarantine`, counted) and the one before it is used with the segments after that one.
 
+use crate::error::{FileOp, OnFile, Result, ServiceError};
 use crate::scan_log::{self, Recovered, ScanLog, fnv1a};
-use anyhow::{Context, Result};
 use service_cores::AggregatorState;
 use service_cores::aggregator::snapshot::{AggregatorSnapshot, SnapshotJob};
 use std::path::{Path, PathBuf};
@@ -27,9 +27,44 @@ const HEADER_BYTES: usize = 24;
 /// Snapshots kept: the newest and the one before it (a fallback).
 const SNAPSHOTS_KEPT: usize = 2;
 
+/// Why a snapshot file's bytes are not a snapshot this build reads (or why one cannot be written).
+#[derive(Debug, thiserror::Error)]
+pub enum SnapshotFileError {
+    /// Shorter than the header.
+    #[error("{0} bytes: shorter than the {HEADER_BYTES}-byte header")]
+    Short(usize),
+    /// The magic is not a snapshot's.
+    #[error("not a snapshot (magic {0:?})")]
+    Magic([u8; 4]),
+    /// Another build's format.
+    #[error("snapshot format {0}, this build reads {FORMAT}")]
+    Format(u32),
+    /// The header's length disagrees with the file's.
+    #[error("the header says {said} body bytes, the file has {has}")]
+    Length {
+        /// Body bytes the header says.
+        said: u64,
+        /// Body bytes the file has.
+        has: usize,
+    },
+    /// The body's checksum is not the header's.
+    #[error("checksum mismatch")]
+    Checksum,
+    /// The body does not decode.
+    #[error("decoding the body: {0}")]
+    Decode(#[source] bincode::error::DecodeError),
+    /// Bytes follow the decoded body.
+    #[error("{0} bytes after the body")]
+    Trailing(usize),
+    /// The snapshot does not encode.
+    #[error("encoding a snapshot: {0}")]
+    Encode(#[source] bincode::error::EncodeError),
+}
+
 /// Bytes of a snapshot in its file format.
-pub fn encode_snapshot(snapshot: &AggregatorSnapshot) -> Result<Vec<u8>> {
-    let body = bincode::serde::encode_to_vec(snapshot, bincode::config::standard()).context("encoding a snapshot")?;
+pub fn encode_snapshot(snapshot: &AggregatorSnapshot) -> Result<Vec<u8>, SnapshotFileError> {
+    let body =
+        bincode::serde::encode_to_vec(snapshot, bincode::config::standard()).map_err(SnapshotFileError::Encode)?;
     Ok(wrap_snapshot_body(&body))
 }
 
@@ -49,25 +84,31 @@ pub fn wrap_snapshot_body(body: &[u8]) -> Vec<u8> {
 /// allocate beyond the body's own size (bincode's serde path reads sequences element by
 /// element, serde preallocating at most 1 MiB), and the restore checks every pose, point and
 /// map against the area (`AggregatorState::restore`).
-pub fn decode_snapshot(bytes: &[u8]) -> Result<AggregatorSnapshot> {
-    let header = bytes
-        .get(..HEADER_BYTES)
-        .with_context(|| format!("{} bytes: shorter than the {HEADER_BYTES}-byte header", bytes.len()))?;
-    anyhow::ensure!(&header[..4] == MAGIC, "not a snapshot (magic {:?})", &header[..4]);
+pub fn decode_snapshot(bytes: &[u8]) -> Result<AggregatorSnapshot, SnapshotFileError> {
+    let header = bytes.get(..HEADER_BYTES).ok_or(SnapshotFileError::Short(bytes.len()))?;
+    if &header[..4] != MAGIC {
+        return Err(SnapshotFileError::Magic(header[..4].try_into().unwrap_or([0; 4])));
+    }
     let word = |at: usize| u64::from_le_bytes(header[at..at + 8].try_into().unwrap_or([0; 8]));
     let format = u32::from_le_bytes(header[4..8].try_into().unwrap_or([0; 4]));
-    anyhow::ensure!(format == FORMAT, "snapshot format {format}, this build reads {FORMAT}");
+    if format != FORMAT {
+        return Err(SnapshotFileError::Format(format));
+    }
     let body = &bytes[HEADER_BYTES..];
-    anyhow::ensure!(
-        word(8) == body.len() as u64,
-        "the header says {} body bytes, the file has {}",
-        word(8),
-        body.len()
-    );
-    anyhow::ensure!(fnv1a(body) == word(16), "checksum mismatch");
+    if word(8) != body.len() as u64 {
+        return Err(SnapshotFileError::Length {
+            said: word(8),
+            has: body.len(),
+        });
+    }
+    if fnv1a(body) != word(16) {
+        return Err(SnapshotFileError::Checksum);
+    }
     let (snapshot, read) =
-        bincode::serde::decode_from_slice(body, bincode::config::standard()).context("decoding the body")?;
-    anyhow::ensure!(read == body.len(), "{} bytes after the body", body.len() - read);
+        bincode::serde::decode_from_slice(body, bincode::config::standard()).map_err(SnapshotFileError::Decode)?;
+    if read != body.len() {
+        return Err(SnapshotFileError::Trailing(body.len() - read));
+    }
     Ok(snapshot)
 }
 
@@ -80,12 +121,15 @@ fn refuse_other_format(path: &Path) -> Result<()> {
     let read = std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut header));
     if read.is_ok() && &header[..4] == MAGIC {
         let format = u32::from_le_bytes([header[4], header[5], header[6], header[7]]);
-        anyhow::ensure!(
-            format == FORMAT,
-            "{}: snapshot format {format}, this build reads {FORMAT}; run the build that wrote it, \
-             or move the state folder aside to start empty (nothing was changed)",
-            path.display()
-        );
+        if format != FORMAT {
+            return Err(ServiceError::content(
+                path,
+                format!(
+                    "snapshot format {format}, this build reads {FORMAT}; run the build that wrote it, \
+                     or move the state folder aside to start empty (nothing was changed)"
+                ),
+            ));
+        }
     }
     Ok(())
 }
@@ -129,7 +173,7 @@ impl StateStore {
     /// Opens the state in `dir` and restores it into the fresh `state`: the newest usable
     /// snapshot, then returns the log's scans after it (the caller replays them).
     pub fn open(dir: &Path, compact_every_scans: u64, state: &mut AggregatorState) -> Result<(Self, Restored)> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::create_dir_all(dir).on_file(FileOp::Create, dir)?;
         let mut restored = Restored::default();
         let mut numbers = scan_log::numbered_files(dir, "snapshot-", ".bin")?;
         numbers.sort_unstable_by(|a, b| b.cmp(a));
@@ -138,8 +182,8 @@ impl StateStore {
             let path = snapshot_path(dir, g);
             refuse_other_format(&path)?;
             let used = std::fs::read(&path)
-                .with_context(|| format!("reading {}", path.display()))
-                .and_then(|bytes| decode_snapshot(&bytes))
+                .on_file(FileOp::Read, &path)
+                .and_then(|bytes| Ok(decode_snapshot(&bytes)?))
                 .and_then(|snapshot| {
                     let scans = snapshot.scans();
                     state.restore(snapshot)?;
@@ -159,7 +203,7 @@ impl StateStore {
                         error = %format!("{e:#}"),
                         "snapshot: cannot be used; moved aside, the one before it and more of the log are used"
                     );
-                    std::fs::rename(&path, &aside).with_context(|| format!("moving {} aside", path.display()))?;
+                    std::fs::rename(&path, &aside).on_file(FileOp::Rename, &path)?;
                     restored.snapshots_quarantined += 1;
                 }
             }
@@ -212,13 +256,11 @@ impl StateStore {
         let dir = self.dir.clone();
         self.writer = Some(service_cores::background::spawn(move || {
             // The segment the snapshot covers, and the new one's name, on the disk first.
-            before
-                .sync_data()
-                .context("syncing the scan log segment before the snapshot")?;
-            crate::files::sync_dir(&dir).with_context(|| format!("syncing {}", dir.display()))?;
+            before.sync_data().on_file(FileOp::Sync, &dir)?;
+            crate::files::sync_dir(&dir).on_file(FileOp::Sync, &dir)?;
             let bytes = encode_snapshot(&job.finish())?;
             let path = snapshot_path(&dir, boundary);
-            crate::files::write_durable(&path, &bytes, 0o644).with_context(|| format!("writing {}", path.display()))?;
+            crate::files::write_durable(&path, &bytes, 0o644).on_file(FileOp::Write, &path)?;
             prune(&dir)?;
             Ok((boundary, bytes.len()))
         }));
@@ -256,10 +298,10 @@ fn prune(dir: &Path) -> Result<()> {
     };
     for &g in numbers.iter().skip(SNAPSHOTS_KEPT) {
         let path = snapshot_path(dir, g);
-        std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+        std::fs::remove_file(&path).on_file(FileOp::Remove, &path)?;
     }
     scan_log::remove_segments_below(dir, oldest_kept)?;
-    crate::files::sync_dir(dir).with_context(|| format!("syncing {}", dir.display()))
+    crate::files::sync_dir(dir).on_file(FileOp::Sync, dir)
 }
 
 #[cfg(test)]

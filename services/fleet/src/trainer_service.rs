@@ -5,9 +5,9 @@
 //! with the latest full histogram and the calibration.
 
 use crate::Shutdown;
+use crate::error::{FileOp, OnFile, Result, ServiceError};
 use crate::feed::{FeedCounts, FrameFeed};
 use crate::report_dir::{ReportDir, StatusTicker};
-use anyhow::{Context, Result};
 use proto::{FrameHeader, LaserHeader, keys};
 use rangefinder::LaserScanView;
 use service_cores::convert::laser_scan_message;
@@ -104,7 +104,9 @@ pub struct TrainerReport {
 
 /// Runs the trainer until `shutdown` (then drains the frames already delivered).
 pub fn run(config: TrainerConfig, shutdown: &Shutdown) -> Result<TrainerReport> {
-    crate::service_runtime()?.block_on(run_async(config, shutdown))
+    crate::service_runtime()
+        .map_err(ServiceError::Runtime)?
+        .block_on(run_async(config, shutdown))
 }
 
 /// Laser sweeps waiting for the frame of the same instant, by sequence number.
@@ -418,7 +420,8 @@ fn restore(core: &mut TrainerCore, path: &std::path::Path) -> Result<u64> {
         return Ok(0);
     }
     let restored = read_state(path).and_then(|state| {
-        core.restore(&state).map_err(|e| anyhow::anyhow!("{e}"))?;
+        core.restore(&state)
+            .map_err(|e| ServiceError::content(path, e.to_string()))?;
         Ok(state)
     });
     let state = match restored {
@@ -427,7 +430,7 @@ fn restore(core: &mut TrainerCore, path: &std::path::Path) -> Result<u64> {
             // A bad state must not become a crash loop: moved aside, and the trainer starts
             // afresh (a warm-up, then a new model the rangers take).
             let aside = path.with_extension(format!("bad-{}", crate::now_ns()));
-            std::fs::rename(path, &aside).with_context(|| format!("moving {} aside", path.display()))?;
+            std::fs::rename(path, &aside).on_file(FileOp::Rename, path)?;
             tracing::error!(
                 path = %path.display(),
                 moved_to = %aside.display(),
@@ -449,9 +452,9 @@ fn restore(core: &mut TrainerCore, path: &std::path::Path) -> Result<u64> {
 /// field check).
 pub(crate) fn read_state(path: &std::path::Path) -> Result<service_cores::TrainerState> {
     let state: service_cores::TrainerState = crate::files::read_json(path)?;
-    proto::encode(&state.published).with_context(|| format!("{}: the saved model", path.display()))?;
+    proto::encode(&state.published).map_err(|e| ServiceError::content(path, format!("the saved model: {e}")))?;
     if let Some(c) = &state.calibration {
-        proto::encode(c).with_context(|| format!("{}: the saved calibration", path.display()))?;
+        proto::encode(c).map_err(|e| ServiceError::content(path, format!("the saved calibration: {e}")))?;
     }
     Ok(state)
 }

@@ -148,7 +148,8 @@ pub fn sim(args: &SimSpec) -> Result<()> {
         start_gate: args.start_gate.clone(),
         first_frame: args.first_frame,
     };
-    fleet::sim::run(config, &shutdown()?).map(|_| ())
+    fleet::sim::run(config, &shutdown()?)?;
+    Ok(())
 }
 
 /// `omnirange trainer`.
@@ -162,7 +163,8 @@ pub fn trainer(args: &TrainerSpec) -> Result<()> {
         report: args.common.report(format!("trainer-{}", args.robot.robot))?,
         state_dir: args.common.state_dir_or_default(args.state_dir.as_ref()),
     };
-    fleet::trainer_service::run(config, &shutdown()?).map(|_| ())
+    fleet::trainer_service::run(config, &shutdown()?)?;
+    Ok(())
 }
 
 /// `omnirange ranger`.
@@ -177,7 +179,8 @@ pub fn ranger(args: &RangerSpec) -> Result<()> {
         report: args.common.report(format!("ranger-{}", args.robot.robot))?,
         state_dir: args.common.state_dir_or_default(args.state_dir.as_ref()),
     };
-    fleet::ranger_service::run(config, &shutdown()?).map(|_| ())
+    fleet::ranger_service::run(config, &shutdown()?)?;
+    Ok(())
 }
 
 /// `omnirange aggregator`.
@@ -189,7 +192,8 @@ pub fn aggregator(args: &AggregatorSpec) -> Result<()> {
         out_dir: args.out.clone(),
         drain_quiet: Duration::from_millis(750),
     };
-    fleet::aggregator::run(config, &shutdown()?).map(|_| ())
+    fleet::aggregator::run(config, &shutdown()?)?;
+    Ok(())
 }
 
 /// `omnirange router`: a zenoh router for a fleet across hosts (instead of `zenohd`).

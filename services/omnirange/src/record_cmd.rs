@@ -40,7 +40,8 @@ pub fn run(args: &fleet::spec::RecordSpec) -> Result<()> {
         report: args.common.report("observer".into())?,
         configuration: recorded_configuration(&args.common)?,
     };
-    fleet::observe::run(config, &shutdown()?).map(|_| ())
+    fleet::observe::run(config, &shutdown()?)?;
+    Ok(())
 }
 
 /// Arguments of `omnirange replay`.

@@ -270,7 +270,7 @@ fn report_of<T: serde::de::DeserializeOwned + Default>(
             missing.push(name.to_owned());
             Ok(read_json(&find_in(run_dirs, &format!("{name}.status.json"))).unwrap_or_default())
         }
-        Err(e) => Err(e),
+        Err(e) => Err(e.into()),
     }
 }
 

@@ -2,7 +2,7 @@
 //! trajectory rows that settled since the last write go with each job (issue 29).
 
 use super::Aggregator;
-use anyhow::Result;
+use crate::error::{Result, ServiceError};
 use std::time::{Duration, Instant};
 
 /// A map write hands the allocator's freed pages back to the kernel at most this often
@@ -67,7 +67,7 @@ impl Aggregator {
         if let Some(handle) = self.map_writer.take() {
             let (job, written) = handle
                 .join()
-                .map_err(|_| anyhow::anyhow!("the map writer thread panicked"))?;
+                .map_err(|_| ServiceError::Internal("the map writer thread panicked".into()))?;
             self.spare_map_job = Some(job);
             if let Err(e) = written {
                 self.report.map_write_errors += 1;
