@@ -261,7 +261,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         .chaos_kill
         .iter()
         .map(|spec| orchestration::chaos::parse_kill(spec))
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<Result<Vec<_>, _>>()?;
     if let Some(spec) = &args.chaos {
         let scenario = world::parse_scenario(&scenario_text, &scenario_origin)?;
         chaos.extend(orchestration::chaos::random_plan(

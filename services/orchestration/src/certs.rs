@@ -11,7 +11,8 @@
 //! service there is a peer that listens, so every certificate names `localhost` and
 //! `127.0.0.1`.
 
-use anyhow::{Context, Result, bail};
+use crate::error::{OnCertificate, Result, usage};
+use fleet::error::{FileOp, OnFile};
 use fleet::security::{CLIENT, ROUTER};
 use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair, SanType};
 use std::path::Path;
@@ -32,7 +33,8 @@ fn private_dir(dir: &Path) -> Result<()> {
         .recursive(true)
         .mode(0o700)
         .create(dir)
-        .with_context(|| format!("creating {}", dir.display()))
+        .on_file(FileOp::Create, dir)?;
+    Ok(())
 }
 
 /// (year, month, day) of a day counted from 1970-01-01 (the proleptic Gregorian calendar).
@@ -65,7 +67,7 @@ fn set_validity(params: &mut CertificateParams, valid_days: u32) {
 }
 
 fn ca_params(valid_days: u32) -> Result<CertificateParams> {
-    let mut ca = CertificateParams::new(Vec::<String>::new()).context("CA")?;
+    let mut ca = CertificateParams::new(Vec::<String>::new()).on_certificate(|| "the CA's certificate".into())?;
     ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
     ca.distinguished_name.push(DnType::CommonName, CA_NAME);
     // The CA outlives the certificates it signs, so that `--renew` keeps it.
@@ -75,24 +77,24 @@ fn ca_params(valid_days: u32) -> Result<CertificateParams> {
 
 /// A new CA: its certificate (PEM), its key and the issuer that signs with it.
 fn new_ca(valid_days: u32) -> Result<(String, KeyPair, Issuer<'static, KeyPair>)> {
-    let key = KeyPair::generate().context("CA key")?;
+    let key = KeyPair::generate().on_certificate(|| "the CA's key".into())?;
     let params = ca_params(valid_days)?;
-    let cert = params.self_signed(&key).context("signing the CA")?;
+    let cert = params.self_signed(&key).on_certificate(|| "signing the CA".into())?;
     let key_pem = key.serialize_pem();
-    let signer = KeyPair::from_pem(&key_pem).context("the CA key")?;
+    let signer = KeyPair::from_pem(&key_pem).on_certificate(|| "the CA key".into())?;
     Ok((cert.pem(), key, Issuer::new(params, signer)))
 }
 
 /// One service's certificate and key (PEM), signed by `issuer`, naming `sans` (DNS names or
 /// IP addresses; none for a service that only connects).
 fn issue(issuer: &Issuer<'_, KeyPair>, name: &str, sans: &[String], valid_days: u32) -> Result<(String, String)> {
-    let key = KeyPair::generate().with_context(|| format!("{name}'s key"))?;
+    let key = KeyPair::generate().on_certificate(|| format!("{name}'s key"))?;
     let dns: Vec<String> = sans
         .iter()
         .filter(|h| h.parse::<std::net::IpAddr>().is_err())
         .cloned()
         .collect();
-    let mut params = CertificateParams::new(dns).with_context(|| format!("{name}'s certificate"))?;
+    let mut params = CertificateParams::new(dns).on_certificate(|| format!("{name}'s certificate"))?;
     for ip in sans.iter().filter_map(|h| h.parse::<std::net::IpAddr>().ok()) {
         params.subject_alt_names.push(SanType::IpAddress(ip));
     }
@@ -100,18 +102,21 @@ fn issue(issuer: &Issuer<'_, KeyPair>, name: &str, sans: &[String], valid_days: 
     set_validity(&mut params, valid_days);
     let cert = params
         .signed_by(&key, issuer)
-        .with_context(|| format!("signing {name}"))?;
+        .on_certificate(|| format!("signing {name}"))?;
     Ok((cert.pem(), key.serialize_pem()))
 }
 
 /// Writes `dir/<name>.pem` and `dir/<name>.key` (0600).
 fn write_pair(dir: &Path, name: &str, (cert, key): &(String, String)) -> Result<()> {
     let cert_path = dir.join(format!("{name}.pem"));
-    fleet::files::write_durable(&cert_path, cert.as_bytes(), 0o644)
-        .with_context(|| format!("writing {}", cert_path.display()))?;
+    write_file(&cert_path, cert.as_bytes(), 0o644)?;
     let key_path = dir.join(format!("{name}.key"));
-    fleet::files::write_durable(&key_path, key.as_bytes(), 0o600)
-        .with_context(|| format!("writing {}", key_path.display()))
+    write_file(&key_path, key.as_bytes(), 0o600)
+}
+
+/// Writes `bytes` to `path` durably with `mode` (`files::write_durable`).
+fn write_file(path: &Path, bytes: &[u8], mode: u32) -> Result<()> {
+    Ok(fleet::files::write_durable(path, bytes, mode).on_file(FileOp::Write, path)?)
 }
 
 fn router_names(hosts: &[String]) -> Vec<String> {
@@ -161,7 +166,7 @@ fn write_host_bundles(
         // One host's folder: `ca.pem` plus each member's key pair.
         let host_dir = dir.join("hosts").join(bundle);
         private_dir(&host_dir)?;
-        fleet::files::write_durable(&host_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
+        write_file(&host_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
         for name in &members {
             let sans: Vec<String> = if name == ROUTER {
                 router_names(hosts)
@@ -181,8 +186,8 @@ pub fn write_bundles(dir: &Path, names: &[String], hosts: &[String], valid_days:
     let ca_dir = dir.join("ca");
     private_dir(&ca_dir)?;
     let (ca_pem, ca_key, issuer) = new_ca(valid_days)?;
-    fleet::files::write_durable(&ca_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
-    fleet::files::write_durable(&ca_dir.join("ca.key"), ca_key.serialize_pem().as_bytes(), 0o600)?;
+    write_file(&ca_dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
+    write_file(&ca_dir.join("ca.key"), ca_key.serialize_pem().as_bytes(), 0o600)?;
     write_host_bundles(dir, &ca_pem, &issuer, names, hosts, valid_days)
 }
 
@@ -193,15 +198,15 @@ pub fn renew_bundles(dir: &Path, names: &[String], hosts: &[String], valid_days:
     let read = |name: &str| {
         let path = ca_dir.join(name);
         std::fs::read_to_string(&path)
-            .with_context(|| format!("--renew needs {} (from `omnirange certs`)", path.display()))
+            .map_err(|e| usage!("--renew needs {} (from `omnirange certs`): {e}", path.display()))
     };
     let (ca_pem, ca_key_pem) = (read("ca.pem")?, read("ca.key")?);
-    let key = KeyPair::from_pem(&ca_key_pem).context("the CA key")?;
+    let key = KeyPair::from_pem(&ca_key_pem).on_certificate(|| "the CA key".into())?;
     let params = ca_params(valid_days)?;
     // The same name and key: certificates signed now verify against the CA certificate hosts have.
     let issuer = Issuer::new(params, key);
     if !ca_pem.contains("BEGIN CERTIFICATE") {
-        bail!("{}: not a PEM certificate", ca_dir.join("ca.pem").display());
+        return Err(usage!("{}: not a PEM certificate", ca_dir.join("ca.pem").display()));
     }
     write_host_bundles(dir, &ca_pem, &issuer, names, hosts, valid_days)
 }
@@ -212,7 +217,7 @@ pub fn renew_bundles(dir: &Path, names: &[String], hosts: &[String], valid_days:
 pub fn write_flat(dir: &Path, names: &[String], valid_days: u32) -> Result<()> {
     private_dir(dir)?;
     let (ca_pem, _key, issuer) = new_ca(valid_days)?;
-    fleet::files::write_durable(&dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
+    write_file(&dir.join("ca.pem"), ca_pem.as_bytes(), 0o644)?;
     let local = ["localhost".to_owned(), "127.0.0.1".to_owned()];
     for name in names {
         write_pair(dir, name, &issue(&issuer, name, &local, valid_days)?)?;

@@ -3,7 +3,7 @@
 //! random:K[:SEED]` kills K services of any kind at random moments of the route. A target is
 //! `aggregator`, a robot id (its trainer or ranger) or `sim-<robot>` (its simulator driver).
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Result, usage};
 use proto::fuzz::Rng;
 use std::path::Path;
 use world::Scenario;
@@ -31,10 +31,10 @@ pub struct ChaosKill {
 pub fn parse_kill(spec: &str) -> Result<ChaosKill> {
     let (target, frame) = spec
         .split_once('@')
-        .with_context(|| format!("--chaos-kill {spec}: expected TARGET@FRAME"))?;
+        .ok_or_else(|| usage!("--chaos-kill {spec}: expected TARGET@FRAME"))?;
     let frame = frame
         .parse()
-        .with_context(|| format!("--chaos-kill {spec}: '{frame}' is not a frame number"))?;
+        .map_err(|_| usage!("--chaos-kill {spec}: '{frame}' is not a frame number"))?;
     Ok(ChaosKill {
         target: target.to_owned(),
         trigger: Trigger::Frames(frame),
@@ -61,20 +61,14 @@ pub fn targets(scenario: &Scenario, external: &[String]) -> Vec<String> {
 pub fn random_plan(spec: &str, scenario: &Scenario, external: &[String]) -> Result<Vec<ChaosKill>> {
     let rest = spec
         .strip_prefix("random:")
-        .with_context(|| format!("--chaos {spec}: expected random:K or random:K:SEED"))?;
+        .ok_or_else(|| usage!("--chaos {spec}: expected random:K or random:K:SEED"))?;
     let (k, seed) = match rest.split_once(':') {
-        Some((k, seed)) => (
-            k,
-            seed.parse::<u64>()
-                .with_context(|| format!("--chaos {spec}: bad seed"))?,
-        ),
+        Some((k, seed)) => (k, seed.parse::<u64>().map_err(|_| usage!("--chaos {spec}: bad seed"))?),
         None => (rest, 1),
     };
-    let k: usize = k
-        .parse()
-        .with_context(|| format!("--chaos {spec}: '{k}' is not a count"))?;
+    let k: usize = k.parse().map_err(|_| usage!("--chaos {spec}: '{k}' is not a count"))?;
     if k == 0 || k > 100 {
-        bail!("--chaos {spec}: need 1..=100 kills");
+        return Err(usage!("--chaos {spec}: need 1..=100 kills"));
     }
     let all = targets(scenario, external);
     let mut rng = Rng::new(seed);
@@ -106,12 +100,12 @@ pub fn service_of(scenario: &Scenario, external: &[String], target: &str) -> Res
         None => (target, false),
     };
     match scenario.robots.iter().find(|r| r.id == robot) {
-        Some(r) if sim && external.contains(&r.id) => {
-            bail!("chaos target {target}: robot {robot}'s camera is external, it has no simulator driver")
-        }
+        Some(r) if sim && external.contains(&r.id) => Err(usage!(
+            "chaos target {target}: robot {robot}'s camera is external, it has no simulator driver"
+        )),
         Some(_) if sim => Ok(format!("sim-{robot}")),
         Some(r) => Ok(fleet::robot_service(r.role, robot)),
-        None => bail!(
+        None => Err(usage!(
             "chaos target {target}: no such service in this fleet (aggregator or a robot: {}; sim-<robot> for a driver)",
             scenario
                 .robots
@@ -119,7 +113,7 @@ pub fn service_of(scenario: &Scenario, external: &[String], target: &str) -> Res
                 .map(|r| r.id.as_str())
                 .collect::<Vec<_>>()
                 .join(", ")
-        ),
+        )),
     }
 }
 

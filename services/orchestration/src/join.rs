@@ -3,7 +3,8 @@
 //! driver), a fixed iceoryx2 prefix, public zenoh endpoints, and `run/endpoints.json`, which
 //! names all of them (README, "Joining a run").
 
-use anyhow::{Result, bail};
+use crate::error::{Result, usage};
+use fleet::error::{FileOp, OnFile};
 use std::path::Path;
 use std::time::{Duration, Instant};
 use world::Scenario;
@@ -41,26 +42,33 @@ impl JoinOptions {
         for (i, id) in self.external_cameras.iter().enumerate() {
             if !scenario.robots.iter().any(|r| &r.id == id) {
                 let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
-                bail!("--external-camera {id}: no such robot (robots: {})", ids.join(", "));
+                return Err(usage!(
+                    "--external-camera {id}: no such robot (robots: {})",
+                    ids.join(", ")
+                ));
             }
             if self.external_cameras[..i].contains(id) {
-                bail!("--external-camera {id}: given twice");
+                return Err(usage!("--external-camera {id}: given twice"));
             }
         }
         if let Some(prefix) = &self.iox_prefix {
             let ok = !prefix.is_empty() && prefix.len() <= 64;
             if !ok || !prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
-                bail!("--iox-prefix '{prefix}': need 1-64 letters, digits or '_'");
+                return Err(usage!("--iox-prefix '{prefix}': need 1-64 letters, digits or '_'"));
             }
         }
         for endpoint in &self.listen {
             match endpoint.split_once('/') {
                 Some((proto, address)) if !proto.is_empty() && address.contains(':') => {}
-                _ => bail!("--listen '{endpoint}': expected <protocol>/<host>:<port>, e.g. tcp/127.0.0.1:7447"),
+                _ => {
+                    return Err(usage!(
+                        "--listen '{endpoint}': expected <protocol>/<host>:<port>, e.g. tcp/127.0.0.1:7447"
+                    ));
+                }
             }
         }
         if self.external_idle.is_zero() {
-            bail!("--external-idle-s must be > 0");
+            return Err(usage!("--external-idle-s must be > 0"));
         }
         Ok(())
     }
@@ -149,7 +157,8 @@ impl Endpoints {
 
     /// Writes `run_dir/endpoints.json` (atomically: a reader never sees half of it).
     pub fn write(&self, run_dir: &Path) -> Result<()> {
-        fleet::files::write_json(&run_dir.join("endpoints.json"), self)?;
+        let path = run_dir.join("endpoints.json");
+        fleet::files::write_json(&path, self).on_file(FileOp::Write, &path)?;
         Ok(())
     }
 }

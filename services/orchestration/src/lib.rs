@@ -7,6 +7,7 @@
 
 pub mod certs;
 pub mod chaos;
+pub mod error;
 pub mod join;
 pub mod progress;
 pub mod replay;

@@ -8,8 +8,9 @@
 //! scans in that order. The recording is read whole into memory (the `mcap` crate reads a
 //! byte slice; mapping a large file would take `unsafe`).
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Result, RunError};
 use fleet::aggregator::{AggregatorConfig, AggregatorReport};
+use fleet::error::{FileOp, OnFile, ServiceError};
 use fleet::report_dir::ReportDir;
 use fleet::{Shutdown, observe::RAW_ENCODING};
 use std::path::{Path, PathBuf};
@@ -55,16 +56,19 @@ struct Recorded {
 /// The configuration of a recording's bytes (`path` for errors).
 fn recorded_configuration(bytes: &[u8], path: &Path) -> Result<config::Config> {
     let Some(c) = fleet::observe::RecordedConfiguration::of_recording(bytes)? else {
-        bail!(
+        return Err(RunError::Replay(format!(
             "{} carries no fleet configuration (recorded without one): give --scenario or --config",
             path.display()
-        );
+        )));
     };
     let origin = format!("{} (in {})", c.origin, path.display());
     match c.kind.as_str() {
         "scenario" => Ok(world::parse_scenario(&c.text, &origin)?.config()),
         "config" => Ok(config::parse_config(&c.text, &origin)?),
-        other => bail!("{}: unknown configuration kind '{other}'", path.display()),
+        other => Err(RunError::Replay(format!(
+            "{}: unknown configuration kind '{other}'",
+            path.display()
+        ))),
     }
 }
 
@@ -72,8 +76,11 @@ fn recorded_configuration(bytes: &[u8], path: &Path) -> Result<config::Config> {
 fn recorded_scans(path: &Path, bytes: &[u8]) -> Result<(Vec<Recorded>, u64)> {
     let mut scans = Vec::new();
     let mut others = 0;
-    for message in mcap::MessageStream::new(bytes).with_context(|| format!("{} is not an MCAP file", path.display()))? {
-        let message = message.with_context(|| format!("reading a message of {}", path.display()))?;
+    for message in mcap::MessageStream::new(bytes)
+        .map_err(|e| ServiceError::codec(format!("{} is not an MCAP file", path.display()), e))?
+    {
+        let message =
+            message.map_err(|e| ServiceError::codec(format!("reading a message of {}", path.display()), e))?;
         let is_scan = message.channel.message_encoding == RAW_ENCODING
             && message
                 .channel
@@ -96,7 +103,7 @@ fn recorded_scans(path: &Path, bytes: &[u8]) -> Result<(Vec<Recorded>, u64)> {
 
 /// Replays the recording's scans into a fresh aggregator; returns when it has written the map.
 pub fn run(config: ReplayConfig) -> Result<ReplayReport> {
-    let bytes = std::fs::read(&config.recording).with_context(|| format!("reading {}", config.recording.display()))?;
+    let bytes = std::fs::read(&config.recording).on_file(FileOp::Read, &config.recording)?;
     let fleet_config = match &config.config {
         Some(c) => c.clone(),
         None => recorded_configuration(&bytes, &config.recording)?,
@@ -104,13 +111,13 @@ pub fn run(config: ReplayConfig) -> Result<ReplayReport> {
     let (scans, other_messages) = recorded_scans(&config.recording, &bytes)?;
     drop(bytes);
     if scans.is_empty() {
-        bail!(
+        return Err(RunError::Replay(format!(
             "{} holds no omnirange scans (no channel with schema omnirange.RangeScan)",
             config.recording.display()
-        );
+        )));
     }
     let run_dir = config.out_dir.join("run");
-    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    std::fs::create_dir_all(&run_dir).on_file(FileOp::Create, &run_dir)?;
     let report = ReportDir {
         dir: run_dir.clone(),
         name: "aggregator".into(),
@@ -119,7 +126,7 @@ pub fn run(config: ReplayConfig) -> Result<ReplayReport> {
     let state_dir = config.out_dir.join(fleet::aggregator::STATE_DIR);
     if state_dir.exists() {
         // A fresh aggregator: an earlier replay's scan log is not this one's.
-        std::fs::remove_dir_all(&state_dir).with_context(|| format!("clearing {}", state_dir.display()))?;
+        std::fs::remove_dir_all(&state_dir).on_file(FileOp::Remove, &state_dir)?;
     }
     let aggregator = AggregatorConfig {
         config: fleet_config,
@@ -144,14 +151,16 @@ pub fn run(config: ReplayConfig) -> Result<ReplayReport> {
             shutdown.trigger();
             let e = handle
                 .join()
-                .map_err(|_| anyhow::anyhow!("the replay's aggregator panicked"))?;
+                .map_err(|_| RunError::Replay("the replay's aggregator panicked".into()))?;
             e?;
-            bail!("the replay's aggregator did not become ready");
+            return Err(RunError::Replay("the replay's aggregator did not become ready".into()));
         }
         std::thread::sleep(Duration::from_millis(20));
     }
     let listen = fleet::report_dir::read_ready(&report.ready_path())?.listen;
-    let sent = fleet::service_runtime()?.block_on(send(&scans, &listen, config.fast));
+    let sent = fleet::service_runtime()
+        .map_err(ServiceError::Runtime)?
+        .block_on(send(&scans, &listen, config.fast));
     // Let it merge what it has, then stop it: it writes the map files at shutdown.
     let expected = scans.len() as u64;
     let waited = Instant::now();
@@ -161,7 +170,7 @@ pub fn run(config: ReplayConfig) -> Result<ReplayReport> {
     shutdown.trigger();
     let aggregator = handle
         .join()
-        .map_err(|_| anyhow::anyhow!("the replay's aggregator panicked"))??;
+        .map_err(|_| RunError::Replay("the replay's aggregator panicked".into()))??;
     let replay_s = sent?;
     let first = scans.first().map_or(0, |s| s.log_time_ns);
     let last = scans.last().map_or(0, |s| s.log_time_ns);
@@ -195,9 +204,7 @@ async fn send(scans: &[Recorded], aggregator: &[String], fast: bool) -> Result<f
                 tokio::time::sleep(wait).await;
             }
         }
-        transport::publish_bytes(&session, &scan.key, scan.bytes.clone())
-            .await
-            .map_err(|e| anyhow::anyhow!("replay: {e}"))?;
+        transport::publish_bytes(&session, &scan.key, scan.bytes.clone()).await?;
     }
     let took = started.elapsed().as_secs_f64();
     transport::close(&session).await?;

@@ -6,8 +6,9 @@ use fleet::files::read_json;
 use fleet::ranger_service::{CalibrationSource, RangerReport};
 
 mod markdown;
-use anyhow::Result;
+use crate::error::Result;
 use config::Role;
+use fleet::error::{FileOp, OnFile};
 use fleet::sim::SimReport;
 use fleet::trainer_service::TrainerReport;
 use mapping::{MapMetrics, TrajectoryMetrics};
@@ -443,13 +444,11 @@ pub fn build_summary(
 impl Summary {
     /// Writes `summary.json` and `summary.md` into `out_dir`.
     pub fn write(&self, out_dir: &Path) -> Result<()> {
-        use anyhow::Context as _;
-        std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+        std::fs::create_dir_all(out_dir).on_file(FileOp::Create, out_dir)?;
         let json = out_dir.join("summary.json");
-        fleet::files::write_json(&json, self).with_context(|| format!("writing {}", json.display()))?;
+        fleet::files::write_json(&json, self).on_file(FileOp::Write, &json)?;
         let md = out_dir.join("summary.md");
-        fleet::files::write_atomic(&md, self.markdown().as_bytes())
-            .with_context(|| format!("writing {}", md.display()))?;
+        fleet::files::write_atomic(&md, self.markdown().as_bytes()).on_file(FileOp::Write, &md)?;
         Ok(())
     }
 }

@@ -11,12 +11,13 @@
 //! the scans in flight, writes the maps and its report). A child that fails stops the run.
 
 use crate::chaos::ChaosKill;
+use crate::error::{Result, RunError, usage};
 use crate::join::{Endpoints, ExternalWatch, JoinOptions};
 use crate::summary::{Restart, Summary, build_summary};
 use crate::supervisor_child::{Child, ChildSpec};
-use anyhow::{Context, Result, bail};
 use config::{Pacing, Role};
 use fleet::Shutdown;
+use fleet::error::{FileOp, OnFile};
 use fleet::ranger_service::CalibrationSource;
 use fleet::spec::{
     AggregatorSpec, CommonSpec, RangerSpec, RecordSpec, RobotSpec, ServiceSpec, SimSpec, TrainerSpec, ZenohSpec,
@@ -115,7 +116,7 @@ impl Fleet {
     }
 
     /// The first child that exited when it should not have.
-    fn failed(&mut self) -> Option<anyhow::Error> {
+    fn failed(&mut self) -> Option<RunError> {
         self.children.iter_mut().find_map(Child::unexpected_exit)
     }
 }
@@ -134,8 +135,12 @@ fn plan(
         .robots
         .iter()
         .filter(|r| r.role == Role::Trainer)
-        .map(|r| config::camera_of(&r.camera).map(|c| config::camera_model_id(&c)))
-        .collect::<Result<_, _>>()?;
+        .map(|r| {
+            config::camera_of(&r.camera)
+                .map(|c| config::camera_model_id(&c))
+                .map_err(|e| usage!("robot '{}' camera: {e}", r.id))
+        })
+        .collect::<Result<_>>()?;
     // `--run-dir` and `--name` are the child's (set at spawn time).
     let common = CommonSpec {
         scenario: Some(scenario_path.to_path_buf()),
@@ -182,7 +187,8 @@ fn plan(
                     }),
                 ),
                 Role::Ranger => {
-                    let model = config::camera_model_id(&config::camera_of(&r.camera)?);
+                    let camera = config::camera_of(&r.camera).map_err(|e| usage!("robot '{}' camera: {e}", r.id))?;
+                    let model = config::camera_model_id(&camera);
                     let calibration = if trainer_models.contains(&model) {
                         CalibrationSource::Published
                     } else {
@@ -246,8 +252,8 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     let scenario = scenario_of(options)?;
     let _lock = OutLock::take(&options.out_dir)?;
     let run_dir = options.out_dir.join("run");
-    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
-    for entry in std::fs::read_dir(&run_dir)?.flatten() {
+    std::fs::create_dir_all(&run_dir).on_file(FileOp::Create, &run_dir)?;
+    for entry in std::fs::read_dir(&run_dir).on_file(FileOp::Read, &run_dir)?.flatten() {
         // Reports of an earlier run in the same folder must not be mistaken for this run's.
         let _ = std::fs::remove_file(entry.path());
     }
@@ -255,10 +261,10 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
     // not this run's (a restarted aggregator of *this* run replays it).
     let state_dir = options.out_dir.join(fleet::aggregator::STATE_DIR);
     if state_dir.exists() {
-        std::fs::remove_dir_all(&state_dir).with_context(|| format!("clearing {}", state_dir.display()))?;
+        std::fs::remove_dir_all(&state_dir).on_file(FileOp::Remove, &state_dir)?;
     }
     let scenario_path = run_dir.join("scenario.toml");
-    std::fs::write(&scenario_path, &options.scenario_text)?;
+    std::fs::write(&scenario_path, &options.scenario_text).on_file(FileOp::Write, &scenario_path)?;
     options.join.check(&scenario)?;
     for kill in &options.chaos {
         crate::chaos::service_of(&scenario, &options.join.external_cameras, &kill.target)?;
@@ -285,7 +291,8 @@ pub fn run(options: &RunOptions, shutdown: &Shutdown) -> Result<Summary> {
         let names = fleet::security::service_names(&config);
         crate::certs::write_flat(&dir, &names, crate::certs::DEFAULT_VALID_DAYS)?;
         let acl = fleet::security::access_control(&config.fleet.name, &names);
-        fleet::files::write_json(&dir.join("acl.json"), &acl)?;
+        let path = dir.join("acl.json");
+        fleet::files::write_json(&path, &acl).on_file(FileOp::Write, &path)?;
         Some(dir)
     } else {
         None
@@ -333,32 +340,32 @@ struct OutLock(PathBuf);
 
 impl OutLock {
     fn take(out_dir: &Path) -> Result<Self> {
-        std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+        std::fs::create_dir_all(out_dir).on_file(FileOp::Create, out_dir)?;
         let path = out_dir.join("run.lock");
         for _ in 0..2 {
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
                 Ok(mut f) => {
                     use std::io::Write as _;
-                    writeln!(f, "{}", std::process::id()).with_context(|| format!("writing {}", path.display()))?;
+                    writeln!(f, "{}", std::process::id()).on_file(FileOp::Write, &path)?;
                     return Ok(Self(path));
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     let holder = std::fs::read_to_string(&path).unwrap_or_default();
                     let pid: Option<u32> = holder.trim().parse().ok();
                     if let Some(pid) = pid.filter(|p| Path::new(&format!("/proc/{p}")).exists()) {
-                        bail!(
+                        return Err(usage!(
                             "{} is in use by another omnirange run (process {pid}, {}): give another --out",
                             out_dir.display(),
                             path.display()
-                        );
+                        ));
                     }
                     tracing::warn!(path = %path.display(), holder = holder.trim(), "taking over the lock of a run that is gone");
-                    std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+                    std::fs::remove_file(&path).on_file(FileOp::Remove, &path)?;
                 }
-                Err(e) => return Err(e).with_context(|| format!("creating {}", path.display())),
+                Err(e) => return Err(e).on_file(FileOp::Create, &path).map_err(RunError::from),
             }
         }
-        bail!("could not take {}", path.display())
+        Err(RunError::Supervision(format!("could not take {}", path.display())))
     }
 }
 
@@ -378,7 +385,7 @@ fn supervise(
 ) -> Result<Vec<Restart>> {
     for spec in specs {
         if shutdown.is_set() {
-            bail!("interrupted while starting the services");
+            return Err(RunError::Interrupted("interrupted while starting the services"));
         }
         tracing::info!(service = %spec.name, "starting");
         fleet.start(spec, &options.exe, options.ready_timeout)?;
@@ -403,7 +410,8 @@ fn supervise(
         .map(|r| fleet::robot_service(r.role, &r.id))
         .collect();
     let mut external = ExternalWatch::new(external_services, options.join.external_idle);
-    fleet::files::write_atomic(&start_gate(&fleet.run_dir), b"go\n")?;
+    let gate = start_gate(&fleet.run_dir);
+    fleet::files::write_atomic(&gate, b"go\n").on_file(FileOp::Write, &gate)?;
     let progress = crate::progress::Progress::new(options.progress, scenario, &fleet.run_dir);
     let mut restarts = Vec::new();
     let mut chaos = options.chaos.clone();
@@ -412,7 +420,7 @@ fn supervise(
             progress.finish();
             tracing::warn!("interrupted: stopping every service");
             fleet.stop_all();
-            bail!("interrupted");
+            return Err(RunError::Interrupted("interrupted"));
         }
         if let Some(e) = fleet.failed() {
             progress.finish();
@@ -455,7 +463,7 @@ fn kill_and_restart(
     let run_dir = fleet.run_dir.clone();
     let child = fleet
         .find(&name)
-        .with_context(|| format!("--chaos-kill: service {name} is not running"))?;
+        .ok_or_else(|| usage!("--chaos-kill: service {name} is not running"))?;
     tracing::warn!(service = %name, at_frame, "chaos: SIGKILL");
     let killed_at = Instant::now();
     child.kill()?;

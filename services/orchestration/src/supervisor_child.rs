@@ -2,7 +2,8 @@
 //! supervisor, which then stops the children in order), stderr to `run/<name>.log`, ready
 //! when it has created `run/<name>.ready`.
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Result, RunError};
+use fleet::error::{FileOp, OnFile};
 use fleet::spec::ServiceSpec;
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
@@ -91,14 +92,12 @@ impl Child {
     pub fn spawn(spec: ChildSpec, args: &[String], exe: &Path, run_dir: &Path) -> Result<Self> {
         let log = run_dir.join(format!("{}.log", spec.name));
         let ready = run_dir.join(format!("{}.ready", spec.name));
-        let stderr = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let stderr = std::fs::File::create(&log).on_file(FileOp::Create, &log)?;
         let mut argv: Vec<std::ffi::OsString> = vec![exe.into()];
         argv.extend(args.iter().map(Into::into));
         let start =
             |program: &std::ffi::OsStr, args: &[std::ffi::OsString]| -> Result<std::io::Result<std::process::Child>> {
-                let stderr = stderr
-                    .try_clone()
-                    .with_context(|| format!("opening {}", log.display()))?;
+                let stderr = stderr.try_clone().on_file(FileOp::Open, &log)?;
                 let mut command = Command::new(program);
                 if let Some((key, value)) = allocator_env(&spec.kind, std::env::var_os(MALLOC_ARENA_MAX).is_some()) {
                     command.env(key, value);
@@ -128,9 +127,10 @@ impl Child {
         };
         let process = match niced {
             Some(process) => process,
-            None => {
-                start(&argv[0], &argv[1..])?.with_context(|| format!("starting {} ({})", spec.name, exe.display()))?
-            }
+            None => start(&argv[0], &argv[1..])?.map_err(|source| RunError::Process {
+                what: format!("starting {} ({})", spec.name, exe.display()),
+                source,
+            })?,
         };
         Ok(Self {
             spec,
@@ -165,13 +165,13 @@ impl Child {
         lines[lines.len().saturating_sub(12)..].join("\n")
     }
 
-    fn failure(&self, status: ExitStatus) -> anyhow::Error {
-        anyhow::anyhow!(
+    fn failure(&self, status: ExitStatus) -> RunError {
+        RunError::Supervision(format!(
             "service {} exited with {status}; the end of {}:\n{}",
             self.spec.name,
             self.log.display(),
             self.log_tail()
-        )
+        ))
     }
 
     /// Waits until the child marks itself ready; errors if it exits first or times out.
@@ -182,20 +182,20 @@ impl Child {
                 return Err(self.failure(status));
             }
             if start.elapsed() > timeout {
-                bail!(
+                return Err(RunError::Supervision(format!(
                     "service {} not ready within {timeout:?}; the end of its log:\n{}",
                     self.spec.name,
                     self.log_tail()
-                );
+                )));
             }
             std::thread::sleep(Duration::from_millis(20));
         }
         self.listen = fleet::report_dir::read_ready(&self.ready)?.listen;
         if self.spec.zenoh_peer && self.listen.is_empty() {
-            bail!(
+            return Err(RunError::Supervision(format!(
                 "service {} is ready but names no zenoh endpoint it listens on",
                 self.spec.name
-            );
+            )));
         }
         Ok(())
     }
@@ -206,7 +206,7 @@ impl Child {
     }
 
     /// An error if it exited when not asked to (simulator drivers may exit successfully).
-    pub fn unexpected_exit(&mut self) -> Option<anyhow::Error> {
+    pub fn unexpected_exit(&mut self) -> Option<RunError> {
         let status = self.poll()?;
         if self.stopping || (status.success() && self.spec.kind == "sim") {
             return None;
@@ -233,10 +233,12 @@ impl Child {
     /// Kills it (SIGKILL) and reaps it.
     pub fn kill(&mut self) -> Result<()> {
         self.stopping = true;
-        self.process
-            .kill()
-            .with_context(|| format!("killing {}", self.spec.name))?;
-        self.status = Some(self.process.wait()?);
+        let process = |what: &str| {
+            let what = format!("{what} {}", self.spec.name);
+            move |source| RunError::Process { what, source }
+        };
+        self.process.kill().map_err(process("killing"))?;
+        self.status = Some(self.process.wait().map_err(process("reaping"))?);
         Ok(())
     }
 
@@ -253,7 +255,10 @@ impl Child {
             }
             if start.elapsed() > timeout {
                 let _ = self.kill();
-                bail!("service {} did not stop within {timeout:?}: killed", self.spec.name);
+                return Err(RunError::Supervision(format!(
+                    "service {} did not stop within {timeout:?}: killed",
+                    self.spec.name
+                )));
             }
             std::thread::sleep(Duration::from_millis(20));
         }
