@@ -165,6 +165,7 @@ mod tests {
             [32, 40, 48, 56, 64, 72, 80, 104]
         );
         assert_eq!(size_of::<FrameAck>(), 16);
+        assert_eq!(size_of::<SimProgress>(), 48, "proto/README.md: the simulated clock");
         assert_eq!(id_of(&id_bytes("t1")), "t1");
     }
 
