@@ -109,7 +109,7 @@ pub enum ServiceError {
     Message(#[from] proto::EncodeError),
     /// A snapshot file that does not read (`crate::state_store`).
     #[error(transparent)]
-    SnapshotFile(#[from] crate::state_store::SnapshotFileError),
+    SnapshotFile(#[from] SnapshotFileError),
     /// A snapshot that reads but cannot be restored.
     #[error("restoring a snapshot: {0}")]
     Restore(#[from] service_cores::aggregator::snapshot::SnapshotError),
@@ -132,6 +132,50 @@ pub enum ServiceError {
     /// over after a drain).
     #[error("{0}")]
     Internal(String),
+}
+
+/// Why a snapshot file's bytes (`crate::state_store`) are not a snapshot this build reads (or why one cannot be written).
+#[derive(Debug, thiserror::Error)]
+pub enum SnapshotFileError {
+    /// Shorter than the header.
+    #[error("{len} bytes: shorter than the {header}-byte header")]
+    Short {
+        /// The file's bytes.
+        len: usize,
+        /// The header's.
+        header: usize,
+    },
+    /// The magic is not a snapshot's.
+    #[error("not a snapshot (magic {0:?})")]
+    Magic([u8; 4]),
+    /// Another build's format.
+    #[error("snapshot format {found}, this build reads {reads}")]
+    Format {
+        /// The file's format.
+        found: u32,
+        /// This build's.
+        reads: u32,
+    },
+    /// The header's length disagrees with the file's.
+    #[error("the header says {said} body bytes, the file has {has}")]
+    Length {
+        /// Body bytes the header says.
+        said: u64,
+        /// Body bytes the file has.
+        has: usize,
+    },
+    /// The body's checksum is not the header's.
+    #[error("checksum mismatch")]
+    Checksum,
+    /// The body does not decode.
+    #[error("decoding the body: {0}")]
+    Decode(#[source] bincode::error::DecodeError),
+    /// Bytes follow the decoded body.
+    #[error("{0} bytes after the body")]
+    Trailing(usize),
+    /// The snapshot does not encode.
+    #[error("encoding a snapshot: {0}")]
+    Encode(#[source] bincode::error::EncodeError),
 }
 
 /// A service's result.

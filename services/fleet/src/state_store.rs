@@ -12,7 +12,7 @@
 //! cannot be read (a flipped bit, a restore that refuses it) is moved aside
 //! (`.quarantine`, counted) and the one before it is used with the segments after that one.
 
-use crate::error::{FileOp, OnFile, Result, ServiceError};
+use crate::error::{FileOp, OnFile, Result, ServiceError, SnapshotFileError};
 use crate::scan_log::{self, Recovered, ScanLog, fnv1a};
 use service_cores::AggregatorState;
 use service_cores::aggregator::snapshot::{AggregatorSnapshot, SnapshotJob};
@@ -26,40 +26,6 @@ const HEADER_BYTES: usize = 24;
 
 /// Snapshots kept: the newest and the one before it (a fallback).
 const SNAPSHOTS_KEPT: usize = 2;
-
-/// Why a snapshot file's bytes are not a snapshot this build reads (or why one cannot be written).
-#[derive(Debug, thiserror::Error)]
-pub enum SnapshotFileError {
-    /// Shorter than the header.
-    #[error("{0} bytes: shorter than the {HEADER_BYTES}-byte header")]
-    Short(usize),
-    /// The magic is not a snapshot's.
-    #[error("not a snapshot (magic {0:?})")]
-    Magic([u8; 4]),
-    /// Another build's format.
-    #[error("snapshot format {0}, this build reads {FORMAT}")]
-    Format(u32),
-    /// The header's length disagrees with the file's.
-    #[error("the header says {said} body bytes, the file has {has}")]
-    Length {
-        /// Body bytes the header says.
-        said: u64,
-        /// Body bytes the file has.
-        has: usize,
-    },
-    /// The body's checksum is not the header's.
-    #[error("checksum mismatch")]
-    Checksum,
-    /// The body does not decode.
-    #[error("decoding the body: {0}")]
-    Decode(#[source] bincode::error::DecodeError),
-    /// Bytes follow the decoded body.
-    #[error("{0} bytes after the body")]
-    Trailing(usize),
-    /// The snapshot does not encode.
-    #[error("encoding a snapshot: {0}")]
-    Encode(#[source] bincode::error::EncodeError),
-}
 
 /// Bytes of a snapshot in its file format.
 pub fn encode_snapshot(snapshot: &AggregatorSnapshot) -> Result<Vec<u8>, SnapshotFileError> {
@@ -85,14 +51,20 @@ pub fn wrap_snapshot_body(body: &[u8]) -> Vec<u8> {
 /// element, serde preallocating at most 1 MiB), and the restore checks every pose, point and
 /// map against the area (`AggregatorState::restore`).
 pub fn decode_snapshot(bytes: &[u8]) -> Result<AggregatorSnapshot, SnapshotFileError> {
-    let header = bytes.get(..HEADER_BYTES).ok_or(SnapshotFileError::Short(bytes.len()))?;
+    let header = bytes.get(..HEADER_BYTES).ok_or(SnapshotFileError::Short {
+        len: bytes.len(),
+        header: HEADER_BYTES,
+    })?;
     if &header[..4] != MAGIC {
         return Err(SnapshotFileError::Magic(header[..4].try_into().unwrap_or([0; 4])));
     }
     let word = |at: usize| u64::from_le_bytes(header[at..at + 8].try_into().unwrap_or([0; 8]));
     let format = u32::from_le_bytes(header[4..8].try_into().unwrap_or([0; 4]));
     if format != FORMAT {
-        return Err(SnapshotFileError::Format(format));
+        return Err(SnapshotFileError::Format {
+            found: format,
+            reads: FORMAT,
+        });
     }
     let body = &bytes[HEADER_BYTES..];
     if word(8) != body.len() as u64 {
