@@ -8,8 +8,9 @@
 use crate::Shutdown;
 pub use crate::aggregator_report::{AggregatorReport, LatencyMs, RobotError, RobotMerge};
 use crate::error::{FileOp, OnFile, Result, ServiceError};
+use crate::host::Turn;
 use crate::merge_log::{MergeLog, MergeRow};
-use crate::report_dir::{ReportDir, StatusTicker};
+use crate::report_dir::ReportDir;
 use crate::state_store::StateStore;
 use proto::{MapSnapshot, RangeScan, keys};
 use service_cores::durations::Durations;
@@ -41,9 +42,8 @@ pub struct AggregatorConfig {
 
 /// Runs the aggregator until `shutdown`, then drains, writes the maps and the report.
 pub fn run(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorReport> {
-    crate::service_runtime()
-        .map_err(ServiceError::Runtime)?
-        .block_on(run_async(config, shutdown))
+    let files = config.report.clone();
+    crate::host::host::<AggregatorService>(config, &files, shutdown)
 }
 
 /// The aggregator's state folder under its output folder (the scan log).
@@ -443,62 +443,96 @@ fn odometry_noise(config: &config::Config) -> BTreeMap<String, mapping::Odometry
         .collect()
 }
 
-async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<AggregatorReport> {
-    std::fs::create_dir_all(&config.out_dir).on_file(FileOp::Create, &config.out_dir)?;
-    let fleet = &config.config.fleet;
-    let (update_period, write_period) = (
-        Duration::from_secs_f64(fleet.map_update_period_s),
-        Duration::from_secs_f64(fleet.map_write_period_s),
-    );
-    let lock_step = fleet.pacing == config::Pacing::LockStep;
-    let state = AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m)
-        .with_odometry_noise(odometry_noise(&config.config))
-        .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone()))
-        .with_plausibility(service_cores::Plausibility::of_config(&config.config))
-        // Submaps in seconds of route, not scans: the cameras' rate where known, else the
-        // shipped 2 frames/s.
-        .with_graph_config(mapping::GraphConfig::at_scan_rate(
-            config
-                .config
-                .camera_frame_rate_hz
-                .unwrap_or(mapping::REFERENCE_SCAN_RATE_HZ),
-        ))
-        // Lock step is the reproducible pacing: poses that depend on the scans' order only.
-        .with_back_end_awaited(lock_step);
-    let matched = std::sync::Arc::new(tokio::sync::Notify::new());
-    let wake = std::sync::Arc::clone(&matched);
-    let mut agg = Aggregator {
-        merging: MergePipeline::new(state, merging_threads(), crate::now_ns, move || wake.notify_one()),
-        report: AggregatorReport::default(),
-        started: Instant::now(),
-        stats: DecodeStats::default(),
-        update_seq: 0,
-        corrections_published: BTreeMap::new(),
-        changes: service_cores::map_changes::ChangeTracker::default(),
-        objects: service_cores::change_objects::ObjectTracker::default(),
-        refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
-        store: None,
-        stages_ns: BTreeMap::new(),
-        map_writer: None,
-        spare_map_job: None,
-        last_trim: Instant::now(),
-        merges: None,
-        config,
-    };
-    match MergeLog::open(&agg.config.report.dir) {
-        Ok(log) => agg.merges = Some(log),
-        Err(e) => tracing::error!(error = %format!("{e:#}"), "merges.csv: cannot open; the summary will have no plots"),
+/// The aggregator as the host runs it: the service, its declarations, the loop's clocks.
+struct AggregatorService {
+    agg: Aggregator,
+    io: Endpoints,
+    /// Woken when the merging threads have outcomes.
+    matched: std::sync::Arc<tokio::sync::Notify>,
+    lock_step: bool,
+    update_period: Duration,
+    write_period: Duration,
+    last_update: Instant,
+    last_write: Instant,
+    merged_at_update: u64,
+    last_scan: Instant,
+}
+
+impl crate::host::Service for AggregatorService {
+    type Config = AggregatorConfig;
+    type Report = AggregatorReport;
+
+    async fn start(config: AggregatorConfig) -> Result<(Self, Vec<String>)> {
+        std::fs::create_dir_all(&config.out_dir).on_file(FileOp::Create, &config.out_dir)?;
+        let fleet = &config.config.fleet;
+        let (update_period, write_period) = (
+            Duration::from_secs_f64(fleet.map_update_period_s),
+            Duration::from_secs_f64(fleet.map_write_period_s),
+        );
+        let lock_step = fleet.pacing == config::Pacing::LockStep;
+        let state = AggregatorState::new(fleet.localisation, config.config.rangefinder.max_range_m)
+            .with_odometry_noise(odometry_noise(&config.config))
+            .with_fleet_robots(config.config.robots.iter().map(|r| r.id.clone()))
+            .with_plausibility(service_cores::Plausibility::of_config(&config.config))
+            // Submaps in seconds of route, not scans: the cameras' rate where known, else the
+            // shipped 2 frames/s.
+            .with_graph_config(mapping::GraphConfig::at_scan_rate(
+                config
+                    .config
+                    .camera_frame_rate_hz
+                    .unwrap_or(mapping::REFERENCE_SCAN_RATE_HZ),
+            ))
+            // Lock step is the reproducible pacing: poses that depend on the scans' order only.
+            .with_back_end_awaited(lock_step);
+        let matched = std::sync::Arc::new(tokio::sync::Notify::new());
+        let wake = std::sync::Arc::clone(&matched);
+        let mut agg = Aggregator {
+            merging: MergePipeline::new(state, merging_threads(), crate::now_ns, move || wake.notify_one()),
+            report: AggregatorReport::default(),
+            started: Instant::now(),
+            stats: DecodeStats::default(),
+            update_seq: 0,
+            corrections_published: BTreeMap::new(),
+            changes: service_cores::map_changes::ChangeTracker::default(),
+            objects: service_cores::change_objects::ObjectTracker::default(),
+            refusal_log: transport::log_limit::LogLimiter::new(Duration::from_secs(1)),
+            store: None,
+            stages_ns: BTreeMap::new(),
+            map_writer: None,
+            spare_map_job: None,
+            last_trim: Instant::now(),
+            merges: None,
+            config,
+        };
+        match MergeLog::open(&agg.config.report.dir) {
+            Ok(log) => agg.merges = Some(log),
+            Err(e) => {
+                tracing::error!(error = %format!("{e:#}"), "merges.csv: cannot open; the summary will have no plots")
+            }
+        }
+        // The log first, the recovering subscriber after: what the publishers' caches send again
+        // is then refused as already merged.
+        agg.recover()?;
+        let (io, listen) = declare(&agg.config).await?;
+        tracing::info!(fleet = agg.fleet(), "aggregator ready");
+        let merged_at_update = agg.merging.state().scans_merged();
+        let service = Self {
+            agg,
+            io,
+            matched,
+            lock_step,
+            update_period,
+            write_period,
+            last_update: Instant::now(),
+            last_write: Instant::now(),
+            merged_at_update,
+            last_scan: Instant::now(),
+        };
+        Ok((service, listen))
     }
-    // The log first, the recovering subscriber after: what the publishers' caches send again
-    // is then refused as already merged.
-    agg.recover()?;
-    let (io, listen) = declare(&agg.config).await?;
-    agg.config.report.mark_ready(&listen)?;
-    tracing::info!(fleet = agg.fleet(), "aggregator ready");
-    let (mut last_update, mut last_write) = (Instant::now(), Instant::now());
-    let mut merged_at_update = agg.merging.state().scans_merged();
-    let (mut status, mut last_scan) = (StatusTicker::default(), Instant::now());
-    loop {
+
+    async fn turn(&mut self, shutdown: &Shutdown) -> Result<Turn> {
+        let Self { agg, io, .. } = self;
         tokio::select! {
             // Bounded: past MAX_QUEUED_SCANS waiting or being matched, no scan is taken from
             // zenoh until some are merged (zenoh's FIFO then fills and holds the publishers back).
@@ -507,9 +541,9 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
                 if let Some((key, scan)) = decode_sample::<RangeScan>(&sample, &agg.stats) {
                     agg.on_scan(&key, scan, sample.timing(), !io.scans.is_empty());
                 }
-                last_scan = Instant::now();
+                self.last_scan = Instant::now();
             }
-            () = matched.notified() => {
+            () = self.matched.notified() => {
                 let outcomes = agg.merging.collect()?;
                 agg.on_outcomes(outcomes);
             }
@@ -523,42 +557,46 @@ async fn run_async(config: AggregatorConfig, shutdown: &Shutdown) -> Result<Aggr
         }
         // Lock step: the map's feedback follows the merges, not the wall clock (the rangers hold
         // their frames until it has caught up; `fleet::map_feedback`).
-        let merged_now = if lock_step {
+        let merged_now = if self.lock_step {
             agg.merging.state().scans_merged()
         } else {
-            merged_at_update
+            self.merged_at_update
         };
-        if merged_now != merged_at_update || last_update.elapsed() >= update_period {
-            merged_at_update = merged_now;
+        if merged_now != self.merged_at_update || self.last_update.elapsed() >= self.update_period {
+            self.merged_at_update = merged_now;
             agg.publish_update(&io.session).await;
-            last_update = Instant::now();
+            self.last_update = Instant::now();
         }
-        if last_write.elapsed() >= write_period {
+        if self.last_write.elapsed() >= self.write_period {
             agg.write_maps_beside()?;
-            last_write = Instant::now();
+            self.last_write = Instant::now();
         }
         agg.compact_if_due()?;
         agg.refresh_counts();
         if let Some(store) = &mut agg.store {
             store.sync_if_due()?;
         }
-        status.tick(&agg.config.report, &agg.report);
-        if shutdown.is_set() && last_scan.elapsed() >= agg.config.drain_quiet {
-            break;
+        let drained = shutdown.is_set() && self.last_scan.elapsed() >= agg.config.drain_quiet;
+        Ok(if drained { Turn::Stop } else { Turn::Continue })
+    }
+
+    fn report(&self) -> &AggregatorReport {
+        &self.agg.report
+    }
+
+    async fn stop(self) -> Result<AggregatorReport> {
+        let Self { mut agg, io, .. } = self;
+        if let Some(store) = &mut agg.store {
+            store.sync()?;
         }
+        if let Some(merges) = &mut agg.merges
+            && let Err(e) = merges.flush()
+        {
+            tracing::error!(error = %format!("{e:#}"), "merges.csv: the last lines are lost");
+        }
+        agg.finish()?;
+        tracing::info!(merged = agg.report.scans_merged, "aggregator stopped");
+        transport::close(&io.session).await?;
+        Ok(agg.report)
     }
-    if let Some(store) = &mut agg.store {
-        store.sync()?;
-    }
-    if let Some(merges) = &mut agg.merges
-        && let Err(e) = merges.flush()
-    {
-        tracing::error!(error = %format!("{e:#}"), "merges.csv: the last lines are lost");
-    }
-    agg.finish()?;
-    agg.config.report.status(&agg.report);
-    agg.config.report.report(&agg.report);
-    tracing::info!(merged = agg.report.scans_merged, "aggregator stopped");
-    transport::close(&io.session).await?;
-    Ok(agg.report)
 }

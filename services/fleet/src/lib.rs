@@ -19,6 +19,7 @@ pub mod error;
 pub mod feed;
 pub mod files;
 pub mod fuzz_files;
+pub mod host;
 pub mod map_feedback;
 pub mod map_files;
 pub mod merge_log;

@@ -20,6 +20,7 @@
 
 use crate::Shutdown;
 use crate::error::{FileOp, OnFile, Result, ServiceError};
+use crate::host::Turn;
 use crate::report_dir::ReportDir;
 use foxglove::messages::{
     FrameTransform, Grid, LaserScan, PackedElementField, PointCloud, Pose, Quaternion, Timestamp, Vector2, Vector3,
@@ -399,74 +400,94 @@ impl Observer {
 
 /// Runs the observer until `shutdown`.
 pub fn run(config: ObserveConfig, shutdown: &Shutdown) -> Result<ObserveReport> {
-    crate::service_runtime()
-        .map_err(ServiceError::Runtime)?
-        .block_on(run_async(config, shutdown))
+    let files = config.report.clone();
+    crate::host::host::<ObserverService>(config, &files, shutdown)
 }
 
-async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<ObserveReport> {
-    let ctx = foxglove::Context::new();
-    let mcap = match &config.record {
-        Some(path) => {
-            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir).on_file(FileOp::Create, dir)?;
+/// The observer as the host runs it: the sinks, the session and its subscribers.
+struct ObserverService {
+    observer: Observer,
+    mcap: Option<foxglove::McapWriterHandle<std::io::BufWriter<std::fs::File>>>,
+    server: Option<foxglove::WebSocketServerHandle>,
+    session: transport::Session,
+    subscribers: [transport::Subscriber; 5],
+    quiet_since: std::time::Instant,
+}
+
+impl crate::host::Service for ObserverService {
+    type Config = ObserveConfig;
+    type Report = ObserveReport;
+
+    async fn start(config: ObserveConfig) -> Result<(Self, Vec<String>)> {
+        let ctx = foxglove::Context::new();
+        let mcap = match &config.record {
+            Some(path) => {
+                if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(dir).on_file(FileOp::Create, dir)?;
+                }
+                Some(
+                    foxglove::McapWriter::new()
+                        .context(&ctx)
+                        .create_new_buffered_file(path)
+                        .map_err(|source| ServiceError::Foxglove {
+                            what: format!("creating the recording {}", path.display()),
+                            source,
+                        })?,
+                )
             }
-            Some(
-                foxglove::McapWriter::new()
-                    .context(&ctx)
-                    .create_new_buffered_file(path)
-                    .map_err(|source| ServiceError::Foxglove {
-                        what: format!("creating the recording {}", path.display()),
-                        source,
-                    })?,
-            )
-        }
-        None => None,
-    };
-    if let (Some(mcap), Some(c)) = (&mcap, &config.configuration) {
-        mcap.write_metadata(CONFIGURATION_METADATA, c.to_metadata())
-            .map_err(|source| ServiceError::Foxglove {
-                what: "writing the configuration into the recording".into(),
-                source,
-            })?;
-    }
-    let mut observer = Observer::new(Arc::clone(&ctx));
-    let server = match &config.foxglove {
-        Some((host, port)) => {
-            let server = foxglove::WebSocketServer::new()
-                .name("omnirange")
-                .bind(host.clone(), *port)
-                .context(&ctx)
-                .start()
-                .await
+            None => None,
+        };
+        if let (Some(mcap), Some(c)) = (&mcap, &config.configuration) {
+            mcap.write_metadata(CONFIGURATION_METADATA, c.to_metadata())
                 .map_err(|source| ServiceError::Foxglove {
-                    what: format!("starting the Foxglove WebSocket server on {host}:{port}"),
+                    what: "writing the configuration into the recording".into(),
                     source,
                 })?;
-            tracing::info!(url = %format!("ws://{host}:{}", server.port()), "Foxglove live view");
-            observer.report.foxglove_port = Some(server.port());
-            Some(server)
         }
-        None => None,
-    };
-    let (session, listen) = config.zenoh.open_listening().await?;
-    // One subscriber per message key, not `omnirange/<fleet>/**`: in a secure fleet the
-    // observer's certificate may read exactly these (`security`, the `client` row).
-    let f = &config.fleet;
-    let (scans, poses, updates, histograms, calibrations) = (
-        transport::subscribe(&session, &keys::all_scans(f)).await?,
-        transport::subscribe(&session, &keys::pose_correction(f, "*")).await?,
-        transport::subscribe(&session, &keys::map_update(f)).await?,
-        transport::subscribe(&session, &keys::histogram(f)).await?,
-        transport::subscribe(&session, &keys::all_calibrations(f)).await?,
-    );
-    // The status first: a `--foxglove HOST:0` names its bound port there when it is ready.
-    config.report.status(&observer.report);
-    config.report.mark_ready(&listen)?;
-    tracing::info!(fleet = %f, "observer ready");
-    let mut status = crate::report_dir::StatusTicker::default();
-    let mut quiet_since = std::time::Instant::now();
-    loop {
+        let mut observer = Observer::new(Arc::clone(&ctx));
+        let server = match &config.foxglove {
+            Some((host, port)) => {
+                let server = foxglove::WebSocketServer::new()
+                    .name("omnirange")
+                    .bind(host.clone(), *port)
+                    .context(&ctx)
+                    .start()
+                    .await
+                    .map_err(|source| ServiceError::Foxglove {
+                        what: format!("starting the Foxglove WebSocket server on {host}:{port}"),
+                        source,
+                    })?;
+                tracing::info!(url = %format!("ws://{host}:{}", server.port()), "Foxglove live view");
+                observer.report.foxglove_port = Some(server.port());
+                Some(server)
+            }
+            None => None,
+        };
+        let (session, listen) = config.zenoh.open_listening().await?;
+        // One subscriber per message key, not `omnirange/<fleet>/**`: in a secure fleet the
+        // observer's certificate may read exactly these (`security`, the `client` row).
+        let f = &config.fleet;
+        let (scans, poses, updates, histograms, calibrations) = (
+            transport::subscribe(&session, &keys::all_scans(f)).await?,
+            transport::subscribe(&session, &keys::pose_correction(f, "*")).await?,
+            transport::subscribe(&session, &keys::map_update(f)).await?,
+            transport::subscribe(&session, &keys::histogram(f)).await?,
+            transport::subscribe(&session, &keys::all_calibrations(f)).await?,
+        );
+        tracing::info!(fleet = %f, "observer ready");
+        let service = Self {
+            observer,
+            mcap,
+            server,
+            session,
+            subscribers: [scans, poses, updates, histograms, calibrations],
+            quiet_since: std::time::Instant::now(),
+        };
+        Ok((service, listen))
+    }
+
+    async fn turn(&mut self, shutdown: &Shutdown) -> Result<Turn> {
+        let [scans, poses, updates, histograms, calibrations] = &self.subscribers;
         let sample = tokio::select! {
             s = scans.recv() => Some(s),
             s = poses.recv() => Some(s),
@@ -477,28 +498,31 @@ async fn run_async(config: ObserveConfig, shutdown: &Shutdown) -> Result<Observe
         };
         if let Some(sample) = sample {
             let sample = sample?;
-            observer.on_sample(sample.key(), &sample.payload())?;
-            quiet_since = std::time::Instant::now();
+            self.observer.on_sample(sample.key(), &sample.payload())?;
+            self.quiet_since = std::time::Instant::now();
         }
-        status.tick(&config.report, &observer.report);
         // After shutdown, the last map update of a stopping aggregator still comes in.
-        if shutdown.is_set() && quiet_since.elapsed() >= Duration::from_millis(750) {
-            break;
+        let drained = shutdown.is_set() && self.quiet_since.elapsed() >= Duration::from_millis(750);
+        Ok(if drained { Turn::Stop } else { Turn::Continue })
+    }
+
+    fn report(&self) -> &ObserveReport {
+        &self.observer.report
+    }
+
+    async fn stop(self) -> Result<ObserveReport> {
+        if let Some(server) = self.server {
+            server.stop().wait().await;
         }
+        if let Some(mcap) = self.mcap {
+            mcap.close().map_err(|source| ServiceError::Foxglove {
+                what: "closing the recording".into(),
+                source,
+            })?;
+        }
+        transport::close(&self.session).await?;
+        Ok(self.observer.report)
     }
-    if let Some(server) = server {
-        server.stop().wait().await;
-    }
-    if let Some(mcap) = mcap {
-        mcap.close().map_err(|source| ServiceError::Foxglove {
-            what: "closing the recording".into(),
-            source,
-        })?;
-    }
-    config.report.status(&observer.report);
-    config.report.report(&observer.report);
-    transport::close(&session).await?;
-    Ok(observer.report)
 }
 
 #[cfg(test)]

@@ -4,9 +4,10 @@
 //! histogram and a calibration it publishes nothing and says so.
 
 use crate::Shutdown;
-use crate::error::{Result, ServiceError};
+use crate::error::Result;
 use crate::feed::FrameFeed;
-use crate::report_dir::{ReportDir, StatusTicker};
+use crate::host::Turn;
+use crate::report_dir::ReportDir;
 use config::Pacing;
 use proto::{CameraCalibration, FrameHeader, HistogramUpdate, MapUpdate, PoseCorrection, RangeScan, keys};
 use service_cores::{RangerCore, RangerError, Waiting};
@@ -43,9 +44,8 @@ pub const MAX_STAGE_SAMPLES: usize = 1_000_000;
 
 /// Runs the ranger until `shutdown` (then drains the frames already delivered).
 pub fn run(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerReport> {
-    crate::service_runtime()
-        .map_err(ServiceError::Runtime)?
-        .block_on(run_async(config, shutdown))
+    let files = config.report.clone();
+    crate::host::host::<RangerService>(config, &files, shutdown)
 }
 
 /// The ranger's zenoh declarations.
@@ -140,7 +140,7 @@ fn expected_models(config: &config::Config) -> service_cores::ExpectedModels {
 impl Ranger {
     /// Setup: the core (with its own calibration if intrinsic), the zenoh declarations, what
     /// the trainer has published so far (late joiner), the frame feed; then the ready mark.
-    async fn start(config: RangerConfig) -> Result<(Self, Endpoints, FrameFeed)> {
+    async fn start(config: RangerConfig) -> Result<(Self, Endpoints, FrameFeed, Vec<String>)> {
         let fleet = config.config.fleet.name.clone();
         let (camera, camera_model_id) = crate::robot_camera(&config.config, &config.robot_id)?;
         let g = camera.geometry;
@@ -227,7 +227,6 @@ impl Ranger {
             crate::outbox::ScanOut::open(&session, &scan_key, &ranger.config.state_dir, &ranger.config.robot_id)
                 .await?;
         ranger.report.outbox = scans.counts.clone();
-        ranger.config.report.mark_ready(&listen)?;
         tracing::info!(
             robot = %ranger.config.robot_id,
             camera = %camera_model_id,
@@ -244,7 +243,7 @@ impl Ranger {
             map,
             _token,
         };
-        Ok((ranger, endpoints, feed))
+        Ok((ranger, endpoints, feed, listen))
     }
 
     /// The colour transfer from this robot's camera to the camera of the trainer that sent
@@ -511,43 +510,65 @@ impl Ranger {
         self.report.received_to_published_ms = crate::aggregator::LatencyMs::of(&mut self.stages_ns.1);
         self.report.cpu_s = crate::process_cpu_s();
         self.report.last_histogram_version = self.core.histogram_version();
-        self.config.report.status(&self.report);
-        self.config.report.report(&self.report);
         tracing::info!(report = ?self.report, "ranger stopped");
         transport::close(&io.session).await?;
         Ok(self.report)
     }
 }
 
-async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerReport> {
-    let (mut ranger, mut io, mut feed) = Ranger::start(config).await?;
-    let hold_frames = ranger.config.config.fleet.pacing == Pacing::LockStep;
-    let mut status = StatusTicker::default();
-    let mut idle_after_shutdown = 0;
-    let mut idle = crate::feed::IdleBackoff::default();
-    loop {
-        status.tick(&ranger.config.report, &ranger.report);
-        ranger.refetch_on_rejoin(&io).await?;
-        ranger.watch_histograms(&mut io).await?;
-        ranger.take_updates(&io)?;
+/// The ranger as the host runs it: the service, its declarations and frames, the loop's state.
+struct RangerService {
+    ranger: Ranger,
+    io: Endpoints,
+    feed: FrameFeed,
+    /// Lock step: frames are held (unacknowledged) while the models or the map lag.
+    hold_frames: bool,
+    idle_after_shutdown: u32,
+    idle: crate::feed::IdleBackoff,
+}
+
+impl crate::host::Service for RangerService {
+    type Config = RangerConfig;
+    type Report = RangerReport;
+
+    async fn start(config: RangerConfig) -> Result<(Self, Vec<String>)> {
+        let (ranger, io, feed, listen) = Ranger::start(config).await?;
+        let hold_frames = ranger.config.config.fleet.pacing == Pacing::LockStep;
+        let service = Self {
+            ranger,
+            io,
+            feed,
+            hold_frames,
+            idle_after_shutdown: 0,
+            idle: crate::feed::IdleBackoff::default(),
+        };
+        Ok((service, listen))
+    }
+
+    async fn turn(&mut self, shutdown: &Shutdown) -> Result<Turn> {
+        let Self { ranger, io, feed, .. } = self;
+        ranger.refetch_on_rejoin(io).await?;
+        ranger.watch_histograms(io).await?;
+        ranger.take_updates(io)?;
         let waiting = ranger.core.waiting_for();
-        if hold_frames && waiting.is_some() {
+        if self.hold_frames && waiting.is_some() {
             // Lock step: leave the frame in shared memory, unacknowledged, so the simulator waits
             // for the histogram and calibration instead of running the route unseen.
             ranger.say_waiting(waiting, None);
             if shutdown.is_set() {
-                break;
+                return Ok(Turn::Stop);
             }
             tokio::time::sleep(Duration::from_millis(2)).await;
-            continue;
+            return Ok(Turn::Continue);
         }
         // Lock step: the map's feedback after the same number of scans whatever the load.
-        let hold =
-            hold_frames && !shutdown.is_set() && ranger.feedback.hold(ranger.core.map_pose_stamp_ns(), Instant::now());
+        let hold = self.hold_frames
+            && !shutdown.is_set()
+            && ranger.feedback.hold(ranger.core.map_pose_stamp_ns(), Instant::now());
         ranger.report.map_feedback = ranger.feedback.counts;
         if hold {
             tokio::time::sleep(Duration::from_millis(1)).await;
-            continue;
+            return Ok(Turn::Continue);
         }
         if waiting.is_none()
             && let Some((header, pixels)) = ranger.kept.pop_front()
@@ -555,8 +576,8 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
             // Frames that came before the model first, in their order.
             let received_ns = crate::now_ns();
             let scanned = Scanned::Late(ranger.core.scan_frame(&header, &pixels));
-            ranger.on_polled(&mut io, &header, received_ns, scanned).await?;
-            continue;
+            ranger.on_polled(io, &header, received_ns, scanned).await?;
+            return Ok(Turn::Continue);
         }
         let (core, kept) = (&mut ranger.core, &mut ranger.kept);
         let received_ns = crate::now_ns();
@@ -571,16 +592,24 @@ async fn run_async(config: RangerConfig, shutdown: &Shutdown) -> Result<RangerRe
         ranger.report.feed = feed.counts;
         match polled {
             Some((header, scanned)) => {
-                idle.on_frame();
-                ranger.on_polled(&mut io, &header, received_ns, scanned).await?
+                self.idle.on_frame();
+                ranger.on_polled(io, &header, received_ns, scanned).await?
             }
             None => {
-                if crate::feed::drained(&mut idle_after_shutdown, shutdown) {
-                    break;
+                if crate::feed::drained(&mut self.idle_after_shutdown, shutdown) {
+                    return Ok(Turn::Stop);
                 }
-                feed.idle(&mut idle, shutdown.is_set()).await;
+                feed.idle(&mut self.idle, shutdown.is_set()).await;
             }
         }
+        Ok(Turn::Continue)
     }
-    ranger.stop(io).await
+
+    fn report(&self) -> &RangerReport {
+        &self.ranger.report
+    }
+
+    async fn stop(self) -> Result<RangerReport> {
+        self.ranger.stop(self.io).await
+    }
 }

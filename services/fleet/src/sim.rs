@@ -9,7 +9,8 @@
 
 use crate::Shutdown;
 use crate::error::{Result, ServiceError};
-use crate::report_dir::{ReportDir, StatusTicker};
+use crate::host::Turn;
+use crate::report_dir::ReportDir;
 use crate::sim_barrier::{BarrierCounts, FleetClock, LEAD_FRAMES};
 use config::Pacing;
 use proto::{FrameAck, FrameHeader, LaserHeader, SimProgress, id_bytes};
@@ -293,47 +294,53 @@ impl Driver {
         Ok(true)
     }
 
-    /// Drives the route: every frame, paced, until the end or `shutdown`.
-    fn drive(&mut self, config: &SimConfig, shutdown: &Shutdown, report: &mut SimReport) -> Result<()> {
+    /// Sends frame `k`, paced: in real time at its due time (`since` the first frame sent), in
+    /// lock step once no other driver is more than a frame behind, then awaiting its
+    /// acknowledgement.
+    fn drive_frame(
+        &mut self,
+        k: u64,
+        config: &SimConfig,
+        since: Instant,
+        shutdown: &Shutdown,
+        report: &mut SimReport,
+    ) -> Result<()> {
         let pacing = config.scenario.fleet.pacing;
-        let frame_period = Duration::from_secs_f64(1.0 / config.scenario.run.frame_rate_hz);
-        tracing::info!(robot = %config.robot_id, frames = report.frame_count, ?pacing, "consumer connected: driving");
-        let started = Instant::now();
-        let mut status = StatusTicker::default();
         let first = config.first_frame.min(report.frame_count);
-        for k in first..report.frame_count {
-            if shutdown.is_set() {
-                break;
+        if pacing == Pacing::RealTime {
+            let frame_period = Duration::from_secs_f64(1.0 / config.scenario.run.frame_rate_hz);
+            let due = since + frame_period.mul_f64((k - first) as f64);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
             }
-            if pacing == Pacing::RealTime {
-                let due = started + frame_period.mul_f64((k - first) as f64);
-                if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                    std::thread::sleep(wait);
-                }
-                while self.acks.try_receive()?.is_some() {}
-            }
-            if pacing == Pacing::LockStep {
-                self.tell_clock(k)?;
-                self.await_slower_drivers(k, shutdown, report)?;
-            }
-            self.publish(k)?;
-            report.frames_published = k + 1;
-            report.sim_time_s = self.sim.frame_time_s(k);
-            if pacing == Pacing::LockStep {
-                self.await_ack(k, shutdown, config.consumer_timeout, report)?;
-            }
-            let rendered = (k + 1 - first) as f64;
-            report.render_ms_mean = 1e3 * self.render_s / rendered;
-            status.tick(&config.report, report);
+            while self.acks.try_receive()?.is_some() {}
         }
+        if pacing == Pacing::LockStep {
+            self.tell_clock(k)?;
+            self.await_slower_drivers(k, shutdown, report)?;
+        }
+        self.publish(k)?;
+        report.frames_published = k + 1;
+        report.sim_time_s = self.sim.frame_time_s(k);
+        if pacing == Pacing::LockStep {
+            self.await_ack(k, shutdown, config.consumer_timeout, report)?;
+        }
+        let rendered = (k + 1 - first) as f64;
+        report.render_ms_mean = 1e3 * self.render_s / rendered;
+        Ok(())
+    }
+
+    /// The route is over (or stopped): the clock told, the report's totals.
+    fn finish(&mut self, config: &SimConfig, since: Option<Instant>, report: &mut SimReport) -> Result<()> {
         if report.frames_published == report.frame_count {
             self.tell_clock(u64::MAX)?;
         }
+        let first = config.first_frame.min(report.frame_count);
         let rendered = report.frames_published.saturating_sub(first);
         report.render_ms_mean = 1e3 * self.render_s / rendered.max(1) as f64;
         report.capture_to_shm_ms = crate::aggregator::LatencyMs::of(&mut self.capture_to_shm_ns);
         report.cpu_s = crate::process_cpu_s();
-        report.driving_s = started.elapsed().as_secs_f64();
+        report.driving_s = since.map_or(0.0, |t| t.elapsed().as_secs_f64());
         if rendered > 1 {
             report.achieved_fps = (rendered - 1) as f64 / report.driving_s.max(1e-9);
         }
@@ -344,22 +351,74 @@ impl Driver {
 
 /// Runs the driver until the route ends or `shutdown`.
 pub fn run(config: SimConfig, shutdown: &Shutdown) -> Result<SimReport> {
-    let mut driver = Driver::open(&config)?;
-    let mut report = SimReport {
-        robot_id: config.robot_id.clone(),
-        frame_count: driver.sim.frame_count,
-        frames_published: config.first_frame.min(driver.sim.frame_count),
-        ..SimReport::default()
-    };
-    // Lock step: the other drivers know this one before any of them starts.
-    driver.tell_clock(report.frames_published)?;
-    config.report.mark_ready(&[])?;
-    if !driver.wait_for_start(&config, shutdown)? {
-        return Ok(report);
+    let files = config.report.clone();
+    crate::host::host::<SimService>(config, &files, shutdown)
+}
+
+/// The driver as the host runs it: one frame a turn.
+struct SimService {
+    driver: Driver,
+    config: SimConfig,
+    report: SimReport,
+    /// When the first frame was sent (after the start gate and the consumer).
+    since: Option<Instant>,
+    /// The next frame.
+    next: u64,
+}
+
+impl crate::host::Service for SimService {
+    type Config = SimConfig;
+    type Report = SimReport;
+
+    async fn start(config: SimConfig) -> Result<(Self, Vec<String>)> {
+        let driver = Driver::open(&config)?;
+        let report = SimReport {
+            robot_id: config.robot_id.clone(),
+            frame_count: driver.sim.frame_count,
+            frames_published: config.first_frame.min(driver.sim.frame_count),
+            ..SimReport::default()
+        };
+        // Lock step: the other drivers know this one before any of them starts.
+        driver.tell_clock(report.frames_published)?;
+        let next = report.frames_published;
+        let service = Self {
+            driver,
+            config,
+            report,
+            since: None,
+            next,
+        };
+        Ok((service, Vec::new()))
     }
-    driver.drive(&config, shutdown, &mut report)?;
-    config.report.status(&report);
-    config.report.report(&report);
-    tracing::info!(robot = %config.robot_id, published = report.frames_published, resent = report.frames_resent, "driver done");
-    Ok(report)
+
+    async fn turn(&mut self, shutdown: &Shutdown) -> Result<Turn> {
+        let since = match self.since {
+            Some(since) => since,
+            None => {
+                if !self.driver.wait_for_start(&self.config, shutdown)? {
+                    return Ok(Turn::Stop);
+                }
+                let pacing = self.config.scenario.fleet.pacing;
+                tracing::info!(robot = %self.config.robot_id, frames = self.report.frame_count, ?pacing, "consumer connected: driving");
+                *self.since.insert(Instant::now())
+            }
+        };
+        if shutdown.is_set() || self.next >= self.report.frame_count {
+            return Ok(Turn::Stop);
+        }
+        self.driver
+            .drive_frame(self.next, &self.config, since, shutdown, &mut self.report)?;
+        self.next += 1;
+        Ok(Turn::Continue)
+    }
+
+    fn report(&self) -> &SimReport {
+        &self.report
+    }
+
+    async fn stop(mut self) -> Result<SimReport> {
+        self.driver.finish(&self.config, self.since, &mut self.report)?;
+        tracing::info!(robot = %self.config.robot_id, published = self.report.frames_published, resent = self.report.frames_resent, "driver done");
+        Ok(self.report)
+    }
 }

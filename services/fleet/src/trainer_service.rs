@@ -7,7 +7,8 @@
 use crate::Shutdown;
 use crate::error::{FileOp, OnFile, Result, ServiceError};
 use crate::feed::{FeedCounts, FrameFeed};
-use crate::report_dir::{ReportDir, StatusTicker};
+use crate::host::Turn;
+use crate::report_dir::ReportDir;
 use proto::{FrameHeader, LaserHeader, keys};
 use rangefinder::LaserScanView;
 use service_cores::convert::laser_scan_message;
@@ -104,9 +105,8 @@ pub struct TrainerReport {
 
 /// Runs the trainer until `shutdown` (then drains the frames already delivered).
 pub fn run(config: TrainerConfig, shutdown: &Shutdown) -> Result<TrainerReport> {
-    crate::service_runtime()
-        .map_err(ServiceError::Runtime)?
-        .block_on(run_async(config, shutdown))
+    let files = config.report.clone();
+    crate::host::host::<TrainerService>(config, &files, shutdown)
 }
 
 /// Laser sweeps waiting for the frame of the same instant, by sequence number.
@@ -136,8 +136,8 @@ struct Trainer {
 
 impl Trainer {
     /// Setup: the core, the zenoh declarations (alive token, the two queryables) and the
-    /// shared-memory inputs; then the ready mark.
-    async fn start(config: &TrainerConfig) -> Result<(Self, LaserSubscriber, FrameFeed)> {
+    /// shared-memory inputs.
+    async fn start(config: &TrainerConfig) -> Result<(Self, LaserSubscriber, FrameFeed, Vec<String>)> {
         let c = &config.config;
         let fleet = c.fleet.name.clone();
         let (camera, camera_model_id) = crate::robot_camera(c, &config.robot_id)?;
@@ -161,7 +161,6 @@ impl Trainer {
             &config.robot_id,
         )
         .await?;
-        config.report.mark_ready(&listen)?;
         tracing::info!(robot = %config.robot_id, "trainer ready");
         let trainer = Trainer {
             fleet,
@@ -184,7 +183,7 @@ impl Trainer {
             held_back: false,
             _token,
         };
-        Ok((trainer, lasers, feed))
+        Ok((trainer, lasers, feed, listen))
     }
 
     /// Answers late joiners' queries with the latest full histogram and the calibration.
@@ -343,12 +342,10 @@ impl Trainer {
         Ok(())
     }
 
-    /// Shutdown: the final status and report, then the session closes.
-    async fn stop(mut self, config: &TrainerConfig) -> Result<TrainerReport> {
+    /// Shutdown: the last scans synced, then the session closes.
+    async fn stop(mut self) -> Result<TrainerReport> {
         self.scans.sync()?;
         self.report.cpu_s = crate::process_cpu_s();
-        config.report.status(&self.report);
-        config.report.report(&self.report);
         tracing::info!(report = ?self.report, "trainer stopped");
         transport::close(&self.session).await?;
         Ok(self.report)
@@ -368,21 +365,52 @@ fn take_sweeps(lasers: &mut LaserSubscriber, pending: &mut PendingSweeps) {
     }
 }
 
-async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<TrainerReport> {
-    let (mut trainer, mut lasers, mut feed) = Trainer::start(&config).await?;
-    let mut pending = PendingSweeps::new();
-    let mut status = StatusTicker::default();
-    let mut idle_after_shutdown = 0;
-    let mut idle = crate::feed::IdleBackoff::default();
-    loop {
+/// The trainer as the host runs it: the service, its inputs, the loop's state.
+struct TrainerService {
+    trainer: Trainer,
+    lasers: LaserSubscriber,
+    feed: FrameFeed,
+    pending: PendingSweeps,
+    /// Its status file, written after every frame trained.
+    files: ReportDir,
+    idle_after_shutdown: u32,
+    idle: crate::feed::IdleBackoff,
+}
+
+impl crate::host::Service for TrainerService {
+    type Config = TrainerConfig;
+    type Report = TrainerReport;
+
+    async fn start(config: TrainerConfig) -> Result<(Self, Vec<String>)> {
+        let (trainer, lasers, feed, listen) = Trainer::start(&config).await?;
+        let service = Self {
+            trainer,
+            lasers,
+            feed,
+            pending: PendingSweeps::new(),
+            files: config.report,
+            idle_after_shutdown: 0,
+            idle: crate::feed::IdleBackoff::default(),
+        };
+        Ok((service, listen))
+    }
+
+    async fn turn(&mut self, shutdown: &Shutdown) -> Result<Turn> {
+        let Self {
+            trainer,
+            lasers,
+            feed,
+            pending,
+            ..
+        } = self;
         trainer.answer_queries().await?;
-        take_sweeps(&mut lasers, &mut pending);
+        take_sweeps(lasers, pending);
         trainer.report.lasers_rejected = lasers.rejected;
         trainer.report.laser_beams_invalid = lasers.invalid_beams;
-        let polled = feed.poll(|header, pixels| trainer.train(header, pixels, &mut pending))?;
+        let polled = feed.poll(|header, pixels| trainer.train(header, pixels, pending))?;
         trainer.report.feed = feed.counts;
         if polled.is_some() {
-            idle.on_frame();
+            self.idle.on_frame();
         }
         match polled {
             Some((header, Some((output, laser_header, ranges)))) => {
@@ -394,22 +422,29 @@ async fn run_async(config: TrainerConfig, shutdown: &Shutdown) -> Result<Trainer
                 trainer.publish_laser(&laser_header, &ranges).await?;
                 // Right away, not at the next tick: a killed trainer's count is then exact for
                 // the summary (fault injection).
-                config.report.status(&trainer.report);
+                self.files.status(&trainer.report);
             }
             Some((header, None)) => {
                 trainer.report.frames_without_laser += 1;
                 tracing::warn!(frame = header.seq, "no laser sweep for this frame: not trained on");
             }
             None => {
-                if crate::feed::drained(&mut idle_after_shutdown, shutdown) {
-                    break;
+                if crate::feed::drained(&mut self.idle_after_shutdown, shutdown) {
+                    return Ok(Turn::Stop);
                 }
-                feed.idle(&mut idle, shutdown.is_set()).await;
+                feed.idle(&mut self.idle, shutdown.is_set()).await;
             }
         }
-        status.tick(&config.report, &trainer.report);
+        Ok(Turn::Continue)
     }
-    trainer.stop(&config).await
+
+    fn report(&self) -> &TrainerReport {
+        &self.trainer.report
+    }
+
+    async fn stop(self) -> Result<TrainerReport> {
+        self.trainer.stop().await
+    }
 }
 
 /// Goes on from the state an earlier process saved, if any; returns the histogram version
