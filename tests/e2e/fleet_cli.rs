@@ -173,6 +173,23 @@ fn a_person_walking_beside_the_robots_leaves_no_ghost_and_is_never_matched_again
     // The cells it left went from occupied to free: `map/changes` said so.
     assert!(u(&report["map_changes_published"]) > 0, "{report}");
     assert!(u(&report["map_cells_changed"]) > 0, "{report}");
+    // Every object `map/changes` named is in `run/changes.csv` (the report keeps the largest).
+    let csv = std::fs::read_to_string(out.join("run/changes.csv")).expect("changes.csv");
+    let mut lines = csv.lines();
+    assert!(
+        lines.next().is_some_and(|h| h.starts_with("id,occupied,cells")),
+        "{csv}"
+    );
+    let ids: std::collections::BTreeSet<&str> = lines
+        .filter_map(|l| l.split(',').next())
+        .filter(|id| !id.is_empty())
+        .collect();
+    assert!(!ids.is_empty(), "the walker's trail is named: {csv}");
+    assert_eq!(ids.len() as u64, u(&report["changed_objects_named"]), "{csv}");
+    assert!(
+        ids.len() >= report["changed_objects"].as_array().map_or(0, Vec::len),
+        "{csv}"
+    );
     let md = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
     assert!(md.contains("Things move in this world"), "{md}");
 }

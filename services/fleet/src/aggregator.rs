@@ -97,6 +97,8 @@ struct Aggregator {
     last_trim: Instant,
     /// One line per live merge, for the summary's plots (`merge_log`); `None` after an error.
     merges: Option<MergeLog>,
+    /// Every object `map/changes` named (`change_log`); `None` after an error.
+    change_log: Option<crate::change_log::ChangeLog>,
 }
 
 /// The aggregator's zenoh declarations.
@@ -502,12 +504,19 @@ impl crate::host::Service for AggregatorService {
             spare_map_job: None,
             last_trim: Instant::now(),
             merges: None,
+            change_log: None,
             config,
         };
         match MergeLog::open(&agg.config.report.dir) {
             Ok(log) => agg.merges = Some(log),
             Err(e) => {
                 tracing::error!(error = %format!("{e:#}"), "merges.csv: cannot open; the summary will have no plots")
+            }
+        }
+        match crate::change_log::ChangeLog::open(&agg.config.report.dir) {
+            Ok(log) => agg.change_log = Some(log),
+            Err(e) => {
+                tracing::error!(error = %format!("{e:#}"), "changes.csv: cannot open; changed objects only in the report")
             }
         }
         // The log first, the recovering subscriber after: what the publishers' caches send again
@@ -593,6 +602,11 @@ impl crate::host::Service for AggregatorService {
             && let Err(e) = merges.flush()
         {
             tracing::error!(error = %format!("{e:#}"), "merges.csv: the last lines are lost");
+        }
+        if let Some(log) = &mut agg.change_log
+            && let Err(e) = log.flush()
+        {
+            tracing::error!(error = %format!("{e:#}"), "changes.csv: the last lines are lost");
         }
         agg.finish()?;
         tracing::info!(merged = agg.report.scans_merged, "aggregator stopped");

@@ -14,7 +14,9 @@
 
 pub mod aggregator;
 mod aggregator_report;
+pub mod change_log;
 pub mod competence;
+pub mod csv_log;
 pub mod error;
 pub mod feed;
 pub mod files;

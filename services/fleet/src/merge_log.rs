@@ -7,11 +7,9 @@
 //! second of lines, never a merged scan (those are in the scan log). A torn last line is
 //! skipped when read.
 
-use crate::error::{FileOp, OnFile, Result, ServiceError};
-use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use crate::csv_log::{CsvLog, read_rows};
+use crate::error::Result;
+use std::path::Path;
 
 /// The file's name in a run folder.
 pub const MERGES_CSV: &str = "merges.csv";
@@ -23,8 +21,6 @@ pub const MERGES_CSV_HEADER: &str =
 /// The header before `arrived_ns` was added (such files still read; their `arrived_ns` is 0).
 const MERGES_CSV_HEADER_8: &str =
     "robot_id,frame_seq,stamp_ns,merged_ns,histogram_version,received_ns,published_ns,merge_cost_ns";
-
-const FLUSH_PERIOD: Duration = Duration::from_secs(1);
 
 /// One merged scan. Times are nanoseconds since the UNIX epoch: `stamp_ns` and the robot's
 /// stages on the robot's clock, `merged_ns` on the aggregator's.
@@ -94,52 +90,24 @@ impl MergeRow {
     }
 }
 
-/// The aggregator's appending writer.
+/// The aggregator's appending writer of `merges.csv`.
 #[derive(Debug)]
-pub struct MergeLog {
-    path: PathBuf,
-    out: BufWriter<File>,
-    last_flush: Instant,
-}
+pub struct MergeLog(CsvLog);
 
 impl MergeLog {
     /// Opens (or creates, with its header) `dir/merges.csv` for appending.
     pub fn open(dir: &Path) -> Result<Self> {
-        let path = dir.join(MERGES_CSV);
-        let mut file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .on_file(FileOp::Open, &path)?;
-        let length = file.metadata().on_file(FileOp::Read, &path)?.len();
-        if length == 0 {
-            writeln!(file, "{MERGES_CSV_HEADER}").on_file(FileOp::Write, &path)?;
-        } else {
-            // A killed instance may have left half a line: start on a fresh one.
-            file.write_all(b"\n").on_file(FileOp::Write, &path)?;
-        }
-        Ok(Self {
-            path,
-            out: BufWriter::new(file),
-            last_flush: Instant::now(),
-        })
+        Ok(Self(CsvLog::open(dir.join(MERGES_CSV), MERGES_CSV_HEADER)?))
     }
 
     /// Adds a row; flushes if a second has passed since the last flush.
     pub fn append(&mut self, row: &MergeRow) -> Result<()> {
-        self.out
-            .write_all(row.line().as_bytes())
-            .on_file(FileOp::Write, &self.path)?;
-        if self.last_flush.elapsed() >= FLUSH_PERIOD {
-            self.flush()?;
-        }
-        Ok(())
+        self.0.append(&row.line())
     }
 
     /// Writes everything buffered.
     pub fn flush(&mut self) -> Result<()> {
-        self.last_flush = Instant::now();
-        self.out.flush().on_file(FileOp::Write, &self.path)
+        self.0.flush()
     }
 }
 
@@ -147,31 +115,14 @@ impl MergeLog {
 /// and counted in the second value; a file whose header is not [`MERGES_CSV_HEADER`] is an
 /// error naming it.
 pub fn read_merges(path: &Path) -> Result<(Vec<MergeRow>, usize)> {
-    let text = std::fs::read_to_string(path).on_file(FileOp::Read, path)?;
-    let mut lines = text.lines();
-    if !lines
-        .next()
-        .map(str::trim)
-        .is_some_and(|h| h == MERGES_CSV_HEADER || h == MERGES_CSV_HEADER_8)
-    {
-        return Err(ServiceError::content(
-            path,
-            format!("line 1 is not the header `{MERGES_CSV_HEADER}`"),
-        ));
-    }
-    let (mut rows, mut skipped) = (Vec::new(), 0);
-    for line in lines.filter(|l| !l.trim().is_empty()) {
-        match MergeRow::parse(line) {
-            Some(row) => rows.push(row),
-            None => skipped += 1,
-        }
-    }
-    Ok((rows, skipped))
+    read_rows(path, &[MERGES_CSV_HEADER, MERGES_CSV_HEADER_8], MergeRow::parse)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::fs::OpenOptions;
+    use std::io::Write as _;
 
     fn row(seq: u64) -> MergeRow {
         MergeRow {

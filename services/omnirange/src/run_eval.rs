@@ -42,22 +42,28 @@ pub fn evaluate(scenario: Scenario, out_dir: &Path) -> Result<RunEvaluation> {
     Ok(evaluate_run(&sim, &merged, &robots, reach_m, &named))
 }
 
-/// The objects the aggregator's `map/changes` named (its report's `changed_objects`), each at
-/// the simulated time of its first frame (the frame of the scan that reached its tile; the
-/// robots' stamps are wall clocks, far apart in lock step). None without a report.
+/// The objects the aggregator's `map/changes` named (every one, from `run/changes.csv`; a run
+/// without that file: its report's `changed_objects`, the largest only), each at the simulated
+/// time of its first frame (the frame of the scan that reached its tile; the robots' stamps are
+/// wall clocks). None without either.
 fn named_changes(out_dir: &Path, sim: &Simulation, resolution_m: f64) -> Result<Vec<NamedChange>> {
     #[derive(serde::Deserialize)]
     struct Report {
         #[serde(default)]
         changed_objects: Vec<service_cores::change_objects::ChangedObject>,
     }
+    let csv = out_dir.join("run").join(fleet::change_log::CHANGES_CSV);
     let path = out_dir.join("run").join("aggregator.report.json");
-    if !path.exists() {
+    let objects = if csv.exists() {
+        fleet::change_log::read_changes(&csv)?.0
+    } else if path.exists() {
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        let report: Report = serde_json::from_str(&text).with_context(|| path.display().to_string())?;
+        report.changed_objects
+    } else {
         return Ok(Vec::new());
-    }
-    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let report: Report = serde_json::from_str(&text).with_context(|| path.display().to_string())?;
-    Ok((report.changed_objects.iter())
+    };
+    Ok((objects.iter())
         .map(|o| NamedChange {
             occupied: o.occupied,
             box_m: o.box_m(resolution_m),

@@ -41,6 +41,12 @@ impl Aggregator {
     async fn publish_changes(&mut self, session: &Session, changed: Vec<(proto::CellChange, SeenAt)>) {
         self.report.map_cells_changed = self.changes.cells_changed;
         let named = self.objects.add(&changed);
+        if let Some(log) = &mut self.change_log
+            && let Err(e) = log.append(&named)
+        {
+            tracing::error!(error = %format!("{e:#}"), "changes.csv: cannot append; changed objects only in the report from here");
+            self.change_log = None;
+        }
         self.report.name_changed_objects(named);
         let changed: Vec<proto::CellChange> = changed.into_iter().map(|(c, _)| c).collect();
         let merged = &self.merging.state().merged;
