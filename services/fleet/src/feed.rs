@@ -18,15 +18,6 @@ pub const NO_FRAME_WARNING: Duration = Duration::from_secs(5);
 /// shared memory are drained first).
 pub const IDLE_POLLS_TO_STOP: u32 = 20;
 
-/// Counts an empty poll; true once a stop was requested and the feed has stayed empty for
-/// [`IDLE_POLLS_TO_STOP`] polls.
-pub fn drained(idle_after_shutdown: &mut u32, shutdown: &crate::Shutdown) -> bool {
-    if shutdown.is_set() {
-        *idle_after_shutdown += 1;
-    }
-    *idle_after_shutdown > IDLE_POLLS_TO_STOP
-}
-
 /// The longest a consumer waits on the driver's frame notification before it polls anyway (the
 /// zenoh inputs, the status file and a repeated request are looked at then). With a driver that
 /// notifies, a consumer at 10 frames/s wakes ~3 times between two frames instead of ~28.
@@ -47,11 +38,16 @@ pub const IDLE_SLEEP_MAX: Duration = Duration::from_millis(4);
 #[derive(Debug, Clone, Copy)]
 pub struct IdleBackoff {
     next: Duration,
+    /// Empty polls since the shutdown.
+    empty_after_shutdown: u32,
 }
 
 impl Default for IdleBackoff {
     fn default() -> Self {
-        Self { next: IDLE_SLEEP_MIN }
+        Self {
+            next: IDLE_SLEEP_MIN,
+            empty_after_shutdown: 0,
+        }
     }
 }
 
@@ -59,6 +55,15 @@ impl IdleBackoff {
     /// A frame came: the next sleep is the shortest again.
     pub fn on_frame(&mut self) {
         self.next = IDLE_SLEEP_MIN;
+    }
+
+    /// Whether the feed is drained: more than [`IDLE_POLLS_TO_STOP`] empty polls since the
+    /// shutdown (a frame delivered before it is still taken).
+    pub fn drained(&mut self, shutdown: &crate::Shutdown) -> bool {
+        if shutdown.is_set() {
+            self.empty_after_shutdown += 1;
+        }
+        self.empty_after_shutdown > IDLE_POLLS_TO_STOP
     }
 
     /// The sleep after this empty poll (the one after it twice as long, up to the cap).
@@ -155,6 +160,16 @@ impl FrameFeed {
     /// [`IdleBackoff`]). Blocking: call it through `tokio::task::block_in_place`.
     pub fn wait(&self, timeout: Duration) -> Result<transport::Woken, TransportError> {
         self.frames.wait(timeout)
+    }
+
+    /// After an empty poll: [`Turn::Stop`](crate::host::Turn) once drained after `shutdown`
+    /// ([`IdleBackoff::drained`]), else [`FrameFeed::idle`] and go on.
+    pub async fn after_empty_poll(&mut self, idle: &mut IdleBackoff, shutdown: &crate::Shutdown) -> crate::host::Turn {
+        if idle.drained(shutdown) {
+            return crate::host::Turn::Stop;
+        }
+        self.idle(idle, shutdown.is_set()).await;
+        crate::host::Turn::Continue
     }
 
     /// Sleeps until the next frame is likely there: on the driver's notification (at most

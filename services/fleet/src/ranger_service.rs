@@ -523,7 +523,6 @@ struct RangerService {
     feed: FrameFeed,
     /// Lock step: frames are held (unacknowledged) while the models or the map lag.
     hold_frames: bool,
-    idle_after_shutdown: u32,
     idle: crate::feed::IdleBackoff,
 }
 
@@ -539,7 +538,6 @@ impl crate::host::Service for RangerService {
             io,
             feed,
             hold_frames,
-            idle_after_shutdown: 0,
             idle: crate::feed::IdleBackoff::default(),
         };
         Ok((service, listen))
@@ -595,12 +593,7 @@ impl crate::host::Service for RangerService {
                 self.idle.on_frame();
                 ranger.on_polled(io, &header, received_ns, scanned).await?
             }
-            None => {
-                if crate::feed::drained(&mut self.idle_after_shutdown, shutdown) {
-                    return Ok(Turn::Stop);
-                }
-                feed.idle(&mut self.idle, shutdown.is_set()).await;
-            }
+            None => return Ok(feed.after_empty_poll(&mut self.idle, shutdown).await),
         }
         Ok(Turn::Continue)
     }

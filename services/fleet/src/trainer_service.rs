@@ -373,7 +373,6 @@ struct TrainerService {
     pending: PendingSweeps,
     /// Its status file, written after every frame trained.
     files: ReportDir,
-    idle_after_shutdown: u32,
     idle: crate::feed::IdleBackoff,
 }
 
@@ -389,7 +388,6 @@ impl crate::host::Service for TrainerService {
             feed,
             pending: PendingSweeps::new(),
             files: config.report,
-            idle_after_shutdown: 0,
             idle: crate::feed::IdleBackoff::default(),
         };
         Ok((service, listen))
@@ -428,12 +426,7 @@ impl crate::host::Service for TrainerService {
                 trainer.report.frames_without_laser += 1;
                 tracing::warn!(frame = header.seq, "no laser sweep for this frame: not trained on");
             }
-            None => {
-                if crate::feed::drained(&mut self.idle_after_shutdown, shutdown) {
-                    return Ok(Turn::Stop);
-                }
-                feed.idle(&mut self.idle, shutdown.is_set()).await;
-            }
+            None => return Ok(feed.after_empty_poll(&mut self.idle, shutdown).await),
         }
         Ok(Turn::Continue)
     }
