@@ -93,11 +93,17 @@ impl ChangeLog {
     }
 }
 
+/// Every line of a changes file in its order (an object each time it was named or grew);
+/// torn lines skipped and counted.
+pub fn read_change_rows(path: &Path) -> Result<(Vec<ChangedObject>, usize)> {
+    read_rows(path, &[CHANGES_CSV_HEADER], parse)
+}
+
 /// Every object of a changes file as last named, by id; torn lines skipped and counted. A
 /// restarted aggregator numbers its objects from 0 again: its objects replace the killed
 /// one's of the same number (the file is a record of what was said, not a database).
 pub fn read_changes(path: &Path) -> Result<(Vec<ChangedObject>, usize)> {
-    let (rows, skipped) = read_rows(path, &[CHANGES_CSV_HEADER], parse)?;
+    let (rows, skipped) = read_change_rows(path)?;
     let last: BTreeMap<u64, ChangedObject> = rows.into_iter().map(|o| (o.id, o)).collect();
     Ok((last.into_values().collect(), skipped))
 }

@@ -42,10 +42,13 @@ pub fn evaluate(scenario: Scenario, out_dir: &Path) -> Result<RunEvaluation> {
     Ok(evaluate_run(&sim, &merged, &robots, reach_m, &named))
 }
 
-/// The objects the aggregator's `map/changes` named (every one, from `run/changes.csv`; a run
-/// without that file: its report's `changed_objects`, the largest only), each at the simulated
-/// time of its first frame (the frame of the scan that reached its tile; the robots' stamps are
-/// wall clocks). None without either.
+/// What the aggregator's `map/changes` named and when, in simulated time (the frame of the scan
+/// that reached the cells' tile; the robots' stamps are wall clocks). From `run/changes.csv`:
+/// each object when it was first named (at its first frame) and again each time it grew (at
+/// that update's last frame), so that cells leaving a place that had wavered before (the edge
+/// of a face, which keeps an object open) are named when they leave, not when the wavering
+/// began. A run without that file: its report's `changed_objects` (the largest only), each at
+/// its first frame. None without either.
 fn named_changes(out_dir: &Path, sim: &Simulation, resolution_m: f64) -> Result<Vec<NamedChange>> {
     #[derive(serde::Deserialize)]
     struct Report {
@@ -54,9 +57,26 @@ fn named_changes(out_dir: &Path, sim: &Simulation, resolution_m: f64) -> Result<
     }
     let csv = out_dir.join("run").join(fleet::change_log::CHANGES_CSV);
     let path = out_dir.join("run").join("aggregator.report.json");
-    let objects = if csv.exists() {
-        fleet::change_log::read_changes(&csv)?.0
-    } else if path.exists() {
+    if csv.exists() {
+        let mut cells_before = std::collections::BTreeMap::new();
+        let rows = fleet::change_log::read_change_rows(&csv)?.0;
+        return Ok((rows.iter())
+            .filter_map(|o| {
+                let before = cells_before.insert(o.id, o.cells);
+                let frame = match before {
+                    None => o.first_frame_seq,
+                    Some(cells) if o.cells > cells => o.last_frame_seq,
+                    Some(_) => return None,
+                };
+                Some(NamedChange {
+                    occupied: o.occupied,
+                    box_m: o.box_m(resolution_m),
+                    first_s: sim.frame_time_s(frame),
+                })
+            })
+            .collect());
+    }
+    let objects = if path.exists() {
         let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
         let report: Report = serde_json::from_str(&text).with_context(|| path.display().to_string())?;
         report.changed_objects
