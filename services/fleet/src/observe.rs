@@ -409,8 +409,10 @@ struct ObserverService {
     observer: Observer,
     mcap: Option<foxglove::McapWriterHandle<std::io::BufWriter<std::fs::File>>>,
     server: Option<foxglove::WebSocketServerHandle>,
-    session: transport::Session,
+    /// Before the session: fields drop in order, and the subscribers go before their session
+    /// (as the locals of the loop before the host did).
     subscribers: [transport::Subscriber; 5],
+    session: transport::Session,
     quiet_since: std::time::Instant,
 }
 
@@ -479,8 +481,8 @@ impl crate::host::Service for ObserverService {
             observer,
             mcap,
             server,
-            session,
             subscribers: [scans, poses, updates, histograms, calibrations],
+            session,
             quiet_since: std::time::Instant::now(),
         };
         Ok((service, listen))
