@@ -58,23 +58,8 @@ fn named_changes(out_dir: &Path, sim: &Simulation, resolution_m: f64) -> Result<
     let csv = out_dir.join("run").join(fleet::change_log::CHANGES_CSV);
     let path = out_dir.join("run").join("aggregator.report.json");
     if csv.exists() {
-        let mut cells_before = std::collections::BTreeMap::new();
         let rows = fleet::change_log::read_change_rows(&csv)?.0;
-        return Ok((rows.iter())
-            .filter_map(|o| {
-                let before = cells_before.insert(o.id, o.cells);
-                let frame = match before {
-                    None => o.first_frame_seq,
-                    Some(cells) if o.cells > cells => o.last_frame_seq,
-                    Some(_) => return None,
-                };
-                Some(NamedChange {
-                    occupied: o.occupied,
-                    box_m: o.box_m(resolution_m),
-                    first_s: sim.frame_time_s(frame),
-                })
-            })
-            .collect());
+        return Ok(namings(&rows, resolution_m, |frame| sim.frame_time_s(frame)));
     }
     let objects = if path.exists() {
         let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -92,6 +77,30 @@ fn named_changes(out_dir: &Path, sim: &Simulation, resolution_m: f64) -> Result<
         .collect())
 }
 
+/// Each object of `rows` (the lines of a changes file, in order) as named when it first
+/// appears, at its first frame, and again each time it has grown, at that line's last frame.
+fn namings(
+    rows: &[service_cores::change_objects::ChangedObject],
+    resolution_m: f64,
+    frame_time_s: impl Fn(u64) -> f64,
+) -> Vec<NamedChange> {
+    let mut cells_before = std::collections::BTreeMap::new();
+    (rows.iter())
+        .filter_map(|o| {
+            let frame = match cells_before.insert(o.id, o.cells) {
+                None => o.first_frame_seq,
+                Some(cells) if o.cells > cells => o.last_frame_seq,
+                Some(_) => return None,
+            };
+            Some(NamedChange {
+                occupied: o.occupied,
+                box_m: o.box_m(resolution_m),
+                first_s: frame_time_s(frame),
+            })
+        })
+        .collect()
+}
+
 /// Puts the evaluation's figures into the summary.
 pub fn attach(summary: &mut Summary, evaluation: &RunEvaluation) {
     summary.merged_map = Some(evaluation.merged_map);
@@ -101,5 +110,41 @@ pub fn attach(summary: &mut Summary, evaluation: &RunEvaluation) {
             robot.trajectory = Some(e.trajectory);
             robot.map = Some(e.map);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use service_cores::change_objects::ChangedObject;
+
+    fn object(id: u64, cells: u32, first_frame_seq: u64, last_frame_seq: u64) -> ChangedObject {
+        ChangedObject {
+            id,
+            occupied: false,
+            cells,
+            min_cell: (0, 0),
+            max_cell: (9, 9),
+            first_stamp_ns: 0,
+            last_stamp_ns: 0,
+            first_frame_seq,
+            last_frame_seq,
+        }
+    }
+
+    #[test]
+    fn an_object_names_a_change_when_it_first_appears_and_again_when_it_grows() {
+        // An edge that wavered from frame 10 keeps object 0 open; the pallet leaves at frame 60
+        // and the object grows then. Object 1 is named once; a line without growth names nothing.
+        let rows = [
+            object(0, 4, 10, 12),
+            object(1, 5, 30, 31),
+            object(0, 4, 10, 40),
+            object(0, 20, 10, 61),
+        ];
+        let named = namings(&rows, 0.05, |frame| frame as f64 / 2.0);
+        let times: Vec<f64> = named.iter().map(|n| n.first_s).collect();
+        assert_eq!(times, vec![5.0, 15.0, 30.5]);
+        assert!(named.iter().all(|n| !n.occupied && n.box_m == (0.0, 0.0, 0.5, 0.5)));
     }
 }
