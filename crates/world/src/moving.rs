@@ -1,7 +1,7 @@
 //! The scenario file's moving things (issue 33): robot bodies (`[robots.body]`), actors
 //! (`[[world.actors]]`: people, forklifts, carts on routes) and scheduled changes
 //! (`[[world.changes]]`: an object appears, disappears or moves at a time). Validated in
-//! [`crate::load`]; placed in time by [`crate::movers`].
+//! `crate::load`; placed in time by [`crate::movers`].
 
 use crate::looks::{LaserBehaviour, MaterialConfig, Rgb};
 use serde::Deserialize;

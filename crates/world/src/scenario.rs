@@ -1,7 +1,7 @@
 //! The scenario file model (TOML): a fleet configuration (`config`: fleet settings,
 //! rangefinder parameters, robot rigs) plus what only a simulation has: the run's clock and
 //! seed, the world, and each robot's start and route. Every field is documented in
-//! `scenarios/README.md`. Parsing and validation live in [`crate::load`].
+//! `scenarios/README.md`. Parsing and validation live in `crate::load`.
 
 use config::{CameraConfig, FleetConfig, LaserConfig, OdometryConfig, RangefinderConfig, Role};
 use serde::Deserialize;

@@ -297,7 +297,7 @@ impl TrainerCore {
         self.on_frame_at(frame, laser, stamp_ns, None)
     }
 
-    /// [`Trainer::on_frame`] with the frame's odometry pose: the automatic selection then
+    /// [`TrainerCore::on_frame`](Self::on_frame) with the frame's odometry pose: the automatic selection then
     /// neither calibrates on nor judges a camera hit the laser sees through when other frames
     /// see it at the same world point (`rangefinder::consistency`; a hedge, a glass pane).
     pub fn on_frame_at(

@@ -182,7 +182,7 @@ pub struct AggregatorReport {
     #[serde(default)]
     pub camera_dropped_cells: u64,
     /// What `map/changes` named, gathered into objects (`service_cores::change_objects`): the
-    /// [`MAX_REPORTED_OBJECTS`] largest so far, each as it stood when it last grew (one merged
+    /// `MAX_REPORTED_OBJECTS` (256) largest so far, each as it stood when it last grew (one merged
     /// into another stays as it was then, inside the other's box).
     #[serde(default)]
     pub changed_objects: Vec<service_cores::change_objects::ChangedObject>,
@@ -223,7 +223,7 @@ pub const MAX_REPORTED_OBJECTS: usize = 256;
 
 impl AggregatorReport {
     /// Takes the objects `map/changes` named in one update (new, or grown since: each
-    /// replaces its earlier self), keeping the [`MAX_REPORTED_OBJECTS`] largest.
+    /// replaces its earlier self), keeping the `MAX_REPORTED_OBJECTS` largest.
     pub fn name_changed_objects(&mut self, named: Vec<service_cores::change_objects::ChangedObject>) {
         for object in named {
             match self.changed_objects.iter_mut().find(|o| o.id == object.id) {

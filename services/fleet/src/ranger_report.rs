@@ -25,7 +25,7 @@ pub struct RangerReport {
     pub feed: FeedCounts,
     /// Frames that arrived before a histogram or a calibration and were never scanned.
     pub frames_waiting: u64,
-    /// Frames that arrived before the model, were kept (the first [`FRAMES_KEPT_FOR_MODEL`],
+    /// Frames that arrived before the model, were kept (the first [`FRAMES_KEPT_FOR_MODEL`](crate::ranger_service::FRAMES_KEPT_FOR_MODEL),
     /// real-time pacing) and scanned once it came; counted in `scans_published`, not in
     /// `frames_waiting` nor in the stage latencies (their wait is the model's, not the
     /// pipeline's; the aggregator's frame-to-merged latency does count it).

@@ -19,7 +19,7 @@
 //! are often wildcards, and reveal no data). Every fleet service also holds its liveliness token
 //! `alive/<id>`, may watch `alive/*`, and may use zenoh-ext's advanced keys under its own write
 //! and read keys (`<key>/@adv/pub/**`, `<key>/@adv/sub/**`: the scan caches, heartbeats and
-//! their liveliness; see [`advanced_rules`]).
+//! their liveliness; see `advanced_rules`).
 
 use serde_json::{Value, json};
 

@@ -184,7 +184,7 @@ impl std::fmt::Debug for ClosureJob {
     }
 }
 
-/// What a closure search found, for [`GraphLocaliser::apply`].
+/// What a closure search found, for [`GraphLocaliser::apply`](crate::GraphLocaliser::apply).
 #[derive(Debug)]
 pub struct ClosureResult {
     pub(super) graph: PoseGraph,

@@ -46,7 +46,7 @@ pub struct TrainerSettings {
     /// Run the automatic selection on a thread of its own while frames go on (real-time
     /// pacing: the selection takes seconds and a camera does not wait). Its result is taken on
     /// the first frame after it lands; the frames meanwhile are kept and trained on with the
-    /// rest. `false`: the selection runs inside [`TrainerCore::on_frame`] (lock step, tests:
+    /// rest. `false`: the selection runs inside [`TrainerCore::on_frame`](crate::TrainerCore::on_frame) (lock step, tests:
     /// the same frames give the same model).
     pub select_beside: bool,
 }
