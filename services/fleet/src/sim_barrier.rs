@@ -89,20 +89,21 @@ impl FleetClock {
     /// The other driver this one must wait for before sending the frame at `next_frame_ns`
     /// (more than `lead_ns` behind it and not stalled), if any.
     pub fn waiting_for(&self, next_frame_ns: u64, lead_ns: u64, now: Instant) -> Option<&str> {
-        self.peers
-            .iter()
-            .filter(|(_, p)| p.next_frame_ns != SimProgress::DONE_NS)
-            .filter(|(_, p)| p.next_frame_ns.saturating_add(lead_ns) < next_frame_ns)
+        self.behind(next_frame_ns, lead_ns)
             .find(|(_, p)| now.saturating_duration_since(p.moved_at) < STALLED_AFTER)
             .map(|(id, _)| id.as_str())
     }
 
     /// Whether some driver behind by more than `lead_ns` is stalled (passed without waiting).
     pub fn passes_stalled(&self, next_frame_ns: u64, lead_ns: u64, now: Instant) -> bool {
-        self.peers.values().any(|p| {
-            p.next_frame_ns != SimProgress::DONE_NS
-                && p.next_frame_ns.saturating_add(lead_ns) < next_frame_ns
-                && now.saturating_duration_since(p.moved_at) >= STALLED_AFTER
+        self.behind(next_frame_ns, lead_ns)
+            .any(|(_, p)| now.saturating_duration_since(p.moved_at) >= STALLED_AFTER)
+    }
+
+    /// The drivers still on their route more than `lead_ns` behind `next_frame_ns`.
+    fn behind(&self, next_frame_ns: u64, lead_ns: u64) -> impl Iterator<Item = (&String, &Peer)> {
+        self.peers.iter().filter(move |(_, p)| {
+            p.next_frame_ns != SimProgress::DONE_NS && p.next_frame_ns.saturating_add(lead_ns) < next_frame_ns
         })
     }
 }

@@ -12,7 +12,8 @@ use proto::{FrameAck, LaserHeader};
 /// Sweeps a subscriber may hold before the oldest is dropped.
 pub const LASER_BUFFER: usize = 8;
 
-fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+/// An iceoryx2 service name, or an error naming it.
+pub(crate) fn service_name(name: &str) -> Result<ServiceName, TransportError> {
     name.try_into()
         .map_err(|e| iox(Op::Configure, format!("service name '{name}'"), e))
 }

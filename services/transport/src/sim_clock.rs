@@ -28,10 +28,7 @@ impl SimClock {
     /// Opens (or creates) the clock of `fleet`.
     pub fn open(bus: &FrameBus, fleet: &str) -> Result<Self, TransportError> {
         let name = proto::keys::sim_clock_service(fleet);
-        let service_name: ServiceName = name
-            .as_str()
-            .try_into()
-            .map_err(|e| iox(Op::Configure, format!("service name '{name}'"), e))?;
+        let service_name = crate::sensors::service_name(&name)?;
         let service = bus
             .node()
             .service_builder(&service_name)
